@@ -1,0 +1,71 @@
+//! Beam models: the analytical continuous model (SPEC §2.1) and the
+//! finite-difference models (SPEC §2.2), which share one second-order form
+//!
+//! ```text
+//! M q̈ + C q̇ + K q = b_p x_p + b_g g,      x_m = q[mold],   F_b = c_F·q + d_F x_p
+//! ```
+//!
+//! with diagonal `M`, `C` and unknowns ordered by position along the beam, so
+//! that the dynamic stiffness is a narrow band matrix.
+
+pub mod analytic;
+mod discrete;
+mod fd_collocated;
+mod fd_staggered;
+
+pub use analytic::{AnalyticBeam, BeamResponse};
+pub use discrete::{DiscreteBeam, Dof, DofField, Side, StateSpace, StaticResponse};
+
+use crate::error::{Error, Result};
+use crate::params::BeamParams;
+
+/// The finite-difference schemes a user can choose by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FdScheme {
+    /// `fd`: staggered shear strain, derived from the discrete strain energy;
+    /// symmetric positive definite stiffness, hence stable for every `n`.
+    Staggered,
+    /// `fd-collocated`: collocated central differences with one-sided
+    /// second-order stencils at the ends and at the pivot (the construction of
+    /// the sources' testbed); non-symmetric near the boundaries.
+    Collocated,
+}
+
+impl FdScheme {
+    /// Every scheme with its user-facing name.
+    pub const ALL: [(FdScheme, &'static str); 2] = [
+        (FdScheme::Staggered, "fd"),
+        (FdScheme::Collocated, "fd-collocated"),
+    ];
+
+    /// The user-facing name.
+    pub fn name(self) -> &'static str {
+        Self::ALL.iter().find(|(s, _)| *s == self).unwrap().1
+    }
+
+    /// Parses a user-facing name.
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::ALL
+            .iter()
+            .find(|(_, n)| *n == name)
+            .map(|(s, _)| *s)
+            .ok_or_else(|| Error::argument("model", name, "one of: fd, fd-collocated"))
+    }
+}
+
+/// Smallest number of cells per half beam the stencils need.
+pub const MIN_CELLS: usize = 4;
+/// Largest number of cells per half beam accepted.
+pub const MAX_CELLS: usize = 20_000;
+
+/// Builds the finite-difference beam with `n` cells per half beam.
+pub fn finite_difference(params: BeamParams, n: usize, scheme: FdScheme) -> Result<DiscreteBeam> {
+    params.validate()?;
+    if !(MIN_CELLS..=MAX_CELLS).contains(&n) {
+        return Err(Error::argument("n", n, "an integer from 4 to 20000 (cells per half beam)"));
+    }
+    Ok(match scheme {
+        FdScheme::Staggered => fd_staggered::build(params, n),
+        FdScheme::Collocated => fd_collocated::build(params, n),
+    })
+}

@@ -1,0 +1,11 @@
+//! moldosc-core: the physics and numerics of the moldosc mold-oscillation
+//! testbed. No Python, no I/O; callers (the Python bindings, later the FMU and
+//! the real-time server) go through the typed API here.
+
+pub mod beam;
+pub mod error;
+pub mod linalg;
+pub mod params;
+
+pub use error::{Error, Result};
+pub use params::BeamParams;

@@ -1,0 +1,7 @@
+//! Small linear-algebra pieces the beam models need beyond nalgebra.
+
+pub mod banded;
+pub mod sparse;
+
+pub use banded::BandedMatrix;
+pub use sparse::Triplets;

@@ -1,0 +1,17 @@
+//! PyO3 bindings: the private module `moldosc._core`.
+//!
+//! Only conversion lives here: parameters in, NumPy arrays out, core errors
+//! mapped to Python exceptions. Long computations release the GIL.
+
+mod beam;
+mod errors;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(m)?;
+    beam::register(m)?;
+    Ok(())
+}

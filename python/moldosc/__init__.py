@@ -1,0 +1,1 @@
+from moldosc import _core

@@ -1,0 +1,23 @@
+"""Analyses of moldosc models; each returns a data object (see ``to_dict``)."""
+
+from moldosc.analysis.discretization import DiscretizationRow, DiscretizationStudy, discretization_study
+from moldosc.analysis.freqresp import FrequencyResponse, Peak, frequency_response, resonance
+from moldosc.analysis.modes import ModalAnalysis, Mode, analytic_pole, modes
+from moldosc.analysis.tuning import TUNABLE, TuningResult, tune
+
+__all__ = [
+    "DiscretizationRow",
+    "DiscretizationStudy",
+    "FrequencyResponse",
+    "ModalAnalysis",
+    "Mode",
+    "Peak",
+    "TUNABLE",
+    "TuningResult",
+    "analytic_pole",
+    "discretization_study",
+    "frequency_response",
+    "modes",
+    "resonance",
+    "tune",
+]

@@ -1,0 +1,112 @@
+"""Stability, resonance and cost of the discretized beam against ``n`` (SPEC §2.2).
+
+The sources' tables: for each number of cells per half beam, the largest real
+part of the eigenvalues (stable or not), the damped natural frequency of the
+mold mode and the resonance (peak of ``|H|``), each divided by the analytical
+value, and the time to build and analyse the model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+from moldosc.analysis.freqresp import resonance
+from moldosc.analysis.modes import analytic_pole, modes
+from moldosc.beam import AnalyticBeam, FdBeam
+from moldosc.config import PlantConfig
+from moldosc.errors import ConfigError
+
+__all__ = ["DiscretizationRow", "DiscretizationStudy", "discretization_study"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DiscretizationRow:
+    """One discretization ``n`` of the study (frequencies in Hz, seconds wall time)."""
+
+    n: int
+    max_real_eig: float
+    stable: bool
+    damped_natural_hz: float
+    normalized_damped_natural: float
+    resonance_hz: float
+    resonance_gain: float
+    normalized_resonance: float
+    seconds: float
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class DiscretizationStudy:
+    """Rows per ``n`` for one scheme, with the analytical reference values."""
+
+    plant: str
+    model: str
+    rows: list[DiscretizationRow]
+    analytic_resonance_hz: float
+    analytic_resonance_gain: float
+    analytic_damped_natural_hz: float
+
+    @property
+    def unstable_n(self) -> list[int]:
+        return [r.n for r in self.rows if not r.stable]
+
+    def to_dict(self) -> dict:
+        return {
+            "plant": self.plant,
+            "model": self.model,
+            "rows": [r.to_dict() for r in self.rows],
+            "analytic_resonance_hz": self.analytic_resonance_hz,
+            "analytic_resonance_gain": self.analytic_resonance_gain,
+            "analytic_damped_natural_hz": self.analytic_damped_natural_hz,
+            "unstable_n": self.unstable_n,
+        }
+
+
+def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -> DiscretizationStudy:
+    """Run the study of SPEC §2.2 for the cell counts ``ns``.
+
+    The damped natural frequency is that of the eigenvalue nearest the
+    resonance; the analytical one is the pole of the continuous ``H(s)``
+    found from the first discretization's eigenvalue.
+    """
+    if not ns:
+        raise ConfigError("--n: give at least one number of cells, e.g. --n 20,35,100")
+    if model == "analytic":
+        raise ConfigError("model = 'analytic': the discretization study needs a finite-difference model")
+    analytic = AnalyticBeam(plant.beam)
+    ref = resonance(analytic)
+    rows = []
+    pole = None
+    for n in ns:
+        start = time.perf_counter()
+        beam = FdBeam(plant.beam, n, model)
+        analysis = modes(beam)
+        peak = resonance(beam)
+        mode = analysis.nearest(peak.frequency_hz)
+        seconds = time.perf_counter() - start
+        if pole is None or (analysis.stable and n == max(ns)):
+            pole = mode.eigenvalue
+        rows.append(
+            DiscretizationRow(
+                n=n,
+                max_real_eig=analysis.max_real_eig,
+                stable=analysis.stable,
+                damped_natural_hz=mode.damped_frequency_hz,
+                normalized_damped_natural=float("nan"),
+                resonance_hz=peak.frequency_hz,
+                resonance_gain=peak.gain,
+                normalized_resonance=peak.frequency_hz / ref.frequency_hz,
+                seconds=seconds,
+            )
+        )
+    exact_pole = analytic_pole(analytic, pole)
+    damped = exact_pole.imag / (2 * math.pi)
+    rows = [dataclasses.replace(r, normalized_damped_natural=r.damped_natural_hz / damped) for r in rows]
+    return DiscretizationStudy(plant.name, model, rows, ref.frequency_hz, ref.gain, damped)
+
+
+

@@ -1,0 +1,123 @@
+"""Frequency response ``H(jω) = x_m/x_p`` of a beam model and its peaks."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from moldosc.beam import BeamModel
+from moldosc.errors import ConfigError
+
+__all__ = ["FrequencyResponse", "Peak", "frequency_response", "refine_peak", "resonance"]
+
+#: Relative frequency tolerance of refined peaks (the spec asks for 1e-4).
+PEAK_RTOL = 1e-7
+
+
+@dataclasses.dataclass(frozen=True)
+class Peak:
+    """A local maximum of ``|H|``: frequency [Hz] and gain [-]."""
+
+    frequency_hz: float
+    gain: float
+
+    def to_dict(self) -> dict:
+        return {"frequency_hz": self.frequency_hz, "gain": self.gain}
+
+
+@dataclasses.dataclass(frozen=True)
+class FrequencyResponse:
+    """Mold-to-piston frequency response of one model on a frequency grid.
+
+    Attributes
+    ----------
+    model : str
+        Label of the model (``analytic``, ``fd n=35`` …).
+    frequency_hz : ndarray
+        Grid [Hz].
+    response : ndarray of complex
+        ``x_m / x_p`` on the grid.
+    peaks : list of Peak
+        Every local maximum of ``|H|`` in the range, refined.
+    """
+
+    model: str
+    frequency_hz: np.ndarray
+    response: np.ndarray
+    peaks: list[Peak]
+
+    @property
+    def magnitude(self) -> np.ndarray:
+        return np.abs(self.response)
+
+    @property
+    def phase_deg(self) -> np.ndarray:
+        return np.degrees(np.unwrap(np.angle(self.response)))
+
+    def to_dict(self) -> dict:
+        return {
+            "model": self.model,
+            "frequency_hz": self.frequency_hz.tolist(),
+            "magnitude": self.magnitude.tolist(),
+            "phase_deg": self.phase_deg.tolist(),
+            "peaks": [p.to_dict() for p in self.peaks],
+        }
+
+
+def _gain(model: BeamModel, f_hz: float) -> float:
+    h, _ = model.response(np.array([2j * np.pi * f_hz]))
+    return float(abs(h[0]))
+
+
+def refine_peak(model: BeamModel, f_lo: float, f_hi: float) -> Peak:
+    """Maximise ``|H|`` on ``[f_lo, f_hi]`` (a bracket of one local maximum)."""
+    res = minimize_scalar(
+        lambda f: -_gain(model, f),
+        bounds=(f_lo, f_hi),
+        method="bounded",
+        options={"xatol": PEAK_RTOL * f_hi, "maxiter": 500},
+    )
+    return Peak(float(res.x), float(-res.fun))
+
+
+def _grid(fmin: float, fmax: float, points: int) -> np.ndarray:
+    if not (np.isfinite(fmin) and fmin > 0):
+        raise ConfigError(f"fmin = {fmin}: must be a frequency > 0 Hz")
+    if not (np.isfinite(fmax) and fmax > fmin):
+        raise ConfigError(f"fmax = {fmax}: must be a frequency above fmin = {fmin} Hz")
+    if points < 3:
+        raise ConfigError(f"points = {points}: must be at least 3")
+    return np.geomspace(fmin, fmax, points)
+
+
+def frequency_response(
+    model: BeamModel, fmin: float = 0.5, fmax: float = 50.0, points: int = 2000
+) -> FrequencyResponse:
+    """``H(jω)`` on a log grid from ``fmin`` to ``fmax`` [Hz] with its peaks.
+
+    Every interior local maximum of ``|H|`` on the grid is refined to
+    :data:`PEAK_RTOL` relative frequency. Peaks narrower than the grid spacing
+    can be missed: use more points for lightly damped high modes (their
+    half-power width is ``2ζf``).
+    """
+    f = _grid(fmin, fmax, points)
+    h, _ = model.response(2j * np.pi * f)
+    mag = np.abs(h)
+    peaks = []
+    for i in np.flatnonzero((mag[1:-1] >= mag[:-2]) & (mag[1:-1] > mag[2:])) + 1:
+        peaks.append(refine_peak(model, f[i - 1], f[i + 1]))
+    return FrequencyResponse(model.label, f, h, peaks)
+
+
+def resonance(model: BeamModel, fmin: float = 0.5, fmax: float = 60.0, points: int = 600) -> Peak:
+    """The dominant resonance: the highest peak of ``|H|`` in ``[fmin, fmax]`` Hz."""
+    f = _grid(fmin, fmax, points)
+    mag = np.abs(model.response(2j * np.pi * f)[0])
+    i = int(np.argmax(mag))
+    if i in (0, len(f) - 1):
+        raise ConfigError(
+            f"no resonance inside {fmin}–{fmax} Hz for {model.label}: |H| is largest at {f[i]:.4g} Hz"
+        )
+    return refine_peak(model, f[i - 1], f[i + 1])

@@ -1,0 +1,126 @@
+"""Modes of a discretized beam (piston end held) and poles of the analytic one."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.linalg as sl
+
+from moldosc.beam import AnalyticBeam, FdBeam
+from moldosc.errors import MoldoscError
+
+__all__ = ["ModalAnalysis", "Mode", "analytic_pole", "modes"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Mode:
+    """One complex-conjugate eigenvalue pair ``λ = −ζω_n ± jω_d``.
+
+    Attributes
+    ----------
+    frequency_hz : float
+        Undamped natural frequency ``|λ|/2π`` [Hz].
+    damped_frequency_hz : float
+        ``Im λ / 2π`` [Hz].
+    damping_ratio : float
+        ``−Re λ / |λ|`` [-].
+    eigenvalue : complex
+        ``λ`` with positive imaginary part [rad/s].
+    """
+
+    frequency_hz: float
+    damped_frequency_hz: float
+    damping_ratio: float
+    eigenvalue: complex
+
+    @classmethod
+    def from_eigenvalue(cls, lam: complex) -> "Mode":
+        lam = complex(lam.real, abs(lam.imag))
+        wn = abs(lam)
+        return cls(wn / (2 * np.pi), lam.imag / (2 * np.pi), -lam.real / wn, lam)
+
+    def to_dict(self) -> dict:
+        return {
+            "frequency_hz": self.frequency_hz,
+            "damped_frequency_hz": self.damped_frequency_hz,
+            "damping_ratio": self.damping_ratio,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class ModalAnalysis:
+    """Eigen-analysis of a discretized beam.
+
+    Attributes
+    ----------
+    model : str
+        Label of the model.
+    modes : list of Mode
+        Oscillatory modes, ascending in frequency.
+    real_eigenvalues : ndarray
+        Non-oscillatory eigenvalues [1/s] (none for the shipped plants).
+    max_real_eig : float
+        Largest real part of all eigenvalues [1/s].
+    """
+
+    model: str
+    modes: list[Mode]
+    real_eigenvalues: np.ndarray
+    max_real_eig: float
+
+    @property
+    def stable(self) -> bool:
+        return self.max_real_eig < 0.0
+
+    def nearest(self, frequency_hz: float) -> Mode:
+        """The mode whose damped frequency is closest to ``frequency_hz``."""
+        return min(self.modes, key=lambda m: abs(m.damped_frequency_hz - frequency_hz))
+
+    def to_dict(self) -> dict:
+        return {
+            "model": self.model,
+            "max_real_eig": self.max_real_eig,
+            "stable": self.stable,
+            "modes": [m.to_dict() for m in self.modes],
+            "real_eigenvalues": self.real_eigenvalues.tolist(),
+        }
+
+
+def modes(beam: FdBeam) -> ModalAnalysis:
+    """All eigenvalues of the discretized beam with the piston end held.
+
+    Dense LAPACK eigenvalues of the ``8n × 8n`` state matrix: O(n³), a few
+    seconds at n = 100 and minutes at n = 600 on two cores.
+    """
+    a = beam.state_space().A.toarray()
+    lam = sl.eigvals(a, overwrite_a=True, check_finite=False)
+    scale = np.maximum(np.abs(lam), 1.0)
+    oscillatory = lam[lam.imag > 1e-9 * scale]
+    real = np.sort(lam[np.abs(lam.imag) <= 1e-9 * scale].real)
+    found = sorted((Mode.from_eigenvalue(z) for z in oscillatory), key=lambda m: m.frequency_hz)
+    return ModalAnalysis(beam.label, found, real, float(lam.real.max()))
+
+
+def analytic_pole(beam: AnalyticBeam, guess: complex, tol: float = 1e-12, max_iter: int = 60) -> complex:
+    """A pole of the analytic ``H(s)`` near ``guess`` [rad/s], by secant on ``1/H``.
+
+    ``1/H`` is analytic near a simple pole of ``H``, so the secant iteration
+    converges superlinearly from a guess inside the pole's basin (a mode of a
+    discretized model is a good guess).
+    """
+
+    def g(s: complex) -> complex:
+        h, _ = beam.response(np.array([s]))
+        return 1.0 / complex(h[0])
+
+    s0, s1 = complex(guess), complex(guess) * (1 + 1e-6) + 1e-6j
+    g0, g1 = g(s0), g(s1)
+    for _ in range(max_iter):
+        if g1 == g0:
+            break
+        s2 = s1 - g1 * (s1 - s0) / (g1 - g0)
+        if abs(s2 - s1) <= tol * abs(s2):
+            return s2
+        s0, g0, s1, g1 = s1, g1, s2, g(s2)
+    raise MoldoscError(f"analytic pole search from s = {guess:.6g} did not converge")

@@ -1,0 +1,127 @@
+"""Parameter matching (SPEC §6.4): the one parameter that puts a model's
+resonance at a target frequency, or its peak gain at a target value."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from scipy.optimize import brentq
+
+from moldosc.analysis.freqresp import resonance
+from moldosc.beam import beam_model
+from moldosc.config import PlantConfig
+from moldosc.errors import ConfigError, TuningError
+
+__all__ = ["TUNABLE", "TuningResult", "tune"]
+
+#: Parameters the matching can move, with the unit of their value.
+TUNABLE = {"mold_mass": "kg", "inertia_factor": "-", "mold_damping": "N·s/m"}
+
+#: The search never leaves this factor range around the starting value.
+_SPAN = 1e3
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningResult:
+    """Outcome of a parameter matching.
+
+    Attributes
+    ----------
+    param : str
+        The beam parameter that was moved.
+    value : float
+        Its matched value (unit in :data:`TUNABLE`).
+    achieved : float
+        The resonance [Hz] or peak gain [-] the matched model has.
+    target : float
+        What was asked for.
+    quantity : str
+        ``"resonance_hz"`` or ``"peak_gain"``.
+    model : str
+        Label of the model that was matched.
+    """
+
+    param: str
+    value: float
+    achieved: float
+    target: float
+    quantity: str
+    model: str
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def tune(
+    plant: PlantConfig,
+    param: str,
+    *,
+    target_resonance_hz: float | None = None,
+    target_peak_gain: float | None = None,
+    model: str = "analytic",
+    n: int | None = None,
+    rtol: float = 1e-10,
+) -> TuningResult:
+    """Find the value of ``param`` that meets one target.
+
+    The target quantity (dominant resonance or its peak gain) is monotonic in
+    each tunable parameter; the search brackets a sign change on a log scale
+    within a factor 1000 of the plant's value, then refines with Brent's
+    method. A target that no value in that range reaches raises
+    :class:`~moldosc.errors.TuningError` with the range that was reachable.
+    """
+    if param not in TUNABLE:
+        raise ConfigError(f"--param {param!r}: must be one of {', '.join(TUNABLE)}")
+    if (target_resonance_hz is None) == (target_peak_gain is None):
+        raise ConfigError("give exactly one of --target-resonance HZ or --target-peak-gain G")
+    target = target_resonance_hz if target_resonance_hz is not None else target_peak_gain
+    quantity = "resonance_hz" if target_resonance_hz is not None else "peak_gain"
+    if not (math.isfinite(target) and target > 0):
+        raise ConfigError(f"target {quantity} = {target}: must be > 0")
+    start = getattr(plant.beam, param)
+    if start <= 0:
+        # A zero damping cannot be scaled: start the log search from a light one.
+        start = 1.0
+    fmax = max(60.0, 4.0 * target) if quantity == "resonance_hz" else 60.0
+
+    def measure(log_value: float) -> float:
+        beam = beam_model(plant.with_beam(**{param: math.exp(log_value)}), model, n)
+        peak = resonance(beam, fmax=fmax)
+        return peak.frequency_hz if quantity == "resonance_hz" else peak.gain
+
+    def residual(log_value: float) -> float:
+        return math.log(measure(log_value) / target)
+
+    x0 = math.log(start)
+    ends = {+1: (x0, residual(x0)), -1: (x0, residual(x0))}
+    reached = [math.exp(ends[1][1]) * target]
+    bracket = None
+    step = math.log(2.0)
+    while bracket is None and ends:
+        for direction in list(ends):
+            x_prev, r_prev = ends[direction]
+            x = x_prev + direction * step
+            if abs(x - x0) > math.log(_SPAN):
+                del ends[direction]
+                continue
+            try:
+                r = residual(x)
+            except ConfigError:  # no resonance left in the search window
+                del ends[direction]
+                continue
+            reached.append(math.exp(r) * target)
+            if r * r_prev <= 0:
+                bracket = (min(x, x_prev), max(x, x_prev))
+                break
+            ends[direction] = (x, r)
+    if bracket is None:
+        raise TuningError(
+            f"target {quantity} = {target:g} cannot be reached by {param} in "
+            f"{start / _SPAN:g}…{start * _SPAN:g} {TUNABLE[param]}: the model gives "
+            f"{min(reached):.6g}…{max(reached):.6g}"
+        )
+    log_value = brentq(residual, *bracket, xtol=1e-14, rtol=rtol)
+    value = math.exp(log_value)
+    label = beam_model(plant.with_beam(**{param: value}), model, n).label
+    return TuningResult(param, value, measure(log_value), target, quantity, label)

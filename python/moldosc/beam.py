@@ -1,0 +1,206 @@
+"""Beam models: thin façades over the core returning NumPy/SciPy objects.
+
+Two kinds of model share one interface (:class:`BeamModel`): the analytical
+continuous beam (SPEC §2.1, the accuracy reference) and the finite-difference
+beams (SPEC §2.2). Use :func:`beam_model` to build the one a plant asks for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+from moldosc import _core
+from moldosc.config import BeamConfig, PlantConfig
+from moldosc.errors import ConfigError
+
+__all__ = [
+    "AnalyticBeam",
+    "BeamModel",
+    "FdBeam",
+    "MODEL_NAMES",
+    "StateSpaceModel",
+    "StaticSag",
+    "beam_model",
+]
+
+#: Names accepted by :func:`beam_model`.
+MODEL_NAMES = ("analytic", *_core.fd_schemes())
+
+
+class BeamModel(Protocol):
+    """What every beam model offers."""
+
+    name: str
+    config: BeamConfig
+
+    def response(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_m/x_p, F_b/x_p)`` at complex frequencies ``s`` [rad/s]."""
+
+    @property
+    def label(self) -> str:
+        """Short human-readable name, e.g. ``fd n=35``."""
+
+
+def _as_s(s: np.ndarray | complex) -> np.ndarray:
+    return np.ascontiguousarray(np.atleast_1d(np.asarray(s, dtype=np.complex128)))
+
+
+@dataclasses.dataclass(frozen=True)
+class StaticSag:
+    """Static gravity deflection with the piston end held at ``x_p``.
+
+    Attributes
+    ----------
+    mold_m : float
+        Mold position [m] (negative: the mold end sags).
+    piston_force_n : float
+        Force of the beam on the piston [N].
+    """
+
+    mold_m: float
+    piston_force_n: float
+
+
+class AnalyticBeam:
+    """The continuous two-span Timoshenko beam of SPEC §2.1."""
+
+    name = "analytic"
+
+    def __init__(self, config: BeamConfig):
+        self.config = config
+        self._params = config.to_core()
+
+    @property
+    def label(self) -> str:
+        return "analytic"
+
+    def response(self, s):
+        return _core.analytic_response(self._params, _as_s(s))
+
+    def static_sag(self) -> StaticSag:
+        """Closed-form sag under gravity (unit-load method), piston held at 0."""
+        mold, force = _core.analytic_static_gravity(self._params)
+        return StaticSag(mold, force)
+
+
+@dataclasses.dataclass(frozen=True)
+class StateSpaceModel:
+    """``Ẋ = A X + B u``, ``y = C X + D u`` of a discretized beam.
+
+    Inputs ``u = [x_p (m), g (m/s²)]``; outputs ``y = [x_m (m), ẋ_m (m/s),
+    F_b (N)]``; state ``X = [q, q̇]`` with ``q`` the unknowns of the beam in
+    position order. Matrices are SciPy CSR; :meth:`dense` gives NumPy arrays.
+    """
+
+    A: sp.csr_matrix
+    B: sp.csr_matrix
+    C: sp.csr_matrix
+    D: sp.csr_matrix
+    input_names: tuple[str, ...] = ("x_p", "g")
+    output_names: tuple[str, ...] = ("x_m", "v_m", "F_b")
+
+    def dense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self.A.toarray(), self.B.toarray(), self.C.toarray(), self.D.toarray()
+
+    def to_control(self):
+        """The model as a ``control.StateSpace`` (needs python-control)."""
+        try:
+            import control
+        except ImportError:
+            raise ImportError("python-control is not installed: pip install control") from None
+        return control.StateSpace(*self.dense(), inputs=list(self.input_names), outputs=list(self.output_names))
+
+
+def _csr(t: dict) -> sp.csr_matrix:
+    return sp.coo_matrix((t["values"], (t["rows"], t["cols"])), shape=tuple(t["shape"])).tocsr()
+
+
+class FdBeam:
+    """A finite-difference beam (SPEC §2.2) with ``n`` cells per half beam."""
+
+    def __init__(self, config: BeamConfig, n: int, scheme: str = "fd"):
+        self.config = config
+        self.name = scheme
+        self.n = n
+        self._core = _core.FdBeam(config.to_core(), n, scheme)
+
+    @property
+    def label(self) -> str:
+        return f"{self.name} n={self.n}"
+
+    def response(self, s):
+        return self._core.response(_as_s(s))
+
+    @property
+    def dof_positions(self) -> np.ndarray:
+        """Position of each unknown along the beam, −l (piston) … +l (mold) [m]."""
+        return self._core.dof_positions
+
+    @property
+    def dof_fields(self) -> list[str]:
+        """``"y"`` (displacement, m) or ``"psi"`` (angle, rad) for each unknown."""
+        return self._core.dof_fields
+
+    @property
+    def mold_dof(self) -> int:
+        return self._core.mold_dof
+
+    @property
+    def piston_end_mass(self) -> float:
+        """Beam mass on the prescribed piston-end node [kg] (belongs to the piston)."""
+        return self._core.piston_end_mass
+
+    def state_space(self) -> StateSpaceModel:
+        m = self._core.state_space()
+        return StateSpaceModel(_csr(m["A"]), _csr(m["B"]), _csr(m["C"]), _csr(m["D"]))
+
+    def second_order(self) -> dict[str, np.ndarray | sp.csr_matrix]:
+        """``M q̈ + C q̇ + K q = b_p x_p + b_g g``: diagonals of M and C, K (CSR), loads."""
+        m = self._core.second_order()
+        return {
+            "mass": m["mass"],
+            "damping": m["damping"],
+            "stiffness": _csr(m["stiffness"]),
+            "load_piston": m["load_piston"],
+            "load_gravity": m["load_gravity"],
+        }
+
+    def static_sag(self, x_p: float = 0.0) -> StaticSag:
+        """Static deflection under the preset's gravity with the piston held at ``x_p`` [m]."""
+        _, mold, force = self._core.static_response(x_p, self.config.gravity)
+        return StaticSag(mold, force)
+
+    def static_deflection(self, x_p: float = 0.0) -> np.ndarray:
+        """All unknowns of the static solution (see :attr:`dof_positions`)."""
+        q, _, _ = self._core.static_response(x_p, self.config.gravity)
+        return q
+
+
+def beam_model(plant: PlantConfig | BeamConfig, model: str | None = None, n: int | None = None) -> BeamModel:
+    """The beam model named ``model`` (default: the plant's discretization).
+
+    Parameters
+    ----------
+    plant
+        A plant (its ``discretization`` gives defaults) or just its beam section.
+    model
+        ``"analytic"``, ``"fd"`` or ``"fd-collocated"``.
+    n
+        Cells per half beam of a finite-difference model.
+    """
+    beam = plant.beam if isinstance(plant, PlantConfig) else plant
+    disc = plant.discretization if isinstance(plant, PlantConfig) else None
+    model = model or (disc.model if disc else "analytic")
+    if model not in MODEL_NAMES:
+        raise ConfigError(f"model = {model!r}: must be one of {', '.join(MODEL_NAMES)}")
+    if model == "analytic":
+        return AnalyticBeam(beam)
+    if n is None:
+        if disc is None:
+            raise ConfigError("n: a finite-difference model needs the number of cells per half beam")
+        n = disc.n
+    return FdBeam(beam, n, model)

@@ -1,0 +1,256 @@
+"""Plant configurations: presets, user files and overrides, validated.
+
+A configuration travels one road: TOML (a shipped preset, optionally a user's
+file on top of it, then ``--set section.key=value`` overrides) → the pydantic
+models below, which check names, types, units and physical ranges → the typed
+structs of the core. Defaults live only in the presets.
+
+A configuration file may start from a preset with ``base = "nucor-testbed"``.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+
+from moldosc import _core
+from moldosc.errors import ConfigError
+from moldosc.units import to_si
+
+__all__ = [
+    "BeamConfig",
+    "Calibration",
+    "DiscretizationConfig",
+    "PlantConfig",
+    "list_presets",
+    "load_plant",
+    "load_preset",
+    "parse_override",
+    "parameter_table",
+]
+
+
+def _quantity(unit: str, description: str, *, gt: float | None = None, ge: float | None = None):
+    return Annotated[
+        float,
+        BeforeValidator(functools.partial(to_si, unit=unit)),
+        Field(gt=gt, ge=ge, description=description, json_schema_extra={"unit": unit}),
+    ]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class BeamConfig(_Section):
+    """Beam and mold of SPEC §2 (all fields required; values come from presets)."""
+
+    youngs_modulus: _quantity("Pa", "Young's modulus E", gt=0)
+    shear_modulus: _quantity("Pa", "shear modulus G", gt=0)
+    density: _quantity("kg/m^3", "density ρ", gt=0)
+    area: _quantity("m^2", "effective cross-section a_b", gt=0)
+    second_moment: _quantity("m^4", "second moment of area I (before inertia_factor)", gt=0)
+    inertia_factor: _quantity("1", "factor k on I, in EI and ρI", gt=0)
+    shear_coefficient: _quantity("1", "Timoshenko shear coefficient k'", gt=0)
+    half_length: _quantity("m", "half length l (pivot to either end)", gt=0)
+    mold_mass: _quantity("kg", "mold mass M", gt=0)
+    damping_transverse: _quantity("kg/(m*s)", "distributed transverse damping γ_y", ge=0)
+    damping_rotational: _quantity("kg*m/s", "distributed rotational damping γ_ψ", ge=0)
+    mold_damping: _quantity("N*s/m", "mold viscous damping γ_m", ge=0)
+    gravity: _quantity("m/s^2", "gravitational acceleration g", ge=0)
+
+    def to_core(self) -> _core.BeamParams:
+        """The core's typed parameter struct."""
+        return _core.BeamParams(**self.model_dump())
+
+
+class DiscretizationConfig(_Section):
+    """Default discretized beam model of the plant."""
+
+    model: Literal["fd", "fd-collocated"] = Field(description="finite-difference scheme")
+    n: int = Field(ge=4, le=20000, description="cells per half beam")
+
+
+class Calibration(_Section):
+    """Record of how a tuned preset value was obtained (SPEC §6.4)."""
+
+    param: Literal["mold_mass", "inertia_factor", "mold_damping"]
+    model: Literal["analytic", "fd", "fd-collocated"]
+    n: int | None = Field(default=None, ge=4, le=20000)
+    target_resonance_hz: float | None = Field(default=None, gt=0)
+    target_peak_gain: float | None = Field(default=None, gt=0)
+
+
+class PlantConfig(_Section):
+    """A complete plant: what a preset or a user's file describes."""
+
+    name: str
+    description: str
+    beam: BeamConfig
+    discretization: DiscretizationConfig
+    calibration: list[Calibration] = Field(default_factory=list)
+
+    def with_beam(self, **changes: float) -> "PlantConfig":
+        """A copy with some beam parameters replaced (validated again)."""
+        data = self.model_dump()
+        data["beam"].update(changes)
+        return _validate(data, f"{self.name} (modified)")
+
+
+_UNITS = {name: field.json_schema_extra["unit"] for name, field in BeamConfig.model_fields.items()}
+
+
+def parameter_table(plant: PlantConfig) -> list[tuple[str, float, str, str]]:
+    """Rows ``(key, value, unit, description)`` of every parameter of ``plant``."""
+    rows = []
+    for name, field in BeamConfig.model_fields.items():
+        rows.append((f"beam.{name}", getattr(plant.beam, name), _UNITS[name], field.description))
+    for name, field in DiscretizationConfig.model_fields.items():
+        rows.append((f"discretization.{name}", getattr(plant.discretization, name), "-", field.description))
+    return rows
+
+
+def list_presets() -> list[str]:
+    """Names of the shipped presets."""
+    folder = resources.files("moldosc") / "presets"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _read_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+
+
+@functools.cache
+def _raw_preset(name: str) -> dict[str, Any]:
+    if name not in list_presets():
+        raise ConfigError(f"unknown preset {name!r}; available: {', '.join(list_presets())}")
+    text = (resources.files("moldosc") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    return _read_toml(text, f"preset {name}")
+
+
+def _resolve_base(data: dict[str, Any], source: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Merge ``data`` onto the preset it names as ``base`` (recursively)."""
+    data = copy.deepcopy(data)
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"{source}: `base` must be a preset name, got {base!r}")
+    if base in seen:
+        raise ConfigError(f"{source}: presets inherit in a cycle: {' -> '.join(seen + (base,))}")
+    merged = _resolve_base(_raw_preset(base), f"preset {base}", seen + (base,))
+    # A derived plant does not inherit the record of how its base was tuned.
+    merged.pop("calibration", None)
+    return _deep_merge(merged, data)
+
+
+def _preset_data(name: str) -> dict[str, Any]:
+    return _resolve_base(_raw_preset(name), f"preset {name}", (name,))
+
+
+def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _format_errors(err: ValidationError, source: str) -> str:
+    lines = []
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        if e["type"] == "extra_forbidden":
+            lines.append(f"{key}: unknown key")
+        elif e["type"] == "missing":
+            lines.append(f"{key}: missing")
+        else:
+            msg = e["msg"].removeprefix("Value error, ")
+            lines.append(f"{key} = {e.get('input')!r}: {msg}")
+    return f"{source}: invalid configuration\n  " + "\n  ".join(lines)
+
+
+def _validate(data: dict[str, Any], source: str) -> PlantConfig:
+    try:
+        return PlantConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, source)) from None
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Split ``section.key=value`` into the key path and a TOML-parsed value.
+
+    Values that are not TOML literals (``200GPa``) are kept as strings, which
+    the unit-aware fields accept.
+    """
+    key, sep, raw = text.partition("=")
+    path = [p.strip() for p in key.split(".")]
+    if not sep or not all(path) or not raw.strip():
+        raise ConfigError(f"--set {text!r}: expected section.key=value, e.g. beam.mold_mass=2300")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def load_preset(name: str) -> PlantConfig:
+    """The shipped preset ``name``, validated."""
+    return _validate(copy.deepcopy(_preset_data(name)), f"preset {name}")
+
+
+def load_plant(
+    preset: str | None = None,
+    config_file: str | Path | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
+) -> PlantConfig:
+    """Build a plant from a preset, a user's TOML file on top, then overrides.
+
+    Parameters
+    ----------
+    preset
+        Name of a shipped preset (see :func:`list_presets`).
+    config_file
+        A TOML file with the same sections; it may name its own ``base``.
+    overrides
+        ``section.key=value`` strings applied last.
+    """
+    if preset is None and config_file is None:
+        raise ConfigError("give a preset name or --config FILE.toml")
+    data: dict[str, Any] = copy.deepcopy(_preset_data(preset)) if preset else {}
+    source = f"preset {preset}" if preset else ""
+    if config_file is not None:
+        path = Path(config_file)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"--config {path}: cannot read ({exc.strerror})") from None
+        user = _resolve_base(_read_toml(text, str(path)), str(path))
+        data = _deep_merge(data, user)
+        source = f"{source} + {path}" if source else str(path)
+    for text in overrides:
+        path_keys, value = parse_override(text)
+        node = data
+        for k in path_keys[:-1]:
+            child = node.setdefault(k, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {text!r}: {k!r} is not a section")
+            node = child
+        node[path_keys[-1]] = value
+        if path_keys[0] == "beam":
+            # Changing the beam invalidates the record of how it was tuned.
+            data.pop("calibration", None)
+    if overrides:
+        source += " with --set " + " ".join(overrides)
+    return _validate(data, source)

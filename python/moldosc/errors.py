@@ -1,0 +1,29 @@
+"""Exceptions of moldosc.
+
+Every error a user can cause derives from :class:`MoldoscError`; the CLI turns
+them into a one-line message and exit status 2 instead of a traceback.
+"""
+
+from moldosc._core import ParameterError as _CoreParameterError
+from moldosc._core import SingularSystemError
+
+__all__ = ["MoldoscError", "ConfigError", "TuningError", "ParameterError", "SingularSystemError"]
+
+
+class MoldoscError(Exception):
+    """Base class of the errors moldosc reports to its user."""
+
+
+class ConfigError(MoldoscError, ValueError):
+    """A preset, configuration file or override is invalid."""
+
+
+class TuningError(MoldoscError, ValueError):
+    """A parameter-matching target cannot be reached."""
+
+
+#: Raised by the core for a parameter or argument outside the model's range.
+ParameterError = _CoreParameterError
+
+#: Errors of the core that the CLI reports like its own.
+CORE_ERRORS = (_CoreParameterError, SingularSystemError)
