@@ -1,1 +1,48 @@
-from moldosc import _core
+"""moldosc: software testbed for continuous-casting mold oscillation systems.
+
+The physics runs in the Rust core (``moldosc._core``); this package holds the
+configuration, the analyses (which return data objects), plots and reports.
+"""
+
+from moldosc._core import __version__
+from moldosc.analysis import (
+    DiscretizationStudy,
+    FrequencyResponse,
+    ModalAnalysis,
+    TuningResult,
+    analytic_modes,
+    discretization_study,
+    frequency_response,
+    modes,
+    resonance,
+    tune,
+)
+from moldosc.beam import AnalyticBeam, FdBeam, StateSpaceModel, beam_model
+from moldosc.config import PlantConfig, list_presets, load_plant, load_preset
+from moldosc.errors import ConfigError, MoldoscError, ParameterError, TuningError
+
+__all__ = [
+    "AnalyticBeam",
+    "ConfigError",
+    "DiscretizationStudy",
+    "FdBeam",
+    "FrequencyResponse",
+    "ModalAnalysis",
+    "MoldoscError",
+    "ParameterError",
+    "PlantConfig",
+    "StateSpaceModel",
+    "TuningError",
+    "TuningResult",
+    "__version__",
+    "analytic_modes",
+    "beam_model",
+    "discretization_study",
+    "frequency_response",
+    "list_presets",
+    "load_plant",
+    "load_preset",
+    "modes",
+    "resonance",
+    "tune",
+]

@@ -40,7 +40,7 @@ def _quantity(unit: str, description: str, *, gt: float | None = None, ge: float
     return Annotated[
         float,
         BeforeValidator(functools.partial(to_si, unit=unit)),
-        Field(gt=gt, ge=ge, description=description, json_schema_extra={"unit": unit}),
+        Field(gt=gt, ge=ge, description=description, json_schema_extra={"unit": "-" if unit == "1" else unit}),
     ]
 
 

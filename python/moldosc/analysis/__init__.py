@@ -2,10 +2,11 @@
 
 from moldosc.analysis.discretization import DiscretizationRow, DiscretizationStudy, discretization_study
 from moldosc.analysis.freqresp import FrequencyResponse, Peak, frequency_response, resonance
-from moldosc.analysis.modes import ModalAnalysis, Mode, analytic_pole, modes
+from moldosc.analysis.modes import AnalyticMode, ModalAnalysis, Mode, analytic_modes, analytic_pole, modes
 from moldosc.analysis.tuning import TUNABLE, TuningResult, tune
 
 __all__ = [
+    "AnalyticMode",
     "DiscretizationRow",
     "DiscretizationStudy",
     "FrequencyResponse",
@@ -14,6 +15,7 @@ __all__ = [
     "Peak",
     "TUNABLE",
     "TuningResult",
+    "analytic_modes",
     "analytic_pole",
     "discretization_study",
     "frequency_response",

@@ -10,7 +10,7 @@ import scipy.linalg as sl
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.errors import MoldoscError
 
-__all__ = ["ModalAnalysis", "Mode", "analytic_pole", "modes"]
+__all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "modes"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,3 +124,46 @@ def analytic_pole(beam: AnalyticBeam, guess: complex, tol: float = 1e-12, max_it
             return s2
         s0, g0, s1, g1 = s1, g1, s2, g(s2)
     raise MoldoscError(f"analytic pole search from s = {guess:.6g} did not converge")
+
+
+@dataclasses.dataclass(frozen=True)
+class AnalyticMode:
+    """A mode of the continuous beam: its pole and the peak of ``|H|`` it causes.
+
+    ``peak_frequency_hz``/``peak_gain`` are ``None`` where ``|H|`` has no local
+    maximum near the pole (a mode the mold hardly takes part in).
+    """
+
+    mode: Mode
+    peak_frequency_hz: float | None
+    peak_gain: float | None
+
+    def to_dict(self) -> dict:
+        return {**self.mode.to_dict(), "peak_frequency_hz": self.peak_frequency_hz, "peak_gain": self.peak_gain}
+
+
+def analytic_modes(beam: AnalyticBeam, fmax_hz: float, seed_cells: int = 100) -> list[AnalyticMode]:
+    """Every mode of the continuous beam below ``fmax_hz`` with its ``|H|`` peak.
+
+    A grid of ``|H|`` can step over peaks whose half-power width ``2ζf`` is
+    below its spacing; poles cannot be missed that way. Each mode of an
+    ``fd`` model with ``seed_cells`` cells seeds :func:`analytic_pole`, and
+    the peak is refined in a bracket of a few half-power widths around it.
+    """
+    from moldosc.analysis.freqresp import refine_peak
+
+    seeds = modes(FdBeam(beam.config, seed_cells, "fd")).modes
+    found: list[AnalyticMode] = []
+    for seed in seeds:
+        if seed.damped_frequency_hz > 1.1 * fmax_hz:
+            break
+        pole = analytic_pole(beam, seed.eigenvalue)
+        mode = Mode.from_eigenvalue(pole)
+        if mode.damped_frequency_hz > fmax_hz or any(abs(m.mode.eigenvalue - pole) < 1e-6 * abs(pole) for m in found):
+            continue
+        half = max(5.0 * mode.damping_ratio, 1e-4) * mode.damped_frequency_hz
+        lo, hi = mode.damped_frequency_hz - half, mode.damped_frequency_hz + half
+        peak = refine_peak(beam, lo, hi)
+        interior = lo + 1e-3 * half < peak.frequency_hz < hi - 1e-3 * half
+        found.append(AnalyticMode(mode, peak.frequency_hz if interior else None, peak.gain if interior else None))
+    return found

@@ -1,0 +1,244 @@
+"""The ``moldosc`` command: parses arguments, calls the library, prints.
+
+No physics here. Every error a user can cause ends in one line on stderr and
+exit status 2 (argparse's own convention for bad arguments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from moldosc import analysis
+from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
+from moldosc.config import PlantConfig, list_presets, load_plant, parameter_table
+from moldosc.errors import CORE_ERRORS, MoldoscError
+
+EXIT_USAGE = 2
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number > 0")
+    return value
+
+
+def _cells(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 4 <= value <= 20000:
+        raise argparse.ArgumentTypeError(f"n = {value}: must be an integer from 4 to 20000")
+    return value
+
+
+def _cell_list(text: str) -> list[int]:
+    return [_cells(part) for part in text.split(",") if part.strip()]
+
+
+def _plant_arguments(p: argparse.ArgumentParser, preset_required: bool = False) -> None:
+    p.add_argument("preset", nargs=None if preset_required else "?", help="preset name (see `moldosc presets`)")
+    p.add_argument("--config", metavar="FILE.toml", help="a plant file (may start from a preset with base = ...)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one parameter, e.g. --set beam.mold_mass=2300 (repeatable)")
+
+
+def _plant(args) -> PlantConfig:
+    return load_plant(args.preset, args.config, args.overrides)
+
+
+def _print_json(data) -> None:
+    print(json.dumps(data, indent=2))
+
+
+def cmd_presets(args) -> None:
+    for name in list_presets():
+        plant = load_plant(name)
+        print(f"{name:16s} {plant.description}")
+
+
+def cmd_show(args) -> None:
+    plant = _plant(args)
+    if args.json:
+        _print_json(plant.model_dump())
+        return
+    print(f"{plant.name}: {plant.description}")
+    for key, value, unit, meaning in parameter_table(plant):
+        shown = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(f"  {key:32s} {shown:>14s} {unit:10s} {meaning}")
+    for c in plant.calibration:
+        target = f"peak gain {c.target_peak_gain:g}" if c.target_peak_gain else f"resonance {c.target_resonance_hz:g} Hz"
+        print(f"  calibrated: {c.param} for {target} ({c.model})")
+
+
+def cmd_freqresp(args) -> None:
+    plant = _plant(args)
+    model = beam_model(plant, args.model, args.n)
+    fr = analysis.frequency_response(model, args.fmin, args.fmax, args.points)
+    if args.plot:
+        from moldosc.plotting import frequency_response_plot, save_figure
+
+        save_figure(frequency_response_plot([fr], f"{plant.name}: x_m / x_p ({model.label})"), args.plot)
+    if args.json:
+        _print_json(fr.to_dict())
+        return
+    print(f"{plant.name}, {model.label}: {len(fr.frequency_hz)} points from {args.fmin:g} to {args.fmax:g} Hz")
+    for p in fr.peaks:
+        print(f"  peak {p.frequency_hz:12.6f} Hz  gain {p.gain:10.4f}")
+    if not fr.peaks:
+        print("  no local maximum of |H| in the range")
+
+
+def cmd_modes(args) -> None:
+    plant = _plant(args)
+    model = args.model or plant.discretization.model
+    if model == "analytic":
+        raise MoldoscError("model = 'analytic': modes are computed for a finite-difference model (fd, fd-collocated)")
+    beam = FdBeam(plant.beam, args.n or plant.discretization.n, model)
+    result = analysis.modes(beam)
+    if args.json:
+        _print_json(result.to_dict())
+        return
+    print(f"{plant.name}, {beam.label}: {len(result.modes)} modes, max Re λ = {result.max_real_eig:.4g} 1/s "
+          f"({'stable' if result.stable else 'UNSTABLE'})")
+    shown = result.modes if args.all else result.modes[:12]
+    for m in shown:
+        print(f"  {m.frequency_hz:14.4f} Hz  damped {m.damped_frequency_hz:14.4f} Hz  ζ = {m.damping_ratio:.4e}")
+    if len(shown) < len(result.modes):
+        print(f"  … {len(result.modes) - len(shown)} more (--all)")
+
+
+def cmd_discretization(args) -> None:
+    plant = _plant(args)
+    study = analysis.discretization_study(plant, args.n, args.model)
+    if args.plot:
+        from moldosc.plotting import discretization_plot, save_figure
+
+        save_figure(discretization_plot([study], f"{plant.name}: {args.model}"), args.plot)
+    if args.json:
+        _print_json(study.to_dict())
+        return
+    print(f"{plant.name}, {args.model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz, "
+          f"damped natural {study.analytic_damped_natural_hz:.6f} Hz")
+    print(f"  {'n':>5s} {'max Re λ':>12s} {'stable':>7s} {'damped [Hz]':>12s} {'/analytic':>10s} "
+          f"{'resonance':>12s} {'/analytic':>10s} {'time [s]':>9s}")
+    for r in study.rows:
+        print(f"  {r.n:5d} {r.max_real_eig:12.4g} {'yes' if r.stable else 'NO':>7s} {r.damped_natural_hz:12.5f} "
+              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:12.5f} {r.normalized_resonance:10.6f} {r.seconds:9.2f}")
+    if study.unstable_n:
+        print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}: the one-sided boundary stencils of "
+              "fd-collocated make its stiffness non-symmetric (docs/beam.md); use --model fd")
+
+
+def cmd_tune(args) -> None:
+    plant = _plant(args)
+    result = analysis.tune(
+        plant,
+        args.param,
+        target_resonance_hz=args.target_resonance,
+        target_peak_gain=args.target_peak_gain,
+        model=args.model,
+        n=args.n,
+    )
+    if args.json:
+        _print_json({"param": result.param, "value": result.value, "achieved": result.achieved,
+                     "target": result.target, "quantity": result.quantity, "model": result.model})
+        return
+    unit = analysis.TUNABLE[result.param]
+    what = "resonance" if result.quantity == "resonance_hz" else "peak gain"
+    print(f"{plant.name}, {result.model}: {result.param} = {result.value:.10g} {unit} gives {what} "
+          f"{result.achieved:.8g} (target {result.target:g})")
+
+
+def cmd_reproduce(args) -> None:
+    from moldosc.report import beam_report
+
+    plant = load_plant(args.case, args.config, args.overrides)
+    out = Path(args.out or f"reports/{plant.name}")
+    report = beam_report(plant, out)
+    print(f"report written to {report.markdown} (figures and summary.json beside it)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="moldosc", description="Software testbed for mold oscillation systems.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("presets", help="list the shipped plants")
+    p.set_defaults(func=cmd_presets)
+
+    p = sub.add_parser("show", help="print every parameter of a plant with its unit")
+    _plant_arguments(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("freqresp", help="frequency response x_m/x_p and its peaks")
+    _plant_arguments(p)
+    p.add_argument("--model", choices=MODEL_NAMES, default="analytic")
+    p.add_argument("--n", type=_cells, help="cells per half beam (fd models)")
+    p.add_argument("--fmin", type=_positive_float, default=0.5, help="Hz (default 0.5)")
+    p.add_argument("--fmax", type=_positive_float, default=50.0, help="Hz (default 50)")
+    p.add_argument("--points", type=int, default=2000, help="log-spaced points (default 2000)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="FILE.png")
+    p.set_defaults(func=cmd_freqresp)
+
+    p = sub.add_parser("modes", help="eigenfrequencies and damping of the discretized beam (piston end held)")
+    _plant_arguments(p)
+    p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"])
+    p.add_argument("--n", type=_cells)
+    p.add_argument("--all", action="store_true", help="print every mode")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_modes)
+
+    p = sub.add_parser("discretization", help="stability, resonance and runtime against n")
+    _plant_arguments(p)
+    p.add_argument("--n", type=_cell_list, required=True, metavar="N1,N2,...")
+    p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], default="fd")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="FILE.png")
+    p.set_defaults(func=cmd_discretization)
+
+    p = sub.add_parser("tune", help="match one parameter to a target resonance or peak gain")
+    _plant_arguments(p)
+    p.add_argument("--param", choices=list(analysis.TUNABLE), required=True)
+    target = p.add_mutually_exclusive_group(required=True)
+    target.add_argument("--target-resonance", type=_positive_float, metavar="HZ")
+    target.add_argument("--target-peak-gain", type=_positive_float, metavar="G")
+    p.add_argument("--model", choices=MODEL_NAMES, default="analytic")
+    p.add_argument("--n", type=_cells)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
+    p.add_argument("case", choices=["nucor-testbed"])
+    p.add_argument("--out", metavar="DIR", help="output folder (default reports/CASE)")
+    p.add_argument("--config", metavar="FILE.toml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    p.set_defaults(func=cmd_reproduce)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except (MoldoscError, *CORE_ERRORS) as exc:
+        print(f"moldosc {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:
+        return 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Set up the development environment: .venv with pinned dependencies and the
+# Rust extension built in release mode. Safe to run again; fast when nothing
+# changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if ! command -v cargo >/dev/null 2>&1; then
+    echo "moldosc setup: cargo (Rust) is required: https://rustup.rs" >&2
+    exit 1
+fi
+if [ ! -x .venv/bin/python ]; then
+    python3 -m venv .venv
+fi
+stamp=.venv/.requirements.lock.sha256
+want=$(sha256sum requirements.lock | cut -d' ' -f1)
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    .venv/bin/python -m pip install --quiet --upgrade pip
+    .venv/bin/python -m pip install --quiet -r requirements.lock
+    echo "$want" > "$stamp"
+fi
+VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" \
+    .venv/bin/maturin develop --release --quiet 2>&1 | grep -v -E "^(📦|✏️|🛠|🔗|🐍)" || true
+.venv/bin/python -c "import moldosc" || { echo "moldosc setup: the extension did not build" >&2; exit 1; }
