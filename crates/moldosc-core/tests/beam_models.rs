@@ -1,0 +1,75 @@
+//! Integration tests of the beam models against closed forms and each other.
+
+use moldosc_core::beam::{self, AnalyticBeam, FdScheme};
+use moldosc_core::BeamParams;
+use num_complex::Complex64;
+
+fn nucor() -> BeamParams {
+    BeamParams {
+        youngs_modulus: 200e9,
+        shear_modulus: 77e9,
+        density: 7870.0,
+        area: 0.0088 / 3.0,
+        second_moment: 1.7668e-5,
+        inertia_factor: 1.0,
+        shear_coefficient: 0.83,
+        half_length: 0.88,
+        mold_mass: 2250.0,
+        damping_transverse: 10.0,
+        damping_rotational: 10.0,
+        mold_damping: 3184.39,
+        gravity: 9.81,
+    }
+}
+
+fn jw(f_hz: f64) -> Complex64 {
+    Complex64::new(0.0, 2.0 * std::f64::consts::PI * f_hz)
+}
+
+#[test]
+fn fd_response_converges_to_the_analytic_one_at_second_order() {
+    let analytic = AnalyticBeam::new(nucor()).unwrap();
+    // Off resonance, where |H| is smooth in the parameters.
+    let f = 20.0;
+    let exact = analytic.response(jw(f)).unwrap().mold;
+    let errors: Vec<f64> = [16usize, 32, 64]
+        .iter()
+        .map(|&n| {
+            let fd = beam::finite_difference(nucor(), n, FdScheme::Staggered).unwrap();
+            (fd.response(jw(f)).unwrap().mold - exact).norm() / exact.norm()
+        })
+        .collect();
+    for pair in errors.windows(2) {
+        let ratio = pair[0] / pair[1];
+        assert!((3.6..4.4).contains(&ratio), "errors {errors:?}");
+    }
+}
+
+#[test]
+fn static_sag_of_fd_approaches_the_closed_form() {
+    let (exact_sag, exact_force) = AnalyticBeam::new(nucor()).unwrap().static_gravity_response();
+    let fd = beam::finite_difference(nucor(), 200, FdScheme::Staggered).unwrap();
+    let r = fd.static_response(0.0, 9.81).unwrap();
+    assert!((r.mold / exact_sag - 1.0).abs() < 1e-5, "{} vs {}", r.mold, exact_sag);
+    assert!((r.piston_force / exact_force - 1.0).abs() < 1e-4);
+}
+
+#[test]
+fn both_schemes_agree_with_the_analytic_model_when_fine() {
+    let analytic = AnalyticBeam::new(nucor()).unwrap();
+    for (scheme, _) in FdScheme::ALL {
+        let fd = beam::finite_difference(nucor(), 400, scheme).unwrap();
+        for f in [1.0, 5.0, 30.0] {
+            let a = analytic.response(jw(f)).unwrap();
+            let d = fd.response(jw(f)).unwrap();
+            assert!((d.mold - a.mold).norm() < 1e-3 * a.mold.norm(), "{scheme:?} at {f} Hz");
+            assert!((d.piston_force - a.piston_force).norm() < 1e-2 * a.piston_force.norm());
+        }
+    }
+}
+
+#[test]
+fn too_few_cells_are_refused_by_name() {
+    let err = beam::finite_difference(nucor(), 3, FdScheme::Staggered).unwrap_err();
+    assert!(err.to_string().contains("`n` = 3"), "{err}");
+}

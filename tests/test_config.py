@@ -1,0 +1,83 @@
+"""Presets, configuration files and overrides: validation with clear messages."""
+
+import pytest
+
+from moldosc.config import list_presets, load_plant, load_preset, parameter_table, parse_override
+from moldosc.errors import ConfigError
+
+
+def test_shipped_presets():
+    assert set(list_presets()) >= {"nucor-testbed", "severstal", "nucor-caster"}
+    for name in list_presets():
+        plant = load_preset(name)
+        assert plant.name == name
+        assert plant.calibration, f"{name} records how it was tuned"
+
+
+def test_derived_presets_scale_only_the_inertia(testbed):
+    for name in ("severstal", "nucor-caster"):
+        other = load_preset(name).beam.model_dump()
+        base = testbed.beam.model_dump()
+        changed = {k for k in base if base[k] != other[k]}
+        assert changed == {"inertia_factor"}
+
+
+def test_every_parameter_has_a_unit(testbed):
+    rows = parameter_table(testbed)
+    assert len(rows) == 15
+    assert all(unit for _, _, unit, _ in rows)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("beam.mold_mass=-1", "beam.mold_mass = -1"),
+        ("beam.nonsense=1", "beam.nonsense: unknown key"),
+        ("discretization.n=3", "discretization.n = 3"),
+        ("discretization.model=spectral", "discretization.model = 'spectral'"),
+        ("beam.youngs_modulus='7 kg'", "beam.youngs_modulus = '7 kg'"),
+        ("beam.density=true", "beam.density = True"),
+        ("solver.tol=1", "solver: unknown key"),
+    ],
+)
+def test_bad_values_name_the_key(override, key):
+    with pytest.raises(ConfigError) as err:
+        load_plant("nucor-testbed", overrides=[override])
+    assert key in str(err.value)
+
+
+def test_units_are_converted():
+    plant = load_plant("nucor-testbed", overrides=["beam.half_length='34.5 in'", "beam.youngs_modulus=200GPa"])
+    assert plant.beam.half_length == pytest.approx(0.8763)
+    assert plant.beam.youngs_modulus == pytest.approx(200e9)
+
+
+def test_user_file_on_a_base(tmp_path):
+    f = tmp_path / "mine.toml"
+    f.write_text('base = "nucor-testbed"\nname = "mine"\ndescription = "x"\n[beam]\nmold_mass = "2.4 t"\n')
+    plant = load_plant(config_file=f)
+    assert plant.name == "mine" and plant.beam.mold_mass == pytest.approx(2400.0)
+    assert plant.beam.youngs_modulus == load_preset("nucor-testbed").beam.youngs_modulus
+    assert plant.calibration == []
+
+
+def test_user_file_errors(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[beam\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_plant(config_file=bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_plant(config_file=tmp_path / "missing.toml")
+    partial = tmp_path / "partial.toml"
+    partial.write_text('name = "p"\ndescription = ""\n[beam]\nmold_mass = 1\n')
+    with pytest.raises(ConfigError, match="beam.youngs_modulus: missing"):
+        load_plant(config_file=partial)
+    with pytest.raises(ConfigError, match="unknown preset"):
+        load_plant("no-such-plant")
+
+
+def test_override_syntax():
+    assert parse_override("beam.mold_mass=2300") == (["beam", "mold_mass"], 2300)
+    assert parse_override("beam.youngs_modulus=200 GPa") == (["beam", "youngs_modulus"], "200 GPa")
+    with pytest.raises(ConfigError, match="section.key=value"):
+        parse_override("beam.mold_mass")
