@@ -7,6 +7,7 @@ import tempfile
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -25,22 +26,16 @@ def frequency_response_plot(responses: list[FrequencyResponse], title: str = "",
     """
     fig, (ax_mag, ax_ph) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), constrained_layout=True)
     for fr in responses:
-        (line,) = ax_mag.loglog(fr.frequency_hz, fr.magnitude, label=fr.model)
+        label = fr.model
+        if fr.peaks:
+            top = max(fr.peaks, key=lambda p: p.gain)
+            label += f" (peak {top.frequency_hz:.3f} Hz, {top.gain:.1f})"
+        (line,) = ax_mag.loglog(fr.frequency_hz, fr.magnitude, label=label)
         ax_ph.semilogx(fr.frequency_hz, fr.phase_deg, color=line.get_color())
         for p in fr.peaks:
             ax_mag.plot(p.frequency_hz, p.gain, "o", color=line.get_color(), ms=4)
-        if fr.peaks:
-            top = max(fr.peaks, key=lambda p: p.gain)
-            ax_mag.annotate(
-                f"{top.frequency_hz:.3f} Hz, {top.gain:.1f}",
-                (top.frequency_hz, top.gain),
-                textcoords="offset points",
-                xytext=(8, -4 - 12 * responses.index(fr)),
-                fontsize=8,
-                color=line.get_color(),
-            )
     ax_mag.set_ylabel("|x_m / x_p|")
-    ax_ph.set_ylabel("phase [deg]")
+    ax_ph.set_ylabel("phase [deg] (180°: mold opposite)")
     ax_ph.set_xlabel("frequency [Hz]")
     for ax in (ax_mag, ax_ph):
         ax.grid(True, which="both", alpha=0.3)
@@ -79,6 +74,10 @@ def discretization_plot(studies: list[DiscretizationStudy], title: str = ""):
     for ax in (ax_err, ax_re):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
+        if studies:
+            ticks = [r.n for r in studies[0].rows]
+            ax.set_xticks(ticks, [str(t) for t in ticks])
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     if title:
         fig.suptitle(title)
     return fig
