@@ -1,7 +1,7 @@
 //! Integration tests of the beam models against closed forms and each other.
 
 use moldosc_core::beam::{self, AnalyticBeam, FdScheme};
-use moldosc_core::BeamParams;
+use moldosc_core::{BeamParams, Error};
 use num_complex::Complex64;
 
 fn nucor() -> BeamParams {
@@ -66,6 +66,36 @@ fn both_schemes_agree_with_the_analytic_model_when_fine() {
             assert!((d.piston_force - a.piston_force).norm() < 1e-2 * a.piston_force.norm());
         }
     }
+}
+
+#[test]
+fn negative_mass_and_nan_damping_are_refused_by_name() {
+    let mut p = nucor();
+    p.mold_mass = -1.0;
+    assert!(p.validate().unwrap_err().to_string().contains("`mold_mass` = -1"));
+    let mut p = nucor();
+    p.mold_damping = f64::NAN;
+    assert!(matches!(
+        p.validate(),
+        Err(Error::Parameter { field: "mold_damping", .. })
+    ));
+}
+
+#[test]
+fn analytic_low_frequency_is_the_rigid_lever() {
+    let beam = AnalyticBeam::new(nucor()).unwrap();
+    let h = beam.response(jw(0.01)).unwrap().mold;
+    assert!((h + 1.0).norm() < 1e-3, "H = {h}");
+}
+
+#[test]
+fn analytic_response_is_conjugate_symmetric() {
+    // A real system: H(s*) = H(s)*, also off the imaginary axis.
+    let beam = AnalyticBeam::new(nucor()).unwrap();
+    let s = Complex64::new(-3.0, 40.0);
+    let a = beam.response(s).unwrap().mold;
+    let b = beam.response(s.conj()).unwrap().mold;
+    assert!((a - b.conj()).norm() < 1e-9 * a.norm());
 }
 
 #[test]

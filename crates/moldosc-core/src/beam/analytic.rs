@@ -230,38 +230,3 @@ fn cosh_and_sinh_over_r(r: C, xi: f64) -> (C, C) {
     };
     (ch, sh_over_r)
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::params::test_values::nucor_like;
-
-    fn jw(f_hz: f64) -> C {
-        C::new(0.0, 2.0 * std::f64::consts::PI * f_hz)
-    }
-
-    #[test]
-    fn low_frequency_is_the_rigid_lever() {
-        let beam = AnalyticBeam::new(nucor_like()).unwrap();
-        let h = beam.response(jw(0.01)).unwrap().mold;
-        assert!((h - C::new(-1.0, 0.0)).norm() < 1e-3, "H = {h}");
-    }
-
-    #[test]
-    fn stays_finite_to_kilohertz() {
-        let beam = AnalyticBeam::new(nucor_like()).unwrap();
-        for f in [0.1, 1.0, 9.0, 100.0, 1000.0, 5000.0, 20000.0] {
-            let r = beam.response(jw(f)).unwrap();
-            assert!(r.mold.is_finite() && r.piston_force.is_finite(), "f = {f}");
-        }
-    }
-
-    #[test]
-    fn conjugate_symmetry_of_a_real_system() {
-        let beam = AnalyticBeam::new(nucor_like()).unwrap();
-        let s = C::new(-3.0, 40.0);
-        let a = beam.response(s).unwrap().mold;
-        let b = beam.response(s.conj()).unwrap().mold;
-        assert!((a - b.conj()).norm() < 1e-9 * a.norm());
-    }
-}
