@@ -6,6 +6,8 @@ pub mod beam;
 pub mod error;
 pub mod linalg;
 pub mod params;
+pub mod servo;
 
 pub use error::{Error, Result};
 pub use params::BeamParams;
+pub use servo::{Servo, ServoParams};
