@@ -6,8 +6,10 @@ pub mod beam;
 pub mod error;
 pub mod linalg;
 pub mod params;
+pub mod plant;
 pub mod servo;
 
 pub use error::{Error, Result};
 pub use params::BeamParams;
+pub use plant::{Plant, PlantOutputs};
 pub use servo::{Servo, ServoParams};

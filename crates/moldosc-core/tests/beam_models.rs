@@ -1,26 +1,11 @@
 //! Integration tests of the beam models against closed forms and each other.
 
 use moldosc_core::beam::{self, AnalyticBeam, FdScheme};
-use moldosc_core::{BeamParams, Error};
-use num_complex::Complex64;
+use moldosc_core::Error;
 
-fn nucor() -> BeamParams {
-    BeamParams {
-        youngs_modulus: 200e9,
-        shear_modulus: 77e9,
-        density: 7870.0,
-        area: 0.0088 / 3.0,
-        second_moment: 1.7668e-5,
-        inertia_factor: 1.0,
-        shear_coefficient: 0.83,
-        half_length: 0.88,
-        mold_mass: 2250.0,
-        damping_transverse: 10.0,
-        damping_rotational: 10.0,
-        mold_damping: 3184.39,
-        gravity: 9.81,
-    }
-}
+mod common;
+use common::nucor;
+use num_complex::Complex64;
 
 fn jw(f_hz: f64) -> Complex64 {
     Complex64::new(0.0, 2.0 * std::f64::consts::PI * f_hz)

@@ -1,28 +1,10 @@
 //! The hydraulic servo against closed forms: orifice law, static equilibrium,
 //! and the oil's mass (volume) balance.
 
-use moldosc_core::servo::{signed_sqrt, Servo, ServoParams, ValveFlows};
+use moldosc_core::servo::{signed_sqrt, Servo, ValveFlows};
 
-/// SPEC §3 values; spool limit and laminar band as chosen for the presets.
-fn spec_servo() -> ServoParams {
-    ServoParams {
-        underlap: 1.27e-6,
-        piston_area: 0.0046,
-        supply_pressure: 20.684e6,
-        tank_pressure: 0.2068e6,
-        orifice_coefficient: 3.0e-4,
-        bulk_modulus: 1.5e9,
-        dead_volume_a: 4.713e-5,
-        dead_volume_b: 7.047e-5,
-        half_stroke: 0.015,
-        piston_mass: 2.0,
-        piston_friction: 1000.0,
-        spool_frequency: 255.0,
-        spool_damping: 0.6,
-        spool_limit: 5e-3,
-        laminar_band: 1e4,
-    }
-}
+mod common;
+use common::spec_servo;
 
 #[test]
 fn regularised_root_is_odd_continuous_and_smooth() {

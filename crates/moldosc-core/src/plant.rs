@@ -1,0 +1,170 @@
+//! The coupled plant of SPEC §4: the servo's piston is the beam's left end.
+//!
+//! The piston position is the beam's prescribed boundary value and the beam's
+//! shear force acts back on the piston. The state is laid out as
+//!
+//! ```text
+//! [ q (beam unknowns) | q̇ | x_p, ẋ_p, P_A, P_B, x_s, ẋ_s ]
+//! ```
+//!
+//! This module evaluates the right-hand side, the outputs and the static
+//! equilibrium; integrators and controllers drive it from outside.
+
+use crate::beam::DiscreteBeam;
+use crate::error::{Error, Result};
+use crate::servo::Servo;
+
+/// Named outputs of the plant at one instant (SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantOutputs {
+    pub piston: f64,
+    pub piston_velocity: f64,
+    pub mold: f64,
+    pub mold_velocity: f64,
+    pub pressure_a: f64,
+    pub pressure_b: f64,
+    pub spool: f64,
+    pub beam_force: f64,
+}
+
+/// Beam + servo, evaluated pointwise.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    beam: DiscreteBeam,
+    servo: Servo,
+    spool_dynamics: bool,
+    /// Piston plus the beam's half cell at the piston end \[kg\].
+    moving_mass: f64,
+}
+
+impl Plant {
+    /// Couples `beam` and `servo`; without spool dynamics the spool follows
+    /// its command instantly (within its travel limit).
+    pub fn new(beam: DiscreteBeam, servo: Servo, spool_dynamics: bool) -> Self {
+        let moving_mass = servo.params().piston_mass + beam.piston_end_mass();
+        Self {
+            beam,
+            servo,
+            spool_dynamics,
+            moving_mass,
+        }
+    }
+
+    pub fn beam(&self) -> &DiscreteBeam {
+        &self.beam
+    }
+    pub fn servo(&self) -> &Servo {
+        &self.servo
+    }
+
+    /// Number of beam unknowns `q`.
+    pub fn beam_dofs(&self) -> usize {
+        self.beam.dofs().len()
+    }
+
+    /// Length of the state vector.
+    pub fn state_len(&self) -> usize {
+        2 * self.beam_dofs() + 6
+    }
+
+    fn hydraulic_offset(&self) -> usize {
+        2 * self.beam_dofs()
+    }
+
+    fn gravity(&self) -> f64 {
+        self.beam.params().gravity
+    }
+
+    fn spool_of(&self, state: &[f64], command: f64) -> f64 {
+        if self.spool_dynamics {
+            state[self.hydraulic_offset() + 4]
+        } else {
+            let limit = self.servo.params().spool_limit;
+            command.clamp(-limit, limit)
+        }
+    }
+
+    fn beam_force(&self, q: &[f64], piston: f64) -> f64 {
+        self.beam.force_output.iter().map(|&(k, c)| c * q[k]).sum::<f64>() + self.beam.force_feedthrough * piston
+    }
+
+    /// Outputs at `state` with spool command `command` \[m\].
+    pub fn outputs(&self, state: &[f64], command: f64) -> PlantOutputs {
+        let nq = self.beam_dofs();
+        let h = self.hydraulic_offset();
+        let mold = self.beam.mold_dof();
+        PlantOutputs {
+            piston: state[h],
+            piston_velocity: state[h + 1],
+            mold: state[mold],
+            mold_velocity: state[nq + mold],
+            pressure_a: state[h + 2],
+            pressure_b: state[h + 3],
+            spool: self.spool_of(state, command),
+            beam_force: self.beam_force(&state[..nq], state[h]),
+        }
+    }
+
+    /// Writes `dX/dt` for spool command `command` \[m\] into `out`.
+    ///
+    /// Fails when the piston leaves its stroke (the chamber model ends there).
+    pub fn rhs(&self, state: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        let nq = self.beam_dofs();
+        let h = self.hydraulic_offset();
+        let (q, qd) = (&state[..nq], &state[nq..2 * nq]);
+        let [piston, piston_velocity, pa, pb, spool_state, spool_velocity] =
+            [0, 1, 2, 3, 4, 5].map(|k| state[h + k]);
+        let stroke = self.servo.params().half_stroke;
+        if !(piston.abs() < stroke) {
+            return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
+        }
+        let g = self.gravity();
+        let kq = self.beam.stiffness.mul_vec(q);
+        for i in 0..nq {
+            out[i] = qd[i];
+            let force = self.beam.load_piston[i] * piston + self.beam.load_gravity[i] * g
+                - kq[i]
+                - self.beam.damping[i] * qd[i];
+            out[nq + i] = force / self.beam.mass[i];
+        }
+        let spool = self.spool_of(state, command);
+        let flows = self.servo.flows(spool, pa, pb);
+        let (rate_a, rate_b) = self.servo.pressure_rates(piston, piston_velocity, (pa, pb), flows);
+        let p = self.servo.params();
+        out[h] = piston_velocity;
+        out[h + 1] = (self.servo.hydraulic_force(pa, pb) - p.piston_friction * piston_velocity
+            + self.beam_force(q, piston))
+            / self.moving_mass
+            - g;
+        out[h + 2] = rate_a;
+        out[h + 3] = rate_b;
+        if self.spool_dynamics {
+            out[h + 4] = spool_velocity;
+            out[h + 5] = self.servo.spool_acceleration(spool_state, spool_velocity, command);
+        } else {
+            out[h + 4] = 0.0;
+            out[h + 5] = 0.0;
+        }
+        Ok(())
+    }
+
+    /// The static equilibrium with the piston held at `piston` \[m\]: beam
+    /// deflected under gravity, the chambers' pressure difference carrying the
+    /// weight the piston holds, the spool at the position that keeps both
+    /// chambers at rest. Returns the state and the spool command that holds it.
+    pub fn equilibrium(&self, piston: f64) -> Result<(Vec<f64>, f64)> {
+        let g = self.gravity();
+        let beam = self.beam.static_response(piston, g)?;
+        let held = self.moving_mass * g - beam.piston_force;
+        let servo = self.servo.equilibrium(held)?;
+        let nq = self.beam_dofs();
+        let mut state = vec![0.0; self.state_len()];
+        state[..nq].copy_from_slice(&beam.q);
+        let h = self.hydraulic_offset();
+        state[h] = piston;
+        state[h + 2] = servo.pressure_a;
+        state[h + 3] = servo.pressure_b;
+        state[h + 4] = servo.spool;
+        Ok((state, servo.spool))
+    }
+}
