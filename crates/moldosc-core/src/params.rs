@@ -6,6 +6,22 @@
 
 use crate::error::{Error, Result};
 
+/// Checks that every `(field, value)` satisfies `ok`, naming the first that does not.
+fn check_fields(fields: &[(&'static str, f64)], ok: fn(f64) -> bool, allowed: &'static str) -> Result<()> {
+    match fields.iter().find(|(_, v)| !ok(*v)) {
+        Some(&(field, value)) => Err(Error::Parameter { field, value, allowed }),
+        None => Ok(()),
+    }
+}
+
+fn positive(v: f64) -> bool {
+    v.is_finite() && v > 0.0
+}
+
+fn non_negative(v: f64) -> bool {
+    v.is_finite() && v >= 0.0
+}
+
 /// Parameters of the pivoted primary beam and the mold it carries (SPEC §2).
 ///
 /// The beam is two identical Timoshenko beams of length `half_length` joined at
@@ -44,42 +60,31 @@ pub struct BeamParams {
 impl BeamParams {
     /// Checks every field against the range the model is defined for.
     pub fn validate(&self) -> Result<()> {
-        let positive = [
-            ("youngs_modulus", self.youngs_modulus),
-            ("shear_modulus", self.shear_modulus),
-            ("density", self.density),
-            ("area", self.area),
-            ("second_moment", self.second_moment),
-            ("inertia_factor", self.inertia_factor),
-            ("shear_coefficient", self.shear_coefficient),
-            ("half_length", self.half_length),
-            ("mold_mass", self.mold_mass),
-        ];
-        for (field, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(Error::Parameter {
-                    field,
-                    value,
-                    allowed: "finite and > 0",
-                });
-            }
-        }
-        let non_negative = [
-            ("damping_transverse", self.damping_transverse),
-            ("damping_rotational", self.damping_rotational),
-            ("mold_damping", self.mold_damping),
-            ("gravity", self.gravity),
-        ];
-        for (field, value) in non_negative {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(Error::Parameter {
-                    field,
-                    value,
-                    allowed: "finite and >= 0",
-                });
-            }
-        }
-        Ok(())
+        check_fields(
+            &[
+                ("youngs_modulus", self.youngs_modulus),
+                ("shear_modulus", self.shear_modulus),
+                ("density", self.density),
+                ("area", self.area),
+                ("second_moment", self.second_moment),
+                ("inertia_factor", self.inertia_factor),
+                ("shear_coefficient", self.shear_coefficient),
+                ("half_length", self.half_length),
+                ("mold_mass", self.mold_mass),
+            ],
+            positive,
+            "finite and > 0",
+        )?;
+        check_fields(
+            &[
+                ("damping_transverse", self.damping_transverse),
+                ("damping_rotational", self.damping_rotational),
+                ("mold_damping", self.mold_damping),
+                ("gravity", self.gravity),
+            ],
+            non_negative,
+            "finite and >= 0",
+        )
     }
 
     /// Mass per unit length `m_b = ρ a_b` \[kg/m\].
@@ -105,5 +110,86 @@ impl BeamParams {
     /// Shear stiffness `k' G a_b` \[N\].
     pub fn shear_stiffness(&self) -> f64 {
         self.shear_coefficient * self.shear_modulus * self.area
+    }
+}
+
+/// Parameters of the valve, cylinder and spool (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoParams {
+    /// Underlap `d` of each metering edge \[m\].
+    pub underlap: f64,
+    /// Piston area `a`, equal on both sides \[m²\].
+    pub piston_area: f64,
+    /// Supply pressure `P_s` \[Pa\].
+    pub supply_pressure: f64,
+    /// Tank pressure `P_t` \[Pa\].
+    pub tank_pressure: f64,
+    /// Orifice coefficient `c` (discharge coefficient × area gradient × √(2/ρ)) \[m²/(s·√Pa)\].
+    pub orifice_coefficient: f64,
+    /// Bulk modulus `β` of the oil \[Pa\].
+    pub bulk_modulus: f64,
+    /// Dead volume `V_A` of chamber A at `x_p = −L` \[m³\].
+    pub dead_volume_a: f64,
+    /// Dead volume `V_B` of chamber B at `x_p = +L` \[m³\].
+    pub dead_volume_b: f64,
+    /// Half stroke `L`: the piston moves in `(−L, L)` \[m\].
+    pub half_stroke: f64,
+    /// Piston (and rod) mass `m` \[kg\].
+    pub piston_mass: f64,
+    /// Viscous friction `b` of the piston \[N·s/m\].
+    pub piston_friction: f64,
+    /// Spool natural frequency `ω_s` \[rad/s\].
+    pub spool_frequency: f64,
+    /// Spool damping ratio `ζ_s` \[-\].
+    pub spool_damping: f64,
+    /// Spool travel limit `x_s,max` \[m\].
+    pub spool_limit: f64,
+    /// Half width of the laminar band of the signed square root \[Pa\]: below
+    /// it the orifice law is a smooth odd cubic with finite slope.
+    pub laminar_band: f64,
+}
+
+impl ServoParams {
+    /// Checks every field against the range the model is defined for.
+    pub fn validate(&self) -> Result<()> {
+        check_fields(
+            &[
+                ("underlap", self.underlap),
+                ("piston_area", self.piston_area),
+                ("supply_pressure", self.supply_pressure),
+                ("orifice_coefficient", self.orifice_coefficient),
+                ("bulk_modulus", self.bulk_modulus),
+                ("dead_volume_a", self.dead_volume_a),
+                ("dead_volume_b", self.dead_volume_b),
+                ("half_stroke", self.half_stroke),
+                ("piston_mass", self.piston_mass),
+                ("spool_frequency", self.spool_frequency),
+                ("spool_damping", self.spool_damping),
+                ("spool_limit", self.spool_limit),
+                ("laminar_band", self.laminar_band),
+            ],
+            positive,
+            "finite and > 0",
+        )?;
+        check_fields(
+            &[("tank_pressure", self.tank_pressure), ("piston_friction", self.piston_friction)],
+            non_negative,
+            "finite and >= 0",
+        )?;
+        if self.tank_pressure >= self.supply_pressure {
+            return Err(Error::Parameter {
+                field: "tank_pressure",
+                value: self.tank_pressure,
+                allowed: "below supply_pressure",
+            });
+        }
+        if self.laminar_band >= 0.5 * (self.supply_pressure - self.tank_pressure) {
+            return Err(Error::Parameter {
+                field: "laminar_band",
+                value: self.laminar_band,
+                allowed: "well below (supply_pressure − tank_pressure)/2",
+            });
+        }
+        Ok(())
     }
 }
