@@ -19,5 +19,5 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "$want" > "$stamp"
 fi
 VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" \
-    .venv/bin/maturin develop --release --quiet 2>&1 | grep -v -E "^(📦|✏️|🛠|🔗|🐍)" || true
+    .venv/bin/maturin develop --release --quiet 2>&1 | grep -v -E "^(📦|✏️|🛠|🔗|🐍)|Requirement already satisfied" || true
 .venv/bin/python -c "import moldosc" || { echo "moldosc setup: the extension did not build" >&2; exit 1; }
