@@ -2,6 +2,9 @@
 //! testbed. No Python, no I/O; callers (the Python bindings, later the FMU and
 //! the real-time server) go through the typed API here.
 
+// NaN-safe range checks are written `!(x < limit)` on purpose.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod beam;
 pub mod error;
 pub mod linalg;

@@ -115,6 +115,7 @@ impl Plant {
         let [piston, piston_velocity, pa, pb, spool_state, spool_velocity] =
             [0, 1, 2, 3, 4, 5].map(|k| state[h + k]);
         let stroke = self.servo.params().half_stroke;
+        // Written so that a NaN position fails too.
         if !(piston.abs() < stroke) {
             return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
         }

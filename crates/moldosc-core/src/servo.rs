@@ -136,6 +136,7 @@ impl Servo {
         let p = &self.p;
         let span = p.supply_pressure - p.tank_pressure;
         let delta = force / (p.piston_area * span);
+        // Written so that a NaN force fails too.
         if !(delta.abs() < 1.0) {
             return Err(Error::argument(
                 "held force",

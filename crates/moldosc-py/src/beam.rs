@@ -10,6 +10,9 @@ use pyo3::types::PyDict;
 
 use crate::errors::to_py;
 
+/// `(x_m/x_p, F_b/x_p)` as two complex NumPy arrays.
+type ResponseArrays<'py> = (Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>);
+
 /// Physical parameters of the beam and mold, SI units (see the core's docs).
 #[pyclass(name = "BeamParams", module = "moldosc._core", frozen)]
 #[derive(Clone)]
@@ -73,7 +76,7 @@ fn responses<'py, F>(
     py: Python<'py>,
     s: PyReadonlyArray1<'py, Complex64>,
     f: F,
-) -> PyResult<(Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>)>
+) -> PyResult<ResponseArrays<'py>>
 where
     F: Fn(Complex64) -> moldosc_core::Result<BeamResponse> + Sync,
 {
@@ -92,7 +95,7 @@ fn analytic_response<'py>(
     py: Python<'py>,
     params: &PyBeamParams,
     s: PyReadonlyArray1<'py, Complex64>,
-) -> PyResult<(Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>)> {
+) -> PyResult<ResponseArrays<'py>> {
     let model = AnalyticBeam::new(params.inner).map_err(to_py)?;
     responses(py, s, |z| model.response(z))
 }
@@ -190,7 +193,7 @@ impl PyFdBeam {
         &self,
         py: Python<'py>,
         s: PyReadonlyArray1<'py, Complex64>,
-    ) -> PyResult<(Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>)> {
+    ) -> PyResult<ResponseArrays<'py>> {
         responses(py, s, |z| self.inner.response(z))
     }
 
