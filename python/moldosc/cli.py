@@ -45,8 +45,12 @@ def _cell_list(text: str) -> list[int]:
     return [_cells(part) for part in text.split(",") if part.strip()]
 
 
-def _plant_arguments(p: argparse.ArgumentParser, preset_required: bool = False) -> None:
-    p.add_argument("preset", nargs=None if preset_required else "?", help="preset name (see `moldosc presets`)")
+def _plant_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("preset", nargs="?", help="preset name (see `moldosc presets`)")
+    _override_arguments(p)
+
+
+def _override_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.toml", help="a plant file (may start from a preset with base = ...)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one parameter, e.g. --set beam.mold_mass=2300 (repeatable)")
@@ -76,8 +80,7 @@ def cmd_show(args) -> None:
         shown = f"{value:.6g}" if isinstance(value, float) else str(value)
         print(f"  {key:32s} {shown:>14s} {unit:10s} {meaning}")
     for c in plant.calibration:
-        target = f"peak gain {c.target_peak_gain:g}" if c.target_peak_gain else f"resonance {c.target_resonance_hz:g} Hz"
-        print(f"  calibrated: {c.param} for {target} ({c.model})")
+        print(f"  calibrated: {c.param} for {c.describe()} ({c.model})")
 
 
 def cmd_freqresp(args) -> None:
@@ -150,8 +153,7 @@ def cmd_tune(args) -> None:
         n=args.n,
     )
     if args.json:
-        _print_json({"param": result.param, "value": result.value, "achieved": result.achieved,
-                     "target": result.target, "quantity": result.quantity, "model": result.model})
+        _print_json(result.to_dict())
         return
     unit = analysis.TUNABLE[result.param]
     what = "resonance" if result.quantity == "resonance_hz" else "peak gain"
@@ -221,8 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
     p.add_argument("case", choices=["nucor-testbed"])
     p.add_argument("--out", metavar="DIR", help="output folder (default reports/CASE)")
-    p.add_argument("--config", metavar="FILE.toml")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    _override_arguments(p)
     p.set_defaults(func=cmd_reproduce)
     return parser
 

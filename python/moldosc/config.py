@@ -86,6 +86,12 @@ class Calibration(_Section):
     target_resonance_hz: float | None = Field(default=None, gt=0)
     target_peak_gain: float | None = Field(default=None, gt=0)
 
+    def describe(self) -> str:
+        """The target in words, e.g. ``peak gain 40`` or ``resonance 5.5 Hz``."""
+        if self.target_peak_gain is not None:
+            return f"peak gain {self.target_peak_gain:g}"
+        return f"resonance {self.target_resonance_hz:g} Hz"
+
 
 class PlantConfig(_Section):
     """A complete plant: what a preset or a user's file describes."""

@@ -99,8 +99,7 @@ def beam_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
     md.append(_table(["key", "value", "unit", "meaning"], [[k, f"{v:.6g}" if isinstance(v, float) else str(v), u, d] for k, v, u, d in parameter_table(plant)]))
     md += ["", "## Calibration and tuned presets", ""]
     for c in plant.calibration:
-        target = f"peak gain {c.target_peak_gain:g}" if c.target_peak_gain else f"resonance {c.target_resonance_hz:g} Hz"
-        md.append(f"- `{c.param}` = {getattr(plant.beam, c.param):.6g} puts the {c.model} {target} "
+        md.append(f"- `{c.param}` = {getattr(plant.beam, c.param):.6g} puts the {c.model} {c.describe()} "
                   f"(achieved: {ref.gain:.4f} at {ref.frequency_hz:.4f} Hz).")
     md += ["", _table(["preset", "inertia factor", "γ_m [N·s/m]", "analytic resonance [Hz]", "peak gain"],
                       [[n, f"{p.beam.inertia_factor:.6f}", f"{p.beam.mold_damping:.2f}", f"{k.frequency_hz:.4f}", f"{k.gain:.2f}"] for n, p, k in tuned])]

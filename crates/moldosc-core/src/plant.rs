@@ -120,13 +120,17 @@ impl Plant {
             return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
         }
         let g = self.gravity();
-        let kq = self.beam.stiffness.mul_vec(q);
+        // Forces accumulate in place (no allocation: this runs every stage of every step).
         for i in 0..nq {
             out[i] = qd[i];
-            let force = self.beam.load_piston[i] * piston + self.beam.load_gravity[i] * g
-                - kq[i]
-                - self.beam.damping[i] * qd[i];
-            out[nq + i] = force / self.beam.mass[i];
+            out[nq + i] =
+                self.beam.load_piston[i] * piston + self.beam.load_gravity[i] * g - self.beam.damping[i] * qd[i];
+        }
+        for &(i, j, k) in &self.beam.stiffness.entries {
+            out[nq + i] -= k * q[j];
+        }
+        for i in 0..nq {
+            out[nq + i] /= self.beam.mass[i];
         }
         let spool = self.spool_of(state, command);
         let flows = self.servo.flows(spool, pa, pb);

@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import scipy.linalg as sl
 
+from moldosc.analysis.freqresp import refine_peak
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.errors import MoldoscError
 
@@ -150,8 +151,6 @@ def analytic_modes(beam: AnalyticBeam, fmax_hz: float, seed_cells: int = 100) ->
     ``fd`` model with ``seed_cells`` cells seeds :func:`analytic_pole`, and
     the peak is refined in a bracket of a few half-power widths around it.
     """
-    from moldosc.analysis.freqresp import refine_peak
-
     seeds = modes(FdBeam(beam.config, seed_cells, "fd")).modes
     found: list[AnalyticMode] = []
     for seed in seeds:

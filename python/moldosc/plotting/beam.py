@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -15,6 +14,7 @@ import numpy as np  # noqa: E402
 
 from moldosc.analysis.discretization import DiscretizationStudy  # noqa: E402
 from moldosc.analysis.freqresp import FrequencyResponse  # noqa: E402
+from moldosc.io import atomic_path  # noqa: E402
 
 __all__ = ["discretization_plot", "frequency_response_plot", "save_figure"]
 
@@ -85,15 +85,9 @@ def discretization_plot(studies: list[DiscretizationStudy], title: str = ""):
 
 def save_figure(fig, path: str | os.PathLike) -> Path:
     """Write ``fig`` to ``path`` atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
+    return Path(path)
