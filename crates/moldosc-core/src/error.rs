@@ -28,6 +28,10 @@ pub enum Error {
     /// A linear system that has to be solved is singular at the given point.
     #[error("singular system in {context} (at {at})")]
     Singular { context: &'static str, at: String },
+
+    /// A simulation left the model's domain or blew up; `time` is when.
+    #[error("simulation stopped at t = {time:.6} s: {cause}")]
+    Diverged { time: f64, cause: String },
 }
 
 impl Error {

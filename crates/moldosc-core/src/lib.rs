@@ -6,11 +6,14 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod beam;
+pub mod control;
 pub mod error;
+pub mod integrate;
 pub mod linalg;
 pub mod params;
 pub mod plant;
 pub mod servo;
+pub mod simulation;
 
 pub use error::{Error, Result};
 pub use params::BeamParams;

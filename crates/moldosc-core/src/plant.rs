@@ -12,6 +12,7 @@
 
 use crate::beam::DiscreteBeam;
 use crate::error::{Error, Result};
+use crate::linalg::Csr;
 use crate::servo::Servo;
 
 /// Named outputs of the plant at one instant (SI units).
@@ -25,6 +26,10 @@ pub struct PlantOutputs {
     pub pressure_b: f64,
     pub spool: f64,
     pub beam_force: f64,
+    /// Valve flow into chamber A \[m³/s\].
+    pub flow_a: f64,
+    /// Valve flow out of chamber B \[m³/s\].
+    pub flow_b: f64,
 }
 
 /// Beam + servo, evaluated pointwise.
@@ -35,6 +40,30 @@ pub struct Plant {
     spool_dynamics: bool,
     /// Piston plus the beam's half cell at the piston end \[kg\].
     moving_mass: f64,
+    /// The beam's equations divided by their masses, laid out for the hot loop.
+    scaled: ScaledBeam,
+}
+
+/// `q̈ = −M⁻¹K q − M⁻¹C q̇ + M⁻¹ f_p x_p + M⁻¹ f_g g`, precomputed.
+#[derive(Debug, Clone)]
+struct ScaledBeam {
+    stiffness: Csr,
+    damping: Vec<f64>,
+    piston: Vec<f64>,
+    gravity: Vec<f64>,
+}
+
+impl ScaledBeam {
+    fn new(beam: &DiscreteBeam) -> Self {
+        let inverse: Vec<f64> = beam.mass.iter().map(|m| 1.0 / m).collect();
+        let scale = |v: &[f64]| v.iter().zip(&inverse).map(|(a, b)| a * b).collect::<Vec<_>>();
+        Self {
+            stiffness: Csr::from_triplets_scaled(&beam.stiffness, &inverse),
+            damping: scale(&beam.damping),
+            piston: scale(&beam.load_piston),
+            gravity: scale(&beam.load_gravity),
+        }
+    }
 }
 
 impl Plant {
@@ -42,7 +71,9 @@ impl Plant {
     /// its command instantly (within its travel limit).
     pub fn new(beam: DiscreteBeam, servo: Servo, spool_dynamics: bool) -> Self {
         let moving_mass = servo.params().piston_mass + beam.piston_end_mass();
+        let scaled = ScaledBeam::new(&beam);
         Self {
+            scaled,
             beam,
             servo,
             spool_dynamics,
@@ -71,6 +102,20 @@ impl Plant {
         2 * self.beam_dofs()
     }
 
+    /// Piston position `x_p` in `state` \[m\].
+    pub fn piston(&self, state: &[f64]) -> f64 {
+        state[self.hydraulic_offset()]
+    }
+
+    /// Writes chamber pressures and the spool position (at rest) into `state`.
+    pub fn set_hydraulics(&self, state: &mut [f64], pressure_a: f64, pressure_b: f64, spool: f64) {
+        let h = self.hydraulic_offset();
+        state[h + 2] = pressure_a;
+        state[h + 3] = pressure_b;
+        state[h + 4] = spool;
+        state[h + 5] = 0.0;
+    }
+
     fn gravity(&self) -> f64 {
         self.beam.params().gravity
     }
@@ -93,6 +138,8 @@ impl Plant {
         let nq = self.beam_dofs();
         let h = self.hydraulic_offset();
         let mold = self.beam.mold_dof();
+        let spool = self.spool_of(state, command);
+        let flows = self.servo.flows(spool, state[h + 2], state[h + 3]);
         PlantOutputs {
             piston: state[h],
             piston_velocity: state[h + 1],
@@ -100,9 +147,58 @@ impl Plant {
             mold_velocity: state[nq + mold],
             pressure_a: state[h + 2],
             pressure_b: state[h + 3],
-            spool: self.spool_of(state, command),
+            spool,
             beam_force: self.beam_force(&state[..nq], state[h]),
+            flow_a: flows.into_a,
+            flow_b: flows.out_of_b,
         }
+    }
+
+    /// Puts a state back inside the physical bounds after a step: pressures
+    /// into `[P_t, P_s]`, the spool onto its stop (at rest) if it overshot.
+    pub fn project(&self, state: &mut [f64]) {
+        let h = self.hydraulic_offset();
+        state[h + 2] = self.servo.clamp_pressure(state[h + 2]);
+        state[h + 3] = self.servo.clamp_pressure(state[h + 3]);
+        let limit = self.servo.params().spool_limit;
+        if state[h + 4].abs() > limit {
+            state[h + 4] = limit.copysign(state[h + 4]);
+            if state[h + 5] * state[h + 4] > 0.0 {
+                state[h + 5] = 0.0;
+            }
+        }
+    }
+
+    /// An upper bound on the magnitude of the eigenvalues of the right-hand
+    /// side's Jacobian anywhere in the operating range \[1/s\], which bounds
+    /// the step of an explicit integrator.
+    ///
+    /// Mechanics: Gershgorin's bound on `ω² ≤ max_i Σ_j |K_ij| / M_i` over the
+    /// beam rows and the piston row (beam coupling plus the oil stiffness
+    /// `β a² (1/V_A + 1/V_B)` at the smallest chamber volumes). Hydraulics: the
+    /// fastest pressure relaxation, through a fully open orifice inside the
+    /// laminar band, where the orifice law is steepest.
+    pub fn rate_bound(&self) -> f64 {
+        let nq = self.beam_dofs();
+        let mut row = vec![0.0; nq];
+        for &(i, _, k) in &self.beam.stiffness.entries {
+            row[i] += k.abs();
+        }
+        let beam = (0..nq)
+            .map(|i| (row[i] + self.beam.load_piston[i].abs()) / self.beam.mass[i] + self.beam.damping[i] / self.beam.mass[i])
+            .fold(0.0, f64::max);
+        let p = self.servo.params();
+        let oil = p.bulk_modulus * p.piston_area * p.piston_area * (1.0 / p.dead_volume_a + 1.0 / p.dead_volume_b);
+        let coupling =
+            self.beam.force_output.iter().map(|(_, c)| c.abs()).sum::<f64>() + self.beam.force_feedthrough.abs();
+        let piston = (oil + coupling) / self.moving_mass;
+        let mechanical = beam.max(piston).sqrt() + p.piston_friction / self.moving_mass;
+        let slope = 1.25 / p.laminar_band.sqrt();
+        let hydraulic = p.bulk_modulus / p.dead_volume_a.min(p.dead_volume_b)
+            * p.orifice_coefficient
+            * (2.0 * p.underlap + p.spool_limit)
+            * slope;
+        mechanical.max(hydraulic).max(2.0 * p.spool_frequency)
     }
 
     /// Writes `dX/dt` for spool command `command` \[m\] into `out`.
@@ -120,17 +216,11 @@ impl Plant {
             return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
         }
         let g = self.gravity();
-        // Forces accumulate in place (no allocation: this runs every stage of every step).
+        // No allocation here: this runs at every stage of every step.
+        let b = &self.scaled;
+        out[..nq].copy_from_slice(qd);
         for i in 0..nq {
-            out[i] = qd[i];
-            out[nq + i] =
-                self.beam.load_piston[i] * piston + self.beam.load_gravity[i] * g - self.beam.damping[i] * qd[i];
-        }
-        for &(i, j, k) in &self.beam.stiffness.entries {
-            out[nq + i] -= k * q[j];
-        }
-        for i in 0..nq {
-            out[nq + i] /= self.beam.mass[i];
+            out[nq + i] = b.piston[i] * piston + b.gravity[i] * g - b.damping[i] * qd[i] - b.stiffness.row_dot(i, q);
         }
         let spool = self.spool_of(state, command);
         let flows = self.servo.flows(spool, pa, pb);

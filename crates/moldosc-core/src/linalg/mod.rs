@@ -4,4 +4,4 @@ pub mod banded;
 pub mod sparse;
 
 pub use banded::BandedMatrix;
-pub use sparse::Triplets;
+pub use sparse::{Csr, Triplets};

@@ -39,7 +39,7 @@ pub fn spec_servo() -> ServoParams {
         piston_friction: 1000.0,
         spool_frequency: 255.0,
         spool_damping: 0.6,
-        spool_limit: 5e-3,
+        spool_limit: 1e-3,
         laminar_band: 1e4,
     }
 }

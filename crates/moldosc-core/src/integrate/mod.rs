@@ -1,0 +1,53 @@
+//! Time integrators for the plant's ordinary differential equations.
+//!
+//! An integrator advances an [`OdeSystem`] by one step of a given size; the
+//! simulation driver decides the step (here a fixed substep of the control
+//! period, bounded by the system's stability limit). Each integrator declares
+//! its order of accuracy, which the tests check against exact solutions.
+
+mod rk4;
+
+pub use rk4::Rk4;
+
+use crate::error::{Error, Result};
+
+/// A first-order system `ẋ = f(t, x)`.
+pub trait OdeSystem {
+    /// Length of the state vector.
+    fn len(&self) -> usize;
+
+    /// Writes `f(t, x)` into `out`; fails when `x` leaves the model's domain.
+    fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()>;
+
+    /// True when the state vector is empty.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// One-step method with a declared order.
+pub trait Integrator {
+    /// The user-facing name (`moldosc simulate --integrator NAME`).
+    fn name(&self) -> &'static str;
+
+    /// Global order of accuracy `p`: the error of a fixed-step run is `O(h^p)`.
+    fn order(&self) -> u32;
+
+    /// The largest `|λ h|` on the imaginary axis for which the method is stable,
+    /// used to bound the step by the fastest mode of the system.
+    fn imaginary_stability_limit(&self) -> f64;
+
+    /// Advances `x` from `t` to `t + h` in place.
+    fn step(&mut self, system: &dyn OdeSystem, t: f64, h: f64, x: &mut [f64]) -> Result<()>;
+}
+
+/// The integrators a user can pick, by name.
+pub const INTEGRATORS: [&str; 1] = ["rk4"];
+
+/// The integrator named `name`, sized for systems of length `len`.
+pub fn by_name(name: &str, len: usize) -> Result<Box<dyn Integrator + Send>> {
+    match name {
+        "rk4" => Ok(Box::new(Rk4::new(len))),
+        _ => Err(Error::argument("integrator", name, "one of: rk4")),
+    }
+}

@@ -1,0 +1,487 @@
+//! Closed-loop simulation: plant, controller and integrator, advanced one
+//! sample period at a time.
+//!
+//! The stepping API is what a co-simulation master or a real-time loop needs:
+//! [`Simulation::step`] reads the plant, applies the control law (or the
+//! externally set command) and advances one period; the whole state can be
+//! saved ([`Simulation::snapshot`]) and restored ([`Simulation::restore`]).
+//! With a discrete controller the command is held (zero-order hold) over the
+//! period, which the integrator divides into equal substeps no longer than its
+//! stability limit for the plant's fastest mode.
+
+use crate::control::{ContinuousController, ControlLaw, DiscreteController};
+use crate::error::{Error, Result};
+use crate::integrate::{self, Integrator, OdeSystem};
+use crate::plant::{Plant, PlantOutputs};
+
+/// The position reference `r(t)` \[m\].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reference {
+    /// `offset + amplitude · sin(2π f t)`.
+    Sinusoid {
+        amplitude: f64,
+        frequency_hz: f64,
+        offset: f64,
+    },
+    /// A value set by the caller between steps.
+    Held(f64),
+}
+
+impl Reference {
+    pub fn value(&self, t: f64) -> f64 {
+        match *self {
+            Reference::Sinusoid {
+                amplitude,
+                frequency_hz,
+                offset,
+            } => offset + amplitude * (std::f64::consts::TAU * frequency_hz * t).sin(),
+            Reference::Held(r) => r,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let ok = match *self {
+            Reference::Sinusoid {
+                amplitude,
+                frequency_hz,
+                offset,
+            } => amplitude.is_finite() && amplitude >= 0.0 && frequency_hz.is_finite() && frequency_hz > 0.0 && offset.is_finite(),
+            Reference::Held(r) => r.is_finite(),
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::argument("reference", format!("{self:?}"), "finite, amplitude >= 0, frequency > 0"))
+        }
+    }
+}
+
+/// Where the command comes from and how time is sampled.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Control {
+    /// The law in discrete time at `rate_hz`, zero-order hold on the command.
+    Discrete { law: ControlLaw, rate_hz: f64 },
+    /// The law in continuous time; outputs are sampled at `output_rate_hz`.
+    Continuous { law: ControlLaw, output_rate_hz: f64 },
+    /// No controller: the caller sets the spool command between steps of
+    /// `1/rate_hz` (co-simulation, an external production controller).
+    External { rate_hz: f64 },
+}
+
+/// The initial state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start {
+    /// The closed loop's static equilibrium at `r(0)`: beam sagging under
+    /// gravity, chambers holding the weight, controller at rest.
+    Equilibrium,
+    /// Beam at its static sag with the piston at rest at `x_p = 0`, the spool
+    /// centred and the chambers at the given pressures \[Pa\] (the sources' start).
+    Pressures { pressure_a: f64, pressure_b: f64 },
+}
+
+/// Options of a simulation besides the plant and the control.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Options {
+    pub start: Start,
+    /// Integrator name (see [`integrate::INTEGRATORS`]).
+    pub integrator: String,
+    /// Upper bound on the integration substep \[s\]; `None` uses the
+    /// integrator's stability limit for this plant.
+    pub max_step: Option<f64>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            start: Start::Equilibrium,
+            integrator: "rk4".to_string(),
+            max_step: None,
+        }
+    }
+}
+
+/// What one sample records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub time: f64,
+    pub reference: f64,
+    pub plant: PlantOutputs,
+    /// Spool command `u` \[m\].
+    pub command: f64,
+    /// What the internal-model filters add to the error, `q = u/K − e` \[m\].
+    pub filter_output: f64,
+}
+
+/// A saved simulation state (see [`Simulation::snapshot`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    pub time: f64,
+    pub command: f64,
+    pub filter_output: f64,
+    /// Plant state, then continuous controller states.
+    pub state: Vec<f64>,
+    /// Discrete controller states.
+    pub controller: Vec<f64>,
+}
+
+#[derive(Debug, Clone)]
+enum Law {
+    Discrete(DiscreteController),
+    Continuous(ContinuousController),
+    External,
+}
+
+/// The plant with a held command over one substep.
+struct HeldCommand<'a> {
+    plant: &'a Plant,
+    command: f64,
+}
+
+impl OdeSystem for HeldCommand<'_> {
+    fn len(&self) -> usize {
+        self.plant.state_len()
+    }
+    fn rhs(&self, _t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
+        self.plant.rhs(x, self.command, out)
+    }
+}
+
+/// Plant and continuous controller as one system.
+struct ClosedLoop<'a> {
+    plant: &'a Plant,
+    controller: &'a ContinuousController,
+    reference: Reference,
+}
+
+impl OdeSystem for ClosedLoop<'_> {
+    fn len(&self) -> usize {
+        self.plant.state_len() + self.controller.state_len()
+    }
+    fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
+        let n = self.plant.state_len();
+        let error = self.reference.value(t) - self.plant.piston(x);
+        let (u, _) = self.controller.output(&x[n..], error);
+        self.plant.rhs(&x[..n], u, &mut out[..n])?;
+        self.controller.derivatives(&x[n..], error, &mut out[n..]);
+        Ok(())
+    }
+}
+
+/// Plant + controller + integrator.
+pub struct Simulation {
+    plant: Plant,
+    law: Law,
+    reference: Reference,
+    integrator: Box<dyn Integrator + Send>,
+    period: f64,
+    substeps: usize,
+    time: f64,
+    state: Vec<f64>,
+    command: f64,
+    filter_output: f64,
+}
+
+impl Simulation {
+    pub fn new(plant: Plant, control: Control, reference: Reference, options: &Options) -> Result<Self> {
+        reference.validate()?;
+        let (law, rate) = match &control {
+            Control::Discrete { law, rate_hz } => {
+                check_rate("control rate", *rate_hz)?;
+                (Law::Discrete(DiscreteController::new(law, 1.0 / rate_hz)?), *rate_hz)
+            }
+            Control::Continuous { law, output_rate_hz } => {
+                check_rate("output rate", *output_rate_hz)?;
+                (Law::Continuous(ContinuousController::new(law.clone())), *output_rate_hz)
+            }
+            Control::External { rate_hz } => {
+                check_rate("step rate", *rate_hz)?;
+                (Law::External, *rate_hz)
+            }
+        };
+        let period = 1.0 / rate;
+        let controller_states = match &law {
+            Law::Continuous(c) => c.state_len(),
+            _ => 0,
+        };
+        let len = plant.state_len() + controller_states;
+        let integrator = integrate::by_name(&options.integrator, len)?;
+        let mut h = 0.9 * integrator.imaginary_stability_limit() / plant.rate_bound();
+        if let Some(max_step) = options.max_step {
+            if !(max_step.is_finite() && max_step > 0.0) {
+                return Err(Error::argument("max step", format!("{max_step} s"), "finite and > 0"));
+            }
+            h = h.min(max_step);
+        }
+        let substeps = (period / h).ceil().max(1.0) as usize;
+        let mut sim = Self {
+            plant,
+            law,
+            reference,
+            integrator,
+            period,
+            substeps,
+            time: 0.0,
+            state: vec![0.0; len],
+            command: 0.0,
+            filter_output: 0.0,
+        };
+        sim.initialize(options.start)?;
+        Ok(sim)
+    }
+
+    fn initialize(&mut self, start: Start) -> Result<()> {
+        let n = self.plant.state_len();
+        let r0 = self.reference.value(0.0);
+        let (plant_state, command) = match start {
+            Start::Equilibrium => {
+                let (_, holding) = self.plant.equilibrium(0.0)?;
+                let piston = match &self.law {
+                    Law::Discrete(_) | Law::Continuous(_) => r0 - holding / self.gain(),
+                    Law::External => r0,
+                };
+                self.plant.equilibrium(piston)?
+            }
+            Start::Pressures { pressure_a, pressure_b } => {
+                let (mut state, _) = self.plant.equilibrium(0.0)?;
+                let servo = self.plant.servo();
+                for (name, p) in [("initial pressure_a", pressure_a), ("initial pressure_b", pressure_b)] {
+                    let (lo, hi) = (servo.params().tank_pressure, servo.params().supply_pressure);
+                    if !(p >= lo && p <= hi) {
+                        return Err(Error::argument(name, format!("{p} Pa"), "within [tank_pressure, supply_pressure]"));
+                    }
+                }
+                self.plant.set_hydraulics(&mut state, pressure_a, pressure_b, 0.0);
+                (state, 0.0)
+            }
+        };
+        self.state[..n].copy_from_slice(&plant_state);
+        let error = r0 - self.plant.piston(&plant_state);
+        match &mut self.law {
+            Law::Discrete(c) => c.settle(error),
+            Law::Continuous(c) => c.settle(error, &mut self.state[n..]),
+            Law::External => {}
+        }
+        self.command = command;
+        self.filter_output = 0.0;
+        Ok(())
+    }
+
+    fn gain(&self) -> f64 {
+        match &self.law {
+            Law::Discrete(c) => c.gain(),
+            Law::Continuous(c) => c.law().gain,
+            Law::External => 1.0,
+        }
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// The sample (control) period \[s\].
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+    /// Integration substeps per period.
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+    pub fn integrator(&self) -> &dyn Integrator {
+        self.integrator.as_ref()
+    }
+    pub fn state(&self) -> &[f64] {
+        &self.state
+    }
+    pub fn reference(&self) -> Reference {
+        self.reference
+    }
+
+    /// Replaces the reference from the next step on.
+    pub fn set_reference(&mut self, reference: Reference) -> Result<()> {
+        reference.validate()?;
+        self.reference = reference;
+        Ok(())
+    }
+
+    /// Sets the spool command \[m\] of an [`Control::External`] simulation.
+    pub fn set_command(&mut self, command: f64) -> Result<()> {
+        if !matches!(self.law, Law::External) {
+            return Err(Error::argument("command", command, "set only without an internal controller"));
+        }
+        if !command.is_finite() {
+            return Err(Error::argument("command", command, "finite"));
+        }
+        self.command = command;
+        Ok(())
+    }
+
+    /// Applies the control law at the current time, records the sample and
+    /// advances the state by one period.
+    pub fn step(&mut self) -> Result<Sample> {
+        let n = self.plant.state_len();
+        let reference = self.reference.value(self.time);
+        let error = reference - self.plant.piston(&self.state);
+        match &mut self.law {
+            Law::Discrete(c) => (self.command, self.filter_output) = c.update(error),
+            Law::Continuous(c) => (self.command, self.filter_output) = c.output(&self.state[n..], error),
+            Law::External => {}
+        }
+        let sample = Sample {
+            time: self.time,
+            reference,
+            plant: self.plant.outputs(&self.state[..n], self.command),
+            command: self.command,
+            filter_output: self.filter_output,
+        };
+        self.advance().map_err(|cause| self.diverged(cause))?;
+        Ok(sample)
+    }
+
+    fn advance(&mut self) -> Result<()> {
+        let h = self.period / self.substeps as f64;
+        let n = self.plant.state_len();
+        let start = self.time;
+        for k in 0..self.substeps {
+            let t = start + k as f64 * h;
+            match &self.law {
+                Law::Continuous(c) => {
+                    let system = ClosedLoop {
+                        plant: &self.plant,
+                        controller: c,
+                        reference: self.reference,
+                    };
+                    self.integrator.step(&system, t, h, &mut self.state)?;
+                }
+                Law::Discrete(_) | Law::External => {
+                    let system = HeldCommand {
+                        plant: &self.plant,
+                        command: self.command,
+                    };
+                    self.integrator.step(&system, t, h, &mut self.state[..n])?;
+                }
+            }
+            self.plant.project(&mut self.state[..n]);
+            self.time = t + h;
+            if let Some(i) = self.state.iter().position(|v| !v.is_finite()) {
+                return Err(Error::argument(
+                    "state",
+                    format!("component {i} = {}", self.state[i]),
+                    "finite (the integration blew up: is the loop unstable?)",
+                ));
+            }
+        }
+        self.time = start + self.period;
+        Ok(())
+    }
+
+    fn diverged(&self, cause: Error) -> Error {
+        let stroke = self.plant.servo().params().half_stroke;
+        let piston = self.plant.piston(&self.state);
+        let at_stroke = matches!(&cause, Error::Argument { name: "piston position", .. });
+        let cause = if at_stroke || !(piston.abs() < stroke) {
+            format!(
+                "the piston reached the end of its stroke (half stroke {stroke} m, last x_p = {piston:.6} m); \
+                 the loop is unstable or the reference leaves the stroke"
+            )
+        } else {
+            cause.to_string()
+        };
+        Error::Diverged { time: self.time, cause }
+    }
+
+    /// Advances `steps` periods, handing every sample to `record`.
+    pub fn run(&mut self, steps: usize, mut record: impl FnMut(&Sample)) -> Result<()> {
+        for _ in 0..steps {
+            let sample = self.step()?;
+            record(&sample);
+        }
+        Ok(())
+    }
+
+    /// The complete state, to be restored later with [`Self::restore`].
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            time: self.time,
+            command: self.command,
+            filter_output: self.filter_output,
+            state: self.state.clone(),
+            controller: match &self.law {
+                Law::Discrete(c) => c.state(),
+                _ => Vec::new(),
+            },
+        }
+    }
+
+    pub fn restore(&mut self, snapshot: &Snapshot) -> Result<()> {
+        let controller_len = match &self.law {
+            Law::Discrete(c) => c.state_len(),
+            _ => 0,
+        };
+        if snapshot.state.len() != self.state.len() || snapshot.controller.len() != controller_len {
+            return Err(Error::argument(
+                "snapshot",
+                format!("{} state and {} controller values", snapshot.state.len(), snapshot.controller.len()),
+                "taken from a simulation of the same plant and controller",
+            ));
+        }
+        if !(snapshot.time.is_finite() && snapshot.state.iter().chain(&snapshot.controller).all(|v| v.is_finite())) {
+            return Err(Error::argument("snapshot", "non-finite values", "finite"));
+        }
+        self.time = snapshot.time;
+        self.command = snapshot.command;
+        self.filter_output = snapshot.filter_output;
+        self.state.copy_from_slice(&snapshot.state);
+        if let Law::Discrete(c) = &mut self.law {
+            c.set_state(&snapshot.controller);
+        }
+        Ok(())
+    }
+
+    /// Right-hand side of the system integrated over a period at time `t`:
+    /// the closed loop for a continuous controller, otherwise the plant with
+    /// the current held command. Exposed for reference integrators.
+    pub fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
+        if x.len() != self.state.len() || out.len() != self.state.len() {
+            return Err(Error::argument("state length", x.len(), "the simulation's state length"));
+        }
+        match &self.law {
+            Law::Continuous(c) => ClosedLoop {
+                plant: &self.plant,
+                controller: c,
+                reference: self.reference,
+            }
+            .rhs(t, x, out),
+            _ => self.plant.rhs(x, self.command, out),
+        }
+    }
+
+    /// Dense Jacobian of [`Self::rhs`] by central differences, row-major.
+    pub fn jacobian(&self, t: f64, x: &[f64]) -> Result<Vec<f64>> {
+        let len = self.state.len();
+        let mut jac = vec![0.0; len * len];
+        let (mut plus, mut minus) = (vec![0.0; len], vec![0.0; len]);
+        let mut probe = x.to_vec();
+        for j in 0..len {
+            let h = 1e-7 * x[j].abs().max(1e-3);
+            probe[j] = x[j] + h;
+            self.rhs(t, &probe, &mut plus)?;
+            probe[j] = x[j] - h;
+            self.rhs(t, &probe, &mut minus)?;
+            probe[j] = x[j];
+            for i in 0..len {
+                jac[i * len + j] = (plus[i] - minus[i]) / (2.0 * h);
+            }
+        }
+        Ok(jac)
+    }
+}
+
+fn check_rate(name: &'static str, rate: f64) -> Result<()> {
+    if rate.is_finite() && rate > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::argument(name, format!("{rate} Hz"), "finite and > 0"))
+    }
+}
