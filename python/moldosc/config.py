@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator
 
 from moldosc import _core
 from moldosc.errors import ConfigError
@@ -27,6 +27,8 @@ __all__ = [
     "BeamConfig",
     "Calibration",
     "DiscretizationConfig",
+    "OperationConfig",
+    "ServoConfig",
     "PlantConfig",
     "list_presets",
     "load_plant",
@@ -70,6 +72,64 @@ class BeamConfig(_Section):
         return _core.BeamParams(**self.model_dump())
 
 
+class ServoConfig(_Section):
+    """Valve, cylinder and spool of SPEC §3 (values come from presets)."""
+
+    underlap: _quantity("m", "valve underlap d of each metering edge", gt=0)
+    piston_area: _quantity("m^2", "piston area a (both sides)", gt=0)
+    supply_pressure: _quantity("Pa", "supply pressure P_s", gt=0)
+    tank_pressure: _quantity("Pa", "tank pressure P_t", ge=0)
+    orifice_coefficient: _quantity("m^2/(s*Pa^0.5)", "orifice coefficient c (with area gradient)", gt=0)
+    bulk_modulus: _quantity("Pa", "oil bulk modulus β", gt=0)
+    dead_volume_a: _quantity("m^3", "dead volume V_A of chamber A", gt=0)
+    dead_volume_b: _quantity("m^3", "dead volume V_B of chamber B", gt=0)
+    half_stroke: _quantity("m", "half stroke L of the piston", gt=0)
+    piston_mass: _quantity("kg", "piston and rod mass m", gt=0)
+    piston_friction: _quantity("N*s/m", "piston viscous friction b", ge=0)
+    spool_frequency: _quantity("rad/s", "spool natural frequency ω_s", gt=0)
+    spool_damping: _quantity("1", "spool damping ratio ζ_s", gt=0)
+    spool_limit: _quantity("m", "spool travel limit x_s,max", gt=0)
+    laminar_band: _quantity("Pa", "half width of the laminar band of the orifice law", gt=0)
+    spool_dynamics: bool = Field(description="second-order spool (false: spool follows u at once)")
+    initial_pressure: _quantity("Pa", "both chamber pressures of the 'pressures' start", gt=0)
+
+    def to_core(self) -> _core.ServoParams:
+        """The core's typed parameter struct."""
+        return _core.ServoParams(**self.model_dump(exclude={"spool_dynamics", "initial_pressure"}))
+
+
+class OperationConfig(_Section):
+    """How the plant is run: reference, controller, timing and casting conditions."""
+
+    reference_amplitude: _quantity("m", "reference stroke amplitude (half of peak to peak)", ge=0)
+    reference_frequency: _quantity("Hz", "reference (oscillation) frequency", gt=0)
+    controller: Literal["p", "imc"] = Field(description="default controller of `moldosc simulate`")
+    gain: _quantity("1", "proportional gain K (m of spool per m of error)", gt=0)
+    imc_frequencies: list[Annotated[float, Field(gt=0)]] = Field(
+        min_length=1, description="frequencies the internal-model filters remove [Hz]"
+    )
+    imc_zeta: float = Field(gt=0, le=1, description="filter damping ζ (notch width)")
+    control_rate: _quantity("Hz", "controller sample rate (zero-order hold)", gt=0)
+    timing: Literal["discrete", "continuous"] = Field(description="controller in discrete or continuous time")
+    match_resonance: Annotated[
+        float | None,
+        BeforeValidator(lambda v: None if v is None else to_si(v, "Hz")),
+        Field(gt=0, description="tune the mold mass so the discretized beam resonates here", json_schema_extra={"unit": "Hz"}),
+    ] = None
+    start: Literal["equilibrium", "pressures"] = Field(
+        description="start at the computed static equilibrium or at servo.initial_pressure in both chambers"
+    )
+    casting_speed: _quantity("m/s", "strand casting speed v_c", gt=0)
+    integrator: str = Field(description="time integrator (see `moldosc simulate --help`)")
+
+    @field_validator("integrator")
+    @classmethod
+    def _known_integrator(cls, name: str) -> str:
+        if name not in _core.integrators():
+            raise ValueError(f"unknown integrator; available: {', '.join(_core.integrators())}")
+        return name
+
+
 class DiscretizationConfig(_Section):
     """Default discretized beam model of the plant."""
 
@@ -99,7 +159,9 @@ class PlantConfig(_Section):
     name: str
     description: str
     beam: BeamConfig
+    servo: ServoConfig
     discretization: DiscretizationConfig
+    operation: OperationConfig
     calibration: list[Calibration] = Field(default_factory=list)
 
     def with_beam(self, **changes: float) -> "PlantConfig":
@@ -109,16 +171,18 @@ class PlantConfig(_Section):
         return _validate(data, f"{self.name} (modified)")
 
 
-_UNITS = {name: field.json_schema_extra["unit"] for name, field in BeamConfig.model_fields.items()}
+def _unit_of(field) -> str:
+    extra = field.json_schema_extra
+    return extra["unit"] if isinstance(extra, dict) else "-"
 
 
-def parameter_table(plant: PlantConfig) -> list[tuple[str, float, str, str]]:
+def parameter_table(plant: PlantConfig) -> list[tuple[str, object, str, str]]:
     """Rows ``(key, value, unit, description)`` of every parameter of ``plant``."""
     rows = []
-    for name, field in BeamConfig.model_fields.items():
-        rows.append((f"beam.{name}", getattr(plant.beam, name), _UNITS[name], field.description))
-    for name, field in DiscretizationConfig.model_fields.items():
-        rows.append((f"discretization.{name}", getattr(plant.discretization, name), "-", field.description))
+    for section in ("beam", "servo", "discretization", "operation"):
+        config = getattr(plant, section)
+        for name, field in type(config).model_fields.items():
+            rows.append((f"{section}.{name}", getattr(config, name), _unit_of(field), field.description or ""))
     return rows
 
 

@@ -5,9 +5,16 @@ them into a one-line message and exit status 2 instead of a traceback.
 """
 
 from moldosc._core import ParameterError as _CoreParameterError
-from moldosc._core import SingularSystemError
+from moldosc._core import SimulationDiverged, SingularSystemError
 
-__all__ = ["MoldoscError", "ConfigError", "TuningError", "ParameterError", "SingularSystemError"]
+__all__ = [
+    "MoldoscError",
+    "ConfigError",
+    "TuningError",
+    "ParameterError",
+    "SimulationDiverged",
+    "SingularSystemError",
+]
 
 
 class MoldoscError(Exception):
@@ -26,4 +33,4 @@ class TuningError(MoldoscError, ValueError):
 ParameterError = _CoreParameterError
 
 #: Errors of the core that the CLI reports like its own.
-CORE_ERRORS = (_CoreParameterError, SingularSystemError)
+CORE_ERRORS = (_CoreParameterError, SingularSystemError, SimulationDiverged)

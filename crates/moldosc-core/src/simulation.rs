@@ -172,7 +172,7 @@ pub struct Simulation {
     plant: Plant,
     law: Law,
     reference: Reference,
-    integrator: Box<dyn Integrator + Send>,
+    integrator: Box<dyn Integrator + Send + Sync>,
     period: f64,
     substeps: usize,
     time: f64,

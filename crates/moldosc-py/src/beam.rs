@@ -17,7 +17,7 @@ type ResponseArrays<'py> = (Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1
 #[pyclass(name = "BeamParams", module = "moldosc._core", frozen)]
 #[derive(Clone)]
 pub struct PyBeamParams {
-    inner: BeamParams,
+    pub(crate) inner: BeamParams,
 }
 
 #[pymethods]

@@ -18,16 +18,25 @@ create_exception!(
     "A linear system of the model is singular at the requested point."
 );
 
+create_exception!(
+    _core,
+    SimulationDiverged,
+    PyRuntimeError,
+    "A simulation left the model's domain or blew up; the message names the time."
+);
+
 /// Converts a core error into the matching Python exception.
 pub fn to_py(err: Error) -> PyErr {
     match err {
         Error::Parameter { .. } | Error::Argument { .. } => ParameterError::new_err(err.to_string()),
         Error::Singular { .. } => SingularSystemError::new_err(err.to_string()),
+        Error::Diverged { .. } => SimulationDiverged::new_err(err.to_string()),
     }
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ParameterError", m.py().get_type::<ParameterError>())?;
     m.add("SingularSystemError", m.py().get_type::<SingularSystemError>())?;
+    m.add("SimulationDiverged", m.py().get_type::<SimulationDiverged>())?;
     Ok(())
 }

@@ -5,6 +5,7 @@
 
 mod beam;
 mod errors;
+mod simulation;
 
 use pyo3::prelude::*;
 
@@ -13,5 +14,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     beam::register(m)?;
+    simulation::register(m)?;
     Ok(())
 }

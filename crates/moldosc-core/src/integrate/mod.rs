@@ -45,7 +45,7 @@ pub trait Integrator {
 pub const INTEGRATORS: [&str; 1] = ["rk4"];
 
 /// The integrator named `name`, sized for systems of length `len`.
-pub fn by_name(name: &str, len: usize) -> Result<Box<dyn Integrator + Send>> {
+pub fn by_name(name: &str, len: usize) -> Result<Box<dyn Integrator + Send + Sync>> {
     match name {
         "rk4" => Ok(Box::new(Rk4::new(len))),
         _ => Err(Error::argument("integrator", name, "one of: rk4")),

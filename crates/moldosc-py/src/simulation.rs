@@ -1,0 +1,374 @@
+//! Servo parameters, the internal-model filter and the closed-loop simulation.
+
+use moldosc_core::beam::{self, FdScheme};
+use moldosc_core::control::{ControlLaw, ImcFilter};
+use moldosc_core::integrate;
+use moldosc_core::simulation::{Control, Options, Reference, Sample, Simulation, Snapshot, Start};
+use moldosc_core::{Plant, Servo, ServoParams};
+use num_complex::Complex64;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::f64::consts::TAU;
+
+use crate::beam::PyBeamParams;
+use crate::errors::to_py;
+
+/// Valve, cylinder and spool parameters, SI units (see the core's docs).
+#[pyclass(name = "ServoParams", module = "moldosc._core", frozen)]
+#[derive(Clone)]
+pub struct PyServoParams {
+    inner: ServoParams,
+}
+
+#[pymethods]
+impl PyServoParams {
+    #[new]
+    #[pyo3(signature = (*, underlap, piston_area, supply_pressure, tank_pressure, orifice_coefficient,
+        bulk_modulus, dead_volume_a, dead_volume_b, half_stroke, piston_mass, piston_friction,
+        spool_frequency, spool_damping, spool_limit, laminar_band))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        underlap: f64,
+        piston_area: f64,
+        supply_pressure: f64,
+        tank_pressure: f64,
+        orifice_coefficient: f64,
+        bulk_modulus: f64,
+        dead_volume_a: f64,
+        dead_volume_b: f64,
+        half_stroke: f64,
+        piston_mass: f64,
+        piston_friction: f64,
+        spool_frequency: f64,
+        spool_damping: f64,
+        spool_limit: f64,
+        laminar_band: f64,
+    ) -> PyResult<Self> {
+        let inner = ServoParams {
+            underlap,
+            piston_area,
+            supply_pressure,
+            tank_pressure,
+            orifice_coefficient,
+            bulk_modulus,
+            dead_volume_a,
+            dead_volume_b,
+            half_stroke,
+            piston_mass,
+            piston_friction,
+            spool_frequency,
+            spool_damping,
+            spool_limit,
+            laminar_band,
+        };
+        inner.validate().map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// `(x_s, P_A, P_B)` of the servo holding `force` [N] at rest.
+    fn equilibrium(&self, force: f64) -> PyResult<(f64, f64, f64)> {
+        let e = Servo::new(self.inner).map_err(to_py)?.equilibrium(force).map_err(to_py)?;
+        Ok((e.spool, e.pressure_a, e.pressure_b))
+    }
+
+    /// Valve flows `(q_A into A, q_B out of B)` [m³/s].
+    fn flows(&self, spool: f64, pressure_a: f64, pressure_b: f64) -> PyResult<(f64, f64)> {
+        let f = Servo::new(self.inner).map_err(to_py)?.flows(spool, pressure_a, pressure_b);
+        Ok((f.into_a, f.out_of_b))
+    }
+}
+
+/// The internal-model filter `F` at frequency `frequency_hz`, damping `zeta`:
+/// `F(jω)` of the continuous filter and `F_d(e^{jωT})` of its discrete
+/// (pre-warped Tustin) form at sample rate `rate_hz`, at frequencies `f` [Hz].
+#[pyfunction]
+fn imc_filter_response<'py>(
+    py: Python<'py>,
+    frequency_hz: f64,
+    zeta: f64,
+    rate_hz: f64,
+    f: PyReadonlyArray1<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>)> {
+    let filter = ImcFilter::new(TAU * frequency_hz, zeta).map_err(to_py)?;
+    let discrete = filter.discrete(1.0 / rate_hz).map_err(to_py)?;
+    let f = f.as_slice()?;
+    let cont: Vec<Complex64> = f.iter().map(|&v| filter.filter_response(Complex64::new(0.0, TAU * v))).collect();
+    let disc: Vec<Complex64> =
+        f.iter().map(|&v| discrete.filter_response(Complex64::from_polar(1.0, TAU * v / rate_hz))).collect();
+    Ok((cont.into_pyarray(py), disc.into_pyarray(py)))
+}
+
+/// Names of the integrators.
+#[pyfunction]
+fn integrators() -> Vec<&'static str> {
+    integrate::INTEGRATORS.to_vec()
+}
+
+const CHANNELS: [&str; 14] = [
+    "time",
+    "reference",
+    "piston",
+    "piston_velocity",
+    "mold",
+    "mold_velocity",
+    "pressure_a",
+    "pressure_b",
+    "spool",
+    "beam_force",
+    "command",
+    "filter_output",
+    "flow_a",
+    "flow_b",
+];
+
+fn channels_of(s: &Sample) -> [f64; 14] {
+    let p = &s.plant;
+    [
+        s.time,
+        s.reference,
+        p.piston,
+        p.piston_velocity,
+        p.mold,
+        p.mold_velocity,
+        p.pressure_a,
+        p.pressure_b,
+        p.spool,
+        p.beam_force,
+        s.command,
+        s.filter_output,
+        p.flow_a,
+        p.flow_b,
+    ]
+}
+
+fn bad(name: &str, value: impl std::fmt::Display, allowed: &str) -> PyErr {
+    crate::errors::ParameterError::new_err(format!("argument `{name}` = {value} is not allowed: must be {allowed}"))
+}
+
+/// Plant (finite-difference beam + servo) under a controller, stepped one
+/// sample period at a time.
+#[pyclass(name = "Simulation", module = "moldosc._core")]
+pub struct PySimulation {
+    inner: Simulation,
+}
+
+#[pymethods]
+impl PySimulation {
+    #[new]
+    #[pyo3(signature = (*, beam, n, scheme, servo, spool_dynamics, controller, gain, imc_frequencies_hz,
+        imc_zeta, timing, rate_hz, reference_amplitude, reference_frequency_hz, reference_offset,
+        start, initial_pressures, integrator, max_step))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        beam: &PyBeamParams,
+        n: usize,
+        scheme: &str,
+        servo: &PyServoParams,
+        spool_dynamics: bool,
+        controller: &str,
+        gain: f64,
+        imc_frequencies_hz: Vec<f64>,
+        imc_zeta: f64,
+        timing: &str,
+        rate_hz: f64,
+        reference_amplitude: f64,
+        reference_frequency_hz: f64,
+        reference_offset: f64,
+        start: &str,
+        initial_pressures: (f64, f64),
+        integrator: &str,
+        max_step: Option<f64>,
+    ) -> PyResult<Self> {
+        let scheme = FdScheme::from_name(scheme).map_err(to_py)?;
+        let beam_model = beam::finite_difference(beam.inner, n, scheme).map_err(to_py)?;
+        let plant = Plant::new(beam_model, Servo::new(servo.inner).map_err(to_py)?, spool_dynamics);
+        let filters = match controller {
+            "p" | "none" => Vec::new(),
+            "imc" => {
+                if imc_frequencies_hz.is_empty() {
+                    return Err(bad("imc_frequencies_hz", "[]", "at least one frequency for the imc controller"));
+                }
+                imc_frequencies_hz
+                    .iter()
+                    .map(|&f| ImcFilter::new(TAU * f, imc_zeta))
+                    .collect::<moldosc_core::Result<_>>()
+                    .map_err(to_py)?
+            }
+            other => return Err(bad("controller", other, "one of: p, imc, none")),
+        };
+        let control = if controller == "none" {
+            Control::External { rate_hz }
+        } else {
+            let law = ControlLaw::new(gain, filters).map_err(to_py)?;
+            match timing {
+                "discrete" => Control::Discrete { law, rate_hz },
+                "continuous" => Control::Continuous {
+                    law,
+                    output_rate_hz: rate_hz,
+                },
+                other => return Err(bad("timing", other, "one of: discrete, continuous")),
+            }
+        };
+        let start = match start {
+            "equilibrium" => Start::Equilibrium,
+            "pressures" => Start::Pressures {
+                pressure_a: initial_pressures.0,
+                pressure_b: initial_pressures.1,
+            },
+            other => return Err(bad("start", other, "one of: equilibrium, pressures")),
+        };
+        let reference = Reference::Sinusoid {
+            amplitude: reference_amplitude,
+            frequency_hz: reference_frequency_hz,
+            offset: reference_offset,
+        };
+        let options = Options {
+            start,
+            integrator: integrator.to_string(),
+            max_step,
+        };
+        let inner = Simulation::new(plant, control, reference, &options).map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// Names of the recorded channels, in the order of `run`'s arrays.
+    #[staticmethod]
+    fn channels() -> Vec<&'static str> {
+        CHANNELS.to_vec()
+    }
+
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+    #[getter]
+    fn period(&self) -> f64 {
+        self.inner.period()
+    }
+    #[getter]
+    fn substeps(&self) -> usize {
+        self.inner.substeps()
+    }
+    #[getter]
+    fn integrator(&self) -> &'static str {
+        self.inner.integrator().name()
+    }
+    #[getter]
+    fn integrator_order(&self) -> u32 {
+        self.inner.integrator().order()
+    }
+    /// Upper bound on the plant's fastest rate [1/s] (sets the substep).
+    #[getter]
+    fn rate_bound(&self) -> f64 {
+        self.inner.plant().rate_bound()
+    }
+    #[getter]
+    fn beam_dofs(&self) -> usize {
+        self.inner.plant().beam_dofs()
+    }
+    #[getter]
+    fn plant_state_len(&self) -> usize {
+        self.inner.plant().state_len()
+    }
+    /// The full state: plant `[q, q̇, x_p, ẋ_p, P_A, P_B, x_s, ẋ_s]`, then the
+    /// continuous controller's states.
+    #[getter]
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.state().to_vec().into_pyarray(py)
+    }
+
+    /// Advances `steps` sample periods; returns a 2-D array, one row per
+    /// channel (see `channels`), one column per sample. The GIL is released.
+    fn run<'py>(&mut self, py: Python<'py>, steps: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let sim = &mut self.inner;
+        let data = py.detach(|| {
+            let mut data = vec![0.0; CHANNELS.len() * steps];
+            let mut k = 0;
+            sim.run(steps, |s| {
+                for (c, v) in channels_of(s).into_iter().enumerate() {
+                    data[c * steps + k] = v;
+                }
+                k += 1;
+            })
+            .map(|_| data)
+        });
+        let data = data.map_err(to_py)?;
+        let array = data.into_pyarray(py).reshape([CHANNELS.len(), steps])?;
+        Ok(array)
+    }
+
+    /// One sample period; returns the sample's channels as a dict.
+    fn step<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sample = self.inner.step().map_err(to_py)?;
+        let d = PyDict::new(py);
+        for (name, v) in CHANNELS.iter().zip(channels_of(&sample)) {
+            d.set_item(*name, v)?;
+        }
+        Ok(d)
+    }
+
+    /// Holds the reference at `value` [m] from the next step on.
+    fn hold_reference(&mut self, value: f64) -> PyResult<()> {
+        self.inner.set_reference(Reference::Held(value)).map_err(to_py)
+    }
+
+    /// Sets the spool command [m] (controller "none").
+    fn set_command(&mut self, command: f64) -> PyResult<()> {
+        self.inner.set_command(command).map_err(to_py)
+    }
+
+    /// The complete state as a dict (restore it with `restore`).
+    fn snapshot<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.snapshot();
+        let d = PyDict::new(py);
+        d.set_item("time", s.time)?;
+        d.set_item("command", s.command)?;
+        d.set_item("filter_output", s.filter_output)?;
+        d.set_item("state", s.state.into_pyarray(py))?;
+        d.set_item("controller", s.controller.into_pyarray(py))?;
+        Ok(d)
+    }
+
+    fn restore(&mut self, snapshot: &Bound<'_, PyDict>) -> PyResult<()> {
+        let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+            snapshot
+                .get_item(key)?
+                .ok_or_else(|| PyValueError::new_err(format!("snapshot: missing key {key:?}")))
+        };
+        let s = Snapshot {
+            time: get("time")?.extract()?,
+            command: get("command")?.extract()?,
+            filter_output: get("filter_output")?.extract()?,
+            state: get("state")?.extract()?,
+            controller: get("controller")?.extract()?,
+        };
+        self.inner.restore(&s).map_err(to_py)
+    }
+
+    /// Right-hand side integrated over a period (closed loop for continuous
+    /// timing, plant with the held command otherwise).
+    fn rhs<'py>(&self, py: Python<'py>, t: f64, x: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let x = x.as_slice()?;
+        let mut out = vec![0.0; x.len()];
+        self.inner.rhs(t, x, &mut out).map_err(to_py)?;
+        Ok(out.into_pyarray(py))
+    }
+
+    /// Dense Jacobian of `rhs` by central differences.
+    fn jacobian<'py>(&self, py: Python<'py>, t: f64, x: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let x = x.as_slice()?;
+        let len = x.len();
+        let jac = self.inner.jacobian(t, x).map_err(to_py)?;
+        Ok(jac.into_pyarray(py).reshape([len, len])?)
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyServoParams>()?;
+    m.add_class::<PySimulation>()?;
+    m.add_function(wrap_pyfunction!(imc_filter_response, m)?)?;
+    m.add_function(wrap_pyfunction!(integrators, m)?)?;
+    Ok(())
+}

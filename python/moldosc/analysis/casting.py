@@ -1,0 +1,151 @@
+"""Casting metrics of an oscillation (SPEC §6.8), from the mold velocity.
+
+The strand moves down at the casting speed ``v_c``; the mold's *negative
+strip* is when it moves down faster than the strand. Positions here are the
+model's (up positive), so the mold moves down when ``v_m < 0`` and the strip
+is negative while ``−v_m > v_c``. For a pure sinusoid of stroke ``s`` (peak to
+peak) at ``f``: ``t_N = arccos(v_c / (π s f)) / (π f)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from moldosc.errors import ConfigError
+
+__all__ = ["CastingMetrics", "casting_metrics", "sinusoid_negative_strip_time"]
+
+
+def sinusoid_negative_strip_time(stroke_m: float, frequency_hz: float, casting_speed: float) -> float:
+    """``t_N`` [s] of a sinusoidal oscillation of stroke ``s`` (peak to peak)."""
+    peak = math.pi * stroke_m * frequency_hz
+    if casting_speed >= peak:
+        return 0.0
+    return math.acos(casting_speed / peak) / (math.pi * frequency_hz)
+
+
+@dataclasses.dataclass(frozen=True)
+class CastingMetrics:
+    """Strip times and mark pitch, per cycle and summarised.
+
+    Attributes
+    ----------
+    casting_speed : float
+        ``v_c`` [m/s].
+    frequency_hz : float
+        Oscillation frequency (cycles are ``1/f`` long).
+    negative_strip_times : ndarray
+        ``t_N`` of each whole cycle [s].
+    intervals_per_cycle : ndarray of int
+        Negative strip intervals in each cycle: more than one means a
+        distorted velocity split the negative strip.
+    negative_strip_intervals : list of (float, float)
+        Start and end of every interval found in the analysed cycles [s].
+    """
+
+    casting_speed: float
+    frequency_hz: float
+    negative_strip_times: np.ndarray
+    intervals_per_cycle: np.ndarray
+    negative_strip_intervals: list[tuple[float, float]]
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.frequency_hz
+
+    @property
+    def negative_strip_time(self) -> float:
+        """Mean ``t_N`` over the cycles [s]."""
+        return float(self.negative_strip_times.mean())
+
+    @property
+    def positive_strip_time(self) -> float:
+        """Mean ``t_P = 1/f − t_N`` [s]."""
+        return self.period_s - self.negative_strip_time
+
+    @property
+    def negative_strip_ratio(self) -> float:
+        """``t_N · f``: the fraction of each cycle spent in negative strip."""
+        return self.negative_strip_time * self.frequency_hz
+
+    @property
+    def mark_pitch(self) -> float:
+        """Oscillation mark pitch ``v_c / f`` [m]."""
+        return self.casting_speed / self.frequency_hz
+
+    def to_dict(self) -> dict:
+        t_n = self.negative_strip_times
+        return {
+            "casting_speed_m_s": self.casting_speed,
+            "cycles": int(t_n.size),
+            "negative_strip_time_s": self.negative_strip_time,
+            "negative_strip_time_spread_s": float(t_n.max() - t_n.min()),
+            "negative_strip_time_std_s": float(t_n.std()),
+            "negative_strip_time_min_s": float(t_n.min()),
+            "negative_strip_time_max_s": float(t_n.max()),
+            "positive_strip_time_s": self.positive_strip_time,
+            "negative_strip_ratio": self.negative_strip_ratio,
+            "mark_pitch_m": self.mark_pitch,
+            "max_intervals_per_cycle": int(self.intervals_per_cycle.max()),
+            "split_cycles": int((self.intervals_per_cycle > 1).sum()),
+        }
+
+
+def _crossings(t: np.ndarray, f: np.ndarray) -> list[tuple[float, float]]:
+    """Intervals where ``f > 0``, ends interpolated linearly between samples."""
+    inside = f > 0
+    edges = np.flatnonzero(np.diff(inside.astype(np.int8)))
+    times = [t[i] - f[i] * (t[i + 1] - t[i]) / (f[i + 1] - f[i]) for i in edges]
+    starts = [tc for tc, i in zip(times, edges) if not inside[i]]
+    ends = [tc for tc, i in zip(times, edges) if inside[i]]
+    if inside[0]:
+        starts.insert(0, -math.inf)
+    if inside[-1]:
+        ends.append(math.inf)
+    return list(zip(starts, ends))
+
+
+def casting_metrics(
+    t: np.ndarray,
+    mold_velocity: np.ndarray,
+    frequency_hz: float,
+    casting_speed: float,
+    *,
+    periods: int = 10,
+) -> CastingMetrics:
+    """Strip times over the last ``periods`` whole cycles of ``mold_velocity``.
+
+    Cycles are aligned on the upward peak of the velocity's fundamental, so a
+    negative strip period (around the downward peak) lies inside one cycle.
+    """
+    if not (casting_speed > 0 and math.isfinite(casting_speed)):
+        raise ConfigError(f"casting speed {casting_speed} m/s: must be finite and > 0")
+    period = 1.0 / frequency_hz
+    ok = np.isfinite(mold_velocity)
+    t, v = t[ok], mold_velocity[ok]
+    span_end = float(t[-1])
+    # Fundamental of v over the last `periods` cycles gives the cycle phase.
+    sel = t >= span_end - (periods + 1) * period
+    if t[sel].size < 8 or span_end - float(t[sel][0]) < (periods + 0.5) * period:
+        raise ConfigError(f"the record is shorter than {periods + 1} cycles of {frequency_hz:g} Hz")
+    w = 2 * math.pi * frequency_hz
+    phasor = np.sum(v[sel] * np.exp(-1j * w * t[sel]))
+    t_up = -math.atan2(phasor.imag, phasor.real) / w  # v ∝ cos(w (t − t_up))
+    last = t_up + math.floor((span_end - t_up) / period) * period
+    bounds = last - period * np.arange(periods, -1, -1)
+    intervals = [
+        (a, b) for a, b in _crossings(t, -v - casting_speed) if math.isfinite(a) and math.isfinite(b) and a >= bounds[0]
+    ]
+    times = np.zeros(periods)
+    counts = np.zeros(periods, dtype=int)
+    kept = []
+    for a, b in intervals:
+        k = int(math.floor((0.5 * (a + b) - bounds[0]) / period))
+        if 0 <= k < periods:
+            times[k] += b - a
+            counts[k] += 1
+            kept.append((a, b))
+    return CastingMetrics(casting_speed, frequency_hz, times, counts, kept)

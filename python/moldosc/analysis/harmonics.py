@@ -1,0 +1,213 @@
+"""Spectra and harmonics of oscillation signals (SPEC §6.5).
+
+Everything is computed over a window of whole periods of the fundamental, so
+each harmonic ``k f₀`` falls on the window's own frequency grid and does not
+leak into its neighbours. Amplitudes and phases come from a least-squares fit
+of ``mean + Σ_k a_k cos(2π k f₀ t) + b_k sin(2π k f₀ t)`` on that window,
+which stays exact when the period is not a whole number of samples; the
+magnitude spectrum is a Hann-windowed discrete-time Fourier transform scaled
+so a sinusoid of amplitude ``A`` reads ``A`` at its frequency, evaluated on
+any grid (that is how zoomed views get their resolution).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from moldosc.errors import ConfigError
+
+__all__ = [
+    "Harmonic",
+    "HarmonicAnalysis",
+    "Spectrum",
+    "harmonic_analysis",
+    "spectrum",
+    "whole_period_window",
+]
+
+#: Orders fitted and reported by default: the fundamental and harmonics 2…6.
+DEFAULT_ORDERS = tuple(range(1, 7))
+
+
+@dataclasses.dataclass(frozen=True)
+class Harmonic:
+    """One harmonic ``k f₀``: amplitude [signal unit] and phase [deg] of
+    ``A cos(2π k f₀ t + φ)`` on the record's own time axis ``t``."""
+
+    order: int
+    frequency_hz: float
+    amplitude: float
+    phase_deg: float
+
+    def to_dict(self, unit: str = "m") -> dict:
+        return {
+            "order": self.order,
+            "frequency_hz": self.frequency_hz,
+            f"amplitude_{unit}": self.amplitude,
+            "phase_deg": self.phase_deg,
+        }
+
+    @property
+    def phasor(self) -> complex:
+        return self.amplitude * complex(math.cos(math.radians(self.phase_deg)), math.sin(math.radians(self.phase_deg)))
+
+
+@dataclasses.dataclass(frozen=True)
+class HarmonicAnalysis:
+    """Mean, harmonics and distortion of one signal over one window.
+
+    Attributes
+    ----------
+    fundamental_hz : float
+        ``f₀``.
+    window_s : tuple of float
+        Start and end of the window (whole periods of ``f₀``).
+    mean : float
+        The signal's mean over the window.
+    harmonics : list of Harmonic
+        Orders :data:`DEFAULT_ORDERS` unless asked otherwise.
+    residual_rms : float
+        RMS of what the fit leaves (noise, higher harmonics, transients).
+    """
+
+    fundamental_hz: float
+    window_s: tuple[float, float]
+    mean: float
+    harmonics: list[Harmonic]
+    residual_rms: float
+
+    def amplitude(self, order: int) -> float:
+        return self.harmonic(order).amplitude
+
+    def harmonic(self, order: int) -> Harmonic:
+        for h in self.harmonics:
+            if h.order == order:
+                return h
+        raise KeyError(f"order {order} was not analysed")
+
+    @property
+    def thd(self) -> float:
+        """Total harmonic distortion ``√(Σ_{k≥2} A_k²) / A_1`` over the analysed orders."""
+        fundamental = self.amplitude(1)
+        rest = math.sqrt(sum(h.amplitude**2 for h in self.harmonics if h.order >= 2))
+        return rest / fundamental if fundamental > 0 else math.inf
+
+
+def whole_period_window(t: np.ndarray, fundamental_hz: float, periods: int, end: float | None = None) -> np.ndarray:
+    """Boolean mask of the samples in the last ``periods`` whole periods up to ``end``.
+
+    Raises
+    ------
+    ConfigError
+        If the record is shorter than ``periods`` periods.
+    """
+    if not (fundamental_hz > 0 and math.isfinite(fundamental_hz)):
+        raise ConfigError(f"fundamental frequency {fundamental_hz} Hz: must be finite and > 0")
+    dt = float(np.median(np.diff(t)))
+    stop = float(t[-1]) + dt if end is None else end
+    start = stop - periods / fundamental_hz
+    if start < float(t[0]) - 0.5 * dt:
+        raise ConfigError(
+            f"the record ({t[-1] - t[0] + dt:.4g} s) is shorter than {periods} periods of "
+            f"{fundamental_hz:g} Hz ({periods / fundamental_hz:.4g} s)"
+        )
+    # Half-open [start, stop) with a half-sample tolerance: an integer number
+    # of samples as close as possible to the whole-period span.
+    return (t >= start - 0.5 * dt) & (t < stop - 0.5 * dt)
+
+
+def harmonic_analysis(
+    t: np.ndarray,
+    x: np.ndarray,
+    fundamental_hz: float,
+    *,
+    periods: int = 10,
+    end: float | None = None,
+    orders: tuple[int, ...] = DEFAULT_ORDERS,
+) -> HarmonicAnalysis:
+    """Least-squares harmonics of ``x(t)`` over the last ``periods`` whole periods.
+
+    Samples that are NaN are left out of the fit (measured data may have gaps).
+    """
+    mask = whole_period_window(t, fundamental_hz, periods, end) & np.isfinite(x)
+    tw, xw = t[mask], x[mask]
+    if tw.size < 2 * len(orders) + 2:
+        raise ConfigError(f"only {tw.size} usable samples in the analysis window")
+    t0 = float(tw[0])
+    w = 2 * math.pi * fundamental_hz * tw
+    columns = [np.ones_like(tw)]
+    for k in orders:
+        columns += [np.cos(k * w), np.sin(k * w)]
+    basis = np.column_stack(columns)
+    coef, *_ = np.linalg.lstsq(basis, xw, rcond=None)
+    residual = xw - basis @ coef
+    harmonics = []
+    for i, k in enumerate(orders):
+        a, b = coef[1 + 2 * i], coef[2 + 2 * i]
+        # a cos + b sin = A cos(θ + φ) with A = |a − j b|, φ = arg(a − j b).
+        z = complex(a, -b)
+        harmonics.append(Harmonic(k, k * fundamental_hz, abs(z), math.degrees(math.atan2(z.imag, z.real))))
+    return HarmonicAnalysis(
+        fundamental_hz,
+        (t0, t0 + periods / fundamental_hz),
+        float(coef[0]),
+        harmonics,
+        float(np.sqrt(np.mean(residual**2))),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Spectrum:
+    """Amplitude spectrum of one signal: ``amplitude[i]`` at ``frequency_hz[i]``."""
+
+    frequency_hz: np.ndarray
+    amplitude: np.ndarray
+    window_s: tuple[float, float]
+
+    def peak_in(self, f_lo: float, f_hi: float) -> tuple[float, float]:
+        """``(frequency, amplitude)`` of the largest value in ``[f_lo, f_hi]``."""
+        sel = (self.frequency_hz >= f_lo) & (self.frequency_hz <= f_hi)
+        if not sel.any():
+            raise ConfigError(f"no spectrum points in {f_lo:g}…{f_hi:g} Hz")
+        i = np.argmax(np.where(sel, self.amplitude, -np.inf))
+        return float(self.frequency_hz[i]), float(self.amplitude[i])
+
+
+def spectrum(
+    t: np.ndarray,
+    x: np.ndarray,
+    fundamental_hz: float,
+    *,
+    periods: int = 10,
+    end: float | None = None,
+    frequency_hz: np.ndarray | None = None,
+    fmax_hz: float | None = None,
+    points_per_bin: int = 8,
+) -> Spectrum:
+    """Hann-windowed amplitude spectrum over the last ``periods`` whole periods.
+
+    The mean is removed first. By default the grid runs from 0 to ``fmax_hz``
+    (default: 8 harmonics) with ``points_per_bin`` points per ``1/T_window``;
+    pass ``frequency_hz`` for a zoomed view on any grid.
+    """
+    mask = whole_period_window(t, fundamental_hz, periods, end) & np.isfinite(x)
+    tw, xw = t[mask], x[mask]
+    xw = xw - xw.mean()
+    window = np.hanning(tw.size + 2)[1:-1]
+    span = periods / fundamental_hz
+    if frequency_hz is None:
+        fmax = fmax_hz if fmax_hz is not None else 8 * fundamental_hz
+        frequency_hz = np.linspace(0.0, fmax, int(math.ceil(fmax * span * points_per_bin)) + 1)
+    frequency_hz = np.asarray(frequency_hz, dtype=float)
+    amplitude = np.empty_like(frequency_hz)
+    weighted = window * xw
+    scale = 2.0 / window.sum()
+    # Blocks of frequencies keep the phase matrix small for long records.
+    for lo in range(0, frequency_hz.size, 256):
+        f = frequency_hz[lo : lo + 256]
+        phase = np.exp(-2j * np.pi * np.outer(f, tw - tw[0]))
+        amplitude[lo : lo + 256] = scale * np.abs(phase @ weighted)
+    return Spectrum(frequency_hz, amplitude, (float(tw[0]), float(tw[0]) + span))

@@ -1,0 +1,139 @@
+"""The summary of a simulated (or measured) oscillation: harmonics of piston
+and mold, distortion, amplification, pressures, casting metrics, settling."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from moldosc.analysis.casting import CastingMetrics, casting_metrics
+from moldosc.analysis.harmonics import HarmonicAnalysis, harmonic_analysis
+
+__all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "summarize"]
+
+#: `settled` means every harmonic amplitude of piston and mold changed by less
+#: than this fraction of the signal's fundamental between the last two windows.
+SETTLED_RTOL = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class SignalSummary:
+    """Position harmonics and velocity distortion of one body (piston or mold)."""
+
+    position: HarmonicAnalysis
+    velocity: HarmonicAnalysis
+
+    def to_dict(self) -> dict:
+        return {
+            "harmonics": [h.to_dict("m") for h in self.position.harmonics],
+            "mean_m": self.position.mean,
+            "thd_position": self.position.thd,
+            "thd_velocity": self.velocity.thd,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class OscillationSummary:
+    """What `moldosc simulate --json` prints, as a data object.
+
+    Attributes
+    ----------
+    piston, mold : SignalSummary
+        Over the last ``periods`` whole periods.
+    previous_piston, previous_mold : HarmonicAnalysis
+        The same over the ``periods`` before, for the settling check.
+    pressures_mean_pa : dict
+        Mean chamber pressures ``{"A": …, "B": …}`` over the window.
+    casting : CastingMetrics
+        Strip times from the mold velocity.
+    """
+
+    fundamental_hz: float
+    periods: int
+    piston: SignalSummary
+    mold: SignalSummary
+    previous_piston: HarmonicAnalysis | None
+    previous_mold: HarmonicAnalysis | None
+    pressures_mean_pa: dict[str, float]
+    casting: CastingMetrics
+
+    def amplification(self) -> list[dict]:
+        """Mold/piston amplitude ratio at each harmonic."""
+        out = []
+        for hp, hm in zip(self.piston.position.harmonics, self.mold.position.harmonics):
+            out.append({"order": hp.order, "ratio": hm.amplitude / hp.amplitude if hp.amplitude > 0 else None})
+        return out
+
+    def largest_change(self) -> float | None:
+        """Largest change of a harmonic amplitude between the two windows,
+        relative to the signal's fundamental (None without a previous window)."""
+        if self.previous_piston is None or self.previous_mold is None:
+            return None
+        worst = 0.0
+        for now, before in ((self.piston.position, self.previous_piston), (self.mold.position, self.previous_mold)):
+            scale = max(now.amplitude(1), 1e-300)
+            for a, b in zip(now.harmonics, before.harmonics):
+                worst = max(worst, abs(a.amplitude - b.amplitude) / scale)
+        return worst
+
+    @property
+    def settled(self) -> bool:
+        change = self.largest_change()
+        return change is not None and change < SETTLED_RTOL
+
+    def to_dict(self) -> dict:
+        return {
+            "fundamental_hz": self.fundamental_hz,
+            "window_periods": self.periods,
+            "window_s": list(self.piston.position.window_s),
+            "piston": self.piston.to_dict(),
+            "mold": self.mold.to_dict(),
+            "amplification": self.amplification(),
+            "pressures_mean_pa": self.pressures_mean_pa,
+            "casting": self.casting.to_dict(),
+            "settled": self.settled,
+            "settling_change": self.largest_change(),
+        }
+
+
+def _signal(t, x, v, f0, periods, end) -> SignalSummary:
+    return SignalSummary(
+        harmonic_analysis(t, x, f0, periods=periods, end=end),
+        harmonic_analysis(t, v, f0, periods=periods, end=end),
+    )
+
+
+def summarize(
+    signals: dict[str, np.ndarray],
+    fundamental_hz: float,
+    casting_speed: float,
+    *,
+    periods: int = 10,
+) -> OscillationSummary:
+    """Summarise the last ``periods`` whole periods of a record.
+
+    ``signals`` needs ``time``, ``piston``, ``piston_velocity``, ``mold``,
+    ``mold_velocity`` and, optionally, ``pressure_a``/``pressure_b``. When the
+    record holds ``2 × periods`` periods, the window before is analysed too
+    and ``settled`` compares the two.
+    """
+    t = signals["time"]
+    dt = float(np.median(np.diff(t)))
+    end = float(t[-1]) + dt
+    piston = _signal(t, signals["piston"], signals["piston_velocity"], fundamental_hz, periods, end)
+    mold = _signal(t, signals["mold"], signals["mold_velocity"], fundamental_hz, periods, end)
+    previous = end - periods / fundamental_hz
+    has_previous = previous - periods / fundamental_hz >= float(t[0]) - 0.5 * dt
+    prev_p = prev_m = None
+    if has_previous:
+        prev_p = harmonic_analysis(t, signals["piston"], fundamental_hz, periods=periods, end=previous)
+        prev_m = harmonic_analysis(t, signals["mold"], fundamental_hz, periods=periods, end=previous)
+    window = t >= end - periods / fundamental_hz - 0.5 * dt
+    pressures = {
+        side: float(np.nanmean(signals[key][window]))
+        for side, key in (("A", "pressure_a"), ("B", "pressure_b"))
+        if key in signals
+    }
+    casting = casting_metrics(t, signals["mold_velocity"], fundamental_hz, casting_speed, periods=periods)
+    return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting)
