@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from moldosc.cli import main
-from moldosc.report import beam_report
+from moldosc.reports import beam_report
 
 
 def run_json(capsys, *argv):

@@ -161,13 +161,112 @@ def cmd_tune(args) -> None:
           f"{result.achieved:.8g} (target {result.target:g})")
 
 
+def _frequency_list(text: str) -> list[float]:
+    values = [_positive_float(part) for part in text.split(",") if part.strip()]
+    if not values:
+        raise argparse.ArgumentTypeError("give at least one frequency, e.g. 9.2 or 8.7,13.05")
+    return values
+
+
+def _simulate_overrides(args) -> list[str]:
+    """The `simulate` flags as `--set` overrides of the plant's sections."""
+    op = {
+        "reference_amplitude": args.ref_amplitude,
+        "reference_frequency": args.ref_frequency,
+        "gain": args.gain,
+        "controller": args.controller,
+        "imc_zeta": args.imc_zeta,
+        "control_rate": args.rate,
+        "match_resonance": args.match_resonance,
+        "timing": args.timing,
+        "start": args.start,
+        "casting_speed": args.casting_speed,
+        "integrator": args.integrator,
+    }
+    if args.imc_frequencies is not None:
+        op["imc_frequencies"] = args.imc_frequencies
+        if args.controller is None:
+            # Naming filter frequencies asks for the filter.
+            op["controller"] = "imc"
+    if args.no_match_resonance:
+        op["match_resonance"] = False
+    out = [f"operation.{k}={json.dumps(v)}" for k, v in op.items() if v is not None]
+    if args.n is not None:
+        out.append(f"discretization.n={args.n}")
+    if args.model is not None:
+        out.append(f"discretization.model={json.dumps(args.model)}")
+    return out
+
+
+def _summary_of(result):
+    from moldosc.analysis.summary import summarize
+
+    op = result.config.operation
+    return summarize(result.signals, op.reference_frequency, op.casting_speed)
+
+
+def _print_summary(result, summary) -> None:
+    plant, op = result.config, result.config.operation
+    print(f"{plant.name}: {result.label}, {plant.discretization.model} n={plant.discretization.n}, "
+          f"reference {op.reference_amplitude * 1e3:g} mm at {op.reference_frequency:g} Hz, "
+          f"{op.timing} control at {op.control_rate:g} Hz")
+    if result.matching is not None:
+        print(f"  mold mass matched to {result.matching.value:.6g} kg for a {result.matching.target:g} Hz resonance")
+    print(f"  simulated {result.duration_s:.4g} s in {result.wall_s:.3g} s wall "
+          f"({result.duration_s / result.wall_s:.3g}× real time; {result.integrator}, "
+          f"{result.substeps} substeps per sample)")
+    w0, w1 = summary.piston.position.window_s
+    print(f"  last {summary.periods} periods ({w0:.3f}–{w1:.3f} s); settled: {'yes' if summary.settled else 'NO'}")
+    print(f"  {'order':>5s} {'f [Hz]':>8s} {'piston [mm]':>12s} {'mold [mm]':>12s} {'mold/piston':>12s}")
+    for hp, hm, amp in zip(summary.piston.position.harmonics, summary.mold.position.harmonics,
+                           summary.amplification()):
+        ratio = f"{amp['ratio']:12.3f}" if amp["ratio"] is not None else f"{'-':>12s}"
+        print(f"  {hp.order:5d} {hp.frequency_hz:8.3f} {hp.amplitude * 1e3:12.5f} {hm.amplitude * 1e3:12.5f} {ratio}")
+    for name, s in (("piston", summary.piston), ("mold", summary.mold)):
+        print(f"  {name:6s} mean {s.position.mean * 1e3:+9.4f} mm   THD position {s.position.thd * 100:7.3f} %   "
+              f"velocity {s.velocity.thd * 100:7.3f} %")
+    if summary.pressures_mean_pa:
+        print(f"  mean pressures P_A {summary.pressures_mean_pa['A'] / 1e6:.4f} MPa, "
+              f"P_B {summary.pressures_mean_pa['B'] / 1e6:.4f} MPa")
+    c = summary.casting.to_dict()
+    print(f"  casting at {c['casting_speed_m_s'] * 60:g} m/min: t_N {c['negative_strip_time_s'] * 1e3:.2f} ms "
+          f"(spread {c['negative_strip_time_spread_s'] * 1e3:.3f} ms over {c['cycles']} cycles), "
+          f"t_P {c['positive_strip_time_s'] * 1e3:.2f} ms, NSR {c['negative_strip_ratio']:.3f}, "
+          f"mark pitch {c['mark_pitch_m'] * 1e3:.3f} mm, split cycles {c['split_cycles']}")
+
+
+def cmd_simulate(args) -> None:
+    from moldosc.simulate import simulate
+
+    plant = load_plant(args.preset, args.config, args.overrides + _simulate_overrides(args))
+    result = simulate(plant, args.duration)
+    summary = _summary_of(result)
+    data = summary.to_dict()
+    if args.out:
+        result.to_hdf5(args.out, data)
+    if args.csv:
+        result.to_csv(args.csv)
+    if args.json:
+        _print_json(data)
+    else:
+        _print_summary(result, summary)
+        for path in filter(None, (args.out, args.csv)):
+            print(f"  signals written to {path}")
+
+
 def cmd_reproduce(args) -> None:
-    from moldosc.report import beam_report
+    from moldosc.reports import case_report
 
     plant = load_plant(args.case, args.config, args.overrides)
     out = Path(args.out or f"reports/{plant.name}")
-    report = beam_report(plant, out)
+    report = case_report(plant, out)
     print(f"report written to {report.markdown} (figures and summary.json beside it)")
+
+
+def _core_integrators() -> list[str]:
+    from moldosc import _core
+
+    return _core.integrators()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -219,6 +318,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=_cells)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("simulate", help="simulate the plant under P or P + internal-model control")
+    _plant_arguments(p)
+    p.add_argument("--duration", type=_positive_float, metavar="S",
+                   help="simulated seconds (default: 6 time constants of the slowest excited beam mode "
+                        "+ 20 reference periods)")
+    p.add_argument("--ref-amplitude", type=_positive_float, metavar="M", help="reference amplitude [m]")
+    p.add_argument("--ref-frequency", type=_positive_float, metavar="HZ", help="reference frequency [Hz]")
+    p.add_argument("--gain", type=_positive_float, metavar="K", help="P gain [m spool / m error]")
+    p.add_argument("--controller", choices=["p", "imc"])
+    p.add_argument("--imc-frequencies", type=_frequency_list, metavar="HZ,...",
+                   help="filter frequencies [Hz] (implies --controller imc)")
+    p.add_argument("--imc-zeta", type=_positive_float, metavar="Z", help="filter damping ζ")
+    p.add_argument("--rate", type=_positive_float, metavar="HZ", help="controller sample rate [Hz]")
+    p.add_argument("--timing", choices=["discrete", "continuous"])
+    match = p.add_mutually_exclusive_group()
+    match.add_argument("--match-resonance", type=_positive_float, metavar="HZ",
+                       help="tune the mold mass so the discretized beam resonates at HZ")
+    match.add_argument("--no-match-resonance", action="store_true", help="keep the preset's mold mass")
+    p.add_argument("--n", type=_cells, help="cells per half beam")
+    p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"])
+    p.add_argument("--start", choices=["equilibrium", "pressures"],
+                   help="static equilibrium (default) or servo.initial_pressure in both chambers")
+    p.add_argument("--casting-speed", type=_positive_float, metavar="M_S", help="casting speed [m/s]")
+    p.add_argument("--integrator", choices=_core_integrators())
+    p.add_argument("--out", metavar="FILE.h5", help="write every signal and the configuration (HDF5)")
+    p.add_argument("--csv", metavar="FILE.csv", help="write every signal as CSV")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
     p.add_argument("case", choices=["nucor-testbed"])

@@ -112,9 +112,10 @@ class OperationConfig(_Section):
     control_rate: _quantity("Hz", "controller sample rate (zero-order hold)", gt=0)
     timing: Literal["discrete", "continuous"] = Field(description="controller in discrete or continuous time")
     match_resonance: Annotated[
-        float | None,
-        BeforeValidator(lambda v: None if v is None else to_si(v, "Hz")),
-        Field(gt=0, description="tune the mold mass so the discretized beam resonates here", json_schema_extra={"unit": "Hz"}),
+        Annotated[float, Field(gt=0)] | None,
+        BeforeValidator(lambda v: None if v is None or v is False else to_si(v, "Hz")),
+        Field(description="tune the mold mass so the discretized beam resonates here (false: keep the mass)",
+              json_schema_extra={"unit": "Hz"}),
     ] = None
     start: Literal["equilibrium", "pressures"] = Field(
         description="start at the computed static equilibrium or at servo.initial_pressure in both chambers"
@@ -166,8 +167,12 @@ class PlantConfig(_Section):
 
     def with_beam(self, **changes: float) -> "PlantConfig":
         """A copy with some beam parameters replaced (validated again)."""
+        return self.with_section("beam", **changes)
+
+    def with_section(self, section: str, **changes: Any) -> "PlantConfig":
+        """A copy with some parameters of ``section`` replaced (validated again)."""
         data = self.model_dump()
-        data["beam"].update(changes)
+        data[section].update(changes)
         return _validate(data, f"{self.name} (modified)")
 
 

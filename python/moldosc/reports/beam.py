@@ -1,8 +1,5 @@
-"""The reproduce reports: Markdown with PNG figures, plus ``summary.json``.
-
-Until the coupled plant lands, the Nucor testbed report holds the beam side
-of the testbed (SPEC §2, §6.1–6.4).
-"""
+"""The beam side of the reports (SPEC §2, §6.1–6.4): parameters, calibration,
+static sag, frequency responses, modes and the discretization study."""
 
 from __future__ import annotations
 
@@ -21,26 +18,12 @@ from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.config import PlantConfig, list_presets, load_preset, parameter_table
 from moldosc.io import write_json, write_text
 from moldosc.plotting import discretization_plot, frequency_response_plot, save_figure
+from moldosc.reports.markdown import Report, table
 
-__all__ = ["BeamReport", "beam_report", "REPORT_CELLS"]
+__all__ = ["REPORT_CELLS", "beam_report", "beam_sections"]
 
 #: Cell counts of the report's discretization tables (the sources' values).
 REPORT_CELLS = (20, 35, 48, 56, 100, 300)
-
-
-@dataclasses.dataclass(frozen=True)
-class BeamReport:
-    """Where a report was written and what it found."""
-
-    directory: Path
-    markdown: Path
-    summary: dict
-
-
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
 
 
 def _discretization_section(study) -> str:
@@ -57,17 +40,15 @@ def _discretization_section(study) -> str:
         ]
         for r in study.rows
     ]
-    return _table(
+    return table(
         ["n", "max Re λ [1/s]", "stable", "damped nat. [Hz]", "/analytic", "resonance [Hz]", "/analytic", "time [s]"],
         rows,
     )
 
 
-def beam_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] = REPORT_CELLS) -> BeamReport:
-    """Run the beam analyses of ``plant`` and write the report into ``out_dir``."""
-    started = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT_CELLS) -> tuple[list[str], dict]:
+    """Run the beam analyses of ``plant``, write their figures into ``out``;
+    return the Markdown lines (headed ``##``) and the summary entries."""
     analytic = AnalyticBeam(plant.beam)
     n0 = plant.discretization.n
     fd = FdBeam(plant.beam, n0, "fd")
@@ -94,30 +75,29 @@ def beam_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
         peak = resonance(AnalyticBeam(other.beam))
         tuned.append((name, other, peak))
 
-    md = [f"# moldosc — {plant.name}: beam analyses", "", plant.description, ""]
-    md += ["## Parameters", ""]
-    md.append(_table(["key", "value", "unit", "meaning"], [[k, f"{v:.6g}" if isinstance(v, float) else str(v), u, d] for k, v, u, d in parameter_table(plant)]))
+    md = ["## Parameters", ""]
+    md.append(table(["key", "value", "unit", "meaning"], [[k, f"{v:.6g}" if isinstance(v, float) else str(v), u, d] for k, v, u, d in parameter_table(plant)]))
     md += ["", "## Calibration and tuned presets", ""]
     for c in plant.calibration:
         md.append(f"- `{c.param}` = {getattr(plant.beam, c.param):.6g} puts the {c.model} {c.describe()} "
                   f"(achieved: {ref.gain:.4f} at {ref.frequency_hz:.4f} Hz).")
-    md += ["", _table(["preset", "inertia factor", "γ_m [N·s/m]", "analytic resonance [Hz]", "peak gain"],
+    md += ["", table(["preset", "inertia factor", "γ_m [N·s/m]", "analytic resonance [Hz]", "peak gain"],
                       [[n, f"{p.beam.inertia_factor:.6f}", f"{p.beam.mold_damping:.2f}", f"{k.frequency_hz:.4f}", f"{k.gain:.2f}"] for n, p, k in tuned])]
     md += ["", "## Static equilibrium (piston held at x_p = 0)", ""]
-    md.append(_table(["model", "mold sag x_m [mm]", "force on piston F_b [N]"], [
+    md.append(table(["model", "mold sag x_m [mm]", "force on piston F_b [N]"], [
         ["closed form (unit-load method)", f"{1e3 * sag_exact.mold_m:.5f}", f"{sag_exact.piston_force_n:.2f}"],
         [fd.label, f"{1e3 * sag_fd.mold_m:.5f}", f"{sag_fd.piston_force_n:.2f}"],
     ]))
     md += ["", "## Frequency response", "", "![frequency response](freqresp.png)", "", "![zoom](freqresp_zoom.png)", ""]
-    md.append(_table(["model", "peaks in 0.5–50 Hz (frequency [Hz]: gain)"],
+    md.append(table(["model", "peaks in 0.5–50 Hz (frequency [Hz]: gain)"],
                      [[fr.model, ", ".join(f"{p.frequency_hz:.4f}: {p.gain:.2f}" for p in fr.peaks)] for fr in wide]))
     md += ["", "### Analytical modes below 1.2 kHz (poles of H(s), peaks of |H|)", ""]
-    md.append(_table(["natural [Hz]", "damped [Hz]", "damping ratio", "peak [Hz]", "peak gain"], [
+    md.append(table(["natural [Hz]", "damped [Hz]", "damping ratio", "peak [Hz]", "peak gain"], [
         [f"{m.mode.frequency_hz:.4f}", f"{m.mode.damped_frequency_hz:.4f}", f"{m.mode.damping_ratio:.3e}",
          "—" if m.peak_frequency_hz is None else f"{m.peak_frequency_hz:.4f}",
          "—" if m.peak_gain is None else f"{m.peak_gain:.4g}"] for m in high]))
     md += ["", f"### Lowest modes of {fd.label} (piston end held)", ""]
-    md.append(_table(["natural [Hz]", "damped [Hz]", "damping ratio"],
+    md.append(table(["natural [Hz]", "damped [Hz]", "damping ratio"],
                      [[f"{m.frequency_hz:.4f}", f"{m.damped_frequency_hz:.4f}", f"{m.damping_ratio:.3e}"] for m in modal.modes[:8]]))
     md += ["", "## Discretization: stability, resonance and cost against n", "", "![discretization](discretization.png)", ""]
     for st in studies:
@@ -138,7 +118,6 @@ def beam_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
         "stiffness from the discrete strain energy (staggered shear strain), so it is symmetric positive "
         "definite and every eigenvalue has a negative real part for every n. See docs/beam.md.",
         "",
-        f"Written by `moldosc reproduce {plant.name}` in {time.perf_counter() - started:.1f} s.",
     ]
     summary = {
         "plant": plant.name,
@@ -150,6 +129,16 @@ def beam_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
         "tuned_presets": {n: {"inertia_factor": p.beam.inertia_factor, "mold_damping": p.beam.mold_damping,
                               "analytic_resonance": k.to_dict()} for n, p, k in tuned},
     }
+    return md, summary
+
+
+def beam_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] = REPORT_CELLS) -> Report:
+    """The beam analyses of ``plant`` alone, as a report in ``out_dir``."""
+    started = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    md, summary = beam_sections(plant, out, cells)
+    md = [f"# moldosc — {plant.name}: beam analyses", "", plant.description, "", *md,
+          f"Written in {time.perf_counter() - started:.1f} s."]
     write_json(out / "summary.json", summary)
-    md_path = write_text(out / "report.md", "\n".join(md) + "\n")
-    return BeamReport(out, md_path, summary)
+    return Report(out, write_text(out / "report.md", "\n".join(md) + "\n"), summary)

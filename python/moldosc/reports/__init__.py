@@ -1,0 +1,7 @@
+"""The reproduce reports: Markdown with PNG figures, plus ``summary.json``."""
+
+from moldosc.reports.beam import REPORT_CELLS, beam_report, beam_sections
+from moldosc.reports.markdown import Report
+from moldosc.reports.oscillation import case_report
+
+__all__ = ["REPORT_CELLS", "Report", "beam_report", "beam_sections", "case_report"]
