@@ -22,10 +22,13 @@ def test_derived_presets_scale_only_the_inertia(testbed):
         assert changed == {"inertia_factor"}
 
 
-def test_every_parameter_has_a_unit(testbed):
+def test_every_parameter_has_a_unit_and_a_meaning(testbed):
     rows = parameter_table(testbed)
-    assert len(rows) == 15
-    assert all(unit for _, _, unit, _ in rows)
+    sections = (testbed.beam, testbed.servo, testbed.discretization, testbed.operation)
+    assert len(rows) == sum(len(type(s).model_fields) for s in sections) == 44
+    assert all(unit and meaning for _, _, unit, meaning in rows)
+    units = {key: unit for key, _, unit, _ in rows}
+    assert units["servo.orifice_coefficient"] == "m^2/(s*Pa^0.5)" and units["operation.control_rate"] == "Hz"
 
 
 @pytest.mark.parametrize(
@@ -38,6 +41,9 @@ def test_every_parameter_has_a_unit(testbed):
         ("beam.youngs_modulus='7 kg'", "beam.youngs_modulus = '7 kg'"),
         ("beam.density=true", "beam.density = True"),
         ("solver.tol=1", "solver: unknown key"),
+        ("servo.supply_pressure='3000 m'", "servo.supply_pressure = '3000 m'"),
+        ("operation.controller='pid'", "operation.controller = 'pid'"),
+        ("operation.imc_frequencies=[]", "operation.imc_frequencies = []"),
     ],
 )
 def test_bad_values_name_the_key(override, key):

@@ -17,12 +17,31 @@ from moldosc.analysis import (
     resonance,
     tune,
 )
+from moldosc.analysis.casting import CastingMetrics, casting_metrics
+from moldosc.analysis.harmonics import HarmonicAnalysis, Spectrum, harmonic_analysis, spectrum
+from moldosc.analysis.summary import OscillationSummary, summarize
 from moldosc.beam import AnalyticBeam, FdBeam, StateSpaceModel, beam_model
+from moldosc.case import FilterCase, run_filter_case
 from moldosc.config import PlantConfig, list_presets, load_plant, load_preset
-from moldosc.errors import ConfigError, MoldoscError, ParameterError, TuningError
+from moldosc.errors import ConfigError, MoldoscError, ParameterError, SimulationDiverged, TuningError
+from moldosc.simulate import SimulationResult, default_duration, simulate
 
 __all__ = [
     "AnalyticBeam",
+    "CastingMetrics",
+    "FilterCase",
+    "HarmonicAnalysis",
+    "OscillationSummary",
+    "SimulationDiverged",
+    "SimulationResult",
+    "Spectrum",
+    "casting_metrics",
+    "default_duration",
+    "harmonic_analysis",
+    "run_filter_case",
+    "simulate",
+    "spectrum",
+    "summarize",
     "ConfigError",
     "DiscretizationStudy",
     "FdBeam",

@@ -16,11 +16,12 @@ def _last_periods(t: np.ndarray, frequency_hz: float, periods: float) -> np.ndar
     return t >= t[-1] - periods / frequency_hz
 
 
-def _legend_above_data(ax) -> None:
-    """Room above the curves for a one-row legend, so it hides no data."""
-    lo, hi = ax.get_ylim()
-    ax.set_ylim(lo, hi + 0.3 * (hi - lo))
-    ax.legend(fontsize=8, loc="upper center", ncols=3, framealpha=0.9)
+def _legends_above_data(axes) -> None:
+    """Room above the curves (the panels share y) for one-row legends that hide no data."""
+    lo, hi = axes[0].get_ylim()
+    axes[0].set_ylim(lo, hi + 0.3 * (hi - lo))
+    for ax in axes:
+        ax.legend(fontsize=8, loc="upper center", ncols=3, framealpha=0.9)
 
 
 def positions_plot(runs: list[tuple[str, dict[str, np.ndarray]]], frequency_hz: float, periods: float = 3):
@@ -38,7 +39,7 @@ def positions_plot(runs: list[tuple[str, dict[str, np.ndarray]]], frequency_hz: 
         ax.set_title(label, fontsize=10)
         ax.set_ylabel("position [mm]")
         ax.grid(True, alpha=0.3)
-        _legend_above_data(ax)
+    _legends_above_data(axes[:, 0])
     axes[-1, 0].set_xlabel("time [s]")
     return fig
 
@@ -67,7 +68,7 @@ def mold_velocity_plot(runs: list[tuple[str, dict[str, np.ndarray], CastingMetri
                      f"max {metrics.intervals_per_cycle.max()} strip interval(s) per cycle)", fontsize=9)
         ax.set_ylabel("velocity [mm/s]")
         ax.grid(True, alpha=0.3)
-        _legend_above_data(ax)
+    _legends_above_data(axes[:, 0])
     axes[-1, 0].set_xlabel("time [s]")
     return fig
 

@@ -1,0 +1,76 @@
+"""`moldosc simulate` and `moldosc reproduce`: documented outputs, files, errors."""
+
+import csv
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from moldosc.cli import main
+from moldosc.reports import case_report
+
+HARMONIC_KEYS = {"order", "frequency_hz", "amplitude_m", "phase_deg"}
+
+
+def test_simulate_json_summary_and_files(capsys, tmp_path):
+    h5, table = tmp_path / "run.h5", tmp_path / "run.csv"
+    argv = ["simulate", "nucor-testbed", "--duration", "2.5", "--imc-frequencies", "9.2", "--n", "20",
+            "--no-match-resonance", "--json", "--out", str(h5), "--csv", str(table)]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for body in ("piston", "mold"):
+        part = summary[body]
+        assert [h["order"] for h in part["harmonics"]] == [1, 2, 3, 4, 5, 6]
+        assert all(set(h) == HARMONIC_KEYS for h in part["harmonics"])
+        assert {"mean_m", "thd_position", "thd_velocity"} <= set(part)
+    assert [a["order"] for a in summary["amplification"]] == [1, 2, 3, 4, 5, 6]
+    assert set(summary["pressures_mean_pa"]) == {"A", "B"}
+    assert summary["settled"] is False  # 2.5 s is far too short for the beam to settle
+    assert summary["piston"]["harmonics"][0]["amplitude_m"] == pytest.approx(3e-3, rel=0.05)
+    with h5py.File(h5) as f:
+        meta = json.loads(f.attrs["metadata"])
+        assert meta["config"]["operation"]["controller"] == "imc"
+        assert meta["config"]["discretization"]["n"] == 20
+        assert meta["config"]["beam"]["mold_mass"] == 2250.0
+        assert f["signals/mold"].attrs["unit"] == "m"
+        t = f["signals/time"][:]
+        assert t.size == 5000 and json.loads(f.attrs["summary"]) == summary
+    with open(table, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:3] == ["time [s]", "reference [m]", "piston [m]"] and len(rows) == 5001
+    assert np.allclose([float(r[0]) for r in rows[1:]], t)
+    assert not list(tmp_path.glob(".*")), "no temporary files left behind"
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["simulate", "nucor-testbed", "--duration", "2", "--rate", "10"], "simulation stopped at t ="),
+        (["simulate", "nucor-testbed", "--duration", "2", "--set", "operation.imc_zeta=0"], "operation.imc_zeta = 0"),
+        (["simulate", "nucor-testbed", "--duration", "2", "--imc-frequencies", "1500"], "Nyquist"),
+        (["simulate", "nucor-testbed", "--duration", "0.5"], "shorter than 10 periods"),
+        (["simulate", "nucor-testbed", "--set", "servo.spool_limit=-1"], "servo.spool_limit = -1"),
+        (["simulate", "nucor-testbed", "--set", "operation.integrator='euler'"], "unknown integrator"),
+    ],
+)
+def test_simulate_errors_exit_2_with_a_message(capsys, tmp_path, argv, message):
+    out = tmp_path / "never.h5"
+    assert main([*argv, "--no-match-resonance", "--n", "12", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.iterdir()), "no result file, not even half of one"
+
+
+def test_testbed_report(tmp_path, testbed, testbed_case):
+    report = case_report(testbed, tmp_path, cells=(20, 35), case=testbed_case)
+    text = report.markdown.read_text()
+    for fig in ("positions.png", "mold_velocity.png", "spectra.png", "spectra_zoom.png", "freqresp.png",
+                "discretization.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000 and f"({fig})" in text
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["p"]["amplification"][1]["ratio"] > 20
+    assert summary["imc"]["mold"]["harmonics"][1]["amplitude_m"] < 0.1 * summary["p"]["mold"]["harmonics"][1]["amplitude_m"]
+    assert summary["matching"]["value"] == pytest.approx(2162.9957, rel=1e-6)
+    assert summary["beam"]["analytic_resonance"]["gain"] == pytest.approx(40.0, rel=1e-6)
+    assert "Harmonics" in text and "negative strip" in text
