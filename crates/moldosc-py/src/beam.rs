@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 use crate::errors::to_py;
 
 /// `(x_m/x_p, F_b/x_p)` as two complex NumPy arrays.
-type ResponseArrays<'py> = (Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>);
+pub(crate) type ResponseArrays<'py> = (Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>);
 
 /// Physical parameters of the beam and mold, SI units (see the core's docs).
 #[pyclass(name = "BeamParams", module = "moldosc._core", frozen)]

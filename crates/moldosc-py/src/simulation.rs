@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::f64::consts::TAU;
 
-use crate::beam::PyBeamParams;
+use crate::beam::{PyBeamParams, ResponseArrays};
 use crate::errors::to_py;
 
 /// Valve, cylinder and spool parameters, SI units (see the core's docs).
@@ -90,7 +90,7 @@ fn imc_filter_response<'py>(
     zeta: f64,
     rate_hz: f64,
     f: PyReadonlyArray1<'py, f64>,
-) -> PyResult<(Bound<'py, PyArray1<Complex64>>, Bound<'py, PyArray1<Complex64>>)> {
+) -> PyResult<ResponseArrays<'py>> {
     let filter = ImcFilter::new(TAU * frequency_hz, zeta).map_err(to_py)?;
     let discrete = filter.discrete(1.0 / rate_hz).map_err(to_py)?;
     let f = f.as_slice()?;
@@ -361,7 +361,7 @@ impl PySimulation {
         let x = x.as_slice()?;
         let len = x.len();
         let jac = self.inner.jacobian(t, x).map_err(to_py)?;
-        Ok(jac.into_pyarray(py).reshape([len, len])?)
+        jac.into_pyarray(py).reshape([len, len])
     }
 }
 

@@ -93,11 +93,8 @@ impl BandedMatrix {
         }
         for k in (0..n).rev() {
             let last_col = (k + reach).min(n - 1);
-            let mut acc = b[k];
-            for j in k + 1..=last_col {
-                acc -= self.data[self.index(k, j)] * b[j];
-            }
-            b[k] = acc / self.data[self.index(k, k)];
+            let solved: Complex64 = (k + 1..=last_col).map(|j| self.data[self.index(k, j)] * b[j]).sum();
+            b[k] = (b[k] - solved) / self.data[self.index(k, k)];
         }
         Ok(())
     }
