@@ -130,4 +130,4 @@ def _external_arguments(plant):
                 gain=op.gain, imc_frequencies_hz=[], imc_zeta=op.imc_zeta, timing="discrete",
                 rate_hz=op.control_rate, reference_amplitude=0.0, reference_frequency_hz=1.0,
                 reference_offset=0.0, start="equilibrium", initial_pressures=(1e7, 1e7), integrator="rk4",
-                max_step=None)
+                max_step=None, modal_cutoff_hz=op.modal_cutoff)

@@ -122,6 +122,7 @@ class OperationConfig(_Section):
     )
     casting_speed: _quantity("m/s", "strand casting speed v_c", gt=0)
     integrator: str = Field(description="time integrator (see `moldosc simulate --help`)")
+    modal_cutoff: _quantity("Hz", "modal-etd2 keeps the mechanical modes below this frequency", gt=0)
 
     @field_validator("integrator")
     @classmethod

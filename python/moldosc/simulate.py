@@ -202,6 +202,7 @@ def _core_simulation(plant: PlantConfig) -> _core.Simulation:
         initial_pressures=(plant.servo.initial_pressure, plant.servo.initial_pressure),
         integrator=op.integrator,
         max_step=None,
+        modal_cutoff_hz=op.modal_cutoff,
     )
 
 

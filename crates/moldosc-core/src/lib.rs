@@ -12,6 +12,7 @@ pub mod integrate;
 pub mod linalg;
 pub mod params;
 pub mod plant;
+pub mod reduced;
 pub mod servo;
 pub mod simulation;
 

@@ -222,25 +222,49 @@ impl Plant {
         for i in 0..nq {
             out[nq + i] = b.piston[i] * piston + b.gravity[i] * g - b.damping[i] * qd[i] - b.stiffness.row_dot(i, q);
         }
-        let spool = self.spool_of(state, command);
-        let flows = self.servo.flows(spool, pa, pb);
-        let (rate_a, rate_b) = self.servo.pressure_rates(piston, piston_velocity, (pa, pb), flows);
         let p = self.servo.params();
         out[h] = piston_velocity;
         out[h + 1] = (self.servo.hydraulic_force(pa, pb) - p.piston_friction * piston_velocity
             + self.beam_force(q, piston))
             / self.moving_mass
             - g;
-        out[h + 2] = rate_a;
-        out[h + 3] = rate_b;
-        if self.spool_dynamics {
-            out[h + 4] = spool_velocity;
-            out[h + 5] = self.servo.spool_acceleration(spool_state, spool_velocity, command);
-        } else {
-            out[h + 4] = 0.0;
-            out[h + 5] = 0.0;
-        }
+        let rates = self.hydraulic_rates(piston, piston_velocity, [pa, pb, spool_state, spool_velocity], command);
+        out[h + 2..h + 6].copy_from_slice(&rates);
         Ok(())
+    }
+
+    /// `[Ṗ_A, Ṗ_B, ẋ_s, ẍ_s]` for the piston motion, the hydraulic state
+    /// `[P_A, P_B, x_s, ẋ_s]` and the spool command `u` \[m\].
+    pub fn hydraulic_rates(&self, piston: f64, piston_velocity: f64, hydraulic: [f64; 4], command: f64) -> [f64; 4] {
+        let [pa, pb, spool_state, spool_velocity] = hydraulic;
+        let spool = if self.spool_dynamics {
+            spool_state
+        } else {
+            let limit = self.servo.params().spool_limit;
+            command.clamp(-limit, limit)
+        };
+        let flows = self.servo.flows(spool, pa, pb);
+        let (rate_a, rate_b) = self.servo.pressure_rates(piston, piston_velocity, (pa, pb), flows);
+        if self.spool_dynamics {
+            [rate_a, rate_b, spool_velocity, self.servo.spool_acceleration(spool_state, spool_velocity, command)]
+        } else {
+            [rate_a, rate_b, 0.0, 0.0]
+        }
+    }
+
+    /// Piston plus the beam's half cell at the piston end \[kg\].
+    pub fn moving_mass(&self) -> f64 {
+        self.moving_mass
+    }
+
+    /// Whether the spool has its own dynamics (otherwise it follows `u`).
+    pub fn spool_dynamics(&self) -> bool {
+        self.spool_dynamics
+    }
+
+    /// Force of the beam on the piston for beam unknowns `q` \[N\].
+    pub fn beam_force_of(&self, q: &[f64], piston: f64) -> f64 {
+        self.beam_force(q, piston)
     }
 
     /// The static equilibrium with the piston held at `piston` \[m\]: beam

@@ -11,8 +11,15 @@
 
 use crate::control::{ContinuousController, ControlLaw, DiscreteController};
 use crate::error::{Error, Result};
-use crate::integrate::{self, Integrator, OdeSystem};
+use crate::integrate::{self, Etd2, Integrator, OdeSystem};
 use crate::plant::{Plant, PlantOutputs};
+use crate::reduced::ReducedPlant;
+
+/// User-facing name of the reduced-plant exponential integrator.
+pub const MODAL_ETD2: &str = "modal-etd2";
+
+/// Every integrator a simulation accepts, by name.
+pub const INTEGRATOR_NAMES: [&str; 2] = ["rk4", MODAL_ETD2];
 
 /// The position reference `r(t)` \[m\].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,8 +93,11 @@ pub struct Options {
     /// Integrator name (see [`integrate::INTEGRATORS`]).
     pub integrator: String,
     /// Upper bound on the integration substep \[s\]; `None` uses the
-    /// integrator's stability limit for this plant.
+    /// integrator's stability limit for this plant (`rk4`) or one step per
+    /// period (`modal-etd2`).
     pub max_step: Option<f64>,
+    /// Modes of the mechanics kept by `modal-etd2`: those below this frequency \[Hz\].
+    pub modal_cutoff_hz: f64,
 }
 
 impl Default for Options {
@@ -96,6 +106,7 @@ impl Default for Options {
             start: Start::Equilibrium,
             integrator: "rk4".to_string(),
             max_step: None,
+            modal_cutoff_hz: 20_000.0,
         }
     }
 }
@@ -167,12 +178,20 @@ impl OdeSystem for ClosedLoop<'_> {
     }
 }
 
+/// How the plant's state is advanced.
+enum Stepper {
+    /// A general integrator on the full state.
+    Full(Box<dyn Integrator + Send + Sync>),
+    /// ETD2 on the modal reduction.
+    Reduced(Box<(ReducedPlant, Etd2)>),
+}
+
 /// Plant + controller + integrator.
 pub struct Simulation {
     plant: Plant,
     law: Law,
     reference: Reference,
-    integrator: Box<dyn Integrator + Send + Sync>,
+    stepper: Stepper,
     period: f64,
     substeps: usize,
     time: f64,
@@ -203,21 +222,39 @@ impl Simulation {
             Law::Continuous(c) => c.state_len(),
             _ => 0,
         };
-        let len = plant.state_len() + controller_states;
-        let integrator = integrate::by_name(&options.integrator, len)?;
-        let mut h = 0.9 * integrator.imaginary_stability_limit() / plant.rate_bound();
         if let Some(max_step) = options.max_step {
             if !(max_step.is_finite() && max_step > 0.0) {
                 return Err(Error::argument("max step", format!("{max_step} s"), "finite and > 0"));
             }
-            h = h.min(max_step);
         }
-        let substeps = (period / h).ceil().max(1.0) as usize;
+        let (stepper, len, substeps) = if options.integrator == MODAL_ETD2 {
+            if controller_states > 0 {
+                return Err(Error::argument(
+                    "integrator",
+                    MODAL_ETD2,
+                    "used with discrete or external control (continuous timing needs rk4)",
+                ));
+            }
+            let reduced = ReducedPlant::new(plant.clone(), options.modal_cutoff_hz)?;
+            let substeps = options.max_step.map_or(1, |h| (period / h).ceil().max(1.0) as usize);
+            let etd = Etd2::new(&reduced, period / substeps as f64);
+            let len = reduced.state_len();
+            (Stepper::Reduced(Box::new((reduced, etd))), len, substeps)
+        } else {
+            let len = plant.state_len() + controller_states;
+            let integrator = integrate::by_name(&options.integrator, len)?;
+            let mut h = 0.9 * integrator.imaginary_stability_limit() / plant.rate_bound();
+            if let Some(max_step) = options.max_step {
+                h = h.min(max_step);
+            }
+            let substeps = (period / h).ceil().max(1.0) as usize;
+            (Stepper::Full(integrator), len, substeps)
+        };
         let mut sim = Self {
             plant,
             law,
             reference,
-            integrator,
+            stepper,
             period,
             substeps,
             time: 0.0,
@@ -254,7 +291,10 @@ impl Simulation {
                 (state, 0.0)
             }
         };
-        self.state[..n].copy_from_slice(&plant_state);
+        match &self.stepper {
+            Stepper::Full(_) => self.state[..n].copy_from_slice(&plant_state),
+            Stepper::Reduced(r) => self.state = r.0.reduce(&plant_state),
+        }
         let error = r0 - self.plant.piston(&plant_state);
         match &mut self.law {
             Law::Discrete(c) => c.settle(error),
@@ -288,8 +328,43 @@ impl Simulation {
     pub fn substeps(&self) -> usize {
         self.substeps
     }
-    pub fn integrator(&self) -> &dyn Integrator {
-        self.integrator.as_ref()
+    /// User-facing name of the integrator.
+    pub fn integrator_name(&self) -> &'static str {
+        match &self.stepper {
+            Stepper::Full(i) => i.name(),
+            Stepper::Reduced(_) => MODAL_ETD2,
+        }
+    }
+
+    /// Declared order of the integrator.
+    pub fn integrator_order(&self) -> u32 {
+        match &self.stepper {
+            Stepper::Full(i) => i.order(),
+            Stepper::Reduced(_) => Etd2::ORDER,
+        }
+    }
+
+    /// The modal reduction, for `modal-etd2`.
+    pub fn reduced_plant(&self) -> Option<&ReducedPlant> {
+        match &self.stepper {
+            Stepper::Reduced(r) => Some(&r.0),
+            Stepper::Full(_) => None,
+        }
+    }
+
+    /// Piston position \[m\] in the current state.
+    fn piston_now(&self) -> f64 {
+        match &self.stepper {
+            Stepper::Full(_) => self.plant.piston(&self.state),
+            Stepper::Reduced(r) => r.0.piston(&self.state),
+        }
+    }
+
+    fn outputs_now(&self) -> PlantOutputs {
+        match &self.stepper {
+            Stepper::Full(_) => self.plant.outputs(&self.state[..self.plant.state_len()], self.command),
+            Stepper::Reduced(r) => r.0.outputs(&self.state, self.command),
+        }
     }
     pub fn state(&self) -> &[f64] {
         &self.state
@@ -322,7 +397,7 @@ impl Simulation {
     pub fn step(&mut self) -> Result<Sample> {
         let n = self.plant.state_len();
         let reference = self.reference.value(self.time);
-        let error = reference - self.plant.piston(&self.state);
+        let error = reference - self.piston_now();
         match &mut self.law {
             Law::Discrete(c) => (self.command, self.filter_output) = c.update(error),
             Law::Continuous(c) => (self.command, self.filter_output) = c.output(&self.state[n..], error),
@@ -331,7 +406,7 @@ impl Simulation {
         let sample = Sample {
             time: self.time,
             reference,
-            plant: self.plant.outputs(&self.state[..n], self.command),
+            plant: self.outputs_now(),
             command: self.command,
             filter_output: self.filter_output,
         };
@@ -345,24 +420,30 @@ impl Simulation {
         let start = self.time;
         for k in 0..self.substeps {
             let t = start + k as f64 * h;
-            match &self.law {
-                Law::Continuous(c) => {
+            match (&mut self.stepper, &self.law) {
+                (Stepper::Reduced(r), _) => {
+                    let (reduced, etd) = &mut **r;
+                    etd.step(reduced, &mut self.state, self.command)?;
+                    reduced.project(&mut self.state);
+                }
+                (Stepper::Full(integrator), Law::Continuous(c)) => {
                     let system = ClosedLoop {
                         plant: &self.plant,
                         controller: c,
                         reference: self.reference,
                     };
-                    self.integrator.step(&system, t, h, &mut self.state)?;
+                    integrator.step(&system, t, h, &mut self.state)?;
+                    self.plant.project(&mut self.state[..n]);
                 }
-                Law::Discrete(_) | Law::External => {
+                (Stepper::Full(integrator), _) => {
                     let system = HeldCommand {
                         plant: &self.plant,
                         command: self.command,
                     };
-                    self.integrator.step(&system, t, h, &mut self.state[..n])?;
+                    integrator.step(&system, t, h, &mut self.state[..n])?;
+                    self.plant.project(&mut self.state[..n]);
                 }
             }
-            self.plant.project(&mut self.state[..n]);
             self.time = t + h;
             if let Some(i) = self.state.iter().position(|v| !v.is_finite()) {
                 return Err(Error::argument(
@@ -378,7 +459,7 @@ impl Simulation {
 
     fn diverged(&self, cause: Error) -> Error {
         let stroke = self.plant.servo().params().half_stroke;
-        let piston = self.plant.piston(&self.state);
+        let piston = self.piston_now();
         let at_stroke = matches!(&cause, Error::Argument { name: "piston position", .. });
         let cause = if at_stroke || !(piston.abs() < stroke) {
             format!(
@@ -440,20 +521,22 @@ impl Simulation {
     }
 
     /// Right-hand side of the system integrated over a period at time `t`:
-    /// the closed loop for a continuous controller, otherwise the plant with
-    /// the current held command. Exposed for reference integrators.
+    /// the closed loop for a continuous controller, the reduced plant for
+    /// `modal-etd2`, otherwise the plant with the current held command.
+    /// Exposed for reference integrators.
     pub fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
         if x.len() != self.state.len() || out.len() != self.state.len() {
             return Err(Error::argument("state length", x.len(), "the simulation's state length"));
         }
-        match &self.law {
-            Law::Continuous(c) => ClosedLoop {
+        match (&self.stepper, &self.law) {
+            (Stepper::Reduced(r), _) => r.0.rhs(x, self.command, out),
+            (Stepper::Full(_), Law::Continuous(c)) => ClosedLoop {
                 plant: &self.plant,
                 controller: c,
                 reference: self.reference,
             }
             .rhs(t, x, out),
-            _ => self.plant.rhs(x, self.command, out),
+            (Stepper::Full(_), _) => self.plant.rhs(x, self.command, out),
         }
     }
 

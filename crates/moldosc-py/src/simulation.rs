@@ -2,7 +2,6 @@
 
 use moldosc_core::beam::{self, FdScheme};
 use moldosc_core::control::{ControlLaw, ImcFilter};
-use moldosc_core::integrate;
 use moldosc_core::simulation::{Control, Options, Reference, Sample, Simulation, Snapshot, Start};
 use moldosc_core::{Plant, Servo, ServoParams};
 use num_complex::Complex64;
@@ -100,10 +99,10 @@ fn imc_filter_response<'py>(
     Ok((cont.into_pyarray(py), disc.into_pyarray(py)))
 }
 
-/// Names of the integrators.
+/// Names of the integrators a simulation accepts.
 #[pyfunction]
 fn integrators() -> Vec<&'static str> {
-    integrate::INTEGRATORS.to_vec()
+    moldosc_core::simulation::INTEGRATOR_NAMES.to_vec()
 }
 
 const CHANNELS: [&str; 14] = [
@@ -159,7 +158,7 @@ impl PySimulation {
     #[new]
     #[pyo3(signature = (*, beam, n, scheme, servo, spool_dynamics, controller, gain, imc_frequencies_hz,
         imc_zeta, timing, rate_hz, reference_amplitude, reference_frequency_hz, reference_offset,
-        start, initial_pressures, integrator, max_step))]
+        start, initial_pressures, integrator, max_step, modal_cutoff_hz))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         beam: &PyBeamParams,
@@ -180,6 +179,7 @@ impl PySimulation {
         initial_pressures: (f64, f64),
         integrator: &str,
         max_step: Option<f64>,
+        modal_cutoff_hz: f64,
     ) -> PyResult<Self> {
         let scheme = FdScheme::from_name(scheme).map_err(to_py)?;
         let beam_model = beam::finite_difference(beam.inner, n, scheme).map_err(to_py)?;
@@ -228,6 +228,7 @@ impl PySimulation {
             start,
             integrator: integrator.to_string(),
             max_step,
+            modal_cutoff_hz,
         };
         let inner = Simulation::new(plant, control, reference, &options).map_err(to_py)?;
         Ok(Self { inner })
@@ -253,11 +254,18 @@ impl PySimulation {
     }
     #[getter]
     fn integrator(&self) -> &'static str {
-        self.inner.integrator().name()
+        self.inner.integrator_name()
     }
     #[getter]
     fn integrator_order(&self) -> u32 {
-        self.inner.integrator().order()
+        self.inner.integrator_order()
+    }
+    /// Kept modes and the cut-off [Hz] of `modal-etd2` (None for other integrators).
+    #[getter]
+    fn modal_reduction(&self) -> Option<(usize, usize, f64)> {
+        self.inner
+            .reduced_plant()
+            .map(|r| (r.modes(), r.dropped_modes(), r.cutoff() / TAU))
     }
     /// Upper bound on the plant's fastest rate [1/s] (sets the substep).
     #[getter]

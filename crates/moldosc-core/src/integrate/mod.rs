@@ -5,8 +5,10 @@
 //! period, bounded by the system's stability limit). Each integrator declares
 //! its order of accuracy, which the tests check against exact solutions.
 
+mod etd2;
 mod rk4;
 
+pub use etd2::Etd2;
 pub use rk4::Rk4;
 
 use crate::error::{Error, Result};
@@ -41,7 +43,8 @@ pub trait Integrator {
     fn step(&mut self, system: &dyn OdeSystem, t: f64, h: f64, x: &mut [f64]) -> Result<()>;
 }
 
-/// The integrators a user can pick, by name.
+/// The general integrators (any [`OdeSystem`]), by name. The simulation
+/// also offers `modal-etd2`, which needs the reduced plant's structure.
 pub const INTEGRATORS: [&str; 1] = ["rk4"];
 
 /// The integrator named `name`, sized for systems of length `len`.

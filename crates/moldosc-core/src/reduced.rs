@@ -1,0 +1,405 @@
+//! A reduced plant for fast stepping: the linear mechanics (beam + piston) in
+//! the modes below a cut-off, the hydraulics as they are.
+//!
+//! The mechanical unknowns `z = [q, x_p]` obey `M z̈ + C ż + K z = e_p a (P_A − P_B) + f`
+//! with `M`, `C` diagonal and `K` symmetric (the `fd` scheme's stiffness comes
+//! from a discrete energy, and the piston couples to it through the same
+//! entries it loads the beam with). With `z = z₀ + Φ η`, where `z₀` is the
+//! static equilibrium and `Φ` holds the mass-normalised modes with
+//! `ω < cut-off` (the rigid rotation about the pivot among them),
+//!
+//! ```text
+//! η̈ + Φᵀ C Φ η̇ + Ω² η = Φᵀ e_p a (P_A − P_B) + Φᵀ (f − K z₀).
+//! ```
+//!
+//! The state is `Y = [η, η̇, P_A, P_B, x_s, ẋ_s]`. Its right-hand side is
+//! split as `Ẏ = A Y + N(Y, u)`: `A` is exact for the mechanics and the
+//! hydraulics' Jacobian at the equilibrium; `N` holds the constant loads and
+//! what the orifices, volumes and limits add beyond that linearisation, which
+//! is small and not stiff. [`crate::integrate::Etd2`] steps that form.
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+
+use crate::error::{Error, Result};
+use crate::plant::{Plant, PlantOutputs};
+
+/// Rows of the hydraulic states in `Y` after the `2m` modal ones.
+const HYDRAULIC: usize = 4;
+
+/// The plant in modal coordinates (see the module docs).
+#[derive(Debug, Clone)]
+pub struct ReducedPlant {
+    plant: Plant,
+    /// Natural frequencies of the kept modes \[rad/s\].
+    omega: Vec<f64>,
+    /// Mass-normalised kept modes, one column each.
+    modes: DMatrix<f64>,
+    equilibrium: Vec<f64>,
+    piston_row: Vec<f64>,
+    mold_row: Vec<f64>,
+    force_row: Vec<f64>,
+    /// Static correction: the dropped modes' quasi-static response to a unit
+    /// piston force, `R e_p = Σ_dropped φ_k φ_k[p] / ω_k²`, at the piston,
+    /// the mold and in the beam force \[m/N, m/N, N/N\].
+    correction: [f64; 3],
+    /// `a (P_A − P_B)` at the equilibrium \[N\].
+    rest_force: f64,
+    /// Linear part `A`.
+    linear: DMatrix<f64>,
+    /// Constant part of `N` (loads on the modal rows).
+    constant: DVector<f64>,
+    /// `(Y₀, u₀)`: the equilibrium the hydraulics are linearised at.
+    rest: (DVector<f64>, f64),
+    cutoff: f64,
+    dropped: usize,
+}
+
+impl ReducedPlant {
+    /// Reduces `plant` to its modes below `cutoff_hz`, linearising the
+    /// hydraulics at the static equilibrium with the piston at `x_p = 0`.
+    pub fn new(plant: Plant, cutoff_hz: f64) -> Result<Self> {
+        if !(cutoff_hz.is_finite() && cutoff_hz > 0.0) {
+            return Err(Error::argument("modal cut-off", format!("{cutoff_hz} Hz"), "finite and > 0"));
+        }
+        let (mass, damping, stiffness) = mechanical_matrices(&plant)?;
+        let n = mass.len();
+        let inv_sqrt: Vec<f64> = mass.iter().map(|m| 1.0 / m.sqrt()).collect();
+        let scaled = DMatrix::from_fn(n, n, |i, j| stiffness[(i, j)] * inv_sqrt[i] * inv_sqrt[j]);
+        let eigen = SymmetricEigen::new(scaled);
+        let cutoff = std::f64::consts::TAU * cutoff_hz;
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| eigen.eigenvalues[a].total_cmp(&eigen.eigenvalues[b]));
+        let kept: Vec<usize> = order.into_iter().filter(|&k| eigen.eigenvalues[k] < cutoff * cutoff).collect();
+        if kept.is_empty() {
+            return Err(Error::argument("modal cut-off", format!("{cutoff_hz} Hz"), "above the first mode"));
+        }
+        let m = kept.len();
+        let modes = DMatrix::from_fn(n, m, |i, k| eigen.eigenvectors[(i, kept[k])] * inv_sqrt[i]);
+        let omega: Vec<f64> = kept.iter().map(|&k| eigen.eigenvalues[k].max(0.0).sqrt()).collect();
+
+        let (full_rest, command) = plant.equilibrium(0.0)?;
+        let nq = plant.beam_dofs();
+        let h = 2 * nq;
+        let mut flexibility = vec![0.0; n];
+        for k in (0..n).filter(|k| !kept.contains(k)) {
+            let w2 = eigen.eigenvalues[k];
+            let at_piston = eigen.eigenvectors[(nq, k)] * inv_sqrt[nq];
+            for (i, f) in flexibility.iter_mut().enumerate() {
+                *f += eigen.eigenvectors[(i, k)] * inv_sqrt[i] * at_piston / w2;
+            }
+        }
+        let correction = [
+            flexibility[nq],
+            flexibility[plant.beam().mold_dof()],
+            plant.beam_force_of(&flexibility[..nq], flexibility[nq]),
+        ];
+        let rest_force = plant.servo().hydraulic_force(full_rest[h + 2], full_rest[h + 3]);
+        let mut equilibrium = full_rest[..nq].to_vec();
+        equilibrium.push(full_rest[h]);
+        let piston_row: Vec<f64> = (0..m).map(|k| modes[(nq, k)]).collect();
+        let mold_row: Vec<f64> = (0..m).map(|k| modes[(plant.beam().mold_dof(), k)]).collect();
+        let force_row: Vec<f64> = (0..m)
+            .map(|k| {
+                let q: Vec<f64> = (0..nq).map(|i| modes[(i, k)]).collect();
+                plant.beam_force_of(&q, modes[(nq, k)])
+            })
+            .collect();
+
+        let s = 2 * m + HYDRAULIC;
+        let mut linear = DMatrix::zeros(s, s);
+        let modal_damping = modes.transpose() * DMatrix::from_diagonal(&DVector::from_vec(damping)) * &modes;
+        let area = plant.servo().params().piston_area;
+        for k in 0..m {
+            linear[(k, m + k)] = 1.0;
+            linear[(m + k, k)] = -omega[k] * omega[k];
+            for j in 0..m {
+                linear[(m + k, m + j)] = -modal_damping[(k, j)];
+            }
+            linear[(m + k, 2 * m)] = piston_row[k] * area;
+            linear[(m + k, 2 * m + 1)] = -piston_row[k] * area;
+        }
+        // Constant loads: Φᵀ (f − K z₀), f the gravity loads of beam and piston.
+        let g = plant.beam().params().gravity;
+        let mut loads: Vec<f64> = plant.beam().load_gravity().iter().map(|v| v * g).collect();
+        loads.push(-plant.moving_mass() * g);
+        let kz = &stiffness * DVector::from_column_slice(&equilibrium);
+        let residual = DVector::from_iterator(n, (0..n).map(|i| loads[i] - kz[i]));
+        let modal_loads = modes.transpose() * residual;
+        let mut constant = DVector::zeros(s);
+        for k in 0..m {
+            constant[m + k] = modal_loads[k];
+        }
+        let mut rest = DVector::zeros(s);
+        rest.rows_mut(2 * m, HYDRAULIC).copy_from_slice(&full_rest[h + 2..h + 6]);
+        let mut reduced = Self {
+            plant,
+            omega,
+            modes,
+            equilibrium,
+            piston_row,
+            mold_row,
+            force_row,
+            correction,
+            rest_force,
+            linear,
+            constant,
+            rest: (rest, command),
+            cutoff,
+            dropped: n - m,
+        };
+        reduced.linearise_hydraulics();
+        Ok(reduced)
+    }
+
+    /// Central differences of the hydraulic rows at the rest point.
+    fn linearise_hydraulics(&mut self) {
+        let (rest, command) = (self.rest.0.clone(), self.rest.1);
+        let s = rest.len();
+        let m = self.modes();
+        for j in 0..s {
+            let step = 1e-7 * rest[j].abs().max(1e-6);
+            let mut plus = rest.clone();
+            plus[j] += step;
+            let mut minus = rest.clone();
+            minus[j] -= step;
+            let (fp, fm) = (self.hydraulic_rates(plus.as_slice(), command), self.hydraulic_rates(minus.as_slice(), command));
+            for i in 0..HYDRAULIC {
+                self.linear[(2 * m + i, j)] = (fp[i] - fm[i]) / (2.0 * step);
+            }
+        }
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Number of kept modes `m`.
+    pub fn modes(&self) -> usize {
+        self.omega.len()
+    }
+
+    /// Natural frequencies of the kept modes \[rad/s\].
+    pub fn frequencies(&self) -> &[f64] {
+        &self.omega
+    }
+
+    /// Modes of the full model above the cut-off, left out.
+    pub fn dropped_modes(&self) -> usize {
+        self.dropped
+    }
+
+    /// The cut-off \[rad/s\].
+    pub fn cutoff(&self) -> f64 {
+        self.cutoff
+    }
+
+    /// Length of `Y`.
+    pub fn state_len(&self) -> usize {
+        2 * self.modes() + HYDRAULIC
+    }
+
+    /// The linear part `A`.
+    pub fn linear(&self) -> &DMatrix<f64> {
+        &self.linear
+    }
+
+    /// `(Y₀, u₀)` of the static equilibrium with the piston at 0.
+    pub fn rest(&self) -> (&[f64], f64) {
+        (self.rest.0.as_slice(), self.rest.1)
+    }
+
+    fn dot(row: &[f64], x: &[f64]) -> f64 {
+        row.iter().zip(x).map(|(a, b)| a * b).sum()
+    }
+
+    /// Deviation of the piston force from its rest value, `a (P_A − P_B) − F₀` \[N\].
+    fn force_change(&self, y: &[f64]) -> f64 {
+        let h = self.hydraulic_offset();
+        self.plant.servo().hydraulic_force(y[h], y[h + 1]) - self.rest_force
+    }
+
+    /// Piston position \[m\] at `y`, static correction included.
+    pub fn piston(&self, y: &[f64]) -> f64 {
+        let m = self.modes();
+        self.equilibrium[self.equilibrium.len() - 1]
+            + Self::dot(&self.piston_row, &y[..m])
+            + self.correction[0] * self.force_change(y)
+    }
+
+    /// Piston velocity and the hydraulic rates `[Ṗ_A, Ṗ_B, ẋ_s, ẍ_s]` at `y`.
+    ///
+    /// The dropped modes follow the piston force quasi-statically, so the
+    /// piston velocity has a part `r_p a (Ṗ_A − Ṗ_B)` besides the modal one
+    /// (the beam end's compliance in series with the oil). With
+    /// `Ṗ = β/V (q ∓ a ẋ_p)` that is linear in `ẋ_p` and solved in closed form.
+    fn motion(&self, y: &[f64], command: f64) -> (f64, [f64; 4]) {
+        let m = self.modes();
+        let h = self.hydraulic_offset();
+        let piston = self.piston(y);
+        let modal_velocity = Self::dot(&self.piston_row, &y[m..2 * m]);
+        let hydraulic = [y[h], y[h + 1], y[h + 2], y[h + 3]];
+        let servo = self.plant.servo();
+        let p = servo.params();
+        let spool = if self.plant.spool_dynamics() { y[h + 2] } else { command.clamp(-p.spool_limit, p.spool_limit) };
+        let flows = servo.flows(spool, y[h], y[h + 1]);
+        let (va, vb) = servo.chamber_volumes(piston);
+        let r = self.correction[0] * p.piston_area * p.bulk_modulus;
+        let velocity = (modal_velocity + r * (flows.into_a / va + flows.out_of_b / vb))
+            / (1.0 + r * p.piston_area * (1.0 / va + 1.0 / vb));
+        (velocity, self.plant.hydraulic_rates(piston, velocity, hydraulic, command))
+    }
+
+    fn hydraulic_rates(&self, y: &[f64], command: f64) -> [f64; 4] {
+        self.motion(y, command).1
+    }
+
+    /// The constant part of `N`: loads on the modal acceleration rows.
+    pub fn constant(&self) -> &[f64] {
+        self.constant.as_slice()
+    }
+
+    /// Row of the first hydraulic state (`P_A`) in `Y`; `N` varies only in
+    /// this row and the three after it.
+    pub fn hydraulic_offset(&self) -> usize {
+        2 * self.modes()
+    }
+
+    /// The varying part of `N(Y, u) = Ẏ − A Y`: its four hydraulic rows.
+    pub fn hydraulic_remainder(&self, y: &[f64], command: f64) -> Result<[f64; 4]> {
+        let piston = self.piston(y);
+        let stroke = self.plant.servo().params().half_stroke;
+        if !(piston.abs() < stroke) {
+            return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
+        }
+        let h = self.hydraulic_offset();
+        let mut rates = self.hydraulic_rates(y, command);
+        for (i, rate) in rates.iter_mut().enumerate() {
+            let row = self.linear.row(h + i);
+            *rate -= row.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+        }
+        Ok(rates)
+    }
+
+    /// `Ẏ = A Y + N(Y, u)`, for reference integrators and tests.
+    pub fn rhs(&self, y: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        let hydraulic = self.hydraulic_remainder(y, command)?;
+        let ay = &self.linear * DVector::from_column_slice(y);
+        for i in 0..y.len() {
+            out[i] = ay[i] + self.constant[i];
+        }
+        let h = self.hydraulic_offset();
+        for (i, v) in hydraulic.iter().enumerate() {
+            out[h + i] += v;
+        }
+        Ok(())
+    }
+
+    /// Puts `Y` back inside the physical bounds after a step (as the full plant does).
+    pub fn project(&self, y: &mut [f64]) {
+        let m = self.modes();
+        let servo = self.plant.servo();
+        y[2 * m] = servo.clamp_pressure(y[2 * m]);
+        y[2 * m + 1] = servo.clamp_pressure(y[2 * m + 1]);
+        let limit = servo.params().spool_limit;
+        if y[2 * m + 2].abs() > limit {
+            y[2 * m + 2] = limit.copysign(y[2 * m + 2]);
+            if y[2 * m + 3] * y[2 * m + 2] > 0.0 {
+                y[2 * m + 3] = 0.0;
+            }
+        }
+    }
+
+    /// Outputs at `y` with spool command `command` (as [`Plant::outputs`]).
+    pub fn outputs(&self, y: &[f64], command: f64) -> PlantOutputs {
+        let m = self.modes();
+        let nq = self.plant.beam_dofs();
+        let h = self.hydraulic_offset();
+        let (piston_velocity, rates) = self.motion(y, command);
+        let (pa, pb) = (y[h], y[h + 1]);
+        let servo = self.plant.servo();
+        let spool = if self.plant.spool_dynamics() {
+            y[h + 2]
+        } else {
+            let limit = servo.params().spool_limit;
+            command.clamp(-limit, limit)
+        };
+        let flows = servo.flows(spool, pa, pb);
+        let mold0 = self.equilibrium[self.plant.beam().mold_dof()];
+        let force0 = self.plant.beam_force_of(&self.equilibrium[..nq], self.equilibrium[nq]);
+        let change = self.force_change(y);
+        let change_rate = servo.params().piston_area * (rates[0] - rates[1]);
+        PlantOutputs {
+            piston: self.piston(y),
+            piston_velocity,
+            mold: mold0 + Self::dot(&self.mold_row, &y[..m]) + self.correction[1] * change,
+            mold_velocity: Self::dot(&self.mold_row, &y[m..2 * m]) + self.correction[1] * change_rate,
+            pressure_a: pa,
+            pressure_b: pb,
+            spool,
+            beam_force: force0 + Self::dot(&self.force_row, &y[..m]) + self.correction[2] * change,
+            flow_a: flows.into_a,
+            flow_b: flows.out_of_b,
+        }
+    }
+
+    /// Projects a full plant state onto `Y` (mass-weighted, exact for states
+    /// in the span of the kept modes).
+    pub fn reduce(&self, full: &[f64]) -> Vec<f64> {
+        let nq = self.plant.beam_dofs();
+        let h = 2 * nq;
+        let m = self.modes();
+        let mut mass: Vec<f64> = self.plant.beam().mass().to_vec();
+        mass.push(self.plant.moving_mass());
+        let mut y = vec![0.0; self.state_len()];
+        for k in 0..m {
+            let mut disp = 0.0;
+            let mut vel = 0.0;
+            for i in 0..=nq {
+                let (z, zd) = if i < nq { (full[i], full[nq + i]) } else { (full[h], full[h + 1]) };
+                disp += self.modes[(i, k)] * mass[i] * (z - self.equilibrium[i]);
+                vel += self.modes[(i, k)] * mass[i] * zd;
+            }
+            y[k] = disp;
+            y[m + k] = vel;
+        }
+        y[2 * m..].copy_from_slice(&full[h + 2..h + 6]);
+        y
+    }
+}
+
+/// `(M, C, K)` of `z = [q, x_p]`: diagonal mass and damping, dense symmetric stiffness.
+fn mechanical_matrices(plant: &Plant) -> Result<(Vec<f64>, Vec<f64>, DMatrix<f64>)> {
+    let beam = plant.beam();
+    let nq = plant.beam_dofs();
+    let n = nq + 1;
+    let mut k = DMatrix::zeros(n, n);
+    for &(i, j, v) in &beam.stiffness().entries {
+        k[(i, j)] += v;
+    }
+    for i in 0..nq {
+        k[(i, nq)] -= beam.load_piston()[i];
+    }
+    // The beam pushes the piston with F_b = Σ c_k q_k + d x_p; on the left-hand side that is −F_b.
+    let unit: Vec<f64> = vec![0.0; nq];
+    let feedthrough = plant.beam_force_of(&unit, 1.0);
+    for i in 0..nq {
+        let mut e = unit.clone();
+        e[i] = 1.0;
+        k[(nq, i)] = -plant.beam_force_of(&e, 0.0);
+    }
+    k[(nq, nq)] = -feedthrough;
+    let scale = k.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let asym = (0..n).flat_map(|i| (0..n).map(move |j| (i, j))).fold(0.0f64, |a, (i, j)| a.max((k[(i, j)] - k[(j, i)]).abs()));
+    if asym > 1e-9 * scale {
+        return Err(Error::argument(
+            "beam model",
+            format!("{} (stiffness asymmetry {:.2e} of its largest entry)", beam.scheme().name(), asym / scale),
+            "a scheme with a symmetric stiffness (fd) for the modal integrator",
+        ));
+    }
+    let mut mass = beam.mass().to_vec();
+    mass.push(plant.moving_mass());
+    let mut damping = beam.damping().to_vec();
+    damping.push(plant.servo().params().piston_friction);
+    Ok((mass, damping, k))
+}
