@@ -13,7 +13,7 @@
 use crate::beam::DiscreteBeam;
 use crate::error::{Error, Result};
 use crate::linalg::Csr;
-use crate::servo::Servo;
+use crate::servo::{Servo, ValveFlows};
 
 /// Named outputs of the plant at one instant (SI units).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -236,14 +236,32 @@ impl Plant {
     /// `[Ṗ_A, Ṗ_B, ẋ_s, ẍ_s]` for the piston motion, the hydraulic state
     /// `[P_A, P_B, x_s, ẋ_s]` and the spool command `u` \[m\].
     pub fn hydraulic_rates(&self, piston: f64, piston_velocity: f64, hydraulic: [f64; 4], command: f64) -> [f64; 4] {
-        let [pa, pb, spool_state, spool_velocity] = hydraulic;
+        let flows = self.valve_flows(hydraulic, command);
+        self.hydraulic_rates_with(piston, piston_velocity, hydraulic, flows, command)
+    }
+
+    /// Valve flows for the hydraulic state `[P_A, P_B, x_s, ẋ_s]` and command `u`.
+    pub fn valve_flows(&self, hydraulic: [f64; 4], command: f64) -> ValveFlows {
+        let [pa, pb, spool_state, _] = hydraulic;
         let spool = if self.spool_dynamics {
             spool_state
         } else {
             let limit = self.servo.params().spool_limit;
             command.clamp(-limit, limit)
         };
-        let flows = self.servo.flows(spool, pa, pb);
+        self.servo.flows(spool, pa, pb)
+    }
+
+    /// [`Self::hydraulic_rates`] with the valve flows already evaluated.
+    pub fn hydraulic_rates_with(
+        &self,
+        piston: f64,
+        piston_velocity: f64,
+        hydraulic: [f64; 4],
+        flows: ValveFlows,
+        command: f64,
+    ) -> [f64; 4] {
+        let [pa, pb, spool_state, spool_velocity] = hydraulic;
         let (rate_a, rate_b) = self.servo.pressure_rates(piston, piston_velocity, (pa, pb), flows);
         if self.spool_dynamics {
             [rate_a, rate_b, spool_velocity, self.servo.spool_acceleration(spool_state, spool_velocity, command)]

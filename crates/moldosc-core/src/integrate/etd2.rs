@@ -10,34 +10,58 @@
 //! Y_{n+1} = a + h φ₂(hA) (N(a) − N(Y_n)),     φ₁(z) = (e^z − 1)/z,  φ₂(z) = (e^z − 1 − z)/z².
 //! ```
 //!
-//! The matrix functions come from one exponential of an augmented matrix
+//! Here `N = c + N_v` with `c` constant and `N_v` non-zero in a few rows only
+//! ([`Semilinear`]), so a step costs one dense product with `e^{hA}` and a
+//! few column updates. The matrix functions come from one exponential of an augmented matrix
 //! (`exp [[hA, I, 0], [0, 0, I], [0, 0, 0]]` holds `e^{hA}`, `φ₁`, `φ₂` in
 //! its first block row), once per step size.
+
+use std::ops::Range;
 
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::Result;
-use crate::reduced::ReducedPlant;
+
+/// A system `Ẏ = A Y + c + N(Y, u)` whose non-linear part `N` is non-zero
+/// only in one block of rows.
+pub trait Semilinear {
+    /// The linear part `A`.
+    fn linear(&self) -> &DMatrix<f64>;
+    /// The constant part `c`.
+    fn constant(&self) -> &[f64];
+    /// The rows where `N` is non-zero.
+    fn varying(&self) -> Range<usize>;
+    /// Writes `N(Y, u)` on those rows into `out`.
+    fn remainder(&self, y: &[f64], command: f64, out: &mut [f64]) -> Result<()>;
+}
 
 /// The ETD2RK stepper of one reduced plant and one step size.
+///
+/// Matrices are stored row-major in flat vectors so a step allocates nothing.
 #[derive(Debug, Clone)]
 pub struct Etd2 {
     step: f64,
-    propagator: DMatrix<f64>,
-    /// `h φ₁(hA)` applied to the constant part of `N`.
-    constant_input: DVector<f64>,
-    /// Columns of `h φ₁(hA)` and `h φ₂(hA)` for the four hydraulic rows of `N`.
-    phi1: DMatrix<f64>,
-    phi2: DMatrix<f64>,
-    predicted: DVector<f64>,
+    size: usize,
+    /// `e^{hA}`.
+    propagator: Vec<f64>,
+    /// `h φ₁(hA) c`.
+    constant_input: Vec<f64>,
+    /// Columns of `h φ₁(hA)` and `h φ₂(hA)` for the varying rows of `N`,
+    /// `width` values per state row.
+    phi1: Vec<f64>,
+    phi2: Vec<f64>,
+    width: usize,
+    predicted: Vec<f64>,
+    start: Vec<f64>,
+    end: Vec<f64>,
 }
 
 impl Etd2 {
     /// Global order of accuracy.
     pub const ORDER: u32 = 2;
 
-    pub fn new(plant: &ReducedPlant, step: f64) -> Self {
-        let a = plant.linear();
+    pub fn new(system: &impl Semilinear, step: f64) -> Self {
+        let a = system.linear();
         let s = a.nrows();
         let mut augmented = DMatrix::zeros(3 * s, 3 * s);
         augmented.view_mut((0, 0), (s, s)).copy_from(&(a * step));
@@ -46,18 +70,24 @@ impl Etd2 {
             augmented[(s + i, 2 * s + i)] = 1.0;
         }
         let exp = augmented.exp();
-        let propagator = exp.view((0, 0), (s, s)).into_owned();
+        let varying = system.varying();
+        let width = varying.len();
+        let row_major = |r0: usize, c0: usize, rows: usize, cols: usize, scale: f64| -> Vec<f64> {
+            (0..rows).flat_map(|i| (0..cols).map(move |j| (i, j))).map(|(i, j)| scale * exp[(r0 + i, c0 + j)]).collect()
+        };
         let phi1_full = exp.view((0, s), (s, s)) * step;
-        let phi2_full = exp.view((0, 2 * s), (s, s)) * step;
-        let h = plant.hydraulic_offset();
-        let constant_input = &phi1_full * DVector::from_column_slice(plant.constant());
+        let constant_input = (&phi1_full * DVector::from_column_slice(system.constant())).as_slice().to_vec();
         Self {
             step,
-            propagator,
+            size: s,
+            propagator: row_major(0, 0, s, s, 1.0),
             constant_input,
-            phi1: phi1_full.columns(h, 4).into_owned(),
-            phi2: phi2_full.columns(h, 4).into_owned(),
-            predicted: DVector::zeros(s),
+            phi1: row_major(0, s + varying.start, s, width, step),
+            phi2: row_major(0, 2 * s + varying.start, s, width, step),
+            width,
+            predicted: vec![0.0; s],
+            start: vec![0.0; width],
+            end: vec![0.0; width],
         }
     }
 
@@ -65,17 +95,22 @@ impl Etd2 {
         self.step
     }
 
-    /// Advances `y` by one step with the spool command `command` held.
-    pub fn step(&mut self, plant: &ReducedPlant, y: &mut [f64], command: f64) -> Result<()> {
-        let start = plant.hydraulic_remainder(y, command)?;
-        let start_v = DVector::from_column_slice(&start);
-        self.predicted.gemv(1.0, &self.propagator, &DVector::from_column_slice(y), 0.0);
-        self.predicted += &self.constant_input;
-        self.predicted.gemv(1.0, &self.phi1, &start_v, 1.0);
-        let end = plant.hydraulic_remainder(self.predicted.as_slice(), command)?;
-        let change = DVector::from_iterator(4, end.iter().zip(&start).map(|(e, s)| e - s));
-        self.predicted.gemv(1.0, &self.phi2, &change, 1.0);
-        y.copy_from_slice(self.predicted.as_slice());
+    /// Advances `y` by one step with the input `command` held.
+    pub fn step(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64) -> Result<()> {
+        let (s, w) = (self.size, self.width);
+        system.remainder(y, command, &mut self.start)?;
+        for i in 0..s {
+            let row = &self.propagator[i * s..(i + 1) * s];
+            let phi = &self.phi1[w * i..w * (i + 1)];
+            self.predicted[i] = row.iter().zip(y.iter()).map(|(a, b)| a * b).sum::<f64>()
+                + self.constant_input[i]
+                + phi.iter().zip(&self.start).map(|(a, b)| a * b).sum::<f64>();
+        }
+        system.remainder(&self.predicted, command, &mut self.end)?;
+        for (i, yi) in y.iter_mut().enumerate() {
+            let phi = &self.phi2[w * i..w * (i + 1)];
+            *yi = self.predicted[i] + (0..w).map(|k| phi[k] * (self.end[k] - self.start[k])).sum::<f64>();
+        }
         Ok(())
     }
 }

@@ -8,7 +8,7 @@
 mod etd2;
 mod rk4;
 
-pub use etd2::Etd2;
+pub use etd2::{Etd2, Semilinear};
 pub use rk4::Rk4;
 
 use crate::error::{Error, Result};

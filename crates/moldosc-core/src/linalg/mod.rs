@@ -1,7 +1,9 @@
 //! Small linear-algebra pieces the beam models need beyond nalgebra.
 
 pub mod banded;
+pub mod cholesky;
 pub mod sparse;
 
 pub use banded::BandedMatrix;
+pub use cholesky::BandedCholesky;
 pub use sparse::{Csr, Triplets};

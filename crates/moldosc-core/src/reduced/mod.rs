@@ -1,7 +1,7 @@
 //! A reduced plant for fast stepping: the linear mechanics (beam + piston) in
 //! the modes below a cut-off, the hydraulics as they are.
 //!
-//! The mechanical unknowns `z = [q, x_p]` obey `M z̈ + C ż + K z = e_p a (P_A − P_B) + f`
+//! The mechanical unknowns `z = [x_p, q]` (piston first, so the stiffness stays banded) obey `M z̈ + C ż + K z = e_p a (P_A − P_B) + f`
 //! with `M`, `C` diagonal and `K` symmetric (the `fd` scheme's stiffness comes
 //! from a discrete energy, and the piston couples to it through the same
 //! entries it loads the beam with). With `z = z₀ + Φ η`, where `z₀` is the
@@ -18,10 +18,20 @@
 //! what the orifices, volumes and limits add beyond that linearisation, which
 //! is small and not stiff. [`crate::integrate::Etd2`] steps that form.
 
-use nalgebra::{DMatrix, DVector, SymmetricEigen};
+mod eigen;
+
+use nalgebra::{DMatrix, DVector};
+
+pub use eigen::{lowest_modes, Entries, ModalBasis};
 
 use crate::error::{Error, Result};
+use crate::integrate::Semilinear;
 use crate::plant::{Plant, PlantOutputs};
+
+/// Shift `σ` of the subspace iteration, `(2π · 50 Hz)²` \[1/s²\]: large
+/// enough that the rigid mode does not swamp the block, small against the
+/// cut-off so the static correction converges fast in `σ/ω²`.
+const SHIFT: f64 = 4.0 * std::f64::consts::PI * std::f64::consts::PI * 2500.0;
 
 /// Rows of the hydraulic states in `Y` after the `2m` modal ones.
 const HYDRAULIC: usize = 4;
@@ -46,6 +56,8 @@ pub struct ReducedPlant {
     rest_force: f64,
     /// Linear part `A`.
     linear: DMatrix<f64>,
+    /// Its four hydraulic rows, row-major (the hot loop reads them).
+    hydraulic_rows: Vec<f64>,
     /// Constant part of `N` (loads on the modal rows).
     constant: DVector<f64>,
     /// `(Y₀, u₀)`: the equilibrium the hydraulics are linearised at.
@@ -63,45 +75,30 @@ impl ReducedPlant {
         }
         let (mass, damping, stiffness) = mechanical_matrices(&plant)?;
         let n = mass.len();
-        let inv_sqrt: Vec<f64> = mass.iter().map(|m| 1.0 / m.sqrt()).collect();
-        let scaled = DMatrix::from_fn(n, n, |i, j| stiffness[(i, j)] * inv_sqrt[i] * inv_sqrt[j]);
-        let eigen = SymmetricEigen::new(scaled);
         let cutoff = std::f64::consts::TAU * cutoff_hz;
-        let mut order: Vec<usize> = (0..n).collect();
-        order.sort_by(|&a, &b| eigen.eigenvalues[a].total_cmp(&eigen.eigenvalues[b]));
-        let kept: Vec<usize> = order.into_iter().filter(|&k| eigen.eigenvalues[k] < cutoff * cutoff).collect();
-        if kept.is_empty() {
-            return Err(Error::argument("modal cut-off", format!("{cutoff_hz} Hz"), "above the first mode"));
-        }
-        let m = kept.len();
-        let modes = DMatrix::from_fn(n, m, |i, k| eigen.eigenvectors[(i, kept[k])] * inv_sqrt[i]);
-        let omega: Vec<f64> = kept.iter().map(|&k| eigen.eigenvalues[k].max(0.0).sqrt()).collect();
+        let basis = lowest_modes(&mass, &stiffness, cutoff, 0, SHIFT)?;
+        let modes = basis.modes;
+        let m = modes.ncols();
+        let omega: Vec<f64> = basis.omega2.iter().map(|w| w.sqrt()).collect();
 
         let (full_rest, command) = plant.equilibrium(0.0)?;
         let nq = plant.beam_dofs();
         let h = 2 * nq;
-        let mut flexibility = vec![0.0; n];
-        for k in (0..n).filter(|k| !kept.contains(k)) {
-            let w2 = eigen.eigenvalues[k];
-            let at_piston = eigen.eigenvectors[(nq, k)] * inv_sqrt[nq];
-            for (i, f) in flexibility.iter_mut().enumerate() {
-                *f += eigen.eigenvectors[(i, k)] * inv_sqrt[i] * at_piston / w2;
-            }
-        }
+        let flexibility = basis.flexibility;
         let correction = [
-            flexibility[nq],
-            flexibility[plant.beam().mold_dof()],
-            plant.beam_force_of(&flexibility[..nq], flexibility[nq]),
+            flexibility[0],
+            flexibility[plant.beam().mold_dof() + 1],
+            plant.beam_force_of(&flexibility[1..], flexibility[0]),
         ];
         let rest_force = plant.servo().hydraulic_force(full_rest[h + 2], full_rest[h + 3]);
-        let mut equilibrium = full_rest[..nq].to_vec();
-        equilibrium.push(full_rest[h]);
-        let piston_row: Vec<f64> = (0..m).map(|k| modes[(nq, k)]).collect();
-        let mold_row: Vec<f64> = (0..m).map(|k| modes[(plant.beam().mold_dof(), k)]).collect();
+        let mut equilibrium = vec![full_rest[h]];
+        equilibrium.extend_from_slice(&full_rest[..nq]);
+        let piston_row: Vec<f64> = (0..m).map(|k| modes[(0, k)]).collect();
+        let mold_row: Vec<f64> = (0..m).map(|k| modes[(plant.beam().mold_dof() + 1, k)]).collect();
         let force_row: Vec<f64> = (0..m)
             .map(|k| {
-                let q: Vec<f64> = (0..nq).map(|i| modes[(i, k)]).collect();
-                plant.beam_force_of(&q, modes[(nq, k)])
+                let q: Vec<f64> = (1..=nq).map(|i| modes[(i, k)]).collect();
+                plant.beam_force_of(&q, modes[(0, k)])
             })
             .collect();
 
@@ -118,11 +115,14 @@ impl ReducedPlant {
             linear[(m + k, 2 * m)] = piston_row[k] * area;
             linear[(m + k, 2 * m + 1)] = -piston_row[k] * area;
         }
-        // Constant loads: Φᵀ (f − K z₀), f the gravity loads of beam and piston.
+        // Constant loads: Φᵀ (f − K z₀), f the gravity loads of piston and beam.
         let g = plant.beam().params().gravity;
-        let mut loads: Vec<f64> = plant.beam().load_gravity().iter().map(|v| v * g).collect();
-        loads.push(-plant.moving_mass() * g);
-        let kz = &stiffness * DVector::from_column_slice(&equilibrium);
+        let mut loads = vec![-plant.moving_mass() * g];
+        loads.extend(plant.beam().load_gravity().iter().map(|v| v * g));
+        let mut kz = vec![0.0; n];
+        for (&(i, j), &v) in &stiffness {
+            kz[i] += v * equilibrium[j];
+        }
         let residual = DVector::from_iterator(n, (0..n).map(|i| loads[i] - kz[i]));
         let modal_loads = modes.transpose() * residual;
         let mut constant = DVector::zeros(s);
@@ -142,6 +142,7 @@ impl ReducedPlant {
             correction,
             rest_force,
             linear,
+            hydraulic_rows: Vec::new(),
             constant,
             rest: (rest, command),
             cutoff,
@@ -167,6 +168,7 @@ impl ReducedPlant {
                 self.linear[(2 * m + i, j)] = (fp[i] - fm[i]) / (2.0 * step);
             }
         }
+        self.hydraulic_rows = (0..HYDRAULIC).flat_map(|i| (0..s).map(move |j| (i, j))).map(|(i, j)| self.linear[(2 * m + i, j)]).collect();
     }
 
     pub fn plant(&self) -> &Plant {
@@ -198,11 +200,6 @@ impl ReducedPlant {
         2 * self.modes() + HYDRAULIC
     }
 
-    /// The linear part `A`.
-    pub fn linear(&self) -> &DMatrix<f64> {
-        &self.linear
-    }
-
     /// `(Y₀, u₀)` of the static equilibrium with the piston at 0.
     pub fn rest(&self) -> (&[f64], f64) {
         (self.rest.0.as_slice(), self.rest.1)
@@ -221,7 +218,7 @@ impl ReducedPlant {
     /// Piston position \[m\] at `y`, static correction included.
     pub fn piston(&self, y: &[f64]) -> f64 {
         let m = self.modes();
-        self.equilibrium[self.equilibrium.len() - 1]
+        self.equilibrium[0]
             + Self::dot(&self.piston_row, &y[..m])
             + self.correction[0] * self.force_change(y)
     }
@@ -240,22 +237,16 @@ impl ReducedPlant {
         let hydraulic = [y[h], y[h + 1], y[h + 2], y[h + 3]];
         let servo = self.plant.servo();
         let p = servo.params();
-        let spool = if self.plant.spool_dynamics() { y[h + 2] } else { command.clamp(-p.spool_limit, p.spool_limit) };
-        let flows = servo.flows(spool, y[h], y[h + 1]);
+        let flows = self.plant.valve_flows(hydraulic, command);
         let (va, vb) = servo.chamber_volumes(piston);
         let r = self.correction[0] * p.piston_area * p.bulk_modulus;
         let velocity = (modal_velocity + r * (flows.into_a / va + flows.out_of_b / vb))
             / (1.0 + r * p.piston_area * (1.0 / va + 1.0 / vb));
-        (velocity, self.plant.hydraulic_rates(piston, velocity, hydraulic, command))
+        (velocity, self.plant.hydraulic_rates_with(piston, velocity, hydraulic, flows, command))
     }
 
     fn hydraulic_rates(&self, y: &[f64], command: f64) -> [f64; 4] {
         self.motion(y, command).1
-    }
-
-    /// The constant part of `N`: loads on the modal acceleration rows.
-    pub fn constant(&self) -> &[f64] {
-        self.constant.as_slice()
     }
 
     /// Row of the first hydraulic state (`P_A`) in `Y`; `N` varies only in
@@ -271,11 +262,10 @@ impl ReducedPlant {
         if !(piston.abs() < stroke) {
             return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
         }
-        let h = self.hydraulic_offset();
+        let s = y.len();
         let mut rates = self.hydraulic_rates(y, command);
         for (i, rate) in rates.iter_mut().enumerate() {
-            let row = self.linear.row(h + i);
-            *rate -= row.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+            *rate -= Self::dot(&self.hydraulic_rows[i * s..(i + 1) * s], y);
         }
         Ok(rates)
     }
@@ -312,7 +302,6 @@ impl ReducedPlant {
     /// Outputs at `y` with spool command `command` (as [`Plant::outputs`]).
     pub fn outputs(&self, y: &[f64], command: f64) -> PlantOutputs {
         let m = self.modes();
-        let nq = self.plant.beam_dofs();
         let h = self.hydraulic_offset();
         let (piston_velocity, rates) = self.motion(y, command);
         let (pa, pb) = (y[h], y[h + 1]);
@@ -324,8 +313,8 @@ impl ReducedPlant {
             command.clamp(-limit, limit)
         };
         let flows = servo.flows(spool, pa, pb);
-        let mold0 = self.equilibrium[self.plant.beam().mold_dof()];
-        let force0 = self.plant.beam_force_of(&self.equilibrium[..nq], self.equilibrium[nq]);
+        let mold0 = self.equilibrium[self.plant.beam().mold_dof() + 1];
+        let force0 = self.plant.beam_force_of(&self.equilibrium[1..], self.equilibrium[0]);
         let change = self.force_change(y);
         let change_rate = servo.params().piston_area * (rates[0] - rates[1]);
         PlantOutputs {
@@ -348,14 +337,14 @@ impl ReducedPlant {
         let nq = self.plant.beam_dofs();
         let h = 2 * nq;
         let m = self.modes();
-        let mut mass: Vec<f64> = self.plant.beam().mass().to_vec();
-        mass.push(self.plant.moving_mass());
+        let mut mass = vec![self.plant.moving_mass()];
+        mass.extend_from_slice(self.plant.beam().mass());
         let mut y = vec![0.0; self.state_len()];
         for k in 0..m {
             let mut disp = 0.0;
             let mut vel = 0.0;
             for i in 0..=nq {
-                let (z, zd) = if i < nq { (full[i], full[nq + i]) } else { (full[h], full[h + 1]) };
+                let (z, zd) = if i == 0 { (full[h], full[h + 1]) } else { (full[i - 1], full[nq + i - 1]) };
                 disp += self.modes[(i, k)] * mass[i] * (z - self.equilibrium[i]);
                 vel += self.modes[(i, k)] * mass[i] * zd;
             }
@@ -367,29 +356,35 @@ impl ReducedPlant {
     }
 }
 
-/// `(M, C, K)` of `z = [q, x_p]`: diagonal mass and damping, dense symmetric stiffness.
-fn mechanical_matrices(plant: &Plant) -> Result<(Vec<f64>, Vec<f64>, DMatrix<f64>)> {
+/// `(M, C, K)` of `z = [x_p, q]`: diagonal mass and damping, symmetric banded stiffness.
+fn mechanical_matrices(plant: &Plant) -> Result<(Vec<f64>, Vec<f64>, Entries)> {
     let beam = plant.beam();
     let nq = plant.beam_dofs();
-    let n = nq + 1;
-    let mut k = DMatrix::zeros(n, n);
+    let mut k = Entries::new();
+    let mut add = |i: usize, j: usize, v: f64| {
+        if v != 0.0 {
+            *k.entry((i, j)).or_insert(0.0) += v;
+        }
+    };
     for &(i, j, v) in &beam.stiffness().entries {
-        k[(i, j)] += v;
+        add(i + 1, j + 1, v);
     }
-    for i in 0..nq {
-        k[(i, nq)] -= beam.load_piston()[i];
+    for (i, &v) in beam.load_piston().iter().enumerate() {
+        add(i + 1, 0, -v);
     }
     // The beam pushes the piston with F_b = Σ c_k q_k + d x_p; on the left-hand side that is −F_b.
-    let unit: Vec<f64> = vec![0.0; nq];
-    let feedthrough = plant.beam_force_of(&unit, 1.0);
+    let mut unit = vec![0.0; nq];
+    add(0, 0, -plant.beam_force_of(&unit, 1.0));
     for i in 0..nq {
-        let mut e = unit.clone();
-        e[i] = 1.0;
-        k[(nq, i)] = -plant.beam_force_of(&e, 0.0);
+        unit[i] = 1.0;
+        add(0, i + 1, -plant.beam_force_of(&unit, 0.0));
+        unit[i] = 0.0;
     }
-    k[(nq, nq)] = -feedthrough;
-    let scale = k.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let asym = (0..n).flat_map(|i| (0..n).map(move |j| (i, j))).fold(0.0f64, |a, (i, j)| a.max((k[(i, j)] - k[(j, i)]).abs()));
+    let scale = k.values().fold(0.0f64, |a, v| a.max(v.abs()));
+    let asym = k
+        .iter()
+        .map(|(&(i, j), &v)| (v - k.get(&(j, i)).copied().unwrap_or(0.0)).abs())
+        .fold(0.0f64, f64::max);
     if asym > 1e-9 * scale {
         return Err(Error::argument(
             "beam model",
@@ -397,9 +392,31 @@ fn mechanical_matrices(plant: &Plant) -> Result<(Vec<f64>, Vec<f64>, DMatrix<f64
             "a scheme with a symmetric stiffness (fd) for the modal integrator",
         ));
     }
-    let mut mass = beam.mass().to_vec();
-    mass.push(plant.moving_mass());
-    let mut damping = beam.damping().to_vec();
-    damping.push(plant.servo().params().piston_friction);
+    let mut mass = vec![plant.moving_mass()];
+    mass.extend_from_slice(beam.mass());
+    let mut damping = vec![plant.servo().params().piston_friction];
+    damping.extend_from_slice(beam.damping());
     Ok((mass, damping, k))
+}
+
+impl Semilinear for ReducedPlant {
+    fn linear(&self) -> &DMatrix<f64> {
+        &self.linear
+    }
+
+    /// Loads on the modal acceleration rows.
+    fn constant(&self) -> &[f64] {
+        self.constant.as_slice()
+    }
+
+    /// The four hydraulic rows.
+    fn varying(&self) -> std::ops::Range<usize> {
+        let h = self.hydraulic_offset();
+        h..h + HYDRAULIC
+    }
+
+    fn remainder(&self, y: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        out.copy_from_slice(&self.hydraulic_remainder(y, command)?);
+        Ok(())
+    }
 }
