@@ -21,7 +21,8 @@ POSITION_TOL_M = 1e-9
 
 @pytest.fixture(scope="module")
 def matched(testbed):
-    return match_resonance(testbed)[0]
+    """The testbed, matched, integrated by rk4 on the full model (what these tests check)."""
+    return match_resonance(testbed)[0].with_section("operation", integrator="rk4")
 
 
 def _tolerances(sim, x0):

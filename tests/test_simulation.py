@@ -75,9 +75,14 @@ def _orifice_flow_a(servo, spool, pa):
 def test_oil_volume_balance_of_chamber_a(testbed_case):
     """∫ q_A dt = a Δx_p + ∫ V_A(x_p)/β dP_A: valve flow fills the growing
     chamber and compresses its oil (flows recomputed from the recorded spool
-    and pressures with the orifice law, integrated by the trapezoidal rule)."""
-    servo = testbed_case.matched.servo
-    s = testbed_case.plain.signals
+    and pressures with the orifice law, integrated by the trapezoidal rule).
+
+    A property of the model's equations, checked on the full model with rk4;
+    modal-etd2 keeps it only to its time-step error (6.7e-4 of the gross flow
+    at one step per 0.5 ms period, where the spool crosses the underlap kinks)."""
+    plant = testbed_case.matched.with_section("operation", controller="p", integrator="rk4")
+    servo = plant.servo
+    s = simulate(plant, 4.0, matched=True).signals
     sel = s["time"] >= s["time"][-1] - 2.0
     t, xp, pa, spool = s["time"][sel], s["piston"][sel], s["pressure_a"][sel], s["spool"][sel]
     q = _orifice_flow_a(servo, spool, pa)

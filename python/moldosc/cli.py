@@ -254,6 +254,28 @@ def cmd_simulate(args) -> None:
             print(f"  signals written to {path}")
 
 
+def cmd_bench(args) -> None:
+    from moldosc.benchmarks import run_bench
+
+    quiet = (lambda _msg: None) if args.json else (lambda msg: print(f"  … {msg}", file=sys.stderr))
+    result = run_bench(quick=args.quick, repeat=args.repeat, progress=quiet)
+    if args.json:
+        _print_json(result.to_dict())
+        return
+    print(f"{'solver':12s} {'n':>4s} {'sim [s]':>8s} {'wall [s]':>9s} {'× real time':>12s} {'max|Δx_m| [m]':>14s} "
+          f"{'max|Δx_p| [m]':>14s} {'peak MB':>8s} {'set-up [s]':>10s}  note")
+    for r in result.rows:
+        err = lambda v: f"{v:14.2e}" if v is not None else f"{'-':>14s}"  # noqa: E731
+        print(f"{r.solver:12s} {r.n:4d} {r.simulated_s:8.3g} {r.wall_s:9.4f} {r.realtime_factor:12.1f} "
+              f"{err(r.max_err_xm_m)} {err(r.max_err_xp_m)} {r.peak_mem_mb:8.0f} {r.setup_s:10.4f}  {r.note}")
+    c = result.reference_check
+    if c:
+        print(f"reference for n > 35 (modal-etd2, fine) vs rk4 at n = 35: max|Δx_m| {c['max_diff_xm_m']:.2e} m, "
+              f"max|Δx_p| {c['max_diff_xp_m']:.2e} m")
+    print(f"one 2 kHz control step (modal-etd2, n = 35, {result.step_count} steps): worst {result.worst_step_us:.1f} µs, "
+          f"99.9 % {result.p999_step_us:.2f} µs")
+
+
 def cmd_reproduce(args) -> None:
     from moldosc.reports import case_report
 
@@ -347,6 +369,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE.csv", help="write every signal as CSV")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
+    p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")
+    p.add_argument("--repeat", type=int, default=3, help="runs per moldosc configuration (median; default 3)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
     p.add_argument("case", choices=["nucor-testbed"])

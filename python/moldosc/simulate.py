@@ -181,7 +181,7 @@ def default_duration(plant: PlantConfig) -> float:
     return math.ceil(seconds * f_ref - 1e-9) / f_ref
 
 
-def _core_simulation(plant: PlantConfig) -> _core.Simulation:
+def _core_simulation(plant: PlantConfig, max_step: float | None = None) -> _core.Simulation:
     op = plant.operation
     return _core.Simulation(
         beam=plant.beam.to_core(),
@@ -201,7 +201,7 @@ def _core_simulation(plant: PlantConfig) -> _core.Simulation:
         start=op.start,
         initial_pressures=(plant.servo.initial_pressure, plant.servo.initial_pressure),
         integrator=op.integrator,
-        max_step=None,
+        max_step=max_step,
         modal_cutoff_hz=op.modal_cutoff,
     )
 

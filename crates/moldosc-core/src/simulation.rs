@@ -106,7 +106,7 @@ impl Default for Options {
             start: Start::Equilibrium,
             integrator: "rk4".to_string(),
             max_step: None,
-            modal_cutoff_hz: 20_000.0,
+            modal_cutoff_hz: 2_000.0,
         }
     }
 }

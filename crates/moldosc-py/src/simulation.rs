@@ -307,6 +307,22 @@ impl PySimulation {
         Ok(array)
     }
 
+    /// Advances `steps` periods without recording and returns the wall time
+    /// of each step [ns] (the cost of one control step for real-time use).
+    fn step_times<'py>(&mut self, py: Python<'py>, steps: usize) -> PyResult<Bound<'py, PyArray1<u64>>> {
+        let sim = &mut self.inner;
+        let times = py.detach(|| {
+            let mut times = Vec::with_capacity(steps);
+            for _ in 0..steps {
+                let start = std::time::Instant::now();
+                sim.step()?;
+                times.push(start.elapsed().as_nanos() as u64);
+            }
+            Ok::<_, moldosc_core::Error>(times)
+        });
+        Ok(times.map_err(to_py)?.into_pyarray(py))
+    }
+
     /// One sample period; returns the sample's channels as a dict.
     fn step<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let sample = self.inner.step().map_err(to_py)?;
