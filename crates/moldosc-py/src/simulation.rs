@@ -289,22 +289,18 @@ impl PySimulation {
 
     /// Advances `steps` sample periods; returns a 2-D array, one row per
     /// channel (see `channels`), one column per sample. The GIL is released.
-    fn run<'py>(&mut self, py: Python<'py>, steps: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn run<'py>(&mut self, py: Python<'py>, steps: usize) -> PyResult<Bound<'py, PyAny>> {
         let sim = &mut self.inner;
+        let width = CHANNELS.len();
+        // Sample-major while recording (one cache line per step, not one per
+        // channel); NumPy presents the transpose.
         let data = py.detach(|| {
-            let mut data = vec![0.0; CHANNELS.len() * steps];
-            let mut k = 0;
-            sim.run(steps, |s| {
-                for (c, v) in channels_of(s).into_iter().enumerate() {
-                    data[c * steps + k] = v;
-                }
-                k += 1;
-            })
-            .map(|_| data)
+            let mut data = Vec::with_capacity(width * steps);
+            sim.run(steps, |s| data.extend_from_slice(&channels_of(s))).map(|_| data)
         });
         let data = data.map_err(to_py)?;
-        let array = data.into_pyarray(py).reshape([CHANNELS.len(), steps])?;
-        Ok(array)
+        let array = data.into_pyarray(py).reshape([steps, width])?;
+        array.call_method0("transpose")
     }
 
     /// Advances `steps` periods without recording and returns the wall time
