@@ -135,7 +135,7 @@ class OperationConfig(_Section):
 class DiscretizationConfig(_Section):
     """Default discretized beam model of the plant."""
 
-    model: Literal["fd", "fd-collocated"] = Field(description="finite-difference scheme")
+    model: Literal["fd", "fd-collocated", "spectral"] = Field(description="discretized beam model (spectral: n is the polynomial degree)")
     n: int = Field(ge=4, le=20000, description="cells per half beam")
 
 
@@ -143,7 +143,7 @@ class Calibration(_Section):
     """Record of how a tuned preset value was obtained (SPEC §6.4)."""
 
     param: Literal["mold_mass", "inertia_factor", "mold_damping"]
-    model: Literal["analytic", "fd", "fd-collocated"]
+    model: Literal["analytic", "fd", "fd-collocated", "spectral"]
     n: int | None = Field(default=None, ge=4, le=20000)
     target_resonance_hz: float | None = Field(default=None, gt=0)
     target_peak_gain: float | None = Field(default=None, gt=0)

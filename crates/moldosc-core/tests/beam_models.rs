@@ -43,7 +43,8 @@ fn static_sag_of_fd_approaches_the_closed_form() {
 fn both_schemes_agree_with_the_analytic_model_when_fine() {
     let analytic = AnalyticBeam::new(nucor()).unwrap();
     for (scheme, _) in FdScheme::ALL {
-        let fd = beam::finite_difference(nucor(), 400, scheme).unwrap();
+        let n = if scheme == FdScheme::Spectral { 16 } else { 400 };
+        let fd = beam::finite_difference(nucor(), n, scheme).unwrap();
         for f in [1.0, 5.0, 30.0] {
             let a = analytic.response(jw(f)).unwrap();
             let d = fd.response(jw(f)).unwrap();
@@ -87,4 +88,40 @@ fn analytic_response_is_conjugate_symmetric() {
 fn too_few_cells_are_refused_by_name() {
     let err = beam::finite_difference(nucor(), 3, FdScheme::Staggered).unwrap_err();
     assert!(err.to_string().contains("`n` = 3"), "{err}");
+}
+
+#[test]
+fn spectral_response_converges_exponentially() {
+    // Each two degrees gain at least two orders of magnitude until rounding: no power of 1/n does that.
+    let analytic = AnalyticBeam::new(nucor()).unwrap();
+    for f in [20.0, 700.0] {
+        let exact = analytic.response(jw(f)).unwrap().mold;
+        let errors: Vec<f64> = [4usize, 6, 8]
+            .iter()
+            .map(|&p| {
+                let model = beam::finite_difference(nucor(), p, FdScheme::Spectral).unwrap();
+                (model.response(jw(f)).unwrap().mold - exact).norm() / exact.norm()
+            })
+            .collect();
+        assert!(errors[0] > 100.0 * errors[1] && (errors[1] > 100.0 * errors[2] || errors[2] < 1e-10), "{f} Hz: {errors:?}");
+        assert!(errors[2] < 1e-8, "{f} Hz: {errors:?}");
+    }
+}
+
+#[test]
+fn spectral_static_sag_is_the_closed_form() {
+    let (exact_sag, exact_force) = AnalyticBeam::new(nucor()).unwrap().static_gravity_response();
+    let model = beam::finite_difference(nucor(), 12, FdScheme::Spectral).unwrap();
+    let r = model.static_response(0.0, 9.81).unwrap();
+    assert!((r.mold / exact_sag - 1.0).abs() < 1e-10, "{} vs {}", r.mold, exact_sag);
+    // The end node's lumped mass rides with the piston, so its weight no longer
+    // balances the mold about the pivot: the beam pushes that much harder.
+    let force = r.piston_force - model.piston_end_mass() * 9.81;
+    assert!((force / exact_force - 1.0).abs() < 1e-10, "{force} vs {exact_force}");
+}
+
+#[test]
+fn spectral_degree_is_bounded() {
+    let err = beam::finite_difference(nucor(), 97, FdScheme::Spectral).unwrap_err().to_string();
+    assert!(err.contains("at most 96"), "{err}");
 }

@@ -12,6 +12,7 @@ pub mod analytic;
 mod discrete;
 mod fd_collocated;
 mod fd_staggered;
+pub mod spectral;
 
 pub use analytic::{AnalyticBeam, BeamResponse};
 pub use discrete::{DiscreteBeam, Dof, DofField, Side, StateSpace, StaticResponse};
@@ -29,13 +30,17 @@ pub enum FdScheme {
     /// second-order stencils at the ends and at the pivot (the construction of
     /// the sources' testbed); non-symmetric near the boundaries.
     Collocated,
+    /// `spectral`: one spectral element of degree `n` per half beam (GLL
+    /// points and quadrature); symmetric, diagonal mass, exponential convergence.
+    Spectral,
 }
 
 impl FdScheme {
     /// Every scheme with its user-facing name.
-    pub const ALL: [(FdScheme, &'static str); 2] = [
+    pub const ALL: [(FdScheme, &'static str); 3] = [
         (FdScheme::Staggered, "fd"),
         (FdScheme::Collocated, "fd-collocated"),
+        (FdScheme::Spectral, "spectral"),
     ];
 
     /// The user-facing name.
@@ -49,7 +54,7 @@ impl FdScheme {
             .iter()
             .find(|(_, n)| *n == name)
             .map(|(s, _)| *s)
-            .ok_or_else(|| Error::argument("model", name, "one of: fd, fd-collocated"))
+            .ok_or_else(|| Error::argument("model", name, "one of: fd, fd-collocated, spectral"))
     }
 }
 
@@ -64,8 +69,12 @@ pub fn finite_difference(params: BeamParams, n: usize, scheme: FdScheme) -> Resu
     if !(MIN_CELLS..=MAX_CELLS).contains(&n) {
         return Err(Error::argument("n", n, "an integer from 4 to 20000 (cells per half beam)"));
     }
+    if scheme == FdScheme::Spectral && n > spectral::MAX_DEGREE {
+        return Err(Error::argument("n", n, "at most 96 for the spectral model (polynomial degree per half beam)"));
+    }
     Ok(match scheme {
         FdScheme::Staggered => fd_staggered::build(params, n),
         FdScheme::Collocated => fd_collocated::build(params, n),
+        FdScheme::Spectral => spectral::build(params, n),
     })
 }
