@@ -95,7 +95,11 @@ def test_beam_report(tmp_path, testbed):
         assert (tmp_path / fig).stat().st_size > 10_000 and fig in text
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["analytic_resonance"]["gain"] == pytest.approx(40.0, rel=1e-6)
-    fd_rows, colloc_rows = summary["discretization"]
+    fd_rows, colloc_rows, spectral_rows = summary["discretization"]
     assert all(r["stable"] for r in fd_rows["rows"])
     assert colloc_rows["unstable_n"] == [20, 35]
+    # Exponential convergence of the spectral element: degree 8 beats fd with 35 cells by 1e5.
+    errors = {r["n"]: abs(r["normalized_resonance"] - 1) for r in spectral_rows["rows"]}
+    fd35 = abs(fd_rows["rows"][1]["normalized_resonance"] - 1)
+    assert errors[8] < 1e-5 * fd35 and errors[4] > 10 * errors[6]
     assert not list(tmp_path.glob(".*")), "no temporary files left behind"

@@ -37,7 +37,7 @@ def test_every_parameter_has_a_unit_and_a_meaning(testbed):
         ("beam.mold_mass=-1", "beam.mold_mass = -1"),
         ("beam.nonsense=1", "beam.nonsense: unknown key"),
         ("discretization.n=3", "discretization.n = 3"),
-        ("discretization.model=spectral", "discretization.model = 'spectral'"),
+        ("discretization.model=chebyshev", "discretization.model = 'chebyshev'"),
         ("beam.youngs_modulus='7 kg'", "beam.youngs_modulus = '7 kg'"),
         ("beam.density=true", "beam.density = True"),
         ("solver.tol=1", "solver: unknown key"),

@@ -360,12 +360,6 @@ impl Simulation {
         }
     }
 
-    fn outputs_now(&self) -> PlantOutputs {
-        match &self.stepper {
-            Stepper::Full(_) => self.plant.outputs(&self.state[..self.plant.state_len()], self.command),
-            Stepper::Reduced(r) => r.0.outputs(&self.state, self.command),
-        }
-    }
     pub fn state(&self) -> &[f64] {
         &self.state
     }
@@ -403,18 +397,27 @@ impl Simulation {
             Law::Continuous(c) => (self.command, self.filter_output) = c.output(&self.state[n..], error),
             Law::External => {}
         }
+        let (outputs, start) = match &self.stepper {
+            Stepper::Reduced(r) => {
+                let (outputs, start) = r.0.outputs_and_remainder(&self.state, self.command);
+                (outputs, Some(start))
+            }
+            Stepper::Full(_) => (self.plant.outputs(&self.state[..n], self.command), None),
+        };
         let sample = Sample {
             time: self.time,
             reference,
-            plant: self.outputs_now(),
+            plant: outputs,
             command: self.command,
             filter_output: self.filter_output,
         };
-        self.advance().map_err(|cause| self.diverged(cause))?;
+        self.advance(start).map_err(|cause| self.diverged(cause))?;
         Ok(sample)
     }
 
-    fn advance(&mut self) -> Result<()> {
+    /// `start`: the reduced plant's remainder at the current state, if the
+    /// caller has it (the first substep then skips one evaluation).
+    fn advance(&mut self, known_start: Option<[f64; 4]>) -> Result<()> {
         let h = self.period / self.substeps as f64;
         let n = self.plant.state_len();
         let start = self.time;
@@ -423,7 +426,11 @@ impl Simulation {
             match (&mut self.stepper, &self.law) {
                 (Stepper::Reduced(r), _) => {
                     let (reduced, etd) = &mut **r;
-                    etd.step(reduced, &mut self.state, self.command)?;
+                    let inside = reduced.piston(&self.state).abs() < reduced.plant().servo().params().half_stroke;
+                    match known_start {
+                        Some(n0) if k == 0 && inside => etd.step_from(reduced, &mut self.state, self.command, &n0)?,
+                        _ => etd.step(reduced, &mut self.state, self.command)?,
+                    }
                     reduced.project(&mut self.state);
                 }
                 (Stepper::Full(integrator), Law::Continuous(c)) => {

@@ -26,6 +26,8 @@ from moldosc.simulate import _core_simulation, match_resonance
 __all__ = ["BenchRow", "BenchResult", "run_bench"]
 
 DEFAULT = "modal-etd2"
+#: Degree of the spectral beam row (its resonance is within 1e-12 of the analytic one).
+SPECTRAL_DEGREE = 12
 FINE_CUTOFF_HZ = 50_000.0
 FINE_DIVISIONS = 16
 
@@ -61,9 +63,9 @@ class BenchResult:
                 "reference_check": self.reference_check}
 
 
-def case(n: int) -> PlantConfig:
-    """The reproduce case (filter on) at ``n`` cells, mold mass matched."""
-    plant = load_preset("nucor-testbed").with_section("discretization", n=n)
+def case(n: int, model: str = "fd") -> PlantConfig:
+    """The reproduce case (filter on) at ``n`` cells of ``model``, mold mass matched."""
+    plant = load_preset("nucor-testbed").with_section("discretization", n=n, model=model)
     plant = plant.with_section("operation", controller="imc")
     return match_resonance(plant)[0]
 
@@ -74,7 +76,7 @@ def _peak_mb() -> float:
 
 def _own(task: dict) -> dict:
     """Child process: one moldosc integrator configuration."""
-    plant = case(task["n"]).with_section("operation", integrator=task["integrator"],
+    plant = case(task["n"], task.get("model", "fd")).with_section("operation", integrator=task["integrator"],
                                          modal_cutoff=task.get("cutoff", 2000.0))
     steps = task["steps"]
     walls, setups, data = [], [], None
@@ -147,6 +149,13 @@ def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResu
             head = {k: run[k][:peer_steps] for k in ("mold", "piston")}
             # The peers must reach moldosc's own error over their (shorter) horizon.
             target = max(_errors(head, rk4))
+    progress(f"{DEFAULT} on the spectral beam (degree {SPECTRAL_DEGREE})")
+    spectral = {"n": SPECTRAL_DEGREE, "model": "spectral", "integrator": DEFAULT, "steps": steps}
+    fine = _in_child(_own, {**spectral, "repeat": 1, "cutoff": FINE_CUTOFF_HZ, "max_step": 1.0 / rate / FINE_DIVISIONS})
+    run = _in_child(_own, {**spectral, "repeat": repeat})
+    xm, xp = _errors(run, fine)
+    rows.append(BenchRow(DEFAULT, SPECTRAL_DEGREE, seconds, run["wall"], seconds / run["wall"], xm, xp, run["mem"],
+                         run["setup"], "spectral beam (n = degree), same integrator settings"))
     from moldosc.benchmarks.peers import PEERS
 
     for peer in PEERS:

@@ -25,6 +25,9 @@ __all__ = ["REPORT_CELLS", "beam_report", "beam_sections"]
 #: Cell counts of the report's discretization tables (the sources' values).
 REPORT_CELLS = (20, 35, 48, 56, 100, 300)
 
+#: Polynomial degrees of the report's spectral table.
+SPECTRAL_DEGREES = (4, 6, 8, 12, 16)
+
 
 def _discretization_section(study) -> str:
     rows = [
@@ -66,6 +69,7 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
     high = analytic_modes(analytic, 1200.0)
     studies = [discretization_study(plant, list(cells), model) for model in ("fd", "fd-collocated")]
     save_figure(discretization_plot(studies, f"{plant.name}: discretization"), out / "discretization.png")
+    spectral = discretization_study(plant, list(SPECTRAL_DEGREES), "spectral")
     modal = modes(fd)
     sag_exact = analytic.static_sag()
     sag_fd = fd.static_sag()
@@ -107,6 +111,13 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
         else:
             md.append("Stable for every n in the table.")
         md.append("")
+    md += ["### `spectral` (n = polynomial degree per half beam)", "",
+           table(["n", "unknowns", "max Re λ [1/s]", "|resonance / analytic − 1|", "time [s]"],
+                 [[str(r.n), str(4 * r.n), f"{r.max_real_eig:.4g}", f"{abs(r.normalized_resonance - 1):.2e}",
+                   f"{r.seconds:.2f}"] for r in spectral.rows]),
+           "",
+           "The spectral element converges exponentially: a few degrees reach what `fd` does not reach "
+           "with hundreds of cells (its error falls as n⁻²).", ""]
     md += [
         f"Analytical resonance {studies[0].analytic_resonance_hz:.6f} Hz (gain {studies[0].analytic_resonance_gain:.3f}), "
         f"damped natural frequency {studies[0].analytic_damped_natural_hz:.6f} Hz.",
@@ -125,7 +136,7 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
         "frequency_response_peaks": {fr.model: [p.to_dict() for p in fr.peaks] for fr in wide},
         "analytic_modes_below_1200_hz": [m.to_dict() for m in high],
         "static_sag": {"closed_form": dataclasses.asdict(sag_exact), fd.label: dataclasses.asdict(sag_fd)},
-        "discretization": [st.to_dict() for st in studies],
+        "discretization": [st.to_dict() for st in (*studies, spectral)],
         "tuned_presets": {n: {"inertia_factor": p.beam.inertia_factor, "mold_damping": p.beam.mold_damping,
                               "analytic_resonance": k.to_dict()} for n, p, k in tuned},
     }

@@ -37,24 +37,20 @@ pub fn gll(p: usize) -> (Vec<f64>, Vec<f64>, Vec<Vec<f64>>) {
     let mut x = vec![0.0; p + 1];
     x[0] = -1.0;
     x[p] = 1.0;
-    for i in 1..p {
+    for (i, point) in x.iter_mut().enumerate().take(p).skip(1) {
         // Interior points are the roots of P_p'; start from Chebyshev–Gauss–Lobatto points.
         let mut z = -(std::f64::consts::PI * i as f64 / p as f64).cos();
         for _ in 0..100 {
-            // Newton on (1 − z²) P_p'(z) = p (P_{p−1} − z P_p).
-            let (pp, _) = legendre(p, z);
-            let (pm, _) = legendre(p - 1, z);
-            let f = pm - z * pp;
-            let (_, dpp) = legendre(p, z);
-            let (_, dpm) = legendre(p - 1, z);
-            let df = dpm - pp - z * dpp;
-            let step = f / df;
+            // Newton on (1 − z²) P_p'(z) / p = P_{p−1}(z) − z P_p(z).
+            let (pp, dpp) = legendre(p, z);
+            let (pm, dpm) = legendre(p - 1, z);
+            let step = (pm - z * pp) / (dpm - pp - z * dpp);
             z -= step;
             if step.abs() < 1e-16 {
                 break;
             }
         }
-        x[i] = z;
+        *point = z;
     }
     let values: Vec<f64> = x.iter().map(|&z| legendre(p, z).0).collect();
     let n = (p * (p + 1)) as f64;

@@ -97,8 +97,22 @@ impl Etd2 {
 
     /// Advances `y` by one step with the input `command` held.
     pub fn step(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64) -> Result<()> {
+        let mut start = std::mem::take(&mut self.start);
+        let evaluated = system.remainder(y, command, &mut start);
+        self.start = start;
+        evaluated?;
+        self.advance(system, y, command)
+    }
+
+    /// As [`Self::step`], with `N(Y_n, u)` on the varying rows already known
+    /// (a caller that evaluated the plant at `Y_n` anyway saves one evaluation).
+    pub fn step_from(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64, start: &[f64]) -> Result<()> {
+        self.start.copy_from_slice(start);
+        self.advance(system, y, command)
+    }
+
+    fn advance(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64) -> Result<()> {
         let (s, w) = (self.size, self.width);
-        system.remainder(y, command, &mut self.start)?;
         for i in 0..s {
             let row = &self.propagator[i * s..(i + 1) * s];
             let phi = &self.phi1[w * i..w * (i + 1)];

@@ -27,6 +27,7 @@ pub use eigen::{lowest_modes, Entries, ModalBasis};
 use crate::error::{Error, Result};
 use crate::integrate::Semilinear;
 use crate::plant::{Plant, PlantOutputs};
+use crate::servo::ValveFlows;
 
 /// Shift `σ` of the subspace iteration, `(2π · 50 Hz)²` \[1/s²\]: large
 /// enough that the rigid mode does not swamp the block, small against the
@@ -54,6 +55,8 @@ pub struct ReducedPlant {
     correction: [f64; 3],
     /// `a (P_A − P_B)` at the equilibrium \[N\].
     rest_force: f64,
+    /// Mold position \[m\] and beam force \[N\] at the equilibrium.
+    rest_outputs: [f64; 2],
     /// Linear part `A`.
     linear: DMatrix<f64>,
     /// Its four hydraulic rows, row-major (the hot loop reads them).
@@ -93,6 +96,8 @@ impl ReducedPlant {
         let rest_force = plant.servo().hydraulic_force(full_rest[h + 2], full_rest[h + 3]);
         let mut equilibrium = vec![full_rest[h]];
         equilibrium.extend_from_slice(&full_rest[..nq]);
+        let rest_outputs =
+            [equilibrium[plant.beam().mold_dof() + 1], plant.beam_force_of(&equilibrium[1..], equilibrium[0])];
         let piston_row: Vec<f64> = (0..m).map(|k| modes[(0, k)]).collect();
         let mold_row: Vec<f64> = (0..m).map(|k| modes[(plant.beam().mold_dof() + 1, k)]).collect();
         let force_row: Vec<f64> = (0..m)
@@ -141,6 +146,7 @@ impl ReducedPlant {
             force_row,
             correction,
             rest_force,
+            rest_outputs,
             linear,
             hydraulic_rows: Vec::new(),
             constant,
@@ -229,7 +235,7 @@ impl ReducedPlant {
     /// piston velocity has a part `r_p a (Ṗ_A − Ṗ_B)` besides the modal one
     /// (the beam end's compliance in series with the oil). With
     /// `Ṗ = β/V (q ∓ a ẋ_p)` that is linear in `ẋ_p` and solved in closed form.
-    fn motion(&self, y: &[f64], command: f64) -> (f64, [f64; 4]) {
+    fn motion(&self, y: &[f64], command: f64) -> (f64, [f64; 4], ValveFlows) {
         let m = self.modes();
         let h = self.hydraulic_offset();
         let piston = self.piston(y);
@@ -242,11 +248,20 @@ impl ReducedPlant {
         let r = self.correction[0] * p.piston_area * p.bulk_modulus;
         let velocity = (modal_velocity + r * (flows.into_a / va + flows.out_of_b / vb))
             / (1.0 + r * p.piston_area * (1.0 / va + 1.0 / vb));
-        (velocity, self.plant.hydraulic_rates_with(piston, velocity, hydraulic, flows, command))
+        (velocity, self.plant.hydraulic_rates_with(piston, velocity, hydraulic, flows, command), flows)
     }
 
     fn hydraulic_rates(&self, y: &[f64], command: f64) -> [f64; 4] {
         self.motion(y, command).1
+    }
+
+    /// `N` on the hydraulic rows from the rates at `y` (subtracting `A`'s part).
+    fn remainder_from_rates(&self, y: &[f64], mut rates: [f64; 4]) -> [f64; 4] {
+        let s = y.len();
+        for (i, rate) in rates.iter_mut().enumerate() {
+            *rate -= Self::dot(&self.hydraulic_rows[i * s..(i + 1) * s], y);
+        }
+        rates
     }
 
     /// Row of the first hydraulic state (`P_A`) in `Y`; `N` varies only in
@@ -262,12 +277,7 @@ impl ReducedPlant {
         if !(piston.abs() < stroke) {
             return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
         }
-        let s = y.len();
-        let mut rates = self.hydraulic_rates(y, command);
-        for (i, rate) in rates.iter_mut().enumerate() {
-            *rate -= Self::dot(&self.hydraulic_rows[i * s..(i + 1) * s], y);
-        }
-        Ok(rates)
+        Ok(self.remainder_from_rates(y, self.hydraulic_rates(y, command)))
     }
 
     /// `Ẏ = A Y + N(Y, u)`, for reference integrators and tests.
@@ -301,10 +311,15 @@ impl ReducedPlant {
 
     /// Outputs at `y` with spool command `command` (as [`Plant::outputs`]).
     pub fn outputs(&self, y: &[f64], command: f64) -> PlantOutputs {
+        self.outputs_and_remainder(y, command).0
+    }
+
+    /// The outputs and `N`'s hydraulic rows at `y` from one evaluation of
+    /// the valve (what a step needs at its start).
+    pub fn outputs_and_remainder(&self, y: &[f64], command: f64) -> (PlantOutputs, [f64; 4]) {
         let m = self.modes();
         let h = self.hydraulic_offset();
-        let (piston_velocity, rates) = self.motion(y, command);
-        let (pa, pb) = (y[h], y[h + 1]);
+        let (piston_velocity, rates, flows) = self.motion(y, command);
         let servo = self.plant.servo();
         let spool = if self.plant.spool_dynamics() {
             y[h + 2]
@@ -312,23 +327,21 @@ impl ReducedPlant {
             let limit = servo.params().spool_limit;
             command.clamp(-limit, limit)
         };
-        let flows = servo.flows(spool, pa, pb);
-        let mold0 = self.equilibrium[self.plant.beam().mold_dof() + 1];
-        let force0 = self.plant.beam_force_of(&self.equilibrium[1..], self.equilibrium[0]);
         let change = self.force_change(y);
         let change_rate = servo.params().piston_area * (rates[0] - rates[1]);
-        PlantOutputs {
+        let outputs = PlantOutputs {
             piston: self.piston(y),
             piston_velocity,
-            mold: mold0 + Self::dot(&self.mold_row, &y[..m]) + self.correction[1] * change,
+            mold: self.rest_outputs[0] + Self::dot(&self.mold_row, &y[..m]) + self.correction[1] * change,
             mold_velocity: Self::dot(&self.mold_row, &y[m..2 * m]) + self.correction[1] * change_rate,
-            pressure_a: pa,
-            pressure_b: pb,
+            pressure_a: y[h],
+            pressure_b: y[h + 1],
             spool,
-            beam_force: force0 + Self::dot(&self.force_row, &y[..m]) + self.correction[2] * change,
+            beam_force: self.rest_outputs[1] + Self::dot(&self.force_row, &y[..m]) + self.correction[2] * change,
             flow_a: flows.into_a,
             flow_b: flows.out_of_b,
-        }
+        };
+        (outputs, self.remainder_from_rates(y, rates))
     }
 
     /// Projects a full plant state onto `Y` (mass-weighted, exact for states
