@@ -2,7 +2,8 @@
 
 Radau (implicit, order 5, A-stable) is an independent integrator; it gets the
 core's right-hand side and Jacobian and tight tolerances. The discrete case
-also re-implements the controller here, from the formulas in docs/control.md.
+also re-implements the controller in Python (``DiscreteLaw``), from the
+formulas in docs/simulation.md.
 """
 
 import math
@@ -13,6 +14,7 @@ from scipy.integrate import solve_ivp
 
 from moldosc import _core
 from moldosc.beam import FdBeam
+from moldosc.benchmarks.peers import DiscreteLaw, external_plant
 from moldosc.simulate import _core_simulation, match_resonance
 
 #: Agreement asked of the simulation: 1 nm on piston and mold positions.
@@ -71,28 +73,6 @@ def test_continuous_loop_agrees_with_radau_over_one_second(matched):
     assert err_p < POSITION_TOL_M and err_m < POSITION_TOL_M, (err_p, err_m)
 
 
-class _Resonator:
-    """The pre-warped Tustin resonator, written from its formula."""
-
-    def __init__(self, f_hz, zeta, rate_hz):
-        w, T = 2 * math.pi * f_hz, 1.0 / rate_hz
-        c = w / math.tan(w * T / 2)
-        self.g = 2 * zeta * w * c / (c * c + w * w)
-        self.a1 = 2 * (w * w - c * c) / (c * c + w * w)
-        self.past_v = [0.0, 0.0]
-        self.past_q = [0.0, 0.0]
-
-    def settle(self, v):
-        self.past_v = [v, v]
-
-    def __call__(self, v):
-        # q_k = g (v_k − v_{k−2}) − a1 q_{k−1} − q_{k−2}
-        q = self.g * (v - self.past_v[1]) - self.a1 * self.past_q[0] - self.past_q[1]
-        self.past_v = [v, self.past_v[0]]
-        self.past_q = [q, self.past_q[0]]
-        return q
-
-
 @pytest.mark.parametrize("controller", ["p", "imc"])
 def test_discrete_loop_agrees_with_radau_and_a_python_controller(matched, controller):
     plant = matched.with_section("operation", controller=controller)
@@ -103,32 +83,21 @@ def test_discrete_loop_agrees_with_radau_and_a_python_controller(matched, contro
     data = sim.run(steps)
     channels = _core.Simulation.channels()
     # The reference: Radau across each hold interval, the command from Python.
-    held = _core.Simulation(**_external_arguments(plant))
+    held = external_plant(plant)
     nq = sim.beam_dofs
-    resonator = _Resonator(op.imc_frequencies[0], op.imc_zeta, op.control_rate)
-    resonator.settle(-x0[2 * nq])  # rest state for the start's constant error (r(0) = 0)
+    law = DiscreteLaw(op.gain, list(op.imc_frequencies) if controller == "imc" else [], op.imc_zeta,
+                      op.control_rate)
+    law.settle(-x0[2 * nq])  # rest state for the start's constant error (r(0) = 0)
     x, period = x0.copy(), 1.0 / op.control_rate
     xp_ref, xm_ref = [], []
     mold_dof = FdBeam(plant.beam, plant.discretization.n, plant.discretization.model).mold_dof
     for k in range(steps):
         t = k * period
         e = op.reference_amplitude * math.sin(2 * math.pi * op.reference_frequency * t) - x[2 * nq]
-        v = e + (resonator(e) if controller == "imc" else 0.0)
-        held.set_command(op.gain * v)
+        held.set_command(law(e))
         xp_ref.append(x[2 * nq])
         xm_ref.append(x[mold_dof])
         x = _radau(held, x, (t, t + period), None, 1e-9).y[:, -1]
     err_p = np.abs(np.array(xp_ref) - data[channels.index("piston")]).max()
     err_m = np.abs(np.array(xm_ref) - data[channels.index("mold")]).max()
     assert err_p < POSITION_TOL_M and err_m < POSITION_TOL_M, (err_p, err_m)
-
-
-def _external_arguments(plant):
-    """The plant of ``plant`` without a controller (command set from outside)."""
-    op = plant.operation
-    return dict(beam=plant.beam.to_core(), n=plant.discretization.n, scheme=plant.discretization.model,
-                servo=plant.servo.to_core(), spool_dynamics=plant.servo.spool_dynamics, controller="none",
-                gain=op.gain, imc_frequencies_hz=[], imc_zeta=op.imc_zeta, timing="discrete",
-                rate_hz=op.control_rate, reference_amplitude=0.0, reference_frequency_hz=1.0,
-                reference_offset=0.0, start="equilibrium", initial_pressures=(1e7, 1e7), integrator="rk4",
-                max_step=None, modal_cutoff_hz=op.modal_cutoff)

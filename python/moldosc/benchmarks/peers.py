@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
 from moldosc import _core
+from moldosc.beam import FdBeam
 from moldosc.config import PlantConfig
 
 __all__ = ["DiscreteLaw", "PEERS", "external_plant", "run_peer", "tolerances"]
@@ -90,7 +91,7 @@ def run_peer(name: str, plant: PlantConfig, x0: np.ndarray, steps: int, rtol: fl
     op = plant.operation
     held = external_plant(plant)
     nq = held.beam_dofs
-    mold_dof = nq - 2  # the mold unknown is the last transverse displacement
+    mold_dof = FdBeam(plant.beam, plant.discretization.n, plant.discretization.model).mold_dof
     law = DiscreteLaw(op.gain, list(op.imc_frequencies) if op.controller == "imc" else [], op.imc_zeta,
                       op.control_rate)
     law.settle(-x0[2 * nq])

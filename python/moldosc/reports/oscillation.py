@@ -61,7 +61,7 @@ def _metric_rows(p: OscillationSummary, f: OscillationSummary) -> list[list[str]
 
 
 def _run_rows(runs: list[tuple[str, SimulationResult]]) -> list[list[str]]:
-    return [[label, f"{r.duration_s:.3f}", f"{r.wall_s:.2f}", f"{r.duration_s / r.wall_s:.2f}",
+    return [[label, f"{r.duration_s:.3f}", f"{r.wall_s:.3g}", f"{r.duration_s / r.wall_s:.4g}",
              f"{r.integrator} (order {r.integrator_order})", str(r.substeps)] for label, r in runs]
 
 
