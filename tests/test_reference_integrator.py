@@ -101,3 +101,30 @@ def test_discrete_loop_agrees_with_radau_and_a_python_controller(matched, contro
     err_p = np.abs(np.array(xp_ref) - data[channels.index("piston")]).max()
     err_m = np.abs(np.array(xm_ref) - data[channels.index("mold")]).max()
     assert err_p < POSITION_TOL_M and err_m < POSITION_TOL_M, (err_p, err_m)
+
+
+def test_modal_etd2_agrees_with_rk4_on_the_testbed_case(matched):
+    """The default integrator (modal reduction, ETD2) against rk4 on the full
+    model: the issue's accuracy target is 1 µm on piston and mold."""
+    plant = matched.with_section("operation", controller="imc")
+    steps = 4000  # 2 s
+    full = _core_simulation(plant).run(steps)
+    modal = _core_simulation(plant.with_section("operation", integrator="modal-etd2")).run(steps)
+    channels = _core.Simulation.channels()
+    for name in ("piston", "mold"):
+        k = channels.index(name)
+        assert np.abs(full[k] - modal[k]).max() < 1e-6, name
+
+
+@pytest.mark.slow
+def test_quick_benchmark_prints_every_row():
+    from moldosc.benchmarks import run_bench
+
+    result = run_bench(quick=True, repeat=1, progress=lambda _: None).to_dict()
+    solvers = [(r["solver"], r["n"]) for r in result["rows"]]
+    assert ("modal-etd2", 35) in solvers and ("rk4", 35) in solvers
+    assert {"scipy-bdf", "scipy-lsoda", "cvode"} <= {s for s, _ in solvers}
+    for row in result["rows"]:
+        assert {"solver", "n", "wall_s", "realtime_factor", "max_err_xm_m", "max_err_xp_m", "peak_mem_mb"} <= set(row)
+        if row["solver"] == "modal-etd2":
+            assert row["max_err_xm_m"] < 1e-6 and row["max_err_xp_m"] < 1e-6
