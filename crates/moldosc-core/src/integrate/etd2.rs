@@ -37,20 +37,21 @@ pub trait Semilinear {
 
 /// The ETD2RK stepper of one reduced plant and one step size.
 ///
-/// Matrices are stored row-major in flat vectors so a step allocates nothing.
+/// Matrices are stored by columns in flat vectors: a step allocates nothing,
+/// and its products are sums of scaled columns, which vectorise (row-wise dot
+/// products would be chains of dependent additions).
 #[derive(Debug, Clone)]
 pub struct Etd2 {
     step: f64,
     size: usize,
-    /// `e^{hA}`.
+    /// `e^{hA}`, column after column.
     propagator: Vec<f64>,
     /// `h φ₁(hA) c`.
     constant_input: Vec<f64>,
     /// Columns of `h φ₁(hA)` and `h φ₂(hA)` for the varying rows of `N`,
-    /// `width` values per state row.
+    /// one after the other.
     phi1: Vec<f64>,
     phi2: Vec<f64>,
-    width: usize,
     predicted: Vec<f64>,
     start: Vec<f64>,
     end: Vec<f64>,
@@ -72,19 +73,18 @@ impl Etd2 {
         let exp = augmented.exp();
         let varying = system.varying();
         let width = varying.len();
-        let row_major = |r0: usize, c0: usize, rows: usize, cols: usize, scale: f64| -> Vec<f64> {
-            (0..rows).flat_map(|i| (0..cols).map(move |j| (i, j))).map(|(i, j)| scale * exp[(r0 + i, c0 + j)]).collect()
+        let by_columns = |c0: usize, rows: usize, cols: usize, scale: f64| -> Vec<f64> {
+            (0..cols).flat_map(|j| (0..rows).map(move |i| (i, j))).map(|(i, j)| scale * exp[(i, c0 + j)]).collect()
         };
         let phi1_full = exp.view((0, s), (s, s)) * step;
         let constant_input = (&phi1_full * DVector::from_column_slice(system.constant())).as_slice().to_vec();
         Self {
             step,
             size: s,
-            propagator: row_major(0, 0, s, s, 1.0),
+            propagator: by_columns(0, s, s, 1.0),
             constant_input,
-            phi1: row_major(0, s + varying.start, s, width, step),
-            phi2: row_major(0, 2 * s + varying.start, s, width, step),
-            width,
+            phi1: by_columns(s + varying.start, s, width, step),
+            phi2: by_columns(2 * s + varying.start, s, width, step),
             predicted: vec![0.0; s],
             start: vec![0.0; width],
             end: vec![0.0; width],
@@ -112,19 +112,26 @@ impl Etd2 {
     }
 
     fn advance(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64) -> Result<()> {
-        let (s, w) = (self.size, self.width);
-        for i in 0..s {
-            let row = &self.propagator[i * s..(i + 1) * s];
-            let phi = &self.phi1[w * i..w * (i + 1)];
-            self.predicted[i] = row.iter().zip(y.iter()).map(|(a, b)| a * b).sum::<f64>()
-                + self.constant_input[i]
-                + phi.iter().zip(&self.start).map(|(a, b)| a * b).sum::<f64>();
+        let s = self.size;
+        self.predicted.copy_from_slice(&self.constant_input);
+        for (column, &weight) in self.propagator.chunks_exact(s).zip(y.iter()) {
+            axpy(&mut self.predicted, column, weight);
+        }
+        for (column, &weight) in self.phi1.chunks_exact(s).zip(&self.start) {
+            axpy(&mut self.predicted, column, weight);
         }
         system.remainder(&self.predicted, command, &mut self.end)?;
-        for (i, yi) in y.iter_mut().enumerate() {
-            let phi = &self.phi2[w * i..w * (i + 1)];
-            *yi = self.predicted[i] + (0..w).map(|k| phi[k] * (self.end[k] - self.start[k])).sum::<f64>();
+        y.copy_from_slice(&self.predicted);
+        for (k, column) in self.phi2.chunks_exact(s).enumerate() {
+            axpy(y, column, self.end[k] - self.start[k]);
         }
         Ok(())
+    }
+}
+
+/// `y += a · x`.
+fn axpy(y: &mut [f64], x: &[f64], a: f64) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += a * xi;
     }
 }

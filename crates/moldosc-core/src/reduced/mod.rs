@@ -59,7 +59,8 @@ pub struct ReducedPlant {
     rest_outputs: [f64; 2],
     /// Linear part `A`.
     linear: DMatrix<f64>,
-    /// Its four hydraulic rows, row-major (the hot loop reads them).
+    /// Its four hydraulic rows, stored column by column (four values per
+    /// state entry), so the hot loop accumulates four independent sums.
     hydraulic_rows: Vec<f64>,
     /// Constant part of `N` (loads on the modal rows).
     constant: DVector<f64>,
@@ -174,7 +175,8 @@ impl ReducedPlant {
                 self.linear[(2 * m + i, j)] = (fp[i] - fm[i]) / (2.0 * step);
             }
         }
-        self.hydraulic_rows = (0..HYDRAULIC).flat_map(|i| (0..s).map(move |j| (i, j))).map(|(i, j)| self.linear[(2 * m + i, j)]).collect();
+        self.hydraulic_rows =
+            (0..s).flat_map(|j| (0..HYDRAULIC).map(move |i| (i, j))).map(|(i, j)| self.linear[(2 * m + i, j)]).collect();
     }
 
     pub fn plant(&self) -> &Plant {
@@ -257,9 +259,10 @@ impl ReducedPlant {
 
     /// `N` on the hydraulic rows from the rates at `y` (subtracting `A`'s part).
     fn remainder_from_rates(&self, y: &[f64], mut rates: [f64; 4]) -> [f64; 4] {
-        let s = y.len();
-        for (i, rate) in rates.iter_mut().enumerate() {
-            *rate -= Self::dot(&self.hydraulic_rows[i * s..(i + 1) * s], y);
+        for (column, &v) in self.hydraulic_rows.chunks_exact(HYDRAULIC).zip(y) {
+            for (rate, a) in rates.iter_mut().zip(column) {
+                *rate -= a * v;
+            }
         }
         rates
     }
