@@ -18,6 +18,11 @@ use crate::reduced::ReducedPlant;
 /// User-facing name of the reduced-plant exponential integrator.
 pub const MODAL_ETD2: &str = "modal-etd2";
 
+/// Longest step of `modal-etd2` \[s\]: one 2 kHz control period, the step its
+/// accuracy was measured at (0.2 µm on the testbed); slower control rates
+/// are divided into steps no longer than this.
+pub const MODAL_STEP: f64 = 5e-4;
+
 /// Every integrator a simulation accepts, by name.
 pub const INTEGRATOR_NAMES: [&str; 2] = ["rk4", MODAL_ETD2];
 
@@ -93,8 +98,8 @@ pub struct Options {
     /// Integrator name (see [`integrate::INTEGRATORS`]).
     pub integrator: String,
     /// Upper bound on the integration substep \[s\]; `None` uses the
-    /// integrator's stability limit for this plant (`rk4`) or one step per
-    /// period (`modal-etd2`).
+    /// integrator's stability limit for this plant (`rk4`) or [`MODAL_STEP`]
+    /// (`modal-etd2`).
     pub max_step: Option<f64>,
     /// Modes of the mechanics kept by `modal-etd2`: those below this frequency \[Hz\].
     pub modal_cutoff_hz: f64,
@@ -236,7 +241,8 @@ impl Simulation {
                 ));
             }
             let reduced = ReducedPlant::new(plant.clone(), options.modal_cutoff_hz)?;
-            let substeps = options.max_step.map_or(1, |h| (period / h).ceil().max(1.0) as usize);
+            let h = options.max_step.unwrap_or(MODAL_STEP).min(MODAL_STEP);
+            let substeps = (period / h).ceil().max(1.0) as usize;
             let etd = Etd2::new(&reduced, period / substeps as f64);
             let len = reduced.state_len();
             (Stepper::Reduced(Box::new((reduced, etd))), len, substeps)
