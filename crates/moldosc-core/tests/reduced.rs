@@ -194,3 +194,28 @@ fn modal_etd2_matches_rk4_on_the_full_model_to_a_micrometre() {
     assert!(piston < 1e-6 && mold < 1e-6, "piston {piston} m, mold {mold} m");
 }
 
+
+#[test]
+fn the_linearised_plant_integrates_the_spool_and_is_otherwise_stable() {
+    let reduced = ReducedPlant::new(plant(35), 2000.0).unwrap();
+    let (jac, b, c) = reduced.linearization().unwrap();
+    let s = jac.nrows();
+    // The command drives only the spool's acceleration, with ω_s².
+    let spool_acceleration = s - 1;
+    for (i, v) in b.iter().enumerate() {
+        if i == spool_acceleration {
+            assert!((v / (255.0 * 255.0) - 1.0).abs() < 1e-6, "{v}");
+        } else {
+            assert!(v.abs() < 1e-6, "row {i}: {v}");
+        }
+    }
+    // x_p is read from the rigid mode (and the static correction's pressure term).
+    assert!(c.iter().any(|v| v.abs() > 0.0));
+    // A critically lapped valve makes the piston an integrator of the spool:
+    // one eigenvalue at ~0, every other one in the left half plane.
+    let eig = jac.complex_eigenvalues();
+    let scale = eig.iter().map(|z| z.norm()).fold(0.0f64, f64::max);
+    let near_zero = eig.iter().filter(|z| z.norm() < 1e-6 * scale).count();
+    assert_eq!(near_zero, 1, "{eig:?}");
+    assert!(eig.iter().all(|z| z.norm() < 1e-6 * scale || z.re < 0.0), "{eig:?}");
+}

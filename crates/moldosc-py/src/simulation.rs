@@ -105,6 +105,9 @@ fn integrators() -> Vec<&'static str> {
     moldosc_core::simulation::INTEGRATOR_NAMES.to_vec()
 }
 
+/// `(J, b, c)` of a linearised plant as NumPy arrays.
+type LinearModel<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
 const CHANNELS: [&str; 14] = [
     "time",
     "reference",
@@ -374,6 +377,19 @@ impl PySimulation {
         let mut out = vec![0.0; x.len()];
         self.inner.rhs(t, x, &mut out).map_err(to_py)?;
         Ok(out.into_pyarray(py))
+    }
+
+    /// The reduced plant linearised at rest (modal-etd2 only): `(J, b, c)`
+    /// with `δẎ = J δY + b δu`, `δx_p = c·δY`.
+    fn linearization<'py>(&self, py: Python<'py>) -> PyResult<LinearModel<'py>> {
+        let reduced = self
+            .inner
+            .reduced_plant()
+            .ok_or_else(|| bad("integrator", self.inner.integrator_name(), "modal-etd2 for the linearised plant"))?;
+        let (j, b, c) = reduced.linearization().map_err(to_py)?;
+        let n = j.nrows();
+        let row_major: Vec<f64> = (0..n).flat_map(|r| (0..n).map(move |k| (r, k))).map(|(r, k)| j[(r, k)]).collect();
+        Ok((row_major.into_pyarray(py).reshape([n, n])?, b.into_pyarray(py), c.into_pyarray(py)))
     }
 
     /// Dense Jacobian of `rhs` by central differences.

@@ -347,6 +347,37 @@ impl ReducedPlant {
         (outputs, self.remainder_from_rates(y, rates))
     }
 
+    /// The plant linearised at its rest point: `(J, b, c)` with
+    /// `δẎ = J δY + b δu` and `δx_p = c · δY` (central differences of the
+    /// reduced right-hand side, so the static correction and the orifices'
+    /// linearisation are included as the integrator sees them).
+    pub fn linearization(&self) -> Result<(DMatrix<f64>, Vec<f64>, Vec<f64>)> {
+        let (rest, command) = (self.rest.0.as_slice().to_vec(), self.rest.1);
+        let s = rest.len();
+        let mut jac = DMatrix::zeros(s, s);
+        let (mut plus, mut minus) = (vec![0.0; s], vec![0.0; s]);
+        let mut c = vec![0.0; s];
+        for j in 0..s {
+            let step = 1e-7 * rest[j].abs().max(1e-6);
+            let mut y = rest.clone();
+            y[j] = rest[j] + step;
+            self.rhs(&y, command, &mut plus)?;
+            let up = self.piston(&y);
+            y[j] = rest[j] - step;
+            self.rhs(&y, command, &mut minus)?;
+            let down = self.piston(&y);
+            for i in 0..s {
+                jac[(i, j)] = (plus[i] - minus[i]) / (2.0 * step);
+            }
+            c[j] = (up - down) / (2.0 * step);
+        }
+        let step = 1e-9;
+        self.rhs(&rest, command + step, &mut plus)?;
+        self.rhs(&rest, command - step, &mut minus)?;
+        let b = (0..s).map(|i| (plus[i] - minus[i]) / (2.0 * step)).collect();
+        Ok((jac, b, c))
+    }
+
     /// Projects a full plant state onto `Y` (mass-weighted, exact for states
     /// in the span of the kept modes).
     pub fn reduce(&self, full: &[f64]) -> Vec<f64> {
