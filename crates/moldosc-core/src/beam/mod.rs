@@ -9,6 +9,7 @@
 //! that the dynamic stiffness is a narrow band matrix.
 
 pub mod analytic;
+mod assembly;
 mod discrete;
 mod fd_collocated;
 mod fd_staggered;

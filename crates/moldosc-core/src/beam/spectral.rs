@@ -12,9 +12,9 @@
 //! continuity at the pivot, the mold's force balance) come from the energy;
 //! `y = x_p` at the piston, `y = 0` and one shared `ψ` at the pivot are imposed.
 
-use super::discrete::{DiscreteBeam, Dof, DofField, Side};
+use super::assembly::{Assembly, Slot, Unknowns};
+use super::discrete::{DiscreteBeam, DofField, Side};
 use super::FdScheme;
-use crate::linalg::Triplets;
 use crate::params::BeamParams;
 
 /// Highest polynomial degree accepted (GLL points stay accurate well beyond).
@@ -72,13 +72,6 @@ pub fn gll(p: usize) -> (Vec<f64>, Vec<f64>, Vec<Vec<f64>>) {
     (x, w, d)
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Slot {
-    Unknown(usize),
-    Piston,
-    Fixed,
-}
-
 pub(super) fn build(params: BeamParams, p: usize) -> DiscreteBeam {
     let l = params.half_length;
     let jac = 0.5 * l; // dx/dξ
@@ -86,11 +79,7 @@ pub(super) fn build(params: BeamParams, p: usize) -> DiscreteBeam {
     let (m_b, rho_i) = (params.mass_per_length(), params.rotary_inertia());
     let (xi, w, d) = gll(p);
 
-    let mut dofs = Vec::with_capacity(4 * p);
-    let mut push = |side, field, x| {
-        dofs.push(Dof { side, field, x });
-        Slot::Unknown(dofs.len() - 1)
-    };
+    let mut unknowns = Unknowns::default();
     // Node by node along the beam keeps the dynamic stiffness banded.
     let mut left_y = vec![Slot::Fixed; p + 1];
     let mut left_psi = vec![Slot::Fixed; p + 1];
@@ -98,29 +87,20 @@ pub(super) fn build(params: BeamParams, p: usize) -> DiscreteBeam {
     for a in 0..p {
         let x = -l + (xi[a] + 1.0) * jac;
         if a > 0 {
-            left_y[a] = push(Side::Left, DofField::Displacement, x);
+            left_y[a] = unknowns.push(Side::Left, DofField::Displacement, x);
         }
-        left_psi[a] = push(Side::Left, DofField::Angle, x);
+        left_psi[a] = unknowns.push(Side::Left, DofField::Angle, x);
     }
-    let pivot = push(Side::Pivot, DofField::Angle, 0.0);
+    let pivot = unknowns.push(Side::Pivot, DofField::Angle, 0.0);
     left_psi[p] = pivot;
     let mut right_y = vec![Slot::Fixed; p + 1];
     let mut right_psi = vec![pivot; p + 1];
     for a in 1..=p {
         let x = (xi[a] + 1.0) * jac;
-        right_y[a] = push(Side::Right, DofField::Displacement, x);
-        right_psi[a] = push(Side::Right, DofField::Angle, x);
+        right_y[a] = unknowns.push(Side::Right, DofField::Displacement, x);
+        right_psi[a] = unknowns.push(Side::Right, DofField::Angle, x);
     }
-    let count = dofs.len();
-
-    let mut stiffness = Triplets::new(count, count);
-    let mut mass = vec![0.0; count];
-    let mut damping = vec![0.0; count];
-    let mut load_piston = vec![0.0; count];
-    let mut load_gravity = vec![0.0; count];
-    let mut force_output = vec![0.0; count];
-    let mut force_feedthrough = 0.0;
-    let mut piston_end_mass = 0.0;
+    let mut beam = Assembly::new(unknowns);
 
     for (ys, psis) in [(&left_y, &left_psi), (&right_y, &right_psi)] {
         // Local unknowns [y_0..y_p, ψ_0..ψ_p]; per GLL point q the shear strain
@@ -141,59 +121,11 @@ pub(super) fn build(params: BeamParams, p: usize) -> DiscreteBeam {
                 }
             }
         }
-        for r in 0..2 * p + 2 {
-            for c in 0..2 * p + 2 {
-                let k = local[r][c];
-                match (slots[r], slots[c]) {
-                    (Slot::Unknown(a), Slot::Unknown(b)) => stiffness.add(a, b, k),
-                    (Slot::Unknown(a), Slot::Piston) => load_piston[a] -= k,
-                    // The beam's force on the piston is minus its elastic force on the end node.
-                    (Slot::Piston, Slot::Unknown(b)) => force_output[b] -= k,
-                    (Slot::Piston, Slot::Piston) => force_feedthrough -= k,
-                    _ => {}
-                }
-            }
-        }
+        beam.add_stiffness(&slots, |r, c| local[r][c]);
         for a in 0..=p {
-            for (slot, per_length_mass, per_length_damping) in [
-                (ys[a], m_b, params.damping_transverse),
-                (psis[a], rho_i, params.damping_rotational),
-            ] {
-                let weight = jac * w[a];
-                match slot {
-                    Slot::Unknown(i) => {
-                        mass[i] += weight * per_length_mass;
-                        damping[i] += weight * per_length_damping;
-                        if dofs[i].field == DofField::Displacement {
-                            load_gravity[i] -= weight * per_length_mass;
-                        }
-                    }
-                    Slot::Piston => piston_end_mass += weight * per_length_mass,
-                    Slot::Fixed => {}
-                }
-            }
+            beam.add_lumped(ys[a], jac * w[a], m_b, params.damping_transverse);
+            beam.add_lumped(psis[a], jac * w[a], rho_i, params.damping_rotational);
         }
     }
-    let Slot::Unknown(mold_dof) = right_y[p] else {
-        unreachable!("the mold end is an unknown")
-    };
-    mass[mold_dof] += params.mold_mass;
-    damping[mold_dof] += params.mold_damping;
-    load_gravity[mold_dof] -= params.mold_mass;
-    let force_output = force_output.into_iter().enumerate().filter(|&(_, c)| c != 0.0).collect();
-    DiscreteBeam {
-        params,
-        scheme: FdScheme::Spectral,
-        n: p,
-        dofs,
-        mass,
-        damping,
-        stiffness,
-        load_piston,
-        load_gravity,
-        mold_dof,
-        force_output,
-        force_feedthrough,
-        piston_end_mass,
-    }
+    beam.finish(params, FdScheme::Spectral, p, right_y[p])
 }
