@@ -121,11 +121,27 @@ impl Plant {
     }
 
     fn spool_of(&self, state: &[f64], command: f64) -> f64 {
+        self.spool_position(state[self.hydraulic_offset() + 4], command)
+    }
+
+    /// The spool position: its state with spool dynamics, otherwise the
+    /// command within the travel limit \[m\].
+    pub fn spool_position(&self, spool_state: f64, command: f64) -> f64 {
         if self.spool_dynamics {
-            state[self.hydraulic_offset() + 4]
+            spool_state
         } else {
             let limit = self.servo.params().spool_limit;
             command.clamp(-limit, limit)
+        }
+    }
+
+    /// Fails unless `piston` \[m\] is inside the stroke, where the chamber model holds.
+    pub fn check_stroke(&self, piston: f64) -> Result<()> {
+        // Written so that a NaN position fails too.
+        if piston.abs() < self.servo.params().half_stroke {
+            Ok(())
+        } else {
+            Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"))
         }
     }
 
@@ -158,13 +174,18 @@ impl Plant {
     /// into `[P_t, P_s]`, the spool onto its stop (at rest) if it overshot.
     pub fn project(&self, state: &mut [f64]) {
         let h = self.hydraulic_offset();
-        state[h + 2] = self.servo.clamp_pressure(state[h + 2]);
-        state[h + 3] = self.servo.clamp_pressure(state[h + 3]);
+        self.project_hydraulics(&mut state[h + 2..h + 6]);
+    }
+
+    /// [`Self::project`] on the hydraulic state `[P_A, P_B, x_s, ẋ_s]` alone.
+    pub fn project_hydraulics(&self, hydraulic: &mut [f64]) {
+        hydraulic[0] = self.servo.clamp_pressure(hydraulic[0]);
+        hydraulic[1] = self.servo.clamp_pressure(hydraulic[1]);
         let limit = self.servo.params().spool_limit;
-        if state[h + 4].abs() > limit {
-            state[h + 4] = limit.copysign(state[h + 4]);
-            if state[h + 5] * state[h + 4] > 0.0 {
-                state[h + 5] = 0.0;
+        if hydraulic[2].abs() > limit {
+            hydraulic[2] = limit.copysign(hydraulic[2]);
+            if hydraulic[3] * hydraulic[2] > 0.0 {
+                hydraulic[3] = 0.0;
             }
         }
     }
@@ -210,11 +231,7 @@ impl Plant {
         let (q, qd) = (&state[..nq], &state[nq..2 * nq]);
         let [piston, piston_velocity, pa, pb, spool_state, spool_velocity] =
             [0, 1, 2, 3, 4, 5].map(|k| state[h + k]);
-        let stroke = self.servo.params().half_stroke;
-        // Written so that a NaN position fails too.
-        if !(piston.abs() < stroke) {
-            return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
-        }
+        self.check_stroke(piston)?;
         let g = self.gravity();
         // No allocation here: this runs at every stage of every step.
         let b = &self.scaled;
@@ -243,13 +260,7 @@ impl Plant {
     /// Valve flows for the hydraulic state `[P_A, P_B, x_s, ẋ_s]` and command `u`.
     pub fn valve_flows(&self, hydraulic: [f64; 4], command: f64) -> ValveFlows {
         let [pa, pb, spool_state, _] = hydraulic;
-        let spool = if self.spool_dynamics {
-            spool_state
-        } else {
-            let limit = self.servo.params().spool_limit;
-            command.clamp(-limit, limit)
-        };
-        self.servo.flows(spool, pa, pb)
+        self.servo.flows(self.spool_position(spool_state, command), pa, pb)
     }
 
     /// [`Self::hydraulic_rates`] with the valve flows already evaluated.

@@ -12,6 +12,7 @@
 use crate::control::{ContinuousController, ControlLaw, DiscreteController};
 use crate::error::{Error, Result};
 use crate::integrate::{self, Etd2, Integrator, OdeSystem};
+use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
 use crate::reduced::ReducedPlant;
 
@@ -405,7 +406,8 @@ impl Simulation {
         }
         let (outputs, start) = match &self.stepper {
             Stepper::Reduced(r) => {
-                let (outputs, start) = r.0.outputs_and_remainder(&self.state, self.command);
+                let (outputs, start) =
+                    r.0.outputs_and_remainder(&self.state, self.command).map_err(|cause| self.diverged(cause))?;
                 (outputs, Some(start))
             }
             Stepper::Full(_) => (self.plant.outputs(&self.state[..n], self.command), None),
@@ -421,8 +423,9 @@ impl Simulation {
         Ok(sample)
     }
 
-    /// `start`: the reduced plant's remainder at the current state, if the
-    /// caller has it (the first substep then skips one evaluation).
+    /// `known_start`: the reduced plant's remainder at the current state, if
+    /// the caller has it (checked inside the stroke; the first substep then
+    /// skips one evaluation).
     fn advance(&mut self, known_start: Option<[f64; 4]>) -> Result<()> {
         let h = self.period / self.substeps as f64;
         let n = self.plant.state_len();
@@ -432,9 +435,8 @@ impl Simulation {
             match (&mut self.stepper, &self.law) {
                 (Stepper::Reduced(r), _) => {
                     let (reduced, etd) = &mut **r;
-                    let inside = reduced.piston(&self.state).abs() < reduced.plant().servo().params().half_stroke;
                     match known_start {
-                        Some(n0) if k == 0 && inside => etd.step_from(reduced, &mut self.state, self.command, &n0)?,
+                        Some(n0) if k == 0 => etd.step_from(reduced, &mut self.state, self.command, &n0)?,
                         _ => etd.step(reduced, &mut self.state, self.command)?,
                     }
                     reduced.project(&mut self.state);
@@ -556,21 +558,8 @@ impl Simulation {
     /// Dense Jacobian of [`Self::rhs`] by central differences, row-major.
     pub fn jacobian(&self, t: f64, x: &[f64]) -> Result<Vec<f64>> {
         let len = self.state.len();
-        let mut jac = vec![0.0; len * len];
-        let (mut plus, mut minus) = (vec![0.0; len], vec![0.0; len]);
-        let mut probe = x.to_vec();
-        for j in 0..len {
-            let h = 1e-7 * x[j].abs().max(1e-3);
-            probe[j] = x[j] + h;
-            self.rhs(t, &probe, &mut plus)?;
-            probe[j] = x[j] - h;
-            self.rhs(t, &probe, &mut minus)?;
-            probe[j] = x[j];
-            for i in 0..len {
-                jac[i * len + j] = (plus[i] - minus[i]) / (2.0 * h);
-            }
-        }
-        Ok(jac)
+        let jac = central_differences(x, len, 1e-3, |probe, out| self.rhs(t, probe, out))?;
+        Ok(jac.transpose().as_slice().to_vec())
     }
 }
 

@@ -106,11 +106,6 @@ impl DiscreteResonator {
         num / (den + num)
     }
 
-    /// `(g, a₁)`: the numerator gain and the middle denominator coefficient.
-    pub fn coefficients(&self) -> (f64, f64) {
-        (self.gain, self.a1)
-    }
-
     pub fn state(&self) -> [f64; 2] {
         [self.s1, self.s2]
     }

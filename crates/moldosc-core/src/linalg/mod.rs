@@ -2,8 +2,10 @@
 
 pub mod banded;
 pub mod cholesky;
+pub mod numdiff;
 pub mod sparse;
 
 pub use banded::BandedMatrix;
 pub use cholesky::BandedCholesky;
+pub use numdiff::central_differences;
 pub use sparse::{Csr, Triplets};

@@ -26,6 +26,7 @@ pub use eigen::{lowest_modes, Entries, ModalBasis};
 
 use crate::error::{Error, Result};
 use crate::integrate::Semilinear;
+use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
 use crate::servo::ValveFlows;
 
@@ -164,17 +165,12 @@ impl ReducedPlant {
         let (rest, command) = (self.rest.0.clone(), self.rest.1);
         let s = rest.len();
         let m = self.modes();
-        for j in 0..s {
-            let step = 1e-7 * rest[j].abs().max(1e-6);
-            let mut plus = rest.clone();
-            plus[j] += step;
-            let mut minus = rest.clone();
-            minus[j] -= step;
-            let (fp, fm) = (self.hydraulic_rates(plus.as_slice(), command), self.hydraulic_rates(minus.as_slice(), command));
-            for i in 0..HYDRAULIC {
-                self.linear[(2 * m + i, j)] = (fp[i] - fm[i]) / (2.0 * step);
-            }
-        }
+        let rows = central_differences(rest.as_slice(), HYDRAULIC, 1e-6, |y, out| {
+            out.copy_from_slice(&self.hydraulic_rates(y, command));
+            Ok(())
+        })
+        .expect("the hydraulic rates are evaluated without fail");
+        self.linear.rows_mut(2 * m, HYDRAULIC).copy_from(&rows);
         self.hydraulic_rows =
             (0..s).flat_map(|j| (0..HYDRAULIC).map(move |i| (i, j))).map(|(i, j)| self.linear[(2 * m + i, j)]).collect();
     }
@@ -275,11 +271,7 @@ impl ReducedPlant {
 
     /// The varying part of `N(Y, u) = Ẏ − A Y`: its four hydraulic rows.
     pub fn hydraulic_remainder(&self, y: &[f64], command: f64) -> Result<[f64; 4]> {
-        let piston = self.piston(y);
-        let stroke = self.plant.servo().params().half_stroke;
-        if !(piston.abs() < stroke) {
-            return Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"));
-        }
+        self.plant.check_stroke(self.piston(y))?;
         Ok(self.remainder_from_rates(y, self.hydraulic_rates(y, command)))
     }
 
@@ -299,41 +291,25 @@ impl ReducedPlant {
 
     /// Puts `Y` back inside the physical bounds after a step (as the full plant does).
     pub fn project(&self, y: &mut [f64]) {
-        let m = self.modes();
-        let servo = self.plant.servo();
-        y[2 * m] = servo.clamp_pressure(y[2 * m]);
-        y[2 * m + 1] = servo.clamp_pressure(y[2 * m + 1]);
-        let limit = servo.params().spool_limit;
-        if y[2 * m + 2].abs() > limit {
-            y[2 * m + 2] = limit.copysign(y[2 * m + 2]);
-            if y[2 * m + 3] * y[2 * m + 2] > 0.0 {
-                y[2 * m + 3] = 0.0;
-            }
-        }
+        let h = self.hydraulic_offset();
+        self.plant.project_hydraulics(&mut y[h..h + HYDRAULIC]);
     }
 
-    /// Outputs at `y` with spool command `command` (as [`Plant::outputs`]).
-    pub fn outputs(&self, y: &[f64], command: f64) -> PlantOutputs {
-        self.outputs_and_remainder(y, command).0
-    }
-
-    /// The outputs and `N`'s hydraulic rows at `y` from one evaluation of
-    /// the valve (what a step needs at its start).
-    pub fn outputs_and_remainder(&self, y: &[f64], command: f64) -> (PlantOutputs, [f64; 4]) {
+    /// The outputs (as [`Plant::outputs`]) and `N`'s hydraulic rows at `y`
+    /// from one evaluation of the valve: what a step needs at its start.
+    /// Fails, like [`Self::hydraulic_remainder`], outside the stroke.
+    pub fn outputs_and_remainder(&self, y: &[f64], command: f64) -> Result<(PlantOutputs, [f64; 4])> {
         let m = self.modes();
         let h = self.hydraulic_offset();
+        let piston = self.piston(y);
+        self.plant.check_stroke(piston)?;
         let (piston_velocity, rates, flows) = self.motion(y, command);
         let servo = self.plant.servo();
-        let spool = if self.plant.spool_dynamics() {
-            y[h + 2]
-        } else {
-            let limit = servo.params().spool_limit;
-            command.clamp(-limit, limit)
-        };
+        let spool = self.plant.spool_position(y[h + 2], command);
         let change = self.force_change(y);
         let change_rate = servo.params().piston_area * (rates[0] - rates[1]);
         let outputs = PlantOutputs {
-            piston: self.piston(y),
+            piston,
             piston_velocity,
             mold: self.rest_outputs[0] + Self::dot(&self.mold_row, &y[..m]) + self.correction[1] * change,
             mold_velocity: Self::dot(&self.mold_row, &y[m..2 * m]) + self.correction[1] * change_rate,
@@ -344,7 +320,7 @@ impl ReducedPlant {
             flow_a: flows.into_a,
             flow_b: flows.out_of_b,
         };
-        (outputs, self.remainder_from_rates(y, rates))
+        Ok((outputs, self.remainder_from_rates(y, rates)))
     }
 
     /// The plant linearised at its rest point: `(J, b, c)` with
@@ -352,30 +328,20 @@ impl ReducedPlant {
     /// reduced right-hand side, so the static correction and the orifices'
     /// linearisation are included as the integrator sees them).
     pub fn linearization(&self) -> Result<(DMatrix<f64>, Vec<f64>, Vec<f64>)> {
-        let (rest, command) = (self.rest.0.as_slice().to_vec(), self.rest.1);
+        let (rest, command) = (self.rest.0.as_slice(), self.rest.1);
         let s = rest.len();
-        let mut jac = DMatrix::zeros(s, s);
-        let (mut plus, mut minus) = (vec![0.0; s], vec![0.0; s]);
-        let mut c = vec![0.0; s];
-        for j in 0..s {
-            let step = 1e-7 * rest[j].abs().max(1e-6);
-            let mut y = rest.clone();
-            y[j] = rest[j] + step;
-            self.rhs(&y, command, &mut plus)?;
-            let up = self.piston(&y);
-            y[j] = rest[j] - step;
-            self.rhs(&y, command, &mut minus)?;
-            let down = self.piston(&y);
-            for i in 0..s {
-                jac[(i, j)] = (plus[i] - minus[i]) / (2.0 * step);
-            }
-            c[j] = (up - down) / (2.0 * step);
-        }
+        // Rows 0..s: the right-hand side; row s: the piston position.
+        let both = central_differences(rest, s + 1, 1e-6, |y, out| {
+            self.rhs(y, command, &mut out[..s])?;
+            out[s] = self.piston(y);
+            Ok(())
+        })?;
         let step = 1e-9;
-        self.rhs(&rest, command + step, &mut plus)?;
-        self.rhs(&rest, command - step, &mut minus)?;
+        let (mut plus, mut minus) = (vec![0.0; s], vec![0.0; s]);
+        self.rhs(rest, command + step, &mut plus)?;
+        self.rhs(rest, command - step, &mut minus)?;
         let b = (0..s).map(|i| (plus[i] - minus[i]) / (2.0 * step)).collect();
-        Ok((jac, b, c))
+        Ok((both.rows(0, s).into_owned(), b, both.row(s).iter().copied().collect()))
     }
 
     /// Projects a full plant state onto `Y` (mass-weighted, exact for states
@@ -406,7 +372,6 @@ impl ReducedPlant {
 /// `(M, C, K)` of `z = [x_p, q]`: diagonal mass and damping, symmetric banded stiffness.
 fn mechanical_matrices(plant: &Plant) -> Result<(Vec<f64>, Vec<f64>, Entries)> {
     let beam = plant.beam();
-    let nq = plant.beam_dofs();
     let mut k = Entries::new();
     let mut add = |i: usize, j: usize, v: f64| {
         if v != 0.0 {
@@ -420,12 +385,9 @@ fn mechanical_matrices(plant: &Plant) -> Result<(Vec<f64>, Vec<f64>, Entries)> {
         add(i + 1, 0, -v);
     }
     // The beam pushes the piston with F_b = Σ c_k q_k + d x_p; on the left-hand side that is −F_b.
-    let mut unit = vec![0.0; nq];
-    add(0, 0, -plant.beam_force_of(&unit, 1.0));
-    for i in 0..nq {
-        unit[i] = 1.0;
-        add(0, i + 1, -plant.beam_force_of(&unit, 0.0));
-        unit[i] = 0.0;
+    add(0, 0, -beam.force_feedthrough);
+    for &(i, c) in &beam.force_output {
+        add(0, i + 1, -c);
     }
     let scale = k.values().fold(0.0f64, |a, v| a.max(v.abs()));
     let asym = k
