@@ -181,7 +181,11 @@ def default_duration(plant: PlantConfig) -> float:
     return math.ceil(seconds * f_ref - 1e-9) / f_ref
 
 
-def _core_simulation(plant: PlantConfig, max_step: float | None = None) -> _core.Simulation:
+def _core_simulation(
+    plant: PlantConfig, max_step: float | None = None, controller: str | None = None
+) -> _core.Simulation:
+    """The core's simulation of ``plant``; ``controller="none"`` leaves the
+    spool command to the caller (``set_command``) instead of the preset's law."""
     op = plant.operation
     return _core.Simulation(
         beam=plant.beam.to_core(),
@@ -189,7 +193,7 @@ def _core_simulation(plant: PlantConfig, max_step: float | None = None) -> _core
         scheme=plant.discretization.model,
         servo=plant.servo.to_core(),
         spool_dynamics=plant.servo.spool_dynamics,
-        controller=op.controller,
+        controller=controller or op.controller,
         gain=op.gain,
         imc_frequencies_hz=list(op.imc_frequencies),
         imc_zeta=op.imc_zeta,

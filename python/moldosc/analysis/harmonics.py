@@ -119,6 +119,12 @@ def whole_period_window(t: np.ndarray, fundamental_hz: float, periods: int, end:
     return (t >= start - 0.5 * dt) & (t < stop - 0.5 * dt)
 
 
+def _windowed(t, x, fundamental_hz, periods, end) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of the last ``periods`` whole periods, NaN gaps left out."""
+    mask = whole_period_window(t, fundamental_hz, periods, end) & np.isfinite(x)
+    return t[mask], x[mask]
+
+
 def harmonic_analysis(
     t: np.ndarray,
     x: np.ndarray,
@@ -132,8 +138,7 @@ def harmonic_analysis(
 
     Samples that are NaN are left out of the fit (measured data may have gaps).
     """
-    mask = whole_period_window(t, fundamental_hz, periods, end) & np.isfinite(x)
-    tw, xw = t[mask], x[mask]
+    tw, xw = _windowed(t, x, fundamental_hz, periods, end)
     if tw.size < 2 * len(orders) + 2:
         raise ConfigError(f"only {tw.size} usable samples in the analysis window")
     t0 = float(tw[0])
@@ -193,8 +198,7 @@ def spectrum(
     (default: 8 harmonics) with ``points_per_bin`` points per ``1/T_window``;
     pass ``frequency_hz`` for a zoomed view on any grid.
     """
-    mask = whole_period_window(t, fundamental_hz, periods, end) & np.isfinite(x)
-    tw, xw = t[mask], x[mask]
+    tw, xw = _windowed(t, x, fundamental_hz, periods, end)
     xw = xw - xw.mean()
     window = np.hanning(tw.size + 2)[1:-1]
     span = periods / fundamental_hz

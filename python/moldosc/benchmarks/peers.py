@@ -49,16 +49,10 @@ class DiscreteLaw:
 
 
 def external_plant(plant: PlantConfig) -> _core.Simulation:
-    """The plant of ``plant`` with the command set from outside (for its right-hand side)."""
-    op = plant.operation
-    return _core.Simulation(
-        beam=plant.beam.to_core(), n=plant.discretization.n, scheme=plant.discretization.model,
-        servo=plant.servo.to_core(), spool_dynamics=plant.servo.spool_dynamics, controller="none",
-        gain=op.gain, imc_frequencies_hz=[], imc_zeta=op.imc_zeta, timing="discrete", rate_hz=op.control_rate,
-        reference_amplitude=0.0, reference_frequency_hz=1.0, reference_offset=0.0, start="equilibrium",
-        initial_pressures=(plant.servo.initial_pressure, plant.servo.initial_pressure), integrator="rk4",
-        max_step=None, modal_cutoff_hz=op.modal_cutoff,
-    )
+    """The full-model plant of ``plant`` with the command set from outside (for its right-hand side)."""
+    from moldosc.simulate import _core_simulation
+
+    return _core_simulation(plant.with_section("operation", integrator="rk4"), controller="none")
 
 
 def tolerances(nq: int, size: int, rtol: float) -> np.ndarray:
