@@ -176,6 +176,8 @@ def _simulate_overrides(args) -> list[str]:
         "gain": args.gain,
         "controller": args.controller,
         "imc_zeta": args.imc_zeta,
+        "imc_topology": args.imc_topology,
+        "imc_fundamental": True if args.imc_fundamental else None,
         "control_rate": args.rate,
         "match_resonance": args.match_resonance,
         "timing": args.timing,
@@ -276,6 +278,39 @@ def cmd_bench(args) -> None:
           f"99.9 % {result.p999_step_us:.2f} µs")
 
 
+def cmd_condition(args) -> None:
+    from moldosc.analysis.condition import check_condition
+    from moldosc.simulate import match_resonance
+
+    plant, _ = match_resonance(_plant(args))
+    if args.loop == "p":
+        plant = plant.with_section("operation", controller="p")
+    else:
+        from moldosc.design import design_filters
+
+        plant = design_filters(plant.with_section("operation", controller="imc")).plant
+    check = check_condition(plant, args.frequency, simulate=not args.no_simulate,
+                            probe_amplitude=args.probe_amplitude)
+    if args.json:
+        _print_json(check.to_dict())
+        return
+    op = plant.operation
+    print(f"{plant.name}: closed-loop response T = x_p/r at {args.frequency:g} Hz of the loop {check.loop}, "
+          f"reference {1e3 * op.reference_amplitude:g} mm at {op.reference_frequency:g} Hz, "
+          f"{op.control_rate:g} Hz discrete control")
+    rows = [("model, linearised along the orbit", check.t_model),
+            ("model, linearised at rest", check.t_rest)]
+    if check.probe is not None:
+        rows.append((f"simulation, probe {1e6 * check.probe.amplitude:g} µm", check.probe.t))
+    for label, t in rows:
+        print(f"  {label:36s} T = {t.real:+.4f} {t.imag:+.4f}j   |T| = {abs(t):.4f}   "
+              f"arg T = {np.degrees(np.angle(t)):+7.2f}°   Re T = {t.real:+.4f}")
+    if check.probe is not None and check.probe.a is not None:
+        print(f"  {'probe-phase-sensitive part A':36s} |A| = {abs(check.probe.a):.4f} (stable needs |A| < |T|)")
+    print(f"  verdict: technical condition {'SATISFIED' if check.satisfied else 'VIOLATED'}: "
+          f"{check.explanation()}")
+
+
 def cmd_reproduce(args) -> None:
     from moldosc.reports import case_report
 
@@ -353,6 +388,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--imc-frequencies", type=_frequency_list, metavar="HZ,...",
                    help="filter frequencies [Hz] (implies --controller imc)")
     p.add_argument("--imc-zeta", type=_positive_float, metavar="Z", help="filter damping ζ")
+    p.add_argument("--imc-topology", choices=["plain", "modified"],
+                   help="plain: the sources' filter; modified: phase-compensated by arg T(jω) (SPEC §5.3)")
+    p.add_argument("--imc-fundamental", action="store_true",
+                   help="add an internal model at the reference frequency (exact tracking)")
     p.add_argument("--rate", type=_positive_float, metavar="HZ", help="controller sample rate [Hz]")
     p.add_argument("--timing", choices=["discrete", "continuous"])
     match = p.add_mutually_exclusive_group()
@@ -369,6 +408,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE.csv", help="write every signal as CSV")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("condition", help="closed-loop T(jω) and the technical condition Re T > 0 at a frequency")
+    _plant_arguments(p)
+    p.add_argument("--frequency", type=_positive_float, required=True, metavar="HZ",
+                   help="where the filter would go [Hz]")
+    p.add_argument("--loop", choices=["p", "imc"], default="p",
+                   help="the loop to check: P alone (default) or P with the plant's designed filters")
+    p.add_argument("--probe-amplitude", type=_positive_float, default=1e-5, metavar="M",
+                   help="probe amplitude of the simulation [m] (default 1e-5)")
+    p.add_argument("--no-simulate", action="store_true", help="model only (no probing simulations)")
+    p.add_argument("--json", action="store_true",
+                   help='print {"frequency_hz", "T_model", "T_sim", "satisfied", ...}')
+    p.set_defaults(func=cmd_condition)
 
     p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
     p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")

@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from moldosc import _core
 from moldosc.errors import ConfigError
@@ -109,6 +109,29 @@ class OperationConfig(_Section):
         min_length=1, description="frequencies the internal-model filters remove [Hz]"
     )
     imc_zeta: float = Field(gt=0, le=1, description="filter damping ζ (notch width)")
+    imc_topology: Literal["plain", "modified"] = Field(
+        default="plain",
+        description="plain: the sources' filter (refused where Re T(jω) ≤ 0); modified: each filter's residue "
+                    "rotated by arg T(jω) (SPEC §5.3)",
+    )
+    imc_fundamental: bool = Field(
+        default=False, description="add an internal model at the reference frequency itself (exact tracking)"
+    )
+    imc_phases: list[Annotated[float, Field(ge=-180, le=180)]] | None = Field(
+        default=None,
+        description="compensation phase of each filter [deg] (harmonics, then the fundamental); "
+                    "default: designed from T(jω)",
+        json_schema_extra={"unit": "deg"},
+    )
+    imc_follow_reference: bool = Field(
+        default=True, description="filters stay on their harmonics when the reference frequency changes"
+    )
+    frequency_schedule: list[tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(gt=0)]]] | None = Field(
+        default=None,
+        description="reference frequency over time, [[t s, f Hz], ...], piecewise linear; f at t = 0 must be "
+                    "reference_frequency",
+        json_schema_extra={"unit": "[s, Hz]"},
+    )
     control_rate: _quantity("Hz", "controller sample rate (zero-order hold)", gt=0)
     timing: Literal["discrete", "continuous"] = Field(description="controller in discrete or continuous time")
     match_resonance: Annotated[
@@ -130,6 +153,47 @@ class OperationConfig(_Section):
         if name not in _core.integrators():
             raise ValueError(f"unknown integrator; available: {', '.join(_core.integrators())}")
         return name
+
+    @field_validator("frequency_schedule")
+    @classmethod
+    def _increasing_times(cls, points):
+        if points is not None:
+            if not points:
+                raise ValueError("give at least one [t, f] point or leave it out")
+            times = [t for t, _ in points]
+            if any(b < a for a, b in zip(times, times[1:])):
+                raise ValueError("times must be in increasing order")
+        return points
+
+    @model_validator(mode="after")
+    def _consistent_filters(self):
+        if self.frequency_schedule is not None:
+            f0 = self.scheduled_frequency(0.0)
+            if abs(f0 - self.reference_frequency) > 1e-9 * self.reference_frequency:
+                raise ValueError(f"frequency_schedule starts at {f0:g} Hz but reference_frequency is "
+                                 f"{self.reference_frequency:g} Hz: they must agree at t = 0")
+        if self.imc_phases is not None and len(self.imc_phases) != len(self.filter_frequencies):
+            raise ValueError(f"imc_phases has {len(self.imc_phases)} values for {len(self.filter_frequencies)} "
+                             "filters (imc_frequencies, then the fundamental if imc_fundamental)")
+        return self
+
+    @property
+    def filter_frequencies(self) -> list[float]:
+        """Every filter's frequency [Hz]: the harmonics, then the fundamental if asked."""
+        return list(self.imc_frequencies) + ([self.reference_frequency] if self.imc_fundamental else [])
+
+    def scheduled_frequency(self, t: float) -> float:
+        """Reference frequency [Hz] at time ``t`` (piecewise linear schedule)."""
+        if self.frequency_schedule is None:
+            return self.reference_frequency
+        times = [p[0] for p in self.frequency_schedule]
+        freqs = [p[1] for p in self.frequency_schedule]
+        if t <= times[0]:
+            return freqs[0]
+        for (ta, fa), (tb, fb) in zip(self.frequency_schedule, self.frequency_schedule[1:]):
+            if ta <= t < tb:
+                return fa + (fb - fa) * (t - ta) / (tb - ta)
+        return freqs[-1]
 
 
 class DiscretizationConfig(_Section):
@@ -253,7 +317,9 @@ def _format_errors(err: ValidationError, source: str) -> str:
             lines.append(f"{key}: missing")
         else:
             msg = e["msg"].removeprefix("Value error, ")
-            lines.append(f"{key} = {e.get('input')!r}: {msg}")
+            value = e.get("input")
+            # A whole section failing a cross-field check: the message names the fields.
+            lines.append(f"{key}: {msg}" if isinstance(value, dict) else f"{key} = {value!r}: {msg}")
     return f"{source}: invalid configuration\n  " + "\n  ".join(lines)
 
 

@@ -85,6 +85,8 @@ class SimulationResult:
     integrator: str
     integrator_order: int
     wall_s: float
+    #: The filter design the run used (None under P control).
+    design: object = None
 
     @property
     def time(self) -> np.ndarray:
@@ -104,8 +106,9 @@ class SimulationResult:
         op = self.config.operation
         if op.controller == "p":
             return f"P (K = {op.gain:g})"
-        freqs = ", ".join(f"{f:g}" for f in op.imc_frequencies)
-        return f"P + IMC filter (K = {op.gain:g}, ζ = {op.imc_zeta:g}, ω = 2π·{freqs} Hz)"
+        freqs = ", ".join(f"{f:g}" for f in op.filter_frequencies)
+        kind = "modified-topology filters" if op.imc_topology == "modified" else "IMC filter"
+        return f"P + {kind} (K = {op.gain:g}, ζ = {op.imc_zeta:g}, ω = 2π·{freqs} Hz)"
 
     def metadata(self) -> dict:
         """Everything but the signals, JSON-ready."""
@@ -117,6 +120,7 @@ class SimulationResult:
             "integrator_order": self.integrator_order,
             "wall_s": self.wall_s,
             "duration_s": self.duration_s,
+            "filter_design": self.design.to_dict() if self.design is not None else None,
             "units": SIGNAL_UNITS,
         }
 
@@ -182,11 +186,24 @@ def default_duration(plant: PlantConfig) -> float:
 
 
 def _core_simulation(
-    plant: PlantConfig, max_step: float | None = None, controller: str | None = None
+    plant: PlantConfig,
+    max_step: float | None = None,
+    controller: str | None = None,
+    *,
+    integrator: str | None = None,
+    probe: tuple[float, float, float] | None = None,
 ) -> _core.Simulation:
-    """The core's simulation of ``plant``; ``controller="none"`` leaves the
-    spool command to the caller (``set_command``) instead of the preset's law."""
+    """The core's simulation of ``plant``.
+
+    ``controller="none"`` leaves the spool command to the caller
+    (``set_command``) instead of the preset's law; ``integrator`` replaces
+    the configured one; ``probe = (amplitude m, frequency Hz, phase deg)``
+    adds ``amplitude·cos(2π f t + phase)`` to the reference. The filters are
+    ``operation.filter_frequencies`` with ``operation.imc_phases`` (0 where
+    not given: see :func:`moldosc.design.design_filters`).
+    """
     op = plant.operation
+    schedule = [tuple(p) for p in op.frequency_schedule] if op.frequency_schedule is not None else None
     return _core.Simulation(
         beam=plant.beam.to_core(),
         n=plant.discretization.n,
@@ -195,7 +212,7 @@ def _core_simulation(
         spool_dynamics=plant.servo.spool_dynamics,
         controller=controller or op.controller,
         gain=op.gain,
-        imc_frequencies_hz=list(op.imc_frequencies),
+        imc_frequencies_hz=op.filter_frequencies,
         imc_zeta=op.imc_zeta,
         timing=op.timing,
         rate_hz=op.control_rate,
@@ -204,9 +221,13 @@ def _core_simulation(
         reference_offset=0.0,
         start=op.start,
         initial_pressures=(plant.servo.initial_pressure, plant.servo.initial_pressure),
-        integrator=op.integrator,
+        integrator=integrator or op.integrator,
         max_step=max_step,
         modal_cutoff_hz=op.modal_cutoff,
+        imc_phases_deg=list(op.imc_phases or []),
+        frequency_schedule=schedule,
+        probe=probe,
+        filters_follow_reference=op.imc_follow_reference,
     )
 
 
@@ -225,10 +246,18 @@ def simulate(plant: PlantConfig, duration: float | None = None, *, matched: bool
     ------
     moldosc.errors.SimulationDiverged
         If the run leaves the model's domain; the message names the time.
+    moldosc.design.ConditionViolated
+        If a filter fails the technical condition (plain topology).
     """
+    from moldosc.design import design_filters
+
     matching = None
     if not matched:
         plant, matching = match_resonance(plant)
+    design = None
+    if plant.operation.controller == "imc":
+        design = design_filters(plant)
+        plant = design.plant
     if duration is None:
         duration = default_duration(plant)
     if not (math.isfinite(duration) and duration > 0):
@@ -239,4 +268,4 @@ def simulate(plant: PlantConfig, duration: float | None = None, *, matched: bool
     data = sim.run(steps)
     wall = time.perf_counter() - start
     signals = {name: np.ascontiguousarray(row) for name, row in zip(_core.Simulation.channels(), data)}
-    return SimulationResult(plant, signals, matching, sim.substeps, sim.integrator, sim.integrator_order, wall)
+    return SimulationResult(plant, signals, matching, sim.substeps, sim.integrator, sim.integrator_order, wall, design)

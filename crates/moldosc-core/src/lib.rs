@@ -13,6 +13,7 @@ pub mod linalg;
 pub mod params;
 pub mod plant;
 pub mod reduced;
+pub mod reference;
 pub mod servo;
 pub mod simulation;
 

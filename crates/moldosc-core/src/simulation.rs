@@ -15,6 +15,7 @@ use crate::integrate::{self, Etd2, Integrator, OdeSystem};
 use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
 use crate::reduced::ReducedPlant;
+pub use crate::reference::{FrequencySchedule, Oscillation, Probe, Reference};
 
 /// User-facing name of the reduced-plant exponential integrator.
 pub const MODAL_ETD2: &str = "modal-etd2";
@@ -26,48 +27,6 @@ pub const MODAL_STEP: f64 = 5e-4;
 
 /// Every integrator a simulation accepts, by name.
 pub const INTEGRATOR_NAMES: [&str; 2] = ["rk4", MODAL_ETD2];
-
-/// The position reference `r(t)` \[m\].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Reference {
-    /// `offset + amplitude · sin(2π f t)`.
-    Sinusoid {
-        amplitude: f64,
-        frequency_hz: f64,
-        offset: f64,
-    },
-    /// A value set by the caller between steps.
-    Held(f64),
-}
-
-impl Reference {
-    pub fn value(&self, t: f64) -> f64 {
-        match *self {
-            Reference::Sinusoid {
-                amplitude,
-                frequency_hz,
-                offset,
-            } => offset + amplitude * (std::f64::consts::TAU * frequency_hz * t).sin(),
-            Reference::Held(r) => r,
-        }
-    }
-
-    fn validate(&self) -> Result<()> {
-        let ok = match *self {
-            Reference::Sinusoid {
-                amplitude,
-                frequency_hz,
-                offset,
-            } => amplitude.is_finite() && amplitude >= 0.0 && frequency_hz.is_finite() && frequency_hz > 0.0 && offset.is_finite(),
-            Reference::Held(r) => r.is_finite(),
-        };
-        if ok {
-            Ok(())
-        } else {
-            Err(Error::argument("reference", format!("{self:?}"), "finite, amplitude >= 0, frequency > 0"))
-        }
-    }
-}
 
 /// Where the command comes from and how time is sampled.
 #[derive(Debug, Clone, PartialEq)]
@@ -104,6 +63,9 @@ pub struct Options {
     pub max_step: Option<f64>,
     /// Modes of the mechanics kept by `modal-etd2`: those below this frequency \[Hz\].
     pub modal_cutoff_hz: f64,
+    /// Keep every filter on its harmonic of the reference, `ω_i(t) = ω_i(0)
+    /// f_r(t)/f_r(0)`, when the reference frequency changes (SPEC §5.4).
+    pub filters_follow_reference: bool,
 }
 
 impl Default for Options {
@@ -113,6 +75,7 @@ impl Default for Options {
             integrator: "rk4".to_string(),
             max_step: None,
             modal_cutoff_hz: 2_000.0,
+            filters_follow_reference: true,
         }
     }
 }
@@ -167,7 +130,9 @@ impl OdeSystem for HeldCommand<'_> {
 struct ClosedLoop<'a> {
     plant: &'a Plant,
     controller: &'a ContinuousController,
-    reference: Reference,
+    reference: &'a Reference,
+    /// Reference frequency the filters are tuned to at scale 1 \[Hz\], if they follow it.
+    followed: Option<f64>,
 }
 
 impl OdeSystem for ClosedLoop<'_> {
@@ -179,7 +144,8 @@ impl OdeSystem for ClosedLoop<'_> {
         let error = self.reference.value(t) - self.plant.piston(x);
         let (u, _) = self.controller.output(&x[n..], error);
         self.plant.rhs(&x[..n], u, &mut out[..n])?;
-        self.controller.derivatives(&x[n..], error, &mut out[n..]);
+        let scale = frequency_scale(self.reference, self.followed, t);
+        self.controller.derivatives(&x[n..], error, scale, &mut out[n..]);
         Ok(())
     }
 }
@@ -204,6 +170,16 @@ pub struct Simulation {
     state: Vec<f64>,
     command: f64,
     filter_output: f64,
+    /// Reference frequency the filters are tuned to at scale 1 \[Hz\], if they follow it.
+    followed: Option<f64>,
+}
+
+/// Filter frequencies over their nominal values at `t`.
+fn frequency_scale(reference: &Reference, followed: Option<f64>, t: f64) -> f64 {
+    match (followed, reference.frequency_hz(t)) {
+        (Some(f0), Some(f)) => f / f0,
+        _ => 1.0,
+    }
 }
 
 impl Simulation {
@@ -268,7 +244,11 @@ impl Simulation {
             state: vec![0.0; len],
             command: 0.0,
             filter_output: 0.0,
+            followed: None,
         };
+        if options.filters_follow_reference {
+            sim.followed = sim.reference.frequency_hz(0.0);
+        }
         sim.initialize(options.start)?;
         Ok(sim)
     }
@@ -280,7 +260,7 @@ impl Simulation {
             Start::Equilibrium => {
                 let (_, holding) = self.plant.equilibrium(0.0)?;
                 let piston = match &self.law {
-                    Law::Discrete(_) | Law::Continuous(_) => r0 - holding / self.gain(),
+                    Law::Discrete(_) | Law::Continuous(_) => r0 - holding / self.dc_gain(),
                     Law::External => r0,
                 };
                 self.plant.equilibrium(piston)?
@@ -313,10 +293,10 @@ impl Simulation {
         Ok(())
     }
 
-    fn gain(&self) -> f64 {
+    fn dc_gain(&self) -> f64 {
         match &self.law {
-            Law::Discrete(c) => c.gain(),
-            Law::Continuous(c) => c.law().gain,
+            Law::Discrete(c) => c.dc_gain(),
+            Law::Continuous(c) => c.law().dc_gain(),
             Law::External => 1.0,
         }
     }
@@ -370,8 +350,16 @@ impl Simulation {
     pub fn state(&self) -> &[f64] {
         &self.state
     }
-    pub fn reference(&self) -> Reference {
-        self.reference
+    pub fn reference(&self) -> &Reference {
+        &self.reference
+    }
+
+    /// The discrete controller, if the law runs in discrete time.
+    pub fn discrete_controller(&self) -> Option<&DiscreteController> {
+        match &self.law {
+            Law::Discrete(c) => Some(c),
+            _ => None,
+        }
     }
 
     /// Replaces the reference from the next step on.
@@ -399,8 +387,15 @@ impl Simulation {
         let n = self.plant.state_len();
         let reference = self.reference.value(self.time);
         let error = reference - self.piston_now();
+        let scale = frequency_scale(&self.reference, self.followed, self.time);
         match &mut self.law {
-            Law::Discrete(c) => (self.command, self.filter_output) = c.update(error),
+            Law::Discrete(c) => {
+                c.set_frequency_scale(scale).map_err(|cause| Error::Diverged {
+                    time: self.time,
+                    cause: format!("the filters cannot follow the reference: {cause}"),
+                })?;
+                (self.command, self.filter_output) = c.update(error)
+            }
             Law::Continuous(c) => (self.command, self.filter_output) = c.output(&self.state[n..], error),
             Law::External => {}
         }
@@ -445,7 +440,8 @@ impl Simulation {
                     let system = ClosedLoop {
                         plant: &self.plant,
                         controller: c,
-                        reference: self.reference,
+                        reference: &self.reference,
+                        followed: self.followed,
                     };
                     integrator.step(&system, t, h, &mut self.state)?;
                     self.plant.project(&mut self.state[..n]);
@@ -548,7 +544,8 @@ impl Simulation {
             (Stepper::Full(_), Law::Continuous(c)) => ClosedLoop {
                 plant: &self.plant,
                 controller: c,
-                reference: self.reference,
+                reference: &self.reference,
+                followed: self.followed,
             }
             .rhs(t, x, out),
             (Stepper::Full(_), _) => self.plant.rhs(x, self.command, out),

@@ -165,11 +165,7 @@ fn snapshot_and_restore_replay_the_same_trajectory() {
         law: testbed_law(true),
         rate_hz: 2000.0,
     };
-    let reference = Reference::Sinusoid {
-        amplitude: 3e-3,
-        frequency_hz: 4.6,
-        offset: 0.0,
-    };
+    let reference = Reference::sinusoid(3e-3, 4.6, 0.0).unwrap();
     let mut sim = Simulation::new(plant(), control, reference, &Options::default()).unwrap();
     sim.run(100, |_| {}).unwrap();
     let saved = sim.snapshot();
@@ -193,11 +189,7 @@ fn an_unstable_loop_stops_with_the_time_and_the_cause() {
         law: ControlLaw::proportional(500.0).unwrap(),
         rate_hz: 2000.0,
     };
-    let reference = Reference::Sinusoid {
-        amplitude: 3e-3,
-        frequency_hz: 4.6,
-        offset: 0.0,
-    };
+    let reference = Reference::sinusoid(3e-3, 4.6, 0.0).unwrap();
     let mut sim = Simulation::new(plant, control, reference, &Options::default()).unwrap();
     let err = sim.run(4000, |_| {}).unwrap_err();
     eprintln!("{err}");

@@ -2,7 +2,9 @@
 
 use moldosc_core::beam::{self, FdScheme};
 use moldosc_core::control::{ControlLaw, ImcFilter};
-use moldosc_core::simulation::{Control, Options, Reference, Sample, Simulation, Snapshot, Start};
+use moldosc_core::simulation::{
+    Control, FrequencySchedule, Oscillation, Options, Probe, Reference, Sample, Simulation, Snapshot, Start,
+};
 use moldosc_core::{Plant, Servo, ServoParams};
 use num_complex::Complex64;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
@@ -79,18 +81,21 @@ impl PyServoParams {
     }
 }
 
-/// The internal-model filter `F` at frequency `frequency_hz`, damping `zeta`:
-/// `F(jω)` of the continuous filter and `F_d(e^{jωT})` of its discrete
-/// (pre-warped Tustin) form at sample rate `rate_hz`, at frequencies `f` [Hz].
+/// The internal-model filter `F` at frequency `frequency_hz`, damping `zeta`
+/// and compensation phase `phase_deg` (0: the sources' filter): `F(jω)` of
+/// the continuous filter and `F_d(e^{jωT})` of its discrete (pre-warped
+/// Tustin) form at sample rate `rate_hz`, at frequencies `f` [Hz].
 #[pyfunction]
+#[pyo3(signature = (frequency_hz, zeta, rate_hz, f, phase_deg=0.0))]
 fn imc_filter_response<'py>(
     py: Python<'py>,
     frequency_hz: f64,
     zeta: f64,
     rate_hz: f64,
     f: PyReadonlyArray1<'py, f64>,
+    phase_deg: f64,
 ) -> PyResult<ResponseArrays<'py>> {
-    let filter = ImcFilter::new(TAU * frequency_hz, zeta).map_err(to_py)?;
+    let filter = ImcFilter::with_phase(TAU * frequency_hz, zeta, phase_deg.to_radians()).map_err(to_py)?;
     let discrete = filter.discrete(1.0 / rate_hz).map_err(to_py)?;
     let f = f.as_slice()?;
     let cont: Vec<Complex64> = f.iter().map(|&v| filter.filter_response(Complex64::new(0.0, TAU * v))).collect();
@@ -161,7 +166,8 @@ impl PySimulation {
     #[new]
     #[pyo3(signature = (*, beam, n, scheme, servo, spool_dynamics, controller, gain, imc_frequencies_hz,
         imc_zeta, timing, rate_hz, reference_amplitude, reference_frequency_hz, reference_offset,
-        start, initial_pressures, integrator, max_step, modal_cutoff_hz))]
+        start, initial_pressures, integrator, max_step, modal_cutoff_hz, imc_phases_deg=Vec::new(),
+        frequency_schedule=None, probe=None, filters_follow_reference=true))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         beam: &PyBeamParams,
@@ -183,6 +189,10 @@ impl PySimulation {
         integrator: &str,
         max_step: Option<f64>,
         modal_cutoff_hz: f64,
+        imc_phases_deg: Vec<f64>,
+        frequency_schedule: Option<Vec<(f64, f64)>>,
+        probe: Option<(f64, f64, f64)>,
+        filters_follow_reference: bool,
     ) -> PyResult<Self> {
         let scheme = FdScheme::from_name(scheme).map_err(to_py)?;
         let beam_model = beam::finite_difference(beam.inner, n, scheme).map_err(to_py)?;
@@ -193,9 +203,20 @@ impl PySimulation {
                 if imc_frequencies_hz.is_empty() {
                     return Err(bad("imc_frequencies_hz", "[]", "at least one frequency for the imc controller"));
                 }
+                if !(imc_phases_deg.is_empty() || imc_phases_deg.len() == imc_frequencies_hz.len()) {
+                    return Err(bad(
+                        "imc_phases_deg",
+                        format!("{imc_phases_deg:?}"),
+                        &format!("empty or one phase per filter ({} filters)", imc_frequencies_hz.len()),
+                    ));
+                }
                 imc_frequencies_hz
                     .iter()
-                    .map(|&f| ImcFilter::new(TAU * f, imc_zeta))
+                    .enumerate()
+                    .map(|(i, &f)| {
+                        let phase = imc_phases_deg.get(i).copied().unwrap_or(0.0);
+                        ImcFilter::with_phase(TAU * f, imc_zeta, phase.to_radians())
+                    })
                     .collect::<moldosc_core::Result<_>>()
                     .map_err(to_py)?
             }
@@ -222,16 +243,27 @@ impl PySimulation {
             },
             other => return Err(bad("start", other, "one of: equilibrium, pressures")),
         };
-        let reference = Reference::Sinusoid {
+        let frequency = match frequency_schedule {
+            Some(points) => FrequencySchedule::new(points),
+            None => FrequencySchedule::constant(reference_frequency_hz),
+        }
+        .map_err(to_py)?;
+        let reference = Reference::Oscillation(Oscillation {
             amplitude: reference_amplitude,
-            frequency_hz: reference_frequency_hz,
             offset: reference_offset,
-        };
+            frequency,
+            probe: probe.map(|(amplitude, frequency_hz, phase_deg)| Probe {
+                amplitude,
+                frequency_hz,
+                phase: phase_deg.to_radians(),
+            }),
+        });
         let options = Options {
             start,
             integrator: integrator.to_string(),
             max_step,
             modal_cutoff_hz,
+            filters_follow_reference,
         };
         let inner = Simulation::new(plant, control, reference, &options).map_err(to_py)?;
         Ok(Self { inner })
@@ -379,17 +411,56 @@ impl PySimulation {
         Ok(out.into_pyarray(py))
     }
 
-    /// The reduced plant linearised at rest (modal-etd2 only): `(J, b, c)`
-    /// with `δẎ = J δY + b δu`, `δx_p = c·δY`.
-    fn linearization<'py>(&self, py: Python<'py>) -> PyResult<LinearModel<'py>> {
+    /// The reduced plant linearised at rest, or at `state` with `command`
+    /// (modal-etd2 only): `(J, b, c)` with `δẎ = J δY + b δu`, `δx_p = c·δY`.
+    #[pyo3(signature = (state=None, command=None))]
+    fn linearization<'py>(
+        &self,
+        py: Python<'py>,
+        state: Option<PyReadonlyArray1<'py, f64>>,
+        command: Option<f64>,
+    ) -> PyResult<LinearModel<'py>> {
         let reduced = self
             .inner
             .reduced_plant()
             .ok_or_else(|| bad("integrator", self.inner.integrator_name(), "modal-etd2 for the linearised plant"))?;
-        let (j, b, c) = reduced.linearization().map_err(to_py)?;
+        let (j, b, c) = match (state, command) {
+            (None, None) => reduced.linearization(),
+            (Some(y), Some(u)) => reduced.linearization_at(y.as_slice()?, u),
+            _ => return Err(bad("state, command", "one of them", "both or neither")),
+        }
+        .map_err(to_py)?;
         let n = j.nrows();
         let row_major: Vec<f64> = (0..n).flat_map(|r| (0..n).map(move |k| (r, k))).map(|(r, k)| j[(r, k)]).collect();
         Ok((row_major.into_pyarray(py).reshape([n, n])?, b.into_pyarray(py), c.into_pyarray(py)))
+    }
+
+    /// `C(e^{j2πf/rate})`, the discrete control law's response `u/e` at
+    /// frequencies `f` [Hz] (discrete timing only).
+    fn controller_response<'py>(&self, py: Python<'py>, f: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
+        let controller = self
+            .inner
+            .discrete_controller()
+            .ok_or_else(|| bad("timing", "continuous or no controller", "discrete for the controller's response"))?;
+        let rate = 1.0 / self.inner.period();
+        let values: Vec<Complex64> =
+            f.as_slice()?.iter().map(|&v| controller.response(Complex64::from_polar(1.0, TAU * v / rate))).collect();
+        Ok(values.into_pyarray(py))
+    }
+
+    /// `(A, B, C, D)` of the discrete control law: `x⁺ = A x + B e`, `u = C·x + D e`.
+    fn controller_state_space<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
+        let controller = self
+            .inner
+            .discrete_controller()
+            .ok_or_else(|| bad("timing", "continuous or no controller", "discrete for the controller's state space"))?;
+        let (a, b, c, d) = controller.state_space();
+        let n = a.nrows();
+        let row_major: Vec<f64> = (0..n).flat_map(|r| (0..n).map(move |k| (r, k))).map(|(r, k)| a[(r, k)]).collect();
+        Ok((row_major.into_pyarray(py).reshape([n, n])?, b.into_pyarray(py), c.into_pyarray(py), d))
     }
 
     /// Dense Jacobian of `rhs` by central differences.

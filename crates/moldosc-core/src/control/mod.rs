@@ -9,9 +9,15 @@
 //! The law runs either in discrete time with a zero-order hold
 //! ([`DiscreteController`]) or, for analysis, in continuous time
 //! ([`ContinuousController`], whose states are integrated with the plant).
+//!
+//! Frequency scheduling (SPEC §5.4): both can scale every filter frequency by
+//! a common factor (the reference frequency over its initial value), so each
+//! filter stays on its harmonic `ω_i = n_i ω_r(t)`; the filters' states are
+//! phasors, so the change is bumpless.
 
 pub mod imc;
 
+use nalgebra::DMatrix;
 use num_complex::Complex64;
 
 pub use imc::{DiscreteResonator, ImcFilter};
@@ -48,6 +54,12 @@ impl ControlLaw {
     pub fn response(&self, s: Complex64) -> Complex64 {
         self.filters.iter().fold(Complex64::new(self.gain, 0.0), |c, f| c * f.loop_factor(s))
     }
+
+    /// `C(0)`: spool per metre of a constant error (`K` unless a filter of
+    /// the modified topology passes DC).
+    pub fn dc_gain(&self) -> f64 {
+        self.response(Complex64::new(0.0, 0.0)).re
+    }
 }
 
 /// The law in discrete time: sampled error, held command.
@@ -55,6 +67,9 @@ impl ControlLaw {
 pub struct DiscreteController {
     gain: f64,
     resonators: Vec<DiscreteResonator>,
+    /// Filter frequencies at scale 1 \[rad/s\].
+    nominal: Vec<f64>,
+    scale: f64,
 }
 
 impl DiscreteController {
@@ -63,11 +78,68 @@ impl DiscreteController {
         Ok(Self {
             gain: law.gain,
             resonators,
+            nominal: law.filters.iter().map(|f| f.frequency).collect(),
+            scale: 1.0,
         })
     }
 
     pub fn gain(&self) -> f64 {
         self.gain
+    }
+
+    /// `C(1)`: spool per metre of a constant error.
+    pub fn dc_gain(&self) -> f64 {
+        self.resonators.iter().fold(self.gain, |c, r| c * (1.0 + r.dc_gain()))
+    }
+
+    /// `C(z)` of the discrete law.
+    pub fn response(&self, z: Complex64) -> Complex64 {
+        self.resonators.iter().fold(Complex64::new(self.gain, 0.0), |c, r| c * r.loop_factor(z))
+    }
+
+    /// State-space form `(A, B, C, D)` of the law, `x⁺ = A x + B e`,
+    /// `u = C·x + D e`, on the states of [`Self::state`] (two per filter).
+    pub fn state_space(&self) -> (DMatrix<f64>, Vec<f64>, Vec<f64>, f64) {
+        let n = self.state_len();
+        let mut a = DMatrix::zeros(n, n);
+        let mut b = vec![0.0; n];
+        // The signal entering section i is `v_i = Σ_j g_j x_j + h e` (h, g
+        // accumulated over the sections before): each passes `v (1 + D) + x₀`.
+        let mut g = vec![0.0; n];
+        let mut h = 1.0;
+        for (i, r) in self.resonators.iter().enumerate() {
+            let (rot, input, feedthrough) = r.coefficients();
+            let (k0, k1) = (2 * i, 2 * i + 1);
+            a[(k0, k0)] += rot[0];
+            a[(k0, k1)] -= rot[1];
+            a[(k1, k0)] += rot[1];
+            a[(k1, k1)] += rot[0];
+            for j in 0..n {
+                a[(k0, j)] += input[0] * g[j];
+                a[(k1, j)] += input[1] * g[j];
+            }
+            b[k0] = input[0] * h;
+            b[k1] = input[1] * h;
+            for gj in g.iter_mut() {
+                *gj *= 1.0 + feedthrough;
+            }
+            g[k0] += 1.0;
+            h *= 1.0 + feedthrough;
+        }
+        (a, b, g.iter().map(|v| self.gain * v).collect(), self.gain * h)
+    }
+
+    /// Puts every filter at `scale` times its nominal frequency (frequency
+    /// scheduling); the states are kept.
+    pub fn set_frequency_scale(&mut self, scale: f64) -> Result<()> {
+        if scale == self.scale {
+            return Ok(());
+        }
+        for (r, &w) in self.resonators.iter_mut().zip(&self.nominal) {
+            r.retune(w * scale)?;
+        }
+        self.scale = scale;
+        Ok(())
     }
 
     /// `(u, q)` for the error sample `e`, where `q = u/K − e` is what the
@@ -77,10 +149,12 @@ impl DiscreteController {
         (self.gain * filtered, filtered - error)
     }
 
-    /// The rest state for a constant error `e` (every resonator output 0).
+    /// The steady state for a constant error `e`.
     pub fn settle(&mut self, error: f64) {
+        let mut v = error;
         for r in &mut self.resonators {
-            r.settle(error);
+            r.settle(v);
+            v *= 1.0 + r.dc_gain();
         }
     }
 
@@ -126,34 +200,39 @@ impl ContinuousController {
 
     /// `(u, q)` at controller state `x` and error `e`.
     ///
-    /// Resonator `i` is `x₁' = x₂, x₂' = −ω² x₁ + v_i, q_i = 2ζω x₂`, driven by
-    /// `v_i`, the output of the sections before it.
+    /// Resonator `i` has the phasor states `(a, b)`,
+    /// `a' = −ω b + 2ζω v_i, b' = ω a` (so `a = R v_i`, `b = (ω/s) a`), and
+    /// adds `q_i = a cos φ + b sin φ`; `v_i` is the output of the sections
+    /// before it.
     pub fn output(&self, x: &[f64], error: f64) -> (f64, f64) {
         let filtered = self
             .law
             .filters
             .iter()
             .zip(x.chunks_exact(2))
-            .fold(error, |v, (f, s)| v + 2.0 * f.zeta * f.frequency * s[1]);
+            .fold(error, |v, (f, s)| v + s[0] * f.phase.cos() + s[1] * f.phase.sin());
         (self.law.gain * filtered, filtered - error)
     }
 
-    /// Writes the controller's state derivative for error `e` into `out`.
-    pub fn derivatives(&self, x: &[f64], error: f64, out: &mut [f64]) {
+    /// Writes the controller's state derivative for error `e` into `out`,
+    /// with every filter frequency times `scale`.
+    pub fn derivatives(&self, x: &[f64], error: f64, scale: f64, out: &mut [f64]) {
         let mut v = error;
         for ((f, s), d) in self.law.filters.iter().zip(x.chunks_exact(2)).zip(out.chunks_exact_mut(2)) {
-            d[0] = s[1];
-            d[1] = -f.frequency * f.frequency * s[0] + v;
-            v += 2.0 * f.zeta * f.frequency * s[1];
+            let w = f.frequency * scale;
+            d[0] = -w * s[1] + 2.0 * f.zeta * w * v;
+            d[1] = w * s[0];
+            v += s[0] * f.phase.cos() + s[1] * f.phase.sin();
         }
     }
 
     /// The rest state for a constant error `e`.
     pub fn settle(&self, error: f64, x: &mut [f64]) {
+        let mut v = error;
         for (f, s) in self.law.filters.iter().zip(x.chunks_exact_mut(2)) {
-            // Each section passes a constant through unchanged, so all see `e`.
-            s[0] = error / (f.frequency * f.frequency);
-            s[1] = 0.0;
+            s[0] = 0.0;
+            s[1] = 2.0 * f.zeta * v;
+            v += s[1] * f.phase.sin();
         }
     }
 }

@@ -328,18 +328,30 @@ impl ReducedPlant {
     /// reduced right-hand side, so the static correction and the orifices'
     /// linearisation are included as the integrator sees them).
     pub fn linearization(&self) -> Result<(DMatrix<f64>, Vec<f64>, Vec<f64>)> {
-        let (rest, command) = (self.rest.0.as_slice(), self.rest.1);
-        let s = rest.len();
+        self.linearization_at(self.rest.0.as_slice(), self.rest.1)
+    }
+
+    /// The plant linearised at state `y` and command `command` \[m\] (a point
+    /// of an orbit, say), as [`Self::linearization`].
+    pub fn linearization_at(&self, y: &[f64], command: f64) -> Result<(DMatrix<f64>, Vec<f64>, Vec<f64>)> {
+        let s = self.state_len();
+        if y.len() != s || !command.is_finite() {
+            return Err(Error::argument(
+                "linearisation point",
+                format!("{} values, command {command}", y.len()),
+                "the reduced state's length and a finite command",
+            ));
+        }
         // Rows 0..s: the right-hand side; row s: the piston position.
-        let both = central_differences(rest, s + 1, 1e-6, |y, out| {
-            self.rhs(y, command, &mut out[..s])?;
-            out[s] = self.piston(y);
+        let both = central_differences(y, s + 1, 1e-6, |probe, out| {
+            self.rhs(probe, command, &mut out[..s])?;
+            out[s] = self.piston(probe);
             Ok(())
         })?;
         let step = 1e-9;
         let (mut plus, mut minus) = (vec![0.0; s], vec![0.0; s]);
-        self.rhs(rest, command + step, &mut plus)?;
-        self.rhs(rest, command - step, &mut minus)?;
+        self.rhs(y, command + step, &mut plus)?;
+        self.rhs(y, command - step, &mut minus)?;
         let b = (0..s).map(|i| (plus[i] - minus[i]) / (2.0 * step)).collect();
         Ok((both.rows(0, s).into_owned(), b, both.row(s).iter().copied().collect()))
     }

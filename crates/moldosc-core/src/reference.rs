@@ -1,0 +1,180 @@
+//! The position reference `r(t)`: the caster's sinusoid, whose frequency may
+//! change with time (SPEC §5.4), optionally with a small probing sinusoid
+//! on top (to measure the closed-loop response `T(jω)`, SPEC §5.2).
+
+use std::f64::consts::TAU;
+
+use crate::error::{Error, Result};
+
+/// Reference frequency as a function of time: piecewise linear between
+/// breakpoints, constant before the first and after the last.
+///
+/// The sinusoid's phase is the integral of the frequency, so it stays
+/// continuous whatever the schedule (no jump of `r` when `f` changes).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrequencySchedule {
+    /// `(t [s], f [Hz])`, times increasing.
+    breakpoints: Vec<(f64, f64)>,
+    /// Phase `2π ∫₀^{t_k} f dt` at each breakpoint \[rad\].
+    phases: Vec<f64>,
+}
+
+impl FrequencySchedule {
+    /// A constant frequency \[Hz\].
+    pub fn constant(frequency_hz: f64) -> Result<Self> {
+        Self::new(vec![(0.0, frequency_hz)])
+    }
+
+    /// Piecewise-linear frequency through `breakpoints` `(t [s], f [Hz])`.
+    /// A step is two breakpoints at the same time.
+    pub fn new(breakpoints: Vec<(f64, f64)>) -> Result<Self> {
+        if breakpoints.is_empty() {
+            return Err(Error::argument("frequency schedule", "[]", "at least one (time, frequency) point"));
+        }
+        for (i, &(t, f)) in breakpoints.iter().enumerate() {
+            if !(t.is_finite() && t >= 0.0 && f.is_finite() && f > 0.0) {
+                return Err(Error::argument(
+                    "frequency schedule",
+                    format!("point {i} = ({t} s, {f} Hz)"),
+                    "times finite and >= 0, frequencies finite and > 0",
+                ));
+            }
+            if i > 0 && t < breakpoints[i - 1].0 {
+                return Err(Error::argument(
+                    "frequency schedule",
+                    format!("point {i} at {t} s after point {} at {} s", i - 1, breakpoints[i - 1].0),
+                    "times in increasing order",
+                ));
+            }
+        }
+        let (t0, f0) = breakpoints[0];
+        let mut phases = vec![TAU * f0 * t0];
+        for w in breakpoints.windows(2) {
+            let ((ta, fa), (tb, fb)) = (w[0], w[1]);
+            phases.push(phases[phases.len() - 1] + TAU * 0.5 * (fa + fb) * (tb - ta));
+        }
+        Ok(Self { breakpoints, phases })
+    }
+
+    pub fn breakpoints(&self) -> &[(f64, f64)] {
+        &self.breakpoints
+    }
+
+    pub fn is_constant(&self) -> bool {
+        self.breakpoints.iter().all(|&(_, f)| f == self.breakpoints[0].1)
+    }
+
+    /// Index of the last breakpoint at or before `t` (None before the first).
+    fn segment(&self, t: f64) -> Option<usize> {
+        self.breakpoints.partition_point(|&(tk, _)| tk <= t).checked_sub(1)
+    }
+
+    /// `f(t)` \[Hz\].
+    pub fn frequency_hz(&self, t: f64) -> f64 {
+        match self.segment(t) {
+            None => self.breakpoints[0].1,
+            Some(k) if k + 1 == self.breakpoints.len() => self.breakpoints[k].1,
+            Some(k) => {
+                let ((ta, fa), (tb, fb)) = (self.breakpoints[k], self.breakpoints[k + 1]);
+                fa + (fb - fa) * (t - ta) / (tb - ta)
+            }
+        }
+    }
+
+    /// `θ(t) = 2π ∫₀ᵗ f dt` \[rad\].
+    pub fn phase(&self, t: f64) -> f64 {
+        match self.segment(t) {
+            None => TAU * self.breakpoints[0].1 * t,
+            Some(k) => {
+                let (tk, fk) = self.breakpoints[k];
+                let dt = t - tk;
+                let slope = match self.breakpoints.get(k + 1) {
+                    Some(&(tb, fb)) if tb > tk => (fb - fk) / (tb - tk),
+                    _ => 0.0,
+                };
+                self.phases[k] + TAU * (fk * dt + 0.5 * slope * dt * dt)
+            }
+        }
+    }
+}
+
+/// A small sinusoid added to the reference: `amplitude · cos(2π f t + phase)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Probe {
+    /// \[m\]
+    pub amplitude: f64,
+    /// \[Hz\]
+    pub frequency_hz: f64,
+    /// \[rad\]
+    pub phase: f64,
+}
+
+/// The caster's oscillation: `offset + amplitude · sin θ(t)` (+ a probe).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Oscillation {
+    /// Stroke amplitude (half of peak to peak) \[m\].
+    pub amplitude: f64,
+    /// \[m\]
+    pub offset: f64,
+    pub frequency: FrequencySchedule,
+    pub probe: Option<Probe>,
+}
+
+/// The position reference `r(t)` \[m\].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reference {
+    Oscillation(Oscillation),
+    /// A value set by the caller between steps.
+    Held(f64),
+}
+
+impl Reference {
+    /// `offset + amplitude · sin(2π f t)` at a constant frequency.
+    pub fn sinusoid(amplitude: f64, frequency_hz: f64, offset: f64) -> Result<Self> {
+        Ok(Reference::Oscillation(Oscillation {
+            amplitude,
+            offset,
+            frequency: FrequencySchedule::constant(frequency_hz)?,
+            probe: None,
+        }))
+    }
+
+    pub fn value(&self, t: f64) -> f64 {
+        match self {
+            Reference::Oscillation(o) => {
+                let probe = o
+                    .probe
+                    .map_or(0.0, |p| p.amplitude * (TAU * p.frequency_hz * t + p.phase).cos());
+                o.offset + o.amplitude * o.frequency.phase(t).sin() + probe
+            }
+            Reference::Held(r) => *r,
+        }
+    }
+
+    /// Oscillation frequency at `t` \[Hz\] (None for a held reference).
+    pub fn frequency_hz(&self, t: f64) -> Option<f64> {
+        match self {
+            Reference::Oscillation(o) => Some(o.frequency.frequency_hz(t)),
+            Reference::Held(_) => None,
+        }
+    }
+
+    pub(crate) fn validate(&self) -> Result<()> {
+        let ok = match self {
+            Reference::Oscillation(o) => {
+                o.amplitude.is_finite()
+                    && o.amplitude >= 0.0
+                    && o.offset.is_finite()
+                    && o.probe.is_none_or(|p| {
+                        p.amplitude.is_finite() && p.frequency_hz.is_finite() && p.frequency_hz > 0.0 && p.phase.is_finite()
+                    })
+            }
+            Reference::Held(r) => r.is_finite(),
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::argument("reference", format!("{self:?}"), "finite, amplitude >= 0, frequencies > 0"))
+        }
+    }
+}

@@ -1,0 +1,182 @@
+"""Design of the internal-model filters, one at a time (SPEC §5.2–5.3).
+
+The filters are cascaded, ``u = K e · Π G_i`` with ``G_i = 1/(1 − F_i)``
+(product form, ``docs/filters.md``). They are designed in the order of
+``operation.filter_frequencies`` (the harmonics as listed, then the
+fundamental if ``imc_fundamental``): filter ``i`` is checked against the loop
+that already contains filters ``0 … i−1``, because adding ``G_i`` to that loop
+gives ``1 + T_{i−1} R_i = 0`` with ``T_{i−1}`` that loop's closed-loop response.
+
+``T_{i−1}`` follows from the P loop's ``T_P`` at the same frequency by loop
+algebra, ``L = T_P/(1 − T_P)``, ``T_{i−1} = L G/(1 + L G)`` with
+``G = Π_{j<i} G_j(e^{jω_iT})`` the earlier filters' exact discrete factor, so
+only the P loop is linearised and probed: an intermediate loop need not be
+stable on its own (on the Nucor caster the 8.7 Hz filter alone destabilises
+the 12.2 Hz resonance pole, which the 13.05 Hz filter then damps again).
+
+- ``imc_topology = "plain"``: ``φ_i = 0``; a filter where ``Re T_{i−1} ≤ 0``
+  is refused (:class:`ConditionViolated`), with the suggestion of the
+  modified topology.
+- ``imc_topology = "modified"``: ``φ_i = arg T_{i−1}(jω_i)``, so the pole
+  moves by ``−ζω_i |T_{i−1}|``.
+
+``−ζω T`` is a first-order estimate, good while ``ζω`` is small against the
+distance over which ``T`` changes. Near a lightly damped loop pole (the
+beam's resonance) or at high harmonics it can be wrong either way, so the
+design is also checked exactly: the closed-loop poles of the
+orbit-linearised plant under the law up to each filter
+(:meth:`~moldosc.analysis.condition.LinearLoop.poles`), reported per stage;
+the complete design is refused if one of its poles grows.
+
+Phases given in ``operation.imc_phases`` are used as they are (a design made
+on the plant itself); the checks still apply.
+"""
+
+from __future__ import annotations
+
+import cmath
+import dataclasses
+import math
+
+import numpy as np
+
+from moldosc.analysis.condition import ConditionCheck, ProbeResponse, describe_loop, linear_loop, probe_response
+from moldosc.config import PlantConfig
+from moldosc.errors import ConfigError
+
+__all__ = ["ConditionViolated", "FilterDesign", "FilterStage", "design_filters"]
+
+
+class ConditionViolated(ConfigError):
+    """A filter whose loop fails the technical condition."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterStage:
+    """One filter of the design and the loop it was checked against.
+
+    Attributes
+    ----------
+    check
+        ``T`` at the filter's frequency of the loop with the earlier filters.
+    phase_deg
+        Compensation phase φ of this filter (0 for the plain topology).
+    pole_near, pole_max
+        Exact closed-loop poles [1/s] of the linearised loop with the filters
+        up to this one: the one nearest ``jω`` and the fastest-growing one.
+    """
+
+    check: ConditionCheck
+    phase_deg: float
+    pole_near: complex
+    pole_max: complex
+
+    @property
+    def frequency_hz(self) -> float:
+        return self.check.frequency_hz
+
+    @property
+    def root_shift(self) -> complex:
+        """First-order estimate of this filter's pole shift [1/s]."""
+        return self.check.root_shift(math.radians(self.phase_deg))
+
+    def to_dict(self) -> dict:
+        pair = lambda z: [z.real, z.imag]  # noqa: E731
+        return self.check.to_dict() | {"phase_deg": self.phase_deg, "root_shift": pair(self.root_shift),
+                                       "pole_near": pair(self.pole_near), "pole_max": pair(self.pole_max)}
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterDesign:
+    """The designed plant (``operation.imc_phases`` filled in) and its stages."""
+
+    plant: PlantConfig
+    topology: str
+    stages: list[FilterStage]
+
+    def to_dict(self) -> dict:
+        return {"topology": self.topology, "stages": [s.to_dict() for s in self.stages]}
+
+
+def _with_filters(plant: PlantConfig, freqs: list[float], phases: list[float]) -> PlantConfig:
+    if not freqs:
+        return plant.with_section("operation", controller="p", imc_phases=None, imc_fundamental=False)
+    return plant.with_section("operation", controller="imc", imc_frequencies=freqs, imc_fundamental=False,
+                              imc_phases=phases)
+
+
+def _through_filters(t_p: complex, g: complex) -> complex:
+    """``T`` of the loop ``L G`` from the P loop's ``T_P = L/(1 + L)``."""
+    loop = t_p / (1.0 - t_p) * g
+    return loop / (1.0 + loop)
+
+
+def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
+    """Design (or check) every filter of ``plant.operation`` in sequence.
+
+    Parameters
+    ----------
+    plant
+        Mold mass already matched (``moldosc.simulate.match_resonance``).
+    simulate
+        Also measure the P loop's ``T`` at each filter frequency by probing
+        simulations (3 runs each); the design then uses the measured values.
+
+    Raises
+    ------
+    ConditionViolated
+        Where a filter's first-order pole shift is not into the left half
+        plane (for the plain topology: ``Re T ≤ 0``), or where the complete
+        design's linearised loop has a growing pole.
+    """
+    op = plant.operation
+    freqs = op.filter_frequencies
+    p_loop = _with_filters(plant, [], [])
+    orbit, rest = linear_loop(p_loop, "orbit"), linear_loop(p_loop, "rest")
+    phases: list[float] = []
+    stages = []
+    for i, f in enumerate(freqs):
+        earlier = _with_filters(plant, freqs[:i], phases)
+        law = orbit.with_law_of(earlier)
+        # Π G_j of the earlier filters at f: their law over the plain gain.
+        g = complex(law.controller_response(f)[0]) / op.gain
+        t_p = complex(orbit.closed_loop(f)[0])
+        t_rest = _through_filters(complex(rest.closed_loop(f)[0]), g)
+        probe = None
+        if simulate:
+            measured = probe_response(p_loop, f)
+            probe = ProbeResponse(f, measured.amplitude, _through_filters(measured.t, g),
+                                  measured.a if i == 0 else None)
+        check = ConditionCheck(f, _through_filters(t_p, g), t_rest, probe, describe_loop(earlier), op.imc_zeta)
+        t = check.best
+        if op.imc_phases is not None:
+            phase = op.imc_phases[i]
+        elif op.imc_topology == "modified":
+            phase = math.degrees(cmath.phase(t))
+        else:
+            phase = 0.0
+        poles = orbit.with_law_of(_with_filters(plant, freqs[:i + 1], phases + [phase])).poles()
+        near = poles[np.argmin(np.abs(np.abs(poles.imag) - 2 * math.pi * f))]
+        stage = FilterStage(check, phase, complex(near), complex(poles[0]))
+        phase_sensitive = probe is not None and probe.a is not None and abs(probe.a) >= abs(probe.t)
+        if stage.root_shift.real >= 0 or phase_sensitive:
+            if phase == 0.0:
+                msg = check.explanation()
+            else:
+                msg = (f"with the compensation phase φ = {phase:.1f}° the pole would move by "
+                       f"{stage.root_shift.real:+.3f} {stage.root_shift.imag:+.3f}j 1/s (T = {t.real:.4f} "
+                       f"{t.imag:+.4f}j); leave operation.imc_phases out to design φ = arg T")
+            raise ConditionViolated(f"filter at {f:g} Hz refused: for the loop {check.loop}, {msg}")
+        phases.append(phase)
+        stages.append(stage)
+    if stages and stages[-1].pole_max.real >= 0:
+        worst = stages[-1].pole_max
+        hint = ("use the modified topology (operation.imc_topology = \"modified\") or a smaller operation.imc_zeta"
+                if op.imc_topology == "plain" else "try a smaller operation.imc_zeta")
+        raise ConditionViolated(
+            f"filters at {', '.join(f'{f:g}' for f in freqs)} Hz refused: each passes the technical condition, "
+            f"but the linearised loop with all of them has a growing pole at {worst.real:+.3f} {worst.imag:+.3f}j "
+            f"1/s ({abs(worst.imag) / (2 * math.pi):.2f} Hz; the first-order estimate −ζωT misses it because ζω is "
+            f"not small against how fast T changes there): {hint}")
+    designed = plant.with_section("operation", imc_phases=phases) if freqs else plant
+    return FilterDesign(designed, op.imc_topology, stages)
