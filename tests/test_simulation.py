@@ -19,7 +19,7 @@ def _order(summary, body, k):
 
 def test_piston_harmonic_is_tiny_and_the_beam_amplifies_it(testbed_case):
     """SPEC §1: ≈0.02–0.05 mm at the piston, amplified 30–40× at the mold."""
-    s = testbed_case.plain_summary
+    s = testbed_case.plain.summary
     piston, mold = _order(s, "piston", 2), _order(s, "mold", 2)
     assert 0.005e-3 < piston < 0.1e-3, piston
     assert mold > 20 * piston, mold / piston
@@ -27,7 +27,7 @@ def test_piston_harmonic_is_tiny_and_the_beam_amplifies_it(testbed_case):
 
 
 def test_filter_removes_the_resonant_harmonic_and_keeps_tracking(testbed_case):
-    p, f = testbed_case.plain_summary, testbed_case.filtered_summary
+    p, f = testbed_case.plain.summary, testbed_case.filtered.summary
     assert _order(f, "piston", 2) < _order(p, "piston", 2) / 20
     assert _order(f, "mold", 2) < _order(p, "mold", 2) / 10
     for body in ("piston", "mold"):
@@ -45,7 +45,7 @@ def test_filter_restores_the_casting_metrics_of_a_sinusoid(testbed_case):
     with it, the distorted velocity moves t_N far from that value."""
     vc = testbed_case.plant.operation.casting_speed
     f0 = testbed_case.plant.operation.reference_frequency
-    for summary, close in ((testbed_case.filtered_summary, True), (testbed_case.plain_summary, False)):
+    for summary, close in ((testbed_case.filtered.summary, True), (testbed_case.plain.summary, False)):
         stroke = 2 * summary.mold.position.amplitude(1)
         expected = sinusoid_negative_strip_time(stroke, f0, vc)
         measured = summary.casting.negative_strip_time
@@ -55,7 +55,7 @@ def test_filter_restores_the_casting_metrics_of_a_sinusoid(testbed_case):
 def test_start_is_the_static_equilibrium_holding_the_weight(testbed_case):
     """a (P_A − P_B) + F_b = (m + m_end) g at t = 0, and the mold at its sag."""
     plant = testbed_case.matched
-    s = testbed_case.plain.signals
+    s = testbed_case.plain.result.signals
     beam = FdBeam(plant.beam, plant.discretization.n, plant.discretization.model)
     moving = plant.servo.piston_mass + beam.piston_end_mass
     net = plant.servo.piston_area * (s["pressure_a"][0] - s["pressure_b"][0])
@@ -106,19 +106,19 @@ def test_default_duration_waits_six_time_constants_of_the_resonant_mode(testbed_
     tau = -1 / first.eigenvalue.real
     assert 6 * tau + 20 / f0 <= duration + 1e-6 < 6 * tau + 21 / f0
     assert duration * f0 == pytest.approx(round(duration * f0))
-    assert testbed_case.plain.duration_s == pytest.approx(duration, abs=1e-3)
+    assert testbed_case.plain.result.duration_s == pytest.approx(duration, abs=1e-3)
 
 
 def test_recorded_signals_and_their_units(testbed_case):
-    s = testbed_case.plain.signals
+    s = testbed_case.plain.result.signals
     assert list(s) == _core.Simulation.channels() == list(SIGNAL_UNITS)
     dt = np.diff(s["time"])
     assert np.allclose(dt, 1 / 2000, rtol=1e-9)
     # u = K (e + q), the filter output is zero without filters.
-    gain = testbed_case.plain.config.operation.gain
+    gain = testbed_case.plain.result.config.operation.gain
     np.testing.assert_allclose(s["command"], gain * (s["reference"] - s["piston"]), rtol=1e-12, atol=1e-15)
     assert not s["filter_output"].any()
-    f = testbed_case.filtered.signals
+    f = testbed_case.filtered.result.signals
     np.testing.assert_allclose(f["command"], gain * (f["reference"] - f["piston"] + f["filter_output"]),
                                rtol=1e-9, atol=1e-15)
     assert np.all(np.abs(s["spool"]) <= testbed_case.matched.servo.spool_limit)

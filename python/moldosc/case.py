@@ -1,5 +1,6 @@
-"""A filter case: the same plant run under P control and under P + its
-internal-model filters, summarised side by side (what `reproduce` reports)."""
+"""A filter case: the same plant run under P control, under P + its
+internal-model filters and, optionally, with an internal model at the
+fundamental as well, summarised side by side (what `reproduce` reports)."""
 
 from __future__ import annotations
 
@@ -9,14 +10,24 @@ from moldosc.analysis.summary import OscillationSummary, summarize
 from moldosc.analysis.tracking import FundamentalTracking, fundamental_tracking
 from moldosc.analysis.tuning import TuningResult
 from moldosc.config import PlantConfig
+from moldosc.design import FilterDesign, design_filters
 from moldosc.simulate import SimulationResult, match_resonance, simulate
 
-__all__ = ["FilterCase", "run_filter_case"]
+__all__ = ["CaseRun", "FilterCase", "run_filter_case"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CaseRun:
+    """One run of a case and its summary over the last 10 whole periods."""
+
+    label: str
+    result: SimulationResult
+    summary: OscillationSummary
 
 
 @dataclasses.dataclass(frozen=True)
 class FilterCase:
-    """Both runs of a case and their summaries.
+    """The runs of a case.
 
     Attributes
     ----------
@@ -24,36 +35,50 @@ class FilterCase:
         As given (the report's beam sections analyse it).
     matched : PlantConfig
         As simulated, after ``operation.match_resonance``.
-    plain, filtered : SimulationResult
+    plain, filtered : CaseRun
         Under P control and under P + the filters of ``operation``.
-    plain_summary, filtered_summary : OscillationSummary
-        Over the last 10 whole periods of each run.
+    fundamental : CaseRun or None
+        As ``filtered`` with an internal model at the reference frequency added.
+    design : FilterDesign
+        The filters' design and condition checks (T measured by probing too).
     tracking : FundamentalTracking
-        The filter's effect on ``x_p/r`` at the fundamental, measured and predicted.
+        The filters' effect on ``x_p/r`` at the fundamental, measured and predicted.
     """
 
     plant: PlantConfig
     matched: PlantConfig
     matching: TuningResult | None
-    plain: SimulationResult
-    filtered: SimulationResult
-    plain_summary: OscillationSummary
-    filtered_summary: OscillationSummary
+    plain: CaseRun
+    filtered: CaseRun
+    fundamental: CaseRun | None
+    design: FilterDesign
     tracking: FundamentalTracking
 
     @property
-    def runs(self) -> list[tuple[str, SimulationResult, OscillationSummary]]:
-        return [("P control", self.plain, self.plain_summary),
-                ("P + internal-model filter", self.filtered, self.filtered_summary)]
+    def runs(self) -> list[CaseRun]:
+        return [r for r in (self.plain, self.filtered, self.fundamental) if r is not None]
 
 
-def run_filter_case(plant: PlantConfig, duration: float | None = None) -> FilterCase:
-    """Match the resonance (if asked), then simulate with and without the filters."""
+def run_filter_case(plant: PlantConfig, duration: float | None = None, with_fundamental: bool = True) -> FilterCase:
+    """Match the resonance (if asked), design the filters, then simulate
+    with and without them (and with the fundamental's internal model)."""
     op = plant.operation
     matched, matching = match_resonance(plant)
-    plain = simulate(matched.with_section("operation", controller="p"), duration, matched=True)
-    filtered = simulate(matched.with_section("operation", controller="imc"), duration, matched=True)
-    s_p, s_f = (summarize(r.signals, op.reference_frequency, op.casting_speed) for r in (plain, filtered))
-    tracking = fundamental_tracking(s_p.piston.position, s_f.piston.position, op.reference_amplitude,
-                                    list(op.imc_frequencies), op.imc_zeta, op.control_rate)
-    return FilterCase(plant, matched, matching, plain, filtered, s_p, s_f, tracking)
+    harmonics = matched.with_section("operation", controller="imc", imc_fundamental=False, imc_phases=None)
+    design = design_filters(harmonics, simulate=True)
+    kind = "modified-topology filters" if op.imc_topology == "modified" else "internal-model filter"
+
+    def run(label: str, config: PlantConfig) -> CaseRun:
+        result = simulate(config, duration, matched=True)
+        return CaseRun(label, result, summarize(result.signals, op.reference_frequency, op.casting_speed))
+
+    plain = run("P control", matched.with_section("operation", controller="p"))
+    filtered = run(f"P + {kind}", design.plant)
+    fundamental = None
+    if with_fundamental:
+        fundamental = run(f"P + {kind} + fundamental", harmonics.with_section("operation", imc_fundamental=True))
+    d_op = design.plant.operation
+    tracking = fundamental_tracking(plain.summary.piston.position, filtered.summary.piston.position,
+                                    op.reference_amplitude, d_op.filter_frequencies, d_op.imc_zeta,
+                                    d_op.control_rate, d_op.imc_phases)
+    return FilterCase(plant, matched, matching, plain, filtered, fundamental, design, tracking)

@@ -429,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
-    p.add_argument("case", choices=["nucor-testbed"])
+    p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal"])
     p.add_argument("--out", metavar="DIR", help="output folder (default reports/CASE)")
     _override_arguments(p)
     p.set_defaults(func=cmd_reproduce)

@@ -24,11 +24,12 @@ from moldosc.analysis.harmonics import HarmonicAnalysis
 __all__ = ["FundamentalTracking", "fundamental_tracking", "loop_factor"]
 
 
-def loop_factor(frequency_hz: float, filters_hz: list[float], zeta: float, rate_hz: float) -> complex:
+def loop_factor(frequency_hz: float, filters_hz: list[float], zeta: float, rate_hz: float,
+                phases_deg: list[float] | None = None) -> complex:
     """``Π 1/(1 − F_d,i)`` of the discrete filters at ``frequency_hz``."""
     g = 1.0 + 0j
-    for f in filters_hz:
-        _, fd = _core.imc_filter_response(f, zeta, rate_hz, np.array([frequency_hz]))
+    for f, phase in zip(filters_hz, phases_deg or [0.0] * len(filters_hz)):
+        _, fd = _core.imc_filter_response(f, zeta, rate_hz, np.array([frequency_hz]), phase)
         g /= 1.0 - complex(fd[0])
     return g
 
@@ -69,6 +70,7 @@ def fundamental_tracking(
     filters_hz: list[float],
     zeta: float,
     rate_hz: float,
+    phases_deg: list[float] | None = None,
 ) -> FundamentalTracking:
     """Measured and predicted effect of the filter on ``x_p/r`` at ``f₀``.
 
@@ -79,5 +81,5 @@ def fundamental_tracking(
     r = -1j * reference_amplitude
     t_p = piston_p.harmonic(1).phasor / r
     t_imc = piston_imc.harmonic(1).phasor / r
-    loop = t_p / (1.0 - t_p) * loop_factor(f0, filters_hz, zeta, rate_hz)
+    loop = t_p / (1.0 - t_p) * loop_factor(f0, filters_hz, zeta, rate_hz, phases_deg)
     return FundamentalTracking(f0, t_p, t_imc, loop / (1.0 + loop))
