@@ -204,7 +204,8 @@ def _summary_of(result):
     from moldosc.analysis.summary import summarize
 
     op = result.config.operation
-    return summarize(result.signals, op.reference_frequency, op.casting_speed)
+    # With a frequency schedule the summary windows are at its final frequency.
+    return summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed)
 
 
 def _print_summary(result, summary) -> None:

@@ -182,7 +182,13 @@ def default_duration(plant: PlantConfig) -> float:
     if decay <= 0:
         raise ConfigError("the beam model has an undamped or unstable mode; give --duration")
     seconds = SETTLING_TIME_CONSTANTS / decay + 2 * SUMMARY_PERIODS / f_ref
-    return math.ceil(seconds * f_ref - 1e-9) / f_ref
+    duration = math.ceil(seconds * f_ref - 1e-9) / f_ref
+    schedule = plant.operation.frequency_schedule
+    if schedule is not None:
+        # The schedule's last change, then the summary windows at its final frequency.
+        f_end = schedule[-1][1]
+        duration = max(duration, schedule[-1][0] + 2 * SUMMARY_PERIODS / f_end)
+    return duration
 
 
 def _core_simulation(
