@@ -11,6 +11,7 @@ from moldosc.analysis.tracking import FundamentalTracking, fundamental_tracking
 from moldosc.analysis.tuning import TuningResult
 from moldosc.config import PlantConfig
 from moldosc.design import FilterDesign, design_filters
+from moldosc.scheduling import ScheduleStudy, scheduling_studies
 from moldosc.simulate import SimulationResult, match_resonance, simulate
 
 __all__ = ["CaseRun", "FilterCase", "run_filter_case"]
@@ -43,6 +44,8 @@ class FilterCase:
         The filters' design and condition checks (T measured by probing too).
     tracking : FundamentalTracking
         The filters' effect on ``x_p/r`` at the fundamental, measured and predicted.
+    scheduling : list of ScheduleStudy
+        P and the filters through reference-frequency changes (empty if not asked).
     """
 
     plant: PlantConfig
@@ -53,15 +56,18 @@ class FilterCase:
     fundamental: CaseRun | None
     design: FilterDesign
     tracking: FundamentalTracking
+    scheduling: list[ScheduleStudy] = dataclasses.field(default_factory=list)
 
     @property
     def runs(self) -> list[CaseRun]:
         return [r for r in (self.plain, self.filtered, self.fundamental) if r is not None]
 
 
-def run_filter_case(plant: PlantConfig, duration: float | None = None, with_fundamental: bool = True) -> FilterCase:
+def run_filter_case(plant: PlantConfig, duration: float | None = None, with_fundamental: bool = True,
+                    with_scheduling: bool = False) -> FilterCase:
     """Match the resonance (if asked), design the filters, then simulate
-    with and without them (and with the fundamental's internal model)."""
+    with and without them (and with the fundamental's internal model, and
+    through the standard frequency schedules)."""
     op = plant.operation
     matched, matching = match_resonance(plant)
     harmonics = matched.with_section("operation", controller="imc", imc_fundamental=False, imc_phases=None)
@@ -81,4 +87,7 @@ def run_filter_case(plant: PlantConfig, duration: float | None = None, with_fund
     tracking = fundamental_tracking(plain.summary.piston.position, filtered.summary.piston.position,
                                     op.reference_amplitude, d_op.filter_frequencies, d_op.imc_zeta,
                                     d_op.control_rate, d_op.imc_phases)
-    return FilterCase(plant, matched, matching, plain, filtered, fundamental, design, tracking)
+    studies = []
+    if with_scheduling:
+        studies = scheduling_studies(plain.result.config, design.plant, (plain.label, filtered.label))
+    return FilterCase(plant, matched, matching, plain, filtered, fundamental, design, tracking, studies)

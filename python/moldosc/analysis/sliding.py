@@ -79,5 +79,5 @@ def sliding_harmonics(t: np.ndarray, x: np.ndarray, phase: np.ndarray, orders: i
         coef, *_ = np.linalg.lstsq(np.column_stack(cols), x[sel], rcond=None)
         amps.append(np.hypot(coef[2::2], coef[3::2]))
         centres.append(ts.mean())
-        freqs.append(window_periods / (ts[-1] - ts[0]) if ts.size > 1 else np.nan)
+        freqs.append((th[-1] - th[0]) / (2 * np.pi * (ts[-1] - ts[0])) if ts.size > 1 else np.nan)
     return SlidingHarmonics(np.array(centres), np.array(freqs), np.array(amps).reshape(-1, orders))

@@ -1,7 +1,7 @@
 """Figures from analysis data objects. Plotting never recomputes physics."""
 
 from moldosc.plotting.beam import discretization_plot, frequency_response_plot, save_figure
-from moldosc.plotting.oscillation import mold_velocity_plot, positions_plot, spectra_plot
+from moldosc.plotting.oscillation import mold_velocity_plot, positions_plot, scheduling_plot, spectra_plot
 
 __all__ = [
     "discretization_plot",
@@ -9,5 +9,6 @@ __all__ = [
     "mold_velocity_plot",
     "positions_plot",
     "save_figure",
+    "scheduling_plot",
     "spectra_plot",
 ]

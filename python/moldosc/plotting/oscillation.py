@@ -9,7 +9,7 @@ from moldosc.analysis.casting import CastingMetrics
 from moldosc.analysis.harmonics import Spectrum
 from moldosc.plotting.beam import plt
 
-__all__ = ["mold_velocity_plot", "positions_plot", "spectra_plot"]
+__all__ = ["mold_velocity_plot", "positions_plot", "scheduling_plot", "spectra_plot"]
 
 
 def _last_periods(t: np.ndarray, frequency_hz: float, periods: float) -> np.ndarray:
@@ -98,4 +98,24 @@ def spectra_plot(panels: list[tuple[str, list[tuple[str, Spectrum]]]], title: st
             ax.set_ylim(bottom=1e-5)
     if title:
         fig.suptitle(title)
+    return fig
+
+
+def scheduling_plot(studies):
+    """Per schedule: the reference frequency, and the mold velocity THD of
+    each controller over time (sliding windows of 4 periods)."""
+    fig, axes = plt.subplots(2, len(studies), figsize=(5.6 * len(studies), 6), sharex="col",
+                             constrained_layout=True, squeeze=False)
+    for col, study in enumerate(studies):
+        top, bottom = axes[0, col], axes[1, col]
+        for run in (study.plain, study.filtered):
+            bottom.semilogy(run.velocity.time, 100 * run.velocity.thd, label=run.label)
+        top.plot(study.filtered.velocity.time, study.filtered.velocity.frequency_hz, color="k")
+        top.set_title(study.name, fontsize=10)
+        top.set_ylabel("reference frequency [Hz]")
+        bottom.set_ylabel("mold velocity THD [%]")
+        bottom.set_xlabel("time [s]")
+        for ax in (top, bottom):
+            ax.grid(True, which="both", alpha=0.3)
+        bottom.legend(fontsize=8)
     return fig

@@ -17,9 +17,10 @@ from moldosc.analysis.harmonics import spectrum
 from moldosc.analysis.summary import OscillationSummary
 from moldosc.case import CaseRun, FilterCase, run_filter_case
 from moldosc.design import FilterDesign
+from moldosc.scheduling import IGNORE_BEFORE_S
 from moldosc.config import PlantConfig
 from moldosc.io import write_json, write_text
-from moldosc.plotting import mold_velocity_plot, positions_plot, save_figure, spectra_plot
+from moldosc.plotting import mold_velocity_plot, positions_plot, save_figure, scheduling_plot, spectra_plot
 from moldosc.reports.beam import REPORT_CELLS, beam_sections
 from moldosc.reports.markdown import Report, table
 from moldosc.simulate import SimulationResult
@@ -159,6 +160,33 @@ def _harmonic_sentences(case: FilterCase) -> list[str]:
     return md
 
 
+def _scheduling_section(case: FilterCase, out: Path) -> list[str]:
+    if not case.scheduling:
+        return []
+    save_figure(scheduling_plot(case.scheduling), out / "scheduling.png")
+    orders = [round(f / case.plant.operation.reference_frequency) for f in case.plant.operation.imc_frequencies]
+    rows = []
+    for study in case.scheduling:
+        for run in (study.plain, study.filtered):
+            rows.append([study.name, run.label, f"{100 * run.max_velocity_thd:.2f}",
+                         *(f"{1e3 * run.max_order(k):.4g}" for k in orders)])
+    md = ["## Frequency scheduling", ""]
+    md += [
+        "The caster changes the oscillation frequency with the casting speed. The filters are tied to their "
+        "harmonics, `ω_i(t) = n_i ω_r(t)`; their states are the phasors of the learnt sinusoids, so retuning "
+        "keeps amplitude and phase (no bump), and the reference's phase is the integral of its frequency (no "
+        "jump of `r`). The compensation phases stay those designed at the nominal frequency. Maxima over "
+        f"sliding 4-period windows after the first {IGNORE_BEFORE_S:g} s (the start transient):",
+        "",
+        table(["schedule", "controller", "max mold velocity THD [%]",
+               *(f"max mold order {k} [mm]" for k in orders)], rows),
+        "",
+        "![scheduling](scheduling.png)",
+        "",
+    ]
+    return md
+
+
 def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] = REPORT_CELLS,
                 case: FilterCase | None = None) -> Report:
     """Design the filters of ``plant``, simulate with and without them and
@@ -173,7 +201,7 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
     out.mkdir(parents=True, exist_ok=True)
     op = plant.operation
     if case is None:
-        case = run_filter_case(plant)
+        case = run_filter_case(plant, with_scheduling=True)
     matched, matching, runs, tracking = case.matched, case.matching, case.runs, case.tracking
     s_p, s_f = case.plain.summary, case.filtered.summary
     f0, vc = op.reference_frequency, op.casting_speed
@@ -252,6 +280,7 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
                   _fundamental_rows(case)),
             "",
         ]
+    md += _scheduling_section(case, out)
     md += ["", "## Positions", "", "![positions](positions.png)", "",
            "## Mold velocity and negative strip", "", "![mold velocity](mold_velocity.png)", ""]
     md.append(table(["casting metric", case.plain.label, case.filtered.label], _metric_rows(s_p, s_f)))
@@ -271,6 +300,10 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
         "imc_fundamental": case.fundamental.summary.to_dict() if case.fundamental else None,
         "filter_design": case.design.to_dict(),
         "fundamental_tracking": t,
+        "scheduling": [{"schedule": st.name, "points": st.filtered.schedule,
+                        **{key: {"max_velocity_thd": run.max_velocity_thd,
+                                 "max_order_m": {k: run.max_order(k) for k in (2, 3)}}
+                           for key, run in (("p", st.plain), ("imc", st.filtered))}} for st in case.scheduling],
         "runs": {keys[id(r)]: r.result.metadata() | {"config": None} for r in runs},
         "config": case.plain.result.metadata()["config"],
         "beam": beam_summary,
