@@ -52,6 +52,7 @@ def test_simulate_json_summary_and_files(capsys, tmp_path):
         (["simulate", "nucor-testbed", "--duration", "0.5"], "shorter than 10 periods"),
         (["simulate", "nucor-testbed", "--set", "servo.spool_limit=-1"], "servo.spool_limit = -1"),
         (["simulate", "nucor-testbed", "--set", "operation.integrator='euler'"], "unknown integrator"),
+        (["simulate", "nucor-testbed", "--imc-frequencies", "28"], "Use the modified topology"),
     ],
 )
 def test_simulate_errors_exit_2_with_a_message(capsys, tmp_path, argv, message):
@@ -74,3 +75,21 @@ def test_testbed_report(tmp_path, testbed, testbed_case):
     assert summary["matching"]["value"] == pytest.approx(2162.9957, rel=1e-6)
     assert summary["beam"]["analytic_resonance"]["gain"] == pytest.approx(40.0, rel=1e-6)
     assert "Harmonics" in text and "negative strip" in text
+    stage = summary["filter_design"]["stages"][0]
+    assert stage["frequency_hz"] == 9.2 and stage["satisfied"] and stage["phase_deg"] == 0.0
+    assert "technical condition" in text and "Exact tracking" in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case, orders, reduction", [("nucor-caster", (2, 3), 100.0), ("severstal", (2,), 4.0)])
+def test_caster_reports(tmp_path, capsys, case, orders, reduction):
+    assert main(["reproduce", case, "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for k in orders:
+        before = summary["p"]["mold"]["harmonics"][k - 1]["amplitude_m"]
+        after = summary["imc"]["mold"]["harmonics"][k - 1]["amplitude_m"]
+        assert after * reduction < before, (case, k)
+    for study in summary["scheduling"]:
+        assert study["imc"]["max_velocity_thd"] < study["p"]["max_velocity_thd"]
+    for fig in ("positions.png", "spectra_zoom.png", "scheduling.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
