@@ -186,3 +186,21 @@ def test_schedule_and_phases_are_validated(matched):
         matched.with_section("operation", frequency_schedule=[[0, 4.6], [2, 5.0], [1, 4.0]])
     with pytest.raises(ConfigError, match="imc_phases has 2 values for 1 filters"):
         matched.with_section("operation", imc_phases=[0.0, 10.0])
+
+
+def test_a_schedule_beyond_the_designs_range_is_refused_and_would_diverge(caster):
+    # The caster's filters, phased at 4.35 Hz, destabilise the 12.4 Hz resonance pole below ≈ 3.9 Hz.
+    schedule = [[0, 4.35], [12, 4.35], [42, 3.5]]
+    with pytest.raises(ConditionViolated, match=r"cannot follow the schedule: at a reference of 3\.\d+ Hz"):
+        simulate(caster.with_section("operation", controller="imc", frequency_schedule=schedule), 45.0,
+                 matched=True)
+    inside = design_filters(caster.with_section("operation", controller="imc",
+                                                frequency_schedule=[[0, 4.35], [12, 4.35], [42, 5.0]]))
+    assert all(p.real < 0 for _, p in inside.schedule_poles) and len(inside.schedule_poles) == 9
+    # What the check predicts: at 3.6 Hz the scaled filters run the piston to its stroke.
+    phases = inside.plant.operation.imc_phases
+    at = caster.with_section("operation", controller="imc", reference_frequency=3.6, imc_frequencies=[7.2, 10.8],
+                             imc_phases=phases)
+    sim = _core_simulation(at)
+    with pytest.raises(SimulationDiverged, match="end of its stroke"):
+        sim.run(round(30.0 / sim.period))

@@ -30,6 +30,11 @@ the complete design is refused if one of its poles grows.
 
 Phases given in ``operation.imc_phases`` are used as they are (a design made
 on the plant itself); the checks still apply.
+
+With a ``frequency_schedule`` the filters follow the reference with the
+phases designed at its initial frequency, so the exact check is repeated
+over the schedule's range (:data:`SCHEDULE_POINTS` reference frequencies,
+each with the P loop linearised along its own orbit).
 """
 
 from __future__ import annotations
@@ -45,6 +50,10 @@ from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 
 __all__ = ["ConditionViolated", "FilterDesign", "FilterStage", "design_filters"]
+
+
+#: Reference frequencies at which a scheduled design is checked.
+SCHEDULE_POINTS = 9
 
 
 class ConditionViolated(ConfigError):
@@ -93,9 +102,12 @@ class FilterDesign:
     plant: PlantConfig
     topology: str
     stages: list[FilterStage]
+    #: ``(reference frequency [Hz], fastest exact pole [1/s])`` over a frequency schedule's range.
+    schedule_poles: list[tuple[float, complex]] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return {"topology": self.topology, "stages": [s.to_dict() for s in self.stages]}
+        return {"topology": self.topology, "stages": [s.to_dict() for s in self.stages],
+                "schedule_poles": [{"reference_hz": f, "pole_max": [p.real, p.imag]} for f, p in self.schedule_poles]}
 
 
 def _with_filters(plant: PlantConfig, freqs: list[float], phases: list[float]) -> PlantConfig:
@@ -179,4 +191,30 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
             f"1/s ({abs(worst.imag) / (2 * math.pi):.2f} Hz; the first-order estimate −ζωT misses it because ζω is "
             f"not small against how fast T changes there): {hint}")
     designed = plant.with_section("operation", imc_phases=phases) if freqs else plant
-    return FilterDesign(designed, op.imc_topology, stages)
+    return FilterDesign(designed, op.imc_topology, stages, _schedule_poles(designed))
+
+
+def _schedule_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
+    """The fastest exact pole at reference frequencies across the schedule,
+    filters moved with the reference; refuses a design unstable anywhere."""
+    op = plant.operation
+    if op.frequency_schedule is None or not op.imc_follow_reference or not op.filter_frequencies:
+        return []
+    lo, hi = (f([p[1] for p in op.frequency_schedule]) for f in (min, max))
+    if hi == lo:
+        return []
+    out = []
+    for f_ref in np.linspace(lo, hi, SCHEDULE_POINTS):
+        scale = f_ref / op.reference_frequency
+        at = plant.with_section("operation", reference_frequency=f_ref, frequency_schedule=None)
+        p_loop = _with_filters(at, [], [])
+        scaled = _with_filters(at, [f * scale for f in op.filter_frequencies], list(op.imc_phases))
+        pole = complex(linear_loop(p_loop).with_law_of(scaled).poles()[0])
+        out.append((float(f_ref), pole))
+        if pole.real >= 0:
+            raise ConditionViolated(
+                f"the filters at {', '.join(f'{f:g}' for f in op.filter_frequencies)} Hz (phases designed at "
+                f"{op.reference_frequency:g} Hz) cannot follow the schedule: at a reference of {f_ref:.3g} Hz the "
+                f"linearised loop has a growing pole at {pole.real:+.3f} {pole.imag:+.3f}j 1/s; narrow the "
+                "schedule's range, start it where the design holds, or use a smaller operation.imc_zeta")
+    return out

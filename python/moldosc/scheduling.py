@@ -23,11 +23,13 @@ IGNORE_BEFORE_S = 8.0
 
 def standard_schedules(f0: float) -> dict[str, list[tuple[float, float]]]:
     """The ±0.05 Hz steps of the caster, and a large slow sweep
-    ``f₀ → 1.15 f₀ → 0.83 f₀`` (0.02 f₀ per second)."""
+    ``f₀ → 1.15 f₀ → 0.92 f₀`` (0.02 f₀ per second). The lower end stays
+    above where the caster's filters, with the phases designed at 4.35 Hz,
+    stop being stable (3.9 Hz: ``docs/filters.md`` §8)."""
     s = SETTLE_S
     steps = [(0.0, f0), (s, f0), (s, f0 + 0.05), (s + 6, f0 + 0.05), (s + 6, f0), (s + 12, f0), (s + 12, f0 - 0.05),
              (s + 18, f0 - 0.05)]
-    up, down = 1.15 * f0, 0.83 * f0
+    up, down = 1.15 * f0, 0.92 * f0
     t_up = s + (up - f0) / (0.02 * f0)
     t_down = t_up + (up - down) / (0.02 * f0)
     sweep = [(0.0, f0), (s, f0), (t_up, up), (t_down, down), (t_down + 6, down)]
@@ -42,6 +44,8 @@ class ScheduleRun:
     schedule: list[tuple[float, float]]
     velocity: SlidingHarmonics
     position: SlidingHarmonics
+    #: Fastest exact pole [1/s] of the linearised loop over the schedule's range (None under P control).
+    pole_max: complex | None = None
 
     def _settled(self) -> np.ndarray:
         return self.velocity.time > IGNORE_BEFORE_S
@@ -69,8 +73,9 @@ def run_schedule(plant: PlantConfig, schedule: list[tuple[float, float]], label:
     result = simulate(config, duration, matched=True)
     s = result.signals
     phase = reference_phase(s["time"], schedule, f0)
+    poles = [p for _, p in result.design.schedule_poles] if result.design is not None else []
     return ScheduleRun(label, schedule, sliding_harmonics(s["time"], s["mold_velocity"], phase),
-                       sliding_harmonics(s["time"], s["mold"], phase))
+                       sliding_harmonics(s["time"], s["mold"], phase), max(poles, key=lambda p: p.real, default=None))
 
 
 def scheduling_studies(p_plant: PlantConfig, filtered_plant: PlantConfig, labels: tuple[str, str]) -> list[ScheduleStudy]:

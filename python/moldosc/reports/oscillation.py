@@ -169,17 +169,20 @@ def _scheduling_section(case: FilterCase, out: Path) -> list[str]:
     for study in case.scheduling:
         for run in (study.plain, study.filtered):
             rows.append([study.name, run.label, f"{100 * run.max_velocity_thd:.2f}",
-                         *(f"{1e3 * run.max_order(k):.4g}" for k in orders)])
+                         *(f"{1e3 * run.max_order(k):.4g}" for k in orders),
+                         "–" if run.pole_max is None else f"{run.pole_max.real:+.3f}"])
     md = ["## Frequency scheduling", ""]
     md += [
         "The caster changes the oscillation frequency with the casting speed. The filters are tied to their "
         "harmonics, `ω_i(t) = n_i ω_r(t)`; their states are the phasors of the learnt sinusoids, so retuning "
         "keeps amplitude and phase (no bump), and the reference's phase is the integral of its frequency (no "
-        "jump of `r`). The compensation phases stay those designed at the nominal frequency. Maxima over "
-        f"sliding 4-period windows after the first {IGNORE_BEFORE_S:g} s (the start transient):",
+        "jump of `r`). The compensation phases stay those designed at the nominal frequency; before a run the "
+        "design is checked over the schedule's range (exact poles of the loop linearised along the orbit at "
+        "9 reference frequencies; the last column is the fastest of them). Maxima over sliding 4-period "
+        f"windows after the first {IGNORE_BEFORE_S:g} s (the start transient):",
         "",
         table(["schedule", "controller", "max mold velocity THD [%]",
-               *(f"max mold order {k} [mm]" for k in orders)], rows),
+               *(f"max mold order {k} [mm]" for k in orders), "fastest pole over the range [1/s]"], rows),
         "",
         "![scheduling](scheduling.png)",
         "",
