@@ -43,6 +43,13 @@ def test_condition_json_model_and_probe_agree(capsys):
     assert abs(rest - sim) > 0.5
 
 
+def test_a_loop_holding_a_filter_tracks_exactly_at_its_frequency(matched):
+    # The internal model: infinite loop gain at ω, so T(jω) = 1 by model and by probe.
+    loop = design_filters(matched.with_section("operation", controller="imc")).plant
+    check = check_condition(loop, 9.2)
+    assert check.t_model == 1.0 and abs(check.t_sim - 1.0) < 1e-4
+
+
 def test_probe_is_linear_and_nearly_phase_independent(matched):
     p_loop = matched.with_section("operation", controller="p")
     small = check_condition(p_loop, 9.2).probe

@@ -218,6 +218,11 @@ def _print_summary(result, summary) -> None:
     print(f"  simulated {result.duration_s:.4g} s in {result.wall_s:.3g} s wall "
           f"({result.duration_s / result.wall_s:.3g}× real time; {result.integrator}, "
           f"{result.substeps} substeps per sample)")
+    if result.design is not None:
+        for st in result.design.stages:
+            t = st.check.t_model
+            print(f"  filter {st.frequency_hz:g} Hz: T = {t.real:.4f} {t.imag:+.4f}j of the loop it joins, "
+                  f"φ = {st.phase_deg:.1f}°, exact pole {st.pole_near.real:.3f} {st.pole_near.imag:+.3f}j 1/s")
     w0, w1 = summary.piston.position.window_s
     print(f"  last {summary.periods} periods ({w0:.3f}–{w1:.3f} s); settled: {'yes' if summary.settled else 'NO'}")
     print(f"  {'order':>5s} {'f [Hz]':>8s} {'piston [mm]':>12s} {'mold [mm]':>12s} {'mold/piston':>12s}")

@@ -93,15 +93,22 @@ class LinearLoop:
         return np.array([self.output @ np.linalg.solve(z * eye - self.phi, self.gamma) for z in self._z(frequency_hz)])
 
     def controller_response(self, frequency_hz) -> np.ndarray:
-        """``C(e^{jωT})``."""
+        """``C(e^{jωT})`` (infinite at a filter's own frequency)."""
         a, b, c, d = self.law
         eye = np.eye(a.shape[0])
-        return np.array([d + (c @ np.linalg.solve(z * eye - a, b) if b.size else 0.0) for z in self._z(frequency_hz)])
+        out = []
+        for z in self._z(frequency_hz):
+            try:
+                out.append(d + (c @ np.linalg.solve(z * eye - a, b) if b.size else 0.0))
+            except np.linalg.LinAlgError:
+                out.append(complex(np.inf))
+        return np.array(out, dtype=complex)
 
     def closed_loop(self, frequency_hz) -> np.ndarray:
-        """``T = CP/(1 + CP)`` at ``frequency_hz``."""
+        """``T = CP/(1 + CP)`` at ``frequency_hz`` (1 where a filter already sits)."""
         loop = self.controller_response(frequency_hz) * self.plant_response(frequency_hz)
-        return loop / (1.0 + loop)
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isfinite(loop), loop / (1.0 + loop), 1.0 + 0j)
 
     def with_law_of(self, plant: PlantConfig) -> "LinearLoop":
         """The same linear plant under the control law of ``plant``."""
