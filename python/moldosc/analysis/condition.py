@@ -51,8 +51,9 @@ def _loop_simulation(plant: PlantConfig, probe=None):
         raise ConfigError("the technical condition needs a symmetric beam model: use discretization.model "
                           "fd or spectral (fd-collocated has no modal reduction)")
     if plant.operation.timing != "discrete":
-        raise ConfigError("the technical condition is computed for the discrete controller: set "
-                          "operation.timing = \"discrete\"")
+        # A continuous law is analysed through its discrete twin at the output rate: the pre-warped
+        # resonators agree with it exactly at the filter frequencies.
+        plant = plant.with_section("operation", timing="discrete")
     return _core_simulation(plant, integrator="modal-etd2", probe=probe)
 
 
