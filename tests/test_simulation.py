@@ -1,7 +1,6 @@
 """The coupled plant under P and internal-model control: the Nucor testbed case
 of SPEC §1 and the physics a simulation must respect."""
 
-import math
 
 import numpy as np
 import pytest

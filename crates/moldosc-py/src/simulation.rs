@@ -113,6 +113,9 @@ fn integrators() -> Vec<&'static str> {
 /// `(J, b, c)` of a linearised plant as NumPy arrays.
 type LinearModel<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
+/// `(A, B, C, D)` of a discrete control law as NumPy arrays.
+type LawStateSpace<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64);
+
 const CHANNELS: [&str; 14] = [
     "time",
     "reference",
@@ -452,7 +455,7 @@ impl PySimulation {
     fn controller_state_space<'py>(
         &self,
         py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
+    ) -> PyResult<LawStateSpace<'py>> {
         let controller = self
             .inner
             .discrete_controller()

@@ -23,7 +23,6 @@ from moldosc.io import write_json, write_text
 from moldosc.plotting import mold_velocity_plot, positions_plot, save_figure, scheduling_plot, spectra_plot
 from moldosc.reports.beam import REPORT_CELLS, beam_sections
 from moldosc.reports.markdown import Report, table
-from moldosc.simulate import SimulationResult
 
 __all__ = ["case_report"]
 
