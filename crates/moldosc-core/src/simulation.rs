@@ -102,6 +102,8 @@ pub struct Snapshot {
     pub state: Vec<f64>,
     /// Discrete controller states.
     pub controller: Vec<f64>,
+    /// Control updates made so far.
+    pub samples: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -172,6 +174,11 @@ pub struct Simulation {
     filter_output: f64,
     /// Reference frequency the filters are tuned to at scale 1 \[Hz\], if they follow it.
     followed: Option<f64>,
+    /// Control updates made so far: the next is due at `samples · period`.
+    samples: u64,
+    /// ETD2 steps of other lengths than the regular substep (communication
+    /// steps that end between samples), by step length.
+    odd_steps: Vec<(f64, Etd2)>,
 }
 
 /// Filter frequencies over their nominal values at `t`.
@@ -245,6 +252,8 @@ impl Simulation {
             command: 0.0,
             filter_output: 0.0,
             followed: None,
+            samples: 0,
+            odd_steps: Vec::new(),
         };
         if options.filters_follow_reference {
             sim.followed = sim.reference.frequency_hz(0.0);
@@ -385,20 +394,7 @@ impl Simulation {
     /// advances the state by one period.
     pub fn step(&mut self) -> Result<Sample> {
         let n = self.plant.state_len();
-        let reference = self.reference.value(self.time);
-        let error = reference - self.piston_now();
-        let scale = frequency_scale(&self.reference, self.followed, self.time);
-        match &mut self.law {
-            Law::Discrete(c) => {
-                c.set_frequency_scale(scale).map_err(|cause| Error::Diverged {
-                    time: self.time,
-                    cause: format!("the filters cannot follow the reference: {cause}"),
-                })?;
-                (self.command, self.filter_output) = c.update(error)
-            }
-            Law::Continuous(c) => (self.command, self.filter_output) = c.output(&self.state[n..], error),
-            Law::External => {}
-        }
+        let reference = self.update_law()?;
         let (outputs, start) = match &self.stepper {
             Stepper::Reduced(r) => {
                 let (outputs, start) =
@@ -414,22 +410,114 @@ impl Simulation {
             command: self.command,
             filter_output: self.filter_output,
         };
-        self.advance(start).map_err(|cause| self.diverged(cause))?;
+        let start_time = self.time;
+        self.integrate(self.period, start).map_err(|cause| self.diverged(cause))?;
+        // On the sample grid, time is k·period exactly (as advance_to keeps it).
+        let k = (start_time / self.period).round();
+        self.time = if (start_time - k * self.period).abs() <= 1e-9 * self.period {
+            (k + 1.0) * self.period
+        } else {
+            start_time + self.period
+        };
+        self.samples = (self.time / self.period).round() as u64;
         Ok(sample)
     }
 
-    /// `known_start`: the reduced plant's remainder at the current state, if
-    /// the caller has it (checked inside the stroke; the first substep then
-    /// skips one evaluation).
-    fn advance(&mut self, known_start: Option<[f64; 4]>) -> Result<()> {
-        let h = self.period / self.substeps as f64;
+    /// Applies the control law at the current time; returns the reference.
+    fn update_law(&mut self) -> Result<f64> {
+        let n = self.plant.state_len();
+        let reference = self.reference.value(self.time);
+        let error = reference - self.piston_now();
+        let scale = frequency_scale(&self.reference, self.followed, self.time);
+        match &mut self.law {
+            Law::Discrete(c) => {
+                c.set_frequency_scale(scale).map_err(|cause| Error::Diverged {
+                    time: self.time,
+                    cause: format!("the filters cannot follow the reference: {cause}"),
+                })?;
+                (self.command, self.filter_output) = c.update(error)
+            }
+            Law::Continuous(c) => (self.command, self.filter_output) = c.output(&self.state[n..], error),
+            Law::External => {}
+        }
+        Ok(reference)
+    }
+
+    /// Advances to `end` \[s\] (a co-simulation communication point, which
+    /// need not fall on a sample): the control law is applied at every
+    /// sample time `k · period` on the way and its command held in between;
+    /// an external command is held over the whole span.
+    pub fn advance_to(&mut self, end: f64) -> Result<()> {
+        let tol = 1e-9 * self.period;
+        if !(end.is_finite() && end >= self.time - tol) {
+            return Err(Error::argument(
+                "end time",
+                format!("{end} s (now {} s)", self.time),
+                "finite and not before the current time",
+            ));
+        }
+        while self.time < end - tol {
+            let due = self.samples as f64 * self.period;
+            if self.time >= due - tol {
+                self.update_law()?;
+                self.samples += 1;
+            }
+            let stop = (self.samples as f64 * self.period).min(end);
+            if stop - self.time > tol {
+                self.integrate(stop - self.time, None).map_err(|cause| self.diverged(cause))?;
+            }
+            self.time = stop;
+        }
+        Ok(())
+    }
+
+    /// The plant's outputs at the current state and command.
+    pub fn outputs(&self) -> Result<PlantOutputs> {
+        match &self.stepper {
+            Stepper::Reduced(r) => {
+                r.0.outputs_and_remainder(&self.state, self.command).map(|(o, _)| o).map_err(|cause| self.diverged(cause))
+            }
+            Stepper::Full(_) => Ok(self.plant.outputs(&self.state[..self.plant.state_len()], self.command)),
+        }
+    }
+
+    /// The spool command \[m\] applied now.
+    pub fn command(&self) -> f64 {
+        self.command
+    }
+
+    /// Integrates `span` \[s\] with the command held, in equal substeps no
+    /// longer than the regular one. `known_start`: the reduced plant's
+    /// remainder at the current state, if the caller has it (checked inside
+    /// the stroke; the first substep then skips one evaluation).
+    fn integrate(&mut self, span: f64, known_start: Option<[f64; 4]>) -> Result<()> {
+        let regular = self.period / self.substeps as f64;
+        let (substeps, h) = if (span - self.period).abs() <= 1e-9 * self.period {
+            (self.substeps, regular)
+        } else {
+            let substeps = (span / regular * (1.0 - 1e-12)).ceil().max(1.0) as usize;
+            (substeps, span / substeps as f64)
+        };
         let n = self.plant.state_len();
         let start = self.time;
-        for k in 0..self.substeps {
+        if let Stepper::Reduced(r) = &self.stepper {
+            if (h - regular).abs() > 1e-12 * regular && !self.odd_steps.iter().any(|(len, _)| *len == h) {
+                // Few distinct lengths occur (the remainders of communication steps); keep the last ones.
+                if self.odd_steps.len() >= 8 {
+                    self.odd_steps.remove(0);
+                }
+                self.odd_steps.push((h, Etd2::new(&r.0, h)));
+            }
+        }
+        for k in 0..substeps {
             let t = start + k as f64 * h;
             match (&mut self.stepper, &self.law) {
                 (Stepper::Reduced(r), _) => {
-                    let (reduced, etd) = &mut **r;
+                    let (reduced, regular_etd) = &mut **r;
+                    let etd = match self.odd_steps.iter_mut().find(|(len, _)| *len == h) {
+                        Some((_, odd)) if (h - regular).abs() > 1e-12 * regular => odd,
+                        _ => regular_etd,
+                    };
                     match known_start {
                         Some(n0) if k == 0 => etd.step_from(reduced, &mut self.state, self.command, &n0)?,
                         _ => etd.step(reduced, &mut self.state, self.command)?,
@@ -464,7 +552,7 @@ impl Simulation {
                 ));
             }
         }
-        self.time = start + self.period;
+        self.time = start + span;
         Ok(())
     }
 
@@ -503,6 +591,7 @@ impl Simulation {
                 Law::Discrete(c) => c.state(),
                 _ => Vec::new(),
             },
+            samples: self.samples,
         }
     }
 
@@ -522,6 +611,7 @@ impl Simulation {
             return Err(Error::argument("snapshot", "non-finite values", "finite"));
         }
         self.time = snapshot.time;
+        self.samples = snapshot.samples;
         self.command = snapshot.command;
         self.filter_output = snapshot.filter_output;
         self.state.copy_from_slice(&snapshot.state);

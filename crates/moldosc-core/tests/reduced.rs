@@ -215,3 +215,44 @@ fn the_linearised_plant_integrates_the_spool_and_is_otherwise_stable() {
     assert_eq!(near_zero, 1, "{eig:?}");
     assert!(eig.iter().all(|z| z.norm() < 1e-6 * scale || z.re < 0.0), "{eig:?}");
 }
+
+/// The testbed loop with the filter on `integrator`.
+fn loop_with_filter(integrator: &str) -> Simulation {
+    let law = ControlLaw::new(0.6, vec![ImcFilter::new(TAU * 9.2, 0.1).unwrap()]).unwrap();
+    let control = Control::Discrete { law, rate_hz: 2000.0 };
+    let options = Options {
+        integrator: integrator.to_string(),
+        ..Options::default()
+    };
+    Simulation::new(plant(20), control, Reference::sinusoid(3e-3, 4.6, 0.0).unwrap(), &options).unwrap()
+}
+
+#[test]
+fn communication_steps_between_samples_keep_the_sample_clock() {
+    for integrator in ["rk4", MODAL_ETD2] {
+        // Reference: one control period per call.
+        let mut by_period = loop_with_filter(integrator);
+        by_period.run(700, |_| {}).unwrap();
+        // Whole periods through advance_to: the same arithmetic, bit for bit.
+        let mut aligned = loop_with_filter(integrator);
+        for k in 1..=350 {
+            aligned.advance_to(k as f64 * 1e-3).unwrap();
+        }
+        assert_eq!(aligned.state(), by_period.state(), "{integrator}");
+        // 0.7 ms communication steps: the law still acts at every 0.5 ms sample,
+        // only the integration substeps differ (their error, not a clock slip).
+        let mut odd = loop_with_filter(integrator);
+        for k in 1..=500 {
+            odd.advance_to(k as f64 * 7e-4).unwrap();
+        }
+        assert!((odd.time() - 0.35).abs() < 1e-12);
+        // Within each integrator's own accuracy (modal-etd2: 2e-7 m against rk4 over 10 s).
+        let tol = if integrator == "rk4" { 1e-9 } else { 1e-7 };
+        let (a, b) = (odd.outputs().unwrap(), by_period.outputs().unwrap());
+        assert!((a.piston - b.piston).abs() < tol && (a.mold - b.mold).abs() < tol, "{integrator}: {a:?} vs {b:?}");
+        // The same sample (t = 0.35 s) set the held command; a clock slip of one
+        // sample would change it by ~1 % here.
+        let (u_odd, u_ref) = (odd.command(), by_period.command());
+        assert!((u_odd - u_ref).abs() < 1e-3 * u_ref.abs(), "{integrator}: {u_odd} vs {u_ref}");
+    }
+}

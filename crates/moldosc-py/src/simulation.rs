@@ -386,6 +386,7 @@ impl PySimulation {
         d.set_item("filter_output", s.filter_output)?;
         d.set_item("state", s.state.into_pyarray(py))?;
         d.set_item("controller", s.controller.into_pyarray(py))?;
+        d.set_item("samples", s.samples)?;
         Ok(d)
     }
 
@@ -401,6 +402,7 @@ impl PySimulation {
             filter_output: get("filter_output")?.extract()?,
             state: get("state")?.extract()?,
             controller: get("controller")?.extract()?,
+            samples: get("samples")?.extract()?,
         };
         self.inner.restore(&s).map_err(to_py)
     }
