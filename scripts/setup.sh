@@ -21,3 +21,7 @@ fi
 VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" \
     .venv/bin/maturin develop --release --quiet 2>&1 | grep -v -E "^(📦|✏️|🛠|🔗|🐍)|Requirement already satisfied" || true
 .venv/bin/python -c "import moldosc" || { echo "moldosc setup: the extension did not build" >&2; exit 1; }
+# The FMU's shared library (moldosc fmu export packs it).
+cargo build --release --quiet -p moldosc-fmu
+mkdir -p python/moldosc/fmu_binaries/linux64
+cp -f target/release/libmoldosc_plant.so python/moldosc/fmu_binaries/linux64/moldosc_plant.so

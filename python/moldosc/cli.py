@@ -398,6 +398,16 @@ def cmd_diagnose(args) -> None:
         print(f"  figures and diagnosis.json written to {args.out}")
 
 
+def cmd_fmu_export(args) -> None:
+    from moldosc.fmu import export_fmu
+
+    overrides = list(args.overrides) + ([f"discretization.n={args.n}"] if args.n is not None else [])
+    plant = load_plant(args.preset, args.config, overrides)
+    result = export_fmu(plant, args.controller, args.out)
+    print(f"{result.path}: FMI 2.0 co-simulation FMU of {plant.name} (controller {result.controller}, "
+          f"model identifier {result.model_identifier}, GUID {result.guid})")
+
+
 def cmd_reproduce(args) -> None:
     from moldosc.reports import case_report
 
@@ -522,6 +532,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write spectra.png, diagnosis.png and diagnosis.json")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_diagnose)
+
+    p = sub.add_parser("fmu", help="the plant as an FMI 2.0 co-simulation FMU")
+    fmu_sub = p.add_subparsers(dest="fmu_command", required=True, metavar="ACTION")
+    e = fmu_sub.add_parser("export", help="write PRESET as FILE.fmu")
+    _plant_arguments(e)
+    e.add_argument("--controller", choices=["none", "p", "imc"], default="none",
+                   help="none: input u drives the valve (default); p / imc: input r, internal controller")
+    e.add_argument("--n", type=_cells, help="cells per half beam (spectral: degree)")
+    e.add_argument("--out", required=True, metavar="FILE.fmu")
+    e.set_defaults(func=cmd_fmu_export)
 
     p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
     p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")

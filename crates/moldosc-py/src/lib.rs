@@ -5,6 +5,7 @@
 
 mod beam;
 mod errors;
+mod fmu;
 mod simulation;
 
 use pyo3::prelude::*;
@@ -15,5 +16,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     beam::register(m)?;
     simulation::register(m)?;
+    fmu::register(m)?;
     Ok(())
 }

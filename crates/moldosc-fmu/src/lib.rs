@@ -1,0 +1,15 @@
+//! The moldosc plant as a native FMI 2.0 co-simulation FMU.
+//!
+//! `api` holds the `fmi2*` C functions (interface plumbing only), `instance`
+//! the FMI state machine around a core [`moldosc_core::simulation::Simulation`],
+//! `variables` the one table of variables, `description` the
+//! `modelDescription.xml` generated from it, `config` what an exported FMU is.
+
+pub mod api;
+pub mod config;
+pub mod description;
+pub mod instance;
+pub mod variables;
+
+pub use config::{ControllerKind, FmuConfig};
+pub use description::{model_description, MODEL_IDENTIFIER};

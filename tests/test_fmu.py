@@ -1,0 +1,229 @@
+"""The plant as an FMI 2.0 co-simulation FMU, checked with FMPy (a client
+nobody here wrote): validation, simulation against `moldosc simulate`, FMU
+state round trips, a closed loop driven from Python, and FMI-style errors."""
+
+import shutil
+from ctypes import byref
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+
+from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from moldosc.cli import main  # noqa: E402
+from moldosc.config import load_preset  # noqa: E402
+from moldosc.simulate import simulate  # noqa: E402
+
+DT = 5e-4
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fmu")
+    paths = {}
+    for preset in ("nucor-testbed", "nucor-caster", "severstal"):
+        for controller in ("none", "p", "imc"):
+            path = out / f"{preset}-{controller}.fmu"
+            assert main(["fmu", "export", preset, "--controller", controller, "--out", str(path)]) == 0
+            paths[preset, controller] = path
+    return paths
+
+
+def test_every_export_validates_without_problems(exported):
+    for (preset, controller), path in exported.items():
+        assert validate_fmu(str(path)) == [], (preset, controller)
+    md = read_model_description(str(exported["nucor-testbed", "p"]))
+    names = {v.name: v for v in md.modelVariables}
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canHandleVariableCommunicationStepSize
+    assert {"r", "x_p", "x_m", "v_m", "P_A", "P_B", "x_s"} <= set(names) and "u" not in names
+    assert names["beam.mold_mass"].causality == "parameter" and names["beam.mold_mass"].unit == "kg"
+    assert float(names["beam.mold_mass"].start) == pytest.approx(2162.9957, rel=1e-6)  # matched to 9.2 Hz
+    assert "u" in {v.name for v in read_model_description(str(exported["nucor-testbed", "none"])).modelVariables}
+
+
+def _reference_input(t):
+    return np.array(list(zip(t, 3e-3 * np.sin(2 * np.pi * 4.6 * t))), dtype=[("time", float), ("r", float)])
+
+
+@pytest.mark.parametrize("controller", ["p", "imc"])
+def test_simulation_through_the_fmu_matches_moldosc_simulate(exported, controller):
+    t = np.arange(0, 2.0 + DT / 2, DT)
+    res = simulate_fmu(str(exported["nucor-testbed", controller]), stop_time=2.0, step_size=DT, output_interval=DT,
+                       input=_reference_input(t), output=["x_p", "x_m", "v_m", "P_A"])
+    ref = simulate(load_preset("nucor-testbed").with_section("operation", controller=controller), 2.0).signals
+    n = len(ref["time"])
+    assert np.allclose(res["time"][:n], ref["time"])
+    for fmu_name, name, tol in (("x_p", "piston", 1e-12), ("x_m", "mold", 1e-12), ("v_m", "mold_velocity", 1e-10),
+                                ("P_A", "pressure_a", 1e-3)):
+        assert np.max(np.abs(res[fmu_name][:n] - ref[name])) < tol, fmu_name
+
+
+def _slave(path, tmp_path, log=None):
+    unzipped = extract(str(path), str(tmp_path / path.stem))
+    md = read_model_description(unzipped)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="test")
+    callbacks = None
+    if log is not None:
+        from fmpy.logging import addLoggerProxy
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: log.append((status, msg.decode())))
+        addLoggerProxy(byref(callbacks))
+    slave.instantiate(callbacks=callbacks)
+    vrs = {v.name: v.valueReference for v in md.modelVariables}
+    return slave, vrs, unzipped
+
+
+def _start(slave):
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+
+
+def test_fmu_state_round_trips_and_serializes(exported, tmp_path):
+    slave, vr, _ = _slave(exported["nucor-testbed", "p"], tmp_path)
+    _start(slave)
+    t = 0.0
+    for k in range(400):
+        slave.setReal([vr["r"]], [3e-3 * np.sin(2 * np.pi * 4.6 * t)])
+        slave.doStep(t, DT)
+        t += DT
+    saved = slave.getFMUstate()
+    blob = slave.serializeFMUstate(saved)
+
+    def run_on(t0):
+        out, tt = [], t0
+        for _ in range(200):
+            slave.setReal([vr["r"]], [3e-3 * np.sin(2 * np.pi * 4.6 * tt)])
+            slave.doStep(tt, DT)
+            tt += DT
+            out.append(slave.getReal([vr["x_p"], vr["x_m"]]))
+        return np.array(out)
+
+    first = run_on(t)
+    slave.setFMUstate(saved)
+    assert slave.getReal([vr["time"]])[0] == pytest.approx(t)
+    np.testing.assert_array_equal(run_on(t), first)
+    restored = slave.deSerializeFMUstate(blob)
+    slave.setFMUstate(restored)
+    np.testing.assert_array_equal(run_on(t), first)
+    slave.freeFMUstate(saved)
+    slave.freeFMUstate(restored)
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_a_p_controller_outside_the_fmu_reproduces_the_internal_one(exported, tmp_path):
+    slave, vr, _ = _slave(exported["nucor-testbed", "none"], tmp_path)
+    gain = 0.6
+    # Start where the internal loop rests: u_hold = K (r(0) − x_p), with u_hold the
+    # spool position that holds the weight (the FMU's command at rest).
+    _start(slave)
+    holding = slave.getReal([vr["u_applied"]])[0]
+    slave.reset()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal([vr["initial_piston_position"]], [-holding / gain])
+    slave.exitInitializationMode()
+    x_p, t, trace = slave.getReal([vr["x_p"]])[0], 0.0, []
+    for _ in range(4000):
+        u = gain * (3e-3 * np.sin(2 * np.pi * 4.6 * t) - x_p)
+        trace.append(x_p)
+        slave.setReal([vr["u"]], [u])
+        slave.doStep(t, DT)
+        t += DT
+        x_p = slave.getReal([vr["x_p"]])[0]
+    slave.terminate()
+    slave.freeInstance()
+    ref = simulate(load_preset("nucor-testbed").with_section("operation", controller="p"), 2.0).signals
+    assert np.max(np.abs(np.array(trace) - ref["piston"][:4000])) < 1e-12
+
+
+def test_parameters_are_tunable_before_initialization_only(exported, tmp_path):
+    log = []
+    slave, vr, _ = _slave(exported["nucor-testbed", "p"], tmp_path, log)
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal([vr["controller.gain"]], [0.3])
+    slave.exitInitializationMode()
+    t = 0.0
+    xs = []
+    for _ in range(4000):
+        slave.setReal([vr["r"]], [3e-3 * np.sin(2 * np.pi * 4.6 * t)])
+        slave.doStep(t, DT)
+        t += DT
+        xs.append(slave.getReal([vr["x_p"]])[0])
+    ref = simulate(load_preset("nucor-testbed").with_section("operation", controller="p", gain=0.3), 2.0).signals
+    assert np.max(np.abs(np.array(xs)[:-1] - ref["piston"][1:])) < 1e-12  # xs[k] is at (k + 1)·dt
+    with pytest.raises(Exception):
+        slave.setReal([vr["beam.mold_mass"]], [2300.0])
+    assert any(status == 3 and "fixed parameter" in msg for status, msg in log)
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_bad_calls_and_non_finite_inputs_are_errors_not_crashes(exported, tmp_path):
+    log = []
+    slave, vr, _ = _slave(exported["nucor-testbed", "none"], tmp_path, log)
+    with pytest.raises(Exception):
+        slave.doStep(0.0, DT)  # before initialization
+    _start(slave)
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(Exception):
+            slave.setReal([vr["u"]], [bad])
+    with pytest.raises(Exception):
+        slave.doStep(1.0, DT)  # not the FMU's current time
+    with pytest.raises(Exception):
+        slave.getReal([9999])
+    slave.doStep(0.0, DT)  # still usable after the refused calls
+    messages = " | ".join(msg for _, msg in log)
+    assert "fmi2DoStep is not allowed in state Instantiated" in messages
+    assert "u = NaN rejected: must be finite" in messages and "unknown value reference 9999" in messages
+    # A valve held wide open drives the piston to its stroke: an error with the time, then Failed.
+    slave.setReal([vr["u"]], [1e-3])
+    t = DT
+    with pytest.raises(Exception):
+        for _ in range(20000):
+            slave.doStep(t, DT)
+            t += DT
+    assert "end of its stroke" in " | ".join(msg for _, msg in log)
+    slave.freeInstance()
+
+
+def test_variable_communication_steps_keep_the_controller_clock(exported, tmp_path):
+    """Steps of 0.3/0.7 ms against 0.5 ms, a held 1 mm reference: the internal
+    2 kHz controller samples on its own grid either way."""
+    results = []
+    for steps in ([DT], [3e-4, 7e-4]):
+        slave, vr, _ = _slave(exported["nucor-testbed", "p"], tmp_path / str(len(steps)))
+        _start(slave)
+        slave.setReal([vr["r"]], [1e-3])
+        t, k = 0.0, 0
+        while t < 0.2 - 1e-12:
+            h = steps[k % len(steps)]
+            slave.doStep(t, h)
+            t += h
+            k += 1
+        results.append(slave.getReal([vr["x_p"], vr["x_m"]]))
+        slave.terminate()
+        slave.freeInstance()
+    assert np.max(np.abs(np.subtract(*results))) < 1e-7
+
+
+def test_export_errors_are_clear(tmp_path, capsys):
+    assert main(["fmu", "export", "nucor-testbed", "--out", str(tmp_path / "x.zip")]) == 2
+    assert "ends in .fmu" in capsys.readouterr().err
+    assert main(["fmu", "export", "nucor-testbed", "--set", "beam.mold_mass=-1", "--out", str(tmp_path / "x.fmu")]) == 2
+    assert "beam.mold_mass = -1" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _cleanup(tmp_path_factory):
+    yield
+    shutil.rmtree(tmp_path_factory.getbasetemp(), ignore_errors=True)
