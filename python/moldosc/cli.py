@@ -265,6 +265,22 @@ def cmd_simulate(args) -> None:
 def cmd_bench(args) -> None:
     from moldosc.benchmarks import run_bench
 
+    if args.fmu:
+        from moldosc.benchmarks.fmu import fmu_step_cost
+
+        rows = fmu_step_cost()
+        if args.json:
+            _print_json([r.__dict__ | {"realtime_factor": r.realtime_factor} for r in rows])
+            return
+        print(f"{'FMU controller':14s} {'steps':>6s} {'median [µs]':>12s} {'99.9 % [µs]':>12s} {'worst [µs]':>11s} "
+              f"{'× real time':>12s} {'core step [µs]':>15s}")
+        for r in rows:
+            print(f"{r.controller:14s} {r.steps:6d} {r.median_us:12.2f} {r.p999_us:12.2f} {r.worst_us:11.1f} "
+                  f"{r.realtime_factor:12.1f} {r.core_median_us:15.3f}")
+        print("one step = fmi2SetReal + fmi2DoStep(0.5 ms) + fmi2GetReal through FMPy (ctypes); core step = "
+              "Simulation.step inside Rust")
+        return
+
     quiet = (lambda _msg: None) if args.json else (lambda msg: print(f"  … {msg}", file=sys.stderr))
     result = run_bench(quick=args.quick, repeat=args.repeat, progress=quiet)
     if args.json:
@@ -546,6 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
     p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")
     p.add_argument("--repeat", type=int, default=3, help="runs per moldosc configuration (median; default 3)")
+    p.add_argument("--fmu", action="store_true", help="instead: the cost of one FMU step through FMPy")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 
