@@ -227,3 +227,35 @@ def test_export_errors_are_clear(tmp_path, capsys):
 def _cleanup(tmp_path_factory):
     yield
     shutil.rmtree(tmp_path_factory.getbasetemp(), ignore_errors=True)
+
+
+def test_the_fmu_reproduces_the_testbed_case(exported, testbed_case):
+    """The whole case (default duration) through the P + filter FMU: the same
+    signals as the library's run, so the same harmonics."""
+    from moldosc.analysis.summary import summarize
+
+    ref = testbed_case.filtered.result.signals
+    stop = float(ref["time"][-1])
+    t = np.arange(0, stop + DT / 2, DT)
+    res = simulate_fmu(str(exported["nucor-testbed", "imc"]), stop_time=stop, step_size=DT, output_interval=DT,
+                       input=_reference_input(t), output=["x_p", "x_m", "v_m"])
+    n = len(ref["time"])
+    for fmu_name, name in (("x_p", "piston"), ("x_m", "mold")):
+        assert np.max(np.abs(res[fmu_name][:n] - ref[name])) < 1e-12, fmu_name
+    signals = {"time": res["time"][:n], "piston": res["x_p"][:n], "mold": res["x_m"][:n],
+               "mold_velocity": res["v_m"][:n], "piston_velocity": np.gradient(res["x_p"][:n], DT)}
+    s = summarize(signals, 4.6, testbed_case.plant.operation.casting_speed)
+    assert s.mold.position.amplitude(2) == pytest.approx(testbed_case.filtered.summary.mold.position.amplitude(2),
+                                                         rel=1e-6)
+
+
+def test_a_coarser_beam_exports_and_runs(tmp_path):
+    path = tmp_path / "coarse.fmu"
+    assert main(["fmu", "export", "severstal", "--n", "20", "--out", str(path)]) == 0
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert "fd n = 20" in md.description
+    u = np.array([(0.0, 0.0), (1.0, 0.0)], dtype=[("time", float), ("u", float)])
+    res = simulate_fmu(str(path), stop_time=0.5, step_size=DT, input=u, output=["x_p", "x_m"])
+    # Spool centred (u = 0 instead of the holding command): the piston creeps, slowly.
+    assert np.all(np.isfinite(res["x_m"])) and abs(res["x_p"][-1]) < 1e-2
