@@ -160,7 +160,17 @@ enum Stepper {
     Reduced(Box<(ReducedPlant, Etd2)>),
 }
 
+impl Clone for Stepper {
+    fn clone(&self) -> Self {
+        match self {
+            Stepper::Full(i) => Stepper::Full(i.clone_boxed()),
+            Stepper::Reduced(r) => Stepper::Reduced(r.clone()),
+        }
+    }
+}
+
 /// Plant + controller + integrator.
+#[derive(Clone)]
 pub struct Simulation {
     plant: Plant,
     law: Law,

@@ -6,6 +6,7 @@
 mod beam;
 mod errors;
 mod fmu;
+mod realtime;
 mod simulation;
 
 use pyo3::prelude::*;
@@ -17,5 +18,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     beam::register(m)?;
     simulation::register(m)?;
     fmu::register(m)?;
+    realtime::register(m)?;
     Ok(())
 }

@@ -161,7 +161,7 @@ fn bad(name: &str, value: impl std::fmt::Display, allowed: &str) -> PyErr {
 /// sample period at a time.
 #[pyclass(name = "Simulation", module = "moldosc._core")]
 pub struct PySimulation {
-    inner: Simulation,
+    pub(crate) inner: Simulation,
 }
 
 #[pymethods]

@@ -41,6 +41,9 @@ pub trait Integrator {
 
     /// Advances `x` from `t` to `t + h` in place.
     fn step(&mut self, system: &dyn OdeSystem, t: f64, h: f64, x: &mut [f64]) -> Result<()>;
+
+    /// A copy behind a new box (simulations are cloned, e.g. to run on another thread).
+    fn clone_boxed(&self) -> Box<dyn Integrator + Send + Sync>;
 }
 
 /// The general integrators (any [`OdeSystem`]), by name. The simulation

@@ -36,6 +36,10 @@ impl Integrator for Rk4 {
         "rk4"
     }
 
+    fn clone_boxed(&self) -> Box<dyn Integrator + Send + Sync> {
+        Box::new(self.clone())
+    }
+
     fn order(&self) -> u32 {
         4
     }

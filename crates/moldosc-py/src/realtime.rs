@@ -1,0 +1,182 @@
+//! The real-time loop (`moldosc serve`): a simulation stepped in wall-clock
+//! time on its own native thread, so Python (the OPC UA server, the CLI)
+//! never holds it up.
+
+use moldosc_core::simulation::Snapshot;
+use moldosc_rt::{RealtimeOptions, Runner, Status};
+use numpy::{IntoPyArray, PyArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::simulation::PySimulation;
+
+fn err(e: String) -> PyErr {
+    PyRuntimeError::new_err(e)
+}
+
+#[pyclass(name = "Realtime", module = "moldosc._core")]
+pub struct PyRealtime {
+    runner: Runner,
+}
+
+fn status_dict<'py>(py: Python<'py>, s: &Status) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("running", s.running)?;
+    d.set_item("steps", s.steps)?;
+    d.set_item("late_steps", s.late_steps)?;
+    d.set_item("steps_without_command", s.steps_without_command)?;
+    d.set_item("lateness_worst_s", s.lateness.worst())?;
+    d.set_item("lateness_p999_s", s.lateness.quantile(0.999))?;
+    d.set_item("lateness_median_s", s.lateness.quantile(0.5))?;
+    d.set_item("watchdog_tripped", s.watchdog_tripped)?;
+    d.set_item("watchdog_trips", s.watchdog_trips)?;
+    d.set_item("sim_time_s", s.sim_time)?;
+    d.set_item("error", s.error.clone())?;
+    let p = &s.packets;
+    let packets = PyDict::new(py);
+    for (k, v) in [
+        ("received", p.received),
+        ("applied", p.applied),
+        ("truncated", p.truncated),
+        ("malformed", p.malformed),
+        ("out_of_range", p.out_of_range),
+        ("duplicate", p.duplicate),
+        ("stale", p.stale),
+        ("sent", p.sent),
+        ("send_errors", p.send_errors),
+    ] {
+        packets.set_item(k, v)?;
+    }
+    d.set_item("packets", packets)?;
+    Ok(d)
+}
+
+#[pymethods]
+impl PyRealtime {
+    /// Steps a copy of `simulation` at its own control rate. `external`: the
+    /// command comes from clients (UDP packets, `write_command`), and after
+    /// `watchdog_s` of silence the valve goes to the holding command.
+    #[new]
+    #[pyo3(signature = (simulation, *, external, watchdog_s=0.02, udp=None, record=false, record_limit=50_000_000))]
+    fn new(
+        simulation: &PySimulation,
+        external: bool,
+        watchdog_s: f64,
+        udp: Option<String>,
+        record: bool,
+        record_limit: usize,
+    ) -> PyResult<Self> {
+        let sim = simulation.inner.clone();
+        let udp = match udp {
+            Some(text) => Some(text.parse().map_err(|_| PyValueError::new_err(format!("udp = {text:?}: expected HOST:PORT, e.g. 127.0.0.1:5005")))?),
+            None => None,
+        };
+        let options = RealtimeOptions {
+            rate_hz: 1.0 / sim.period(),
+            external,
+            watchdog_s,
+            safe_command: sim.command(),
+            command_limit: sim.plant().servo().params().spool_limit,
+            udp,
+            record,
+            record_limit,
+        };
+        Ok(Self {
+            runner: Runner::spawn(sim, options).map_err(err)?,
+        })
+    }
+
+    /// `HOST:PORT` the UDP fast path listens on (None without it).
+    #[getter]
+    fn udp_address(&self) -> Option<String> {
+        self.runner.udp_address().map(|a| a.to_string())
+    }
+
+    fn start(&self) -> PyResult<()> {
+        self.runner.run(true).map_err(err)
+    }
+
+    fn pause(&self) -> PyResult<()> {
+        self.runner.run(false).map_err(err)
+    }
+
+    /// Back to the static equilibrium the loop started from.
+    fn reset(&self) -> PyResult<()> {
+        self.runner.reset().map_err(err)
+    }
+
+    /// Stops the loop for good and joins its thread.
+    fn stop(&mut self, py: Python<'_>) {
+        let runner = &mut self.runner;
+        py.detach(|| runner.shutdown());
+    }
+
+    fn write_command(&self, command: f64) -> PyResult<()> {
+        self.runner.write_command(command).map_err(PyValueError::new_err)
+    }
+
+    fn status<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        status_dict(py, &self.runner.status())
+    }
+
+    /// The latest outputs (after the last step), or None before the first.
+    fn outputs<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(s) = self.runner.latest() else { return Ok(None) };
+        let d = PyDict::new(py);
+        let p = &s.plant;
+        for (k, v) in [
+            ("time", s.time),
+            ("reference", s.reference),
+            ("piston", p.piston),
+            ("mold", p.mold),
+            ("mold_velocity", p.mold_velocity),
+            ("pressure_a", p.pressure_a),
+            ("pressure_b", p.pressure_b),
+            ("spool", p.spool),
+            ("command", s.command),
+        ] {
+            d.set_item(k, v)?;
+        }
+        Ok(Some(d))
+    }
+
+    fn save<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.runner.save().map_err(err)?;
+        let d = PyDict::new(py);
+        d.set_item("time", s.time)?;
+        d.set_item("command", s.command)?;
+        d.set_item("filter_output", s.filter_output)?;
+        d.set_item("state", s.state.into_pyarray(py))?;
+        d.set_item("controller", s.controller.into_pyarray(py))?;
+        d.set_item("samples", s.samples)?;
+        Ok(d)
+    }
+
+    fn restore(&self, snapshot: &Bound<'_, PyDict>) -> PyResult<()> {
+        let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+            snapshot.get_item(key)?.ok_or_else(|| PyValueError::new_err(format!("snapshot: missing key {key:?}")))
+        };
+        let s = Snapshot {
+            time: get("time")?.extract()?,
+            command: get("command")?.extract()?,
+            filter_output: get("filter_output")?.extract()?,
+            state: get("state")?.extract()?,
+            controller: get("controller")?.extract()?,
+            samples: get("samples")?.extract()?,
+        };
+        self.runner.restore(s).map_err(err)
+    }
+
+    /// Recorded samples as a (9, n) array: t, r, x_p, x_m, v_m, P_A, P_B, x_s, u (emptied).
+    fn take_recording<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let rows = self.runner.take_recording();
+        let n = rows.len();
+        let flat: Vec<f64> = rows.into_iter().flatten().collect();
+        flat.into_pyarray(py).reshape([n, 9])?.call_method0("transpose")
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyRealtime>()
+}

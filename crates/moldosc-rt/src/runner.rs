@@ -1,0 +1,426 @@
+//! A simulation stepped in wall-clock time on a thread of its own.
+//!
+//! The loop owns the [`Simulation`]; clients reach it only through a short
+//! mutex-protected exchange (latest outputs, status, the externally written
+//! command) and a request queue it drains between steps, so no client can
+//! stall it. Step `k` is due at `start + k·period`; when the loop falls
+//! behind, steps run back to back until it has caught up (the simulated clock
+//! is never slowed), and every step that starts more than
+//! [`LATE_FRACTION`] of a period after its slot is counted as late.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use moldosc_core::simulation::{Sample, Simulation, Snapshot};
+
+use crate::packet::{decode_command, encode_measurement, Measurement, Rejection, FLAG_WATCHDOG};
+use crate::stats::LatenessHistogram;
+
+/// A step is late when it starts this fraction of a period after its slot.
+pub const LATE_FRACTION: f64 = 0.1;
+
+/// Below this the loop spins instead of sleeping (sleep overshoots by ~60 µs).
+const SPIN: Duration = Duration::from_micros(150);
+
+#[derive(Debug, Clone)]
+pub struct RealtimeOptions {
+    /// Steps per second (the simulation's own control period must match).
+    pub rate_hz: f64,
+    /// External mode: the command comes from clients; the watchdog applies.
+    pub external: bool,
+    /// Silence after which the valve goes to `safe_command` \[s\].
+    pub watchdog_s: f64,
+    /// Spool command of the safe position \[m\] (the one that holds the load).
+    pub safe_command: f64,
+    /// Largest accepted spool command magnitude \[m\] (the spool's travel).
+    pub command_limit: f64,
+    /// Where to listen for command packets (measurements go back to the sender).
+    pub udp: Option<SocketAddr>,
+    /// Keep every sample (up to `record_limit`).
+    pub record: bool,
+    pub record_limit: usize,
+}
+
+/// Counters of the UDP fast path.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PacketCounts {
+    pub received: u64,
+    pub applied: u64,
+    pub truncated: u64,
+    pub malformed: u64,
+    pub out_of_range: u64,
+    pub duplicate: u64,
+    pub stale: u64,
+    pub sent: u64,
+    pub send_errors: u64,
+}
+
+/// What the loop reports.
+#[derive(Debug, Clone, Default)]
+pub struct Status {
+    pub running: bool,
+    pub steps: u64,
+    pub late_steps: u64,
+    /// Steps that found no fresh command since the previous one (external mode).
+    pub steps_without_command: u64,
+    pub lateness: LatenessHistogram,
+    pub watchdog_tripped: bool,
+    pub watchdog_trips: u64,
+    pub packets: PacketCounts,
+    pub sim_time: f64,
+    /// Why the loop stopped by itself (the simulation diverged), if it did.
+    pub error: Option<String>,
+}
+
+enum Request {
+    Run(bool),
+    Reset(Box<Snapshot>),
+    Save(Sender<Snapshot>),
+    Restore(Box<Snapshot>),
+}
+
+struct Exchange {
+    status: Status,
+    latest: Option<Sample>,
+    /// A command written by a client other than UDP (OPC UA, Python).
+    written_command: Option<f64>,
+    recording: Vec<[f64; 9]>,
+}
+
+/// Handle to the real-time loop.
+pub struct Runner {
+    exchange: Arc<Mutex<Exchange>>,
+    stop: Arc<AtomicBool>,
+    requests: Sender<Request>,
+    thread: Option<JoinHandle<()>>,
+    udp_address: Option<SocketAddr>,
+    initial: Snapshot,
+    options: RealtimeOptions,
+}
+
+fn lock(m: &Mutex<Exchange>) -> std::sync::MutexGuard<'_, Exchange> {
+    // A panicking client thread must not take the plant down with it.
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+impl Runner {
+    /// Starts the loop (paused) on its own thread.
+    pub fn spawn(sim: Simulation, options: RealtimeOptions) -> Result<Self, String> {
+        if !(options.rate_hz.is_finite() && options.rate_hz > 0.0) {
+            return Err(format!("rate {} Hz: must be finite and > 0", options.rate_hz));
+        }
+        if (sim.period() * options.rate_hz - 1.0).abs() > 1e-9 {
+            return Err(format!("the simulation steps {} s, the loop runs at {} Hz: they must agree", sim.period(), options.rate_hz));
+        }
+        if !(options.watchdog_s.is_finite() && options.watchdog_s > 0.0) {
+            return Err(format!("watchdog {} s: must be finite and > 0", options.watchdog_s));
+        }
+        let socket = match options.udp {
+            Some(addr) => {
+                let s = UdpSocket::bind(addr).map_err(|e| format!("cannot listen on UDP {addr}: {e}"))?;
+                s.set_nonblocking(true).map_err(|e| e.to_string())?;
+                Some(s)
+            }
+            None => None,
+        };
+        let udp_address = socket.as_ref().and_then(|s| s.local_addr().ok());
+        let exchange = Arc::new(Mutex::new(Exchange {
+            status: Status::default(),
+            latest: None,
+            written_command: None,
+            recording: Vec::new(),
+        }));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (requests, inbox) = mpsc::channel();
+        let initial = sim.snapshot();
+        let worker = Worker {
+            sim,
+            options: options.clone(),
+            exchange: exchange.clone(),
+            stop: stop.clone(),
+            inbox,
+            socket,
+            peer: None,
+            last_sequence: None,
+            last_command_at: None,
+            fresh: false,
+            status: Status::default(),
+        };
+        let thread = std::thread::Builder::new()
+            .name("moldosc-realtime".into())
+            .spawn(move || worker.run())
+            .map_err(|e| format!("cannot start the real-time thread: {e}"))?;
+        Ok(Self {
+            exchange,
+            stop,
+            requests,
+            thread: Some(thread),
+            udp_address,
+            initial,
+            options,
+        })
+    }
+
+    pub fn udp_address(&self) -> Option<SocketAddr> {
+        self.udp_address
+    }
+
+    fn send(&self, r: Request) -> Result<(), String> {
+        self.requests.send(r).map_err(|_| "the real-time loop has stopped".to_string())
+    }
+
+    /// Runs (`true`) or pauses the stepping; the clock restarts from now.
+    pub fn run(&self, running: bool) -> Result<(), String> {
+        self.send(Request::Run(running))
+    }
+
+    /// Back to the initial state (the static equilibrium).
+    pub fn reset(&self) -> Result<(), String> {
+        self.send(Request::Reset(Box::new(self.initial.clone())))
+    }
+
+    pub fn save(&self) -> Result<Snapshot, String> {
+        let (tx, rx) = mpsc::channel();
+        self.send(Request::Save(tx))?;
+        rx.recv_timeout(Duration::from_secs(2)).map_err(|_| "the real-time loop did not answer".to_string())
+    }
+
+    pub fn restore(&self, snapshot: Snapshot) -> Result<(), String> {
+        self.send(Request::Restore(Box::new(snapshot)))
+    }
+
+    /// Writes the spool command (external mode; UDP commands write it too).
+    pub fn write_command(&self, command: f64) -> Result<(), String> {
+        if !self.options.external {
+            return Err("the command is written only with an external controller".into());
+        }
+        if !(command.is_finite() && command.abs() <= self.options.command_limit) {
+            return Err(format!("command {command} m: must be finite and within ±{} m", self.options.command_limit));
+        }
+        lock(&self.exchange).written_command = Some(command);
+        Ok(())
+    }
+
+    pub fn status(&self) -> Status {
+        lock(&self.exchange).status.clone()
+    }
+
+    pub fn latest(&self) -> Option<Sample> {
+        lock(&self.exchange).latest
+    }
+
+    /// The recorded samples `[t, r, x_p, x_m, v_m, P_A, P_B, x_s, u]`, emptied.
+    pub fn take_recording(&self) -> Vec<[f64; 9]> {
+        std::mem::take(&mut lock(&self.exchange).recording)
+    }
+
+    /// Stops the loop and waits for its thread.
+    pub fn shutdown(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Runner {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+struct Worker {
+    sim: Simulation,
+    options: RealtimeOptions,
+    exchange: Arc<Mutex<Exchange>>,
+    stop: Arc<AtomicBool>,
+    inbox: Receiver<Request>,
+    socket: Option<UdpSocket>,
+    peer: Option<SocketAddr>,
+    last_sequence: Option<u32>,
+    last_command_at: Option<Instant>,
+    fresh: bool,
+    status: Status,
+}
+
+impl Worker {
+    fn run(mut self) {
+        let period = Duration::from_secs_f64(1.0 / self.options.rate_hz);
+        let late = period.mul_f64(LATE_FRACTION);
+        let mut origin = Instant::now();
+        let mut k: u32 = 0;
+        while !self.stop.load(Ordering::SeqCst) {
+            while let Ok(request) = self.inbox.try_recv() {
+                if self.handle(request) {
+                    origin = Instant::now();
+                    k = 0;
+                }
+            }
+            if !self.status.running {
+                std::thread::sleep(Duration::from_millis(1));
+                self.publish();
+                continue;
+            }
+            let due = origin + period * k;
+            let now = Instant::now();
+            if due > now + SPIN {
+                std::thread::sleep(due - now - SPIN);
+            }
+            while Instant::now() < due {
+                std::hint::spin_loop();
+            }
+            let lateness = Instant::now().saturating_duration_since(due);
+            self.status.lateness.add(lateness.as_secs_f64());
+            if lateness > late {
+                self.status.late_steps += 1;
+            }
+            self.receive();
+            if let Err(e) = self.tick() {
+                self.status.error = Some(e);
+                self.status.running = false;
+            }
+            k = k.wrapping_add(1);
+            if k == u32::MAX {
+                origin = due;
+                k = 0;
+            }
+            self.publish();
+        }
+        self.publish();
+    }
+
+    /// Applies a request; `true` when the loop's clock must restart.
+    fn handle(&mut self, request: Request) -> bool {
+        match request {
+            Request::Run(running) => {
+                let restart = running && !self.status.running;
+                self.status.running = running && self.status.error.is_none();
+                if restart {
+                    // The first step's command must not be judged by the pause.
+                    self.last_command_at = Some(Instant::now());
+                    self.send_measurement(None);
+                }
+                restart
+            }
+            Request::Reset(s) | Request::Restore(s) => {
+                if self.sim.restore(&s).is_ok() {
+                    self.status.error = None;
+                    self.status.sim_time = self.sim.time();
+                }
+                false
+            }
+            Request::Save(tx) => {
+                let _ = tx.send(self.sim.snapshot());
+                false
+            }
+        }
+    }
+
+    fn receive(&mut self) {
+        let Some(socket) = &self.socket else { return };
+        // Longer datagrams are cut to the buffer and counted as truncated.
+        let mut buf = [0u8; 512];
+        loop {
+            match socket.recv_from(&mut buf) {
+                Ok((len, from)) => {
+                    let p = &mut self.status.packets;
+                    p.received += 1;
+                    match decode_command(&buf[..len.min(buf.len())], self.options.command_limit, self.last_sequence) {
+                        Ok(c) => {
+                            p.applied += 1;
+                            self.last_sequence = Some(c.sequence);
+                            self.peer = Some(from);
+                            if self.options.external {
+                                let _ = self.sim.set_command(c.command);
+                                self.last_command_at = Some(Instant::now());
+                                self.fresh = true;
+                            }
+                        }
+                        Err(Rejection::Truncated) => p.truncated += 1,
+                        Err(Rejection::Malformed) => p.malformed += 1,
+                        Err(Rejection::OutOfRange) => p.out_of_range += 1,
+                        Err(Rejection::Duplicate) => p.duplicate += 1,
+                        Err(Rejection::Stale) => p.stale += 1,
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+    }
+
+    fn tick(&mut self) -> Result<(), String> {
+        if self.options.external {
+            if let Some(u) = lock(&self.exchange).written_command.take() {
+                self.sim.set_command(u).map_err(|e| e.to_string())?;
+                self.last_command_at = Some(Instant::now());
+                self.fresh = true;
+            }
+            if !self.fresh {
+                self.status.steps_without_command += 1;
+            }
+            self.fresh = false;
+            let silent = self.last_command_at.is_none_or(|t| t.elapsed().as_secs_f64() > self.options.watchdog_s);
+            if silent && !self.status.watchdog_tripped {
+                self.status.watchdog_tripped = true;
+                self.status.watchdog_trips += 1;
+            } else if !silent && self.status.watchdog_tripped {
+                self.status.watchdog_tripped = false;
+            }
+            if self.status.watchdog_tripped {
+                self.sim.set_command(self.options.safe_command).map_err(|e| e.to_string())?;
+            }
+        }
+        let sample = self.sim.step().map_err(|e| e.to_string())?;
+        self.status.steps += 1;
+        self.status.sim_time = self.sim.time();
+        if self.options.record {
+            let mut ex = lock(&self.exchange);
+            if ex.recording.len() < self.options.record_limit {
+                let p = &sample.plant;
+                ex.recording.push([
+                    sample.time,
+                    sample.reference,
+                    p.piston,
+                    p.mold,
+                    p.mold_velocity,
+                    p.pressure_a,
+                    p.pressure_b,
+                    p.spool,
+                    sample.command,
+                ]);
+            }
+        }
+        let after = self.sim.outputs().map_err(|e| e.to_string())?;
+        self.send_measurement(Some(after));
+        lock(&self.exchange).latest = Some(Sample {
+            time: self.sim.time(),
+            plant: after,
+            ..sample
+        });
+        Ok(())
+    }
+
+    /// Sends the state at the current time to the last controller heard from.
+    fn send_measurement(&mut self, outputs: Option<moldosc_core::PlantOutputs>) {
+        let (Some(socket), Some(peer)) = (&self.socket, self.peer) else { return };
+        let Some(o) = outputs.or_else(|| self.sim.outputs().ok()) else { return };
+        let m = Measurement {
+            flags: if self.status.watchdog_tripped { FLAG_WATCHDOG } else { 0 },
+            step: self.status.steps as u32,
+            acknowledged: self.last_sequence.unwrap_or(0),
+            values: [self.sim.time(), o.piston, o.mold, o.mold_velocity, o.pressure_a, o.pressure_b, o.spool, self.sim.command()],
+        };
+        match socket.send_to(&encode_measurement(&m), peer) {
+            Ok(_) => self.status.packets.sent += 1,
+            Err(_) => self.status.packets.send_errors += 1,
+        }
+    }
+
+    fn publish(&self) {
+        lock(&self.exchange).status = self.status.clone();
+    }
+}
