@@ -424,6 +424,36 @@ def cmd_fmu_export(args) -> None:
           f"model identifier {result.model_identifier}, GUID {result.guid})")
 
 
+def cmd_serve(args) -> None:
+    import time as _time
+
+    from moldosc.serve.server import start_session, status_line
+
+    plant = _plant(args)
+    session = start_session(plant, args.controller, args.rate, args.udp, args.watchdog, record=bool(args.record),
+                            allow_remote=args.allow_remote)
+    udp = session.realtime.udp_address
+    print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz"
+          + (f"; UDP fast path on {udp}" if udp else "") + "; Ctrl-C stops", flush=True)
+    stop_at = None if args.duration is None else _time.monotonic() + args.duration
+    try:
+        while stop_at is None or _time.monotonic() < stop_at:
+            _time.sleep(min(1.0, max(0.0, stop_at - _time.monotonic())) if stop_at else 1.0)
+            status = session.status()
+            print("  " + status_line(status), flush=True)
+            if status["error"]:
+                print(f"  stopped: {status['error']}", flush=True)
+                break
+    except KeyboardInterrupt:
+        pass
+    status = session.stop()
+    if args.record:
+        session.write_recording(args.record, status)
+        print(f"  recording written to {args.record}")
+    if args.json:
+        _print_json(status)
+
+
 def cmd_reproduce(args) -> None:
     from moldosc.reports import case_report
 
@@ -558,6 +588,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--n", type=_cells, help="cells per half beam (spectral: degree)")
     e.add_argument("--out", required=True, metavar="FILE.fmu")
     e.set_defaults(func=cmd_fmu_export)
+
+    p = sub.add_parser("serve", help="the plant in real time, for a production controller (UDP fast path)")
+    _plant_arguments(p)
+    p.add_argument("--controller", choices=["external", "p", "imc"], default="external",
+                   help="external: the valve command comes from the connected controller (default)")
+    p.add_argument("--rate", type=_positive_float, default=1000.0, metavar="HZ", help="step rate (default 1000)")
+    p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")
+    p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --udp address")
+    p.add_argument("--watchdog", type=_positive_float, default=0.02, metavar="S",
+                   help="external mode: silence after which the valve goes to its safe position (default 0.02)")
+    p.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S seconds of wall time")
+    p.add_argument("--record", metavar="FILE.h5", help="write every step to HDF5 when stopped")
+    p.add_argument("--json", action="store_true", help="print the final status as JSON")
+    p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
     p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")

@@ -118,14 +118,29 @@ mod tests {
     #[test]
     fn commands_round_trip_and_bad_ones_are_classified() {
         let p = encode_command(7, 2e-4);
-        assert_eq!(decode_command(&p, 1e-3, Some(6)), Ok(Command { sequence: 7, command: 2e-4 }));
-        assert_eq!(decode_command(&p[..20], 1e-3, None), Err(Rejection::Truncated));
+        assert_eq!(
+            decode_command(&p, 1e-3, Some(6)),
+            Ok(Command {
+                sequence: 7,
+                command: 2e-4
+            })
+        );
+        assert_eq!(
+            decode_command(&p[..20], 1e-3, None),
+            Err(Rejection::Truncated)
+        );
         assert_eq!(decode_command(&p, 1e-3, Some(7)), Err(Rejection::Duplicate));
         assert_eq!(decode_command(&p, 1e-3, Some(9)), Err(Rejection::Stale));
         // Wrap-around: 3 follows u32::MAX − 2.
         assert!(decode_command(&encode_command(3, 0.0), 1e-3, Some(u32::MAX - 2)).is_ok());
-        assert_eq!(decode_command(&encode_command(8, 5e-3), 1e-3, Some(7)), Err(Rejection::OutOfRange));
-        assert_eq!(decode_command(&encode_command(8, f64::NAN), 1e-3, Some(7)), Err(Rejection::Malformed));
+        assert_eq!(
+            decode_command(&encode_command(8, 5e-3), 1e-3, Some(7)),
+            Err(Rejection::OutOfRange)
+        );
+        assert_eq!(
+            decode_command(&encode_command(8, f64::NAN), 1e-3, Some(7)),
+            Err(Rejection::Malformed)
+        );
         let mut bad = p;
         bad[0] = b'X';
         assert_eq!(decode_command(&bad, 1e-3, None), Err(Rejection::Malformed));

@@ -111,17 +111,28 @@ impl Runner {
     /// Starts the loop (paused) on its own thread.
     pub fn spawn(sim: Simulation, options: RealtimeOptions) -> Result<Self, String> {
         if !(options.rate_hz.is_finite() && options.rate_hz > 0.0) {
-            return Err(format!("rate {} Hz: must be finite and > 0", options.rate_hz));
+            return Err(format!(
+                "rate {} Hz: must be finite and > 0",
+                options.rate_hz
+            ));
         }
         if (sim.period() * options.rate_hz - 1.0).abs() > 1e-9 {
-            return Err(format!("the simulation steps {} s, the loop runs at {} Hz: they must agree", sim.period(), options.rate_hz));
+            return Err(format!(
+                "the simulation steps {} s, the loop runs at {} Hz: they must agree",
+                sim.period(),
+                options.rate_hz
+            ));
         }
         if !(options.watchdog_s.is_finite() && options.watchdog_s > 0.0) {
-            return Err(format!("watchdog {} s: must be finite and > 0", options.watchdog_s));
+            return Err(format!(
+                "watchdog {} s: must be finite and > 0",
+                options.watchdog_s
+            ));
         }
         let socket = match options.udp {
             Some(addr) => {
-                let s = UdpSocket::bind(addr).map_err(|e| format!("cannot listen on UDP {addr}: {e}"))?;
+                let s = UdpSocket::bind(addr)
+                    .map_err(|e| format!("cannot listen on UDP {addr}: {e}"))?;
                 s.set_nonblocking(true).map_err(|e| e.to_string())?;
                 Some(s)
             }
@@ -170,7 +181,9 @@ impl Runner {
     }
 
     fn send(&self, r: Request) -> Result<(), String> {
-        self.requests.send(r).map_err(|_| "the real-time loop has stopped".to_string())
+        self.requests
+            .send(r)
+            .map_err(|_| "the real-time loop has stopped".to_string())
     }
 
     /// Runs (`true`) or pauses the stepping; the clock restarts from now.
@@ -186,7 +199,8 @@ impl Runner {
     pub fn save(&self) -> Result<Snapshot, String> {
         let (tx, rx) = mpsc::channel();
         self.send(Request::Save(tx))?;
-        rx.recv_timeout(Duration::from_secs(2)).map_err(|_| "the real-time loop did not answer".to_string())
+        rx.recv_timeout(Duration::from_secs(2))
+            .map_err(|_| "the real-time loop did not answer".to_string())
     }
 
     pub fn restore(&self, snapshot: Snapshot) -> Result<(), String> {
@@ -199,7 +213,10 @@ impl Runner {
             return Err("the command is written only with an external controller".into());
         }
         if !(command.is_finite() && command.abs() <= self.options.command_limit) {
-            return Err(format!("command {command} m: must be finite and within ±{} m", self.options.command_limit));
+            return Err(format!(
+                "command {command} m: must be finite and within ±{} m",
+                self.options.command_limit
+            ));
         }
         lock(&self.exchange).written_command = Some(command);
         Ok(())
@@ -324,30 +341,29 @@ impl Worker {
         let Some(socket) = &self.socket else { return };
         // Longer datagrams are cut to the buffer and counted as truncated.
         let mut buf = [0u8; 512];
-        loop {
-            match socket.recv_from(&mut buf) {
-                Ok((len, from)) => {
-                    let p = &mut self.status.packets;
-                    p.received += 1;
-                    match decode_command(&buf[..len.min(buf.len())], self.options.command_limit, self.last_sequence) {
-                        Ok(c) => {
-                            p.applied += 1;
-                            self.last_sequence = Some(c.sequence);
-                            self.peer = Some(from);
-                            if self.options.external {
-                                let _ = self.sim.set_command(c.command);
-                                self.last_command_at = Some(Instant::now());
-                                self.fresh = true;
-                            }
-                        }
-                        Err(Rejection::Truncated) => p.truncated += 1,
-                        Err(Rejection::Malformed) => p.malformed += 1,
-                        Err(Rejection::OutOfRange) => p.out_of_range += 1,
-                        Err(Rejection::Duplicate) => p.duplicate += 1,
-                        Err(Rejection::Stale) => p.stale += 1,
+        while let Ok((len, from)) = socket.recv_from(&mut buf) {
+            let p = &mut self.status.packets;
+            p.received += 1;
+            match decode_command(
+                &buf[..len.min(buf.len())],
+                self.options.command_limit,
+                self.last_sequence,
+            ) {
+                Ok(c) => {
+                    p.applied += 1;
+                    self.last_sequence = Some(c.sequence);
+                    self.peer = Some(from);
+                    if self.options.external {
+                        let _ = self.sim.set_command(c.command);
+                        self.last_command_at = Some(Instant::now());
+                        self.fresh = true;
                     }
                 }
-                Err(_) => break,
+                Err(Rejection::Truncated) => p.truncated += 1,
+                Err(Rejection::Malformed) => p.malformed += 1,
+                Err(Rejection::OutOfRange) => p.out_of_range += 1,
+                Err(Rejection::Duplicate) => p.duplicate += 1,
+                Err(Rejection::Stale) => p.stale += 1,
             }
         }
     }
@@ -363,7 +379,9 @@ impl Worker {
                 self.status.steps_without_command += 1;
             }
             self.fresh = false;
-            let silent = self.last_command_at.is_none_or(|t| t.elapsed().as_secs_f64() > self.options.watchdog_s);
+            let silent = self
+                .last_command_at
+                .is_none_or(|t| t.elapsed().as_secs_f64() > self.options.watchdog_s);
             if silent && !self.status.watchdog_tripped {
                 self.status.watchdog_tripped = true;
                 self.status.watchdog_trips += 1;
@@ -371,7 +389,9 @@ impl Worker {
                 self.status.watchdog_tripped = false;
             }
             if self.status.watchdog_tripped {
-                self.sim.set_command(self.options.safe_command).map_err(|e| e.to_string())?;
+                self.sim
+                    .set_command(self.options.safe_command)
+                    .map_err(|e| e.to_string())?;
             }
         }
         let sample = self.sim.step().map_err(|e| e.to_string())?;
@@ -406,13 +426,30 @@ impl Worker {
 
     /// Sends the state at the current time to the last controller heard from.
     fn send_measurement(&mut self, outputs: Option<moldosc_core::PlantOutputs>) {
-        let (Some(socket), Some(peer)) = (&self.socket, self.peer) else { return };
-        let Some(o) = outputs.or_else(|| self.sim.outputs().ok()) else { return };
+        let (Some(socket), Some(peer)) = (&self.socket, self.peer) else {
+            return;
+        };
+        let Some(o) = outputs.or_else(|| self.sim.outputs().ok()) else {
+            return;
+        };
         let m = Measurement {
-            flags: if self.status.watchdog_tripped { FLAG_WATCHDOG } else { 0 },
+            flags: if self.status.watchdog_tripped {
+                FLAG_WATCHDOG
+            } else {
+                0
+            },
             step: self.status.steps as u32,
             acknowledged: self.last_sequence.unwrap_or(0),
-            values: [self.sim.time(), o.piston, o.mold, o.mold_velocity, o.pressure_a, o.pressure_b, o.spool, self.sim.command()],
+            values: [
+                self.sim.time(),
+                o.piston,
+                o.mold,
+                o.mold_velocity,
+                o.pressure_a,
+                o.pressure_b,
+                o.spool,
+                self.sim.command(),
+            ],
         };
         match socket.send_to(&encode_measurement(&m), peer) {
             Ok(_) => self.status.packets.sent += 1,

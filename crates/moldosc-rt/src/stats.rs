@@ -57,7 +57,11 @@ impl LatenessHistogram {
     }
 
     pub fn mean(&self) -> f64 {
-        if self.total == 0 { 0.0 } else { self.sum / self.total as f64 }
+        if self.total == 0 {
+            0.0
+        } else {
+            self.sum / self.total as f64
+        }
     }
 
     /// The `q`-quantile (0…1), as the upper edge of its bin (≤ 12 % high), capped at the worst.

@@ -1,0 +1,121 @@
+"""Starting, watching and stopping a real-time session; its recording."""
+
+from __future__ import annotations
+
+import dataclasses
+import ipaddress
+import json
+import math
+import struct
+import time
+from pathlib import Path
+
+import numpy as np
+
+from moldosc import _core
+from moldosc.config import PlantConfig
+from moldosc.errors import ConfigError
+from moldosc.io import atomic_path
+
+__all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RealtimeSession", "start_session"]
+
+COMMAND_FORMAT = struct.Struct("<4sBBHIId")
+MEASUREMENT_FORMAT = struct.Struct("<4sBBHII8d")
+
+#: Channels of the recording and their units.
+RECORD_CHANNELS = {"time": "s", "reference": "m", "piston": "m", "mold": "m", "mold_velocity": "m/s",
+                   "pressure_a": "Pa", "pressure_b": "Pa", "spool": "m", "command": "m"}
+
+CONTROLLERS = ("external", "p", "imc")
+
+
+def _check_address(text: str, allow_remote: bool) -> str:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise ConfigError(f"--udp {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005")
+    try:
+        remote = not ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        raise ConfigError(f"--udp {text!r}: HOST must be an IP address") from None
+    if remote and not allow_remote:
+        raise ConfigError(f"--udp {text!r} listens beyond this machine: pass --allow-remote to do that on purpose")
+    return text
+
+
+@dataclasses.dataclass
+class RealtimeSession:
+    """A running loop and what it was started with."""
+
+    plant: PlantConfig
+    controller: str
+    realtime: _core.Realtime
+    started_at: float
+
+    def status(self) -> dict:
+        return self.realtime.status()
+
+    def stop(self) -> dict:
+        """Stops the loop; returns the final status."""
+        self.realtime.pause()
+        time.sleep(0.01)
+        status = self.realtime.status()
+        self.realtime.stop()
+        return status
+
+    def write_recording(self, path: str | Path, status: dict) -> Path:
+        """Every recorded sample to HDF5 (``/signals/NAME`` with units), atomically."""
+        import h5py
+
+        data = self.realtime.take_recording()
+        with atomic_path(path) as tmp:
+            with h5py.File(tmp, "w") as f:
+                group = f.create_group("signals")
+                for (name, unit), row in zip(RECORD_CHANNELS.items(), data):
+                    ds = group.create_dataset(name, data=np.ascontiguousarray(row), compression="gzip")
+                    ds.attrs["unit"] = unit
+                f.attrs["moldosc_version"] = _core.__version__
+                f.attrs["status"] = json.dumps(status)
+                f.attrs["config"] = self.plant.model_dump_json()
+                f.attrs["controller"] = self.controller
+        return Path(path)
+
+
+def start_session(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0,
+                  udp: str | None = None, watchdog_s: float = 0.02, record: bool = False,
+                  allow_remote: bool = False) -> RealtimeSession:
+    """Build the plant (mold mass matched, filters designed) and start its loop.
+
+    ``controller="external"``: the valve command comes from clients; after
+    ``watchdog_s`` without one the valve goes to the command that holds the
+    load, until commands resume.
+    """
+    from moldosc.design import design_filters
+    from moldosc.simulate import _core_simulation, match_resonance
+
+    if controller not in CONTROLLERS:
+        raise ConfigError(f"--controller {controller!r}: use one of {', '.join(CONTROLLERS)}")
+    if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 20000.0):
+        raise ConfigError(f"--rate {rate_hz}: must be between 10 and 20000 Hz")
+    if not (math.isfinite(watchdog_s) and watchdog_s > 0):
+        raise ConfigError(f"--watchdog {watchdog_s}: must be a finite number of seconds > 0")
+    if udp is not None:
+        _check_address(udp, allow_remote)
+    plant, _ = match_resonance(plant)
+    plant = plant.with_section("operation", control_rate=rate_hz, timing="discrete")
+    if controller == "imc":
+        plant = design_filters(plant.with_section("operation", controller="imc")).plant
+    core_controller = "none" if controller == "external" else controller
+    sim = _core_simulation(plant.with_section("operation", controller="p" if controller == "external" else controller),
+                           controller=core_controller)
+    realtime = _core.Realtime(sim, external=controller == "external", watchdog_s=watchdog_s, udp=udp, record=record)
+    realtime.start()
+    return RealtimeSession(plant, controller, realtime, time.time())
+
+
+def status_line(status: dict) -> str:
+    p = status["packets"]
+    return (f"t = {status['sim_time_s']:9.3f} s  steps {status['steps']}  late {status['late_steps']}  "
+            f"lateness p99.9 {1e6 * status['lateness_p999_s']:.0f} µs, worst {1e6 * status['lateness_worst_s']:.0f} µs  "
+            f"watchdog {'TRIPPED' if status['watchdog_tripped'] else 'ok'} ({status['watchdog_trips']} trips)  "
+            f"packets in {p['received']} applied {p['applied']} rejected "
+            f"{p['truncated'] + p['malformed'] + p['out_of_range'] + p['duplicate'] + p['stale']} out {p['sent']}")

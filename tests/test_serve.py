@@ -1,0 +1,173 @@
+"""The real-time loop and its UDP fast path, on loopback, bounded in time:
+a P controller in another process-like client closing a 1 kHz loop, fuzzed
+packets, the watchdog, the recording."""
+
+import random
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from moldosc.config import load_preset
+from moldosc.errors import ConfigError
+from moldosc.serve.server import COMMAND_FORMAT, MEASUREMENT_FORMAT, start_session
+from moldosc.simulate import _core_simulation
+
+TESTBED = load_preset("nucor-testbed")
+
+
+def _command(seq, u):
+    return COMMAND_FORMAT.pack(b"MOSC", 1, 1, 0, seq, 0, u)
+
+
+def _client(session):
+    host, port = session.realtime.udp_address.split(":")
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(0.5)
+    return s, (host, int(port))
+
+
+def _p_loop(seconds, rate=1000.0):
+    """A P controller over UDP: answer each measurement with u = K (r(t) − x_p)."""
+    session = start_session(TESTBED, "external", rate, udp="127.0.0.1:0", record=True)
+    s, addr = _client(session)
+    seq, lost_replies = 1, 0
+    s.sendto(_command(seq, 0.0), addr)
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            data, _ = s.recvfrom(256)
+        except socket.timeout:
+            lost_replies += 1
+            continue
+        magic, version, kind, flags, step, ack, t, x_p, *_ = MEASUREMENT_FORMAT.unpack(data)
+        assert (magic, version, kind) == (b"MOSC", 1, 2)
+        seq += 1
+        s.sendto(_command(seq, 0.6 * (3e-3 * np.sin(2 * np.pi * 4.6 * t) - x_p)), addr)
+    status = session.stop()
+    return session, status, lost_replies
+
+
+def _replay(session, recording):
+    """The same commands through an offline copy of the plant: the real-time
+    loop must not have changed the physics."""
+    sim = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none")
+    xs = []
+    for u in recording[8]:
+        sim.set_command(float(u))
+        xs.append(sim.step()["piston"])
+    return np.array(xs)
+
+
+def _check_p_loop(seconds):
+    session, status, lost = _p_loop(seconds)
+    print(f"\nUDP P loop at 1 kHz for {seconds} s: {status['steps']} steps, {status['late_steps']} late "
+          f"(> 0.1 ms), p99.9 lateness {1e6 * status['lateness_p999_s']:.0f} µs, worst "
+          f"{1e6 * status['lateness_worst_s']:.0f} µs, steps without a fresh command "
+          f"{status['steps_without_command']}, packets {status['packets']}, replies lost {lost}")
+    steps = status["steps"]
+    assert steps >= 0.95 * seconds * 1000  # the clock was not slowed
+    p = status["packets"]
+    assert p["applied"] >= 0.95 * steps and p["malformed"] == p["stale"] == p["truncated"] == 0
+    recording = session.realtime.take_recording()
+    assert recording.shape[1] == steps
+    np.testing.assert_allclose(_replay(session, recording), recording[2], atol=1e-15)
+    # The loop tracks the reference as the internal P controller does.
+    tail = recording[:, recording[0] > recording[0][-1] - 1.0]
+    assert np.max(np.abs(tail[2] - tail[1])) < 1.5e-3
+    return status
+
+
+def test_udp_p_loop_at_1_khz():
+    status = _check_p_loop(3.0)
+    assert status["steps_without_command"] < 0.05 * status["steps"]
+
+
+@pytest.mark.slow
+def test_udp_p_loop_at_1_khz_for_10_s():
+    _check_p_loop(10.0)
+
+
+def test_fuzzed_packets_are_counted_and_ignored():
+    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0")
+    s, addr = _client(session)
+    rng = random.Random(3)
+    s.sendto(_command(10, 1e-5), addr)
+    sent = {"truncated": 0, "malformed": 0, "out_of_range": 0, "duplicate": 0, "stale": 0}
+    for i in range(400):
+        kind = i % 5
+        if kind == 0:
+            s.sendto(bytes(rng.randrange(256) for _ in range(rng.choice([0, 1, 7, 23, 25, 80, 600]))), addr)
+            sent["truncated"] += 1
+        elif kind == 1:
+            bad = bytearray(_command(11, 0.0))
+            bad[rng.randrange(6)] ^= 0xFF
+            s.sendto(bytes(bad), addr)
+            sent["malformed"] += 1
+        elif kind == 2:
+            s.sendto(_command(11, rng.choice([5e-3, -1.0, 1e9])), addr)
+            sent["out_of_range"] += 1
+        elif kind == 3:
+            s.sendto(_command(10, 0.0), addr)
+            sent["duplicate"] += 1
+        else:
+            s.sendto(_command(rng.randrange(1, 10), 0.0), addr)
+            sent["stale"] += 1
+    s.sendto(_command(12, float("nan")), addr)
+    sent["malformed"] += 1
+    time.sleep(0.2)
+    status = session.stop()
+    p = status["packets"]
+    for key, count in sent.items():
+        assert p[key] == count, (key, p)
+    assert p["applied"] == 1 and status["steps"] > 100 and status["error"] is None
+
+
+def test_watchdog_fires_on_silence_and_releases_on_commands():
+    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", watchdog_s=0.02)
+    s, addr = _client(session)
+    seq = 0
+
+    def talk(seconds, u):
+        nonlocal seq
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            seq += 1
+            s.sendto(_command(seq, u), addr)
+            time.sleep(0.002)
+
+    talk(0.2, 2e-5)
+    assert not session.status()["watchdog_tripped"]
+    time.sleep(0.1)  # silent for 5× the watchdog time
+    status = session.status()
+    out = session.realtime.outputs()
+    assert status["watchdog_tripped"] and status["watchdog_trips"] == 1
+    # The safe position is the spool position that holds the load at rest, not the last command.
+    holding = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none").step()
+    assert out["command"] == pytest.approx(holding["command"], rel=1e-12)
+    talk(0.1, 2e-5)
+    status = session.stop()
+    assert not status["watchdog_tripped"] and status["watchdog_trips"] == 1
+
+
+def test_internal_controller_runs_and_records(tmp_path):
+    session = start_session(TESTBED, "imc", 1000.0, record=True)
+    time.sleep(0.5)
+    status = session.stop()
+    path = session.write_recording(tmp_path / "run.h5", status)
+    import h5py
+
+    with h5py.File(path) as f:
+        t = f["signals/time"][()]
+        assert f["signals/piston"].attrs["unit"] == "m" and t.size == status["steps"] > 400
+    assert status["error"] is None and status["packets"]["received"] == 0
+
+
+def test_remote_addresses_and_bad_settings_are_refused():
+    with pytest.raises(ConfigError, match="--allow-remote"):
+        start_session(TESTBED, "external", 1000.0, udp="0.0.0.0:5005")
+    with pytest.raises(ConfigError, match="HOST:PORT"):
+        start_session(TESTBED, "external", 1000.0, udp="localhost")
+    with pytest.raises(ConfigError, match="--rate"):
+        start_session(TESTBED, "external", 1e6)
