@@ -430,11 +430,33 @@ def cmd_serve(args) -> None:
     from moldosc.serve.server import start_session, status_line
 
     plant = _plant(args)
+    opcua = None
+    if args.opcua:
+        from moldosc.serve.opcua import OpcUaOptions, load_users
+
+        options = OpcUaOptions(endpoint=args.opcua, users=load_users(args.users), cert_dir=Path(args.cert_dir),
+                               allow_anonymous=args.allow_anonymous, allow_insecure=args.allow_insecure,
+                               allow_remote=args.allow_remote)
+        for flag, on in (("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
+            if on:
+                print(f"WARNING: {flag}: the OPC UA server accepts "
+                      + ("anonymous clients" if flag == "--allow-anonymous" else "unencrypted, unsigned connections"),
+                      file=sys.stderr)
     session = start_session(plant, args.controller, args.rate, args.udp, args.watchdog, record=bool(args.record),
                             allow_remote=args.allow_remote)
+    if args.opcua:
+        from moldosc.serve.opcua import OpcUaServer
+
+        try:
+            opcua = OpcUaServer(session, options)
+            opcua.start()
+        except MoldoscError:
+            session.stop()
+            raise
     udp = session.realtime.udp_address
     print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz"
-          + (f"; UDP fast path on {udp}" if udp else "") + "; Ctrl-C stops", flush=True)
+          + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if opcua else "")
+          + "; Ctrl-C stops", flush=True)
     stop_at = None if args.duration is None else _time.monotonic() + args.duration
     try:
         while stop_at is None or _time.monotonic() < stop_at:
@@ -446,6 +468,8 @@ def cmd_serve(args) -> None:
                 break
     except KeyboardInterrupt:
         pass
+    if opcua is not None:
+        opcua.stop()
     status = session.stop()
     if args.record:
         session.write_recording(args.record, status)
@@ -595,7 +619,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="external: the valve command comes from the connected controller (default)")
     p.add_argument("--rate", type=_positive_float, default=1000.0, metavar="HZ", help="step rate (default 1000)")
     p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")
-    p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --udp address")
+    p.add_argument("--opcua", metavar="ENDPOINT", help="serve OPC UA, e.g. opc.tcp://127.0.0.1:4840/moldosc/")
+    p.add_argument("--users", metavar="FILE", help="OPC UA users, user:password per line (else $MOLDOSC_OPCUA_USERS)")
+    p.add_argument("--cert-dir", default=".moldosc-opcua", metavar="DIR",
+                   help="where the server's certificate is created on first start (default .moldosc-opcua)")
+    p.add_argument("--allow-anonymous", action="store_true", help="OPC UA: accept anonymous clients (warns)")
+    p.add_argument("--allow-insecure", action="store_true", help="OPC UA: offer the None security policy (warns)")
+    p.add_argument("--allow-remote", action="store_true", help="allow non-loopback --udp / --opcua addresses")
     p.add_argument("--watchdog", type=_positive_float, default=0.02, metavar="S",
                    help="external mode: silence after which the valve goes to its safe position (default 0.02)")
     p.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S seconds of wall time")

@@ -112,6 +112,11 @@ impl PyRealtime {
         py.detach(|| runner.shutdown());
     }
 
+    /// Internal controller: the reference's stroke amplitude [m] and frequency [Hz], phase-continuously.
+    fn set_oscillation(&self, amplitude: f64, frequency_hz: f64) -> PyResult<()> {
+        self.runner.set_oscillation(amplitude, frequency_hz).map_err(PyValueError::new_err)
+    }
+
     fn write_command(&self, command: f64) -> PyResult<()> {
         self.runner.write_command(command).map_err(PyValueError::new_err)
     }

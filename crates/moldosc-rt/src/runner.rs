@@ -15,7 +15,9 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use moldosc_core::simulation::{Sample, Simulation, Snapshot};
+use moldosc_core::simulation::{
+    FrequencySchedule, Oscillation, Reference, Sample, Simulation, Snapshot,
+};
 
 use crate::packet::{decode_command, encode_measurement, Measurement, Rejection, FLAG_WATCHDOG};
 use crate::stats::LatenessHistogram;
@@ -81,6 +83,8 @@ enum Request {
     Reset(Box<Snapshot>),
     Save(Sender<Snapshot>),
     Restore(Box<Snapshot>),
+    /// New stroke amplitude [m] and frequency [Hz] of the internal reference.
+    Oscillation(f64, f64),
 }
 
 struct Exchange {
@@ -205,6 +209,22 @@ impl Runner {
 
     pub fn restore(&self, snapshot: Snapshot) -> Result<(), String> {
         self.send(Request::Restore(Box::new(snapshot)))
+    }
+
+    /// Changes the internal reference to `amplitude` \[m\] at `frequency_hz`
+    /// from the next step, phase-continuously (the filters follow).
+    pub fn set_oscillation(&self, amplitude: f64, frequency_hz: f64) -> Result<(), String> {
+        if self.options.external {
+            return Err("the reference belongs to the external controller".into());
+        }
+        if !(amplitude.is_finite()
+            && amplitude >= 0.0
+            && frequency_hz.is_finite()
+            && frequency_hz > 0.0)
+        {
+            return Err(format!("amplitude {amplitude} m, frequency {frequency_hz} Hz: must be finite, >= 0 and > 0"));
+        }
+        self.send(Request::Oscillation(amplitude, frequency_hz))
     }
 
     /// Writes the spool command (external mode; UDP commands write it too).
@@ -332,6 +352,23 @@ impl Worker {
             }
             Request::Save(tx) => {
                 let _ = tx.send(self.sim.snapshot());
+                false
+            }
+            Request::Oscillation(amplitude, frequency) => {
+                let t = self.sim.time();
+                if let Reference::Oscillation(o) = self.sim.reference().clone() {
+                    let mut points = o.frequency.breakpoints().to_vec();
+                    points.retain(|&(tk, _)| tk <= t);
+                    points.push((t, o.frequency.frequency_hz(t)));
+                    points.push((t, frequency));
+                    if let Ok(schedule) = FrequencySchedule::new(points) {
+                        let _ = self.sim.set_reference(Reference::Oscillation(Oscillation {
+                            amplitude,
+                            frequency: schedule,
+                            ..o
+                        }));
+                    }
+                }
                 false
             }
         }

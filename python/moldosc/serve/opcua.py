@@ -1,0 +1,304 @@
+"""OPC UA access to a real-time session (asyncua): measurements, writable
+inputs, status and methods, with username/password over Basic256Sha256
+SignAndEncrypt by default.
+
+The server runs its own asyncio loop on a Python thread; the plant steps on
+the native thread of ``_core.Realtime``, so no OPC UA client can hold it up.
+Every variable carries its engineering unit (UNECE code, OPC UA Part 8).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import hmac
+import logging
+import math
+import os
+import threading
+from pathlib import Path
+
+from moldosc.errors import ConfigError
+
+__all__ = ["OpcUaOptions", "OpcUaServer", "load_users"]
+
+log = logging.getLogger("moldosc.opcua")
+
+#: Environment variable with ``user:password[,user:password…]``.
+USERS_ENV = "MOLDOSC_OPCUA_USERS"
+
+NAMESPACE = "urn:moldosc:testbed"
+UNECE = "http://www.opcfoundation.org/UA/units/un/cefact"
+#: unit → (UNECE common code, display name)
+UNITS = {"m": ("MTR", "m"), "m/s": ("MTS", "m/s"), "Pa": ("PAL", "Pa"), "s": ("SEC", "s"), "Hz": ("HTZ", "Hz"),
+         "1": ("C62", "1")}
+
+MEASUREMENTS = [("x_p", "piston", "m", "piston position"), ("x_m", "mold", "m", "mold position"),
+                ("v_m", "mold_velocity", "m/s", "mold velocity"), ("P_A", "pressure_a", "Pa", "chamber A pressure"),
+                ("P_B", "pressure_b", "Pa", "chamber B pressure"), ("x_s", "spool", "m", "spool position"),
+                ("u_applied", "command", "m", "spool command applied"), ("sim_time", "time", "s", "simulated time")]
+
+
+def load_users(path: str | Path | None) -> dict[str, str]:
+    """Users from a file (``user:password`` per line) or from ``$MOLDOSC_OPCUA_USERS``."""
+    if path is not None:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"--users {path}: cannot read ({exc.strerror})") from None
+        entries = [line.strip() for line in text.splitlines() if line.strip() and not line.startswith("#")]
+    else:
+        entries = [e.strip() for e in os.environ.get(USERS_ENV, "").split(",") if e.strip()]
+    users = {}
+    for entry in entries:
+        name, sep, password = entry.partition(":")
+        if not sep or not name or not password:
+            raise ConfigError(f"OPC UA user entry {name or entry!r}: expected user:password with both non-empty")
+        users[name] = password
+    return users
+
+
+@dataclasses.dataclass(frozen=True)
+class OpcUaOptions:
+    endpoint: str = "opc.tcp://127.0.0.1:4840/moldosc/"
+    users: dict[str, str] = dataclasses.field(default_factory=dict)
+    cert_dir: Path = Path(".moldosc-opcua")
+    allow_anonymous: bool = False
+    allow_insecure: bool = False
+    allow_remote: bool = False
+    #: Seconds between updates of the measurement and status nodes.
+    update_s: float = 0.005
+
+
+def _unit(ua, unit: str):
+    code, name = UNITS[unit]
+    unit_id = (ord(code[0]) << 16) | (ord(code[1]) << 8) | ord(code[2])
+    return ua.EUInformation(NamespaceUri=UNECE, UnitId=unit_id, DisplayName=ua.LocalizedText(name),
+                            Description=ua.LocalizedText(name))
+
+
+class OpcUaServer:
+    """An OPC UA server over a :class:`~moldosc.serve.server.RealtimeSession`."""
+
+    def __init__(self, session, options: OpcUaOptions):
+        from urllib.parse import urlparse
+
+        host = urlparse(options.endpoint).hostname or ""
+        if host not in ("127.0.0.1", "localhost", "::1") and not options.allow_remote:
+            raise ConfigError(f"--opcua {options.endpoint}: listens beyond this machine; pass --allow-remote "
+                              "to do that on purpose")
+        if not options.users and not options.allow_anonymous:
+            raise ConfigError(f"no OPC UA users: give --users FILE (user:password per line) or set {USERS_ENV}; "
+                              "there is no built-in default")
+        self.session = session
+        self.options = options
+        self.refused_logins = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._stop: asyncio.Event | None = None
+        self._error: BaseException | None = None
+        self._saved = None
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def start(self, timeout: float = 30.0) -> None:
+        self._thread = threading.Thread(target=self._run, name="moldosc-opcua", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout):
+            raise ConfigError("the OPC UA server did not start in time")
+        if self._error is not None:
+            raise ConfigError(f"the OPC UA server could not start: {self._error}")
+
+    def stop(self) -> None:
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+
+    def _run(self) -> None:
+        self._loop = asyncio.new_event_loop()
+        try:
+            self._loop.run_until_complete(self._serve())
+        except BaseException as exc:  # reported to start()
+            self._error = exc
+            self._ready.set()
+        finally:
+            self._loop.close()
+
+    # -- the server -----------------------------------------------------------------------------
+    async def _serve(self) -> None:
+        from asyncua import Server, ua
+        from asyncua.crypto.cert_gen import setup_self_signed_certificate
+        from asyncua.server.user_managers import UserManager
+        from asyncua.crypto.permission_rules import User, UserRole
+        from cryptography.x509.oid import ExtendedKeyUsageOID
+
+        outer = self
+
+        class Users(UserManager):
+            def get_user(self, iserver, username=None, password=None, certificate=None):
+                if username is None:
+                    if outer.options.allow_anonymous:
+                        return User(role=UserRole.User)
+                    log.warning("OPC UA: anonymous login refused")
+                    outer.refused_logins += 1
+                    return None
+                expected = outer.options.users.get(username)
+                if expected is not None and hmac.compare_digest(expected.encode(), (password or "").encode()):
+                    return User(role=UserRole.User, name=username)
+                log.warning("OPC UA: login refused for user %r (wrong user name or password)", username)
+                outer.refused_logins += 1
+                return None
+
+        server = Server(user_manager=Users())
+        await server.init()
+        server.set_endpoint(self.options.endpoint)
+        server.set_server_name("moldosc real-time testbed")
+        uri = "urn:moldosc:server"
+        await server.set_application_uri(uri)
+        policies = [ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt]
+        if self.options.allow_insecure:
+            policies.append(ua.SecurityPolicyType.NoSecurity)
+        server.set_security_policy(policies)
+        tokens = [ua.UserNameIdentityToken] + ([ua.AnonymousIdentityToken] if self.options.allow_anonymous else [])
+        server.set_identity_tokens(tokens)
+        cert_dir = Path(self.options.cert_dir)
+        cert_dir.mkdir(parents=True, exist_ok=True)
+        key, cert = cert_dir / "server-key.pem", cert_dir / "server-cert.der"
+        await setup_self_signed_certificate(key, cert, uri, "localhost", [ExtendedKeyUsageOID.SERVER_AUTH],
+                                            {"commonName": "moldosc testbed"})
+        await server.load_certificate(str(cert))
+        await server.load_private_key(str(key))
+
+        ns = await server.register_namespace(NAMESPACE)
+        testbed = await server.nodes.objects.add_object(ns, "Testbed")
+        measurements = await testbed.add_folder(ns, "Measurements")
+        inputs = await testbed.add_folder(ns, "Inputs")
+        status_folder = await testbed.add_folder(ns, "Status")
+
+        async def variable(parent, name, value, unit, description, vtype=ua.VariantType.Double):
+            node = await parent.add_variable(ns, name, ua.Variant(value, vtype))
+            await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.LocalizedText(description)))
+            if unit is not None:
+                prop = await node.add_property(ns, "EngineeringUnits", _unit(ua, unit))
+                await prop.set_read_only()
+            return node
+
+        self._measurements = {key: await variable(measurements, name, 0.0, unit, desc)
+                              for name, key, unit, desc in MEASUREMENTS}
+        limit = self.session.plant.servo.spool_limit
+        self._limits = {}
+        self._inputs = {}
+        if self.session.controller == "external":
+            node = await variable(inputs, "u", 0.0, "m", f"valve command, within ±{limit} m")
+            self._inputs[node.nodeid] = ("u", -limit, limit)
+        else:
+            op = self.session.plant.operation
+            stroke = self.session.plant.servo.half_stroke
+            node = await variable(inputs, "reference_amplitude", op.reference_amplitude, "m",
+                                  f"stroke amplitude, within [0, {stroke / 2} m]")
+            self._inputs[node.nodeid] = ("amplitude", 0.0, stroke / 2)
+            node = await variable(inputs, "reference_frequency", op.reference_frequency, "Hz",
+                                  "oscillation frequency, within [0.1, 20] Hz")
+            self._inputs[node.nodeid] = ("frequency", 0.1, 20.0)
+        for nodeid in self._inputs:
+            await server.get_node(nodeid).set_writable()
+        st = ua.VariantType
+        self._status = {
+            "running": await variable(status_folder, "running", False, None, "stepping", st.Boolean),
+            "steps": await variable(status_folder, "steps", 0, None, "steps taken", st.UInt64),
+            "late_steps": await variable(status_folder, "late_steps", 0, None,
+                                         "steps started > 0.1 period after their slot", st.UInt64),
+            "lateness_worst_s": await variable(status_folder, "worst_lateness", 0.0, "s", "worst start lateness"),
+            "lateness_p999_s": await variable(status_folder, "p999_lateness", 0.0, "s", "99.9 % start lateness"),
+            "watchdog_tripped": await variable(status_folder, "watchdog_tripped", False, None,
+                                               "valve at its safe position for lack of commands", st.Boolean),
+            "watchdog_trips": await variable(status_folder, "watchdog_trips", 0, None, "times tripped", st.UInt64),
+        }
+        self._install_write_checks(server, ua)
+        await self._add_methods(testbed, ns, ua)
+
+        async with server:
+            self._stop = asyncio.Event()
+            self._ready.set()
+            self._server = server
+            while not self._stop.is_set():
+                await self._update(server, ua)
+                try:
+                    await asyncio.wait_for(self._stop.wait(), self.options.update_s)
+                except asyncio.TimeoutError:
+                    pass
+
+    def _install_write_checks(self, server, ua) -> None:
+        """Writes to the inputs are checked before they are stored: NaN or a
+        value outside its physical range gets BadOutOfRange and is not applied."""
+        service = server.iserver.attribute_service
+        original = service.write
+        realtime = self.session.realtime
+
+        async def write(params, user=None):
+            verdicts = []
+            for wv in params.NodesToWrite:
+                spec = self._inputs.get(wv.NodeId)
+                if spec is None or wv.AttributeId != ua.AttributeIds.Value:
+                    verdicts.append(None)
+                    continue
+                what, lo, hi = spec
+                value = wv.Value.Value.Value if wv.Value and wv.Value.Value else None
+                if not isinstance(value, (int, float)) or not math.isfinite(value) or not lo <= value <= hi:
+                    log.warning("OPC UA: write of %r to %s refused (allowed [%g, %g])", value, what, lo, hi)
+                    verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
+                    continue
+                try:
+                    if what == "u":
+                        realtime.write_command(float(value))
+                    else:
+                        amplitude, frequency = self._reference
+                        amplitude = float(value) if what == "amplitude" else amplitude
+                        frequency = float(value) if what == "frequency" else frequency
+                        realtime.set_oscillation(amplitude, frequency)
+                        self._reference = (amplitude, frequency)
+                except ValueError as exc:
+                    log.warning("OPC UA: write to %s refused: %s", what, exc)
+                    verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
+                    continue
+                verdicts.append(None)
+            passed = [wv for wv, v in zip(params.NodesToWrite, verdicts) if v is None]
+            results = iter(await original(ua.WriteParameters(NodesToWrite=passed), user=user) if passed else [])
+            return [v if v is not None else next(results) for v in verdicts]
+
+        op = self.session.plant.operation
+        self._reference = (op.reference_amplitude, op.reference_frequency)
+        service.write = write
+
+    async def _add_methods(self, testbed, ns, ua) -> None:
+        realtime = self.session.realtime
+
+        def method(action):
+            async def call(parent):
+                action()
+                return [ua.Variant(True, ua.VariantType.Boolean)]
+            return call
+
+        def save():
+            self._saved = realtime.save()
+
+        def restore():
+            if self._saved is None:
+                raise ua.UaStatusCodeError(ua.StatusCodes.BadInvalidState)
+            realtime.restore(self._saved)
+
+        for name, action in (("Start", realtime.start), ("Stop", realtime.pause), ("Reset", realtime.reset),
+                             ("SaveState", save), ("RestoreState", restore)):
+            await testbed.add_method(ns, name, method(action), [], [ua.VariantType.Boolean])
+
+    async def _update(self, server, ua) -> None:
+        out = self.session.realtime.outputs()
+        if out is not None:
+            for key, node in self._measurements.items():
+                await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(out[key], ua.VariantType.Double)))
+        status = self.session.realtime.status()
+        for key, node in self._status.items():
+            value = status[key]
+            vtype = {bool: ua.VariantType.Boolean, int: ua.VariantType.UInt64}.get(type(value), ua.VariantType.Double)
+            await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(value, vtype)))

@@ -1,0 +1,209 @@
+"""OPC UA access to the real-time testbed with asyncua's client (not ours):
+login over Basic256Sha256 SignAndEncrypt, measurements with units, checked
+writes, methods, refused credentials, a P loop closed over OPC UA."""
+
+import asyncio
+import socket
+
+import numpy as np
+import pytest
+
+asyncua = pytest.importorskip("asyncua")
+
+from asyncua import Client, ua  # noqa: E402
+from asyncua.crypto.cert_gen import setup_self_signed_certificate  # noqa: E402
+from cryptography.x509.oid import ExtendedKeyUsageOID  # noqa: E402
+
+from moldosc.config import load_preset  # noqa: E402
+from moldosc.errors import ConfigError  # noqa: E402
+from moldosc.serve.opcua import NAMESPACE, OpcUaOptions, OpcUaServer, load_users  # noqa: E402
+from moldosc.serve.server import start_session  # noqa: E402
+
+TESTBED = load_preset("nucor-testbed")
+USERS = {"operator": "correct horse battery"}
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("opcua")
+    # OPC UA controllers run at tens of Hz: a watchdog longer than their period.
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp / "server"))
+    server.start()
+    yield session, server, endpoint, tmp
+    server.stop()
+    session.stop()
+
+
+async def _connect(endpoint, tmp, user="operator", password=USERS["operator"], secure=True):
+    client = Client(endpoint)
+    client.application_uri = "urn:moldosc:test-client"
+    if user is not None:
+        client.set_user(user)
+        client.set_password(password)
+    if secure:
+        key, cert = tmp / "client-key.pem", tmp / "client-cert.der"
+        await setup_self_signed_certificate(key, cert, client.application_uri, "localhost",
+                                            [ExtendedKeyUsageOID.CLIENT_AUTH], {"commonName": "moldosc test"})
+        await client.set_security_string(f"Basic256Sha256,SignAndEncrypt,{cert},{key}")
+    await client.connect()
+    return client
+
+
+async def _nodes(client):
+    ns = await client.get_namespace_index(NAMESPACE)
+    root = client.nodes.objects
+
+    async def node(*path):
+        return await root.get_child([f"{ns}:{p}" for p in ("Testbed", *path)])
+
+    return ns, node
+
+
+def test_measurements_inputs_status_and_methods(served):
+    session, server, endpoint, tmp = served
+
+    async def scenario():
+        client = await _connect(endpoint, tmp)
+        try:
+            ns, node = await _nodes(client)
+            x_p = await node("Measurements", "x_p")
+            eu = await (await x_p.get_child(f"{ns}:EngineeringUnits")).read_value()
+            assert eu.DisplayName.Text == "m" and eu.NamespaceUri.endswith("cefact")
+            pa = await (await (await node("Measurements", "P_A")).get_child(f"{ns}:EngineeringUnits")).read_value()
+            assert pa.DisplayName.Text == "Pa"
+            steps0 = await (await node("Status", "steps")).read_value()
+            await asyncio.sleep(0.2)
+            assert await (await node("Status", "steps")).read_value() > steps0 + 100
+            u = await node("Inputs", "u")
+            await u.write_value(1.5e-5)
+            await asyncio.sleep(0.05)
+            assert await (await node("Measurements", "u_applied")).read_value() == pytest.approx(1.5e-5)
+            for bad in (float("nan"), float("inf"), 0.5):
+                with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                    await u.write_value(bad)
+            assert await (await node("Measurements", "u_applied")).read_value() == pytest.approx(1.5e-5)
+            testbed = await node()
+            await testbed.call_method(f"{ns}:SaveState")
+            t_saved = await (await node("Measurements", "sim_time")).read_value()
+            await asyncio.sleep(0.1)
+            await testbed.call_method(f"{ns}:RestoreState")
+            await asyncio.sleep(0.02)
+            t_back = await (await node("Measurements", "sim_time")).read_value()
+            assert t_back < t_saved + 0.05
+            await testbed.call_method(f"{ns}:Stop")
+            await asyncio.sleep(0.05)
+            assert await (await node("Status", "running")).read_value() is False
+            await testbed.call_method(f"{ns}:Start")
+            await asyncio.sleep(0.05)
+            assert await (await node("Status", "running")).read_value() is True
+        finally:
+            await client.disconnect()
+
+    asyncio.run(scenario())
+
+
+def test_wrong_password_anonymous_and_insecure_are_refused(served):
+    session, server, endpoint, tmp = served
+    before = server.refused_logins
+
+    async def attempt(**kwargs):
+        client = await _connect(endpoint, tmp, **kwargs)
+        await client.disconnect()
+
+    with pytest.raises(ua.UaStatusCodeError, match="BadUserAccessDenied|BadIdentityTokenRejected"):
+        asyncio.run(attempt(password="wrong"))
+    with pytest.raises(Exception):
+        asyncio.run(attempt(user=None))
+    with pytest.raises(Exception):
+        asyncio.run(attempt(secure=False))
+    assert server.refused_logins >= before + 1
+
+
+def test_disconnect_mid_run_and_reconnect(served):
+    session, server, endpoint, tmp = served
+
+    async def read_steps():
+        client = await _connect(endpoint, tmp)
+        _, node = await _nodes(client)
+        value = await (await node("Status", "steps")).read_value()
+        client.uaclient.protocol.transport.close()  # drop the connection without closing the session
+        return value
+
+    first = asyncio.run(read_steps())
+    second = asyncio.run(read_steps())
+    assert second > first and session.status()["error"] is None
+
+
+def test_p_loop_over_opcua_tracks_the_reference(served):
+    """A P controller over OPC UA (read x_p, write u, as fast as the round trips
+    allow, ~50 Hz), K = 0.1 so that rate is fast enough: the piston follows a
+    0.5 Hz, 2 mm reference. The same loop offline at that rate with one period
+    of delay tracks with the same amplitude ratio within 10 %."""
+    from moldosc.analysis.harmonics import harmonic_analysis
+    from moldosc.simulate import _core_simulation
+
+    session, server, endpoint, tmp = served
+    session.realtime.reset()
+    gain, amplitude, f = 0.1, 2e-3, 0.5
+
+    async def loop():
+        client = await _connect(endpoint, tmp)
+        try:
+            _, node = await _nodes(client)
+            x_p, u, t_node = (await node("Measurements", "x_p"), await node("Inputs", "u"),
+                              await node("Measurements", "sim_time"))
+            trace, t = [], 0.0
+            while t < 6.0:
+                t, x = await t_node.read_value(), await x_p.read_value()
+                r = amplitude * np.sin(2 * np.pi * f * t)
+                await u.write_value(float(np.clip(gain * (r - x), -1e-3, 1e-3)))
+                trace.append((t, x))
+                await asyncio.sleep(0.005)
+            return np.array(trace)
+        finally:
+            await client.disconnect()
+
+    trace = asyncio.run(loop())
+    period = float(np.median(np.diff(trace[:, 0])))
+    online = harmonic_analysis(trace[:, 0], trace[:, 1], f, periods=2).harmonic(1)
+    # Offline: the same P law every `period`, acting one period late.
+    sim = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none")
+    every = max(1, round(period / sim.period))
+    times, xs, pending = [], [], 0.0
+    for k in range(int(6.0 / sim.period)):
+        out = sim.step()
+        times.append(out["time"])
+        xs.append(out["piston"])
+        if k % every == 0:
+            sim.set_command(pending)
+            pending = float(np.clip(gain * (amplitude * np.sin(2 * np.pi * f * out["time"]) - out["piston"]), -1e-3, 1e-3))
+    offline = harmonic_analysis(np.array(times), np.array(xs), f, periods=2).harmonic(1)
+    print(f"\nP over OPC UA: loop period {1e3 * period:.1f} ms; fundamental {1e3 * online.amplitude:.3f} mm "
+          f"online vs {1e3 * offline.amplitude:.3f} mm offline")
+    assert online.amplitude == pytest.approx(offline.amplitude, rel=0.1)
+    assert session.status()["error"] is None
+
+
+def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_path, monkeypatch):
+    f = tmp_path / "users"
+    f.write_text("# operators\nalice:one two\nbob:x\n")
+    assert load_users(f) == {"alice": "one two", "bob": "x"}
+    monkeypatch.setenv("MOLDOSC_OPCUA_USERS", "carol:pw")
+    assert load_users(None) == {"carol": "pw"}
+    monkeypatch.delenv("MOLDOSC_OPCUA_USERS")
+    session = start_session(TESTBED, "external", 1000.0)
+    try:
+        with pytest.raises(ConfigError, match="no built-in default"):
+            OpcUaServer(session, OpcUaOptions(users={}))
+        with pytest.raises(ConfigError, match="--allow-remote"):
+            OpcUaServer(session, OpcUaOptions(endpoint="opc.tcp://0.0.0.0:4840/", users=USERS))
+    finally:
+        session.stop()
