@@ -144,12 +144,9 @@ def test_disconnect_mid_run_and_reconnect(served):
 
 def test_p_loop_over_opcua_tracks_the_reference(served):
     """A P controller over OPC UA (read x_p, write u, as fast as the round trips
-    allow, ~50 Hz), K = 0.1 so that rate is fast enough: the piston follows a
+    allow, ~100 Hz), K = 0.1 so that rate is fast enough: the piston follows a
     0.5 Hz, 2 mm reference. The same loop offline at that rate with one period
-    of delay tracks with the same amplitude ratio within 10 %."""
-    from moldosc.analysis.harmonics import harmonic_analysis
-    from moldosc.simulate import _core_simulation
-
+    of delay tracks with the same amplitude within 10 %."""
     session, server, endpoint, tmp = served
     session.realtime.reset()
     gain, amplitude, f = 0.1, 2e-3, 0.5
@@ -172,24 +169,34 @@ def test_p_loop_over_opcua_tracks_the_reference(served):
             await client.disconnect()
 
     trace = asyncio.run(loop())
+    online, offline, period = _against_offline(session, trace, gain, amplitude, f)
+    print(f"\nP over OPC UA (asyncua): loop period {1e3 * period:.1f} ms; fundamental {1e3 * online:.3f} mm "
+          f"online vs {1e3 * offline:.3f} mm offline")
+    assert online == pytest.approx(offline, rel=0.1)
+    assert session.status()["error"] is None
+
+
+def _against_offline(session, trace, gain, amplitude, f):
+    """The fundamental of x_p over the last 2 periods of an OPC UA loop, and of
+    the same P law offline at the loop's median period, acting one period late."""
+    from moldosc.analysis.harmonics import harmonic_analysis
+    from moldosc.simulate import _core_simulation
+
     period = float(np.median(np.diff(trace[:, 0])))
-    online = harmonic_analysis(trace[:, 0], trace[:, 1], f, periods=2).harmonic(1)
-    # Offline: the same P law every `period`, acting one period late.
+    online = harmonic_analysis(trace[:, 0], trace[:, 1], f, periods=2).amplitude(1)
     sim = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none")
     every = max(1, round(period / sim.period))
     times, xs, pending = [], [], 0.0
-    for k in range(int(6.0 / sim.period)):
+    for k in range(int(trace[-1, 0] / sim.period)):
         out = sim.step()
         times.append(out["time"])
         xs.append(out["piston"])
         if k % every == 0:
             sim.set_command(pending)
-            pending = float(np.clip(gain * (amplitude * np.sin(2 * np.pi * f * out["time"]) - out["piston"]), -1e-3, 1e-3))
-    offline = harmonic_analysis(np.array(times), np.array(xs), f, periods=2).harmonic(1)
-    print(f"\nP over OPC UA: loop period {1e3 * period:.1f} ms; fundamental {1e3 * online.amplitude:.3f} mm "
-          f"online vs {1e3 * offline.amplitude:.3f} mm offline")
-    assert online.amplitude == pytest.approx(offline.amplitude, rel=0.1)
-    assert session.status()["error"] is None
+            r = amplitude * np.sin(2 * np.pi * f * out["time"])
+            pending = float(np.clip(gain * (r - out["piston"]), -1e-3, 1e-3))
+    offline = harmonic_analysis(np.array(times), np.array(xs), f, periods=2).amplitude(1)
+    return online, offline, period
 
 
 def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_path, monkeypatch):
@@ -207,3 +214,46 @@ def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_pa
             OpcUaServer(session, OpcUaOptions(endpoint="opc.tcp://0.0.0.0:4840/", users=USERS))
     finally:
         session.stop()
+
+
+NODE_DIR = __import__("pathlib").Path(__file__).parent / "node"
+
+
+def _node_client_ready() -> bool:
+    import shutil
+    import subprocess
+
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        return False
+    if not (NODE_DIR / "node_modules" / "node-opcua").is_dir():
+        subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=NODE_DIR, check=True, timeout=600,
+                       capture_output=True)
+    return True
+
+
+@pytest.mark.slow
+def test_node_opcua_client_closes_the_loop(served):
+    """node-opcua (npm, pinned in tests/node/package-lock.json): refused wrong
+    password, NaN write answered BadOutOfRange, a P loop matching the same loop
+    offline (as in the asyncua test) within 10 % in amplitude."""
+    import json
+    import subprocess
+
+    if not _node_client_ready():
+        pytest.skip("node and npm are needed for the node-opcua client")
+    session, server, endpoint, tmp = served
+    session.realtime.reset()
+    out = tmp / "node-result.json"
+    gain, amplitude, f = 0.1, 2e-3, 0.5
+    proc = subprocess.run(["node", "p_loop_client.js", endpoint, "operator", USERS["operator"], "9", str(gain),
+                           str(amplitude), str(f), str(out)], cwd=NODE_DIR, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert result["refusedPassword"] is True and result["nanWrite"] == "BadOutOfRange"
+    trace = np.array(result["trace"])
+    online, offline, period = _against_offline(session, trace, gain, amplitude, f)
+    print(f"\nP over OPC UA (node-opcua): {len(trace)} cycles, period {1e3 * period:.1f} ms, fundamental "
+          f"{1e3 * online:.3f} mm online vs {1e3 * offline:.3f} mm offline")
+    assert online == pytest.approx(offline, rel=0.1)
+    assert session.status()["error"] is None
