@@ -85,8 +85,64 @@ def test_udp_p_loop_at_1_khz():
 
 
 @pytest.mark.slow
-def test_udp_p_loop_at_1_khz_for_10_s():
-    _check_p_loop(10.0)
+def test_a_udp_controller_in_another_process_reproduces_the_testbed_case(tmp_path):
+    """`moldosc serve` in its own process for 14 s at 1 kHz, this test as the
+    controller: the testbed case's harmonics match the offline P run at 1 kHz."""
+    import json
+    import subprocess
+    import sys
+
+    from moldosc.analysis.summary import summarize
+    from moldosc.simulate import simulate
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    record = tmp_path / "served.h5"
+    server = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "serve", "nucor-testbed", "--udp",
+                               f"127.0.0.1:{port}", "--duration", "14", "--record", str(record), "--json"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(0.2)
+        seq, heard = 1, False
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and server.poll() is None:
+            if not heard:
+                s.sendto(_command(seq, 0.0), ("127.0.0.1", port))
+            try:
+                data, _ = s.recvfrom(256)
+            except socket.timeout:
+                continue
+            heard = True
+            t, x_p = MEASUREMENT_FORMAT.unpack(data)[6:8]
+            seq += 1
+            s.sendto(_command(seq, 0.6 * (3e-3 * np.sin(2 * np.pi * 4.6 * t) - x_p)), ("127.0.0.1", port))
+        out, err = server.communicate(timeout=30)
+    finally:
+        server.kill()
+    assert server.returncode == 0, err[-2000:]
+    status = json.loads(out[out.index("{"):])
+    import h5py
+
+    with h5py.File(record) as f:
+        signals = {name: f[f"signals/{name}"][()] for name in ("time", "piston", "mold", "mold_velocity")}
+    signals["piston_velocity"] = np.gradient(signals["piston"], 1e-3)
+    served = summarize(signals, 4.6, 0.02)
+    offline_plant = TESTBED.with_section("operation", controller="p", control_rate=1000.0)
+    offline = simulate(offline_plant, float(signals["time"][-1]) + 1e-3)
+    reference = summarize(offline.signals, 4.6, 0.02)
+    print(f"\nUDP controller in another process, 1 kHz: {status['steps']} steps, {status['late_steps']} late "
+          f"(> 0.1 ms), lateness p99.9 {1e6 * status['lateness_p999_s']:.0f} µs, worst "
+          f"{1e6 * status['lateness_worst_s']:.0f} µs, steps without a fresh command "
+          f"{status['steps_without_command']}; mold 9.2 Hz {1e3 * served.mold.position.amplitude(2):.4f} mm "
+          f"served vs {1e3 * reference.mold.position.amplitude(2):.4f} mm offline")
+    for order in (1, 2):
+        for sig in ("piston", "mold"):
+            a = getattr(served, sig).position.amplitude(order)
+            b = getattr(reference, sig).position.amplitude(order)
+            assert a == pytest.approx(b, rel=0.02), (sig, order)
+    assert status["packets"]["malformed"] == 0 and status["steps"] >= 13900
 
 
 def test_fuzzed_packets_are_counted_and_ignored():
