@@ -2,7 +2,6 @@
 nobody here wrote): validation, simulation against `moldosc simulate`, FMU
 state round trips, a closed loop driven from Python, and FMI-style errors."""
 
-import shutil
 from ctypes import byref
 
 import numpy as np
@@ -221,12 +220,6 @@ def test_export_errors_are_clear(tmp_path, capsys):
     assert main(["fmu", "export", "nucor-testbed", "--set", "beam.mold_mass=-1", "--out", str(tmp_path / "x.fmu")]) == 2
     assert "beam.mold_mass = -1" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _cleanup(tmp_path_factory):
-    yield
-    shutil.rmtree(tmp_path_factory.getbasetemp(), ignore_errors=True)
 
 
 def test_the_fmu_reproduces_the_testbed_case(exported, testbed_case):
