@@ -9,5 +9,5 @@ if [ "${1:-}" = "--slow" ]; then
     marker=()
     shift
 fi
-cargo test --release --quiet -p moldosc-core
+cargo test --release --quiet -p moldosc-core -p moldosc-rt -p moldosc-fmu
 .venv/bin/python -m pytest -q "${marker[@]}" "$@"

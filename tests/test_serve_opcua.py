@@ -257,3 +257,37 @@ def test_node_opcua_client_closes_the_loop(served):
           f"{1e3 * online:.3f} mm online vs {1e3 * offline:.3f} mm offline")
     assert online == pytest.approx(offline, rel=0.1)
     assert session.status()["error"] is None
+
+
+def test_filter_width_is_writable_and_checked(tmp_path):
+    # The caster's two filters: ζ = 0.5 passes the range but fails the exact stability check.
+    session = start_session(load_preset("nucor-caster"), "imc", 1000.0)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
+    server.start()
+
+    async def scenario():
+        client = await _connect(endpoint, tmp_path)
+        try:
+            _, node = await _nodes(client)
+            zeta = await node("Inputs", "imc_zeta")
+            await zeta.write_value(0.05)
+            assert await zeta.read_value() == pytest.approx(0.05)
+            for bad in (2.0, 0.5):
+                with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                    await zeta.write_value(bad)
+            assert await zeta.read_value() == pytest.approx(0.05)
+            amplitude = await node("Inputs", "reference_amplitude")
+            await amplitude.write_value(2e-3)
+            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                await amplitude.write_value(float("nan"))
+        finally:
+            await client.disconnect()
+
+    try:
+        asyncio.run(scenario())
+        assert session.plant.operation.imc_zeta == pytest.approx(0.05)
+        assert session.status()["error"] is None
+    finally:
+        server.stop()
+        session.stop()

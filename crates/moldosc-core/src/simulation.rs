@@ -388,6 +388,14 @@ impl Simulation {
         Ok(())
     }
 
+    /// Changes the width `ζ` of every filter of a discrete law, from the next step.
+    pub fn set_filter_zeta(&mut self, zeta: f64) -> Result<()> {
+        match &mut self.law {
+            Law::Discrete(c) => c.set_zeta(zeta),
+            _ => Err(Error::argument("imc zeta", zeta, "changed only for a discrete controller")),
+        }
+    }
+
     /// Sets the spool command \[m\] of an [`Control::External`] simulation.
     pub fn set_command(&mut self, command: f64) -> Result<()> {
         if !matches!(self.law, Law::External) {

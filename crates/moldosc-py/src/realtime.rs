@@ -117,6 +117,11 @@ impl PyRealtime {
         self.runner.set_oscillation(amplitude, frequency_hz).map_err(PyValueError::new_err)
     }
 
+    /// Internal P + filters: the filters' width ζ from the next step.
+    fn set_filter_zeta(&self, zeta: f64) -> PyResult<()> {
+        self.runner.set_filter_zeta(zeta).map_err(PyValueError::new_err)
+    }
+
     fn write_command(&self, command: f64) -> PyResult<()> {
         self.runner.write_command(command).map_err(PyValueError::new_err)
     }

@@ -85,6 +85,7 @@ enum Request {
     Restore(Box<Snapshot>),
     /// New stroke amplitude [m] and frequency [Hz] of the internal reference.
     Oscillation(f64, f64),
+    FilterZeta(f64),
 }
 
 struct Exchange {
@@ -209,6 +210,17 @@ impl Runner {
 
     pub fn restore(&self, snapshot: Snapshot) -> Result<(), String> {
         self.send(Request::Restore(Box::new(snapshot)))
+    }
+
+    /// Changes the width `ζ` of the internal filters from the next step.
+    pub fn set_filter_zeta(&self, zeta: f64) -> Result<(), String> {
+        if self.options.external {
+            return Err("the filters belong to the external controller".into());
+        }
+        if !(zeta.is_finite() && zeta > 0.0 && zeta <= 1.0) {
+            return Err(format!("zeta {zeta}: must be in (0, 1]"));
+        }
+        self.send(Request::FilterZeta(zeta))
     }
 
     /// Changes the internal reference to `amplitude` \[m\] at `frequency_hz`
@@ -352,6 +364,10 @@ impl Worker {
             }
             Request::Save(tx) => {
                 let _ = tx.send(self.sim.snapshot());
+                false
+            }
+            Request::FilterZeta(zeta) => {
+                let _ = self.sim.set_filter_zeta(zeta);
                 false
             }
             Request::Oscillation(amplitude, frequency) => {

@@ -201,6 +201,11 @@ class OpcUaServer:
             node = await variable(inputs, "reference_frequency", op.reference_frequency, "Hz",
                                   "oscillation frequency, within [0.1, 20] Hz")
             self._inputs[node.nodeid] = ("frequency", 0.1, 20.0)
+            if self.session.controller == "imc":
+                node = await variable(inputs, "imc_zeta", op.imc_zeta, "1",
+                                      "filter width zeta, within (0, 1]; refused where the design's stability "
+                                      "check fails")
+                self._inputs[node.nodeid] = ("zeta", 1e-3, 1.0)
         for nodeid in self._inputs:
             await server.get_node(nodeid).set_writable()
         st = ua.VariantType
@@ -250,7 +255,12 @@ class OpcUaServer:
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
                     continue
                 try:
-                    if what == "u":
+                    if what == "zeta":
+                        if not await self._zeta_is_stable(float(value)):
+                            verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
+                            continue
+                        realtime.set_filter_zeta(float(value))
+                    elif what == "u":
                         realtime.write_command(float(value))
                     else:
                         amplitude, frequency = self._reference
@@ -270,6 +280,20 @@ class OpcUaServer:
         op = self.session.plant.operation
         self._reference = (op.reference_amplitude, op.reference_frequency)
         service.write = write
+
+    async def _zeta_is_stable(self, zeta: float) -> bool:
+        """The design's checks (technical condition, exact poles) with the new
+        width, off the event loop; a width that fails them is refused."""
+        from moldosc.design import ConditionViolated, design_filters
+
+        plant = self.session.plant.with_section("operation", imc_zeta=zeta)
+        try:
+            await asyncio.to_thread(design_filters, plant)
+        except ConditionViolated as exc:
+            log.warning("OPC UA: imc_zeta = %g refused: %s", zeta, exc)
+            return False
+        self.session.plant = plant
+        return True
 
     async def _add_methods(self, testbed, ns, ua) -> None:
         realtime = self.session.realtime

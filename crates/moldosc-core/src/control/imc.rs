@@ -164,6 +164,15 @@ impl DiscreteResonator {
         (self.rotation, self.input, self.feedthrough)
     }
 
+    /// Changes the filter width `ζ`, keeping the frequency and the state.
+    pub fn set_zeta(&mut self, zeta: f64) -> Result<()> {
+        if !(zeta.is_finite() && zeta > 0.0 && zeta <= 1.0) {
+            return Err(Error::argument("imc zeta", zeta, "in (0, 1]"));
+        }
+        self.zeta = zeta;
+        self.retune(self.frequency)
+    }
+
     /// Current frequency \[rad/s\].
     pub fn frequency(&self) -> f64 {
         self.frequency

@@ -129,6 +129,11 @@ impl DiscreteController {
         (a, b, g.iter().map(|v| self.gain * v).collect(), self.gain * h)
     }
 
+    /// Gives every filter the width `zeta` (states kept).
+    pub fn set_zeta(&mut self, zeta: f64) -> Result<()> {
+        self.resonators.iter_mut().try_for_each(|r| r.set_zeta(zeta))
+    }
+
     /// Puts every filter at `scale` times its nominal frequency (frequency
     /// scheduling); the states are kept.
     pub fn set_frequency_scale(&mut self, scale: f64) -> Result<()> {
