@@ -2,14 +2,13 @@
 //! time on its own native thread, so Python (the OPC UA server, the CLI)
 //! never holds it up.
 
-use moldosc_core::simulation::Snapshot;
 use moldosc_rt::{RealtimeOptions, Runner, Status};
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::simulation::PySimulation;
+use crate::simulation::{snapshot_from_dict, snapshot_to_dict, PySimulation};
 
 fn err(e: String) -> PyErr {
     PyRuntimeError::new_err(e)
@@ -152,30 +151,11 @@ impl PyRealtime {
     }
 
     fn save<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.runner.save().map_err(err)?;
-        let d = PyDict::new(py);
-        d.set_item("time", s.time)?;
-        d.set_item("command", s.command)?;
-        d.set_item("filter_output", s.filter_output)?;
-        d.set_item("state", s.state.into_pyarray(py))?;
-        d.set_item("controller", s.controller.into_pyarray(py))?;
-        d.set_item("samples", s.samples)?;
-        Ok(d)
+        snapshot_to_dict(py, self.runner.save().map_err(err)?)
     }
 
     fn restore(&self, snapshot: &Bound<'_, PyDict>) -> PyResult<()> {
-        let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
-            snapshot.get_item(key)?.ok_or_else(|| PyValueError::new_err(format!("snapshot: missing key {key:?}")))
-        };
-        let s = Snapshot {
-            time: get("time")?.extract()?,
-            command: get("command")?.extract()?,
-            filter_output: get("filter_output")?.extract()?,
-            state: get("state")?.extract()?,
-            controller: get("controller")?.extract()?,
-            samples: get("samples")?.extract()?,
-        };
-        self.runner.restore(s).map_err(err)
+        self.runner.restore(snapshot_from_dict(snapshot)?).map_err(err)
     }
 
     /// Recorded samples as a (9, n) array: t, r, x_p, x_m, v_m, P_A, P_B, x_s, u (emptied).

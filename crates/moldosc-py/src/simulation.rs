@@ -379,32 +379,11 @@ impl PySimulation {
 
     /// The complete state as a dict (restore it with `restore`).
     fn snapshot<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.inner.snapshot();
-        let d = PyDict::new(py);
-        d.set_item("time", s.time)?;
-        d.set_item("command", s.command)?;
-        d.set_item("filter_output", s.filter_output)?;
-        d.set_item("state", s.state.into_pyarray(py))?;
-        d.set_item("controller", s.controller.into_pyarray(py))?;
-        d.set_item("samples", s.samples)?;
-        Ok(d)
+        snapshot_to_dict(py, self.inner.snapshot())
     }
 
     fn restore(&mut self, snapshot: &Bound<'_, PyDict>) -> PyResult<()> {
-        let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
-            snapshot
-                .get_item(key)?
-                .ok_or_else(|| PyValueError::new_err(format!("snapshot: missing key {key:?}")))
-        };
-        let s = Snapshot {
-            time: get("time")?.extract()?,
-            command: get("command")?.extract()?,
-            filter_output: get("filter_output")?.extract()?,
-            state: get("state")?.extract()?,
-            controller: get("controller")?.extract()?,
-            samples: get("samples")?.extract()?,
-        };
-        self.inner.restore(&s).map_err(to_py)
+        self.inner.restore(&snapshot_from_dict(snapshot)?).map_err(to_py)
     }
 
     /// Right-hand side integrated over a period (closed loop for continuous
@@ -475,6 +454,34 @@ impl PySimulation {
         let jac = self.inner.jacobian(t, x).map_err(to_py)?;
         jac.into_pyarray(py).reshape([len, len])
     }
+}
+
+/// A core snapshot as the dict Python sees.
+pub(crate) fn snapshot_to_dict(py: Python<'_>, s: Snapshot) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("time", s.time)?;
+    d.set_item("command", s.command)?;
+    d.set_item("filter_output", s.filter_output)?;
+    d.set_item("state", s.state.into_pyarray(py))?;
+    d.set_item("controller", s.controller.into_pyarray(py))?;
+    d.set_item("samples", s.samples)?;
+    Ok(d)
+}
+
+pub(crate) fn snapshot_from_dict(snapshot: &Bound<'_, PyDict>) -> PyResult<Snapshot> {
+    let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+        snapshot
+            .get_item(key)?
+            .ok_or_else(|| PyValueError::new_err(format!("snapshot: missing key {key:?}")))
+    };
+    Ok(Snapshot {
+        time: get("time")?.extract()?,
+        command: get("command")?.extract()?,
+        filter_output: get("filter_output")?.extract()?,
+        state: get("state")?.extract()?,
+        controller: get("controller")?.extract()?,
+        samples: get("samples")?.extract()?,
+    })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
