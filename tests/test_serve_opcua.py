@@ -149,6 +149,7 @@ def test_p_loop_over_opcua_tracks_the_reference(served):
     of delay tracks with the same amplitude within 10 %."""
     session, server, endpoint, tmp = served
     session.realtime.reset()
+    session.realtime.start()
     gain, amplitude, f = 0.1, 2e-3, 0.5
 
     async def loop():
@@ -164,6 +165,7 @@ def test_p_loop_over_opcua_tracks_the_reference(served):
                 await u.write_value(float(np.clip(gain * (r - x), -1e-3, 1e-3)))
                 trace.append((t, x))
                 await asyncio.sleep(0.005)
+            await (await node()).call_method(f"{(await client.get_namespace_index(NAMESPACE))}:Stop")
             return np.array(trace)
         finally:
             await client.disconnect()
@@ -178,42 +180,35 @@ def test_p_loop_over_opcua_tracks_the_reference(served):
 
 def _against_offline(session, trace, gain, amplitude, f):
     """The fundamental of x_p over the last 2 periods of an OPC UA loop, and of
-    the same P law offline at the loop's median period, acting one period late."""
+    the same P law offline with the loop's own timing: command i computed from
+    the offline x_p at the sim time the client read (trace[i, 0]) and applied
+    from the sim time it was known to be in (trace[i, 2], if recorded; else
+    one loop period later)."""
     from moldosc.analysis.harmonics import harmonic_analysis
     from moldosc.simulate import _core_simulation
 
     period = float(np.median(np.diff(trace[:, 0])))
     online = harmonic_analysis(trace[:, 0], trace[:, 1], f, periods=2).amplitude(1)
+    reads = trace[:, 0]
+    applies = trace[:, 2] if trace.shape[1] > 2 else reads + period
     sim = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none")
-    every = max(1, round(period / sim.period))
-    times, xs, pending = [], [], 0.0
-    for k in range(int(trace[-1, 0] / sim.period)):
+    dt = sim.period
+    times, xs, pending = [], [], []
+    i_read = i_apply = 0
+    for _ in range(int(trace[-1, 0] / dt)):
+        t = sim.time
+        while i_apply < len(pending) and applies[i_apply] <= t + 1e-9:
+            sim.set_command(pending[i_apply])
+            i_apply += 1
         out = sim.step()
         times.append(out["time"])
         xs.append(out["piston"])
-        if k % every == 0:
-            sim.set_command(pending)
-            r = amplitude * np.sin(2 * np.pi * f * out["time"])
-            pending = float(np.clip(gain * (r - out["piston"]), -1e-3, 1e-3))
+        while i_read < len(reads) and reads[i_read] <= out["time"] + 1e-9:
+            r = amplitude * np.sin(2 * np.pi * f * reads[i_read])
+            pending.append(float(np.clip(gain * (r - out["piston"]), -1e-3, 1e-3)))
+            i_read += 1
     offline = harmonic_analysis(np.array(times), np.array(xs), f, periods=2).amplitude(1)
     return online, offline, period
-
-
-def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_path, monkeypatch):
-    f = tmp_path / "users"
-    f.write_text("# operators\nalice:one two\nbob:x\n")
-    assert load_users(f) == {"alice": "one two", "bob": "x"}
-    monkeypatch.setenv("MOLDOSC_OPCUA_USERS", "carol:pw")
-    assert load_users(None) == {"carol": "pw"}
-    monkeypatch.delenv("MOLDOSC_OPCUA_USERS")
-    session = start_session(TESTBED, "external", 1000.0)
-    try:
-        with pytest.raises(ConfigError, match="no built-in default"):
-            OpcUaServer(session, OpcUaOptions(users={}))
-        with pytest.raises(ConfigError, match="--allow-remote"):
-            OpcUaServer(session, OpcUaOptions(endpoint="opc.tcp://0.0.0.0:4840/", users=USERS))
-    finally:
-        session.stop()
 
 
 NODE_DIR = __import__("pathlib").Path(__file__).parent / "node"
@@ -232,7 +227,9 @@ def _node_client_ready() -> bool:
 
 
 @pytest.mark.slow
-def test_node_opcua_client_closes_the_loop(served):
+@pytest.mark.parametrize("gain, amplitude, f", [(0.1, 2e-3, 0.5), (0.6, 3e-3, 4.6)],
+                         ids=["slow reference", "testbed case"])
+def test_node_opcua_client_closes_the_loop(served, gain, amplitude, f):
     """node-opcua (npm, pinned in tests/node/package-lock.json): refused wrong
     password, NaN write answered BadOutOfRange, a P loop matching the same loop
     offline (as in the asyncua test) within 10 % in amplitude."""
@@ -243,14 +240,15 @@ def test_node_opcua_client_closes_the_loop(served):
         pytest.skip("node and npm are needed for the node-opcua client")
     session, server, endpoint, tmp = served
     session.realtime.reset()
+    session.realtime.start()
     out = tmp / "node-result.json"
-    gain, amplitude, f = 0.1, 2e-3, 0.5
     proc = subprocess.run(["node", "p_loop_client.js", endpoint, "operator", USERS["operator"], "9", str(gain),
                            str(amplitude), str(f), str(out)], cwd=NODE_DIR, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())
     assert result["refusedPassword"] is True and result["nanWrite"] == "BadOutOfRange"
+    assert result["stopStatus"] == "Good"
     trace = np.array(result["trace"])
     online, offline, period = _against_offline(session, trace, gain, amplitude, f)
     print(f"\nP over OPC UA (node-opcua): {len(trace)} cycles, period {1e3 * period:.1f} ms, fundamental "

@@ -32,8 +32,12 @@ async function nodeIds(session) {
     if (!r.targets || r.targets.length === 0) throw new Error(`no node ${path(p)}`);
     return r.targets[0].targetId.toString();
   };
+  const testbed = await session.translateBrowsePath({
+    startingNode: "i=85", relativePath: require("node-opcua").makeRelativePath(`/${ns}:Testbed`),
+  });
   return { xp: await resolve(["Measurements", "x_p"]), t: await resolve(["Measurements", "sim_time"]),
-           u: await resolve(["Inputs", "u"]) };
+           u: await resolve(["Inputs", "u"]), stop: await resolve(["Stop"]),
+           testbed: testbed.targets[0].targetId.toString() };
 }
 
 (async () => {
@@ -65,9 +69,14 @@ async function nodeIds(session) {
     const u = Math.max(-1e-3, Math.min(1e-3, K * (A * Math.sin(2 * Math.PI * f * t) - x)));
     const status = await write(u);
     if (status !== StatusCodes.Good) throw new Error(`write refused: ${status.name}`);
-    result.trace.push([t, x]);
+    // When the write is known to be in: the sim time read right after it.
+    const applied = (await session.read({ nodeId: ids.t, attributeId: AttributeIds.Value })).value.value;
+    result.trace.push([t, x, applied]);
     await new Promise((r) => setTimeout(r, 5));
   }
+  // Done: stop the testbed rather than leave the valve at the last command.
+  const stopped = await session.call({ objectId: ids.testbed, methodId: ids.stop, inputArguments: [] });
+  result.stopStatus = stopped.statusCode.name;
   await session.close();
   await c2.disconnect();
   fs.writeFileSync(out, JSON.stringify(result));

@@ -211,14 +211,14 @@ class OpcUaServer:
         st = ua.VariantType
         self._status = {
             "running": await variable(status_folder, "running", False, None, "stepping", st.Boolean),
-            "steps": await variable(status_folder, "steps", 0, None, "steps taken", st.UInt64),
-            "late_steps": await variable(status_folder, "late_steps", 0, None,
+            "steps": await variable(status_folder, "steps", 0, "1", "steps taken", st.UInt64),
+            "late_steps": await variable(status_folder, "late_steps", 0, "1",
                                          "steps started > 0.1 period after their slot", st.UInt64),
             "lateness_worst_s": await variable(status_folder, "worst_lateness", 0.0, "s", "worst start lateness"),
             "lateness_p999_s": await variable(status_folder, "p999_lateness", 0.0, "s", "99.9 % start lateness"),
             "watchdog_tripped": await variable(status_folder, "watchdog_tripped", False, None,
                                                "valve at its safe position for lack of commands", st.Boolean),
-            "watchdog_trips": await variable(status_folder, "watchdog_trips", 0, None, "times tripped", st.UInt64),
+            "watchdog_trips": await variable(status_folder, "watchdog_trips", 0, "1", "times tripped", st.UInt64),
         }
         self._install_write_checks(server, ua)
         await self._add_methods(testbed, ns, ua)
