@@ -21,12 +21,22 @@ from moldosc.analysis.casting import CastingMetrics, casting_metrics
 from moldosc.analysis.harmonics import HarmonicAnalysis, Spectrum, harmonic_analysis, spectrum
 from moldosc.analysis.summary import OscillationSummary, summarize
 from moldosc.beam import AnalyticBeam, FdBeam, StateSpaceModel, beam_model
+from moldosc.analysis.condition import ConditionCheck, check_condition
+from moldosc.analysis.diagnosis import Diagnosis, diagnose_signals
 from moldosc.case import FilterCase, run_filter_case
+from moldosc.design import ConditionViolated, FilterDesign, design_filters
 from moldosc.config import PlantConfig, list_presets, load_plant, load_preset
 from moldosc.errors import ConfigError, MoldoscError, ParameterError, SimulationDiverged, TuningError
 from moldosc.simulate import SimulationResult, default_duration, simulate
 
 __all__ = [
+    "ConditionCheck",
+    "ConditionViolated",
+    "Diagnosis",
+    "FilterDesign",
+    "check_condition",
+    "design_filters",
+    "diagnose_signals",
     "AnalyticBeam",
     "CastingMetrics",
     "FilterCase",
