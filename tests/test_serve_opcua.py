@@ -289,3 +289,23 @@ def test_filter_width_is_writable_and_checked(tmp_path):
     finally:
         server.stop()
         session.stop()
+
+
+def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_path, monkeypatch):
+    f = tmp_path / "users"
+    f.write_text("# operators\nalice:one two\nbob:x\n")
+    assert load_users(f) == {"alice": "one two", "bob": "x"}
+    monkeypatch.setenv("MOLDOSC_OPCUA_USERS", "carol:pw")
+    assert load_users(None) == {"carol": "pw"}
+    monkeypatch.delenv("MOLDOSC_OPCUA_USERS")
+    session = start_session(TESTBED, "external", 1000.0)
+    try:
+        with pytest.raises(ConfigError, match="no built-in default"):
+            OpcUaServer(session, OpcUaOptions(users={}))
+        with pytest.raises(ConfigError, match="--allow-remote"):
+            OpcUaServer(session, OpcUaOptions(endpoint="opc.tcp://0.0.0.0:4840/", users=USERS))
+        with pytest.raises(ConfigError, match="user:password"):
+            f.write_text("nopassword\n")
+            load_users(f)
+    finally:
+        session.stop()
