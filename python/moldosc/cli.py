@@ -442,8 +442,9 @@ def cmd_serve(args) -> None:
                 print(f"WARNING: {flag}: the OPC UA server accepts "
                       + ("anonymous clients" if flag == "--allow-anonymous" else "unencrypted, unsigned connections"),
                       file=sys.stderr)
+    # With OPC UA the loop starts once the server is up (its first start makes a certificate).
     session = start_session(plant, args.controller, args.rate, args.udp, args.watchdog, record=bool(args.record),
-                            allow_remote=args.allow_remote)
+                            allow_remote=args.allow_remote, running=not args.opcua)
     if args.opcua:
         from moldosc.serve.opcua import OpcUaServer
 
@@ -453,6 +454,7 @@ def cmd_serve(args) -> None:
         except MoldoscError:
             session.stop()
             raise
+        session.realtime.start()
     udp = session.realtime.udp_address
     print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz"
           + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if opcua else "")

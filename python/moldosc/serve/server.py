@@ -82,12 +82,13 @@ class RealtimeSession:
 
 def start_session(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0,
                   udp: str | None = None, watchdog_s: float = 0.02, record: bool = False,
-                  allow_remote: bool = False) -> RealtimeSession:
+                  allow_remote: bool = False, running: bool = True) -> RealtimeSession:
     """Build the plant (mold mass matched, filters designed) and start its loop.
 
     ``controller="external"``: the valve command comes from clients; after
     ``watchdog_s`` without one the valve goes to the command that holds the
-    load, until commands resume.
+    load, until commands resume. ``running=False`` leaves the loop paused
+    (``session.realtime.start()`` starts it).
     """
     from moldosc.design import design_filters
     from moldosc.simulate import _core_simulation, match_resonance
@@ -108,7 +109,8 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     sim = _core_simulation(plant.with_section("operation", controller="p" if controller == "external" else controller),
                            controller=core_controller)
     realtime = _core.Realtime(sim, external=controller == "external", watchdog_s=watchdog_s, udp=udp, record=record)
-    realtime.start()
+    if running:
+        realtime.start()
     return RealtimeSession(plant, controller, realtime, time.time())
 
 
