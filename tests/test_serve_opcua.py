@@ -304,6 +304,8 @@ def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_pa
             OpcUaServer(session, OpcUaOptions(users={}))
         with pytest.raises(ConfigError, match="--allow-remote"):
             OpcUaServer(session, OpcUaOptions(endpoint="opc.tcp://0.0.0.0:4840/", users=USERS))
+        with pytest.raises(ConfigError, match="expected opc.tcp://HOST:PORT/PATH"):
+            OpcUaServer(session, OpcUaOptions(endpoint="http://127.0.0.1/", users=USERS))
         with pytest.raises(ConfigError, match="user:password"):
             f.write_text("nopassword\n")
             load_users(f)

@@ -83,7 +83,11 @@ class OpcUaServer:
     def __init__(self, session, options: OpcUaOptions):
         from urllib.parse import urlparse
 
-        host = urlparse(options.endpoint).hostname or ""
+        url = urlparse(options.endpoint)
+        if url.scheme != "opc.tcp" or not url.hostname or url.port is None:
+            raise ConfigError(f"--opcua {options.endpoint!r}: expected opc.tcp://HOST:PORT/PATH, "
+                              "e.g. opc.tcp://127.0.0.1:4840/moldosc/")
+        host = url.hostname
         if host not in ("127.0.0.1", "localhost", "::1") and not options.allow_remote:
             raise ConfigError(f"--opcua {options.endpoint}: listens beyond this machine; pass --allow-remote "
                               "to do that on purpose")
