@@ -74,12 +74,12 @@ def run_filter_case(plant: PlantConfig, duration: float | None = None, with_fund
     design = design_filters(harmonics, simulate=True)
     kind = "modified-topology filters" if op.imc_topology == "modified" else "internal-model filter"
 
-    def run(label: str, config: PlantConfig) -> CaseRun:
-        result = simulate(config, duration, matched=True)
+    def run(label: str, config: PlantConfig, design: FilterDesign | None = None) -> CaseRun:
+        result = simulate(config, duration, matched=True, design=design)
         return CaseRun(label, result, summarize(result.signals, op.reference_frequency, op.casting_speed))
 
     plain = run("P control", matched.with_section("operation", controller="p"))
-    filtered = run(f"P + {kind}", design.plant)
+    filtered = run(f"P + {kind}", design.plant, design)
     fundamental = None
     if with_fundamental:
         fundamental = run(f"P + {kind} + fundamental", harmonics.with_section("operation", imc_fundamental=True))

@@ -12,7 +12,7 @@ from moldosc.analysis.sliding import SlidingHarmonics, reference_phase, sliding_
 from moldosc.config import PlantConfig
 from moldosc.simulate import simulate
 
-__all__ = ["ScheduleRun", "ScheduleStudy", "run_schedule", "standard_schedules"]
+__all__ = ["ScheduleRun", "ScheduleStudy", "run_schedule", "scheduling_studies", "standard_schedules"]
 
 #: Seconds at the nominal frequency before the first change (the start transient decays).
 SETTLE_S = 12.0

@@ -237,7 +237,8 @@ def _core_simulation(
     )
 
 
-def simulate(plant: PlantConfig, duration: float | None = None, *, matched: bool = False) -> SimulationResult:
+def simulate(plant: PlantConfig, duration: float | None = None, *, matched: bool = False,
+             design=None) -> SimulationResult:
     """Run ``plant`` as its ``[operation]`` section says.
 
     Parameters
@@ -247,6 +248,9 @@ def simulate(plant: PlantConfig, duration: float | None = None, *, matched: bool
         unless ``matched`` says it already was.
     duration
         Simulated seconds; default :func:`default_duration`.
+    design : moldosc.design.FilterDesign, optional
+        The filters' design already made for ``plant`` (which is then
+        ``design.plant``); without it an ``imc`` plant is designed here.
 
     Raises
     ------
@@ -260,8 +264,9 @@ def simulate(plant: PlantConfig, duration: float | None = None, *, matched: bool
     matching = None
     if not matched:
         plant, matching = match_resonance(plant)
-    design = None
-    if plant.operation.controller == "imc":
+    if design is not None:
+        plant = design.plant
+    elif plant.operation.controller == "imc":
         design = design_filters(plant)
         plant = design.plant
     if duration is None:

@@ -518,23 +518,31 @@ impl Simulation {
         };
         let n = self.plant.state_len();
         let start = self.time;
-        if let Stepper::Reduced(r) = &self.stepper {
-            if (h - regular).abs() > 1e-12 * regular && !self.odd_steps.iter().any(|(len, _)| *len == h) {
-                // Few distinct lengths occur (the remainders of communication steps); keep the last ones.
-                if self.odd_steps.len() >= 8 {
-                    self.odd_steps.remove(0);
-                }
-                self.odd_steps.push((h, Etd2::new(&r.0, h)));
+        // ETD2 steps of another length than the regular one (found or made once per call).
+        let odd = match &self.stepper {
+            Stepper::Reduced(r) if (h - regular).abs() > 1e-12 * regular => {
+                Some(match self.odd_steps.iter().position(|(len, _)| *len == h) {
+                    Some(i) => i,
+                    None => {
+                        // Few distinct lengths occur (the remainders of communication steps); keep the last ones.
+                        if self.odd_steps.len() >= 8 {
+                            self.odd_steps.remove(0);
+                        }
+                        self.odd_steps.push((h, Etd2::new(&r.0, h)));
+                        self.odd_steps.len() - 1
+                    }
+                })
             }
-        }
+            _ => None,
+        };
         for k in 0..substeps {
             let t = start + k as f64 * h;
             match (&mut self.stepper, &self.law) {
                 (Stepper::Reduced(r), _) => {
                     let (reduced, regular_etd) = &mut **r;
-                    let etd = match self.odd_steps.iter_mut().find(|(len, _)| *len == h) {
-                        Some((_, odd)) if (h - regular).abs() > 1e-12 * regular => odd,
-                        _ => regular_etd,
+                    let etd = match odd {
+                        Some(i) => &mut self.odd_steps[i].1,
+                        None => regular_etd,
                     };
                     match known_start {
                         Some(n0) if k == 0 => etd.step_from(reduced, &mut self.state, self.command, &n0)?,

@@ -186,10 +186,11 @@ def probe_response(plant: PlantConfig, frequency_hz: float, amplitude: float = P
     if not (math.isfinite(amplitude) and amplitude > 0):
         raise ConfigError(f"probe amplitude {amplitude} m: must be finite and > 0")
     f_ref = plant.operation.reference_frequency
+    # The three runs differ only in the probe: one settling time serves all.
+    steps = _settle_steps(plant, 1.0 / plant.operation.control_rate)
     traces = []
     for probe in (None, (amplitude, frequency_hz, 0.0), (amplitude, frequency_hz, -90.0)):
-        sim = _loop_simulation(plant, probe)
-        data = sim.run(_settle_steps(plant, sim.period))
+        data = _loop_simulation(plant, probe).run(steps)
         traces.append((data[0], data[2]))
     t = traces[0][0]
     window = t >= t[-1] - FIT_PERIODS / f_ref

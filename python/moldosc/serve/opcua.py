@@ -191,7 +191,6 @@ class OpcUaServer:
         self._measurements = {key: await variable(measurements, name, 0.0, unit, desc)
                               for name, key, unit, desc in MEASUREMENTS}
         limit = self.session.plant.servo.spool_limit
-        self._limits = {}
         self._inputs = {}
         if self.session.controller == "external":
             node = await variable(inputs, "u", 0.0, "m", f"valve command, within ±{limit} m")

@@ -105,9 +105,7 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     plant = plant.with_section("operation", control_rate=rate_hz, timing="discrete")
     if controller == "imc":
         plant = design_filters(plant.with_section("operation", controller="imc")).plant
-    core_controller = "none" if controller == "external" else controller
-    sim = _core_simulation(plant.with_section("operation", controller="p" if controller == "external" else controller),
-                           controller=core_controller)
+    sim = _core_simulation(plant, controller="none" if controller == "external" else controller)
     realtime = _core.Realtime(sim, external=controller == "external", watchdog_s=watchdog_s, udp=udp, record=record)
     if running:
         realtime.start()
