@@ -29,6 +29,15 @@ pub enum Error {
     #[error("singular system in {context} (at {at})")]
     Singular { context: &'static str, at: String },
 
+    /// Something the model supports in general but not in this combination.
+    #[error("{what} is not supported by {context}")]
+    Unsupported { what: String, context: &'static str },
+
+    /// A run specification that cannot be read or does not describe a run;
+    /// `key` is the dotted path of the offending entry.
+    #[error("run specification: `{key}`: {message}")]
+    Spec { key: String, message: String },
+
     /// A simulation left the model's domain or blew up; `time` is when.
     #[error("simulation stopped at t = {time:.6} s: {cause}")]
     Diverged { time: f64, cause: String },

@@ -6,6 +6,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod beam;
+pub mod channels;
 pub mod control;
 pub mod error;
 pub mod integrate;
@@ -16,8 +17,10 @@ pub mod reduced;
 pub mod reference;
 pub mod servo;
 pub mod simulation;
+pub mod spec;
 
 pub use error::{Error, Result};
 pub use params::BeamParams;
 pub use plant::{Plant, PlantOutputs};
 pub use servo::{Servo, ServoParams};
+pub use spec::SimulationSpec;

@@ -4,7 +4,21 @@
 //! structs here only carry and validate them, so there is no second copy of a
 //! default anywhere.
 
+use serde::{Deserialize, Serialize};
+
 use crate::error::{Error, Result};
+
+/// One parameter of a struct's table: its field name, SI unit (ASCII, FMI style) and meaning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ParamField {
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub description: &'static str,
+}
+
+const fn field(name: &'static str, unit: &'static str, description: &'static str) -> ParamField {
+    ParamField { name, unit, description }
+}
 
 /// Checks that every `(field, value)` satisfies `ok`, naming the first that does not.
 fn check_fields(fields: &[(&'static str, f64)], ok: fn(f64) -> bool, allowed: &'static str) -> Result<()> {
@@ -26,7 +40,8 @@ fn non_negative(v: f64) -> bool {
 ///
 /// The beam is two identical Timoshenko beams of length `half_length` joined at
 /// the pivot; the piston drives the left end, the mold sits on the right end.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BeamParams {
     /// Young's modulus `E` \[Pa\].
     pub youngs_modulus: f64,
@@ -114,7 +129,8 @@ impl BeamParams {
 }
 
 /// Parameters of the valve, cylinder and spool (SPEC §3).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ServoParams {
     /// Underlap `d` of each metering edge \[m\].
     pub underlap: f64,
@@ -191,5 +207,100 @@ impl ServoParams {
             });
         }
         Ok(())
+    }
+}
+
+impl BeamParams {
+    /// The table of the fields, in declaration order (the one copy the FMU,
+    /// the bindings and Python's checks read).
+    pub const FIELDS: [ParamField; 13] = [
+        field("youngs_modulus", "Pa", "Young's modulus E"),
+        field("shear_modulus", "Pa", "shear modulus G"),
+        field("density", "kg/m3", "density rho"),
+        field("area", "m2", "effective cross-section a_b"),
+        field("second_moment", "m4", "second moment of area I (before inertia_factor)"),
+        field("inertia_factor", "1", "factor k on I, in EI and rho I"),
+        field("shear_coefficient", "1", "Timoshenko shear coefficient k'"),
+        field("half_length", "m", "half length l (pivot to either end)"),
+        field("mold_mass", "kg", "mold mass M"),
+        field("damping_transverse", "kg/(m.s)", "distributed transverse damping gamma_y"),
+        field("damping_rotational", "kg.m/s", "distributed rotational damping gamma_psi"),
+        field("mold_damping", "N.s/m", "mold viscous damping gamma_m"),
+        field("gravity", "m/s2", "gravitational acceleration g"),
+    ];
+
+    /// Field `i` of [`Self::FIELDS`].
+    pub fn field_mut(&mut self, i: usize) -> Option<&mut f64> {
+        Some(match i {
+            0 => &mut self.youngs_modulus,
+            1 => &mut self.shear_modulus,
+            2 => &mut self.density,
+            3 => &mut self.area,
+            4 => &mut self.second_moment,
+            5 => &mut self.inertia_factor,
+            6 => &mut self.shear_coefficient,
+            7 => &mut self.half_length,
+            8 => &mut self.mold_mass,
+            9 => &mut self.damping_transverse,
+            10 => &mut self.damping_rotational,
+            11 => &mut self.mold_damping,
+            12 => &mut self.gravity,
+            _ => return None,
+        })
+    }
+
+    /// Value of field `i` of [`Self::FIELDS`].
+    pub fn field(&self, i: usize) -> Option<f64> {
+        let mut copy = *self;
+        copy.field_mut(i).map(|v| *v)
+    }
+}
+
+impl ServoParams {
+    /// The table of the fields, in declaration order.
+    pub const FIELDS: [ParamField; 15] = [
+        field("underlap", "m", "valve underlap d of each metering edge"),
+        field("piston_area", "m2", "piston area a (both sides)"),
+        field("supply_pressure", "Pa", "supply pressure P_s"),
+        field("tank_pressure", "Pa", "tank pressure P_t"),
+        field("orifice_coefficient", "m2/(s.Pa0.5)", "orifice coefficient c (with area gradient)"),
+        field("bulk_modulus", "Pa", "oil bulk modulus beta"),
+        field("dead_volume_a", "m3", "dead volume V_A of chamber A"),
+        field("dead_volume_b", "m3", "dead volume V_B of chamber B"),
+        field("half_stroke", "m", "half stroke L of the piston"),
+        field("piston_mass", "kg", "piston and rod mass m"),
+        field("piston_friction", "N.s/m", "piston viscous friction b"),
+        field("spool_frequency", "rad/s", "spool natural frequency omega_s"),
+        field("spool_damping", "1", "spool damping ratio zeta_s"),
+        field("spool_limit", "m", "spool travel limit x_s,max"),
+        field("laminar_band", "Pa", "half width of the laminar band of the orifice law"),
+    ];
+
+    /// Field `i` of [`Self::FIELDS`].
+    pub fn field_mut(&mut self, i: usize) -> Option<&mut f64> {
+        Some(match i {
+            0 => &mut self.underlap,
+            1 => &mut self.piston_area,
+            2 => &mut self.supply_pressure,
+            3 => &mut self.tank_pressure,
+            4 => &mut self.orifice_coefficient,
+            5 => &mut self.bulk_modulus,
+            6 => &mut self.dead_volume_a,
+            7 => &mut self.dead_volume_b,
+            8 => &mut self.half_stroke,
+            9 => &mut self.piston_mass,
+            10 => &mut self.piston_friction,
+            11 => &mut self.spool_frequency,
+            12 => &mut self.spool_damping,
+            13 => &mut self.spool_limit,
+            14 => &mut self.laminar_band,
+            _ => return None,
+        })
+    }
+
+    /// Value of field `i` of [`Self::FIELDS`].
+    pub fn field(&self, i: usize) -> Option<f64> {
+        let mut copy = *self;
+        copy.field_mut(i).map(|v| *v)
     }
 }

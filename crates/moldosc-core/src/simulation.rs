@@ -9,7 +9,7 @@
 //! period, which the integrator divides into equal substeps no longer than its
 //! stability limit for the plant's fastest mode.
 
-use crate::control::{ContinuousController, ControlLaw, DiscreteController};
+use crate::control::{Command, ContinuousLaw, DiscreteLaw, FeedbackLaw, Measured};
 use crate::error::{Error, Result};
 use crate::integrate::{self, Etd2, Integrator, OdeSystem};
 use crate::linalg::central_differences;
@@ -29,12 +29,12 @@ pub const MODAL_STEP: f64 = 5e-4;
 pub const INTEGRATOR_NAMES: [&str; 2] = ["rk4", MODAL_ETD2];
 
 /// Where the command comes from and how time is sampled.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub enum Control {
     /// The law in discrete time at `rate_hz`, zero-order hold on the command.
-    Discrete { law: ControlLaw, rate_hz: f64 },
+    Discrete { law: Box<dyn FeedbackLaw>, rate_hz: f64 },
     /// The law in continuous time; outputs are sampled at `output_rate_hz`.
-    Continuous { law: ControlLaw, output_rate_hz: f64 },
+    Continuous { law: Box<dyn FeedbackLaw>, output_rate_hz: f64 },
     /// No controller: the caller sets the spool command between steps of
     /// `1/rate_hz` (co-simulation, an external production controller).
     External { rate_hz: f64 },
@@ -108,8 +108,8 @@ pub struct Snapshot {
 
 #[derive(Debug, Clone)]
 enum Law {
-    Discrete(DiscreteController),
-    Continuous(ContinuousController),
+    Discrete(Box<dyn DiscreteLaw>),
+    Continuous(Box<dyn ContinuousLaw>),
     External,
 }
 
@@ -131,10 +131,11 @@ impl OdeSystem for HeldCommand<'_> {
 /// Plant and continuous controller as one system.
 struct ClosedLoop<'a> {
     plant: &'a Plant,
-    controller: &'a ContinuousController,
+    controller: &'a dyn ContinuousLaw,
     reference: &'a Reference,
     /// Reference frequency the filters are tuned to at scale 1 \[Hz\], if they follow it.
     followed: Option<f64>,
+    uses_mold: bool,
 }
 
 impl OdeSystem for ClosedLoop<'_> {
@@ -143,11 +144,16 @@ impl OdeSystem for ClosedLoop<'_> {
     }
     fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
         let n = self.plant.state_len();
-        let error = self.reference.value(t) - self.plant.piston(x);
-        let (u, _) = self.controller.output(&x[n..], error);
+        let measured = Measured {
+            time: t,
+            reference: self.reference.value(t),
+            piston: self.plant.piston(x),
+            mold: self.uses_mold.then(|| self.plant.outputs(&x[..n], 0.0).mold),
+            frequency_scale: frequency_scale(self.reference, self.followed, t),
+        };
+        let u = self.controller.output(&x[n..], &measured).spool;
         self.plant.rhs(&x[..n], u, &mut out[..n])?;
-        let scale = frequency_scale(self.reference, self.followed, t);
-        self.controller.derivatives(&x[n..], error, scale, &mut out[n..]);
+        self.controller.derivatives(&x[n..], &measured, &mut out[n..]);
         Ok(())
     }
 }
@@ -184,6 +190,8 @@ pub struct Simulation {
     filter_output: f64,
     /// Reference frequency the filters are tuned to at scale 1 \[Hz\], if they follow it.
     followed: Option<f64>,
+    /// Whether the law reads the mold position.
+    uses_mold: bool,
     /// Control updates made so far: the next is due at `samples · period`.
     samples: u64,
     /// ETD2 steps of other lengths than the regular substep (communication
@@ -202,14 +210,18 @@ fn frequency_scale(reference: &Reference, followed: Option<f64>, t: f64) -> f64 
 impl Simulation {
     pub fn new(plant: Plant, control: Control, reference: Reference, options: &Options) -> Result<Self> {
         reference.validate()?;
+        let uses_mold = match &control {
+            Control::Discrete { law, .. } | Control::Continuous { law, .. } => law.uses_mold(),
+            Control::External { .. } => false,
+        };
         let (law, rate) = match &control {
             Control::Discrete { law, rate_hz } => {
                 check_rate("control rate", *rate_hz)?;
-                (Law::Discrete(DiscreteController::new(law, 1.0 / rate_hz)?), *rate_hz)
+                (Law::Discrete(law.discretize(1.0 / rate_hz)?), *rate_hz)
             }
             Control::Continuous { law, output_rate_hz } => {
                 check_rate("output rate", *output_rate_hz)?;
-                (Law::Continuous(ContinuousController::new(law.clone())), *output_rate_hz)
+                (Law::Continuous(law.continuous()?), *output_rate_hz)
             }
             Control::External { rate_hz } => {
                 check_rate("step rate", *rate_hz)?;
@@ -262,6 +274,7 @@ impl Simulation {
             command: 0.0,
             filter_output: 0.0,
             followed: None,
+            uses_mold,
             samples: 0,
             odd_steps: Vec::new(),
         };
@@ -315,7 +328,7 @@ impl Simulation {
     fn dc_gain(&self) -> f64 {
         match &self.law {
             Law::Discrete(c) => c.dc_gain(),
-            Law::Continuous(c) => c.law().dc_gain(),
+            Law::Continuous(c) => c.dc_gain(),
             Law::External => 1.0,
         }
     }
@@ -373,10 +386,10 @@ impl Simulation {
         &self.reference
     }
 
-    /// The discrete controller, if the law runs in discrete time.
-    pub fn discrete_controller(&self) -> Option<&DiscreteController> {
+    /// The discrete law, if the law runs in discrete time.
+    pub fn discrete_law(&self) -> Option<&dyn DiscreteLaw> {
         match &self.law {
-            Law::Discrete(c) => Some(c),
+            Law::Discrete(c) => Some(c.as_ref()),
             _ => None,
         }
     }
@@ -390,9 +403,17 @@ impl Simulation {
 
     /// Changes the width `ζ` of every filter of a discrete law, from the next step.
     pub fn set_filter_zeta(&mut self, zeta: f64) -> Result<()> {
+        self.set_law_parameter("imc_zeta", zeta)
+    }
+
+    /// Changes a named parameter of a discrete law while running, from the next step.
+    pub fn set_law_parameter(&mut self, name: &str, value: f64) -> Result<()> {
         match &mut self.law {
-            Law::Discrete(c) => c.set_zeta(zeta),
-            _ => Err(Error::argument("imc zeta", zeta, "changed only for a discrete controller")),
+            Law::Discrete(c) => c.set_parameter(name, value),
+            _ => Err(Error::Unsupported {
+                what: format!("changing `{name}` while running"),
+                context: "a continuous or external controller",
+            }),
         }
     }
 
@@ -444,21 +465,32 @@ impl Simulation {
     /// Applies the control law at the current time; returns the reference.
     fn update_law(&mut self) -> Result<f64> {
         let n = self.plant.state_len();
-        let reference = self.reference.value(self.time);
-        let error = reference - self.piston_now();
-        let scale = frequency_scale(&self.reference, self.followed, self.time);
-        match &mut self.law {
+        if matches!(self.law, Law::External) {
+            return Ok(self.reference.value(self.time));
+        }
+        let measured = Measured {
+            time: self.time,
+            reference: self.reference.value(self.time),
+            piston: self.piston_now(),
+            mold: if self.uses_mold { Some(self.outputs()?.mold) } else { None },
+            frequency_scale: frequency_scale(&self.reference, self.followed, self.time),
+        };
+        let command = match &mut self.law {
             Law::Discrete(c) => {
-                c.set_frequency_scale(scale).map_err(|cause| Error::Diverged {
+                c.set_frequency_scale(measured.frequency_scale).map_err(|cause| Error::Diverged {
                     time: self.time,
                     cause: format!("the filters cannot follow the reference: {cause}"),
                 })?;
-                (self.command, self.filter_output) = c.update(error)
+                c.update(&measured)
             }
-            Law::Continuous(c) => (self.command, self.filter_output) = c.output(&self.state[n..], error),
-            Law::External => {}
-        }
-        Ok(reference)
+            Law::Continuous(c) => c.output(&self.state[n..], &measured),
+            Law::External => unreachable!("handled above"),
+        };
+        Command {
+            spool: self.command,
+            filter_output: self.filter_output,
+        } = command;
+        Ok(measured.reference)
     }
 
     /// Advances to `end` \[s\] (a co-simulation communication point, which
@@ -553,9 +585,10 @@ impl Simulation {
                 (Stepper::Full(integrator), Law::Continuous(c)) => {
                     let system = ClosedLoop {
                         plant: &self.plant,
-                        controller: c,
+                        controller: c.as_ref(),
                         reference: &self.reference,
                         followed: self.followed,
+                        uses_mold: self.uses_mold,
                     };
                     integrator.step(&system, t, h, &mut self.state)?;
                     self.plant.project(&mut self.state[..n]);
@@ -659,9 +692,10 @@ impl Simulation {
             (Stepper::Reduced(r), _) => r.0.rhs(x, self.command, out),
             (Stepper::Full(_), Law::Continuous(c)) => ClosedLoop {
                 plant: &self.plant,
-                controller: c,
+                controller: c.as_ref(),
                 reference: &self.reference,
                 followed: self.followed,
+                uses_mold: self.uses_mold,
             }
             .rhs(t, x, out),
             (Stepper::Full(_), _) => self.plant.rhs(x, self.command, out),

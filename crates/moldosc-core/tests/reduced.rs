@@ -69,7 +69,7 @@ fn the_reduction_keeps_the_equilibrium_and_refuses_a_non_symmetric_model() {
 
 fn run(n: usize, integrator: &str, max_step: Option<f64>, cutoff: f64, seconds: f64) -> Vec<(f64, f64)> {
     let law = ControlLaw::new(0.6, vec![ImcFilter::new(TAU * 9.2, 0.1).unwrap()]).unwrap();
-    let control = Control::Discrete { law, rate_hz: 2000.0 };
+    let control = Control::Discrete { law: law.into(), rate_hz: 2000.0 };
     let reference = Reference::sinusoid(3e-3, 4.6, 0.0).unwrap();
     let options = Options {
         integrator: integrator.to_string(),
@@ -219,7 +219,7 @@ fn the_linearised_plant_integrates_the_spool_and_is_otherwise_stable() {
 /// The testbed loop with the filter on `integrator`.
 fn loop_with_filter(integrator: &str) -> Simulation {
     let law = ControlLaw::new(0.6, vec![ImcFilter::new(TAU * 9.2, 0.1).unwrap()]).unwrap();
-    let control = Control::Discrete { law, rate_hz: 2000.0 };
+    let control = Control::Discrete { law: law.into(), rate_hz: 2000.0 };
     let options = Options {
         integrator: integrator.to_string(),
         ..Options::default()

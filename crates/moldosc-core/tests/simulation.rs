@@ -120,7 +120,7 @@ fn testbed_law(filters: bool) -> ControlLaw {
 fn closed_loop_equilibrium_stays_at_rest() {
     for filters in [false, true] {
         let control = Control::Discrete {
-            law: testbed_law(filters),
+            law: testbed_law(filters).into(),
             rate_hz: 2000.0,
         };
         let mut sim = Simulation::new(plant(), control, Reference::Held(2e-3), &Options::default()).unwrap();
@@ -137,7 +137,7 @@ fn closed_loop_equilibrium_stays_at_rest() {
 #[test]
 fn start_at_equal_pressures_settles_to_the_static_equilibrium() {
     let control = Control::Discrete {
-        law: testbed_law(false),
+        law: testbed_law(false).into(),
         rate_hz: 2000.0,
     };
     let options = Options {
@@ -162,7 +162,7 @@ fn start_at_equal_pressures_settles_to_the_static_equilibrium() {
 #[test]
 fn snapshot_and_restore_replay_the_same_trajectory() {
     let control = Control::Discrete {
-        law: testbed_law(true),
+        law: testbed_law(true).into(),
         rate_hz: 2000.0,
     };
     let reference = Reference::sinusoid(3e-3, 4.6, 0.0).unwrap();
@@ -186,7 +186,7 @@ fn an_unstable_loop_stops_with_the_time_and_the_cause() {
     let beam = beam::finite_difference(nucor(), 20, FdScheme::Staggered).unwrap();
     let plant = Plant::new(beam, Servo::new(servo).unwrap(), true);
     let control = Control::Discrete {
-        law: ControlLaw::proportional(500.0).unwrap(),
+        law: ControlLaw::proportional(500.0).unwrap().into(),
         rate_hz: 2000.0,
     };
     let reference = Reference::sinusoid(3e-3, 4.6, 0.0).unwrap();

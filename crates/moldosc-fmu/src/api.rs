@@ -7,7 +7,9 @@
 use std::ffi::{c_char, c_int, c_uint, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use crate::config::FmuConfig;
+use crate::config::{FmuConfig, SPEC_RESOURCE};
+use crate::error::FmuError;
+use crate::refused;
 use crate::instance::{Instance, Phase, SavedState};
 
 pub type Fmi2Status = c_int;
@@ -54,11 +56,11 @@ impl Component {
         }
     }
 
-    fn report(&self, result: Result<(), String>) -> Fmi2Status {
+    fn report(&self, result: Result<(), FmuError>) -> Fmi2Status {
         match result {
             Ok(()) => OK,
             Err(message) => {
-                self.log(ERROR, "logStatusError", &message);
+                self.log(ERROR, "logStatusError", &message.to_string());
                 ERROR
             }
         }
@@ -162,7 +164,7 @@ pub unsafe extern "C" fn fmi2Instantiate(
             return fail("fmuResourceLocation is null: the FMU needs its resources folder".into());
         };
         let config_path = match uri_to_path(&location) {
-            Ok(p) => p.join("moldosc-plant.cfg"),
+            Ok(p) => p.join(SPEC_RESOURCE),
             Err(e) => return fail(e),
         };
         let config = match std::fs::read_to_string(&config_path) {
@@ -262,7 +264,7 @@ pub unsafe extern "C" fn fmi2GetReal(c: *mut c_void, vr: *const c_uint, nvr: usi
         for (r, o) in refs.iter().zip(out.iter_mut()) {
             match comp.instance.get_real(*r) {
                 Ok(v) => *o = v,
-                Err(e) => return comp.report(Err(format!("fmi2GetReal: {e}"))),
+                Err(e) => return comp.report(Err(refused!("fmi2GetReal: {e}"))),
             }
         }
         OK
@@ -277,7 +279,7 @@ pub unsafe extern "C" fn fmi2SetReal(c: *mut c_void, vr: *const c_uint, nvr: usi
         };
         for (r, v) in refs.iter().zip(values) {
             if let Err(e) = comp.instance.set_real(*r, *v) {
-                return comp.report(Err(format!("fmi2SetReal: {e}")));
+                return comp.report(Err(refused!("fmi2SetReal: {e}")));
             }
         }
         OK
@@ -290,7 +292,7 @@ unsafe fn no_variables(c: *mut c_void, what: &str, nvr: usize) -> Fmi2Status {
         if nvr == 0 {
             OK
         } else {
-            comp.report(Err(format!("{what}: this FMU has no such variables")))
+            comp.report(Err(refused!("{what}: this FMU has no such variables")))
         }
     })
 }
@@ -335,7 +337,7 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: *mut c_void, state: *mut *mut c_void
                 *state = Box::into_raw(Box::new(saved)) as *mut c_void;
                 OK
             }
-            Err(e) => comp.report(Err(format!("fmi2GetFMUstate: {e}"))),
+            Err(e) => comp.report(Err(refused!("fmi2GetFMUstate: {e}"))),
         }
     })
 }
@@ -381,7 +383,7 @@ pub unsafe extern "C" fn fmi2SerializeFMUstate(c: *mut c_void, state: *mut c_voi
         }
         let data = (*(state as *const SavedState)).to_bytes();
         if data.len() != size {
-            return comp.report(Err(format!("fmi2SerializeFMUstate: buffer of {size} bytes, state needs {}", data.len())));
+            return comp.report(Err(refused!("fmi2SerializeFMUstate: buffer of {size} bytes, state needs {}", data.len())));
         }
         std::ptr::copy_nonoverlapping(data.as_ptr(), bytes as *mut u8, size);
         OK
@@ -399,7 +401,7 @@ pub unsafe extern "C" fn fmi2DeSerializeFMUstate(c: *mut c_void, bytes: *const c
                 *state = Box::into_raw(Box::new(saved)) as *mut c_void;
                 OK
             }
-            Err(e) => comp.report(Err(format!("fmi2DeSerializeFMUstate: {e}"))),
+            Err(e) => comp.report(Err(refused!("fmi2DeSerializeFMUstate: {e}"))),
         }
     })
 }

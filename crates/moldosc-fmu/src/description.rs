@@ -42,22 +42,27 @@ pub fn model_description(config: &FmuConfig) -> String {
     units.dedup();
     let controller = match config.controller {
         crate::config::ControllerKind::None => "no controller: the input u is the spool command".to_string(),
-        crate::config::ControllerKind::P => format!("internal P controller at {} Hz, input r", config.rate_hz),
-        crate::config::ControllerKind::Imc => format!(
-            "internal P + internal-model filters at {:?} Hz (phases {:?} deg) at {} Hz, input r",
-            config.imc_frequencies_hz, config.imc_phases_deg, config.rate_hz
-        ),
+        crate::config::ControllerKind::P => format!("internal P controller at {} Hz, input r", config.rate_hz()),
+        crate::config::ControllerKind::Imc => {
+            let filters = &config.spec.controller.filters;
+            format!(
+                "internal P + internal-model filters at {:?} Hz (phases {:?} deg) at {} Hz, input r",
+                filters.iter().map(|f| f.frequency_hz).collect::<Vec<_>>(),
+                filters.iter().map(|f| f.phase_deg).collect::<Vec<_>>(),
+                config.rate_hz()
+            )
+        }
     };
     let mut x = String::new();
     x += "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
     x += &format!(
         "<fmiModelDescription fmiVersion=\"2.0\" modelName=\"moldosc {}\" guid=\"{}\" description=\"{}\" \
          generationTool=\"moldosc {}\" variableNamingConvention=\"flat\" numberOfEventIndicators=\"0\">\n",
-        escape(&config.preset),
+        escape(&config.spec.name),
         config.guid(),
         escape(&format!(
             "Mold oscillator: nonlinear hydraulic servo, pivoted Timoshenko beam ({} n = {}), mold; {}; {} integrator",
-            config.model, config.n, controller, config.integrator
+            config.spec.plant.scheme, config.spec.plant.n, controller, config.spec.solver.integrator
         )),
         env!("CARGO_PKG_VERSION"),
     );
@@ -87,7 +92,7 @@ pub fn model_description(config: &FmuConfig) -> String {
           <Category name=\"logAll\" description=\"everything\"/>\n  </LogCategories>\n";
     x += &format!(
         "  <DefaultExperiment startTime=\"0\" stopTime=\"10\" stepSize=\"{:?}\"/>\n",
-        1.0 / config.rate_hz
+        1.0 / config.rate_hz()
     );
     x += "  <ModelVariables>\n";
     for v in &vars {

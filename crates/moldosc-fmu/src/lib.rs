@@ -8,8 +8,10 @@
 pub mod api;
 pub mod config;
 pub mod description;
+pub mod error;
 pub mod instance;
 pub mod variables;
 
-pub use config::{ControllerKind, FmuConfig};
+pub use config::{ControllerKind, FmuConfig, SPEC_RESOURCE};
+pub use error::FmuError;
 pub use description::{model_description, MODEL_IDENTIFIER};

@@ -6,123 +6,6 @@ use moldosc_core::{BeamParams, ServoParams};
 
 use crate::config::{ControllerKind, FmuConfig};
 
-/// `(name, unit, description)` of each beam parameter, in [`beam_field`] order.
-pub const BEAM_PARAMETERS: [(&str, &str, &str); 13] = [
-    ("beam.youngs_modulus", "Pa", "Young's modulus E"),
-    ("beam.shear_modulus", "Pa", "shear modulus G"),
-    ("beam.density", "kg/m3", "density rho"),
-    ("beam.area", "m2", "effective cross-section a_b"),
-    ("beam.second_moment", "m4", "second moment of area I (before inertia_factor)"),
-    ("beam.inertia_factor", "1", "factor k on I, in EI and rho I"),
-    ("beam.shear_coefficient", "1", "Timoshenko shear coefficient k'"),
-    ("beam.half_length", "m", "half length l (pivot to either end)"),
-    ("beam.mold_mass", "kg", "mold mass M"),
-    ("beam.damping_transverse", "kg/(m.s)", "distributed transverse damping gamma_y"),
-    ("beam.damping_rotational", "kg.m/s", "distributed rotational damping gamma_psi"),
-    ("beam.mold_damping", "N.s/m", "mold viscous damping gamma_m"),
-    ("beam.gravity", "m/s2", "gravitational acceleration g"),
-];
-
-/// `(name, unit, description)` of each servo parameter, in [`servo_field`] order.
-pub const SERVO_PARAMETERS: [(&str, &str, &str); 15] = [
-    ("servo.underlap", "m", "valve underlap d of each metering edge"),
-    ("servo.piston_area", "m2", "piston area a (both sides)"),
-    ("servo.supply_pressure", "Pa", "supply pressure P_s"),
-    ("servo.tank_pressure", "Pa", "tank pressure P_t"),
-    ("servo.orifice_coefficient", "m2/(s.Pa0.5)", "orifice coefficient c (with area gradient)"),
-    ("servo.bulk_modulus", "Pa", "oil bulk modulus beta"),
-    ("servo.dead_volume_a", "m3", "dead volume V_A of chamber A"),
-    ("servo.dead_volume_b", "m3", "dead volume V_B of chamber B"),
-    ("servo.half_stroke", "m", "half stroke L of the piston"),
-    ("servo.piston_mass", "kg", "piston and rod mass m"),
-    ("servo.piston_friction", "N.s/m", "piston viscous friction b"),
-    ("servo.spool_frequency", "rad/s", "spool natural frequency omega_s"),
-    ("servo.spool_damping", "1", "spool damping ratio zeta_s"),
-    ("servo.spool_limit", "m", "spool travel limit x_s,max"),
-    ("servo.laminar_band", "Pa", "half width of the laminar band of the orifice law"),
-];
-
-pub fn beam_field(p: &mut BeamParams, i: usize) -> &mut f64 {
-    match i {
-        0 => &mut p.youngs_modulus,
-        1 => &mut p.shear_modulus,
-        2 => &mut p.density,
-        3 => &mut p.area,
-        4 => &mut p.second_moment,
-        5 => &mut p.inertia_factor,
-        6 => &mut p.shear_coefficient,
-        7 => &mut p.half_length,
-        8 => &mut p.mold_mass,
-        9 => &mut p.damping_transverse,
-        10 => &mut p.damping_rotational,
-        11 => &mut p.mold_damping,
-        12 => &mut p.gravity,
-        _ => unreachable!("beam parameter {i}"),
-    }
-}
-
-pub fn servo_field(p: &mut ServoParams, i: usize) -> &mut f64 {
-    match i {
-        0 => &mut p.underlap,
-        1 => &mut p.piston_area,
-        2 => &mut p.supply_pressure,
-        3 => &mut p.tank_pressure,
-        4 => &mut p.orifice_coefficient,
-        5 => &mut p.bulk_modulus,
-        6 => &mut p.dead_volume_a,
-        7 => &mut p.dead_volume_b,
-        8 => &mut p.half_stroke,
-        9 => &mut p.piston_mass,
-        10 => &mut p.piston_friction,
-        11 => &mut p.spool_frequency,
-        12 => &mut p.spool_damping,
-        13 => &mut p.spool_limit,
-        14 => &mut p.laminar_band,
-        _ => unreachable!("servo parameter {i}"),
-    }
-}
-
-/// Parameters not yet read (every field NaN, so a missing one cannot pass validation).
-pub fn unset_beam() -> BeamParams {
-    let nan = f64::NAN;
-    BeamParams {
-        youngs_modulus: nan,
-        shear_modulus: nan,
-        density: nan,
-        area: nan,
-        second_moment: nan,
-        inertia_factor: nan,
-        shear_coefficient: nan,
-        half_length: nan,
-        mold_mass: nan,
-        damping_transverse: nan,
-        damping_rotational: nan,
-        mold_damping: nan,
-        gravity: nan,
-    }
-}
-
-pub fn unset_servo() -> ServoParams {
-    let nan = f64::NAN;
-    ServoParams {
-        underlap: nan,
-        piston_area: nan,
-        supply_pressure: nan,
-        tank_pressure: nan,
-        orifice_coefficient: nan,
-        bulk_modulus: nan,
-        dead_volume_a: nan,
-        dead_volume_b: nan,
-        half_stroke: nan,
-        piston_mass: nan,
-        piston_friction: nan,
-        spool_frequency: nan,
-        spool_damping: nan,
-        spool_limit: nan,
-        laminar_band: nan,
-    }
-}
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Causality {
     Independent,
@@ -223,12 +106,14 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
         });
         vr += 1;
     };
-    let (mut beam, mut servo) = (config.beam, config.servo);
-    for (i, (name, unit, description)) in BEAM_PARAMETERS.iter().enumerate() {
-        parameter(&mut out, name, unit, description, *beam_field(&mut beam, i), Role::Beam(i));
+    let plant = &config.spec.plant;
+    for (i, p) in BeamParams::FIELDS.iter().enumerate() {
+        let value = plant.beam.field(i).expect("a field of the table");
+        parameter(&mut out, &format!("beam.{}", p.name), p.unit, p.description, value, Role::Beam(i));
     }
-    for (i, (name, unit, description)) in SERVO_PARAMETERS.iter().enumerate() {
-        parameter(&mut out, name, unit, description, *servo_field(&mut servo, i), Role::Servo(i));
+    for (i, p) in ServoParams::FIELDS.iter().enumerate() {
+        let value = plant.servo.field(i).expect("a field of the table");
+        parameter(&mut out, &format!("servo.{}", p.name), p.unit, p.description, value, Role::Servo(i));
     }
     if config.controller == ControllerKind::None {
         parameter(
@@ -241,10 +126,10 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
         );
     }
     if config.controller != ControllerKind::None {
-        parameter(&mut out, "controller.gain", "1", "proportional gain K (m of spool per m of error)", config.gain, Role::Gain);
+        parameter(&mut out, "controller.gain", "1", "proportional gain K (m of spool per m of error)", config.gain(), Role::Gain);
     }
     if config.controller == ControllerKind::Imc {
-        parameter(&mut out, "controller.imc_zeta", "1", "filter damping zeta (notch width)", config.imc_zeta, Role::ImcZeta);
+        parameter(&mut out, "controller.imc_zeta", "1", "filter damping zeta (notch width)", config.imc_zeta(), Role::ImcZeta);
     }
     out
 }

@@ -28,7 +28,9 @@ create_exception!(
 /// Converts a core error into the matching Python exception.
 pub fn to_py(err: Error) -> PyErr {
     match err {
-        Error::Parameter { .. } | Error::Argument { .. } => ParameterError::new_err(err.to_string()),
+        Error::Parameter { .. } | Error::Argument { .. } | Error::Unsupported { .. } | Error::Spec { .. } => {
+            ParameterError::new_err(err.to_string())
+        }
         Error::Singular { .. } => SingularSystemError::new_err(err.to_string()),
         Error::Diverged { .. } => SimulationDiverged::new_err(err.to_string()),
     }

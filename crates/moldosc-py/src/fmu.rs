@@ -2,13 +2,18 @@
 
 use pyo3::prelude::*;
 
-/// `(modelDescription.xml, guid, model identifier)` of an FMU whose
-/// `resources/moldosc-plant.cfg` is `config`.
+/// `(modelDescription.xml, guid, model identifier, resource file name)` of
+/// an FMU whose `resources/` spec is the JSON text `spec`.
 #[pyfunction]
-fn fmu_model_description(config: &str) -> PyResult<(String, String, &'static str)> {
-    let config = moldosc_plant::FmuConfig::parse(config)
-        .map_err(|e| crate::errors::ParameterError::new_err(format!("FMU configuration: {e}")))?;
-    Ok((moldosc_plant::model_description(&config), config.guid(), moldosc_plant::MODEL_IDENTIFIER))
+fn fmu_model_description(spec: &str) -> PyResult<(String, String, &'static str, &'static str)> {
+    let config = moldosc_plant::FmuConfig::parse(spec)
+        .map_err(|e| crate::errors::ParameterError::new_err(e.to_string()))?;
+    Ok((
+        moldosc_plant::model_description(&config),
+        config.guid(),
+        moldosc_plant::MODEL_IDENTIFIER,
+        moldosc_plant::SPEC_RESOURCE,
+    ))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -8,6 +8,7 @@ mod errors;
 mod fmu;
 mod realtime;
 mod simulation;
+mod tables;
 
 use pyo3::prelude::*;
 
@@ -19,5 +20,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     simulation::register(m)?;
     fmu::register(m)?;
     realtime::register(m)?;
+    tables::register(m)?;
     Ok(())
 }

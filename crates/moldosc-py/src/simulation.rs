@@ -1,11 +1,9 @@
 //! Servo parameters, the internal-model filter and the closed-loop simulation.
 
-use moldosc_core::beam::{self, FdScheme};
-use moldosc_core::control::{ControlLaw, ImcFilter};
-use moldosc_core::simulation::{
-    Control, FrequencySchedule, Oscillation, Options, Probe, Reference, Sample, Simulation, Snapshot, Start,
-};
-use moldosc_core::{Plant, Servo, ServoParams};
+use moldosc_core::channels::CHANNELS;
+use moldosc_core::control::ImcFilter;
+use moldosc_core::simulation::{Reference, Simulation, Snapshot};
+use moldosc_core::{Servo, ServoParams, SimulationSpec};
 use num_complex::Complex64;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
@@ -13,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::f64::consts::TAU;
 
-use crate::beam::{PyBeamParams, ResponseArrays};
+use crate::beam::ResponseArrays;
 use crate::errors::to_py;
 
 /// Valve, cylinder and spool parameters, SI units (see the core's docs).
@@ -116,166 +114,44 @@ type LinearModel<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, B
 /// `(A, B, C, D)` of a discrete control law as NumPy arrays.
 type LawStateSpace<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64);
 
-const CHANNELS: [&str; 14] = [
-    "time",
-    "reference",
-    "piston",
-    "piston_velocity",
-    "mold",
-    "mold_velocity",
-    "pressure_a",
-    "pressure_b",
-    "spool",
-    "beam_force",
-    "command",
-    "filter_output",
-    "flow_a",
-    "flow_b",
-];
-
-fn channels_of(s: &Sample) -> [f64; 14] {
-    let p = &s.plant;
-    [
-        s.time,
-        s.reference,
-        p.piston,
-        p.piston_velocity,
-        p.mold,
-        p.mold_velocity,
-        p.pressure_a,
-        p.pressure_b,
-        p.spool,
-        p.beam_force,
-        s.command,
-        s.filter_output,
-        p.flow_a,
-        p.flow_b,
-    ]
-}
-
 fn bad(name: &str, value: impl std::fmt::Display, allowed: &str) -> PyErr {
     crate::errors::ParameterError::new_err(format!("argument `{name}` = {value} is not allowed: must be {allowed}"))
 }
 
-/// Plant (finite-difference beam + servo) under a controller, stepped one
-/// sample period at a time.
+/// The simulation a run specification describes (its JSON text form, see
+/// the core's `spec` module), stepped one sample period at a time.
 #[pyclass(name = "Simulation", module = "moldosc._core")]
 pub struct PySimulation {
     pub(crate) inner: Simulation,
+    spec: SimulationSpec,
 }
 
 #[pymethods]
 impl PySimulation {
     #[new]
-    #[pyo3(signature = (*, beam, n, scheme, servo, spool_dynamics, controller, gain, imc_frequencies_hz,
-        imc_zeta, timing, rate_hz, reference_amplitude, reference_frequency_hz, reference_offset,
-        start, initial_pressures, integrator, max_step, modal_cutoff_hz, imc_phases_deg=Vec::new(),
-        frequency_schedule=None, probe=None, filters_follow_reference=true))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        beam: &PyBeamParams,
-        n: usize,
-        scheme: &str,
-        servo: &PyServoParams,
-        spool_dynamics: bool,
-        controller: &str,
-        gain: f64,
-        imc_frequencies_hz: Vec<f64>,
-        imc_zeta: f64,
-        timing: &str,
-        rate_hz: f64,
-        reference_amplitude: f64,
-        reference_frequency_hz: f64,
-        reference_offset: f64,
-        start: &str,
-        initial_pressures: (f64, f64),
-        integrator: &str,
-        max_step: Option<f64>,
-        modal_cutoff_hz: f64,
-        imc_phases_deg: Vec<f64>,
-        frequency_schedule: Option<Vec<(f64, f64)>>,
-        probe: Option<(f64, f64, f64)>,
-        filters_follow_reference: bool,
-    ) -> PyResult<Self> {
-        let scheme = FdScheme::from_name(scheme).map_err(to_py)?;
-        let beam_model = beam::finite_difference(beam.inner, n, scheme).map_err(to_py)?;
-        let plant = Plant::new(beam_model, Servo::new(servo.inner).map_err(to_py)?, spool_dynamics);
-        let filters = match controller {
-            "p" | "none" => Vec::new(),
-            "imc" => {
-                if imc_frequencies_hz.is_empty() {
-                    return Err(bad("imc_frequencies_hz", "[]", "at least one frequency for the imc controller"));
-                }
-                if !(imc_phases_deg.is_empty() || imc_phases_deg.len() == imc_frequencies_hz.len()) {
-                    return Err(bad(
-                        "imc_phases_deg",
-                        format!("{imc_phases_deg:?}"),
-                        &format!("empty or one phase per filter ({} filters)", imc_frequencies_hz.len()),
-                    ));
-                }
-                imc_frequencies_hz
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &f)| {
-                        let phase = imc_phases_deg.get(i).copied().unwrap_or(0.0);
-                        ImcFilter::with_phase(TAU * f, imc_zeta, phase.to_radians())
-                    })
-                    .collect::<moldosc_core::Result<_>>()
-                    .map_err(to_py)?
-            }
-            other => return Err(bad("controller", other, "one of: p, imc, none")),
-        };
-        let control = if controller == "none" {
-            Control::External { rate_hz }
-        } else {
-            let law = ControlLaw::new(gain, filters).map_err(to_py)?;
-            match timing {
-                "discrete" => Control::Discrete { law, rate_hz },
-                "continuous" => Control::Continuous {
-                    law,
-                    output_rate_hz: rate_hz,
-                },
-                other => return Err(bad("timing", other, "one of: discrete, continuous")),
-            }
-        };
-        let start = match start {
-            "equilibrium" => Start::Equilibrium,
-            "pressures" => Start::Pressures {
-                pressure_a: initial_pressures.0,
-                pressure_b: initial_pressures.1,
-            },
-            other => return Err(bad("start", other, "one of: equilibrium, pressures")),
-        };
-        let frequency = match frequency_schedule {
-            Some(points) => FrequencySchedule::new(points),
-            None => FrequencySchedule::constant(reference_frequency_hz),
-        }
-        .map_err(to_py)?;
-        let reference = Reference::Oscillation(Oscillation {
-            amplitude: reference_amplitude,
-            offset: reference_offset,
-            frequency,
-            probe: probe.map(|(amplitude, frequency_hz, phase_deg)| Probe {
-                amplitude,
-                frequency_hz,
-                phase: phase_deg.to_radians(),
-            }),
-        });
-        let options = Options {
-            start,
-            integrator: integrator.to_string(),
-            max_step,
-            modal_cutoff_hz,
-            filters_follow_reference,
-        };
-        let inner = Simulation::new(plant, control, reference, &options).map_err(to_py)?;
-        Ok(Self { inner })
+    fn new(py: Python<'_>, spec: &str) -> PyResult<Self> {
+        let spec = SimulationSpec::from_json(spec).map_err(to_py)?;
+        // Building reduces the beam to its modes (subspace iteration): no GIL needed.
+        let inner = py.detach(|| spec.build()).map_err(to_py)?;
+        Ok(Self { inner, spec })
+    }
+
+    /// The run specification, in its normalised JSON text form.
+    #[getter(spec)]
+    fn spec_json(&self) -> String {
+        self.spec.to_json()
+    }
+
+    /// Simulated seconds the specification asks for (None: not given).
+    #[getter]
+    fn duration_s(&self) -> Option<f64> {
+        self.spec.duration_s
     }
 
     /// Names of the recorded channels, in the order of `run`'s arrays.
     #[staticmethod]
     fn channels() -> Vec<&'static str> {
-        CHANNELS.to_vec()
+        CHANNELS.iter().map(|c| c.name).collect()
     }
 
     #[getter]
@@ -334,7 +210,7 @@ impl PySimulation {
         // channel); NumPy presents the transpose.
         let data = py.detach(|| {
             let mut data = Vec::with_capacity(width * steps);
-            sim.run(steps, |s| data.extend_from_slice(&channels_of(s))).map(|_| data)
+            sim.run(steps, |s| data.extend_from_slice(&s.values())).map(|_| data)
         });
         let data = data.map_err(to_py)?;
         let array = data.into_pyarray(py).reshape([steps, width])?;
@@ -361,8 +237,8 @@ impl PySimulation {
     fn step<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let sample = self.inner.step().map_err(to_py)?;
         let d = PyDict::new(py);
-        for (name, v) in CHANNELS.iter().zip(channels_of(&sample)) {
-            d.set_item(*name, v)?;
+        for (c, v) in CHANNELS.iter().zip(sample.values()) {
+            d.set_item(c.name, v)?;
         }
         Ok(d)
     }
@@ -424,11 +300,15 @@ impl PySimulation {
     fn controller_response<'py>(&self, py: Python<'py>, f: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
         let controller = self
             .inner
-            .discrete_controller()
+            .discrete_law()
             .ok_or_else(|| bad("timing", "continuous or no controller", "discrete for the controller's response"))?;
         let rate = 1.0 / self.inner.period();
-        let values: Vec<Complex64> =
-            f.as_slice()?.iter().map(|&v| controller.response(Complex64::from_polar(1.0, TAU * v / rate))).collect();
+        let values = f
+            .as_slice()?
+            .iter()
+            .map(|&v| controller.response(Complex64::from_polar(1.0, TAU * v / rate)))
+            .collect::<Option<Vec<Complex64>>>()
+            .ok_or_else(|| bad("controller", "a nonlinear law", "a linear law for its frequency response"))?;
         Ok(values.into_pyarray(py))
     }
 
@@ -439,9 +319,11 @@ impl PySimulation {
     ) -> PyResult<LawStateSpace<'py>> {
         let controller = self
             .inner
-            .discrete_controller()
+            .discrete_law()
             .ok_or_else(|| bad("timing", "continuous or no controller", "discrete for the controller's state space"))?;
-        let (a, b, c, d) = controller.state_space();
+        let (a, b, c, d) = controller
+            .state_space()
+            .ok_or_else(|| bad("controller", "a nonlinear law", "a linear law for its state space"))?;
         let n = a.nrows();
         let row_major: Vec<f64> = (0..n).flat_map(|r| (0..n).map(move |k| (r, k))).map(|(r, k)| a[(r, k)]).collect();
         Ok((row_major.into_pyarray(py).reshape([n, n])?, b.into_pyarray(py), c.into_pyarray(py), d))

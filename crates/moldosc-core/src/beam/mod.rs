@@ -44,6 +44,21 @@ impl FdScheme {
         (FdScheme::Spectral, "spectral"),
     ];
 
+    /// Whether its stiffness is symmetric, so that the modal reduction
+    /// (`modal-etd2`) applies; `fd-collocated`'s one-sided stencils are not.
+    pub fn has_modal_reduction(self) -> bool {
+        !matches!(self, FdScheme::Collocated)
+    }
+
+    /// One line for people.
+    pub fn description(self) -> &'static str {
+        match self {
+            FdScheme::Staggered => "finite differences from the discrete strain energy (stable for every n, O(dx^2))",
+            FdScheme::Collocated => "the sources' collocated finite differences (one-sided stencils; unstable for many n)",
+            FdScheme::Spectral => "one spectral element of degree n per half beam (exponential convergence)",
+        }
+    }
+
     /// The user-facing name.
     pub fn name(self) -> &'static str {
         Self::ALL.iter().find(|(s, _)| *s == self).unwrap().1

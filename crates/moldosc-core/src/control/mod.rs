@@ -16,15 +16,21 @@
 //! phasors, so the change is bumpless.
 
 pub mod imc;
+pub mod law;
+pub mod registry;
 
 use nalgebra::DMatrix;
 use num_complex::Complex64;
 
 pub use imc::{DiscreteResonator, ImcFilter};
+pub use law::{Command, ContinuousLaw, DiscreteLaw, FeedbackLaw, LawStateSpace, Measured};
+pub use registry::{LawKind, EXTERNAL, LAWS};
 
 use crate::error::{Error, Result};
 
-/// The feedback law `u = K · Π G_i(s) · (r − x_p)`.
+/// The feedback law `u = K · Π G_i(s) · (r − x_p)`: the P controller
+/// (no filters, registry kind `p`) and the internal-model filter loop
+/// (`imc`), one implementation of [`FeedbackLaw`] for both.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlLaw {
     /// Proportional gain `K` \[m of spool per m of piston error\].
@@ -99,7 +105,7 @@ impl DiscreteController {
 
     /// State-space form `(A, B, C, D)` of the law, `x⁺ = A x + B e`,
     /// `u = C·x + D e`, on the states of [`Self::state`] (two per filter).
-    pub fn state_space(&self) -> (DMatrix<f64>, Vec<f64>, Vec<f64>, f64) {
+    pub fn state_space(&self) -> LawStateSpace {
         let n = self.state_len();
         let mut a = DMatrix::zeros(n, n);
         let mut b = vec![0.0; n];
@@ -239,5 +245,98 @@ impl ContinuousController {
             s[1] = 2.0 * f.zeta * v;
             v += s[1] * f.phase.sin();
         }
+    }
+}
+
+impl FeedbackLaw for ControlLaw {
+    fn kind(&self) -> &'static str {
+        if self.filters.is_empty() {
+            "p"
+        } else {
+            "imc"
+        }
+    }
+    fn dc_gain(&self) -> f64 {
+        ControlLaw::dc_gain(self)
+    }
+    fn discretize(&self, period: f64) -> Result<Box<dyn DiscreteLaw>> {
+        Ok(Box::new(DiscreteController::new(self, period)?))
+    }
+    fn continuous(&self) -> Result<Box<dyn ContinuousLaw>> {
+        Ok(Box::new(ContinuousController::new(self.clone())))
+    }
+    fn clone_boxed(&self) -> Box<dyn FeedbackLaw> {
+        Box::new(self.clone())
+    }
+}
+
+impl From<ControlLaw> for Box<dyn FeedbackLaw> {
+    fn from(law: ControlLaw) -> Self {
+        Box::new(law)
+    }
+}
+
+impl DiscreteLaw for DiscreteController {
+    fn update(&mut self, m: &Measured) -> Command {
+        let (spool, filter_output) = DiscreteController::update(self, m.error());
+        Command { spool, filter_output }
+    }
+    fn settle(&mut self, error: f64) {
+        DiscreteController::settle(self, error)
+    }
+    fn dc_gain(&self) -> f64 {
+        DiscreteController::dc_gain(self)
+    }
+    fn state(&self) -> Vec<f64> {
+        DiscreteController::state(self)
+    }
+    fn state_len(&self) -> usize {
+        DiscreteController::state_len(self)
+    }
+    fn set_state(&mut self, state: &[f64]) {
+        DiscreteController::set_state(self, state)
+    }
+    fn set_frequency_scale(&mut self, scale: f64) -> Result<()> {
+        DiscreteController::set_frequency_scale(self, scale)
+    }
+    fn set_parameter(&mut self, name: &str, value: f64) -> Result<()> {
+        match name {
+            "imc_zeta" if !self.resonators.is_empty() => self.set_zeta(value),
+            _ => Err(Error::Unsupported {
+                what: format!("setting `{name}` = {value} while running"),
+                context: "the P / internal-model law (it has `imc_zeta` when it has filters)",
+            }),
+        }
+    }
+    fn response(&self, z: Complex64) -> Option<Complex64> {
+        Some(DiscreteController::response(self, z))
+    }
+    fn state_space(&self) -> Option<LawStateSpace> {
+        Some(DiscreteController::state_space(self))
+    }
+    fn clone_boxed(&self) -> Box<dyn DiscreteLaw> {
+        Box::new(self.clone())
+    }
+}
+
+impl ContinuousLaw for ContinuousController {
+    fn state_len(&self) -> usize {
+        ContinuousController::state_len(self)
+    }
+    fn output(&self, x: &[f64], m: &Measured) -> Command {
+        let (spool, filter_output) = ContinuousController::output(self, x, m.error());
+        Command { spool, filter_output }
+    }
+    fn derivatives(&self, x: &[f64], m: &Measured, out: &mut [f64]) {
+        ContinuousController::derivatives(self, x, m.error(), m.frequency_scale, out)
+    }
+    fn settle(&self, error: f64, x: &mut [f64]) {
+        ContinuousController::settle(self, error, x)
+    }
+    fn dc_gain(&self) -> f64 {
+        self.law.dc_gain()
+    }
+    fn clone_boxed(&self) -> Box<dyn ContinuousLaw> {
+        Box::new(self.clone())
     }
 }

@@ -1,0 +1,278 @@
+//! The run specification: everything a simulation needs, as one value.
+//!
+//! A [`SimulationSpec`] is the plant (beam parameters, scheme and size, servo),
+//! the controller (registry kind, timing, rate, gain, filters), the reference
+//! (amplitude, offset, frequency schedule, probe), the solver and the start.
+//! It builds a [`Simulation`] and round-trips through one text form, JSON,
+//! which every caller reads through this module: the Python bindings, the FMU
+//! (its `resources/` file; the GUID is [`SimulationSpec::digest`]), the
+//! real-time server and a result file, which stores the spec it ran so that
+//! it re-runs bit for bit (numbers are written and read back exactly).
+//!
+//! The spec is the *prepared* run: the mold mass already matched, the filter
+//! phases already designed. Preparation (design) lives above the core.
+
+use serde::{Deserialize, Serialize};
+
+use crate::beam::{self, FdScheme};
+use crate::control::registry::{law_kind, EXTERNAL};
+use crate::error::{Error, Result};
+use crate::params::{BeamParams, ServoParams};
+use crate::plant::Plant;
+use crate::reference::{FrequencySchedule, Oscillation, Probe, Reference};
+use crate::servo::Servo;
+use crate::simulation::{Control, Options, Simulation, Start};
+
+/// Version of the text form written by [`SimulationSpec::to_json`].
+pub const SPEC_FORMAT: u32 = 1;
+
+/// A complete run (see the module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSpec {
+    /// [`SPEC_FORMAT`] of the text it was read from.
+    pub format: u32,
+    /// Where the plant came from (a preset's name, a file), for people.
+    pub name: String,
+    pub plant: PlantSpec,
+    pub controller: ControllerSpec,
+    pub reference: ReferenceSpec,
+    pub solver: SolverSpec,
+    pub start: StartSpec,
+    /// Simulated seconds of a batch run; `None` for a stepped one (FMU, real time).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+}
+
+/// Beam, servo and how the beam is discretized.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    pub beam: BeamParams,
+    /// Beam scheme by name (see [`FdScheme::ALL`]).
+    pub scheme: String,
+    /// Cells (or polynomial degree, `spectral`) per half beam.
+    pub n: usize,
+    pub servo: ServoParams,
+    /// Second-order spool (false: the spool follows the command at once).
+    pub spool_dynamics: bool,
+}
+
+/// When the law acts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Timing {
+    /// Sampled at `rate_hz`, zero-order hold on the command.
+    Discrete,
+    /// In continuous time, integrated with the plant; outputs at `rate_hz`.
+    Continuous,
+}
+
+/// The controller: a registry kind and its parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    /// Registry name (see [`crate::control::LAWS`]); `none` for an external command.
+    pub kind: String,
+    pub timing: Timing,
+    /// Sample rate \[Hz\] (continuous timing: output rate; `none`: step rate).
+    pub rate_hz: f64,
+    /// Proportional gain `K` \[m of spool per m of error\].
+    #[serde(default)]
+    pub gain: Option<f64>,
+    /// Internal-model filters, in cascade order.
+    #[serde(default)]
+    pub filters: Vec<FilterSpec>,
+    /// Filters stay on their harmonics when the reference frequency changes.
+    #[serde(default = "yes")]
+    pub follow_reference: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// One internal-model filter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FilterSpec {
+    /// \[Hz\]
+    pub frequency_hz: f64,
+    /// Width `ζ` \[-\].
+    pub zeta: f64,
+    /// Compensation phase `φ` \[deg\] (0: the sources' filter).
+    pub phase_deg: f64,
+}
+
+/// The piston reference.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ReferenceSpec {
+    /// `offset + amplitude · sin(2π ∫ f dt)` (+ a probe).
+    Oscillation {
+        /// \[m\]
+        amplitude: f64,
+        /// \[m\]
+        offset: f64,
+        /// `[t s, f Hz]` breakpoints, piecewise linear; one point for a constant frequency.
+        frequency_schedule: Vec<(f64, f64)>,
+        #[serde(default)]
+        probe: Option<ProbeSpec>,
+    },
+    /// A constant value \[m\], changed by the caller between steps.
+    Held { value: f64 },
+}
+
+/// `amplitude · cos(2π f t + phase)` added to the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProbeSpec {
+    /// \[m\]
+    pub amplitude: f64,
+    /// \[Hz\]
+    pub frequency_hz: f64,
+    /// \[deg\]
+    pub phase_deg: f64,
+}
+
+/// Integrator and its step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverSpec {
+    /// By name (see [`crate::simulation::INTEGRATOR_NAMES`]).
+    pub integrator: String,
+    /// Upper bound on the substep \[s\]; `None`: the integrator's own choice.
+    #[serde(default)]
+    pub max_step: Option<f64>,
+    /// `modal-etd2` keeps the mechanical modes below this frequency \[Hz\].
+    pub modal_cutoff_hz: f64,
+}
+
+/// The initial state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum StartSpec {
+    Equilibrium,
+    Pressures { pressure_a: f64, pressure_b: f64 },
+}
+
+fn spec_error(key: &str, message: impl ToString) -> Error {
+    Error::Spec {
+        key: key.to_string(),
+        message: message.to_string(),
+    }
+}
+
+impl SimulationSpec {
+    /// Reads the JSON text form; errors name the offending key.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let spec: Self = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let key = if path == "." { "(top level)".to_string() } else { path };
+            spec_error(&key, e.into_inner())
+        })?;
+        if spec.format != SPEC_FORMAT {
+            return Err(spec_error("format", format!("{} is not a format this version reads ({SPEC_FORMAT})", spec.format)));
+        }
+        Ok(spec)
+    }
+
+    /// The JSON text form (pretty, keys in a fixed order).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a spec always serializes")
+    }
+
+    /// `{8-4-4-4-12}` hex digest (128-bit FNV-1a) of [`Self::to_json`]: the
+    /// FMU's GUID, and a short name for a run.
+    pub fn digest(&self) -> String {
+        let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
+        for b in self.to_json().bytes() {
+            h ^= u128::from(b);
+            h = h.wrapping_mul(0x0000000001000000000000000000013B);
+        }
+        let hex = format!("{h:032x}");
+        format!("{{{}-{}-{}-{}-{}}}", &hex[0..8], &hex[8..12], &hex[12..16], &hex[16..20], &hex[20..32])
+    }
+
+    /// The coupled plant.
+    pub fn build_plant(&self) -> Result<Plant> {
+        let p = &self.plant;
+        let scheme = FdScheme::from_name(&p.scheme)?;
+        let beam = beam::finite_difference(p.beam, p.n, scheme)?;
+        Ok(Plant::new(beam, Servo::new(p.servo)?, p.spool_dynamics))
+    }
+
+    /// Where the command comes from, through the law registry.
+    pub fn build_control(&self) -> Result<Control> {
+        let c = &self.controller;
+        let kind = law_kind(&c.kind)?;
+        let rate_hz = c.rate_hz;
+        let Some(build) = kind.build else {
+            if c.timing != Timing::Discrete {
+                return Err(spec_error("controller.timing", "continuous: an external command is sampled (use discrete)"));
+            }
+            return Ok(Control::External { rate_hz });
+        };
+        let law = build(c)?;
+        Ok(match c.timing {
+            Timing::Discrete => Control::Discrete { law, rate_hz },
+            Timing::Continuous if kind.continuous => Control::Continuous {
+                law,
+                output_rate_hz: rate_hz,
+            },
+            Timing::Continuous => {
+                return Err(spec_error("controller.timing", format!("continuous: the {} law is discrete only", c.kind)))
+            }
+        })
+    }
+
+    pub fn build_reference(&self) -> Result<Reference> {
+        Ok(match &self.reference {
+            ReferenceSpec::Oscillation {
+                amplitude,
+                offset,
+                frequency_schedule,
+                probe,
+            } => Reference::Oscillation(Oscillation {
+                amplitude: *amplitude,
+                offset: *offset,
+                frequency: FrequencySchedule::new(frequency_schedule.clone())?,
+                probe: probe.map(|p| Probe {
+                    amplitude: p.amplitude,
+                    frequency_hz: p.frequency_hz,
+                    phase: p.phase_deg.to_radians(),
+                }),
+            }),
+            ReferenceSpec::Held { value } => Reference::Held(*value),
+        })
+    }
+
+    pub fn options(&self) -> Options {
+        Options {
+            start: match self.start {
+                StartSpec::Equilibrium => Start::Equilibrium,
+                StartSpec::Pressures { pressure_a, pressure_b } => Start::Pressures { pressure_a, pressure_b },
+            },
+            integrator: self.solver.integrator.clone(),
+            max_step: self.solver.max_step,
+            modal_cutoff_hz: self.solver.modal_cutoff_hz,
+            filters_follow_reference: self.controller.follow_reference,
+        }
+    }
+
+    /// The simulation, at its initial state.
+    pub fn build(&self) -> Result<Simulation> {
+        if let Some(d) = self.duration_s {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(spec_error("duration_s", format!("{d}: must be a finite number of seconds > 0")));
+            }
+        }
+        Simulation::new(self.build_plant()?, self.build_control()?, self.build_reference()?, &self.options())
+    }
+
+    /// Whether the command comes from outside.
+    pub fn is_external(&self) -> bool {
+        self.controller.kind == EXTERNAL
+    }
+}
