@@ -14,7 +14,9 @@ from moldosc.analysis.sliding import reference_phase, sliding_harmonics
 from moldosc.cli import main
 from moldosc.design import ConditionViolated, design_filters
 from moldosc.errors import ConfigError, SimulationDiverged
-from moldosc.simulate import _core_simulation, match_resonance, simulate
+from moldosc.engine import simulation_of
+from moldosc.prepare import match_resonance
+from moldosc.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +104,7 @@ def test_plain_filter_where_re_t_is_negative_is_refused_and_is_unstable(matched)
     with pytest.raises(ConditionViolated, match=r"Re T = -0\.\d+ ≤ 0.*modified topology"):
         simulate(plant, matched=True)
     # Forced through the core, the plain filter loop indeed runs away.
-    sim = _core_simulation(plant.with_section("operation", imc_phases=[0.0]))
+    sim = simulation_of(plant.with_section("operation", imc_phases=[0.0]))
     with pytest.raises(SimulationDiverged, match="end of its stroke"):
         sim.run(round(12.0 / sim.period))
 
@@ -208,6 +210,6 @@ def test_a_schedule_beyond_the_designs_range_is_refused_and_would_diverge(caster
     phases = inside.plant.operation.imc_phases
     at = caster.with_section("operation", controller="imc", reference_frequency=3.6, imc_frequencies=[7.2, 10.8],
                              imc_phases=phases)
-    sim = _core_simulation(at)
+    sim = simulation_of(at)
     with pytest.raises(SimulationDiverged, match="end of its stroke"):
         sim.run(round(30.0 / sim.period))

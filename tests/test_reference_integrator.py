@@ -15,7 +15,8 @@ from scipy.integrate import solve_ivp
 from moldosc import _core
 from moldosc.beam import FdBeam
 from moldosc.benchmarks.peers import DiscreteLaw, external_plant
-from moldosc.simulate import _core_simulation, match_resonance
+from moldosc.engine import simulation_of
+from moldosc.prepare import match_resonance
 
 #: Agreement asked of the simulation: 1 nm on piston and mold positions.
 POSITION_TOL_M = 1e-9
@@ -52,12 +53,12 @@ def _positions(sim, plant, states):
 
 def _continuous_case(matched, duration, rtol):
     plant = matched.with_section("operation", controller="imc", timing="continuous")
-    sim = _core_simulation(plant)
+    sim = simulation_of(plant)
     x0 = sim.state.copy()
     data = sim.run(round(duration / sim.period))
     channels = _core.Simulation.channels()
     t = data[channels.index("time")]
-    sol = _radau(_core_simulation(plant), x0, (0.0, t[-1]), t, rtol)
+    sol = _radau(simulation_of(plant), x0, (0.0, t[-1]), t, rtol)
     xp, xm = _positions(sim, plant, sol.y)
     return (np.abs(xp - data[channels.index("piston")]).max(), np.abs(xm - data[channels.index("mold")]).max())
 
@@ -77,7 +78,7 @@ def test_continuous_loop_agrees_with_radau_over_one_second(matched):
 def test_discrete_loop_agrees_with_radau_and_a_python_controller(matched, controller):
     plant = matched.with_section("operation", controller=controller)
     op = plant.operation
-    sim = _core_simulation(plant)
+    sim = simulation_of(plant)
     x0 = sim.state.copy()
     steps = 200
     data = sim.run(steps)
@@ -108,8 +109,8 @@ def test_modal_etd2_agrees_with_rk4_on_the_testbed_case(matched):
     model: the issue's accuracy target is 1 µm on piston and mold."""
     plant = matched.with_section("operation", controller="imc")
     steps = 4000  # 2 s
-    full = _core_simulation(plant).run(steps)
-    modal = _core_simulation(plant.with_section("operation", integrator="modal-etd2")).run(steps)
+    full = simulation_of(plant).run(steps)
+    modal = simulation_of(plant.with_section("operation", integrator="modal-etd2")).run(steps)
     channels = _core.Simulation.channels()
     for name in ("piston", "mold"):
         k = channels.index(name)

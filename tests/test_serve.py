@@ -12,7 +12,7 @@ import pytest
 from moldosc.config import load_preset
 from moldosc.errors import ConfigError
 from moldosc.serve.server import COMMAND_FORMAT, MEASUREMENT_FORMAT, start_session
-from moldosc.simulate import _core_simulation
+from moldosc.engine import simulation_of
 
 TESTBED = load_preset("nucor-testbed")
 
@@ -52,7 +52,7 @@ def _p_loop(seconds, rate=1000.0):
 def _replay(session, recording):
     """The same commands through an offline copy of the plant: the real-time
     loop must not have changed the physics."""
-    sim = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none")
+    sim = simulation_of(session.plant.with_section("operation", controller="p"), controller="none")
     xs = []
     for u in recording[8]:
         sim.set_command(float(u))
@@ -201,7 +201,7 @@ def test_watchdog_fires_on_silence_and_releases_on_commands():
     out = session.realtime.outputs()
     assert status["watchdog_tripped"] and status["watchdog_trips"] == 1
     # The safe position is the spool position that holds the load at rest, not the last command.
-    holding = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none").step()
+    holding = simulation_of(session.plant.with_section("operation", controller="p"), controller="none").step()
     assert out["command"] == pytest.approx(holding["command"], rel=1e-12)
     talk(0.1, 2e-5)
     status = session.stop()
@@ -222,9 +222,9 @@ def test_internal_controller_runs_and_records(tmp_path):
 
 
 def test_remote_addresses_and_bad_settings_are_refused():
-    with pytest.raises(ConfigError, match="--allow-remote"):
+    with pytest.raises(ConfigError, match="allow_remote"):
         start_session(TESTBED, "external", 1000.0, udp="0.0.0.0:5005")
     with pytest.raises(ConfigError, match="HOST:PORT"):
         start_session(TESTBED, "external", 1000.0, udp="localhost")
-    with pytest.raises(ConfigError, match="--rate"):
+    with pytest.raises(ConfigError, match="rate_hz"):
         start_session(TESTBED, "external", 1e6)

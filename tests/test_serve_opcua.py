@@ -185,13 +185,13 @@ def _against_offline(session, trace, gain, amplitude, f):
     from the sim time it was known to be in (trace[i, 2], if recorded; else
     one loop period later)."""
     from moldosc.analysis.harmonics import harmonic_analysis
-    from moldosc.simulate import _core_simulation
+    from moldosc.engine import simulation_of
 
     period = float(np.median(np.diff(trace[:, 0])))
     online = harmonic_analysis(trace[:, 0], trace[:, 1], f, periods=2).amplitude(1)
     reads = trace[:, 0]
     applies = trace[:, 2] if trace.shape[1] > 2 else reads + period
-    sim = _core_simulation(session.plant.with_section("operation", controller="p"), controller="none")
+    sim = simulation_of(session.plant.with_section("operation", controller="p"), controller="none")
     dt = sim.period
     times, xs, pending = [], [], []
     i_read = i_apply = 0
@@ -302,7 +302,7 @@ def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_pa
     try:
         with pytest.raises(ConfigError, match="no built-in default"):
             OpcUaServer(session, OpcUaOptions(users={}))
-        with pytest.raises(ConfigError, match="--allow-remote"):
+        with pytest.raises(ConfigError, match="allow_remote"):
             OpcUaServer(session, OpcUaOptions(endpoint="opc.tcp://0.0.0.0:4840/", users=USERS))
         with pytest.raises(ConfigError, match="expected opc.tcp://HOST:PORT/PATH"):
             OpcUaServer(session, OpcUaOptions(endpoint="http://127.0.0.1/", users=USERS))

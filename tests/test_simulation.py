@@ -130,9 +130,9 @@ def test_unstable_sampling_stops_with_the_time_and_the_cause(testbed):
 
 
 def test_snapshot_restore_round_trip(testbed):
-    from moldosc.simulate import _core_simulation
+    from moldosc.engine import simulation_of
 
-    sim = _core_simulation(testbed.with_section("operation", controller="imc"))
+    sim = simulation_of(testbed.with_section("operation", controller="imc"))
     sim.run(50)
     saved = sim.snapshot()
     first = sim.run(50)

@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import dataclasses
 
-from moldosc.analysis.summary import OscillationSummary, summarize
+from moldosc.analysis.summary import OscillationSummary, summarize_run
 from moldosc.analysis.tracking import FundamentalTracking, fundamental_tracking
 from moldosc.analysis.tuning import TuningResult
 from moldosc.config import PlantConfig
-from moldosc.design import FilterDesign, design_filters
+from moldosc.design import FilterDesign
+from moldosc.prepare import Prepared, match_resonance, prepare
 from moldosc.scheduling import ScheduleStudy, scheduling_studies
-from moldosc.simulate import SimulationResult, match_resonance, simulate
+from moldosc.simulate import SimulationResult, simulate_prepared
 
 __all__ = ["CaseRun", "FilterCase", "run_filter_case"]
 
@@ -71,18 +72,21 @@ def run_filter_case(plant: PlantConfig, duration: float | None = None, with_fund
     op = plant.operation
     matched, matching = match_resonance(plant)
     harmonics = matched.with_section("operation", controller="imc", imc_fundamental=False, imc_phases=None)
-    design = design_filters(harmonics, simulate=True)
+    filters = prepare(harmonics, matched=True, measure=True, duration=duration)
+    design = filters.design
+    assert design is not None, "an imc plant is always designed"
     kind = "modified-topology filters" if op.imc_topology == "modified" else "internal-model filter"
 
-    def run(label: str, config: PlantConfig, design: FilterDesign | None = None) -> CaseRun:
-        result = simulate(config, duration, matched=True, design=design)
-        return CaseRun(label, result, summarize(result.signals, op.reference_frequency, op.casting_speed))
+    def run(label: str, prepared: Prepared) -> CaseRun:
+        result = simulate_prepared(prepared)
+        return CaseRun(label, result, summarize_run(result))
 
-    plain = run("P control", matched.with_section("operation", controller="p"))
-    filtered = run(f"P + {kind}", design.plant, design)
+    plain = run("P control", prepare(matched, controller="p", matched=True, duration=duration))
+    filtered = run(f"P + {kind}", filters)
     fundamental = None
     if with_fundamental:
-        fundamental = run(f"P + {kind} + fundamental", harmonics.with_section("operation", imc_fundamental=True))
+        with_model = harmonics.with_section("operation", imc_fundamental=True)
+        fundamental = run(f"P + {kind} + fundamental", prepare(with_model, matched=True, duration=duration))
     d_op = design.plant.operation
     tracking = fundamental_tracking(plain.summary.piston.position, filtered.summary.piston.position,
                                     op.reference_amplitude, d_op.filter_frequencies, d_op.imc_zeta,

@@ -16,9 +16,42 @@ import numpy as np
 from moldosc import analysis
 from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
 from moldosc.config import PlantConfig, list_presets, load_plant, parameter_table
-from moldosc.errors import CORE_ERRORS, MoldoscError
+from moldosc.errors import CORE_ERRORS, ConfigError, MoldoscError
+from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS
 
 EXIT_USAGE = 2
+
+#: Controller kinds with a law of their own (the external one is `serve --controller external`).
+LAW_KINDS = [k for k, (_, _, external) in CONTROLLER_KINDS.items() if not external]
+
+#: Library argument names → the flags that set them, for error messages.
+FLAGS = {
+    "duration": "--duration",
+    "frequency": "--frequency",
+    "controller": "--controller",
+    "rate_hz": "--rate",
+    "watchdog_s": "--watchdog",
+    "udp": "--udp",
+    "allow_remote": "--allow-remote",
+    "out": "--out",
+    "param": "--param",
+    "target": "--target-resonance / --target-peak-gain",
+    "cells": "--n",
+    "users": "--users",
+    "endpoint": "--opcua",
+    "config_file": "--config",
+    "override": "--set",
+    "sample_rate": "--rate",
+}
+
+
+def _message(exc: Exception) -> str:
+    """The error in one line; a library argument's key is shown with its flag."""
+    text = str(exc)
+    key = getattr(exc, "key", None)
+    if key in FLAGS:
+        return f"{FLAGS[key]}: {text}"
+    return text
 
 
 def _positive_float(text: str) -> float:
@@ -200,14 +233,6 @@ def _simulate_overrides(args) -> list[str]:
     return out
 
 
-def _summary_of(result):
-    from moldosc.analysis.summary import summarize
-
-    op = result.config.operation
-    # With a frequency schedule the summary windows are at its final frequency.
-    return summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed)
-
-
 def _print_summary(result, summary) -> None:
     plant, op = result.config, result.config.operation
     print(f"{plant.name}: {result.label}, {plant.discretization.model} n={plant.discretization.n}, "
@@ -244,11 +269,38 @@ def _print_summary(result, summary) -> None:
 
 
 def cmd_simulate(args) -> None:
-    from moldosc.simulate import simulate
+    from moldosc.analysis.summary import summarize_run
+    from moldosc.io import check_output_path
 
-    plant = load_plant(args.preset, args.config, args.overrides + _simulate_overrides(args))
-    result = simulate(plant, args.duration)
-    summary = _summary_of(result)
+    for flag, path in (("--out", args.out), ("--csv", args.csv), ("--write-spec", args.write_spec)):
+        if path is not None:
+            check_output_path(path, flag)
+    if args.spec:
+        from moldosc.engine import read_spec
+        from moldosc.simulate import simulate_spec
+
+        if args.preset or args.config or args.overrides or _simulate_overrides(args) or args.duration:
+            raise ConfigError("--spec runs the file exactly as written: give no preset, --config, --set or "
+                              "simulate flags with it")
+        spec = read_spec(args.spec)
+        if args.write_spec:
+            spec.write(args.write_spec)
+            print(f"spec written to {args.write_spec} (digest {spec.digest})")
+            return
+        result = simulate_spec(spec)
+    else:
+        from moldosc.prepare import prepare
+        from moldosc.simulate import simulate_prepared
+
+        plant = load_plant(args.preset, args.config, args.overrides + _simulate_overrides(args))
+        prepared = prepare(plant, duration=args.duration)
+        if args.write_spec:
+            prepared.spec.write(args.write_spec)
+            print(f"spec written to {args.write_spec} (digest {prepared.spec.digest}); "
+                  f"`moldosc simulate --spec {args.write_spec}` runs it")
+            return
+        result = simulate_prepared(prepared)
+    summary = summarize_run(result)
     data = summary.to_dict()
     if args.out:
         result.to_hdf5(args.out, data)
@@ -301,18 +353,10 @@ def cmd_bench(args) -> None:
 
 
 def cmd_condition(args) -> None:
-    from moldosc.analysis.condition import check_condition
-    from moldosc.simulate import match_resonance
+    from moldosc.checks import loop_condition
 
-    plant, _ = match_resonance(_plant(args))
-    if args.loop == "p":
-        plant = plant.with_section("operation", controller="p")
-    else:
-        from moldosc.design import design_filters
-
-        plant = design_filters(plant.with_section("operation", controller="imc")).plant
-    check = check_condition(plant, args.frequency, simulate=not args.no_simulate,
-                            probe_amplitude=args.probe_amplitude)
+    plant, check = loop_condition(_plant(args), args.frequency, args.loop, simulate=not args.no_simulate,
+                                  probe_amplitude=args.probe_amplitude)
     if args.json:
         _print_json(check.to_dict())
         return
@@ -333,18 +377,6 @@ def cmd_condition(args) -> None:
           f"{check.explanation()}")
 
 
-def _diagnosis_conditions(diagnosis, preset: str, config, overrides) -> list[dict]:
-    """The technical condition at each recommended frequency, for the preset's
-    model run at the recording's frequency and piston amplitude."""
-    from moldosc.analysis.condition import check_condition
-    from moldosc.simulate import match_resonance
-
-    plant, _ = match_resonance(load_plant(preset, config, overrides))
-    plant = plant.with_section("operation", controller="p", reference_frequency=diagnosis.fundamental_hz,
-                               reference_amplitude=diagnosis.piston.amplitude(1), frequency_schedule=None)
-    return [check_condition(plant, f).to_dict() for f in diagnosis.recommended_hz]
-
-
 def cmd_diagnose(args) -> None:
     from moldosc.analysis.diagnosis import diagnose_signals
     from moldosc.recordings import is_acceleration, read_recording, sample_times
@@ -361,24 +393,17 @@ def cmd_diagnose(args) -> None:
     t = sample_times(rec, args.rate, piston.size)
     d = diagnose_signals(t, piston, mold, mold_is_acceleration=acceleration, reference=reference,
                          orders=args.orders, source=str(args.file))
-    conditions = _diagnosis_conditions(d, args.preset, args.config, args.overrides) if args.preset else []
+    conditions = []
+    if args.preset:
+        from moldosc.checks import diagnosis_conditions
+
+        model = load_plant(args.preset, args.config, args.overrides)
+        conditions = [c.to_dict() for c in diagnosis_conditions(d, model)]
     result = d.to_dict() | {"condition": conditions}
     if args.out:
-        from moldosc.analysis.harmonics import spectrum
-        from moldosc.io import write_json
-        from moldosc.plotting import save_figure, spectra_plot
-        from moldosc.plotting.diagnosis import diagnosis_plot
+        from moldosc.reports.diagnosis import write_diagnosis
 
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        sig = [("piston position", d.signals["piston"])] + ([] if acceleration else [("mold position", d.signals["mold"])])
-        panels = [(name, [("recording", spectrum(d.signals["time"], x, d.fundamental_hz, periods=d.periods,
-                                                   fmax_hz=(len(d.piston.harmonics) + 1.5) * d.fundamental_hz, points_per_bin=1))])
-                  for name, x in sig]
-        save_figure(spectra_plot(panels, f"{Path(args.file).name}: amplitude spectra over {d.periods} whole periods",
-                                 marks_hz=tuple(d.recommended_hz)), out / "spectra.png")
-        save_figure(diagnosis_plot(d), out / "diagnosis.png")
-        write_json(out / "diagnosis.json", result)
+        write_diagnosis(d, result, args.out, Path(args.file).name)
     if args.json:
         _print_json(result)
         return
@@ -427,10 +452,11 @@ def cmd_fmu_export(args) -> None:
 def cmd_serve(args) -> None:
     import time as _time
 
-    from moldosc.serve.server import start_session, status_line
+    from moldosc.serve.server import status_line
+    from moldosc.serve.testbed import open_testbed
 
     plant = _plant(args)
-    opcua = None
+    options = None
     if args.opcua:
         from moldosc.serve.opcua import OpcUaOptions, load_users
 
@@ -442,19 +468,9 @@ def cmd_serve(args) -> None:
                 print(f"WARNING: {flag}: the OPC UA server accepts "
                       + ("anonymous clients" if flag == "--allow-anonymous" else "unencrypted, unsigned connections"),
                       file=sys.stderr)
-    # With OPC UA the loop starts once the server is up (its first start makes a certificate).
-    session = start_session(plant, args.controller, args.rate, args.udp, args.watchdog, record=bool(args.record),
-                            allow_remote=args.allow_remote, running=not args.opcua)
-    if args.opcua:
-        from moldosc.serve.opcua import OpcUaServer
-
-        try:
-            opcua = OpcUaServer(session, options)
-            opcua.start()
-        except MoldoscError:
-            session.stop()
-            raise
-        session.realtime.start()
+    testbed = open_testbed(plant, args.controller, args.rate, args.udp, args.watchdog, record=bool(args.record),
+                           allow_remote=args.allow_remote, opcua=options)
+    session, opcua = testbed.session, testbed.opcua
     udp = session.realtime.udp_address
     print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz"
           + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if opcua else "")
@@ -470,9 +486,7 @@ def cmd_serve(args) -> None:
                 break
     except KeyboardInterrupt:
         pass
-    if opcua is not None:
-        opcua.stop()
-    status = session.stop()
+    status = testbed.stop()
     if args.record:
         session.write_recording(args.record, status)
         print(f"  recording written to {args.record}")
@@ -487,12 +501,6 @@ def cmd_reproduce(args) -> None:
     out = Path(args.out or f"reports/{plant.name}")
     report = case_report(plant, out)
     print(f"report written to {report.markdown} (figures and summary.json beside it)")
-
-
-def _core_integrators() -> list[str]:
-    from moldosc import _core
-
-    return _core.integrators()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -553,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ref-amplitude", type=_positive_float, metavar="M", help="reference amplitude [m]")
     p.add_argument("--ref-frequency", type=_positive_float, metavar="HZ", help="reference frequency [Hz]")
     p.add_argument("--gain", type=_positive_float, metavar="K", help="P gain [m spool / m error]")
-    p.add_argument("--controller", choices=["p", "imc"])
+    p.add_argument("--controller", choices=LAW_KINDS)
     p.add_argument("--imc-frequencies", type=_frequency_list, metavar="HZ,...",
                    help="filter frequencies [Hz] (implies --controller imc)")
     p.add_argument("--imc-zeta", type=_positive_float, metavar="Z", help="filter damping ζ")
@@ -572,10 +580,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=["equilibrium", "pressures"],
                    help="static equilibrium (default) or servo.initial_pressure in both chambers")
     p.add_argument("--casting-speed", type=_positive_float, metavar="M_S", help="casting speed [m/s]")
-    p.add_argument("--integrator", choices=_core_integrators())
+    p.add_argument("--integrator", choices=INTEGRATORS)
     p.add_argument("--out", metavar="FILE.h5", help="write every signal and the configuration (HDF5)")
     p.add_argument("--csv", metavar="FILE.csv", help="write every signal as CSV")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--spec", metavar="FILE", help="run a run specification exactly as written (a --write-spec "
+                                                  "JSON file, or a simulate --out / serve --record HDF5 file)")
+    p.add_argument("--write-spec", metavar="FILE.json",
+                   help="write the prepared run specification (mold mass matched, filters designed) and stop")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("condition", help="closed-loop T(jω) and the technical condition Re T > 0 at a frequency")
@@ -656,7 +668,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args.func(args)
     except (MoldoscError, *CORE_ERRORS) as exc:
-        print(f"moldosc {args.command}: error: {exc}", file=sys.stderr)
+        print(f"moldosc {args.command}: error: {_message(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:
         return 0

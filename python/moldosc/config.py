@@ -17,10 +17,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from moldosc import _core
 from moldosc.errors import ConfigError
+from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, SCHEDULE, SCHEMES
 from moldosc.units import to_si
 
 __all__ = [
@@ -35,6 +37,7 @@ __all__ = [
     "load_preset",
     "parse_override",
     "parameter_table",
+    "validate_plant",
 ]
 
 
@@ -103,7 +106,8 @@ class OperationConfig(_Section):
 
     reference_amplitude: _quantity("m", "reference stroke amplitude (half of peak to peak)", ge=0)
     reference_frequency: _quantity("Hz", "reference (oscillation) frequency", gt=0)
-    controller: Literal["p", "imc"] = Field(description="default controller of `moldosc simulate`")
+    controller: str = Field(description="default controller of `moldosc simulate` (a kind of the core's registry "
+                                        "with its own law: p, imc)")
     gain: _quantity("1", "proportional gain K (m of spool per m of error)", gt=0)
     imc_frequencies: list[Annotated[float, Field(gt=0)]] = Field(
         min_length=1, description="frequencies the internal-model filters remove [Hz]"
@@ -150,8 +154,17 @@ class OperationConfig(_Section):
     @field_validator("integrator")
     @classmethod
     def _known_integrator(cls, name: str) -> str:
-        if name not in _core.integrators():
-            raise ValueError(f"unknown integrator; available: {', '.join(_core.integrators())}")
+        if name not in INTEGRATORS:
+            raise ValueError(f"unknown integrator; available: {', '.join(INTEGRATORS)}")
+        return name
+
+    @field_validator("controller")
+    @classmethod
+    def _known_controller(cls, name: str) -> str:
+        # The operating controller runs a law of its own; the external kind is for stepped runs.
+        laws = [k for k, (_, _, external) in CONTROLLER_KINDS.items() if not external]
+        if name not in laws:
+            raise ValueError(f"unknown controller; available: {', '.join(laws)}")
         return name
 
     @field_validator("frequency_schedule")
@@ -183,24 +196,24 @@ class OperationConfig(_Section):
         return list(self.imc_frequencies) + ([self.reference_frequency] if self.imc_fundamental else [])
 
     def scheduled_frequency(self, t: float) -> float:
-        """Reference frequency [Hz] at time ``t`` (piecewise linear schedule)."""
+        """Reference frequency [Hz] at time ``t`` (the core's piecewise-linear schedule)."""
         if self.frequency_schedule is None:
             return self.reference_frequency
-        times = [p[0] for p in self.frequency_schedule]
-        freqs = [p[1] for p in self.frequency_schedule]
-        if t <= times[0]:
-            return freqs[0]
-        for (ta, fa), (tb, fb) in zip(self.frequency_schedule, self.frequency_schedule[1:]):
-            if ta <= t < tb:
-                return fa + (fb - fa) * (t - ta) / (tb - ta)
-        return freqs[-1]
+        return float(SCHEDULE([tuple(p) for p in self.frequency_schedule], np.array([float(t)]))[0][0])
 
 
 class DiscretizationConfig(_Section):
     """Default discretized beam model of the plant."""
 
-    model: Literal["fd", "fd-collocated", "spectral"] = Field(description="discretized beam model (spectral: n is the polynomial degree)")
+    model: str = Field(description="discretized beam model (spectral: n is the polynomial degree)")
     n: int = Field(ge=4, le=20000, description="cells per half beam")
+
+    @field_validator("model")
+    @classmethod
+    def _known_scheme(cls, name: str) -> str:
+        if name not in SCHEMES:
+            raise ValueError(f"unknown beam model; available: {', '.join(SCHEMES)}")
+        return name
 
 
 class Calibration(_Section):
@@ -238,7 +251,7 @@ class PlantConfig(_Section):
         """A copy with some parameters of ``section`` replaced (validated again)."""
         data = self.model_dump()
         data[section].update(changes)
-        return _validate(data, f"{self.name} (modified)")
+        return validate_plant(data, f"{self.name} (modified)")
 
 
 def _unit_of(field) -> str:
@@ -323,7 +336,8 @@ def _format_errors(err: ValidationError, source: str) -> str:
     return f"{source}: invalid configuration\n  " + "\n  ".join(lines)
 
 
-def _validate(data: dict[str, Any], source: str) -> PlantConfig:
+def validate_plant(data: dict[str, Any], source: str) -> PlantConfig:
+    """``data`` as a plant, or a :class:`ConfigError` naming ``source`` and every bad key."""
     try:
         return PlantConfig.model_validate(data)
     except ValidationError as err:
@@ -339,7 +353,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key, sep, raw = text.partition("=")
     path = [p.strip() for p in key.split(".")]
     if not sep or not all(path) or not raw.strip():
-        raise ConfigError(f"--set {text!r}: expected section.key=value, e.g. beam.mold_mass=2300")
+        raise ConfigError(f"override {text!r}: expected section.key=value, e.g. beam.mold_mass=2300", key="override")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -349,7 +363,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 def load_preset(name: str) -> PlantConfig:
     """The shipped preset ``name``, validated."""
-    return _validate(copy.deepcopy(_preset_data(name)), f"preset {name}")
+    return validate_plant(copy.deepcopy(_preset_data(name)), f"preset {name}")
 
 
 def load_plant(
@@ -369,7 +383,7 @@ def load_plant(
         ``section.key=value`` strings applied last.
     """
     if preset is None and config_file is None:
-        raise ConfigError("give a preset name or --config FILE.toml")
+        raise ConfigError("give a preset name or a configuration file (TOML)", key="config_file")
     data: dict[str, Any] = copy.deepcopy(_preset_data(preset)) if preset else {}
     source = f"preset {preset}" if preset else ""
     if config_file is not None:
@@ -377,7 +391,7 @@ def load_plant(
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
-            raise ConfigError(f"--config {path}: cannot read ({exc.strerror})") from None
+            raise ConfigError(f"config_file = {str(path)!r}: cannot read ({exc.strerror})", key="config_file") from None
         user = _resolve_base(_read_toml(text, str(path)), str(path))
         data = _deep_merge(data, user)
         source = f"{source} + {path}" if source else str(path)
@@ -387,12 +401,12 @@ def load_plant(
         for k in path_keys[:-1]:
             child = node.setdefault(k, {})
             if not isinstance(child, dict):
-                raise ConfigError(f"--set {text!r}: {k!r} is not a section")
+                raise ConfigError(f"override {text!r}: {k!r} is not a section", key="override")
             node = child
         node[path_keys[-1]] = value
         if path_keys[0] == "beam":
             # Changing the beam invalidates the record of how it was tuned.
             data.pop("calibration", None)
     if overrides:
-        source += " with --set " + " ".join(overrides)
-    return _validate(data, source)
+        source += " with overrides " + " ".join(overrides)
+    return validate_plant(data, source)

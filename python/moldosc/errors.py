@@ -22,7 +22,16 @@ class MoldoscError(Exception):
 
 
 class ConfigError(MoldoscError, ValueError):
-    """A preset, configuration file or override is invalid."""
+    """A preset, configuration file, override or argument is invalid.
+
+    ``key`` names the configuration key or library argument at fault
+    (``operation.gain``, ``duration``), so that a front end can show it as
+    its own flag; the message itself names the key, never a flag.
+    """
+
+    def __init__(self, message: str, key: str | None = None):
+        super().__init__(message)
+        self.key = key
 
 
 class TuningError(MoldoscError, ValueError):

@@ -2,10 +2,11 @@
 
 The FMU is the Rust crate ``moldosc-fmu`` (``binaries/linux64/moldosc_plant.so``,
 built by ``scripts/setup.sh``), the plant's configuration as
-``resources/moldosc-plant.cfg`` and ``modelDescription.xml``, which the crate's
-own variable table generates from that configuration (``_core.fmu_model_description``),
-so the description and the binary always agree (the GUID is the
-configuration's hash and the binary checks it).
+its run specification as ``resources/moldosc-spec.json`` (the core's JSON
+text form) and ``modelDescription.xml``, which the crate's own variable table
+generates from that spec (``_core.fmu_model_description``), so the
+description and the binary always agree (the GUID is the spec's digest and
+the binary checks it).
 """
 
 from __future__ import annotations
@@ -20,11 +21,13 @@ from moldosc import _core
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_path
+from moldosc.prepare import prepare
+from moldosc.tables import CONTROLLER_KINDS, MODAL_INTEGRATOR, SCHEMES
 
-__all__ = ["CONTROLLERS", "FmuExport", "export_fmu", "fmu_config_text"]
+__all__ = ["CONTROLLERS", "FmuExport", "export_fmu"]
 
-#: What the FMU's input drives: the valve directly, or the internal P / P + filter loop.
-CONTROLLERS = ("none", "p", "imc")
+#: What the FMU's input drives: the valve directly (the external kind), or an internal law.
+CONTROLLERS = tuple(CONTROLLER_KINDS)
 
 #: Environment variable naming another FMU library to pack (a cross-built one, say).
 LIBRARY_ENV = "MOLDOSC_FMU_LIBRARY"
@@ -36,6 +39,7 @@ class FmuExport:
     guid: str
     model_identifier: str
     controller: str
+    #: The run specification in ``resources/`` (JSON).
     config_text: str
 
 
@@ -51,37 +55,6 @@ def _library() -> Path:
     return path
 
 
-def fmu_config_text(plant: PlantConfig, controller: str) -> str:
-    """``resources/moldosc-plant.cfg`` for ``plant`` (mold mass already
-    matched, filter phases designed for ``imc``)."""
-    if controller not in CONTROLLERS:
-        raise ConfigError(f"--controller {controller!r}: use one of {', '.join(CONTROLLERS)}")
-    op = plant.operation
-    if plant.discretization.model == "fd-collocated" and op.integrator == "modal-etd2":
-        raise ConfigError("discretization.model fd-collocated has no modal reduction: export with "
-                          "--set operation.integrator=rk4 or another model")
-    freqs = op.filter_frequencies if controller == "imc" else []
-    phases = list(op.imc_phases or [0.0] * len(freqs)) if controller == "imc" else []
-    lines = [
-        f"preset = {plant.name}",
-        f"controller = {controller}",
-        f"model = {plant.discretization.model}",
-        f"n = {plant.discretization.n}",
-        f"rate_hz = {op.control_rate!r}",
-        f"integrator = {op.integrator}",
-        f"modal_cutoff_hz = {op.modal_cutoff!r}",
-        f"spool_dynamics = {'true' if plant.servo.spool_dynamics else 'false'}",
-        f"gain = {op.gain!r}",
-        f"imc_zeta = {op.imc_zeta!r}",
-        "imc_frequencies_hz = " + ", ".join(repr(f) for f in freqs),
-        "imc_phases_deg = " + ", ".join(repr(p) for p in phases),
-    ]
-    for section in ("beam", "servo"):
-        values = getattr(plant, section).model_dump(exclude={"spool_dynamics", "initial_pressure"})
-        lines += [f"{section}.{k} = {v!r}" for k, v in values.items()]
-    return "\n".join(lines) + "\n"
-
-
 def export_fmu(plant: PlantConfig, controller: str, out: str | Path) -> FmuExport:
     """Write the FMU of ``plant`` to ``out``, atomically.
 
@@ -89,23 +62,25 @@ def export_fmu(plant: PlantConfig, controller: str, out: str | Path) -> FmuExpor
     ``controller="imc"``, the filters are designed (and checked) as
     ``moldosc simulate`` would.
     """
-    from moldosc.design import design_filters
-    from moldosc.simulate import match_resonance
-
     out = Path(out)
     if out.suffix.lower() != ".fmu":
-        raise ConfigError(f"--out {out}: an FMU file name ends in .fmu")
-    plant, _ = match_resonance(plant)
-    if controller == "imc":
-        plant = design_filters(plant.with_section("operation", controller="imc", frequency_schedule=None)).plant
-    text = fmu_config_text(plant, controller)
-    xml, guid, identifier = _core.fmu_model_description(text)
+        raise ConfigError(f"out = {str(out)!r}: an FMU file name ends in .fmu", key="out")
+    if controller not in CONTROLLERS:
+        raise ConfigError(f"controller = {controller!r}: must be one of {', '.join(CONTROLLERS)}", key="controller")
+    model = plant.discretization.model
+    if not SCHEMES[model] and plant.operation.integrator == MODAL_INTEGRATOR:
+        raise ConfigError(f"discretization.model = {model!r} has no modal reduction for operation.integrator = "
+                          f"{MODAL_INTEGRATOR!r}: use operation.integrator = \"rk4\" or another model")
+    # The FMU's reference is its input: a schedule would only constrain the design.
+    prepared = prepare(plant.with_section("operation", frequency_schedule=None), controller=controller, batch=False)
+    plant, text = prepared.plant, prepared.spec.text
+    xml, guid, identifier, resource = _core.fmu_model_description(text)
     library = _library()
     with atomic_path(out) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)
             z.write(library, f"binaries/linux64/{identifier}.so")
-            z.writestr("resources/moldosc-plant.cfg", text)
+            z.writestr(f"resources/{resource}", text)
             z.writestr("documentation/index.html", _documentation(plant, controller, guid))
     return FmuExport(out, guid, identifier, controller, text)
 

@@ -9,7 +9,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_json", "write_text"]
+__all__ = ["atomic_path", "check_output_path", "write_json", "write_text"]
 
 
 @contextlib.contextmanager
@@ -29,6 +29,26 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def check_output_path(path: str | os.PathLike, key: str) -> Path:
+    """Refuse, before any work, an output path that cannot be a file:
+    empty, an existing directory, or under a parent that is not a
+    writable directory."""
+    from moldosc.errors import ConfigError
+
+    text = os.fspath(path)
+    if not text:
+        raise ConfigError(f"{key} = '': give a file name", key=key)
+    path = Path(text)
+    if path.is_dir():
+        raise ConfigError(f"{key} = {text!r}: is a directory, not a file", key=key)
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{key} = {text!r}: {parent} is not a writable directory", key=key)
+    return path
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:

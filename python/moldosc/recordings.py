@@ -181,8 +181,9 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
     t = recording.time_or_none()
     if t is None:
         if rate_hz is None:
-            raise ConfigError(f"{recording.source}: no time column ({' or '.join(TIME_NAMES)}); give --rate HZ")
+            raise ConfigError(f"{recording.source}: no time column ({' or '.join(TIME_NAMES)}); give the sample rate",
+                              key="sample_rate")
         if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ConfigError(f"--rate {rate_hz}: must be a finite number of Hz > 0")
+            raise ConfigError(f"sample_rate = {rate_hz}: must be a finite number of Hz > 0", key="sample_rate")
         return np.arange(length) / rate_hz
     return t

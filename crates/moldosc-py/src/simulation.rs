@@ -371,5 +371,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySimulation>()?;
     m.add_function(wrap_pyfunction!(imc_filter_response, m)?)?;
     m.add_function(wrap_pyfunction!(integrators, m)?)?;
+    m.add("MODAL_INTEGRATOR", moldosc_core::simulation::MODAL_ETD2)?;
     Ok(())
 }

@@ -31,8 +31,11 @@ import math
 import numpy as np
 import scipy.linalg
 
+from moldosc.analysis.settling import default_duration
 from moldosc.config import PlantConfig
+from moldosc.engine import simulation_of
 from moldosc.errors import ConfigError
+from moldosc.tables import MODAL_INTEGRATOR, MODAL_SCHEMES, SCHEMES
 
 __all__ = ["ConditionCheck", "LinearLoop", "ProbeResponse", "check_condition", "linear_loop", "probe_response"]
 
@@ -45,21 +48,18 @@ FIT_PERIODS = 10
 
 def _loop_simulation(plant: PlantConfig, probe=None):
     """The loop of ``plant`` on the reduced plant (the linearisation needs it)."""
-    from moldosc.simulate import _core_simulation
-
-    if plant.discretization.model == "fd-collocated":
-        raise ConfigError("the technical condition needs a symmetric beam model: use discretization.model "
-                          "fd or spectral (fd-collocated has no modal reduction)")
+    model = plant.discretization.model
+    if not SCHEMES[model]:
+        raise ConfigError(f"discretization.model = {model!r}: the technical condition needs a beam model with a "
+                          f"modal reduction ({', '.join(MODAL_SCHEMES)})")
     if plant.operation.timing != "discrete":
         # A continuous law is analysed through its discrete twin at the output rate: the pre-warped
         # resonators agree with it exactly at the filter frequencies.
         plant = plant.with_section("operation", timing="discrete")
-    return _core_simulation(plant, integrator="modal-etd2", probe=probe)
+    return simulation_of(plant, integrator=MODAL_INTEGRATOR, probe=probe)
 
 
 def _settle_steps(plant: PlantConfig, period: float) -> int:
-    from moldosc.simulate import default_duration
-
     return max(1, round(default_duration(plant) / period))
 
 
@@ -287,8 +287,8 @@ def check_condition(plant: PlantConfig, frequency_hz: float, simulate: bool = Tr
     controller, filters and reference), from the model and, if
     ``simulate``, from probing simulations."""
     if not (math.isfinite(frequency_hz) and 0 < frequency_hz < plant.operation.control_rate / 2):
-        raise ConfigError(f"--frequency {frequency_hz} Hz: must be > 0 and below half the control rate "
-                          f"({plant.operation.control_rate / 2:g} Hz)")
+        raise ConfigError(f"frequency = {frequency_hz} Hz: must be > 0 and below half the control rate "
+                          f"({plant.operation.control_rate / 2:g} Hz)", key="frequency")
     t_model = complex(linear_loop(plant, "orbit").closed_loop(frequency_hz)[0])
     t_rest = complex(linear_loop(plant, "rest").closed_loop(frequency_hz)[0])
     probe = probe_response(plant, frequency_hz, probe_amplitude) if simulate else None

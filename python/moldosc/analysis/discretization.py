@@ -74,7 +74,7 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
     found from the first discretization's eigenvalue.
     """
     if not ns:
-        raise ConfigError("--n: give at least one number of cells, e.g. --n 20,35,100")
+        raise ConfigError("cells: give at least one number of cells, e.g. 20, 35, 100", key="cells")
     if model == "analytic":
         raise ConfigError("model = 'analytic': the discretization study needs a finite-difference model")
     analytic = AnalyticBeam(plant.beam)

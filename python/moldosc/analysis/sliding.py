@@ -13,33 +13,17 @@ import dataclasses
 
 import numpy as np
 
+from moldosc.tables import SCHEDULE
+
 __all__ = ["SlidingHarmonics", "reference_phase", "sliding_harmonics"]
 
 
 def reference_phase(t: np.ndarray, schedule: list[tuple[float, float]] | None, frequency_hz: float) -> np.ndarray:
     """``θ(t) = 2π ∫₀ᵗ f dt`` of a piecewise-linear schedule ``[(t, f), ...]``
     (constant ``frequency_hz`` if None), on the samples ``t``."""
-    t = np.asarray(t, float)
-    if schedule is None:
-        return 2 * np.pi * frequency_hz * t
-    times = np.array([p[0] for p in schedule], float)
-    freqs = np.array([p[1] for p in schedule], float)
-    # Exact integral of the piecewise-linear f at the breakpoints, then within segments.
-    phase_at = np.concatenate([[2 * np.pi * freqs[0] * times[0]],
-                               2 * np.pi * freqs[0] * times[0]
-                               + np.cumsum(np.pi * (freqs[1:] + freqs[:-1]) * np.diff(times))])
-    k = np.searchsorted(times, t, side="right") - 1
-    out = np.empty_like(t)
-    before = k < 0
-    out[before] = 2 * np.pi * freqs[0] * t[before]
-    k = np.clip(k, 0, len(times) - 1)
-    nxt = np.minimum(k + 1, len(times) - 1)
-    span = times[nxt] - times[k]
-    slope = np.where((nxt > k) & (span > 0), (freqs[nxt] - freqs[k]) / np.where(span > 0, span, 1.0), 0.0)
-    dt = t - times[k]
-    after = ~before
-    out[after] = (phase_at[k] + 2 * np.pi * (freqs[k] * dt + 0.5 * slope * dt * dt))[after]
-    return out
+    t = np.ascontiguousarray(t, dtype=float)
+    points = [(0.0, frequency_hz)] if schedule is None else [tuple(p) for p in schedule]
+    return SCHEDULE(points, t)[1]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,7 +10,7 @@ import numpy as np
 from moldosc.analysis.casting import CastingMetrics, casting_metrics
 from moldosc.analysis.harmonics import HarmonicAnalysis, harmonic_analysis
 
-__all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "summarize"]
+__all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "summarize", "summarize_run"]
 
 #: `settled` means every harmonic amplitude of piston and mold changed by less
 #: than this fraction of the signal's fundamental between the last two windows.
@@ -137,3 +137,11 @@ def summarize(
     }
     casting = casting_metrics(t, signals["mold_velocity"], fundamental_hz, casting_speed, periods=periods)
     return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting)
+
+
+def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
+    """:func:`summarize` of a run's result, at the frequency its summary
+    windows see: the reference's at the end of the run (a frequency
+    schedule's final one), with the configuration's casting speed."""
+    op = result.config.operation
+    return summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed, periods=periods)

@@ -72,9 +72,9 @@ def tune(
     :class:`~moldosc.errors.TuningError` with the range that was reachable.
     """
     if param not in TUNABLE:
-        raise ConfigError(f"--param {param!r}: must be one of {', '.join(TUNABLE)}")
+        raise ConfigError(f"param = {param!r}: must be one of {', '.join(TUNABLE)}", key="param")
     if (target_resonance_hz is None) == (target_peak_gain is None):
-        raise ConfigError("give exactly one of --target-resonance HZ or --target-peak-gain G")
+        raise ConfigError("give exactly one of target_resonance_hz or target_peak_gain", key="target")
     target = target_resonance_hz if target_resonance_hz is not None else target_peak_gain
     quantity = "resonance_hz" if target_resonance_hz is not None else "peak_gain"
     if not (math.isfinite(target) and target > 0):

@@ -37,7 +37,8 @@ def fmu_step_cost(steps: int = 20000, controllers: tuple[str, ...] = ("none", "p
     from fmpy.fmi2 import FMU2Slave
 
     from moldosc.fmu import export_fmu
-    from moldosc.simulate import _core_simulation, match_resonance
+    from moldosc.engine import simulation_of
+    from moldosc.prepare import match_resonance
 
     plant = load_preset("nucor-testbed")
     rows = []
@@ -66,7 +67,7 @@ def fmu_step_cost(steps: int = 20000, controllers: tuple[str, ...] = ("none", "p
             slave.terminate()
             slave.freeInstance()
             matched, _ = match_resonance(plant.with_section("operation", controller="p"))
-            core = _core_simulation(matched).step_times(steps)
+            core = simulation_of(matched).step_times(steps)
             rows.append(FmuStepCost(controller, steps, 1e6 * float(np.median(times)),
                                     1e6 * float(np.percentile(times, 99.9)), 1e6 * float(times.max()),
                                     1e-3 * float(np.median(core))))

@@ -50,9 +50,9 @@ class DiscreteLaw:
 
 def external_plant(plant: PlantConfig) -> _core.Simulation:
     """The full-model plant of ``plant`` with the command set from outside (for its right-hand side)."""
-    from moldosc.simulate import _core_simulation
+    from moldosc.engine import simulation_of
 
-    return _core_simulation(plant.with_section("operation", integrator="rk4"), controller="none")
+    return simulation_of(plant.with_section("operation", integrator="rk4"), controller="none")
 
 
 def tolerances(nq: int, size: int, rtol: float) -> np.ndarray:

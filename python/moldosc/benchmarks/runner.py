@@ -21,7 +21,8 @@ import time
 import numpy as np
 
 from moldosc.config import PlantConfig, load_preset
-from moldosc.simulate import _core_simulation, match_resonance
+from moldosc.engine import simulation_of
+from moldosc.prepare import match_resonance
 
 __all__ = ["BenchRow", "BenchResult", "run_bench"]
 
@@ -82,7 +83,7 @@ def _own(task: dict) -> dict:
     walls, setups, data = [], [], None
     for _ in range(task["repeat"]):
         start = time.perf_counter()
-        sim = _core_simulation(plant, task.get("max_step"))
+        sim = simulation_of(plant, max_step=task.get("max_step"))
         setups.append(time.perf_counter() - start)
         start = time.perf_counter()
         data = sim.run(steps)
@@ -97,7 +98,7 @@ def _peer(task: dict) -> dict:
     from moldosc.benchmarks.peers import run_peer
 
     plant = case(task["n"])
-    x0 = _core_simulation(plant.with_section("operation", integrator="rk4")).state.copy()
+    x0 = simulation_of(plant.with_section("operation", integrator="rk4")).state.copy()
     start = time.perf_counter()
     out = run_peer(task["peer"], plant, x0, task["steps"], task["rtol"])
     return {"wall": time.perf_counter() - start, "setup": 0.0, "mem": _peak_mb(), **out}
@@ -177,7 +178,7 @@ def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResu
         rows.append(BenchRow(peer, 35, peer_seconds, run["wall"], peer_seconds / run["wall"], xm, xp, run["mem"],
                              0.0, f"rtol {rtol:g}, restarted every control period (ZOH)"))
     progress(f"worst control step: {DEFAULT} at n = 35 over {seconds:g} s")
-    sim = _core_simulation(case(35).with_section("operation", integrator=DEFAULT))
+    sim = simulation_of(case(35).with_section("operation", integrator=DEFAULT))
     times = sim.step_times(steps) / 1e3
     return BenchResult(rows, float(times.max()), float(np.percentile(times, 99.9)), int(times.size),
                        fine_check or {})

@@ -45,7 +45,7 @@ def load_users(path: str | Path | None) -> dict[str, str]:
         try:
             text = Path(path).read_text(encoding="utf-8")
         except OSError as exc:
-            raise ConfigError(f"--users {path}: cannot read ({exc.strerror})") from None
+            raise ConfigError(f"users = {str(path)!r}: cannot read ({exc.strerror})", key="users") from None
         entries = [line.strip() for line in text.splitlines() if line.strip() and not line.startswith("#")]
     else:
         entries = [e.strip() for e in os.environ.get(USERS_ENV, "").split(",") if e.strip()]
@@ -85,14 +85,14 @@ class OpcUaServer:
 
         url = urlparse(options.endpoint)
         if url.scheme != "opc.tcp" or not url.hostname or url.port is None:
-            raise ConfigError(f"--opcua {options.endpoint!r}: expected opc.tcp://HOST:PORT/PATH, "
+            raise ConfigError(f"endpoint = {options.endpoint!r}: expected opc.tcp://HOST:PORT/PATH, "
                               "e.g. opc.tcp://127.0.0.1:4840/moldosc/")
         host = url.hostname
         if host not in ("127.0.0.1", "localhost", "::1") and not options.allow_remote:
-            raise ConfigError(f"--opcua {options.endpoint}: listens beyond this machine; pass --allow-remote "
-                              "to do that on purpose")
+            raise ConfigError(f"endpoint = {options.endpoint!r}: listens beyond this machine; set allow_remote "
+                              "to do that on purpose", key="allow_remote")
         if not options.users and not options.allow_anonymous:
-            raise ConfigError(f"no OPC UA users: give --users FILE (user:password per line) or set {USERS_ENV}; "
+            raise ConfigError(f"no OPC UA users: give a users file (user:password per line) or set {USERS_ENV}; "
                               "there is no built-in default")
         self.session = session
         self.options = options

@@ -14,8 +14,11 @@ import numpy as np
 
 from moldosc import _core
 from moldosc.config import PlantConfig
+from moldosc.engine import RunSpec, core_simulation
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_path
+from moldosc.prepare import prepare
+from moldosc.tables import EXTERNAL_CONTROLLER
 
 __all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RealtimeSession", "start_session"]
 
@@ -32,13 +35,14 @@ CONTROLLERS = ("external", "p", "imc")
 def _check_address(text: str, allow_remote: bool) -> str:
     host, sep, port = text.rpartition(":")
     if not sep or not port.isdigit() or not 0 <= int(port) < 65536:
-        raise ConfigError(f"--udp {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005")
+        raise ConfigError(f"udp = {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005", key="udp")
     try:
         remote = not ipaddress.ip_address(host).is_loopback
     except ValueError:
-        raise ConfigError(f"--udp {text!r}: HOST must be an IP address") from None
+        raise ConfigError(f"udp = {text!r}: HOST must be an IP address", key="udp") from None
     if remote and not allow_remote:
-        raise ConfigError(f"--udp {text!r} listens beyond this machine: pass --allow-remote to do that on purpose")
+        raise ConfigError(f"udp = {text!r} listens beyond this machine: set allow_remote to do that on purpose",
+                          key="allow_remote")
     return text
 
 
@@ -50,6 +54,8 @@ class RealtimeSession:
     controller: str
     realtime: _core.Realtime
     started_at: float
+    #: The run specification the loop was built from.
+    spec: RunSpec
 
     def status(self) -> dict:
         return self.realtime.status()
@@ -77,6 +83,7 @@ class RealtimeSession:
                 f.attrs["status"] = json.dumps(status)
                 f.attrs["config"] = self.plant.model_dump_json()
                 f.attrs["controller"] = self.controller
+                f.attrs["spec"] = self.spec.to_json()
         return Path(path)
 
 
@@ -90,26 +97,22 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     load, until commands resume. ``running=False`` leaves the loop paused
     (``session.realtime.start()`` starts it).
     """
-    from moldosc.design import design_filters
-    from moldosc.simulate import _core_simulation, match_resonance
-
     if controller not in CONTROLLERS:
-        raise ConfigError(f"--controller {controller!r}: use one of {', '.join(CONTROLLERS)}")
+        raise ConfigError(f"controller = {controller!r}: must be one of {', '.join(CONTROLLERS)}", key="controller")
     if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 20000.0):
-        raise ConfigError(f"--rate {rate_hz}: must be between 10 and 20000 Hz")
+        raise ConfigError(f"rate_hz = {rate_hz}: must be between 10 and 20000 Hz", key="rate_hz")
     if not (math.isfinite(watchdog_s) and watchdog_s > 0):
-        raise ConfigError(f"--watchdog {watchdog_s}: must be a finite number of seconds > 0")
+        raise ConfigError(f"watchdog_s = {watchdog_s}: must be a finite number of seconds > 0", key="watchdog_s")
     if udp is not None:
         _check_address(udp, allow_remote)
-    plant, _ = match_resonance(plant)
+    external = controller == "external"
     plant = plant.with_section("operation", control_rate=rate_hz, timing="discrete")
-    if controller == "imc":
-        plant = design_filters(plant.with_section("operation", controller="imc")).plant
-    sim = _core_simulation(plant, controller="none" if controller == "external" else controller)
-    realtime = _core.Realtime(sim, external=controller == "external", watchdog_s=watchdog_s, udp=udp, record=record)
+    prepared = prepare(plant, controller=EXTERNAL_CONTROLLER if external else controller, batch=False)
+    sim = core_simulation(prepared.spec)
+    realtime = _core.Realtime(sim, external=external, watchdog_s=watchdog_s, udp=udp, record=record)
     if running:
         realtime.start()
-    return RealtimeSession(plant, controller, realtime, time.time())
+    return RealtimeSession(prepared.plant, controller, realtime, time.time(), prepared.spec)
 
 
 def status_line(status: dict) -> str:

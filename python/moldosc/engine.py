@@ -1,0 +1,300 @@
+"""The engine: a run specification in, the core's simulation, signals out.
+
+A :class:`RunSpec` is the core's run specification (``moldosc-core``'s
+``spec`` module) in its JSON text form: plant, controller, reference, solver,
+start and duration, everything a run needs, small, picklable and independent
+of the machine. :func:`build_spec` writes the spec of a configured plant *as
+it is* (no resonance matching, no filter design: that is
+:mod:`moldosc.prepare`); :func:`run` runs one and returns a :class:`RunResult`.
+The spec is read and checked by the core, never by Python, so there is one
+reader for every language.
+
+This module knows the configuration below it and nothing above it.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from moldosc import _core
+from moldosc.config import PlantConfig, validate_plant
+from moldosc.errors import ConfigError
+from moldosc.io import atomic_path
+from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
+
+__all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run",
+           "simulation_of"]
+
+#: Recorded signals and their units (the core's channel table).
+SIGNAL_UNITS: dict[str, str] = CHANNEL_UNITS
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One run, as the core's normalised JSON text (see the module docs).
+
+    ``origin`` is the configuration the spec was prepared from, kept so that
+    analyses of its result (casting speed, harmonics, labels) have it; the
+    run itself reads only :attr:`text`.
+    """
+
+    text: str
+    origin: dict[str, Any] | None = None
+
+    @classmethod
+    def from_text(cls, text: str, origin: dict[str, Any] | None = None) -> "RunSpec":
+        """Checked and normalised by the core."""
+        return cls(_core.normalize_spec(text), origin)
+
+    @property
+    def data(self) -> dict[str, Any]:
+        return json.loads(self.text)
+
+    @property
+    def digest(self) -> str:
+        return _core.spec_digest(self.text)
+
+    @property
+    def duration_s(self) -> float | None:
+        return self.data.get("duration_s")
+
+    def config(self) -> PlantConfig | None:
+        """The configuration of :attr:`origin`, validated (None without one)."""
+        return None if self.origin is None else validate_plant(self.origin, "the spec's origin")
+
+    def to_json(self) -> str:
+        """The file form: the spec and its origin."""
+        return json.dumps({"spec": json.loads(self.text), "origin": self.origin}, indent=2) + "\n"
+
+    def write(self, path: str | Path) -> Path:
+        from moldosc.io import write_text
+
+        return write_text(path, self.to_json())
+
+
+def read_spec(path: str | Path) -> RunSpec:
+    """A spec from a ``--write-spec`` JSON file or from a result file
+    (``simulate --out`` / ``serve --record`` HDF5, which store theirs)."""
+    path = Path(path)
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        import h5py
+
+        try:
+            with h5py.File(path, "r") as f:
+                text = f.attrs.get("spec")
+        except OSError as exc:
+            raise ConfigError(f"spec file {path}: cannot read as HDF5 ({exc})") from None
+        if text is None:
+            raise ConfigError(f"spec file {path}: this result file stores no run specification")
+        return _spec_from_file_text(str(text), path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"spec file {path}: cannot read ({exc})") from None
+    return _spec_from_file_text(text, path)
+
+
+def _spec_from_file_text(text: str, path: Path) -> RunSpec:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"spec file {path}: not JSON ({exc})") from None
+    if not (isinstance(data, dict) and "spec" in data):
+        raise ConfigError(f"spec file {path}: expected {{\"spec\": …, \"origin\": …}} as a written spec has it")
+    origin = data.get("origin")
+    if origin is not None and not isinstance(origin, dict):
+        raise ConfigError(f"spec file {path}: `origin` must be a table or null")
+    try:
+        return RunSpec.from_text(json.dumps(data["spec"]), origin)
+    except _core.ParameterError as exc:
+        raise ConfigError(f"spec file {path}: {exc}") from None
+
+
+def build_spec(
+    plant: PlantConfig,
+    *,
+    controller: str | None = None,
+    integrator: str | None = None,
+    max_step: float | None = None,
+    probe: tuple[float, float, float] | None = None,
+    duration_s: float | None = None,
+) -> RunSpec:
+    """The spec of ``plant`` as configured.
+
+    ``controller`` replaces ``operation.controller`` (``"none"``: the caller
+    sets the spool command each step); ``integrator`` the configured one;
+    ``probe = (amplitude m, frequency Hz, phase deg)`` adds
+    ``amplitude·cos(2π f t + phase)`` to the reference. The filters are
+    ``operation.filter_frequencies`` with ``operation.imc_phases`` (0 where
+    not given: :mod:`moldosc.design` designs them).
+    """
+    op = plant.operation
+    kind = controller or op.controller
+    filters = []
+    if kind == "imc":
+        phases = list(op.imc_phases or [0.0] * len(op.filter_frequencies))
+        filters = [{"frequency_hz": f, "zeta": op.imc_zeta, "phase_deg": p}
+                   for f, p in zip(op.filter_frequencies, phases)]
+    schedule = ([list(p) for p in op.frequency_schedule] if op.frequency_schedule is not None
+                else [[0.0, op.reference_frequency]])
+    start: dict[str, Any] = {"kind": op.start}
+    if op.start == "pressures":
+        start |= {"pressure_a": plant.servo.initial_pressure, "pressure_b": plant.servo.initial_pressure}
+    spec = {
+        "format": 1,
+        "name": plant.name,
+        "plant": {
+            "beam": plant.beam.model_dump(),
+            "scheme": plant.discretization.model,
+            "n": plant.discretization.n,
+            "servo": plant.servo.model_dump(exclude={"spool_dynamics", "initial_pressure"}),
+            "spool_dynamics": plant.servo.spool_dynamics,
+        },
+        "controller": {
+            "kind": kind,
+            "timing": op.timing,
+            "rate_hz": op.control_rate,
+            "gain": None if kind == EXTERNAL_CONTROLLER else op.gain,
+            "filters": filters,
+            "follow_reference": op.imc_follow_reference,
+        },
+        "reference": {
+            "kind": "oscillation",
+            "amplitude": op.reference_amplitude,
+            "offset": 0.0,
+            "frequency_schedule": schedule,
+            "probe": None if probe is None else dict(zip(("amplitude", "frequency_hz", "phase_deg"), probe)),
+        },
+        "solver": {"integrator": integrator or op.integrator, "max_step": max_step,
+                   "modal_cutoff_hz": op.modal_cutoff},
+        "start": start,
+        "duration_s": duration_s,
+    }
+    return RunSpec.from_text(json.dumps(spec), json.loads(plant.model_dump_json()))
+
+
+def core_simulation(spec: RunSpec) -> _core.Simulation:
+    """The core's simulation of ``spec``, at its initial state."""
+    return _core.Simulation(spec.text)
+
+
+def simulation_of(plant: PlantConfig, **spec_options: Any) -> _core.Simulation:
+    """``core_simulation(build_spec(plant, ...))``: a loop to step by hand."""
+    return core_simulation(build_spec(plant, **spec_options))
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    """Signals of one run and what produced them.
+
+    Attributes
+    ----------
+    config : PlantConfig
+        The configuration the spec was prepared from (mold mass matched,
+        filters designed, if asked).
+    spec : RunSpec
+        What ran; it re-runs bit for bit.
+    signals : dict of str to ndarray
+        One array per channel of :data:`SIGNAL_UNITS`, sampled every control
+        period (continuous timing: every output period) from ``t = 0``.
+    substeps : int
+        Integrator substeps per sample period.
+    integrator : str
+        Name of the integrator; ``integrator_order`` its declared order.
+    wall_s : float
+        Wall-clock time of the integration itself.
+    """
+
+    config: PlantConfig
+    spec: RunSpec
+    signals: dict[str, np.ndarray]
+    substeps: int
+    integrator: str
+    integrator_order: int
+    wall_s: float
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.signals["time"]
+
+    @property
+    def duration_s(self) -> float:
+        t = self.signals["time"]
+        return float(t[-1] + (t[1] - t[0])) if t.size > 1 else 0.0
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return float(self.spec.data["controller"]["rate_hz"])
+
+    @property
+    def label(self) -> str:
+        op = self.config.operation
+        if op.controller == "p":
+            return f"P (K = {op.gain:g})"
+        freqs = ", ".join(f"{f:g}" for f in op.filter_frequencies)
+        kind = "modified-topology filters" if op.imc_topology == "modified" else "IMC filter"
+        return f"P + {kind} (K = {op.gain:g}, ζ = {op.imc_zeta:g}, ω = 2π·{freqs} Hz)"
+
+    def metadata(self) -> dict[str, Any]:
+        """Everything but the signals, JSON-ready."""
+        return {
+            "config": json.loads(self.config.model_dump_json()),
+            "substeps": self.substeps,
+            "integrator": self.integrator,
+            "integrator_order": self.integrator_order,
+            "wall_s": self.wall_s,
+            "duration_s": self.duration_s,
+            "units": SIGNAL_UNITS,
+        }
+
+    def to_hdf5(self, path: str | Path, summary: dict | None = None) -> Path:
+        """Write all signals (``/signals/NAME``, with units), the spec
+        (attribute ``spec``, with ``spec_origin``) and the metadata (JSON
+        attributes) to ``path``, atomically."""
+        import h5py
+
+        with atomic_path(path) as tmp:
+            with h5py.File(tmp, "w") as f:
+                group = f.create_group("signals")
+                for name, values in self.signals.items():
+                    ds = group.create_dataset(name, data=values, compression="gzip", shuffle=True)
+                    ds.attrs["unit"] = SIGNAL_UNITS[name]
+                f.attrs["moldosc_version"] = _core.__version__
+                f.attrs["spec"] = self.spec.to_json()
+                f.attrs["metadata"] = json.dumps(self.metadata())
+                if summary is not None:
+                    f.attrs["summary"] = json.dumps(summary)
+        return Path(path)
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write all signals as CSV columns named ``NAME [unit]``, atomically."""
+        with atomic_path(path) as tmp:
+            with open(tmp, "w", newline="", encoding="utf-8") as f:
+                writer = csv.writer(f)
+                writer.writerow([f"{name} [{SIGNAL_UNITS[name]}]" for name in self.signals])
+                writer.writerows(np.column_stack(list(self.signals.values())).tolist())
+        return Path(path)
+
+
+def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
+    """Run ``spec`` for its ``duration_s``; ``config`` defaults to its origin."""
+    duration = spec.duration_s
+    if duration is None:
+        raise ConfigError("duration_s: the spec has no duration (prepare it with one, or give it)")
+    config = config if config is not None else spec.config()
+    if config is None:
+        raise ConfigError("origin: the spec carries no configuration to analyse its result with")
+    sim = core_simulation(spec)
+    steps = max(1, round(duration / sim.period))
+    start = time.perf_counter()
+    data = sim.run(steps)
+    wall = time.perf_counter() - start
+    signals = {name: np.ascontiguousarray(row) for name, row in zip(_core.Simulation.channels(), data)}
+    return RunResult(config, spec, signals, sim.substeps, sim.integrator, sim.integrator_order, wall)

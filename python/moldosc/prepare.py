@@ -1,0 +1,120 @@
+"""Preparation: the one place that turns a configured plant into the run
+specification every entry point builds from.
+
+``prepare`` matches the mold mass to ``operation.match_resonance`` (the
+sources' per-n procedure), designs and checks the internal-model filters if
+the controller has them (:mod:`moldosc.design`), and writes the spec.
+``simulate``, ``case``, ``fmu``, ``serve`` and the CLI's ``condition`` and
+``diagnose`` all call it; none matches or designs on its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from moldosc.analysis.settling import default_duration
+from moldosc.analysis.tuning import TuningResult, tune
+from moldosc.config import PlantConfig
+from moldosc.design import FilterDesign, design_filters
+from moldosc.engine import RunSpec, build_spec
+from moldosc.errors import ConfigError
+from moldosc.tables import CONTROLLER_KINDS
+
+__all__ = ["Prepared", "match_resonance", "prepare"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Prepared:
+    """A plant ready to run.
+
+    Attributes
+    ----------
+    plant
+        The configuration after matching and design (``operation.imc_phases``
+        filled in).
+    spec
+        The run specification of ``plant``.
+    matching
+        The resonance matching applied (None if none was asked or it was
+        done before).
+    design
+        The filter design (None without filters).
+    """
+
+    plant: PlantConfig
+    spec: RunSpec
+    matching: TuningResult | None
+    design: FilterDesign | None
+
+
+def match_resonance(plant: PlantConfig) -> tuple[PlantConfig, TuningResult | None]:
+    """Apply ``operation.match_resonance``: the mold mass that puts the
+    discretized beam's resonance at the target (the sources' per-n matching)."""
+    target = plant.operation.match_resonance
+    if target is None:
+        return plant, None
+    d = plant.discretization
+    result = tune(plant, "mold_mass", target_resonance_hz=target, model=d.model, n=d.n)
+    return plant.with_beam(mold_mass=result.value), result
+
+
+def prepare(
+    plant: PlantConfig,
+    *,
+    controller: str | None = None,
+    matched: bool = False,
+    design: FilterDesign | None = None,
+    measure: bool = False,
+    duration: float | None = None,
+    batch: bool = True,
+) -> Prepared:
+    """Match, design, write the spec.
+
+    Parameters
+    ----------
+    plant
+        The configuration as loaded.
+    controller
+        A kind of the core's registry replacing ``operation.controller``;
+        the external kind (``none``) leaves the command to the caller and
+        needs no design.
+    matched
+        ``operation.match_resonance`` was applied already.
+    design
+        A design already made for this plant (its ``design.plant`` is used).
+    measure
+        Design with the P loop's ``T`` measured by probing simulations.
+    duration
+        Simulated seconds (batch runs); default
+        :func:`~moldosc.analysis.settling.default_duration`.
+    batch
+        Whether the spec is for a run of a given length (``simulate``) or
+        a stepped one (FMU, real time: no duration).
+
+    Raises
+    ------
+    moldosc.design.ConditionViolated
+        If a filter fails the technical condition or its exact check.
+    """
+    kind = controller or plant.operation.controller
+    if kind not in CONTROLLER_KINDS:
+        raise ConfigError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}", key="controller")
+    matching = None
+    if not matched:
+        plant, matching = match_resonance(plant)
+    has_filters = CONTROLLER_KINDS[kind][0]
+    if design is not None:
+        plant = design.plant
+    elif has_filters:
+        design = design_filters(plant.with_section("operation", controller=kind), simulate=measure)
+        plant = design.plant
+    external = CONTROLLER_KINDS[kind][2]
+    if not external and kind != plant.operation.controller:
+        plant = plant.with_section("operation", controller=kind)
+    duration_s = None
+    if batch:
+        duration_s = default_duration(plant) if duration is None else duration
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ConfigError(f"duration = {duration_s}: must be a finite number of seconds > 0", key="duration")
+    return Prepared(plant, build_spec(plant, controller=kind, duration_s=duration_s), matching, design)

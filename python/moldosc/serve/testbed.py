@@ -1,0 +1,45 @@
+"""The testbed as ``moldosc serve`` runs it: the real-time session and, if
+asked, its OPC UA server, started and stopped in the order that keeps a
+client from meeting a half-built loop."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from moldosc.config import PlantConfig
+from moldosc.errors import MoldoscError
+from moldosc.serve.opcua import OpcUaOptions, OpcUaServer
+from moldosc.serve.server import RealtimeSession, start_session
+
+__all__ = ["Testbed", "open_testbed"]
+
+
+@dataclasses.dataclass
+class Testbed:
+    session: RealtimeSession
+    opcua: OpcUaServer | None
+
+    def stop(self) -> dict:
+        """Stops OPC UA first (no client writes into a stopped loop), then the loop; the final status."""
+        if self.opcua is not None:
+            self.opcua.stop()
+        return self.session.stop()
+
+
+def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0, udp: str | None = None,
+                 watchdog_s: float = 0.02, record: bool = False, allow_remote: bool = False,
+                 opcua: OpcUaOptions | None = None) -> Testbed:
+    """Start the loop and its interfaces (see :func:`~moldosc.serve.server.start_session`)."""
+    # With OPC UA the loop starts once the server is up (its first start makes a certificate).
+    session = start_session(plant, controller, rate_hz, udp, watchdog_s, record=record, allow_remote=allow_remote,
+                            running=opcua is None)
+    if opcua is None:
+        return Testbed(session, None)
+    try:
+        server = OpcUaServer(session, opcua)
+        server.start()
+    except MoldoscError:
+        session.stop()
+        raise
+    session.realtime.start()
+    return Testbed(session, server)
