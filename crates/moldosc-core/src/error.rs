@@ -32,6 +32,22 @@ pub enum Error {
     /// A simulation left the model's domain or blew up; `time` is when.
     #[error("simulation stopped at t = {time:.6} s: {cause}")]
     Diverged { time: f64, cause: String },
+
+    /// A simulation stopped because the piston reached the end of its stroke
+    /// (`position` is the last piston position \[m\], `time` when \[s\]).
+    #[error(
+        "simulation stopped at t = {time:.6} s: the piston reached the end of its stroke \
+         (half stroke {half_stroke} m, last x_p = {position:.6} m); \
+         the loop is unstable or the reference leaves the stroke"
+    )]
+    OutOfStroke { time: f64, position: f64, half_stroke: f64 },
+
+    /// A plant was evaluated with the piston at `position` \[m\], outside
+    /// its stroke `(−half_stroke, half_stroke)`, where the chamber model ends.
+    /// (Raised by the plant, which has no clock; a simulation reports it as
+    /// [`Error::OutOfStroke`].)
+    #[error("argument `piston position` = {position} m is not allowed: must be inside the stroke (−L, L)")]
+    PistonOutsideStroke { position: f64, half_stroke: f64 },
 }
 
 impl Error {

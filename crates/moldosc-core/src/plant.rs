@@ -141,7 +141,10 @@ impl Plant {
         if piston.abs() < self.servo.params().half_stroke {
             Ok(())
         } else {
-            Err(Error::argument("piston position", format!("{piston} m"), "inside the stroke (−L, L)"))
+            Err(Error::PistonOutsideStroke {
+                position: piston,
+                half_stroke: self.servo.params().half_stroke,
+            })
         }
     }
 

@@ -583,18 +583,21 @@ impl Simulation {
     }
 
     fn diverged(&self, cause: Error) -> Error {
-        let stroke = self.plant.servo().params().half_stroke;
-        let piston = self.piston_now();
-        let at_stroke = matches!(&cause, Error::Argument { name: "piston position", .. });
-        let cause = if at_stroke || !(piston.abs() < stroke) {
-            format!(
-                "the piston reached the end of its stroke (half stroke {stroke} m, last x_p = {piston:.6} m); \
-                 the loop is unstable or the reference leaves the stroke"
-            )
+        let half_stroke = self.plant.servo().params().half_stroke;
+        let position = self.piston_now();
+        let at_stroke = matches!(&cause, Error::PistonOutsideStroke { .. });
+        if at_stroke || !(position.abs() < half_stroke) {
+            Error::OutOfStroke {
+                time: self.time,
+                position,
+                half_stroke,
+            }
         } else {
-            cause.to_string()
-        };
-        Error::Diverged { time: self.time, cause }
+            Error::Diverged {
+                time: self.time,
+                cause: cause.to_string(),
+            }
+        }
     }
 
     /// Advances `steps` periods, handing every sample to `record`.
