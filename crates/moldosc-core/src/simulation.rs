@@ -11,7 +11,7 @@
 
 use crate::control::{ContinuousController, ControlLaw, DiscreteController};
 use crate::error::{Error, Result};
-use crate::integrate::{self, Etd2, Integrator, OdeSystem};
+use crate::integrate::{self, Etd2, FixedStep, Integrator, OdeSystem, StepController, StepLimits};
 use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
 use crate::reduced::ReducedPlant;
@@ -24,6 +24,15 @@ pub const MODAL_ETD2: &str = "modal-etd2";
 /// accuracy was measured at (0.2 µm on the testbed); slower control rates
 /// are divided into steps no longer than this.
 pub const MODAL_STEP: f64 = 5e-4;
+
+/// What bounds the step of `modal-etd2`: its accuracy step [`MODAL_STEP`]
+/// (the exponential integrator is stable for any step).
+pub fn modal_step_limits() -> StepLimits {
+    StepLimits {
+        stability: None,
+        accuracy: Some(MODAL_STEP),
+    }
+}
 
 /// Every integrator a simulation accepts, by name.
 pub const INTEGRATOR_NAMES: [&str; 2] = ["rk4", MODAL_ETD2];
@@ -221,11 +230,7 @@ impl Simulation {
             Law::Continuous(c) => c.state_len(),
             _ => 0,
         };
-        if let Some(max_step) = options.max_step {
-            if !(max_step.is_finite() && max_step > 0.0) {
-                return Err(Error::argument("max step", format!("{max_step} s"), "finite and > 0"));
-            }
-        }
+        let controller = FixedStep::new(options.max_step)?;
         let (stepper, len, substeps) = if options.integrator == MODAL_ETD2 {
             if controller_states > 0 {
                 return Err(Error::argument(
@@ -235,19 +240,14 @@ impl Simulation {
                 ));
             }
             let reduced = ReducedPlant::new(plant.clone(), options.modal_cutoff_hz)?;
-            let h = options.max_step.unwrap_or(MODAL_STEP).min(MODAL_STEP);
-            let substeps = (period / h).ceil().max(1.0) as usize;
+            let substeps = controller.substeps(period, &modal_step_limits());
             let etd = Etd2::new(&reduced, period / substeps as f64);
             let len = reduced.state_len();
             (Stepper::Reduced(Box::new((reduced, etd))), len, substeps)
         } else {
             let len = plant.state_len() + controller_states;
             let integrator = integrate::by_name(&options.integrator, len)?;
-            let mut h = 0.9 * integrator.imaginary_stability_limit() / plant.rate_bound();
-            if let Some(max_step) = options.max_step {
-                h = h.min(max_step);
-            }
-            let substeps = (period / h).ceil().max(1.0) as usize;
+            let substeps = controller.substeps(period, &integrator.step_limits(plant.rate_bound()));
             (Stepper::Full(integrator), len, substeps)
         };
         let mut sim = Self {

@@ -7,9 +7,11 @@
 
 mod etd2;
 mod rk4;
+pub mod step;
 
 pub use etd2::{Etd2, Semilinear};
 pub use rk4::Rk4;
+pub use step::{FixedStep, StepController, StepDecision, StepLimits};
 
 use crate::error::{Error, Result};
 
@@ -27,7 +29,8 @@ pub trait OdeSystem {
     }
 }
 
-/// One-step method with a declared order.
+/// One-step method with a declared order. The step it is given comes from a
+/// [`StepController`], which [`Integrator::step_limits`] informs.
 pub trait Integrator {
     /// The user-facing name (`moldosc simulate --integrator NAME`).
     fn name(&self) -> &'static str;
@@ -38,6 +41,15 @@ pub trait Integrator {
     /// The largest `|λ h|` on the imaginary axis for which the method is stable,
     /// used to bound the step by the fastest mode of the system.
     fn imaginary_stability_limit(&self) -> f64;
+
+    /// What bounds this method's step on a system whose eigenvalues satisfy
+    /// `|λ| ≤ rate_bound` \[1/s\] (by default its stability limit).
+    fn step_limits(&self, rate_bound: f64) -> StepLimits {
+        StepLimits {
+            stability: Some((self.imaginary_stability_limit(), rate_bound)),
+            accuracy: None,
+        }
+    }
 
     /// Advances `x` from `t` to `t + h` in place.
     fn step(&mut self, system: &dyn OdeSystem, t: f64, h: f64, x: &mut [f64]) -> Result<()>;
