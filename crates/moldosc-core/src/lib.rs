@@ -8,6 +8,7 @@
 pub mod beam;
 pub mod control;
 pub mod error;
+pub mod forces;
 pub mod integrate;
 pub mod linalg;
 pub mod params;
@@ -18,6 +19,7 @@ pub mod servo;
 pub mod simulation;
 
 pub use error::{Error, Result};
+pub use forces::{ForceElement, ForceKind, Site};
 pub use params::BeamParams;
 pub use plant::{Plant, PlantOutputs};
 pub use servo::{Servo, ServoParams};

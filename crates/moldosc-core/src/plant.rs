@@ -8,10 +8,15 @@
 //! ```
 //!
 //! This module evaluates the right-hand side, the outputs and the static
-//! equilibrium; integrators and controllers drive it from outside.
+//! equilibrium; integrators and controllers drive it from outside. Force
+//! elements ([`crate::forces`]) added with [`Plant::with_force`] act on the
+//! mechanical unknowns.
+
+use std::sync::Arc;
 
 use crate::beam::DiscreteBeam;
 use crate::error::{Error, Result};
+use crate::forces::{ForceElement, ForceKind, Site};
 use crate::linalg::Csr;
 use crate::servo::{Servo, ValveFlows};
 
@@ -42,7 +47,21 @@ pub struct Plant {
     moving_mass: f64,
     /// The beam's equations divided by their masses, laid out for the hot loop.
     scaled: ScaledBeam,
+    /// Force elements on the mechanics (none: the plant of SPEC §4).
+    forces: Vec<AppliedForce>,
 }
+
+/// A force element with its site resolved to an unknown of the mechanics
+/// `z = [x_p, q]` (0: the piston, `i + 1`: beam unknown `i`).
+#[derive(Debug, Clone)]
+pub(crate) struct AppliedForce {
+    pub(crate) element: Arc<dyn ForceElement>,
+    pub(crate) unknown: usize,
+    pub(crate) kind: ForceKind,
+}
+
+/// Most fixed-point sweeps of the static equilibrium with nonlinear force elements.
+const EQUILIBRIUM_SWEEPS: usize = 100;
 
 /// `q̈ = −M⁻¹K q − M⁻¹C q̇ + M⁻¹ f_p x_p + M⁻¹ f_g g`, precomputed.
 #[derive(Debug, Clone)]
@@ -78,7 +97,53 @@ impl Plant {
             servo,
             spool_dynamics,
             moving_mass,
+            forces: Vec::new(),
         }
+    }
+
+    /// The plant with the force element `force` acting on it as well.
+    ///
+    /// Fails when its site is not an unknown of the beam or its declared
+    /// coefficients or bounds are not finite (bounds: not `≥ 0`).
+    pub fn with_force(mut self, force: Arc<dyn ForceElement>) -> Result<Self> {
+        let unknown = match force.site() {
+            Site::Piston => 0,
+            Site::Mold => self.beam.mold_dof() + 1,
+            Site::Beam(i) if i < self.beam_dofs() => i + 1,
+            Site::Beam(i) => {
+                return Err(Error::argument("force element site", format!("beam unknown {i}"), "an unknown of the beam"))
+            }
+        };
+        let kind = force.kind();
+        let fine = match kind {
+            ForceKind::Linear { stiffness, damping } => stiffness.is_finite() && damping.is_finite(),
+            ForceKind::Nonlinear {
+                stiffness_bound,
+                damping_bound,
+            } => stiffness_bound >= 0.0 && damping_bound >= 0.0 && (stiffness_bound + damping_bound).is_finite(),
+        };
+        if !fine {
+            return Err(Error::argument(
+                "force element",
+                format!("{} ({kind:?})", force.name()),
+                "finite coefficients and finite, non-negative bounds",
+            ));
+        }
+        self.forces.push(AppliedForce {
+            element: force,
+            unknown,
+            kind,
+        });
+        Ok(self)
+    }
+
+    /// The force elements, in the order they were added.
+    pub fn force_elements(&self) -> impl Iterator<Item = &dyn ForceElement> {
+        self.forces.iter().map(|f| &*f.element)
+    }
+
+    pub(crate) fn applied_forces(&self) -> &[AppliedForce] {
+        &self.forces
     }
 
     pub fn beam(&self) -> &DiscreteBeam {
@@ -222,13 +287,49 @@ impl Plant {
             * p.orifice_coefficient
             * (2.0 * p.underlap + p.spool_limit)
             * slope;
-        mechanical.max(hydraulic).max(2.0 * p.spool_frequency)
+        let mut rate = mechanical.max(hydraulic).max(2.0 * p.spool_frequency);
+        if !self.forces.is_empty() {
+            // Each element adds at most √(k/M) + c/M at its unknown.
+            let extra = self
+                .forces
+                .iter()
+                .map(|f| {
+                    let (k, c) = match f.kind {
+                        ForceKind::Linear { stiffness, damping } => (stiffness.abs(), damping.abs()),
+                        ForceKind::Nonlinear {
+                            stiffness_bound,
+                            damping_bound,
+                        } => (stiffness_bound, damping_bound),
+                    };
+                    let mass = self.unknown_mass(f.unknown);
+                    (k / mass).sqrt() + c / mass
+                })
+                .sum::<f64>();
+            rate = rate.max(mechanical + extra);
+        }
+        rate
     }
 
-    /// Writes `dX/dt` for spool command `command` \[m\] into `out`.
+    /// Mass of unknown `u` of `z = [x_p, q]` \[kg or kg·m²\].
+    fn unknown_mass(&self, u: usize) -> f64 {
+        if u == 0 {
+            self.moving_mass
+        } else {
+            self.beam.mass[u - 1]
+        }
+    }
+
+    /// Writes `dX/dt` for spool command `command` \[m\] into `out`, with the
+    /// force elements evaluated at `t = 0` (see [`Self::rhs_at`]).
     ///
     /// Fails when the piston leaves its stroke (the chamber model ends there).
     pub fn rhs(&self, state: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        self.rhs_at(0.0, state, command, out)
+    }
+
+    /// Writes `dX/dt` at time `t` \[s\] (which only force elements can
+    /// depend on) for spool command `command` \[m\] into `out`.
+    pub fn rhs_at(&self, t: f64, state: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
         let nq = self.beam_dofs();
         let h = self.hydraulic_offset();
         let (q, qd) = (&state[..nq], &state[nq..2 * nq]);
@@ -250,7 +351,27 @@ impl Plant {
             - g;
         let rates = self.hydraulic_rates(piston, piston_velocity, [pa, pb, spool_state, spool_velocity], command);
         out[h + 2..h + 6].copy_from_slice(&rates);
+        if !self.forces.is_empty() {
+            self.add_forces(t, state, out);
+        }
         Ok(())
+    }
+
+    /// Adds the force elements' accelerations to `out`.
+    fn add_forces(&self, t: f64, state: &[f64], out: &mut [f64]) {
+        let nq = self.beam_dofs();
+        let h = self.hydraulic_offset();
+        for f in &self.forces {
+            let (position, velocity, row) = match f.unknown {
+                0 => (state[h], state[h + 1], h + 1),
+                u => (state[u - 1], state[nq + u - 1], nq + u - 1),
+            };
+            let force = match f.kind {
+                ForceKind::Linear { stiffness, damping } => -stiffness * position - damping * velocity,
+                ForceKind::Nonlinear { .. } => f.element.force(t, position, velocity),
+            };
+            out[row] += force / self.unknown_mass(f.unknown);
+        }
     }
 
     /// `[Ṗ_A, Ṗ_B, ẋ_s, ẍ_s]` for the piston motion, the hydraulic state
@@ -303,10 +424,17 @@ impl Plant {
     /// deflected under gravity, the chambers' pressure difference carrying the
     /// weight the piston holds, the spool at the position that keeps both
     /// chambers at rest. Returns the state and the spool command that holds it.
+    ///
+    /// Force elements are included: linear ones as springs, nonlinear ones at
+    /// rest (`t = 0`, zero velocity), by fixed-point sweeps.
     pub fn equilibrium(&self, piston: f64) -> Result<(Vec<f64>, f64)> {
         let g = self.gravity();
-        let beam = self.beam.static_response(piston, g)?;
-        let held = self.moving_mass * g - beam.piston_force;
+        let (beam, external) = if self.forces.is_empty() {
+            (self.beam.static_response(piston, g)?, 0.0)
+        } else {
+            self.static_with_forces(piston, g)?
+        };
+        let held = self.moving_mass * g - beam.piston_force - external;
         let servo = self.servo.equilibrium(held)?;
         let nq = self.beam_dofs();
         let mut state = vec![0.0; self.state_len()];
@@ -317,5 +445,56 @@ impl Plant {
         state[h + 3] = servo.pressure_b;
         state[h + 4] = servo.spool;
         Ok((state, servo.spool))
+    }
+
+    /// The beam's static response with the piston held at `piston` and the
+    /// force elements acting, and their total force on the piston \[N\].
+    fn static_with_forces(&self, piston: f64, g: f64) -> Result<(crate::beam::StaticResponse, f64)> {
+        let nq = self.beam_dofs();
+        let springs: Vec<(usize, f64)> = self
+            .forces
+            .iter()
+            .filter_map(|f| match f.kind {
+                ForceKind::Linear { stiffness, .. } if f.unknown > 0 => Some((f.unknown - 1, stiffness)),
+                _ => None,
+            })
+            .collect();
+        // Forces at rest for the beam response `q`: the loads on the beam and the force on the piston.
+        let at_rest = |q: &[f64]| {
+            let mut load = vec![0.0; nq];
+            let mut on_piston = 0.0;
+            for f in &self.forces {
+                let position = if f.unknown == 0 { piston } else { q[f.unknown - 1] };
+                let force = match f.kind {
+                    // Linear springs on the beam are in the stiffness already.
+                    ForceKind::Linear { .. } if f.unknown > 0 => 0.0,
+                    ForceKind::Linear { stiffness, .. } => -stiffness * position,
+                    ForceKind::Nonlinear { .. } => f.element.force(0.0, position, 0.0),
+                };
+                match f.unknown {
+                    0 => on_piston += force,
+                    u => load[u - 1] += force,
+                }
+            }
+            (load, on_piston)
+        };
+        let mut load = vec![0.0; nq];
+        for sweep in 0.. {
+            let response = self.beam.static_response_loaded(piston, g, &springs, &load)?;
+            let (next, on_piston) = at_rest(&response.q);
+            let scale = next.iter().chain(&load).fold(1.0f64, |a, v| a.max(v.abs()));
+            let change = next.iter().zip(&load).fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+            if change <= 1e-12 * scale {
+                return Ok((response, on_piston));
+            }
+            if sweep == EQUILIBRIUM_SWEEPS || !change.is_finite() {
+                return Err(Error::Singular {
+                    context: "static equilibrium with the nonlinear force elements (the sweeps do not converge)",
+                    at: format!("piston at {piston} m, last change {change:.3e} N"),
+                });
+            }
+            load = next;
+        }
+        unreachable!("the sweeps return")
     }
 }

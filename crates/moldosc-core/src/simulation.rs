@@ -132,8 +132,8 @@ impl OdeSystem for HeldCommand<'_> {
     fn len(&self) -> usize {
         self.plant.state_len()
     }
-    fn rhs(&self, _t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
-        self.plant.rhs(x, self.command, out)
+    fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
+        self.plant.rhs_at(t, x, self.command, out)
     }
 }
 
@@ -154,7 +154,7 @@ impl OdeSystem for ClosedLoop<'_> {
         let n = self.plant.state_len();
         let error = self.reference.value(t) - self.plant.piston(x);
         let (u, _) = self.controller.output(&x[n..], error);
-        self.plant.rhs(&x[..n], u, &mut out[..n])?;
+        self.plant.rhs_at(t, &x[..n], u, &mut out[..n])?;
         let scale = frequency_scale(self.reference, self.followed, t);
         self.controller.derivatives(&x[n..], error, scale, &mut out[n..]);
         Ok(())
@@ -198,6 +198,9 @@ pub struct Simulation {
     /// ETD2 steps of other lengths than the regular substep (communication
     /// steps that end between samples), by step length.
     odd_steps: Vec<(f64, Etd2)>,
+    /// `N` on the reduced plant's varying rows at the start of a period
+    /// (evaluated with the outputs, reused by the first substep).
+    known_start: Vec<f64>,
 }
 
 /// Filter frequencies over their nominal values at `t`.
@@ -231,6 +234,7 @@ impl Simulation {
             _ => 0,
         };
         let controller = FixedStep::new(options.max_step)?;
+        let mut known_start = Vec::new();
         let (stepper, len, substeps) = if options.integrator == MODAL_ETD2 {
             if controller_states > 0 {
                 return Err(Error::argument(
@@ -243,6 +247,7 @@ impl Simulation {
             let substeps = controller.substeps(period, &modal_step_limits());
             let etd = Etd2::new(&reduced, period / substeps as f64);
             let len = reduced.state_len();
+            known_start = vec![0.0; integrate::Semilinear::varying(&reduced).len()];
             (Stepper::Reduced(Box::new((reduced, etd))), len, substeps)
         } else {
             let len = plant.state_len() + controller_states;
@@ -264,6 +269,7 @@ impl Simulation {
             followed: None,
             samples: 0,
             odd_steps: Vec::new(),
+            known_start,
         };
         if options.filters_follow_reference {
             sim.followed = sim.reference.frequency_hz(0.0);
@@ -362,7 +368,7 @@ impl Simulation {
     fn piston_now(&self) -> f64 {
         match &self.stepper {
             Stepper::Full(_) => self.plant.piston(&self.state),
-            Stepper::Reduced(r) => r.0.piston(&self.state),
+            Stepper::Reduced(r) => r.0.piston_at(self.time, &self.state),
         }
     }
 
@@ -415,11 +421,13 @@ impl Simulation {
         let reference = self.update_law()?;
         let (outputs, start) = match &self.stepper {
             Stepper::Reduced(r) => {
-                let (outputs, start) =
-                    r.0.outputs_and_remainder(&self.state, self.command).map_err(|cause| self.diverged(cause))?;
-                (outputs, Some(start))
+                let outputs = r
+                    .0
+                    .outputs_and_remainder_at(self.time, &self.state, self.command, &mut self.known_start)
+                    .map_err(|cause| self.diverged(cause))?;
+                (outputs, true)
             }
-            Stepper::Full(_) => (self.plant.outputs(&self.state[..n], self.command), None),
+            Stepper::Full(_) => (self.plant.outputs(&self.state[..n], self.command), false),
         };
         let sample = Sample {
             time: self.time,
@@ -482,7 +490,7 @@ impl Simulation {
             }
             let stop = (self.samples as f64 * self.period).min(end);
             if stop - self.time > tol {
-                self.integrate(stop - self.time, None).map_err(|cause| self.diverged(cause))?;
+                self.integrate(stop - self.time, false).map_err(|cause| self.diverged(cause))?;
             }
             self.time = stop;
         }
@@ -493,7 +501,7 @@ impl Simulation {
     pub fn outputs(&self) -> Result<PlantOutputs> {
         match &self.stepper {
             Stepper::Reduced(r) => {
-                r.0.outputs_and_remainder(&self.state, self.command).map(|(o, _)| o).map_err(|cause| self.diverged(cause))
+                r.0.outputs_at(self.time, &self.state, self.command).map_err(|cause| self.diverged(cause))
             }
             Stepper::Full(_) => Ok(self.plant.outputs(&self.state[..self.plant.state_len()], self.command)),
         }
@@ -505,10 +513,10 @@ impl Simulation {
     }
 
     /// Integrates `span` \[s\] with the command held, in equal substeps no
-    /// longer than the regular one. `known_start`: the reduced plant's
-    /// remainder at the current state, if the caller has it (checked inside
-    /// the stroke; the first substep then skips one evaluation).
-    fn integrate(&mut self, span: f64, known_start: Option<[f64; 4]>) -> Result<()> {
+    /// longer than the regular one. `known_start`: whether `self.known_start`
+    /// holds the reduced plant's remainder at the current state (checked
+    /// inside the stroke; the first substep then skips one evaluation).
+    fn integrate(&mut self, span: f64, known_start: bool) -> Result<()> {
         let regular = self.period / self.substeps as f64;
         let (substeps, h) = if (span - self.period).abs() <= 1e-9 * self.period {
             (self.substeps, regular)
@@ -544,9 +552,10 @@ impl Simulation {
                         Some(i) => &mut self.odd_steps[i].1,
                         None => regular_etd,
                     };
-                    match known_start {
-                        Some(n0) if k == 0 => etd.step_from(reduced, &mut self.state, self.command, &n0)?,
-                        _ => etd.step(reduced, &mut self.state, self.command)?,
+                    if known_start && k == 0 {
+                        etd.step_from_at(reduced, t, &mut self.state, self.command, &self.known_start)?
+                    } else {
+                        etd.step_at(reduced, t, &mut self.state, self.command)?
                     }
                     reduced.project(&mut self.state);
                 }
@@ -659,7 +668,7 @@ impl Simulation {
             return Err(Error::argument("state length", x.len(), "the simulation's state length"));
         }
         match (&self.stepper, &self.law) {
-            (Stepper::Reduced(r), _) => r.0.rhs(x, self.command, out),
+            (Stepper::Reduced(r), _) => r.0.rhs_at(t, x, self.command, out),
             (Stepper::Full(_), Law::Continuous(c)) => ClosedLoop {
                 plant: &self.plant,
                 controller: c,
@@ -667,7 +676,7 @@ impl Simulation {
                 followed: self.followed,
             }
             .rhs(t, x, out),
-            (Stepper::Full(_), _) => self.plant.rhs(x, self.command, out),
+            (Stepper::Full(_), _) => self.plant.rhs_at(t, x, self.command, out),
         }
     }
 

@@ -127,11 +127,19 @@ impl DiscreteBeam {
 
     /// Solves `(M s² + C s + K) q = rhs` by banded elimination.
     fn solve_dynamic(&self, s: Complex64, rhs: &mut [Complex64]) -> Result<()> {
+        self.solve_dynamic_with(s, &[], rhs)
+    }
+
+    /// As [`Self::solve_dynamic`] with `extra` `(i, k_ii)` added to the stiffness's diagonal.
+    fn solve_dynamic_with(&self, s: Complex64, extra: &[(usize, f64)], rhs: &mut [Complex64]) -> Result<()> {
         let n = self.dofs.len();
         let (kl, ku) = self.stiffness.bandwidths();
         let mut band = BandedMatrix::zeros(n, kl, ku);
         for &(i, j, v) in &self.stiffness.entries {
             band.add(i, j, Complex64::new(v, 0.0));
+        }
+        for &(i, v) in extra {
+            band.add(i, i, Complex64::new(v, 0.0));
         }
         for i in 0..n {
             band.add(i, i, self.mass[i] * s * s + self.damping[i] * s);
@@ -165,6 +173,27 @@ impl DiscreteBeam {
             .map(|(&p, &g)| Complex64::new(p * x_p + g * gravity, 0.0))
             .collect();
         self.solve_dynamic(Complex64::new(0.0, 0.0), &mut q)?;
+        let real: Vec<f64> = q.iter().map(|z| z.re).collect();
+        Ok(StaticResponse {
+            mold: real[self.mold_dof],
+            piston_force: self.piston_force(&q, Complex64::new(x_p, 0.0)).re,
+            q: real,
+        })
+    }
+
+    /// [`Self::static_response`] with springs `(i, k)` to ground added at
+    /// unknowns `i` and the loads `load` \[N\] on the unknowns (force elements).
+    pub(crate) fn static_response_loaded(
+        &self,
+        x_p: f64,
+        gravity: f64,
+        springs: &[(usize, f64)],
+        load: &[f64],
+    ) -> Result<StaticResponse> {
+        let mut q: Vec<Complex64> = (0..self.dofs.len())
+            .map(|i| Complex64::new(self.load_piston[i] * x_p + self.load_gravity[i] * gravity + load[i], 0.0))
+            .collect();
+        self.solve_dynamic_with(Complex64::new(0.0, 0.0), springs, &mut q)?;
         let real: Vec<f64> = q.iter().map(|z| z.re).collect();
         Ok(StaticResponse {
             mold: real[self.mold_dof],

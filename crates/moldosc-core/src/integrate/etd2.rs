@@ -33,6 +33,12 @@ pub trait Semilinear {
     fn varying(&self) -> Range<usize>;
     /// Writes `N(Y, u)` on those rows into `out`.
     fn remainder(&self, y: &[f64], command: f64, out: &mut [f64]) -> Result<()>;
+    /// Writes `N(t, Y, u)` on those rows into `out`, for systems whose
+    /// non-linear part depends on time (by default it does not).
+    fn remainder_at(&self, t: f64, y: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        let _ = t;
+        self.remainder(y, command, out)
+    }
 }
 
 /// The ETD2RK stepper of one reduced plant and one step size.
@@ -95,23 +101,41 @@ impl Etd2 {
         self.step
     }
 
-    /// Advances `y` by one step with the input `command` held.
+    /// Advances `y` by one step with the input `command` held (a system
+    /// whose `N` does not depend on time; otherwise [`Self::step_at`]).
     pub fn step(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64) -> Result<()> {
+        self.step_at(system, 0.0, y, command)
+    }
+
+    /// Advances `y` from `t` to `t + h` \[s\] with the input `command` held.
+    pub fn step_at(&mut self, system: &impl Semilinear, t: f64, y: &mut [f64], command: f64) -> Result<()> {
         let mut start = std::mem::take(&mut self.start);
-        let evaluated = system.remainder(y, command, &mut start);
+        let evaluated = system.remainder_at(t, y, command, &mut start);
         self.start = start;
         evaluated?;
-        self.advance(system, y, command)
+        self.advance(system, t, y, command)
     }
 
     /// As [`Self::step`], with `N(Y_n, u)` on the varying rows already known
     /// (a caller that evaluated the plant at `Y_n` anyway saves one evaluation).
     pub fn step_from(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64, start: &[f64]) -> Result<()> {
-        self.start.copy_from_slice(start);
-        self.advance(system, y, command)
+        self.step_from_at(system, 0.0, y, command, start)
     }
 
-    fn advance(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64) -> Result<()> {
+    /// As [`Self::step_at`], with `N(t, Y_n, u)` already known.
+    pub fn step_from_at(
+        &mut self,
+        system: &impl Semilinear,
+        t: f64,
+        y: &mut [f64],
+        command: f64,
+        start: &[f64],
+    ) -> Result<()> {
+        self.start.copy_from_slice(start);
+        self.advance(system, t, y, command)
+    }
+
+    fn advance(&mut self, system: &impl Semilinear, t: f64, y: &mut [f64], command: f64) -> Result<()> {
         let s = self.size;
         self.predicted.copy_from_slice(&self.constant_input);
         for (column, &weight) in self.propagator.chunks_exact(s).zip(y.iter()) {
@@ -120,7 +144,7 @@ impl Etd2 {
         for (column, &weight) in self.phi1.chunks_exact(s).zip(&self.start) {
             axpy(&mut self.predicted, column, weight);
         }
-        system.remainder(&self.predicted, command, &mut self.end)?;
+        system.remainder_at(t + self.step, &self.predicted, command, &mut self.end)?;
         y.copy_from_slice(&self.predicted);
         for (k, column) in self.phi2.chunks_exact(s).enumerate() {
             axpy(y, column, self.end[k] - self.start[k]);

@@ -70,6 +70,19 @@ fn matvec(k: &Entries, x: &[f64], out: &mut [f64]) {
 /// Modes of `(K, M)` with `ω < cutoff` \[rad/s\]; the static correction is
 /// for a force at unknown `loaded`. `shift` is `σ` \[1/s²\].
 pub fn lowest_modes(mass: &[f64], k: &Entries, cutoff: f64, loaded: usize, shift: f64) -> Result<ModalBasis> {
+    lowest_modes_loaded(mass, k, cutoff, loaded, &[], shift).map(|(basis, _)| basis)
+}
+
+/// [`lowest_modes`], and the static corrections for unit forces at each of
+/// the unknowns `also` as well (`Σ_dropped φ_k φ_k[j] / ω_k²` for each `j`).
+pub fn lowest_modes_loaded(
+    mass: &[f64],
+    k: &Entries,
+    cutoff: f64,
+    loaded: usize,
+    also: &[usize],
+    shift: f64,
+) -> Result<(ModalBasis, Vec<Vec<f64>>)> {
     let n = mass.len();
     let bandwidth = k.keys().map(|&(i, j)| i.abs_diff(j)).max().unwrap_or(0);
     let shifted = |i: usize, j: usize| k.get(&(i, j)).copied().unwrap_or(0.0) + if i == j { shift * mass[i] } else { 0.0 };
@@ -121,22 +134,27 @@ pub fn lowest_modes(mass: &[f64], k: &Entries, cutoff: f64, loaded: usize, shift
             let kept = below.max(1);
             let modes = x.columns(0, kept).into_owned();
             let omega2: Vec<f64> = previous[..kept].iter().map(|w| w.max(0.0)).collect();
-            // Dropped modes' static response Σ φφ_p/ω² = Σ φφ_p/(ω²+σ) · (1 + σ/(ω²+σ) + …):
-            // two terms of that series from G = (K + σM)⁻¹, G e_p and G M G e_p, minus the kept part.
-            let mut first = vec![0.0; n];
-            first[loaded] = 1.0;
-            factor.solve(&mut first);
-            let mut second: Vec<f64> = (0..n).map(|i| mass[i] * first[i]).collect();
-            factor.solve(&mut second);
-            let mut flexibility: Vec<f64> = (0..n).map(|i| first[i] + shift * second[i]).collect();
-            for c in 0..kept {
-                let d = omega2[c] + shift;
-                let w = modes[(loaded, c)] * (1.0 / d + shift / (d * d));
-                for (i, f) in flexibility.iter_mut().enumerate() {
-                    *f -= modes[(i, c)] * w;
+            let correction = |loaded: usize| {
+                // Dropped modes' static response Σ φφ_p/ω² = Σ φφ_p/(ω²+σ) · (1 + σ/(ω²+σ) + …):
+                // two terms of that series from G = (K + σM)⁻¹, G e_p and G M G e_p, minus the kept part.
+                let mut first = vec![0.0; n];
+                first[loaded] = 1.0;
+                factor.solve(&mut first);
+                let mut second: Vec<f64> = (0..n).map(|i| mass[i] * first[i]).collect();
+                factor.solve(&mut second);
+                let mut flexibility: Vec<f64> = (0..n).map(|i| first[i] + shift * second[i]).collect();
+                for c in 0..kept {
+                    let d = omega2[c] + shift;
+                    let w = modes[(loaded, c)] * (1.0 / d + shift / (d * d));
+                    for (i, f) in flexibility.iter_mut().enumerate() {
+                        *f -= modes[(i, c)] * w;
+                    }
                 }
-            }
-            return Ok(ModalBasis { omega2, modes, flexibility });
+                flexibility
+            };
+            let flexibility = correction(loaded);
+            let others = also.iter().map(|&j| correction(j)).collect();
+            return Ok((ModalBasis { omega2, modes, flexibility }, others));
         }
     }
     Err(Error::Singular {

@@ -17,14 +17,26 @@
 //! hydraulics' Jacobian at the equilibrium; `N` holds the constant loads and
 //! what the orifices, volumes and limits add beyond that linearisation, which
 //! is small and not stiff. [`crate::integrate::Etd2`] steps that form.
+//!
+//! Force elements of the plant ([`crate::forces`]): linear ones are part of
+//! `K` and `C` before the modes are taken. A nonlinear one, `F_j` at unknown
+//! `d_j`, adds `Φᵀ e_{d_j} F_j` to `N` (then `N` varies on the modal
+//! acceleration rows too), and the dropped modes follow its change from rest
+//! quasi-statically, `R e_{d_j} (F_j − F_j⁰)`, in the piston position and the
+//! outputs, as they follow the piston force. `F_j` is evaluated explicitly:
+//! at its site's position from the kept modes and the piston force's static
+//! correction, and at its site's modal velocity.
 
 mod eigen;
 
+use std::sync::Arc;
+
 use nalgebra::{DMatrix, DVector};
 
-pub use eigen::{lowest_modes, Entries, ModalBasis};
+pub use eigen::{lowest_modes, lowest_modes_loaded, Entries, ModalBasis};
 
 use crate::error::{Error, Result};
+use crate::forces::{ForceElement, ForceKind};
 use crate::integrate::Semilinear;
 use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
@@ -69,6 +81,25 @@ pub struct ReducedPlant {
     rest: (DVector<f64>, f64),
     cutoff: f64,
     dropped: usize,
+    /// The plant's nonlinear force elements in modal form.
+    nonlinear: Vec<ModalForce>,
+}
+
+/// A nonlinear force element as the reduced plant sees it.
+#[derive(Debug, Clone)]
+struct ModalForce {
+    element: Arc<dyn ForceElement>,
+    /// Its site's value at the equilibrium \[m\].
+    rest_position: f64,
+    /// Its value at the equilibrium \[N\].
+    rest_force: f64,
+    /// `Φ[d, k]` of the kept modes at its unknown `d`.
+    row: Vec<f64>,
+    /// `(R e_p)[d]`: the dropped modes' static displacement at its site per
+    /// unit piston force \[m/N\].
+    from_piston: f64,
+    /// `R e_d` at the piston, the mold and in the beam force \[m/N, m/N, N/N\].
+    correction: [f64; 3],
 }
 
 impl ReducedPlant {
@@ -81,7 +112,10 @@ impl ReducedPlant {
         let (mass, damping, stiffness) = mechanical_matrices(&plant)?;
         let n = mass.len();
         let cutoff = std::f64::consts::TAU * cutoff_hz;
-        let basis = lowest_modes(&mass, &stiffness, cutoff, 0, SHIFT)?;
+        let forced: Vec<_> =
+            plant.applied_forces().iter().filter(|f| matches!(f.kind, ForceKind::Nonlinear { .. })).cloned().collect();
+        let sites: Vec<usize> = forced.iter().map(|f| f.unknown).collect();
+        let (basis, site_flexibility) = lowest_modes_loaded(&mass, &stiffness, cutoff, 0, &sites, SHIFT)?;
         let modes = basis.modes;
         let m = modes.ncols();
         let omega: Vec<f64> = basis.omega2.iter().map(|w| w.sqrt()).collect();
@@ -138,6 +172,22 @@ impl ReducedPlant {
         }
         let mut rest = DVector::zeros(s);
         rest.rows_mut(2 * m, HYDRAULIC).copy_from_slice(&full_rest[h + 2..h + 6]);
+        let mold_unknown = plant.beam().mold_dof() + 1;
+        let nonlinear = forced
+            .into_iter()
+            .zip(site_flexibility)
+            .map(|(f, r)| {
+                let d = f.unknown;
+                ModalForce {
+                    rest_position: equilibrium[d],
+                    rest_force: f.element.force(0.0, equilibrium[d], 0.0),
+                    element: f.element,
+                    row: (0..m).map(|k| modes[(d, k)]).collect(),
+                    from_piston: flexibility[d],
+                    correction: [r[0], r[mold_unknown], plant.beam_force_of(&r[1..], r[0])],
+                }
+            })
+            .collect();
         let mut reduced = Self {
             plant,
             omega,
@@ -155,6 +205,7 @@ impl ReducedPlant {
             rest: (rest, command),
             cutoff,
             dropped: n - m,
+            nonlinear,
         };
         reduced.linearise_hydraulics();
         Ok(reduced)
@@ -219,12 +270,60 @@ impl ReducedPlant {
         self.plant.servo().hydraulic_force(y[h], y[h + 1]) - self.rest_force
     }
 
-    /// Piston position \[m\] at `y`, static correction included.
+    /// Piston position \[m\] at `y`, static correction included (force
+    /// elements evaluated at `t = 0`; see [`Self::piston_at`]).
     pub fn piston(&self, y: &[f64]) -> f64 {
+        self.piston_at(0.0, y)
+    }
+
+    /// Piston position \[m\] at `y` and time `t` \[s\], static correction included.
+    pub fn piston_at(&self, t: f64, y: &[f64]) -> f64 {
+        if self.nonlinear.is_empty() {
+            self.modal_piston(y)
+        } else {
+            self.modal_piston(y) + self.force_elements(t, y, None)[0]
+        }
+    }
+
+    /// The piston position without the force elements' static correction.
+    fn modal_piston(&self, y: &[f64]) -> f64 {
         let m = self.modes();
         self.equilibrium[0]
             + Self::dot(&self.piston_row, &y[..m])
             + self.correction[0] * self.force_change(y)
+    }
+
+    /// Whether the plant has nonlinear force elements (then `N` varies on
+    /// the modal acceleration rows too).
+    pub fn has_nonlinear_forces(&self) -> bool {
+        !self.nonlinear.is_empty()
+    }
+
+    /// Evaluates the nonlinear force elements at `(t, y)`: returns the sum of
+    /// their static corrections at the piston, the mold and in the beam force,
+    /// and writes `Σ_j Φ[d_j, k] F_j` into `modal` (the modal acceleration rows of `N`).
+    fn force_elements(&self, t: f64, y: &[f64], mut modal: Option<&mut [f64]>) -> [f64; 3] {
+        let m = self.modes();
+        let piston_change = self.force_change(y);
+        let mut sums = [0.0; 3];
+        if let Some(out) = modal.as_deref_mut() {
+            out.fill(0.0);
+        }
+        for f in &self.nonlinear {
+            let position = f.rest_position + Self::dot(&f.row, &y[..m]) + f.from_piston * piston_change;
+            let velocity = Self::dot(&f.row, &y[m..2 * m]);
+            let value = f.element.force(t, position, velocity);
+            let change = value - f.rest_force;
+            for (sum, c) in sums.iter_mut().zip(&f.correction) {
+                *sum += c * change;
+            }
+            if let Some(out) = modal.as_deref_mut() {
+                for (o, r) in out.iter_mut().zip(&f.row) {
+                    *o += r * value;
+                }
+            }
+        }
+        sums
     }
 
     /// Piston velocity and the hydraulic rates `[Ṗ_A, Ṗ_B, ẋ_s, ẍ_s]` at `y`.
@@ -234,9 +333,13 @@ impl ReducedPlant {
     /// (the beam end's compliance in series with the oil). With
     /// `Ṗ = β/V (q ∓ a ẋ_p)` that is linear in `ẋ_p` and solved in closed form.
     fn motion(&self, y: &[f64], command: f64) -> (f64, [f64; 4], ValveFlows) {
+        self.motion_from(self.modal_piston(y), y, command)
+    }
+
+    /// [`Self::motion`] with the piston at `piston` \[m\].
+    fn motion_from(&self, piston: f64, y: &[f64], command: f64) -> (f64, [f64; 4], ValveFlows) {
         let m = self.modes();
         let h = self.hydraulic_offset();
-        let piston = self.piston(y);
         let modal_velocity = Self::dot(&self.piston_row, &y[m..2 * m]);
         let hydraulic = [y[h], y[h + 1], y[h + 2], y[h + 3]];
         let servo = self.plant.servo();
@@ -269,14 +372,38 @@ impl ReducedPlant {
         2 * self.modes()
     }
 
-    /// The varying part of `N(Y, u) = Ẏ − A Y`: its four hydraulic rows.
+    /// The four hydraulic rows of `N(Y, u) = Ẏ − A Y` (all of its varying
+    /// part without nonlinear force elements; with them, at `t = 0`).
     pub fn hydraulic_remainder(&self, y: &[f64], command: f64) -> Result<[f64; 4]> {
+        if !self.nonlinear.is_empty() {
+            let mut out = vec![0.0; self.varying().len()];
+            self.remainder_at(0.0, y, command, &mut out)?;
+            return Ok(out[out.len() - HYDRAULIC..].try_into().expect("four rows"));
+        }
         self.plant.check_stroke(self.piston(y))?;
         Ok(self.remainder_from_rates(y, self.hydraulic_rates(y, command)))
     }
 
-    /// `Ẏ = A Y + N(Y, u)`, for reference integrators and tests.
+    /// `Ẏ = A Y + N(Y, u)` (force elements at `t = 0`), for reference integrators and tests.
     pub fn rhs(&self, y: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        self.rhs_at(0.0, y, command, out)
+    }
+
+    /// `Ẏ = A Y + N(t, Y, u)` at time `t` \[s\].
+    pub fn rhs_at(&self, t: f64, y: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        if !self.nonlinear.is_empty() {
+            let varying = self.varying();
+            let mut n = vec![0.0; varying.len()];
+            self.remainder_at(t, y, command, &mut n)?;
+            let ay = &self.linear * DVector::from_column_slice(y);
+            for i in 0..y.len() {
+                out[i] = ay[i] + self.constant[i];
+            }
+            for (i, v) in varying.zip(&n) {
+                out[i] += v;
+            }
+            return Ok(());
+        }
         let hydraulic = self.hydraulic_remainder(y, command)?;
         let ay = &self.linear * DVector::from_column_slice(y);
         for i in 0..y.len() {
@@ -298,17 +425,54 @@ impl ReducedPlant {
     /// The outputs (as [`Plant::outputs`]) and `N`'s hydraulic rows at `y`
     /// from one evaluation of the valve: what a step needs at its start.
     /// Fails, like [`Self::hydraulic_remainder`], outside the stroke.
+    /// (With nonlinear force elements, at `t = 0`; see [`Self::outputs_and_remainder_at`].)
     pub fn outputs_and_remainder(&self, y: &[f64], command: f64) -> Result<(PlantOutputs, [f64; 4])> {
+        let mut out = vec![0.0; self.varying().len()];
+        let outputs = self.evaluate(0.0, y, command, Some(&mut out))?;
+        Ok((outputs, out[out.len() - HYDRAULIC..].try_into().expect("four rows")))
+    }
+
+    /// The outputs at time `t` \[s\] and the whole varying part of `N`
+    /// (the rows [`Semilinear::varying`]) written into `remainder`.
+    pub fn outputs_and_remainder_at(
+        &self,
+        t: f64,
+        y: &[f64],
+        command: f64,
+        remainder: &mut [f64],
+    ) -> Result<PlantOutputs> {
+        self.evaluate(t, y, command, Some(remainder))
+    }
+
+    /// The outputs at time `t` \[s\] (as [`Plant::outputs`]); fails outside the stroke.
+    pub fn outputs_at(&self, t: f64, y: &[f64], command: f64) -> Result<PlantOutputs> {
+        self.evaluate(t, y, command, None)
+    }
+
+    /// Outputs, and the varying rows of `N` into `remainder` if given.
+    fn evaluate(&self, t: f64, y: &[f64], command: f64, remainder: Option<&mut [f64]>) -> Result<PlantOutputs> {
         let m = self.modes();
         let h = self.hydraulic_offset();
-        let piston = self.piston(y);
+        let (forces, remainder) = match remainder {
+            Some(out) if !self.nonlinear.is_empty() => {
+                let (modal, hydraulic) = out.split_at_mut(m);
+                (Some(self.force_elements(t, y, Some(modal))), Some(hydraulic))
+            }
+            Some(out) => (None, Some(out)),
+            None if !self.nonlinear.is_empty() => (Some(self.force_elements(t, y, None)), None),
+            None => (None, None),
+        };
+        let mut piston = self.modal_piston(y);
+        if let Some(f) = forces {
+            piston += f[0];
+        }
         self.plant.check_stroke(piston)?;
-        let (piston_velocity, rates, flows) = self.motion(y, command);
+        let (piston_velocity, rates, flows) = self.motion_from(piston, y, command);
         let servo = self.plant.servo();
         let spool = self.plant.spool_position(y[h + 2], command);
         let change = self.force_change(y);
         let change_rate = servo.params().piston_area * (rates[0] - rates[1]);
-        let outputs = PlantOutputs {
+        let mut outputs = PlantOutputs {
             piston,
             piston_velocity,
             mold: self.rest_outputs[0] + Self::dot(&self.mold_row, &y[..m]) + self.correction[1] * change,
@@ -320,7 +484,14 @@ impl ReducedPlant {
             flow_a: flows.into_a,
             flow_b: flows.out_of_b,
         };
-        Ok((outputs, self.remainder_from_rates(y, rates)))
+        if let Some(f) = forces {
+            outputs.mold += f[1];
+            outputs.beam_force += f[2];
+        }
+        if let Some(out) = remainder {
+            out.copy_from_slice(&self.remainder_from_rates(y, rates));
+        }
+        Ok(outputs)
     }
 
     /// The plant linearised at its rest point: `(J, b, c)` with
@@ -417,6 +588,15 @@ fn mechanical_matrices(plant: &Plant) -> Result<(Vec<f64>, Vec<f64>, Entries)> {
     mass.extend_from_slice(beam.mass());
     let mut damping = vec![plant.servo().params().piston_friction];
     damping.extend_from_slice(beam.damping());
+    // Linear force elements: springs and dampers to ground at their unknowns.
+    for f in plant.applied_forces() {
+        if let ForceKind::Linear { stiffness, damping: c } = f.kind {
+            if stiffness != 0.0 {
+                *k.entry((f.unknown, f.unknown)).or_insert(0.0) += stiffness;
+            }
+            damping[f.unknown] += c;
+        }
+    }
     Ok((mass, damping, k))
 }
 
@@ -430,14 +610,32 @@ impl Semilinear for ReducedPlant {
         self.constant.as_slice()
     }
 
-    /// The four hydraulic rows.
+    /// The four hydraulic rows; with nonlinear force elements the modal
+    /// acceleration rows before them too.
     fn varying(&self) -> std::ops::Range<usize> {
         let h = self.hydraulic_offset();
-        h..h + HYDRAULIC
+        if self.nonlinear.is_empty() {
+            h..h + HYDRAULIC
+        } else {
+            self.modes()..h + HYDRAULIC
+        }
     }
 
     fn remainder(&self, y: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
-        out.copy_from_slice(&self.hydraulic_remainder(y, command)?);
+        self.remainder_at(0.0, y, command, out)
+    }
+
+    fn remainder_at(&self, t: f64, y: &[f64], command: f64, out: &mut [f64]) -> Result<()> {
+        if self.nonlinear.is_empty() {
+            out.copy_from_slice(&self.hydraulic_remainder(y, command)?);
+            return Ok(());
+        }
+        let m = self.modes();
+        let (modal, hydraulic) = out.split_at_mut(m);
+        let piston = self.modal_piston(y) + self.force_elements(t, y, Some(modal))[0];
+        self.plant.check_stroke(piston)?;
+        let (_, rates, _) = self.motion_from(piston, y, command);
+        hydraulic.copy_from_slice(&self.remainder_from_rates(y, rates));
         Ok(())
     }
 }
