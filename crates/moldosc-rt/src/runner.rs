@@ -19,6 +19,7 @@ use moldosc_core::simulation::{
     FrequencySchedule, Oscillation, Reference, Sample, Simulation, Snapshot,
 };
 
+use crate::error::{RealtimeError, Result};
 use crate::packet::{decode_command, encode_measurement, Measurement, Rejection, FLAG_WATCHDOG};
 use crate::stats::LatenessHistogram;
 
@@ -114,31 +115,24 @@ fn lock(m: &Mutex<Exchange>) -> std::sync::MutexGuard<'_, Exchange> {
 
 impl Runner {
     /// Starts the loop (paused) on its own thread.
-    pub fn spawn(sim: Simulation, options: RealtimeOptions) -> Result<Self, String> {
+    pub fn spawn(sim: Simulation, options: RealtimeOptions) -> Result<Self> {
         if !(options.rate_hz.is_finite() && options.rate_hz > 0.0) {
-            return Err(format!(
-                "rate {} Hz: must be finite and > 0",
-                options.rate_hz
-            ));
+            return Err(RealtimeError::Rate(options.rate_hz));
         }
         if (sim.period() * options.rate_hz - 1.0).abs() > 1e-9 {
-            return Err(format!(
-                "the simulation steps {} s, the loop runs at {} Hz: they must agree",
-                sim.period(),
-                options.rate_hz
-            ));
+            return Err(RealtimeError::RateMismatch {
+                period: sim.period(),
+                rate_hz: options.rate_hz,
+            });
         }
         if !(options.watchdog_s.is_finite() && options.watchdog_s > 0.0) {
-            return Err(format!(
-                "watchdog {} s: must be finite and > 0",
-                options.watchdog_s
-            ));
+            return Err(RealtimeError::Watchdog(options.watchdog_s));
         }
         let socket = match options.udp {
             Some(addr) => {
                 let s = UdpSocket::bind(addr)
-                    .map_err(|e| format!("cannot listen on UDP {addr}: {e}"))?;
-                s.set_nonblocking(true).map_err(|e| e.to_string())?;
+                    .map_err(|source| RealtimeError::Listen { address: addr, source })?;
+                s.set_nonblocking(true).map_err(RealtimeError::Socket)?;
                 Some(s)
             }
             None => None,
@@ -169,7 +163,7 @@ impl Runner {
         let thread = std::thread::Builder::new()
             .name("moldosc-realtime".into())
             .spawn(move || worker.run())
-            .map_err(|e| format!("cannot start the real-time thread: {e}"))?;
+            .map_err(RealtimeError::Thread)?;
         Ok(Self {
             exchange,
             stop,
@@ -185,70 +179,68 @@ impl Runner {
         self.udp_address
     }
 
-    fn send(&self, r: Request) -> Result<(), String> {
-        self.requests
-            .send(r)
-            .map_err(|_| "the real-time loop has stopped".to_string())
+    fn send(&self, r: Request) -> Result<()> {
+        self.requests.send(r).map_err(|_| RealtimeError::Stopped)
     }
 
     /// Runs (`true`) or pauses the stepping; the clock restarts from now.
-    pub fn run(&self, running: bool) -> Result<(), String> {
+    pub fn run(&self, running: bool) -> Result<()> {
         self.send(Request::Run(running))
     }
 
     /// Back to the initial state (the static equilibrium).
-    pub fn reset(&self) -> Result<(), String> {
+    pub fn reset(&self) -> Result<()> {
         self.send(Request::Reset(Box::new(self.initial.clone())))
     }
 
-    pub fn save(&self) -> Result<Snapshot, String> {
+    pub fn save(&self) -> Result<Snapshot> {
         let (tx, rx) = mpsc::channel();
         self.send(Request::Save(tx))?;
         rx.recv_timeout(Duration::from_secs(2))
-            .map_err(|_| "the real-time loop did not answer".to_string())
+            .map_err(|_| RealtimeError::NoAnswer)
     }
 
-    pub fn restore(&self, snapshot: Snapshot) -> Result<(), String> {
+    pub fn restore(&self, snapshot: Snapshot) -> Result<()> {
         self.send(Request::Restore(Box::new(snapshot)))
     }
 
     /// Changes the width `ζ` of the internal filters from the next step.
-    pub fn set_filter_zeta(&self, zeta: f64) -> Result<(), String> {
+    pub fn set_filter_zeta(&self, zeta: f64) -> Result<()> {
         if self.options.external {
-            return Err("the filters belong to the external controller".into());
+            return Err(RealtimeError::FiltersAreExternal);
         }
         if !(zeta.is_finite() && zeta > 0.0 && zeta <= 1.0) {
-            return Err(format!("zeta {zeta}: must be in (0, 1]"));
+            return Err(RealtimeError::Zeta(zeta));
         }
         self.send(Request::FilterZeta(zeta))
     }
 
     /// Changes the internal reference to `amplitude` \[m\] at `frequency_hz`
     /// from the next step, phase-continuously (the filters follow).
-    pub fn set_oscillation(&self, amplitude: f64, frequency_hz: f64) -> Result<(), String> {
+    pub fn set_oscillation(&self, amplitude: f64, frequency_hz: f64) -> Result<()> {
         if self.options.external {
-            return Err("the reference belongs to the external controller".into());
+            return Err(RealtimeError::ReferenceIsExternal);
         }
         if !(amplitude.is_finite()
             && amplitude >= 0.0
             && frequency_hz.is_finite()
             && frequency_hz > 0.0)
         {
-            return Err(format!("amplitude {amplitude} m, frequency {frequency_hz} Hz: must be finite, >= 0 and > 0"));
+            return Err(RealtimeError::Oscillation { amplitude, frequency_hz });
         }
         self.send(Request::Oscillation(amplitude, frequency_hz))
     }
 
     /// Writes the spool command (external mode; UDP commands write it too).
-    pub fn write_command(&self, command: f64) -> Result<(), String> {
+    pub fn write_command(&self, command: f64) -> Result<()> {
         if !self.options.external {
-            return Err("the command is written only with an external controller".into());
+            return Err(RealtimeError::CommandIsInternal);
         }
         if !(command.is_finite() && command.abs() <= self.options.command_limit) {
-            return Err(format!(
-                "command {command} m: must be finite and within ±{} m",
-                self.options.command_limit
-            ));
+            return Err(RealtimeError::Command {
+                command,
+                limit: self.options.command_limit,
+            });
         }
         lock(&self.exchange).written_command = Some(command);
         Ok(())
@@ -329,7 +321,7 @@ impl Worker {
             }
             self.receive();
             if let Err(e) = self.tick() {
-                self.status.error = Some(e);
+                self.status.error = Some(e.to_string());
                 self.status.running = false;
             }
             k = k.wrapping_add(1);
@@ -421,10 +413,10 @@ impl Worker {
         }
     }
 
-    fn tick(&mut self) -> Result<(), String> {
+    fn tick(&mut self) -> Result<()> {
         if self.options.external {
             if let Some(u) = lock(&self.exchange).written_command.take() {
-                self.sim.set_command(u).map_err(|e| e.to_string())?;
+                self.sim.set_command(u)?;
                 self.last_command_at = Some(Instant::now());
                 self.fresh = true;
             }
@@ -444,10 +436,10 @@ impl Worker {
             if self.status.watchdog_tripped {
                 self.sim
                     .set_command(self.options.safe_command)
-                    .map_err(|e| e.to_string())?;
+                    ?;
             }
         }
-        let sample = self.sim.step().map_err(|e| e.to_string())?;
+        let sample = self.sim.step()?;
         self.status.steps += 1;
         self.status.sim_time = self.sim.time();
         if self.options.record {
@@ -467,7 +459,7 @@ impl Worker {
                 ]);
             }
         }
-        let after = self.sim.outputs().map_err(|e| e.to_string())?;
+        let after = self.sim.outputs()?;
         self.send_measurement(Some(after));
         lock(&self.exchange).latest = Some(Sample {
             time: self.sim.time(),
