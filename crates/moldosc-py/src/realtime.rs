@@ -2,7 +2,7 @@
 //! time on its own native thread, so Python (the OPC UA server, the CLI)
 //! never holds it up.
 
-use moldosc_rt::{RealtimeOptions, Runner, Status};
+use moldosc_rt::{RealtimeError, RealtimeOptions, Runner, Status};
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -10,8 +10,8 @@ use pyo3::types::PyDict;
 
 use crate::simulation::{snapshot_from_dict, snapshot_to_dict, PySimulation};
 
-fn err(e: String) -> PyErr {
-    PyRuntimeError::new_err(e)
+fn err(e: RealtimeError) -> PyErr {
+    PyRuntimeError::new_err(e.to_string())
 }
 
 #[pyclass(name = "Realtime", module = "moldosc._core")]
@@ -113,16 +113,16 @@ impl PyRealtime {
 
     /// Internal controller: the reference's stroke amplitude [m] and frequency [Hz], phase-continuously.
     fn set_oscillation(&self, amplitude: f64, frequency_hz: f64) -> PyResult<()> {
-        self.runner.set_oscillation(amplitude, frequency_hz).map_err(PyValueError::new_err)
+        self.runner.set_oscillation(amplitude, frequency_hz).map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     /// Internal P + filters: the filters' width ζ from the next step.
     fn set_filter_zeta(&self, zeta: f64) -> PyResult<()> {
-        self.runner.set_filter_zeta(zeta).map_err(PyValueError::new_err)
+        self.runner.set_filter_zeta(zeta).map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     fn write_command(&self, command: f64) -> PyResult<()> {
-        self.runner.write_command(command).map_err(PyValueError::new_err)
+        self.runner.write_command(command).map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     fn status<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
