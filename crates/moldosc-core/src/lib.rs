@@ -9,6 +9,7 @@ pub mod beam;
 pub mod channels;
 pub mod control;
 pub mod error;
+pub mod forces;
 pub mod integrate;
 pub mod linalg;
 pub mod params;
@@ -20,6 +21,7 @@ pub mod simulation;
 pub mod spec;
 
 pub use error::{Error, Result};
+pub use forces::{ForceElement, ForceKind, Site};
 pub use params::BeamParams;
 pub use plant::{Plant, PlantOutputs};
 pub use servo::{Servo, ServoParams};

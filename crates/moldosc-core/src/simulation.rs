@@ -11,7 +11,7 @@
 
 use crate::control::{Command, ContinuousLaw, DiscreteLaw, FeedbackLaw, Measured};
 use crate::error::{Error, Result};
-use crate::integrate::{self, Etd2, Integrator, OdeSystem};
+use crate::integrate::{self, Etd2, FixedStep, Integrator, OdeSystem, StepController, StepLimits};
 use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
 use crate::reduced::ReducedPlant;
@@ -24,6 +24,15 @@ pub const MODAL_ETD2: &str = "modal-etd2";
 /// accuracy was measured at (0.2 µm on the testbed); slower control rates
 /// are divided into steps no longer than this.
 pub const MODAL_STEP: f64 = 5e-4;
+
+/// What bounds the step of `modal-etd2`: its accuracy step [`MODAL_STEP`]
+/// (the exponential integrator is stable for any step).
+pub fn modal_step_limits() -> StepLimits {
+    StepLimits {
+        stability: None,
+        accuracy: Some(MODAL_STEP),
+    }
+}
 
 /// Every integrator a simulation accepts, by name.
 pub const INTEGRATOR_NAMES: [&str; 2] = ["rk4", MODAL_ETD2];
@@ -123,8 +132,8 @@ impl OdeSystem for HeldCommand<'_> {
     fn len(&self) -> usize {
         self.plant.state_len()
     }
-    fn rhs(&self, _t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
-        self.plant.rhs(x, self.command, out)
+    fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
+        self.plant.rhs_at(t, x, self.command, out)
     }
 }
 
@@ -152,7 +161,7 @@ impl OdeSystem for ClosedLoop<'_> {
             frequency_scale: frequency_scale(self.reference, self.followed, t),
         };
         let u = self.controller.output(&x[n..], &measured).spool;
-        self.plant.rhs(&x[..n], u, &mut out[..n])?;
+        self.plant.rhs_at(t, &x[..n], u, &mut out[..n])?;
         self.controller.derivatives(&x[n..], &measured, &mut out[n..]);
         Ok(())
     }
@@ -197,6 +206,9 @@ pub struct Simulation {
     /// ETD2 steps of other lengths than the regular substep (communication
     /// steps that end between samples), by step length.
     odd_steps: Vec<(f64, Etd2)>,
+    /// `N` on the reduced plant's varying rows at the start of a period
+    /// (evaluated with the outputs, reused by the first substep).
+    known_start: Vec<f64>,
 }
 
 /// Filter frequencies over their nominal values at `t`.
@@ -233,11 +245,8 @@ impl Simulation {
             Law::Continuous(c) => c.state_len(),
             _ => 0,
         };
-        if let Some(max_step) = options.max_step {
-            if !(max_step.is_finite() && max_step > 0.0) {
-                return Err(Error::argument("max step", format!("{max_step} s"), "finite and > 0"));
-            }
-        }
+        let controller = FixedStep::new(options.max_step)?;
+        let mut known_start = Vec::new();
         let (stepper, len, substeps) = if options.integrator == MODAL_ETD2 {
             if controller_states > 0 {
                 return Err(Error::argument(
@@ -247,19 +256,15 @@ impl Simulation {
                 ));
             }
             let reduced = ReducedPlant::new(plant.clone(), options.modal_cutoff_hz)?;
-            let h = options.max_step.unwrap_or(MODAL_STEP).min(MODAL_STEP);
-            let substeps = (period / h).ceil().max(1.0) as usize;
+            let substeps = controller.substeps(period, &modal_step_limits());
             let etd = Etd2::new(&reduced, period / substeps as f64);
             let len = reduced.state_len();
+            known_start = vec![0.0; integrate::Semilinear::varying(&reduced).len()];
             (Stepper::Reduced(Box::new((reduced, etd))), len, substeps)
         } else {
             let len = plant.state_len() + controller_states;
             let integrator = integrate::by_name(&options.integrator, len)?;
-            let mut h = 0.9 * integrator.imaginary_stability_limit() / plant.rate_bound();
-            if let Some(max_step) = options.max_step {
-                h = h.min(max_step);
-            }
-            let substeps = (period / h).ceil().max(1.0) as usize;
+            let substeps = controller.substeps(period, &integrator.step_limits(plant.rate_bound()));
             (Stepper::Full(integrator), len, substeps)
         };
         let mut sim = Self {
@@ -277,6 +282,7 @@ impl Simulation {
             uses_mold,
             samples: 0,
             odd_steps: Vec::new(),
+            known_start,
         };
         if options.filters_follow_reference {
             sim.followed = sim.reference.frequency_hz(0.0);
@@ -375,7 +381,7 @@ impl Simulation {
     fn piston_now(&self) -> f64 {
         match &self.stepper {
             Stepper::Full(_) => self.plant.piston(&self.state),
-            Stepper::Reduced(r) => r.0.piston(&self.state),
+            Stepper::Reduced(r) => r.0.piston_at(self.time, &self.state),
         }
     }
 
@@ -436,11 +442,13 @@ impl Simulation {
         let reference = self.update_law()?;
         let (outputs, start) = match &self.stepper {
             Stepper::Reduced(r) => {
-                let (outputs, start) =
-                    r.0.outputs_and_remainder(&self.state, self.command).map_err(|cause| self.diverged(cause))?;
-                (outputs, Some(start))
+                let outputs = r
+                    .0
+                    .outputs_and_remainder_at(self.time, &self.state, self.command, &mut self.known_start)
+                    .map_err(|cause| self.diverged(cause))?;
+                (outputs, true)
             }
-            Stepper::Full(_) => (self.plant.outputs(&self.state[..n], self.command), None),
+            Stepper::Full(_) => (self.plant.outputs(&self.state[..n], self.command), false),
         };
         let sample = Sample {
             time: self.time,
@@ -514,7 +522,7 @@ impl Simulation {
             }
             let stop = (self.samples as f64 * self.period).min(end);
             if stop - self.time > tol {
-                self.integrate(stop - self.time, None).map_err(|cause| self.diverged(cause))?;
+                self.integrate(stop - self.time, false).map_err(|cause| self.diverged(cause))?;
             }
             self.time = stop;
         }
@@ -525,7 +533,7 @@ impl Simulation {
     pub fn outputs(&self) -> Result<PlantOutputs> {
         match &self.stepper {
             Stepper::Reduced(r) => {
-                r.0.outputs_and_remainder(&self.state, self.command).map(|(o, _)| o).map_err(|cause| self.diverged(cause))
+                r.0.outputs_at(self.time, &self.state, self.command).map_err(|cause| self.diverged(cause))
             }
             Stepper::Full(_) => Ok(self.plant.outputs(&self.state[..self.plant.state_len()], self.command)),
         }
@@ -537,10 +545,10 @@ impl Simulation {
     }
 
     /// Integrates `span` \[s\] with the command held, in equal substeps no
-    /// longer than the regular one. `known_start`: the reduced plant's
-    /// remainder at the current state, if the caller has it (checked inside
-    /// the stroke; the first substep then skips one evaluation).
-    fn integrate(&mut self, span: f64, known_start: Option<[f64; 4]>) -> Result<()> {
+    /// longer than the regular one. `known_start`: whether `self.known_start`
+    /// holds the reduced plant's remainder at the current state (checked
+    /// inside the stroke; the first substep then skips one evaluation).
+    fn integrate(&mut self, span: f64, known_start: bool) -> Result<()> {
         let regular = self.period / self.substeps as f64;
         let (substeps, h) = if (span - self.period).abs() <= 1e-9 * self.period {
             (self.substeps, regular)
@@ -576,9 +584,10 @@ impl Simulation {
                         Some(i) => &mut self.odd_steps[i].1,
                         None => regular_etd,
                     };
-                    match known_start {
-                        Some(n0) if k == 0 => etd.step_from(reduced, &mut self.state, self.command, &n0)?,
-                        _ => etd.step(reduced, &mut self.state, self.command)?,
+                    if known_start && k == 0 {
+                        etd.step_from_at(reduced, t, &mut self.state, self.command, &self.known_start)?
+                    } else {
+                        etd.step_at(reduced, t, &mut self.state, self.command)?
                     }
                     reduced.project(&mut self.state);
                 }
@@ -616,18 +625,21 @@ impl Simulation {
     }
 
     fn diverged(&self, cause: Error) -> Error {
-        let stroke = self.plant.servo().params().half_stroke;
-        let piston = self.piston_now();
-        let at_stroke = matches!(&cause, Error::Argument { name: "piston position", .. });
-        let cause = if at_stroke || !(piston.abs() < stroke) {
-            format!(
-                "the piston reached the end of its stroke (half stroke {stroke} m, last x_p = {piston:.6} m); \
-                 the loop is unstable or the reference leaves the stroke"
-            )
+        let half_stroke = self.plant.servo().params().half_stroke;
+        let position = self.piston_now();
+        let at_stroke = matches!(&cause, Error::PistonOutsideStroke { .. });
+        if at_stroke || !(position.abs() < half_stroke) {
+            Error::OutOfStroke {
+                time: self.time,
+                position,
+                half_stroke,
+            }
         } else {
-            cause.to_string()
-        };
-        Error::Diverged { time: self.time, cause }
+            Error::Diverged {
+                time: self.time,
+                cause: cause.to_string(),
+            }
+        }
     }
 
     /// Advances `steps` periods, handing every sample to `record`.
@@ -689,7 +701,7 @@ impl Simulation {
             return Err(Error::argument("state length", x.len(), "the simulation's state length"));
         }
         match (&self.stepper, &self.law) {
-            (Stepper::Reduced(r), _) => r.0.rhs(x, self.command, out),
+            (Stepper::Reduced(r), _) => r.0.rhs_at(t, x, self.command, out),
             (Stepper::Full(_), Law::Continuous(c)) => ClosedLoop {
                 plant: &self.plant,
                 controller: c.as_ref(),
@@ -698,7 +710,7 @@ impl Simulation {
                 uses_mold: self.uses_mold,
             }
             .rhs(t, x, out),
-            (Stepper::Full(_), _) => self.plant.rhs(x, self.command, out),
+            (Stepper::Full(_), _) => self.plant.rhs_at(t, x, self.command, out),
         }
     }
 
