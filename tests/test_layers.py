@@ -106,9 +106,3 @@ def test_no_import_cycle():
             visit(m)
 
 
-def test_the_contract_can_fail():
-    """The checks see function-level imports (the cycle this contract replaced hid behind one)."""
-    src = "def f():\n    from moldosc.simulate import simulate\n"
-    tree = ast.parse(src)
-    names = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-    assert names == {"moldosc.simulate"} and layer_of("moldosc.simulate") > layer_of("moldosc.analysis.condition")

@@ -1,0 +1,285 @@
+//! The extension points, each used from outside the crate: the run
+//! specification, a control law of one's own, an integrator of one's own.
+
+use std::f64::consts::TAU;
+
+use moldosc_core::control::{Command, ControlLaw, DiscreteLaw, FeedbackLaw, Measured};
+use moldosc_core::integrate::{Integrator, OdeSystem};
+use moldosc_core::simulation::{Control, Sample};
+use moldosc_core::spec::{ControllerSpec, FilterSpec, PlantSpec, ReferenceSpec, SolverSpec, StartSpec, Timing};
+use moldosc_core::{Error, Result, SimulationSpec};
+
+mod common;
+use common::{nucor, spec_servo};
+
+fn testbed_spec(kind: &str) -> SimulationSpec {
+    SimulationSpec {
+        format: 1,
+        name: "testbed".into(),
+        plant: PlantSpec {
+            beam: nucor(),
+            scheme: "fd".into(),
+            n: 20,
+            servo: spec_servo(),
+            spool_dynamics: true,
+        },
+        controller: ControllerSpec {
+            kind: kind.into(),
+            timing: Timing::Discrete,
+            rate_hz: 2000.0,
+            gain: Some(0.6),
+            filters: if kind == "imc" {
+                vec![FilterSpec {
+                    frequency_hz: 9.2,
+                    zeta: 0.1,
+                    phase_deg: -12.345678901234567,
+                }]
+            } else {
+                vec![]
+            },
+            follow_reference: true,
+        },
+        reference: ReferenceSpec::Oscillation {
+            amplitude: 3e-3,
+            offset: 0.0,
+            frequency_schedule: vec![(0.0, 4.6), (0.3, 4.6), (0.6, 4.65)],
+            probe: None,
+        },
+        solver: SolverSpec {
+            integrator: "modal-etd2".into(),
+            max_step: None,
+            modal_cutoff_hz: 2000.0,
+        },
+        start: StartSpec::Equilibrium,
+        duration_s: Some(1.0),
+    }
+}
+
+fn record(mut sim: moldosc_core::simulation::Simulation, steps: usize) -> Vec<Sample> {
+    let mut out = Vec::new();
+    sim.run(steps, |s| out.push(*s)).unwrap();
+    out
+}
+
+#[test]
+fn a_spec_round_trips_through_its_text_exactly_and_reruns_bit_for_bit() {
+    let spec = testbed_spec("imc");
+    let text = spec.to_json();
+    let back = SimulationSpec::from_json(&text).unwrap();
+    assert_eq!(back, spec, "every number read back bit for bit");
+    assert_eq!(back.to_json(), text);
+    assert_eq!(back.digest(), spec.digest());
+    let a = record(spec.build().unwrap(), 1000);
+    let b = record(back.build().unwrap(), 1000);
+    assert!(a.iter().zip(&b).all(|(x, y)| x.values().map(f64::to_bits) == y.values().map(f64::to_bits)));
+    // One changed digit changes the digest (the FMU's GUID).
+    let mut other = spec.clone();
+    other.plant.beam.mold_mass += 1e-9;
+    assert_ne!(other.digest(), spec.digest());
+}
+
+#[test]
+fn a_bad_spec_names_the_key() {
+    let text = testbed_spec("p").to_json();
+    let err = |t: &str| SimulationSpec::from_json(t).unwrap_err();
+    let unknown = text.replacen("\"mold_mass\"", "\"mould_mass\"", 1);
+    match err(&unknown) {
+        Error::Spec { key, message } => {
+            assert_eq!(key, "plant.beam.mould_mass");
+            assert!(message.contains("mould_mass"), "{message}");
+        }
+        other => panic!("{other}"),
+    }
+    let missing = text.replacen("\"gravity\": 9.81,", "", 1).replacen(",\n      \"gravity\": 9.81", "", 1);
+    assert!(err(&missing).to_string().contains("gravity"), "{}", err(&missing));
+    let format = text.replacen("\"format\": 1", "\"format\": 7", 1);
+    assert!(matches!(err(&format), Error::Spec { key, .. } if key == "format"));
+    let mut kind = testbed_spec("p");
+    kind.controller.kind = "pid".into();
+    match kind.build().err() {
+        Some(Error::Spec { key, message }) => assert!(key == "controller.kind" && message.contains("imc"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+    let mut filters = testbed_spec("imc");
+    filters.controller.kind = "p".into();
+    assert!(matches!(filters.build().err(), Some(Error::Spec { key, .. }) if key == "controller.filters"));
+}
+
+/// `u = K e` written through the door, as a user's law would be.
+#[derive(Debug, Clone)]
+struct MyProportional {
+    gain: f64,
+    /// Mold positions the law was handed (to check what it reads).
+    seen_mold: Vec<f64>,
+    reads_mold: bool,
+}
+
+impl FeedbackLaw for MyProportional {
+    fn kind(&self) -> &'static str {
+        "my-p"
+    }
+    fn dc_gain(&self) -> f64 {
+        self.gain
+    }
+    fn uses_mold(&self) -> bool {
+        self.reads_mold
+    }
+    fn discretize(&self, _period: f64) -> Result<Box<dyn DiscreteLaw>> {
+        Ok(Box::new(self.clone()))
+    }
+    fn clone_boxed(&self) -> Box<dyn FeedbackLaw> {
+        Box::new(self.clone())
+    }
+}
+
+impl DiscreteLaw for MyProportional {
+    fn update(&mut self, m: &Measured) -> Command {
+        if let Some(x) = m.mold {
+            self.seen_mold.push(x);
+        }
+        Command {
+            spool: self.gain * m.error(),
+            filter_output: 0.0,
+        }
+    }
+    fn settle(&mut self, _error: f64) {}
+    fn dc_gain(&self) -> f64 {
+        self.gain
+    }
+    fn state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+    fn state_len(&self) -> usize {
+        0
+    }
+    fn set_state(&mut self, _state: &[f64]) {}
+    fn clone_boxed(&self) -> Box<dyn DiscreteLaw> {
+        Box::new(self.clone())
+    }
+}
+
+#[test]
+fn a_law_added_through_the_door_runs_like_the_built_in_one() {
+    let spec = testbed_spec("p");
+    let (plant, reference, options) = (spec.build_plant().unwrap(), spec.build_reference().unwrap(), spec.options());
+    let built_in = record(spec.build().unwrap(), 2000);
+    for reads_mold in [false, true] {
+        let law = MyProportional {
+            gain: 0.6,
+            seen_mold: Vec::new(),
+            reads_mold,
+        };
+        let control = Control::Discrete {
+            law: Box::new(law),
+            rate_hz: 2000.0,
+        };
+        let sim = moldosc_core::simulation::Simulation::new(plant.clone(), control, reference.clone(), &options).unwrap();
+        let mine = record(sim, 2000);
+        let same = built_in.iter().zip(&mine).all(|(a, b)| a.values().map(f64::to_bits) == b.values().map(f64::to_bits));
+        assert!(same, "the same law through the door gives the same signals (reads mold: {reads_mold})");
+    }
+    // The built-in law is the same implementation for P and P + filters.
+    let law = ControlLaw::proportional(0.6).unwrap();
+    assert_eq!(FeedbackLaw::kind(&law), "p");
+}
+
+#[test]
+fn a_law_that_reads_the_mold_gets_the_recorded_mold_position() {
+    let spec = testbed_spec("p");
+    let law = MyProportional {
+        gain: 0.6,
+        seen_mold: Vec::new(),
+        reads_mold: true,
+    };
+    let mut sim = moldosc_core::simulation::Simulation::new(
+        spec.build_plant().unwrap(),
+        Control::Discrete {
+            law: Box::new(law),
+            rate_hz: 2000.0,
+        },
+        spec.build_reference().unwrap(),
+        &spec.options(),
+    )
+    .unwrap();
+    // The mold the law reads at a sample is the mold recorded with that sample.
+    for _ in 0..200 {
+        let before = sim.outputs().unwrap().mold;
+        let sample = sim.step().unwrap();
+        assert_eq!(sample.plant.mold.to_bits(), before.to_bits());
+    }
+}
+
+/// Heun's method (explicit trapezoid, order 2), written through the door.
+#[derive(Clone)]
+struct Heun {
+    k1: Vec<f64>,
+    k2: Vec<f64>,
+    tmp: Vec<f64>,
+}
+
+impl Integrator for Heun {
+    fn name(&self) -> &'static str {
+        "heun"
+    }
+    fn order(&self) -> u32 {
+        2
+    }
+    fn imaginary_stability_limit(&self) -> f64 {
+        // Heun's stability region does not contain the imaginary axis beyond 0; a small
+        // bound keeps the declared interface honest for lightly damped systems.
+        1e-3
+    }
+    fn step(&mut self, system: &dyn OdeSystem, t: f64, h: f64, x: &mut [f64]) -> Result<()> {
+        system.rhs(t, x, &mut self.k1)?;
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + h * self.k1[i];
+        }
+        system.rhs(t + h, &self.tmp, &mut self.k2)?;
+        for i in 0..x.len() {
+            x[i] += 0.5 * h * (self.k1[i] + self.k2[i]);
+        }
+        Ok(())
+    }
+    fn clone_boxed(&self) -> Box<dyn Integrator + Send + Sync> {
+        Box::new(self.clone())
+    }
+}
+
+/// `ẋ = −x + sin t`, exact `x = (sin t − cos t)/2 + 1.5 e^{−t}` from `x(0) = 1`.
+struct Forced;
+
+impl OdeSystem for Forced {
+    fn len(&self) -> usize {
+        1
+    }
+    fn rhs(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
+        out[0] = -x[0] + t.sin();
+        Ok(())
+    }
+}
+
+#[test]
+fn an_integrator_added_through_the_door_converges_at_its_declared_order() {
+    let exact = |t: f64| 0.5 * (t.sin() - t.cos()) + 1.5 * (-t).exp();
+    let mut heun = Heun {
+        k1: vec![0.0],
+        k2: vec![0.0],
+        tmp: vec![0.0],
+    };
+    let end = TAU;
+    let errors: Vec<f64> = [50usize, 100, 200, 400]
+        .iter()
+        .map(|&steps| {
+            let h = end / steps as f64;
+            let mut x = [1.0];
+            for k in 0..steps {
+                heun.step(&Forced, k as f64 * h, h, &mut x).unwrap();
+            }
+            (x[0] - exact(end)).abs()
+        })
+        .collect();
+    for pair in errors.windows(2) {
+        let slope = (pair[0] / pair[1]).log2();
+        assert!((slope - f64::from(heun.order())).abs() < 0.1, "observed order {slope:.3} ({errors:?})");
+    }
+}

@@ -1,0 +1,133 @@
+"""The run specification: one text form read by the core, written by
+`--write-spec`, stored in every result file, re-run bit for bit; the core's
+tables agree with the configuration models."""
+
+import json
+import pickle
+
+import h5py
+import numpy as np
+import pytest
+
+from moldosc import _core
+from moldosc.cli import main
+from moldosc.config import BeamConfig, ServoConfig, load_preset
+from moldosc.engine import RunSpec, build_spec, read_spec
+from moldosc.errors import ConfigError
+from moldosc.prepare import prepare
+from moldosc.simulate import simulate, simulate_spec
+from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, SCHEMES
+from moldosc.units import to_si
+
+QUICK = ["--duration", "2.5", "--n", "20"]
+
+
+def _signals(path):
+    with h5py.File(path) as f:
+        return {name: f[f"signals/{name}"][()] for name in f["signals"]}
+
+
+def _bit_identical(a, b):
+    return a.keys() == b.keys() and all(np.array_equal(a[k].view(np.uint64), b[k].view(np.uint64)) for k in a)
+
+
+def test_write_spec_then_spec_reruns_bit_for_bit(tmp_path, capsys):
+    spec, direct, rerun, again = (tmp_path / n for n in ("run.json", "direct.h5", "rerun.h5", "again.h5"))
+    flags = ["nucor-caster", "--controller", "imc", *QUICK]
+    assert main(["simulate", *flags, "--write-spec", str(spec)]) == 0
+    assert not direct.exists()
+    assert main(["simulate", *flags, "--out", str(direct)]) == 0
+    assert main(["simulate", "--spec", str(spec), "--out", str(rerun)]) == 0
+    # A result file carries its spec: it re-runs too.
+    assert main(["simulate", "--spec", str(rerun), "--out", str(again)]) == 0
+    capsys.readouterr()
+    first = _signals(direct)
+    assert _bit_identical(first, _signals(rerun)) and _bit_identical(first, _signals(again))
+    written = json.loads(spec.read_text())
+    filters = written["spec"]["controller"]["filters"]
+    # The spec is prepared: mass matched, both filters designed with their phases.
+    assert [f["frequency_hz"] for f in filters] == [8.7, 13.05] and all(f["phase_deg"] != 0 for f in filters)
+    assert written["spec"]["plant"]["beam"]["mold_mass"] != load_preset("nucor-caster").beam.mold_mass
+    assert written["spec"]["duration_s"] == 2.5
+
+
+def test_a_spec_is_small_picklable_and_machine_independent():
+    spec = prepare(load_preset("nucor-testbed"), controller="p", duration=2.0).spec
+    back = pickle.loads(pickle.dumps(spec))
+    assert back == spec and back.digest == spec.digest
+    assert len(spec.to_json()) < 16_000
+    assert "/" not in json.dumps(spec.data["plant"])  # no paths, nothing of this machine
+    a, b = simulate_spec(spec).signals, simulate_spec(back).signals
+    assert _bit_identical(a, b)
+
+
+def test_simulate_and_its_spec_agree():
+    plant = load_preset("nucor-testbed").with_section("discretization", n=20)
+    result = simulate(plant, 1.0)
+    assert _bit_identical(result.signals, simulate_spec(result.spec).signals)
+
+
+def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
+    good = json.loads(prepare(load_preset("nucor-testbed"), controller="p", duration=1.0).spec.to_json())
+    cases = {
+        "not json": ("{", "not JSON"),
+        "bare spec": (json.dumps(good["spec"]), "expected {\"spec\""),
+        "unknown key": (json.dumps(good | {"spec": good["spec"] | {"colour": 1}}), "colour"),
+        "bad kind": (json.dumps(good | {"spec": good["spec"] | {"controller": good["spec"]["controller"] | {"kind": "pid"}}}),
+                     "controller.kind"),
+        "bad value": (json.dumps(good | {"spec": good["spec"] | {"duration_s": -1.0}}), "duration_s"),
+    }
+    for name, (text, message) in cases.items():
+        path = tmp_path / f"{name}.json"
+        path.write_text(text)
+        assert main(["simulate", "--spec", str(path)]) == 2, name
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err and err.count("\n") == 1, (name, err)
+    assert main(["simulate", "nucor-testbed", "--spec", str(tmp_path / "x.json")]) == 2
+    assert "exactly as written" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="no run specification"):
+        with h5py.File(tmp_path / "empty.h5", "w"):
+            pass
+        read_spec(tmp_path / "empty.h5")
+
+
+def test_the_core_reads_the_spec_python_writes():
+    spec = build_spec(load_preset("severstal"), controller="imc", probe=(1e-5, 5.5, -90.0), duration_s=1.0)
+    data = spec.data
+    assert data["reference"]["probe"] == {"amplitude": 1e-5, "frequency_hz": 5.5, "phase_deg": -90.0}
+    assert data["controller"]["kind"] == "imc" and data["controller"]["filters"][0]["zeta"] == 0.1
+    assert RunSpec.from_text(spec.text).text == spec.text  # normalised: a fixed point
+    sim = _core.Simulation(spec.text)
+    assert json.loads(sim.spec) == data and sim.duration_s == 1.0
+
+
+def test_the_core_tables_match_the_configuration_models():
+    for model, rows in ((BeamConfig, _core.beam_fields()), (ServoConfig, _core.servo_fields())):
+        fields = {name: f for name, f in model.model_fields.items() if name not in ("spool_dynamics", "initial_pressure")}
+        assert [r[0] for r in rows] == list(fields), model.__name__
+        for name, unit, _ in rows:
+            ours = fields[name].json_schema_extra["unit"]
+            # The same unit, whatever the spelling: one of it in the other's unit is 1.
+            fmi = unit.replace("Pa0.5", "Pa^0.5").replace("m.", "m*").replace("s.", "s*").replace("N.", "N*")
+            fmi = fmi.replace("m2", "m^2").replace("m3", "m^3").replace("m4", "m^4")
+            fmi = fmi.replace("s2", "s^2")
+            quantity = "1" if unit == "1" else f"1 {fmi}"
+            assert to_si(quantity, "1" if ours == "-" else ours) == pytest.approx(1.0), (name, unit, ours)
+    assert list(CHANNEL_UNITS)[:3] == ["time", "reference", "piston"] and CHANNEL_UNITS["pressure_a"] == "Pa"
+    assert list(CHANNEL_UNITS) == list(_core.Simulation.channels())
+    assert SCHEMES == {"fd": True, "fd-collocated": False, "spectral": True}
+    assert set(CONTROLLER_KINDS) == {"none", "p", "imc"} and CONTROLLER_KINDS["none"][2]
+
+
+def test_the_frequency_schedule_is_the_core_s():
+    from moldosc.analysis.sliding import reference_phase
+
+    points = [(0.0, 4.35), (2.0, 4.35), (2.0, 4.4), (5.0, 5.0)]
+    t = np.linspace(0, 6, 6001)
+    phase = reference_phase(t, points, 4.35)
+    # θ' = 2π f: the phase's slope is the scheduled frequency, and at the end the integral in closed form.
+    assert np.allclose(np.gradient(phase, t)[1:-1] / (2 * np.pi),
+                       [load_preset("nucor-caster").with_section("operation", frequency_schedule=[list(p) for p in points])
+                        .operation.scheduled_frequency(x) for x in t[1:-1]], atol=0.03)
+    exact = 2 * np.pi * (4.35 * 2 + (4.4 + 5.0) / 2 * 3 + 5.0 * 1)
+    assert phase[-1] == pytest.approx(exact, rel=1e-13)
