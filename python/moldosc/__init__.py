@@ -27,7 +27,9 @@ from moldosc.case import FilterCase, run_filter_case
 from moldosc.design import ConditionViolated, FilterDesign, design_filters
 from moldosc.config import PlantConfig, list_presets, load_plant, load_preset
 from moldosc.errors import ConfigError, MoldoscError, ParameterError, SimulationDiverged, TuningError
-from moldosc.simulate import SimulationResult, default_duration, simulate
+from moldosc.engine import RunResult, RunSpec, build_spec, read_spec
+from moldosc.prepare import Prepared, prepare
+from moldosc.simulate import SimulationResult, default_duration, simulate, simulate_spec
 
 __all__ = [
     "ConditionCheck",
@@ -44,6 +46,13 @@ __all__ = [
     "OscillationSummary",
     "SimulationDiverged",
     "SimulationResult",
+    "Prepared",
+    "RunResult",
+    "RunSpec",
+    "build_spec",
+    "prepare",
+    "read_spec",
+    "simulate_spec",
     "Spectrum",
     "casting_metrics",
     "default_duration",
