@@ -87,6 +87,12 @@ impl PyRealtime {
     }
 
     /// `HOST:PORT` the UDP fast path listens on (None without it).
+    /// Channel names of `take_recording`'s rows (the core's channel names).
+    #[staticmethod]
+    fn recorded_channels() -> Vec<&'static str> {
+        moldosc_rt::runner::RECORDED_CHANNELS.to_vec()
+    }
+
     #[getter]
     fn udp_address(&self) -> Option<String> {
         self.runner.udp_address().map(|a| a.to_string())

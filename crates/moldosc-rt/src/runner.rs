@@ -23,6 +23,11 @@ use crate::error::{RealtimeError, Result};
 use crate::packet::{decode_command, encode_measurement, Measurement, Rejection, FLAG_WATCHDOG};
 use crate::stats::LatenessHistogram;
 
+
+/// What a recorded sample holds, by the core's channel names (`moldosc_core::channels::CHANNELS`).
+pub const RECORDED_CHANNELS: [&str; 9] =
+    ["time", "reference", "piston", "mold", "mold_velocity", "pressure_a", "pressure_b", "spool", "command"];
+
 /// A step is late when it starts this fraction of a period after its slot.
 pub const LATE_FRACTION: f64 = 0.1;
 
@@ -254,7 +259,7 @@ impl Runner {
         lock(&self.exchange).latest
     }
 
-    /// The recorded samples `[t, r, x_p, x_m, v_m, P_A, P_B, x_s, u]`, emptied.
+    /// The recorded samples, in [`RECORDED_CHANNELS`] order, emptied.
     pub fn take_recording(&self) -> Vec<[f64; 9]> {
         std::mem::take(&mut lock(&self.exchange).recording)
     }

@@ -18,7 +18,7 @@ from moldosc.engine import RunSpec, core_simulation
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_path
 from moldosc.prepare import prepare
-from moldosc.tables import EXTERNAL_CONTROLLER
+from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
 
 __all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RealtimeSession", "start_session"]
 
@@ -26,8 +26,7 @@ COMMAND_FORMAT = struct.Struct("<4sBBHIId")
 MEASUREMENT_FORMAT = struct.Struct("<4sBBHII8d")
 
 #: Channels of the recording and their units.
-RECORD_CHANNELS = {"time": "s", "reference": "m", "piston": "m", "mold": "m", "mold_velocity": "m/s",
-                   "pressure_a": "Pa", "pressure_b": "Pa", "spool": "m", "command": "m"}
+RECORD_CHANNELS = {name: CHANNEL_UNITS[name] for name in _core.Realtime.recorded_channels()}
 
 CONTROLLERS = ("external", "p", "imc")
 
