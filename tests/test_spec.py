@@ -84,7 +84,7 @@ def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and err.count("\n") == 1, (name, err)
     assert main(["simulate", "nucor-testbed", "--spec", str(tmp_path / "x.json")]) == 2
-    assert "exactly as written" in capsys.readouterr().err
+    assert "as written" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="no run specification"):
         with h5py.File(tmp_path / "empty.h5", "w"):
             pass

@@ -279,10 +279,12 @@ def cmd_simulate(args) -> None:
         from moldosc.engine import read_spec
         from moldosc.simulate import simulate_spec
 
-        if args.preset or args.config or args.overrides or _simulate_overrides(args) or args.duration:
-            raise ConfigError("--spec runs the file exactly as written: give no preset, --config, --set or "
-                              "simulate flags with it")
+        if args.preset or args.config or args.overrides or _simulate_overrides(args):
+            raise ConfigError("--spec runs the file as written: give no preset, --config, --set or simulate flags "
+                              "with it (only --duration, which replaces the spec's duration)")
         spec = read_spec(args.spec)
+        if args.duration is not None:
+            spec = spec.with_duration(args.duration)
         if args.write_spec:
             spec.write(args.write_spec)
             print(f"spec written to {args.write_spec} (digest {spec.digest})")
@@ -584,8 +586,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE.h5", help="write every signal and the configuration (HDF5)")
     p.add_argument("--csv", metavar="FILE.csv", help="write every signal as CSV")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--spec", metavar="FILE", help="run a run specification exactly as written (a --write-spec "
-                                                  "JSON file, or a simulate --out / serve --record HDF5 file)")
+    p.add_argument("--spec", metavar="FILE", help="run a run specification as written (a --write-spec JSON file, "
+                                                  "or a simulate --out / serve --record HDF5 file); --duration "
+                                                  "replaces its duration")
     p.add_argument("--write-spec", metavar="FILE.json",
                    help="write the prepared run specification (mold mass matched, filters designed) and stop")
     p.set_defaults(func=cmd_simulate)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from moldosc import _core
 from moldosc.errors import ConfigError
@@ -47,6 +47,21 @@ def _quantity(unit: str, description: str, *, gt: float | None = None, ge: float
         BeforeValidator(functools.partial(to_si, unit=unit)),
         Field(gt=gt, ge=ge, description=description, json_schema_extra={"unit": "-" if unit == "1" else unit}),
     ]
+
+
+def _name_in(what: str, names: tuple[str, ...]):
+    """A name that must be one of the core's ``names`` (its tables)."""
+
+    def check(name: str) -> str:
+        if name not in names:
+            raise ValueError(f"unknown {what}; available: {', '.join(names)}")
+        return name
+
+    return Annotated[str, AfterValidator(check)]
+
+
+#: Controller kinds with a law of their own (the external kind is for stepped runs).
+_LAW_KINDS = tuple(k for k, (_, _, external) in CONTROLLER_KINDS.items() if not external)
 
 
 class _Section(BaseModel):
@@ -106,8 +121,9 @@ class OperationConfig(_Section):
 
     reference_amplitude: _quantity("m", "reference stroke amplitude (half of peak to peak)", ge=0)
     reference_frequency: _quantity("Hz", "reference (oscillation) frequency", gt=0)
-    controller: str = Field(description="default controller of `moldosc simulate` (a kind of the core's registry "
-                                        "with its own law: p, imc)")
+    controller: _name_in("controller", _LAW_KINDS) = Field(
+        description="default controller of `moldosc simulate` (a kind of the core's registry with a law of its own)"
+    )
     gain: _quantity("1", "proportional gain K (m of spool per m of error)", gt=0)
     imc_frequencies: list[Annotated[float, Field(gt=0)]] = Field(
         min_length=1, description="frequencies the internal-model filters remove [Hz]"
@@ -148,24 +164,9 @@ class OperationConfig(_Section):
         description="start at the computed static equilibrium or at servo.initial_pressure in both chambers"
     )
     casting_speed: _quantity("m/s", "strand casting speed v_c", gt=0)
-    integrator: str = Field(description="time integrator (see `moldosc simulate --help`)")
+    integrator: _name_in("integrator", INTEGRATORS) = Field(description="time integrator (the core's)")
     modal_cutoff: _quantity("Hz", "modal-etd2 keeps the mechanical modes below this frequency", gt=0)
 
-    @field_validator("integrator")
-    @classmethod
-    def _known_integrator(cls, name: str) -> str:
-        if name not in INTEGRATORS:
-            raise ValueError(f"unknown integrator; available: {', '.join(INTEGRATORS)}")
-        return name
-
-    @field_validator("controller")
-    @classmethod
-    def _known_controller(cls, name: str) -> str:
-        # The operating controller runs a law of its own; the external kind is for stepped runs.
-        laws = [k for k, (_, _, external) in CONTROLLER_KINDS.items() if not external]
-        if name not in laws:
-            raise ValueError(f"unknown controller; available: {', '.join(laws)}")
-        return name
 
     @field_validator("frequency_schedule")
     @classmethod
@@ -205,15 +206,11 @@ class OperationConfig(_Section):
 class DiscretizationConfig(_Section):
     """Default discretized beam model of the plant."""
 
-    model: str = Field(description="discretized beam model (spectral: n is the polynomial degree)")
+    model: _name_in("beam model", tuple(SCHEMES)) = Field(
+        description="discretized beam model (spectral: n is the polynomial degree)"
+    )
     n: int = Field(ge=4, le=20000, description="cells per half beam")
 
-    @field_validator("model")
-    @classmethod
-    def _known_scheme(cls, name: str) -> str:
-        if name not in SCHEMES:
-            raise ValueError(f"unknown beam model; available: {', '.join(SCHEMES)}")
-        return name
 
 
 class Calibration(_Section):

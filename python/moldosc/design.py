@@ -129,7 +129,7 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
     Parameters
     ----------
     plant
-        Mold mass already matched (``moldosc.simulate.match_resonance``).
+        Mold mass already matched (``moldosc.prepare.match_resonance``).
     simulate
         Also measure the P loop's ``T`` at each filter frequency by probing
         simulations (3 runs each); the design then uses the measured values.

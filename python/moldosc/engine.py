@@ -65,6 +65,10 @@ class RunSpec:
     def duration_s(self) -> float | None:
         return self.data.get("duration_s")
 
+    def with_duration(self, duration_s: float) -> "RunSpec":
+        """The same run for another number of simulated seconds."""
+        return RunSpec.from_text(json.dumps(self.data | {"duration_s": duration_s}), self.origin)
+
     def config(self) -> PlantConfig | None:
         """The configuration of :attr:`origin`, validated (None without one)."""
         return None if self.origin is None else validate_plant(self.origin, "the spec's origin")
@@ -287,7 +291,11 @@ def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
     """Run ``spec`` for its ``duration_s``; ``config`` defaults to its origin."""
     duration = spec.duration_s
     if duration is None:
-        raise ConfigError("duration_s: the spec has no duration (prepare it with one, or give it)")
+        raise ConfigError("duration_s: the spec has no duration (it was made for a stepped run); give one",
+                          key="duration")
+    if spec.data["controller"]["kind"] == EXTERNAL_CONTROLLER:
+        raise ConfigError(f"controller.kind = {EXTERNAL_CONTROLLER!r}: the command comes from outside at every step; "
+                          "a batch run needs a control law (p, imc)", key="controller")
     config = config if config is not None else spec.config()
     if config is None:
         raise ConfigError("origin: the spec carries no configuration to analyse its result with")

@@ -1,19 +1,14 @@
 //! The recorded channels of a simulation: the one table of their names,
 //! units and meanings, in the order [`Sample::values`] gives them.
 
+use crate::params::ParamField;
 use crate::simulation::Sample;
 
-/// One recorded channel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Channel {
-    pub name: &'static str,
-    /// SI unit (ASCII).
-    pub unit: &'static str,
-    pub description: &'static str,
-}
+/// One recorded channel: its name, SI unit and meaning (the same row as a parameter's).
+pub type Channel = ParamField;
 
 const fn channel(name: &'static str, unit: &'static str, description: &'static str) -> Channel {
-    Channel { name, unit, description }
+    ParamField { name, unit, description }
 }
 
 /// Every channel, in [`Sample::values`] order.

@@ -8,7 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// One parameter of a struct's table: its field name, SI unit (ASCII, FMI style) and meaning.
+/// One row of a table of quantities (a parameter, a recorded channel): its
+/// name, SI unit (ASCII, FMI style) and meaning.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ParamField {
     pub name: &'static str,
