@@ -78,6 +78,15 @@ def test_testbed_report(tmp_path, testbed, testbed_case):
     stage = summary["filter_design"]["stages"][0]
     assert stage["frequency_hz"] == 9.2 and stage["satisfied"] and stage["phase_deg"] == 0.0
     assert "technical condition" in text and "Exact tracking" in text
+    # Each run's spec is beside the report and re-runs its run bit for bit.
+    from moldosc.engine import read_spec
+    from moldosc.simulate import simulate_spec
+
+    spec = read_spec(tmp_path / "spec-imc.json")
+    assert spec.digest == summary["runs"]["imc"]["spec_digest"]
+    rerun = simulate_spec(spec).signals
+    original = testbed_case.filtered.result.signals
+    assert all(np.array_equal(rerun[k].view(np.uint64), original[k].view(np.uint64)) for k in original)
 
 
 @pytest.mark.slow

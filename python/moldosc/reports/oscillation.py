@@ -290,10 +290,14 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
     md += ["## Runs", ""]
     md.append(table(["run", "simulated [s]", "wall [s]", "× real time", "integrator", "substeps per sample"],
                     _run_rows(runs)))
+    keys = {id(case.plain): "p", id(case.filtered): "imc", id(case.fundamental): "imc_fundamental"}
+    for r in runs:
+        r.result.spec.write(out / f"spec-{keys[id(r)]}.json")
+    md += ["", "Each run's specification is `spec-p.json`, `spec-imc.json`, `spec-imc_fundamental.json` beside this "
+           "report: `moldosc simulate --spec FILE` re-runs it bit for bit."]
     md += ["", "# Beam analyses", "", *beam_md]
     md.append(f"Written by `moldosc reproduce {plant.name}` in {time.perf_counter() - started:.1f} s.")
 
-    keys = {id(case.plain): "p", id(case.filtered): "imc", id(case.fundamental): "imc_fundamental"}
     summary = {
         "case": plant.name,
         "matching": matching.to_dict() if matching else None,
@@ -306,7 +310,8 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
                         **{key: {"max_velocity_thd": run.max_velocity_thd,
                                  "max_order_m": {k: run.max_order(k) for k in (2, 3)}}
                            for key, run in (("p", st.plain), ("imc", st.filtered))}} for st in case.scheduling],
-        "runs": {keys[id(r)]: r.result.metadata() | {"config": None} for r in runs},
+        "runs": {keys[id(r)]: r.result.metadata() | {"config": None, "spec_digest": r.result.spec.digest}
+                 for r in runs},
         "config": case.plain.result.metadata()["config"],
         "beam": beam_summary,
     }
