@@ -22,41 +22,11 @@ pub struct PyBeamParams {
 
 #[pymethods]
 impl PyBeamParams {
+    /// Every field of the core's table (`beam_fields()`) by keyword, SI units.
     #[new]
-    #[pyo3(signature = (*, youngs_modulus, shear_modulus, density, area, second_moment,
-        inertia_factor, shear_coefficient, half_length, mold_mass, damping_transverse,
-        damping_rotational, mold_damping, gravity))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        youngs_modulus: f64,
-        shear_modulus: f64,
-        density: f64,
-        area: f64,
-        second_moment: f64,
-        inertia_factor: f64,
-        shear_coefficient: f64,
-        half_length: f64,
-        mold_mass: f64,
-        damping_transverse: f64,
-        damping_rotational: f64,
-        mold_damping: f64,
-        gravity: f64,
-    ) -> PyResult<Self> {
-        let inner = BeamParams {
-            youngs_modulus,
-            shear_modulus,
-            density,
-            area,
-            second_moment,
-            inertia_factor,
-            shear_coefficient,
-            half_length,
-            mold_mass,
-            damping_transverse,
-            damping_rotational,
-            mold_damping,
-            gravity,
-        };
+    #[pyo3(signature = (**fields))]
+    fn new(fields: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let inner: BeamParams = crate::tables::from_kwargs("BeamParams", fields)?;
         inner.validate().map_err(to_py)?;
         Ok(Self { inner })
     }

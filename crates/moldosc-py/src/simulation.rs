@@ -23,45 +23,11 @@ pub struct PyServoParams {
 
 #[pymethods]
 impl PyServoParams {
+    /// Every field of the core's table (`servo_fields()`) by keyword, SI units.
     #[new]
-    #[pyo3(signature = (*, underlap, piston_area, supply_pressure, tank_pressure, orifice_coefficient,
-        bulk_modulus, dead_volume_a, dead_volume_b, half_stroke, piston_mass, piston_friction,
-        spool_frequency, spool_damping, spool_limit, laminar_band))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        underlap: f64,
-        piston_area: f64,
-        supply_pressure: f64,
-        tank_pressure: f64,
-        orifice_coefficient: f64,
-        bulk_modulus: f64,
-        dead_volume_a: f64,
-        dead_volume_b: f64,
-        half_stroke: f64,
-        piston_mass: f64,
-        piston_friction: f64,
-        spool_frequency: f64,
-        spool_damping: f64,
-        spool_limit: f64,
-        laminar_band: f64,
-    ) -> PyResult<Self> {
-        let inner = ServoParams {
-            underlap,
-            piston_area,
-            supply_pressure,
-            tank_pressure,
-            orifice_coefficient,
-            bulk_modulus,
-            dead_volume_a,
-            dead_volume_b,
-            half_stroke,
-            piston_mass,
-            piston_friction,
-            spool_frequency,
-            spool_damping,
-            spool_limit,
-            laminar_band,
-        };
+    #[pyo3(signature = (**fields))]
+    fn new(fields: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let inner: ServoParams = crate::tables::from_kwargs("ServoParams", fields)?;
         inner.validate().map_err(to_py)?;
         Ok(Self { inner })
     }

@@ -10,6 +10,7 @@ use moldosc_core::reference::FrequencySchedule;
 use moldosc_core::{BeamParams, ServoParams, SimulationSpec};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 use crate::errors::to_py;
 
@@ -75,6 +76,23 @@ fn frequency_schedule<'py>(
     let f: Vec<f64> = t.iter().map(|&v| schedule.frequency_hz(v)).collect();
     let phase: Vec<f64> = t.iter().map(|&v| schedule.phase(v)).collect();
     Ok((f.into_pyarray(py), phase.into_pyarray(py)))
+}
+
+/// A parameter struct from keyword arguments, by the core's field names
+/// (serde refuses unknown and missing ones, naming them).
+pub(crate) fn from_kwargs<T: serde::de::DeserializeOwned>(what: &str, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<T> {
+    let mut map = serde_json::Map::new();
+    for (key, value) in kwargs.into_iter().flat_map(|k| k.iter()) {
+        let key: String = key.extract()?;
+        let number = value.extract::<f64>().ok().and_then(serde_json::Number::from_f64).ok_or_else(|| {
+            crate::errors::ParameterError::new_err(format!(
+                "parameter `{key}` = {value} is not allowed: must be a finite number"
+            ))
+        })?;
+        map.insert(key, serde_json::Value::Number(number));
+    }
+    serde_json::from_value(serde_json::Value::Object(map))
+        .map_err(|e| crate::errors::ParameterError::new_err(format!("{what}: {e}")))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
