@@ -231,12 +231,12 @@ impl Integrator for Heun {
     }
     fn step(&mut self, system: &dyn OdeSystem, t: f64, h: f64, x: &mut [f64]) -> Result<()> {
         system.rhs(t, x, &mut self.k1)?;
-        for i in 0..x.len() {
-            self.tmp[i] = x[i] + h * self.k1[i];
+        for ((tmp, &xi), &k1) in self.tmp.iter_mut().zip(x.iter()).zip(&self.k1) {
+            *tmp = xi + h * k1;
         }
         system.rhs(t + h, &self.tmp, &mut self.k2)?;
-        for i in 0..x.len() {
-            x[i] += 0.5 * h * (self.k1[i] + self.k2[i]);
+        for ((xi, &k1), &k2) in x.iter_mut().zip(&self.k1).zip(&self.k2) {
+            *xi += 0.5 * h * (k1 + k2);
         }
         Ok(())
     }

@@ -62,6 +62,9 @@ fn spec_digest(spec: &str) -> PyResult<String> {
     Ok(SimulationSpec::from_json(spec).map_err(to_py)?.digest())
 }
 
+/// `(f [Hz], phase [rad])` arrays.
+type FrequencyPhase<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
 /// `(f [Hz], phase [rad])` of the piecewise-linear frequency schedule
 /// through `points` `[(t s, f Hz), …]` at times `t` (the reference's own).
 #[pyfunction]
@@ -69,7 +72,7 @@ fn frequency_schedule<'py>(
     py: Python<'py>,
     points: Vec<(f64, f64)>,
     t: PyReadonlyArray1<'py, f64>,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+) -> PyResult<FrequencyPhase<'py>> {
     let schedule = FrequencySchedule::new(points).map_err(to_py)?;
     let t = t.as_slice()?;
     let f: Vec<f64> = t.iter().map(|&v| schedule.frequency_hz(v)).collect();

@@ -16,6 +16,9 @@ use crate::spec::ControllerSpec;
 /// (co-simulation, a production controller over UDP or OPC UA).
 pub const EXTERNAL: &str = "none";
 
+/// Builds a law from the controller section of a specification.
+pub type BuildLaw = fn(&ControllerSpec) -> Result<Box<dyn FeedbackLaw>>;
+
 /// One entry of the registry.
 #[derive(Debug, Clone, Copy)]
 pub struct LawKind {
@@ -26,7 +29,7 @@ pub struct LawKind {
     /// Whether it runs in continuous time too (`timing = "continuous"`).
     pub continuous: bool,
     /// Builds the law from the controller section (None: external command).
-    pub build: Option<fn(&ControllerSpec) -> Result<Box<dyn FeedbackLaw>>>,
+    pub build: Option<BuildLaw>,
 }
 
 /// Every controller kind a run can have.
