@@ -35,9 +35,9 @@ def test_rigid_lever_carries_the_mold_inertia(testbed):
     beam = plant.beam
     f = 2.0
     _, force = AnalyticBeam(plant.beam).response(jw(f))
-    w, l = 2 * np.pi * f, beam.half_length
-    inertia = beam.mold_mass + 2 * l / 3 * beam.density * beam.area + 2 / l * beam.density * beam.second_moment
-    damping = beam.mold_damping + 2 * l / 3 * beam.damping_transverse + 2 / l * beam.damping_rotational
+    w, half = 2 * np.pi * f, beam.half_length
+    inertia = beam.mold_mass + 2 * half / 3 * beam.density * beam.area + 2 / half * beam.density * beam.second_moment
+    damping = beam.mold_damping + 2 * half / 3 * beam.damping_transverse + 2 / half * beam.damping_rotational
     np.testing.assert_allclose(force[0], inertia * w**2 - 1j * w * damping, rtol=1e-5)
 
 

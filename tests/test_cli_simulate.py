@@ -71,7 +71,8 @@ def test_testbed_report(tmp_path, testbed, testbed_case):
         assert (tmp_path / fig).stat().st_size > 10_000 and f"({fig})" in text
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["p"]["amplification"][1]["ratio"] > 20
-    assert summary["imc"]["mold"]["harmonics"][1]["amplitude_m"] < 0.1 * summary["p"]["mold"]["harmonics"][1]["amplitude_m"]
+    first_harmonic = {k: summary[k]["mold"]["harmonics"][1]["amplitude_m"] for k in ("p", "imc")}
+    assert first_harmonic["imc"] < 0.1 * first_harmonic["p"]
     assert summary["matching"]["value"] == pytest.approx(2162.9957, rel=1e-6)
     assert summary["beam"]["analytic_resonance"]["gain"] == pytest.approx(40.0, rel=1e-6)
     assert "Harmonics" in text and "negative strip" in text

@@ -92,7 +92,8 @@ def test_a_loop_without_resonance_excitation_is_reported_clean(testbed_case):
 @pytest.mark.parametrize("columns, args, message", [
     ({"time": np.arange(0, 0.3, 5e-4)}, [], "periods of"),
     ({"time": np.arange(0, 3, 5e-4), "nan": True}, [], "no usable signal"),
-    ({"time": np.arange(0, 3, 5e-4)}, ["--piston", "x_piston"], "no column 'x_piston' for the piston position; available"),
+    ({"time": np.arange(0, 3, 5e-4)}, ["--piston", "x_piston"],
+     "no column 'x_piston' for the piston position; available"),
     ({}, [], "no time column"),
 ])
 def test_bad_recordings_get_clear_errors(tmp_path, capsys, columns, args, message):

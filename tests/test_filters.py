@@ -13,8 +13,8 @@ from moldosc.analysis.harmonics import harmonic_analysis
 from moldosc.analysis.sliding import reference_phase, sliding_harmonics
 from moldosc.cli import main
 from moldosc.design import ConditionViolated, design_filters
-from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.engine import simulation_of
+from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.prepare import match_resonance
 from moldosc.simulate import simulate
 

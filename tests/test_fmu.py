@@ -10,6 +10,7 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 
 from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
@@ -71,7 +72,8 @@ def _slave(path, tmp_path, log=None):
         from fmpy.logging import addLoggerProxy
 
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: log.append((status, msg.decode())))
+        callbacks.logger = fmi2CallbackLoggerTYPE(
+            lambda env, name, status, cat, msg: log.append((status, msg.decode())))
         addLoggerProxy(byref(callbacks))
     slave.instantiate(callbacks=callbacks)
     vrs = {v.name: v.valueReference for v in md.modelVariables}
@@ -88,7 +90,7 @@ def test_fmu_state_round_trips_and_serializes(exported, tmp_path):
     slave, vr, _ = _slave(exported["nucor-testbed", "p"], tmp_path)
     _start(slave)
     t = 0.0
-    for k in range(400):
+    for _ in range(400):
         slave.setReal([vr["r"]], [3e-3 * np.sin(2 * np.pi * 4.6 * t)])
         slave.doStep(t, DT)
         t += DT
@@ -159,7 +161,7 @@ def test_parameters_are_tunable_before_initialization_only(exported, tmp_path):
         xs.append(slave.getReal([vr["x_p"]])[0])
     ref = simulate(load_preset("nucor-testbed").with_section("operation", controller="p", gain=0.3), 2.0).signals
     assert np.max(np.abs(np.array(xs)[:-1] - ref["piston"][1:])) < 1e-12  # xs[k] is at (k + 1)·dt
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         slave.setReal([vr["beam.mold_mass"]], [2300.0])
     assert any(status == 3 and "fixed parameter" in msg for status, msg in log)
     slave.terminate()
@@ -169,15 +171,15 @@ def test_parameters_are_tunable_before_initialization_only(exported, tmp_path):
 def test_bad_calls_and_non_finite_inputs_are_errors_not_crashes(exported, tmp_path):
     log = []
     slave, vr, _ = _slave(exported["nucor-testbed", "none"], tmp_path, log)
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         slave.doStep(0.0, DT)  # before initialization
     _start(slave)
     for bad in (float("nan"), float("inf")):
-        with pytest.raises(Exception):
+        with pytest.raises(FMICallException):
             slave.setReal([vr["u"]], [bad])
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         slave.doStep(1.0, DT)  # not the FMU's current time
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         slave.getReal([9999])
     slave.doStep(0.0, DT)  # still usable after the refused calls
     messages = " | ".join(msg for _, msg in log)
@@ -186,7 +188,7 @@ def test_bad_calls_and_non_finite_inputs_are_errors_not_crashes(exported, tmp_pa
     # A valve held wide open drives the piston to its stroke: an error with the time, then Failed.
     slave.setReal([vr["u"]], [1e-3])
     t = DT
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         for _ in range(20000):
             slave.doStep(t, DT)
             t += DT

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from moldosc.config import load_preset
+from moldosc.engine import simulation_of
 from moldosc.errors import ConfigError
 from moldosc.serve.server import COMMAND_FORMAT, MEASUREMENT_FORMAT, start_session
-from moldosc.engine import simulation_of
 
 TESTBED = load_preset("nucor-testbed")
 
@@ -38,7 +38,7 @@ def _p_loop(seconds, rate=1000.0):
     while time.monotonic() < deadline:
         try:
             data, _ = s.recvfrom(256)
-        except socket.timeout:
+        except TimeoutError:
             lost_replies += 1
             continue
         magic, version, kind, flags, step, ack, t, x_p, *_ = MEASUREMENT_FORMAT.unpack(data)
@@ -113,7 +113,7 @@ def test_a_udp_controller_in_another_process_reproduces_the_testbed_case(tmp_pat
                 s.sendto(_command(seq, 0.0), ("127.0.0.1", port))
             try:
                 data, _ = s.recvfrom(256)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             heard = True
             t, x_p = MEASUREMENT_FORMAT.unpack(data)[6:8]

@@ -120,9 +120,9 @@ def test_wrong_password_anonymous_and_insecure_are_refused(served):
 
     with pytest.raises(ua.UaStatusCodeError, match="BadUserAccessDenied|BadIdentityTokenRejected"):
         asyncio.run(attempt(password="wrong"))
-    with pytest.raises(Exception):
+    with pytest.raises(ua.UaStatusCodeError):  # anonymous: the identity token is rejected
         asyncio.run(attempt(user=None))
-    with pytest.raises(Exception):
+    with pytest.raises(ua.UaError, match="No matching endpoints"):  # the server offers no insecure endpoint
         asyncio.run(attempt(secure=False))
     assert server.refused_logins >= before + 1
 

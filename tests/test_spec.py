@@ -73,7 +73,8 @@ def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
         "not json": ("{", "not JSON"),
         "bare spec": (json.dumps(good["spec"]), "expected {\"spec\""),
         "unknown key": (json.dumps(good | {"spec": good["spec"] | {"colour": 1}}), "colour"),
-        "bad kind": (json.dumps(good | {"spec": good["spec"] | {"controller": good["spec"]["controller"] | {"kind": "pid"}}}),
+        "bad kind": (json.dumps(good | {"spec": good["spec"] | {"controller": good["spec"]["controller"]
+                                                                 | {"kind": "pid"}}}),
                      "controller.kind"),
         "bad value": (json.dumps(good | {"spec": good["spec"] | {"duration_s": -1.0}}), "duration_s"),
     }
@@ -103,7 +104,8 @@ def test_the_core_reads_the_spec_python_writes():
 
 def test_the_core_tables_match_the_configuration_models():
     for model, rows in ((BeamConfig, _core.beam_fields()), (ServoConfig, _core.servo_fields())):
-        fields = {name: f for name, f in model.model_fields.items() if name not in ("spool_dynamics", "initial_pressure")}
+        fields = {name: f for name, f in model.model_fields.items()
+                  if name not in ("spool_dynamics", "initial_pressure")}
         assert [r[0] for r in rows] == list(fields), model.__name__
         for name, unit, _ in rows:
             ours = fields[name].json_schema_extra["unit"]
@@ -126,8 +128,9 @@ def test_the_frequency_schedule_is_the_core_s():
     t = np.linspace(0, 6, 6001)
     phase = reference_phase(t, points, 4.35)
     # θ' = 2π f: the phase's slope is the scheduled frequency, and at the end the integral in closed form.
+    caster = load_preset("nucor-caster").with_section("operation", frequency_schedule=[list(p) for p in points])
+    operation = caster.operation
     assert np.allclose(np.gradient(phase, t)[1:-1] / (2 * np.pi),
-                       [load_preset("nucor-caster").with_section("operation", frequency_schedule=[list(p) for p in points])
-                        .operation.scheduled_frequency(x) for x in t[1:-1]], atol=0.03)
+                       [operation.scheduled_frequency(x) for x in t[1:-1]], atol=0.03)
     exact = 2 * np.pi * (4.35 * 2 + (4.4 + 5.0) / 2 * 3 + 5.0 * 1)
     assert phase[-1] == pytest.approx(exact, rel=1e-13)

@@ -18,16 +18,16 @@ from moldosc.analysis import (
     tune,
 )
 from moldosc.analysis.casting import CastingMetrics, casting_metrics
+from moldosc.analysis.condition import ConditionCheck, check_condition
+from moldosc.analysis.diagnosis import Diagnosis, diagnose_signals
 from moldosc.analysis.harmonics import HarmonicAnalysis, Spectrum, harmonic_analysis, spectrum
 from moldosc.analysis.summary import OscillationSummary, summarize
 from moldosc.beam import AnalyticBeam, FdBeam, StateSpaceModel, beam_model
-from moldosc.analysis.condition import ConditionCheck, check_condition
-from moldosc.analysis.diagnosis import Diagnosis, diagnose_signals
 from moldosc.case import FilterCase, run_filter_case
-from moldosc.design import ConditionViolated, FilterDesign, design_filters
 from moldosc.config import PlantConfig, list_presets, load_plant, load_preset
-from moldosc.errors import ConfigError, MoldoscError, ParameterError, SimulationDiverged, TuningError
+from moldosc.design import ConditionViolated, FilterDesign, design_filters
 from moldosc.engine import RunResult, RunSpec, build_spec, read_spec
+from moldosc.errors import ConfigError, MoldoscError, ParameterError, SimulationDiverged, TuningError
 from moldosc.prepare import Prepared, prepare
 from moldosc.simulate import SimulationResult, default_duration, simulate, simulate_spec
 

@@ -169,7 +169,8 @@ def cmd_discretization(args) -> None:
           f"{'resonance':>12s} {'/analytic':>10s} {'time [s]':>9s}")
     for r in study.rows:
         print(f"  {r.n:5d} {r.max_real_eig:12.4g} {'yes' if r.stable else 'NO':>7s} {r.damped_natural_hz:12.5f} "
-              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:12.5f} {r.normalized_resonance:10.6f} {r.seconds:9.2f}")
+              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:12.5f} {r.normalized_resonance:10.6f} "
+              f"{r.seconds:9.2f}")
     if study.unstable_n:
         print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}: the one-sided boundary stencils of "
               "fd-collocated make its stiffness non-symmetric (docs/beam.md); use --model fd")
@@ -348,8 +349,8 @@ def cmd_bench(args) -> None:
     if c:
         print(f"reference for n > 35 (modal-etd2, fine) vs rk4 at n = 35: max|Δx_m| {c['max_diff_xm_m']:.2e} m, "
               f"max|Δx_p| {c['max_diff_xp_m']:.2e} m")
-    print(f"one 2 kHz control step (modal-etd2, n = 35, {result.step_count} steps): worst {result.worst_step_us:.1f} µs, "
-          f"99.9 % {result.p999_step_us:.2f} µs")
+    print(f"one 2 kHz control step (modal-etd2, n = 35, {result.step_count} steps): "
+          f"worst {result.worst_step_us:.1f} µs, 99.9 % {result.p999_step_us:.2f} µs")
 
 
 def cmd_condition(args) -> None:

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import copy
 import functools
-import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
+import tomllib
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from moldosc import _core
@@ -243,11 +243,11 @@ class PlantConfig(_Section):
     operation: OperationConfig
     calibration: list[Calibration] = Field(default_factory=list)
 
-    def with_beam(self, **changes: float) -> "PlantConfig":
+    def with_beam(self, **changes: float) -> PlantConfig:
         """A copy with some beam parameters replaced (validated again)."""
         return self.with_section("beam", **changes)
 
-    def with_section(self, section: str, **changes: Any) -> "PlantConfig":
+    def with_section(self, section: str, **changes: Any) -> PlantConfig:
         """A copy with some parameters of ``section`` replaced (validated again)."""
         data = self.model_dump()
         data[section].update(changes)

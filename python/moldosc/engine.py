@@ -49,7 +49,7 @@ class RunSpec:
     origin: dict[str, Any] | None = None
 
     @classmethod
-    def from_text(cls, text: str, origin: dict[str, Any] | None = None) -> "RunSpec":
+    def from_text(cls, text: str, origin: dict[str, Any] | None = None) -> RunSpec:
         """Checked and normalised by the core."""
         return cls(_core.normalize_spec(text), origin)
 

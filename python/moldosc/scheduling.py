@@ -78,7 +78,9 @@ def run_schedule(plant: PlantConfig, schedule: list[tuple[float, float]], label:
                        sliding_harmonics(s["time"], s["mold"], phase), max(poles, key=lambda p: p.real, default=None))
 
 
-def scheduling_studies(p_plant: PlantConfig, filtered_plant: PlantConfig, labels: tuple[str, str]) -> list[ScheduleStudy]:
+def scheduling_studies(
+    p_plant: PlantConfig, filtered_plant: PlantConfig, labels: tuple[str, str]
+) -> list[ScheduleStudy]:
     """P and the designed filters through :func:`standard_schedules`."""
     f0 = p_plant.operation.reference_frequency
     return [ScheduleStudy(name, run_schedule(p_plant, sched, labels[0]), run_schedule(filtered_plant, sched, labels[1]))

@@ -21,7 +21,8 @@ from moldosc.design import FilterDesign
 from moldosc.engine import SIGNAL_UNITS, RunResult, RunSpec, run
 from moldosc.prepare import Prepared, match_resonance, prepare
 
-__all__ = ["SIGNAL_UNITS", "SimulationResult", "default_duration", "match_resonance", "simulate", "simulate_prepared", "simulate_spec"]
+__all__ = ["SIGNAL_UNITS", "SimulationResult", "default_duration", "match_resonance", "simulate", "simulate_prepared",
+           "simulate_spec"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from moldosc import _core
 
-__all__ = ["CHANNEL_UNITS", "CONTROLLER_KINDS", "EXTERNAL_CONTROLLER", "INTEGRATORS", "MODAL_INTEGRATOR", "MODAL_SCHEMES",
-           "SCHEMES", "SCHEDULE"]
+__all__ = ["CHANNEL_UNITS", "CONTROLLER_KINDS", "EXTERNAL_CONTROLLER", "INTEGRATORS", "MODAL_INTEGRATOR",
+           "MODAL_SCHEMES", "SCHEMES", "SCHEDULE"]
 
 #: Recorded channel → unit, in recording order.
 CHANNEL_UNITS: dict[str, str] = {name: unit for name, unit, _ in _core.channel_table()}

@@ -111,7 +111,7 @@ class LinearLoop:
         with np.errstate(invalid="ignore"):
             return np.where(np.isfinite(loop), loop / (1.0 + loop), 1.0 + 0j)
 
-    def with_law_of(self, plant: PlantConfig) -> "LinearLoop":
+    def with_law_of(self, plant: PlantConfig) -> LinearLoop:
         """The same linear plant under the control law of ``plant``."""
         return dataclasses.replace(self, plant=plant, law=_loop_simulation(plant).controller_state_space())
 

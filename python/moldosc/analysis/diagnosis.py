@@ -257,6 +257,7 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     if not mold_is_acceleration:
         velocity["mold"] = savgol_velocity(t, mold, f0, orders)
     signals = {"time": t, "piston": piston, "mold": mold, **{f"{k}_velocity": v for k, v in velocity.items()}}
-    return Diagnosis(source, f0, periods, p.window_s, 1.0 / dt, float(np.mean(~np.isfinite(piston) | ~np.isfinite(mold))),
+    missing = float(np.mean(~np.isfinite(piston) | ~np.isfinite(mold)))
+    return Diagnosis(source, f0, periods, p.window_s, 1.0 / dt, missing,
                      p, m, "acceleration" if mold_is_acceleration else "position", amplification,
                      {"piston": vel_thd(p), "mold": vel_thd(m)}, resonant, free, recommended, t_data, signals)

@@ -36,7 +36,7 @@ class Mode:
     eigenvalue: complex
 
     @classmethod
-    def from_eigenvalue(cls, lam: complex) -> "Mode":
+    def from_eigenvalue(cls, lam: complex) -> Mode:
         lam = complex(lam.real, abs(lam.imag))
         wn = abs(lam)
         return cls(wn / (2 * np.pi), lam.imag / (2 * np.pi), -lam.real / wn, lam)

@@ -36,8 +36,8 @@ def fmu_step_cost(steps: int = 20000, controllers: tuple[str, ...] = ("none", "p
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from moldosc.fmu import export_fmu
     from moldosc.engine import simulation_of
+    from moldosc.fmu import export_fmu
     from moldosc.prepare import match_resonance
 
     plant = load_preset("nucor-testbed")

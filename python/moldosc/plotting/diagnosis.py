@@ -3,7 +3,6 @@ harmonic and the differentiated velocities."""
 
 from __future__ import annotations
 
-
 from moldosc.analysis.diagnosis import RESONANCE_FACTOR, Diagnosis
 from moldosc.plotting.beam import plt
 

@@ -80,21 +80,26 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
         tuned.append((name, other, peak))
 
     md = ["## Parameters", ""]
-    md.append(table(["key", "value", "unit", "meaning"], [[k, f"{v:.6g}" if isinstance(v, float) else str(v), u, d] for k, v, u, d in parameter_table(plant)]))
+    md.append(table(["key", "value", "unit", "meaning"],
+                    [[k, f"{v:.6g}" if isinstance(v, float) else str(v), u, d]
+                     for k, v, u, d in parameter_table(plant)]))
     md += ["", "## Calibration and tuned presets", ""]
     for c in plant.calibration:
         md.append(f"- `{c.param}` = {getattr(plant.beam, c.param):.6g} puts the {c.model} {c.describe()} "
                   f"(achieved: {ref.gain:.4f} at {ref.frequency_hz:.4f} Hz).")
     md += ["", table(["preset", "inertia factor", "γ_m [N·s/m]", "analytic resonance [Hz]", "peak gain"],
-                      [[n, f"{p.beam.inertia_factor:.6f}", f"{p.beam.mold_damping:.2f}", f"{k.frequency_hz:.4f}", f"{k.gain:.2f}"] for n, p, k in tuned])]
+                      [[n, f"{p.beam.inertia_factor:.6f}", f"{p.beam.mold_damping:.2f}", f"{k.frequency_hz:.4f}",
+                        f"{k.gain:.2f}"] for n, p, k in tuned])]
     md += ["", "## Static equilibrium (piston held at x_p = 0)", ""]
     md.append(table(["model", "mold sag x_m [mm]", "force on piston F_b [N]"], [
         ["closed form (unit-load method)", f"{1e3 * sag_exact.mold_m:.5f}", f"{sag_exact.piston_force_n:.2f}"],
         [fd.label, f"{1e3 * sag_fd.mold_m:.5f}", f"{sag_fd.piston_force_n:.2f}"],
     ]))
-    md += ["", "## Frequency response", "", "![frequency response](freqresp.png)", "", "![zoom](freqresp_zoom.png)", ""]
+    md += ["", "## Frequency response", "", "![frequency response](freqresp.png)", "",
+           "![zoom](freqresp_zoom.png)", ""]
     md.append(table(["model", "peaks in 0.5–50 Hz (frequency [Hz]: gain)"],
-                     [[fr.model, ", ".join(f"{p.frequency_hz:.4f}: {p.gain:.2f}" for p in fr.peaks)] for fr in wide]))
+                     [[fr.model, ", ".join(f"{p.frequency_hz:.4f}: {p.gain:.2f}" for p in fr.peaks)]
+                      for fr in wide]))
     md += ["", "### Analytical modes below 1.2 kHz (poles of H(s), peaks of |H|)", ""]
     md.append(table(["natural [Hz]", "damped [Hz]", "damping ratio", "peak [Hz]", "peak gain"], [
         [f"{m.mode.frequency_hz:.4f}", f"{m.mode.damped_frequency_hz:.4f}", f"{m.mode.damping_ratio:.3e}",
@@ -102,8 +107,10 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
          "—" if m.peak_gain is None else f"{m.peak_gain:.4g}"] for m in high]))
     md += ["", f"### Lowest modes of {fd.label} (piston end held)", ""]
     md.append(table(["natural [Hz]", "damped [Hz]", "damping ratio"],
-                     [[f"{m.frequency_hz:.4f}", f"{m.damped_frequency_hz:.4f}", f"{m.damping_ratio:.3e}"] for m in modal.modes[:8]]))
-    md += ["", "## Discretization: stability, resonance and cost against n", "", "![discretization](discretization.png)", ""]
+                     [[f"{m.frequency_hz:.4f}", f"{m.damped_frequency_hz:.4f}", f"{m.damping_ratio:.3e}"]
+                      for m in modal.modes[:8]]))
+    md += ["", "## Discretization: stability, resonance and cost against n", "",
+           "![discretization](discretization.png)", ""]
     for st in studies:
         md += [f"### `{st.model}`", "", _discretization_section(st), ""]
         if st.unstable_n:
@@ -119,7 +126,8 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
            "The spectral element converges exponentially: a few degrees reach what `fd` does not reach "
            "with hundreds of cells (its error falls as n⁻²).", ""]
     md += [
-        f"Analytical resonance {studies[0].analytic_resonance_hz:.6f} Hz (gain {studies[0].analytic_resonance_gain:.3f}), "
+        f"Analytical resonance {studies[0].analytic_resonance_hz:.6f} Hz "
+        f"(gain {studies[0].analytic_resonance_gain:.3f}), "
         f"damped natural frequency {studies[0].analytic_damped_natural_hz:.6f} Hz.",
         "",
         "Why `fd-collocated` can be unstable: its one-sided second-order stencils for ψ' = 0 at the ends, "

@@ -16,13 +16,13 @@ import numpy as np
 from moldosc.analysis.harmonics import spectrum
 from moldosc.analysis.summary import OscillationSummary
 from moldosc.case import CaseRun, FilterCase, run_filter_case
-from moldosc.design import FilterDesign
-from moldosc.scheduling import IGNORE_BEFORE_S
 from moldosc.config import PlantConfig
+from moldosc.design import FilterDesign
 from moldosc.io import write_json, write_text
 from moldosc.plotting import mold_velocity_plot, positions_plot, save_figure, scheduling_plot, spectra_plot
 from moldosc.reports.beam import REPORT_CELLS, beam_sections
 from moldosc.reports.markdown import Report, table
+from moldosc.scheduling import IGNORE_BEFORE_S
 
 __all__ = ["case_report"]
 
@@ -60,8 +60,8 @@ def _metric_rows(p: OscillationSummary, f: OscillationSummary) -> list[list[str]
     rows.append(["cycles with a split negative strip", f"{a['split_cycles']} of {a['cycles']}",
                  f"{b['split_cycles']} of {b['cycles']}"])
     for name, s in (("THD of mold position [%]", "thd_position"), ("THD of mold velocity [%]", "thd_velocity")):
-        rows.append([name, f"{100 * getattr(p.mold.position if s == 'thd_position' else p.mold.velocity, 'thd'):.3f}",
-                     f"{100 * getattr(f.mold.position if s == 'thd_position' else f.mold.velocity, 'thd'):.3f}"])
+        rows.append([name, f"{100 * (p.mold.position if s == 'thd_position' else p.mold.velocity).thd:.3f}",
+                     f"{100 * (f.mold.position if s == 'thd_position' else f.mold.velocity).thd:.3f}"])
     return rows
 
 
@@ -221,7 +221,8 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
             t, x = r.result.signals["time"], r.result.signals[sig]
             spectra[r.label, sig] = (spectrum(t, x, f0, periods=SPECTRUM_PERIODS, fmax_hz=fmax, points_per_bin=1),
                                      spectrum(t, x, f0, periods=SPECTRUM_PERIODS, frequency_hz=zoom_grid))
-    panels = [(f"{sig} position", [(r.label, spectra[r.label, sig][0]) for r in runs[:2]]) for sig in ("piston", "mold")]
+    panels = [(f"{sig} position", [(r.label, spectra[r.label, sig][0]) for r in runs[:2]])
+              for sig in ("piston", "mold")]
     save_figure(spectra_plot(panels, f"Amplitude spectra, last {SPECTRUM_PERIODS} periods (Hann window)",
                              marks_hz=marks), out / "spectra.png")
     panels = [(f"{sig} position, zoom", [(r.label, spectra[r.label, sig][1]) for r in runs[:2]])

@@ -133,8 +133,8 @@ class OpcUaServer:
     async def _serve(self) -> None:
         from asyncua import Server, ua
         from asyncua.crypto.cert_gen import setup_self_signed_certificate
-        from asyncua.server.user_managers import UserManager
         from asyncua.crypto.permission_rules import User, UserRole
+        from asyncua.server.user_managers import UserManager
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
         outer = self
@@ -323,7 +323,8 @@ class OpcUaServer:
         out = self.session.realtime.outputs()
         if out is not None:
             for key, node in self._measurements.items():
-                await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(out[key], ua.VariantType.Double)))
+                value = ua.DataValue(ua.Variant(out[key], ua.VariantType.Double))
+                await server.write_attribute_value(node.nodeid, value)
         status = self.session.realtime.status()
         for key, node in self._status.items():
             value = status[key]
