@@ -321,15 +321,15 @@ def cmd_bench(args) -> None:
     if args.fmu:
         from moldosc.benchmarks.fmu import fmu_step_cost
 
-        rows = fmu_step_cost()
+        costs = fmu_step_cost()
         if args.json:
-            _print_json([r.__dict__ | {"realtime_factor": r.realtime_factor} for r in rows])
+            _print_json([c.__dict__ | {"realtime_factor": c.realtime_factor} for c in costs])
             return
         print(f"{'FMU controller':14s} {'steps':>6s} {'median [µs]':>12s} {'99.9 % [µs]':>12s} {'worst [µs]':>11s} "
               f"{'× real time':>12s} {'core step [µs]':>15s}")
-        for r in rows:
-            print(f"{r.controller:14s} {r.steps:6d} {r.median_us:12.2f} {r.p999_us:12.2f} {r.worst_us:11.1f} "
-                  f"{r.realtime_factor:12.1f} {r.core_median_us:15.3f}")
+        for cost in costs:
+            print(f"{cost.controller:14s} {cost.steps:6d} {cost.median_us:12.2f} {cost.p999_us:12.2f} "
+                  f"{cost.worst_us:11.1f} {cost.realtime_factor:12.1f} {cost.core_median_us:15.3f}")
         print("one step = fmi2SetReal + fmi2DoStep(0.5 ms) + fmi2GetReal through FMPy (ctypes); core step = "
               "Simulation.step inside Rust")
         return

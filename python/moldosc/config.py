@@ -19,6 +19,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import tomllib
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic.fields import FieldInfo
 
 from moldosc import _core
 from moldosc.errors import ConfigError
@@ -41,12 +42,19 @@ __all__ = [
 ]
 
 
-def _quantity(unit: str, description: str, *, gt: float | None = None, ge: float | None = None):
-    return Annotated[
-        float,
-        BeforeValidator(functools.partial(to_si, unit=unit)),
-        Field(gt=gt, ge=ge, description=description, json_schema_extra={"unit": "-" if unit == "1" else unit}),
-    ]
+# A physical quantity field is ``Annotated[float, _si(unit), _about(unit, description, ...)]``: the
+# value is converted to SI from ``unit`` (or a string with its own unit), then range-checked. (Two
+# items rather than one helper that returns the whole Annotated type: a call is not a type to mypy.)
+
+
+def _si(unit: str) -> BeforeValidator:
+    """Converts a value given in ``unit`` (or a string with its own unit) to SI."""
+    return BeforeValidator(functools.partial(to_si, unit=unit))
+
+
+def _about(unit: str, description: str, *, gt: float | None = None, ge: float | None = None) -> FieldInfo:
+    """The field's range, description and unit."""
+    return Field(gt=gt, ge=ge, description=description, json_schema_extra={"unit": "-" if unit == "1" else unit})
 
 
 class _Section(BaseModel):
@@ -56,19 +64,21 @@ class _Section(BaseModel):
 class BeamConfig(_Section):
     """Beam and mold of SPEC §2 (all fields required; values come from presets)."""
 
-    youngs_modulus: _quantity("Pa", "Young's modulus E", gt=0)
-    shear_modulus: _quantity("Pa", "shear modulus G", gt=0)
-    density: _quantity("kg/m^3", "density ρ", gt=0)
-    area: _quantity("m^2", "effective cross-section a_b", gt=0)
-    second_moment: _quantity("m^4", "second moment of area I (before inertia_factor)", gt=0)
-    inertia_factor: _quantity("1", "factor k on I, in EI and ρI", gt=0)
-    shear_coefficient: _quantity("1", "Timoshenko shear coefficient k'", gt=0)
-    half_length: _quantity("m", "half length l (pivot to either end)", gt=0)
-    mold_mass: _quantity("kg", "mold mass M", gt=0)
-    damping_transverse: _quantity("kg/(m*s)", "distributed transverse damping γ_y", ge=0)
-    damping_rotational: _quantity("kg*m/s", "distributed rotational damping γ_ψ", ge=0)
-    mold_damping: _quantity("N*s/m", "mold viscous damping γ_m", ge=0)
-    gravity: _quantity("m/s^2", "gravitational acceleration g", ge=0)
+    youngs_modulus: Annotated[float, _si("Pa"), _about("Pa", "Young's modulus E", gt=0)]
+    shear_modulus: Annotated[float, _si("Pa"), _about("Pa", "shear modulus G", gt=0)]
+    density: Annotated[float, _si("kg/m^3"), _about("kg/m^3", "density ρ", gt=0)]
+    area: Annotated[float, _si("m^2"), _about("m^2", "effective cross-section a_b", gt=0)]
+    second_moment: Annotated[float, _si("m^4"), _about("m^4", "second moment of area I (before inertia_factor)", gt=0)]
+    inertia_factor: Annotated[float, _si("1"), _about("1", "factor k on I, in EI and ρI", gt=0)]
+    shear_coefficient: Annotated[float, _si("1"), _about("1", "Timoshenko shear coefficient k'", gt=0)]
+    half_length: Annotated[float, _si("m"), _about("m", "half length l (pivot to either end)", gt=0)]
+    mold_mass: Annotated[float, _si("kg"), _about("kg", "mold mass M", gt=0)]
+    damping_transverse: Annotated[
+        float, _si("kg/(m*s)"), _about("kg/(m*s)", "distributed transverse damping γ_y", ge=0)
+    ]
+    damping_rotational: Annotated[float, _si("kg*m/s"), _about("kg*m/s", "distributed rotational damping γ_ψ", ge=0)]
+    mold_damping: Annotated[float, _si("N*s/m"), _about("N*s/m", "mold viscous damping γ_m", ge=0)]
+    gravity: Annotated[float, _si("m/s^2"), _about("m/s^2", "gravitational acceleration g", ge=0)]
 
     def to_core(self) -> _core.BeamParams:
         """The core's typed parameter struct."""
@@ -78,23 +88,25 @@ class BeamConfig(_Section):
 class ServoConfig(_Section):
     """Valve, cylinder and spool of SPEC §3 (values come from presets)."""
 
-    underlap: _quantity("m", "valve underlap d of each metering edge", gt=0)
-    piston_area: _quantity("m^2", "piston area a (both sides)", gt=0)
-    supply_pressure: _quantity("Pa", "supply pressure P_s", gt=0)
-    tank_pressure: _quantity("Pa", "tank pressure P_t", ge=0)
-    orifice_coefficient: _quantity("m^2/(s*Pa^0.5)", "orifice coefficient c (with area gradient)", gt=0)
-    bulk_modulus: _quantity("Pa", "oil bulk modulus β", gt=0)
-    dead_volume_a: _quantity("m^3", "dead volume V_A of chamber A", gt=0)
-    dead_volume_b: _quantity("m^3", "dead volume V_B of chamber B", gt=0)
-    half_stroke: _quantity("m", "half stroke L of the piston", gt=0)
-    piston_mass: _quantity("kg", "piston and rod mass m", gt=0)
-    piston_friction: _quantity("N*s/m", "piston viscous friction b", ge=0)
-    spool_frequency: _quantity("rad/s", "spool natural frequency ω_s", gt=0)
-    spool_damping: _quantity("1", "spool damping ratio ζ_s", gt=0)
-    spool_limit: _quantity("m", "spool travel limit x_s,max", gt=0)
-    laminar_band: _quantity("Pa", "half width of the laminar band of the orifice law", gt=0)
+    underlap: Annotated[float, _si("m"), _about("m", "valve underlap d of each metering edge", gt=0)]
+    piston_area: Annotated[float, _si("m^2"), _about("m^2", "piston area a (both sides)", gt=0)]
+    supply_pressure: Annotated[float, _si("Pa"), _about("Pa", "supply pressure P_s", gt=0)]
+    tank_pressure: Annotated[float, _si("Pa"), _about("Pa", "tank pressure P_t", ge=0)]
+    orifice_coefficient: Annotated[
+        float, _si("m^2/(s*Pa^0.5)"), _about("m^2/(s*Pa^0.5)", "orifice coefficient c (with area gradient)", gt=0)
+    ]
+    bulk_modulus: Annotated[float, _si("Pa"), _about("Pa", "oil bulk modulus β", gt=0)]
+    dead_volume_a: Annotated[float, _si("m^3"), _about("m^3", "dead volume V_A of chamber A", gt=0)]
+    dead_volume_b: Annotated[float, _si("m^3"), _about("m^3", "dead volume V_B of chamber B", gt=0)]
+    half_stroke: Annotated[float, _si("m"), _about("m", "half stroke L of the piston", gt=0)]
+    piston_mass: Annotated[float, _si("kg"), _about("kg", "piston and rod mass m", gt=0)]
+    piston_friction: Annotated[float, _si("N*s/m"), _about("N*s/m", "piston viscous friction b", ge=0)]
+    spool_frequency: Annotated[float, _si("rad/s"), _about("rad/s", "spool natural frequency ω_s", gt=0)]
+    spool_damping: Annotated[float, _si("1"), _about("1", "spool damping ratio ζ_s", gt=0)]
+    spool_limit: Annotated[float, _si("m"), _about("m", "spool travel limit x_s,max", gt=0)]
+    laminar_band: Annotated[float, _si("Pa"), _about("Pa", "half width of the laminar band of the orifice law", gt=0)]
     spool_dynamics: bool = Field(description="second-order spool (false: spool follows u at once)")
-    initial_pressure: _quantity("Pa", "both chamber pressures of the 'pressures' start", gt=0)
+    initial_pressure: Annotated[float, _si("Pa"), _about("Pa", "both chamber pressures of the 'pressures' start", gt=0)]
 
     def to_core(self) -> _core.ServoParams:
         """The core's typed parameter struct."""
@@ -104,11 +116,15 @@ class ServoConfig(_Section):
 class OperationConfig(_Section):
     """How the plant is run: reference, controller, timing and casting conditions."""
 
-    reference_amplitude: _quantity("m", "reference stroke amplitude (half of peak to peak)", ge=0)
-    reference_frequency: _quantity("Hz", "reference (oscillation) frequency", gt=0)
+    reference_amplitude: Annotated[
+
+        float, _si("m"), _about("m", "reference stroke amplitude (half of peak to peak)", ge=0)
+
+    ]
+    reference_frequency: Annotated[float, _si("Hz"), _about("Hz", "reference (oscillation) frequency", gt=0)]
     controller: str = Field(description="default controller of `moldosc simulate` (a kind of the core's registry "
                                         "with its own law: p, imc)")
-    gain: _quantity("1", "proportional gain K (m of spool per m of error)", gt=0)
+    gain: Annotated[float, _si("1"), _about("1", "proportional gain K (m of spool per m of error)", gt=0)]
     imc_frequencies: list[Annotated[float, Field(gt=0)]] = Field(
         min_length=1, description="frequencies the internal-model filters remove [Hz]"
     )
@@ -136,7 +152,7 @@ class OperationConfig(_Section):
                     "reference_frequency",
         json_schema_extra={"unit": "[s, Hz]"},
     )
-    control_rate: _quantity("Hz", "controller sample rate (zero-order hold)", gt=0)
+    control_rate: Annotated[float, _si("Hz"), _about("Hz", "controller sample rate (zero-order hold)", gt=0)]
     timing: Literal["discrete", "continuous"] = Field(description="controller in discrete or continuous time")
     match_resonance: Annotated[
         Annotated[float, Field(gt=0)] | None,
@@ -147,9 +163,11 @@ class OperationConfig(_Section):
     start: Literal["equilibrium", "pressures"] = Field(
         description="start at the computed static equilibrium or at servo.initial_pressure in both chambers"
     )
-    casting_speed: _quantity("m/s", "strand casting speed v_c", gt=0)
+    casting_speed: Annotated[float, _si("m/s"), _about("m/s", "strand casting speed v_c", gt=0)]
     integrator: str = Field(description="time integrator (see `moldosc simulate --help`)")
-    modal_cutoff: _quantity("Hz", "modal-etd2 keeps the mechanical modes below this frequency", gt=0)
+    modal_cutoff: Annotated[
+        float, _si("Hz"), _about("Hz", "modal-etd2 keeps the mechanical modes below this frequency", gt=0)
+    ]
 
     @field_validator("integrator")
     @classmethod
@@ -199,7 +217,7 @@ class OperationConfig(_Section):
         """Reference frequency [Hz] at time ``t`` (the core's piecewise-linear schedule)."""
         if self.frequency_schedule is None:
             return self.reference_frequency
-        return float(SCHEDULE([tuple(p) for p in self.frequency_schedule], np.array([float(t)]))[0][0])
+        return float(SCHEDULE([(t_s, f_hz) for t_s, f_hz in self.frequency_schedule], np.array([float(t)]))[0][0])
 
 
 class DiscretizationConfig(_Section):

@@ -200,6 +200,7 @@ def _schedule_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
     op = plant.operation
     if op.frequency_schedule is None or not op.imc_follow_reference or not op.filter_frequencies:
         return []
+    assert op.imc_phases is not None  # a design sets the phases of its filters
     lo, hi = (f([p[1] for p in op.frequency_schedule]) for f in (min, max))
     if hi == lo:
         return []

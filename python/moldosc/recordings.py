@@ -126,7 +126,8 @@ def _read_mat(path: Path) -> Recording:
         return _read_hdf5(path)
     except (OSError, ValueError) as exc:
         raise ConfigError(f"{path}: not a readable MATLAB file ({exc})") from None
-    columns, units = {}, {}
+    columns: dict[str, np.ndarray] = {}
+    units: dict[str, str | None] = {}
     for name, value in content.items():
         if name.startswith("__"):
             continue

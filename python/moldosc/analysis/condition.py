@@ -97,7 +97,7 @@ class LinearLoop:
         """``C(e^{jωT})`` (infinite at a filter's own frequency)."""
         a, b, c, d = self.law
         eye = np.eye(a.shape[0])
-        out = []
+        out: list[np.ndarray | complex] = []
         for z in self._z(frequency_hz):
             try:
                 out.append(d + (c @ np.linalg.solve(z * eye - a, b) if b.size else 0.0))

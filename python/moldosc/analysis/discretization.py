@@ -80,7 +80,7 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
     analytic = AnalyticBeam(plant.beam)
     ref = resonance(analytic)
     rows = []
-    pole = None
+    pole: complex | None = None
     for n in ns:
         start = time.perf_counter()
         beam = FdBeam(plant.beam, n, model)
@@ -103,6 +103,7 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
                 seconds=seconds,
             )
         )
+    assert pole is not None  # ns is not empty
     exact_pole = analytic_pole(analytic, pole)
     damped = exact_pole.imag / (2 * math.pi)
     rows = [dataclasses.replace(r, normalized_damped_natural=r.damped_natural_hz / damped) for r in rows]

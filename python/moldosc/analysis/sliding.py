@@ -22,7 +22,7 @@ def reference_phase(t: np.ndarray, schedule: list[tuple[float, float]] | None, f
     """``θ(t) = 2π ∫₀ᵗ f dt`` of a piecewise-linear schedule ``[(t, f), ...]``
     (constant ``frequency_hz`` if None), on the samples ``t``."""
     t = np.ascontiguousarray(t, dtype=float)
-    points = [(0.0, frequency_hz)] if schedule is None else [tuple(p) for p in schedule]
+    points = [(0.0, frequency_hz)] if schedule is None else [(t_s, f_hz) for t_s, f_hz in schedule]
     return SCHEDULE(points, t)[1]
 
 

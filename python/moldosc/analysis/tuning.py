@@ -73,10 +73,12 @@ def tune(
     """
     if param not in TUNABLE:
         raise ConfigError(f"param = {param!r}: must be one of {', '.join(TUNABLE)}", key="param")
-    if (target_resonance_hz is None) == (target_peak_gain is None):
+    if target_resonance_hz is not None and target_peak_gain is None:
+        target, quantity = target_resonance_hz, "resonance_hz"
+    elif target_peak_gain is not None and target_resonance_hz is None:
+        target, quantity = target_peak_gain, "peak_gain"
+    else:
         raise ConfigError("give exactly one of target_resonance_hz or target_peak_gain", key="target")
-    target = target_resonance_hz if target_resonance_hz is not None else target_peak_gain
-    quantity = "resonance_hz" if target_resonance_hz is not None else "peak_gain"
     if not (math.isfinite(target) and target > 0):
         raise ConfigError(f"target {quantity} = {target}: must be > 0")
     start = getattr(plant.beam, param)

@@ -9,6 +9,7 @@ law runs here in Python, written from its formulas (docs/simulation.md).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -27,7 +28,7 @@ class DiscreteLaw:
 
     def __init__(self, gain: float, filters_hz: list[float], zeta: float, rate_hz: float):
         self.gain = gain
-        self.sections = []
+        self.sections: list[dict[str, Any]] = []
         for f in filters_hz:
             w, T = 2 * math.pi * f, 1.0 / rate_hz
             c = w / math.tan(w * T / 2)
@@ -121,6 +122,7 @@ def run_peer(name: str, plant: PlantConfig, x0: np.ndarray, steps: int, rtol: fl
                             rtol=rtol, atol=atol[perm], lband=lband, uband=uband)
             y = sol.y[:, -1][inverse]
         elif name == "cvode":
+            assert solver is not None
             solver.init_step(t, y[perm])
             out = solver.step(t + period, tstop=t + period)
             y = np.asarray(out.y)[inverse] if np.ndim(out.y) == 1 else np.asarray(out.y)[-1][inverse]

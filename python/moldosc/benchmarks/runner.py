@@ -89,6 +89,7 @@ def _own(task: dict) -> dict:
         data = sim.run(steps)
         walls.append(time.perf_counter() - start)
     channels = sim.channels()
+    assert data is not None  # repeat >= 1
     return {"wall": statistics.median(walls), "setup": statistics.median(setups), "mem": _peak_mb(),
             "piston": data[channels.index("piston")], "mold": data[channels.index("mold")]}
 

@@ -251,12 +251,13 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
     md += _design_section(case)
     md += ["## What the simulation shows", ""]
     md += _harmonic_sentences(case)
-    t = tracking.to_dict()
+    tr = tracking.to_dict()
     md += [
-        f"- Tracking at {f0:g} Hz: the filters change the piston's fundamental by {100 * t['amplitude_change']:+.2f} % "
-        f"in amplitude and {t['phase_shift_deg']:+.2f}° in phase; the linear prediction from the P loop's measured "
+        f"- Tracking at {f0:g} Hz: the filters change the piston's fundamental by "
+        f"{100 * tr['amplitude_change']:+.2f} % in amplitude and {tr['phase_shift_deg']:+.2f}° in phase; "
+        f"the linear prediction from the P loop's measured "
         f"`T(j·2π·{f0:g})` = {tracking.t_p.real:.4f} {tracking.t_p.imag:+.4f}j and the filters' `Π 1/(1 − F_d)` "
-        f"gives {100 * t['amplitude_change_predicted']:+.2f} % and {t['phase_shift_predicted_deg']:+.2f}°.",
+        f"gives {100 * tr['amplitude_change_predicted']:+.2f} % and {tr['phase_shift_predicted_deg']:+.2f}°.",
         f"- Mold velocity THD: {100 * s_p.mold.velocity.thd:.2f} % → {100 * s_f.mold.velocity.thd:.2f} %; negative "
         f"strip time {1e3 * s_p.casting.negative_strip_time:.2f} ms → {1e3 * s_f.casting.negative_strip_time:.2f} ms "
         f"at v_c = {60 * vc:g} m/min.",
@@ -302,7 +303,7 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
         "imc": s_f.to_dict(),
         "imc_fundamental": case.fundamental.summary.to_dict() if case.fundamental else None,
         "filter_design": case.design.to_dict(),
-        "fundamental_tracking": t,
+        "fundamental_tracking": tr,
         "scheduling": [{"schedule": st.name, "points": st.filtered.schedule,
                         **{key: {"max_velocity_thd": run.max_velocity_thd,
                                  "max_order_m": {k: run.max_order(k) for k in (2, 3)}}

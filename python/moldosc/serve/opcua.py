@@ -80,6 +80,9 @@ def _unit(ua, unit: str):
 class OpcUaServer:
     """An OPC UA server over a :class:`~moldosc.serve.server.RealtimeSession`."""
 
+    #: The reference (amplitude m, frequency Hz) as last written over OPC UA.
+    _reference: tuple[float, float]
+
     def __init__(self, session, options: OpcUaOptions):
         from urllib.parse import urlparse
 
@@ -164,7 +167,9 @@ class OpcUaServer:
         if self.options.allow_insecure:
             policies.append(ua.SecurityPolicyType.NoSecurity)
         server.set_security_policy(policies)
-        tokens = [ua.UserNameIdentityToken] + ([ua.AnonymousIdentityToken] if self.options.allow_anonymous else [])
+        tokens: list[type] = [ua.UserNameIdentityToken]
+        if self.options.allow_anonymous:
+            tokens.append(ua.AnonymousIdentityToken)
         server.set_identity_tokens(tokens)
         cert_dir = Path(self.options.cert_dir)
         cert_dir.mkdir(parents=True, exist_ok=True)
@@ -182,7 +187,8 @@ class OpcUaServer:
 
         async def variable(parent, name, value, unit, description, vtype=ua.VariantType.Double):
             node = await parent.add_variable(ns, name, ua.Variant(value, vtype))
-            await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.LocalizedText(description)))
+            text = ua.Variant(ua.LocalizedText(description))
+            await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(text))
             if unit is not None:
                 prop = await node.add_property(ns, "EngineeringUnits", _unit(ua, unit))
                 await prop.set_read_only()
@@ -245,7 +251,7 @@ class OpcUaServer:
         realtime = self.session.realtime
 
         async def write(params, user=None):
-            verdicts = []
+            verdicts: list[object] = []  # None: passed on to the server; else the refusal's status
             for wv in params.NodesToWrite:
                 spec = self._inputs.get(wv.NodeId)
                 if spec is None or wv.AttributeId != ua.AttributeIds.Value:
