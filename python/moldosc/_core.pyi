@@ -1,9 +1,39 @@
 """Typed stub of the Rust extension ``moldosc._core`` (crates/moldosc-py). SI units throughout."""
 
-from typing import Any
+# Checked against the built extension by stubtest (scripts/test.sh). The classes are PyO3
+# #[pyclass] types: final (no `subclass` option) and constructed by __new__ (#[new]).
+
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import NDArray
+
+__all__ = [
+    "__version__",
+    "ParameterError",
+    "SingularSystemError",
+    "SimulationDiverged",
+    "BeamParams",
+    "FdBeam",
+    "analytic_response",
+    "analytic_static_gravity",
+    "fd_schemes",
+    "ServoParams",
+    "Simulation",
+    "imc_filter_response",
+    "integrators",
+    "MODAL_INTEGRATOR",
+    "fmu_model_description",
+    "Realtime",
+    "channel_table",
+    "beam_fields",
+    "servo_fields",
+    "beam_schemes",
+    "controller_kinds",
+    "normalize_spec",
+    "spec_digest",
+    "frequency_schedule",
+]
 
 __version__: str
 
@@ -11,13 +41,14 @@ class ParameterError(ValueError): ...
 class SingularSystemError(RuntimeError): ...
 class SimulationDiverged(RuntimeError): ...
 
+@final
 class BeamParams:
-    def __init__(
-        self, *, youngs_modulus: float, shear_modulus: float, density: float, area: float,
+    def __new__(
+        cls, *, youngs_modulus: float, shear_modulus: float, density: float, area: float,
         second_moment: float, inertia_factor: float, shear_coefficient: float, half_length: float,
         mold_mass: float, damping_transverse: float, damping_rotational: float, mold_damping: float,
         gravity: float,
-    ) -> None: ...
+    ) -> BeamParams: ...
     def derived(self) -> dict[str, float]: ...
 
 def analytic_response(
@@ -26,8 +57,9 @@ def analytic_response(
 def analytic_static_gravity(params: BeamParams) -> tuple[float, float]: ...
 def fd_schemes() -> list[str]: ...
 
+@final
 class FdBeam:
-    def __init__(self, params: BeamParams, n: int, scheme: str) -> None: ...
+    def __new__(cls, params: BeamParams, n: int, scheme: str) -> FdBeam: ...
     @property
     def cells(self) -> int: ...
     @property
@@ -47,13 +79,14 @@ class FdBeam:
     def second_order(self) -> dict[str, Any]: ...
     def state_space(self) -> dict[str, dict[str, Any]]: ...
 
+@final
 class ServoParams:
-    def __init__(
-        self, *, underlap: float, piston_area: float, supply_pressure: float, tank_pressure: float,
+    def __new__(
+        cls, *, underlap: float, piston_area: float, supply_pressure: float, tank_pressure: float,
         orifice_coefficient: float, bulk_modulus: float, dead_volume_a: float, dead_volume_b: float,
         half_stroke: float, piston_mass: float, piston_friction: float, spool_frequency: float,
         spool_damping: float, spool_limit: float, laminar_band: float,
-    ) -> None: ...
+    ) -> ServoParams: ...
     def equilibrium(self, force: float) -> tuple[float, float, float]: ...
     def flows(self, spool: float, pressure_a: float, pressure_b: float) -> tuple[float, float]: ...
 
@@ -76,8 +109,9 @@ def frequency_schedule(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 def fmu_model_description(spec: str) -> tuple[str, str, str, str]: ...
 
+@final
 class Simulation:
-    def __init__(self, spec: str) -> None: ...
+    def __new__(cls, spec: str) -> Simulation: ...
     @property
     def spec(self) -> str: ...
     @property
@@ -121,11 +155,12 @@ class Simulation:
     def rhs(self, t: float, x: NDArray[np.float64]) -> NDArray[np.float64]: ...
     def jacobian(self, t: float, x: NDArray[np.float64]) -> NDArray[np.float64]: ...
 
+@final
 class Realtime:
-    def __init__(
-        self, simulation: Simulation, *, external: bool, watchdog_s: float = 0.02, udp: str | None = None,
+    def __new__(
+        cls, simulation: Simulation, *, external: bool, watchdog_s: float = 0.02, udp: str | None = None,
         record: bool = False, record_limit: int = 50_000_000,
-    ) -> None: ...
+    ) -> Realtime: ...
     @property
     def udp_address(self) -> str | None: ...
     def start(self) -> None: ...
