@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Every test: the Rust core's unit and integration tests, then pytest.
-# Pass `--slow` to include the tests marked slow as well.
+# Every check: the static checks first (clippy, ruff, mypy, stubtest of the
+# extension's stub; they fail fast), then the Rust core's unit and integration
+# tests, then pytest. Pass `--slow` to include the tests marked slow as well.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -9,5 +10,19 @@ if [ "${1:-}" = "--slow" ]; then
     marker=()
     shift
 fi
+echo "== cargo clippy (all crates, all targets, warnings are errors)"
+cargo clippy --release --quiet --workspace --all-targets -- -D warnings
+echo "== ruff check python tests"
+.venv/bin/ruff check --quiet python tests
+echo "== mypy (package moldosc)"
+.venv/bin/mypy
+echo "== stubtest moldosc._core (python/moldosc/_core.pyi against the extension)"
+stubtest=(.venv/bin/python -m mypy.stubtest moldosc._core --mypy-config-file pyproject.toml)
+if [ -f python/moldosc/_core.stubtest-allowlist ]; then
+    stubtest+=(--allowlist python/moldosc/_core.stubtest-allowlist)
+fi
+"${stubtest[@]}"
+echo "== cargo test (moldosc-core, moldosc-rt, moldosc-fmu)"
 cargo test --release --quiet -p moldosc-core -p moldosc-rt -p moldosc-fmu
+echo "== pytest"
 .venv/bin/python -m pytest -q "${marker[@]}" "$@"
