@@ -1,9 +1,39 @@
 """Typed stub of the Rust extension ``moldosc._core`` (crates/moldosc-py). SI units throughout."""
 
-from typing import Any
+# Checked against the built extension by stubtest (scripts/test.sh). The classes are PyO3
+# #[pyclass] types: final (no `subclass` option) and constructed by __new__ (#[new]).
+
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import NDArray
+
+__all__ = [
+    "__version__",
+    "ParameterError",
+    "SingularSystemError",
+    "SimulationDiverged",
+    "BeamParams",
+    "FdBeam",
+    "analytic_response",
+    "analytic_static_gravity",
+    "fd_schemes",
+    "ServoParams",
+    "Simulation",
+    "imc_filter_response",
+    "integrators",
+    "MODAL_INTEGRATOR",
+    "fmu_model_description",
+    "Realtime",
+    "channel_table",
+    "beam_fields",
+    "servo_fields",
+    "beam_schemes",
+    "controller_kinds",
+    "normalize_spec",
+    "spec_digest",
+    "frequency_schedule",
+]
 
 __version__: str
 
@@ -11,8 +41,9 @@ class ParameterError(ValueError): ...
 class SingularSystemError(RuntimeError): ...
 class SimulationDiverged(RuntimeError): ...
 
+@final
 class BeamParams:
-    def __init__(self, **fields: float) -> None: ...
+    def __new__(cls, **fields: float) -> BeamParams: ...
     def derived(self) -> dict[str, float]: ...
 
 def analytic_response(
@@ -21,8 +52,9 @@ def analytic_response(
 def analytic_static_gravity(params: BeamParams) -> tuple[float, float]: ...
 def fd_schemes() -> list[str]: ...
 
+@final
 class FdBeam:
-    def __init__(self, params: BeamParams, n: int, scheme: str) -> None: ...
+    def __new__(cls, params: BeamParams, n: int, scheme: str) -> FdBeam: ...
     @property
     def cells(self) -> int: ...
     @property
@@ -42,8 +74,9 @@ class FdBeam:
     def second_order(self) -> dict[str, Any]: ...
     def state_space(self) -> dict[str, dict[str, Any]]: ...
 
+@final
 class ServoParams:
-    def __init__(self, **fields: float) -> None: ...
+    def __new__(cls, **fields: float) -> ServoParams: ...
     def equilibrium(self, force: float) -> tuple[float, float, float]: ...
     def flows(self, spool: float, pressure_a: float, pressure_b: float) -> tuple[float, float]: ...
 
@@ -66,8 +99,9 @@ def frequency_schedule(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 def fmu_model_description(spec: str) -> tuple[str, str, str, str]: ...
 
+@final
 class Simulation:
-    def __init__(self, spec: str) -> None: ...
+    def __new__(cls, spec: str) -> Simulation: ...
     @property
     def spec(self) -> str: ...
     @property
@@ -111,11 +145,12 @@ class Simulation:
     def rhs(self, t: float, x: NDArray[np.float64]) -> NDArray[np.float64]: ...
     def jacobian(self, t: float, x: NDArray[np.float64]) -> NDArray[np.float64]: ...
 
+@final
 class Realtime:
-    def __init__(
-        self, simulation: Simulation, *, external: bool, watchdog_s: float = 0.02, udp: str | None = None,
+    def __new__(
+        cls, simulation: Simulation, *, external: bool, watchdog_s: float = 0.02, udp: str | None = None,
         record: bool = False, record_limit: int = 50_000_000,
-    ) -> None: ...
+    ) -> Realtime: ...
     @staticmethod
     def recorded_channels() -> list[str]: ...
     @property

@@ -169,7 +169,8 @@ def cmd_discretization(args) -> None:
           f"{'resonance':>12s} {'/analytic':>10s} {'time [s]':>9s}")
     for r in study.rows:
         print(f"  {r.n:5d} {r.max_real_eig:12.4g} {'yes' if r.stable else 'NO':>7s} {r.damped_natural_hz:12.5f} "
-              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:12.5f} {r.normalized_resonance:10.6f} {r.seconds:9.2f}")
+              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:12.5f} {r.normalized_resonance:10.6f} "
+              f"{r.seconds:9.2f}")
     if study.unstable_n:
         print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}: the one-sided boundary stencils of "
               "fd-collocated make its stiffness non-symmetric (docs/beam.md); use --model fd")
@@ -322,15 +323,15 @@ def cmd_bench(args) -> None:
     if args.fmu:
         from moldosc.benchmarks.fmu import fmu_step_cost
 
-        rows = fmu_step_cost()
+        costs = fmu_step_cost()
         if args.json:
-            _print_json([r.__dict__ | {"realtime_factor": r.realtime_factor} for r in rows])
+            _print_json([c.__dict__ | {"realtime_factor": c.realtime_factor} for c in costs])
             return
         print(f"{'FMU controller':14s} {'steps':>6s} {'median [µs]':>12s} {'99.9 % [µs]':>12s} {'worst [µs]':>11s} "
               f"{'× real time':>12s} {'core step [µs]':>15s}")
-        for r in rows:
-            print(f"{r.controller:14s} {r.steps:6d} {r.median_us:12.2f} {r.p999_us:12.2f} {r.worst_us:11.1f} "
-                  f"{r.realtime_factor:12.1f} {r.core_median_us:15.3f}")
+        for cost in costs:
+            print(f"{cost.controller:14s} {cost.steps:6d} {cost.median_us:12.2f} {cost.p999_us:12.2f} "
+                  f"{cost.worst_us:11.1f} {cost.realtime_factor:12.1f} {cost.core_median_us:15.3f}")
         print("one step = fmi2SetReal + fmi2DoStep(0.5 ms) + fmi2GetReal through FMPy (ctypes); core step = "
               "Simulation.step inside Rust")
         return
@@ -350,8 +351,8 @@ def cmd_bench(args) -> None:
     if c:
         print(f"reference for n > 35 (modal-etd2, fine) vs rk4 at n = 35: max|Δx_m| {c['max_diff_xm_m']:.2e} m, "
               f"max|Δx_p| {c['max_diff_xp_m']:.2e} m")
-    print(f"one 2 kHz control step (modal-etd2, n = 35, {result.step_count} steps): worst {result.worst_step_us:.1f} µs, "
-          f"99.9 % {result.p999_step_us:.2f} µs")
+    print(f"one 2 kHz control step (modal-etd2, n = 35, {result.step_count} steps): "
+          f"worst {result.worst_step_us:.1f} µs, 99.9 % {result.p999_step_us:.2f} µs")
 
 
 def cmd_condition(args) -> None:

@@ -16,13 +16,13 @@ import numpy as np
 from moldosc.analysis.harmonics import spectrum
 from moldosc.analysis.summary import OscillationSummary
 from moldosc.case import CaseRun, FilterCase, run_filter_case
-from moldosc.design import FilterDesign
-from moldosc.scheduling import IGNORE_BEFORE_S
 from moldosc.config import PlantConfig
+from moldosc.design import FilterDesign
 from moldosc.io import write_json, write_text
 from moldosc.plotting import mold_velocity_plot, positions_plot, save_figure, scheduling_plot, spectra_plot
 from moldosc.reports.beam import REPORT_CELLS, beam_sections
 from moldosc.reports.markdown import Report, table
+from moldosc.scheduling import IGNORE_BEFORE_S
 
 __all__ = ["case_report"]
 
@@ -60,8 +60,8 @@ def _metric_rows(p: OscillationSummary, f: OscillationSummary) -> list[list[str]
     rows.append(["cycles with a split negative strip", f"{a['split_cycles']} of {a['cycles']}",
                  f"{b['split_cycles']} of {b['cycles']}"])
     for name, s in (("THD of mold position [%]", "thd_position"), ("THD of mold velocity [%]", "thd_velocity")):
-        rows.append([name, f"{100 * getattr(p.mold.position if s == 'thd_position' else p.mold.velocity, 'thd'):.3f}",
-                     f"{100 * getattr(f.mold.position if s == 'thd_position' else f.mold.velocity, 'thd'):.3f}"])
+        rows.append([name, f"{100 * (p.mold.position if s == 'thd_position' else p.mold.velocity).thd:.3f}",
+                     f"{100 * (f.mold.position if s == 'thd_position' else f.mold.velocity).thd:.3f}"])
     return rows
 
 
@@ -221,7 +221,8 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
             t, x = r.result.signals["time"], r.result.signals[sig]
             spectra[r.label, sig] = (spectrum(t, x, f0, periods=SPECTRUM_PERIODS, fmax_hz=fmax, points_per_bin=1),
                                      spectrum(t, x, f0, periods=SPECTRUM_PERIODS, frequency_hz=zoom_grid))
-    panels = [(f"{sig} position", [(r.label, spectra[r.label, sig][0]) for r in runs[:2]]) for sig in ("piston", "mold")]
+    panels = [(f"{sig} position", [(r.label, spectra[r.label, sig][0]) for r in runs[:2]])
+              for sig in ("piston", "mold")]
     save_figure(spectra_plot(panels, f"Amplitude spectra, last {SPECTRUM_PERIODS} periods (Hann window)",
                              marks_hz=marks), out / "spectra.png")
     panels = [(f"{sig} position, zoom", [(r.label, spectra[r.label, sig][1]) for r in runs[:2]])
@@ -250,12 +251,13 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
     md += _design_section(case)
     md += ["## What the simulation shows", ""]
     md += _harmonic_sentences(case)
-    t = tracking.to_dict()
+    tr = tracking.to_dict()
     md += [
-        f"- Tracking at {f0:g} Hz: the filters change the piston's fundamental by {100 * t['amplitude_change']:+.2f} % "
-        f"in amplitude and {t['phase_shift_deg']:+.2f}° in phase; the linear prediction from the P loop's measured "
+        f"- Tracking at {f0:g} Hz: the filters change the piston's fundamental by "
+        f"{100 * tr['amplitude_change']:+.2f} % in amplitude and {tr['phase_shift_deg']:+.2f}° in phase; "
+        f"the linear prediction from the P loop's measured "
         f"`T(j·2π·{f0:g})` = {tracking.t_p.real:.4f} {tracking.t_p.imag:+.4f}j and the filters' `Π 1/(1 − F_d)` "
-        f"gives {100 * t['amplitude_change_predicted']:+.2f} % and {t['phase_shift_predicted_deg']:+.2f}°.",
+        f"gives {100 * tr['amplitude_change_predicted']:+.2f} % and {tr['phase_shift_predicted_deg']:+.2f}°.",
         f"- Mold velocity THD: {100 * s_p.mold.velocity.thd:.2f} % → {100 * s_f.mold.velocity.thd:.2f} %; negative "
         f"strip time {1e3 * s_p.casting.negative_strip_time:.2f} ms → {1e3 * s_f.casting.negative_strip_time:.2f} ms "
         f"at v_c = {60 * vc:g} m/min.",
@@ -305,7 +307,7 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
         "imc": s_f.to_dict(),
         "imc_fundamental": case.fundamental.summary.to_dict() if case.fundamental else None,
         "filter_design": case.design.to_dict(),
-        "fundamental_tracking": t,
+        "fundamental_tracking": tr,
         "scheduling": [{"schedule": st.name, "points": st.filtered.schedule,
                         **{key: {"max_velocity_thd": run.max_velocity_thd,
                                  "max_order_m": {k: run.max_order(k) for k in (2, 3)}}
