@@ -65,7 +65,7 @@ class RunSpec:
     def duration_s(self) -> float | None:
         return self.data.get("duration_s")
 
-    def with_duration(self, duration_s: float) -> "RunSpec":
+    def with_duration(self, duration_s: float) -> RunSpec:
         """The same run for another number of simulated seconds."""
         return RunSpec.from_text(json.dumps(self.data | {"duration_s": duration_s}), self.origin)
 
