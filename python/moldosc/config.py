@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import copy
 import functools
+import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-import tomllib
 from pydantic import (
     AfterValidator,
     BaseModel,

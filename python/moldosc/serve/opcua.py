@@ -240,7 +240,7 @@ class OpcUaServer:
                 await self._update(server, ua)
                 try:
                     await asyncio.wait_for(self._stop.wait(), self.options.update_s)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
 
     def _install_write_checks(self, server, ua) -> None:
