@@ -77,6 +77,15 @@ def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
                                                                  | {"kind": "pid"}}}),
                      "controller.kind"),
         "bad value": (json.dumps(good | {"spec": good["spec"] | {"duration_s": -1.0}}), "duration_s"),
+        "negative amplitude": (json.dumps(good | {"spec": good["spec"] | {"reference": good["spec"]["reference"]
+                                                                          | {"amplitude": -3e-3}}}),
+                               "reference.amplitude"),
+        "origin elsewhere": (json.dumps(good | {"origin": good["origin"] | {"operation": good["origin"]["operation"]
+                                                                            | {"reference_frequency": 10.0}}}),
+                             "disagrees with it at reference.frequency_schedule"),
+        "beside": (json.dumps(good | {"extra": 1}), "unknown key 'extra'"),
+        "twice": (json.dumps(good).replace('"n": 35', '"n": 35, "n": 20000'), "key 'n' given twice"),
+        "nan": (json.dumps(good).replace('"duration_s": 1.0', '"duration_s": NaN'), "NaN is not a number"),
     }
     for name, (text, message) in cases.items():
         path = tmp_path / f"{name}.json"
@@ -90,6 +99,29 @@ def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
         with h5py.File(tmp_path / "empty.h5", "w"):
             pass
         read_spec(tmp_path / "empty.h5")
+
+
+def test_a_served_run_re_runs_offline_from_its_recording(tmp_path, capsys):
+    record, rerun = tmp_path / "served.h5", tmp_path / "rerun.h5"
+    argv = ["serve", "nucor-testbed", "--controller", "p", "--duration", "0.3", "--set", "discretization.n=20"]
+    assert main([*argv, "--record", str(record)]) == 0
+    capsys.readouterr()
+    # A stepped run has no duration of its own: the offline re-run is given one.
+    assert main(["simulate", "--spec", str(record)]) == 2
+    assert "--duration" in capsys.readouterr().err
+    assert main(["simulate", "--spec", str(record), "--duration", "2.5", "--out", str(rerun)]) == 0
+    capsys.readouterr()
+    with h5py.File(record) as f, h5py.File(rerun) as g:
+        served, offline = json.loads(f.attrs["spec"])["spec"], json.loads(g.attrs["spec"])["spec"]
+        assert served["controller"] == offline["controller"] and served["controller"]["rate_hz"] == 1000.0
+        assert served["plant"] == offline["plant"] and offline["duration_s"] == 2.5
+        assert g["signals/time"].size == 2500
+    # An external-command session has no law to re-run offline.
+    assert main(["serve", "nucor-testbed", "--duration", "0.2", "--set", "discretization.n=20",
+                 "--record", str(record)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", "--spec", str(record), "--duration", "1"]) == 2
+    assert "comes from outside" in capsys.readouterr().err
 
 
 def test_the_core_reads_the_spec_python_writes():

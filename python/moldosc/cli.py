@@ -17,7 +17,7 @@ from moldosc import analysis
 from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
 from moldosc.config import PlantConfig, list_presets, load_plant, parameter_table
 from moldosc.errors import CORE_ERRORS, ConfigError, MoldoscError
-from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS
+from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER, INTEGRATORS
 
 EXIT_USAGE = 2
 
@@ -444,7 +444,9 @@ def cmd_diagnose(args) -> None:
 
 def cmd_fmu_export(args) -> None:
     from moldosc.fmu import export_fmu
+    from moldosc.io import check_output_path
 
+    check_output_path(args.out, "--out")
     overrides = list(args.overrides) + ([f"discretization.n={args.n}"] if args.n is not None else [])
     plant = load_plant(args.preset, args.config, overrides)
     result = export_fmu(plant, args.controller, args.out)
@@ -458,6 +460,10 @@ def cmd_serve(args) -> None:
     from moldosc.serve.server import status_line
     from moldosc.serve.testbed import open_testbed
 
+    if args.record is not None:
+        from moldosc.io import check_output_path
+
+        check_output_path(args.record, "--record")
     plant = _plant(args)
     options = None
     if args.opcua:
@@ -471,7 +477,7 @@ def cmd_serve(args) -> None:
                 print(f"WARNING: {flag}: the OPC UA server accepts "
                       + ("anonymous clients" if flag == "--allow-anonymous" else "unencrypted, unsigned connections"),
                       file=sys.stderr)
-    testbed = open_testbed(plant, args.controller, args.rate, args.udp, args.watchdog, record=bool(args.record),
+    testbed = open_testbed(plant, args.controller, args.rate, args.udp, args.watchdog, record=args.record is not None,
                            allow_remote=args.allow_remote, opcua=options)
     session, opcua = testbed.session, testbed.opcua
     udp = session.realtime.udp_address
@@ -490,7 +496,7 @@ def cmd_serve(args) -> None:
     except KeyboardInterrupt:
         pass
     status = testbed.stop()
-    if args.record:
+    if args.record is not None:
         session.write_recording(args.record, status)
         print(f"  recording written to {args.record}")
     if args.json:
@@ -502,6 +508,8 @@ def cmd_reproduce(args) -> None:
 
     plant = load_plant(args.case, args.config, args.overrides)
     out = Path(args.out or f"reports/{plant.name}")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out = {str(out)!r}: exists and is not a directory (a report is a folder of files)")
     report = case_report(plant, out)
     print(f"report written to {report.markdown} (figures and summary.json beside it)")
 
@@ -598,7 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
     _plant_arguments(p)
     p.add_argument("--frequency", type=_positive_float, required=True, metavar="HZ",
                    help="where the filter would go [Hz]")
-    p.add_argument("--loop", choices=["p", "imc"], default="p",
+    p.add_argument("--loop", choices=LAW_KINDS, default="p",
                    help="the loop to check: P alone (default) or P with the plant's designed filters")
     p.add_argument("--probe-amplitude", type=_positive_float, default=1e-5, metavar="M",
                    help="probe amplitude of the simulation [m] (default 1e-5)")
@@ -625,7 +633,7 @@ def build_parser() -> argparse.ArgumentParser:
     fmu_sub = p.add_subparsers(dest="fmu_command", required=True, metavar="ACTION")
     e = fmu_sub.add_parser("export", help="write PRESET as FILE.fmu")
     _plant_arguments(e)
-    e.add_argument("--controller", choices=["none", "p", "imc"], default="none",
+    e.add_argument("--controller", choices=list(CONTROLLER_KINDS), default=EXTERNAL_CONTROLLER,
                    help="none: input u drives the valve (default); p / imc: input r, internal controller")
     e.add_argument("--n", type=_cells, help="cells per half beam (spectral: degree)")
     e.add_argument("--out", required=True, metavar="FILE.fmu")
@@ -633,7 +641,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("serve", help="the plant in real time, for a production controller (UDP fast path)")
     _plant_arguments(p)
-    p.add_argument("--controller", choices=["external", "p", "imc"], default="external",
+    p.add_argument("--controller", choices=["external", *LAW_KINDS], default="external",
                    help="external: the valve command comes from the connected controller (default)")
     p.add_argument("--rate", type=_positive_float, default=1000.0, metavar="HZ", help="step rate (default 1000)")
     p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")

@@ -244,7 +244,7 @@ class Calibration(_Section):
     """Record of how a tuned preset value was obtained (SPEC §6.4)."""
 
     param: Literal["mold_mass", "inertia_factor", "mold_damping"]
-    model: Literal["analytic", "fd", "fd-collocated", "spectral"]
+    model: Annotated[str, _one_of("model", ("analytic", *SCHEMES))]
     n: int | None = Field(default=None, ge=4, le=20000)
     target_resonance_hz: float | None = Field(default=None, gt=0)
     target_peak_gain: float | None = Field(default=None, gt=0)

@@ -48,10 +48,17 @@ class RunSpec:
     text: str
     origin: dict[str, Any] | None = None
 
+    def __post_init__(self) -> None:
+        # Whatever constructs one, the text is the core's: checked and normalised.
+        object.__setattr__(self, "text", _core.normalize_spec(self.text))
+
+    def __hash__(self) -> int:
+        return hash((self.text, json.dumps(self.origin, sort_keys=True)))
+
     @classmethod
     def from_text(cls, text: str, origin: dict[str, Any] | None = None) -> RunSpec:
         """Checked and normalised by the core."""
-        return cls(_core.normalize_spec(text), origin)
+        return cls(text, origin)
 
     @property
     def data(self) -> dict[str, Any]:
@@ -73,6 +80,25 @@ class RunSpec:
         """The configuration of :attr:`origin`, validated (None without one)."""
         return None if self.origin is None else validate_plant(self.origin, "the spec's origin")
 
+    def check_origin(self) -> None:
+        """Refuse an origin that describes another run than the spec: the
+        analyses read it (reference frequency, casting speed, labels), so
+        the spec written again from it must be the spec itself."""
+        config = self.config()
+        if config is None:
+            return
+        data = self.data
+        probe = data["reference"].get("probe")
+        rebuilt = build_spec(config, controller=data["controller"]["kind"], integrator=data["solver"]["integrator"],
+                             max_step=data["solver"]["max_step"],
+                             probe=None if probe is None else (probe["amplitude"], probe["frequency_hz"],
+                                                               probe["phase_deg"]),
+                             duration_s=data["duration_s"])
+        if rebuilt.text != self.text:
+            key = _first_difference(rebuilt.data, data) or "(top level)"
+            raise ConfigError(f"origin: the configuration stored with the spec disagrees with it at {key}; "
+                              "edit both alike, or write the spec again from the configuration")
+
     def to_json(self) -> str:
         """The file form: the spec and its origin."""
         return json.dumps({"spec": json.loads(self.text), "origin": self.origin}, indent=2) + "\n"
@@ -81,6 +107,23 @@ class RunSpec:
         from moldosc.io import write_text
 
         return write_text(path, self.to_json())
+
+
+def _first_difference(a: Any, b: Any, key: str = "") -> str | None:
+    """The dotted key of the first place where ``a`` and ``b`` differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in list(a) + [k for k in b if k not in a]:
+            found = _first_difference(a.get(k), b.get(k), f"{key}.{k}" if key else k)
+            if found:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b)):
+            found = _first_difference(x, y, f"{key}[{i}]")
+            if found:
+                return found
+        return None
+    return None if a == b else key
 
 
 def read_spec(path: str | Path) -> RunSpec:
@@ -92,12 +135,17 @@ def read_spec(path: str | Path) -> RunSpec:
 
         try:
             with h5py.File(path, "r") as f:
-                text = f.attrs.get("spec")
+                stored = f.attrs.get("spec")
         except OSError as exc:
             raise ConfigError(f"spec file {path}: cannot read as HDF5 ({exc})") from None
-        if text is None:
+        if stored is None:
             raise ConfigError(f"spec file {path}: this result file stores no run specification")
-        return _spec_from_file_text(str(text), path)
+        if isinstance(stored, (bytes, np.bytes_)):
+            try:
+                stored = bytes(stored).decode("utf-8")
+            except UnicodeDecodeError:
+                raise ConfigError(f"spec file {path}: its spec attribute is not UTF-8 text") from None
+        return _spec_from_file_text(str(stored), path)
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -105,20 +153,39 @@ def read_spec(path: str | Path) -> RunSpec:
     return _spec_from_file_text(text, path)
 
 
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    keys = [k for k, _ in pairs]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ValueError(f"key {repeated[0]!r} given twice")
+    return dict(pairs)
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number a run can use (JSON has no {name})")
+
+
 def _spec_from_file_text(text: str, path: Path) -> RunSpec:
     try:
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constant)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"spec file {path}: not JSON ({exc})") from None
+    except ValueError as exc:  # the hooks' refusals
+        raise ConfigError(f"spec file {path}: not a valid spec file ({exc})") from None
     if not (isinstance(data, dict) and "spec" in data):
         raise ConfigError(f"spec file {path}: expected {{\"spec\": …, \"origin\": …}} as a written spec has it")
+    extra = sorted(set(data) - {"spec", "origin"})
+    if extra:
+        raise ConfigError(f"spec file {path}: unknown key {extra[0]!r} beside spec and origin")
     origin = data.get("origin")
     if origin is not None and not isinstance(origin, dict):
         raise ConfigError(f"spec file {path}: `origin` must be a table or null")
     try:
-        return RunSpec.from_text(json.dumps(data["spec"]), origin)
+        spec = RunSpec(json.dumps(data["spec"]), origin)
     except _core.ParameterError as exc:
         raise ConfigError(f"spec file {path}: {exc}") from None
+    spec.check_origin()
+    return spec
 
 
 def build_spec(

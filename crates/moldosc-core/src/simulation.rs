@@ -248,7 +248,8 @@ impl Simulation {
         let controller = FixedStep::new(options.max_step)?;
         let mut known_start = Vec::new();
         let (stepper, len, substeps) = if options.integrator == MODAL_ETD2 {
-            if controller_states > 0 {
+            // A continuous law is integrated with the plant's full state, which the modal step does not carry.
+            if matches!(law, Law::Continuous(_)) {
                 return Err(Error::argument(
                     "integrator",
                     MODAL_ETD2,

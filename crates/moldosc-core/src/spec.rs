@@ -261,13 +261,94 @@ impl SimulationSpec {
         }
     }
 
-    /// The simulation, at its initial state.
-    pub fn build(&self) -> Result<Simulation> {
+    /// Checks every number of the spec against the range the run is
+    /// defined for, naming the key; the parameter structs check their own
+    /// fields when the plant is built.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |key: &str, v: f64, unit: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(spec_error(key, format!("{v}: must be a finite number of {unit} > 0")))
+            }
+        };
+        let finite = |key: &str, v: f64, unit: &str| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(spec_error(key, format!("{v}: must be a finite number of {unit}")))
+            }
+        };
         if let Some(d) = self.duration_s {
-            if !(d.is_finite() && d > 0.0) {
-                return Err(spec_error("duration_s", format!("{d}: must be a finite number of seconds > 0")));
+            positive("duration_s", d, "seconds")?;
+        }
+        let c = &self.controller;
+        positive("controller.rate_hz", c.rate_hz, "Hz")?;
+        if let Some(k) = c.gain {
+            positive("controller.gain", k, "m of spool per m of error")?;
+        }
+        let nyquist = 0.5 * c.rate_hz;
+        for (i, f) in c.filters.iter().enumerate() {
+            let key = |field: &str| format!("controller.filters[{i}].{field}");
+            positive(&key("frequency_hz"), f.frequency_hz, "Hz")?;
+            if f.frequency_hz >= nyquist {
+                return Err(spec_error(
+                    &key("frequency_hz"),
+                    format!("{} Hz: must be below the Nyquist frequency {nyquist} Hz of controller.rate_hz", f.frequency_hz),
+                ));
+            }
+            if !(f.zeta > 0.0 && f.zeta <= 1.0) {
+                return Err(spec_error(&key("zeta"), format!("{}: must be in (0, 1]", f.zeta)));
+            }
+            if !(f.phase_deg.abs() <= 180.0) {
+                return Err(spec_error(&key("phase_deg"), format!("{} deg: must be within [-180, 180]", f.phase_deg)));
             }
         }
+        if let ReferenceSpec::Oscillation {
+            amplitude,
+            offset,
+            frequency_schedule,
+            probe,
+        } = &self.reference
+        {
+            if !(amplitude.is_finite() && *amplitude >= 0.0) {
+                return Err(spec_error("reference.amplitude", format!("{amplitude} m: must be finite and >= 0")));
+            }
+            finite("reference.offset", *offset, "m")?;
+            for (i, &(t, f)) in frequency_schedule.iter().enumerate() {
+                if !(t.is_finite() && t >= 0.0) {
+                    return Err(spec_error(&format!("reference.frequency_schedule[{i}]"), format!("t = {t} s: must be finite and >= 0")));
+                }
+                positive(&format!("reference.frequency_schedule[{i}]"), f, "Hz")?;
+            }
+            if let Some(p) = probe {
+                finite("reference.probe.amplitude", p.amplitude, "m")?;
+                positive("reference.probe.frequency_hz", p.frequency_hz, "Hz")?;
+                finite("reference.probe.phase_deg", p.phase_deg, "degrees")?;
+            }
+        } else if let ReferenceSpec::Held { value } = &self.reference {
+            finite("reference.value", *value, "m")?;
+        }
+        if !crate::simulation::INTEGRATOR_NAMES.contains(&self.solver.integrator.as_str()) {
+            return Err(spec_error(
+                "solver.integrator",
+                format!("{:?}: must be one of {}", self.solver.integrator, crate::simulation::INTEGRATOR_NAMES.join(", ")),
+            ));
+        }
+        if let Some(h) = self.solver.max_step {
+            positive("solver.max_step", h, "seconds")?;
+        }
+        positive("solver.modal_cutoff_hz", self.solver.modal_cutoff_hz, "Hz")?;
+        if let StartSpec::Pressures { pressure_a, pressure_b } = self.start {
+            positive("start.pressure_a", pressure_a, "Pa")?;
+            positive("start.pressure_b", pressure_b, "Pa")?;
+        }
+        Ok(())
+    }
+
+    /// The simulation, at its initial state.
+    pub fn build(&self) -> Result<Simulation> {
+        self.validate()?;
         Simulation::new(self.build_plant()?, self.build_control()?, self.build_reference()?, &self.options())
     }
 

@@ -50,11 +50,13 @@ fn controller_kinds() -> Vec<(&'static str, bool, bool, bool, &'static str)> {
     LAWS.iter().map(|k| (k.name, k.has_filters, k.continuous, k.build.is_none(), k.description)).collect()
 }
 
-/// The spec's normalised JSON text (read, checked, written back): the form
-/// every result file and FMU stores.
+/// The spec's normalised JSON text (read, its numbers checked, written
+/// back): the form every result file and FMU stores.
 #[pyfunction]
 fn normalize_spec(spec: &str) -> PyResult<String> {
-    Ok(SimulationSpec::from_json(spec).map_err(to_py)?.to_json())
+    let spec = SimulationSpec::from_json(spec).map_err(to_py)?;
+    spec.validate().map_err(to_py)?;
+    Ok(spec.to_json())
 }
 
 /// The spec's digest (the FMU's GUID).
