@@ -93,6 +93,8 @@ def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
         assert main(["simulate", "--spec", str(path)]) == 2, name
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and err.count("\n") == 1, (name, err)
+    assert main(["simulate", "--spec", ""]) == 2
+    assert "--spec: spec = '': give a file name" in capsys.readouterr().err
     assert main(["simulate", "nucor-testbed", "--spec", str(tmp_path / "x.json")]) == 2
     assert "as written" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="no run specification"):

@@ -42,6 +42,7 @@ FLAGS = {
     "config_file": "--config",
     "override": "--set",
     "sample_rate": "--rate",
+    "spec": "--spec",
 }
 
 
@@ -276,7 +277,7 @@ def cmd_simulate(args) -> None:
     for flag, path in (("--out", args.out), ("--csv", args.csv), ("--write-spec", args.write_spec)):
         if path is not None:
             check_output_path(path, flag)
-    if args.spec:
+    if args.spec is not None:
         from moldosc.engine import read_spec
         from moldosc.simulate import simulate_spec
 

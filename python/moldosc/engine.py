@@ -129,6 +129,8 @@ def _first_difference(a: Any, b: Any, key: str = "") -> str | None:
 def read_spec(path: str | Path) -> RunSpec:
     """A spec from a ``--write-spec`` JSON file or from a result file
     (``simulate --out`` / ``serve --record`` HDF5, which store theirs)."""
+    if not str(path):
+        raise ConfigError("spec = '': give a file name", key="spec")
     path = Path(path)
     if path.suffix.lower() in (".h5", ".hdf5"):
         import h5py
