@@ -168,3 +168,15 @@ def test_the_frequency_schedule_is_the_core_s():
                        [operation.scheduled_frequency(x) for x in t[1:-1]], atol=0.03)
     exact = 2 * np.pi * (4.35 * 2 + (4.4 + 5.0) / 2 * 3 + 5.0 * 1)
     assert phase[-1] == pytest.approx(exact, rel=1e-13)
+
+
+def test_prepare_with_a_design_runs_that_design():
+    from moldosc.design import design_filters
+
+    plant = load_preset("nucor-testbed").with_section("discretization", n=20)
+    matched = prepare(plant, controller="p", batch=False).plant
+    design = design_filters(matched.with_section("operation", controller="imc"))
+    prepared = prepare(matched, matched=True, design=design, duration=1.0)
+    filters = prepared.spec.data["controller"]["filters"]
+    assert prepared.spec.data["controller"]["kind"] == "imc" and [f["frequency_hz"] for f in filters] == [9.2]
+    assert prepared.design is design and prepared.plant == design.plant

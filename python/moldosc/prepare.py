@@ -97,16 +97,17 @@ def prepare(
     moldosc.design.ConditionViolated
         If a filter fails the technical condition or its exact check.
     """
-    kind = controller or plant.operation.controller
-    if kind not in CONTROLLER_KINDS:
-        raise ConfigError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}", key="controller")
+    if controller is not None and controller not in CONTROLLER_KINDS:
+        raise ConfigError(f"controller = {controller!r}: must be one of {', '.join(CONTROLLER_KINDS)}",
+                          key="controller")
     matching = None
     if not matched:
         plant, matching = match_resonance(plant)
-    has_filters = CONTROLLER_KINDS[kind][0]
     if design is not None:
         plant = design.plant
-    elif has_filters:
+    kind = controller or plant.operation.controller
+    has_filters = CONTROLLER_KINDS[kind][0]
+    if design is None and has_filters:
         design = design_filters(plant.with_section("operation", controller=kind), simulate=measure)
         plant = design.plant
     external = CONTROLLER_KINDS[kind][2]
