@@ -86,6 +86,13 @@ def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
         "beside": (json.dumps(good | {"extra": 1}), "unknown key 'extra'"),
         "twice": (json.dumps(good).replace('"n": 35', '"n": 35, "n": 20000'), "key 'n' given twice"),
         "nan": (json.dumps(good).replace('"duration_s": 1.0', '"duration_s": NaN'), "NaN is not a number"),
+        "origin's law": (json.dumps(good | {"origin": good["origin"] | {"operation": good["origin"]["operation"]
+                                                                         | {"controller": "imc"}}}),
+                         "controller.kind is 'p'"),
+        "schedule past Nyquist": (json.dumps(good | {"spec": good["spec"] | {"reference": good["spec"]["reference"]
+                                                                             | {"frequency_schedule": [[0, 4.6],
+                                                                                                       [1, 5e3]]}}}),
+                                  "Nyquist"),
     }
     for name, (text, message) in cases.items():
         path = tmp_path / f"{name}.json"
@@ -180,3 +187,17 @@ def test_prepare_with_a_design_runs_that_design():
     filters = prepared.spec.data["controller"]["filters"]
     assert prepared.spec.data["controller"]["kind"] == "imc" and [f["frequency_hz"] for f in filters] == [9.2]
     assert prepared.design is design and prepared.plant == design.plant
+
+
+def test_what_cannot_run_is_refused_before_anything_is_written(tmp_path, capsys):
+    spec = tmp_path / "never.json"
+    for flags, message in ((["--timing", "continuous"], "continuous timing needs rk4"),
+                           (["--model", "fd-collocated"], "symmetric stiffness"),
+                           # A recording beyond any memory: refused up front, not an allocation abort.
+                           (["--duration", "1e9", "--no-match-resonance"], "memory")):
+        assert main(["simulate", "nucor-testbed", "--n", "20", *flags, "--write-spec", str(spec)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and not spec.exists(), err
+    assert main(["simulate", "nucor-testbed", "--n", "20", "--no-match-resonance", "--rate", "1e9",
+                 "--duration", "2.5"]) == 2
+    assert "--duration" in capsys.readouterr().err

@@ -278,7 +278,7 @@ def cmd_simulate(args) -> None:
         if path is not None:
             check_output_path(path, flag)
     if args.spec is not None:
-        from moldosc.engine import read_spec
+        from moldosc.engine import read_spec, runnable
         from moldosc.simulate import simulate_spec
 
         if args.preset or args.config or args.overrides or _simulate_overrides(args):
@@ -288,17 +288,20 @@ def cmd_simulate(args) -> None:
         if args.duration is not None:
             spec = spec.with_duration(args.duration)
         if args.write_spec:
+            runnable(spec)
             spec.write(args.write_spec)
             print(f"spec written to {args.write_spec} (digest {spec.digest})")
             return
         result = simulate_spec(spec)
     else:
+        from moldosc.engine import runnable
         from moldosc.prepare import prepare
         from moldosc.simulate import simulate_prepared
 
         plant = load_plant(args.preset, args.config, args.overrides + _simulate_overrides(args))
         prepared = prepare(plant, duration=args.duration)
         if args.write_spec:
+            runnable(prepared.spec)
             prepared.spec.write(args.write_spec)
             print(f"spec written to {args.write_spec} (digest {prepared.spec.digest}); "
                   f"`moldosc simulate --spec {args.write_spec}` runs it")

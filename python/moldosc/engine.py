@@ -29,7 +29,7 @@ from moldosc.errors import ConfigError
 from moldosc.io import atomic_path
 from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
 
-__all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run",
+__all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
            "simulation_of"]
 
 #: Recorded signals and their units (the core's channel table).
@@ -89,8 +89,12 @@ class RunSpec:
             return
         data = self.data
         probe = data["reference"].get("probe")
-        rebuilt = build_spec(config, controller=data["controller"]["kind"], integrator=data["solver"]["integrator"],
-                             max_step=data["solver"]["max_step"],
+        kind = data["controller"]["kind"]
+        if kind != EXTERNAL_CONTROLLER and kind != config.operation.controller:
+            raise ConfigError(f"origin: operation.controller = {config.operation.controller!r} but the spec's "
+                              f"controller.kind is {kind!r}: the analyses would describe another run")
+        # The external kind runs no law of the configuration's: the rest of the spec must still agree.
+        rebuilt = build_spec(config, controller=kind, max_step=data["solver"]["max_step"],
                              probe=None if probe is None else (probe["amplitude"], probe["frequency_hz"],
                                                                probe["phase_deg"]),
                              duration_s=data["duration_s"])
@@ -356,8 +360,38 @@ class RunResult:
         return Path(path)
 
 
-def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
-    """Run ``spec`` for its ``duration_s``; ``config`` defaults to its origin."""
+#: Copies of the recording alive at once while a run's signals are handed over (the core's, NumPy's rows).
+RECORDING_COPIES = 2
+
+
+def _available_memory() -> int | None:
+    """Bytes the system can give without swapping (Linux ``MemAvailable``), or None where unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _check_recording_fits(duration_s: float, rate_hz: float) -> None:
+    """Refuse, before the run, a recording larger than the memory there is."""
+    samples = duration_s * rate_hz
+    needed = samples * len(SIGNAL_UNITS) * 8 * RECORDING_COPIES
+    available = _available_memory()
+    if available is not None and needed > available:
+        raise ConfigError(f"duration = {duration_s:g} s at {rate_hz:g} Hz records {samples:.3g} samples of "
+                          f"{len(SIGNAL_UNITS)} channels ({needed / 1e9:.3g} GB), more than the "
+                          f"{available / 1e9:.3g} GB of memory available: shorten the run or lower the rate",
+                          key="duration")
+
+
+def runnable(spec: RunSpec) -> _core.Simulation:
+    """The core's simulation of ``spec`` if it can run as a batch run (a
+    duration, a control law, a recording that fits in memory), else the
+    reason as a :class:`ConfigError`."""
     duration = spec.duration_s
     if duration is None:
         raise ConfigError("duration_s: the spec has no duration (it was made for a stepped run); give one",
@@ -365,11 +399,17 @@ def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
     if spec.data["controller"]["kind"] == EXTERNAL_CONTROLLER:
         raise ConfigError(f"controller.kind = {EXTERNAL_CONTROLLER!r}: the command comes from outside at every step; "
                           "a batch run needs a control law (p, imc)", key="controller")
+    _check_recording_fits(duration, spec.data["controller"]["rate_hz"])
+    return core_simulation(spec)
+
+
+def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
+    """Run ``spec`` for its ``duration_s``; ``config`` defaults to its origin."""
+    sim = runnable(spec)
     config = config if config is not None else spec.config()
     if config is None:
         raise ConfigError("origin: the spec carries no configuration to analyse its result with")
-    sim = core_simulation(spec)
-    steps = max(1, round(duration / sim.period))
+    steps = max(1, round(spec.duration_s / sim.period))
     start = time.perf_counter()
     data = sim.run(steps)
     wall = time.perf_counter() - start

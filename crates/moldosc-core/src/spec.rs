@@ -321,6 +321,31 @@ impl SimulationSpec {
                 }
                 positive(&format!("reference.frequency_schedule[{i}]"), f, "Hz")?;
             }
+            // Filters that follow the reference move by its frequency over its initial one.
+            if let (Some(&(_, first)), Some(top)) = (
+                frequency_schedule.first(),
+                frequency_schedule.iter().map(|&(_, f)| f).reduce(f64::max),
+            ) {
+                if top >= nyquist {
+                    return Err(spec_error(
+                        "reference.frequency_schedule",
+                        format!("reaches {top} Hz: must stay below the Nyquist frequency {nyquist} Hz"),
+                    ));
+                }
+                let scale = if c.follow_reference { top / first } else { 1.0 };
+                for (i, f) in c.filters.iter().enumerate() {
+                    if f.frequency_hz * scale >= nyquist {
+                        return Err(spec_error(
+                            &format!("controller.filters[{i}].frequency_hz"),
+                            format!(
+                                "{} Hz follows the reference up to {} Hz: must stay below the Nyquist frequency {nyquist} Hz",
+                                f.frequency_hz,
+                                f.frequency_hz * scale
+                            ),
+                        ));
+                    }
+                }
+            }
             if let Some(p) = probe {
                 finite("reference.probe.amplitude", p.amplitude, "m")?;
                 positive("reference.probe.frequency_hz", p.frequency_hz, "Hz")?;

@@ -174,10 +174,17 @@ impl PySimulation {
         let width = CHANNELS.len();
         // Sample-major while recording (one cache line per step, not one per
         // channel); NumPy presents the transpose.
-        let data = py.detach(|| {
-            let mut data = Vec::with_capacity(width * steps);
-            sim.run(steps, |s| data.extend_from_slice(&s.values())).map(|_| data)
-        });
+        let values = width.checked_mul(steps).filter(|&v| v <= isize::MAX as usize / 8);
+        let mut data = Vec::new();
+        // An allocation that cannot be made is an error to report, not an abort.
+        if values.is_none_or(|v| data.try_reserve_exact(v).is_err()) {
+            return Err(bad(
+                "steps",
+                steps,
+                &format!("few enough that {width} channels of 8 bytes each fit in memory"),
+            ));
+        }
+        let data = py.detach(|| sim.run(steps, |s| data.extend_from_slice(&s.values())).map(|_| data));
         let data = data.map_err(to_py)?;
         let array = data.into_pyarray(py).reshape([steps, width])?;
         array.call_method0("transpose")
@@ -187,8 +194,11 @@ impl PySimulation {
     /// of each step [ns] (the cost of one control step for real-time use).
     fn step_times<'py>(&mut self, py: Python<'py>, steps: usize) -> PyResult<Bound<'py, PyArray1<u64>>> {
         let sim = &mut self.inner;
+        let mut times = Vec::new();
+        if times.try_reserve_exact(steps).is_err() {
+            return Err(bad("steps", steps, "few enough that their timings fit in memory"));
+        }
         let times = py.detach(|| {
-            let mut times = Vec::with_capacity(steps);
             for _ in 0..steps {
                 let start = std::time::Instant::now();
                 sim.step()?;
