@@ -406,10 +406,11 @@ def runnable(spec: RunSpec) -> _core.Simulation:
 def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
     """Run ``spec`` for its ``duration_s``; ``config`` defaults to its origin."""
     sim = runnable(spec)
+    duration = float(spec.data["duration_s"])  # present: runnable checked it
     config = config if config is not None else spec.config()
     if config is None:
         raise ConfigError("origin: the spec carries no configuration to analyse its result with")
-    steps = max(1, round(spec.duration_s / sim.period))
+    steps = max(1, round(duration / sim.period))
     start = time.perf_counter()
     data = sim.run(steps)
     wall = time.perf_counter() - start
