@@ -26,7 +26,7 @@ import numpy as np
 from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
-from moldosc.io import atomic_path
+from moldosc.io import atomic_path, write_text
 from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
@@ -108,8 +108,7 @@ class RunSpec:
         return json.dumps({"spec": json.loads(self.text), "origin": self.origin}, indent=2) + "\n"
 
     def write(self, path: str | Path) -> Path:
-        from moldosc.io import write_text
-
+        """The file form to ``path``, atomically."""
         return write_text(path, self.to_json())
 
 
