@@ -3,7 +3,9 @@ login over Basic256Sha256 SignAndEncrypt, measurements with units, checked
 writes, methods, refused credentials, a P loop closed over OPC UA."""
 
 import asyncio
+import os
 import socket
+import stat
 
 import numpy as np
 import pytest
@@ -311,3 +313,21 @@ def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_pa
             load_users(f)
     finally:
         session.stop()
+
+
+def test_the_server_key_is_private_and_an_exposed_one_is_refused(served, tmp_path):
+    session, _, _, tmp = served
+    key = tmp / "server" / "server-key.pem"
+    # Made under any umask: only the owner can read it, and its folder is the owner's.
+    assert stat.S_IMODE(key.stat().st_mode) == 0o600
+    assert stat.S_IMODE((tmp / "server").stat().st_mode) & 0o077 == 0
+    exposed = tmp_path / "exposed"
+    exposed.mkdir()
+    (exposed / "server-key.pem").write_bytes(key.read_bytes())
+    (exposed / "server-cert.der").write_bytes((tmp / "server" / "server-cert.der").read_bytes())
+    os.chmod(exposed / "server-key.pem", 0o644)
+    server = OpcUaServer(session, OpcUaOptions(endpoint=f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/",
+                                               users=USERS, cert_dir=exposed))
+    with pytest.raises(ConfigError, match="can be read by others"):
+        server.start()
+    server.stop()

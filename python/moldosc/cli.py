@@ -17,6 +17,7 @@ from moldosc import analysis
 from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
 from moldosc.config import PlantConfig, list_presets, load_plant, parameter_table
 from moldosc.errors import CORE_ERRORS, ConfigError, MoldoscError
+from moldosc.io import FIGURE_SUFFIXES
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER, INTEGRATORS
 
 EXIT_USAGE = 2
@@ -77,6 +78,24 @@ def _cells(text: str) -> int:
 
 def _cell_list(text: str) -> list[int]:
     return [_cells(part) for part in text.split(",") if part.strip()]
+
+
+def _output(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, folder: bool = False,
+            suffixes: tuple[str, ...] | None = None, required: bool = False) -> None:
+    """An output argument; every one is checked before the command starts (:func:`_check_outputs`)."""
+    action = p.add_argument(flag, metavar=metavar, help=help, required=required)
+    outputs = list(p.get_default("outputs") or [])
+    p.set_defaults(outputs=[*outputs, (action.dest, flag, folder, suffixes)])
+
+
+def _check_outputs(args) -> None:
+    """Refuse unusable output paths before any work (the rule is :mod:`moldosc.io`'s)."""
+    from moldosc.io import check_output_dir, check_output_path
+
+    for dest, flag, folder, suffixes in getattr(args, "outputs", []):
+        value = getattr(args, dest)
+        if value is not None:
+            check_output_dir(value, flag) if folder else check_output_path(value, flag, suffixes)
 
 
 def _plant_arguments(p: argparse.ArgumentParser) -> None:
@@ -270,13 +289,19 @@ def _print_summary(result, summary) -> None:
           f"mark pitch {c['mark_pitch_m'] * 1e3:.3f} mm, split cycles {c['split_cycles']}")
 
 
+def _write_results(result, summary: dict, h5: str | None, table: str | None) -> None:
+    """Both outputs or neither (a failing second one takes the first with it)."""
+    from moldosc.io import atomic_paths
+
+    wanted = [(p, w) for p, w in ((h5, lambda t: result.to_hdf5(t, summary)), (table, result.to_csv)) if p]
+    with atomic_paths([p for p, _ in wanted]) as temporaries:
+        for tmp, (_, write) in zip(temporaries, wanted):
+            write(tmp)
+
+
 def cmd_simulate(args) -> None:
     from moldosc.analysis.summary import summarize_run
-    from moldosc.io import check_output_path
 
-    for flag, path in (("--out", args.out), ("--csv", args.csv), ("--write-spec", args.write_spec)):
-        if path is not None:
-            check_output_path(path, flag)
     if args.spec is not None:
         from moldosc.engine import read_spec, runnable
         from moldosc.simulate import simulate_spec
@@ -309,10 +334,7 @@ def cmd_simulate(args) -> None:
         result = simulate_prepared(prepared)
     summary = summarize_run(result)
     data = summary.to_dict()
-    if args.out:
-        result.to_hdf5(args.out, data)
-    if args.csv:
-        result.to_csv(args.csv)
+    _write_results(result, data, args.out, args.csv)
     if args.json:
         _print_json(data)
     else:
@@ -448,9 +470,7 @@ def cmd_diagnose(args) -> None:
 
 def cmd_fmu_export(args) -> None:
     from moldosc.fmu import export_fmu
-    from moldosc.io import check_output_path
 
-    check_output_path(args.out, "--out")
     overrides = list(args.overrides) + ([f"discretization.n={args.n}"] if args.n is not None else [])
     plant = load_plant(args.preset, args.config, overrides)
     result = export_fmu(plant, args.controller, args.out)
@@ -464,10 +484,6 @@ def cmd_serve(args) -> None:
     from moldosc.serve.server import status_line
     from moldosc.serve.testbed import open_testbed
 
-    if args.record is not None:
-        from moldosc.io import check_output_path
-
-        check_output_path(args.record, "--record")
     plant = _plant(args)
     options = None
     if args.opcua:
@@ -508,12 +524,12 @@ def cmd_serve(args) -> None:
 
 
 def cmd_reproduce(args) -> None:
+    from moldosc.io import check_output_dir
     from moldosc.reports import case_report
 
     plant = load_plant(args.case, args.config, args.overrides)
     out = Path(args.out or f"reports/{plant.name}")
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out = {str(out)!r}: exists and is not a directory (a report is a folder of files)")
+    check_output_dir(out, "--out")
     report = case_report(plant, out)
     print(f"report written to {report.markdown} (figures and summary.json beside it)")
 
@@ -538,7 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmax", type=_positive_float, default=50.0, help="Hz (default 50)")
     p.add_argument("--points", type=int, default=2000, help="log-spaced points (default 2000)")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--plot", metavar="FILE.png")
+    _output(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
     p.set_defaults(func=cmd_freqresp)
 
     p = sub.add_parser("modes", help="eigenfrequencies and damping of the discretized beam (piston end held)")
@@ -554,7 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=_cell_list, required=True, metavar="N1,N2,...")
     p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], default="fd")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--plot", metavar="FILE.png")
+    _output(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
     p.set_defaults(func=cmd_discretization)
 
     p = sub.add_parser("tune", help="match one parameter to a target resonance or peak gain")
@@ -596,14 +612,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="static equilibrium (default) or servo.initial_pressure in both chambers")
     p.add_argument("--casting-speed", type=_positive_float, metavar="M_S", help="casting speed [m/s]")
     p.add_argument("--integrator", choices=INTEGRATORS)
-    p.add_argument("--out", metavar="FILE.h5", help="write every signal and the configuration (HDF5)")
-    p.add_argument("--csv", metavar="FILE.csv", help="write every signal as CSV")
+    _output(p, "--out", "FILE.h5", "write every signal, the spec and the configuration (HDF5)",
+            suffixes=(".h5", ".hdf5"))
+    _output(p, "--csv", "FILE.csv", "write every signal as CSV")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--spec", metavar="FILE", help="run a run specification as written (a --write-spec JSON file, "
                                                   "or a simulate --out / serve --record HDF5 file); --duration "
                                                   "replaces its duration")
-    p.add_argument("--write-spec", metavar="FILE.json",
-                   help="write the prepared run specification (mold mass matched, filters designed) and stop")
+    _output(p, "--write-spec", "FILE.json",
+            "write the prepared run specification (mold mass matched, filters designed) and stop")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("condition", help="closed-loop T(jω) and the technical condition Re T > 0 at a frequency")
@@ -629,7 +646,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--orders", type=int, default=6, help="harmonics analysed (default 6)")
     p.add_argument("--preset", help="check the technical condition with this model at the recording's frequency")
     _override_arguments(p)
-    p.add_argument("--out", metavar="DIR", help="write spectra.png, diagnosis.png and diagnosis.json")
+    _output(p, "--out", "DIR", "write spectra.png, diagnosis.png and diagnosis.json", folder=True)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_diagnose)
 
@@ -640,7 +657,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--controller", choices=list(CONTROLLER_KINDS), default=EXTERNAL_CONTROLLER,
                    help="none: input u drives the valve (default); p / imc: input r, internal controller")
     e.add_argument("--n", type=_cells, help="cells per half beam (spectral: degree)")
-    e.add_argument("--out", required=True, metavar="FILE.fmu")
+    _output(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True)
     e.set_defaults(func=cmd_fmu_export)
 
     p = sub.add_parser("serve", help="the plant in real time, for a production controller (UDP fast path)")
@@ -659,7 +676,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--watchdog", type=_positive_float, default=0.02, metavar="S",
                    help="external mode: silence after which the valve goes to its safe position (default 0.02)")
     p.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S seconds of wall time")
-    p.add_argument("--record", metavar="FILE.h5", help="write every step to HDF5 when stopped")
+    _output(p, "--record", "FILE.h5", "write every step to HDF5 when stopped", suffixes=(".h5", ".hdf5"))
     p.add_argument("--json", action="store_true", help="print the final status as JSON")
     p.set_defaults(func=cmd_serve)
 
@@ -672,7 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
     p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal"])
-    p.add_argument("--out", metavar="DIR", help="output folder (default reports/CASE)")
+    _output(p, "--out", "DIR", "output folder (default reports/CASE)", folder=True)
     _override_arguments(p)
     p.set_defaults(func=cmd_reproduce)
     return parser
@@ -682,6 +699,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_outputs(args)
         args.func(args)
     except (MoldoscError, *CORE_ERRORS) as exc:
         print(f"moldosc {args.command}: error: {_message(exc)}", file=sys.stderr)

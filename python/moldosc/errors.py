@@ -10,6 +10,7 @@ from moldosc._core import SimulationDiverged, SingularSystemError
 __all__ = [
     "MoldoscError",
     "ConfigError",
+    "OutputError",
     "TuningError",
     "ParameterError",
     "SimulationDiverged",
@@ -32,6 +33,11 @@ class ConfigError(MoldoscError, ValueError):
     def __init__(self, message: str, key: str | None = None):
         super().__init__(message)
         self.key = key
+
+
+class OutputError(MoldoscError, OSError):
+    """A result could not be written (a full disk, permissions changed while
+    running); nothing half-written is left behind."""
 
 
 class TuningError(MoldoscError, ValueError):

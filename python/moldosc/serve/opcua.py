@@ -15,6 +15,7 @@ import hmac
 import logging
 import math
 import os
+import stat
 import threading
 from pathlib import Path
 
@@ -172,10 +173,20 @@ class OpcUaServer:
             tokens.append(ua.AnonymousIdentityToken)
         server.set_identity_tokens(tokens)
         cert_dir = Path(self.options.cert_dir)
-        cert_dir.mkdir(parents=True, exist_ok=True)
+        cert_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
         key, cert = cert_dir / "server-key.pem", cert_dir / "server-cert.der"
-        await setup_self_signed_certificate(key, cert, uri, "localhost", [ExtendedKeyUsageOID.SERVER_AUTH],
-                                            {"commonName": "moldosc testbed"})
+        # The private key is born private: no moment in which others could read it.
+        mask = os.umask(0o077)
+        try:
+            await setup_self_signed_certificate(key, cert, uri, "localhost", [ExtendedKeyUsageOID.SERVER_AUTH],
+                                                {"commonName": "moldosc testbed"})
+        finally:
+            os.umask(mask)
+        exposed = stat.S_IMODE(key.stat().st_mode) & 0o077
+        if exposed:
+            raise ConfigError(f"cert_dir: the server's private key {key} can be read by others (mode "
+                              f"{stat.S_IMODE(key.stat().st_mode):o}); make it private (chmod 600) or remove it to "
+                              "have a new one made", key="cert_dir")
         await server.load_certificate(str(cert))
         await server.load_private_key(str(key))
 

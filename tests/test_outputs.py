@@ -1,0 +1,117 @@
+"""Outputs: every output path is checked before any work, written whole or
+not at all, with the permissions the user's umask gives (moldosc.io)."""
+
+import errno
+import os
+import stat
+
+import pytest
+
+from moldosc.cli import _write_results, main
+from moldosc.errors import OutputError
+from moldosc.io import atomic_paths, write_text
+
+#: A command with each of its outputs, fast enough to reach the writing step.
+QUICK = ["simulate", "nucor-testbed", "--duration", "2.5", "--n", "20", "--no-match-resonance"]
+
+#: (command before the output flag, flag, what a good value looks like).
+OUTPUTS = [
+    (["freqresp", "nucor-testbed", "--points", "50"], "--plot", "fr.png"),
+    (["discretization", "nucor-testbed", "--n", "20"], "--plot", "d.png"),
+    (QUICK, "--out", "run.h5"),
+    (QUICK, "--csv", "run.csv"),
+    (QUICK, "--write-spec", "run.json"),
+    (["fmu", "export", "nucor-testbed"], "--out", "t.fmu"),
+    (["serve", "nucor-testbed", "--controller", "p", "--duration", "0.2"], "--record", "r.h5"),
+]
+
+
+def _bad_paths(tmp_path, good):
+    """Paths that cannot become a result file, with what the message must say."""
+    suffix = os.path.splitext(good)[1]
+    folder = tmp_path / f"a-folder{suffix}"
+    folder.mkdir()
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    target = tmp_path / "target"
+    target.write_text("keep me")
+    link = tmp_path / f"link{os.path.splitext(good)[1]}"
+    link.symlink_to(target)
+    fifo = tmp_path / f"fifo{os.path.splitext(good)[1]}"
+    os.mkfifo(fifo)
+    long_name = "x" * 260 + os.path.splitext(good)[1]
+    return [
+        ("", "give a file name"),
+        (str(folder), "is a directory"),
+        (str(a_file / good), "is a file, not a directory"),
+        (str(link), "symbolic link"),
+        (str(fifo), "special file"),
+        (str(tmp_path / long_name), "this file system allows"),
+    ]
+
+
+@pytest.mark.parametrize("argv, flag, good", OUTPUTS, ids=[f"{a[0]} {f}" for a, f, _ in OUTPUTS])
+def test_unusable_output_paths_are_refused_before_any_work(tmp_path, capsys, argv, flag, good):
+    for path, message in _bad_paths(tmp_path, good):
+        before = sorted(p.name for p in tmp_path.iterdir())
+        assert main([*argv, flag, path]) == 2, path
+        err = capsys.readouterr().err
+        assert message in err and flag in err and err.count("\n") == 1 and "Traceback" not in err, (path, err)
+        assert sorted(p.name for p in tmp_path.iterdir()) == before, "nothing made, nothing replaced"
+    assert (tmp_path / "target").read_text() == "keep me"
+    assert stat.S_ISFIFO(os.stat(tmp_path / f"fifo{os.path.splitext(good)[1]}").st_mode)
+
+
+@pytest.mark.parametrize("argv, flag, name", [
+    (["freqresp", "nucor-testbed"], "--plot", "frplot"),
+    (["freqresp", "nucor-testbed"], "--plot", "fr.bmpx"),
+    (QUICK, "--out", "run.csv"),
+    (["fmu", "export", "nucor-testbed"], "--out", "t.zip"),
+])
+def test_an_output_with_the_wrong_extension_is_refused(tmp_path, capsys, argv, flag, name):
+    assert main([*argv, flag, str(tmp_path / name)]) == 2
+    assert "file name ends in" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir()), "no empty file, no hidden temporary"
+
+
+@pytest.mark.parametrize("argv", [["reproduce", "nucor-testbed"], ["diagnose", "recording.csv"]])
+def test_a_folder_output_that_is_a_file_is_refused(tmp_path, capsys, argv):
+    existing = tmp_path / "report"
+    existing.write_text("x")
+    assert main([*argv, "--out", str(existing)]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_outputs_follow_the_umask(tmp_path, capsys, umask, mode):
+    old = os.umask(umask)
+    try:
+        assert main([*QUICK, "--out", str(tmp_path / "run.h5"), "--csv", str(tmp_path / "run.csv")]) == 0
+        write_text(tmp_path / "note.txt", "x")
+    finally:
+        os.umask(old)
+    capsys.readouterr()
+    for name in ("run.h5", "run.csv", "note.txt"):
+        assert stat.S_IMODE(os.stat(tmp_path / name).st_mode) == mode, name
+
+
+class _FailingSecond:
+    """A result whose CSV writer meets a full disk after its HDF5 writer succeeded."""
+
+    def to_hdf5(self, path, summary):
+        path.write_text("hdf5")
+
+    def to_csv(self, path):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+
+def test_outputs_appear_together_or_not_at_all(tmp_path):
+    h5, table = tmp_path / "run.h5", tmp_path / "run.csv"
+    with pytest.raises(OutputError, match="cannot write .*run.csv: No space left on device"):
+        _write_results(_FailingSecond(), {}, str(h5), str(table))
+    assert not list(tmp_path.iterdir()), "the first output went with the second; no temporaries left"
+    with pytest.raises(OutputError):
+        with atomic_paths([tmp_path / "a.txt"]) as (tmp,):
+            tmp.write_text("half")
+            raise OSError(errno.EIO, "I/O error")
+    assert not list(tmp_path.iterdir())
