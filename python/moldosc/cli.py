@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -78,6 +79,13 @@ def _cells(text: str) -> int:
 
 def _cell_list(text: str) -> list[int]:
     return [_cells(part) for part in text.split(",") if part.strip()]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's error form: one line, then where the options are listed."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n  (`{self.prog} --help` lists the options)\n")
 
 
 def _output(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, folder: bool = False,
@@ -535,7 +543,7 @@ def cmd_reproduce(args) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="moldosc", description="Software testbed for mold oscillation systems.")
+    parser = _Parser(prog="moldosc", description="Software testbed for mold oscillation systems.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("presets", help="list the shipped plants")

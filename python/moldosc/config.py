@@ -357,7 +357,10 @@ def _format_errors(err: ValidationError, source: str) -> str:
             value = e.get("input")
             # A whole section failing a cross-field check: the message names the fields.
             lines.append(f"{key}: {msg}" if isinstance(value, dict) else f"{key} = {value!r}: {msg}")
-    return f"{source}: invalid configuration\n  " + "\n  ".join(lines)
+    # One line: the first problem in full, the others by key (a long list reads as noise at a prompt).
+    more = [line.split(" = ", 1)[0].split(": ", 1)[0] for line in lines[1:]]
+    tail = f" (and {len(more)} more: {', '.join(more)})" if more else ""
+    return f"{source}: {lines[0]}{tail}"
 
 
 def validate_plant(data: dict[str, Any], source: str) -> PlantConfig:
@@ -365,7 +368,8 @@ def validate_plant(data: dict[str, Any], source: str) -> PlantConfig:
     try:
         return PlantConfig.model_validate(data)
     except ValidationError as err:
-        raise ConfigError(_format_errors(err, source)) from None
+        first = err.errors()[0]["loc"]
+        raise ConfigError(_format_errors(err, source), key=".".join(str(p) for p in first) or None) from None
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
