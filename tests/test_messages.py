@@ -38,3 +38,20 @@ def test_several_configuration_errors_name_every_key_on_one_line(capsys):
     assert main(BAD[7]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "beam.mold_mass = -1" in line and "servo.spool_limit" in line and "operation.bogus" in line
+
+
+def test_a_negative_answer_exits_1_so_scripts_can_branch(capsys):
+    # fd-collocated at n = 20 is unstable (docs/beam.md); fd is stable for every n.
+    assert main(["modes", "nucor-testbed", "--model", "fd-collocated", "--n", "20", "--json"]) == 1
+    assert main(["modes", "nucor-testbed", "--n", "20", "--json"]) == 0
+    assert main(["discretization", "nucor-testbed", "--model", "fd-collocated", "--n", "20,48", "--json"]) == 1
+    # The plain filter at the testbed's 6th harmonic violates Re T > 0 (README); at 9.2 Hz it holds.
+    assert main(["condition", "nucor-testbed", "--frequency", "27.6", "--no-simulate", "--json"]) == 1
+    assert main(["condition", "nucor-testbed", "--frequency", "9.2", "--no-simulate", "--json"]) == 0
+    capsys.readouterr()
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.startswith("moldosc ")

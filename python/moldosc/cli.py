@@ -81,6 +81,12 @@ def _cell_list(text: str) -> list[int]:
     return [_cells(part) for part in text.split(",") if part.strip()]
 
 
+def _version() -> str:
+    from moldosc import _core
+
+    return _core.__version__
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with the project's error form: one line, then where the options are listed."""
 
@@ -162,16 +168,22 @@ def cmd_freqresp(args) -> None:
         print("  no local maximum of |H| in the range")
 
 
-def cmd_modes(args) -> None:
+#: Exit status of an analysis whose answer is "no" (an unstable model, a violated condition),
+#: so that scripts can branch on it; 2 stays the status of bad input.
+EXIT_NEGATIVE = 1
+
+
+def cmd_modes(args) -> int:
     plant = _plant(args)
     model = args.model or plant.discretization.model
     if model == "analytic":
         raise MoldoscError("model = 'analytic': modes are computed for a finite-difference model (fd, fd-collocated)")
     beam = FdBeam(plant.beam, args.n or plant.discretization.n, model)
     result = analysis.modes(beam)
+    verdict = 0 if result.stable else EXIT_NEGATIVE
     if args.json:
         _print_json(result.to_dict())
-        return
+        return verdict
     print(f"{plant.name}, {beam.label}: {len(result.modes)} modes, max Re λ = {result.max_real_eig:.4g} 1/s "
           f"({'stable' if result.stable else 'UNSTABLE'})")
     shown = result.modes if args.all else result.modes[:12]
@@ -179,18 +191,20 @@ def cmd_modes(args) -> None:
         print(f"  {m.frequency_hz:14.4f} Hz  damped {m.damped_frequency_hz:14.4f} Hz  ζ = {m.damping_ratio:.4e}")
     if len(shown) < len(result.modes):
         print(f"  … {len(result.modes) - len(shown)} more (--all)")
+    return verdict
 
 
-def cmd_discretization(args) -> None:
+def cmd_discretization(args) -> int:
     plant = _plant(args)
     study = analysis.discretization_study(plant, args.n, args.model)
+    verdict = EXIT_NEGATIVE if study.unstable_n else 0
     if args.plot:
         from moldosc.plotting import discretization_plot, save_figure
 
         save_figure(discretization_plot([study], f"{plant.name}: {args.model}"), args.plot)
     if args.json:
         _print_json(study.to_dict())
-        return
+        return verdict
     print(f"{plant.name}, {args.model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz, "
           f"damped natural {study.analytic_damped_natural_hz:.6f} Hz")
     print(f"  {'n':>5s} {'max Re λ':>12s} {'stable':>7s} {'damped [Hz]':>12s} {'/analytic':>10s} "
@@ -202,6 +216,7 @@ def cmd_discretization(args) -> None:
     if study.unstable_n:
         print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}: the one-sided boundary stencils of "
               "fd-collocated make its stiffness non-symmetric (docs/beam.md); use --model fd")
+    return verdict
 
 
 def cmd_tune(args) -> None:
@@ -389,14 +404,15 @@ def cmd_bench(args) -> None:
           f"worst {result.worst_step_us:.1f} µs, 99.9 % {result.p999_step_us:.2f} µs")
 
 
-def cmd_condition(args) -> None:
+def cmd_condition(args) -> int:
     from moldosc.checks import loop_condition
 
     plant, check = loop_condition(_plant(args), args.frequency, args.loop, simulate=not args.no_simulate,
                                   probe_amplitude=args.probe_amplitude)
+    verdict = 0 if check.satisfied else EXIT_NEGATIVE
     if args.json:
         _print_json(check.to_dict())
-        return
+        return verdict
     op = plant.operation
     print(f"{plant.name}: closed-loop response T = x_p/r at {args.frequency:g} Hz of the loop {check.loop}, "
           f"reference {1e3 * op.reference_amplitude:g} mm at {op.reference_frequency:g} Hz, "
@@ -412,6 +428,7 @@ def cmd_condition(args) -> None:
         print(f"  {'probe-phase-sensitive part A':36s} |A| = {abs(check.probe.a):.4f} (stable needs |A| < |T|)")
     print(f"  verdict: technical condition {'SATISFIED' if check.satisfied else 'VIOLATED'}: "
           f"{check.explanation()}")
+    return verdict
 
 
 def cmd_diagnose(args) -> None:
@@ -544,6 +561,7 @@ def cmd_reproduce(args) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="moldosc", description="Software testbed for mold oscillation systems.")
+    parser.add_argument("--version", action="version", version=f"moldosc {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("presets", help="list the shipped plants")
@@ -708,13 +726,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         _check_outputs(args)
-        args.func(args)
+        code = args.func(args)
     except (MoldoscError, *CORE_ERRORS) as exc:
         print(f"moldosc {args.command}: error: {_message(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:
         return 0
-    return 0
+    return code or 0
 
 
 if __name__ == "__main__":
