@@ -115,3 +115,62 @@ def test_outputs_appear_together_or_not_at_all(tmp_path):
             tmp.write_text("half")
             raise OSError(errno.EIO, "I/O error")
     assert not list(tmp_path.iterdir())
+
+
+def test_one_file_is_never_two_outputs_or_an_input_too(tmp_path, capsys):
+    spec, h5 = tmp_path / "a.json", tmp_path / "a.h5"
+    assert main([*QUICK, "--write-spec", str(spec)]) == 0
+    cases = [
+        ([*QUICK, "--out", str(h5), "--csv", str(tmp_path / "x" / ".." / "a.csv"), "--write-spec",
+          str(tmp_path / "b.json")], "--write-spec writes the spec and stops"),
+        (["simulate", "--spec", str(spec), "--write-spec", str(tmp_path / "x" / ".." / "a.json")],
+         "is the input --spec"),
+    ]
+    for argv, message in cases:
+        before = sorted(p.name for p in tmp_path.iterdir())
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+        assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert main(["simulate", "--spec", str(spec), "--out", str(h5)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", "--spec", str(h5), "--out", str(h5)]) == 2
+    assert "is the input --spec too" in capsys.readouterr().err
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+
+    monkeypatch.setattr(type(tmp_path), "write_bytes", full)
+    assert main([*QUICK, "--out", str(tmp_path / "run.h5"), "--csv", str(tmp_path / "run.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "No space left on device" in err and "run.h5" in err and ".run-" not in err
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_folder_of_outputs_appears_whole_or_not_at_all(tmp_path):
+    from moldosc.io import atomic_dir
+
+    target = tmp_path / "report"
+    with pytest.raises(OutputError, match=f"cannot write {target}/b.txt"):
+        with atomic_dir(target) as work:
+            write_text(work / "a.txt", "first")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(work / "b.txt"))
+    assert not list(tmp_path.iterdir()), "no half folder, no temporary folder"
+    target.mkdir()
+    (target / "mine.txt").write_text("kept")
+    with atomic_dir(target) as work:
+        write_text(work / "a.txt", "new")
+    assert sorted(p.name for p in target.iterdir()) == ["a.txt", "mine.txt"]
+    assert [p.name for p in tmp_path.iterdir()] == ["report"]
+
+
+def test_unreadable_inputs_and_long_folder_names_are_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"\xff\xfe garbage")
+    assert main(["show", "--config", str(bad)]) == 2
+    assert "not UTF-8" in capsys.readouterr().err
+    assert main(["reproduce", "nucor-testbed", "--out", str(tmp_path / ("c" * 260))]) == 2
+    err = capsys.readouterr().err
+    assert "File name too long" in err and err.count("\n") == 1

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -95,9 +96,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _output(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, folder: bool = False,
-            suffixes: tuple[str, ...] | None = None, required: bool = False) -> None:
+            suffixes: tuple[str, ...] | None = None, required: bool = False, default: str | None = None) -> None:
     """An output argument; every one is checked before the command starts (:func:`_check_outputs`)."""
-    action = p.add_argument(flag, metavar=metavar, help=help, required=required)
+    action = p.add_argument(flag, metavar=metavar, help=help, required=required, default=default)
     outputs = list(p.get_default("outputs") or [])
     p.set_defaults(outputs=[*outputs, (action.dest, flag, folder, suffixes)])
 
@@ -106,10 +107,28 @@ def _check_outputs(args) -> None:
     """Refuse unusable output paths before any work (the rule is :mod:`moldosc.io`'s)."""
     from moldosc.io import check_output_dir, check_output_path
 
+    # The command's inputs: no output may replace one.
+    inputs = {_resolved(getattr(args, name)): flag for name, flag in (("spec", "--spec"), ("config", "--config"),
+                                                                      ("file", "the recording"))
+              if getattr(args, name, None)}
+    seen: dict[Path, str] = {}
     for dest, flag, folder, suffixes in getattr(args, "outputs", []):
         value = getattr(args, dest)
-        if value is not None:
-            check_output_dir(value, flag) if folder else check_output_path(value, flag, suffixes)
+        if value is None:
+            continue
+        path = check_output_dir(value, flag) if folder else check_output_path(value, flag, suffixes)
+        where = _resolved(path)
+        for taken, by in ((inputs, "the input"), (seen, "the output")):
+            if where in taken:
+                raise ConfigError(f"{flag} = {str(value)!r} is {by} {taken[where]} too: give each file its own name",
+                                  key=None)
+        seen[where] = flag
+    if getattr(args, "write_spec", None) and (getattr(args, "out", None) or getattr(args, "csv", None)):
+        raise ConfigError("--write-spec writes the spec and stops: it runs nothing for --out / --csv to hold")
+
+
+def _resolved(path) -> Path:
+    return Path(os.path.abspath(os.path.expanduser(os.fspath(path))))
 
 
 def _plant_arguments(p: argparse.ArgumentParser) -> None:
@@ -455,9 +474,11 @@ def cmd_diagnose(args) -> None:
         conditions = [c.to_dict() for c in diagnosis_conditions(d, model)]
     result = d.to_dict() | {"condition": conditions}
     if args.out:
+        from moldosc.io import atomic_dir
         from moldosc.reports.diagnosis import write_diagnosis
 
-        write_diagnosis(d, result, args.out, Path(args.file).name)
+        with atomic_dir(args.out) as work:
+            write_diagnosis(d, result, work, Path(args.file).name)
     if args.json:
         _print_json(result)
         return
@@ -514,7 +535,8 @@ def cmd_serve(args) -> None:
     if args.opcua:
         from moldosc.serve.opcua import OpcUaOptions, load_users
 
-        options = OpcUaOptions(endpoint=args.opcua, users=load_users(args.users), cert_dir=Path(args.cert_dir),
+        cert_dir = Path(args.cert_dir or ".moldosc-opcua")
+        options = OpcUaOptions(endpoint=args.opcua, users=load_users(args.users), cert_dir=cert_dir,
                                allow_anonymous=args.allow_anonymous, allow_insecure=args.allow_insecure,
                                allow_remote=args.allow_remote)
         for flag, on in (("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
@@ -549,14 +571,16 @@ def cmd_serve(args) -> None:
 
 
 def cmd_reproduce(args) -> None:
-    from moldosc.io import check_output_dir
+    from moldosc.io import atomic_dir, check_output_dir
     from moldosc.reports import case_report
 
     plant = load_plant(args.case, args.config, args.overrides)
     out = Path(args.out or f"reports/{plant.name}")
     check_output_dir(out, "--out")
-    report = case_report(plant, out)
-    print(f"report written to {report.markdown} (figures and summary.json beside it)")
+    # Built aside and moved in when complete: a failure leaves no half report.
+    with atomic_dir(out) as work:
+        report = case_report(plant, work)
+    print(f"report written to {out / report.markdown.name} (figures and summary.json beside it)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -640,13 +664,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--integrator", choices=INTEGRATORS)
     _output(p, "--out", "FILE.h5", "write every signal, the spec and the configuration (HDF5)",
             suffixes=(".h5", ".hdf5"))
-    _output(p, "--csv", "FILE.csv", "write every signal as CSV")
+    _output(p, "--csv", "FILE.csv", "write every signal as CSV", suffixes=(".csv",))
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--spec", metavar="FILE", help="run a run specification as written (a --write-spec JSON file, "
                                                   "or a simulate --out / serve --record HDF5 file); --duration "
                                                   "replaces its duration")
     _output(p, "--write-spec", "FILE.json",
-            "write the prepared run specification (mold mass matched, filters designed) and stop")
+            "write the prepared run specification (mold mass matched, filters designed) and stop "
+            "(no other output)", suffixes=(".json",))
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("condition", help="closed-loop T(jω) and the technical condition Re T > 0 at a frequency")
@@ -694,8 +719,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")
     p.add_argument("--opcua", metavar="ENDPOINT", help="serve OPC UA, e.g. opc.tcp://127.0.0.1:4840/moldosc/")
     p.add_argument("--users", metavar="FILE", help="OPC UA users, user:password per line (else $MOLDOSC_OPCUA_USERS)")
-    p.add_argument("--cert-dir", default=".moldosc-opcua", metavar="DIR",
-                   help="where the server's certificate is created on first start (default .moldosc-opcua)")
+    _output(p, "--cert-dir", "DIR", "where the server's certificate is created on first start (default "
+            ".moldosc-opcua)", folder=True)
     p.add_argument("--allow-anonymous", action="store_true", help="OPC UA: accept anonymous clients (warns)")
     p.add_argument("--allow-insecure", action="store_true", help="OPC UA: offer the None security policy (warns)")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback --udp / --opcua addresses")
@@ -732,6 +757,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except BrokenPipeError:
         return 0
+    except KeyboardInterrupt:
+        print(f"moldosc {args.command}: interrupted", file=sys.stderr)
+        return 130
     return code or 0
 
 

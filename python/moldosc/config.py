@@ -420,6 +420,9 @@ def load_plant(
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"config_file = {str(path)!r}: cannot read ({exc.strerror})", key="config_file") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"config_file = {str(path)!r}: not UTF-8 text (byte {exc.start}); a configuration is "
+                              "a TOML file", key="config_file") from None
         user = _resolve_base(_read_toml(text, str(path)), str(path))
         data = _deep_merge(data, user)
         source = f"{source} + {path}" if source else str(path)

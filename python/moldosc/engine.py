@@ -26,7 +26,7 @@ import numpy as np
 from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
-from moldosc.io import atomic_path, write_text
+from moldosc.io import atomic_path, write_hdf5, write_text
 from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
@@ -334,20 +334,18 @@ class RunResult:
         """Write all signals (``/signals/NAME``, with units), the spec
         (attribute ``spec``, with ``spec_origin``) and the metadata (JSON
         attributes) to ``path``, atomically."""
-        import h5py
+        def build(f) -> None:
+            group = f.create_group("signals")
+            for name, values in self.signals.items():
+                ds = group.create_dataset(name, data=values, compression="gzip", shuffle=True)
+                ds.attrs["unit"] = SIGNAL_UNITS[name]
+            f.attrs["moldosc_version"] = _core.__version__
+            f.attrs["spec"] = self.spec.to_json()
+            f.attrs["metadata"] = json.dumps(self.metadata())
+            if summary is not None:
+                f.attrs["summary"] = json.dumps(summary)
 
-        with atomic_path(path) as tmp:
-            with h5py.File(tmp, "w") as f:
-                group = f.create_group("signals")
-                for name, values in self.signals.items():
-                    ds = group.create_dataset(name, data=values, compression="gzip", shuffle=True)
-                    ds.attrs["unit"] = SIGNAL_UNITS[name]
-                f.attrs["moldosc_version"] = _core.__version__
-                f.attrs["spec"] = self.spec.to_json()
-                f.attrs["metadata"] = json.dumps(self.metadata())
-                if summary is not None:
-                    f.attrs["summary"] = json.dumps(summary)
-        return Path(path)
+        return write_hdf5(path, build)
 
     def to_csv(self, path: str | Path) -> Path:
         """Write all signals as CSV columns named ``NAME [unit]``, atomically."""

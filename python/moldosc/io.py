@@ -21,13 +21,14 @@ import json
 import os
 import stat
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 from moldosc.errors import ConfigError, OutputError
 
-__all__ = ["FIGURE_SUFFIXES", "atomic_path", "atomic_paths", "check_output_dir", "check_output_path",
-           "write_json", "write_text"]
+__all__ = ["FIGURE_SUFFIXES", "atomic_dir", "atomic_path", "atomic_paths", "check_output_dir", "check_output_path",
+           "write_hdf5", "write_json", "write_text"]
 
 #: Figure formats a figure output accepts (matplotlib picks the format from the suffix).
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
@@ -36,11 +37,15 @@ FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 _TEMPORARY_EXTRA = 10
 
 
-def _file_mode() -> int:
-    """``0666 & ~umask``: what ``open(..., "w")`` would give a new file."""
+def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
-    return 0o666 & ~mask
+    return mask
+
+
+def _file_mode() -> int:
+    """``0666 & ~umask``: what ``open(..., "w")`` would give a new file."""
+    return 0o666 & ~_umask()
 
 
 def _exists(path: Path) -> bool:
@@ -108,15 +113,26 @@ def check_output_dir(path: str | os.PathLike, key: str) -> Path:
     if not text:
         raise ConfigError(f"{key} = '': give a folder name", key=key)
     path = Path(text)
-    if path.exists() and not path.is_dir():
+    _writable_ancestor(path, key, text)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise ConfigError(f"{key}: {text[:60]!r}…: {exc.strerror}", key=key) from None
+    if not stat.S_ISDIR(mode):
         raise ConfigError(f"{key} = {text!r}: exists and is not a directory (this output is a folder of files)",
                           key=key)
-    if path.is_dir():
-        if not os.access(path, os.W_OK | os.X_OK):
-            raise ConfigError(f"{key} = {text!r}: is not a writable directory", key=key)
-        return path
-    _writable_ancestor(path, key, text)
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"{key} = {text!r}: is not a writable directory", key=key)
     return path
+
+
+def _renamed(text: str, names: dict[str, str]) -> str:
+    """``text`` with temporary paths replaced by the outputs they stand for."""
+    for temporary, target in names.items():
+        text = text.replace(temporary, target)
+    return text
 
 
 @contextlib.contextmanager
@@ -142,6 +158,9 @@ def atomic_paths(paths: Sequence[str | os.PathLike]) -> Iterator[list[Path]]:
             os.chmod(tmp, mode)
         for tmp, target in zip(temporaries, targets):
             os.replace(tmp, target)
+    except OutputError as exc:
+        # A writer that itself writes atomically failed: its message names our temporaries.
+        raise OutputError(_renamed(str(exc), {str(t): str(g) for t, g in zip(temporaries, targets)})) from None
     except OSError as exc:
         named = {str(t): str(g) for t, g in zip(temporaries, targets)}
         where = named.get(str(exc.filename), exc.filename) if exc.filename else ", ".join(map(str, targets))
@@ -157,6 +176,56 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """:func:`atomic_paths` for one output."""
     with atomic_paths([path]) as (tmp,):
         yield tmp
+
+
+def write_hdf5(path: str | os.PathLike, build: Callable[[Any], None]) -> Path:
+    """Write an HDF5 file that ``build(file)`` fills, atomically.
+
+    The file is built in memory and written to disk by Python, so a full disk
+    or a vanished folder is an :class:`OutputError` like any other output's,
+    never a failure inside HDF5's own close (which can take the process down).
+    """
+    import io as _io
+
+    import h5py
+
+    buffer = _io.BytesIO()
+    with h5py.File(buffer, "w") as f:
+        build(f)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buffer.getbuffer())
+    return Path(path)
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path`` to fill; on success its files
+    take their places in ``path`` (made if missing; same-named files are
+    replaced, others left), on failure it is removed: a folder of outputs is
+    never left half-written."""
+    import shutil
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        work = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}-"))
+    except OSError as exc:
+        raise OutputError(f"cannot write {target}: {exc.strerror or exc}") from None
+    try:
+        yield work
+        os.chmod(work, 0o777 & ~_umask())
+        if not target.exists():
+            os.replace(work, target)
+        else:
+            for item in sorted(work.iterdir()):
+                os.replace(item, target / item.name)
+    except OutputError as exc:
+        raise OutputError(_renamed(str(exc), {str(work): str(target)})) from None
+    except OSError as exc:
+        where = _renamed(str(exc.filename), {str(work): str(target)}) if exc.filename else str(target)
+        raise OutputError(f"cannot write {where}: {exc.strerror or exc}") from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:

@@ -16,7 +16,7 @@ from moldosc import _core
 from moldosc.config import PlantConfig
 from moldosc.engine import RunSpec, core_simulation
 from moldosc.errors import ConfigError
-from moldosc.io import atomic_path
+from moldosc.io import write_hdf5
 from moldosc.prepare import prepare
 from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
 
@@ -69,21 +69,20 @@ class RealtimeSession:
 
     def write_recording(self, path: str | Path, status: dict) -> Path:
         """Every recorded sample to HDF5 (``/signals/NAME`` with units), atomically."""
-        import h5py
-
         data = self.realtime.take_recording()
-        with atomic_path(path) as tmp:
-            with h5py.File(tmp, "w") as f:
-                group = f.create_group("signals")
-                for (name, unit), row in zip(RECORD_CHANNELS.items(), data):
-                    ds = group.create_dataset(name, data=np.ascontiguousarray(row), compression="gzip")
-                    ds.attrs["unit"] = unit
-                f.attrs["moldosc_version"] = _core.__version__
-                f.attrs["status"] = json.dumps(status)
-                f.attrs["config"] = self.plant.model_dump_json()
-                f.attrs["controller"] = self.controller
-                f.attrs["spec"] = self.spec.to_json()
-        return Path(path)
+
+        def build(f) -> None:
+            group = f.create_group("signals")
+            for (name, unit), row in zip(RECORD_CHANNELS.items(), data):
+                ds = group.create_dataset(name, data=np.ascontiguousarray(row), compression="gzip")
+                ds.attrs["unit"] = unit
+            f.attrs["moldosc_version"] = _core.__version__
+            f.attrs["status"] = json.dumps(status)
+            f.attrs["config"] = self.plant.model_dump_json()
+            f.attrs["controller"] = self.controller
+            f.attrs["spec"] = self.spec.to_json()
+
+        return write_hdf5(path, build)
 
 
 def start_session(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0,
