@@ -55,3 +55,23 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
     assert exit_.value.code == 0 and capsys.readouterr().out.startswith("moldosc ")
+
+
+def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
+    import numpy as np
+
+    t = np.arange(0, 3, 5e-4)
+    rec = tmp_path / "rec.csv"
+    np.savetxt(rec, np.column_stack([t, 3e-3 * np.sin(2 * np.pi * 4.6 * t), -3e-3 * np.sin(2 * np.pi * 4.6 * t)]),
+               delimiter=",", header="time,piston,mold", comments="")
+    cases = [
+        (["simulate", "nucor-testbed", "--controller", "p", "--imc-frequencies", "9.2"], "has no filters"),
+        (["freqresp", "nucor-testbed", "--model", "analytic", "--n", "35"], "has no cells"),
+        (["diagnose", str(rec), "--rate", "2000"], "has a time column"),
+        (["diagnose", str(rec), "--mold", "mold", "--mold-acceleration", "mold"], "not both"),
+        (["diagnose", str(rec), "--set", "beam.mold_mass=2300"], "give --preset"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err

@@ -198,6 +198,9 @@ def beam_model(plant: PlantConfig | BeamConfig, model: str | None = None, n: int
     if model not in MODEL_NAMES:
         raise ConfigError(f"model = {model!r}: must be one of {', '.join(MODEL_NAMES)}")
     if model == "analytic":
+        if n is not None:
+            raise ConfigError(f"n = {n}: the analytic model is continuous and has no cells; leave n out or choose "
+                              "a discretized model", key="cells")
         return AnalyticBeam(beam)
     if n is None:
         if disc is None:

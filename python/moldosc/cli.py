@@ -282,6 +282,9 @@ def _simulate_overrides(args) -> list[str]:
         "integrator": args.integrator,
     }
     if args.imc_frequencies is not None:
+        if args.controller == "p":
+            raise ConfigError("--imc-frequencies with --controller p: the P controller has no filters; give "
+                              "--controller imc or leave the frequencies out")
         op["imc_frequencies"] = args.imc_frequencies
         if args.controller is None:
             # Naming filter frequencies asks for the filter.
@@ -454,13 +457,19 @@ def cmd_diagnose(args) -> None:
     from moldosc.analysis.diagnosis import diagnose_signals
     from moldosc.recordings import is_acceleration, read_recording, sample_times
 
+    if args.mold and args.mold_acceleration:
+        raise ConfigError("--mold and --mold-acceleration: the mold is one signal; give its position or its "
+                          "acceleration, not both")
+    if (args.config or args.overrides) and not args.preset:
+        raise ConfigError("--config / --set modify the --preset model the condition is checked with: give --preset")
     rec = read_recording(args.file)
     piston = rec.get(args.piston, "piston position")
     if args.mold_acceleration:
         mold, acceleration = rec.get(args.mold_acceleration, "mold acceleration"), True
     else:
-        mold = rec.get(args.mold, "mold position")
-        acceleration = is_acceleration(rec.unit(args.mold))
+        column = args.mold or "mold"
+        mold = rec.get(column, "mold position")
+        acceleration = is_acceleration(rec.unit(column))
     reference = rec.get(args.reference, "reference") if args.reference else (
         rec.get("reference", "reference") if rec.has("reference") else None)
     t = sample_times(rec, args.rate, piston.size)
@@ -690,7 +699,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("diagnose", help="harmonics, amplification, resonance and filter advice from a recording")
     p.add_argument("file", help="recording: .csv (header row), .mat or .h5/.hdf5")
     p.add_argument("--piston", default="piston", metavar="COL", help="piston position column (default: piston)")
-    p.add_argument("--mold", default="mold", metavar="COL", help="mold position column (default: mold)")
+    p.add_argument("--mold", metavar="COL", help="mold position column (default: mold)")
     p.add_argument("--mold-acceleration", metavar="COL", help="use a mold acceleration column instead [m/s²]")
     p.add_argument("--reference", metavar="COL", help="reference column (default: 'reference' if present)")
     p.add_argument("--rate", type=_positive_float, metavar="HZ", help="sample rate, if there is no time column")

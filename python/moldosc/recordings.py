@@ -187,4 +187,7 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(f"sample_rate = {rate_hz}: must be a finite number of Hz > 0", key="sample_rate")
         return np.arange(length) / rate_hz
+    if rate_hz is not None:
+        raise ConfigError(f"sample_rate = {rate_hz:g} Hz: {recording.source} has a time column, which sets the "
+                          "sampling; leave the rate out", key="sample_rate")
     return t
