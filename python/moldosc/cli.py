@@ -19,7 +19,7 @@ from moldosc import analysis
 from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
 from moldosc.config import PlantConfig, list_presets, load_plant, parameter_table
 from moldosc.errors import CORE_ERRORS, ConfigError, MoldoscError
-from moldosc.io import FIGURE_SUFFIXES
+from moldosc.io import FIGURE_SUFFIXES, atomic_dir, atomic_paths, check_output_dir, check_output_path
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER, INTEGRATORS
 
 EXIT_USAGE = 2
@@ -105,8 +105,6 @@ def _output(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, f
 
 def _check_outputs(args) -> None:
     """Refuse unusable output paths before any work (the rule is :mod:`moldosc.io`'s)."""
-    from moldosc.io import check_output_dir, check_output_path
-
     # The command's inputs: no output may replace one.
     inputs = {_resolved(getattr(args, name)): flag for name, flag in (("spec", "--spec"), ("config", "--config"),
                                                                       ("file", "the recording"))
@@ -120,11 +118,8 @@ def _check_outputs(args) -> None:
         where = _resolved(path)
         for taken, by in ((inputs, "the input"), (seen, "the output")):
             if where in taken:
-                raise ConfigError(f"{flag} = {str(value)!r} is {by} {taken[where]} too: give each file its own name",
-                                  key=None)
+                raise ConfigError(f"{flag} = {str(value)!r} is {by} {taken[where]} too: give each file its own name")
         seen[where] = flag
-    if getattr(args, "write_spec", None) and (getattr(args, "out", None) or getattr(args, "csv", None)):
-        raise ConfigError("--write-spec writes the spec and stops: it runs nothing for --out / --csv to hold")
 
 
 def _resolved(path) -> Path:
@@ -336,8 +331,6 @@ def _print_summary(result, summary) -> None:
 
 def _write_results(result, summary: dict, h5: str | None, table: str | None) -> None:
     """Both outputs or neither (a failing second one takes the first with it)."""
-    from moldosc.io import atomic_paths
-
     wanted = [(p, w) for p, w in ((h5, lambda t: result.to_hdf5(t, summary)), (table, result.to_csv)) if p]
     with atomic_paths([p for p, _ in wanted]) as temporaries:
         for tmp, (_, write) in zip(temporaries, wanted):
@@ -347,6 +340,8 @@ def _write_results(result, summary: dict, h5: str | None, table: str | None) -> 
 def cmd_simulate(args) -> None:
     from moldosc.analysis.summary import summarize_run
 
+    if args.write_spec and (args.out or args.csv):
+        raise ConfigError("--write-spec writes the spec and stops: it runs nothing for --out / --csv to hold")
     if args.spec is not None:
         from moldosc.engine import read_spec, runnable
         from moldosc.simulate import simulate_spec
@@ -483,7 +478,6 @@ def cmd_diagnose(args) -> None:
         conditions = [c.to_dict() for c in diagnosis_conditions(d, model)]
     result = d.to_dict() | {"condition": conditions}
     if args.out:
-        from moldosc.io import atomic_dir
         from moldosc.reports.diagnosis import write_diagnosis
 
         with atomic_dir(args.out) as work:
@@ -580,7 +574,6 @@ def cmd_serve(args) -> None:
 
 
 def cmd_reproduce(args) -> None:
-    from moldosc.io import atomic_dir, check_output_dir
     from moldosc.reports import case_report
 
     plant = load_plant(args.case, args.config, args.overrides)

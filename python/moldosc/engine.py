@@ -27,7 +27,7 @@ from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_path, write_hdf5, write_text
-from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
+from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
            "simulation_of"]
@@ -214,7 +214,7 @@ def build_spec(
     op = plant.operation
     kind = controller or op.controller
     filters = []
-    if kind == "imc":
+    if kind in CONTROLLER_KINDS and CONTROLLER_KINDS[kind][0]:  # a kind with filters (the core refuses others)
         phases = list(op.imc_phases or [0.0] * len(op.filter_frequencies))
         filters = [{"frequency_hz": f, "zeta": op.imc_zeta, "phase_deg": p}
                    for f, p in zip(op.filter_frequencies, phases)]

@@ -19,9 +19,11 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import stat
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +75,17 @@ def _writable_ancestor(path: Path, key: str, text: str) -> Path:
     return parent
 
 
+def _existing_mode(path: Path, key: str, text: str, *, follow: bool) -> int | None:
+    """``st_mode`` of ``path`` (of the link itself unless ``follow``), None if it does not exist."""
+    try:
+        return (os.stat(path) if follow else os.lstat(path)).st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        shown = text if len(text) <= 80 else text[:60] + "…"
+        raise ConfigError(f"{key} = {shown!r}: {exc.strerror}", key=key) from None
+
+
 def check_output_path(path: str | os.PathLike, key: str, suffixes: Sequence[str] | None = None) -> Path:
     """``path`` as a file output, or a :class:`ConfigError` naming ``key`` and why not."""
     text = os.fspath(path)
@@ -90,12 +103,9 @@ def check_output_path(path: str | os.PathLike, key: str, suffixes: Sequence[str]
         raise ConfigError(f"{key}: the file name {path.name[:40]!r}… is {len(os.fsencode(path.name))} bytes; this "
                           f"file system allows {name_max - _TEMPORARY_EXTRA} (with room for the temporary name)",
                           key=key)
-    try:
-        mode = os.lstat(path).st_mode
-    except FileNotFoundError:
+    mode = _existing_mode(path, key, text, follow=False)
+    if mode is None:
         return path
-    except OSError as exc:
-        raise ConfigError(f"{key} = {text!r}: {exc.strerror}", key=key) from None
     if stat.S_ISLNK(mode):
         raise ConfigError(f"{key} = {text!r}: is a symbolic link; the result would replace the link, not write "
                           "its target: give the target's path", key=key)
@@ -114,12 +124,10 @@ def check_output_dir(path: str | os.PathLike, key: str) -> Path:
         raise ConfigError(f"{key} = '': give a folder name", key=key)
     path = Path(text)
     _writable_ancestor(path, key, text)
-    try:
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
+    # A symlinked folder is a folder: its files go where it points.
+    mode = _existing_mode(path, key, text, follow=True)
+    if mode is None:
         return path
-    except OSError as exc:
-        raise ConfigError(f"{key}: {text[:60]!r}…: {exc.strerror}", key=key) from None
     if not stat.S_ISDIR(mode):
         raise ConfigError(f"{key} = {text!r}: exists and is not a directory (this output is a folder of files)",
                           key=key)
@@ -185,11 +193,9 @@ def write_hdf5(path: str | os.PathLike, build: Callable[[Any], None]) -> Path:
     or a vanished folder is an :class:`OutputError` like any other output's,
     never a failure inside HDF5's own close (which can take the process down).
     """
-    import io as _io
-
     import h5py
 
-    buffer = _io.BytesIO()
+    buffer = BytesIO()
     with h5py.File(buffer, "w") as f:
         build(f)
     with atomic_path(path) as tmp:
@@ -203,8 +209,6 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     take their places in ``path`` (made if missing; same-named files are
     replaced, others left), on failure it is removed: a folder of outputs is
     never left half-written."""
-    import shutil
-
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     try:

@@ -118,9 +118,6 @@ impl FeedbackLaw for MyProportional {
     fn kind(&self) -> &'static str {
         "my-p"
     }
-    fn dc_gain(&self) -> f64 {
-        self.gain
-    }
     fn uses_mold(&self) -> bool {
         self.reads_mold
     }

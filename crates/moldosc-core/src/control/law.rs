@@ -5,7 +5,7 @@
 //! command) and, where it has one, in continuous time ([`ContinuousLaw`],
 //! its states integrated with the plant's). The simulation only talks to
 //! these traits; which laws exist, by name, is the table in
-//! [`super::registry`]. See `docs/extending.md` for the path to add one.
+//! [`super::registry`]. See `docs/extending-laws.md` for the path to add one.
 
 use std::fmt::Debug;
 
@@ -54,9 +54,6 @@ pub type LawStateSpace = (DMatrix<f64>, Vec<f64>, Vec<f64>, f64);
 pub trait FeedbackLaw: Debug + Send + Sync {
     /// The registry name of its kind (`p`, `imc`, …).
     fn kind(&self) -> &'static str;
-    /// Spool per metre of a constant error at rest: the start at the static
-    /// equilibrium puts the piston where this law holds the load.
-    fn dc_gain(&self) -> f64;
     /// Whether [`Measured::mold`] must be filled.
     fn uses_mold(&self) -> bool {
         false
@@ -82,7 +79,8 @@ pub trait DiscreteLaw: Debug + Send + Sync {
     fn update(&mut self, m: &Measured) -> Command;
     /// The rest state for a constant error `e`.
     fn settle(&mut self, error: f64);
-    /// `C(1)`: spool per metre of a constant error.
+    /// `C(1)`: spool per metre of a constant error at rest (the start at the
+    /// static equilibrium puts the piston where the law holds the load).
     fn dc_gain(&self) -> f64;
     fn state(&self) -> Vec<f64>;
     fn state_len(&self) -> usize;

@@ -256,9 +256,6 @@ impl FeedbackLaw for ControlLaw {
             "imc"
         }
     }
-    fn dc_gain(&self) -> f64 {
-        ControlLaw::dc_gain(self)
-    }
     fn discretize(&self, period: f64) -> Result<Box<dyn DiscreteLaw>> {
         Ok(Box::new(DiscreteController::new(self, period)?))
     }
