@@ -7,7 +7,8 @@ import stat
 
 import pytest
 
-from moldosc.cli import _write_results, main
+from moldosc.cli import main
+from moldosc.cli.simulate import write_results
 from moldosc.errors import OutputError
 from moldosc.io import atomic_paths, write_text
 
@@ -108,7 +109,7 @@ class _FailingSecond:
 def test_outputs_appear_together_or_not_at_all(tmp_path):
     h5, table = tmp_path / "run.h5", tmp_path / "run.csv"
     with pytest.raises(OutputError, match="cannot write .*run.csv: No space left on device"):
-        _write_results(_FailingSecond(), {}, str(h5), str(table))
+        write_results(_FailingSecond(), {}, str(h5), str(table))
     assert not list(tmp_path.iterdir()), "the first output went with the second; no temporaries left"
     with pytest.raises(OutputError):
         with atomic_paths([tmp_path / "a.txt"]) as (tmp,):

@@ -1,0 +1,5 @@
+import sys
+
+from moldosc.cli import main
+
+sys.exit(main())

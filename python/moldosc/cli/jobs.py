@@ -1,0 +1,75 @@
+"""Long jobs: bench and reproduce."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from moldosc.cli.common import output_argument, override_arguments, print_json
+from moldosc.config import load_plant
+from moldosc.io import atomic_dir, check_output_dir
+
+
+def cmd_bench(args) -> None:
+    from moldosc.benchmarks import run_bench
+
+    if args.fmu:
+        from moldosc.benchmarks.fmu import fmu_step_cost
+
+        costs = fmu_step_cost()
+        if args.json:
+            print_json([c.__dict__ | {"realtime_factor": c.realtime_factor} for c in costs])
+            return
+        print(f"{'FMU controller':14s} {'steps':>6s} {'median [µs]':>12s} {'99.9 % [µs]':>12s} {'worst [µs]':>11s} "
+              f"{'× real time':>12s} {'core step [µs]':>15s}")
+        for cost in costs:
+            print(f"{cost.controller:14s} {cost.steps:6d} {cost.median_us:12.2f} {cost.p999_us:12.2f} "
+                  f"{cost.worst_us:11.1f} {cost.realtime_factor:12.1f} {cost.core_median_us:15.3f}")
+        print("one step = fmi2SetReal + fmi2DoStep(0.5 ms) + fmi2GetReal through FMPy (ctypes); core step = "
+              "Simulation.step inside Rust")
+        return
+
+    quiet = (lambda _msg: None) if args.json else (lambda msg: print(f"  … {msg}", file=sys.stderr))
+    result = run_bench(quick=args.quick, repeat=args.repeat, progress=quiet)
+    if args.json:
+        print_json(result.to_dict())
+        return
+    print(f"{'solver':12s} {'n':>4s} {'sim [s]':>8s} {'wall [s]':>9s} {'× real time':>12s} {'max|Δx_m| [m]':>14s} "
+          f"{'max|Δx_p| [m]':>14s} {'peak MB':>8s} {'set-up [s]':>10s}  note")
+    for r in result.rows:
+        err = lambda v: f"{v:14.2e}" if v is not None else f"{'-':>14s}"  # noqa: E731
+        print(f"{r.solver:12s} {r.n:4d} {r.simulated_s:8.3g} {r.wall_s:9.4f} {r.realtime_factor:12.1f} "
+              f"{err(r.max_err_xm_m)} {err(r.max_err_xp_m)} {r.peak_mem_mb:8.0f} {r.setup_s:10.4f}  {r.note}")
+    c = result.reference_check
+    if c:
+        print(f"reference for n > 35 (modal-etd2, fine) vs rk4 at n = 35: max|Δx_m| {c['max_diff_xm_m']:.2e} m, "
+              f"max|Δx_p| {c['max_diff_xp_m']:.2e} m")
+    print(f"one 2 kHz control step (modal-etd2, n = 35, {result.step_count} steps): "
+          f"worst {result.worst_step_us:.1f} µs, 99.9 % {result.p999_step_us:.2f} µs")
+
+def cmd_reproduce(args) -> None:
+    from moldosc.reports import case_report
+
+    plant = load_plant(args.case, args.config, args.overrides)
+    out = Path(args.out or f"reports/{plant.name}")
+    check_output_dir(out, "--out")
+    # Built aside and moved in when complete: a failure leaves no half report.
+    with atomic_dir(out) as work:
+        report = case_report(plant, work)
+    print(f"report written to {out / report.markdown.name} (figures and summary.json beside it)")
+
+
+def register(sub) -> None:
+    """Add this module's commands to the ``moldosc`` parser."""
+    p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
+    p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")
+    p.add_argument("--repeat", type=int, default=3, help="runs per moldosc configuration (median; default 3)")
+    p.add_argument("--fmu", action="store_true", help="instead: the cost of one FMU step through FMPy")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
+    p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal"])
+    output_argument(p, "--out", "DIR", "output folder (default reports/CASE)", folder=True)
+    override_arguments(p)
+    p.set_defaults(func=cmd_reproduce)

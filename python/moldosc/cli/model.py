@@ -1,0 +1,165 @@
+"""Commands about the plant model: presets, show, freqresp, modes, discretization, tune."""
+
+from __future__ import annotations
+
+from moldosc import analysis
+from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
+from moldosc.cli.common import (
+    EXIT_NEGATIVE,
+    cell_list,
+    cells,
+    output_argument,
+    plant_arguments,
+    plant_of,
+    positive_float,
+    print_json,
+)
+from moldosc.config import list_presets, load_plant, parameter_table
+from moldosc.errors import MoldoscError
+from moldosc.io import FIGURE_SUFFIXES
+
+
+def cmd_presets(args) -> None:
+    for name in list_presets():
+        plant = load_plant(name)
+        print(f"{name:16s} {plant.description}")
+
+def cmd_show(args) -> None:
+    plant = plant_of(args)
+    if args.json:
+        print_json(plant.model_dump())
+        return
+    print(f"{plant.name}: {plant.description}")
+    for key, value, unit, meaning in parameter_table(plant):
+        shown = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(f"  {key:32s} {shown:>14s} {unit:10s} {meaning}")
+    for c in plant.calibration:
+        print(f"  calibrated: {c.param} for {c.describe()} ({c.model})")
+
+def cmd_freqresp(args) -> None:
+    plant = plant_of(args)
+    model = beam_model(plant, args.model, args.n)
+    fr = analysis.frequency_response(model, args.fmin, args.fmax, args.points)
+    if args.plot:
+        from moldosc.plotting import frequency_response_plot, save_figure
+
+        save_figure(frequency_response_plot([fr], f"{plant.name}: x_m / x_p ({model.label})"), args.plot)
+    if args.json:
+        print_json(fr.to_dict())
+        return
+    print(f"{plant.name}, {model.label}: {len(fr.frequency_hz)} points from {args.fmin:g} to {args.fmax:g} Hz")
+    for p in fr.peaks:
+        print(f"  peak {p.frequency_hz:12.6f} Hz  gain {p.gain:10.4f}")
+    if not fr.peaks:
+        print("  no local maximum of |H| in the range")
+
+def cmd_modes(args) -> int:
+    plant = plant_of(args)
+    model = args.model or plant.discretization.model
+    if model == "analytic":
+        raise MoldoscError("model = 'analytic': modes are computed for a finite-difference model (fd, fd-collocated)")
+    beam = FdBeam(plant.beam, args.n or plant.discretization.n, model)
+    result = analysis.modes(beam)
+    verdict = 0 if result.stable else EXIT_NEGATIVE
+    if args.json:
+        print_json(result.to_dict())
+        return verdict
+    print(f"{plant.name}, {beam.label}: {len(result.modes)} modes, max Re λ = {result.max_real_eig:.4g} 1/s "
+          f"({'stable' if result.stable else 'UNSTABLE'})")
+    shown = result.modes if args.all else result.modes[:12]
+    for m in shown:
+        print(f"  {m.frequency_hz:14.4f} Hz  damped {m.damped_frequency_hz:14.4f} Hz  ζ = {m.damping_ratio:.4e}")
+    if len(shown) < len(result.modes):
+        print(f"  … {len(result.modes) - len(shown)} more (--all)")
+    return verdict
+
+def cmd_discretization(args) -> int:
+    plant = plant_of(args)
+    study = analysis.discretization_study(plant, args.n, args.model)
+    verdict = EXIT_NEGATIVE if study.unstable_n else 0
+    if args.plot:
+        from moldosc.plotting import discretization_plot, save_figure
+
+        save_figure(discretization_plot([study], f"{plant.name}: {args.model}"), args.plot)
+    if args.json:
+        print_json(study.to_dict())
+        return verdict
+    print(f"{plant.name}, {args.model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz, "
+          f"damped natural {study.analytic_damped_natural_hz:.6f} Hz")
+    print(f"  {'n':>5s} {'max Re λ':>12s} {'stable':>7s} {'damped [Hz]':>12s} {'/analytic':>10s} "
+          f"{'resonance':>12s} {'/analytic':>10s} {'time [s]':>9s}")
+    for r in study.rows:
+        print(f"  {r.n:5d} {r.max_real_eig:12.4g} {'yes' if r.stable else 'NO':>7s} {r.damped_natural_hz:12.5f} "
+              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:12.5f} {r.normalized_resonance:10.6f} "
+              f"{r.seconds:9.2f}")
+    if study.unstable_n:
+        print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}: the one-sided boundary stencils of "
+              "fd-collocated make its stiffness non-symmetric (docs/beam.md); use --model fd")
+    return verdict
+
+def cmd_tune(args) -> None:
+    plant = plant_of(args)
+    result = analysis.tune(
+        plant,
+        args.param,
+        target_resonance_hz=args.target_resonance,
+        target_peak_gain=args.target_peak_gain,
+        model=args.model,
+        n=args.n,
+    )
+    if args.json:
+        print_json(result.to_dict())
+        return
+    unit = analysis.TUNABLE[result.param]
+    what = "resonance" if result.quantity == "resonance_hz" else "peak gain"
+    print(f"{plant.name}, {result.model}: {result.param} = {result.value:.10g} {unit} gives {what} "
+          f"{result.achieved:.8g} (target {result.target:g})")
+
+
+def register(sub) -> None:
+    """Add this module's commands to the ``moldosc`` parser."""
+    p = sub.add_parser("presets", help="list the shipped plants")
+    p.set_defaults(func=cmd_presets)
+
+    p = sub.add_parser("show", help="print every parameter of a plant with its unit")
+    plant_arguments(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("freqresp", help="frequency response x_m/x_p and its peaks")
+    plant_arguments(p)
+    p.add_argument("--model", choices=MODEL_NAMES, default="analytic")
+    p.add_argument("--n", type=cells, help="cells per half beam (fd models)")
+    p.add_argument("--fmin", type=positive_float, default=0.5, help="Hz (default 0.5)")
+    p.add_argument("--fmax", type=positive_float, default=50.0, help="Hz (default 50)")
+    p.add_argument("--points", type=int, default=2000, help="log-spaced points (default 2000)")
+    p.add_argument("--json", action="store_true")
+    output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
+    p.set_defaults(func=cmd_freqresp)
+
+    p = sub.add_parser("modes", help="eigenfrequencies and damping of the discretized beam (piston end held)")
+    plant_arguments(p)
+    p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"])
+    p.add_argument("--n", type=cells)
+    p.add_argument("--all", action="store_true", help="print every mode")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_modes)
+
+    p = sub.add_parser("discretization", help="stability, resonance and runtime against n")
+    plant_arguments(p)
+    p.add_argument("--n", type=cell_list, required=True, metavar="N1,N2,...")
+    p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], default="fd")
+    p.add_argument("--json", action="store_true")
+    output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
+    p.set_defaults(func=cmd_discretization)
+
+    p = sub.add_parser("tune", help="match one parameter to a target resonance or peak gain")
+    plant_arguments(p)
+    p.add_argument("--param", choices=list(analysis.TUNABLE), required=True)
+    target = p.add_mutually_exclusive_group(required=True)
+    target.add_argument("--target-resonance", type=positive_float, metavar="HZ")
+    target.add_argument("--target-peak-gain", type=positive_float, metavar="G")
+    p.add_argument("--model", choices=MODEL_NAMES, default="analytic")
+    p.add_argument("--n", type=cells)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_tune)
