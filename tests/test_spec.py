@@ -11,7 +11,7 @@ import pytest
 
 from moldosc import _core
 from moldosc.cli import main
-from moldosc.config import BeamConfig, ServoConfig, load_preset
+from moldosc.config import BeamConfig, ServoConfig, field_unit, load_preset
 from moldosc.engine import RunSpec, build_spec, read_spec
 from moldosc.errors import ConfigError
 from moldosc.prepare import prepare
@@ -149,7 +149,7 @@ def test_the_core_tables_match_the_configuration_models():
                   if name not in ("spool_dynamics", "initial_pressure")}
         assert [r[0] for r in rows] == list(fields), model.__name__
         for name, unit, _ in rows:
-            ours = fields[name].json_schema_extra["unit"]
+            ours = field_unit(fields[name])
             # The same unit, whatever the spelling: one of it in the other's unit is 1.
             fmi = unit.replace("Pa0.5", "Pa^0.5").replace("m.", "m*").replace("s.", "s*").replace("N.", "N*")
             fmi = fmi.replace("m2", "m^2").replace("m3", "m^3").replace("m4", "m^4")
@@ -198,6 +198,6 @@ def test_what_cannot_run_is_refused_before_anything_is_written(tmp_path, capsys)
         assert main(["simulate", "nucor-testbed", "--n", "20", *flags, "--write-spec", str(spec)]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1 and not spec.exists(), err
-    assert main(["simulate", "nucor-testbed", "--n", "20", "--no-match-resonance", "--rate", "1e9",
-                 "--duration", "2.5"]) == 2
+    assert main(["simulate", "nucor-testbed", "--n", "20", "--no-match-resonance", "--rate", "1e7",
+                 "--duration", "1000"]) == 2
     assert "--duration" in capsys.readouterr().err

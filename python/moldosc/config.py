@@ -11,6 +11,7 @@ A configuration file may start from a preset with ``base = "nucor-testbed"``.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import tomllib
 from importlib import resources
@@ -28,7 +29,7 @@ from pydantic import (
     field_validator,
     model_validator,
 )
-from pydantic.fields import FieldInfo
+from pydantic_core import core_schema
 
 from moldosc import _core
 from moldosc.errors import ConfigError
@@ -44,6 +45,7 @@ __all__ = [
     "PlantConfig",
     "list_presets",
     "load_plant",
+    "field_unit",
     "load_preset",
     "parse_override",
     "parameter_table",
@@ -51,19 +53,36 @@ __all__ = [
 ]
 
 
-# A physical quantity field is ``Annotated[float, _si(unit), _about(unit, description, ...)]``: the
-# value is converted to SI from ``unit`` (or a string with its own unit), then range-checked. (Two
-# items rather than one helper that returns the whole Annotated type: a call is not a type to mypy.)
+@dataclasses.dataclass(frozen=True)
+class _Quantity:
+    """Metadata of a physical quantity field: ``Annotated[float, _quantity(unit, lo, hi), Field(...)]``.
+
+    The value is converted to SI from ``unit`` (or from a string with its own
+    unit), then checked against ``[lo, hi]``: the span of oscillators the
+    model is built for, from bench mockups to the heaviest slab casters, wide
+    by orders of magnitude on purpose. A value outside is a slip (a unit, an
+    exponent), never a plant, and would give a silently meaningless result.
+    """
+
+    unit: str
+    lo: float
+    hi: float
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> core_schema.CoreSchema:
+        return core_schema.no_info_before_validator_function(self.validate, handler(source))
+
+    def validate(self, value: object) -> float:
+        number = to_si(value, self.unit)
+        if not self.lo <= number <= self.hi:
+            unit = "" if self.unit == "1" else f" {self.unit}"
+            given = f" (it is {number:g}{unit})" if isinstance(value, str) else ""
+            raise ValueError(f"outside {self.lo:g} … {self.hi:g}{unit}, the range of oscillators this model is "
+                             f"built for{given}")
+        return number
 
 
-def _si(unit: str) -> BeforeValidator:
-    """Converts a value given in ``unit`` (or a string with its own unit) to SI."""
-    return BeforeValidator(functools.partial(to_si, unit=unit))
-
-
-def _about(unit: str, description: str, *, gt: float | None = None, ge: float | None = None) -> FieldInfo:
-    """The field's range, description and unit."""
-    return Field(gt=gt, ge=ge, description=description, json_schema_extra={"unit": "-" if unit == "1" else unit})
+def _quantity(unit: str, lo: float, hi: float) -> _Quantity:
+    return _Quantity(unit, lo, hi)
 
 
 def _one_of(what: str, names: tuple[str, ...]) -> AfterValidator:
@@ -88,21 +107,27 @@ class _Section(BaseModel):
 class BeamConfig(_Section):
     """Beam and mold of SPEC §2 (all fields required; values come from presets)."""
 
-    youngs_modulus: Annotated[float, _si("Pa"), _about("Pa", "Young's modulus E", gt=0)]
-    shear_modulus: Annotated[float, _si("Pa"), _about("Pa", "shear modulus G", gt=0)]
-    density: Annotated[float, _si("kg/m^3"), _about("kg/m^3", "density ρ", gt=0)]
-    area: Annotated[float, _si("m^2"), _about("m^2", "effective cross-section a_b", gt=0)]
-    second_moment: Annotated[float, _si("m^4"), _about("m^4", "second moment of area I (before inertia_factor)", gt=0)]
-    inertia_factor: Annotated[float, _si("1"), _about("1", "factor k on I, in EI and ρI", gt=0)]
-    shear_coefficient: Annotated[float, _si("1"), _about("1", "Timoshenko shear coefficient k'", gt=0)]
-    half_length: Annotated[float, _si("m"), _about("m", "half length l (pivot to either end)", gt=0)]
-    mold_mass: Annotated[float, _si("kg"), _about("kg", "mold mass M", gt=0)]
-    damping_transverse: Annotated[
-        float, _si("kg/(m*s)"), _about("kg/(m*s)", "distributed transverse damping γ_y", ge=0)
+    youngs_modulus: Annotated[float, _quantity("Pa", 1e6, 1e13), Field(description="Young's modulus E")]
+    shear_modulus: Annotated[float, _quantity("Pa", 1e5, 1e13), Field(description="shear modulus G")]
+    density: Annotated[float, _quantity("kg/m^3", 1.0, 1e5), Field(description="density ρ")]
+    area: Annotated[float, _quantity("m^2", 1e-8, 10.0), Field(description="effective cross-section a_b")]
+    second_moment: Annotated[
+        float, _quantity("m^4", 1e-16, 10.0), Field(description="second moment of area I (before inertia_factor)")
     ]
-    damping_rotational: Annotated[float, _si("kg*m/s"), _about("kg*m/s", "distributed rotational damping γ_ψ", ge=0)]
-    mold_damping: Annotated[float, _si("N*s/m"), _about("N*s/m", "mold viscous damping γ_m", ge=0)]
-    gravity: Annotated[float, _si("m/s^2"), _about("m/s^2", "gravitational acceleration g", ge=0)]
+    inertia_factor: Annotated[float, _quantity("1", 1e-3, 1e3), Field(description="factor k on I, in EI and ρI")]
+    shear_coefficient: Annotated[
+        float, _quantity("1", 1e-3, 10.0), Field(description="Timoshenko shear coefficient k'")
+    ]
+    half_length: Annotated[float, _quantity("m", 1e-3, 100.0), Field(description="half length l (pivot to either end)")]
+    mold_mass: Annotated[float, _quantity("kg", 1e-3, 1e7), Field(description="mold mass M")]
+    damping_transverse: Annotated[
+        float, _quantity("kg/(m*s)", 0.0, 1e12), Field(description="distributed transverse damping γ_y")
+    ]
+    damping_rotational: Annotated[
+        float, _quantity("kg*m/s", 0.0, 1e12), Field(description="distributed rotational damping γ_ψ")
+    ]
+    mold_damping: Annotated[float, _quantity("N*s/m", 0.0, 1e12), Field(description="mold viscous damping γ_m")]
+    gravity: Annotated[float, _quantity("m/s^2", 0.0, 100.0), Field(description="gravitational acceleration g")]
 
     def to_core(self) -> _core.BeamParams:
         """The core's typed parameter struct."""
@@ -112,25 +137,31 @@ class BeamConfig(_Section):
 class ServoConfig(_Section):
     """Valve, cylinder and spool of SPEC §3 (values come from presets)."""
 
-    underlap: Annotated[float, _si("m"), _about("m", "valve underlap d of each metering edge", gt=0)]
-    piston_area: Annotated[float, _si("m^2"), _about("m^2", "piston area a (both sides)", gt=0)]
-    supply_pressure: Annotated[float, _si("Pa"), _about("Pa", "supply pressure P_s", gt=0)]
-    tank_pressure: Annotated[float, _si("Pa"), _about("Pa", "tank pressure P_t", ge=0)]
+    underlap: Annotated[float, _quantity("m", 1e-9, 1e-2), Field(description="valve underlap d of each metering edge")]
+    piston_area: Annotated[float, _quantity("m^2", 1e-6, 10.0), Field(description="piston area a (both sides)")]
+    supply_pressure: Annotated[float, _quantity("Pa", 1e3, 1e9), Field(description="supply pressure P_s")]
+    tank_pressure: Annotated[float, _quantity("Pa", 0.0, 1e9), Field(description="tank pressure P_t")]
     orifice_coefficient: Annotated[
-        float, _si("m^2/(s*Pa^0.5)"), _about("m^2/(s*Pa^0.5)", "orifice coefficient c (with area gradient)", gt=0)
+        float,
+        _quantity("m^2/(s*Pa^0.5)", 1e-12, 1.0),
+        Field(description="orifice coefficient c (with area gradient)"),
     ]
-    bulk_modulus: Annotated[float, _si("Pa"), _about("Pa", "oil bulk modulus β", gt=0)]
-    dead_volume_a: Annotated[float, _si("m^3"), _about("m^3", "dead volume V_A of chamber A", gt=0)]
-    dead_volume_b: Annotated[float, _si("m^3"), _about("m^3", "dead volume V_B of chamber B", gt=0)]
-    half_stroke: Annotated[float, _si("m"), _about("m", "half stroke L of the piston", gt=0)]
-    piston_mass: Annotated[float, _si("kg"), _about("kg", "piston and rod mass m", gt=0)]
-    piston_friction: Annotated[float, _si("N*s/m"), _about("N*s/m", "piston viscous friction b", ge=0)]
-    spool_frequency: Annotated[float, _si("rad/s"), _about("rad/s", "spool natural frequency ω_s", gt=0)]
-    spool_damping: Annotated[float, _si("1"), _about("1", "spool damping ratio ζ_s", gt=0)]
-    spool_limit: Annotated[float, _si("m"), _about("m", "spool travel limit x_s,max", gt=0)]
-    laminar_band: Annotated[float, _si("Pa"), _about("Pa", "half width of the laminar band of the orifice law", gt=0)]
+    bulk_modulus: Annotated[float, _quantity("Pa", 1e6, 1e11), Field(description="oil bulk modulus β")]
+    dead_volume_a: Annotated[float, _quantity("m^3", 1e-9, 10.0), Field(description="dead volume V_A of chamber A")]
+    dead_volume_b: Annotated[float, _quantity("m^3", 1e-9, 10.0), Field(description="dead volume V_B of chamber B")]
+    half_stroke: Annotated[float, _quantity("m", 1e-5, 10.0), Field(description="half stroke L of the piston")]
+    piston_mass: Annotated[float, _quantity("kg", 1e-3, 1e6), Field(description="piston and rod mass m")]
+    piston_friction: Annotated[float, _quantity("N*s/m", 0.0, 1e12), Field(description="piston viscous friction b")]
+    spool_frequency: Annotated[float, _quantity("rad/s", 1.0, 1e6), Field(description="spool natural frequency ω_s")]
+    spool_damping: Annotated[float, _quantity("1", 1e-3, 100.0), Field(description="spool damping ratio ζ_s")]
+    spool_limit: Annotated[float, _quantity("m", 1e-7, 1.0), Field(description="spool travel limit x_s,max")]
+    laminar_band: Annotated[
+        float, _quantity("Pa", 1.0, 1e8), Field(description="half width of the laminar band of the orifice law")
+    ]
     spool_dynamics: bool = Field(description="second-order spool (false: spool follows u at once)")
-    initial_pressure: Annotated[float, _si("Pa"), _about("Pa", "both chamber pressures of the 'pressures' start", gt=0)]
+    initial_pressure: Annotated[
+        float, _quantity("Pa", 1e3, 1e9), Field(description="both chamber pressures of the 'pressures' start")
+    ]
 
     def to_core(self) -> _core.ServoParams:
         """The core's typed parameter struct."""
@@ -141,15 +172,17 @@ class OperationConfig(_Section):
     """How the plant is run: reference, controller, timing and casting conditions."""
 
     reference_amplitude: Annotated[
-
-        float, _si("m"), _about("m", "reference stroke amplitude (half of peak to peak)", ge=0)
-
+        float, _quantity("m", 0.0, 10.0), Field(description="reference stroke amplitude (half of peak to peak)")
     ]
-    reference_frequency: Annotated[float, _si("Hz"), _about("Hz", "reference (oscillation) frequency", gt=0)]
+    reference_frequency: Annotated[
+        float, _quantity("Hz", 1e-3, 1e3), Field(description="reference (oscillation) frequency")
+    ]
     controller: Annotated[str, _one_of("controller", _LAW_KINDS)] = Field(
         description="default controller of `moldosc simulate` (a kind of the core's registry with a law of its own)"
     )
-    gain: Annotated[float, _si("1"), _about("1", "proportional gain K (m of spool per m of error)", gt=0)]
+    gain: Annotated[
+        float, _quantity("1", 1e-9, 1e6), Field(description="proportional gain K (m of spool per m of error)")
+    ]
     imc_frequencies: list[Annotated[float, Field(gt=0)]] = Field(
         min_length=1, description="frequencies the internal-model filters remove [Hz]"
     )
@@ -177,7 +210,9 @@ class OperationConfig(_Section):
                     "reference_frequency",
         json_schema_extra={"unit": "[s, Hz]"},
     )
-    control_rate: Annotated[float, _si("Hz"), _about("Hz", "controller sample rate (zero-order hold)", gt=0)]
+    control_rate: Annotated[
+        float, _quantity("Hz", 1.0, 1e7), Field(description="controller sample rate (zero-order hold)")
+    ]
     timing: Literal["discrete", "continuous"] = Field(description="controller in discrete or continuous time")
     match_resonance: Annotated[
         Annotated[float, Field(gt=0)] | None,
@@ -188,10 +223,12 @@ class OperationConfig(_Section):
     start: Literal["equilibrium", "pressures"] = Field(
         description="start at the computed static equilibrium or at servo.initial_pressure in both chambers"
     )
-    casting_speed: Annotated[float, _si("m/s"), _about("m/s", "strand casting speed v_c", gt=0)]
+    casting_speed: Annotated[float, _quantity("m/s", 1e-5, 1.0), Field(description="strand casting speed v_c")]
     integrator: Annotated[str, _one_of("integrator", INTEGRATORS)] = Field(description="time integrator (the core's)")
     modal_cutoff: Annotated[
-        float, _si("Hz"), _about("Hz", "modal-etd2 keeps the mechanical modes below this frequency", gt=0)
+        float,
+        _quantity("Hz", 1.0, 1e9),
+        Field(description="modal-etd2 keeps the mechanical modes below this frequency"),
     ]
 
 
@@ -213,6 +250,13 @@ class OperationConfig(_Section):
             if abs(f0 - self.reference_frequency) > 1e-9 * self.reference_frequency:
                 raise ValueError(f"frequency_schedule starts at {f0:g} Hz but reference_frequency is "
                                  f"{self.reference_frequency:g} Hz: they must agree at t = 0")
+        frequencies = self.filter_frequencies
+        for i, f in enumerate(frequencies):
+            twin = next((g for g in frequencies[:i] if abs(g - f) <= 1e-9 * f), None)
+            if twin is not None:
+                where = "the reference frequency (imc_fundamental)" if i == len(self.imc_frequencies) else "another filter"
+                raise ValueError(f"imc_frequencies: {f:g} Hz is also {where}: two internal models at one frequency "
+                                 "make the design singular; give each filter its own frequency")
         if self.imc_phases is not None and len(self.imc_phases) != len(self.filter_frequencies):
             raise ValueError(f"imc_phases has {len(self.imc_phases)} values for {len(self.filter_frequencies)} "
                              "filters (imc_frequencies, then the fundamental if imc_fundamental)")
@@ -267,6 +311,14 @@ class PlantConfig(_Section):
     operation: OperationConfig
     calibration: list[Calibration] = Field(default_factory=list)
 
+    @model_validator(mode="after")
+    def _inside_the_stroke(self):
+        amplitude, half_stroke = self.operation.reference_amplitude, self.servo.half_stroke
+        if amplitude >= half_stroke:
+            raise ValueError(f"operation.reference_amplitude = {amplitude:g} m: the piston would leave its stroke; "
+                             f"must be below servo.half_stroke = {half_stroke:g} m")
+        return self
+
     def with_beam(self, **changes: float) -> PlantConfig:
         """A copy with some beam parameters replaced (validated again)."""
         return self.with_section("beam", **changes)
@@ -278,7 +330,11 @@ class PlantConfig(_Section):
         return validate_plant(data, f"{self.name} (modified)")
 
 
-def _unit_of(field) -> str:
+def field_unit(field) -> str:
+    """The unit of a configuration field (``-`` for a pure number)."""
+    for item in field.metadata:
+        if isinstance(item, _Quantity):
+            return "-" if item.unit == "1" else item.unit
     extra = field.json_schema_extra
     return extra["unit"] if isinstance(extra, dict) else "-"
 
@@ -289,7 +345,7 @@ def parameter_table(plant: PlantConfig) -> list[tuple[str, object, str, str]]:
     for section in ("beam", "servo", "discretization", "operation"):
         config = getattr(plant, section)
         for name, field in type(config).model_fields.items():
-            rows.append((f"{section}.{name}", getattr(config, name), _unit_of(field), field.description or ""))
+            rows.append((f"{section}.{name}", getattr(config, name), field_unit(field), field.description or ""))
     return rows
 
 
@@ -347,8 +403,11 @@ def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
 def _format_errors(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        if e["type"] == "extra_forbidden":
+        key = ".".join(str(p) for p in e["loc"])
+        if not key:
+            # A check across sections: its message names the keys.
+            lines.append(e["msg"].removeprefix("Value error, "))
+        elif e["type"] == "extra_forbidden":
             lines.append(f"{key}: unknown key")
         elif e["type"] == "missing":
             lines.append(f"{key}: missing")

@@ -20,6 +20,32 @@ def _registry():
     return pint.UnitRegistry()
 
 
+def _turns(quantity) -> tuple[float, int]:
+    """``quantity`` in root units with every cycle written as an angle: its
+    magnitude and the exponent of the radian in it.
+
+    pint (like SI) counts the radian as dimensionless, so on its own it takes
+    ``1 Hz`` for ``1 rad/s`` and ``600 rpm`` for ``62.8 Hz``. A hertz is one
+    cycle, 2π rad, per second; written so, cycles and radians convert.
+    """
+    cycles = sum(exponent for name, exponent in quantity.unit_items() if name.endswith("hertz"))
+    root = quantity.to_root_units()
+    radians = dict(root.unit_items()).get("radian", 0)
+    return float(root.magnitude) * (2 * math.pi) ** cycles, radians + cycles
+
+
+def _convert(quantity, target, value: object, unit: str) -> float:
+    """The magnitude of ``quantity`` in ``target`` (same dimension), cycles and radians told apart."""
+    have, have_angle = _turns(quantity)
+    want, want_angle = _turns(target)
+    if have_angle == want_angle:
+        return have / want
+    if have_angle == 0:
+        # A bare 1/s is the SI unit of any frequency: taken in the key's own unit (Hz as Hz, rad/s as rad/s).
+        return float(quantity.to(target.units).magnitude)
+    raise ValueError(f"{value!r} is an angle to the power {have_angle} (radians or cycles), expected {unit}")
+
+
 def to_si(value: object, unit: str) -> float:
     """Return ``value`` in ``unit``, accepting numbers and strings with units.
 
@@ -44,7 +70,7 @@ def to_si(value: object, unit: str) -> float:
             raise ValueError(
                 f"{value!r} has dimension {quantity.dimensionality}, expected {unit}"
             )
-        number = float(quantity.to(target.units).magnitude)
+        number = _convert(quantity, target, value, unit)
     else:
         raise ValueError(f"expected a number in {unit} or a string with a unit")
     if not math.isfinite(number):

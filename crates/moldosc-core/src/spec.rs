@@ -156,6 +156,9 @@ pub enum StartSpec {
     Pressures { pressure_a: f64, pressure_b: f64 },
 }
 
+/// Filters whose frequencies differ by less than this fraction are one filter twice.
+const DISTINCT_FILTERS: f64 = 1e-9;
+
 fn spec_error(key: &str, message: impl ToString) -> Error {
     Error::Spec {
         key: key.to_string(),
@@ -288,6 +291,7 @@ impl SimulationSpec {
             positive("controller.gain", k, "m of spool per m of error")?;
         }
         let nyquist = 0.5 * c.rate_hz;
+        let half_stroke = self.plant.servo.half_stroke;
         for (i, f) in c.filters.iter().enumerate() {
             let key = |field: &str| format!("controller.filters[{i}].{field}");
             positive(&key("frequency_hz"), f.frequency_hz, "Hz")?;
@@ -295,6 +299,16 @@ impl SimulationSpec {
                 return Err(spec_error(
                     &key("frequency_hz"),
                     format!("{} Hz: must be below the Nyquist frequency {nyquist} Hz of controller.rate_hz", f.frequency_hz),
+                ));
+            }
+            // Two internal models at one frequency make the loop's design singular (T has a double pole there).
+            if let Some(j) = c.filters[..i]
+                .iter()
+                .position(|g| (g.frequency_hz - f.frequency_hz).abs() <= DISTINCT_FILTERS * f.frequency_hz)
+            {
+                return Err(spec_error(
+                    &key("frequency_hz"),
+                    format!("{} Hz: controller.filters[{j}] is at the same frequency; give each filter its own", f.frequency_hz),
                 ));
             }
             if !(f.zeta > 0.0 && f.zeta <= 1.0) {
@@ -351,8 +365,25 @@ impl SimulationSpec {
                 positive("reference.probe.frequency_hz", p.frequency_hz, "Hz")?;
                 finite("reference.probe.phase_deg", p.phase_deg, "degrees")?;
             }
+            let probe = probe.map_or(0.0, |p| p.amplitude.abs());
+            let reach = offset.abs() + amplitude + probe;
+            if reach >= half_stroke {
+                return Err(spec_error(
+                    "reference.amplitude",
+                    format!(
+                        "{amplitude} m (offset {offset} m, probe {probe} m) asks the piston to reach {reach} m: must stay \
+                         inside the half stroke plant.servo.half_stroke = {half_stroke} m"
+                    ),
+                ));
+            }
         } else if let ReferenceSpec::Held { value } = &self.reference {
             finite("reference.value", *value, "m")?;
+            if value.abs() >= half_stroke {
+                return Err(spec_error(
+                    "reference.value",
+                    format!("{value} m: must be inside the half stroke plant.servo.half_stroke = {half_stroke} m"),
+                ));
+            }
         }
         if !crate::simulation::INTEGRATOR_NAMES.contains(&self.solver.integrator.as_str()) {
             return Err(spec_error(
