@@ -254,7 +254,8 @@ class OperationConfig(_Section):
         for i, f in enumerate(frequencies):
             twin = next((g for g in frequencies[:i] if abs(g - f) <= 1e-9 * f), None)
             if twin is not None:
-                where = "the reference frequency (imc_fundamental)" if i == len(self.imc_frequencies) else "another filter"
+                fundamental = i == len(self.imc_frequencies)
+                where = "the reference frequency (imc_fundamental)" if fundamental else "another filter"
                 raise ValueError(f"imc_frequencies: {f:g} Hz is also {where}: two internal models at one frequency "
                                  "make the design singular; give each filter its own frequency")
         if self.imc_phases is not None and len(self.imc_phases) != len(self.filter_frequencies):
