@@ -8,6 +8,7 @@ beams (SPEC §2.2). Use :func:`beam_model` to build the one a plant asks for.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Protocol
 
 import numpy as np
@@ -25,6 +26,7 @@ __all__ = [
     "StateSpaceModel",
     "StaticSag",
     "beam_model",
+    "shear_cutoff_hz",
 ]
 
 #: Names accepted by :func:`beam_model`.
@@ -178,6 +180,18 @@ class FdBeam:
         """All unknowns of the static solution (see :attr:`dof_positions`)."""
         q, _, _ = self._core.static_response(x_p, self.config.gravity)
         return q
+
+
+def shear_cutoff_hz(beam: BeamConfig) -> float:
+    """Cut-off of the Timoshenko beam's second (shear) spectrum [Hz].
+
+    ``ω_c = √(k'GA / (ρ k I))``: there a wavelength is 2π radii of gyration
+    of the section, and the beam theory (plane sections, one shear
+    coefficient) stops describing the structure: above it a model's response
+    is an artefact of the theory, not of the plant.
+    """
+    return math.sqrt(beam.shear_coefficient * beam.shear_modulus * beam.area
+                     / (beam.density * beam.inertia_factor * beam.second_moment)) / (2 * math.pi)
 
 
 def beam_model(plant: PlantConfig | BeamConfig, model: str | None = None, n: int | None = None) -> BeamModel:

@@ -49,6 +49,7 @@ __all__ = [
     "load_preset",
     "parse_override",
     "parameter_table",
+    "plant_differences",
     "validate_plant",
 ]
 
@@ -350,6 +351,17 @@ def parameter_table(plant: PlantConfig) -> list[tuple[str, object, str, str]]:
     return rows
 
 
+def plant_differences(before: PlantConfig, after: PlantConfig) -> list[str]:
+    """``key = value unit`` for every parameter (and the name) ``after`` changes from ``before``."""
+    old = {key: value for key, value, _, _ in parameter_table(before)}
+    out = [f"name = {after.name!r}"] if after.name != before.name else []
+    for key, value, unit, _ in parameter_table(after):
+        if value != old.get(key):
+            shown = f"{value:.6g}" if isinstance(value, float) else str(value)
+            out.append(f"{key} = {shown}" + ("" if unit == "-" else f" {unit}"))
+    return out
+
+
 def list_presets() -> list[str]:
     """Names of the shipped presets."""
     folder = resources.files("moldosc") / "presets"
@@ -483,7 +495,14 @@ def load_plant(
         except UnicodeDecodeError as exc:
             raise ConfigError(f"config_file = {str(path)!r}: not UTF-8 text (byte {exc.start}); a configuration is "
                               "a TOML file", key="config_file") from None
-        user = _resolve_base(_read_toml(text, str(path)), str(path))
+        raw = _read_toml(text, str(path))
+        base = raw.get("base")
+        if preset is not None and base is not None and base != preset:
+            # Merged onto the preset, the file's own base would replace it silently: another plant under its name.
+            raise ConfigError(f"config_file = {str(path)!r} starts from base = {base!r}, not from the preset "
+                              f"{preset!r} it is given with: give the file alone, or one with base = {preset!r}",
+                              key="config_file")
+        user = _resolve_base(raw, str(path))
         data = _deep_merge(data, user)
         source = f"{source} + {path}" if source else str(path)
     for text in overrides:

@@ -27,6 +27,7 @@ from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_path, write_hdf5, write_text
+from moldosc.limits import check_memory
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
@@ -361,28 +362,12 @@ class RunResult:
 RECORDING_COPIES = 2
 
 
-def _available_memory() -> int | None:
-    """Bytes the system can give without swapping (Linux ``MemAvailable``), or None where unknown."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
 def _check_recording_fits(duration_s: float, rate_hz: float) -> None:
     """Refuse, before the run, a recording larger than the memory there is."""
     samples = duration_s * rate_hz
-    needed = samples * len(SIGNAL_UNITS) * 8 * RECORDING_COPIES
-    available = _available_memory()
-    if available is not None and needed > available:
-        raise ConfigError(f"duration = {duration_s:g} s at {rate_hz:g} Hz records {samples:.3g} samples of "
-                          f"{len(SIGNAL_UNITS)} channels ({needed / 1e9:.3g} GB), more than the "
-                          f"{available / 1e9:.3g} GB of memory available: shorten the run or lower the rate",
-                          key="duration")
+    check_memory(samples * len(SIGNAL_UNITS) * 8 * RECORDING_COPIES,
+                 f"the recording of duration = {duration_s:g} s at {rate_hz:g} Hz ({samples:.3g} samples of "
+                 f"{len(SIGNAL_UNITS)} channels)", "shorten the run or lower the rate", key="duration")
 
 
 def runnable(spec: RunSpec) -> _core.Simulation:

@@ -184,6 +184,34 @@ impl Clone for Stepper {
     }
 }
 
+/// Substeps a control period may take. A step ends in rounding well before a
+/// million substeps per period (the state moves by ~1e-16 of itself per step),
+/// and the run would take a second of computation per simulated period.
+pub const MAX_SUBSTEPS: usize = 1_000_000;
+
+fn check_substeps(substeps: usize, period: f64, options: &Options) -> Result<()> {
+    if substeps <= MAX_SUBSTEPS {
+        return Ok(());
+    }
+    let message = format!(
+        "{substeps} substeps per {period:e} s control period: at most {MAX_SUBSTEPS} (a step of at least {:e} s)",
+        period / MAX_SUBSTEPS as f64
+    );
+    let key = match options.max_step {
+        Some(h) if (period / h).ceil() as usize == substeps => "solver.max_step",
+        // The integrator's stability limit asks for them: the model is too stiff for it.
+        _ => "solver.integrator",
+    };
+    Err(Error::Spec {
+        key: key.to_string(),
+        message: if key == "solver.integrator" {
+            format!("{}: {message}; the model is too stiff for it: fewer cells or modal-etd2", options.integrator)
+        } else {
+            format!("{:e} s gives {message}", options.max_step.unwrap_or(f64::NAN))
+        },
+    })
+}
+
 /// Plant + controller + integrator.
 #[derive(Clone)]
 pub struct Simulation {
@@ -268,6 +296,7 @@ impl Simulation {
             let substeps = controller.substeps(period, &integrator.step_limits(plant.rate_bound()));
             (Stepper::Full(integrator), len, substeps)
         };
+        check_substeps(substeps, period, options)?;
         let mut sim = Self {
             plant,
             law,

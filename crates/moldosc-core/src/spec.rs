@@ -156,6 +156,14 @@ pub enum StartSpec {
     Pressures { pressure_a: f64, pressure_b: f64 },
 }
 
+/// Computation a batch run may take, in state values advanced by one substep:
+/// about 12 hours at [`SECONDS_PER_VALUE`].
+const MAX_RUN_WORK: f64 = 3.3e12;
+
+/// Cost of advancing one state value by one substep, measured with rk4 on fd
+/// n = 600 (4800 values, 64 µs a substep on one core of the 2-core CI machine).
+const SECONDS_PER_VALUE: f64 = 1.3e-8;
+
 /// Filters whose frequencies differ by less than this fraction are one filter twice.
 const DISTINCT_FILTERS: f64 = 1e-9;
 
@@ -405,7 +413,27 @@ impl SimulationSpec {
     /// The simulation, at its initial state.
     pub fn build(&self) -> Result<Simulation> {
         self.validate()?;
-        Simulation::new(self.build_plant()?, self.build_control()?, self.build_reference()?, &self.options())
+        let sim = Simulation::new(self.build_plant()?, self.build_control()?, self.build_reference()?, &self.options())?;
+        if let Some(duration) = self.duration_s {
+            let periods = duration * self.controller.rate_hz;
+            let total = periods * sim.substeps() as f64;
+            let work = total * sim.state().len() as f64;
+            if work > MAX_RUN_WORK {
+                return Err(spec_error(
+                    "duration_s",
+                    format!(
+                        "{duration} s takes {periods:.3e} control periods of {} substeps on {} state values: about {:.0} \
+                         hours of computation (~{SECONDS_PER_VALUE:e} s per value and substep), more than the {:.0} hours a batch \
+                         run may take; shorten the run, or lower the rate or the cells",
+                        sim.substeps(),
+                        sim.state().len(),
+                        work * SECONDS_PER_VALUE / 3600.0,
+                        MAX_RUN_WORK * SECONDS_PER_VALUE / 3600.0,
+                    ),
+                ));
+            }
+        }
+        Ok(sim)
     }
 
     /// Whether the command comes from outside.

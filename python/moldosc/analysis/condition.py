@@ -45,6 +45,12 @@ PROBE_AMPLITUDE = 1e-5
 #: Reference periods the probe fit uses, at the end of the run.
 FIT_PERIODS = 10
 
+#: Smallest probe, relative to the half stroke. The probe's response is the difference of two runs, each
+#: carrying rounding errors of ~1e-16 of the stroke per step, accumulated over the settling run's steps: at
+#: 1e-9 of the stroke they stay below 0.1 % of the response (measured: T to 1e-4 at 1e-14 m on the testbed,
+#: 4 % off at 1e-17 m).
+PROBE_FLOOR = 1e-9
+
 
 def _loop_simulation(plant: PlantConfig, probe=None):
     """The loop of ``plant`` on the reduced plant (the linearisation needs it)."""
@@ -176,6 +182,14 @@ def _fit_phasor(t: np.ndarray, y: np.ndarray, f: float, f_ref: float) -> complex
     return complex(coef[1], -coef[2])
 
 
+def _check_probe(plant: PlantConfig, amplitude: float) -> None:
+    floor = PROBE_FLOOR * plant.servo.half_stroke
+    if not (math.isfinite(amplitude) and amplitude >= floor):
+        raise ConfigError(f"probe amplitude {amplitude:g} m: must be at least {floor:.3g} m ({PROBE_FLOOR:g} of the "
+                          "half stroke): a smaller response drowns in the rounding errors of the two runs it is the "
+                          "difference of", key="probe_amplitude")
+
+
 def probe_response(plant: PlantConfig, frequency_hz: float, amplitude: float = PROBE_AMPLITUDE) -> ProbeResponse:
     """Measure ``T(jω)`` of the loop ``plant`` runs by probing its reference.
 
@@ -183,8 +197,7 @@ def probe_response(plant: PlantConfig, frequency_hz: float, amplitude: float = P
     probe, with ``ε cos ωt`` and with ``ε sin ωt``. The piston's differences
     from the first are fitted over the last periods.
     """
-    if not (math.isfinite(amplitude) and amplitude > 0):
-        raise ConfigError(f"probe amplitude {amplitude} m: must be finite and > 0")
+    _check_probe(plant, amplitude)
     f_ref = plant.operation.reference_frequency
     # The three runs differ only in the probe: one settling time serves all.
     steps = _settle_steps(plant, 1.0 / plant.operation.control_rate)
@@ -289,6 +302,8 @@ def check_condition(plant: PlantConfig, frequency_hz: float, simulate: bool = Tr
     if not (math.isfinite(frequency_hz) and 0 < frequency_hz < plant.operation.control_rate / 2):
         raise ConfigError(f"frequency = {frequency_hz} Hz: must be > 0 and below half the control rate "
                           f"({plant.operation.control_rate / 2:g} Hz)", key="frequency")
+    if simulate:
+        _check_probe(plant, probe_amplitude)
     t_model = complex(linear_loop(plant, "orbit").closed_loop(frequency_hz)[0])
     t_rest = complex(linear_loop(plant, "rest").closed_loop(frequency_hz)[0])
     probe = probe_response(plant, frequency_hz, probe_amplitude) if simulate else None

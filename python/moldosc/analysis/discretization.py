@@ -13,7 +13,7 @@ import math
 import time
 
 from moldosc.analysis.freqresp import resonance
-from moldosc.analysis.modes import analytic_pole, modes
+from moldosc.analysis.modes import analytic_pole, check_modes_fit, modes
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
@@ -77,6 +77,7 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
         raise ConfigError("cells: give at least one number of cells, e.g. 20, 35, 100", key="cells")
     if model == "analytic":
         raise ConfigError("model = 'analytic': the discretization study needs a finite-difference model")
+    check_modes_fit(FdBeam(plant.beam, max(ns), model))
     analytic = AnalyticBeam(plant.beam)
     ref = resonance(analytic)
     rows = []

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from moldosc.beam import BeamModel
+from moldosc.beam import BeamModel, shear_cutoff_hz
 from moldosc.errors import ConfigError
 
 __all__ = ["FrequencyResponse", "Peak", "frequency_response", "refine_peak", "resonance"]
@@ -82,13 +82,23 @@ def refine_peak(model: BeamModel, f_lo: float, f_hi: float) -> Peak:
     return Peak(float(res.x), float(-res.fun))
 
 
-def _grid(fmin: float, fmax: float, points: int) -> np.ndarray:
+#: Grid points beyond which a response shows nothing more: peaks are refined between grid points anyway.
+MAX_POINTS = 1_000_000
+
+
+def _grid(model: BeamModel, fmin: float, fmax: float, points: int) -> np.ndarray:
     if not (np.isfinite(fmin) and fmin > 0):
         raise ConfigError(f"fmin = {fmin}: must be a frequency > 0 Hz")
     if not (np.isfinite(fmax) and fmax > fmin):
         raise ConfigError(f"fmax = {fmax}: must be a frequency above fmin = {fmin} Hz")
-    if points < 3:
-        raise ConfigError(f"points = {points}: must be at least 3")
+    cutoff = shear_cutoff_hz(model.config)
+    if fmax > cutoff:
+        raise ConfigError(f"fmax = {fmax:g} Hz: above {cutoff:.5g} Hz, the cut-off of the beam's shear spectrum, where "
+                          "the Timoshenko model no longer describes the structure (its peaks there are artefacts)",
+                          key="fmax")
+    if not 3 <= points <= MAX_POINTS:
+        raise ConfigError(f"points = {points}: must be from 3 to {MAX_POINTS} (peaks are refined between grid "
+                          "points; a denser grid shows nothing more)", key="points")
     return np.geomspace(fmin, fmax, points)
 
 
@@ -102,7 +112,7 @@ def frequency_response(
     can be missed: use more points for lightly damped high modes (their
     half-power width is ``2ζf``).
     """
-    f = _grid(fmin, fmax, points)
+    f = _grid(model, fmin, fmax, points)
     h, _ = model.response(2j * np.pi * f)
     mag = np.abs(h)
     peaks = []
@@ -113,7 +123,7 @@ def frequency_response(
 
 def resonance(model: BeamModel, fmin: float = 0.5, fmax: float = 60.0, points: int = 600) -> Peak:
     """The dominant resonance: the highest peak of ``|H|`` in ``[fmin, fmax]`` Hz."""
-    f = _grid(fmin, fmax, points)
+    f = _grid(model, fmin, fmax, points)
     mag = np.abs(model.response(2j * np.pi * f)[0])
     i = int(np.argmax(mag))
     if i in (0, len(f) - 1):

@@ -24,6 +24,7 @@ __all__ = [
     "HarmonicAnalysis",
     "Spectrum",
     "harmonic_analysis",
+    "resolvable_orders",
     "spectrum",
     "whole_period_window",
 ]
@@ -96,6 +97,18 @@ class HarmonicAnalysis:
         return rest / fundamental if fundamental > 0 else math.inf
 
 
+def resolvable_orders(
+    t: np.ndarray, fundamental_hz: float, orders: tuple[int, ...] = DEFAULT_ORDERS
+) -> tuple[int, ...]:
+    """The ``orders`` whose frequency ``k f₀`` lies below the record's Nyquist frequency.
+
+    A harmonic at or above half the sample rate is aliased onto a lower
+    frequency: a record cannot show it, and a fit would report another line.
+    """
+    nyquist = 0.5 / float(np.median(np.diff(t)))
+    return tuple(k for k in orders if k * fundamental_hz < nyquist)
+
+
 def whole_period_window(t: np.ndarray, fundamental_hz: float, periods: int, end: float | None = None) -> np.ndarray:
     """Boolean mask of the samples in the last ``periods`` whole periods up to ``end``.
 
@@ -138,6 +151,12 @@ def harmonic_analysis(
 
     Samples that are NaN are left out of the fit (measured data may have gaps).
     """
+    above = sorted(set(orders) - set(resolvable_orders(t, fundamental_hz, orders)))
+    if above:
+        nyquist = 0.5 / float(np.median(np.diff(t)))
+        raise ConfigError(f"harmonic {above[0]} of {fundamental_hz:g} Hz ({above[0] * fundamental_hz:g} Hz) is at or "
+                          f"above the record's Nyquist frequency {nyquist:g} Hz: it cannot be measured; analyse "
+                          f"orders below {nyquist / fundamental_hz:.3g} or record faster", key="orders")
     tw, xw = _windowed(t, x, fundamental_hz, periods, end)
     if tw.size < 2 * len(orders) + 2:
         raise ConfigError(f"only {tw.size} usable samples in the analysis window")

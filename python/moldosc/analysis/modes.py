@@ -10,8 +10,9 @@ import scipy.linalg as sl
 from moldosc.analysis.freqresp import refine_peak
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.errors import MoldoscError
+from moldosc.limits import check_memory
 
-__all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "modes"]
+__all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit", "modes"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,12 +89,21 @@ class ModalAnalysis:
         }
 
 
+def check_modes_fit(beam: FdBeam) -> None:
+    """Refuse, before any work, a dense eigen-analysis of ``beam`` larger than the memory there is."""
+    size = beam.state_space().A.shape[0]
+    # The matrix, LAPACK's Hessenberg copy and its workspace.
+    check_memory(3 * 8.0 * size**2, f"the dense eigen-analysis of {beam.label} ({size} × {size} state matrix)",
+                 "use fewer cells (--n)", key="cells")
+
+
 def modes(beam: FdBeam) -> ModalAnalysis:
     """All eigenvalues of the discretized beam with the piston end held.
 
     Dense LAPACK eigenvalues of the ``8n × 8n`` state matrix: O(n³), a few
     seconds at n = 100 and minutes at n = 600 on two cores.
     """
+    check_modes_fit(beam)
     a = beam.state_space().A.toarray()
     lam = sl.eigvals(a, overwrite_a=True, check_finite=False)
     scale = np.maximum(np.abs(lam), 1.0)

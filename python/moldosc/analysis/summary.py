@@ -8,9 +8,10 @@ import dataclasses
 import numpy as np
 
 from moldosc.analysis.casting import CastingMetrics, casting_metrics
-from moldosc.analysis.harmonics import HarmonicAnalysis, harmonic_analysis
+from moldosc.analysis.harmonics import DEFAULT_ORDERS, HarmonicAnalysis, harmonic_analysis, resolvable_orders
+from moldosc.errors import ConfigError
 
-__all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "summarize", "summarize_run"]
+__all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "check_summarizable", "summarize", "summarize_run"]
 
 #: `settled` means every harmonic amplitude of piston and mold changed by less
 #: than this fraction of the signal's fundamental between the last two windows.
@@ -24,12 +25,12 @@ class SignalSummary:
     position: HarmonicAnalysis
     velocity: HarmonicAnalysis
 
-    def to_dict(self) -> dict:
+    def to_dict(self, oscillating: bool = True) -> dict:
         return {
             "harmonics": [h.to_dict("m") for h in self.position.harmonics],
             "mean_m": self.position.mean,
-            "thd_position": self.position.thd,
-            "thd_velocity": self.velocity.thd,
+            "thd_position": self.position.thd if oscillating else None,
+            "thd_velocity": self.velocity.thd if oscillating else None,
         }
 
 
@@ -57,12 +58,15 @@ class OscillationSummary:
     previous_mold: HarmonicAnalysis | None
     pressures_mean_pa: dict[str, float]
     casting: CastingMetrics
+    oscillating: bool = True
+    above_nyquist: tuple[int, ...] = ()
 
     def amplification(self) -> list[dict]:
-        """Mold/piston amplitude ratio at each harmonic."""
+        """Mold/piston amplitude ratio at each harmonic (None where the piston does not oscillate)."""
         out = []
         for hp, hm in zip(self.piston.position.harmonics, self.mold.position.harmonics):
-            out.append({"order": hp.order, "ratio": hm.amplitude / hp.amplitude if hp.amplitude > 0 else None})
+            defined = self.oscillating and hp.amplitude > 0
+            out.append({"order": hp.order, "ratio": hm.amplitude / hp.amplitude if defined else None})
         return out
 
     def largest_change(self) -> float | None:
@@ -87,8 +91,10 @@ class OscillationSummary:
             "fundamental_hz": self.fundamental_hz,
             "window_periods": self.periods,
             "window_s": list(self.piston.position.window_s),
-            "piston": self.piston.to_dict(),
-            "mold": self.mold.to_dict(),
+            "oscillating": self.oscillating,
+            "orders_above_nyquist": list(self.above_nyquist),
+            "piston": self.piston.to_dict(self.oscillating),
+            "mold": self.mold.to_dict(self.oscillating),
             "amplification": self.amplification(),
             "pressures_mean_pa": self.pressures_mean_pa,
             "casting": self.casting.to_dict(),
@@ -97,10 +103,10 @@ class OscillationSummary:
         }
 
 
-def _signal(t, x, v, f0, periods, end) -> SignalSummary:
+def _signal(t, x, v, f0, periods, end, orders) -> SignalSummary:
     return SignalSummary(
-        harmonic_analysis(t, x, f0, periods=periods, end=end),
-        harmonic_analysis(t, v, f0, periods=periods, end=end),
+        harmonic_analysis(t, x, f0, periods=periods, end=end, orders=orders),
+        harmonic_analysis(t, v, f0, periods=periods, end=end, orders=orders),
     )
 
 
@@ -110,25 +116,33 @@ def summarize(
     casting_speed: float,
     *,
     periods: int = 10,
+    reference_amplitude: float | None = None,
 ) -> OscillationSummary:
     """Summarise the last ``periods`` whole periods of a record.
 
     ``signals`` needs ``time``, ``piston``, ``piston_velocity``, ``mold``,
     ``mold_velocity`` and, optionally, ``pressure_a``/``pressure_b``. When the
     record holds ``2 × periods`` periods, the window before is analysed too
-    and ``settled`` compares the two.
+    and ``settled`` compares the two. Harmonics at or above the record's
+    Nyquist frequency are not analysed (``above_nyquist`` lists them). With a
+    ``reference_amplitude`` of 0 nothing is driven: distortion and ratios,
+    quotients of numerical residue, are left undefined (``oscillating`` is False).
     """
     t = signals["time"]
     dt = float(np.median(np.diff(t)))
     end = float(t[-1]) + dt
-    piston = _signal(t, signals["piston"], signals["piston_velocity"], fundamental_hz, periods, end)
-    mold = _signal(t, signals["mold"], signals["mold_velocity"], fundamental_hz, periods, end)
+    orders = resolvable_orders(t, fundamental_hz)
+    if 1 not in orders:
+        raise ConfigError(f"the record's sample rate {1 / dt:g} Hz cannot show {fundamental_hz:g} Hz: it must be above "
+                          f"{2 * fundamental_hz:g} Hz (twice the fundamental)")
+    piston = _signal(t, signals["piston"], signals["piston_velocity"], fundamental_hz, periods, end, orders)
+    mold = _signal(t, signals["mold"], signals["mold_velocity"], fundamental_hz, periods, end, orders)
     previous = end - periods / fundamental_hz
     has_previous = previous - periods / fundamental_hz >= float(t[0]) - 0.5 * dt
     prev_p = prev_m = None
     if has_previous:
-        prev_p = harmonic_analysis(t, signals["piston"], fundamental_hz, periods=periods, end=previous)
-        prev_m = harmonic_analysis(t, signals["mold"], fundamental_hz, periods=periods, end=previous)
+        prev_p = harmonic_analysis(t, signals["piston"], fundamental_hz, periods=periods, end=previous, orders=orders)
+        prev_m = harmonic_analysis(t, signals["mold"], fundamental_hz, periods=periods, end=previous, orders=orders)
     window = t >= end - periods / fundamental_hz - 0.5 * dt
     pressures = {
         side: float(np.nanmean(signals[key][window]))
@@ -136,7 +150,23 @@ def summarize(
         if key in signals
     }
     casting = casting_metrics(t, signals["mold_velocity"], fundamental_hz, casting_speed, periods=periods)
-    return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting)
+    above = tuple(k for k in DEFAULT_ORDERS if k not in orders)
+    oscillating = reference_amplitude is None or reference_amplitude > 0
+    return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting, oscillating,
+                              above)
+
+
+def check_summarizable(duration_s: float, plant, *, periods: int = 10) -> None:
+    """Refuse, before the run, a duration too short for :func:`summarize_run` to analyse.
+
+    The summary needs ``periods`` whole periods of the frequency the run ends at.
+    """
+    f_end = plant.operation.scheduled_frequency(duration_s)
+    needed = periods / f_end
+    if duration_s < needed:
+        raise ConfigError(f"duration = {duration_s:g} s: the summary analyses the last {periods} whole periods of "
+                          f"{f_end:g} Hz, {needed:.4g} s; give at least that (leave --duration out for one that "
+                          "also lets the beam settle)", key="duration")
 
 
 def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
@@ -144,4 +174,5 @@ def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
     windows see: the reference's at the end of the run (a frequency
     schedule's final one), with the configuration's casting speed."""
     op = result.config.operation
-    return summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed, periods=periods)
+    return summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed, periods=periods,
+                     reference_amplitude=op.reference_amplitude)

@@ -22,6 +22,7 @@ import numpy as np
 
 from moldosc.config import PlantConfig, load_preset
 from moldosc.engine import simulation_of
+from moldosc.errors import ConfigError
 from moldosc.prepare import match_resonance
 
 __all__ = ["BenchRow", "BenchResult", "run_bench"]
@@ -118,6 +119,8 @@ def _errors(run: dict, reference: dict) -> tuple[float, float]:
 
 def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResult:
     """Measure every configuration (see the module docs)."""
+    if repeat < 1:
+        raise ConfigError(f"repeat = {repeat}: a median needs at least one run per configuration", key="repeat")
     rate = 2000.0
     seconds = 2.0 if quick else 10.0
     steps = round(seconds * rate)

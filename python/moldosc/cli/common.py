@@ -47,6 +47,11 @@ FLAGS = {
     "override": "--set",
     "sample_rate": "--rate",
     "spec": "--spec",
+    "orders": "--orders",
+    "repeat": "--repeat",
+    "points": "--points",
+    "fmax": "--fmax",
+    "probe_amplitude": "--probe-amplitude",
 }
 
 
@@ -66,6 +71,16 @@ def positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (np.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number > 0")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: must be a whole number ≥ 1")
     return value
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from moldosc.cli.common import output_argument, override_arguments, positive_float, print_json
+from moldosc.cli.common import output_argument, override_arguments, positive_float, positive_int, print_json
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir
@@ -88,7 +88,7 @@ def register(sub) -> None:
     p.add_argument("--mold-acceleration", metavar="COL", help="use a mold acceleration column instead [m/s²]")
     p.add_argument("--reference", metavar="COL", help="reference column (default: 'reference' if present)")
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="sample rate, if there is no time column")
-    p.add_argument("--orders", type=int, default=6, help="harmonics analysed (default 6)")
+    p.add_argument("--orders", type=positive_int, default=6, help="harmonics analysed (default 6)")
     p.add_argument("--preset", help="check the technical condition with this model at the recording's frequency")
     override_arguments(p)
     output_argument(p, "--out", "DIR", "write spectra.png, diagnosis.png and diagnosis.json", folder=True)

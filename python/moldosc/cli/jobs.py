@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from moldosc.cli.common import output_argument, override_arguments, print_json
-from moldosc.config import load_plant
+from moldosc.cli.common import output_argument, override_arguments, positive_int, print_json
+from moldosc.config import load_plant, load_preset, plant_differences
 from moldosc.io import atomic_dir, check_output_dir
 
 
@@ -51,7 +51,13 @@ def cmd_reproduce(args) -> None:
     from moldosc.reports import case_report
 
     plant = load_plant(args.case, args.config, args.overrides)
-    out = Path(args.out or f"reports/{plant.name}")
+    changes = plant_differences(load_preset(args.case), plant)
+    if changes:
+        # A modified case is another plant: the report says so where it describes the plant.
+        plant = plant.model_copy(update={"description": f"{plant.description}. Modified from the case "
+                                                        f"{args.case}: {'; '.join(changes)}."})
+        print(f"reproducing {args.case} modified: {'; '.join(changes)}")
+    out = Path(args.out or f"reports/{args.case}")
     check_output_dir(out, "--out")
     # Built aside and moved in when complete: a failure leaves no half report.
     with atomic_dir(out) as work:
@@ -63,7 +69,7 @@ def register(sub) -> None:
     """Add this module's commands to the ``moldosc`` parser."""
     p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
     p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")
-    p.add_argument("--repeat", type=int, default=3, help="runs per moldosc configuration (median; default 3)")
+    p.add_argument("--repeat", type=positive_int, default=3, help="runs per moldosc configuration (median; default 3)")
     p.add_argument("--fmu", action="store_true", help="instead: the cost of one FMU step through FMPy")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)

@@ -12,6 +12,7 @@ from moldosc.cli.common import (
     plant_arguments,
     plant_of,
     positive_float,
+    positive_int,
     print_json,
 )
 from moldosc.config import list_presets, load_plant, parameter_table
@@ -132,7 +133,7 @@ def register(sub) -> None:
     p.add_argument("--n", type=cells, help="cells per half beam (fd models)")
     p.add_argument("--fmin", type=positive_float, default=0.5, help="Hz (default 0.5)")
     p.add_argument("--fmax", type=positive_float, default=50.0, help="Hz (default 50)")
-    p.add_argument("--points", type=int, default=2000, help="log-spaced points (default 2000)")
+    p.add_argument("--points", type=positive_int, default=2000, help="log-spaced points (default 2000)")
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
     p.set_defaults(func=cmd_freqresp)

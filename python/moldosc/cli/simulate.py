@@ -75,14 +75,21 @@ def _print_summary(result, summary) -> None:
                   f"φ = {st.phase_deg:.1f}°, exact pole {st.pole_near.real:.3f} {st.pole_near.imag:+.3f}j 1/s")
     w0, w1 = summary.piston.position.window_s
     print(f"  last {summary.periods} periods ({w0:.3f}–{w1:.3f} s); settled: {'yes' if summary.settled else 'NO'}")
+    if not summary.oscillating:
+        print("  no oscillation: the reference amplitude is 0 m; distortion and mold/piston ratios are not defined")
+    if summary.above_nyquist:
+        first = summary.above_nyquist[0]
+        print(f"  harmonics {first} and above ({first * summary.fundamental_hz:g} Hz on) are above the Nyquist "
+              f"frequency {0.5 * result.sample_rate_hz:g} Hz of the {result.sample_rate_hz:g} Hz record: not analysed")
     print(f"  {'order':>5s} {'f [Hz]':>8s} {'piston [mm]':>12s} {'mold [mm]':>12s} {'mold/piston':>12s}")
     for hp, hm, amp in zip(summary.piston.position.harmonics, summary.mold.position.harmonics,
                            summary.amplification()):
         ratio = f"{amp['ratio']:12.3f}" if amp["ratio"] is not None else f"{'-':>12s}"
         print(f"  {hp.order:5d} {hp.frequency_hz:8.3f} {hp.amplitude * 1e3:12.5f} {hm.amplitude * 1e3:12.5f} {ratio}")
     for name, s in (("piston", summary.piston), ("mold", summary.mold)):
-        print(f"  {name:6s} mean {s.position.mean * 1e3:+9.4f} mm   THD position {s.position.thd * 100:7.3f} %   "
-              f"velocity {s.velocity.thd * 100:7.3f} %")
+        thd = (f"THD position {s.position.thd * 100:7.3f} %   velocity {s.velocity.thd * 100:7.3f} %"
+               if summary.oscillating else "THD -")
+        print(f"  {name:6s} mean {s.position.mean * 1e3:+9.4f} mm   {thd}")
     if summary.pressures_mean_pa:
         print(f"  mean pressures P_A {summary.pressures_mean_pa['A'] / 1e6:.4f} MPa, "
               f"P_B {summary.pressures_mean_pa['B'] / 1e6:.4f} MPa")
@@ -100,7 +107,7 @@ def write_results(result, summary: dict, h5: str | None, table: str | None) -> N
             write(tmp)
 
 def cmd_simulate(args) -> None:
-    from moldosc.analysis.summary import summarize_run
+    from moldosc.analysis.summary import check_summarizable, summarize_run
 
     if args.write_spec and (args.out or args.csv):
         raise ConfigError("--write-spec writes the spec and stops: it runs nothing for --out / --csv to hold")
@@ -114,6 +121,9 @@ def cmd_simulate(args) -> None:
         spec = read_spec(args.spec)
         if args.duration is not None:
             spec = spec.with_duration(args.duration)
+        config = spec.config()
+        if spec.duration_s is not None and config is not None:
+            check_summarizable(spec.duration_s, config)
         if args.write_spec:
             runnable(spec)
             spec.write(args.write_spec)
@@ -127,6 +137,8 @@ def cmd_simulate(args) -> None:
 
         plant = load_plant(args.preset, args.config, args.overrides + _simulate_overrides(args))
         prepared = prepare(plant, duration=args.duration)
+        if prepared.spec.duration_s is not None:
+            check_summarizable(prepared.spec.duration_s, prepared.plant)
         if args.write_spec:
             runnable(prepared.spec)
             prepared.spec.write(args.write_spec)
