@@ -108,8 +108,8 @@ class _Section(BaseModel):
 class BeamConfig(_Section):
     """Beam and mold of SPEC §2 (all fields required; values come from presets)."""
 
-    youngs_modulus: Annotated[float, _quantity("Pa", 1e6, 1e13), Field(description="Young's modulus E")]
-    shear_modulus: Annotated[float, _quantity("Pa", 1e5, 1e13), Field(description="shear modulus G")]
+    youngs_modulus: Annotated[float, _quantity("Pa", 1e6, 1e18), Field(description="Young's modulus E")]
+    shear_modulus: Annotated[float, _quantity("Pa", 1e5, 1e18), Field(description="shear modulus G")]
     density: Annotated[float, _quantity("kg/m^3", 1.0, 1e5), Field(description="density ρ")]
     area: Annotated[float, _quantity("m^2", 1e-8, 10.0), Field(description="effective cross-section a_b")]
     second_moment: Annotated[
