@@ -3,18 +3,72 @@
 No physics here. Each module registers its commands (``register(sub)``) and
 holds their functions; :mod:`moldosc.cli.common` holds what they share. Every
 error a user can cause ends in one line on stderr and exit status 2.
+
+SIGTERM and SIGHUP stop a command as Ctrl-C does (:class:`Stopped` is a
+:class:`KeyboardInterrupt`): outputs being written are abandoned whole (their
+temporaries removed), ``serve`` stops its session and writes its recording.
+The exit status of a command stopped by signal N is 128 + N (130 for Ctrl-C,
+143 for SIGTERM, 129 for SIGHUP); ``serve``, whose way to stop is a signal,
+exits 0 once its recording is written.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 
 from moldosc.cli import diagnose, jobs, model, serve, simulate
 from moldosc.cli.common import EXIT_USAGE, Parser, check_outputs, message, version
 from moldosc.errors import CORE_ERRORS, MoldoscError
 
-__all__ = ["build_parser", "main"]
+__all__ = ["Stopped", "build_parser", "main"]
+
+#: Signals that stop a command as Ctrl-C does.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+class Stopped(KeyboardInterrupt):
+    """A stop signal other than SIGINT, raised in the main thread.
+
+    Being a :class:`KeyboardInterrupt`, it unwinds everything that Ctrl-C
+    unwinds, the same way: ``finally`` blocks remove temporary outputs,
+    ``serve`` writes its recording.
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_stopped(signum: int, frame) -> None:
+    raise Stopped(signum)
+
+
+@contextlib.contextmanager
+def stop_signals() -> Iterator[None]:
+    """While inside, SIGTERM and SIGHUP raise :class:`Stopped`.
+
+    A signal that is ignored (``nohup`` ignores SIGHUP) or handled by someone
+    else stays so; only the default action (dying on the spot, leaving
+    temporaries and no recording) is replaced. Outside the main thread,
+    where Python cannot handle signals, nothing changes.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {}
+    for signum in STOP_SIGNALS:
+        if signal.getsignal(signum) is signal.SIG_DFL:
+            previous[signum] = signal.signal(signum, _raise_stopped)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,15 +83,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        check_outputs(args)
-        code = args.func(args)
-    except (MoldoscError, *CORE_ERRORS) as exc:
-        print(f"moldosc {args.command}: error: {message(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except BrokenPipeError:
-        return 0
-    except KeyboardInterrupt:
-        print(f"moldosc {args.command}: interrupted", file=sys.stderr)
-        return 130
+    with stop_signals():
+        try:
+            check_outputs(args)
+            code = args.func(args)
+        except (MoldoscError, *CORE_ERRORS) as exc:
+            print(f"moldosc {args.command}: error: {message(exc)}", file=sys.stderr)
+            return EXIT_USAGE
+        except BrokenPipeError:
+            return 0
+        except Stopped as exc:
+            print(f"moldosc {args.command}: stopped by {signal.Signals(exc.signum).name}", file=sys.stderr)
+            return 128 + exc.signum
+        except KeyboardInterrupt:
+            print(f"moldosc {args.command}: interrupted", file=sys.stderr)
+            return 128 + signal.SIGINT
     return code or 0

@@ -1,0 +1,93 @@
+"""SIGTERM and SIGHUP stop a command as Ctrl-C does (moldosc.cli.main):
+`serve` stops its session and writes its recording whole; a command killed
+while writing leaves neither a half-written result nor a temporary."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import pytest
+
+from moldosc.cli import main, stop_signals
+
+QUICK = ["simulate", "nucor-testbed", "--duration", "2.5", "--n", "20", "--no-match-resonance"]
+
+
+def _serve_until_signalled(tmp_path, signum):
+    record = tmp_path / "served.h5"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "serve", "nucor-testbed", "--controller", "p",
+                             "--record", str(record), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        lines = []
+        deadline = time.monotonic() + 60
+        # Two status lines: the loop has run for over a second.
+        while sum(line.startswith("  t =") for line in lines) < 2 and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+        assert sum(line.startswith("  t =") for line in lines) == 2, (lines, proc.stderr.read())
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    return proc.returncode, "".join(lines) + out, err, record
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT], ids=lambda s: s.name)
+def test_a_stop_signal_ends_serve_with_its_recording_written_whole(tmp_path, signum):
+    code, out, err, record = _serve_until_signalled(tmp_path, signum)
+    assert code == 0 and "Traceback" not in err, err
+    assert f"recording written to {record}" in out
+    status = json.loads(out[out.index("{"):])
+    with h5py.File(record) as f:
+        t = f["signals/time"][()]
+        assert json.loads(f.attrs["status"])["steps"] == status["steps"] == t.size > 1000
+        assert f["signals/piston"].size == t.size
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["served.h5"], "no temporary left beside it"
+
+
+def _signalled_while_writing(signum):
+    """A CSV writer that sends ``signum`` to this process halfway through
+    (the HDF5 file's temporary is written by then): the handler fires inside it."""
+
+    def to_csv(result, path):
+        path.write_text("time,piston\n0,0\n")
+        os.kill(os.getpid(), signum)
+        # Python runs the handler at the next bytecode: nothing after this line is reached.
+        time.sleep(5)
+        path.write_text("never")
+
+    return to_csv
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)], ids=["SIGTERM", "SIGHUP"])
+def test_a_stop_signal_while_writing_leaves_no_result_and_no_temporary(tmp_path, capsys, monkeypatch, signum, code):
+    from moldosc.engine import RunResult
+
+    monkeypatch.setattr(RunResult, "to_csv", _signalled_while_writing(signum))
+    start = time.monotonic()
+    assert main([*QUICK, "--out", str(tmp_path / "run.h5"), "--csv", str(tmp_path / "run.csv")]) == code
+    assert time.monotonic() - start < 60 and capsys.readouterr().err == f"moldosc simulate: stopped by {signum.name}\n"
+    assert not list(tmp_path.iterdir()), "neither output, no temporary"
+    assert signal.getsignal(signum) is signal.SIG_DFL, "the default action is back after main"
+
+
+def test_an_ignored_signal_stays_ignored(monkeypatch):
+    # nohup: SIGHUP is ignored on purpose; moldosc must not turn it back into a stop.
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with stop_signals():
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.01)
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, previous)
