@@ -331,3 +331,21 @@ def test_the_server_key_is_private_and_an_exposed_one_is_refused(served, tmp_pat
     with pytest.raises(ConfigError, match="can be read by others"):
         server.start()
     server.stop()
+
+
+def test_a_port_taken_after_the_check_is_one_error_naming_the_endpoint(tmp_path):
+    """The OPC UA server binds after the up-front check; if the port was taken
+    meanwhile, its failure is the check's one line, not asyncua's traceback."""
+    session = start_session(TESTBED, "external", 1000.0, running=False)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = f"opc.tcp://127.0.0.1:{taken.getsockname()[1]}/moldosc/"
+        server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
+        try:
+            with pytest.raises(ConfigError, match="is already in use on 127.0.0.1") as refused:
+                server.start()
+        finally:
+            server.stop()
+            session.stop()
+    assert refused.value.key == "endpoint" and "\n" not in str(refused.value)

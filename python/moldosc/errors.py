@@ -15,6 +15,7 @@ __all__ = [
     "ParameterError",
     "SimulationDiverged",
     "SingularSystemError",
+    "quoted",
 ]
 
 
@@ -42,6 +43,29 @@ class OutputError(MoldoscError, OSError):
 
 class TuningError(MoldoscError, ValueError):
     """A parameter-matching target cannot be reached."""
+
+
+def quoted(value: object, limit: int = 60) -> str:
+    """A value the user gave, as it goes into an error message.
+
+    Parameters
+    ----------
+    value
+        The value (a string is shown as it is, anything else as ``str``).
+    limit
+        Characters kept; a longer value is cut and ends in ``…``.
+
+    Returns
+    -------
+    str
+        ``repr`` of the (cut) text: newlines and other unprintable characters
+        are escaped, so an echoed value never breaks a one-line message, and
+        a huge one never floods it.
+    """
+    text = value if isinstance(value, str) else str(value)
+    if len(text) > limit:
+        text = text[:limit] + "…"
+    return repr(text)
 
 
 #: Raised by the core for a parameter or argument outside the model's range.

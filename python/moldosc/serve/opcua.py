@@ -19,9 +19,10 @@ import stat
 import threading
 from pathlib import Path
 
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, MoldoscError, quoted
+from moldosc.serve.endpoints import bind_error, parse_opcua
 
-__all__ = ["OpcUaOptions", "OpcUaServer", "load_users"]
+__all__ = ["OpcUaOptions", "OpcUaServer", "load_users", "parse_users", "parse_users_file"]
 
 log = logging.getLogger("moldosc.opcua")
 
@@ -85,16 +86,7 @@ class OpcUaServer:
     _reference: tuple[float, float]
 
     def __init__(self, session, options: OpcUaOptions):
-        from urllib.parse import urlparse
-
-        url = urlparse(options.endpoint)
-        if url.scheme != "opc.tcp" or not url.hostname or url.port is None:
-            raise ConfigError(f"endpoint = {options.endpoint!r}: expected opc.tcp://HOST:PORT/PATH, "
-                              "e.g. opc.tcp://127.0.0.1:4840/moldosc/")
-        host = url.hostname
-        if host not in ("127.0.0.1", "localhost", "::1") and not options.allow_remote:
-            raise ConfigError(f"endpoint = {options.endpoint!r}: listens beyond this machine; set allow_remote "
-                              "to do that on purpose", key="allow_remote")
+        self.endpoint = parse_opcua(options.endpoint, allow_remote=options.allow_remote)
         if not options.users and not options.allow_anonymous:
             raise ConfigError(f"no OPC UA users: give a users file (user:password per line) or set {USERS_ENV}; "
                               "there is no built-in default")
@@ -114,8 +106,11 @@ class OpcUaServer:
         self._thread.start()
         if not self._ready.wait(timeout):
             raise ConfigError("the OPC UA server did not start in time")
+        if isinstance(self._error, MoldoscError):
+            raise self._error
         if self._error is not None:
-            raise ConfigError(f"the OPC UA server could not start: {self._error}")
+            # asyncua's messages may span lines; ours is one.
+            raise ConfigError(f"the OPC UA server could not start: {' '.join(str(self._error).split())}")
 
     def stop(self) -> None:
         if self._loop is not None and self._stop is not None:
@@ -243,7 +238,11 @@ class OpcUaServer:
         self._install_write_checks(server, ua)
         await self._add_methods(testbed, ns, ua)
 
-        async with server:
+        try:
+            await server.start()
+        except OSError as exc:  # binding: the port taken since it was checked, or the address gone
+            raise bind_error(self.endpoint, exc) from None
+        try:
             self._stop = asyncio.Event()
             self._ready.set()
             self._server = server
@@ -253,6 +252,8 @@ class OpcUaServer:
                     await asyncio.wait_for(self._stop.wait(), self.options.update_s)
                 except TimeoutError:
                     pass
+        finally:
+            await server.stop()
 
     def _install_write_checks(self, server, ua) -> None:
         """Writes to the inputs are checked before they are stored: NaN or a

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import ipaddress
 import json
 import math
+import socket
 import struct
 import time
 from pathlib import Path
@@ -18,9 +18,11 @@ from moldosc.engine import RunSpec, core_simulation
 from moldosc.errors import ConfigError
 from moldosc.io import write_hdf5
 from moldosc.prepare import prepare
+from moldosc.serve.endpoints import check_bindable, check_endpoints
 from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
 
-__all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RealtimeSession", "start_session"]
+__all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RECORD_LIMIT", "RealtimeSession", "check_timing",
+           "start_session"]
 
 COMMAND_FORMAT = struct.Struct("<4sBBHIId")
 MEASUREMENT_FORMAT = struct.Struct("<4sBBHII8d")
@@ -31,18 +33,114 @@ RECORD_CHANNELS = {name: CHANNEL_UNITS[name] for name in _core.Realtime.recorded
 CONTROLLERS = ("external", "p", "imc")
 
 
-def _check_address(text: str, allow_remote: bool) -> str:
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit() or not 0 <= int(port) < 65536:
-        raise ConfigError(f"udp = {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005", key="udp")
+#: Lowest step rate. The native loop serves pause, stop, status and OPC UA
+#: requests between steps (a step is one sleep until its slot): below 10 Hz
+#: they would wait longer than 0.1 s.
+MIN_RATE_HZ = 10.0
+
+#: Share of a step period that computing the step may take; the rest is the
+#: packets', the OPC UA server's and the operating system's.
+STEP_SHARE = 0.5
+
+#: Steps timed on a copy of the plant before the loop starts.
+TIMING_STEPS = 200
+
+#: Steps a recording keeps (9 channels of 8 bytes: 3.6 GB in memory).
+RECORD_LIMIT = 50_000_000
+
+
+def _unstable(rate_hz: float, controller: str, exc: Exception) -> ConfigError:
+    return ConfigError(f"rate_hz = {rate_hz:g}: run offline at this rate, the {controller} controller's loop fails "
+                       f"on its own ({exc}): choose a higher rate", key="rate_hz")
+
+
+def _udp_step_cost() -> float:
+    """Seconds one step's UDP traffic takes on this machine (a measurement
+    out, a command in), timed on loopback; from Python, so an upper bound."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as into:
+        into.bind(("127.0.0.1", 0))
+        into.settimeout(1.0)
+        packet, to = bytes(MEASUREMENT_FORMAT.size), into.getsockname()
+        batches = []
+        for _ in range(5):
+            start = time.perf_counter_ns()
+            for _ in range(TIMING_STEPS // 5):
+                out.sendto(packet, to)
+                into.recv(512)
+            batches.append((time.perf_counter_ns() - start) / (TIMING_STEPS // 5))
+    return float(np.median(batches)) * 1e-9
+
+
+def _check_rate(prepared_spec: RunSpec, rate_hz: float, controller: str, udp: bool) -> None:
+    """Refuse a rate the computation cannot keep: one step of this plant
+    (timed on a copy) and, with the UDP fast path, its packets (timed on
+    loopback) must fit in :data:`STEP_SHARE` of the period; with the
+    controller inside, the loop must not leave the stroke on its own."""
+    probe = core_simulation(prepared_spec)
     try:
-        remote = not ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        raise ConfigError(f"udp = {text!r}: HOST must be an IP address", key="udp") from None
-    if remote and not allow_remote:
-        raise ConfigError(f"udp = {text!r} listens beyond this machine: set allow_remote to do that on purpose",
-                          key="allow_remote")
-    return text
+        ns = probe.step_times(TIMING_STEPS)
+    except _core.SimulationDiverged as exc:
+        raise _unstable(rate_hz, controller, exc) from None
+    plant = float(np.median(ns)) * 1e-9
+    packets = _udp_step_cost() if udp else 0.0
+    highest = STEP_SHARE / (plant + packets)
+    if rate_hz > highest:
+        parts = f"{1e6 * plant:.2f} µs for the plant" + (f" + {1e6 * packets:.2f} µs for its UDP packets"
+                                                          if udp else "")
+        raise ConfigError(f"rate_hz = {rate_hz:g}: one step takes {parts} on this machine (timed), so the loop keeps "
+                          f"time up to about {highest:.0f} Hz (a step may use {STEP_SHARE:.0%} of its period): "
+                          "choose a lower rate", key="rate_hz")
+
+
+def check_timing(rate_hz: float, watchdog_s: float, external: bool, duration_s: float | None = None,
+                 record: bool = False) -> None:
+    """The session's times against each other.
+
+    Parameters
+    ----------
+    rate_hz
+        Step rate; at least :data:`MIN_RATE_HZ`.
+    watchdog_s
+        External mode: at least one step period (the loop looks for commands
+        once a step, so a shorter silence cannot be told from none) and, with
+        ``duration_s``, no longer than the session (it could never trip).
+    external
+        Whether the command comes from outside (the watchdog applies).
+    duration_s
+        The session's length, if it has one: at least one step, and with
+        ``record`` no more steps than :data:`RECORD_LIMIT`.
+    record
+        Whether every step is recorded.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``rate_hz``, ``watchdog_s`` or ``duration``.
+    """
+    if not (math.isfinite(rate_hz) and rate_hz >= MIN_RATE_HZ):
+        raise ConfigError(f"rate_hz = {rate_hz:g}: must be at least {MIN_RATE_HZ:g} Hz (the loop answers stop and "
+                          f"status requests between steps, so at a lower rate they would wait over "
+                          f"{1 / MIN_RATE_HZ:g} s)", key="rate_hz")
+    period = 1.0 / rate_hz
+    if not (math.isfinite(watchdog_s) and watchdog_s > 0):
+        raise ConfigError(f"watchdog_s = {watchdog_s}: must be a finite number of seconds > 0", key="watchdog_s")
+    if external and watchdog_s < period:
+        raise ConfigError(f"watchdog_s = {watchdog_s:g}: at rate_hz = {rate_hz:g} the loop looks for commands once a "
+                          f"step ({period:g} s), so a shorter silence cannot be detected: give at least {period:g} s",
+                          key="watchdog_s")
+    if duration_s is None:
+        return
+    if not (math.isfinite(duration_s) and duration_s >= period):
+        raise ConfigError(f"duration = {duration_s:g}: must be at least one step ({period:g} s at rate_hz = "
+                          f"{rate_hz:g})", key="duration")
+    if external and watchdog_s > duration_s:
+        raise ConfigError(f"watchdog_s = {watchdog_s:g} s is longer than the session (duration = {duration_s:g} s): "
+                          "it could never trip", key="watchdog_s")
+    if record and duration_s * rate_hz > RECORD_LIMIT:
+        raise ConfigError(f"duration = {duration_s:g}: a recording keeps at most {RECORD_LIMIT} steps "
+                          f"({RECORD_LIMIT / rate_hz:.0f} s at rate_hz = {rate_hz:g}); record a shorter session",
+                          key="duration")
 
 
 @dataclasses.dataclass
@@ -93,21 +191,40 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     ``controller="external"``: the valve command comes from clients; after
     ``watchdog_s`` without one the valve goes to the command that holds the
     load, until commands resume. ``running=False`` leaves the loop paused
-    (``session.realtime.start()`` starts it).
+    (``session.realtime.start()`` starts it). ``udp`` is ``HOST:PORT``
+    (:func:`~moldosc.serve.endpoints.parse_udp`; port 0 picks a free one,
+    read back from ``session.realtime.udp_address``).
+
+    Raises
+    ------
+    ConfigError
+        Before the plant is built: times that do not fit together
+        (:func:`check_timing`), a malformed, remote (without
+        ``allow_remote``) or taken ``udp``. After: a rate whose step the
+        computation cannot keep, or at which the internal loop fails offline.
     """
     if controller not in CONTROLLERS:
         raise ConfigError(f"controller = {controller!r}: must be one of {', '.join(CONTROLLERS)}", key="controller")
-    if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 20000.0):
-        raise ConfigError(f"rate_hz = {rate_hz}: must be between 10 and 20000 Hz", key="rate_hz")
-    if not (math.isfinite(watchdog_s) and watchdog_s > 0):
-        raise ConfigError(f"watchdog_s = {watchdog_s}: must be a finite number of seconds > 0", key="watchdog_s")
-    if udp is not None:
-        _check_address(udp, allow_remote)
     external = controller == "external"
+    check_timing(rate_hz, watchdog_s, external)
+    # Port 0 (any free port) is for callers that read the address back, as tests do.
+    endpoint, _ = check_endpoints(udp, None, allow_remote, any_port=True)
     plant = plant.with_section("operation", control_rate=rate_hz, timing="discrete")
-    prepared = prepare(plant, controller=EXTERNAL_CONTROLLER if external else controller, batch=False)
+    try:
+        prepared = prepare(plant, controller=EXTERNAL_CONTROLLER if external else controller, batch=False)
+    except _core.SimulationDiverged as exc:
+        raise _unstable(rate_hz, controller, exc) from None
+    _check_rate(prepared.spec, rate_hz, controller, udp=endpoint is not None)
     sim = core_simulation(prepared.spec)
-    realtime = _core.Realtime(sim, external=external, watchdog_s=watchdog_s, udp=udp, record=record)
+    address = None if endpoint is None else endpoint.socket_address
+    try:
+        realtime = _core.Realtime(sim, external=external, watchdog_s=watchdog_s, udp=address, record=record,
+                                  record_limit=RECORD_LIMIT)
+    except RuntimeError:
+        # The port was free when checked; if it was taken since, say so as that check does.
+        if endpoint is not None:
+            check_bindable(endpoint)
+        raise
     if running:
         realtime.start()
     return RealtimeSession(prepared.plant, controller, realtime, time.time(), prepared.spec)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 from moldosc.config import PlantConfig
-from moldosc.errors import MoldoscError
+from moldosc.serve.endpoints import check_endpoints
 from moldosc.serve.opcua import OpcUaOptions, OpcUaServer
 from moldosc.serve.server import RealtimeSession, start_session
 
@@ -29,16 +29,25 @@ class Testbed:
 def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0, udp: str | None = None,
                  watchdog_s: float = 0.02, record: bool = False, allow_remote: bool = False,
                  opcua: OpcUaOptions | None = None) -> Testbed:
-    """Start the loop and its interfaces (see :func:`~moldosc.serve.server.start_session`)."""
+    """Start the loop and its interfaces (see :func:`~moldosc.serve.server.start_session`).
+
+    Both endpoints are parsed and checked to be free before the plant is built
+    (:func:`~moldosc.serve.endpoints.check_endpoints`).
+    """
+    check_endpoints(udp, None if opcua is None else opcua.endpoint, allow_remote)
     # With OPC UA the loop starts once the server is up (its first start makes a certificate).
     session = start_session(plant, controller, rate_hz, udp, watchdog_s, record=record, allow_remote=allow_remote,
                             running=opcua is None)
     if opcua is None:
         return Testbed(session, None)
+    server = None
     try:
         server = OpcUaServer(session, opcua)
         server.start()
-    except MoldoscError:
+    except BaseException:
+        # A refusal, or Ctrl-C / SIGTERM while the server starts: nothing is left running.
+        if server is not None:
+            server.stop()
         session.stop()
         raise
     session.realtime.start()
