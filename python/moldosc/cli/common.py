@@ -47,6 +47,7 @@ FLAGS = {
     "override": "--set",
     "sample_rate": "--rate",
     "spec": "--spec",
+    "cert_dir": "--cert-dir",
 }
 
 

@@ -5,8 +5,18 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from moldosc.cli.common import LAW_KINDS, cells, output_argument, plant_arguments, plant_of, positive_float, print_json
+from moldosc.cli.common import (
+    EXIT_USAGE,
+    LAW_KINDS,
+    cells,
+    output_argument,
+    plant_arguments,
+    plant_of,
+    positive_float,
+    print_json,
+)
 from moldosc.config import load_plant
+from moldosc.errors import ConfigError
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
 
@@ -19,50 +29,88 @@ def cmd_fmu_export(args) -> None:
     print(f"{result.path}: FMI 2.0 co-simulation FMU of {plant.name} (controller {result.controller}, "
           f"model identifier {result.model_identifier}, GUID {result.guid})")
 
-def cmd_serve(args) -> None:
+#: --watchdog when not given: 20 ms, or two steps where a step is longer.
+DEFAULT_WATCHDOG_S = 0.02
+
+
+def _refuse_ignored(args) -> None:
+    """Options that would do nothing in this session are refused, not ignored."""
+    for flag, given in (("--users", args.users is not None), ("--cert-dir", args.cert_dir is not None),
+                        ("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
+        if given and args.opcua is None:
+            raise ConfigError(f"{flag} applies to the OPC UA server: give --opcua ENDPOINT with it, or leave it out")
+    interfaces = args.udp is not None or args.opcua is not None
+    if args.allow_remote and not interfaces:
+        raise ConfigError("--allow-remote applies to --udp / --opcua: give one of them, or leave it out")
+    if args.controller == "external":
+        if not interfaces:
+            raise ConfigError("--controller external (the default) takes the valve command from a controller over "
+                              "--udp or --opcua: give one, or --controller p / imc to run the plant's own")
+    elif args.watchdog is not None:
+        raise ConfigError(f"--watchdog applies to --controller external: the {args.controller} controller is "
+                          "inside the loop and never falls silent")
+
+
+def cmd_serve(args) -> int:
     import time as _time
 
-    from moldosc.serve.server import status_line
+    from moldosc.serve.endpoints import check_endpoints
+    from moldosc.serve.server import RECORD_LIMIT, check_timing, status_line
     from moldosc.serve.testbed import open_testbed
 
-    plant = plant_of(args)
+    # Everything that can be refused is, before the plant is built or anything listens.
+    _refuse_ignored(args)
+    external = args.controller == "external"
+    watchdog = args.watchdog if args.watchdog is not None else max(DEFAULT_WATCHDOG_S, 2.0 / args.rate)
+    check_timing(args.rate, watchdog, external, args.duration, record=args.record is not None)
+    check_endpoints(args.udp, args.opcua, args.allow_remote)
     options = None
-    if args.opcua:
+    if args.opcua is not None:
         from moldosc.serve.opcua import OpcUaOptions, load_users
 
         cert_dir = Path(args.cert_dir or ".moldosc-opcua")
         options = OpcUaOptions(endpoint=args.opcua, users=load_users(args.users), cert_dir=cert_dir,
                                allow_anonymous=args.allow_anonymous, allow_insecure=args.allow_insecure,
                                allow_remote=args.allow_remote)
+    plant = plant_of(args)
+    if options is not None:
         for flag, on in (("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
             if on:
                 print(f"WARNING: {flag}: the OPC UA server accepts "
                       + ("anonymous clients" if flag == "--allow-anonymous" else "unencrypted, unsigned connections"),
                       file=sys.stderr)
-    testbed = open_testbed(plant, args.controller, args.rate, args.udp, args.watchdog, record=args.record is not None,
+    testbed = open_testbed(plant, args.controller, args.rate, args.udp, watchdog, record=args.record is not None,
                            allow_remote=args.allow_remote, opcua=options)
-    session, opcua = testbed.session, testbed.opcua
-    udp = session.realtime.udp_address
-    print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz"
-          + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if opcua else "")
-          + "; Ctrl-C stops", flush=True)
-    stop_at = None if args.duration is None else _time.monotonic() + args.duration
+    session = testbed.session
+    # Ctrl-C, SIGTERM and SIGHUP (raised here as KeyboardInterrupt, see moldosc.cli.main) end the session
+    # the same way as --duration: the loop stops and the recording is written.
     try:
+        udp = session.realtime.udp_address
+        print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz"
+              + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if options else "")
+              + "; Ctrl-C stops", flush=True)
+        stop_at = None if args.duration is None else _time.monotonic() + args.duration
         while stop_at is None or _time.monotonic() < stop_at:
             _time.sleep(min(1.0, max(0.0, stop_at - _time.monotonic())) if stop_at else 1.0)
             status = session.status()
             print("  " + status_line(status), flush=True)
             if status["error"]:
-                print(f"  stopped: {status['error']}", flush=True)
                 break
     except KeyboardInterrupt:
         pass
     status = testbed.stop()
     if args.record is not None:
+        print("  writing the recording (a second Ctrl-C abandons it)", flush=True)
         session.write_recording(args.record, status)
-        print(f"  recording written to {args.record}")
+        kept = "" if status["steps"] <= RECORD_LIMIT else f" (its first {RECORD_LIMIT} of {status['steps']} steps)"
+        print(f"  recording written to {args.record}{kept}")
     if args.json:
         print_json(status)
+    if status["error"]:
+        # The plant left its range (the loop diverged): bad input as in `simulate`, after the recording.
+        print(f"moldosc serve: error: the loop stopped: {status['error']}", file=sys.stderr)
+        return EXIT_USAGE
+    return 0
 
 
 def register(sub) -> None:
@@ -81,7 +129,8 @@ def register(sub) -> None:
     plant_arguments(p)
     p.add_argument("--controller", choices=["external", *LAW_KINDS], default="external",
                    help="external: the valve command comes from the connected controller (default)")
-    p.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ", help="step rate (default 1000)")
+    p.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
+                   help="step rate, at least 10, at most what one step's measured cost allows (default 1000)")
     p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")
     p.add_argument("--opcua", metavar="ENDPOINT", help="serve OPC UA, e.g. opc.tcp://127.0.0.1:4840/moldosc/")
     p.add_argument("--users", metavar="FILE", help="OPC UA users, user:password per line (else $MOLDOSC_OPCUA_USERS)")
@@ -90,9 +139,11 @@ def register(sub) -> None:
     p.add_argument("--allow-anonymous", action="store_true", help="OPC UA: accept anonymous clients (warns)")
     p.add_argument("--allow-insecure", action="store_true", help="OPC UA: offer the None security policy (warns)")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback --udp / --opcua addresses")
-    p.add_argument("--watchdog", type=positive_float, default=0.02, metavar="S",
-                   help="external mode: silence after which the valve goes to its safe position (default 0.02)")
-    p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds of wall time")
+    p.add_argument("--watchdog", type=positive_float, metavar="S",
+                   help="external mode: silence after which the valve goes to its safe position, at least one "
+                        "step (default 0.02, or 2 steps if longer)")
+    p.add_argument("--duration", type=positive_float, metavar="S",
+                   help="stop after S seconds of wall time (Ctrl-C, SIGTERM or SIGHUP stop it before)")
     output_argument(p, "--record", "FILE.h5", "write every step to HDF5 when stopped", suffixes=(".h5", ".hdf5"))
     p.add_argument("--json", action="store_true", help="print the final status as JSON")
     p.set_defaults(func=cmd_serve)
