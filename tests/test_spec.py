@@ -4,6 +4,7 @@ tables agree with the configuration models."""
 
 import json
 import pickle
+import socket
 
 import h5py
 import numpy as np
@@ -125,8 +126,11 @@ def test_a_served_run_re_runs_offline_from_its_recording(tmp_path, capsys):
         assert served["controller"] == offline["controller"] and served["controller"]["rate_hz"] == 1000.0
         assert served["plant"] == offline["plant"] and offline["duration_s"] == 2.5
         assert g["signals/time"].size == 2500
-    # An external-command session has no law to re-run offline.
-    assert main(["serve", "nucor-testbed", "--duration", "0.2", "--set", "discretization.n=20",
+    # An external-command session has no law to re-run offline (it needs an interface: a free UDP port).
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        udp = f"127.0.0.1:{probe.getsockname()[1]}"
+    assert main(["serve", "nucor-testbed", "--duration", "0.2", "--set", "discretization.n=20", "--udp", udp,
                  "--record", str(record)]) == 0
     capsys.readouterr()
     assert main(["simulate", "--spec", str(record), "--duration", "1"]) == 2
