@@ -52,6 +52,7 @@ FLAGS = {
     "points": "--points",
     "fmax": "--fmax",
     "probe_amplitude": "--probe-amplitude",
+    "cert_dir": "--cert-dir",
 }
 
 
