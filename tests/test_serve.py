@@ -226,6 +226,6 @@ def test_remote_addresses_and_bad_settings_are_refused():
         start_session(TESTBED, "external", 1000.0, udp="0.0.0.0:5005")
     with pytest.raises(ConfigError, match="HOST:PORT"):
         start_session(TESTBED, "external", 1000.0, udp="localhost")
-    # No plant steps in a nanosecond: the measured step cost refuses this rate.
-    with pytest.raises(ConfigError, match="rate_hz = 1e.09: one step takes"):
-        start_session(TESTBED, "external", 1e9)
+    # No plant steps in 0.2 µs: the measured step cost refuses this rate.
+    with pytest.raises(ConfigError, match="rate_hz = 5e.06: one step takes"):
+        start_session(TESTBED, "external", 5e6)

@@ -188,11 +188,11 @@ def test_times_that_do_not_fit_together_are_refused_before_anything_is_built(cap
 
 
 def test_a_rate_beyond_what_a_step_costs_names_the_measured_limit(capsys):
-    line = _refusal(capsys, ["--controller", "p", "--rate", "1e9"], "--rate: rate_hz = 1e+09: one step takes",
+    line = _refusal(capsys, ["--controller", "p", "--rate", "5e6"], "--rate: rate_hz = 5e+06: one step takes",
                     "µs for the plant", "keeps time up to about")
     assert "UDP" not in line
     # With the fast path its packets count too.
-    _refusal(capsys, ["--udp", "127.0.0.1:5005", "--rate", "1e8"], "µs for its UDP packets")
+    _refusal(capsys, ["--udp", "127.0.0.1:5005", "--rate", "5e6"], "µs for its UDP packets")
 
 
 def test_a_rate_at_which_the_internal_loop_fails_is_refused_before_it_starts(capsys):
