@@ -1,0 +1,185 @@
+"""Issue 13's value classes: limits derived from the computation, checked up
+front; values that would give a silently wrong result refused or marked."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from moldosc import _core, limits
+from moldosc.analysis.harmonics import harmonic_analysis, resolvable_orders
+from moldosc.analysis.summary import summarize
+from moldosc.beam import AnalyticBeam, FdBeam, shear_cutoff_hz
+from moldosc.cli import main
+from moldosc.config import load_plant, load_preset
+from moldosc.engine import build_spec
+from moldosc.errors import ConfigError, ParameterError
+from moldosc.units import to_si
+
+
+def _spec() -> dict:
+    return json.loads(build_spec(load_preset("nucor-testbed"), duration_s=3.0).text)
+
+
+def _error(capsys, argv: list[str]) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("value, unit, expected", [
+    ("40 Hz", "rad/s", 80 * math.pi), ("1 kHz", "rad/s", 2000 * math.pi), ("251.32741228718345 rad/s", "Hz", 40.0),
+    ("600 rpm", "Hz", 10.0), ("600 rpm", "rad/s", 20 * math.pi), ("90 deg/s", "Hz", 0.25),
+    ("2 turn/s", "rad/s", 4 * math.pi), ("3 1/s", "Hz", 3.0), ("3 1/s", "rad/s", 3.0), ("4.6 Hz", "Hz", 4.6),
+])
+def test_cycles_and_radians_convert(value, unit, expected):
+    assert to_si(value, unit) == pytest.approx(expected, rel=1e-12)
+
+
+def test_an_angle_where_none_belongs_is_refused():
+    with pytest.raises(ValueError, match="angle"):
+        to_si("3 rad", "1")
+
+
+def test_a_frequency_key_in_rad_per_s_takes_hertz_as_cycles():
+    plant = load_plant("nucor-testbed", None, ['servo.spool_frequency="40.58 Hz"',
+                                                'operation.reference_frequency="28.9 rad/s"'])
+    assert plant.servo.spool_frequency == pytest.approx(2 * math.pi * 40.58)
+    assert plant.operation.reference_frequency == pytest.approx(28.9 / (2 * math.pi))
+
+
+@pytest.mark.parametrize("override, message", [
+    ("beam.mold_mass=1e300", "beam.mold_mass = 1e+300: outside 0.001 … 1e+07 kg"),
+    ("beam.mold_mass=-1", "beam.mold_mass = -1: outside"),
+    ("servo.supply_pressure='3000 GPa'", "(it is 3e+12 Pa)"),
+    ("operation.casting_speed='200 m/s'", "outside 1e-05 … 1 m/s"),
+    ("beam.gravity=1e4", "outside 0 … 100 m/s^2"),
+])
+def test_absurd_physical_values_are_refused_with_the_range(capsys, override, message):
+    assert message in _error(capsys, ["show", "nucor-testbed", "--set", override])
+
+
+@pytest.mark.parametrize("preset", ["nucor-testbed", "nucor-caster", "severstal"])
+def test_every_preset_lies_inside_the_ranges(preset):
+    load_preset(preset)  # validation is the assertion; a range narrower than a real plant fails here
+
+
+def test_duplicate_filter_frequencies_are_refused_in_the_config_and_in_a_spec(capsys):
+    assert "9.2 Hz is also another filter" in _error(capsys, ["simulate", "nucor-testbed", "--imc-frequencies",
+                                                               "9.2,9.2", "--write-spec", "x.json"])
+    assert "reference frequency (imc_fundamental)" in _error(
+        capsys, ["simulate", "nucor-testbed", "--imc-frequencies", "4.6", "--imc-fundamental"])
+    data = _spec()
+    data["controller"]["kind"] = "imc"
+    data["controller"]["filters"] = [{"frequency_hz": 9.2, "zeta": 0.1, "phase_deg": 0.0}] * 2
+    with pytest.raises(ParameterError, match=r"filters\[1\].frequency_hz.*filters\[0\] is at the same frequency"):
+        _core.Simulation(json.dumps(data))
+
+
+def test_a_reference_beyond_the_stroke_is_refused_before_the_run(capsys):
+    assert "must be below servo.half_stroke = 0.015 m" in _error(capsys, ["simulate", "nucor-testbed",
+                                                                         "--ref-amplitude", "0.02"])
+    data = _spec()
+    data["reference"]["offset"] = 0.013
+    with pytest.raises(ParameterError, match="half stroke"):
+        _core.Simulation(json.dumps(data))
+
+
+def test_a_dense_eigen_analysis_beyond_memory_is_refused_before_any_work(capsys, monkeypatch):
+    monkeypatch.setattr(limits, "available_memory", lambda: 10**8)
+    called = []
+    import moldosc.analysis.discretization as study
+
+    monkeypatch.setattr(study, "modes", lambda beam: called.append(beam) or pytest.fail("modes ran"))
+    # n = 300: 2400 × 2400 needs 0.14 GB > 0.1 GB; n = 20 would fit but must not run first.
+    err = _error(capsys, ["discretization", "nucor-testbed", "--n", "20,300"])
+    assert "--n: the dense eigen-analysis of fd n=300 (2400 × 2400 state matrix) needs 0.138 GB" in err
+    assert not called
+
+
+def test_a_step_too_short_for_the_period_and_a_run_too_long_are_refused_by_the_core():
+    data = _spec()
+    data["solver"]["max_step"] = 1e-12
+    with pytest.raises(ParameterError, match=r"solver.max_step`: 1e-12 s gives 500000000 substeps .* at most 1000000"):
+        _core.Simulation(json.dumps(data))
+    data["solver"]["max_step"] = None
+    data["solver"]["integrator"] = "rk4"
+    data["duration_s"] = 1e7
+    with pytest.raises(ParameterError, match=r"duration_s`: .* hours of computation"):
+        _core.Simulation(json.dumps(data))
+
+
+def test_freqresp_stops_at_the_beam_theorys_shear_cutoff(capsys):
+    beam = load_preset("nucor-testbed").beam
+    cutoff = shear_cutoff_hz(beam)
+    # ω_c = √(k'GA/ρkI): where the shear wave's wavelength is 2π radii of gyration √(kI/A).
+    radius = math.sqrt(beam.inertia_factor * beam.second_moment / beam.area)
+    shear_speed = math.sqrt(beam.shear_coefficient * beam.shear_modulus / beam.density)
+    assert 2 * math.pi * cutoff == pytest.approx(shear_speed / radius, rel=1e-12)
+    assert "above 5843.9 Hz, the cut-off" in _error(capsys, ["freqresp", "nucor-testbed", "--fmax", "1e12"])
+    assert "must be from 3 to 1000000" in _error(capsys, ["freqresp", "nucor-testbed", "--points", "100000000"])
+    assert main(["freqresp", "nucor-testbed", "--fmax", "5800", "--points", "200"]) == 0
+
+
+def test_harmonics_above_the_records_nyquist_are_not_measured():
+    fs, f0 = 20.0, 4.6
+    t = np.arange(0, 40 / f0, 1 / fs)
+    x = 3e-3 * np.cos(2 * np.pi * f0 * t) + 1e-3 * np.cos(2 * np.pi * 3 * f0 * t)
+    assert resolvable_orders(t, f0) == (1, 2)
+    with pytest.raises(ConfigError, match=r"harmonic 3 of 4.6 Hz \(13.8 Hz\) is at or above .* Nyquist .* 10 Hz"):
+        harmonic_analysis(t, x, f0, orders=(1, 2, 3))
+    # Sampled at 20 Hz, 13.8 Hz reads as 20 − 13.8 = 6.2 Hz: a line the record holds, at no harmonic.
+    h = harmonic_analysis(t, x, f0, orders=(1, 2))
+    assert h.residual_rms > 0.5e-3 / math.sqrt(2)
+
+
+def _record(amplitude: float, fs: float = 2000.0, f0: float = 4.6) -> dict[str, np.ndarray]:
+    t = np.arange(0, 25 / f0, 1 / fs)
+    x = amplitude * np.cos(2 * np.pi * f0 * t) + 1e-9 * np.cos(2 * np.pi * 2 * f0 * t)
+    v = np.gradient(x, t)
+    return {"time": t, "piston": x, "piston_velocity": v, "mold": 1.3 * x, "mold_velocity": 1.3 * v}
+
+
+def test_a_zero_reference_has_no_distortion_or_ratios():
+    still = summarize(_record(0.0), 4.6, 0.02, reference_amplitude=0.0).to_dict()
+    assert still["oscillating"] is False and still["mold"]["thd_position"] is None
+    assert all(a["ratio"] is None for a in still["amplification"])
+    moving = summarize(_record(3e-3), 4.6, 0.02, reference_amplitude=3e-3).to_dict()
+    assert moving["amplification"][0]["ratio"] == pytest.approx(1.3, rel=1e-9)
+
+
+def test_the_summary_window_is_checked_before_the_run(capsys):
+    assert "the summary analyses the last 10 whole periods of 4.6 Hz, 2.174 s" in _error(
+        capsys, ["simulate", "nucor-testbed", "--duration", "0.0001"])
+
+
+def test_reproduce_runs_the_case_it_names(capsys, tmp_path):
+    other = tmp_path / "other.toml"
+    other.write_text('base = "severstal"\n', encoding="utf-8")
+    assert "starts from base = 'severstal', not from the preset 'nucor-testbed'" in _error(
+        capsys, ["reproduce", "nucor-testbed", "--config", str(other), "--out", str(tmp_path / "r")])
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_probe_below_the_rounding_floor_is_refused_before_any_work(capsys):
+    assert "must be at least 1.5e-11 m (1e-09 of the half stroke)" in _error(
+        capsys, ["condition", "nucor-testbed", "--frequency", "9.2", "--probe-amplitude", "1e-17"])
+
+
+def test_bench_needs_a_run_per_configuration(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench", "--repeat", "0"])
+    assert exit_.value.code == 2 and "--repeat: 0: must be a whole number ≥ 1" in capsys.readouterr().err
+
+
+def test_analytic_and_fd_models_agree_below_the_cutoff():
+    # The limit is the theory's, not a model's: both models are defined up to it.
+    beam = load_preset("nucor-testbed").beam
+    s = np.array([2j * np.pi * 9.0])
+    h_a, _ = AnalyticBeam(beam).response(s)
+    h_f, _ = FdBeam(beam, 100).response(s)
+    assert abs(h_f[0] / h_a[0] - 1) < 0.05
