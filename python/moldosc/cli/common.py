@@ -75,24 +75,23 @@ def positive_float(text: str) -> float:
     return value
 
 
-def positive_int(text: str) -> int:
+def _whole_number(text: str, low: int, high: int | None, name: str = "") -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value}: must be a whole number ≥ 1")
+    if value < low or (high is not None and value > high):
+        allowed = f"from {low} to {high}" if high is not None else f"≥ {low}"
+        raise argparse.ArgumentTypeError(f"{name}{value}: must be a whole number {allowed}")
     return value
+
+
+def positive_int(text: str) -> int:
+    return _whole_number(text, 1, None)
 
 
 def cells(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 4 <= value <= 20000:
-        raise argparse.ArgumentTypeError(f"n = {value}: must be an integer from 4 to 20000")
-    return value
+    return _whole_number(text, 4, 20000, "n = ")
 
 
 def cell_list(text: str) -> list[int]:
