@@ -12,28 +12,35 @@ and how a file gets there.
   the private ``0600`` of a temporary file.
 * :func:`atomic_paths` does the same for several outputs of one command at
   once: either all of them appear or none.
+* :data:`STDOUT` (``-``) names standard output for an output that allows it
+  (``check_output_path(..., stdout=True)``); :func:`write_csv` writes a table
+  to a path (atomically) or to an open stream such as standard output.
 """
 
 from __future__ import annotations
 
 import contextlib
+import csv
 import json
 import os
 import shutil
 import stat
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from io import BytesIO
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from moldosc.errors import ConfigError, OutputError
 
-__all__ = ["FIGURE_SUFFIXES", "atomic_dir", "atomic_path", "atomic_paths", "check_output_dir", "check_output_path",
-           "write_hdf5", "write_json", "write_text"]
+__all__ = ["FIGURE_SUFFIXES", "STDOUT", "atomic_dir", "atomic_path", "atomic_paths", "check_output_dir",
+           "check_output_path", "is_stdout", "write_csv", "write_hdf5", "write_json", "write_text"]
 
 #: Figure formats a figure output accepts (matplotlib picks the format from the suffix).
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+#: The output name that means standard output, for an output that accepts it.
+STDOUT = "-"
 
 #: Characters a temporary name adds to the target's (``.`` + ``-`` + mkstemp's 8).
 _TEMPORARY_EXTRA = 10
@@ -86,9 +93,22 @@ def _existing_mode(path: Path, key: str, text: str, *, follow: bool) -> int | No
         raise ConfigError(f"{key} = {shown!r}: {exc.strerror}", key=key) from None
 
 
-def check_output_path(path: str | os.PathLike, key: str, suffixes: Sequence[str] | None = None) -> Path:
-    """``path`` as a file output, or a :class:`ConfigError` naming ``key`` and why not."""
+def is_stdout(path: str | os.PathLike | None) -> bool:
+    """Whether ``path`` is :data:`STDOUT`, the name of standard output."""
+    return path is not None and os.fspath(path) == STDOUT
+
+
+def check_output_path(path: str | os.PathLike, key: str, suffixes: Sequence[str] | None = None, *,
+                      stdout: bool = False) -> Path | None:
+    """``path`` as a file output, or a :class:`ConfigError` naming ``key`` and why not.
+
+    With ``stdout``, :data:`STDOUT` (``-``) is standard output, returned as
+    ``None``; without, it is refused like any other name without the suffix
+    (a file named ``-`` is ``./-``).
+    """
     text = os.fspath(path)
+    if stdout and text == STDOUT:
+        return None
     if not text:
         raise ConfigError(f"{key} = '': give a file name", key=key)
     path = Path(text)
@@ -237,6 +257,26 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return Path(path)
+
+
+def write_csv(target: str | os.PathLike | TextIO, rows: Iterable[Sequence[object]]) -> None:
+    """Write ``rows`` (the header row first) as CSV to ``target``: an open
+    text stream (standard output) as it is, a path atomically.
+
+    Lines end in ``\\n``; numbers are written as Python's ``repr`` writes
+    them, every digit, so that they read back bit for bit; ``True``/``False``
+    as ``true``/``false``.
+    """
+    def write(stream: TextIO) -> None:
+        writer = csv.writer(stream, lineterminator="\n")
+        for row in rows:
+            writer.writerow(["true" if v is True else "false" if v is False else v for v in row])
+
+    if isinstance(target, (str, os.PathLike)):
+        with atomic_path(target) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
+            write(f)
+    else:
+        write(target)
 
 
 def write_json(path: str | os.PathLike, data) -> Path:

@@ -10,12 +10,16 @@ temporaries removed), ``serve`` stops its session and writes its recording.
 The exit status of a command stopped by signal N is 128 + N (130 for Ctrl-C,
 143 for SIGTERM, 129 for SIGHUP); ``serve``, whose way to stop is a signal,
 exits 0 once its recording is written.
+
+A reader that stops reading (``moldosc freqresp … --csv - | head -1``) ends
+the command quietly, with exit status 0, as it ends ``cat``.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -71,6 +75,17 @@ def stop_signals() -> Iterator[None]:
             signal.signal(signum, handler)
 
 
+def _drop_stdout() -> None:
+    """After a broken pipe: standard output goes nowhere, so that the interpreter's last flush of what is
+    still buffered cannot fail again (it would print "Exception ignored ... BrokenPipeError")."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass  # no file descriptor (a test's captured stdout): nothing to flush at exit
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="moldosc", description="Software testbed for mold oscillation systems.")
     parser.add_argument("--version", action="version", version=f"moldosc {version()}")
@@ -87,10 +102,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             check_outputs(args)
             code = args.func(args)
+            # What is still buffered, while a broken pipe can be caught here.
+            sys.stdout.flush()
         except (MoldoscError, *CORE_ERRORS) as exc:
             print(f"moldosc {args.command}: error: {message(exc)}", file=sys.stderr)
             return EXIT_USAGE
         except BrokenPipeError:
+            _drop_stdout()
             return 0
         except Stopped as exc:
             print(f"moldosc {args.command}: stopped by {signal.Signals(exc.signum).name}", file=sys.stderr)

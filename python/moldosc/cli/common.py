@@ -7,8 +7,11 @@ exit status 2 (argparse's own convention for bad arguments).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
+import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -16,7 +19,7 @@ import numpy as np
 
 from moldosc.config import PlantConfig, load_plant
 from moldosc.errors import ConfigError
-from moldosc.io import check_output_dir, check_output_path
+from moldosc.io import atomic_paths, check_output_dir, check_output_path, is_stdout
 from moldosc.tables import CONTROLLER_KINDS
 
 EXIT_USAGE = 2
@@ -119,31 +122,96 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n  (`{self.prog} --help` lists the options)\n")
 
 
+@dataclasses.dataclass(frozen=True)
+class Output:
+    """An output a command declares (:func:`output_argument`)."""
+
+    dest: str
+    flag: str
+    folder: bool
+    suffixes: tuple[str, ...] | None
+    #: ``-`` (:data:`moldosc.io.STDOUT`) sends it to standard output.
+    stdout: bool
+
+
 def output_argument(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, folder: bool = False,
-            suffixes: tuple[str, ...] | None = None, required: bool = False, default: str | None = None) -> None:
-    """An output argument; every one is checked before the command starts (:func:`check_outputs`)."""
+            suffixes: tuple[str, ...] | None = None, required: bool = False, default: str | None = None,
+            stdout: bool = False) -> None:
+    """An output argument; every one is checked before the command starts (:func:`check_outputs`).
+
+    ``stdout``: the value ``-`` writes the output to standard output; the command then prints
+    nothing else there (:func:`stdout_taken`, :func:`say`).
+    """
+    if stdout:
+        metavar, help = f"{metavar}|-", f"{help} (- : to standard output, instead of the printed summary)"
     action = p.add_argument(flag, metavar=metavar, help=help, required=required, default=default)
     outputs = list(p.get_default("outputs") or [])
-    p.set_defaults(outputs=[*outputs, (action.dest, flag, folder, suffixes)])
+    p.set_defaults(outputs=[*outputs, Output(action.dest, flag, folder, suffixes, stdout)])
+
+
+def _stdout_outputs(args) -> list[str]:
+    """The flags of this command's outputs that were given ``-`` (and accept it)."""
+    return [o.flag for o in getattr(args, "outputs", []) if o.stdout and is_stdout(getattr(args, o.dest))]
+
+
+def stdout_taken(args) -> bool:
+    """Whether an output goes to standard output: then nothing else may (the summary is not printed)."""
+    return bool(_stdout_outputs(args))
+
+
+def say(args, text: str) -> None:
+    """A message for the user: on standard output, or on stderr where an output holds standard output."""
+    print(text, file=sys.stderr if stdout_taken(args) else sys.stdout)
 
 
 def check_outputs(args) -> None:
     """Refuse unusable output paths before any work (the rule is :mod:`moldosc.io`'s)."""
+    # Standard output holds one thing.
+    on_stdout = [f"{flag} -" for flag in _stdout_outputs(args)] + (["--json"] if getattr(args, "json", False) else [])
+    if len(on_stdout) > 1:
+        raise ConfigError(f"{' and '.join(on_stdout)} would both write to standard output: give "
+                          f"{on_stdout[0].split()[0]} a file name, or leave out {on_stdout[1].split()[0]}")
     # The command's inputs: no output may replace one.
     inputs = {resolved(getattr(args, name)): flag for name, flag in (("spec", "--spec"), ("config", "--config"),
                                                                       ("file", "the recording"))
               if getattr(args, name, None)}
     seen: dict[Path, str] = {}
-    for dest, flag, folder, suffixes in getattr(args, "outputs", []):
-        value = getattr(args, dest)
+    for o in getattr(args, "outputs", []):
+        value = getattr(args, o.dest)
         if value is None:
             continue
-        path = check_output_dir(value, flag) if folder else check_output_path(value, flag, suffixes)
+        path = (check_output_dir(value, o.flag) if o.folder
+                else check_output_path(value, o.flag, o.suffixes, stdout=o.stdout))
+        if path is None:
+            continue  # standard output
         where = resolved(path)
         for taken, by in ((inputs, "the input"), (seen, "the output")):
             if where in taken:
-                raise ConfigError(f"{flag} = {str(value)!r} is {by} {taken[where]} too: give each file its own name")
-        seen[where] = flag
+                raise ConfigError(f"{o.flag} = {str(value)!r} is {by} {taken[where]} too: give each file its own "
+                                  "name")
+        seen[where] = o.flag
+
+
+def write_outputs(outputs: Sequence[tuple[str | None, Callable | None]],
+                  before_stdout: Callable[[], object] | None = None) -> None:
+    """Write each ``(destination, write)`` whose destination is given (``write`` may be None where
+    it is not).
+
+    The files first, all or none (:func:`moldosc.io.atomic_paths`; ``write`` gets the temporary
+    path), so that a file that cannot be written leaves nothing on standard output; then
+    ``before_stdout()`` (messages about the files, on stderr: a reader that stops reading standard
+    output must not lose them) and the output that is ``-`` (``write`` gets standard output).
+    """
+    given = [(dest, write) for dest, write in outputs if dest is not None and write is not None]
+    files = [(dest, write) for dest, write in given if not is_stdout(dest)]
+    with atomic_paths([dest for dest, _ in files]) as temporaries:
+        for tmp, (_, write) in zip(temporaries, files):
+            write(tmp)
+    for dest, write in given:
+        if is_stdout(dest):
+            if before_stdout is not None:
+                before_stdout()
+            write(sys.stdout)
 
 
 def resolved(path) -> Path:
