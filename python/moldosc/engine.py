@@ -14,19 +14,19 @@ This module knows the configuration below it and nothing above it.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
+import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
 from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
-from moldosc.io import atomic_path, write_hdf5, write_text
+from moldosc.io import write_csv, write_hdf5, write_text
 from moldosc.limits import check_memory
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
@@ -348,14 +348,14 @@ class RunResult:
 
         return write_hdf5(path, build)
 
-    def to_csv(self, path: str | Path) -> Path:
-        """Write all signals as CSV columns named ``NAME [unit]``, atomically."""
-        with atomic_path(path) as tmp:
-            with open(tmp, "w", newline="", encoding="utf-8") as f:
-                writer = csv.writer(f)
-                writer.writerow([f"{name} [{SIGNAL_UNITS[name]}]" for name in self.signals])
-                writer.writerows(np.column_stack(list(self.signals.values())).tolist())
-        return Path(path)
+    def to_csv_rows(self) -> list[list]:
+        """The header (every signal as ``NAME [unit]``), then one row per sample."""
+        return [[f"{name} [{SIGNAL_UNITS[name]}]" for name in self.signals],
+                *np.column_stack(list(self.signals.values())).tolist()]
+
+    def to_csv(self, target: str | os.PathLike | TextIO) -> None:
+        """Write :meth:`to_csv_rows` to a path (atomically) or an open text stream."""
+        write_csv(target, self.to_csv_rows())
 
 
 #: Copies of the recording alive at once while a run's signals are handed over (the core's, NumPy's rows).

@@ -10,15 +10,32 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
+from typing import TextIO
 
 from moldosc.analysis.freqresp import resonance
 from moldosc.analysis.modes import analytic_pole, check_modes_fit, modes
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
+from moldosc.io import write_csv
 
-__all__ = ["DiscretizationRow", "DiscretizationStudy", "discretization_study"]
+__all__ = ["CSV_COLUMNS", "DiscretizationRow", "DiscretizationStudy", "discretization_study"]
+
+#: The fields of a :class:`DiscretizationRow` and their CSV column names (units in the names; the ratios
+#: ``normalized_*`` are to the analytical value, the gain is ``|x_m/x_p|``, time is wall time).
+CSV_COLUMNS = {
+    "n": "n",
+    "max_real_eig": "max_real_eig_per_s",
+    "stable": "stable",
+    "damped_natural_hz": "damped_natural_hz",
+    "normalized_damped_natural": "normalized_damped_natural",
+    "resonance_hz": "resonance_hz",
+    "resonance_gain": "resonance_gain",
+    "normalized_resonance": "normalized_resonance",
+    "seconds": "time_s",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +81,15 @@ class DiscretizationStudy:
             "analytic_damped_natural_hz": self.analytic_damped_natural_hz,
             "unstable_n": self.unstable_n,
         }
+
+    def to_csv_rows(self) -> list[list]:
+        """The header (:data:`CSV_COLUMNS`), then one row per ``n``; the analytical reference values are
+        in :meth:`to_dict`."""
+        return [list(CSV_COLUMNS.values()), *([getattr(r, field) for field in CSV_COLUMNS] for r in self.rows)]
+
+    def to_csv(self, target: str | os.PathLike | TextIO) -> None:
+        """Write :meth:`to_csv_rows` to a path (atomically) or an open text stream."""
+        write_csv(target, self.to_csv_rows())
 
 
 def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -> DiscretizationStudy:

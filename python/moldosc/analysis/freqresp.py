@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+from typing import TextIO
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from moldosc.beam import BeamModel, shear_cutoff_hz
 from moldosc.errors import ConfigError
+from moldosc.io import write_csv
 
 __all__ = ["FrequencyResponse", "Peak", "frequency_response", "refine_peak", "resonance"]
 
@@ -64,6 +67,16 @@ class FrequencyResponse:
             "phase_deg": self.phase_deg.tolist(),
             "peaks": [p.to_dict() for p in self.peaks],
         }
+
+    def to_csv_rows(self) -> list[list]:
+        """The header ``frequency_hz,magnitude,phase_deg`` (magnitude: ``|x_m/x_p|``), then one row per
+        grid point; the peaks are in :meth:`to_dict`."""
+        columns = np.column_stack([self.frequency_hz, self.magnitude, self.phase_deg])
+        return [["frequency_hz", "magnitude", "phase_deg"], *columns.tolist()]
+
+    def to_csv(self, target: str | os.PathLike | TextIO) -> None:
+        """Write :meth:`to_csv_rows` to a path (atomically) or an open text stream."""
+        write_csv(target, self.to_csv_rows())
 
 
 def _gain(model: BeamModel, f_hz: float) -> float:

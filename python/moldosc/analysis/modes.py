@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+from typing import TextIO
 
 import numpy as np
 import scipy.linalg as sl
@@ -10,6 +12,7 @@ import scipy.linalg as sl
 from moldosc.analysis.freqresp import refine_peak
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.errors import MoldoscError
+from moldosc.io import write_csv
 from moldosc.limits import check_memory
 
 __all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit", "modes"]
@@ -87,6 +90,16 @@ class ModalAnalysis:
             "modes": [m.to_dict() for m in self.modes],
             "real_eigenvalues": self.real_eigenvalues.tolist(),
         }
+
+    def to_csv_rows(self) -> list[list]:
+        """The header ``frequency_hz,damped_frequency_hz,damping_ratio``, then one row per oscillatory
+        mode, ascending (the real eigenvalues and ``max_real_eig`` are in :meth:`to_dict`)."""
+        return [["frequency_hz", "damped_frequency_hz", "damping_ratio"],
+                *([float(m.frequency_hz), float(m.damped_frequency_hz), float(m.damping_ratio)] for m in self.modes)]
+
+    def to_csv(self, target: str | os.PathLike | TextIO) -> None:
+        """Write :meth:`to_csv_rows` to a path (atomically) or an open text stream."""
+        write_csv(target, self.to_csv_rows())
 
 
 def check_modes_fit(beam: FdBeam) -> None:

@@ -14,6 +14,8 @@ from moldosc.cli.common import (
     positive_float,
     positive_int,
     print_json,
+    stdout_taken,
+    write_outputs,
 )
 from moldosc.config import list_presets, load_plant, parameter_table
 from moldosc.errors import MoldoscError
@@ -41,12 +43,17 @@ def cmd_freqresp(args) -> None:
     plant = plant_of(args)
     model = beam_model(plant, args.model, args.n)
     fr = analysis.frequency_response(model, args.fmin, args.fmax, args.points)
+    plot = None
     if args.plot:
         from moldosc.plotting import frequency_response_plot, save_figure
 
-        save_figure(frequency_response_plot([fr], f"{plant.name}: x_m / x_p ({model.label})"), args.plot)
+        figure = frequency_response_plot([fr], f"{plant.name}: x_m / x_p ({model.label})")
+        plot = lambda path: save_figure(figure, path)  # noqa: E731
+    write_outputs([(args.plot, plot), (args.csv, fr.to_csv)])
     if args.json:
         print_json(fr.to_dict())
+        return
+    if stdout_taken(args):
         return
     print(f"{plant.name}, {model.label}: {len(fr.frequency_hz)} points from {args.fmin:g} to {args.fmax:g} Hz")
     for p in fr.peaks:
@@ -62,8 +69,11 @@ def cmd_modes(args) -> int:
     beam = FdBeam(plant.beam, args.n or plant.discretization.n, model)
     result = analysis.modes(beam)
     verdict = 0 if result.stable else EXIT_NEGATIVE
+    write_outputs([(args.csv, result.to_csv)])
     if args.json:
         print_json(result.to_dict())
+        return verdict
+    if stdout_taken(args):
         return verdict
     print(f"{plant.name}, {beam.label}: {len(result.modes)} modes, max Re λ = {result.max_real_eig:.4g} 1/s "
           f"({'stable' if result.stable else 'UNSTABLE'})")
@@ -78,12 +88,17 @@ def cmd_discretization(args) -> int:
     plant = plant_of(args)
     study = analysis.discretization_study(plant, args.n, args.model)
     verdict = EXIT_NEGATIVE if study.unstable_n else 0
+    plot = None
     if args.plot:
         from moldosc.plotting import discretization_plot, save_figure
 
-        save_figure(discretization_plot([study], f"{plant.name}: {args.model}"), args.plot)
+        figure = discretization_plot([study], f"{plant.name}: {args.model}")
+        plot = lambda path: save_figure(figure, path)  # noqa: E731
+    write_outputs([(args.plot, plot), (args.csv, study.to_csv)])
     if args.json:
         print_json(study.to_dict())
+        return verdict
+    if stdout_taken(args):
         return verdict
     print(f"{plant.name}, {args.model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz, "
           f"damped natural {study.analytic_damped_natural_hz:.6f} Hz")
@@ -136,6 +151,8 @@ def register(sub) -> None:
     p.add_argument("--points", type=positive_int, default=2000, help="log-spaced points (default 2000)")
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
+    output_argument(p, "--csv", "FILE.csv", "write frequency_hz,magnitude,phase_deg per point", suffixes=(".csv",),
+                    stdout=True)
     p.set_defaults(func=cmd_freqresp)
 
     p = sub.add_parser("modes", help="eigenfrequencies and damping of the discretized beam (piston end held)")
@@ -144,6 +161,8 @@ def register(sub) -> None:
     p.add_argument("--n", type=cells)
     p.add_argument("--all", action="store_true", help="print every mode")
     p.add_argument("--json", action="store_true")
+    output_argument(p, "--csv", "FILE.csv", "write frequency_hz,damped_frequency_hz,damping_ratio per mode",
+                    suffixes=(".csv",), stdout=True)
     p.set_defaults(func=cmd_modes)
 
     p = sub.add_parser("discretization", help="stability, resonance and runtime against n")
@@ -152,6 +171,7 @@ def register(sub) -> None:
     p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], default="fd")
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
+    output_argument(p, "--csv", "FILE.csv", "write the table, one row per n", suffixes=(".csv",), stdout=True)
     p.set_defaults(func=cmd_discretization)
 
     p = sub.add_parser("tune", help="match one parameter to a target resonance or peak gain")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 
 import numpy as np
 
@@ -17,10 +18,13 @@ from moldosc.cli.common import (
     plant_of,
     positive_float,
     print_json,
+    say,
+    stdout_taken,
+    write_outputs,
 )
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
-from moldosc.io import atomic_paths
+from moldosc.io import is_stdout
 from moldosc.tables import INTEGRATORS
 
 
@@ -99,12 +103,11 @@ def _print_summary(result, summary) -> None:
           f"t_P {c['positive_strip_time_s'] * 1e3:.2f} ms, NSR {c['negative_strip_ratio']:.3f}, "
           f"mark pitch {c['mark_pitch_m'] * 1e3:.3f} mm, split cycles {c['split_cycles']}")
 
-def write_results(result, summary: dict, h5: str | None, table: str | None) -> None:
-    """Both outputs or neither (a failing second one takes the first with it)."""
-    wanted = [(p, w) for p, w in ((h5, lambda t: result.to_hdf5(t, summary)), (table, result.to_csv)) if p]
-    with atomic_paths([p for p, _ in wanted]) as temporaries:
-        for tmp, (_, write) in zip(temporaries, wanted):
-            write(tmp)
+def write_results(result, summary: dict, h5: str | None, table: str | None,
+                  before_stdout: Callable[[], object] | None = None) -> None:
+    """Both files or neither (a failing second one takes the first with it); a table ``-`` goes to
+    standard output after them (and after ``before_stdout()``)."""
+    write_outputs([(h5, lambda t: result.to_hdf5(t, summary)), (table, result.to_csv)], before_stdout)
 
 def cmd_simulate(args) -> None:
     from moldosc.analysis.summary import check_summarizable, summarize_run
@@ -148,13 +151,18 @@ def cmd_simulate(args) -> None:
         result = simulate_prepared(prepared)
     summary = summarize_run(result)
     data = summary.to_dict()
-    write_results(result, data, args.out, args.csv)
+    files = [p for p in (args.out, args.csv) if p and not is_stdout(p)]
+
+    def written() -> None:
+        for path in files:
+            say(args, f"  signals written to {path}")
+
+    write_results(result, data, args.out, args.csv, before_stdout=written)
     if args.json:
         print_json(data)
-    else:
+    elif not stdout_taken(args):
         _print_summary(result, summary)
-        for path in filter(None, (args.out, args.csv)):
-            print(f"  signals written to {path}")
+        written()
 
 def cmd_condition(args) -> int:
     from moldosc.checks import loop_condition
@@ -215,7 +223,8 @@ def register(sub) -> None:
     p.add_argument("--integrator", choices=INTEGRATORS)
     output_argument(p, "--out", "FILE.h5", "write every signal, the spec and the configuration (HDF5)",
             suffixes=(".h5", ".hdf5"))
-    output_argument(p, "--csv", "FILE.csv", "write every signal as CSV", suffixes=(".csv",))
+    output_argument(p, "--csv", "FILE.csv", "write every signal as CSV, a column NAME [unit] each",
+                    suffixes=(".csv",), stdout=True)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--spec", metavar="FILE", help="run a run specification as written (a --write-spec JSON file, "
                                                   "or a simulate --out / serve --record HDF5 file); --duration "
