@@ -185,7 +185,7 @@ class OperationConfig(_Section):
         float, _quantity("1", 1e-9, 1e6), Field(description="proportional gain K (m of spool per m of error)")
     ]
     imc_frequencies: list[Annotated[float, Field(gt=0)]] = Field(
-        min_length=1, description="frequencies the internal-model filters remove [Hz]"
+        min_length=1, description="frequencies the internal-model filters remove [Hz]", json_schema_extra={"unit": "Hz"}
     )
     imc_zeta: float = Field(gt=0, le=1, description="filter damping ζ (notch width)")
     imc_topology: Literal["plain", "modified"] = Field(
@@ -296,9 +296,9 @@ class Calibration(_Section):
     target_peak_gain: float | None = Field(default=None, gt=0)
 
     def describe(self) -> str:
-        """The target in words, e.g. ``peak gain 40`` or ``resonance 5.5 Hz``."""
+        """The target in words, e.g. ``peak gain |x_m/x_p| 40`` or ``resonance 5.5 Hz``."""
         if self.target_peak_gain is not None:
-            return f"peak gain {self.target_peak_gain:g}"
+            return f"peak gain |x_m/x_p| {self.target_peak_gain:g}"
         return f"resonance {self.target_resonance_hz:g} Hz"
 
 

@@ -71,7 +71,7 @@ def cmd_diagnose(args) -> None:
               "(the recorded reference has no content at the harmonics, so T there needs --preset)")
     for c in conditions:
         t_sim = complex(*c["T_sim"])
-        print(f"  condition at {c['frequency_hz']:.4g} Hz (model {args.preset}): T = {t_sim.real:.4f} "
+        print(f"  condition at {c['frequency_hz']:.4g} Hz (model {args.preset}): T = x_p/r = {t_sim.real:.4f} "
               f"{t_sim.imag:+.4f}j, {'satisfied' if c['satisfied'] else 'VIOLATED'}")
     if not conditions:
         print("  condition check: give --preset NAME to check it with a model at the recording's frequency")

@@ -55,7 +55,8 @@ def cmd_freqresp(args) -> None:
         return
     if stdout_taken(args):
         return
-    print(f"{plant.name}, {model.label}: {len(fr.frequency_hz)} points from {args.fmin:g} to {args.fmax:g} Hz")
+    print(f"{plant.name}, {model.label}: {len(fr.frequency_hz)} points from {args.fmin:g} to {args.fmax:g} Hz; "
+          "gain = |x_m/x_p| (dimensionless)")
     for p in fr.peaks:
         print(f"  peak {p.frequency_hz:12.6f} Hz  gain {p.gain:10.4f}")
     if not fr.peaks:
@@ -79,7 +80,8 @@ def cmd_modes(args) -> int:
           f"({'stable' if result.stable else 'UNSTABLE'})")
     shown = result.modes if args.all else result.modes[:12]
     for m in shown:
-        print(f"  {m.frequency_hz:14.4f} Hz  damped {m.damped_frequency_hz:14.4f} Hz  ζ = {m.damping_ratio:.4e}")
+        print(f"  natural {m.frequency_hz:14.4f} Hz  damped {m.damped_frequency_hz:14.4f} Hz  "
+              f"damping ratio ζ = {m.damping_ratio:.4e}")
     if len(shown) < len(result.modes):
         print(f"  … {len(result.modes) - len(shown)} more (--all)")
     return verdict
@@ -100,13 +102,14 @@ def cmd_discretization(args) -> int:
         return verdict
     if stdout_taken(args):
         return verdict
-    print(f"{plant.name}, {args.model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz, "
-          f"damped natural {study.analytic_damped_natural_hz:.6f} Hz")
-    print(f"  {'n':>5s} {'max Re λ':>12s} {'stable':>7s} {'damped [Hz]':>12s} {'/analytic':>10s} "
-          f"{'resonance':>12s} {'/analytic':>10s} {'time [s]':>9s}")
+    print(f"{plant.name}, {args.model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz (gain |x_m/x_p| "
+          f"{study.analytic_resonance_gain:.4f}), damped natural {study.analytic_damped_natural_hz:.6f} Hz; "
+          "/analytic: ratio to the analytic value")
+    print(f"  {'n':>5s} {'max Re λ [1/s]':>14s} {'stable':>7s} {'damped [Hz]':>12s} {'/analytic':>10s} "
+          f"{'resonance [Hz]':>14s} {'/analytic':>10s} {'time [s]':>9s}")
     for r in study.rows:
-        print(f"  {r.n:5d} {r.max_real_eig:12.4g} {'yes' if r.stable else 'NO':>7s} {r.damped_natural_hz:12.5f} "
-              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:12.5f} {r.normalized_resonance:10.6f} "
+        print(f"  {r.n:5d} {r.max_real_eig:14.4g} {'yes' if r.stable else 'NO':>7s} {r.damped_natural_hz:12.5f} "
+              f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:14.5f} {r.normalized_resonance:10.6f} "
               f"{r.seconds:9.2f}")
     if study.unstable_n:
         print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}: the one-sided boundary stencils of "
@@ -127,9 +130,12 @@ def cmd_tune(args) -> None:
         print_json(result.to_dict())
         return
     unit = analysis.TUNABLE[result.param]
-    what = "resonance" if result.quantity == "resonance_hz" else "peak gain"
-    print(f"{plant.name}, {result.model}: {result.param} = {result.value:.10g} {unit} gives {what} "
-          f"{result.achieved:.8g} (target {result.target:g})")
+    value = f"{result.value:.10g}" + (" (dimensionless factor on I)" if unit == "-" else f" {unit}")
+    if result.quantity == "resonance_hz":
+        what = f"resonance {result.achieved:.8g} Hz (target {result.target:g} Hz)"
+    else:
+        what = f"peak gain |x_m/x_p| {result.achieved:.8g} (dimensionless; target {result.target:g})"
+    print(f"{plant.name}, {result.model}: {result.param} = {value} gives {what}")
 
 
 def register(sub) -> None:

@@ -75,7 +75,7 @@ def _print_summary(result, summary) -> None:
     if result.design is not None:
         for st in result.design.stages:
             t = st.check.t_model
-            print(f"  filter {st.frequency_hz:g} Hz: T = {t.real:.4f} {t.imag:+.4f}j of the loop it joins, "
+            print(f"  filter {st.frequency_hz:g} Hz: T = x_p/r = {t.real:.4f} {t.imag:+.4f}j of the loop it joins, "
                   f"φ = {st.phase_deg:.1f}°, exact pole {st.pole_near.real:.3f} {st.pole_near.imag:+.3f}j 1/s")
     w0, w1 = summary.piston.position.window_s
     print(f"  last {summary.periods} periods ({w0:.3f}–{w1:.3f} s); settled: {'yes' if summary.settled else 'NO'}")
@@ -100,7 +100,7 @@ def _print_summary(result, summary) -> None:
     c = summary.casting.to_dict()
     print(f"  casting at {c['casting_speed_m_s'] * 60:g} m/min: t_N {c['negative_strip_time_s'] * 1e3:.2f} ms "
           f"(spread {c['negative_strip_time_spread_s'] * 1e3:.3f} ms over {c['cycles']} cycles), "
-          f"t_P {c['positive_strip_time_s'] * 1e3:.2f} ms, NSR {c['negative_strip_ratio']:.3f}, "
+          f"t_P {c['positive_strip_time_s'] * 1e3:.2f} ms, NSR (t_N·f) {c['negative_strip_ratio']:.3f}, "
           f"mark pitch {c['mark_pitch_m'] * 1e3:.3f} mm, split cycles {c['split_cycles']}")
 
 def write_results(result, summary: dict, h5: str | None, table: str | None,
@@ -174,7 +174,8 @@ def cmd_condition(args) -> int:
         print_json(check.to_dict())
         return verdict
     op = plant.operation
-    print(f"{plant.name}: closed-loop response T = x_p/r at {args.frequency:g} Hz of the loop {check.loop}, "
+    print(f"{plant.name}: closed-loop response T = x_p/r (dimensionless) at {args.frequency:g} Hz of the loop "
+          f"{check.loop}, "
           f"reference {1e3 * op.reference_amplitude:g} mm at {op.reference_frequency:g} Hz, "
           f"{op.control_rate:g} Hz discrete control")
     rows = [("model, linearised along the orbit", check.t_model),
