@@ -18,7 +18,10 @@ QUICK = ["simulate", "nucor-testbed", "--duration", "2.5", "--n", "20", "--no-ma
 #: (command before the output flag, flag, what a good value looks like).
 OUTPUTS = [
     (["freqresp", "nucor-testbed", "--points", "50"], "--plot", "fr.png"),
+    (["freqresp", "nucor-testbed", "--points", "50"], "--csv", "fr.csv"),
+    (["modes", "nucor-testbed", "--n", "8"], "--csv", "m.csv"),
     (["discretization", "nucor-testbed", "--n", "20"], "--plot", "d.png"),
+    (["discretization", "nucor-testbed", "--n", "20"], "--csv", "d.csv"),
     (QUICK, "--out", "run.h5"),
     (QUICK, "--csv", "run.csv"),
     (QUICK, "--write-spec", "run.json"),
@@ -67,6 +70,7 @@ def test_unusable_output_paths_are_refused_before_any_work(tmp_path, capsys, arg
     (["freqresp", "nucor-testbed"], "--plot", "frplot"),
     (["freqresp", "nucor-testbed"], "--plot", "fr.bmpx"),
     (QUICK, "--out", "run.csv"),
+    (["modes", "nucor-testbed"], "--csv", "m.txt"),
     (["fmu", "export", "nucor-testbed"], "--out", "t.zip"),
 ])
 def test_an_output_with_the_wrong_extension_is_refused(tmp_path, capsys, argv, flag, name):
