@@ -197,15 +197,16 @@ def test_a_csv_that_cannot_be_written_is_one_line_and_leaves_nothing(capsys, tmp
 
 
 def test_a_file_that_fails_leaves_nothing_on_standard_output(capsys, tmp_path, monkeypatch):
-    import moldosc.plotting
+    from matplotlib.figure import Figure
 
-    def full(fig, path):
+    def full(self, path, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
-    monkeypatch.setattr(moldosc.plotting, "save_figure", full)
+    monkeypatch.setattr(Figure, "savefig", full)
     assert main([*COMMANDS["freqresp"], "--csv", "-", "--plot", str(tmp_path / "fr.png")]) == 2
     captured = capsys.readouterr()
-    assert captured.out == "" and "No space left on device" in captured.err and captured.err.count("\n") == 1
+    assert captured.out == "" and captured.err.count("\n") == 1 and "Traceback" not in captured.err
+    assert f"cannot write {tmp_path / 'fr.png'}: No space left on device" in captured.err
     assert not list(tmp_path.iterdir())
 
 
@@ -256,3 +257,14 @@ def test_printed_figures_carry_their_units(capsys):
     assert "kg gives resonance 8 Hz (target 8 Hz)" in capsys.readouterr().out
     assert main(["tune", "nucor-testbed", "--param", "mold_damping", "--target-peak-gain", "40"]) == 0
     assert "N·s/m gives peak gain |x_m/x_p| 40" in capsys.readouterr().out
+
+
+def test_the_longest_name_the_check_allows_is_written(capsys, tmp_path):
+    # One output is written through one temporary (not a temporary inside another): a name with just the
+    # room for it is written, not refused after the work.
+    name_max = os.pathconf(tmp_path, "PC_NAME_MAX")
+    out = tmp_path / ("x" * (name_max - 10 - len(".csv")) + ".csv")
+    assert main([*COMMANDS["freqresp"], "--csv", str(out)]) == 0
+    capsys.readouterr()
+    assert _rows(out.read_text())[0] == HEADERS["freqresp"]
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]

@@ -197,16 +197,22 @@ def write_outputs(outputs: Sequence[tuple[str | None, Callable | None]],
     """Write each ``(destination, write)`` whose destination is given (``write`` may be None where
     it is not).
 
-    The files first, all or none (:func:`moldosc.io.atomic_paths`; ``write`` gets the temporary
-    path), so that a file that cannot be written leaves nothing on standard output; then
+    The files first, all or none, so that a file that cannot be written leaves nothing on standard
+    output: each ``write`` writes atomically itself (through :func:`moldosc.io.atomic_path`), so one
+    file is written straight to its path, several through :func:`moldosc.io.atomic_paths` (``write``
+    gets the temporary path; one temporary inside another only where it takes two); then
     ``before_stdout()`` (messages about the files, on stderr: a reader that stops reading standard
     output must not lose them) and the output that is ``-`` (``write`` gets standard output).
     """
     given = [(dest, write) for dest, write in outputs if dest is not None and write is not None]
     files = [(dest, write) for dest, write in given if not is_stdout(dest)]
-    with atomic_paths([dest for dest, _ in files]) as temporaries:
-        for tmp, (_, write) in zip(temporaries, files):
-            write(tmp)
+    if len(files) == 1:
+        [(dest, write)] = files
+        write(dest)
+    elif files:
+        with atomic_paths([dest for dest, _ in files]) as temporaries:
+            for tmp, (_, write) in zip(temporaries, files):
+                write(tmp)
     for dest, write in given:
         if is_stdout(dest):
             if before_stdout is not None:
