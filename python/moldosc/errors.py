@@ -31,7 +31,8 @@ class ConfigError(MoldoscError, ValueError):
     """
 
     def __init__(self, message: str, key: str | None = None):
-        super().__init__(message)
+        # One line, whatever a message quotes (a parser's text, a file's contents): the CLI prints it as is.
+        super().__init__(" ".join(str(message).split()))
         self.key = key
 
 

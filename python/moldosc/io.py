@@ -1,5 +1,9 @@
-"""Writing results: the one place that decides what an output path may be
-and how a file gets there.
+"""Reading inputs and writing results: the one place that decides what an
+input or output path may be and how a file gets there.
+
+* :func:`check_input_file` refuses, before anything opens it, an input that
+  is not a readable regular file: missing, a directory, a FIFO or device
+  (opening one would block or read forever), unreadable.
 
 * :func:`check_output_path` / :func:`check_output_dir` refuse, before any
   work, a path that cannot become the result: empty, a directory where a
@@ -29,8 +33,8 @@ from typing import Any
 
 from moldosc.errors import ConfigError, OutputError
 
-__all__ = ["FIGURE_SUFFIXES", "atomic_dir", "atomic_path", "atomic_paths", "check_output_dir", "check_output_path",
-           "write_hdf5", "write_json", "write_text"]
+__all__ = ["FIGURE_SUFFIXES", "atomic_dir", "atomic_path", "atomic_paths", "check_input_file", "check_output_dir",
+           "check_output_path", "write_hdf5", "write_json", "write_text"]
 
 #: Figure formats a figure output accepts (matplotlib picks the format from the suffix).
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
@@ -84,6 +88,35 @@ def _existing_mode(path: Path, key: str, text: str, *, follow: bool) -> int | No
     except OSError as exc:
         shown = text if len(text) <= 80 else text[:60] + "…"
         raise ConfigError(f"{key} = {shown!r}: {exc.strerror}", key=key) from None
+
+
+def check_input_file(path: str | os.PathLike, key: str | None = None) -> Path:
+    """``path`` as an input file to read, or a :class:`ConfigError` saying why not.
+
+    The message starts with ``key = 'path'`` (a configuration key or argument,
+    carried as the error's ``key``), or with the path itself if ``key`` is
+    None. A symbolic link is followed (reading through one changes nothing).
+    """
+    text = os.fspath(path)
+    shown = f"{key} = {text!r}" if key else text
+    if not text:
+        raise ConfigError(f"{shown or 'the input'}: give a file name", key=key)
+    try:
+        mode = os.stat(text).st_mode
+    except FileNotFoundError:
+        raise ConfigError(f"{shown}: no such file", key=key) from None
+    except OSError as exc:
+        raise ConfigError(f"{shown}: {exc.strerror or exc}", key=key) from None
+    except ValueError:  # a NUL character in the name
+        raise ConfigError(f"{shown}: not a valid file name", key=key) from None
+    if stat.S_ISDIR(mode):
+        raise ConfigError(f"{shown}: is a directory; give a file", key=key)
+    if not stat.S_ISREG(mode):
+        raise ConfigError(f"{shown}: is a special file (FIFO, device or socket), not a regular file; "
+                          "copy the data to a file first", key=key)
+    if not os.access(text, os.R_OK):
+        raise ConfigError(f"{shown}: not readable (permission denied)", key=key)
+    return Path(text)
 
 
 def check_output_path(path: str | os.PathLike, key: str, suffixes: Sequence[str] | None = None) -> Path:

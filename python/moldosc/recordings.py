@@ -4,21 +4,48 @@ A recording holds columns (CSV), variables (.mat) or datasets (HDF5). A
 column is chosen by name; a unit in the name (``piston [mm]``, or an HDF5
 ``unit`` attribute) converts it to SI. Time comes from a column named
 ``time`` or ``t`` or, if there is none, from the sample rate the caller gives.
+
+What a recording may hold is decided here, once, for every format. Each
+format's reader only turns the file into named arrays, and says why it left
+out what it could not use; the rules below apply to whatever it returns.
+
+* The file is a regular, readable file (not a directory or a FIFO).
+* A column is a real vector of at least :data:`MIN_SAMPLES` samples. NaN (an
+  empty cell, ``NaN``) is a missing sample; ``±inf`` is refused, with the
+  line (CSV) or sample where it is.
+* A CSV file is UTF-8 text (a byte-order mark is ignored) with one header row
+  of unique column names, then rows of exactly as many cells, separated by
+  ``,`` (or ``;`` or a tab, if the header uses that instead), each cell a
+  number with a decimal point or empty; ``#`` starts a comment line.
+* A .mat or HDF5 entry that is not such a vector (complex, a matrix, text, a
+  single value, a struct) is not a column; the reason is shown if it is asked
+  for.
+* Signals used together have one sample each per time step (equal length).
+* A time column increases strictly and lies on a uniform grid: every time is
+  within :data:`JITTER_LIMIT` sample periods of ``t₀ + k·Δt``. Whole missing
+  samples (gaps) are allowed and become NaN, up to :data:`MAX_MISSING` of the
+  record.
+* A signal's values are plausible for what it is (:data:`SIGNAL_LIMITS`): a
+  position of a mold oscillator within ±1 m, an acceleration within
+  ±1000 m/s², which also keeps every sum of squares the analysis forms finite.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import math
 import re
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from moldosc.errors import ConfigError
+from moldosc.io import check_input_file
 
-__all__ = ["Recording", "read_recording"]
+__all__ = ["Recording", "Sampling", "check_signal", "read_recording", "sample_times", "uniform_sampling"]
 
 #: Factors to SI of the units a recording may use.
 UNIT_FACTORS = {
@@ -28,7 +55,29 @@ UNIT_FACTORS = {
 ACCELERATION_UNITS = {"m/s^2", "m/s2", "mm/s^2", "mm/s2", "g"}
 TIME_NAMES = ("time", "t")
 
+#: Fewest samples a column holds.
+MIN_SAMPLES = 2
+
+#: Most samples of one column (a corrupt .mat or HDF5 header may claim any size).
+MAX_SAMPLES = 50_000_000
+
+#: Largest distance of a recorded time from the uniform grid, in sample periods.
+JITTER_LIMIT = 0.25
+
+#: Largest share of a record's samples that may be missing (NaN or in gaps of the time column).
+MAX_MISSING = 0.5
+
+#: Largest magnitude (SI) of each kind of signal, and its unit.
+SIGNAL_LIMITS = {"position": (1.0, "m"), "acceleration": (1000.0, "m/s²")}
+
 _NAME_UNIT = re.compile(r"^\s*(.*?)\s*\[([^\]]*)\]\s*$")
+
+#: Text of a location in a recording: sample index (0-based) → "line 17" or "sample 17".
+Where = Callable[[int], str]
+
+
+def _sample(i: int) -> str:
+    return f"sample {i + 1}"
 
 
 def _split_unit(label: str) -> tuple[str, str | None]:
@@ -36,25 +85,78 @@ def _split_unit(label: str) -> tuple[str, str | None]:
     return (m.group(1), m.group(2).strip()) if m else (label.strip(), None)
 
 
+def _short(text: object, limit: int = 60) -> str:
+    """``text`` on one line, at most ``limit`` characters (file contents and parser messages)."""
+    flat = " ".join(str(text).split())
+    return flat if len(flat) <= limit else flat[: limit - 1] + "…"
+
+
 @dataclasses.dataclass(frozen=True)
 class Recording:
     """Columns of a recording as stored, with the unit each declares
-    (converted to SI when a column is asked for)."""
+    (converted to SI when a column is asked for).
+
+    Attributes
+    ----------
+    source
+        The file, as named in messages.
+    columns, units
+        Each column (1-D float, NaN = missing sample) and its declared unit.
+    skipped
+        Entries of the file that are not columns, with the reason.
+    lines
+        The file line of each row (CSV), so messages can point at it.
+    """
 
     source: str
     columns: dict[str, np.ndarray]
     units: dict[str, str | None]
+    skipped: dict[str, str] = dataclasses.field(default_factory=dict)
+    lines: np.ndarray | None = None
 
     def names(self) -> list[str]:
         return list(self.columns)
 
-    def get(self, name: str, what: str) -> np.ndarray:
-        """Column ``name`` in SI, or a clear error listing what there is."""
+    def where(self, i: int) -> str:
+        """Where row ``i`` (0-based) is in the file."""
+        return f"line {int(self.lines[i])}" if self.lines is not None and 0 <= i < self.lines.size else _sample(i)
+
+    def get(self, name: str, what: str, kind: str | None = None) -> np.ndarray:
+        """Column ``name`` in SI, or a clear error.
+
+        ``what`` says what it is for (in messages); ``kind`` (a key of
+        :data:`SIGNAL_LIMITS`) checks its values are plausible for it.
+        """
         key = self._key(name)
         if key is None:
-            raise ConfigError(f"{self.source}: no column {name!r} for the {what}; available: "
-                              f"{', '.join(self.names()) or '(none)'}")
-        return _to_si(self.columns[key], self.units.get(key), key, self.source)
+            reason = self._skipped_reason(name)
+            if reason is not None:
+                raise ConfigError(f"{self.source}: {reason[0]!r} cannot be the {what}: {reason[1]}")
+            there = ", ".join(self.names()) or "(none)"
+            unusable = f"; not signals: {', '.join(self.skipped)}" if self.skipped else ""
+            raise ConfigError(f"{self.source}: no column {name!r} for the {what}; available: {there}{unusable}")
+        values = self.columns[key]
+        label = f"{self.source}: column {key!r}"
+        infinite = np.isinf(values)
+        if infinite.any():
+            i = int(np.argmax(infinite))
+            raise ConfigError(f"{label}, {self.where(i)}: {values[i]} is not a measurement; allowed: finite "
+                              "numbers (an empty cell or NaN marks a missing sample)")
+        si = _to_si(values, self.units.get(key), key, self.source)
+        if kind is not None:
+            check_signal(si, kind, label, self.where)
+        return si
+
+    def select(self, wanted: Sequence[tuple[str, str, str | None]]) -> list[np.ndarray]:
+        """The columns ``(name, what, kind)`` asked for, checked to be sampled together."""
+        got = [(name, self.get(name, what, kind)) for name, what, kind in wanted]
+        first_name, first = got[0]
+        for name, values in got[1:]:
+            if values.size != first.size:
+                raise ConfigError(f"{self.source}: column {self._key(name)!r} has {values.size} samples but "
+                                  f"{self._key(first_name)!r} has {first.size}: signals recorded together have "
+                                  "one sample each per time step")
+        return [values for _, values in got]
 
     def unit(self, name: str) -> str | None:
         key = self._key(name)
@@ -64,20 +166,33 @@ class Recording:
         return self._key(name) is not None
 
     def _key(self, name: str) -> str | None:
-        if name in self.columns:
-            return name
-        # Accept the bare name of `piston [m]`, an HDF5 path's last part, any case.
-        wanted = name.strip().lower()
-        for key in self.columns:
-            if key.lower() == wanted or key.rsplit("/", 1)[-1].lower() == wanted:
-                return key
-        return None
+        return _lookup(name, list(self.columns), self.source)
+
+    def _skipped_reason(self, name: str) -> tuple[str, str] | None:
+        key = _lookup(name, list(self.skipped), self.source)
+        return None if key is None else (key, self.skipped[key])
 
     def time_or_none(self) -> np.ndarray | None:
+        key = self.time_key()
+        return None if key is None else self.get(key, "time")
+
+    def time_key(self) -> str | None:
         for name in TIME_NAMES:
             if self.has(name):
-                return self.get(name, "time")
+                return self._key(name)
         return None
+
+
+def _lookup(name: str, keys: list[str], source: str) -> str | None:
+    """The key ``name`` stands for: itself, or the one key equal to it ignoring
+    case, or whose last HDF5 path part is (``piston`` finds ``signals/piston``)."""
+    if name in keys:
+        return name
+    wanted = name.strip().lower()
+    found = [k for k in keys if k.lower() == wanted or k.rsplit("/", 1)[-1].lower() == wanted]
+    if len(found) > 1:
+        raise ConfigError(f"{source}: {name!r} could be any of {', '.join(map(repr, found))}: give the full name")
+    return found[0] if found else None
 
 
 def _to_si(values: np.ndarray, unit: str | None, label: str, source: str) -> np.ndarray:
@@ -85,35 +200,251 @@ def _to_si(values: np.ndarray, unit: str | None, label: str, source: str) -> np.
         return values
     factor = UNIT_FACTORS.get(unit)
     if factor is None:
-        raise ConfigError(f"{source}: column {label!r} has unit [{unit}], which is not one of: "
+        raise ConfigError(f"{source}: column {label!r} has unit [{_short(unit, 20)}], which is not one of: "
                           f"{', '.join(UNIT_FACTORS)}")
-    return values * factor
+    with np.errstate(over="ignore"):  # a value beyond float range becomes inf, which check_signal refuses
+        return values * factor
+
+
+def check_signal(values: np.ndarray, kind: str, label: str, where: Where = _sample) -> None:
+    """Refuse values a signal of ``kind`` (``position``, ``acceleration``) cannot have."""
+    limit, unit = SIGNAL_LIMITS[kind]
+    with np.errstate(invalid="ignore"):
+        beyond = ~(np.abs(values) <= limit) & ~np.isnan(values)
+    if beyond.any():
+        i = int(np.argmax(beyond))
+        raise ConfigError(f"{label}, {where(i)}: {values[i]:.6g} {unit} is not a {kind} of a mold oscillator; "
+                          f"allowed: |value| ≤ {limit:g} {unit} (is the unit right? name it, e.g. `piston [mm]`)")
+
+
+# --- the time axis -------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Sampling:
+    """A uniform time axis and where the recorded rows sit on it.
+
+    Attributes
+    ----------
+    time
+        Every grid sample's time: the recorded time where there is a row,
+        ``t₀ + k·Δt`` in a gap.
+    index
+        Grid index of each recorded row.
+    dt
+        Sample period [s].
+    jitter
+        Largest distance of a recorded time from the grid [sample periods].
+    """
+
+    time: np.ndarray
+    index: np.ndarray
+    dt: float
+    jitter: float
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / self.dt
+
+    @property
+    def gap_samples(self) -> int:
+        """Grid samples without a row (the time column's gaps)."""
+        return self.time.size - self.index.size
+
+    def place(self, values: np.ndarray) -> np.ndarray:
+        """``values`` (one per row) on the grid, NaN in the gaps."""
+        out = np.full(self.time.size, np.nan)
+        out[self.index] = values
+        return out
+
+
+def uniform_sampling(t: np.ndarray, label: str = "time", where: Where = _sample) -> Sampling:
+    """The uniform grid a time column lies on, or a :class:`ConfigError`
+    naming the row that breaks it (see the module's rules)."""
+    t = np.asarray(t, float)
+    if t.ndim != 1 or t.size < MIN_SAMPLES:
+        raise ConfigError(f"{label}: {t.size} samples; a recording needs at least {MIN_SAMPLES}")
+    unknown = ~np.isfinite(t)
+    if unknown.any():
+        i = int(np.argmax(unknown))
+        raise ConfigError(f"{label}, {where(i)}: time is {'missing' if np.isnan(t[i]) else t[i]}; every sample "
+                          "needs its time")
+    step = np.diff(t)
+    back = step <= 0
+    if back.any():
+        i = int(np.argmax(back))
+        raise ConfigError(f"{label}, {where(i + 1)}: t = {t[i + 1]:.9g} s does not come after {t[i]:.9g} s "
+                          f"({where(i)}); times must increase strictly")
+    dt = float(np.median(step))
+    span = float(t[-1] - t[0]) / dt
+    if not span + 1 <= t.size / (1 - MAX_MISSING):
+        i = int(np.argmax(step))
+        raise ConfigError(f"{label}, {where(i + 1)}: a gap of {step[i]:.6g} s ({step[i] / dt:.3g} sample periods) "
+                          f"after {where(i)}; with the record's gaps, more than {100 * MAX_MISSING:g} % of its "
+                          f"{1 / dt:.6g} Hz samples would be missing (allowed: {100 * MAX_MISSING:g} %)")
+    # The grid: sample numbers from the median step, then Δt and t₀ by least squares over them (a clock
+    # a little off its nominal rate is still uniform).
+    k = np.rint((t - t[0]) / dt)
+    if k.size > 2 and k[-1] > 0:
+        dt, t0 = np.polyfit(k, t, 1)
+        k = np.rint((t - t0) / dt)
+    else:
+        t0 = float(t[0])
+    off = np.abs(t - (t0 + k * dt)) / dt
+    worst = int(np.argmax(off))
+    if off[worst] > JITTER_LIMIT:
+        raise ConfigError(f"{label}, {where(worst)}: t = {t[worst]:.9g} s is {off[worst]:.2f} sample periods off the "
+                          f"uniform {1 / dt:.6g} Hz grid; allowed: {JITTER_LIMIT:g} (uniform sampling; whole missing "
+                          "samples are fine)")
+    if np.any(np.diff(k) < 1):
+        i = int(np.argmax(np.diff(k) < 1))
+        raise ConfigError(f"{label}: {where(i)} and {where(i + 1)} ({t[i]:.9g} s, {t[i + 1]:.9g} s) fall on "
+                          f"one sample period of the {1 / dt:.6g} Hz grid; sampling must be uniform")
+    index = (k - k[0]).astype(np.int64)
+    grid = t0 + (k[0] + np.arange(index[-1] + 1)) * dt
+    grid[index] = t
+    return Sampling(grid, index, float(dt), float(off[worst]))
+
+
+def regular_sampling(length: int, rate_hz: float) -> Sampling:
+    """``length`` samples at ``rate_hz`` from t = 0."""
+    return Sampling(np.arange(length) / rate_hz, np.arange(length), 1.0 / rate_hz, 0.0)
+
+
+def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np.ndarray:
+    """The recording's time column (checked to be a uniform time axis), or ``k / rate_hz``."""
+    key = recording.time_key()
+    if key is None:
+        if rate_hz is None:
+            raise ConfigError(f"{recording.source}: no time column ({' or '.join(TIME_NAMES)}); give the sample rate",
+                              key="sample_rate")
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ConfigError(f"sample_rate = {rate_hz}: must be a finite number of Hz > 0", key="sample_rate")
+        return regular_sampling(length, rate_hz).time
+    if rate_hz is not None:
+        raise ConfigError(f"sample_rate = {rate_hz:g} Hz: {recording.source} has a time column, which sets the "
+                          "sampling; leave the rate out", key="sample_rate")
+    t = recording.get(key, "time")
+    if t.size != length:
+        raise ConfigError(f"{recording.source}: the time column {key!r} has {t.size} samples but the signals have "
+                          f"{length}: signals recorded together have one sample each per time step")
+    uniform_sampling(t, f"{recording.source}: column {key!r}", recording.where)
+    return t
+
+
+# --- the formats ---------------------------------------------------------------------------------------------
+
+
+def _number(cell: str) -> float:
+    text = cell.strip()
+    return math.nan if not text or text.lower() == "nan" else float(text)
 
 
 def _read_csv(path: Path) -> Recording:
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read ({exc})") from None
-    rows = [r for r in rows if r and not r[0].lstrip().startswith("#")]
-    if len(rows) < 2:
-        raise ConfigError(f"{path}: needs a header row and at least one row of data")
-    header = rows[0]
-    data = np.full((len(rows) - 1, len(header)), np.nan)
-    for i, row in enumerate(rows[1:]):
-        for j, cell in enumerate(row[: len(header)]):
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")  # Excel starts its UTF-8 files with a byte-order mark
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a text file (byte {exc.start} is not UTF-8); a CSV recording is UTF-8 "
+                          "text with a header row") from None
+    if "\x00" in text:
+        raise ConfigError(f"{path}: not a text file (NUL byte at offset {text.index(chr(0))}); a CSV recording is "
+                          "UTF-8 text with a header row")
+    lines = text.splitlines()
+    first = next((s for s in lines if s.strip() and not s.lstrip().startswith("#")), "")
+    # The separator is the header's: a comma, else a semicolon (European spreadsheets), else a tab.
+    delimiter = next((d for d in ",;\t" if d in first), ",")
+    reader = csv.reader(io.StringIO(text), delimiter=delimiter)
+    header: list[str] | None = None
+    header_line = 0
+    rows: list[list[str]] = []
+    row_lines: list[int] = []
+    try:
+        for row in reader:
+            if row and row[0].lstrip().startswith("#"):
+                continue
+            if header is None:
+                if row and any(c.strip() for c in row):
+                    header, header_line = row, reader.line_num
+                continue
+            if len(row) != len(header):
+                if not row:
+                    row = [""] * len(header)  # an empty line inside the data: a sample with every value missing
+                else:
+                    raise ConfigError(f"{path}, line {reader.line_num}: {len(row)} cells, but the header "
+                                      f"(line {header_line}) names {len(header)} columns; every row has one cell "
+                                      "per column (an empty cell is a missing sample)")
+            rows.append(row)
+            row_lines.append(reader.line_num)
+    except csv.Error as exc:
+        raise ConfigError(f"{path}, line {reader.line_num}: not CSV ({_short(exc)})") from None
+    # Empty lines at the end are the file's end, not samples.
+    while rows and not any(c.strip() for c in rows[-1]):
+        rows.pop()
+        row_lines.pop()
+    if header is None:
+        raise ConfigError(f"{path}: empty; a CSV recording has a header row (e.g. `time [s],piston [mm],mold [mm]`) "
+                          "and rows of numbers")
+    names = [_split_unit(label) for label in header]
+    _check_header(path, header, header_line, names)
+    if len(rows) < MIN_SAMPLES:
+        raise ConfigError(f"{path}: {len(rows)} row{'s' if len(rows) != 1 else ''} of data after the header; a "
+                          f"recording needs at least {MIN_SAMPLES}")
+    data = np.empty((len(rows), len(header)))
+    for i, row in enumerate(rows):
+        for j, cell in enumerate(row):
             try:
-                data[i, j] = float(cell) if cell.strip() else np.nan
+                data[i, j] = _number(cell)
             except ValueError:
-                # Anything unreadable is a missing sample, like an empty cell.
-                data[i, j] = np.nan
-    columns, units = {}, {}
-    for j, label in enumerate(header):
-        name, unit = _split_unit(label)
-        columns[name] = data[:, j]
-        units[name] = unit
-    return Recording(str(path), columns, units)
+                hint = " (a decimal comma? use a decimal point)" if "," in cell else ""
+                raise ConfigError(f"{path}, line {row_lines[i]}, column {names[j][0]!r}: {_short(cell, 30)!r} is "
+                                  f"not a number{hint}; allowed: a number, or an empty cell or NaN for a missing "
+                                  "sample") from None
+    columns = {name: data[:, j].copy() for j, (name, _) in enumerate(names)}
+    units = {name: unit for name, unit in names}
+    return Recording(str(path), columns, units, lines=np.array(row_lines))
+
+
+def _check_header(path: Path, header: list[str], line: int, names: list[tuple[str, str | None]]) -> None:
+    def numeric(cell: str) -> bool:
+        try:
+            _number(cell)
+        except ValueError:
+            return False
+        return bool(cell.strip())
+
+    if all(numeric(c) for c in header):
+        raise ConfigError(f"{path}, line {line}: numbers where the header should be; a CSV recording starts with a "
+                          "row of column names such as `time [s],piston [mm],mold [mm]` (a line starting with # "
+                          "is a comment)")
+    seen: dict[str, int] = {}
+    for j, (name, _) in enumerate(names):
+        if not name:
+            raise ConfigError(f"{path}, line {line}: column {j + 1} of the header has no name; every column needs one")
+        if name in seen:
+            raise ConfigError(f"{path}, line {line}: columns {seen[name] + 1} and {j + 1} are both named {name!r}; "
+                              "column names must be unique")
+        seen[name] = j
+
+
+def _not_a_signal(kind: str, shape: tuple[int, ...]) -> str | None:
+    """Why an array of dtype kind ``kind`` and ``shape`` is not a column (None: it is one)."""
+    if kind == "c":
+        return "complex numbers; a signal is real"
+    if kind not in "fiu":
+        return "not numbers"
+    size = math.prod(shape)
+    long = [n for n in shape if n != 1]
+    if size <= 1:
+        return "a single value, not a signal" if size else "empty"
+    if len(long) != 1:
+        return f"a {'×'.join(map(str, shape))} array; a signal is a vector (1×N or N×1)"
+    if size > MAX_SAMPLES:
+        return f"{size} samples; at most {MAX_SAMPLES} are read"
+    return None
 
 
 def _read_mat(path: Path) -> Recording:
@@ -124,70 +455,84 @@ def _read_mat(path: Path) -> Recording:
     except NotImplementedError:
         # MATLAB v7.3 files are HDF5.
         return _read_hdf5(path)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: not a readable MATLAB file ({exc})") from None
     columns: dict[str, np.ndarray] = {}
-    units: dict[str, str | None] = {}
+    skipped: dict[str, str] = {}
     for name, value in content.items():
         if name.startswith("__"):
             continue
-        arr = np.asarray(value)
-        if arr.dtype.kind in "fiu" and arr.ndim == 1 and arr.size > 1:
-            columns[name] = arr.astype(float)
-            units[name] = None
-    return Recording(str(path), columns, units)
+        value = np.asarray(value)
+        reason = _not_a_signal(value.dtype.kind, value.shape)
+        if reason is None:
+            columns[name] = value.astype(float).ravel()
+        else:
+            skipped[name] = reason
+    return Recording(str(path), columns, dict.fromkeys(columns), skipped)
 
 
 def _read_hdf5(path: Path) -> Recording:
     import h5py
 
-    columns, units = {}, {}
-    try:
-        with h5py.File(path, "r") as f:
-            def visit(name, obj):
-                if isinstance(obj, h5py.Dataset) and obj.dtype.kind in "fiu" and obj.size > 1:
-                    arr = np.asarray(obj[()], float).squeeze()
-                    if arr.ndim == 1:
-                        unit = obj.attrs.get("unit")
-                        unit = unit.decode() if isinstance(unit, bytes) else unit
-                        columns[name] = arr
-                        units[name] = unit
-            f.visititems(visit)
-    except OSError as exc:
-        raise ConfigError(f"{path}: not a readable HDF5 file ({exc})") from None
-    return Recording(str(path), columns, units)
+    columns: dict[str, np.ndarray] = {}
+    units: dict[str, str | None] = {}
+    skipped: dict[str, str] = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if not isinstance(obj, h5py.Dataset):
+                return
+            # An empty dataspace has no shape; only what can be a signal is read (a corrupt file may claim
+            # a dataset of any size).
+            reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)
+            unit = obj.attrs.get("unit")
+            if isinstance(unit, bytes):
+                unit = unit.decode("utf-8", errors="replace")
+            if unit is not None and not isinstance(unit, str):
+                reason = reason or "its unit attribute is not text"
+                unit = None
+            if reason is None:
+                columns[name] = np.asarray(obj[()], dtype=float).ravel()
+                units[name] = unit
+            else:
+                skipped[name] = reason
+        f.visititems(visit)
+    return Recording(str(path), columns, units, skipped)
+
+
+#: Each suffix's reader and the format's name in messages.
+_READERS = {".csv": (_read_csv, "CSV"), ".txt": (_read_csv, "CSV"), ".mat": (_read_mat, "MATLAB"),
+            ".h5": (_read_hdf5, "HDF5"), ".hdf5": (_read_hdf5, "HDF5")}
 
 
 def read_recording(path: str | Path) -> Recording:
-    """Read a ``.csv``, ``.mat`` or ``.h5``/``.hdf5`` recording."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such file")
+    """Read a ``.csv``, ``.mat`` or ``.h5``/``.hdf5`` recording.
+
+    Raises
+    ------
+    ConfigError
+        For anything the module's rules refuse, in one line naming the file
+        (and the line, column or variable).
+    """
+    path = check_input_file(path)
     suffix = path.suffix.lower()
-    readers = {".csv": _read_csv, ".txt": _read_csv, ".mat": _read_mat, ".h5": _read_hdf5, ".hdf5": _read_hdf5}
-    if suffix not in readers:
-        raise ConfigError(f"{path}: unknown recording type {suffix!r}; use .csv, .mat, .h5 or .hdf5")
-    recording = readers[suffix](path)
+    if suffix not in _READERS:
+        raise ConfigError(f"{path}: unknown recording type {_short(suffix, 20)!r}; use .csv, .mat, .h5 or .hdf5")
+    reader, kind = _READERS[suffix]
+    if path.stat().st_size == 0:
+        raise ConfigError(f"{path}: empty file (0 bytes); a recording holds signals")
+    try:
+        recording = reader(path)
+    except ConfigError:
+        raise
+    except MemoryError:
+        raise ConfigError(f"{path}: too large to read into memory") from None
+    except Exception as exc:  # noqa: BLE001 - scipy.io and h5py raise many unrelated types on bad bytes
+        raise ConfigError(f"{path}: not a readable {kind} file ({_short(exc, 120) or type(exc).__name__})") from None
     if not recording.columns:
-        raise ConfigError(f"{path}: no numeric columns found")
+        why = "; ".join(f"{k}: {v}" for k, v in recording.skipped.items())
+        unusable = f" ({_short(why, 200)})" if why else ""
+        raise ConfigError(f"{path}: no numeric columns found{unusable}; a recording holds signals "
+                          "as numeric vectors")
     return recording
 
 
 def is_acceleration(unit: str | None) -> bool:
     return unit in ACCELERATION_UNITS
-
-
-def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np.ndarray:
-    """The recording's time column, or ``k / rate_hz``."""
-    t = recording.time_or_none()
-    if t is None:
-        if rate_hz is None:
-            raise ConfigError(f"{recording.source}: no time column ({' or '.join(TIME_NAMES)}); give the sample rate",
-                              key="sample_rate")
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ConfigError(f"sample_rate = {rate_hz}: must be a finite number of Hz > 0", key="sample_rate")
-        return np.arange(length) / rate_hz
-    if rate_hz is not None:
-        raise ConfigError(f"sample_rate = {rate_hz:g} Hz: {recording.source} has a time column, which sets the "
-                          "sampling; leave the rate out", key="sample_rate")
-    return t
