@@ -1,23 +1,39 @@
 """Diagnosis of measured piston and mold motion (SPEC §6.6–6.7).
 
 From a recording of the piston position and the mold position (or the mold
-acceleration): the fundamental, the harmonics each signal carries, their
-mold/piston amplification, the velocity distortion, whether the beam's
+acceleration): whether there is a periodic oscillation at all, where its
+start-up transient ends, the fundamental, the harmonics each signal carries,
+their mold/piston amplification, the velocity distortion, whether the beam's
 resonance is being excited, which filter frequencies to use and, where the
 data allow it, the technical condition.
 
-Method. The fundamental is the piston's strongest spectral line, refined by
-maximising the least-squares fit of a sinusoid. The harmonics are fitted by
+Method. The input is first checked (:mod:`moldosc.recordings`): a uniform
+time axis, plausible values, at most half the samples missing. The
+fundamental is the piston's strongest spectral line, refined by maximising
+the least-squares fit of a sinusoid. Unless the part to analyse is given,
+the start-up transient is found from sliding-window harmonics
+(:mod:`moldosc.analysis.steady`) and left out. The harmonics are fitted by
 least squares over the largest whole number of periods at the end of the
-record, with missing samples (NaN) left out, so gaps, offsets and a
-non-integer record length cost nothing. An acceleration record is turned
-into position harmonics by ``X_k = −A_k/(kω)²``. Velocity harmonics are
-``kω X_k``; the velocity shown in the plots is the position differentiated
-by a Savitzky–Golay filter (smoothing and derivative in one, as the sources
-differentiated their encoder signals). A resonance is excited when a
-harmonic reaches the mold amplified well beyond the lever's ratio at the
-fundamental; a free (non-harmonic) line in the mold's residual spectrum
-shows the resonance's own frequency.
+part analysed, with missing samples (NaN) left out, so gaps, offsets and a
+non-integer record length cost nothing. Harmonics above
+:data:`NYQUIST_FRACTION` of the Nyquist frequency are not analysed (the
+output says so). An acceleration record is turned into position harmonics
+by ``X_k = −A_k/(kω)²``. Velocity harmonics are ``kω X_k``; the velocity
+shown in the plots is the position differentiated by a Savitzky–Golay filter
+(smoothing and derivative in one, as the sources differentiated their
+encoder signals).
+
+Evidence. Every line has an SNR: its amplitude over the local noise floor of
+the residual spectrum (:class:`moldosc.analysis.harmonics.NoiseFloor`). A
+line is *significant* when its SNR is at least :data:`SNR_THRESHOLD`. There
+is a periodic oscillation when the fundamental is significant in both the
+piston and the mold; a resonance is excited when a harmonic, significant in
+both, reaches the mold amplified beyond :data:`RESONANCE_FACTOR` × the
+fundamental's ratio and adds :data:`VELOCITY_SHARE` to the mold velocity's
+distortion; a filter is recommended at a significant mold harmonic that adds
+that much; a free (non-harmonic) line in the mold's residual spectrum, the
+resonance's own frequency ringing, is reported when it is significant and
+adds that much too. Nothing is claimed below the threshold.
 """
 
 from __future__ import annotations
@@ -29,20 +45,49 @@ import numpy as np
 import scipy.optimize
 import scipy.signal
 
-from moldosc.analysis.harmonics import Harmonic, HarmonicAnalysis, harmonic_analysis
+from moldosc.analysis.harmonics import Harmonic, HarmonicAnalysis, NoiseFloor, harmonic_analysis, noise_floor
+from moldosc.analysis.steady import WINDOW_PERIODS, Settling, settling
 from moldosc.errors import ConfigError
+from moldosc.recordings import MAX_MISSING, check_signal, uniform_sampling
 
-__all__ = ["Diagnosis", "diagnose_signals"]
+__all__ = ["Diagnosis", "FreeLine", "diagnose_signals"]
 
-#: Fewest whole periods a diagnosis accepts.
-MIN_PERIODS = 4
+#: Fewest whole periods a diagnosis accepts: a noise floor between harmonics needs them ≥ 8 bins apart
+#: (each harmonic's Hann main lobe takes 2 bins on either side).
+MIN_PERIODS = 8
+
+#: Most harmonic orders ``orders`` may ask for.
+MAX_ORDERS = 50
+
+#: Harmonics above this share of the Nyquist frequency are not analysed (their fit aliases).
+NYQUIST_FRACTION = 0.8
+
+#: A line is significant when it stands this many times above the local noise floor (20 dB).
+SNR_THRESHOLD = 10.0
 
 #: A harmonic is "amplified by a resonance" when its mold/piston ratio exceeds
 #: the fundamental's by this factor.
 RESONANCE_FACTOR = 3.0
 
-#: A harmonic is worth a filter when it adds this much to the mold velocity's THD.
+#: A harmonic (or free line) is worth a filter when it adds this much to the mold velocity's THD.
 VELOCITY_SHARE = 0.01
+
+#: Fewest usable samples of a signal.
+MIN_USABLE = 16
+
+
+@dataclasses.dataclass(frozen=True)
+class FreeLine:
+    """A non-harmonic line of the mold: frequency [Hz], amplitude [m], SNR and velocity share."""
+
+    frequency_hz: float
+    amplitude: float
+    snr: float
+    velocity_share: float
+
+    def to_dict(self) -> dict:
+        return {"frequency_hz": self.frequency_hz, "amplitude_m": self.amplitude, "snr": self.snr,
+                "velocity_share": self.velocity_share}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,43 +96,66 @@ class Diagnosis:
 
     Attributes
     ----------
+    periodic
+        Whether the piston and the mold show a significant fundamental; if
+        not, ``no_oscillation`` says why and nothing else is claimed.
     fundamental_hz
-        Estimated oscillation frequency.
+        Estimated oscillation frequency (the piston's strongest line).
+    record_s, span_s, span_from
+        The record's time span; the part analysed and how it was chosen
+        (``given``: ``start``/``end``; ``settled``: the start-up transient
+        left out; ``whole``: no transient found).
+    settling
+        The evidence of the transient search (None if ``start`` was given).
     periods, window_s
-        Whole periods analysed and their time span.
-    sample_rate_hz, missing_fraction
-        Median sample rate and the share of samples left out (NaN).
+        Whole periods analysed and their time span (the end of ``span_s``).
+    sample_rate_hz, missing_fraction, gap_samples
+        Sample rate, the share of samples missing in the window (NaN or in
+        gaps of the time column) and the gaps' samples in the whole record.
     piston, mold
         Harmonics of the positions (the mold's from its acceleration if
         ``mold_from == "acceleration"``).
+    snr
+        Per signal, each harmonic's SNR against the local noise floor.
+    dropped_orders
+        Orders asked for but above :data:`NYQUIST_FRACTION` of the Nyquist frequency.
     amplification
-        ``(order, f, |X_m/X_p|)`` per harmonic.
+        ``(order, f, |X_m/X_p|)`` per harmonic (NaN where the piston's amplitude is 0).
     velocity_thd
         THD of the piston's and the mold's velocity (from ``kω X_k``).
     resonant_orders
-        Harmonics amplified beyond :data:`RESONANCE_FACTOR` × the fundamental's ratio.
+        Significant harmonics amplified beyond :data:`RESONANCE_FACTOR` × the fundamental's ratio.
     free_line
-        ``(f, amplitude)`` of the largest non-harmonic line of the mold, or None.
+        The largest significant non-harmonic line of the mold, or None.
     recommended_hz
-        Filter frequencies: harmonics adding ≥ :data:`VELOCITY_SHARE` to the
-        mold velocity THD, largest first.
+        Filter frequencies: significant mold harmonics adding ≥ :data:`VELOCITY_SHARE`
+        to the mold velocity THD, largest first.
     reference_t
-        ``T = X_p/R`` at the fundamental, if a reference was recorded.
+        ``T = X_p/R`` at the fundamental, if a reference was recorded with a significant fundamental.
     """
 
     source: str
+    periodic: bool
+    no_oscillation: str | None
     fundamental_hz: float
+    record_s: tuple[float, float]
+    span_s: tuple[float, float]
+    span_from: str
+    settling: Settling | None
     periods: int
     window_s: tuple[float, float]
     sample_rate_hz: float
     missing_fraction: float
+    gap_samples: int
     piston: HarmonicAnalysis
     mold: HarmonicAnalysis
     mold_from: str
+    snr: dict[str, list[float]]
+    dropped_orders: list[int]
     amplification: list[tuple[int, float, float]]
     velocity_thd: dict[str, float]
     resonant_orders: list[int]
-    free_line: tuple[float, float] | None
+    free_line: FreeLine | None
     recommended_hz: list[float]
     reference_t: complex | None
     signals: dict[str, np.ndarray] = dataclasses.field(repr=False)
@@ -96,39 +164,74 @@ class Diagnosis:
     def resonance_excited(self) -> bool:
         return bool(self.resonant_orders)
 
+    @property
+    def transient_s(self) -> float:
+        """Length of the start-up transient left out (0 if none or if the span was given)."""
+        return self.span_s[0] - self.record_s[0] if self.span_from == "settled" else 0.0
+
+    def significant(self, signal: str, order: int) -> bool:
+        """Whether harmonic ``order`` of ``signal`` (``piston``, ``mold``) stands above the threshold."""
+        return self.snr[signal][order - 1] >= SNR_THRESHOLD
+
     def to_dict(self) -> dict:
+        """The diagnosis as JSON-ready data (finite numbers or None throughout)."""
         pair = lambda z: None if z is None else [z.real, z.imag]  # noqa: E731
+        finite = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731
+
+        def lines(signal: str, analysis: HarmonicAnalysis) -> list[dict]:
+            return [h.to_dict() | {"snr": finite(s), "significant": s >= SNR_THRESHOLD}
+                    for h, s in zip(analysis.harmonics, self.snr[signal])]
+
         return {
             "source": self.source,
+            "periodic": self.periodic,
+            "no_oscillation": self.no_oscillation,
+            "snr_threshold": SNR_THRESHOLD,
             "fundamental_hz": self.fundamental_hz,
+            "record_s": list(self.record_s),
+            "analysed_s": list(self.span_s),
+            "span_from": self.span_from,
+            "transient_s": self.transient_s,
+            "settling": None if self.settling is None else self.settling.to_dict(self.record_s[0]),
             "periods": self.periods,
             "window_s": list(self.window_s),
             "sample_rate_hz": self.sample_rate_hz,
             "missing_fraction": self.missing_fraction,
+            "gap_samples": self.gap_samples,
             "mold_from": self.mold_from,
-            "piston": [h.to_dict() for h in self.piston.harmonics],
-            "mold": [h.to_dict() for h in self.mold.harmonics],
-            "amplification": [{"order": k, "frequency_hz": f, "ratio": r} for k, f, r in self.amplification],
-            "velocity_thd": self.velocity_thd,
+            "piston": lines("piston", self.piston),
+            "mold": lines("mold", self.mold),
+            "dropped_orders": self.dropped_orders,
+            "amplification": [{"order": k, "frequency_hz": f, "ratio": finite(r),
+                               "significant": self.significant("piston", k) and self.significant("mold", k)}
+                              for k, f, r in self.amplification],
+            "velocity_thd": {k: finite(v) for k, v in self.velocity_thd.items()},
             "resonance_excited": self.resonance_excited,
             "resonant_orders": self.resonant_orders,
-            "free_line": None if self.free_line is None else {"frequency_hz": self.free_line[0],
-                                                              "amplitude_m": self.free_line[1]},
+            "free_line": None if self.free_line is None else self.free_line.to_dict(),
             "recommended_filter_hz": self.recommended_hz,
             "T_data_fundamental": pair(self.reference_t),
         }
 
 
-def _usable(name: str, t: np.ndarray, x: np.ndarray) -> None:
+def _usable(label: str, x: np.ndarray) -> None:
+    """A signal over the part analysed: enough samples, not all equal."""
     finite = np.isfinite(x)
-    if finite.sum() < 16:
-        raise ConfigError(f"the {name} signal has {int(finite.sum())} usable samples (not NaN): no usable signal")
+    if finite.sum() < MIN_USABLE:
+        raise ConfigError(f"{label}: {int(finite.sum())} usable samples (not NaN) in the part analysed; at least "
+                          f"{MIN_USABLE} are needed: no usable signal")
+    missing = 1.0 - finite.mean()
+    if missing > MAX_MISSING:
+        raise ConfigError(f"{label}: {100 * missing:.1f} % of the samples in the part analysed are missing (NaN or "
+                          f"gaps in the time); at most {100 * MAX_MISSING:g} % may be: no usable signal")
     if np.ptp(x[finite]) == 0:
-        raise ConfigError(f"the {name} signal is constant ({x[finite][0]:g}): no usable signal")
+        raise ConfigError(f"{label}: constant ({x[finite][0]:g}) in the part analysed: no usable signal")
 
 
-def estimate_fundamental(t: np.ndarray, x: np.ndarray) -> float:
-    """The strongest line of ``x``, refined by the best single-sinusoid fit."""
+def estimate_fundamental(t: np.ndarray, x: np.ndarray, orders: int = 1) -> float:
+    """The strongest line of ``x`` above two cycles per record, refined by the
+    best least-squares fit of a fundamental and its harmonics 2…``orders``
+    (harmonics left out of the fit would pull a single sinusoid off its frequency)."""
     ok = np.isfinite(x) & np.isfinite(t)
     dt = float(np.median(np.diff(t[ok])))
     grid = np.arange(t[ok][0], t[ok][-1], dt)
@@ -141,17 +244,27 @@ def estimate_fundamental(t: np.ndarray, x: np.ndarray) -> float:
     guess = f[int(np.argmax(spec))]
     if guess <= 0:
         raise ConfigError("no oscillation found in the piston signal")
+    ts, xs = t[ok], x[ok]
+    trend = ts - ts.mean()
 
-    def misfit(freq):
-        w = 2 * np.pi * freq * t[ok]
-        basis = np.column_stack([np.ones_like(w), t[ok] - t[ok].mean(), np.cos(w), np.sin(w)])
-        coef, *_ = np.linalg.lstsq(basis, x[ok], rcond=None)
-        return float(np.sum((x[ok] - basis @ coef) ** 2))
+    def misfit(freq: float, order_count: int) -> float:
+        w = 2 * np.pi * freq * ts
+        columns = [np.ones_like(w), trend]
+        for k in range(1, order_count + 1):
+            columns += [np.cos(k * w), np.sin(k * w)]
+        basis = np.column_stack(columns)
+        coef, *_ = np.linalg.lstsq(basis, xs, rcond=None)
+        return float(np.sum((xs - basis @ coef) ** 2))
 
-    span = 1.0 / (t[ok][-1] - t[ok][0])
-    best = scipy.optimize.minimize_scalar(misfit, bounds=(guess - span, guess + span), method="bounded",
+    span = 1.0 / (ts[-1] - ts[0])
+    best = scipy.optimize.minimize_scalar(misfit, bounds=(guess - span, guess + span), method="bounded", args=(1,),
                                           options={"xatol": 1e-7 * guess})
-    return float(best.x)
+    f0 = float(best.x)
+    if orders > 1:
+        best = scipy.optimize.minimize_scalar(misfit, bounds=(f0 - 0.1 * span, f0 + 0.1 * span), method="bounded",
+                                              args=(orders,), options={"xatol": 1e-9 * f0})
+        f0 = float(best.x)
+    return f0
 
 
 def savgol_velocity(t: np.ndarray, x: np.ndarray, fundamental_hz: float, orders: int) -> np.ndarray:
@@ -160,7 +273,8 @@ def savgol_velocity(t: np.ndarray, x: np.ndarray, fundamental_hz: float, orders:
     ok = np.isfinite(x)
     dt = float(np.median(np.diff(t)))
     filled = np.interp(t, t[ok], x[ok])
-    window = max(5, int(1.0 / (8 * orders * fundamental_hz * dt)) | 1)
+    # At least 5 points for a cubic; at most the record (an odd number of samples).
+    window = min(max(5, int(1.0 / (8 * orders * fundamental_hz * dt)) | 1), (t.size - 1) // 2 * 2 + 1)
     v = scipy.signal.savgol_filter(filled, window, 3, deriv=1, delta=dt)
     v[~ok] = np.nan
     return v
@@ -175,89 +289,185 @@ def _from_acceleration(acc: HarmonicAnalysis) -> HarmonicAnalysis:
     return HarmonicAnalysis(acc.fundamental_hz, acc.window_s, float("nan"), harmonics, float("nan"))
 
 
-def _free_line(t, x, analysis: HarmonicAnalysis) -> tuple[float, float] | None:
-    """Largest line of the mold's residual (harmonics removed) between 0.5 f₀ and the highest harmonic."""
-    t0, t1 = analysis.window_s
-    sel = (t >= t0) & (t < t1) & np.isfinite(x)
-    ts, xs = t[sel], x[sel]
-    if ts.size < 64:
-        return None
-    model = np.full_like(xs, analysis.mean)
-    for h in analysis.harmonics:
-        model += h.amplitude * np.cos(2 * np.pi * h.frequency_hz * ts + math.radians(h.phase_deg))
-    resid = xs - model
-    dt = float(np.median(np.diff(ts)))
-    grid = np.arange(ts[0], ts[-1], dt)
-    y = np.interp(grid, ts, resid)
-    window = np.hanning(y.size)
-    n = 8 * y.size
-    amp = 2 * np.abs(np.fft.rfft(y * window, n)) / window.sum()
-    f = np.fft.rfftfreq(n, dt)
-    f0 = analysis.fundamental_hz
-    top = max(h.frequency_hz for h in analysis.harmonics)
-    band = (f > 0.5 * f0) & (f < top)
-    # Away from the harmonics (what is left there is fit leakage, not a line).
-    bin_hz = 1.0 / (grid[-1] - grid[0])
-    band &= np.min(np.abs(f[:, None] - f0 * np.arange(1, len(analysis.harmonics) + 1)), axis=1) > 2 * bin_hz
+def _free_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float) -> FreeLine | None:
+    """The largest line of the mold's residual between ``f₀/2`` and ``top_hz``, away from the
+    harmonics, if it is significant and matters to the velocity."""
+    f, amp = floor.spectrum.frequency_hz, floor.spectrum.amplitude
+    band = floor.noise_bins & (f > 0.5 * analysis.fundamental_hz) & (f < top_hz)
     if not band.any():
         return None
     i = int(np.argmax(np.where(band, amp, 0.0)))
-    noise = float(np.median(amp[band]))
-    if amp[i] < 10 * noise:
+    snr = floor.snr(float(f[i]), float(amp[i]))
+    share = float(f[i] / analysis.fundamental_hz * amp[i] / analysis.amplitude(1))
+    if snr < SNR_THRESHOLD or share < VELOCITY_SHARE:
         return None
-    return float(f[i]), float(amp[i])
+    return FreeLine(float(f[i]), float(amp[i]), snr, share)
+
+
+def _span(record: tuple[float, float], start: float | None, end: float | None, dt: float) -> tuple[float, float]:
+    """``[start, end)`` checked against the record (defaults: its ends)."""
+    r0, r1 = record
+    for key, value in (("start", start), ("end", end)):
+        if value is not None and not math.isfinite(value):
+            raise ConfigError(f"{key} = {value}: must be a finite time in seconds", key=key)
+    lo = r0 if start is None else float(start)
+    hi = r1 if end is None else float(end)
+    spans = f"the recording spans {r0:.6g}–{r1:.6g} s"
+    if start is not None and not r0 - 0.5 * dt <= lo < r1:
+        raise ConfigError(f"start = {lo:g} s: outside the recording ({spans}); allowed: {r0:.6g} ≤ start < "
+                          f"{r1:.6g}", key="start")
+    if end is not None and not r0 < hi <= r1 + 0.5 * dt:
+        raise ConfigError(f"end = {hi:g} s: outside the recording ({spans}); allowed: {r0:.6g} < end ≤ {r1:.6g}",
+                          key="end")
+    if hi <= lo:
+        raise ConfigError(f"end = {hi:g} s: must come after the start ({lo:g} s)", key="end")
+    return lo, hi
+
+
+def _periods(f0: float, lo: float, hi: float, prefix: str, what: str) -> int:
+    held = (hi - lo) * f0
+    periods = int(math.floor(held + 1e-9))
+    if periods < MIN_PERIODS:
+        raise ConfigError(f"{prefix}{what} ({lo:.6g}–{hi:.6g} s) holds {held:.2f} periods of {f0:.4g} Hz (the "
+                          f"piston's strongest line); at least {MIN_PERIODS} whole periods are needed")
+    return periods
+
+
+def _snr(floor: NoiseFloor, analysis: HarmonicAnalysis) -> list[float]:
+    return [floor.snr(h.frequency_hz, h.amplitude) for h in analysis.harmonics]
 
 
 def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mold_is_acceleration: bool = False,
-                     reference: np.ndarray | None = None, orders: int = 6, source: str = "") -> Diagnosis:
-    """Diagnose sampled piston and mold signals (SI units, NaN = missing)."""
+                     reference: np.ndarray | None = None, orders: int = 6, source: str = "",
+                     start: float | None = None, end: float | None = None) -> Diagnosis:
+    """Diagnose sampled piston and mold signals (SI units, NaN = missing).
+
+    Parameters
+    ----------
+    t, piston, mold, reference
+        Sample times [s] (uniform, gaps allowed), positions [m] (the mold's
+        acceleration [m/s²] if ``mold_is_acceleration``), the reference [m].
+    orders
+        Harmonic orders 1…``orders`` analysed (those above
+        :data:`NYQUIST_FRACTION` of the Nyquist frequency are dropped).
+    source
+        The recording's name, for messages.
+    start, end
+        The part to analyse [s]; without ``start`` the start-up transient is
+        found and left out.
+
+    Raises
+    ------
+    ConfigError
+        For input the analysis cannot use, in one line saying what is allowed.
+    """
+    prefix = f"{source}: " if source else ""
+    label = lambda name: prefix + name  # noqa: E731
     t, piston, mold = (np.asarray(a, float) for a in (t, piston, mold))
     if not (t.shape == piston.shape == mold.shape) or t.ndim != 1:
-        raise ConfigError(f"time, piston and mold must be 1-D and equally long (got {t.shape}, {piston.shape}, "
-                          f"{mold.shape})")
-    good_t = np.isfinite(t)
-    if good_t.sum() < 16 or np.any(np.diff(t[good_t]) <= 0):
-        raise ConfigError("the time column must increase strictly (NaN rows aside)")
-    t, piston, mold = t[good_t], piston[good_t], mold[good_t]
+        raise ConfigError(f"{label('signals')}: time, piston and mold must be 1-D and equally long (got {t.shape}, "
+                          f"{piston.shape}, {mold.shape})")
+    if not (isinstance(orders, int | np.integer) and 1 <= orders <= MAX_ORDERS):
+        raise ConfigError(f"orders = {orders}: must be a whole number from 1 to {MAX_ORDERS}", key="orders")
+    sampling = uniform_sampling(t, label("time"))
+    check_signal(piston, "position", label("piston"))
+    check_signal(mold, "acceleration" if mold_is_acceleration else "position", label("mold"))
     if reference is not None:
-        reference = np.asarray(reference, float)[good_t]
-    _usable("piston", t, piston)
-    _usable("mold", t, mold)
-    f0 = estimate_fundamental(t, piston)
-    dt = float(np.median(np.diff(t)))
-    periods = int(math.floor((t[-1] + dt - t[0]) * f0 + 1e-9))
-    if periods < MIN_PERIODS:
-        raise ConfigError(f"the record holds {(t[-1] + dt - t[0]) * f0:.2f} periods of {f0:.4g} Hz; "
-                          f"at least {MIN_PERIODS} whole periods are needed")
+        reference = np.asarray(reference, float)
+        if reference.shape != t.shape:
+            raise ConfigError(f"{label('reference')}: {reference.size} samples for {t.size} times")
+        check_signal(reference, "position", label("reference"))
+        reference = sampling.place(reference)
+    tg, dt = sampling.time, sampling.dt
+    p, m = sampling.place(piston), sampling.place(mold)
+    record = (float(tg[0]), float(tg[-1] + dt))
+    lo, hi = _span(record, start, end, dt)
+    what = "the part analysed" if start is not None or end is not None else "the record"
+    what = what if prefix else what.capitalize()
+
+    def inside(a: float, b: float) -> np.ndarray:
+        return (tg >= a - 0.5 * dt) & (tg < b - 0.5 * dt)
+
+    sel = inside(lo, hi)
+    _usable(label("piston"), p[sel])
+    _usable(label("mold"), m[sel])
+    f0 = estimate_fundamental(tg[sel], p[sel])
     nyquist = 0.5 / dt
-    orders = max(1, min(orders, int((0.8 * nyquist) // f0)))
-    order_list = tuple(range(1, orders + 1))
-    p = harmonic_analysis(t, piston, f0, periods=periods, orders=order_list)
-    m_raw = harmonic_analysis(t, mold, f0, periods=periods, orders=order_list)
-    m = _from_acceleration(m_raw) if mold_is_acceleration else m_raw
-    amplification = [(hp.order, hp.frequency_hz, hm.amplitude / hp.amplitude if hp.amplitude > 0 else math.inf)
-                     for hp, hm in zip(p.harmonics, m.harmonics)]
+    if f0 > NYQUIST_FRACTION * nyquist:
+        raise ConfigError(f"{label('piston')}: its strongest line, {f0:.4g} Hz, lies above "
+                          f"{100 * NYQUIST_FRACTION:g} % of the Nyquist frequency ({nyquist:.4g} Hz) of the "
+                          f"{1 / dt:.6g} Hz sampling; record at least {f0 / (0.5 * NYQUIST_FRACTION):.4g} Hz")
+    periods = _periods(f0, lo, hi, prefix, what)
+    # Is there an oscillation at all? The fundamental against the noise around it, before anything else.
+    probe = harmonic_analysis(tg, p, f0, periods=periods, end=hi, orders=(1,))
+    span_from, found = ("given" if start is not None else "whole"), None
+    if _snr(noise_floor(tg, p, probe), probe)[0] >= SNR_THRESHOLD and start is None:
+        kept = max(1, min(orders, int(NYQUIST_FRACTION * nyquist // f0)))
+        to_position = 1.0 / (2 * math.pi * f0 * np.arange(1, kept + 1)) ** 2
+        found = settling(tg, {"piston": p, "mold": m}, f0, kept, lo, hi,
+                         {"mold": to_position} if mold_is_acceleration else None)
+        if found.start_s > lo:
+            lo, span_from = found.start_s, "settled"
+            sel = inside(lo, hi)
+            if (hi - lo) * f0 < MIN_PERIODS:
+                raise ConfigError(f"{prefix}the harmonics keep changing until {lo:.4g} s (windows of "
+                                  f"{WINDOW_PERIODS} periods differ beyond the tolerance), leaving "
+                                  f"fewer than {MIN_PERIODS} settled periods before {hi:.4g} s; give start (and end) "
+                                  "to analyse a part anyway", key="start")
+            _usable(label("piston"), p[sel])
+            _usable(label("mold"), m[sel])
+            periods = _periods(f0, lo, hi, prefix, "the settled part")
+    order_list = tuple(k for k in range(1, orders + 1) if k * f0 <= NYQUIST_FRACTION * nyquist)
+    # The final frequency: over the part analysed, with the harmonics in the fit.
+    f0 = estimate_fundamental(tg[sel], p[sel], len(order_list))
+    order_list = tuple(k for k in order_list if k * f0 <= NYQUIST_FRACTION * nyquist)
+    periods = _periods(f0, lo, hi, prefix, what if span_from != "settled" else "the settled part")
+    dropped = list(range(len(order_list) + 1, orders + 1))
+    pa = harmonic_analysis(tg, p, f0, periods=periods, end=hi, orders=order_list)
+    m_raw = harmonic_analysis(tg, m, f0, periods=periods, end=hi, orders=order_list)
+    top = min((len(order_list) + 0.5) * f0, NYQUIST_FRACTION * nyquist)
+    floors = {"piston": noise_floor(tg, p, pa, fmax_hz=top + f0), "mold": noise_floor(tg, m, m_raw, fmax_hz=top + f0)}
+    snr = {"piston": _snr(floors["piston"], pa), "mold": _snr(floors["mold"], m_raw)}
+    ma = _from_acceleration(m_raw) if mold_is_acceleration else m_raw
+    window = inside(pa.window_s[0], pa.window_s[1])
+    missing = float(np.mean(~np.isfinite(p[window]) | ~np.isfinite(m[window])))
+    amplification = [(hp.order, hp.frequency_hz, hm.amplitude / hp.amplitude if hp.amplitude > 0 else math.nan)
+                     for hp, hm in zip(pa.harmonics, ma.harmonics)]
 
     def vel_thd(a: HarmonicAnalysis) -> float:
-        return math.sqrt(sum((h.order * h.amplitude) ** 2 for h in a.harmonics[1:])) / a.harmonics[0].amplitude
+        rest = math.sqrt(sum((h.order * h.amplitude) ** 2 for h in a.harmonics[1:]))
+        return rest / a.harmonics[0].amplitude if a.harmonics[0].amplitude > 0 else math.nan
 
+    periodic = snr["piston"][0] >= SNR_THRESHOLD and snr["mold"][0] >= SNR_THRESHOLD
+    why = None
+    if not periodic:
+        name = "piston" if snr["piston"][0] < SNR_THRESHOLD else "mold"
+        h = (pa if name == "piston" else m_raw).harmonic(1)
+        unit = "m/s²" if name == "mold" and mold_is_acceleration else "m"
+        why = (f"the {name}'s {'strongest line' if name == 'piston' else 'line at the piston’s frequency'} "
+               f"({h.frequency_hz:.4g} Hz, {h.amplitude:.3g} {unit}) stands {snr[name][0]:.3g}× above the local "
+               f"noise floor; a line counts from {SNR_THRESHOLD:g}×")
+    sig = lambda name, k: snr[name][k - 1] >= SNR_THRESHOLD  # noqa: E731
     base_ratio = amplification[0][2]
-    m1 = m.harmonics[0].amplitude
-    resonant = [k for k, _, r in amplification[1:] if r > RESONANCE_FACTOR * base_ratio
-                and m.harmonic(k).amplitude * k > VELOCITY_SHARE * m1]
-    shares = sorted(((h.order * h.amplitude / m1, h.frequency_hz) for h in m.harmonics[1:]), reverse=True)
+    m1 = ma.harmonics[0].amplitude
+    resonant = [k for k, _, r in amplification[1:] if periodic and sig("piston", k) and sig("mold", k)
+                and r > RESONANCE_FACTOR * base_ratio and ma.harmonic(k).amplitude * k > VELOCITY_SHARE * m1]
+    shares = sorted(((h.order * h.amplitude / m1, h.frequency_hz) for h in ma.harmonics[1:]
+                     if periodic and sig("mold", h.order)), reverse=True)
     recommended = [f for share, f in shares if share >= VELOCITY_SHARE]
-    free = None if mold_is_acceleration else _free_line(t, mold, m)
+    free = None if mold_is_acceleration or not periodic else _free_line(floors["mold"], m_raw, top)
     t_data = None
-    if reference is not None and np.isfinite(reference).sum() > 16:
-        r = harmonic_analysis(t, reference, f0, periods=periods, orders=(1,))
-        if r.amplitude(1) > 0:
-            t_data = p.harmonic(1).phasor / r.harmonic(1).phasor
-    velocity = {"piston": savgol_velocity(t, piston, f0, orders)}
+    if periodic and reference is not None and np.isfinite(reference[window]).sum() > MIN_USABLE:
+        r = harmonic_analysis(tg, reference, f0, periods=periods, end=hi, orders=(1,))
+        if noise_floor(tg, reference, r).snr(f0, r.amplitude(1)) >= SNR_THRESHOLD:
+            t_data = pa.harmonic(1).phasor / r.harmonic(1).phasor
+    part = inside(lo, hi)
+    velocity = {"piston": savgol_velocity(tg[part], p[part], f0, len(order_list))}
     if not mold_is_acceleration:
-        velocity["mold"] = savgol_velocity(t, mold, f0, orders)
-    signals = {"time": t, "piston": piston, "mold": mold, **{f"{k}_velocity": v for k, v in velocity.items()}}
-    missing = float(np.mean(~np.isfinite(piston) | ~np.isfinite(mold)))
-    return Diagnosis(source, f0, periods, p.window_s, 1.0 / dt, missing,
-                     p, m, "acceleration" if mold_is_acceleration else "position", amplification,
-                     {"piston": vel_thd(p), "mold": vel_thd(m)}, resonant, free, recommended, t_data, signals)
+        velocity["mold"] = savgol_velocity(tg[part], m[part], f0, len(order_list))
+    signals = {"time": tg[part], "piston": p[part], "mold": m[part],
+               **{f"{k}_velocity": v for k, v in velocity.items()}}
+    return Diagnosis(source, periodic, why, f0, record, (lo, hi), span_from, found, periods, pa.window_s, 1.0 / dt,
+                     missing, sampling.gap_samples, pa, ma, "acceleration" if mold_is_acceleration else "position",
+                     snr, dropped, amplification, {"piston": vel_thd(pa), "mold": vel_thd(ma)}, resonant, free,
+                     recommended, t_data, signals)

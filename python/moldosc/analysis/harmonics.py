@@ -8,6 +8,12 @@ which stays exact when the period is not a whole number of samples; the
 magnitude spectrum is a Hann-windowed discrete-time Fourier transform scaled
 so a sinusoid of amplitude ``A`` reads ``A`` at its frequency, evaluated on
 any grid (that is how zoomed views get their resolution).
+
+Whether a line is there at all is judged against the noise around it: the
+residual spectrum (what the harmonic fit leaves, Hann-windowed) gives each
+frequency a local noise floor, the median of its amplitude within ``±f₀/2``
+with the harmonics' own bins left out; a line's SNR is its amplitude over
+that floor (:class:`NoiseFloor`).
 """
 
 from __future__ import annotations
@@ -22,8 +28,10 @@ from moldosc.errors import ConfigError
 __all__ = [
     "Harmonic",
     "HarmonicAnalysis",
+    "NoiseFloor",
     "Spectrum",
     "harmonic_analysis",
+    "noise_floor",
     "spectrum",
     "whole_period_window",
 ]
@@ -215,3 +223,98 @@ def spectrum(
         phase = np.exp(-2j * np.pi * np.outer(f, tw - tw[0]))
         amplitude[lo : lo + 256] = scale * np.abs(phase @ weighted)
     return Spectrum(frequency_hz, amplitude, (float(tw[0]), float(tw[0]) + span))
+
+
+#: Bins (``1/T_window``) on each side of a harmonic left out of a noise floor: the Hann main lobe.
+FLOOR_EXCLUDED_BINS = 2.0
+
+#: Fewest spectrum points a noise floor is the median of.
+FLOOR_MIN_POINTS = 8
+
+#: The floor never goes below this share of the signal's RMS: the analysis's own resolution (a
+#: fundamental estimated to ~1e-10 of itself leaves lines that small in noise-free data).
+FLOOR_PRECISION = 1e-9
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseFloor:
+    """The residual spectrum of a harmonic fit and the local noise floor it gives.
+
+    Attributes
+    ----------
+    spectrum : Spectrum
+        Hann amplitude spectrum of the residual over the fit's window (a
+        sinusoid of amplitude ``A`` reads ``A``).
+    fundamental_hz : float
+        ``f₀``; bins within :data:`FLOOR_EXCLUDED_BINS` of a multiple of it are
+        harmonics, not noise.
+    minimum : float
+        The floor's lower bound (:data:`FLOOR_PRECISION` × the signal's RMS).
+    """
+
+    spectrum: Spectrum
+    fundamental_hz: float
+    minimum: float
+
+    @property
+    def noise_bins(self) -> np.ndarray:
+        """Mask of the spectrum points that are neither a harmonic's bins nor below ``f₀/2`` (drift)."""
+        f = self.spectrum.frequency_hz
+        f0 = self.fundamental_hz
+        span = self.spectrum.window_s[1] - self.spectrum.window_s[0]
+        nearest = np.maximum(np.rint(f / f0), 1.0) * f0
+        return (f >= 0.5 * f0) & (np.abs(f - nearest) > FLOOR_EXCLUDED_BINS / span)
+
+    def at(self, frequency_hz: float) -> float:
+        """The median residual amplitude within ``±f₀/2`` of ``frequency_hz`` (harmonic bins left out),
+        widened until it holds :data:`FLOOR_MIN_POINTS` points."""
+        f = self.spectrum.frequency_hz
+        noise = self.noise_bins
+        half = 0.5 * self.fundamental_hz
+        while True:
+            sel = noise & (np.abs(f - frequency_hz) <= half)
+            if sel.sum() >= FLOOR_MIN_POINTS or half > f[-1]:
+                break
+            half *= 2
+        if not sel.any():
+            return self.minimum
+        return max(float(np.median(self.spectrum.amplitude[sel])), self.minimum)
+
+    def snr(self, frequency_hz: float, amplitude: float) -> float:
+        """``amplitude`` over the floor at ``frequency_hz``."""
+        return amplitude / self.at(frequency_hz)
+
+
+def noise_floor(t: np.ndarray, x: np.ndarray, analysis: HarmonicAnalysis, *, fmax_hz: float | None = None,
+                padding: int = 4) -> NoiseFloor:
+    """The residual of ``analysis`` (fitted on ``x(t)``) over its window, as a :class:`NoiseFloor`.
+
+    ``t`` is a uniform grid (NaN samples of ``x`` are missing and count as
+    zero residual). A linear trend is removed first, so slow drift does not
+    leak into the floor; ``padding`` interpolates the spectrum (FFT length
+    ``padding ×`` the window's samples).
+    """
+    t0, t1 = analysis.window_s
+    dt = float(np.median(np.diff(t)))
+    inside = (t >= t0 - 0.5 * dt) & (t < t1 - 0.5 * dt)
+    tw, xw = t[inside], x[inside]
+    present = np.isfinite(xw)
+    w = 2 * math.pi * analysis.fundamental_hz * tw
+    model = np.full_like(tw, analysis.mean)
+    for h in analysis.harmonics:
+        z = h.phasor
+        model += z.real * np.cos(h.order * w) - z.imag * np.sin(h.order * w)
+    residual = np.where(present, xw - model, 0.0)
+    if present.sum() >= 2:
+        trend = np.polyfit(tw[present] - tw[0], residual[present], 1)
+        residual[present] -= np.polyval(trend, tw[present] - tw[0])
+    window = np.hanning(tw.size + 2)[1:-1]
+    n = int(padding * tw.size)
+    amplitude = 2.0 * np.abs(np.fft.rfft(window * residual, n)) / max(float(window[present].sum()), 1e-300)
+    frequency = np.fft.rfftfreq(n, dt)
+    if fmax_hz is not None:
+        keep = frequency <= fmax_hz
+        frequency, amplitude = frequency[keep], amplitude[keep]
+    rms = float(np.sqrt(np.mean(xw[present] ** 2))) if present.any() else 0.0
+    return NoiseFloor(Spectrum(frequency, amplitude, analysis.window_s), analysis.fundamental_hz,
+                      max(FLOOR_PRECISION * rms, 1e-300))

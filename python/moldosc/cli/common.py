@@ -47,6 +47,9 @@ FLAGS = {
     "override": "--set",
     "sample_rate": "--rate",
     "spec": "--spec",
+    "start": "--start",
+    "end": "--end",
+    "orders": "--orders",
 }
 
 

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import argparse
+import math
 from pathlib import Path
 
-from moldosc.cli.common import output_argument, override_arguments, positive_float, print_json
+from moldosc.cli.common import EXIT_NEGATIVE, output_argument, override_arguments, positive_float, print_json
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir
 
 
-def cmd_diagnose(args) -> None:
-    from moldosc.analysis.diagnosis import diagnose_signals
+def cmd_diagnose(args) -> int:
+    from moldosc.analysis.diagnosis import SNR_THRESHOLD, diagnose_signals
     from moldosc.recordings import is_acceleration, read_recording, sample_times
 
     if args.mold and args.mold_acceleration:
@@ -19,24 +21,27 @@ def cmd_diagnose(args) -> None:
                           "acceleration, not both")
     if (args.config or args.overrides) and not args.preset:
         raise ConfigError("--config / --set modify the --preset model the condition is checked with: give --preset")
+    # The model first: a bad --config is refused before the recording is read and analysed.
+    model = load_plant(args.preset, args.config, args.overrides) if args.preset else None
     rec = read_recording(args.file)
-    piston = rec.get(args.piston, "piston position")
     if args.mold_acceleration:
-        mold, acceleration = rec.get(args.mold_acceleration, "mold acceleration"), True
+        column, acceleration = args.mold_acceleration, True
     else:
         column = args.mold or "mold"
-        mold = rec.get(column, "mold position")
-        acceleration = is_acceleration(rec.unit(column))
-    reference = rec.get(args.reference, "reference") if args.reference else (
-        rec.get("reference", "reference") if rec.has("reference") else None)
+        acceleration = is_acceleration(rec.unit(column)) if rec.has(column) else False
+    wanted = [(args.piston, "piston position", "position"),
+              (column, "mold acceleration" if acceleration else "mold position",
+               "acceleration" if acceleration else "position")]
+    if args.reference or rec.has("reference"):
+        wanted.append((args.reference or "reference", "reference", "position"))
+    piston, mold, *rest = rec.select(wanted)
     t = sample_times(rec, args.rate, piston.size)
-    d = diagnose_signals(t, piston, mold, mold_is_acceleration=acceleration, reference=reference,
-                         orders=args.orders, source=str(args.file))
+    d = diagnose_signals(t, piston, mold, mold_is_acceleration=acceleration, reference=rest[0] if rest else None,
+                         orders=args.orders, source=str(args.file), start=args.start, end=args.end)
     conditions = []
-    if args.preset:
+    if model is not None and d.recommended_hz:
         from moldosc.checks import diagnosis_conditions
 
-        model = load_plant(args.preset, args.config, args.overrides)
         conditions = [c.to_dict() for c in diagnosis_conditions(d, model)]
     result = d.to_dict() | {"condition": conditions}
     if args.out:
@@ -44,27 +49,46 @@ def cmd_diagnose(args) -> None:
 
         with atomic_dir(args.out) as work:
             write_diagnosis(d, result, work, Path(args.file).name)
+    verdict = 0 if d.periodic else EXIT_NEGATIVE
     if args.json:
         print_json(result)
-        return
+        return verdict
     print(f"{args.file}: f₀ = {d.fundamental_hz:.5f} Hz, {d.periods} whole periods ({d.window_s[0]:.3f}–"
           f"{d.window_s[1]:.3f} s), {d.sample_rate_hz:.6g} Hz sampling, {100 * d.missing_fraction:.2f} % samples "
           f"missing; mold from its {d.mold_from}")
-    print(f"  {'order':>5s} {'f [Hz]':>9s} {'piston [mm]':>12s} {'mold [mm]':>12s} {'mold/piston':>12s}")
-    for hp, hm, (_, _, ratio) in zip(d.piston.harmonics, d.mold.harmonics, d.amplification):
-        mark = "  ← resonance" if hp.order in d.resonant_orders else ""
-        print(f"  {hp.order:5d} {hp.frequency_hz:9.4f} {1e3 * hp.amplitude:12.5f} {1e3 * hm.amplitude:12.5f} "
-              f"{ratio:12.3f}{mark}")
+    print("  " + span_text(d))
+    if not d.periodic:
+        print(f"  no periodic oscillation found: {d.no_oscillation}; nothing further is claimed")
+        if args.out:
+            print(f"  figures and diagnosis.json written to {args.out}")
+        return verdict
+    acc = d.mold_from == "acceleration"
+    print(f"  {'order':>5s} {'f [Hz]':>9s} {'piston [mm]':>12s} {'SNR':>8s} {'mold [mm]':>12s} {'SNR':>8s} "
+          f"{'mold/piston':>12s}")
+    for hp, hm, (k, _, ratio) in zip(d.piston.harmonics, d.mold.harmonics, d.amplification):
+        both = d.significant("piston", k) and d.significant("mold", k)
+        mark = "  ← resonance" if k in d.resonant_orders else ("" if both else "  (below the noise threshold)")
+        shown = f"{ratio:12.3f}" if both and math.isfinite(ratio) else f"{'—':>12s}"
+        print(f"  {k:5d} {hp.frequency_hz:9.4f} {1e3 * hp.amplitude:12.5f} {_snr(d.snr['piston'][k - 1])} "
+              f"{1e3 * hm.amplitude:12.5f} {_snr(d.snr['mold'][k - 1])} {shown}{mark}")
+    print(f"  SNR: amplitude over the local noise floor of the spectrum; a line counts from {SNR_THRESHOLD:g}×"
+          + (" (mold SNR of its acceleration)" if acc else ""))
+    if d.dropped_orders:
+        lo, hi = d.dropped_orders[0], d.dropped_orders[-1]
+        print(f"  harmonic{'s' if hi > lo else ''} {lo}{f'–{hi}' if hi > lo else ''} not analysed: above "
+              f"80 % of the Nyquist frequency ({0.5 * d.sample_rate_hz:.4g} Hz) of the sampling")
     print(f"  velocity THD: piston {100 * d.velocity_thd['piston']:.2f} %, mold {100 * d.velocity_thd['mold']:.2f} %")
     if d.resonance_excited:
         print("  a resonance is being excited: " + ", ".join(
             f"harmonic {k} ({d.amplification[k - 1][1]:.3f} Hz) reaches the mold amplified "
             f"{d.amplification[k - 1][2]:.1f}× (fundamental: {d.amplification[0][2]:.2f}×)" for k in d.resonant_orders))
     else:
-        print("  no harmonic is amplified beyond the lever's ratio: no resonance excited")
+        print("  no resonance excited: no significant harmonic is amplified beyond 3× the lever's ratio")
     if d.free_line:
-        print(f"  free (non-harmonic) line in the mold: {d.free_line[0]:.3f} Hz, {1e3 * d.free_line[1]:.5f} mm "
-              "(a lightly damped mode ringing)")
+        print(f"  free (non-harmonic) line in the mold: {d.free_line.frequency_hz:.3f} Hz, "
+              f"{1e3 * d.free_line.amplitude:.5f} mm, SNR {d.free_line.snr:.3g} (a lightly damped mode ringing)")
+    elif not acc:
+        print("  no free (non-harmonic) line in the mold above the noise threshold")
     print("  recommended filter frequencies: " + (", ".join(f"{f:.4g} Hz" for f in d.recommended_hz) or "none"))
     if d.reference_t is not None:
         print(f"  T = x_p/r at f₀ from the data: {d.reference_t.real:.4f} {d.reference_t.imag:+.4f}j "
@@ -73,10 +97,52 @@ def cmd_diagnose(args) -> None:
         t_sim = complex(*c["T_sim"])
         print(f"  condition at {c['frequency_hz']:.4g} Hz (model {args.preset}): T = {t_sim.real:.4f} "
               f"{t_sim.imag:+.4f}j, {'satisfied' if c['satisfied'] else 'VIOLATED'}")
-    if not conditions:
+    if not args.preset and d.recommended_hz:
         print("  condition check: give --preset NAME to check it with a model at the recording's frequency")
     if args.out:
         print(f"  figures and diagnosis.json written to {args.out}")
+    return verdict
+
+
+def _snr(value: float) -> str:
+    return f"{value:8.3g}" if value < 1e6 else f"{'>1e6':>8s}"
+
+
+def span_text(d) -> str:
+    """The part analysed, in words: the given span, the transient left out, or the whole record."""
+    part = f"analysing {d.span_s[0]:.3f}–{d.span_s[1]:.3f} s"
+    if d.span_from == "given":
+        return f"{part} (--start/--end; the recording spans {d.record_s[0]:.3f}–{d.record_s[1]:.3f} s)"
+    if d.span_from == "settled":
+        return (f"{part}: the first {d.transient_s:.3f} s are the start-up transient (harmonic amplitudes of "
+                "sliding windows settle there; --start S chooses yourself)")
+    if d.settling is not None and not d.settling.checked:
+        return f"{part}: the whole recording (too short to look for a start-up transient)"
+    if d.settling is None:
+        return f"{part}: the whole recording"
+    return f"{part}: the whole recording (no start-up transient: harmonic amplitudes of sliding windows stay settled)"
+
+
+def _time(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number of seconds")
+    return value
+
+
+def _orders(text: str) -> int:
+    from moldosc.analysis.diagnosis import MAX_ORDERS
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= value <= MAX_ORDERS:
+        raise argparse.ArgumentTypeError(f"{value}: must be a whole number from 1 to {MAX_ORDERS}")
+    return value
 
 
 def register(sub) -> None:
@@ -88,7 +154,11 @@ def register(sub) -> None:
     p.add_argument("--mold-acceleration", metavar="COL", help="use a mold acceleration column instead [m/s²]")
     p.add_argument("--reference", metavar="COL", help="reference column (default: 'reference' if present)")
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="sample rate, if there is no time column")
-    p.add_argument("--orders", type=int, default=6, help="harmonics analysed (default 6)")
+    p.add_argument("--orders", type=_orders, default=6, metavar="K",
+                   help="harmonics 1…K analysed (default 6; those above 80 %% of Nyquist are left out, with a word)")
+    p.add_argument("--start", type=_time, metavar="S",
+                   help="analyse from S seconds on (default: where the start-up transient has settled)")
+    p.add_argument("--end", type=_time, metavar="S", help="analyse up to S seconds (default: the recording's end)")
     p.add_argument("--preset", help="check the technical condition with this model at the recording's frequency")
     override_arguments(p)
     output_argument(p, "--out", "DIR", "write spectra.png, diagnosis.png and diagnosis.json", folder=True)

@@ -25,7 +25,9 @@ def write_diagnosis(d: Diagnosis, result: dict, out: str | Path, source_name: st
     panels = [(name, [("recording", spectrum(d.signals["time"], x, d.fundamental_hz, periods=d.periods,
                                                fmax_hz=fmax, points_per_bin=1))])
               for name, x in signals]
-    save_figure(spectra_plot(panels, f"{source_name}: amplitude spectra over {d.periods} whole periods",
+    part = f" ({d.window_s[0]:.2f}–{d.window_s[1]:.2f} s" + (f"; the first {d.transient_s:.2f} s, the start-up "
+                                                              "transient, left out)" if d.transient_s else ")")
+    save_figure(spectra_plot(panels, f"{source_name}: amplitude spectra over {d.periods} whole periods{part}",
                              marks_hz=tuple(d.recommended_hz)), out / "spectra.png")
     save_figure(diagnosis_plot(d), out / "diagnosis.png")
     write_json(out / "diagnosis.json", result)
