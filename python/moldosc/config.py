@@ -32,6 +32,7 @@ from pydantic.fields import FieldInfo
 
 from moldosc import _core
 from moldosc.errors import ConfigError
+from moldosc.io import check_input_file
 from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, SCHEDULE, SCHEMES
 from moldosc.units import to_si
 
@@ -82,7 +83,8 @@ _LAW_KINDS = tuple(k for k, (_, _, external) in CONTROLLER_KINDS.items() if not 
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # No infinities or NaN anywhere (TOML writes them `inf`, `nan`): a range check alone lets inf through.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class BeamConfig(_Section):
@@ -304,6 +306,10 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    except ValueError:  # Python reads at most 4300 digits of an integer
+        raise ConfigError(f"{source}: an integer of more than 4300 digits; no parameter is that large") from None
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        raise ConfigError(f"{source}: arrays or tables nested too deeply to be a configuration") from None
 
 
 @functools.cache
@@ -384,8 +390,10 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         raise ConfigError(f"override {text!r}: expected section.key=value, e.g. beam.mold_mass=2300", key="override")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, ValueError):
         value = raw.strip()
+    except RecursionError:
+        raise ConfigError(f"override {text[:60]!r}: the value is nested too deeply", key="override") from None
     return path, value
 
 
@@ -415,7 +423,7 @@ def load_plant(
     data: dict[str, Any] = copy.deepcopy(_preset_data(preset)) if preset else {}
     source = f"preset {preset}" if preset else ""
     if config_file is not None:
-        path = Path(config_file)
+        path = check_input_file(config_file, "config_file")
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
@@ -439,5 +447,5 @@ def load_plant(
             # Changing the beam invalidates the record of how it was tuned.
             data.pop("calibration", None)
     if overrides:
-        source += " with overrides " + " ".join(overrides)
+        source += " with overrides " + " ".join(o if len(o) <= 60 else o[:59] + "…" for o in overrides)
     return validate_plant(data, source)

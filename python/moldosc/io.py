@@ -104,18 +104,18 @@ def check_input_file(path: str | os.PathLike, key: str | None = None) -> Path:
     try:
         mode = os.stat(text).st_mode
     except FileNotFoundError:
-        raise ConfigError(f"{shown}: no such file", key=key) from None
+        raise ConfigError(f"{shown}: cannot read: no such file", key=key) from None
     except OSError as exc:
-        raise ConfigError(f"{shown}: {exc.strerror or exc}", key=key) from None
+        raise ConfigError(f"{shown}: cannot read: {exc.strerror or exc}", key=key) from None
     except ValueError:  # a NUL character in the name
-        raise ConfigError(f"{shown}: not a valid file name", key=key) from None
+        raise ConfigError(f"{shown}: cannot read: not a valid file name", key=key) from None
     if stat.S_ISDIR(mode):
-        raise ConfigError(f"{shown}: is a directory; give a file", key=key)
+        raise ConfigError(f"{shown}: cannot read: a directory, not a file", key=key)
     if not stat.S_ISREG(mode):
-        raise ConfigError(f"{shown}: is a special file (FIFO, device or socket), not a regular file; "
+        raise ConfigError(f"{shown}: cannot read: a special file (FIFO, device or socket), not a regular file; "
                           "copy the data to a file first", key=key)
     if not os.access(text, os.R_OK):
-        raise ConfigError(f"{shown}: not readable (permission denied)", key=key)
+        raise ConfigError(f"{shown}: cannot read: permission denied", key=key)
     return Path(text)
 
 

@@ -32,7 +32,10 @@ def to_si(value: object, unit: str) -> float:
     if isinstance(value, bool):
         raise ValueError(f"expected a number in {unit} or a string with a unit, got a boolean")
     if isinstance(value, (int, float)):
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # a TOML integer has no size limit
+            raise ValueError(f"too large a number in {unit} (beyond 1.8e308)") from None
     elif isinstance(value, str):
         ureg = _registry()
         try:
