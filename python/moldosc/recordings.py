@@ -213,7 +213,8 @@ def check_signal(values: np.ndarray, kind: str, label: str, where: Where = _samp
         beyond = ~(np.abs(values) <= limit) & ~np.isnan(values)
     if beyond.any():
         i = int(np.argmax(beyond))
-        raise ConfigError(f"{label}, {where(i)}: {values[i]:.6g} {unit} is not a {kind} of a mold oscillator; "
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise ConfigError(f"{label}, {where(i)}: {values[i]:.6g} {unit} is not {article} {kind} of a mold oscillator; "
                           f"allowed: |value| ≤ {limit:g} {unit} (is the unit right? name it, e.g. `piston [mm]`)")
 
 
@@ -279,17 +280,18 @@ def uniform_sampling(t: np.ndarray, label: str = "time", where: Where = _sample)
     span = float(t[-1] - t[0]) / dt
     if not span + 1 <= t.size / (1 - MAX_MISSING):
         i = int(np.argmax(step))
-        raise ConfigError(f"{label}, {where(i + 1)}: a gap of {step[i]:.6g} s ({step[i] / dt:.3g} sample periods) "
+        raise ConfigError(f"{label}, {where(i + 1)}: a gap of {step[i]:.6g} s ({step[i] / dt:.0f} sample periods) "
                           f"after {where(i)}; with the record's gaps, more than {100 * MAX_MISSING:g} % of its "
                           f"{1 / dt:.6g} Hz samples would be missing (allowed: {100 * MAX_MISSING:g} %)")
-    # The grid: sample numbers from the median step, then Δt and t₀ by least squares over them (a clock
-    # a little off its nominal rate is still uniform).
-    k = np.rint((t - t[0]) / dt)
-    if k.size > 2 and k[-1] > 0:
-        dt, t0 = np.polyfit(k, t, 1)
-        k = np.rint((t - t0) / dt)
-    else:
-        t0 = float(t[0])
+    # The grid: each step as a whole number of sample periods (1, or more across a gap), then Δt and t₀ by
+    # least squares over those numbers, twice (the second pass rounds the gaps with the fitted Δt). A clock
+    # a little off its nominal rate is still uniform; a time off the grid shows in the fit.
+    t0 = float(t[0])
+    for _ in range(2):
+        k = np.concatenate([[0.0], np.cumsum(np.maximum(np.rint(step / dt), 1.0))])
+        if t.size > 2:
+            dt, t0 = (float(c) for c in np.polyfit(k, t, 1))
+    k = np.rint((t - t0) / dt)
     off = np.abs(t - (t0 + k * dt)) / dt
     worst = int(np.argmax(off))
     if off[worst] > JITTER_LIMIT:

@@ -7,8 +7,9 @@ the steady oscillation, so a diagnosis over the whole record would mix the
 two. Windows of :data:`WINDOW_PERIODS` periods, one period apart, each get
 their harmonic amplitudes (least squares, with a mean and a trend). The
 later half of the record is the reference: its median amplitudes, and their
-spread (1.4826 × the median absolute deviation, the standard deviation of
-Gaussian scatter). A window is *unsettled* when any amplitude of any signal
+spread (the scatter of differences between windows that do not overlap:
+1.4826 × their median absolute deviation / √2, the standard deviation of
+Gaussian scatter; a drift does not count). A window is *unsettled* when any amplitude of any signal
 differs from the reference by more than :data:`TOLERANCE` × that signal's
 fundamental amplitude or :data:`SPREAD_FACTOR` × the spread, whichever is
 larger (noise alone moves amplitudes by the spread). The steady part begins
@@ -34,8 +35,8 @@ TOLERANCE = 0.03
 #: Changes up to this many times the reference part's spread are noise, not a transient.
 SPREAD_FACTOR = 5.0
 
-#: Fewest windows that allow a judgement (a reference half of at least WINDOW_PERIODS windows).
-MIN_WINDOWS = 2 * WINDOW_PERIODS
+#: Fewest windows that allow a judgement (a later half with windows that do not overlap).
+MIN_WINDOWS = 3 * WINDOW_PERIODS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,20 +121,27 @@ def settling(t: np.ndarray, signals: dict[str, np.ndarray], fundamental_hz: floa
     weights = weights or {}
     amplitude = {name: np.array([_window_amplitudes(t, x, f0, orders, s) for s in starts]).reshape(-1, orders)
                  * weights.get(name, np.ones(orders)) for name, x in signals.items()}
-    if starts.size < MIN_WINDOWS:
+    # A window inside a gap of the record has no amplitudes: it is neither evidence nor reference.
+    valid = np.all([np.all(np.isfinite(a), axis=1) for a in amplitude.values()], axis=0)
+    later = (starts >= 0.5 * (start_s + end_s)) & valid
+    first = np.flatnonzero(later)
+    pairs = first[(first + WINDOW_PERIODS < starts.size)]
+    pairs = pairs[later[np.minimum(pairs + WINDOW_PERIODS, starts.size - 1)]]
+    if starts.size < MIN_WINDOWS or pairs.size < 2:
         empty = {name: np.full(orders, np.nan) for name in names}
         return Settling(start_s, False, starts, amplitude, empty, empty, np.zeros(starts.size, bool))
-    later = starts >= 0.5 * (start_s + end_s)
     reference, limit = {}, {}
     unsettled = np.zeros(starts.size, bool)
     for name in names:
         a = amplitude[name]
-        ref = np.nanmedian(a[later], axis=0)
-        spread = 1.4826 * np.nanmedian(np.abs(a[later] - ref), axis=0)
+        ref = np.median(a[later], axis=0)
+        # The scatter noise gives amplitudes: from differences of windows that do not overlap, so that a
+        # slow drift (a record that never settles) does not count as scatter.
+        apart = a[pairs + WINDOW_PERIODS] - a[pairs]
+        spread = 1.4826 * np.median(np.abs(apart - np.median(apart, axis=0)), axis=0) / math.sqrt(2)
         allowed = np.maximum(TOLERANCE * ref[0], SPREAD_FACTOR * spread)
         reference[name], limit[name] = ref, allowed
-        with np.errstate(invalid="ignore"):
-            unsettled |= np.any(np.abs(a - ref) > allowed, axis=1)
+        unsettled |= valid & np.any(np.abs(np.nan_to_num(a) - ref) > allowed, axis=1)
     last = np.flatnonzero(unsettled)
     steady = start_s if last.size == 0 else float(start_s + (last[-1] + 1) / f0)
     return Settling(steady, True, starts, amplitude, reference, limit, unsettled)
