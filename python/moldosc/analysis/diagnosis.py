@@ -393,16 +393,19 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     _usable(label("mold"), m[sel])
     f0 = estimate_fundamental(tg[sel], p[sel])
     nyquist = 0.5 / dt
-    if f0 > NYQUIST_FRACTION * nyquist:
+    limit = NYQUIST_FRACTION * nyquist
+    periods = _periods(f0, lo, hi, prefix, what)
+    # Is there an oscillation at all? The fundamental against the noise around it, before anything else
+    # (the strongest line of noise can lie anywhere, up to the Nyquist frequency).
+    probe = harmonic_analysis(tg, p, f0, periods=periods, end=hi, orders=(1,))
+    oscillates = _snr(noise_floor(tg, p, probe), probe)[0] >= SNR_THRESHOLD
+    if oscillates and f0 > limit:
         raise ConfigError(f"{label('piston')}: its strongest line, {f0:.4g} Hz, lies above "
                           f"{100 * NYQUIST_FRACTION:g} % of the Nyquist frequency ({nyquist:.4g} Hz) of the "
                           f"{1 / dt:.6g} Hz sampling; record at least {f0 / (0.5 * NYQUIST_FRACTION):.4g} Hz")
-    periods = _periods(f0, lo, hi, prefix, what)
-    # Is there an oscillation at all? The fundamental against the noise around it, before anything else.
-    probe = harmonic_analysis(tg, p, f0, periods=periods, end=hi, orders=(1,))
     span_from, found = ("given" if start is not None else "whole"), None
-    if _snr(noise_floor(tg, p, probe), probe)[0] >= SNR_THRESHOLD and start is None:
-        kept = max(1, min(orders, int(NYQUIST_FRACTION * nyquist // f0)))
+    if oscillates and start is None:
+        kept = max(1, min(orders, int(limit // f0)))
         to_position = 1.0 / (2 * math.pi * f0 * np.arange(1, kept + 1)) ** 2
         found = settling(tg, {"piston": p, "mold": m}, f0, kept, lo, hi,
                          {"mold": to_position} if mold_is_acceleration else None)
@@ -416,16 +419,17 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
                                   "to analyse a part anyway", key="start")
             _usable(label("piston"), p[sel])
             _usable(label("mold"), m[sel])
-            periods = _periods(f0, lo, hi, prefix, "the settled part")
-    order_list = tuple(k for k in range(1, orders + 1) if k * f0 <= NYQUIST_FRACTION * nyquist)
+            what = "the settled part"
+    # The fundamental is always fitted (if it is noise above the limit, to say so); harmonics up to the limit.
+    order_list = tuple(k for k in range(1, orders + 1) if k == 1 or k * f0 <= limit)
     # The final frequency: over the part analysed, with the harmonics in the fit.
     f0 = estimate_fundamental(tg[sel], p[sel], len(order_list))
-    order_list = tuple(k for k in order_list if k * f0 <= NYQUIST_FRACTION * nyquist)
-    periods = _periods(f0, lo, hi, prefix, what if span_from != "settled" else "the settled part")
+    order_list = tuple(k for k in order_list if k == 1 or k * f0 <= limit)
+    periods = _periods(f0, lo, hi, prefix, what)
     dropped = list(range(len(order_list) + 1, orders + 1))
     pa = harmonic_analysis(tg, p, f0, periods=periods, end=hi, orders=order_list)
     m_raw = harmonic_analysis(tg, m, f0, periods=periods, end=hi, orders=order_list)
-    top = min((len(order_list) + 0.5) * f0, NYQUIST_FRACTION * nyquist)
+    top = min((len(order_list) + 0.5) * f0, limit)
     floors = {"piston": noise_floor(tg, p, pa, fmax_hz=top + f0), "mold": noise_floor(tg, m, m_raw, fmax_hz=top + f0)}
     snr = {"piston": _snr(floors["piston"], pa), "mold": _snr(floors["mold"], m_raw)}
     ma = _from_acceleration(m_raw) if mold_is_acceleration else m_raw

@@ -53,15 +53,18 @@ def cmd_diagnose(args) -> int:
     if args.json:
         print_json(result)
         return verdict
-    print(f"{args.file}: f₀ = {d.fundamental_hz:.5f} Hz, {d.periods} whole periods ({d.window_s[0]:.3f}–"
-          f"{d.window_s[1]:.3f} s), {d.sample_rate_hz:.6g} Hz sampling, {100 * d.missing_fraction:.2f} % samples "
-          f"missing; mold from its {d.mold_from}")
-    print("  " + span_text(d))
+    sampling = (f"{d.sample_rate_hz:.6g} Hz sampling, {100 * d.missing_fraction:.2f} % samples missing; mold from "
+                f"its {d.mold_from}")
     if not d.periodic:
+        print(f"{args.file}: {sampling}")
+        print("  " + span_text(d))
         print(f"  no periodic oscillation found: {d.no_oscillation}; nothing further is claimed")
         if args.out:
             print(f"  figures and diagnosis.json written to {args.out}")
         return verdict
+    print(f"{args.file}: f₀ = {d.fundamental_hz:.5f} Hz, {d.periods} whole periods ({d.window_s[0]:.3f}–"
+          f"{d.window_s[1]:.3f} s), {sampling}")
+    print("  " + span_text(d))
     acc = d.mold_from == "acceleration"
     print(f"  {'order':>5s} {'f [Hz]':>9s} {'piston [mm]':>12s} {'SNR':>8s} {'mold [mm]':>12s} {'SNR':>8s} "
           f"{'mold/piston':>12s}")

@@ -1,0 +1,154 @@
+"""`moldosc diagnose` claims nothing the data do not show: no oscillation in
+noise (exit 1), no resonance or ringing mode in clean harmonics, both where
+they are real; the start-up transient is found, left out and said; the part
+analysed can be chosen; harmonics above Nyquist are not results."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from moldosc.analysis.diagnosis import SNR_THRESHOLD, diagnose_signals
+from moldosc.cli import main
+
+RATE = 2000.0
+T = np.arange(0, 20, 1 / RATE)
+W = 2 * np.pi * 4.6
+#: A piston with a 2nd and a 3rd harmonic (what the servo puts in), and the lever's ratio.
+PISTON = 3e-3 * np.sin(W * T) + 6e-5 * np.sin(2 * W * T + 0.3) + 2e-5 * np.sin(3 * W * T + 1.0)
+LEVER = -1.33
+
+
+def strict_json(text: str) -> dict:
+    """JSON as a strict reader takes it: NaN or Infinity in the output fail here."""
+    def refuse(name):
+        raise AssertionError(f"{name} in the JSON")
+    return json.loads(text, parse_constant=refuse)
+
+
+def diagnose_csv(tmp_path, capsys, piston, mold, *args, t=T):
+    path = tmp_path / "rec.csv"
+    np.savetxt(path, np.column_stack([t, 1e3 * piston, 1e3 * mold]), delimiter=",",
+               header="time [s],piston [mm],mold [mm]", comments="")
+    code = main(["diagnose", str(path), "--json", *args])
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    return code, strict_json(captured.out)
+
+
+def noise(seed: int, sigma: float, n: int = T.size) -> np.ndarray:
+    return sigma * np.random.default_rng(seed).standard_normal(n)
+
+
+def test_white_noise_is_no_periodic_oscillation(tmp_path, capsys):
+    code, result = diagnose_csv(tmp_path, capsys, noise(1, 1e-3), noise(2, 1e-3))
+    assert code == 1
+    assert result["periodic"] is False and "stands" in result["no_oscillation"]
+    assert result["piston"][0]["snr"] < SNR_THRESHOLD and not result["piston"][0]["significant"]
+    assert result["resonant_orders"] == [] and result["recommended_filter_hz"] == []
+    assert result["free_line"] is None and result["T_data_fundamental"] is None
+    # The words say it, with the evidence and the threshold.
+    path = tmp_path / "rec.csv"
+    assert main(["diagnose", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert "no periodic oscillation found" in out and f"counts from {SNR_THRESHOLD:g}×" in out
+    assert "recommended filter" not in out and "resonance" not in out
+
+
+def test_a_mold_that_does_not_move_is_no_periodic_oscillation(tmp_path, capsys):
+    code, result = diagnose_csv(tmp_path, capsys, PISTON + noise(3, 1e-6), noise(4, 1e-6))
+    assert code == 1 and "the mold's line at the piston’s frequency" in result["no_oscillation"]
+    assert result["recommended_filter_hz"] == [] and result["resonant_orders"] == []
+
+
+def test_clean_harmonics_through_a_lever_show_no_resonance_and_no_ringing(tmp_path, capsys):
+    for piston, mold in ((PISTON, LEVER * PISTON), (PISTON + noise(5, 1e-6), LEVER * PISTON + noise(6, 1e-6))):
+        code, result = diagnose_csv(tmp_path, capsys, piston, mold)
+        assert code == 0 and result["periodic"]
+        assert result["resonance_excited"] is False and result["resonant_orders"] == []
+        assert result["free_line"] is None
+        significant = [h["order"] for h in result["mold"] if h["significant"]]
+        assert significant == [1, 2, 3], result["mold"]
+        assert all(a["ratio"] == pytest.approx(1.33, rel=1e-3) for a in result["amplification"] if a["significant"])
+        # The harmonics the data hold are the ones worth a filter (≥ 1 % of the velocity), nothing else.
+        assert [round(f, 3) for f in result["recommended_filter_hz"]] == [9.2, 13.8]
+    out_code = main(["diagnose", str(tmp_path / "rec.csv")])
+    out = capsys.readouterr().out
+    assert out_code == 0 and "no resonance excited" in out and "no free (non-harmonic) line" in out
+    assert "below the noise threshold" in out and "lightly damped" not in out
+
+
+def test_a_resonant_harmonic_and_a_free_decaying_mode_are_both_found(tmp_path, capsys):
+    # The 2nd harmonic reaches the mold 40× (30× the lever's ratio); a mode at 11.3 Hz with ζ = 0.002
+    # rings down over the record (excited at the start, as a start-up excites it).
+    wf, zeta = 2 * np.pi * 11.3, 0.002
+    ringing = 1.5e-4 * np.exp(-zeta * wf * T) * np.sin(wf * math.sqrt(1 - zeta**2) * T)
+    mold = LEVER * (3e-3 * np.sin(W * T) + 2e-5 * np.sin(3 * W * T + 1.0)) - 40 * 6e-5 * np.sin(2 * W * T + 1.1)
+    code, result = diagnose_csv(tmp_path, capsys, PISTON + noise(7, 1e-6), mold + ringing + noise(8, 1e-6))
+    assert code == 0 and result["resonant_orders"] == [2]
+    assert result["amplification"][1]["ratio"] == pytest.approx(40, rel=1e-3)
+    line = result["free_line"]
+    assert line is not None and line["frequency_hz"] == pytest.approx(11.3, abs=0.02)
+    assert line["snr"] > SNR_THRESHOLD and line["velocity_share"] > 0.01
+    assert round(result["recommended_filter_hz"][0], 2) == 9.2
+
+
+def test_the_start_up_transient_is_found_left_out_and_said(tmp_path, capsys):
+    grow = 1 - np.exp(-T / 0.6)  # the amplitude builds up, and the beam rings down at 9 Hz
+    ring = 3e-4 * np.exp(-T / 0.5) * np.sin(2 * np.pi * 9.0 * T)
+    piston = grow * PISTON + noise(9, 1e-6)
+    mold = LEVER * grow * PISTON + ring + noise(10, 1e-6)
+    code, result = diagnose_csv(tmp_path, capsys, piston, mold, "--out", str(tmp_path / "report"))
+    assert code == 0 and result["span_from"] == "settled"
+    # The amplitude is within 3 % of its final value after 0.6 s × ln(1/0.03) = 2.1 s.
+    assert 1.0 < result["transient_s"] < 2.6 and result["analysed_s"][0] == pytest.approx(result["transient_s"])
+    assert result["settling"]["tolerance"] == 0.03 and result["settling"]["unsettled_windows"] > 0
+    steady = {h["order"]: h["amplitude_m"] for h in result["piston"]}
+    assert steady[1] == pytest.approx(3e-3, rel=0.005) and steady[2] == pytest.approx(6e-5, rel=0.02)
+    report = strict_json((tmp_path / "report" / "diagnosis.json").read_text())
+    assert report["analysed_s"] == result["analysed_s"] and report["transient_s"] == result["transient_s"]
+    # The whole record, asked for, mixes the transient in: the fundamental comes out low.
+    code, whole = diagnose_csv(tmp_path, capsys, piston, mold, "--start", "0")
+    assert whole["span_from"] == "given" and whole["settling"] is None
+    assert whole["piston"][0]["amplitude_m"] < 0.99 * 3e-3
+    main(["diagnose", str(tmp_path / "rec.csv")])
+    out = capsys.readouterr().out
+    assert f"the first {result['transient_s']:.3f} s are the start-up transient" in out
+
+
+def test_a_steady_record_has_no_transient(tmp_path, capsys):
+    code, result = diagnose_csv(tmp_path, capsys, PISTON + noise(11, 1e-6), LEVER * PISTON + noise(12, 1e-6))
+    assert result["span_from"] == "whole" and result["transient_s"] == 0 and result["settling"]["checked"]
+    assert result["analysed_s"] == pytest.approx([0.0, 20.0])
+
+
+def test_start_and_end_choose_the_part_analysed(tmp_path, capsys):
+    code, result = diagnose_csv(tmp_path, capsys, PISTON, LEVER * PISTON, "--start", "5", "--end", "12.5")
+    assert code == 0 and result["span_from"] == "given" and result["analysed_s"] == [5.0, 12.5]
+    t0, t1 = result["window_s"]
+    assert 5.0 <= t0 and t1 == pytest.approx(12.5, abs=1e-3) and result["periods"] == math.floor(7.5 * 4.6)
+    d = diagnose_signals(T, PISTON, LEVER * PISTON, end=12.5)  # an end alone: the start is still found
+    assert d.span_s[1] == 12.5 and d.span_from == "whole" and d.window_s[1] == pytest.approx(12.5, abs=1e-3)
+
+
+def test_harmonics_above_nyquist_are_dropped_with_a_word(tmp_path, capsys):
+    t = np.arange(0, 20, 1 / 40.0)  # 40 Hz: 80 % of Nyquist is 16 Hz, so orders 1–3 of 4.6 Hz only
+    piston = 3e-3 * np.sin(W * t) + 6e-5 * np.sin(2 * W * t)
+    code, result = diagnose_csv(tmp_path, capsys, piston, LEVER * piston, "--orders", "10", t=t)
+    assert code == 0 and [h["order"] for h in result["piston"]] == [1, 2, 3]
+    assert result["dropped_orders"] == [4, 5, 6, 7, 8, 9, 10]
+    assert all(f < 16 for f in result["recommended_filter_hz"])
+    main(["diagnose", str(tmp_path / "rec.csv"), "--orders", "10"])
+    assert "harmonics 4–10 not analysed: above 80 % of the Nyquist frequency (20 Hz)" in capsys.readouterr().out
+
+
+def test_gaps_in_the_time_count_as_missing_samples(tmp_path, capsys):
+    keep = np.ones(T.size, bool)
+    keep[10000:12000] = False  # one second lost in the middle
+    code, result = diagnose_csv(tmp_path, capsys, PISTON[keep], (LEVER * PISTON)[keep], t=T[keep])
+    assert code == 0 and result["gap_samples"] == 2000
+    assert result["missing_fraction"] == pytest.approx(2000 / T.size, rel=0.02)
+    assert result["piston"][1]["amplitude_m"] == pytest.approx(6e-5, rel=1e-6)
