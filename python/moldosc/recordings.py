@@ -481,6 +481,8 @@ def _read_hdf5(path: Path) -> Recording:
         def visit(name, obj):
             if not isinstance(obj, h5py.Dataset):
                 return
+            if isinstance(name, bytes):  # h5py gives a name that is not UTF-8 as bytes
+                name = name.decode("utf-8", errors="replace")
             # An empty dataspace has no shape; only what can be a signal is read (a corrupt file may claim
             # a dataset of any size).
             reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)

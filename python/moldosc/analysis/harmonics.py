@@ -133,6 +133,12 @@ def _windowed(t, x, fundamental_hz, periods, end) -> tuple[np.ndarray, np.ndarra
     return t[mask], x[mask]
 
 
+def _window_start(t, fundamental_hz, periods, end) -> float:
+    """Time of the window's first sample, present or missing (a gap at the start does not move the window)."""
+    inside = np.flatnonzero(whole_period_window(t, fundamental_hz, periods, end))
+    return float(t[inside[0]]) if inside.size else math.nan
+
+
 def harmonic_analysis(
     t: np.ndarray,
     x: np.ndarray,
@@ -149,7 +155,7 @@ def harmonic_analysis(
     tw, xw = _windowed(t, x, fundamental_hz, periods, end)
     if tw.size < 2 * len(orders) + 2:
         raise ConfigError(f"only {tw.size} usable samples in the analysis window")
-    t0 = float(tw[0])
+    t0 = _window_start(t, fundamental_hz, periods, end)
     w = 2 * math.pi * fundamental_hz * tw
     columns = [np.ones_like(tw)]
     for k in orders:
