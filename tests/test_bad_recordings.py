@@ -174,7 +174,7 @@ def decreasing_time(tmp):
     return csv(tmp, rows(T[::-1])), []
 
 
-@case("rec.csv: column 'time', line", "sample periods off the uniform", "Hz grid; allowed: 0.25")
+@case("rec.csv: column 'time', line", "sample periods off a uniform grid (the median step: ", "allowed: 0.25")
 def jittery_time(tmp):
     t = T + np.random.default_rng(2).uniform(-0.4, 0.4, T.size) / RATE
     return csv(tmp, rows(t)), []
@@ -187,7 +187,7 @@ def huge_gap(tmp):
     return csv(tmp, rows(t)), []
 
 
-@case("rec.csv: column 'time', line 3002: a gap of 1e+302 s")
+@case("rec.csv: column 'time', line 3002: a gap of 1e+302 s (1e+305 sample periods)")
 def time_near_float_max(tmp):
     return csv(tmp, [*rows(), "1e302,0,0"]), []
 
@@ -423,7 +423,7 @@ def infinite_filter(tmp):
     return config(tmp, b'base = "nucor-testbed"\n[operation]\nimc_frequencies = [inf]\n')
 
 
-@case("beam.mold_mass = ", "too large a number in kg")
+@case("beam.mold_mass = 9999999999", "…: too large a number in kg")
 def enormous_integer(tmp):
     return config(tmp, b'base = "nucor-testbed"\n[beam]\nmold_mass = ' + b"9" * 400 + b"\n")
 

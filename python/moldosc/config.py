@@ -361,8 +361,9 @@ def _format_errors(err: ValidationError, source: str) -> str:
         else:
             msg = e["msg"].removeprefix("Value error, ")
             value = e.get("input")
+            shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:59] + "…"
             # A whole section failing a cross-field check: the message names the fields.
-            lines.append(f"{key}: {msg}" if isinstance(value, dict) else f"{key} = {value!r}: {msg}")
+            lines.append(f"{key}: {msg}" if isinstance(value, dict) else f"{key} = {shown}: {msg}")
     # One line: the first problem in full, the others by key (a long list reads as noise at a prompt).
     more = [line.split(" = ", 1)[0].split(": ", 1)[0] for line in lines[1:]]
     tail = f" (and {len(more)} more: {', '.join(more)})" if more else ""

@@ -277,10 +277,11 @@ def uniform_sampling(t: np.ndarray, label: str = "time", where: Where = _sample)
         raise ConfigError(f"{label}, {where(i + 1)}: t = {t[i + 1]:.9g} s does not come after {t[i]:.9g} s "
                           f"({where(i)}); times must increase strictly")
     dt = float(np.median(step))
+    nominal = 1.0 / dt  # the rate messages name: the fitted grid of times far off it says little
     span = float(t[-1] - t[0]) / dt
     if not span + 1 <= t.size / (1 - MAX_MISSING):
         i = int(np.argmax(step))
-        raise ConfigError(f"{label}, {where(i + 1)}: a gap of {step[i]:.6g} s ({step[i] / dt:.0f} sample periods) "
+        raise ConfigError(f"{label}, {where(i + 1)}: a gap of {step[i]:.6g} s ({step[i] / dt:.6g} sample periods) "
                           f"after {where(i)}; with the record's gaps, more than {100 * MAX_MISSING:g} % of its "
                           f"{1 / dt:.6g} Hz samples would be missing (allowed: {100 * MAX_MISSING:g} %)")
     # The grid: each step as a whole number of sample periods (1, or more across a gap), then Δt and t₀ by
@@ -295,13 +296,14 @@ def uniform_sampling(t: np.ndarray, label: str = "time", where: Where = _sample)
     off = np.abs(t - (t0 + k * dt)) / dt
     worst = int(np.argmax(off))
     if off[worst] > JITTER_LIMIT:
-        raise ConfigError(f"{label}, {where(worst)}: t = {t[worst]:.9g} s is {off[worst]:.2f} sample periods off the "
-                          f"uniform {1 / dt:.6g} Hz grid; allowed: {JITTER_LIMIT:g} (uniform sampling; whole missing "
-                          "samples are fine)")
+        raise ConfigError(f"{label}, {where(worst)}: t = {t[worst]:.9g} s is {off[worst]:.2f} sample periods off a "
+                          f"uniform grid (the median step: {nominal:.6g} Hz); allowed: {JITTER_LIMIT:g} (uniform "
+                          "sampling; whole missing samples are fine)")
     if np.any(np.diff(k) < 1):
         i = int(np.argmax(np.diff(k) < 1))
         raise ConfigError(f"{label}: {where(i)} and {where(i + 1)} ({t[i]:.9g} s, {t[i + 1]:.9g} s) fall on "
-                          f"one sample period of the {1 / dt:.6g} Hz grid; sampling must be uniform")
+                          f"one sample period of a uniform grid (the median step: {nominal:.6g} Hz); sampling must "
+                          "be uniform")
     index = (k - k[0]).astype(np.int64)
     grid = t0 + (k[0] + np.arange(index[-1] + 1)) * dt
     grid[index] = t
