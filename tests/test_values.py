@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -183,3 +184,9 @@ def test_analytic_and_fd_models_agree_below_the_cutoff():
     h_a, _ = AnalyticBeam(beam).response(s)
     h_f, _ = FdBeam(beam, 100).response(s)
     assert abs(h_f[0] / h_a[0] - 1) < 0.05
+
+
+def test_a_spec_that_is_not_a_regular_file_is_refused_without_reading(capsys, tmp_path):
+    fifo = tmp_path / "spec.json"
+    os.mkfifo(fifo)
+    assert "cannot read: a special file" in _error(capsys, ["simulate", "--spec", str(fifo)])

@@ -56,6 +56,8 @@ FLAGS = {
     "fmax": "--fmax",
     "probe_amplitude": "--probe-amplitude",
     "cert_dir": "--cert-dir",
+    "start": "--start",
+    "end": "--end",
 }
 
 
