@@ -190,3 +190,9 @@ def test_a_spec_that_is_not_a_regular_file_is_refused_without_reading(capsys, tm
     fifo = tmp_path / "spec.json"
     os.mkfifo(fifo)
     assert "cannot read: a special file" in _error(capsys, ["simulate", "--spec", str(fifo)])
+
+
+def test_condition_frequencies_the_loop_and_the_probe_cannot_resolve_are_refused(capsys):
+    assert "indistinguishable from 0 Hz" in _error(capsys, ["condition", "nucor-testbed", "--frequency", "5e-324",
+                                                            "--no-simulate"])
+    assert "at least 0.46 Hz" in _error(capsys, ["condition", "nucor-testbed", "--frequency", "0.1"])

@@ -302,9 +302,22 @@ def check_condition(plant: PlantConfig, frequency_hz: float, simulate: bool = Tr
     if not (math.isfinite(frequency_hz) and 0 < frequency_hz < plant.operation.control_rate / 2):
         raise ConfigError(f"frequency = {frequency_hz} Hz: must be > 0 and below half the control rate "
                           f"({plant.operation.control_rate / 2:g} Hz)", key="frequency")
+    lowest = plant.operation.reference_frequency / FIT_PERIODS
+    if simulate and frequency_hz < lowest:
+        # The probe's response is fitted over the last FIT_PERIODS reference periods: it needs a period in them.
+        raise ConfigError(f"frequency = {frequency_hz:g} Hz: a probe must complete a period in the {FIT_PERIODS} "
+                          f"reference periods it is measured over: at least {lowest:g} Hz (or --no-simulate)",
+                          key="frequency")
     if simulate:
         _check_probe(plant, probe_amplitude)
-    t_model = complex(linear_loop(plant, "orbit").closed_loop(frequency_hz)[0])
-    t_rest = complex(linear_loop(plant, "rest").closed_loop(frequency_hz)[0])
+    try:
+        t_model = complex(linear_loop(plant, "orbit").closed_loop(frequency_hz)[0])
+        t_rest = complex(linear_loop(plant, "rest").closed_loop(frequency_hz)[0])
+    except np.linalg.LinAlgError:
+        # e^{jωT} rounds to 1: the piston integrates the valve's flow, a pole of the plant at 0 Hz.
+        rate = plant.operation.control_rate
+        raise ConfigError(f"frequency = {frequency_hz:g} Hz: indistinguishable from 0 Hz at the {rate:g} Hz control "
+                          "rate, where the plant has a pole (the piston integrates the valve's flow): give a "
+                          "frequency where a filter could go", key="frequency") from None
     probe = probe_response(plant, frequency_hz, probe_amplitude) if simulate else None
     return ConditionCheck(frequency_hz, t_model, t_rest, probe, describe_loop(plant), plant.operation.imc_zeta)
