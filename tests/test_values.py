@@ -196,3 +196,27 @@ def test_condition_frequencies_the_loop_and_the_probe_cannot_resolve_are_refused
     assert "indistinguishable from 0 Hz" in _error(capsys, ["condition", "nucor-testbed", "--frequency", "5e-324",
                                                             "--no-simulate"])
     assert "at least 0.46 Hz" in _error(capsys, ["condition", "nucor-testbed", "--frequency", "0.1"])
+
+
+def test_a_recording_the_memory_or_the_disk_cannot_hold_is_refused_before_the_session(capsys, monkeypatch, tmp_path):
+    from moldosc.serve import server
+
+    monkeypatch.setattr(limits, "available_memory", lambda: 10**6)
+    assert "--duration: a recording of 10 s at rate_hz = 1000 needs 0.00216 GB, more than the 0.001 GB" in _error(
+        capsys, ["serve", "nucor-testbed", "--controller", "p", "--duration", "10", "--record", str(tmp_path / "r.h5")])
+    monkeypatch.setattr(limits, "available_memory", lambda: None)
+
+    class Full:
+        f_bavail, f_frsize = 10, 4096
+
+    monkeypatch.setattr(limits.os, "statvfs", lambda folder: Full())
+    with pytest.raises(ConfigError, match=r"the file of a recording of 10 s .* needs up to 0.72 MB, more than the "
+                                          r"0.041 MB free"):
+        server.check_recording(tmp_path / "r.h5", 1000.0, 10.0)
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_address_space_limit_counts_as_the_memory_there_is(monkeypatch):
+    monkeypatch.setattr(limits.resource, "getrlimit", lambda which: (10**9, limits.resource.RLIM_INFINITY))
+    room = limits.available_memory()
+    assert room is not None and room < 10**9

@@ -8,21 +8,48 @@ minutes later.
 
 from __future__ import annotations
 
+import os
+import resource
+
 from moldosc.errors import ConfigError
 
-__all__ = ["available_memory", "check_memory"]
+__all__ = ["available_memory", "check_disk", "check_memory"]
 
 
-def available_memory() -> int | None:
-    """Bytes the system can give without swapping (Linux ``MemAvailable``), or None where unknown."""
+def _proc_kib(path: str, field: str) -> int | None:
     try:
-        with open("/proc/meminfo", encoding="ascii") as f:
+        with open(path, encoding="ascii") as f:
             for line in f:
-                if line.startswith("MemAvailable:"):
+                if line.startswith(field):
                     return int(line.split()[1]) * 1024
     except (OSError, ValueError, IndexError):
         pass
     return None
+
+
+def available_memory() -> int | None:
+    """Bytes this process can still allocate: the system's ``MemAvailable``
+    (what it gives without swapping), or less under an address-space limit
+    (``ulimit -v``), which an allocation hits first; None where unknown."""
+    available = _proc_kib("/proc/meminfo", "MemAvailable:")
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        used = _proc_kib("/proc/self/status", "VmSize:") or 0
+        room = max(0, soft - used)
+        available = room if available is None else min(available, room)
+    return available
+
+
+def check_disk(folder: str | os.PathLike, needed_bytes: float, what: str, hint: str, key: str | None = None) -> None:
+    """Refuse ``what`` when ``folder``'s file system has less free space than ``needed_bytes``."""
+    try:
+        stat = os.statvfs(folder)
+    except OSError:
+        return  # the output check reports an unusable folder
+    free = stat.f_bavail * stat.f_frsize
+    if needed_bytes > free:
+        raise ConfigError(f"{what} needs up to {needed_bytes / 1e6:.3g} MB, more than the {free / 1e6:.3g} MB free "
+                          f"in {os.fspath(folder)!r}: {hint}", key=key)
 
 
 def check_memory(needed_bytes: float, what: str, hint: str, key: str | None = None) -> None:

@@ -56,6 +56,7 @@ FLAGS = {
     "fmax": "--fmax",
     "probe_amplitude": "--probe-amplitude",
     "cert_dir": "--cert-dir",
+    "record": "--record",
     "start": "--start",
     "end": "--end",
 }

@@ -55,7 +55,7 @@ def cmd_serve(args) -> int:
     import time as _time
 
     from moldosc.serve.endpoints import check_endpoints
-    from moldosc.serve.server import RECORD_LIMIT, check_timing, status_line
+    from moldosc.serve.server import RECORD_LIMIT, check_recording, check_timing, status_line
     from moldosc.serve.testbed import open_testbed
 
     # Everything that can be refused is, before the plant is built or anything listens.
@@ -63,6 +63,8 @@ def cmd_serve(args) -> int:
     external = args.controller == "external"
     watchdog = args.watchdog if args.watchdog is not None else max(DEFAULT_WATCHDOG_S, 2.0 / args.rate)
     check_timing(args.rate, watchdog, external, args.duration, record=args.record is not None)
+    if args.record is not None:
+        check_recording(args.record, args.rate, args.duration)
     check_endpoints(args.udp, args.opcua, args.allow_remote)
     options = None
     if args.opcua is not None:

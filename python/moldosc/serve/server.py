@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import socket
 import struct
 import time
@@ -17,6 +18,7 @@ from moldosc.config import PlantConfig
 from moldosc.engine import RunSpec, core_simulation
 from moldosc.errors import ConfigError
 from moldosc.io import write_hdf5
+from moldosc.limits import check_disk, check_memory
 from moldosc.prepare import prepare
 from moldosc.serve.endpoints import check_bindable, check_endpoints
 from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
@@ -141,6 +143,25 @@ def check_timing(rate_hz: float, watchdog_s: float, external: bool, duration_s: 
         raise ConfigError(f"duration = {duration_s:g}: a recording keeps at most {RECORD_LIMIT} steps "
                           f"({RECORD_LIMIT / rate_hz:.0f} s at rate_hz = {rate_hz:g}); record a shorter session",
                           key="duration")
+
+
+#: Peak memory per recorded step: the loop's growing buffer (up to twice its samples), the copy handed to
+#: Python, and the HDF5 image built before it is written (measured ~180 B/step at 100 kHz).
+RECORD_BYTES_PER_STEP = 3 * 8 * len(RECORD_CHANNELS)
+
+
+def check_recording(path: str | Path, rate_hz: float, duration_s: float | None) -> None:
+    """Refuse, before the session, a recording the memory or the disk cannot hold.
+
+    Without ``duration_s`` the session may run until :data:`RECORD_LIMIT` steps.
+    """
+    steps = RECORD_LIMIT if duration_s is None else min(RECORD_LIMIT, duration_s * rate_hz)
+    span = f"{steps / rate_hz:.4g} s at rate_hz = {rate_hz:g}" + (" (its longest: no --duration)"
+                                                                 if duration_s is None else "")
+    hint = "record a shorter session (--duration)"
+    check_memory(steps * RECORD_BYTES_PER_STEP, f"a recording of {span}", hint, key="duration")
+    folder = Path(os.path.abspath(os.fspath(path))).parent
+    check_disk(folder, steps * 8 * len(RECORD_CHANNELS), f"the file of a recording of {span}", hint, key="record")
 
 
 @dataclasses.dataclass
