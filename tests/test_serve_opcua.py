@@ -93,6 +93,11 @@ def test_measurements_inputs_status_and_methods(served):
                     await u.write_value(bad)
             assert await (await node("Measurements", "u_applied")).read_value() == pytest.approx(1.5e-5)
             testbed = await node()
+            # Refusals are status codes the client can act on (not BadUnexpectedError and a server traceback).
+            with pytest.raises(ua.UaStatusCodeError, match="BadInvalidState"):
+                await testbed.call_method(f"{ns}:RestoreState")  # nothing saved yet
+            with pytest.raises(ua.UaStatusCodeError, match="BadTooManyArguments"):
+                await testbed.call_method(f"{ns}:Start", ua.Variant(1.0, ua.VariantType.Double))
             await testbed.call_method(f"{ns}:SaveState")
             t_saved = await (await node("Measurements", "sim_time")).read_value()
             await asyncio.sleep(0.1)

@@ -464,8 +464,14 @@ class OpcUaServer:
         realtime = self.session.realtime
 
         def method(action):
-            async def call(parent):
-                action()
+            # A refusal is the call's status code: asyncua logs anything raised with a traceback and answers
+            # BadUnexpectedError, which tells the client nothing.
+            async def call(parent, *arguments):
+                if arguments:
+                    return ua.StatusCode(ua.StatusCodes.BadTooManyArguments)
+                refused = action()
+                if refused is not None:
+                    return ua.StatusCode(refused)
                 return [ua.Variant(True, ua.VariantType.Boolean)]
             return call
 
@@ -474,8 +480,9 @@ class OpcUaServer:
 
         def restore():
             if self._saved is None:
-                raise ua.UaStatusCodeError(ua.StatusCodes.BadInvalidState)
+                return ua.StatusCodes.BadInvalidState  # nothing saved yet
             realtime.restore(self._saved)
+            return None
 
         for name, action in (("Start", realtime.start), ("Stop", realtime.pause), ("Reset", realtime.reset),
                              ("SaveState", save), ("RestoreState", restore)):
