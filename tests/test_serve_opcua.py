@@ -354,3 +354,24 @@ def test_a_port_taken_after_the_check_is_one_error_naming_the_endpoint(tmp_path)
             server.stop()
             session.stop()
     assert refused.value.key == "endpoint" and "\n" not in str(refused.value)
+
+
+def test_a_certificate_folder_the_server_should_not_use_is_refused_before_start(tmp_path):
+    from moldosc.serve.opcua import check_cert_dir
+
+    folder = tmp_path / "pki"
+    check_cert_dir(folder)  # absent: a new pair is made on start
+    folder.mkdir(mode=0o700)
+    (folder / "server-key.pem").write_text("garbage")
+    os.chmod(folder / "server-key.pem", 0o600)
+    with pytest.raises(ConfigError, match="holds server-key.pem but not server-cert.der"):
+        check_cert_dir(folder)
+    (folder / "server-cert.der").write_bytes(b"\x30\x03\x02\x01\x00")
+    with pytest.raises(ConfigError, match="server-key.pem is not an unencrypted PEM private key"):
+        check_cert_dir(folder)
+    os.chmod(folder, 0o777)
+    with pytest.raises(ConfigError, match=r"others can write it \(mode 777\)"):
+        check_cert_dir(folder)
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ConfigError, match="not a directory"):
+        check_cert_dir(tmp_path / "file")

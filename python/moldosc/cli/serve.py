@@ -68,9 +68,10 @@ def cmd_serve(args) -> int:
     check_endpoints(args.udp, args.opcua, args.allow_remote)
     options = None
     if args.opcua is not None:
-        from moldosc.serve.opcua import OpcUaOptions, load_users
+        from moldosc.serve.opcua import OpcUaOptions, check_cert_dir, load_users
 
         cert_dir = Path(args.cert_dir or ".moldosc-opcua")
+        check_cert_dir(cert_dir)
         options = OpcUaOptions(endpoint=args.opcua, users=load_users(args.users), cert_dir=cert_dir,
                                allow_anonymous=args.allow_anonymous, allow_insecure=args.allow_insecure,
                                allow_remote=args.allow_remote)

@@ -216,6 +216,73 @@ class OpcUaOptions:
     update_s: float = 0.005
 
 
+#: The server's key pair in ``--cert-dir``.
+SERVER_KEY, SERVER_CERT = "server-key.pem", "server-cert.der"
+
+
+def _reason(exc: Exception) -> str:
+    """A library's error in a few words: its first sentence, on one line."""
+    return " ".join(str(exc).split(". See ")[0].split())[:80]
+
+
+def check_cert_dir(cert_dir: str | Path) -> None:
+    """Refuse a certificate folder the server could not use or should not trust.
+
+    The folder, if it exists, is a directory nobody else can write (else another
+    user could swap the server's identity); its key pair is both files or
+    neither (neither: a new pair is made on start), each readable as what it
+    claims, the two belonging together, and the key readable by its owner only.
+    """
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+
+    folder = Path(cert_dir)
+
+    def refuse(what: str) -> ConfigError:
+        return ConfigError(f"cert_dir = {str(folder)!r}: {what}", key="cert_dir")
+
+    if not folder.exists():
+        return
+    if not folder.is_dir():
+        raise refuse("not a directory")
+    mode = stat.S_IMODE(folder.stat().st_mode)
+    if mode & 0o022:
+        raise refuse(f"others can write it (mode {mode:o}): they could replace the server's certificate; "
+                     "chmod 700 it")
+    key, cert = folder / SERVER_KEY, folder / SERVER_CERT
+    present = [p for p in (key, cert) if os.path.lexists(p)]
+    if not present:
+        return
+    if len(present) == 1:
+        missing = cert if present[0] == key else key
+        raise refuse(f"holds {present[0].name} but not {missing.name}: a key pair is both files; remove the one "
+                     "to have a new pair made, or restore the other")
+    for path in (key, cert):
+        if not path.is_file():
+            raise refuse(f"{path.name} is not a regular file")
+    exposed = stat.S_IMODE(key.stat().st_mode) & 0o077
+    if exposed:
+        raise refuse(f"the server's private key {key.name} can be read by others (mode "
+                     f"{stat.S_IMODE(key.stat().st_mode):o}); make it private (chmod 600) or remove both files to "
+                     "have a new pair made")
+    try:
+        private = serialization.load_pem_private_key(key.read_bytes(), password=None)
+    except (ValueError, TypeError, OSError) as exc:
+        raise refuse(f"{key.name} is not an unencrypted PEM private key ({_reason(exc)}); "
+                     "remove both files to have a new pair made") from None
+    try:
+        certificate = x509.load_der_x509_certificate(cert.read_bytes())
+    except (ValueError, OSError) as exc:
+        raise refuse(f"{cert.name} is not a DER certificate ({_reason(exc)}); remove both "
+                     "files to have a new pair made") from None
+    ours = private.public_key().public_bytes(serialization.Encoding.DER,
+                                             serialization.PublicFormat.SubjectPublicKeyInfo)
+    theirs = certificate.public_key().public_bytes(serialization.Encoding.DER,
+                                                   serialization.PublicFormat.SubjectPublicKeyInfo)
+    if ours != theirs:
+        raise refuse(f"{cert.name} is not the certificate of {key.name}; remove both files to have a new pair made")
+
+
 def _unit(ua, unit: str):
     code, name = UNITS[unit]
     unit_id = (ord(code[0]) << 16) | (ord(code[1]) << 8) | ord(code[2])
@@ -313,7 +380,7 @@ class OpcUaServer:
         server.set_identity_tokens(tokens)
         cert_dir = Path(self.options.cert_dir)
         cert_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
-        key, cert = cert_dir / "server-key.pem", cert_dir / "server-cert.der"
+        key, cert = cert_dir / SERVER_KEY, cert_dir / SERVER_CERT
         # The private key is born private: no moment in which others could read it.
         mask = os.umask(0o077)
         try:
@@ -321,11 +388,7 @@ class OpcUaServer:
                                                 {"commonName": "moldosc testbed"})
         finally:
             os.umask(mask)
-        exposed = stat.S_IMODE(key.stat().st_mode) & 0o077
-        if exposed:
-            raise ConfigError(f"cert_dir: the server's private key {key} can be read by others (mode "
-                              f"{stat.S_IMODE(key.stat().st_mode):o}); make it private (chmod 600) or remove it to "
-                              "have a new one made", key="cert_dir")
+        check_cert_dir(cert_dir)
         await server.load_certificate(str(cert))
         await server.load_private_key(str(key))
 
