@@ -514,8 +514,15 @@ def load_plant(
         user = _resolve_base(raw, str(path))
         data = _deep_merge(data, user)
         source = f"{source} + {path}" if source else str(path)
+    given: dict[str, str] = {}
     for text in overrides:
         path_keys, value = parse_override(text)
+        dotted = ".".join(path_keys)
+        if dotted in given:
+            # The later would silently win; an option and a --set of one key are the usual way to get here.
+            raise ConfigError(f"{dotted} is set twice ({given[dotted]!r} and {text!r}; an option such as --n or "
+                              "--rate sets it too): give it once", key="override")
+        given[dotted] = text
         node = data
         for k in path_keys[:-1]:
             child = node.setdefault(k, {})

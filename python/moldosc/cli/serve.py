@@ -39,6 +39,9 @@ def _refuse_ignored(args) -> None:
                         ("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
         if given and args.opcua is None:
             raise ConfigError(f"{flag} applies to the OPC UA server: give --opcua ENDPOINT with it, or leave it out")
+    if any(o.partition("=")[0].strip().replace(" ", "") == "operation.control_rate" for o in args.overrides):
+        raise ConfigError("--set operation.control_rate: serve steps the plant at --rate, which sets the control "
+                          "rate; give --rate instead")
     interfaces = args.udp is not None or args.opcua is not None
     if args.allow_remote and not interfaces:
         raise ConfigError("--allow-remote applies to --udp / --opcua: give one of them, or leave it out")
