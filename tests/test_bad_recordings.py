@@ -418,7 +418,7 @@ def infinite_mass(tmp):
     return config(tmp, b'base = "nucor-testbed"\n[beam]\nmold_mass = inf\n')
 
 
-@case("plant.toml: operation.imc_frequencies.0 = inf: Input should be a finite number")
+@case("plant.toml: operation.imc_frequencies.0 = inf: expected a finite value in Hz")
 def infinite_filter(tmp):
     return config(tmp, b'base = "nucor-testbed"\n[operation]\nimc_frequencies = [inf]\n')
 

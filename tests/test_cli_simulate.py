@@ -46,10 +46,10 @@ def test_simulate_json_summary_and_files(capsys, tmp_path):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["simulate", "nucor-testbed", "--duration", "3", "--rate", "10"], "simulation stopped at t ="),
+        (["simulate", "nucor-testbed", "--duration", "3", "--rate", "12"], "simulation stopped at t ="),
         (["simulate", "nucor-testbed", "--duration", "2", "--set", "operation.imc_zeta=0"], "operation.imc_zeta = 0"),
         (["simulate", "nucor-testbed", "--duration", "2", "--imc-frequencies", "1500"], "Nyquist"),
-        (["simulate", "nucor-testbed", "--duration", "0.5"], "the summary analyses the last 10 whole periods"),
+        (["simulate", "nucor-testbed", "--duration", "0.5"], "the summary analyses the last 11 whole periods"),
         (["simulate", "nucor-testbed", "--set", "servo.spool_limit=-1"], "servo.spool_limit = -1"),
         (["simulate", "nucor-testbed", "--set", "operation.integrator='euler'"], "unknown integrator"),
         (["simulate", "nucor-testbed", "--imc-frequencies", "28"], "Use the modified topology"),

@@ -20,7 +20,7 @@ from moldosc.simulate import simulate, simulate_spec
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, SCHEMES
 from moldosc.units import to_si
 
-QUICK = ["--duration", "2.5", "--n", "20"]
+QUICK = ["--duration", "2.6", "--n", "20"]
 
 
 def _signals(path):
@@ -49,7 +49,7 @@ def test_write_spec_then_spec_reruns_bit_for_bit(tmp_path, capsys):
     # The spec is prepared: mass matched, both filters designed with their phases.
     assert [f["frequency_hz"] for f in filters] == [8.7, 13.05] and all(f["phase_deg"] != 0 for f in filters)
     assert written["spec"]["plant"]["beam"]["mold_mass"] != load_preset("nucor-caster").beam.mold_mass
-    assert written["spec"]["duration_s"] == 2.5
+    assert written["spec"]["duration_s"] == 2.6
 
 
 def test_a_spec_is_small_picklable_and_machine_independent():

@@ -130,7 +130,7 @@ def test_harmonics_above_the_records_nyquist_are_not_measured():
     fs, f0 = 20.0, 4.6
     t = np.arange(0, 40 / f0, 1 / fs)
     x = 3e-3 * np.cos(2 * np.pi * f0 * t) + 1e-3 * np.cos(2 * np.pi * 3 * f0 * t)
-    assert resolvable_orders(t, f0) == (1, 2)
+    assert resolvable_orders(t, f0) == (1,)  # 2 × 4.6 Hz lies above 80 % of the 10 Hz Nyquist
     with pytest.raises(ConfigError, match=r"harmonic 3 of 4.6 Hz \(13.8 Hz\) is at or above .* Nyquist .* 10 Hz"):
         harmonic_analysis(t, x, f0, orders=(1, 2, 3))
     # Sampled at 20 Hz, 13.8 Hz reads as 20 − 13.8 = 6.2 Hz: a line the record holds, at no harmonic.
@@ -154,7 +154,7 @@ def test_a_zero_reference_has_no_distortion_or_ratios():
 
 
 def test_the_summary_window_is_checked_before_the_run(capsys):
-    assert "the summary analyses the last 10 whole periods of 4.6 Hz, 2.174 s" in _error(
+    assert "the summary analyses the last 11 whole periods of 4.6 Hz, 2.391 s" in _error(
         capsys, ["simulate", "nucor-testbed", "--duration", "0.0001"])
 
 
@@ -220,3 +220,65 @@ def test_an_address_space_limit_counts_as_the_memory_there_is(monkeypatch):
     monkeypatch.setattr(limits.resource, "getrlimit", lambda which: (10**9, limits.resource.RLIM_INFINITY))
     room = limits.available_memory()
     assert room is not None and room < 10**9
+
+
+@pytest.mark.parametrize("text", ["9**9**9**9 kg", "2**10000 kg", "1 kg; 2", "3000 kg, 1", "2e3 kg == 1", "kg"])
+def test_a_quantity_is_a_number_and_a_unit_and_nothing_pint_would_evaluate(capsys, text):
+    # Before: a hang (pint evaluated the power), an OverflowError, or a silent 2 kg.
+    assert "as a quantity" in _error(capsys, ["show", "nucor-testbed", "--set", f'beam.mold_mass="{text}"'])
+
+
+def test_frequency_lists_take_units_too():
+    plant = load_plant("nucor-testbed", None, ['operation.imc_frequencies=["57.805 rad/s"]'])
+    assert plant.operation.imc_frequencies[0] == pytest.approx(57.805 / (2 * math.pi))
+
+
+def test_a_spec_nested_beyond_any_spec_is_one_line(capsys, tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 5000 + "]" * 5000, encoding="utf-8")
+    assert "nested deeper than any spec is" in _error(capsys, ["simulate", "--spec", str(deep)])
+
+
+def test_a_full_standard_output_is_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "moldosc.cli", "show", "nucor-testbed"], stdout=full,
+                              stderr=subprocess.PIPE, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr == "moldosc show: error: cannot write standard output: No space left on device\n"
+
+
+def test_options_that_would_do_nothing_or_set_a_key_twice_are_refused(capsys):
+    assert "--imc-zeta with --controller p" in _error(capsys, ["simulate", "nucor-testbed", "--controller", "p",
+                                                              "--imc-zeta", "0.2"])
+    assert "--probe-amplitude with --no-simulate" in _error(capsys, ["condition", "nucor-testbed", "--frequency", "9.2",
+                                                                    "--probe-amplitude", "1e-5", "--no-simulate"])
+    assert "operation.control_rate is set twice" in _error(capsys, ["simulate", "nucor-testbed", "--rate", "3000",
+                                                                    "--set", "operation.control_rate=5000"])
+
+
+def test_an_output_reached_through_a_link_to_an_input_is_that_input(capsys, tmp_path):
+    spec = tmp_path / "victim.json"
+    assert main(["simulate", "nucor-testbed", "--write-spec", str(spec)]) == 0
+    capsys.readouterr()
+    (tmp_path / "soft.json").symlink_to(spec)
+    os.link(spec, tmp_path / "hard.json")
+    before = spec.read_bytes()
+    for link in ("soft.json", "hard.json"):
+        assert "is the input --spec too" in _error(capsys, ["simulate", "--spec", str(tmp_path / link),
+                                                            "--write-spec", str(spec)])
+    assert spec.read_bytes() == before
+
+
+def test_a_reference_below_what_a_run_resolves_has_no_distortion_or_ratios():
+    still = summarize(_record(1e-300), 4.6, 0.02, reference_amplitude=1e-300, resolution=1.5e-11).to_dict()
+    assert still["oscillating"] is False and still["mold"]["thd_velocity"] is None
+
+
+def test_a_recording_rate_beyond_any_oscillators_is_refused(capsys, tmp_path):
+    rec = tmp_path / "norate.csv"
+    rec.write_text("piston,mold\n" + "".join(f"{math.sin(i / 10):.6f},{math.sin(i / 10):.6f}\n" for i in range(400)))
+    assert "--rate: sample_rate = 1e+300 Hz: must be from 1 to 1e+07 Hz" in _error(
+        capsys, ["diagnose", str(rec), "--rate", "1e300"])

@@ -186,7 +186,7 @@ class OperationConfig(_Section):
     gain: Annotated[
         float, _quantity("1", 1e-9, 1e6), Field(description="proportional gain K (m of spool per m of error)")
     ]
-    imc_frequencies: list[Annotated[float, Field(gt=0)]] = Field(
+    imc_frequencies: list[Annotated[float, _quantity("Hz", 1e-3, 1e6)]] = Field(
         min_length=1, description="frequencies the internal-model filters remove [Hz]", json_schema_extra={"unit": "Hz"}
     )
     imc_zeta: float = Field(gt=0, le=1, description="filter damping ζ (notch width)")
@@ -207,7 +207,9 @@ class OperationConfig(_Section):
     imc_follow_reference: bool = Field(
         default=True, description="filters stay on their harmonics when the reference frequency changes"
     )
-    frequency_schedule: list[tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(gt=0)]]] | None = Field(
+    frequency_schedule: list[
+        tuple[Annotated[float, _quantity("s", 0.0, 1e9)], Annotated[float, _quantity("Hz", 1e-3, 1e3)]]
+    ] | None = Field(
         default=None,
         description="reference frequency over time, [[t s, f Hz], ...], piecewise linear; f at t = 0 must be "
                     "reference_frequency",

@@ -174,8 +174,10 @@ def _spec_from_file_text(text: str, path: Path) -> RunSpec:
         data = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constant)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"spec file {path}: not JSON ({exc})") from None
-    except ValueError as exc:  # the hooks' refusals
-        raise ConfigError(f"spec file {path}: not a valid spec file ({exc})") from None
+    except ValueError as exc:  # the hooks' refusals; integers beyond the digit limit
+        raise ConfigError(f"spec file {path}: not a valid spec file ({' '.join(str(exc).split())[:120]})") from None
+    except RecursionError:
+        raise ConfigError(f"spec file {path}: nested deeper than any spec is; not a spec file") from None
     if not (isinstance(data, dict) and "spec" in data):
         raise ConfigError(f"spec file {path}: expected {{\"spec\": …, \"origin\": …}} as a written spec has it")
     extra = sorted(set(data) - {"spec", "origin"})

@@ -315,6 +315,10 @@ def regular_sampling(length: int, rate_hz: float) -> Sampling:
     return Sampling(np.arange(length) / rate_hz, np.arange(length), 1.0 / rate_hz, 0.0)
 
 
+#: Sample rates a recording of an oscillator may have (the control rates of the configuration's range).
+MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 1e7
+
+
 def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np.ndarray:
     """The recording's time column (checked to be a uniform time axis), or ``k / rate_hz``."""
     key = recording.time_key()
@@ -322,8 +326,9 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
         if rate_hz is None:
             raise ConfigError(f"{recording.source}: no time column ({' or '.join(TIME_NAMES)}); give the sample rate",
                               key="sample_rate")
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ConfigError(f"sample_rate = {rate_hz}: must be a finite number of Hz > 0", key="sample_rate")
+        if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
+            raise ConfigError(f"sample_rate = {rate_hz:g} Hz: must be from {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz, the "
+                              "rates an oscillator's signals are recorded at", key="sample_rate")
         return regular_sampling(length, rate_hz).time
     if rate_hz is not None:
         raise ConfigError(f"sample_rate = {rate_hz:g} Hz: {recording.source} has a time column, which sets the "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 
 __all__ = ["to_si"]
 
@@ -46,6 +47,25 @@ def _convert(quantity, target, value: object, unit: str) -> float:
     raise ValueError(f"{value!r} is an angle to the power {have_angle} (radians or cycles), expected {unit}")
 
 
+#: A quantity as written in a configuration: a number, then a unit of letters joined by ``*``, ``.``, ``/``,
+#: spaces and parentheses, with small exponents (``m^2/(s*Pa^0.5)``, ``1/s``). Anything else (pint would
+#: evaluate ``9**9**9 kg`` or read ``1 kg; 2`` as 2) is refused before pint sees it.
+_QUANTITY = re.compile(r"\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*(.*?)\s*")
+_UNIT = re.compile(r"(?:1\s*/\s*)?[(\s]*[A-Za-zµμΩ°%_]+(?:(?:\^|\*\*)-?\d{1,2}(?:\.\d{1,3})?)?[)\s]*"
+                   r"(?:(?:\s*[*/·.]\s*|\s+)[(\s]*[A-Za-zµμΩ°%_]+(?:(?:\^|\*\*)-?\d{1,2}(?:\.\d{1,3})?)?[)\s]*){0,7}")
+
+
+def _number_and_unit(value: str) -> tuple[float, str]:
+    match = _QUANTITY.fullmatch(value)
+    if match is None or len(value) > 80:
+        raise ValueError(f"cannot read {value[:60]!r} as a quantity: expected a number and a unit, e.g. '200 GPa'")
+    number, unit = match.groups()
+    if unit and (not _UNIT.fullmatch(unit) or unit.count("(") != unit.count(")")):
+        raise ValueError(f"cannot read {value!r} as a quantity: {unit!r} is not a unit (letters joined by * and /, "
+                         "small exponents), e.g. '200 GPa', '1.2 m/min'")
+    return float(number), unit
+
+
 def to_si(value: object, unit: str) -> float:
     """Return ``value`` in ``unit``, accepting numbers and strings with units.
 
@@ -64,8 +84,9 @@ def to_si(value: object, unit: str) -> float:
             raise ValueError(f"too large a number in {unit} (beyond 1.8e308)") from None
     elif isinstance(value, str):
         ureg = _registry()
+        magnitude, unit_text = _number_and_unit(value)
         try:
-            quantity = ureg.Quantity(value)
+            quantity = magnitude * ureg.Quantity(1.0, unit_text or "dimensionless")
         except Exception as exc:  # pint raises several unrelated types
             raise ValueError(f"cannot read {value!r} as a quantity ({exc})") from None
         target = ureg.Quantity(1.0, unit) if unit != "1" else ureg.Quantity(1.0)

@@ -45,7 +45,14 @@ import numpy as np
 import scipy.optimize
 import scipy.signal
 
-from moldosc.analysis.harmonics import Harmonic, HarmonicAnalysis, NoiseFloor, harmonic_analysis, noise_floor
+from moldosc.analysis.harmonics import (
+    NYQUIST_FRACTION,
+    Harmonic,
+    HarmonicAnalysis,
+    NoiseFloor,
+    harmonic_analysis,
+    noise_floor,
+)
 from moldosc.analysis.steady import WINDOW_PERIODS, Settling, settling
 from moldosc.errors import ConfigError
 from moldosc.recordings import MAX_MISSING, check_signal, uniform_sampling
@@ -58,9 +65,6 @@ MIN_PERIODS = 8
 
 #: Most harmonic orders ``orders`` may ask for.
 MAX_ORDERS = 50
-
-#: Harmonics above this share of the Nyquist frequency are not analysed (their fit aliases).
-NYQUIST_FRACTION = 0.8
 
 #: A line is significant when it stands this many times above the local noise floor (20 dB).
 SNR_THRESHOLD = 10.0

@@ -37,6 +37,9 @@ __all__ = [
     "whole_period_window",
 ]
 
+#: Harmonics above this share of the Nyquist frequency are not analysed (their fit aliases).
+NYQUIST_FRACTION = 0.8
+
 #: Orders fitted and reported by default: the fundamental and harmonics 2…6.
 DEFAULT_ORDERS = tuple(range(1, 7))
 
@@ -108,13 +111,15 @@ class HarmonicAnalysis:
 def resolvable_orders(
     t: np.ndarray, fundamental_hz: float, orders: tuple[int, ...] = DEFAULT_ORDERS
 ) -> tuple[int, ...]:
-    """The ``orders`` whose frequency ``k f₀`` lies below the record's Nyquist frequency.
+    """The ``orders`` whose frequency ``k f₀`` lies below :data:`NYQUIST_FRACTION` of the record's
+    Nyquist frequency.
 
     A harmonic at or above half the sample rate is aliased onto a lower
-    frequency: a record cannot show it, and a fit would report another line.
+    frequency: a record cannot show it, and a fit would report another line;
+    close below it, the window's finite length still folds its lobes back.
     """
     nyquist = 0.5 / float(np.median(np.diff(t)))
-    return tuple(k for k in orders if k * fundamental_hz < nyquist)
+    return tuple(k for k in orders if k * fundamental_hz < NYQUIST_FRACTION * nyquist)
 
 
 def whole_period_window(t: np.ndarray, fundamental_hz: float, periods: int, end: float | None = None) -> np.ndarray:
@@ -165,9 +170,9 @@ def harmonic_analysis(
 
     Samples that are NaN are left out of the fit (measured data may have gaps).
     """
-    above = sorted(set(orders) - set(resolvable_orders(t, fundamental_hz, orders)))
+    nyquist = 0.5 / float(np.median(np.diff(t)))
+    above = sorted(k for k in orders if k * fundamental_hz >= nyquist)
     if above:
-        nyquist = 0.5 / float(np.median(np.diff(t)))
         raise ConfigError(f"harmonic {above[0]} of {fundamental_hz:g} Hz ({above[0] * fundamental_hz:g} Hz) is at or "
                           f"above the record's Nyquist frequency {nyquist:g} Hz: it cannot be measured; analyse "
                           f"orders below {nyquist / fundamental_hz:.3g} or record faster", key="orders")

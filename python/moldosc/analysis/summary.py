@@ -8,10 +8,20 @@ import dataclasses
 import numpy as np
 
 from moldosc.analysis.casting import CastingMetrics, casting_metrics
-from moldosc.analysis.harmonics import DEFAULT_ORDERS, HarmonicAnalysis, harmonic_analysis, resolvable_orders
+from moldosc.analysis.harmonics import (
+    DEFAULT_ORDERS,
+    NYQUIST_FRACTION,
+    HarmonicAnalysis,
+    harmonic_analysis,
+    resolvable_orders,
+)
 from moldosc.errors import ConfigError
 
 __all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "check_summarizable", "summarize", "summarize_run"]
+
+#: Smallest reference amplitude a run resolves, relative to the half stroke: below, the motion is at the
+#: level of the rounding errors of the positions (~1e-16 of the stroke per step, accumulated over a run).
+RESOLVABLE = 1e-9
 
 #: `settled` means every harmonic amplitude of piston and mold changed by less
 #: than this fraction of the signal's fundamental between the last two windows.
@@ -61,6 +71,11 @@ class OscillationSummary:
     oscillating: bool = True
     above_nyquist: tuple[int, ...] = ()
 
+    @property
+    def distortion_defined(self) -> bool:
+        """THD needs an oscillation and at least the 2nd harmonic resolved by the record."""
+        return self.oscillating and 2 not in self.above_nyquist
+
     def amplification(self) -> list[dict]:
         """Mold/piston amplitude ratio at each harmonic (None where the piston does not oscillate)."""
         out = []
@@ -93,8 +108,8 @@ class OscillationSummary:
             "window_s": list(self.piston.position.window_s),
             "oscillating": self.oscillating,
             "orders_above_nyquist": list(self.above_nyquist),
-            "piston": self.piston.to_dict(self.oscillating),
-            "mold": self.mold.to_dict(self.oscillating),
+            "piston": self.piston.to_dict(self.distortion_defined),
+            "mold": self.mold.to_dict(self.distortion_defined),
             "amplification": self.amplification(),
             "pressures_mean_pa": self.pressures_mean_pa,
             "casting": self.casting.to_dict(),
@@ -117,6 +132,7 @@ def summarize(
     *,
     periods: int = 10,
     reference_amplitude: float | None = None,
+    resolution: float = 0.0,
 ) -> OscillationSummary:
     """Summarise the last ``periods`` whole periods of a record.
 
@@ -125,7 +141,7 @@ def summarize(
     record holds ``2 × periods`` periods, the window before is analysed too
     and ``settled`` compares the two. Harmonics at or above the record's
     Nyquist frequency are not analysed (``above_nyquist`` lists them). With a
-    ``reference_amplitude`` of 0 nothing is driven: distortion and ratios,
+    ``reference_amplitude`` not above ``resolution`` [m] nothing is driven: distortion and ratios,
     quotients of numerical residue, are left undefined (``oscillating`` is False).
     """
     t = signals["time"]
@@ -133,8 +149,7 @@ def summarize(
     end = float(t[-1]) + dt
     orders = resolvable_orders(t, fundamental_hz)
     if 1 not in orders:
-        raise ConfigError(f"the record's sample rate {1 / dt:g} Hz cannot show {fundamental_hz:g} Hz: it must be above "
-                          f"{2 * fundamental_hz:g} Hz (twice the fundamental)")
+        raise ConfigError(_unresolvable(fundamental_hz, 1 / dt))
     piston = _signal(t, signals["piston"], signals["piston_velocity"], fundamental_hz, periods, end, orders)
     mold = _signal(t, signals["mold"], signals["mold_velocity"], fundamental_hz, periods, end, orders)
     previous = end - periods / fundamental_hz
@@ -151,20 +166,31 @@ def summarize(
     }
     casting = casting_metrics(t, signals["mold_velocity"], fundamental_hz, casting_speed, periods=periods)
     above = tuple(k for k in DEFAULT_ORDERS if k not in orders)
-    oscillating = reference_amplitude is None or reference_amplitude > 0
+    oscillating = reference_amplitude is None or reference_amplitude > resolution
     return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting, oscillating,
                               above)
 
 
-def check_summarizable(duration_s: float, plant, *, periods: int = 10) -> None:
-    """Refuse, before the run, a duration too short for :func:`summarize_run` to analyse.
+def _unresolvable(fundamental_hz: float, rate_hz: float) -> str:
+    return (f"the record's sample rate {rate_hz:g} Hz cannot show {fundamental_hz:g} Hz: the fundamental must lie "
+            f"below {100 * NYQUIST_FRACTION:g} % of the Nyquist frequency, a rate above "
+            f"{fundamental_hz / (0.5 * NYQUIST_FRACTION):g} Hz")
 
-    The summary needs ``periods`` whole periods of the frequency the run ends at.
+
+def check_summarizable(duration_s: float, plant, *, periods: int = 10) -> None:
+    """Refuse, before the run, a run :func:`summarize_run` could not analyse.
+
+    The summary needs ``periods`` whole periods (and one for the casting
+    metrics) of the frequency the run ends at, and that frequency resolved by
+    the record (sampled at the control rate).
     """
     f_end = plant.operation.scheduled_frequency(duration_s)
-    needed = periods / f_end
+    if f_end >= NYQUIST_FRACTION * 0.5 * plant.operation.control_rate:
+        raise ConfigError(_unresolvable(f_end, plant.operation.control_rate), key="rate_hz")
+    # The casting metrics take one cycle more than the window: a strip starts in the cycle before.
+    needed = (periods + 1) / f_end
     if duration_s < needed:
-        raise ConfigError(f"duration = {duration_s:g} s: the summary analyses the last {periods} whole periods of "
+        raise ConfigError(f"duration = {duration_s:g} s: the summary analyses the last {periods + 1} whole periods of "
                           f"{f_end:g} Hz, {needed:.4g} s; give at least that (leave --duration out for one that "
                           "also lets the beam settle)", key="duration")
 
@@ -175,4 +201,5 @@ def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
     schedule's final one), with the configuration's casting speed."""
     op = result.config.operation
     return summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed, periods=periods,
-                     reference_amplitude=op.reference_amplitude)
+                     reference_amplitude=op.reference_amplitude,
+                     resolution=RESOLVABLE * result.config.servo.half_stroke)

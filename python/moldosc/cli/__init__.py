@@ -95,7 +95,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _usable_streams() -> None:
+    """Standard streams a command can always write: a closed one goes to the null device, and a
+    character the terminal's encoding lacks (λ, ζ, µ under PYTHONIOENCODING=ascii) is escaped."""
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if stream is None:
+            setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))  # noqa: SIM115 (lives as long as the process)
+        elif hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
+
+
 def main(argv: list[str] | None = None) -> int:
+    _usable_streams()
     parser = build_parser()
     args = parser.parse_args(argv)
     with stop_signals():
@@ -110,6 +122,14 @@ def main(argv: list[str] | None = None) -> int:
         except BrokenPipeError:
             _drop_stdout()
             return 0
+        except OSError as exc:
+            if exc.filename is not None:  # a file's error: the outputs' own checks let it through; not ours to hide
+                raise
+            # Standard output refused a write (a full device, a closed descriptor).
+            _drop_stdout()
+            print(f"moldosc {args.command}: error: cannot write standard output: {exc.strerror or exc}",
+                  file=sys.stderr)
+            return EXIT_USAGE
         except Stopped as exc:
             print(f"moldosc {args.command}: stopped by {signal.Signals(exc.signum).name}", file=sys.stderr)
             return 128 + exc.signum

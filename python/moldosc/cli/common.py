@@ -177,7 +177,7 @@ def check_outputs(args) -> None:
     inputs = {resolved(getattr(args, name)): flag for name, flag in (("spec", "--spec"), ("config", "--config"),
                                                                       ("file", "the recording"))
               if getattr(args, name, None)}
-    seen: dict[Path, str] = {}
+    seen: dict[Path | tuple[int, int], str] = {}
     for o in getattr(args, "outputs", []):
         value = getattr(args, o.dest)
         if value is None:
@@ -222,8 +222,15 @@ def write_outputs(outputs: Sequence[tuple[str | None, Callable | None]],
             write(sys.stdout)
 
 
-def resolved(path) -> Path:
-    return Path(os.path.abspath(os.path.expanduser(os.fspath(path))))
+def resolved(path) -> Path | tuple[int, int]:
+    """What a path names: an existing file by its device and inode (a hard link to an input is that
+    input), otherwise the path with links followed."""
+    text = os.path.realpath(os.path.expanduser(os.fspath(path)))
+    try:
+        st = os.stat(text)
+    except OSError:
+        return Path(text)
+    return (st.st_dev, st.st_ino)
 
 
 def plant_arguments(p: argparse.ArgumentParser) -> None:

@@ -45,14 +45,19 @@ def _simulate_overrides(args) -> list[str]:
         "casting_speed": args.casting_speed,
         "integrator": args.integrator,
     }
-    if args.imc_frequencies is not None:
+    filter_options = [flag for flag, given in (("--imc-frequencies", args.imc_frequencies is not None),
+                                                ("--imc-zeta", args.imc_zeta is not None),
+                                                ("--imc-topology", args.imc_topology is not None),
+                                                ("--imc-fundamental", args.imc_fundamental)) if given]
+    if filter_options:
         if args.controller == "p":
-            raise ConfigError("--imc-frequencies with --controller p: the P controller has no filters; give "
-                              "--controller imc or leave the frequencies out")
-        op["imc_frequencies"] = args.imc_frequencies
+            raise ConfigError(f"{filter_options[0]} with --controller p: the P controller has no filters; give "
+                              "--controller imc or leave the filter options out")
         if args.controller is None:
-            # Naming filter frequencies asks for the filter.
+            # Setting up the filter asks for it.
             op["controller"] = "imc"
+    if args.imc_frequencies is not None:
+        op["imc_frequencies"] = args.imc_frequencies
     if args.no_match_resonance:
         op["match_resonance"] = False
     out = [f"operation.{k}={json.dumps(v)}" for k, v in op.items() if v is not None]
@@ -80,11 +85,15 @@ def _print_summary(result, summary) -> None:
     w0, w1 = summary.piston.position.window_s
     print(f"  last {summary.periods} periods ({w0:.3f}–{w1:.3f} s); settled: {'yes' if summary.settled else 'NO'}")
     if not summary.oscillating:
-        print("  no oscillation: the reference amplitude is 0 m; distortion and mold/piston ratios are not defined")
+        print(f"  no oscillation: the reference amplitude {plant.operation.reference_amplitude:g} m is below what a "
+              "run resolves (1e-9 of the half stroke); distortion and mold/piston ratios are not defined")
     if summary.above_nyquist:
+        from moldosc.analysis.harmonics import NYQUIST_FRACTION
+
         first = summary.above_nyquist[0]
-        print(f"  harmonics {first} and above ({first * summary.fundamental_hz:g} Hz on) are above the Nyquist "
-              f"frequency {0.5 * result.sample_rate_hz:g} Hz of the {result.sample_rate_hz:g} Hz record: not analysed")
+        print(f"  harmonics {first} and above ({first * summary.fundamental_hz:g} Hz on) are above "
+              f"{100 * NYQUIST_FRACTION:g} % of the Nyquist frequency {0.5 * result.sample_rate_hz:g} Hz of the "
+              f"{result.sample_rate_hz:g} Hz record: not analysed")
     print(f"  {'order':>5s} {'f [Hz]':>8s} {'piston [mm]':>12s} {'mold [mm]':>12s} {'mold/piston':>12s}")
     for hp, hm, amp in zip(summary.piston.position.harmonics, summary.mold.position.harmonics,
                            summary.amplification()):
@@ -92,7 +101,7 @@ def _print_summary(result, summary) -> None:
         print(f"  {hp.order:5d} {hp.frequency_hz:8.3f} {hp.amplitude * 1e3:12.5f} {hm.amplitude * 1e3:12.5f} {ratio}")
     for name, s in (("piston", summary.piston), ("mold", summary.mold)):
         thd = (f"THD position {s.position.thd * 100:7.3f} %   velocity {s.velocity.thd * 100:7.3f} %"
-               if summary.oscillating else "THD -")
+               if summary.distortion_defined else "THD -")
         print(f"  {name:6s} mean {s.position.mean * 1e3:+9.4f} mm   {thd}")
     if summary.pressures_mean_pa:
         print(f"  mean pressures P_A {summary.pressures_mean_pa['A'] / 1e6:.4f} MPa, "
@@ -165,10 +174,14 @@ def cmd_simulate(args) -> None:
         written()
 
 def cmd_condition(args) -> int:
+    from moldosc.analysis.condition import PROBE_AMPLITUDE
     from moldosc.checks import loop_condition
 
+    if args.no_simulate and args.probe_amplitude is not None:
+        raise ConfigError("--probe-amplitude with --no-simulate: the probe is a simulation's; give one or the other")
+    probe = PROBE_AMPLITUDE if args.probe_amplitude is None else args.probe_amplitude
     plant, check = loop_condition(plant_of(args), args.frequency, args.loop, simulate=not args.no_simulate,
-                                  probe_amplitude=args.probe_amplitude)
+                                  probe_amplitude=probe)
     verdict = 0 if check.satisfied else EXIT_NEGATIVE
     if args.json:
         print_json(check.to_dict())
@@ -241,7 +254,7 @@ def register(sub) -> None:
                    help="where the filter would go [Hz]")
     p.add_argument("--loop", choices=LAW_KINDS, default="p",
                    help="the loop to check: P alone (default) or P with the plant's designed filters")
-    p.add_argument("--probe-amplitude", type=positive_float, default=1e-5, metavar="M",
+    p.add_argument("--probe-amplitude", type=positive_float, metavar="M",
                    help="probe amplitude of the simulation [m] (default 1e-5)")
     p.add_argument("--no-simulate", action="store_true", help="model only (no probing simulations)")
     p.add_argument("--json", action="store_true",
