@@ -282,3 +282,12 @@ def test_a_recording_rate_beyond_any_oscillators_is_refused(capsys, tmp_path):
     rec.write_text("piston,mold\n" + "".join(f"{math.sin(i / 10):.6f},{math.sin(i / 10):.6f}\n" for i in range(400)))
     assert "--rate: sample_rate = 1e+300 Hz: must be from 1 to 1e+07 Hz" in _error(
         capsys, ["diagnose", str(rec), "--rate", "1e300"])
+
+
+def test_a_beam_the_modal_step_cannot_reduce_is_refused_before_the_matching(capsys):
+    # Before: 257 s of resonance matching, then "subspace iteration did not converge".
+    assert "at most 1500 cells per half beam" in _error(capsys, ["simulate", "nucor-testbed", "--n", "20000"])
+    data = _spec()
+    data["plant"]["n"] = 3000
+    with pytest.raises(ParameterError, match=r"plant.n`: 3000: modal-etd2"):
+        _core.Simulation(json.dumps(data))

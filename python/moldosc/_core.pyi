@@ -23,6 +23,7 @@ __all__ = [
     "imc_filter_response",
     "integrators",
     "MODAL_INTEGRATOR",
+    "MODAL_MAX_CELLS",
     "fmu_model_description",
     "Realtime",
     "channel_table",
@@ -86,6 +87,7 @@ def imc_filter_response(
 def integrators() -> list[str]: ...
 
 MODAL_INTEGRATOR: str
+MODAL_MAX_CELLS: int
 
 def channel_table() -> list[tuple[str, str, str]]: ...
 def beam_fields() -> list[tuple[str, str, str]]: ...

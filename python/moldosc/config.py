@@ -34,7 +34,7 @@ from pydantic_core import core_schema
 from moldosc import _core
 from moldosc.errors import ConfigError
 from moldosc.io import check_input_file
-from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, SCHEDULE, SCHEMES
+from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, MODAL_INTEGRATOR, MODAL_MAX_CELLS, SCHEDULE, SCHEMES
 from moldosc.units import to_si
 
 __all__ = [
@@ -316,6 +316,16 @@ class PlantConfig(_Section):
     discretization: DiscretizationConfig
     operation: OperationConfig
     calibration: list[Calibration] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _reducible(self):
+        d = self.discretization
+        if self.operation.integrator == MODAL_INTEGRATOR and d.model.startswith("fd") and d.n > MODAL_MAX_CELLS:
+            # Checked here as well as in the core: before the resonance matching spends minutes on the model.
+            raise ValueError(f"discretization.n = {d.n}: modal-etd2 reduces an fd beam of at most {MODAL_MAX_CELLS} "
+                             "cells per half beam (its subspace iteration converges no further); use fewer cells or "
+                             "operation.integrator = \"rk4\"")
+        return self
 
     @model_validator(mode="after")
     def _inside_the_stroke(self):

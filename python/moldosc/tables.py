@@ -6,7 +6,7 @@ from __future__ import annotations
 from moldosc import _core
 
 __all__ = ["CHANNEL_UNITS", "CONTROLLER_KINDS", "EXTERNAL_CONTROLLER", "INTEGRATORS", "MODAL_INTEGRATOR",
-           "MODAL_SCHEMES", "SCHEMES", "SCHEDULE"]
+           "MODAL_MAX_CELLS", "MODAL_SCHEMES", "SCHEMES", "SCHEDULE"]
 
 #: Recorded channel → unit, in recording order.
 CHANNEL_UNITS: dict[str, str] = {name: unit for name, unit, _ in _core.channel_table()}
@@ -25,6 +25,9 @@ EXTERNAL_CONTROLLER: str = next(name for name, (_, _, external) in CONTROLLER_KI
 #: Integrator names; the first with a modal reduction is the fast one the linear analyses need.
 INTEGRATORS: tuple[str, ...] = tuple(_core.integrators())
 MODAL_INTEGRATOR: str = _core.MODAL_INTEGRATOR
+
+#: Cells per half beam of an fd model the modal integrator can reduce (the core refuses more).
+MODAL_MAX_CELLS: int = _core.MODAL_MAX_CELLS
 
 #: Vectorised piecewise-linear frequency schedule: ``SCHEDULE(points, t) -> (f [Hz], phase [rad])``.
 SCHEDULE = _core.frequency_schedule

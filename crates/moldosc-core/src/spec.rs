@@ -156,6 +156,9 @@ pub enum StartSpec {
     Pressures { pressure_a: f64, pressure_b: f64 },
 }
 
+/// Cells per half beam of an fd model that modal-etd2 reduces (its subspace iteration's reach).
+pub const MODAL_MAX_CELLS: usize = 1500;
+
 /// Computation a batch run may take, in state values advanced by one substep:
 /// about 12 hours at [`SECONDS_PER_VALUE`].
 const MAX_RUN_WORK: f64 = 3.3e12;
@@ -401,6 +404,20 @@ impl SimulationSpec {
         }
         if let Some(h) = self.solver.max_step {
             positive("solver.max_step", h, "seconds")?;
+        }
+        if self.solver.integrator == crate::simulation::MODAL_ETD2
+            && self.plant.scheme.starts_with("fd")
+            && self.plant.n > MODAL_MAX_CELLS
+        {
+            return Err(spec_error(
+                "plant.n",
+                format!(
+                    "{}: modal-etd2 finds the beam's modes by a subspace iteration that converges up to \
+                     {MODAL_MAX_CELLS} cells per half beam (measured: 1800 converge on the shipped plants, 2000 \
+                     do not); use fewer cells",
+                    self.plant.n
+                ),
+            ));
         }
         positive("solver.modal_cutoff_hz", self.solver.modal_cutoff_hz, "Hz")?;
         if let StartSpec::Pressures { pressure_a, pressure_b } = self.start {
