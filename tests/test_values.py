@@ -291,3 +291,17 @@ def test_a_beam_the_modal_step_cannot_reduce_is_refused_before_the_matching(caps
     data["plant"]["n"] = 3000
     with pytest.raises(ParameterError, match=r"plant.n`: 3000: modal-etd2"):
         _core.Simulation(json.dumps(data))
+
+
+def test_freqresp_starts_where_the_beam_stops_being_static(capsys):
+    # Before: 641 "peaks" of a flat |H| at 1e-300 Hz, gains of 1e102 from rounding in the closed forms.
+    assert "--fmin: fmin = 1e-300 Hz: must be at least 0.001 Hz" in _error(capsys, ["freqresp", "nucor-testbed",
+                                                                                   "--fmin", "1e-300"])
+
+
+def test_a_column_declared_as_a_position_is_not_read_as_an_acceleration(capsys, tmp_path):
+    rec = tmp_path / "mm.csv"
+    rec.write_text("time,piston [mm],mold [mm]\n" + "".join(
+        f"{i / 1000},{3 * math.sin(i / 34.6):.6f},{4 * math.sin(i / 34.6):.6f}\n" for i in range(4000)))
+    assert "declares its unit 'mm', not an acceleration" in _error(
+        capsys, ["diagnose", str(rec), "--mold-acceleration", "mold"])

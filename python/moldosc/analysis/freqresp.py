@@ -15,6 +15,12 @@ from moldosc.io import write_csv
 
 __all__ = ["FrequencyResponse", "Peak", "frequency_response", "refine_peak", "resonance"]
 
+#: Lowest frequency of a response: the bottom of the oscillation frequencies the configuration takes.
+MIN_FREQUENCY_HZ = 1e-3
+
+#: How far, relative, a grid point must stand above both neighbours to be taken for a peak.
+PEAK_FLOOR = 1e-9
+
 #: Relative frequency tolerance of refined peaks (the spec asks for 1e-4).
 PEAK_RTOL = 1e-7
 
@@ -100,8 +106,10 @@ MAX_POINTS = 1_000_000
 
 
 def _grid(model: BeamModel, fmin: float, fmax: float, points: int) -> np.ndarray:
-    if not (np.isfinite(fmin) and fmin > 0):
-        raise ConfigError(f"fmin = {fmin}: must be a frequency > 0 Hz")
+    if not (np.isfinite(fmin) and fmin >= MIN_FREQUENCY_HZ):
+        raise ConfigError(f"fmin = {fmin:g} Hz: must be at least {MIN_FREQUENCY_HZ:g} Hz; below, the beam is static "
+                          "(|H| equals its lever value to 1e-8) and the closed forms lose their digits to rounding",
+                          key="fmin")
     if not (np.isfinite(fmax) and fmax > fmin):
         raise ConfigError(f"fmax = {fmax}: must be a frequency above fmin = {fmin} Hz")
     cutoff = shear_cutoff_hz(model.config)
@@ -129,7 +137,10 @@ def frequency_response(
     h, _ = model.response(2j * np.pi * f)
     mag = np.abs(h)
     peaks = []
-    for i in np.flatnonzero((mag[1:-1] >= mag[:-2]) & (mag[1:-1] > mag[2:])) + 1:
+    # A peak stands above its neighbours by more than rounding: a flat |H| (far below the first mode,
+    # --fmin 1e-300) has local maxima of one ulp that are no resonance.
+    stands = mag[1:-1] > np.maximum(mag[:-2], mag[2:]) * (1 + PEAK_FLOOR)
+    for i in np.flatnonzero((mag[1:-1] >= mag[:-2]) & (mag[1:-1] > mag[2:]) & stands) + 1:
         peaks.append(refine_peak(model, f[i - 1], f[i + 1]))
     return FrequencyResponse(model.label, f, h, peaks)
 

@@ -54,6 +54,7 @@ FLAGS = {
     "repeat": "--repeat",
     "points": "--points",
     "fmax": "--fmax",
+    "fmin": "--fmin",
     "probe_amplitude": "--probe-amplitude",
     "cert_dir": "--cert-dir",
     "record": "--record",

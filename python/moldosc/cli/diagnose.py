@@ -26,6 +26,11 @@ def cmd_diagnose(args) -> int:
     rec = read_recording(args.file)
     if args.mold_acceleration:
         column, acceleration = args.mold_acceleration, True
+        unit = rec.unit(column) if rec.has(column) else None
+        if unit is not None and not is_acceleration(unit):
+            # The column says what it holds: a declared position is not read as an acceleration.
+            raise ConfigError(f"--mold-acceleration {column!r}: {args.file} declares its unit {unit!r}, not an "
+                              "acceleration (m/s^2, mm/s^2, g); give it as --mold, or name the column's unit")
     else:
         column = args.mold or "mold"
         acceleration = is_acceleration(rec.unit(column)) if rec.has(column) else False
