@@ -82,7 +82,7 @@ def positive_float(text: str) -> float:
     return value
 
 
-def _whole_number(text: str, low: int, high: int | None, name: str = "") -> int:
+def whole_number(text: str, low: int, high: int | None, name: str = "") -> int:
     try:
         value = int(text)
     except ValueError:
@@ -94,11 +94,11 @@ def _whole_number(text: str, low: int, high: int | None, name: str = "") -> int:
 
 
 def positive_int(text: str) -> int:
-    return _whole_number(text, 1, None)
+    return whole_number(text, 1, None)
 
 
 def cells(text: str) -> int:
-    return _whole_number(text, 4, 20000, "n = ")
+    return whole_number(text, 4, 20000, "n = ")
 
 
 def cell_list(text: str) -> list[int]:

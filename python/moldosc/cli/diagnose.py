@@ -6,7 +6,14 @@ import argparse
 import math
 from pathlib import Path
 
-from moldosc.cli.common import EXIT_NEGATIVE, output_argument, override_arguments, positive_float, print_json
+from moldosc.cli.common import (
+    EXIT_NEGATIVE,
+    output_argument,
+    override_arguments,
+    positive_float,
+    print_json,
+    whole_number,
+)
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir
@@ -144,13 +151,7 @@ def _time(text: str) -> float:
 def _orders(text: str) -> int:
     from moldosc.analysis.diagnosis import MAX_ORDERS
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if not 1 <= value <= MAX_ORDERS:
-        raise argparse.ArgumentTypeError(f"{value}: must be a whole number from 1 to {MAX_ORDERS}")
-    return value
+    return whole_number(text, 1, MAX_ORDERS)
 
 
 def register(sub) -> None:
