@@ -91,3 +91,18 @@ def test_an_ignored_signal_stays_ignored(monkeypatch):
         assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGHUP, previous)
+
+
+def test_a_stop_signal_ends_a_long_run_within_a_piece_of_it(tmp_path):
+    """The core runs without the interpreter; the engine hands it pieces of ~0.25 s, so SIGTERM does not
+    wait for the whole run (before: 12–14 s for a 20 s rk4 run)."""
+    run = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "simulate", "nucor-testbed", "--integrator", "rk4",
+                            "--n", "300", "--no-match-resonance", "--duration", "20", "--out", str(tmp_path / "r.h5")],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    sent = time.monotonic()
+    run.send_signal(signal.SIGTERM)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 143 and "stopped by SIGTERM" in err, err
+    assert time.monotonic() - sent < 3.0
+    assert not list(tmp_path.iterdir())

@@ -385,6 +385,29 @@ def runnable(spec: RunSpec) -> _core.Simulation:
     return core_simulation(spec)
 
 
+#: Wall time a piece of a run takes between the moments Python can act on Ctrl-C or SIGTERM (the core runs
+#: without the interpreter; a signal waits for it to return).
+CHUNK_SECONDS = 0.25
+
+#: Cost of advancing one state value by one substep [s] (measured: rk4 on fd n = 600, 4800 values, 64 µs).
+SECONDS_PER_VALUE = 1.3e-8
+
+
+def _run_interruptibly(sim: _core.Simulation, steps: int) -> np.ndarray:
+    """``sim.run(steps)`` in pieces of about :data:`CHUNK_SECONDS`, into one array.
+
+    The pieces continue one state, so the record is the one ``sim.run(steps)``
+    gives, bit for bit; a stop signal takes effect between them.
+    """
+    per_step = max(1, sim.substeps) * max(1, len(sim.state)) * SECONDS_PER_VALUE
+    chunk = max(1, int(CHUNK_SECONDS / per_step))
+    out = np.empty((len(_core.Simulation.channels()), steps))
+    for begin in range(0, steps, chunk):
+        end = min(steps, begin + chunk)
+        out[:, begin:end] = sim.run(end - begin)
+    return out
+
+
 def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
     """Run ``spec`` for its ``duration_s``; ``config`` defaults to its origin."""
     sim = runnable(spec)
@@ -394,7 +417,7 @@ def run(spec: RunSpec, config: PlantConfig | None = None) -> RunResult:
         raise ConfigError("origin: the spec carries no configuration to analyse its result with")
     steps = max(1, round(duration / sim.period))
     start = time.perf_counter()
-    data = sim.run(steps)
+    data = _run_interruptibly(sim, steps)
     wall = time.perf_counter() - start
     signals = {name: np.ascontiguousarray(row) for name, row in zip(_core.Simulation.channels(), data)}
     return RunResult(config, spec, signals, sim.substeps, sim.integrator, sim.integrator_order, wall)
