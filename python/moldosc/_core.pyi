@@ -24,6 +24,7 @@ __all__ = [
     "integrators",
     "MODAL_INTEGRATOR",
     "MODAL_MAX_CELLS",
+    "SECONDS_PER_VALUE",
     "fmu_model_description",
     "Realtime",
     "channel_table",
@@ -88,6 +89,7 @@ def integrators() -> list[str]: ...
 
 MODAL_INTEGRATOR: str
 MODAL_MAX_CELLS: int
+SECONDS_PER_VALUE: float
 
 def channel_table() -> list[tuple[str, str, str]]: ...
 def beam_fields() -> list[tuple[str, str, str]]: ...

@@ -28,7 +28,7 @@ from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
 from moldosc.io import check_input_file, write_csv, write_hdf5, write_text
 from moldosc.limits import check_memory
-from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER
+from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, SECONDS_PER_VALUE
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
            "simulation_of"]
@@ -388,10 +388,6 @@ def runnable(spec: RunSpec) -> _core.Simulation:
 #: Wall time a piece of a run takes between the moments Python can act on Ctrl-C or SIGTERM (the core runs
 #: without the interpreter; a signal waits for it to return).
 CHUNK_SECONDS = 0.25
-
-#: Cost of advancing one state value by one substep [s] (measured: rk4 on fd n = 600, 4800 values, 64 µs).
-SECONDS_PER_VALUE = 1.3e-8
-
 
 def _run_interruptibly(sim: _core.Simulation, steps: int) -> np.ndarray:
     """``sim.run(steps)`` in pieces of about :data:`CHUNK_SECONDS`, into one array.

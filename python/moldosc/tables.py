@@ -6,7 +6,7 @@ from __future__ import annotations
 from moldosc import _core
 
 __all__ = ["CHANNEL_UNITS", "CONTROLLER_KINDS", "EXTERNAL_CONTROLLER", "INTEGRATORS", "MODAL_INTEGRATOR",
-           "MODAL_MAX_CELLS", "MODAL_SCHEMES", "SCHEMES", "SCHEDULE"]
+           "MODAL_MAX_CELLS", "MODAL_SCHEMES", "SECONDS_PER_VALUE", "SCHEMES", "SCHEDULE"]
 
 #: Recorded channel → unit, in recording order.
 CHANNEL_UNITS: dict[str, str] = {name: unit for name, unit, _ in _core.channel_table()}
@@ -28,6 +28,10 @@ MODAL_INTEGRATOR: str = _core.MODAL_INTEGRATOR
 
 #: Cells per half beam of an fd model the modal integrator can reduce (the core refuses more).
 MODAL_MAX_CELLS: int = _core.MODAL_MAX_CELLS
+
+#: Cost of advancing one state value by one substep [s], the core's work estimate (measured: rk4 on fd
+#: n = 600, 4800 values, 64 µs a substep).
+SECONDS_PER_VALUE: float = _core.SECONDS_PER_VALUE
 
 #: Vectorised piecewise-linear frequency schedule: ``SCHEDULE(points, t) -> (f [Hz], phase [rad])``.
 SCHEDULE = _core.frequency_schedule

@@ -165,7 +165,7 @@ const MAX_RUN_WORK: f64 = 3.3e12;
 
 /// Cost of advancing one state value by one substep, measured with rk4 on fd
 /// n = 600 (4800 values, 64 µs a substep on one core of the 2-core CI machine).
-const SECONDS_PER_VALUE: f64 = 1.3e-8;
+pub const SECONDS_PER_VALUE: f64 = 1.3e-8;
 
 /// Filters whose frequencies differ by less than this fraction are one filter twice.
 const DISTINCT_FILTERS: f64 = 1e-9;
