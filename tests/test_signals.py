@@ -106,3 +106,16 @@ def test_a_stop_signal_ends_a_long_run_within_a_piece_of_it(tmp_path):
     assert run.returncode == 143 and "stopped by SIGTERM" in err, err
     assert time.monotonic() - sent < 3.0
     assert not list(tmp_path.iterdir())
+
+
+def test_a_stop_signal_ends_a_long_dense_eigen_analysis_at_once():
+    """`modes --n 500` spends ~20 s in one LAPACK call (a 4000 × 4000 state matrix); it runs in a worker
+    thread, so SIGTERM is taken by the main thread at once instead of after the call."""
+    run = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "modes", "nucor-testbed", "--n", "500"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    sent = time.monotonic()
+    run.send_signal(signal.SIGTERM)
+    out, err = run.communicate(timeout=120)
+    assert run.returncode == 143 and err == "moldosc modes: stopped by SIGTERM\n", err
+    assert time.monotonic() - sent < 2.0 and "natural" not in out

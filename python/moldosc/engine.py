@@ -27,7 +27,7 @@ from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
 from moldosc.io import check_input_file, write_csv, write_hdf5, write_text
-from moldosc.limits import check_memory
+from moldosc.limits import check_memory, interruptible
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, SECONDS_PER_VALUE
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
@@ -258,8 +258,12 @@ def build_spec(
 
 
 def core_simulation(spec: RunSpec) -> _core.Simulation:
-    """The core's simulation of ``spec``, at its initial state."""
-    return _core.Simulation(spec.text)
+    """The core's simulation of ``spec``, at its initial state.
+
+    Building reduces a large beam to its modes (seconds to minutes at big n,
+    without the GIL): in a worker, so that a stop signal does not wait for it.
+    """
+    return interruptible(lambda: _core.Simulation(spec.text))
 
 
 def simulation_of(plant: PlantConfig, **spec_options: Any) -> _core.Simulation:

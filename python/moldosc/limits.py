@@ -10,10 +10,17 @@ from __future__ import annotations
 
 import os
 import resource
+import threading
+from collections.abc import Callable
+from typing import TypeVar
 
 from moldosc.errors import ConfigError
 
-__all__ = ["available_memory", "check_disk", "check_memory"]
+__all__ = ["available_memory", "check_disk", "check_memory", "interruptible", "work_in_progress"]
+
+_WORKER = "moldosc-work"
+
+_T = TypeVar("_T")
 
 
 def _proc_kib(path: str, field: str) -> int | None:
@@ -64,3 +71,41 @@ def check_memory(needed_bytes: float, what: str, hint: str, key: str | None = No
     if available is not None and needed_bytes > available:
         raise ConfigError(f"{what} needs {needed_bytes / 1e9:.3g} GB, more than the {available / 1e9:.3g} GB of "
                           f"memory available: {hint}", key=key)
+
+
+def interruptible(call: Callable[[], _T]) -> _T:
+    """``call()`` in a worker thread, so that a stop signal is not held up by it.
+
+    Python runs signal handlers in the main thread between bytecodes; one
+    long call into a library that releases the GIL (NumPy's LAPACK: a dense
+    eigen-analysis of minutes) would otherwise keep Ctrl-C and SIGTERM
+    waiting until it returns. The main thread waits in short joins and takes
+    the signal at once; the worker is a daemon and ends with the process.
+    Outside the main thread it is a plain call.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return call()
+    outcome: dict[str, object] = {}
+    done = threading.Event()
+
+    def work() -> None:
+        try:
+            outcome["value"] = call()
+        except BaseException as error:  # re-raised in the caller's thread
+            outcome["error"] = error
+        finally:
+            done.set()
+
+    # Not Thread.join: a signal raised inside join(timeout) marks the thread
+    # stopped while it still runs (CPython 3.11), hiding it from work_in_progress.
+    threading.Thread(target=work, name=_WORKER, daemon=True).start()
+    while not done.wait(0.05):
+        pass
+    if "error" in outcome:
+        raise outcome["error"]  # type: ignore[misc]
+    return outcome["value"]  # type: ignore[return-value]
+
+
+def work_in_progress() -> bool:
+    """Whether a call that :func:`interruptible` gave up waiting for is still running."""
+    return any(thread.name == _WORKER and thread.is_alive() for thread in threading.enumerate())

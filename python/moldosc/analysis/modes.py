@@ -7,13 +7,12 @@ import os
 from typing import TextIO
 
 import numpy as np
-import scipy.linalg as sl
 
 from moldosc.analysis.freqresp import refine_peak
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.errors import MoldoscError
 from moldosc.io import write_csv
-from moldosc.limits import check_memory
+from moldosc.limits import check_memory, interruptible
 
 __all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit", "modes"]
 
@@ -118,7 +117,9 @@ def modes(beam: FdBeam) -> ModalAnalysis:
     """
     check_modes_fit(beam)
     a = beam.state_space().A.toarray()
-    lam = sl.eigvals(a, overwrite_a=True, check_finite=False)
+    # NumPy's LAPACK releases the GIL (SciPy's does not), so a stop signal
+    # reaches the main thread while the O(n³) work runs.
+    lam = interruptible(lambda: np.linalg.eigvals(a))
     scale = np.maximum(np.abs(lam), 1.0)
     oscillatory = lam[lam.imag > 1e-9 * scale]
     real = np.sort(lam[np.abs(lam.imag) <= 1e-9 * scale].real)

@@ -24,12 +24,14 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from typing import NoReturn
 
 from moldosc.cli import diagnose, jobs, model, serve, simulate
 from moldosc.cli.common import EXIT_USAGE, Parser, check_outputs, message, version
 from moldosc.errors import CORE_ERRORS, MoldoscError
+from moldosc.limits import work_in_progress
 
-__all__ = ["Stopped", "build_parser", "main"]
+__all__ = ["Stopped", "build_parser", "main", "run"]
 
 #: Signals that stop a command as Ctrl-C does.
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -137,3 +139,23 @@ def main(argv: list[str] | None = None) -> int:
             print(f"moldosc {args.command}: interrupted", file=sys.stderr)
             return 128 + signal.SIGINT
     return code or 0
+
+
+def run() -> NoReturn:
+    """The ``moldosc`` program: :func:`main`, then exit with its status.
+
+    A stop signal during a library call that runs in a worker thread
+    (:func:`moldosc.limits.interruptible`) leaves that call running; the normal
+    interpreter exit would then wait in OpenBLAS's shutdown for its threads,
+    which a call cut off this way never releases (measured: a `modes --n 500`
+    stopped by SIGTERM printed its message and hung). Every output is settled
+    by then (written whole or removed as the signal unwound), so the process
+    ends at once instead.
+    """
+    code = main()
+    if work_in_progress():
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        os._exit(code)
+    sys.exit(code)

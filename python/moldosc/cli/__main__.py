@@ -1,5 +1,3 @@
-import sys
+from moldosc.cli import run
 
-from moldosc.cli import main
-
-sys.exit(main())
+run()
