@@ -4,6 +4,7 @@ not at all, with the permissions the user's umask gives (moldosc.io)."""
 import errno
 import os
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -169,6 +170,77 @@ def test_a_folder_of_outputs_appears_whole_or_not_at_all(tmp_path):
         write_text(work / "a.txt", "new")
     assert sorted(p.name for p in target.iterdir()) == ["a.txt", "mine.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["report"]
+
+
+@pytest.mark.parametrize("squatter", ["directory", "symlink", "fifo"])
+def test_an_existing_folder_is_replaced_all_or_none(tmp_path, squatter):
+    """A name in the folder that is not a regular file (a directory, a link, a FIFO) stops the move before
+    any file moves: the folder is as it was, nothing temporary is left, the message names the entry."""
+    from moldosc.io import atomic_dir
+
+    target = tmp_path / "report"
+    target.mkdir()
+    (target / "a.txt").write_text("old a")
+    elsewhere = tmp_path / "elsewhere.txt"
+    elsewhere.write_text("not mine")
+    {"directory": lambda p: p.mkdir(), "symlink": lambda p: p.symlink_to(elsewhere),
+     "fifo": lambda p: os.mkfifo(p)}[squatter](target / "b.txt")
+    before = sorted(p.name for p in target.iterdir())
+    with pytest.raises(OutputError, match=f"cannot write {target}/b.txt: the folder holds a"):
+        with atomic_dir(target) as work:
+            for name in ("a.txt", "b.txt", "c.txt"):
+                write_text(work / name, "new")
+    assert sorted(p.name for p in target.iterdir()) == before
+    assert (target / "a.txt").read_text() == "old a" and elsewhere.read_text() == "not mine"
+
+
+@pytest.mark.parametrize("stuck", [False, True], ids=["put back", "kept aside"])
+def test_a_failed_move_puts_the_replaced_files_back(tmp_path, monkeypatch, stuck):
+    """A move that fails midway (an I/O error) undoes the moves before it; if the old files cannot even be put
+    back, the folder holding them is kept and named: an old result is never lost."""
+    from moldosc import io
+
+    target = tmp_path / "report"
+    target.mkdir()
+    (target / "a.txt").write_text("old a")
+    (target / "b.txt").write_text("old b")
+    real_replace = os.replace
+
+    def replace(src, dst):
+        folder = Path(src).parent.name
+        if Path(src).name == "b.txt" and Path(dst).parent == target and folder.startswith(".moldosc-") and (
+                stuck or not folder.startswith(".moldosc-replaced-")):
+            raise OSError(errno.EIO, os.strerror(errno.EIO), str(dst))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(io.os, "replace", replace)
+    with pytest.raises(OutputError, match="Input/output error") as failed:
+        with io.atomic_dir(target) as work:
+            write_text(work / "a.txt", "new a")
+            write_text(work / "b.txt", "new b")
+    if not stuck:
+        assert {p.name: p.read_text() for p in target.iterdir()} == {"a.txt": "old a", "b.txt": "old b"}
+        return
+    (kept,) = target.glob(".moldosc-replaced-*")
+    assert f"kept in {kept}" in str(failed.value)
+    assert (target / "a.txt").read_text() == "old a" and (kept / "b.txt").read_text() == "old b"
+
+
+def test_a_linked_folder_gets_the_files_where_it_points(tmp_path):
+    """The temporary folder is made inside the link's target, so every move is a rename on that file system
+    (was: beside the link, failing across devices after the work)."""
+    from moldosc.io import atomic_dir
+
+    real = tmp_path / "real"
+    real.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    with atomic_dir(link) as work:
+        assert work.parent == link
+        write_text(work / "a.txt", "new")
+    assert link.is_symlink() and (real / "a.txt").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+    assert [p.name for p in real.iterdir()] == ["a.txt"]
 
 
 def test_unreadable_inputs_and_long_folder_names_are_one_line(tmp_path, capsys):

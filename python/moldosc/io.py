@@ -256,26 +256,87 @@ def write_hdf5(path: str | os.PathLike, build: Callable[[Any], None]) -> Path:
     return Path(path)
 
 
+def _kind(mode: int) -> str:
+    return ("a directory" if stat.S_ISDIR(mode) else "a symbolic link" if stat.S_ISLNK(mode)
+            else "a special file (device, FIFO or socket)")
+
+
+def _check_replaceable(work: Path, target: Path, shown: str) -> list[str]:
+    """Names of ``work``'s files, once every one of them may replace its namesake in ``target``.
+
+    The same rule as :func:`check_output_path` for each file: an existing
+    directory, symbolic link or special file of the same name is refused
+    (replacing a link would not write where it points), before any file moves.
+    """
+    names = sorted(item.name for item in work.iterdir())
+    for name in names:
+        try:
+            mode = os.lstat(target / name).st_mode
+        except FileNotFoundError:
+            continue
+        if not stat.S_ISREG(mode):
+            raise OutputError(f"cannot write {Path(shown) / name}: the folder holds {_kind(mode)} of that name, "
+                              "where this output writes a file: move it away and run again")
+    return names
+
+
+def _move_all_or_none(work: Path, target: Path, names: list[str]) -> None:
+    """Move ``names`` from ``work`` into ``target``; if one move fails, undo the others.
+
+    The files they replace wait in a folder of their own until every move
+    has succeeded; if even putting them back fails, that folder is kept and
+    named in the error, so an old result is never lost.
+    """
+    aside = Path(tempfile.mkdtemp(dir=target, prefix=".moldosc-replaced-"))
+    moved: list[str] = []
+    try:
+        for name in names:
+            if os.path.lexists(target / name):
+                os.replace(target / name, aside / name)
+            os.replace(work / name, target / name)
+            moved.append(name)
+    except OSError as exc:
+        undo = [(target / name, work / name) for name in reversed(moved)]
+        undo += [(old, target / old.name) for old in list(aside.iterdir())]
+        for source, destination in undo:
+            with contextlib.suppress(OSError):
+                os.replace(source, destination)
+        if any(aside.iterdir()):
+            raise OutputError(f"cannot write {exc.filename or target}: {exc.strerror or exc}; the files it was to "
+                              f"replace are kept in {aside}") from None
+        aside.rmdir()
+        raise
+    shutil.rmtree(aside, ignore_errors=True)
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path`` to fill; on success its files
-    take their places in ``path`` (made if missing; same-named files are
-    replaced, others left), on failure it is removed: a folder of outputs is
-    never left half-written."""
+    """Yield a temporary folder to fill; on success its files take their places
+    in ``path`` (made if missing; same-named files are replaced, others left),
+    on failure it is removed: a folder of outputs is never left half-written.
+
+    Into an existing folder the files move all or none: every name is checked
+    first (:func:`_check_replaceable`), the files they replace are set aside
+    and put back if a move fails. The temporary folder lives inside an existing
+    ``path`` (through a symbolic link, on the file system the files go to, so
+    every move is a rename) and beside a new one.
+    """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    exists = target.is_dir()
     try:
-        work = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}-"))
+        if not exists:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(dir=target if exists else target.parent,
+                                     prefix=".moldosc-" if exists else f".{target.name}-"))
     except OSError as exc:
         raise OutputError(f"cannot write {target}: {exc.strerror or exc}") from None
     try:
         yield work
-        os.chmod(work, 0o777 & ~_umask())
-        if not target.exists():
+        if not exists:
+            os.chmod(work, 0o777 & ~_umask())
             os.replace(work, target)
-        else:
-            for item in sorted(work.iterdir()):
-                os.replace(item, target / item.name)
+            return
+        _move_all_or_none(work, target, _check_replaceable(work, target, str(path)))
     except OutputError as exc:
         raise OutputError(_renamed(str(exc), {str(work): str(target)})) from None
     except OSError as exc:
