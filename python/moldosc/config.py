@@ -33,7 +33,7 @@ from pydantic_core import core_schema
 
 from moldosc import _core
 from moldosc.errors import ConfigError
-from moldosc.io import check_input_file
+from moldosc.io import TEXT_INPUT_BYTES, check_input_file
 from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, MODAL_INTEGRATOR, MODAL_MAX_CELLS, SCHEDULE, SCHEMES
 from moldosc.units import to_si
 
@@ -508,7 +508,7 @@ def load_plant(
     data: dict[str, Any] = copy.deepcopy(_preset_data(preset)) if preset else {}
     source = f"preset {preset}" if preset else ""
     if config_file is not None:
-        path = check_input_file(config_file, "config_file")
+        path = check_input_file(config_file, "config_file", TEXT_INPUT_BYTES)
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:

@@ -26,7 +26,7 @@ import numpy as np
 from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
-from moldosc.io import check_input_file, write_csv, write_hdf5, write_text
+from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
 from moldosc.limits import check_memory, interruptible
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, SECONDS_PER_VALUE
 
@@ -133,8 +133,9 @@ def _first_difference(a: Any, b: Any, key: str = "") -> str | None:
 def read_spec(path: str | Path) -> RunSpec:
     """A spec from a ``--write-spec`` JSON file or from a result file
     (``simulate --out`` / ``serve --record`` HDF5, which store theirs)."""
-    path = check_input_file(path, "spec")
-    if path.suffix.lower() in (".h5", ".hdf5"):
+    hdf5 = Path(path).suffix.lower() in (".h5", ".hdf5")
+    path = check_input_file(path, "spec", None if hdf5 else TEXT_INPUT_BYTES)
+    if hdf5:
         import h5py
 
         try:

@@ -37,7 +37,7 @@ from typing import Any, TextIO
 
 from moldosc.errors import ConfigError, OutputError
 
-__all__ = ["FIGURE_SUFFIXES", "STDOUT", "atomic_dir", "atomic_path", "atomic_paths", "check_input_file",
+__all__ = ["FIGURE_SUFFIXES", "STDOUT", "TEXT_INPUT_BYTES", "atomic_dir", "atomic_path", "atomic_paths", "check_input_file",
            "check_output_dir", "check_output_path", "is_stdout", "write_csv", "write_hdf5", "write_json", "write_text"]
 
 #: Figure formats a figure output accepts (matplotlib picks the format from the suffix).
@@ -45,6 +45,9 @@ FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 
 #: The output name that means standard output, for an output that accepts it.
 STDOUT = "-"
+
+#: Largest configuration or spec file (a plant's is a few kB; a spec with a long frequency schedule tens).
+TEXT_INPUT_BYTES = 2**20
 
 #: Characters a temporary name adds to the target's (``.`` + ``-`` + mkstemp's 8).
 _TEMPORARY_EXTRA = 10
@@ -97,12 +100,15 @@ def _existing_mode(path: Path, key: str, text: str, *, follow: bool) -> int | No
         raise ConfigError(f"{key} = {shown!r}: {exc.strerror}", key=key) from None
 
 
-def check_input_file(path: str | os.PathLike, key: str | None = None) -> Path:
+def check_input_file(path: str | os.PathLike, key: str | None = None, max_bytes: int | None = None) -> Path:
     """``path`` as an input file to read, or a :class:`ConfigError` saying why not.
 
     The message starts with ``key = 'path'`` (a configuration key or argument,
     carried as the error's ``key``), or with the path itself if ``key`` is
     None. A symbolic link is followed (reading through one changes nothing).
+    ``max_bytes`` bounds a file that is read whole as text (a configuration,
+    a spec): one far larger is not what it claims to be, and parsing it would
+    take minutes before failing.
     """
     text = os.fspath(path)
     shown = f"{key} = {text!r}" if key else text
@@ -123,6 +129,10 @@ def check_input_file(path: str | os.PathLike, key: str | None = None) -> Path:
                           "copy the data to a file first", key=key)
     if not os.access(text, os.R_OK):
         raise ConfigError(f"{shown}: cannot read: permission denied", key=key)
+    size = os.stat(text).st_size
+    if max_bytes is not None and size > max_bytes:
+        raise ConfigError(f"{shown}: {size} bytes; this file is read whole as text and may have at most "
+                          f"{max_bytes} ({max_bytes // 2**20} MiB)", key=key)
     return Path(text)
 
 

@@ -32,18 +32,20 @@ out what it could not use; the rules below apply to whatever it returns.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from moldosc.errors import ConfigError
 from moldosc.io import check_input_file
+from moldosc.limits import check_memory
 
 __all__ = ["Recording", "Sampling", "check_signal", "read_recording", "sample_times", "uniform_sampling"]
 
@@ -60,6 +62,10 @@ MIN_SAMPLES = 2
 
 #: Most samples of one column (a corrupt .mat or HDF5 header may claim any size).
 MAX_SAMPLES = 50_000_000
+
+#: Memory the careful CSV reader takes per byte of file at most (Python strings per cell; measured
+#: 798 MB peak for a 33 MB, 1e6-row file of three columns).
+CSV_MEMORY_PER_BYTE = 25
 
 #: Largest distance of a recorded time from the uniform grid, in sample periods.
 JITTER_LIMIT = 0.25
@@ -91,6 +97,47 @@ def _short(text: object, limit: int = 60) -> str:
     return flat if len(flat) <= limit else flat[: limit - 1] + "…"
 
 
+@contextlib.contextmanager
+def _reading(path: Path, kind: str) -> Iterator[None]:
+    """Whatever a format's library raises on bad bytes, as one line naming the file."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except MemoryError:
+        raise ConfigError(f"{path}: too large to read into memory") from None
+    except Exception as exc:  # noqa: BLE001 - scipy.io and h5py raise many unrelated types on bad bytes
+        raise ConfigError(f"{path}: not a readable {kind} file ({_short(exc, 120) or type(exc).__name__})") from None
+
+
+class _Stored(Mapping[str, np.ndarray]):
+    """Columns of a file read when first asked for.
+
+    A file may hold far more than a command uses (an HDF5 file of a hundred
+    datasets, or one whose compressed chunks decode to gigabytes): only what
+    is asked for is decoded, each after checking the memory its declared size
+    needs.
+    """
+
+    def __init__(self, source: str, sizes: dict[str, int], load: Callable[[str], np.ndarray]):
+        self._source, self._sizes, self._load = source, sizes, load
+        self._loaded: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._loaded:
+            size = self._sizes[name]
+            check_memory(8.0 * size, f"{self._source}: column {name!r} ({size} samples)",
+                         "this recording is larger than this machine can analyse at once: cut it into shorter parts")
+            self._loaded[name] = self._load(name)
+        return self._loaded[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._sizes)
+
+    def __len__(self) -> int:
+        return len(self._sizes)
+
+
 @dataclasses.dataclass(frozen=True)
 class Recording:
     """Columns of a recording as stored, with the unit each declares
@@ -109,7 +156,7 @@ class Recording:
     """
 
     source: str
-    columns: dict[str, np.ndarray]
+    columns: Mapping[str, np.ndarray]
     units: dict[str, str | None]
     skipped: dict[str, str] = dataclasses.field(default_factory=dict)
     lines: np.ndarray | None = None
@@ -363,9 +410,14 @@ def _read_csv(path: Path) -> Recording:
         raise ConfigError(f"{path}: not a text file (NUL byte at offset {text.index(chr(0))}); a CSV recording is "
                           "UTF-8 text with a header row")
     lines = text.splitlines()
-    first = next((s for s in lines if s.strip() and not s.lstrip().startswith("#")), "")
+    start = next((i for i, s in enumerate(lines) if s.strip() and not s.lstrip().startswith("#")), None)
+    first = "" if start is None else lines[start]
     # The separator is the header's: a comma, else a semicolon (European spreadsheets), else a tab.
     delimiter = next((d for d in ",;\t" if d in first), ",")
+    if start is not None and '"' not in first:
+        fast = _plain_table(path, lines, start, delimiter)
+        if fast is not None:
+            return fast
     reader = csv.reader(io.StringIO(text), delimiter=delimiter)
     header: list[str] | None = None
     header_line = 0
@@ -417,6 +469,33 @@ def _read_csv(path: Path) -> Recording:
     return Recording(str(path), columns, units, lines=np.array(row_lines))
 
 
+def _plain_table(path: Path, lines: list[str], start: int, delimiter: str) -> Recording | None:
+    """A CSV file that is a plain table read at the speed of NumPy's parser, else None.
+
+    Plain: below the header, no comment, quote or empty line, every cell a
+    number. That is what loggers and spreadsheets write, and it reads ~10×
+    faster than :func:`_read_csv`'s careful reader (~5 s for a million rows),
+    which reads everything else and gives the messages that point at a line.
+    """
+    header = lines[start].split(delimiter)
+    body = lines[start + 1:]
+    while body and not body[-1].strip():
+        body.pop()
+    if len(body) < MIN_SAMPLES or any(not row.strip() or "#" in row or '"' in row for row in body):
+        return None
+    try:
+        data = np.loadtxt(body, delimiter=delimiter, ndmin=2, dtype=float, comments=None)
+    except ValueError:
+        return None
+    if data.shape[1] != len(header):
+        return None
+    names = [_split_unit(label) for label in header]
+    _check_header(path, header, start + 1, names)
+    columns = {name: np.ascontiguousarray(data[:, j]) for j, (name, _) in enumerate(names)}
+    return Recording(str(path), columns, {name: unit for name, unit in names},
+                     lines=np.arange(start + 2, start + 2 + data.shape[0]))
+
+
 def _check_header(path: Path, header: list[str], line: int, names: list[tuple[str, str | None]]) -> None:
     def numeric(cell: str) -> bool:
         try:
@@ -460,12 +539,23 @@ def _read_mat(path: Path) -> Recording:
     import scipy.io
 
     try:
-        content = scipy.io.loadmat(path, squeeze_me=True)
+        declared = scipy.io.whosmat(path)
     except NotImplementedError:
         # MATLAB v7.3 files are HDF5.
         return _read_hdf5(path)
-    columns: dict[str, np.ndarray] = {}
     skipped: dict[str, str] = {}
+    wanted = []
+    for name, shape, _ in declared:
+        if math.prod(shape) > MAX_SAMPLES:
+            skipped[name] = f"{math.prod(shape)} values; at most {MAX_SAMPLES} are read"
+        else:
+            wanted.append(name)
+    # A v5 file's variables may be compressed: the declared sizes, not the file's, are what reading takes
+    # (16 bytes a value: complex is the widest a signal candidate can be).
+    check_memory(16.0 * sum(math.prod(shape) for name, shape, _ in declared if name in wanted),
+                 f"{path}: its variables", "save only the signals to analyse in the file")
+    content = scipy.io.loadmat(path, squeeze_me=True, variable_names=wanted) if wanted else {}
+    columns: dict[str, np.ndarray] = {}
     for name, value in content.items():
         if name.startswith("__"):
             continue
@@ -481,15 +571,16 @@ def _read_mat(path: Path) -> Recording:
 def _read_hdf5(path: Path) -> Recording:
     import h5py
 
-    columns: dict[str, np.ndarray] = {}
+    sizes: dict[str, int] = {}
+    stored: dict[str, str | bytes] = {}
     units: dict[str, str | None] = {}
     skipped: dict[str, str] = {}
     with h5py.File(path, "r") as f:
-        def visit(name, obj):
+        def visit(raw_name, obj):
             if not isinstance(obj, h5py.Dataset):
                 return
-            if isinstance(name, bytes):  # h5py gives a name that is not UTF-8 as bytes
-                name = name.decode("utf-8", errors="replace")
+            # h5py gives a name that is not UTF-8 as bytes
+            name = raw_name.decode("utf-8", errors="replace") if isinstance(raw_name, bytes) else raw_name
             # An empty dataspace has no shape; only what can be a signal is read (a corrupt file may claim
             # a dataset of any size).
             reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)
@@ -500,12 +591,16 @@ def _read_hdf5(path: Path) -> Recording:
                 reason = reason or "its unit attribute is not text"
                 unit = None
             if reason is None:
-                columns[name] = np.asarray(obj[()], dtype=float).ravel()
-                units[name] = unit
+                sizes[name], stored[name], units[name] = math.prod(obj.shape), raw_name, unit
             else:
                 skipped[name] = reason
         f.visititems(visit)
-    return Recording(str(path), columns, units, skipped)
+
+    def load(name: str) -> np.ndarray:
+        with _reading(path, "HDF5"), h5py.File(path, "r") as f:
+            return np.asarray(f[stored[name]][()], dtype=float).ravel()
+
+    return Recording(str(path), _Stored(str(path), sizes, load), units, skipped)
 
 
 #: Each suffix's reader and the format's name in messages.
@@ -527,16 +622,14 @@ def read_recording(path: str | Path) -> Recording:
     if suffix not in _READERS:
         raise ConfigError(f"{path}: unknown recording type {_short(suffix, 20)!r}; use .csv, .mat, .h5 or .hdf5")
     reader, kind = _READERS[suffix]
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise ConfigError(f"{path}: empty file (0 bytes); a recording holds signals")
-    try:
+    if reader is _read_csv:
+        check_memory(CSV_MEMORY_PER_BYTE * size, f"reading {path} ({size / 1e6:.3g} MB of text)",
+                     "cut the recording into shorter parts, or save it as HDF5")
+    with _reading(path, kind):
         recording = reader(path)
-    except ConfigError:
-        raise
-    except MemoryError:
-        raise ConfigError(f"{path}: too large to read into memory") from None
-    except Exception as exc:  # noqa: BLE001 - scipy.io and h5py raise many unrelated types on bad bytes
-        raise ConfigError(f"{path}: not a readable {kind} file ({_short(exc, 120) or type(exc).__name__})") from None
     if not recording.columns:
         why = "; ".join(f"{k}: {v}" for k, v in recording.skipped.items())
         unusable = f" ({_short(why, 200)})" if why else ""
