@@ -75,3 +75,12 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
+
+
+def test_an_option_given_twice_is_refused_not_silently_replaced(capsys, tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert main(["freqresp", "nucor-testbed", "--points", "20", "--csv", str(a), "--csv", str(b)]) == 2
+    assert "moldosc freqresp: error: --csv given twice; give it once" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+    # --set is a list: each one sets a key.
+    assert main(["show", "nucor-testbed", "--set", "beam.mold_mass=2000", "--set", "beam.gravity=9.8"]) == 0

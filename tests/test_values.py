@@ -305,3 +305,48 @@ def test_a_column_declared_as_a_position_is_not_read_as_an_acceleration(capsys, 
         f"{i / 1000},{3 * math.sin(i / 34.6):.6f},{4 * math.sin(i / 34.6):.6f}\n" for i in range(4000)))
     assert "declares its unit 'mm', not an acceleration" in _error(
         capsys, ["diagnose", str(rec), "--mold-acceleration", "mold"])
+
+
+def test_a_plant_the_servo_cannot_hold_is_told_in_the_plants_words(capsys):
+    """The static load must stay below a (P_s − P_t) (SPEC §3: at rest both flows vanish and the pressure
+    difference carries the weight); the message names the load, the servo's limit and what to change."""
+    quick = ["--no-match-resonance", "--duration", "3"]
+    err = _error(capsys, ["simulate", "nucor-testbed", "--set", "beam.mold_mass=1e6", *quick])
+    servo = load_preset("nucor-testbed").servo
+    most = servo.piston_area * (servo.supply_pressure - servo.tank_pressure)
+    assert f"more than the servo can hold, piston_area × (supply_pressure − tank_pressure) = {most:.0f} N" in err
+    assert "held force" not in err and "argument `" not in err
+    err = _error(capsys, ["simulate", "nucor-testbed", "--start", "pressures", "--set",
+                          "servo.initial_pressure=1e9", *quick])
+    assert "servo.initial_pressure = 1e+09 Pa: a chamber's pressure lies between servo.tank_pressure" in err
+    spec = _spec()
+    spec["start"] = {"kind": "pressures", "pressure_a": 1e9, "pressure_b": 1e6}
+    with pytest.raises(ParameterError, match=r"`start.pressure_a`: 1000000000 Pa: a chamber's pressure lies between"):
+        _core.Simulation(json.dumps(spec))
+
+
+@pytest.mark.parametrize("where, value, words", [
+    (("plant", "beam", "mold_mass"), "heavy", 'invalid type: string "heavy", expected a number'),
+    (("plant", "n"), -3, "invalid value: integer `-3`, expected a whole number ≥ 0"),
+    (("start",), "none", 'invalid type: string "none", expected an object with a `kind`'),
+])
+def test_a_spec_of_the_wrong_type_is_told_without_rust_type_names(where, value, words):
+    spec = _spec()
+    inner = spec
+    for key in where[:-1]:
+        inner = inner[key]
+    inner[where[-1]] = value
+    with pytest.raises(ParameterError) as refused:
+        _core.Simulation(json.dumps(spec))
+    text = str(refused.value)
+    assert f"`{'.'.join(where)}`: {words}" in text
+    assert not any(rust in text for rust in ("f64", "usize", "enum", "Spec"))
+
+
+def test_a_failed_resonance_matching_names_its_key_not_the_tunings_arguments(capsys):
+    err = _error(capsys, ["simulate", "nucor-testbed", "--match-resonance", "1e300", "--duration", "3"])
+    assert err.startswith("moldosc simulate: error: --match-resonance: operation.match_resonance: target resonance "
+                          "= 1e+300 Hz: must be below 5843.9 Hz")
+    assert "fmax" not in err
+    err = _error(capsys, ["tune", "nucor-testbed", "--param", "mold_mass", "--target-resonance", "1e6"])
+    assert "--target-resonance / --target-peak-gain: target resonance = 1e+06 Hz: must be below" in err

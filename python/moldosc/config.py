@@ -335,6 +335,16 @@ class PlantConfig(_Section):
                              f"must be below servo.half_stroke = {half_stroke:g} m")
         return self
 
+    @model_validator(mode="after")
+    def _pressures_start_between_tank_and_supply(self):
+        servo = self.servo
+        if self.operation.start == "pressures" and not (
+                servo.tank_pressure <= servo.initial_pressure <= servo.supply_pressure):
+            raise ValueError(f"servo.initial_pressure = {servo.initial_pressure:g} Pa: a chamber's pressure lies "
+                             f"between servo.tank_pressure = {servo.tank_pressure:g} Pa and servo.supply_pressure = "
+                             f"{servo.supply_pressure:g} Pa")
+        return self
+
     def with_beam(self, **changes: float) -> PlantConfig:
         """A copy with some beam parameters replaced (validated again)."""
         return self.with_section("beam", **changes)

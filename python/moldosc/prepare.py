@@ -55,7 +55,13 @@ def match_resonance(plant: PlantConfig) -> tuple[PlantConfig, TuningResult | Non
     if target is None:
         return plant, None
     d = plant.discretization
-    result = tune(plant, "mold_mass", target_resonance_hz=target, model=d.model, n=d.n)
+    try:
+        result = tune(plant, "mold_mass", target_resonance_hz=target, model=d.model, n=d.n)
+    except ConfigError as exc:
+        if exc.key != "target":
+            raise
+        # The target is this key's value: say so, not the tuning's argument.
+        raise ConfigError(f"operation.match_resonance: {exc}", key="operation.match_resonance") from None
     return plant.with_beam(mold_mass=result.value), result
 
 

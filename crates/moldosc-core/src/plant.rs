@@ -435,7 +435,19 @@ impl Plant {
             self.static_with_forces(piston, g)?
         };
         let held = self.moving_mass * g - beam.piston_force - external;
-        let servo = self.servo.equilibrium(held)?;
+        let servo = self.servo.equilibrium(held).map_err(|_| {
+            let p = self.servo.params();
+            let most = p.piston_area * (p.supply_pressure - p.tank_pressure);
+            Error::Spec {
+                key: "plant".into(),
+                message: format!(
+                    "at rest the piston carries {:.0} N (its mass and the beam's and mold's weight through the \
+                     pivot), more than the servo can hold, piston_area × (supply_pressure − tank_pressure) = \
+                     {most:.0} N: a lighter mold (beam.mold_mass), or a larger supply pressure or piston area",
+                    held.abs()
+                ),
+            }
+        })?;
         let nq = self.beam_dofs();
         let mut state = vec![0.0; self.state_len()];
         state[..nq].copy_from_slice(&beam.q);

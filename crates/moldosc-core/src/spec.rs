@@ -170,6 +170,21 @@ pub const SECONDS_PER_VALUE: f64 = 1.3e-8;
 /// Filters whose frequencies differ by less than this fraction are one filter twice.
 const DISTINCT_FILTERS: f64 = 1e-9;
 
+/// serde's message in the words of the spec's reader: its Rust type names
+/// (`f64`, `usize`, `internally tagged enum StartSpec`) mean nothing to them.
+fn plain_words(message: &str) -> String {
+    let mut text = message
+        .replace("expected f64", "expected a number")
+        .replace("expected usize", "expected a whole number ≥ 0")
+        .replace("expected u32", "expected a whole number ≥ 0");
+    if let Some(at) = text.find("expected internally tagged enum ") {
+        let rest = &text[at + "expected internally tagged enum ".len()..];
+        let end = rest.find(' ').unwrap_or(rest.len());
+        text = format!("{}expected an object with a `kind`{}", &text[..at], &rest[end..]);
+    }
+    text
+}
+
 fn spec_error(key: &str, message: impl ToString) -> Error {
     Error::Spec {
         key: key.to_string(),
@@ -184,7 +199,7 @@ impl SimulationSpec {
         let spec: Self = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let key = if path == "." { "(top level)".to_string() } else { path };
-            spec_error(&key, e.into_inner())
+            spec_error(&key, plain_words(&e.into_inner().to_string()))
         })?;
         if spec.format != SPEC_FORMAT {
             return Err(spec_error("format", format!("{} is not a format this version reads ({SPEC_FORMAT})", spec.format)));
@@ -421,8 +436,19 @@ impl SimulationSpec {
         }
         positive("solver.modal_cutoff_hz", self.solver.modal_cutoff_hz, "Hz")?;
         if let StartSpec::Pressures { pressure_a, pressure_b } = self.start {
-            positive("start.pressure_a", pressure_a, "Pa")?;
-            positive("start.pressure_b", pressure_b, "Pa")?;
+            let servo = &self.plant.servo;
+            let (tank, supply) = (servo.tank_pressure, servo.supply_pressure);
+            for (key, p) in [("start.pressure_a", pressure_a), ("start.pressure_b", pressure_b)] {
+                if !(p >= tank && p <= supply) {
+                    return Err(spec_error(
+                        key,
+                        format!(
+                            "{p} Pa: a chamber's pressure lies between the tank and the supply pressure, \
+                             plant.servo.tank_pressure = {tank} Pa and plant.servo.supply_pressure = {supply} Pa"
+                        ),
+                    ));
+                }
+            }
         }
         Ok(())
     }

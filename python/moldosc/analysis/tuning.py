@@ -9,7 +9,7 @@ import math
 from scipy.optimize import brentq
 
 from moldosc.analysis.freqresp import resonance
-from moldosc.beam import beam_model
+from moldosc.beam import beam_model, shear_cutoff_hz
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError, TuningError
 
@@ -80,12 +80,17 @@ def tune(
     else:
         raise ConfigError("give exactly one of target_resonance_hz or target_peak_gain", key="target")
     if not (math.isfinite(target) and target > 0):
-        raise ConfigError(f"target {quantity} = {target}: must be > 0")
+        raise ConfigError(f"target {quantity} = {target}: must be > 0", key="target")
+    cutoff = shear_cutoff_hz(plant.beam)
+    if quantity == "resonance_hz" and target >= cutoff:
+        raise ConfigError(f"target resonance = {target:g} Hz: must be below {cutoff:.5g} Hz, the cut-off of this "
+                          "beam's shear spectrum (above it the Timoshenko model no longer describes the structure)",
+                          key="target")
     start = getattr(plant.beam, param)
     if start <= 0:
         # A zero damping cannot be scaled: start the log search from a light one.
         start = 1.0
-    fmax = max(60.0, 4.0 * target) if quantity == "resonance_hz" else 60.0
+    fmax = min(max(60.0, 4.0 * target), cutoff) if quantity == "resonance_hz" else 60.0
 
     def measure(log_value: float) -> float:
         beam = beam_model(plant.with_beam(**{param: math.exp(log_value)}), model, n)

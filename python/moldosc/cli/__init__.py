@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             # What is still buffered, while a broken pipe can be caught here.
             sys.stdout.flush()
         except (MoldoscError, *CORE_ERRORS) as exc:
-            print(f"moldosc {args.command}: error: {message(exc)}", file=sys.stderr)
+            print(f"moldosc {args.command}: error: {message(exc, args.option_strings)}", file=sys.stderr)
             return EXIT_USAGE
         except BrokenPipeError:
             _drop_stdout()

@@ -11,7 +11,7 @@ import dataclasses
 import json
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -31,7 +31,8 @@ EXIT_NEGATIVE = 1
 #: Controller kinds with a law of their own (the external one is `serve --controller external`).
 LAW_KINDS = [k for k, (_, _, external) in CONTROLLER_KINDS.items() if not external]
 
-#: Library argument names → the flags that set them, for error messages.
+#: Library argument names → the flags that may set them, for error messages; an error names a flag
+#: only where the command that failed has it (:func:`message`).
 FLAGS = {
     "duration": "--duration",
     "frequency": "--frequency",
@@ -43,6 +44,7 @@ FLAGS = {
     "out": "--out",
     "param": "--param",
     "target": "--target-resonance / --target-peak-gain",
+    "operation.match_resonance": "--match-resonance",
     "cells": "--n",
     "users": "--users",
     "endpoint": "--opcua",
@@ -63,11 +65,14 @@ FLAGS = {
 }
 
 
-def message(exc: Exception) -> str:
-    """The error in one line; a library argument's key is shown with its flag."""
+def message(exc: Exception, options: Iterable[str] = ()) -> str:
+    """The error in one line; a library argument's key is shown with its flag
+    when it is one of ``options``, the flags of the command that failed (the
+    library's ``fmax`` is ``--fmax`` in `freqresp`, but a resonance matching
+    inside `simulate` that failed must not send the user to a flag it lacks)."""
     text = str(exc)
     key = getattr(exc, "key", None)
-    if key in FLAGS:
+    if key in FLAGS and set(FLAGS[key].split(" / ")) & set(options):
         return f"{FLAGS[key]}: {text}"
     return text
 
@@ -118,8 +123,33 @@ def version() -> str:
     return _core.__version__
 
 
+class _StoreOnce(argparse._StoreAction):
+    """A value option given once: argparse keeps the last of ``--csv a --csv b`` without a word, and
+    the first output is silently not written."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        seen = namespace.__dict__.setdefault("_given", set())
+        if self.dest in seen:
+            parser.error(f"{option_string} given twice; give it once")
+        seen.add(self.dest)
+        super().__call__(parser, namespace, values, option_string)
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse with the project's error form: one line, then where the options are listed."""
+    """argparse with the project's error form: one line, then where the options are listed;
+    an option that takes one value may be given once."""
+
+    def add_argument(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        if args and args[0].startswith("-") and kwargs.get("action", "store") == "store":
+            kwargs["action"] = _StoreOnce
+        return super().add_argument(*args, **kwargs)
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        parsed, rest = super().parse_known_args(args, namespace)
+        # A subcommand's parser finishes first: its flags are the ones its errors may name.
+        if not hasattr(parsed, "option_strings"):
+            parsed.option_strings = frozenset(self._option_string_actions)
+        return parsed, rest
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n  (`{self.prog} --help` lists the options)\n")
