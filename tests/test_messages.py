@@ -79,7 +79,9 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
 
 def test_an_option_given_twice_is_refused_not_silently_replaced(capsys, tmp_path):
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
-    assert main(["freqresp", "nucor-testbed", "--points", "20", "--csv", str(a), "--csv", str(b)]) == 2
+    with pytest.raises(SystemExit) as refused:
+        main(["freqresp", "nucor-testbed", "--points", "20", "--csv", str(a), "--csv", str(b)])
+    assert refused.value.code == 2
     assert "moldosc freqresp: error: --csv given twice; give it once" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
     # --set is a list: each one sets a key.
