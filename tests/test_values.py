@@ -350,3 +350,21 @@ def test_a_failed_resonance_matching_names_its_key_not_the_tunings_arguments(cap
     assert "fmax" not in err
     err = _error(capsys, ["tune", "nucor-testbed", "--param", "mold_mass", "--target-resonance", "1e6"])
     assert "--target-resonance / --target-peak-gain: target resonance = 1e+06 Hz: must be below" in err
+
+
+def test_a_stability_verdict_needs_the_eigen_solvers_resolution(capsys):
+    """A rotational damping of 1e12 kg·m/s spreads the spectrum to ~7e12 1/s: the slowest eigenvalues come out
+    of LAPACK only to within ε‖A‖₁ ≈ 1.6e-3 1/s, and one lands at +2.7e-5 1/s. The model is dissipative
+    (M > 0, C ≥ 0, K > 0 with the piston held), so 'UNSTABLE' was wrong; the verdict is 'not resolved'."""
+    from moldosc.analysis.modes import modes
+
+    stiff = FdBeam(load_plant("nucor-testbed", overrides=["beam.damping_rotational=1e12"]).beam, 20, "fd")
+    result = modes(stiff)
+    assert abs(result.max_real_eig) < result.resolution and result.verdict == "unresolved" and not result.stable
+    assert all(m.damped_frequency_hz > 1.0 for m in result.modes), "no 0 Hz 'modes' made of rounding"
+    plain = modes(FdBeam(load_preset("nucor-testbed").beam, 20, "fd"))
+    assert plain.verdict == "stable" and plain.max_real_eig < -100 * plain.resolution
+    collocated = modes(FdBeam(load_preset("nucor-testbed").beam, 20, "fd-collocated"))
+    assert collocated.verdict == "unstable" and collocated.max_real_eig > 100 * collocated.resolution
+    assert main(["modes", "nucor-testbed", "--n", "20", "--set", "beam.damping_rotational=1e12"]) == 1
+    assert "(NOT RESOLVED: within the eigen-solver's resolution ±0.0016 1/s of 0)" in capsys.readouterr().out

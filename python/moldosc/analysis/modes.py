@@ -66,16 +66,31 @@ class ModalAnalysis:
         Non-oscillatory eigenvalues [1/s] (none for the shipped plants).
     max_real_eig : float
         Largest real part of all eigenvalues [1/s].
+    resolution : float
+        What the dense eigen-solver can tell apart from zero [1/s]: its
+        backward error, machine ε times the state matrix's norm ‖A‖₁. A very
+        stiff model (a rotational damping of 1e12 kg·m/s spreads the spectrum
+        to 7e12 1/s) computes its slowest eigenvalues only to within it.
     """
 
     model: str
     modes: list[Mode]
     real_eigenvalues: np.ndarray
     max_real_eig: float
+    resolution: float = 0.0
+
+    @property
+    def verdict(self) -> str:
+        """``stable`` or ``unstable`` when the largest real part lies beyond :attr:`resolution` on
+        that side of zero, else ``unresolved``."""
+        if self.max_real_eig < -self.resolution:
+            return "stable"
+        return "unstable" if self.max_real_eig > self.resolution else "unresolved"
 
     @property
     def stable(self) -> bool:
-        return self.max_real_eig < 0.0
+        """Shown stable: every eigenvalue's real part is negative by more than the resolution."""
+        return self.verdict == "stable"
 
     def nearest(self, frequency_hz: float) -> Mode:
         """The mode whose damped frequency is closest to ``frequency_hz``."""
@@ -85,6 +100,8 @@ class ModalAnalysis:
         return {
             "model": self.model,
             "max_real_eig": self.max_real_eig,
+            "resolution": self.resolution,
+            "verdict": self.verdict,
             "stable": self.stable,
             "modes": [m.to_dict() for m in self.modes],
             "real_eigenvalues": self.real_eigenvalues.tolist(),
@@ -116,15 +133,18 @@ def modes(beam: FdBeam) -> ModalAnalysis:
     seconds at n = 100 and minutes at n = 600 on two cores.
     """
     check_modes_fit(beam)
-    a = beam.state_space().A.toarray()
+    sparse = beam.state_space().A
+    resolution = float(np.finfo(float).eps * abs(sparse).sum(axis=0).max())
+    a = sparse.toarray()
     # NumPy's LAPACK releases the GIL (SciPy's does not), so a stop signal
     # reaches the main thread while the O(n³) work runs.
     lam = interruptible(lambda: np.linalg.eigvals(a))
-    scale = np.maximum(np.abs(lam), 1.0)
-    oscillatory = lam[lam.imag > 1e-9 * scale]
-    real = np.sort(lam[np.abs(lam.imag) <= 1e-9 * scale].real)
+    # An imaginary part the solver cannot resolve does not make a mode oscillate.
+    floor = np.maximum(1e-9 * np.maximum(np.abs(lam), 1.0), resolution)
+    oscillatory = lam[lam.imag > floor]
+    real = np.sort(lam[np.abs(lam.imag) <= floor].real)
     found = sorted((Mode.from_eigenvalue(z) for z in oscillatory), key=lambda m: m.frequency_hz)
-    return ModalAnalysis(beam.label, found, real, float(lam.real.max()))
+    return ModalAnalysis(beam.label, found, real, float(lam.real.max()), resolution)
 
 
 def analytic_pole(beam: AnalyticBeam, guess: complex, tol: float = 1e-12, max_iter: int = 60) -> complex:

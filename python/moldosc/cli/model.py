@@ -76,8 +76,10 @@ def cmd_modes(args) -> int:
         return verdict
     if stdout_taken(args):
         return verdict
+    told = {"stable": "stable", "unstable": "UNSTABLE",
+            "unresolved": f"NOT RESOLVED: within the eigen-solver's resolution ±{result.resolution:.2g} 1/s of 0"}
     print(f"{plant.name}, {beam.label}: {len(result.modes)} modes, max Re λ = {result.max_real_eig:.4g} 1/s "
-          f"({'stable' if result.stable else 'UNSTABLE'})")
+          f"({told[result.verdict]})")
     shown = result.modes if args.all else result.modes[:12]
     for m in shown:
         print(f"  natural {m.frequency_hz:14.4f} Hz  damped {m.damped_frequency_hz:14.4f} Hz  "
