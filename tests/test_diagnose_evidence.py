@@ -152,3 +152,19 @@ def test_gaps_in_the_time_count_as_missing_samples(tmp_path, capsys):
     assert code == 0 and result["gap_samples"] == 2000
     assert result["missing_fraction"] == pytest.approx(2000 / T.size, rel=0.02)
     assert result["piston"][1]["amplitude_m"] == pytest.approx(6e-5, rel=1e-6)
+
+
+def test_a_line_the_piston_carries_too_is_no_ringing_but_the_beams_own_is(tmp_path, capsys):
+    """A square wave through the lever: its harmonics beyond the fitted orders fold about the Nyquist frequency
+    onto non-harmonic frequencies, in the piston and the mold alike. Such a line passes through the lever (ratio
+    1.33, as the fundamental) and is not a mode ringing; the same record with an 11.3 Hz line in the mold alone
+    (the beam's, 30× what the piston has there) still shows it."""
+    square = 3e-3 * np.sign(np.sin(W * T + 0.1))
+    piston = square + noise(11, 1e-6)
+    code, result = diagnose_csv(tmp_path, capsys, piston, LEVER * square + noise(12, 1e-6))
+    assert code == 0 and result["periodic"] and result["free_line"] is None
+    assert result["resonance_excited"] is False
+    ringing = 1e-4 * np.sin(2 * np.pi * 11.3 * T)
+    code, result = diagnose_csv(tmp_path, capsys, piston, LEVER * square + ringing + noise(12, 1e-6))
+    line = result["free_line"]
+    assert code == 0 and line is not None and line["frequency_hz"] == pytest.approx(11.3, abs=0.02)

@@ -293,9 +293,17 @@ def _from_acceleration(acc: HarmonicAnalysis) -> HarmonicAnalysis:
     return HarmonicAnalysis(acc.fundamental_hz, acc.window_s, float("nan"), harmonics, float("nan"))
 
 
-def _free_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float) -> FreeLine | None:
+def _free_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float, piston: NoiseFloor,
+               base_ratio: float) -> FreeLine | None:
     """The largest line of the mold's residual between ``f₀/2`` and ``top_hz``, away from the
-    harmonics, if it is significant and matters to the velocity."""
+    harmonics, if it is significant, matters to the velocity, and is the beam's own.
+
+    The beam's own: amplified from the piston's residual at that frequency by
+    more than :data:`RESONANCE_FACTOR` × the fundamental's ratio, the rule a
+    resonant harmonic meets. A line the piston carries as well (harmonics of
+    a square reference beyond the fitted orders, folded about the Nyquist
+    frequency; a hum in both sensors) passes through the lever, not a mode.
+    """
     f, amp = floor.spectrum.frequency_hz, floor.spectrum.amplitude
     band = floor.noise_bins & (f > 0.5 * analysis.fundamental_hz) & (f < top_hz)
     if not band.any():
@@ -304,6 +312,11 @@ def _free_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float) -> 
     snr = floor.snr(float(f[i]), float(amp[i]))
     share = float(f[i] / analysis.fundamental_hz * amp[i] / analysis.amplitude(1))
     if snr < SNR_THRESHOLD or share < VELOCITY_SHARE:
+        return None
+    # What the piston has there: its residual, or its floor where it has no line.
+    at_piston = max(float(np.interp(f[i], piston.spectrum.frequency_hz, piston.spectrum.amplitude)),
+                    piston.at(float(f[i])))
+    if not amp[i] > RESONANCE_FACTOR * base_ratio * at_piston:
         return None
     return FreeLine(float(f[i]), float(amp[i]), snr, share)
 
@@ -463,7 +476,8 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     shares = sorted(((h.order * h.amplitude / m1, h.frequency_hz) for h in ma.harmonics[1:]
                      if periodic and sig("mold", h.order)), reverse=True)
     recommended = [f for share, f in shares if share >= VELOCITY_SHARE]
-    free = None if mold_is_acceleration or not periodic else _free_line(floors["mold"], m_raw, top)
+    free = (None if mold_is_acceleration or not periodic
+            else _free_line(floors["mold"], m_raw, top, floors["piston"], base_ratio))
     t_data = None
     if periodic and reference is not None and np.isfinite(reference[window]).sum() > MIN_USABLE:
         r = harmonic_analysis(tg, reference, f0, periods=periods, end=hi, orders=(1,))

@@ -20,7 +20,7 @@ from moldosc.io import atomic_dir
 
 
 def cmd_diagnose(args) -> int:
-    from moldosc.analysis.diagnosis import SNR_THRESHOLD, diagnose_signals
+    from moldosc.analysis.diagnosis import SNR_THRESHOLD, VELOCITY_SHARE, diagnose_signals
     from moldosc.recordings import is_acceleration, read_recording, sample_times
 
     if args.mold and args.mold_acceleration:
@@ -103,8 +103,14 @@ def cmd_diagnose(args) -> int:
         print(f"  free (non-harmonic) line in the mold: {d.free_line.frequency_hz:.3f} Hz, "
               f"{1e3 * d.free_line.amplitude:.5f} mm, SNR {d.free_line.snr:.3g} (a lightly damped mode ringing)")
     elif not acc:
-        print("  no free (non-harmonic) line in the mold above the noise threshold")
-    print("  recommended filter frequencies: " + (", ".join(f"{f:.4g} Hz" for f in d.recommended_hz) or "none"))
+        print("  no free (non-harmonic) line of the beam's own in the mold above the noise threshold")
+    # A harmonic is worth a filter by what it adds to the mold's velocity, amplified by the beam or not.
+    cause = "" if not d.recommended_hz else (" (harmonics that the beam amplifies)" if d.resonance_excited and set(
+        d.resonant_orders) >= {round(f / d.fundamental_hz) for f in d.recommended_hz} else
+        f" (harmonics that add ≥ {100 * VELOCITY_SHARE:g} % each to the mold velocity's distortion, "
+        "whether the beam amplifies them or the piston carries them)")
+    print("  recommended filter frequencies: " + (", ".join(f"{f:.4g} Hz" for f in d.recommended_hz) or "none")
+          + cause)
     if d.reference_t is not None:
         print(f"  T = x_p/r at f₀ from the data: {d.reference_t.real:.4f} {d.reference_t.imag:+.4f}j "
               "(the recorded reference has no content at the harmonics, so T there needs --preset)")
