@@ -37,8 +37,9 @@ from typing import Any, TextIO
 
 from moldosc.errors import ConfigError, OutputError
 
-__all__ = ["FIGURE_SUFFIXES", "STDOUT", "TEXT_INPUT_BYTES", "atomic_dir", "atomic_path", "atomic_paths", "check_input_file",
-           "check_output_dir", "check_output_path", "is_stdout", "write_csv", "write_hdf5", "write_json", "write_text"]
+__all__ = ["FIGURE_SUFFIXES", "STDOUT", "TEXT_INPUT_BYTES", "atomic_dir", "atomic_path", "atomic_paths",
+           "check_input_file", "check_output_dir", "check_output_path", "is_stdout", "write_csv", "write_hdf5",
+           "write_json", "write_text"]
 
 #: Figure formats a figure output accepts (matplotlib picks the format from the suffix).
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")

@@ -139,12 +139,12 @@ class Parser(argparse.ArgumentParser):
     """argparse with the project's error form: one line, then where the options are listed;
     an option that takes one value may be given once."""
 
-    def add_argument(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+    def add_argument(self, *args, **kwargs):
         if args and args[0].startswith("-") and kwargs.get("action", "store") == "store":
             kwargs["action"] = _StoreOnce
         return super().add_argument(*args, **kwargs)
 
-    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+    def parse_known_args(self, args=None, namespace=None):
         parsed, rest = super().parse_known_args(args, namespace)
         # A subcommand's parser finishes first: its flags are the ones its errors may name.
         if not hasattr(parsed, "option_strings"):
