@@ -254,3 +254,66 @@ def test_a_coarser_beam_exports_and_runs(tmp_path):
     res = simulate_fmu(str(path), stop_time=0.5, step_size=DT, input=u, output=["x_p", "x_m"])
     # Spool centred (u = 0 instead of the holding command): the piston creeps, slowly.
     assert np.all(np.isfinite(res["x_m"])) and abs(res["x_p"][-1]) < 1e-2
+
+
+def test_outputs_are_readable_in_initialization_mode(exported, tmp_path):
+    """The outputs are InitialUnknowns: an importer may read them between enter and exit of Initialization
+    Mode. They are the static equilibrium of the parameters set so far, the values after exit."""
+    slave, vr, _ = _slave(exported["nucor-testbed", "p"], tmp_path)
+    outputs = [vr[name] for name in ("x_p", "x_m", "P_A", "P_B")]
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal([vr["r"]], [1e-3])
+    first = slave.getReal(outputs)
+    slave.setReal([vr["beam.mold_mass"]], [2400.0])
+    during = slave.getReal(outputs)
+    # The P loop's static error holds the piston a fraction of a micrometre off r.
+    assert abs(during[0] - 1e-3) < 1e-6 and during[2] != first[2], "a heavier mold: other pressures"
+    slave.exitInitializationMode()
+    assert slave.getReal(outputs) == during
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_a_state_saved_before_initialization_takes_its_parameters_back(exported, tmp_path):
+    slave, vr, _ = _slave(exported["nucor-testbed", "p"], tmp_path)
+    slave.setupExperiment(startTime=0.0)
+    slave.setReal([vr["controller.gain"]], [0.3])
+    before = slave.getFMUstate()
+    serialized = slave.serializeFMUstate(before)
+    slave.setReal([vr["controller.gain"]], [0.9])
+    slave.setFMUstate(before)
+    assert slave.getReal([vr["controller.gain"]]) == [0.3]
+    slave.setReal([vr["controller.gain"]], [0.9])
+    slave.setFMUstate(slave.deSerializeFMUstate(serialized))
+    assert slave.getReal([vr["controller.gain"]]) == [0.3]
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    t = 0.0
+    for _ in range(200):
+        slave.setReal([vr["r"]], [3e-3 * np.sin(2 * np.pi * 4.6 * t)])
+        slave.doStep(t, DT)
+        t += DT
+    ref = simulate(load_preset("nucor-testbed").with_section("operation", controller="p", gain=0.3), 0.2).signals
+    assert slave.getReal([vr["x_p"]])[0] == pytest.approx(ref["piston"][200], abs=1e-12)
+    slave.freeFMUstate(before)
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_the_valve_input_starts_at_the_holding_command(exported, tmp_path):
+    """Without a controller, `u` starts (in the model description and the instance) at the spool command that
+    holds the piston at rest: an importer that leaves it sees the piston stay, not creep."""
+    unzipped = extract(str(exported["nucor-testbed", "none"]), str(tmp_path / "md"))
+    start = float(next(v.start for v in read_model_description(unzipped).modelVariables if v.name == "u"))
+    slave, vr, _ = _slave(exported["nucor-testbed", "none"], tmp_path)
+    assert slave.getReal([vr["u"]]) == [start] and start != 0.0
+    _start(slave)
+    assert slave.getReal([vr["u"]]) == [start]
+    t = 0.0
+    for _ in range(2000):
+        slave.doStep(t, DT)
+        t += DT
+    assert abs(slave.getReal([vr["x_p"]])[0]) < 1e-9, "1 s with u left alone: the piston is where it started"
+    slave.terminate()
+    slave.freeInstance()

@@ -212,6 +212,11 @@ fn check_substeps(substeps: usize, period: f64, options: &Options) -> Result<()>
     })
 }
 
+/// Ends of [`Simulation::advance_to`] within this fraction of a sample period of a sample time are
+/// snapped onto it (0.5 ns at 2 kHz: far above any rounding of a communication time, far below
+/// anything physical).
+pub const SAMPLE_SNAP: f64 = 1e-6;
+
 /// Plant + controller + integrator.
 #[derive(Clone)]
 pub struct Simulation {
@@ -537,6 +542,11 @@ impl Simulation {
     /// an external command is held over the whole span.
     pub fn advance_to(&mut self, end: f64) -> Result<()> {
         let tol = 1e-9 * self.period;
+        // An end this close to a sample time is that sample time: how a caller forms its times (an FMI
+        // master's `t += h` drifts ~1e-10 s over 10⁶ steps) must not decide whether the sample there is
+        // taken before or after the caller's next input. Both sides then compute it as `k · period`.
+        let k = (end / self.period).round();
+        let end = if (end - k * self.period).abs() <= SAMPLE_SNAP * self.period { k * self.period } else { end };
         if !(end.is_finite() && end >= self.time - tol) {
             return Err(Error::argument(
                 "end time",

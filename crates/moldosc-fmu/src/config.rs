@@ -7,7 +7,8 @@
 //! always starts at the static equilibrium.
 
 use moldosc_core::control::registry::law_kind;
-use moldosc_core::spec::Timing;
+use moldosc_core::simulation::Simulation;
+use moldosc_core::spec::{ReferenceSpec, StartSpec, Timing};
 use moldosc_core::SimulationSpec;
 
 use crate::error::FmuError;
@@ -72,6 +73,27 @@ impl FmuConfig {
 
     pub fn gain(&self) -> f64 {
         self.spec.controller.gain.unwrap_or(f64::NAN)
+    }
+
+    /// The simulation an FMU of this config starts: at the static equilibrium that holds `value`
+    /// (the piston position without a controller, the reference with one), its input held.
+    pub fn initial_simulation(&self, value: f64) -> moldosc_core::Result<Simulation> {
+        let mut spec = self.spec.clone();
+        spec.reference = ReferenceSpec::Held { value };
+        spec.start = StartSpec::Equilibrium;
+        spec.controller.follow_reference = false;
+        spec.duration_s = None;
+        spec.build()
+    }
+
+    /// The input's start value: without a controller the spool command that holds the piston at
+    /// rest at the initial position 0 (an importer that leaves `u` alone sees no creep), else the
+    /// reference 0. NaN if the parameters make no plant (instantiation reports that).
+    pub fn input_start(&self) -> f64 {
+        match self.controller {
+            ControllerKind::None => self.initial_simulation(0.0).map_or(f64::NAN, |sim| sim.command()),
+            _ => 0.0,
+        }
     }
 
     /// The filters' common width `ζ` (the first filter's; all are set together).

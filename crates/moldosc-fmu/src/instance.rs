@@ -2,7 +2,6 @@
 //! simulation it steps. No C types here (see `api.rs`).
 
 use moldosc_core::simulation::{Reference, Simulation, Snapshot};
-use moldosc_core::spec::{ReferenceSpec, StartSpec};
 
 use crate::config::{ControllerKind, FmuConfig};
 use crate::error::FmuError;
@@ -20,12 +19,18 @@ pub enum Phase {
     Failed,
 }
 
-/// A saved instance state (`fmi2GetFMUstate`).
+/// A saved instance state (`fmi2GetFMUstate`): in any phase before
+/// termination, so also the parameters and input set before initialization
+/// (as the Reference-FMUs allow), and the simulation once there is one.
 #[derive(Debug, Clone)]
 pub struct SavedState {
-    snapshot: Snapshot,
+    spec: moldosc_core::SimulationSpec,
+    initial_piston: f64,
     input: f64,
-    last_command: f64,
+    input_set: bool,
+    phase: Phase,
+    /// The simulation's state and the last command, from fmi2ExitInitializationMode on.
+    running: Option<(Snapshot, f64)>,
 }
 
 pub struct Instance {
@@ -35,25 +40,34 @@ pub struct Instance {
     pub phase: Phase,
     start_time: f64,
     input: f64,
+    /// Whether the importer set the input (without a controller, an input never set is the
+    /// holding command of the parameters as they are at fmi2ExitInitializationMode).
+    input_set: bool,
     initial_piston: f64,
     sim: Option<Simulation>,
     /// Outputs at the current communication point.
     outputs: [f64; 8],
+    /// Outputs of the equilibrium the parameters set so far give, read in Initialization Mode
+    /// (they are InitialUnknowns); dropped when a parameter or the input changes.
+    provisional: Option<[f64; 8]>,
 }
 
 impl Instance {
     pub fn new(config: FmuConfig) -> Self {
         let variables = variables(&config);
+        let input = variables.iter().find(|v| v.role == Role::Input).and_then(|v| v.start).unwrap_or(0.0);
         Self {
             nominal: config.clone(),
             config,
             variables,
             phase: Phase::Instantiated,
             start_time: 0.0,
-            input: 0.0,
+            input,
+            input_set: false,
             initial_piston: 0.0,
             sim: None,
             outputs: [0.0; 8],
+            provisional: None,
         }
     }
 
@@ -84,18 +98,20 @@ impl Instance {
         self.start_time + self.sim.as_ref().map_or(0.0, |s| s.time())
     }
 
-    pub fn get_real(&self, vr: u32) -> Result<f64, FmuError> {
+    pub fn get_real(&mut self, vr: u32) -> Result<f64, FmuError> {
         let role = self.variable(vr)?.role;
+        if let (Role::Output(k), None) = (role, &self.sim) {
+            if self.phase != Phase::Initialization {
+                return Err(refused!("outputs are available from fmi2EnterInitializationMode on (state now {:?})",
+                                    self.phase));
+            }
+            return Ok(self.provisional_outputs()?[k]);
+        }
         let plant = &self.config.spec.plant;
         Ok(match role {
             Role::Time => self.time(),
             Role::Input => self.input,
-            Role::Output(k) => {
-                if self.sim.is_none() {
-                    return Err("outputs are available after fmi2ExitInitializationMode".into());
-                }
-                self.outputs[k]
-            }
+            Role::Output(k) => self.outputs[k],
             Role::Beam(i) => plant.beam.field(i).ok_or("beam parameter")?,
             Role::Servo(i) => plant.servo.field(i).ok_or("servo parameter")?,
             Role::Gain => self.config.gain(),
@@ -115,6 +131,8 @@ impl Instance {
                     return Err(refused!("{} cannot be set in state {:?}", v.name, self.phase));
                 }
                 self.input = value;
+                self.input_set = true;
+                self.provisional = None;
                 Ok(())
             }
             Causality::Parameter => {
@@ -133,6 +151,7 @@ impl Instance {
                     Role::InitialPiston => self.initial_piston = value,
                     _ => unreachable!("parameter role"),
                 }
+                self.provisional = None;
                 Ok(())
             }
             Causality::Independent | Causality::Output => Err(refused!("{} is an {:?}: it cannot be set", v.name, v.causality)),
@@ -153,28 +172,34 @@ impl Instance {
         if self.phase != Phase::Initialization {
             return Err(refused!("fmi2ExitInitializationMode is not allowed in state {:?}", self.phase));
         }
-        let sim = self.build().map_err(|e| format!("the parameters do not make a plant: {e}"))?;
+        let sim = self.build()?;
+        if self.config.controller == ControllerKind::None && !self.input_set {
+            self.input = sim.command();
+        }
         self.sim = Some(sim);
         self.refresh_outputs()?;
+        self.provisional = None;
         self.phase = Phase::StepComplete;
         Ok(())
     }
 
-    fn build(&self) -> moldosc_core::Result<Simulation> {
-        let mut spec = self.config.spec.clone();
+    fn build(&self) -> Result<Simulation, FmuError> {
         // Without a controller the equilibrium holds the piston where asked; with one, at the input r.
         let value = if self.config.controller == ControllerKind::None { self.initial_piston } else { self.input };
-        spec.reference = ReferenceSpec::Held { value };
-        spec.start = StartSpec::Equilibrium;
-        spec.controller.follow_reference = false;
-        spec.duration_s = None;
-        spec.build()
+        self.config.initial_simulation(value).map_err(|e| format!("the parameters do not make a plant: {e}").into())
+    }
+
+    fn provisional_outputs(&mut self) -> Result<[f64; 8], FmuError> {
+        if let Some(outputs) = self.provisional {
+            return Ok(outputs);
+        }
+        let outputs = outputs_of(&self.build()?)?;
+        self.provisional = Some(outputs);
+        Ok(outputs)
     }
 
     fn refresh_outputs(&mut self) -> Result<(), FmuError> {
-        let sim = self.sim.as_ref().ok_or("no simulation")?;
-        let o = sim.outputs()?;
-        self.outputs = [o.piston, o.mold, o.mold_velocity, o.pressure_a, o.pressure_b, o.spool, o.beam_force, sim.command()];
+        self.outputs = outputs_of(self.sim.as_ref().ok_or("no simulation")?)?;
         Ok(())
     }
 
@@ -192,13 +217,14 @@ impl Instance {
         }
         let controller = self.config.controller;
         let input = self.input;
-        let start = self.start_time;
         let sim = self.sim.as_mut().ok_or("no simulation")?;
+        // From the FMU's own clock, not the master's `t` (equal to within rounding, checked above).
+        let end = sim.time() + h;
         let result = match controller {
             ControllerKind::None => sim.set_command(input),
             _ => sim.set_reference(Reference::Held(input)),
         }
-        .and_then(|_| sim.advance_to(t + h - start));
+        .and_then(|_| sim.advance_to(end));
         if let Err(e) = result {
             self.phase = Phase::Failed;
             return Err(refused!("step from t = {t} s by {h} s failed: {e}"));
@@ -215,75 +241,143 @@ impl Instance {
     }
 
     pub fn save(&self) -> Result<SavedState, FmuError> {
-        let sim = self.sim.as_ref().ok_or("the FMU state can be saved after fmi2ExitInitializationMode")?;
+        if self.phase == Phase::Terminated {
+            return Err(refused!("fmi2GetFMUstate is not allowed in state {:?}", self.phase));
+        }
         Ok(SavedState {
-            snapshot: sim.snapshot(),
+            spec: self.config.spec.clone(),
+            initial_piston: self.initial_piston,
             input: self.input,
-            last_command: self.outputs[7],
+            input_set: self.input_set,
+            phase: if self.phase == Phase::Failed { Phase::StepComplete } else { self.phase },
+            running: self.sim.as_ref().map(|sim| (sim.snapshot(), self.outputs[7])),
         })
     }
 
+    /// `fmi2SetFMUstate`: the instance as it was when `saved` was taken, in
+    /// any phase before termination (a state saved before initialization
+    /// takes the instance back there; one saved after it builds the
+    /// simulation of its parameters if this instance has none yet).
     pub fn restore(&mut self, saved: &SavedState) -> Result<(), FmuError> {
-        if !matches!(self.phase, Phase::StepComplete | Phase::Failed) {
+        if self.phase == Phase::Terminated {
             return Err(refused!("fmi2SetFMUstate is not allowed in state {:?}", self.phase));
         }
-        let sim = self.sim.as_mut().ok_or("no simulation")?;
-        sim.restore(&saved.snapshot)?;
+        let config = FmuConfig::new(saved.spec.clone())?;
+        if config.controller != self.config.controller {
+            return Err("fmi2SetFMUstate: the state belongs to an FMU with another controller".into());
+        }
+        let (phase, sim_before) = (self.phase, self.sim.take());
+        self.config = config;
+        self.initial_piston = saved.initial_piston;
         self.input = saved.input;
+        self.input_set = saved.input_set;
+        self.provisional = None;
+        let Some((snapshot, last_command)) = &saved.running else {
+            self.phase = saved.phase;
+            return Ok(());
+        };
+        let mut sim = match sim_before {
+            Some(sim) => sim,
+            None => self.build().inspect_err(|_| self.phase = phase)?,
+        };
+        sim.restore(snapshot)?;
+        self.sim = Some(sim);
         self.phase = Phase::StepComplete;
         self.refresh_outputs()?;
-        self.outputs[7] = saved.last_command;
+        self.outputs[7] = *last_command;
         Ok(())
     }
 }
 
+fn outputs_of(sim: &Simulation) -> Result<[f64; 8], FmuError> {
+    let o = sim.outputs()?;
+    Ok([o.piston, o.mold, o.mold_velocity, o.pressure_a, o.pressure_b, o.spool, o.beam_force, sim.command()])
+}
+
+/// Version of [`SavedState::to_bytes`]'s layout (1: the simulation only; 2: with parameters and phase).
+const STATE_FORMAT: u64 = 2;
+
 impl SavedState {
-    /// Little-endian bytes: time, command, filter output, samples, input,
-    /// last command, then the lengths and values of state and controller.
+    /// Little-endian words: the format, the spec's JSON (length, bytes padded
+    /// to 8), initial piston, input, whether it was set, phase, then whether
+    /// a simulation runs and, if so, time, command, filter output, samples,
+    /// last command and the lengths and values of state and controller.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let s = &self.snapshot;
         let mut out = Vec::new();
-        for v in [s.time, s.command, s.filter_output, self.input, self.last_command] {
-            out.extend_from_slice(&v.to_le_bytes());
+        let word = |out: &mut Vec<u8>, w: u64| out.extend_from_slice(&w.to_le_bytes());
+        word(&mut out, STATE_FORMAT);
+        let spec = self.spec.to_json().into_bytes();
+        word(&mut out, spec.len() as u64);
+        out.extend_from_slice(&spec);
+        out.resize(out.len().div_ceil(8) * 8, 0);
+        for v in [self.initial_piston, self.input] {
+            word(&mut out, v.to_bits());
         }
-        out.extend_from_slice(&s.samples.to_le_bytes());
-        for part in [&s.state, &s.controller] {
-            out.extend_from_slice(&(part.len() as u64).to_le_bytes());
-            for v in part.iter() {
-                out.extend_from_slice(&v.to_le_bytes());
+        word(&mut out, u64::from(self.input_set));
+        word(&mut out, self.phase as u64);
+        word(&mut out, u64::from(self.running.is_some()));
+        if let Some((s, last_command)) = &self.running {
+            for v in [s.time, s.command, s.filter_output, *last_command] {
+                word(&mut out, v.to_bits());
+            }
+            word(&mut out, s.samples);
+            for part in [&s.state, &s.controller] {
+                word(&mut out, part.len() as u64);
+                part.iter().for_each(|v| word(&mut out, v.to_bits()));
             }
         }
         out
     }
 
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, FmuError> {
-        let mut words = bytes.chunks_exact(8).map(|c| <[u8; 8]>::try_from(c).expect("8 bytes"));
         if bytes.len() % 8 != 0 {
-            return Err(refused!("serialized state of {} bytes: not a whole number of values", bytes.len()));
+            return Err(refused!("serialized state of {} bytes: not a whole number of words", bytes.len()));
         }
-        let mut f = || words.next().map(f64::from_le_bytes).ok_or(FmuError::from("serialized state too short"));
-        let (time, command, filter_output, input, last_command) = (f()?, f()?, f()?, f()?, f()?);
-        let samples = f()?.to_bits();
-        let mut vector = || -> Result<Vec<f64>, FmuError> {
-            let len = f()?.to_bits() as usize;
-            if len > bytes.len() / 8 {
-                return Err("serialized state: corrupt length".into());
-            }
-            (0..len).map(|_| f()).collect()
+        let mut at = 0usize;
+        let mut word = || -> Result<u64, FmuError> {
+            let w = bytes.get(at..at + 8).ok_or("serialized state too short")?;
+            at += 8;
+            Ok(u64::from_le_bytes(w.try_into().expect("8 bytes")))
         };
-        let state = vector()?;
-        let controller = vector()?;
-        Ok(Self {
-            snapshot: Snapshot {
-                time,
-                command,
-                filter_output,
-                state,
-                controller,
-                samples,
-            },
-            input,
-            last_command,
-        })
+        let format = word()?;
+        if format != STATE_FORMAT {
+            return Err(refused!("serialized state of format {format}: this FMU reads format {STATE_FORMAT}"));
+        }
+        let len = usize::try_from(word()?).map_err(|_| "serialized state: corrupt length")?;
+        let text = bytes.get(at..at.saturating_add(len)).ok_or("serialized state: corrupt length")?;
+        let spec = moldosc_core::SimulationSpec::from_json(
+            std::str::from_utf8(text).map_err(|_| "serialized state: the spec is not UTF-8")?,
+        )?;
+        at += len.div_ceil(8) * 8;
+        let mut word = || -> Result<u64, FmuError> {
+            let w = bytes.get(at..at + 8).ok_or("serialized state too short")?;
+            at += 8;
+            Ok(u64::from_le_bytes(w.try_into().expect("8 bytes")))
+        };
+        let (initial_piston, input) = (f64::from_bits(word()?), f64::from_bits(word()?));
+        let input_set = word()? != 0;
+        let phase = match word()? {
+            0 => Phase::Instantiated,
+            1 => Phase::Initialization,
+            2 => Phase::StepComplete,
+            other => return Err(refused!("serialized state: phase {other} is not one a state is saved in")),
+        };
+        let running = if word()? == 0 {
+            None
+        } else {
+            let mut f = || word().map(f64::from_bits);
+            let (time, command, filter_output, last_command) = (f()?, f()?, f()?, f()?);
+            let samples = word()?;
+            let mut vector = || -> Result<Vec<f64>, FmuError> {
+                let n = usize::try_from(word()?).map_err(|_| "serialized state: corrupt length")?;
+                if n > bytes.len() / 8 {
+                    return Err("serialized state: corrupt length".into());
+                }
+                (0..n).map(|_| word().map(f64::from_bits)).collect()
+            };
+            let (state, controller) = (vector()?, vector()?);
+            Some((Snapshot { time, command, filter_output, state, controller, samples }, last_command))
+        };
+        Ok(Self { spec, initial_piston, input, input_set, phase, running })
     }
 }

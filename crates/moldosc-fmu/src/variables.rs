@@ -79,7 +79,7 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
         causality: Causality::Input,
         unit: "m",
         description: description.into(),
-        start: Some(0.0),
+        start: Some(config.input_start()),
         role: Role::Input,
     });
     for (k, (name, unit, description)) in OUTPUTS.iter().enumerate() {
