@@ -173,7 +173,10 @@ def test_fuzzed_packets_are_counted_and_ignored():
             sent["stale"] += 1
     s.sendto(_command(12, float("nan")), addr)
     sent["malformed"] += 1
-    time.sleep(0.2)
+    # The loop reads what has arrived at each step; on a busy machine that takes longer than 0.2 s.
+    deadline = time.monotonic() + 20.0
+    while session.status()["packets"]["received"] < 402 and time.monotonic() < deadline:
+        time.sleep(0.05)
     status = session.stop()
     p = status["packets"]
     for key, count in sent.items():
