@@ -152,7 +152,16 @@ def test_fuzzed_packets_are_counted_and_ignored():
     rng = random.Random(3)
     s.sendto(_command(10, 1e-5), addr)
     sent = {"truncated": 0, "malformed": 0, "out_of_range": 0, "duplicate": 0, "stale": 0}
+    def drained(count):
+        # The loop reads what has arrived at each step; pace the sender so the socket's buffer (~250 such
+        # datagrams) never overflows while a busy machine keeps the loop from running.
+        deadline = time.monotonic() + 20.0
+        while session.status()["packets"]["received"] < count and time.monotonic() < deadline:
+            time.sleep(0.01)
+
     for i in range(400):
+        if i % 50 == 0:
+            drained(i + 1)
         kind = i % 5
         if kind == 0:
             s.sendto(bytes(rng.randrange(256) for _ in range(rng.choice([0, 1, 7, 23, 25, 80, 600]))), addr)
@@ -173,10 +182,7 @@ def test_fuzzed_packets_are_counted_and_ignored():
             sent["stale"] += 1
     s.sendto(_command(12, float("nan")), addr)
     sent["malformed"] += 1
-    # The loop reads what has arrived at each step; on a busy machine that takes longer than 0.2 s.
-    deadline = time.monotonic() + 20.0
-    while session.status()["packets"]["received"] < 402 and time.monotonic() < deadline:
-        time.sleep(0.05)
+    drained(402)
     status = session.stop()
     p = status["packets"]
     for key, count in sent.items():
