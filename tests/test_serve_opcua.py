@@ -375,3 +375,63 @@ def test_a_certificate_folder_the_server_should_not_use_is_refused_before_start(
     (tmp_path / "file").write_text("")
     with pytest.raises(ConfigError, match="not a directory"):
         check_cert_dir(tmp_path / "file")
+
+
+def test_a_write_of_the_wrong_type_or_a_bad_status_is_refused_before_it_is_applied(served):
+    """A Boolean or an Int32 to a Double input was applied, then answered BadTypeMismatch by asyncua's own
+    check; a value whose status is Bad (a failed sensor upstream) was applied as if good."""
+    session, server, endpoint, tmp = served
+    session.realtime.reset()  # the loop tests before this one end with Stop
+    session.realtime.start()
+
+    async def scenario():
+        client = await _connect(endpoint, tmp)
+        try:
+            _, node = await _nodes(client)
+            u, applied = await node("Inputs", "u"), await node("Measurements", "u_applied")
+            await u.write_value(2e-5)
+            await asyncio.sleep(0.05)
+            for wrong in (ua.Variant(True, ua.VariantType.Boolean), ua.Variant(0, ua.VariantType.Int32),
+                          ua.Variant([1e-5], ua.VariantType.Double)):
+                (status,) = await client.uaclient.write_attributes([u.nodeid], [ua.DataValue(wrong)])
+                assert status.name == "BadTypeMismatch", (wrong, status)
+            bad = ua.DataValue(ua.Variant(1e-5, ua.VariantType.Double),
+                               StatusCode=ua.StatusCode(ua.StatusCodes.BadSensorFailure))
+            (status,) = await client.uaclient.write_attributes([u.nodeid], [bad])
+            assert status.name == "BadWriteNotSupported"
+            await asyncio.sleep(0.05)
+            assert await applied.read_value() == pytest.approx(2e-5), "none of them reached the valve"
+        finally:
+            await client.disconnect()
+
+    asyncio.run(scenario())
+
+
+def test_a_request_of_20000_writes_is_capped_and_the_loop_keeps_its_pace(served):
+    """One WriteRequest with 20 000 writes of an input froze the loop 5.8 s: now the first MAX_INPUT_WRITES are
+    taken (the last of them wins), the rest answered BadTooManyOperations, and the loop steps on."""
+    from moldosc.serve.opcua import MAX_INPUT_WRITES
+
+    session, server, endpoint, tmp = served
+    session.realtime.reset()  # the loop tests before this one end with Stop
+    session.realtime.start()
+
+    async def scenario():
+        client = await _connect(endpoint, tmp)
+        try:
+            _, node = await _nodes(client)
+            u, applied = await node("Inputs", "u"), await node("Measurements", "u_applied")
+            values = [1e-6 * (k % 20) for k in range(20_000)]
+            steps0 = session.status()["steps"]
+            results = await client.uaclient.write_attributes(
+                [u.nodeid] * len(values), [ua.DataValue(ua.Variant(v, ua.VariantType.Double)) for v in values])
+            assert [r.name for r in results[:MAX_INPUT_WRITES]] == ["Good"] * MAX_INPUT_WRITES
+            assert {r.name for r in results[MAX_INPUT_WRITES:]} == {"BadTooManyOperations"}
+            await asyncio.sleep(0.1)
+            assert await applied.read_value() == pytest.approx(values[MAX_INPUT_WRITES - 1])
+            assert session.status()["steps"] > steps0 + 50
+        finally:
+            await client.disconnect()
+
+    asyncio.run(scenario())
+    assert session.status()["error"] is None

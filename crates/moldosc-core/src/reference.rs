@@ -56,6 +56,18 @@ impl FrequencySchedule {
         Ok(Self { breakpoints, phases })
     }
 
+    /// From `t` on, the constant frequency `frequency_hz` (a step at `t`),
+    /// phase-continuous with this schedule. What lies before `t` is dropped:
+    /// however often the frequency is changed, the schedule is one point
+    /// (a served plant's operator changing it 20 000 times must not make each
+    /// step slower).
+    pub fn stepped_at(&self, t: f64, frequency_hz: f64) -> Result<Self> {
+        if !(t.is_finite() && t >= 0.0 && frequency_hz.is_finite() && frequency_hz > 0.0) {
+            return Err(Error::argument("frequency step", format!("{frequency_hz} Hz at {t} s"), "finite, > 0"));
+        }
+        Ok(Self { breakpoints: vec![(t, frequency_hz)], phases: vec![self.phase(t)] })
+    }
+
     pub fn breakpoints(&self) -> &[(f64, f64)] {
         &self.breakpoints
     }
@@ -84,7 +96,10 @@ impl FrequencySchedule {
     /// `θ(t) = 2π ∫₀ᵗ f dt` \[rad\].
     pub fn phase(&self, t: f64) -> f64 {
         match self.segment(t) {
-            None => TAU * self.breakpoints[0].1 * t,
+            // Before the first point the first frequency holds (phases[0] = 2π f₀ t₀ for a schedule
+            // from `new`, where t₀ is 0 for every schedule the configurations write).
+            None if self.breakpoints[0].0 == 0.0 => TAU * self.breakpoints[0].1 * t,
+            None => self.phases[0] + TAU * self.breakpoints[0].1 * (t - self.breakpoints[0].0),
             Some(k) => {
                 let (tk, fk) = self.breakpoints[k];
                 let dt = t - tk;
@@ -176,5 +191,32 @@ impl Reference {
         } else {
             Err(Error::argument("reference", format!("{self:?}"), "finite, amplitude >= 0, frequencies > 0"))
         }
+    }
+}
+
+#[cfg(test)]
+mod stepped_schedules {
+    use super::*;
+
+    #[test]
+    fn a_stepped_schedule_is_one_point_and_continues_the_phase() {
+        // 10⁵ changes, each at a later time: the schedule stays one point, and its phase is the
+        // integral of the frequency over the whole history (the sum of the constant pieces).
+        let mut schedule = FrequencySchedule::constant(4.6).unwrap();
+        let mut expected = 0.0;
+        let (mut t, mut f) = (0.0, 4.6);
+        for k in 0..100_000 {
+            let next = t + 1e-3;
+            expected += TAU * f * (next - t);
+            t = next;
+            f = 4.0 + (k % 7) as f64 * 0.1;
+            let before = schedule.phase(t);
+            schedule = schedule.stepped_at(t, f).unwrap();
+            assert_eq!(schedule.phase(t), before, "continuous at the step");
+            assert_eq!(schedule.breakpoints().len(), 1);
+        }
+        assert!((schedule.phase(t) - expected).abs() < 1e-9 * expected, "{} vs {expected}", schedule.phase(t));
+        assert!((schedule.phase(t + 0.5) - schedule.phase(t) - TAU * f * 0.5).abs() < 1e-9);
+        assert!(schedule.stepped_at(t, f64::NAN).is_err());
     }
 }

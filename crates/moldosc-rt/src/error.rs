@@ -25,6 +25,9 @@ pub enum RealtimeError {
     Stopped,
     #[error("the real-time loop did not answer")]
     NoAnswer,
+    /// More requests (run, reset, save, restore) wait than the loop takes in a step.
+    #[error("the real-time loop is busy: {0} requests wait already; try again")]
+    Busy(usize),
     #[error("the filters belong to the external controller")]
     FiltersAreExternal,
     #[error("zeta {0}: must be in (0, 1]")]

@@ -10,13 +10,13 @@
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use moldosc_core::simulation::{
-    FrequencySchedule, Oscillation, Reference, Sample, Simulation, Snapshot,
+    Oscillation, Reference, Sample, Simulation, Snapshot,
 };
 
 use crate::error::{RealtimeError, Result};
@@ -33,6 +33,10 @@ pub const LATE_FRACTION: f64 = 0.1;
 
 /// Below this the loop spins instead of sleeping (sleep overshoots by ~60 µs).
 const SPIN: Duration = Duration::from_micros(150);
+
+/// Most run/reset/save/restore requests waiting for the loop; one more is refused as busy (the loop
+/// takes them all at its next step, so only a flood fills it).
+const REQUEST_QUEUE: usize = 16;
 
 #[derive(Debug, Clone)]
 pub struct RealtimeOptions {
@@ -99,6 +103,10 @@ struct Exchange {
     latest: Option<Sample>,
     /// A command written by a client other than UDP (OPC UA, Python).
     written_command: Option<f64>,
+    /// The latest reference amplitude and frequency asked for, and filter width: a new value
+    /// replaces one the loop has not taken yet, so any number of writes costs the loop one change.
+    oscillation: Option<(f64, f64)>,
+    zeta: Option<f64>,
     recording: Vec<[f64; 9]>,
 }
 
@@ -106,7 +114,7 @@ struct Exchange {
 pub struct Runner {
     exchange: Arc<Mutex<Exchange>>,
     stop: Arc<AtomicBool>,
-    requests: Sender<Request>,
+    requests: SyncSender<Request>,
     thread: Option<JoinHandle<()>>,
     udp_address: Option<SocketAddr>,
     initial: Snapshot,
@@ -147,10 +155,12 @@ impl Runner {
             status: Status::default(),
             latest: None,
             written_command: None,
+            oscillation: None,
+            zeta: None,
             recording: Vec::new(),
         }));
         let stop = Arc::new(AtomicBool::new(false));
-        let (requests, inbox) = mpsc::channel();
+        let (requests, inbox) = mpsc::sync_channel(REQUEST_QUEUE);
         let initial = sim.snapshot();
         let worker = Worker {
             sim,
@@ -185,7 +195,10 @@ impl Runner {
     }
 
     fn send(&self, r: Request) -> Result<()> {
-        self.requests.send(r).map_err(|_| RealtimeError::Stopped)
+        self.requests.try_send(r).map_err(|e| match e {
+            TrySendError::Full(_) => RealtimeError::Busy(REQUEST_QUEUE),
+            TrySendError::Disconnected(_) => RealtimeError::Stopped,
+        })
     }
 
     /// Runs (`true`) or pauses the stepping; the clock restarts from now.
@@ -217,7 +230,8 @@ impl Runner {
         if !(zeta.is_finite() && zeta > 0.0 && zeta <= 1.0) {
             return Err(RealtimeError::Zeta(zeta));
         }
-        self.send(Request::FilterZeta(zeta))
+        lock(&self.exchange).zeta = Some(zeta);
+        Ok(())
     }
 
     /// Changes the internal reference to `amplitude` \[m\] at `frequency_hz`
@@ -233,7 +247,8 @@ impl Runner {
         {
             return Err(RealtimeError::Oscillation { amplitude, frequency_hz });
         }
-        self.send(Request::Oscillation(amplitude, frequency_hz))
+        lock(&self.exchange).oscillation = Some((amplitude, frequency_hz));
+        Ok(())
     }
 
     /// Writes the spool command (external mode; UDP commands write it too).
@@ -306,6 +321,16 @@ impl Worker {
                     k = 0;
                 }
             }
+            let (oscillation, zeta) = {
+                let mut x = lock(&self.exchange);
+                (x.oscillation.take(), x.zeta.take())
+            };
+            if let Some((amplitude, frequency)) = oscillation {
+                self.handle(Request::Oscillation(amplitude, frequency));
+            }
+            if let Some(zeta) = zeta {
+                self.handle(Request::FilterZeta(zeta));
+            }
             if !self.status.running {
                 std::thread::sleep(Duration::from_millis(1));
                 self.publish();
@@ -369,17 +394,11 @@ impl Worker {
             }
             Request::Oscillation(amplitude, frequency) => {
                 let t = self.sim.time();
-                if let Reference::Oscillation(o) = self.sim.reference().clone() {
-                    let mut points = o.frequency.breakpoints().to_vec();
-                    points.retain(|&(tk, _)| tk <= t);
-                    points.push((t, o.frequency.frequency_hz(t)));
-                    points.push((t, frequency));
-                    if let Ok(schedule) = FrequencySchedule::new(points) {
-                        let _ = self.sim.set_reference(Reference::Oscillation(Oscillation {
-                            amplitude,
-                            frequency: schedule,
-                            ..o
-                        }));
+                if let Reference::Oscillation(o) = self.sim.reference() {
+                    // One point from now on, whatever was set before: O(1) per step however many writes.
+                    if let Ok(schedule) = o.frequency.stepped_at(t, frequency) {
+                        let changed = Oscillation { amplitude, frequency: schedule, ..o.clone() };
+                        let _ = self.sim.set_reference(Reference::Oscillation(changed));
                     }
                 }
                 false

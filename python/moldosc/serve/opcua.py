@@ -30,6 +30,9 @@ log = logging.getLogger("moldosc.opcua")
 USERS_ENV = "MOLDOSC_OPCUA_USERS"
 
 NAMESPACE = "urn:moldosc:testbed"
+#: Most writes to the inputs one WriteRequest may make (a filter width costs a design check each);
+#: the rest are answered BadTooManyOperations.
+MAX_INPUT_WRITES = 16
 UNECE = "http://www.opcfoundation.org/UA/units/un/cefact"
 #: unit → (UNECE common code, display name)
 UNITS = {"m": ("MTR", "m"), "m/s": ("MTS", "m/s"), "Pa": ("PAL", "Pa"), "s": ("SEC", "s"), "Hz": ("HTZ", "Hz"),
@@ -463,21 +466,40 @@ class OpcUaServer:
             await server.stop()
 
     def _install_write_checks(self, server, ua) -> None:
-        """Writes to the inputs are checked before they are stored: NaN or a
-        value outside its physical range gets BadOutOfRange and is not applied."""
+        """Writes to the inputs are checked before they are stored or applied:
+        a value that is not a Double gets BadTypeMismatch, one with a status
+        other than Good BadWriteNotSupported, NaN or a value outside its
+        physical range BadOutOfRange; the inputs of one request beyond
+        :data:`MAX_INPUT_WRITES` get BadTooManyOperations."""
         service = server.iserver.attribute_service
         original = service.write
         realtime = self.session.realtime
 
         async def write(params, user=None):
             verdicts: list[object] = []  # None: passed on to the server; else the refusal's status
+            inputs = 0
             for wv in params.NodesToWrite:
                 spec = self._inputs.get(wv.NodeId)
                 if spec is None or wv.AttributeId != ua.AttributeIds.Value:
                     verdicts.append(None)
                     continue
+                inputs += 1
+                if inputs > MAX_INPUT_WRITES:
+                    verdicts.append(ua.StatusCode(ua.StatusCodes.BadTooManyOperations))
+                    continue
                 what, lo, hi = spec
-                value = wv.Value.Value.Value if wv.Value and wv.Value.Value else None
+                variant = wv.Value.Value if wv.Value else None
+                if variant is None or variant.VariantType != ua.VariantType.Double or variant.is_array:
+                    log.warning("OPC UA: write to %s refused: %s, not a Double", what,
+                                "no value" if variant is None else variant.VariantType.name)
+                    verdicts.append(ua.StatusCode(ua.StatusCodes.BadTypeMismatch))
+                    continue
+                status = wv.Value.StatusCode
+                if status is not None and not status.is_good():
+                    log.warning("OPC UA: write to %s refused: its status is %s", what, status.name)
+                    verdicts.append(ua.StatusCode(ua.StatusCodes.BadWriteNotSupported))
+                    continue
+                value = variant.Value
                 if not isinstance(value, (int, float)) or not math.isfinite(value) or not lo <= value <= hi:
                     log.warning("OPC UA: write of %r to %s refused (allowed [%g, %g])", value, what, lo, hi)
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
