@@ -129,7 +129,8 @@ def test_wrong_password_anonymous_and_insecure_are_refused(served):
         asyncio.run(attempt(password="wrong"))
     with pytest.raises(ua.UaStatusCodeError):  # anonymous: the identity token is rejected
         asyncio.run(attempt(user=None))
-    with pytest.raises(ua.UaError, match="No matching endpoints"):  # the server offers no insecure endpoint
+    # The server offers no insecure endpoint and refuses the session the client tries on its None channel.
+    with pytest.raises(ua.UaError, match="BadSecurityPolicyRejected"):
         asyncio.run(attempt(secure=False))
     assert server.refused_logins >= before + 1
 
@@ -435,3 +436,64 @@ def test_a_request_of_20000_writes_is_capped_and_the_loop_keeps_its_pace(served)
 
     asyncio.run(scenario())
     assert session.status()["error"] is None
+
+
+def test_no_session_on_an_unencrypted_channel(served):
+    """asyncua opens a None channel for discovery, and a client that skips the endpoint check could create and
+    activate a session on it (reading and writing, the password in clear). Only GetEndpoints is answered there;
+    CreateSession gets BadSecurityPolicyRejected unless the server runs with --allow-insecure."""
+    session, server, endpoint, tmp = served
+
+    async def attempt():
+        client = Client(endpoint)
+        client.set_user("operator")
+        client.set_password(USERS["operator"])
+        await client.connect_socket()
+        try:
+            await client.send_hello()
+            await client.open_secure_channel()
+            endpoints = await client.get_endpoints()  # discovery is what the None channel is for
+            assert endpoints and all(e.SecurityMode == ua.MessageSecurityMode.SignAndEncrypt for e in endpoints)
+            # What asyncua's Client would refuse to do, straight through its protocol layer.
+            params = ua.CreateSessionParameters()
+            params.ClientDescription = ua.ApplicationDescription(ApplicationUri="urn:attacker",
+                                                                 ApplicationType=ua.ApplicationType.Client)
+            params.EndpointUrl, params.SessionName = endpoint, "attacker"
+            params.ClientNonce, params.RequestedSessionTimeout = os.urandom(32), 60000.0
+            await client.uaclient.create_session(params)
+            activate = ua.ActivateSessionParameters()
+            activate.UserIdentityToken = ua.UserNameIdentityToken(UserName="operator",
+                                                                  Password=USERS["operator"].encode())
+            activate.UserIdentityToken.PolicyId = "username"
+            await client.uaclient.activate_session(activate)
+            return await client.uaclient.read(ua.ReadParameters(NodesToRead=[ua.ReadValueId(
+                NodeId=ua.NodeId(ua.ObjectIds.Server_ServerStatus_State), AttributeId=ua.AttributeIds.Value)]))
+        finally:
+            client.disconnect_socket()
+
+    with pytest.raises(ua.UaStatusCodeError, match="BadSecurityPolicyRejected"):
+        asyncio.run(attempt())
+
+
+def test_allow_insecure_lets_a_plain_session_in(tmp_path):
+    """The opposite door, for a trusted lab network: with allow_insecure the None endpoint is offered and a
+    plain client logs in (the rule above marks servers one by one; this one is not marked)."""
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server",
+                                               allow_insecure=True))
+    server.start()
+
+    async def plain():
+        client = await _connect(endpoint, tmp_path, secure=False)
+        try:
+            _, node = await _nodes(client)
+            return await (await node("Status", "steps")).read_value()
+        finally:
+            await client.disconnect()
+
+    try:
+        assert asyncio.run(plain()) > 0
+    finally:
+        server.stop()
+        session.stop()

@@ -348,6 +348,8 @@ class OpcUaServer:
         from asyncua.crypto.cert_gen import setup_self_signed_certificate
         from asyncua.crypto.permission_rules import User, UserRole
         from asyncua.server.user_managers import UserManager
+
+        from moldosc.serve.secure_channels import require_encrypted_sessions
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
         outer = self
@@ -377,6 +379,12 @@ class OpcUaServer:
         if self.options.allow_insecure:
             policies.append(ua.SecurityPolicyType.NoSecurity)
         server.set_security_policy(policies)
+        if not self.options.allow_insecure:
+            def refused_plain_session(peer: str) -> None:
+                log.warning("OPC UA: session on an unencrypted channel refused (peer %s)", peer)
+                outer.refused_logins += 1
+
+            require_encrypted_sessions(server.iserver, refused_plain_session)
         tokens: list[type] = [ua.UserNameIdentityToken]
         if self.options.allow_anonymous:
             tokens.append(ua.AnonymousIdentityToken)

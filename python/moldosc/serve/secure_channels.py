@@ -1,0 +1,52 @@
+"""No OPC UA session on an unencrypted channel (OPC UA Part 2 §4.2, Part 4 §5.6.2).
+
+An asyncua server accepts a channel with the None security policy whatever
+endpoints it offers: a client needs one for discovery (GetEndpoints). But it
+also lets a session be created and activated on that channel, so a client
+that skips its own endpoint check reads and writes the plant with the
+password in clear. A server marked by :func:`require_encrypted_sessions`
+answers CreateSession and ActivateSession on such a channel with
+``BadSecurityPolicyRejected`` and counts the refusal; discovery still works.
+
+asyncua has no hook for this: the binary server builds one
+``UaProcessor`` per connection, and this module makes it build the subclass
+below instead (for every server of the process; the rule itself applies only
+to the servers marked).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+from asyncua import ua
+from asyncua.common.utils import ServiceError
+from asyncua.server import binary_server_asyncio
+from asyncua.server.uaprocessor import UaProcessor
+
+__all__ = ["require_encrypted_sessions"]
+
+log = logging.getLogger("moldosc.serve")
+
+_NONE_POLICY = "http://opcfoundation.org/UA/SecurityPolicy#None"
+_SESSION_REQUESTS = {ua.NodeId(ua.ObjectIds.CreateSessionRequest_Encoding_DefaultBinary),
+                     ua.NodeId(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary)}
+#: Attribute of an asyncua InternalServer holding the refusal callback of a marked server.
+_MARK = "_moldosc_refuse_plain_session"
+
+
+class _SessionsOnEncryptedChannels(UaProcessor):
+    async def _process_message(self, typeid, requesthdr, seqhdr, body):
+        refuse: Callable[[str], None] | None = getattr(self.iserver, _MARK, None)
+        if refuse is not None and typeid in _SESSION_REQUESTS and \
+                self._connection.security_policy.URI == _NONE_POLICY:
+            refuse(str(self.name))
+            raise ServiceError(ua.StatusCodes.BadSecurityPolicyRejected)
+        return await super()._process_message(typeid, requesthdr, seqhdr, body)
+
+
+def require_encrypted_sessions(iserver, on_refusal: Callable[[str], None]) -> None:
+    """Refuse sessions on unencrypted channels of the server whose InternalServer is ``iserver``;
+    ``on_refusal(peer)`` is called for each refusal (before the answer is sent)."""
+    setattr(iserver, _MARK, on_refusal)
+    binary_server_asyncio.UaProcessor = _SessionsOnEncryptedChannels  # type: ignore[misc]
