@@ -348,9 +348,9 @@ class OpcUaServer:
         from asyncua.crypto.cert_gen import setup_self_signed_certificate
         from asyncua.crypto.permission_rules import User, UserRole
         from asyncua.server.user_managers import UserManager
+        from cryptography.x509.oid import ExtendedKeyUsageOID
 
         from moldosc.serve.secure_channels import require_encrypted_sessions
-        from cryptography.x509.oid import ExtendedKeyUsageOID
 
         outer = self
 

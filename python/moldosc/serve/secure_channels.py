@@ -29,8 +29,8 @@ __all__ = ["require_encrypted_sessions"]
 log = logging.getLogger("moldosc.serve")
 
 _NONE_POLICY = "http://opcfoundation.org/UA/SecurityPolicy#None"
-_SESSION_REQUESTS = {ua.NodeId(ua.ObjectIds.CreateSessionRequest_Encoding_DefaultBinary),
-                     ua.NodeId(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary)}
+_SESSION_REQUESTS = {ua.NodeId(ua.Int32(ua.ObjectIds.CreateSessionRequest_Encoding_DefaultBinary)),
+                     ua.NodeId(ua.Int32(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary))}
 #: Attribute of an asyncua InternalServer holding the refusal callback of a marked server.
 _MARK = "_moldosc_refuse_plain_session"
 
