@@ -316,3 +316,26 @@ def test_a_loop_that_fails_while_serving_exits_2_and_keeps_the_recording(capsys,
     with h5py.File(record) as f:
         assert 3 <= f["signals/time"].size <= 10
     assert sorted(p.name for p in tmp_path.iterdir()) == ["failed.h5"]
+
+
+def test_the_login_guard_locks_out_doubles_and_forgives():
+    from moldosc.serve.logins import ATTEMPTS, LOCKOUT_MAX_S, LOCKOUT_S, WINDOW_S, LoginGuard
+
+    guard = LoginGuard()
+    for k in range(ATTEMPTS - 1):
+        guard.refused("alice", "10.0.0.1:5000", float(k))
+    assert guard.locked_for("alice", "10.0.0.1:5000", 5.0) == 0
+    guard.refused("alice", "10.0.0.9:1", 5.0)  # the fifth refusal of alice, from elsewhere
+    assert guard.locked_for("alice", None, 5.0) == LOCKOUT_S and guard.locked_for(None, "10.0.0.9:1", 5.0) == 0
+    guard.refused("alice", None, 6.0)  # trying while locked doubles the lockout
+    assert guard.locked_for("alice", None, 6.0) == 2 * LOCKOUT_S
+    for k in range(20):
+        guard.refused("alice", None, 7.0 + k)
+    assert guard.locked_for("alice", None, 26.0) == LOCKOUT_MAX_S  # from the last refusal, at 26 s
+    # Refusals older than the window do not count; a success clears user and peer.
+    guard.refused("bob", "p", 0.0)
+    for k in range(ATTEMPTS - 1):
+        guard.refused("bob", "p", WINDOW_S + 1 + k)
+    assert guard.locked_for("bob", "p", WINDOW_S + 10) == 0
+    guard.succeeded("bob", "p")
+    assert guard.locked_for("bob", "p", WINDOW_S + 10) == 0

@@ -44,8 +44,8 @@ def served(tmp_path_factory):
     session.stop()
 
 
-async def _connect(endpoint, tmp, user="operator", password=USERS["operator"], secure=True):
-    client = Client(endpoint)
+async def _connect(endpoint, tmp, user="operator", password=USERS["operator"], secure=True, timeout=4.0):
+    client = Client(endpoint, timeout=timeout)
     client.application_uri = "urn:moldosc:test-client"
     if user is not None:
         client.set_user(user)
@@ -418,7 +418,8 @@ def test_a_request_of_20000_writes_is_capped_and_the_loop_keeps_its_pace(served)
     session.realtime.start()
 
     async def scenario():
-        client = await _connect(endpoint, tmp)
+        # asyncua takes seconds to encode and decode 20 000 writes on a busy machine: more than its 4 s default.
+        client = await _connect(endpoint, tmp, timeout=60.0)
         try:
             _, node = await _nodes(client)
             u, applied = await node("Inputs", "u"), await node("Measurements", "u_applied")
@@ -497,3 +498,40 @@ def test_allow_insecure_lets_a_plain_session_in(tmp_path):
     finally:
         server.stop()
         session.stop()
+
+
+def test_wrong_passwords_lock_the_user_out_and_every_attempt_is_audited(tmp_path):
+    """200 wrong passwords at ~15/s were followed by the right one, accepted at once. After ATTEMPTS refusals
+    the user is locked out: the right password too is refused until the lockout ends; the audit log has each
+    attempt with time, peer, user, event and result."""
+    import json
+
+    from moldosc.serve.logins import ATTEMPTS
+
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
+    server.start()
+
+    async def attempt(password):
+        client = await _connect(endpoint, tmp_path, password=password)
+        await client.disconnect()
+
+    try:
+        for _ in range(ATTEMPTS):
+            with pytest.raises(ua.UaStatusCodeError):
+                asyncio.run(attempt("wrong"))
+        with pytest.raises(ua.UaStatusCodeError):
+            asyncio.run(attempt(USERS["operator"]))
+        assert server.logins.locked_for("operator", None, __import__("time").monotonic()) > 20
+    finally:
+        server.stop()
+        session.stop()
+    log = tmp_path / "server" / "audit.jsonl"
+    assert stat.S_IMODE(log.stat().st_mode) == 0o600
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    logins = [e for e in events if e["event"] == "login"]
+    assert [e["result"] for e in logins] == ["refused"] * ATTEMPTS + ["locked out"]
+    assert all(e["user"] == "operator" and e["peer"].startswith("127.0.0.1:") and e["time"].endswith("+00:00")
+               for e in logins)
+    assert "correct horse" not in log.read_text() and "wrong" not in {e.get("detail") for e in logins}

@@ -17,10 +17,12 @@ import math
 import os
 import stat
 import threading
+import time
 from pathlib import Path
 
 from moldosc.errors import ConfigError, MoldoscError, quoted
 from moldosc.serve.endpoints import bind_error, parse_opcua
+from moldosc.serve.logins import AuditLog, LoginGuard
 
 __all__ = ["OpcUaOptions", "OpcUaServer", "load_users", "parse_users", "parse_users_file"]
 
@@ -221,6 +223,8 @@ class OpcUaOptions:
 
 #: The server's key pair in ``--cert-dir``.
 SERVER_KEY, SERVER_CERT = "server-key.pem", "server-cert.der"
+#: The audit log in ``--cert-dir`` (JSON lines: time, peer, user, event, result).
+AUDIT_LOG = "audit.jsonl"
 
 
 def _reason(exc: Exception) -> str:
@@ -307,6 +311,9 @@ class OpcUaServer:
         self.session = session
         self.options = options
         self.refused_logins = 0
+        self.logins = LoginGuard()
+        #: Security events, in ``--cert-dir``/:data:`AUDIT_LOG` once the server runs.
+        self.audit: AuditLog | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
@@ -350,22 +357,39 @@ class OpcUaServer:
         from asyncua.server.user_managers import UserManager
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
-        from moldosc.serve.secure_channels import require_encrypted_sessions
+        from moldosc.serve.secure_channels import current_peer, install, require_encrypted_sessions
 
         outer = self
 
         class Users(UserManager):
             def get_user(self, iserver, username=None, password=None, certificate=None):
+                peer, now = current_peer(), time.monotonic()
+                audit = outer.audit.record if outer.audit is not None else (lambda *a, **k: None)
                 if username is None:
                     if outer.options.allow_anonymous:
+                        audit("login", "accepted", user=None, peer=peer, detail="anonymous")
                         return User(role=UserRole.User)
-                    log.warning("OPC UA: anonymous login refused")
+                    log.warning("OPC UA: anonymous login refused (peer %s)", peer)
+                    audit("login", "refused", user=None, peer=peer, detail="anonymous")
+                    outer.refused_logins += 1
+                    return None
+                wait = outer.logins.locked_for(username, peer, now)
+                if wait > 0:
+                    log.warning("OPC UA: login refused for user %r from %s: locked out for %.0f s more", username,
+                                peer, wait)
+                    audit("login", "locked out", user=username, peer=peer, detail=f"{wait:.0f} s more")
+                    outer.logins.refused(username, peer, now)
                     outer.refused_logins += 1
                     return None
                 expected = outer.options.users.get(username)
                 if expected is not None and hmac.compare_digest(expected.encode(), (password or "").encode()):
+                    outer.logins.succeeded(username, peer)
+                    audit("login", "accepted", user=username, peer=peer)
                     return User(role=UserRole.User, name=username)
-                log.warning("OPC UA: login refused for user %r (wrong user name or password)", username)
+                log.warning("OPC UA: login refused for user %r from %s (wrong user name or password)", username,
+                            peer)
+                audit("login", "refused", user=username, peer=peer, detail="wrong user name or password")
+                outer.logins.refused(username, peer, now)
                 outer.refused_logins += 1
                 return None
 
@@ -379,9 +403,12 @@ class OpcUaServer:
         if self.options.allow_insecure:
             policies.append(ua.SecurityPolicyType.NoSecurity)
         server.set_security_policy(policies)
+        install()
         if not self.options.allow_insecure:
             def refused_plain_session(peer: str) -> None:
                 log.warning("OPC UA: session on an unencrypted channel refused (peer %s)", peer)
+                if outer.audit is not None:
+                    outer.audit.record("session", "refused", peer=peer, detail="unencrypted channel")
                 outer.refused_logins += 1
 
             require_encrypted_sessions(server.iserver, refused_plain_session)
@@ -391,6 +418,7 @@ class OpcUaServer:
         server.set_identity_tokens(tokens)
         cert_dir = Path(self.options.cert_dir)
         cert_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
+        self.audit = AuditLog(cert_dir / AUDIT_LOG)
         key, cert = cert_dir / SERVER_KEY, cert_dir / SERVER_CERT
         # The private key is born private: no moment in which others could read it.
         mask = os.umask(0o077)
@@ -472,6 +500,8 @@ class OpcUaServer:
                     pass
         finally:
             await server.stop()
+            if self.audit is not None:
+                self.audit.close()
 
     def _install_write_checks(self, server, ua) -> None:
         """Writes to the inputs are checked before they are stored or applied:

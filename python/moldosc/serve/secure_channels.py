@@ -8,14 +8,19 @@ password in clear. A server marked by :func:`require_encrypted_sessions`
 answers CreateSession and ActivateSession on such a channel with
 ``BadSecurityPolicyRejected`` and counts the refusal; discovery still works.
 
+While a session request is handled, :func:`current_peer` names the
+client's address, so that the login check can count refusals per peer and
+the audit log can say who it was.
+
 asyncua has no hook for this: the binary server builds one
 ``UaProcessor`` per connection, and this module makes it build the subclass
-below instead (for every server of the process; the rule itself applies only
-to the servers marked).
+below instead (for every server of the process; the refusal applies only to
+the servers marked).
 """
 
 from __future__ import annotations
 
+import contextvars
 import logging
 from collections.abc import Callable
 
@@ -24,7 +29,7 @@ from asyncua.common.utils import ServiceError
 from asyncua.server import binary_server_asyncio
 from asyncua.server.uaprocessor import UaProcessor
 
-__all__ = ["require_encrypted_sessions"]
+__all__ = ["current_peer", "install", "require_encrypted_sessions"]
 
 log = logging.getLogger("moldosc.serve")
 
@@ -34,19 +39,37 @@ _SESSION_REQUESTS = {ua.NodeId(ua.Int32(ua.ObjectIds.CreateSessionRequest_Encodi
 #: Attribute of an asyncua InternalServer holding the refusal callback of a marked server.
 _MARK = "_moldosc_refuse_plain_session"
 
+_peer: contextvars.ContextVar[str | None] = contextvars.ContextVar("moldosc_opcua_peer", default=None)
+
+
+def current_peer() -> str | None:
+    """``host:port`` of the client whose session request is being handled (None elsewhere)."""
+    return _peer.get()
+
 
 class _SessionsOnEncryptedChannels(UaProcessor):
     async def _process_message(self, typeid, requesthdr, seqhdr, body):
         refuse: Callable[[str], None] | None = getattr(self.iserver, _MARK, None)
-        if refuse is not None and typeid in _SESSION_REQUESTS and \
-                self._connection.security_policy.URI == _NONE_POLICY:
-            refuse(str(self.name))
+        if typeid not in _SESSION_REQUESTS:
+            return await super()._process_message(typeid, requesthdr, seqhdr, body)
+        peer = ":".join(map(str, self.name[:2])) if isinstance(self.name, tuple) else str(self.name)
+        if refuse is not None and self._connection.security_policy.URI == _NONE_POLICY:
+            refuse(peer)
             raise ServiceError(ua.StatusCodes.BadSecurityPolicyRejected)
-        return await super()._process_message(typeid, requesthdr, seqhdr, body)
+        token = _peer.set(peer)
+        try:
+            return await super()._process_message(typeid, requesthdr, seqhdr, body)
+        finally:
+            _peer.reset(token)
+
+
+def install() -> None:
+    """Make asyncua's binary servers use the processor above (idempotent)."""
+    binary_server_asyncio.UaProcessor = _SessionsOnEncryptedChannels  # type: ignore[misc]
 
 
 def require_encrypted_sessions(iserver, on_refusal: Callable[[str], None]) -> None:
     """Refuse sessions on unencrypted channels of the server whose InternalServer is ``iserver``;
     ``on_refusal(peer)`` is called for each refusal (before the answer is sent)."""
     setattr(iserver, _MARK, on_refusal)
-    binary_server_asyncio.UaProcessor = _SessionsOnEncryptedChannels  # type: ignore[misc]
+    install()
