@@ -183,6 +183,7 @@ def test_fuzzed_packets_are_counted_and_ignored():
     s.sendto(_command(12, float("nan")), addr)
     sent["malformed"] += 1
     drained(402)
+    time.sleep(0.2)
     status = session.stop()
     p = status["packets"]
     for key, count in sent.items():
@@ -238,3 +239,57 @@ def test_remote_addresses_and_bad_settings_are_refused():
     # No plant steps in 0.2 µs: the measured step cost refuses this rate.
     with pytest.raises(ConfigError, match="rate_hz = 5e.06: one step takes"):
         start_session(TESTBED, "external", 5e6)
+
+
+def test_a_stalled_server_resumes_without_applying_a_stale_command_for_long():
+    """SIGSTOP the serving process for 2 s under a P controller over UDP (the controller goes on): on resume
+    the loop did run 255 catch-up steps on one stale command and the piston hit its stroke. Now a stall
+    beyond 0.1 s is not caught up (counted, with the time lost), the watchdog counts steps, and the session
+    goes on under its controller."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "serve", "nucor-testbed", "--controller",
+                             "external", "--udp", f"127.0.0.1:{port}", "--watchdog", "0.05", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(0.01)
+    addr, seq = ("127.0.0.1", port), 1
+
+    def control(seconds):
+        nonlocal seq
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            seq += 1
+            try:
+                data, _ = s.recvfrom(256)
+                x_p = MEASUREMENT_FORMAT.unpack(data)[7]
+            except (TimeoutError, ConnectionRefusedError):
+                x_p = 0.0
+            s.sendto(_command(seq, float(np.clip(0.6 * (0.0 - x_p), -1e-3, 1e-3))), addr)
+
+    try:
+        ready = time.monotonic() + 60
+        while time.monotonic() < ready and "UDP fast path" not in (line := proc.stdout.readline()) and line:
+            pass
+        control(1.0)
+        proc.send_signal(signal.SIGSTOP)
+        control(2.0)  # packets pile up in the socket; no step is taken
+        proc.send_signal(signal.SIGCONT)
+        control(1.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        s.close()
+    assert proc.returncode == 0, err
+    status = json.loads(out[out.index("{"):])
+    assert status["error"] is None, status["error"]
+    assert status["stalls"] >= 1 and 1.5 < status["stalled_s"] < 3.0, status

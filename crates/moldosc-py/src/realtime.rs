@@ -30,6 +30,8 @@ fn status_dict<'py>(py: Python<'py>, s: &Status) -> PyResult<Bound<'py, PyDict>>
     d.set_item("lateness_median_s", s.lateness.quantile(0.5))?;
     d.set_item("watchdog_tripped", s.watchdog_tripped)?;
     d.set_item("watchdog_trips", s.watchdog_trips)?;
+    d.set_item("stalls", s.stalls)?;
+    d.set_item("stalled_s", s.stalled_s)?;
     d.set_item("sim_time_s", s.sim_time)?;
     d.set_item("error", s.error.clone())?;
     let p = &s.packets;

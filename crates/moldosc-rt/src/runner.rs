@@ -4,9 +4,13 @@
 //! mutex-protected exchange (latest outputs, status, the externally written
 //! command) and a request queue it drains between steps, so no client can
 //! stall it. Step `k` is due at `start + k·period`; when the loop falls
-//! behind, steps run back to back until it has caught up (the simulated clock
-//! is never slowed), and every step that starts more than
-//! [`LATE_FRACTION`] of a period after its slot is counted as late.
+//! behind, steps run back to back until it has caught up, and every step that
+//! starts more than [`LATE_FRACTION`] of a period after its slot is counted as
+//! late. A stall longer than [`MAX_CATCH_UP_S`] (the process stopped, the
+//! machine suspended) is not caught up: the schedule restarts from now and the
+//! status counts the stall and the time lost, so that one stale command is not
+//! applied for hundreds of back-to-back steps. The watchdog counts steps, not
+//! wall time: catch-up steps without a fresh command count as silence.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -30,6 +34,10 @@ pub const RECORDED_CHANNELS: [&str; 9] =
 
 /// A step is late when it starts this fraction of a period after its slot.
 pub const LATE_FRACTION: f64 = 0.1;
+
+/// Longest lateness \[s\] a late loop catches up with back-to-back steps; a longer stall restarts the
+/// schedule (the worst stall seen in a 10-minute soak on the development VM was 30 ms).
+pub const MAX_CATCH_UP_S: f64 = 0.1;
 
 /// Below this the loop spins instead of sleeping (sleep overshoots by ~60 µs).
 const SPIN: Duration = Duration::from_micros(150);
@@ -82,6 +90,9 @@ pub struct Status {
     pub lateness: LatenessHistogram,
     pub watchdog_tripped: bool,
     pub watchdog_trips: u64,
+    /// Stalls longer than [`MAX_CATCH_UP_S`], and the wall time \[s\] the simulated clock lost in them.
+    pub stalls: u64,
+    pub stalled_s: f64,
     pub packets: PacketCounts,
     pub sim_time: f64,
     /// Why the loop stopped by itself (the simulation diverged), if it did.
@@ -171,7 +182,8 @@ impl Runner {
             socket,
             peer: None,
             last_sequence: None,
-            last_command_at: None,
+            silent_steps: u64::MAX,
+            watchdog_steps: (options.watchdog_s * options.rate_hz).ceil().max(1.0) as u64,
             fresh: false,
             status: Status::default(),
         };
@@ -303,7 +315,9 @@ struct Worker {
     socket: Option<UdpSocket>,
     peer: Option<SocketAddr>,
     last_sequence: Option<u32>,
-    last_command_at: Option<Instant>,
+    /// Steps since the last fresh command (external mode): the watchdog's measure.
+    silent_steps: u64,
+    watchdog_steps: u64,
     fresh: bool,
     status: Status,
 }
@@ -344,7 +358,14 @@ impl Worker {
             while Instant::now() < due {
                 std::hint::spin_loop();
             }
-            let lateness = Instant::now().saturating_duration_since(due);
+            let mut lateness = Instant::now().saturating_duration_since(due);
+            if lateness.as_secs_f64() > MAX_CATCH_UP_S {
+                self.status.stalls += 1;
+                self.status.stalled_s += lateness.as_secs_f64();
+                origin = Instant::now();
+                k = 0;
+                lateness = Duration::ZERO;
+            }
             self.status.lateness.add(lateness.as_secs_f64());
             if lateness > late {
                 self.status.late_steps += 1;
@@ -372,7 +393,7 @@ impl Worker {
                 self.status.running = running && self.status.error.is_none();
                 if restart {
                     // The first step's command must not be judged by the pause.
-                    self.last_command_at = Some(Instant::now());
+                    self.silent_steps = 0;
                     self.send_measurement(None);
                 }
                 restart
@@ -424,7 +445,6 @@ impl Worker {
                     self.peer = Some(from);
                     if self.options.external {
                         let _ = self.sim.set_command(c.command);
-                        self.last_command_at = Some(Instant::now());
                         self.fresh = true;
                     }
                 }
@@ -441,16 +461,16 @@ impl Worker {
         if self.options.external {
             if let Some(u) = lock(&self.exchange).written_command.take() {
                 self.sim.set_command(u)?;
-                self.last_command_at = Some(Instant::now());
                 self.fresh = true;
             }
-            if !self.fresh {
+            if self.fresh {
+                self.silent_steps = 0;
+            } else {
                 self.status.steps_without_command += 1;
+                self.silent_steps = self.silent_steps.saturating_add(1);
             }
             self.fresh = false;
-            let silent = self
-                .last_command_at
-                .is_none_or(|t| t.elapsed().as_secs_f64() > self.options.watchdog_s);
+            let silent = self.silent_steps >= self.watchdog_steps;
             if silent && !self.status.watchdog_tripped {
                 self.status.watchdog_tripped = true;
                 self.status.watchdog_trips += 1;

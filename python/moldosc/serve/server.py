@@ -253,9 +253,10 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
 
 def status_line(status: dict) -> str:
     p = status["packets"]
+    rejected = p["truncated"] + p["malformed"] + p["out_of_range"] + p["duplicate"] + p["stale"]
+    stalls = f"stalls {status['stalls']} ({status['stalled_s']:.3f} s lost)  " if status["stalls"] else ""
     return (f"t = {status['sim_time_s']:9.3f} s  steps {status['steps']}  late {status['late_steps']}  "
             f"lateness p99.9 {1e6 * status['lateness_p999_s']:.0f} µs, "
             f"worst {1e6 * status['lateness_worst_s']:.0f} µs  "
             f"watchdog {'TRIPPED' if status['watchdog_tripped'] else 'ok'} ({status['watchdog_trips']} trips)  "
-            f"packets in {p['received']} applied {p['applied']} rejected "
-            f"{p['truncated'] + p['malformed'] + p['out_of_range'] + p['duplicate'] + p['stale']} out {p['sent']}")
+            f"{stalls}packets in {p['received']} applied {p['applied']} rejected {rejected} out {p['sent']}")
