@@ -293,3 +293,25 @@ def test_a_stalled_server_resumes_without_applying_a_stale_command_for_long():
     status = json.loads(out[out.index("{"):])
     assert status["error"] is None, status["error"]
     assert status["stalls"] >= 1 and 1.5 < status["stalled_s"] < 3.0, status
+
+
+def test_reset_forgets_the_sequence_so_a_restarted_controller_is_heard():
+    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0")
+    s, addr = _client(session)
+
+    def applied_after(packet):
+        before = session.status()["packets"]["received"]
+        s.sendto(packet, addr)
+        deadline = time.monotonic() + 10
+        while session.status()["packets"]["received"] == before and time.monotonic() < deadline:
+            time.sleep(0.005)
+        return session.status()["packets"]["applied"]
+
+    try:
+        assert applied_after(_command(1000, 1e-5)) == 1
+        assert applied_after(_command(1, 1e-5)) == 1, "stale while the plant runs on"
+        session.realtime.reset()
+        time.sleep(0.05)
+        assert applied_after(_command(1, 1e-5)) == 2, "after Reset the controller starts again at 1"
+    finally:
+        session.stop()

@@ -398,11 +398,14 @@ impl Worker {
                 }
                 restart
             }
-            Request::Reset(s) | Request::Restore(s) => {
-                if self.sim.restore(&s).is_ok() {
-                    self.status.error = None;
-                    self.status.sim_time = self.sim.time();
-                }
+            Request::Reset(s) => {
+                // A controller restarted with the plant counts its packets from the start again.
+                self.last_sequence = None;
+                self.restore(&s);
+                false
+            }
+            Request::Restore(s) => {
+                self.restore(&s);
                 false
             }
             Request::Save(tx) => {
@@ -454,6 +457,13 @@ impl Worker {
                 Err(Rejection::Duplicate) => p.duplicate += 1,
                 Err(Rejection::Stale) => p.stale += 1,
             }
+        }
+    }
+
+    fn restore(&mut self, snapshot: &Snapshot) {
+        if self.sim.restore(snapshot).is_ok() {
+            self.status.error = None;
+            self.status.sim_time = self.sim.time();
         }
     }
 
