@@ -30,7 +30,7 @@ pub const FLAG_WATCHDOG: u16 = 1;
 pub enum Rejection {
     /// Not [`COMMAND_LEN`] bytes.
     Truncated,
-    /// Wrong magic, version, kind or a non-finite command.
+    /// Wrong magic, version or kind, a reserved field not 0, or a non-finite command.
     Malformed,
     /// Outside the spool's travel.
     OutOfRange,
@@ -63,7 +63,12 @@ pub fn decode_command(bytes: &[u8], limit: f64, last: Option<u32>) -> Result<Com
     if bytes.len() != COMMAND_LEN {
         return Err(Rejection::Truncated);
     }
-    if bytes[0..4] != MAGIC || bytes[4] != VERSION || bytes[5] != KIND_COMMAND {
+    // Reserved fields must be 0: a sender that puts something there speaks another version of the format
+    // (a big-endian packet of this one has its reserved bytes elsewhere) and its other fields mean
+    // something else.
+    if bytes[0..4] != MAGIC || bytes[4] != VERSION || bytes[5] != KIND_COMMAND || bytes[6..8] != [0, 0]
+        || bytes[12..16] != [0, 0, 0, 0]
+    {
         return Err(Rejection::Malformed);
     }
     let sequence = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
@@ -114,6 +119,16 @@ pub fn encode_measurement(m: &Measurement) -> [u8; MEASUREMENT_LEN] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_reserved_field_that_is_not_zero_is_malformed() {
+        for at in [6, 7, 12, 13, 14, 15] {
+            let mut p = encode_command(7, 1e-5);
+            p[at] = 1;
+            assert_eq!(decode_command(&p, 1e-3, None), Err(Rejection::Malformed), "byte {at}");
+        }
+        assert!(decode_command(&encode_command(7, 1e-5), 1e-3, None).is_ok());
+    }
 
     #[test]
     fn commands_round_trip_and_bad_ones_are_classified() {
