@@ -128,3 +128,26 @@ def test_a_mat_file_whose_variables_need_more_memory_than_there_is_is_refused_be
     with pytest.raises(ConfigError, match=r"r\.mat: its variables needs 0.0032 GB, more than the 0.001 GB"):
         read_recording(path)
     assert not loaded
+
+
+def test_an_hdf5_dataset_stored_in_other_files_is_not_read(tmp_path):
+    """External storage and virtual datasets name other files: reading them opened a FIFO named there and
+    hung. They are not columns of this file."""
+    import os
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    t = np.arange(2000) / 1000.0
+    path = tmp_path / "r.h5"
+    with h5py.File(path, "w") as f:
+        f["time"] = t
+        f["mold"] = 1e-3 * np.sin(2 * np.pi * 4 * t)
+        f.create_dataset("piston", shape=(2000,), dtype="<f8", external=[(str(fifo), 0, 16000)])
+        layout = h5py.VirtualLayout(shape=(2000,), dtype="f8")
+        layout[:] = h5py.VirtualSource(str(tmp_path / "elsewhere.h5"), "x", shape=(2000,))
+        f.create_virtual_dataset("velocity", layout)
+    rec = read_recording(path)
+    assert rec.names() == ["mold", "time"]
+    with pytest.raises(ConfigError, match="'piston' cannot be the piston: its data lie in other files"):
+        rec.get("piston", "piston", "position")
+    assert "velocity" in rec.skipped

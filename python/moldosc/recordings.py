@@ -19,7 +19,8 @@ out what it could not use; the rules below apply to whatever it returns.
   number with a decimal point or empty; ``#`` starts a comment line.
 * A .mat or HDF5 entry that is not such a vector (complex, a matrix, text, a
   single value, a struct) is not a column; the reason is shown if it is asked
-  for.
+  for. Nor is an HDF5 dataset whose data lie in other files (external storage,
+  virtual datasets): only the file given is read.
 * Signals used together have one sample each per time step (equal length).
 * A time column increases strictly and lies on a uniform grid: every time is
   within :data:`JITTER_LIMIT` sample periods of ``t₀ + k·Δt``. Whole missing
@@ -584,6 +585,10 @@ def _read_hdf5(path: Path) -> Recording:
             # An empty dataspace has no shape; only what can be a signal is read (a corrupt file may claim
             # a dataset of any size).
             reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)
+            # Data kept in other files (external storage, a virtual dataset's sources) is not this file's:
+            # reading it would open whatever the file names, a FIFO or a device included.
+            if obj.external or obj.is_virtual:
+                reason = reason or "its data lie in other files (external or virtual dataset); not read"
             unit = obj.attrs.get("unit")
             if isinstance(unit, bytes):
                 unit = unit.decode("utf-8", errors="replace")
