@@ -327,7 +327,7 @@ def matrix_variable(tmp):
     return mat(tmp, {"piston": PISTON, "mold": np.column_stack([MOLD, MOLD])}), ["--rate", "1000"]
 
 
-@case("rec.mat: 'piston' cannot be the piston position: not numbers")
+@case("rec.mat: 'piston' cannot be the piston position: a MATLAB char, not numbers")
 def text_variable(tmp):
     return mat(tmp, {"piston": "three millimetres", "mold": MOLD}), ["--rate", "1000"]
 
@@ -342,7 +342,8 @@ def short_time_variable(tmp):
     return mat(tmp, {"time": T[:2000], "piston": PISTON, "mold": MOLD}), []
 
 
-@case("rec.mat: no numeric columns found (piston: complex numbers", "mold: a single value")
+# The piston's type shows when it is read (a variable is decoded only when asked for).
+@case("rec.mat: 'piston' cannot be the piston position: complex numbers; a signal is real")
 def nothing_usable(tmp):
     return mat(tmp, {"piston": PISTON * 1j, "mold": 3.0}), ["--rate", "1000"]
 

@@ -118,16 +118,25 @@ def test_an_hdf5_dataset_is_decoded_only_when_asked_for(tmp_path, monkeypatch):
         rec.get("bomb", "piston")
 
 
-def test_a_mat_file_whose_variables_need_more_memory_than_there_is_is_refused_before_loading(tmp_path,
-                                                                                              monkeypatch):
+def test_a_mat_variable_is_loaded_only_when_asked_for_and_after_its_memory_check(tmp_path, monkeypatch):
+    """A v5 file may hold compressed variables that decode to gigabytes (a tester's file took 5.7 GB to read
+    beside its signals): each variable is loaded alone, when asked for, after checking its declared size."""
     path = tmp_path / "r.mat"
-    scipy.io.savemat(path, {"piston": np.zeros(100_000), "mold": np.zeros(100_000)}, do_compression=True)
-    _small_memory(monkeypatch, 1e6)
+    t = np.arange(2000) / 1000.0
+    scipy.io.savemat(path, {"time": t, "piston": 1e-3 * np.sin(t), "bomb": np.zeros(3_000_000),
+                            "z": np.ones(10) * (1 + 1j), "label": "run 7"}, do_compression=True)
     loaded = []
-    monkeypatch.setattr(scipy.io, "loadmat", lambda *a, **k: loaded.append(a) or {})
-    with pytest.raises(ConfigError, match=r"r\.mat: its variables needs 0.0032 GB, more than the 0.001 GB"):
-        read_recording(path)
-    assert not loaded
+    real = scipy.io.loadmat
+    monkeypatch.setattr(scipy.io, "loadmat", lambda *a, **k: loaded.append(k["variable_names"]) or real(*a, **k))
+    rec = read_recording(path)
+    assert sorted(rec.names()) == ["bomb", "piston", "time", "z"] and "label" in rec.skipped
+    assert rec.get("piston", "piston", "position").size == 2000
+    assert loaded == [["piston"]], "nothing else decoded"
+    with pytest.raises(ConfigError, match="'z' cannot be the mold: complex numbers; a signal is real"):
+        rec.get("z", "mold")
+    _small_memory(monkeypatch, 1e6)
+    with pytest.raises(ConfigError, match=r"column 'bomb' \(3000000 samples\) needs 0.024 GB, more than the 0.001"):
+        rec.get("bomb", "mold")
 
 
 def test_an_hdf5_dataset_stored_in_other_files_is_not_read(tmp_path):

@@ -299,6 +299,12 @@ class Calibration(_Section):
     target_resonance_hz: float | None = Field(default=None, gt=0)
     target_peak_gain: float | None = Field(default=None, gt=0)
 
+    @model_validator(mode="after")
+    def _one_target(self):
+        if (self.target_resonance_hz is None) == (self.target_peak_gain is None):
+            raise ValueError("calibration: give exactly one of target_resonance_hz and target_peak_gain")
+        return self
+
     def describe(self) -> str:
         """The target in words, e.g. ``peak gain |x_m/x_p| 40`` or ``resonance 5.5 Hz``."""
         if self.target_peak_gain is not None:
@@ -392,15 +398,36 @@ def list_presets() -> list[str]:
     return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
+#: Deepest nesting of tables and arrays a configuration file may have (a plant's is 2 or 3).
+MAX_NESTING = 16
+
+
+def _nesting(data: object) -> int:
+    """How deeply tables and arrays nest in ``data`` (iteratively: no recursion limit to hit)."""
+    deepest, stack = 0, [(data, 0)]
+    while stack:
+        item, depth = stack.pop()
+        deepest = max(deepest, depth)
+        if depth <= MAX_NESTING:
+            children = item.values() if isinstance(item, dict) else item if isinstance(item, list) else ()
+            stack.extend((child, depth + 1) for child in children)
+    return deepest
+
+
 def _read_toml(text: str, source: str) -> dict[str, Any]:
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
     except ValueError:  # Python reads at most 4300 digits of an integer
         raise ConfigError(f"{source}: an integer of more than 4300 digits; no parameter is that large") from None
     except RecursionError:  # tomllib parses nested arrays and tables recursively
         raise ConfigError(f"{source}: arrays or tables nested too deeply to be a configuration") from None
+    # Dotted keys (a.a.a…) nest without recursing in the parser, then in everything that copies the tables.
+    if _nesting(data) > MAX_NESTING:
+        raise ConfigError(f"{source}: tables or arrays nested more than {MAX_NESTING} deep; a configuration "
+                          "nests 2 or 3 (section.key)")
+    return data
 
 
 @functools.cache

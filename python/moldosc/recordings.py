@@ -111,6 +111,14 @@ def _reading(path: Path, kind: str) -> Iterator[None]:
         raise ConfigError(f"{path}: not a readable {kind} file ({_short(exc, 120) or type(exc).__name__})") from None
 
 
+class _NotASignal(ConfigError):
+    """What a column read when asked for turned out to be (complex numbers), told as its reason."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
 class _Stored(Mapping[str, np.ndarray]):
     """Columns of a file read when first asked for.
 
@@ -183,7 +191,10 @@ class Recording:
             there = ", ".join(self.names()) or "(none)"
             unusable = f"; not signals: {', '.join(self.skipped)}" if self.skipped else ""
             raise ConfigError(f"{self.source}: no column {name!r} for the {what}; available: {there}{unusable}")
-        values = self.columns[key]
+        try:
+            values = self.columns[key]
+        except _NotASignal as exc:
+            raise ConfigError(f"{self.source}: {key!r} cannot be the {what}: {exc.reason}") from None
         label = f"{self.source}: column {key!r}"
         infinite = np.isinf(values)
         if infinite.any():
@@ -329,7 +340,8 @@ def uniform_sampling(t: np.ndarray, label: str = "time", where: Where = _sample)
     span = float(t[-1] - t[0]) / dt
     if not span + 1 <= t.size / (1 - MAX_MISSING):
         i = int(np.argmax(step))
-        raise ConfigError(f"{label}, {where(i + 1)}: a gap of {step[i]:.6g} s ({step[i] / dt:.6g} sample periods) "
+        raise ConfigError(f"{label}, {where(i + 1)}: a gap of {step[i]:.6g} s ({float(step[i]) / dt:.6g} sample "
+                          "periods) "
                           f"after {where(i)}; with the record's gaps, more than {100 * MAX_MISSING:g} % of its "
                           f"{1 / dt:.6g} Hz samples would be missing (allowed: {100 * MAX_MISSING:g} %)")
     # The grid: each step as a whole number of sample periods (1, or more across a gap), then Δt and t₀ by
@@ -536,6 +548,10 @@ def _not_a_signal(kind: str, shape: tuple[int, ...]) -> str | None:
     return None
 
 
+#: MATLAB classes whose variables may be signals (``whosmat`` names them before anything is loaded).
+_MAT_NUMERIC = {"double", "single", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
+
+
 def _read_mat(path: Path) -> Recording:
     import scipy.io
 
@@ -545,28 +561,26 @@ def _read_mat(path: Path) -> Recording:
         # MATLAB v7.3 files are HDF5.
         return _read_hdf5(path)
     skipped: dict[str, str] = {}
-    wanted = []
-    for name, shape, _ in declared:
-        if math.prod(shape) > MAX_SAMPLES:
-            skipped[name] = f"{math.prod(shape)} values; at most {MAX_SAMPLES} are read"
-        else:
-            wanted.append(name)
-    # A v5 file's variables may be compressed: the declared sizes, not the file's, are what reading takes
-    # (16 bytes a value: complex is the widest a signal candidate can be).
-    check_memory(16.0 * sum(math.prod(shape) for name, shape, _ in declared if name in wanted),
-                 f"{path}: its variables", "save only the signals to analyse in the file")
-    content = scipy.io.loadmat(path, squeeze_me=True, variable_names=wanted) if wanted else {}
-    columns: dict[str, np.ndarray] = {}
-    for name, value in content.items():
-        if name.startswith("__"):
-            continue
-        value = np.asarray(value)
-        reason = _not_a_signal(value.dtype.kind, value.shape)
+    sizes: dict[str, int] = {}
+    for name, shape, kind in declared:
+        reason = (_not_a_signal("f", tuple(shape)) if kind in _MAT_NUMERIC
+                  else f"a MATLAB {kind}, not numbers" if kind != "logical" else "true/false values, not numbers")
         if reason is None:
-            columns[name] = value.astype(float).ravel()
+            sizes[name] = math.prod(shape)
         else:
             skipped[name] = reason
-    return Recording(str(path), columns, dict.fromkeys(columns), skipped)
+
+    def load(name: str) -> np.ndarray:
+        # One variable at a time: a v5 file's variables may be compressed, and one that decodes to
+        # gigabytes beside the signals is never read.
+        with _reading(path, "MATLAB"):
+            value = np.asarray(scipy.io.loadmat(path, squeeze_me=True, variable_names=[name])[name])
+        reason = _not_a_signal(value.dtype.kind, value.shape)
+        if reason is not None:
+            raise _NotASignal(reason)
+        return value.astype(float).ravel()
+
+    return Recording(str(path), _Stored(str(path), sizes, load), dict.fromkeys(sizes), skipped)
 
 
 def _read_hdf5(path: Path) -> Recording:
