@@ -1,6 +1,7 @@
 """Every refusal is one line (a second line may only point at the help):
 argparse's usage block and multi-line configuration errors included."""
 
+import numpy as np
 import pytest
 
 from moldosc.cli import main
@@ -86,3 +87,21 @@ def test_an_option_given_twice_is_refused_not_silently_replaced(capsys, tmp_path
     assert not list(tmp_path.iterdir())
     # --set is a list: each one sets a key.
     assert main(["show", "nucor-testbed", "--set", "beam.mold_mass=2000", "--set", "beam.gravity=9.8"]) == 0
+
+
+def test_numbers_are_ascii_and_echoed_text_cannot_drive_the_terminal(tmp_path, capsys):
+    """Python's float reads 1_0 as 10 and ١٥ or １５ as 15; a recording's cell or a flag never means that. An
+    escape sequence or a newline echoed from a file is shown escaped, never sent to the terminal."""
+    for text in ("1_0", "１５", "١٥"):
+        with pytest.raises(SystemExit):
+            main(["freqresp", "nucor-testbed", "--fmin", text])
+        assert "is not a number" in capsys.readouterr().err
+    t = np.arange(3000) / 1000.0
+    rows = "\n".join(f"{ti},{1.5 * np.sin(2 * np.pi * 4.6 * ti)}" for ti in t)
+    for cell, header in (("1_0", "piston [mm]"), ("0.1", "pis\x1b[31mton [mm]")):
+        path = tmp_path / "r.csv"
+        path.write_text(f"time [s],{header}\n{rows}\n3.0,{cell}\n")
+        assert main(["diagnose", str(path), "--piston", "piston", "--mold", "piston"]) == 2
+        err = capsys.readouterr().err
+        assert "\x1b" not in err and err.count("\n") == 1, err
+        assert ("'1_0' is not a number" in err) if cell == "1_0" else ("pis\\x1b" in err), err

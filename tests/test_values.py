@@ -368,3 +368,14 @@ def test_a_stability_verdict_needs_the_eigen_solvers_resolution(capsys):
     assert collocated.verdict == "unstable" and collocated.max_real_eig > 100 * collocated.resolution
     assert main(["modes", "nucor-testbed", "--n", "20", "--set", "beam.damping_rotational=1e12"]) == 1
     assert "(NOT RESOLVED: within the eigen-solver's resolution ±0.0016 1/s of 0)" in capsys.readouterr().out
+
+
+def test_the_discretization_study_gives_the_same_three_verdicts_as_modes(capsys):
+    """Without rotational damping the fd beam's slowest pair sits at |Re λ| ~ 1e-12 1/s, within the solver's
+    resolution: 'stable NO' with the fd-collocated explanation was printed for an fd model (tester)."""
+    assert main(["discretization", "nucor-testbed", "--n", "8", "--set", "beam.damping_rotational=0"]) == 1
+    out = capsys.readouterr().out
+    assert "not resolved for n = 8" in out and "fd-collocated" not in out
+    assert main(["discretization", "nucor-testbed", "--n", "8", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)["rows"][0]
+    assert row["verdict"] == "stable" and row["max_real_eig"] < -100 * row["resolution"]

@@ -166,6 +166,13 @@ class ServoConfig(_Section):
         float, _quantity("Pa", 1e3, 1e9), Field(description="both chamber pressures of the 'pressures' start")
     ]
 
+    @model_validator(mode="after")
+    def _tank_below_supply(self):
+        if not self.tank_pressure < self.supply_pressure:
+            raise ValueError(f"servo.tank_pressure = {self.tank_pressure:g} Pa: must be below servo.supply_pressure = "
+                             f"{self.supply_pressure:g} Pa (the oil flows from supply to tank)")
+        return self
+
     def to_core(self) -> _core.ServoParams:
         """The core's typed parameter struct."""
         return _core.ServoParams(**self.model_dump(exclude={"spool_dynamics", "initial_pressure"}))

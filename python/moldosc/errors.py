@@ -69,6 +69,31 @@ def quoted(value: object, limit: int = 60) -> str:
     return repr(text)
 
 
+def plain_number(text: str) -> float:
+    """``text`` as a number written in ASCII digits, sign, point and exponent (or ``inf``/``nan``).
+
+    Python's ``float`` also reads ``1_0`` as 10 and the digits of other
+    scripts (``١٥``, ``１５``) as 15: in a recording's cell or a flag these
+    are typing or encoding errors, not numbers, and are refused here as
+    ``0x10`` is.
+
+    Raises
+    ------
+    ValueError
+        Whatever is not such a number.
+    """
+    if not text.isascii() or "_" in text:
+        raise ValueError(f"not a number: {text[:40]!r}")
+    return float(text)
+
+
+def printable(text: str, limit: int = 2000) -> str:
+    """``text`` for a terminal: control characters escaped (an escape sequence echoed from a file would
+    recolour or rewrite the user's terminal; a newline would break the one-line form), cut to ``limit``."""
+    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[:limit])
+    return shown + ("…" if len(text) > limit else "")
+
+
 #: Raised by the core for a parameter or argument outside the model's range.
 ParameterError = _CoreParameterError
 

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, plain_number
 from moldosc.io import check_input_file
 from moldosc.limits import check_memory
 
@@ -406,7 +406,7 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
 
 def _number(cell: str) -> float:
     text = cell.strip()
-    return math.nan if not text or text.lower() == "nan" else float(text)
+    return math.nan if not text or text.lower() == "nan" else plain_number(text)
 
 
 def _read_csv(path: Path) -> Recording:

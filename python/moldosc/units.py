@@ -11,6 +11,8 @@ import functools
 import math
 import re
 
+from moldosc.errors import plain_number
+
 __all__ = ["to_si"]
 
 
@@ -63,7 +65,7 @@ def _number_and_unit(value: str) -> tuple[float, str]:
     if unit and (not _UNIT.fullmatch(unit) or unit.count("(") != unit.count(")")):
         raise ValueError(f"cannot read {value!r} as a quantity: {unit!r} is not a unit (letters joined by * and /, "
                          "small exponents), e.g. '200 GPa', '1.2 m/min'")
-    return float(number), unit
+    return plain_number(number), unit
 
 
 def to_si(value: object, unit: str) -> float:

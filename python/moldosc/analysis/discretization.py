@@ -29,6 +29,8 @@ CSV_COLUMNS = {
     "n": "n",
     "max_real_eig": "max_real_eig_per_s",
     "stable": "stable",
+    "verdict": "verdict",
+    "resolution": "resolution_per_s",
     "damped_natural_hz": "damped_natural_hz",
     "normalized_damped_natural": "normalized_damped_natural",
     "resonance_hz": "resonance_hz",
@@ -44,7 +46,11 @@ class DiscretizationRow:
 
     n: int
     max_real_eig: float
+    #: Shown stable; ``verdict`` is ``stable``, ``unstable`` or ``unresolved`` (within ``resolution``
+    #: [1/s] of zero, :class:`~moldosc.analysis.modes.ModalAnalysis`).
     stable: bool
+    verdict: str
+    resolution: float
     damped_natural_hz: float
     normalized_damped_natural: float
     resonance_hz: float
@@ -69,7 +75,11 @@ class DiscretizationStudy:
 
     @property
     def unstable_n(self) -> list[int]:
-        return [r.n for r in self.rows if not r.stable]
+        return [r.n for r in self.rows if r.verdict == "unstable"]
+
+    @property
+    def unresolved_n(self) -> list[int]:
+        return [r.n for r in self.rows if r.verdict == "unresolved"]
 
     def to_dict(self) -> dict:
         return {
@@ -80,6 +90,7 @@ class DiscretizationStudy:
             "analytic_resonance_gain": self.analytic_resonance_gain,
             "analytic_damped_natural_hz": self.analytic_damped_natural_hz,
             "unstable_n": self.unstable_n,
+            "unresolved_n": self.unresolved_n,
         }
 
     def to_csv_rows(self) -> list[list]:
@@ -122,6 +133,8 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
                 n=n,
                 max_real_eig=analysis.max_real_eig,
                 stable=analysis.stable,
+                verdict=analysis.verdict,
+                resolution=analysis.resolution,
                 damped_natural_hz=mode.damped_frequency_hz,
                 normalized_damped_natural=float("nan"),
                 resonance_hz=peak.frequency_hz,

@@ -18,7 +18,7 @@ from typing import NoReturn
 import numpy as np
 
 from moldosc.config import PlantConfig, load_plant
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, plain_number, printable
 from moldosc.io import atomic_paths, check_output_dir, check_output_path, is_stdout
 from moldosc.tables import CONTROLLER_KINDS
 
@@ -70,7 +70,7 @@ def message(exc: Exception, options: Iterable[str] = ()) -> str:
     when it is one of ``options``, the flags of the command that failed (the
     library's ``fmax`` is ``--fmax`` in `freqresp`, but a resonance matching
     inside `simulate` that failed must not send the user to a flag it lacks)."""
-    text = str(exc)
+    text = printable(str(exc))
     key = getattr(exc, "key", None)
     if key in FLAGS and set(FLAGS[key].split(" / ")) & set(options):
         return f"{FLAGS[key]}: {text}"
@@ -79,7 +79,7 @@ def message(exc: Exception, options: Iterable[str] = ()) -> str:
 
 def positive_float(text: str) -> float:
     try:
-        value = float(text)
+        value = plain_number(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (np.isfinite(value) and value > 0):

@@ -15,7 +15,7 @@ from moldosc.cli.common import (
     whole_number,
 )
 from moldosc.config import load_plant
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, plain_number
 from moldosc.io import atomic_dir
 
 
@@ -146,7 +146,7 @@ def span_text(d) -> str:
 
 def _time(text: str) -> float:
     try:
-        value = float(text)
+        value = plain_number(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
     if not math.isfinite(value):

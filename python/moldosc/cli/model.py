@@ -91,7 +91,7 @@ def cmd_modes(args) -> int:
 def cmd_discretization(args) -> int:
     plant = plant_of(args)
     study = analysis.discretization_study(plant, args.n, args.model)
-    verdict = EXIT_NEGATIVE if study.unstable_n else 0
+    verdict = EXIT_NEGATIVE if study.unstable_n or study.unresolved_n else 0
     plot = None
     if args.plot:
         from moldosc.plotting import discretization_plot, save_figure
@@ -110,12 +110,17 @@ def cmd_discretization(args) -> int:
     print(f"  {'n':>5s} {'max Re λ [1/s]':>14s} {'stable':>7s} {'damped [Hz]':>12s} {'/analytic':>10s} "
           f"{'resonance [Hz]':>14s} {'/analytic':>10s} {'time [s]':>9s}")
     for r in study.rows:
-        print(f"  {r.n:5d} {r.max_real_eig:14.4g} {'yes' if r.stable else 'NO':>7s} {r.damped_natural_hz:12.5f} "
+        shown = {"stable": "yes", "unstable": "NO", "unresolved": "?"}[r.verdict]
+        print(f"  {r.n:5d} {r.max_real_eig:14.4g} {shown:>7s} {r.damped_natural_hz:12.5f} "
               f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:14.5f} {r.normalized_resonance:10.6f} "
               f"{r.seconds:9.2f}")
     if study.unstable_n:
-        print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}: the one-sided boundary stencils of "
-              "fd-collocated make its stiffness non-symmetric (docs/beam.md); use --model fd")
+        why = (": the one-sided boundary stencils of fd-collocated make its stiffness non-symmetric (docs/beam.md); "
+               "use --model fd") if args.model == "fd-collocated" else ""
+        print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}{why}")
+    if study.unresolved_n:
+        print(f"  ? not resolved for n = {', '.join(map(str, study.unresolved_n))}: the largest real part lies within "
+              "the dense eigen-solver's resolution ε‖A‖₁ of zero (resolution_per_s in --json/--csv)")
     return verdict
 
 def cmd_tune(args) -> None:
