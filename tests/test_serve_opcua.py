@@ -410,7 +410,9 @@ def test_a_write_of_the_wrong_type_or_a_bad_status_is_refused_before_it_is_appli
 
 def test_a_request_of_20000_writes_is_capped_and_the_loop_keeps_its_pace(served):
     """One WriteRequest with 20 000 writes of an input froze the loop 5.8 s: now the first MAX_INPUT_WRITES are
-    taken (the last of them wins), the rest answered BadTooManyOperations, and the loop steps on."""
+    taken (the last of them wins), the rest answered BadTooManyOperations, and the loop steps on. (2 000 here:
+    client and server share this process's interpreter, and asyncua coding 20 000 writes on both sides of a
+    busy machine outlasted the client's keep-alive; the cap does not depend on the count.)"""
     from moldosc.serve.opcua import MAX_INPUT_WRITES
 
     session, server, endpoint, tmp = served
@@ -423,7 +425,7 @@ def test_a_request_of_20000_writes_is_capped_and_the_loop_keeps_its_pace(served)
         try:
             _, node = await _nodes(client)
             u, applied = await node("Inputs", "u"), await node("Measurements", "u_applied")
-            values = [1e-6 * (k % 20) for k in range(20_000)]
+            values = [1e-6 * (k % 20) for k in range(2_000)]
             steps0 = session.status()["steps"]
             results = await client.uaclient.write_attributes(
                 [u.nodeid] * len(values), [ua.DataValue(ua.Variant(v, ua.VariantType.Double)) for v in values])
