@@ -379,3 +379,18 @@ def test_the_discretization_study_gives_the_same_three_verdicts_as_modes(capsys)
     assert main(["discretization", "nucor-testbed", "--n", "8", "--json"]) == 0
     row = json.loads(capsys.readouterr().out)["rows"][0]
     assert row["verdict"] == "stable" and row["max_real_eig"] < -100 * row["resolution"]
+
+
+@pytest.mark.parametrize("fmin, fmax, points, expected", [
+    (9.02, 9.03, 3, [9.02006]), (9.0, 9.1, 3, [9.02006]), (5.0, 50.0, 3, [9.02006]),
+    (9.0201, 9.1, 5, []),  # the range starts past the peak: |H| only falls
+])
+def test_a_peak_beside_the_end_of_the_grid_is_found(fmin, fmax, points, expected):
+    """The analytic testbed's resonance is at 9.020058 Hz (SPEC: 9.02 Hz, gain 40); a grid whose largest value
+    falls on an end point still brackets it with that end's neighbour (tester: 'no local maximum')."""
+    from moldosc.analysis.freqresp import frequency_response
+
+    beam = AnalyticBeam(load_preset("nucor-testbed").beam)
+    found = frequency_response(beam, fmin, fmax, points).peaks
+    assert [round(p.frequency_hz, 5) for p in found] == expected
+    assert all(p.gain == pytest.approx(40, rel=1e-3) for p in found)

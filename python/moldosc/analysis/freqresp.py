@@ -142,6 +142,14 @@ def frequency_response(
     stands = mag[1:-1] > np.maximum(mag[:-2], mag[2:]) * (1 + PEAK_FLOOR)
     for i in np.flatnonzero((mag[1:-1] >= mag[:-2]) & (mag[1:-1] > mag[2:]) & stands) + 1:
         peaks.append(refine_peak(model, f[i - 1], f[i + 1]))
+    # The grid's largest value at an end may still sit beside a maximum inside the range, between the end
+    # point and its neighbour (--fmin 9.02 --fmax 9.03 --points 3 straddles the 9.020058 Hz peak).
+    for end, inner in ((0, 1), (len(f) - 1, len(f) - 2)):
+        if mag[end] > mag[inner]:
+            peak = refine_peak(model, *sorted((f[end], f[inner])))
+            if peak.gain > mag[end] * (1 + PEAK_FLOOR) and abs(peak.frequency_hz - f[end]) > PEAK_RTOL * f[end]:
+                peaks.append(peak)
+    peaks.sort(key=lambda p: p.frequency_hz)
     return FrequencyResponse(model.label, f, h, peaks)
 
 
