@@ -106,15 +106,25 @@ def cells(text: str) -> int:
     return whole_number(text, 4, 20000, "n = ")
 
 
+def _listed(text: str, item: Callable[[str], float], example: str) -> list:
+    """A comma-separated list: every entry given (no empty one between commas), each once."""
+    parts = text.split(",")
+    if not text.strip() or any(not part.strip() for part in parts):
+        raise argparse.ArgumentTypeError(f"{text!r}: give values separated by single commas, e.g. {example}")
+    values = [item(part) for part in parts]
+    repeated = sorted({v for v in values if values.count(v) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"{text!r}: {', '.join(f'{v:g}' for v in repeated)} given twice; give "
+                                         "each value once")
+    return values
+
+
 def cell_list(text: str) -> list[int]:
-    return [cells(part) for part in text.split(",") if part.strip()]
+    return _listed(text, cells, "20,35,100")
 
 
 def frequency_list(text: str) -> list[float]:
-    values = [positive_float(part) for part in text.split(",") if part.strip()]
-    if not values:
-        raise argparse.ArgumentTypeError("give at least one frequency, e.g. 9.2 or 8.7,13.05")
-    return values
+    return _listed(text, positive_float, "9.2 or 8.7,13.05")
 
 
 def version() -> str:
