@@ -119,3 +119,32 @@ def test_a_stop_signal_ends_a_long_dense_eigen_analysis_at_once():
     out, err = run.communicate(timeout=120)
     assert run.returncode == 143 and err == "moldosc modes: stopped by SIGTERM\n", err
     assert time.monotonic() - sent < 2.0 and "natural" not in out
+
+
+def test_a_stop_swallowed_by_a_finalizer_still_stops_the_command_before_its_outputs(tmp_path, capsys, monkeypatch):
+    """A handler's exception raised inside a finalizer or weakref callback (h5py's objects have many) is
+    printed as 'Exception ignored' and lost: the command then wrote its outputs and exited 0 in ~60 % of a
+    tester's SIGTERMs during an HDF5 write. The signal is recorded too, and the output writers raise it
+    again before they commit anything."""
+    import gc
+    import weakref
+
+    from moldosc.engine import RunResult
+
+    real = RunResult.to_csv
+
+    def signalled_inside_a_finalizer(result, path):
+        class Holder:
+            pass
+
+        holder = Holder()
+        weakref.finalize(holder, lambda: os.kill(os.getpid(), signal.SIGTERM) or time.sleep(0.2))
+        del holder
+        gc.collect()
+        real(result, path)  # goes on as if nothing happened: the exception died in the finalizer
+
+    monkeypatch.setattr(RunResult, "to_csv", signalled_inside_a_finalizer)
+    assert main([*QUICK, "--out", str(tmp_path / "run.h5"), "--csv", str(tmp_path / "run.csv")]) == 143
+    err = capsys.readouterr().err
+    assert err == "moldosc simulate: stopped by SIGTERM\n", err
+    assert not list(tmp_path.iterdir()), "neither output, no temporary"

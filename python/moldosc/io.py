@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from moldosc.errors import ConfigError, OutputError
+from moldosc.stopping import checkpoint
 
 __all__ = ["FIGURE_SUFFIXES", "STDOUT", "TEXT_INPUT_BYTES", "atomic_dir", "atomic_path", "atomic_paths",
            "check_input_file", "check_output_dir", "check_output_path", "is_stdout", "write_csv", "write_hdf5",
@@ -225,6 +226,7 @@ def atomic_paths(paths: Sequence[str | os.PathLike]) -> Iterator[list[Path]]:
             os.close(fd)
             temporaries.append(Path(name))
         yield temporaries
+        checkpoint()  # a stop that came while writing: nothing is committed
         mode = _file_mode()
         for tmp in temporaries:
             os.chmod(tmp, mode)
@@ -343,6 +345,7 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
         raise OutputError(f"cannot write {target}: {exc.strerror or exc}") from None
     try:
         yield work
+        checkpoint()
         if not exists:
             os.chmod(work, 0o777 & ~_umask())
             os.replace(work, target)

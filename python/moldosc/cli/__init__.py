@@ -26,10 +26,12 @@ import threading
 from collections.abc import Iterator
 from typing import NoReturn
 
+from moldosc import stopping
 from moldosc.cli import diagnose, jobs, model, serve, simulate
 from moldosc.cli.common import EXIT_USAGE, Parser, check_outputs, message, version
 from moldosc.errors import CORE_ERRORS, MoldoscError
 from moldosc.limits import work_in_progress
+from moldosc.stopping import Stopped
 
 __all__ = ["Stopped", "build_parser", "main", "run"]
 
@@ -37,44 +39,35 @@ __all__ = ["Stopped", "build_parser", "main", "run"]
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
-class Stopped(KeyboardInterrupt):
-    """A stop signal other than SIGINT, raised in the main thread.
-
-    Being a :class:`KeyboardInterrupt`, it unwinds everything that Ctrl-C
-    unwinds, the same way: ``finally`` blocks remove temporary outputs,
-    ``serve`` writes its recording.
-    """
-
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-def _raise_stopped(signum: int, frame) -> None:
-    raise Stopped(signum)
-
-
 @contextlib.contextmanager
 def stop_signals() -> Iterator[None]:
-    """While inside, SIGTERM and SIGHUP raise :class:`Stopped`.
+    """While inside, SIGTERM and SIGHUP raise :class:`Stopped`, and Ctrl-C
+    :class:`KeyboardInterrupt`, each recorded too (:mod:`moldosc.stopping`: a
+    stop raised inside a finalizer is not lost).
 
     A signal that is ignored (``nohup`` ignores SIGHUP) or handled by someone
     else stays so; only the default action (dying on the spot, leaving
-    temporaries and no recording) is replaced. Outside the main thread,
-    where Python cannot handle signals, nothing changes.
+    temporaries and no recording; for SIGINT Python's own handler) is
+    replaced. Outside the main thread, where Python cannot handle signals,
+    nothing changes.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {}
-    for signum in STOP_SIGNALS:
-        if signal.getsignal(signum) is signal.SIG_DFL:
-            previous[signum] = signal.signal(signum, _raise_stopped)
+    for signum in (*STOP_SIGNALS, signal.SIGINT):
+        default = signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL
+        if signal.getsignal(signum) is default:
+            previous[signum] = signal.signal(signum, stopping.handle)
+    hook, sys.unraisablehook = sys.unraisablehook, stopping.quiet_unraisable(sys.unraisablehook)
+    stopping.clear()
     try:
         yield
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        sys.unraisablehook = hook
+        stopping.clear()
 
 
 def _drop_stdout() -> None:
@@ -116,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             check_outputs(args)
             code = args.func(args)
+            stopping.checkpoint()  # a stop swallowed by a finalizer on the way
             # What is still buffered, while a broken pipe can be caught here.
             sys.stdout.flush()
         except (MoldoscError, *CORE_ERRORS) as exc:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from moldosc import stopping
 from moldosc.cli.common import (
     EXIT_USAGE,
     LAW_KINDS,
@@ -103,7 +104,9 @@ def cmd_serve(args) -> int:
             if status["error"]:
                 break
     except KeyboardInterrupt:
-        pass
+        # The stop is this command's way to end: handled here, so it does not abandon the recording. A
+        # second signal from now on does.
+        stopping.clear()
     status = testbed.stop()
     if args.record is not None:
         print("  writing the recording (a second Ctrl-C abandons it)", flush=True)
