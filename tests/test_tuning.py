@@ -53,3 +53,15 @@ def test_peak_gain_falls_with_mold_damping(testbed):
     light = tune(testbed, "mold_damping", target_peak_gain=80.0)
     assert light.value < testbed.beam.mold_damping
     assert resonance(beam_model(testbed.with_beam(mold_damping=light.value), "analytic")).gain == pytest.approx(80.0)
+
+
+def test_a_target_the_dominant_resonance_jumps_past_is_not_reached():
+    """At n = 20 a light mold lets a higher beam mode dominate: between 140.6 and 281.3 kg the dominant
+    resonance jumps from ~947 Hz to ~25 Hz, and bisection 'converged' on the jump, reporting 500 Hz reached
+    by a plant whose resonance is 946.7 Hz (tester)."""
+    from moldosc.analysis.tuning import tune
+    from moldosc.config import load_preset
+    from moldosc.errors import TuningError
+
+    with pytest.raises(TuningError, match="dominant resonance jumps past it"):
+        tune(load_preset("nucor-testbed"), "mold_mass", target_resonance_hz=500.0, model="fd", n=20)

@@ -130,5 +130,15 @@ def tune(
         )
     log_value = brentq(residual, *bracket, xtol=1e-14, rtol=rtol)
     value = math.exp(log_value)
+    # The dominant resonance can jump from one mode to another between two values (a light mold lets a
+    # higher beam mode dominate): brentq then "converges" on the jump. Only a value that meets the target is
+    # an answer.
+    reached_there = measure(log_value)
+    if not abs(reached_there / target - 1.0) <= 1e-6:
+        lo, hi = (math.exp(x) for x in bracket)
+        raise TuningError(
+            f"target {quantity} = {target:g} cannot be reached by {param}: the model's dominant resonance jumps "
+            f"past it between {lo:.6g} and {hi:.6g} {TUNABLE[param]} (from {measure(bracket[0]):.6g} to "
+            f"{measure(bracket[1]):.6g}: another mode takes over)")
     label = beam_model(plant.with_beam(**{param: value}), model, n).label
     return TuningResult(param, value, measure(log_value), target, quantity, label)
