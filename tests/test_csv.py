@@ -27,8 +27,9 @@ COMMANDS = {
 HEADERS = {
     "freqresp": ["frequency_hz", "magnitude", "phase_deg"],
     "modes": ["frequency_hz", "damped_frequency_hz", "damping_ratio"],
-    "discretization": ["n", "max_real_eig_per_s", "stable", "damped_natural_hz", "normalized_damped_natural",
-                       "resonance_hz", "resonance_gain", "normalized_resonance", "time_s"],
+    "discretization": ["n", "max_real_eig_per_s", "stable", "verdict", "resolution_per_s", "damped_natural_hz",
+                       "normalized_damped_natural", "resonance_hz", "resonance_gain", "normalized_resonance",
+                       "time_s"],
 }
 
 
@@ -39,7 +40,9 @@ def _rows(text):
 
 
 def _number(cell):
-    return {"true": True, "false": False}[cell] if cell in ("true", "false") else float(cell)
+    if cell in ("true", "false"):
+        return cell == "true"
+    return cell if cell in ("stable", "unstable", "unresolved") else float(cell)
 
 
 def _columns(text):
@@ -84,7 +87,7 @@ def test_discretization_csv_is_its_json(capsys, tmp_path):
     text = out.read_text()
     assert _rows(text)[0] == HEADERS["discretization"]
     cols = _columns(text)
-    json_key = {"max_real_eig_per_s": "max_real_eig", "time_s": "seconds"}
+    json_key = {"max_real_eig_per_s": "max_real_eig", "resolution_per_s": "resolution", "time_s": "seconds"}
     for column in HEADERS["discretization"]:
         assert cols[column] == [r[json_key.get(column, column)] for r in data["rows"]], column
     assert cols["n"] == [8, 16] and cols["stable"] == [True, True]

@@ -55,7 +55,13 @@ def check_recording(rec: Recording) -> None:
     """What a Recording promises: named 1-D float columns of ≥ 2 samples; every column either comes out
     of ``get`` in SI with finite or missing values, or is refused in one line."""
     assert rec.columns
-    for name, values in rec.columns.items():
+    for name in rec.columns:
+        try:
+            # A column is decoded when asked for (MAT, HDF5): what it turns out to be is refused in one line.
+            values = rec.columns[name]
+        except ConfigError as exc:
+            one_line(exc)
+            continue
         assert isinstance(name, str) and values.ndim == 1 and values.dtype == np.float64 and values.size >= 2
         try:
             si = rec.get(name, "test", "position")
