@@ -105,3 +105,11 @@ def test_numbers_are_ascii_and_echoed_text_cannot_drive_the_terminal(tmp_path, c
         err = capsys.readouterr().err
         assert "\x1b" not in err and err.count("\n") == 1, err
         assert ("'1_0' is not a number" in err) if cell == "1_0" else ("pis\\x1b" in err), err
+
+
+def test_a_configuration_key_is_named_by_the_flag_that_set_it_where_the_command_has_it(capsys):
+    assert main(["simulate", "nucor-testbed", "--gain", "1e9", "--duration", "3"]) == 2
+    assert capsys.readouterr().err.startswith("moldosc simulate: error: --gain: ")
+    assert main(["show", "nucor-testbed", "--set", "operation.gain=1e9"]) == 2
+    err = capsys.readouterr().err
+    assert "--gain" not in err and "operation.gain = 1000000000.0: outside" in err

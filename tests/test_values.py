@@ -70,8 +70,12 @@ def test_every_preset_lies_inside_the_ranges(preset):
 
 
 def test_duplicate_filter_frequencies_are_refused_in_the_config_and_in_a_spec(capsys):
-    assert "9.2 Hz is also another filter" in _error(capsys, ["simulate", "nucor-testbed", "--imc-frequencies",
-                                                               "9.2,9.2", "--write-spec", "x.json"])
+    assert "9.2 Hz is also another filter" in _error(capsys, ["simulate", "nucor-testbed", "--controller", "imc",
+                                                               "--set", "operation.imc_frequencies=[9.2, 9.2]",
+                                                               "--write-spec", "x.json"])
+    with pytest.raises(SystemExit):  # the flag's own list refuses it first
+        main(["simulate", "nucor-testbed", "--imc-frequencies", "9.2,9.2", "--write-spec", "x.json"])
+    assert "9.2 given twice" in capsys.readouterr().err
     assert "reference frequency (imc_fundamental)" in _error(
         capsys, ["simulate", "nucor-testbed", "--imc-frequencies", "4.6", "--imc-fundamental"])
     data = _spec()
