@@ -79,7 +79,7 @@ def interruptible(call: Callable[[], _T]) -> _T:
     Python runs signal handlers in the main thread between bytecodes; one
     long call into a library that releases the GIL (NumPy's LAPACK: a dense
     eigen-analysis of minutes) would otherwise keep Ctrl-C and SIGTERM
-    waiting until it returns. The main thread waits in short waits and takes
+    waiting until it returns. The main thread waits for it in 50 ms slices, takes
     the signal at once; the worker is a daemon and ends with the process.
     Outside the main thread it is a plain call.
     """
