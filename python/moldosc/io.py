@@ -117,23 +117,22 @@ def check_input_file(path: str | os.PathLike, key: str | None = None, max_bytes:
     if not text:
         raise ConfigError(f"{shown or 'the input'}: give a file name", key=key)
     try:
-        mode = os.stat(text).st_mode
+        status = os.stat(text)
     except FileNotFoundError:
         raise ConfigError(f"{shown}: cannot read: no such file", key=key) from None
     except OSError as exc:
         raise ConfigError(f"{shown}: cannot read: {exc.strerror or exc}", key=key) from None
     except ValueError:  # a NUL character in the name
         raise ConfigError(f"{shown}: cannot read: not a valid file name", key=key) from None
-    if stat.S_ISDIR(mode):
+    if stat.S_ISDIR(status.st_mode):
         raise ConfigError(f"{shown}: cannot read: a directory, not a file", key=key)
-    if not stat.S_ISREG(mode):
+    if not stat.S_ISREG(status.st_mode):
         raise ConfigError(f"{shown}: cannot read: a special file (FIFO, device or socket), not a regular file; "
                           "copy the data to a file first", key=key)
     if not os.access(text, os.R_OK):
         raise ConfigError(f"{shown}: cannot read: permission denied", key=key)
-    size = os.stat(text).st_size
-    if max_bytes is not None and size > max_bytes:
-        raise ConfigError(f"{shown}: {size} bytes; this file is read whole as text and may have at most "
+    if max_bytes is not None and status.st_size > max_bytes:
+        raise ConfigError(f"{shown}: {status.st_size} bytes; this file is read whole as text and may have at most "
                           f"{max_bytes} ({max_bytes // 2**20} MiB)", key=key)
     return Path(text)
 

@@ -410,6 +410,9 @@ def _number(cell: str) -> float:
 
 
 def _read_csv(path: Path) -> Recording:
+    size = path.stat().st_size
+    check_memory(CSV_MEMORY_PER_BYTE * size, f"reading {path} ({size / 1e6:.3g} MB of text)",
+                 "cut the recording into shorter parts, or save it as HDF5")
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -641,12 +644,8 @@ def read_recording(path: str | Path) -> Recording:
     if suffix not in _READERS:
         raise ConfigError(f"{path}: unknown recording type {_short(suffix, 20)!r}; use .csv, .mat, .h5 or .hdf5")
     reader, kind = _READERS[suffix]
-    size = path.stat().st_size
-    if size == 0:
+    if path.stat().st_size == 0:
         raise ConfigError(f"{path}: empty file (0 bytes); a recording holds signals")
-    if reader is _read_csv:
-        check_memory(CSV_MEMORY_PER_BYTE * size, f"reading {path} ({size / 1e6:.3g} MB of text)",
-                     "cut the recording into shorter parts, or save it as HDF5")
     with _reading(path, kind):
         recording = reader(path)
     if not recording.columns:
