@@ -105,10 +105,12 @@ def cmd_diagnose(args) -> int:
     elif not acc:
         print("  no free (non-harmonic) line of the beam's own in the mold above the noise threshold")
     # A harmonic is worth a filter by what it adds to the mold's velocity, amplified by the beam or not.
-    cause = "" if not d.recommended_hz else (" (harmonics that the beam amplifies)" if d.resonance_excited and set(
-        d.resonant_orders) >= {round(f / d.fundamental_hz) for f in d.recommended_hz} else
-        f" (harmonics that add ≥ {100 * VELOCITY_SHARE:g} % each to the mold velocity's distortion, "
-        "whether the beam amplifies them or the piston carries them)")
+    cause = ""
+    if d.recommended_hz:
+        orders = {round(f / d.fundamental_hz) for f in d.recommended_hz}
+        cause = (" (harmonics that the beam amplifies)" if orders <= set(d.resonant_orders) else
+                 f" (harmonics that add ≥ {100 * VELOCITY_SHARE:g} % each to the mold velocity's distortion, "
+                 "whether the beam amplifies them or the piston carries them)")
     print("  recommended filter frequencies: " + (", ".join(f"{f:.4g} Hz" for f in d.recommended_hz) or "none")
           + cause)
     if d.reference_t is not None:
