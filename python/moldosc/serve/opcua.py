@@ -349,6 +349,16 @@ class OpcUaServer:
         finally:
             self._loop.close()
 
+    def _record(self, event: str, result: str, *, user: str | None = None, peer: str | None = None,
+                detail: str | None = None) -> None:
+        """A security event: in the audit log, and, unless accepted, as a warning and a refused login."""
+        if self.audit is not None:
+            self.audit.record(event, result, user=user, peer=peer, detail=detail)
+        if result != "accepted":
+            log.warning("OPC UA: %s %s (user %r, peer %s)%s", event, result, user, peer,
+                        f": {detail}" if detail else "")
+            self.refused_logins += 1
+
     # -- the server -----------------------------------------------------------------------------
     async def _serve(self) -> None:
         from asyncua import Server, ua
@@ -364,33 +374,24 @@ class OpcUaServer:
         class Users(UserManager):
             def get_user(self, iserver, username=None, password=None, certificate=None):
                 peer, now = current_peer(), time.monotonic()
-                audit = outer.audit.record if outer.audit is not None else (lambda *a, **k: None)
                 if username is None:
                     if outer.options.allow_anonymous:
-                        audit("login", "accepted", user=None, peer=peer, detail="anonymous")
+                        outer._record("login", "accepted", peer=peer, detail="anonymous")
                         return User(role=UserRole.User)
-                    log.warning("OPC UA: anonymous login refused (peer %s)", peer)
-                    audit("login", "refused", user=None, peer=peer, detail="anonymous")
-                    outer.refused_logins += 1
+                    outer._record("login", "refused", peer=peer, detail="anonymous")
                     return None
                 wait = outer.logins.locked_for(username, peer, now)
                 if wait > 0:
-                    log.warning("OPC UA: login refused for user %r from %s: locked out for %.0f s more", username,
-                                peer, wait)
-                    audit("login", "locked out", user=username, peer=peer, detail=f"{wait:.0f} s more")
+                    outer._record("login", "locked out", user=username, peer=peer, detail=f"{wait:.0f} s more")
                     outer.logins.refused(username, peer, now)
-                    outer.refused_logins += 1
                     return None
                 expected = outer.options.users.get(username)
                 if expected is not None and hmac.compare_digest(expected.encode(), (password or "").encode()):
                     outer.logins.succeeded(username, peer)
-                    audit("login", "accepted", user=username, peer=peer)
+                    outer._record("login", "accepted", user=username, peer=peer)
                     return User(role=UserRole.User, name=username)
-                log.warning("OPC UA: login refused for user %r from %s (wrong user name or password)", username,
-                            peer)
-                audit("login", "refused", user=username, peer=peer, detail="wrong user name or password")
+                outer._record("login", "refused", user=username, peer=peer, detail="wrong user name or password")
                 outer.logins.refused(username, peer, now)
-                outer.refused_logins += 1
                 return None
 
         server = Server(user_manager=Users())
@@ -405,13 +406,8 @@ class OpcUaServer:
         server.set_security_policy(policies)
         install()
         if not self.options.allow_insecure:
-            def refused_plain_session(peer: str) -> None:
-                log.warning("OPC UA: session on an unencrypted channel refused (peer %s)", peer)
-                if outer.audit is not None:
-                    outer.audit.record("session", "refused", peer=peer, detail="unencrypted channel")
-                outer.refused_logins += 1
-
-            require_encrypted_sessions(server.iserver, refused_plain_session)
+            require_encrypted_sessions(server.iserver, lambda peer: outer._record(
+                "session", "refused", peer=peer, detail="unencrypted channel"))
         tokens: list[type] = [ua.UserNameIdentityToken]
         if self.options.allow_anonymous:
             tokens.append(ua.AnonymousIdentityToken)
