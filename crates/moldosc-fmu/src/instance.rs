@@ -266,6 +266,9 @@ impl Instance {
         if config.controller != self.config.controller {
             return Err("fmi2SetFMUstate: the state belongs to an FMU with another controller".into());
         }
+        // A running simulation is kept only for a state of the same parameters (another instance's state
+        // may carry others): else it is built from the state's.
+        let same_plant = self.config.spec == saved.spec;
         let (phase, sim_before) = (self.phase, self.sim.take());
         self.config = config;
         self.initial_piston = saved.initial_piston;
@@ -277,10 +280,15 @@ impl Instance {
             return Ok(());
         };
         let mut sim = match sim_before {
-            Some(sim) => sim,
-            None => self.build().inspect_err(|_| self.phase = phase)?,
+            Some(sim) if same_plant => sim,
+            _ => self.build().inspect_err(|_| self.phase = phase)?,
         };
-        sim.restore(snapshot)?;
+        if let Err(e) = sim.restore(snapshot) {
+            // The instance stays in its phase: with a simulation where it ran one, without before.
+            self.phase = phase;
+            self.sim = matches!(phase, Phase::StepComplete | Phase::Failed).then_some(sim);
+            return Err(e.into());
+        }
         self.sim = Some(sim);
         self.phase = Phase::StepComplete;
         self.refresh_outputs()?;
