@@ -13,10 +13,9 @@ before they commit a result, and the CLI after a command returns.
 from __future__ import annotations
 
 import signal
-import sys
 from types import FrameType
 
-__all__ = ["Stopped", "checkpoint", "clear", "handle", "pending"]
+__all__ = ["Stopped", "checkpoint", "clear", "handle", "quiet_unraisable"]
 
 _pending: list[int] = []
 
@@ -44,11 +43,6 @@ def handle(signum: int, frame: FrameType | None) -> None:
     raise _exception(signum)
 
 
-def pending() -> int | None:
-    """The first stop signal recorded since :func:`clear`, if any."""
-    return _pending[0] if _pending else None
-
-
 def checkpoint() -> None:
     """Raise a stop signal that was recorded (and may have been swallowed by a finalizer)."""
     if _pending:
@@ -59,7 +53,7 @@ def clear() -> None:
     _pending.clear()
 
 
-def quiet_unraisable(hook=sys.unraisablehook):
+def quiet_unraisable(hook):
     """An ``unraisablehook`` that drops the stop exceptions this module records (they are raised again at
     the next checkpoint) and passes everything else to ``hook``."""
 
