@@ -120,9 +120,12 @@ class ModalAnalysis:
 
 def check_modes_fit(beam: FdBeam) -> None:
     """Refuse, before any work, a dense eigen-analysis of ``beam`` larger than the memory there is."""
-    size = beam.state_space().A.shape[0]
+    _check_dense(beam.state_space().A.shape[0], beam.label)
+
+
+def _check_dense(size: int, label: str) -> None:
     # The matrix, LAPACK's Hessenberg copy and its workspace.
-    check_memory(3 * 8.0 * size**2, f"the dense eigen-analysis of {beam.label} ({size} × {size} state matrix)",
+    check_memory(3 * 8.0 * size**2, f"the dense eigen-analysis of {label} ({size} × {size} state matrix)",
                  "use fewer cells (--n)", key="cells")
 
 
@@ -132,8 +135,8 @@ def modes(beam: FdBeam) -> ModalAnalysis:
     Dense LAPACK eigenvalues of the ``8n × 8n`` state matrix: O(n³), a few
     seconds at n = 100 and minutes at n = 600 on two cores.
     """
-    check_modes_fit(beam)
     sparse = beam.state_space().A
+    _check_dense(sparse.shape[0], beam.label)
     resolution = float(np.finfo(float).eps * abs(sparse).sum(axis=0).max())
     a = sparse.toarray()
     # NumPy's LAPACK releases the GIL (SciPy's does not), so a stop signal

@@ -141,4 +141,4 @@ def tune(
             f"past it between {lo:.6g} and {hi:.6g} {TUNABLE[param]} (from {measure(bracket[0]):.6g} to "
             f"{measure(bracket[1]):.6g}: another mode takes over)")
     label = beam_model(plant.with_beam(**{param: value}), model, n).label
-    return TuningResult(param, value, measure(log_value), target, quantity, label)
+    return TuningResult(param, value, reached_there, target, quantity, label)
