@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from moldosc.cli import main
+from moldosc.cli.jobs import REPORT_FILES
 from moldosc.reports import case_report
 
 HARMONIC_KEYS = {"order", "frequency_hz", "amplitude_m", "phase_deg"}
@@ -67,6 +68,8 @@ def test_simulate_errors_exit_2_with_a_message(capsys, tmp_path, argv, message):
 def test_testbed_report(tmp_path, testbed, testbed_case):
     report = case_report(testbed, tmp_path, cells=(20, 35), case=testbed_case)
     text = report.markdown.read_text()
+    # The names `reproduce --out` checks in an existing folder before its work are the ones written.
+    assert {p.name for p in tmp_path.iterdir()} <= set(REPORT_FILES)
     for fig in ("positions.png", "mold_velocity.png", "spectra.png", "spectra_zoom.png", "freqresp.png",
                 "discretization.png"):
         assert (tmp_path / fig).stat().st_size > 10_000 and f"({fig})" in text

@@ -10,6 +10,7 @@ import scipy.io
 from moldosc.analysis.diagnosis import diagnose_signals
 from moldosc.analysis.harmonics import harmonic_analysis
 from moldosc.cli import main
+from moldosc.cli.diagnose import DIAGNOSIS_FILES
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +57,7 @@ def test_csv_with_noise_offsets_gaps_and_a_partial_period(measured, tmp_path, ca
     t_data = complex(*result["T_data_fundamental"])
     assert abs(t_data - complex(0.9811, -0.2334)) < 0.01
     assert (tmp_path / "fig" / "spectra.png").stat().st_size > 0 and (tmp_path / "fig" / "diagnosis.json").exists()
+    assert {p.name for p in (tmp_path / "fig").iterdir()} == set(DIAGNOSIS_FILES)
 
 
 def test_hdf5_written_by_simulate_and_mat_without_time(testbed_case, measured, tmp_path, capsys):

@@ -194,6 +194,26 @@ def test_an_existing_folder_is_replaced_all_or_none(tmp_path, squatter):
     assert (target / "a.txt").read_text() == "old a" and elsewhere.read_text() == "not mine"
 
 
+@pytest.mark.parametrize("argv, name", [(["reproduce", "nucor-testbed"], "report.md"),
+                                        (["diagnose", "RECORDING"], "diagnosis.json")])
+def test_a_name_squatted_in_an_existing_folder_is_refused_before_the_work(tmp_path, capsys, monkeypatch, argv,
+                                                                           name):
+    """A directory named like one of the files a folder output writes is found before the work (a tester lost
+    72 s of `reproduce` to a folder named report.md), not when the files move in."""
+    import moldosc.reports
+
+    out = tmp_path / "out"
+    (out / name).mkdir(parents=True)
+    recording = tmp_path / "r.csv"
+    recording.write_text("time [s],piston [m],mold [m]\n0,0,0\n")
+    monkeypatch.setattr(moldosc.reports, "case_report", lambda *a, **k: pytest.fail("the work started"))
+    argv = [str(recording) if a == "RECORDING" else a for a in argv]
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"cannot write {out / name}: the folder holds a directory of that name" in err
+    assert sorted(p.name for p in out.iterdir()) == [name]
+
+
 @pytest.mark.parametrize("stuck", [False, True], ids=["put back", "kept aside"])
 def test_a_failed_move_puts_the_replaced_files_back(tmp_path, monkeypatch, stuck):
     """A move that fails midway (an I/O error) undoes the moves before it; if the old files cannot even be put

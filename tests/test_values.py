@@ -220,6 +220,32 @@ def test_a_recording_the_memory_or_the_disk_cannot_hold_is_refused_before_the_se
     assert not list(tmp_path.iterdir())
 
 
+def test_simulate_result_files_the_disk_cannot_hold_are_refused_before_the_run(capsys, monkeypatch, tmp_path):
+    """The HDF5 and CSV files of a run are sized from its samples before it runs; on one file system their
+    sizes add up (before, a full disk was found after the run, its work lost)."""
+    import importlib
+
+    simulate = importlib.import_module("moldosc.simulate")  # the package's `simulate` is a function
+
+    class Room:
+        f_frsize = 4096
+        f_bavail = 0
+
+    def statvfs(folder):
+        return Room()
+
+    monkeypatch.setattr(limits.os, "statvfs", statvfs)
+    argv = ["simulate", "nucor-testbed", "--no-match-resonance", "--duration", "3"]
+    # 3 s at 2 kHz, 14 signals: 0.672 MB of HDF5 at most and 2.1 MB of CSV.
+    Room.f_bavail = 250  # 1.02 MB free
+    assert main([*argv, "--out", str(tmp_path / "r.h5")]) == 0
+    (tmp_path / "r.h5").unlink()
+    monkeypatch.setattr(simulate, "simulate_prepared", lambda *a: pytest.fail("the run started"))
+    message = _error(capsys, [*argv, "--out", str(tmp_path / "r.h5"), "--csv", str(tmp_path / "r.csv")])
+    assert "--out: --out and --csv of 3 s at 2000 Hz needs up to 2.77 MB, more than the 1.02 MB free" in message
+    assert not list(tmp_path.iterdir())
+
+
 def test_an_address_space_limit_counts_as_the_memory_there_is(monkeypatch):
     monkeypatch.setattr(limits.resource, "getrlimit", lambda which: (10**9, limits.resource.RLIM_INFINITY))
     room = limits.available_memory()

@@ -18,6 +18,7 @@ import dataclasses
 import json
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -27,7 +28,7 @@ from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
-from moldosc.limits import check_memory, interruptible
+from moldosc.limits import check_disk, check_memory, interruptible
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, SECONDS_PER_VALUE
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
@@ -353,15 +354,25 @@ class RunResult:
 
         return write_hdf5(path, build)
 
-    def to_csv_rows(self) -> list[list]:
-        """The header (every signal as ``NAME [unit]``), then one row per sample."""
-        return [[f"{name} [{SIGNAL_UNITS[name]}]" for name in self.signals],
-                *np.column_stack(list(self.signals.values())).tolist()]
+    def to_csv_rows(self) -> Iterator[list]:
+        """The header (every signal as ``NAME [unit]``), then one row per sample.
+
+        Made a block of rows at a time: a row of Python floats takes ~4× the
+        memory of the samples, so the whole table at once would be the run's
+        largest allocation.
+        """
+        yield [f"{name} [{SIGNAL_UNITS[name]}]" for name in self.signals]
+        columns = list(self.signals.values())
+        for start in range(0, len(columns[0]) if columns else 0, CSV_BLOCK_ROWS):
+            yield from np.column_stack([c[start:start + CSV_BLOCK_ROWS] for c in columns]).tolist()
 
     def to_csv(self, target: str | os.PathLike | TextIO) -> None:
         """Write :meth:`to_csv_rows` to a path (atomically) or an open text stream."""
         write_csv(target, self.to_csv_rows())
 
+
+#: Rows of a run's CSV made at once (:meth:`RunResult.to_csv_rows`).
+CSV_BLOCK_ROWS = 4096
 
 #: Copies of the recording alive at once while a run's signals are handed over (the core's, NumPy's rows).
 RECORDING_COPIES = 2
@@ -373,6 +384,35 @@ def _check_recording_fits(duration_s: float, rate_hz: float) -> None:
     check_memory(samples * len(SIGNAL_UNITS) * 8 * RECORDING_COPIES,
                  f"the recording of duration = {duration_s:g} s at {rate_hz:g} Hz ({samples:.3g} samples of "
                  f"{len(SIGNAL_UNITS)} channels)", "shorten the run or lower the rate", key="duration")
+
+
+#: Bytes a sample of one signal takes at most: in the HDF5 file (uncompressed; gzip usually halves it) and in
+#: the CSV (``repr`` of a double is at most 24 characters, then a separator).
+FILE_BYTES_PER_CELL = {"hdf5": 8, "csv": 25}
+
+
+def check_recording_files(spec: RunSpec, hdf5: str | None, table: str | None) -> None:
+    """Refuse, before the run, result files larger than the free space where they go.
+
+    Files on one file system share its free space, so their sizes add up there.
+    """
+    if spec.duration_s is None:
+        return
+    cells = spec.duration_s * spec.data["controller"]["rate_hz"] * len(SIGNAL_UNITS)
+    needed: dict[int, tuple[str, float, list[str]]] = {}
+    for path, kind, flag in ((hdf5, "hdf5", "--out"), (table, "csv", "--csv")):
+        if not path or path == "-":
+            continue
+        folder = os.path.dirname(os.path.abspath(path))
+        while not os.path.isdir(folder):  # the folder is made when the file is written
+            folder = os.path.dirname(folder)
+        device = os.stat(folder).st_dev
+        _, total, flags = needed.get(device, (folder, 0.0, []))
+        needed[device] = (folder, total + cells * FILE_BYTES_PER_CELL[kind], [*flags, flag])
+    for folder, total, flags in needed.values():
+        check_disk(folder, total, f"{' and '.join(flags)} of {spec.duration_s:g} s at "
+                   f"{spec.data['controller']['rate_hz']:g} Hz", "free space, write elsewhere or shorten the run",
+                   key=flags[0].lstrip("-"))
 
 
 def runnable(spec: RunSpec) -> _core.Simulation:

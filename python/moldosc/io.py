@@ -39,8 +39,8 @@ from moldosc.errors import ConfigError, OutputError
 from moldosc.stopping import checkpoint
 
 __all__ = ["FIGURE_SUFFIXES", "STDOUT", "TEXT_INPUT_BYTES", "atomic_dir", "atomic_path", "atomic_paths",
-           "check_input_file", "check_output_dir", "check_output_path", "is_stdout", "write_csv", "write_hdf5",
-           "write_json", "write_text"]
+           "check_input_file", "check_output_dir", "check_output_path", "check_replaceable", "is_stdout", "write_csv",
+           "write_hdf5", "write_json", "write_text"]
 
 #: Figure formats a figure output accepts (matplotlib picks the format from the suffix).
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
@@ -273,22 +273,30 @@ def _kind(mode: int) -> str:
             else "a special file (device, FIFO or socket)")
 
 
-def _check_replaceable(work: Path, target: Path, shown: str) -> list[str]:
-    """Names of ``work``'s files, once every one of them may replace its namesake in ``target``.
+def check_replaceable(folder: str | os.PathLike, names: Iterable[str], shown: str | None = None) -> None:
+    """Refuse to write ``names`` into ``folder`` where one of them may not be replaced.
 
     The same rule as :func:`check_output_path` for each file: an existing
     directory, symbolic link or special file of the same name is refused
-    (replacing a link would not write where it points), before any file moves.
+    (replacing a link would not write where it points). Commands apply it to
+    the names a folder output declares before their work starts, and
+    :func:`atomic_dir` again to the files actually written before any moves.
     """
-    names = sorted(item.name for item in work.iterdir())
+    target = Path(folder)
     for name in names:
         try:
             mode = os.lstat(target / name).st_mode
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):
             continue
         if not stat.S_ISREG(mode):
-            raise OutputError(f"cannot write {Path(shown) / name}: the folder holds {_kind(mode)} of that name, "
-                              "where this output writes a file: move it away and run again")
+            raise OutputError(f"cannot write {Path(shown or folder) / name}: the folder holds {_kind(mode)} of that "
+                              "name, where this output writes a file: move it away and run again")
+
+
+def _check_replaceable(work: Path, target: Path, shown: str) -> list[str]:
+    """Names of ``work``'s files, once every one of them may replace its namesake in ``target``."""
+    names = sorted(item.name for item in work.iterdir())
+    check_replaceable(target, names, shown)
     return names
 
 

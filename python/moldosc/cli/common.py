@@ -19,7 +19,7 @@ import numpy as np
 
 from moldosc.config import PlantConfig, load_plant
 from moldosc.errors import ConfigError, plain_number, printable
-from moldosc.io import atomic_paths, check_output_dir, check_output_path, is_stdout
+from moldosc.io import atomic_paths, check_output_dir, check_output_path, check_replaceable, is_stdout
 from moldosc.tables import CONTROLLER_KINDS
 
 EXIT_USAGE = 2
@@ -186,21 +186,25 @@ class Output:
     suffixes: tuple[str, ...] | None
     #: ``-`` (:data:`moldosc.io.STDOUT`) sends it to standard output.
     stdout: bool
+    #: A folder output's file names (every one it may write), checked against the folder before any work.
+    files: tuple[str, ...] = ()
 
 
 def output_argument(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, folder: bool = False,
             suffixes: tuple[str, ...] | None = None, required: bool = False, default: str | None = None,
-            stdout: bool = False) -> None:
+            stdout: bool = False, files: tuple[str, ...] = ()) -> None:
     """An output argument; every one is checked before the command starts (:func:`check_outputs`).
 
     ``stdout``: the value ``-`` writes the output to standard output; the command then prints
-    nothing else there (:func:`stdout_taken`, :func:`say`).
+    nothing else there (:func:`stdout_taken`, :func:`say`). ``files``: the names a folder output
+    may write, so that one of them squatted in an existing folder (a directory, link or special
+    file of that name) is refused before the work, not after it.
     """
     if stdout:
         metavar, help = f"{metavar}|-", f"{help} (- : to standard output, instead of the printed summary)"
     action = p.add_argument(flag, metavar=metavar, help=help, required=required, default=default)
     outputs = list(p.get_default("outputs") or [])
-    p.set_defaults(outputs=[*outputs, Output(action.dest, flag, folder, suffixes, stdout)])
+    p.set_defaults(outputs=[*outputs, Output(action.dest, flag, folder, suffixes, stdout, files)])
 
 
 def _stdout_outputs(args) -> list[str]:
@@ -238,6 +242,8 @@ def check_outputs(args) -> None:
                 else check_output_path(value, o.flag, o.suffixes, stdout=o.stdout))
         if path is None:
             continue  # standard output
+        if o.folder:
+            check_replaceable(path, o.files, str(value))
         where = resolved(path)
         for taken, by in ((inputs, "the input"), (seen, "the output")):
             if where in taken:

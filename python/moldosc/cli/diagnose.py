@@ -18,6 +18,9 @@ from moldosc.config import load_plant
 from moldosc.errors import ConfigError, plain_number
 from moldosc.io import atomic_dir
 
+#: The files ``--out`` writes (:func:`moldosc.reports.diagnosis.write_diagnosis`; a test holds it to this list).
+DIAGNOSIS_FILES = ("spectra.png", "diagnosis.png", "diagnosis.json")
+
 
 def cmd_diagnose(args) -> int:
     from moldosc.analysis.diagnosis import SNR_THRESHOLD, VELOCITY_SHARE, diagnose_signals
@@ -178,6 +181,7 @@ def register(sub) -> None:
     p.add_argument("--end", type=_time, metavar="S", help="analyse up to S seconds (default: the recording's end)")
     p.add_argument("--preset", help="check the technical condition with this model at the recording's frequency")
     override_arguments(p)
-    output_argument(p, "--out", "DIR", "write spectra.png, diagnosis.png and diagnosis.json", folder=True)
+    output_argument(p, "--out", "DIR", "write spectra.png, diagnosis.png and diagnosis.json", folder=True,
+                    files=DIAGNOSIS_FILES)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_diagnose)

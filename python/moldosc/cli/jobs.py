@@ -7,7 +7,12 @@ from pathlib import Path
 
 from moldosc.cli.common import output_argument, override_arguments, positive_int, print_json
 from moldosc.config import load_plant, load_preset, plant_differences
-from moldosc.io import atomic_dir, check_output_dir
+from moldosc.io import atomic_dir, check_output_dir, check_replaceable
+
+#: Every file a case report may write (:func:`moldosc.reports.case_report`; a test holds it to this list).
+REPORT_FILES = ("report.md", "summary.json", "positions.png", "mold_velocity.png", "spectra.png", "spectra_zoom.png",
+                "scheduling.png", "freqresp.png", "freqresp_zoom.png", "discretization.png", "spec-p.json",
+                "spec-imc.json", "spec-imc_fundamental.json")
 
 
 def cmd_bench(args) -> None:
@@ -58,7 +63,8 @@ def cmd_reproduce(args) -> None:
                                                         f"{args.case}: {'; '.join(changes)}."})
         print(f"reproducing {args.case} modified: {'; '.join(changes)}")
     out = Path(args.out or f"reports/{args.case}")
-    check_output_dir(out, "--out")
+    if args.out is None:  # the default folder, which check_outputs did not see
+        check_replaceable(check_output_dir(out, "--out"), REPORT_FILES)
     # Built aside and moved in when complete: a failure leaves no half report.
     with atomic_dir(out) as work:
         report = case_report(plant, work)
@@ -76,6 +82,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
     p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal"])
-    output_argument(p, "--out", "DIR", "output folder (default reports/CASE)", folder=True)
+    output_argument(p, "--out", "DIR", "output folder (default reports/CASE)", folder=True,
+                    files=REPORT_FILES)
     override_arguments(p)
     p.set_defaults(func=cmd_reproduce)

@@ -124,7 +124,7 @@ def cmd_simulate(args) -> None:
     if args.write_spec and (args.out or args.csv):
         raise ConfigError("--write-spec writes the spec and stops: it runs nothing for --out / --csv to hold")
     if args.spec is not None:
-        from moldosc.engine import read_spec, runnable
+        from moldosc.engine import check_recording_files, read_spec, runnable
         from moldosc.simulate import simulate_spec
 
         if args.preset or args.config or args.overrides or _simulate_overrides(args):
@@ -141,9 +141,10 @@ def cmd_simulate(args) -> None:
             spec.write(args.write_spec)
             print(f"spec written to {args.write_spec} (digest {spec.digest})")
             return
+        check_recording_files(spec, args.out, args.csv)
         result = simulate_spec(spec)
     else:
-        from moldosc.engine import runnable
+        from moldosc.engine import check_recording_files, runnable
         from moldosc.prepare import prepare
         from moldosc.simulate import simulate_prepared
 
@@ -157,6 +158,7 @@ def cmd_simulate(args) -> None:
             print(f"spec written to {args.write_spec} (digest {prepared.spec.digest}); "
                   f"`moldosc simulate --spec {args.write_spec}` runs it")
             return
+        check_recording_files(prepared.spec, args.out, args.csv)
         result = simulate_prepared(prepared)
     summary = summarize_run(result)
     data = summary.to_dict()
