@@ -246,6 +246,32 @@ def test_simulate_result_files_the_disk_cannot_hold_are_refused_before_the_run(c
     assert not list(tmp_path.iterdir())
 
 
+def test_a_diagnosis_the_memory_cannot_hold_is_refused_with_its_estimate(capsys, monkeypatch, tmp_path):
+    """The analysis's memory follows from the record's samples and the orders (measured model in
+    `diagnosis.ANALYSIS_BYTES_PER_SAMPLE*`); before, it was never checked and ended in a MemoryError."""
+    t = np.arange(20000) / 2000.0
+    x = 1e-3 * np.sin(2 * np.pi * 4.6 * t)
+    path = tmp_path / "rec.csv"
+    np.savetxt(path, np.column_stack([t, x, 1.2 * x]), delimiter=",", header="time [s],piston [m],mold [m]",
+               comments="", fmt="%.7f")
+    # Reading the text takes at most 25 × its size (~15 MB); the analysis at 20 orders 27.4 MB.
+    monkeypatch.setattr(limits, "available_memory", lambda: 20e6)
+    assert ("diagnosing 20000 samples with orders 1…20 needs 0.0274 GB, more than the 0.02 GB of memory available"
+            in _error(capsys, ["diagnose", str(path), "--orders", "20"]))
+    monkeypatch.setattr(limits, "available_memory", lambda: 30e6)
+    assert main(["diagnose", str(path), "--orders", "20", "--json"]) == 0
+
+
+def test_running_out_of_memory_anyway_is_one_line(capsys, monkeypatch):
+    from moldosc.cli import model
+
+    def exhausted(args):
+        raise MemoryError
+
+    monkeypatch.setattr(model, "cmd_show", exhausted)
+    assert "moldosc show: error: ran out of memory" in _error(capsys, ["show", "nucor-testbed"])
+
+
 def test_an_address_space_limit_counts_as_the_memory_there_is(monkeypatch):
     monkeypatch.setattr(limits.resource, "getrlimit", lambda which: (10**9, limits.resource.RLIM_INFINITY))
     room = limits.available_memory()

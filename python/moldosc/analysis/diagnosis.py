@@ -42,6 +42,7 @@ import dataclasses
 import math
 
 import numpy as np
+import scipy.fft
 import scipy.optimize
 import scipy.signal
 
@@ -55,6 +56,7 @@ from moldosc.analysis.harmonics import (
 )
 from moldosc.analysis.steady import WINDOW_PERIODS, Settling, settling
 from moldosc.errors import ConfigError
+from moldosc.limits import check_memory
 from moldosc.recordings import MAX_MISSING, check_signal, uniform_sampling
 
 __all__ = ["Diagnosis", "FreeLine", "diagnose_signals"]
@@ -232,6 +234,14 @@ def _usable(label: str, x: np.ndarray) -> None:
         raise ConfigError(f"{label}: constant ({x[finite][0]:g}) in the part analysed: no usable signal")
 
 
+#: Memory the analysis takes beyond the recording, per sample of the record's grid and per harmonic order
+#: analysed (the least-squares bases of the whole record, their solver's copies, padded spectra). Measured
+#: with `/usr/bin/time -f %M moldosc diagnose` on 10⁶ samples: 490 MB at 2 orders, 678 MB at 6, 1341 MB at 20,
+#: less ~100 MB of interpreter and libraries: ~300 B + 47 B per order, given here with ~10 % to spare.
+ANALYSIS_BYTES_PER_SAMPLE = 330
+ANALYSIS_BYTES_PER_SAMPLE_ORDER = 52
+
+
 def estimate_fundamental(t: np.ndarray, x: np.ndarray, orders: int = 1) -> float:
     """The strongest line of ``x`` above two cycles per record, refined by the
     best least-squares fit of a fundamental and its harmonics 2…``orders``
@@ -241,7 +251,7 @@ def estimate_fundamental(t: np.ndarray, x: np.ndarray, orders: int = 1) -> float
     grid = np.arange(t[ok][0], t[ok][-1], dt)
     y = np.interp(grid, t[ok], x[ok])
     y = scipy.signal.detrend(y) * np.hanning(y.size)
-    n = 8 * y.size
+    n = scipy.fft.next_fast_len(8 * y.size, real=True)  # padding interpolates; a fast length keeps it cheap
     spec = np.abs(np.fft.rfft(y, n))
     f = np.fft.rfftfreq(n, dt)
     spec[f < 2.0 / (grid[-1] - grid[0])] = 0.0  # below two cycles per record: drift, not oscillation
@@ -387,6 +397,10 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     if not (isinstance(orders, int | np.integer) and 1 <= orders <= MAX_ORDERS):
         raise ConfigError(f"orders = {orders}: must be a whole number from 1 to {MAX_ORDERS}", key="orders")
     sampling = uniform_sampling(t, label("time"))
+    samples = sampling.time.size
+    check_memory(samples * (ANALYSIS_BYTES_PER_SAMPLE + ANALYSIS_BYTES_PER_SAMPLE_ORDER * orders),
+                 f"diagnosing {samples} samples with orders 1…{orders}",
+                 "analyse a part of the record (--start/--end) or fewer orders (--orders)")
     check_signal(piston, "position", label("piston"))
     check_signal(mold, "acceleration" if mold_is_acceleration else "position", label("mold"))
     if reference is not None:

@@ -22,6 +22,7 @@ import dataclasses
 import math
 
 import numpy as np
+import scipy.fft
 
 from moldosc.errors import ConfigError
 
@@ -339,7 +340,9 @@ def noise_floor(t: np.ndarray, x: np.ndarray, analysis: HarmonicAnalysis, *, fma
         trend = np.polyfit(tw[present] - tw[0], residual[present], 1)
         residual[present] -= np.polyval(trend, tw[present] - tw[0])
     window = np.hanning(tw.size + 2)[1:-1]
-    n = int(padding * tw.size)
+    # Zero padding only interpolates the spectrum: pad to a length FFTs are fast at (a window of whole periods
+    # often has a large prime factor, which made one transform of a 500 s record take a second).
+    n = scipy.fft.next_fast_len(int(padding * tw.size), real=True)
     amplitude = 2.0 * np.abs(np.fft.rfft(window * residual, n)) / max(float(window[present].sum()), 1e-300)
     frequency = np.fft.rfftfreq(n, dt)
     if fmax_hz is not None:

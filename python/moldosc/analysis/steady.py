@@ -80,8 +80,14 @@ class Settling:
 
 
 def _window_amplitudes(t: np.ndarray, x: np.ndarray, f0: float, orders: int, t0: float) -> np.ndarray:
-    """Amplitudes of orders 1…``orders`` of ``x`` on ``[t0, t0 + WINDOW_PERIODS/f0)`` (NaN if too few samples)."""
-    sel = (t >= t0) & (t < t0 + WINDOW_PERIODS / f0) & np.isfinite(x)
+    """Amplitudes of orders 1…``orders`` of ``x`` on ``[t0, t0 + WINDOW_PERIODS/f0)`` (NaN if too few samples).
+
+    ``t`` ascends: the window is a slice found by bisection, so that the
+    thousands of windows of a long record cost their own samples, not the record's.
+    """
+    lo, hi = np.searchsorted(t, (t0, t0 + WINDOW_PERIODS / f0), side="left")
+    t, x = t[lo:hi], x[lo:hi]
+    sel = np.isfinite(x)
     if sel.sum() < 2 * (2 * orders + 2):
         return np.full(orders, np.nan)
     ts = t[sel]
@@ -105,7 +111,7 @@ def settling(t: np.ndarray, signals: dict[str, np.ndarray], fundamental_hz: floa
     Parameters
     ----------
     t, signals
-        Sample times and the signals (NaN = missing).
+        Sample times (ascending) and the signals (NaN = missing).
     fundamental_hz, orders
         The oscillation and the harmonic orders 1…``orders`` compared.
     start_s, end_s

@@ -30,7 +30,7 @@ from moldosc import stopping
 from moldosc.cli import diagnose, jobs, model, serve, simulate
 from moldosc.cli.common import EXIT_USAGE, Parser, check_outputs, message, version
 from moldosc.errors import CORE_ERRORS, MoldoscError
-from moldosc.limits import work_in_progress
+from moldosc.limits import available_memory, work_in_progress
 from moldosc.stopping import Stopped
 
 __all__ = ["Stopped", "build_parser", "main", "run"]
@@ -125,6 +125,13 @@ def main(argv: list[str] | None = None) -> int:
             _drop_stdout()
             print(f"moldosc {args.command}: error: cannot write standard output: {exc.strerror or exc}",
                   file=sys.stderr)
+            return EXIT_USAGE
+        except MemoryError:
+            # What the up-front estimates did not foresee (they cover the sizes that follow from the input).
+            available = available_memory()
+            room = f" ({available / 1e9:.3g} GB were still available)" if available is not None else ""
+            print(f"moldosc {args.command}: error: ran out of memory{room}: give it a smaller piece of work (a "
+                  "shorter run or record, fewer cells or orders), or run it where there is more", file=sys.stderr)
             return EXIT_USAGE
         except Stopped as exc:
             print(f"moldosc {args.command}: stopped by {signal.Signals(exc.signum).name}", file=sys.stderr)
