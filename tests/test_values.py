@@ -155,6 +155,25 @@ def test_a_zero_reference_has_no_distortion_or_ratios():
     assert all(a["ratio"] is None for a in still["amplification"])
     moving = summarize(_record(3e-3), 4.6, 0.02, reference_amplitude=3e-3).to_dict()
     assert moving["amplification"][0]["ratio"] == pytest.approx(1.3, rel=1e-9)
+    assert moving["oscillating"] and moving["no_oscillation"] is None
+    assert moving["piston_follows"] == pytest.approx(1.0, rel=1e-9)
+    # The 2nd harmonic (1e-9 m) is below a resolution of 1e-8 m: its ratio is residue's, not the beam's.
+    coarse = summarize(_record(3e-3), 4.6, 0.02, reference_amplitude=3e-3, resolution=1e-8).to_dict()
+    assert coarse["amplification"][0]["ratio"] is not None and coarse["amplification"][1]["ratio"] is None
+
+
+def test_a_piston_that_does_not_follow_the_reference_has_no_ratios_or_distortion(capsys):
+    """What the piston does decides, not what the reference asks: a valve that barely opens moves the piston
+    1e-8 of the 3 mm reference, and the summary said `oscillating: true` with a 32x ratio and a THD."""
+    lame = summarize(_record(1e-6), 4.6, 0.02, reference_amplitude=3e-3).to_dict()
+    assert lame["oscillating"] is False and lame["mold"]["thd_velocity"] is None
+    assert "against a reference of 0.003 m" in lame["no_oscillation"] and "does not follow" in lame["no_oscillation"]
+    assert all(a["ratio"] is None for a in lame["amplification"])
+    assert main(["simulate", "nucor-testbed", "--no-match-resonance", "--set", "servo.orifice_coefficient=1e-12",
+                 "--duration", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "no oscillation: the piston's fundamental is" in out and "the loop does not follow" in out
+    assert "THD -" in out and " 23.2" not in out
 
 
 def test_the_summary_window_is_checked_before_the_run(capsys):

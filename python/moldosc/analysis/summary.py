@@ -23,6 +23,14 @@ __all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "check_summari
 #: level of the rounding errors of the positions (~1e-16 of the stroke per step, accumulated over a run).
 RESOLVABLE = 1e-9
 
+#: Share of the reference amplitude the piston's fundamental must reach for the run to count as the driven
+#: oscillation (a loop that cannot move the piston, e.g. a closed valve, leaves a motion orders of magnitude
+#: smaller, whose ratios and distortion describe numerical residue, not the oscillator).
+FOLLOWS_AT_LEAST = 1e-3
+
+#: Below this share of the reference, the summary says the piston does not follow it (saturation, a slow loop).
+FOLLOWS_WELL = 0.5
+
 #: `settled` means every harmonic amplitude of piston and mold changed by less
 #: than this fraction of the signal's fundamental between the last two windows.
 SETTLED_RTOL = 0.01
@@ -68,8 +76,36 @@ class OscillationSummary:
     previous_mold: HarmonicAnalysis | None
     pressures_mean_pa: dict[str, float]
     casting: CastingMetrics
-    oscillating: bool = True
     above_nyquist: tuple[int, ...] = ()
+    #: The reference amplitude [m] (None: not known) and the smallest amplitude [m] a run resolves.
+    reference_amplitude: float | None = None
+    resolution: float = 0.0
+
+    @property
+    def following(self) -> float | None:
+        """The piston's fundamental amplitude over the reference amplitude (None without a reference)."""
+        if not self.reference_amplitude:
+            return None
+        return self.piston.position.amplitude(1) / self.reference_amplitude
+
+    @property
+    def stillness(self) -> str | None:
+        """Why the record is not the driven oscillation, or None when it is."""
+        if self.reference_amplitude is not None and self.reference_amplitude <= self.resolution:
+            return (f"the reference amplitude {self.reference_amplitude:g} m is below what a run resolves "
+                    f"({self.resolution:.3g} m, {RESOLVABLE:g} of the half stroke)")
+        piston = self.piston.position.amplitude(1)
+        if piston <= self.resolution:
+            return f"the piston's fundamental {piston:.3g} m is below what a run resolves ({self.resolution:.3g} m)"
+        following = self.following
+        if following is not None and following < FOLLOWS_AT_LEAST:
+            return (f"the piston's fundamental is {piston:.3g} m against a reference of {self.reference_amplitude:g} "
+                    f"m ({following:.3g} of it): the loop does not follow the reference")
+        return None
+
+    @property
+    def oscillating(self) -> bool:
+        return self.stillness is None
 
     @property
     def distortion_defined(self) -> bool:
@@ -77,10 +113,11 @@ class OscillationSummary:
         return self.oscillating and 2 not in self.above_nyquist
 
     def amplification(self) -> list[dict]:
-        """Mold/piston amplitude ratio at each harmonic (None where the piston does not oscillate)."""
+        """Mold/piston amplitude ratio at each harmonic: None where the run does not oscillate or the piston's
+        harmonic is below what a run resolves (a quotient of numerical residue)."""
         out = []
         for hp, hm in zip(self.piston.position.harmonics, self.mold.position.harmonics):
-            defined = self.oscillating and hp.amplitude > 0
+            defined = self.oscillating and hp.amplitude > max(self.resolution, 0.0) and hp.amplitude > 0
             out.append({"order": hp.order, "ratio": hm.amplitude / hp.amplitude if defined else None})
         return out
 
@@ -107,6 +144,8 @@ class OscillationSummary:
             "window_periods": self.periods,
             "window_s": list(self.piston.position.window_s),
             "oscillating": self.oscillating,
+            "no_oscillation": self.stillness,
+            "piston_follows": self.following,
             "orders_above_nyquist": list(self.above_nyquist),
             "piston": self.piston.to_dict(self.distortion_defined),
             "mold": self.mold.to_dict(self.distortion_defined),
@@ -141,8 +180,10 @@ def summarize(
     record holds ``2 × periods`` periods, the window before is analysed too
     and ``settled`` compares the two. Harmonics at or above the record's
     Nyquist frequency are not analysed (``above_nyquist`` lists them). With a
-    ``reference_amplitude`` not above ``resolution`` [m] nothing is driven: distortion and ratios,
-    quotients of numerical residue, are left undefined (``oscillating`` is False).
+    ``reference_amplitude`` not above ``resolution`` [m] nothing is driven, and a piston whose
+    fundamental is not above it, or below :data:`FOLLOWS_AT_LEAST` of the reference, does not follow:
+    distortion and ratios, quotients of numerical residue, are then left undefined (``oscillating`` is
+    False, ``stillness`` says why).
     """
     t = signals["time"]
     dt = float(np.median(np.diff(t)))
@@ -166,9 +207,8 @@ def summarize(
     }
     casting = casting_metrics(t, signals["mold_velocity"], fundamental_hz, casting_speed, periods=periods)
     above = tuple(k for k in DEFAULT_ORDERS if k not in orders)
-    oscillating = reference_amplitude is None or reference_amplitude > resolution
-    return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting, oscillating,
-                              above)
+    return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting, above,
+                              reference_amplitude, resolution)
 
 
 def _unresolvable(fundamental_hz: float, rate_hz: float) -> str:

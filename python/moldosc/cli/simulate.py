@@ -68,6 +68,8 @@ def _simulate_overrides(args) -> list[str]:
     return out
 
 def _print_summary(result, summary) -> None:
+    from moldosc.analysis.summary import FOLLOWS_WELL
+
     plant, op = result.config, result.config.operation
     print(f"{plant.name}: {result.label}, {plant.discretization.model} n={plant.discretization.n}, "
           f"reference {op.reference_amplitude * 1e3:g} mm at {op.reference_frequency:g} Hz, "
@@ -85,8 +87,10 @@ def _print_summary(result, summary) -> None:
     w0, w1 = summary.piston.position.window_s
     print(f"  last {summary.periods} periods ({w0:.3f}–{w1:.3f} s); settled: {'yes' if summary.settled else 'NO'}")
     if not summary.oscillating:
-        print(f"  no oscillation: the reference amplitude {plant.operation.reference_amplitude:g} m is below what a "
-              "run resolves (1e-9 of the half stroke); distortion and mold/piston ratios are not defined")
+        print(f"  no oscillation: {summary.stillness}; distortion and mold/piston ratios are not defined")
+    elif summary.following is not None and summary.following < FOLLOWS_WELL:
+        print(f"  the piston's fundamental is {summary.following:.3g} of the reference amplitude: the loop does not "
+              "follow the reference (saturation or a slow loop); the figures describe the motion it makes")
     if summary.above_nyquist:
         from moldosc.analysis.harmonics import NYQUIST_FRACTION
 
