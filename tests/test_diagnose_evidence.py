@@ -168,3 +168,14 @@ def test_a_line_the_piston_carries_too_is_no_ringing_but_the_beams_own_is(tmp_pa
     code, result = diagnose_csv(tmp_path, capsys, piston, LEVER * square + ringing + noise(12, 1e-6))
     line = result["free_line"]
     assert code == 0 and line is not None and line["frequency_hz"] == pytest.approx(11.3, abs=0.02)
+
+
+def test_a_preset_with_no_filter_to_check_says_so(tmp_path, capsys):
+    """`--preset` asks for the condition check; with no filter recommended there is none, and that is said
+    (before, the line was left out without a word)."""
+    sine = 3e-3 * np.sin(W * T)
+    diagnose_csv(tmp_path, capsys, sine, LEVER * sine)
+    assert main(["diagnose", str(tmp_path / "rec.csv"), "--preset", "nucor-testbed"]) == 0
+    out = capsys.readouterr().out
+    assert "recommended filter frequencies: none" in out
+    assert "condition check (model nucor-testbed): none to make, no filter is recommended" in out

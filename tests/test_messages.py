@@ -1,6 +1,8 @@
 """Every refusal is one line (a second line may only point at the help):
 argparse's usage block and multi-line configuration errors included."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -71,11 +73,32 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
         (["diagnose", str(rec), "--rate", "2000"], "has a time column"),
         (["diagnose", str(rec), "--mold", "mold", "--mold-acceleration", "mold"], "not both"),
         (["diagnose", str(rec), "--set", "beam.mold_mass=2300"], "give --preset"),
+        (["diagnose", str(rec), "--piston", "piston", "--mold", "piston"],
+         "column 'piston' is asked for as the piston position and as the mold position"),
+        # A --set of what a flag sets is that flag: never ignored, never given twice.
+        (["freqresp", "nucor-testbed", "--n", "20", "--set", "discretization.n=30"],
+         "discretization.n is given by --n 20 and by --set"),
+        (["modes", "nucor-testbed", "--model", "fd", "--set", 'discretization.model="fd-collocated"'],
+         "discretization.model is given by --model fd and by --set"),
+        (["freqresp", "nucor-testbed", "--set", "discretization.n=30"], "the analytic model this command evaluates"),
+        (["discretization", "nucor-testbed", "--n", "8", "--set", "discretization.n=30"], "runs every n of --n"),
     ]
     for argv, message in cases:
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
+
+
+def test_a_set_of_the_beam_model_is_the_model_an_analysis_evaluates(capsys):
+    """`freqresp --set discretization.model=spectral` ran the analytic model (its --model default)."""
+    assert main(["freqresp", "nucor-testbed", "--points", "50", "--set", 'discretization.model="spectral"',
+                 "--set", "discretization.n=12"]) == 0
+    assert "nucor-testbed, spectral n=12:" in capsys.readouterr().out
+    counts = []
+    for argv in (["--set", "discretization.n=12"], ["--n", "12"], []):
+        assert main(["modes", "nucor-testbed", "--json", *argv]) == 0
+        counts.append(len(json.loads(capsys.readouterr().out)["modes"]))
+    assert counts[0] == counts[1] < counts[2]
 
 
 def test_an_option_given_twice_is_refused_not_silently_replaced(capsys, tmp_path):
@@ -97,11 +120,11 @@ def test_numbers_are_ascii_and_echoed_text_cannot_drive_the_terminal(tmp_path, c
             main(["freqresp", "nucor-testbed", "--fmin", text])
         assert "is not a number" in capsys.readouterr().err
     t = np.arange(3000) / 1000.0
-    rows = "\n".join(f"{ti},{1.5 * np.sin(2 * np.pi * 4.6 * ti)}" for ti in t)
+    rows = "\n".join(f"{ti},{1.5 * np.sin(2 * np.pi * 4.6 * ti)},{np.sin(2 * np.pi * 4.6 * ti)}" for ti in t)
     for cell, header in (("1_0", "piston [mm]"), ("0.1", "pis\x1b[31mton [mm]")):
         path = tmp_path / "r.csv"
-        path.write_text(f"time [s],{header}\n{rows}\n3.0,{cell}\n")
-        assert main(["diagnose", str(path), "--piston", "piston", "--mold", "piston"]) == 2
+        path.write_text(f"time [s],{header},mold [mm]\n{rows}\n3.0,{cell},0\n")
+        assert main(["diagnose", str(path)]) == 2
         err = capsys.readouterr().err
         assert "\x1b" not in err and err.count("\n") == 1, err
         assert ("'1_0' is not a number" in err) if cell == "1_0" else ("pis\\x1b" in err), err

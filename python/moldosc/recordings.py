@@ -207,7 +207,14 @@ class Recording:
         return si
 
     def select(self, wanted: Sequence[tuple[str, str, str | None]]) -> list[np.ndarray]:
-        """The columns ``(name, what, kind)`` asked for, checked to be sampled together."""
+        """The columns ``(name, what, kind)`` asked for, checked to be distinct and sampled together."""
+        taken: dict[str, str] = {}
+        for name, what, _ in wanted:
+            key = self._key(name) or name
+            if key in taken:
+                raise ConfigError(f"{self.source}: column {key!r} is asked for as the {taken[key]} and as the {what}: "
+                                  "each signal needs its own column")
+            taken[key] = what
         got = [(name, self.get(name, what, kind)) for name, what, kind in wanted]
         first_name, first = got[0]
         for name, values in got[1:]:

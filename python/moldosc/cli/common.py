@@ -17,7 +17,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from moldosc.config import PlantConfig, load_plant
+from moldosc.config import PlantConfig, load_plant, parse_override
 from moldosc.errors import ConfigError, plain_number, printable
 from moldosc.io import atomic_paths, check_output_dir, check_output_path, check_replaceable, is_stdout
 from moldosc.tables import CONTROLLER_KINDS
@@ -304,6 +304,31 @@ def override_arguments(p: argparse.ArgumentParser) -> None:
 
 def plant_of(args) -> PlantConfig:
     return load_plant(args.preset, args.config, args.overrides)
+
+
+def beam_choice(args, plant: PlantConfig, default_model: str) -> tuple[str, int | None]:
+    """The beam model and cells an analysis command evaluates.
+
+    Its ``--model``/``--n``, or the same setting given as ``--set
+    discretization.model=…``/``discretization.n=…`` (one setting, two
+    spellings: a ``--set`` is never ignored), else ``default_model`` and the
+    model's own cells. Both spellings of one setting together are refused, as
+    :func:`moldosc.config.load_plant` refuses any key given twice.
+    """
+    overridden = {".".join(parse_override(text)[0]) for text in args.overrides}
+    chosen: dict[str, object] = {}
+    for flag, key in (("--model", "model"), ("--n", "n")):
+        flag_value = getattr(args, key, None)
+        if flag_value is not None and f"discretization.{key}" in overridden:
+            raise ConfigError(f"discretization.{key} is given by {flag} {flag_value} and by --set: give it once",
+                              key="override")
+        chosen[key] = flag_value if flag_value is not None else (
+            getattr(plant.discretization, key) if f"discretization.{key}" in overridden else None)
+    model = str(chosen["model"] or default_model)
+    if model == "analytic" and args.n is None and chosen["n"] is not None:
+        raise ConfigError(f"discretization.n = {chosen['n']}: the analytic model this command evaluates has no "
+                          "cells; name a discretized model with --model to evaluate it at n cells", key="override")
+    return model, chosen["n"]  # type: ignore[return-value]
 
 
 def print_json(data) -> None:

@@ -125,6 +125,8 @@ def cmd_diagnose(args) -> int:
               f"{t_sim.imag:+.4f}j, {'satisfied' if c['satisfied'] else 'VIOLATED'}")
     if not args.preset and d.recommended_hz:
         print("  condition check: give --preset NAME to check it with a model at the recording's frequency")
+    elif args.preset and not d.recommended_hz:
+        print(f"  condition check (model {args.preset}): none to make, no filter is recommended")
     if args.out:
         print(f"  figures and diagnosis.json written to {args.out}")
     return verdict

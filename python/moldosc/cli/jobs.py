@@ -5,8 +5,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from moldosc.cli.common import output_argument, override_arguments, positive_int, print_json
+from moldosc.cli.common import output_argument, override_arguments, print_json, whole_number
 from moldosc.config import load_plant, load_preset, plant_differences
+from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir, check_output_dir, check_replaceable
 
 #: Every file a case report may write (:func:`moldosc.reports.case_report`; a test holds it to this list).
@@ -15,11 +16,26 @@ REPORT_FILES = ("report.md", "summary.json", "positions.png", "mold_velocity.png
                 "spec-imc.json", "spec-imc_fundamental.json")
 
 
+#: Runs per configuration of the integrator table (their median is reported); the bound keeps a typo from
+#: starting a benchmark of days.
+DEFAULT_REPEAT = 3
+MAX_REPEAT = 50
+
+
+def _repeat(text: str) -> int:
+    return whole_number(text, 1, MAX_REPEAT)
+
+
 def cmd_bench(args) -> None:
     from moldosc.benchmarks import run_bench
 
     if args.fmu:
         from moldosc.benchmarks.fmu import fmu_step_cost
+
+        ignored = [flag for flag, given in (("--quick", args.quick), ("--repeat", args.repeat is not None)) if given]
+        if ignored:
+            raise ConfigError(f"--fmu with {' and '.join(ignored)}: the FMU's step cost is one fixed measurement per "
+                              "controller; those options set the integrator table's runs")
 
         costs = fmu_step_cost()
         if args.json:
@@ -35,7 +51,7 @@ def cmd_bench(args) -> None:
         return
 
     quiet = (lambda _msg: None) if args.json else (lambda msg: print(f"  … {msg}", file=sys.stderr))
-    result = run_bench(quick=args.quick, repeat=args.repeat, progress=quiet)
+    result = run_bench(quick=args.quick, repeat=args.repeat or DEFAULT_REPEAT, progress=quiet)
     if args.json:
         print_json(result.to_dict())
         return
@@ -75,7 +91,8 @@ def register(sub) -> None:
     """Add this module's commands to the ``moldosc`` parser."""
     p = sub.add_parser("bench", help="speed and accuracy of the integrators and their peers (prints a table)")
     p.add_argument("--quick", action="store_true", help="2 s simulated, fewer configurations (under a minute)")
-    p.add_argument("--repeat", type=positive_int, default=3, help="runs per moldosc configuration (median; default 3)")
+    p.add_argument("--repeat", type=_repeat, help=f"runs per moldosc configuration (median; default {DEFAULT_REPEAT}, "
+                   f"at most {MAX_REPEAT})")
     p.add_argument("--fmu", action="store_true", help="instead: the cost of one FMU step through FMPy")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)

@@ -6,6 +6,7 @@ from moldosc import analysis
 from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
 from moldosc.cli.common import (
     EXIT_NEGATIVE,
+    beam_choice,
     cell_list,
     cells,
     output_argument,
@@ -17,8 +18,8 @@ from moldosc.cli.common import (
     stdout_taken,
     write_outputs,
 )
-from moldosc.config import list_presets, load_plant, parameter_table
-from moldosc.errors import MoldoscError
+from moldosc.config import list_presets, load_plant, parameter_table, parse_override
+from moldosc.errors import ConfigError, MoldoscError
 from moldosc.io import FIGURE_SUFFIXES
 
 
@@ -41,7 +42,7 @@ def cmd_show(args) -> None:
 
 def cmd_freqresp(args) -> None:
     plant = plant_of(args)
-    model = beam_model(plant, args.model, args.n)
+    model = beam_model(plant, *beam_choice(args, plant, "analytic"))
     fr = analysis.frequency_response(model, args.fmin, args.fmax, args.points)
     plot = None
     if args.plot:
@@ -64,10 +65,10 @@ def cmd_freqresp(args) -> None:
 
 def cmd_modes(args) -> int:
     plant = plant_of(args)
-    model = args.model or plant.discretization.model
+    model, n = beam_choice(args, plant, plant.discretization.model)
     if model == "analytic":
         raise MoldoscError("model = 'analytic': modes are computed for a finite-difference model (fd, fd-collocated)")
-    beam = FdBeam(plant.beam, args.n or plant.discretization.n, model)
+    beam = FdBeam(plant.beam, n or plant.discretization.n, model)
     result = analysis.modes(beam)
     verdict = 0 if result.stable else EXIT_NEGATIVE
     write_outputs([(args.csv, result.to_csv)])
@@ -90,13 +91,17 @@ def cmd_modes(args) -> int:
 
 def cmd_discretization(args) -> int:
     plant = plant_of(args)
-    study = analysis.discretization_study(plant, args.n, args.model)
+    if any(parse_override(text)[0] == ["discretization", "n"] for text in args.overrides):
+        raise ConfigError("--set discretization.n: the study runs every n of --n; leave the --set out",
+                          key="override")
+    model, _ = beam_choice(args, plant, "fd")
+    study = analysis.discretization_study(plant, args.n, model)
     verdict = EXIT_NEGATIVE if study.unstable_n or study.unresolved_n else 0
     plot = None
     if args.plot:
         from moldosc.plotting import discretization_plot, save_figure
 
-        figure = discretization_plot([study], f"{plant.name}: {args.model}")
+        figure = discretization_plot([study], f"{plant.name}: {model}")
         plot = lambda path: save_figure(figure, path)  # noqa: E731
     write_outputs([(args.plot, plot), (args.csv, study.to_csv)])
     if args.json:
@@ -104,7 +109,7 @@ def cmd_discretization(args) -> int:
         return verdict
     if stdout_taken(args):
         return verdict
-    print(f"{plant.name}, {args.model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz (gain |x_m/x_p| "
+    print(f"{plant.name}, {model}; analytic resonance {study.analytic_resonance_hz:.6f} Hz (gain |x_m/x_p| "
           f"{study.analytic_resonance_gain:.4f}), damped natural {study.analytic_damped_natural_hz:.6f} Hz; "
           "/analytic: ratio to the analytic value")
     print(f"  {'n':>5s} {'max Re λ [1/s]':>14s} {'stable':>7s} {'damped [Hz]':>12s} {'/analytic':>10s} "
@@ -116,7 +121,7 @@ def cmd_discretization(args) -> int:
               f"{r.seconds:9.2f}")
     if study.unstable_n:
         why = (": the one-sided boundary stencils of fd-collocated make its stiffness non-symmetric (docs/beam.md); "
-               "use --model fd") if args.model == "fd-collocated" else ""
+               "use --model fd") if model == "fd-collocated" else ""
         print(f"  unstable for n = {', '.join(map(str, study.unstable_n))}{why}")
     if study.unresolved_n:
         print(f"  ? not resolved for n = {', '.join(map(str, study.unresolved_n))}: the largest real part lies within "
@@ -125,13 +130,14 @@ def cmd_discretization(args) -> int:
 
 def cmd_tune(args) -> None:
     plant = plant_of(args)
+    model, n = beam_choice(args, plant, "analytic")
     result = analysis.tune(
         plant,
         args.param,
         target_resonance_hz=args.target_resonance,
         target_peak_gain=args.target_peak_gain,
-        model=args.model,
-        n=args.n,
+        model=model,
+        n=n,
     )
     if args.json:
         print_json(result.to_dict())
@@ -157,7 +163,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("freqresp", help="frequency response x_m/x_p and its peaks")
     plant_arguments(p)
-    p.add_argument("--model", choices=MODEL_NAMES, default="analytic")
+    p.add_argument("--model", choices=MODEL_NAMES, help="beam model (default analytic)")
     p.add_argument("--n", type=cells, help="cells per half beam (fd models)")
     p.add_argument("--fmin", type=positive_float, default=0.5, help="Hz (default 0.5)")
     p.add_argument("--fmax", type=positive_float, default=50.0, help="Hz (default 50)")
@@ -181,7 +187,7 @@ def register(sub) -> None:
     p = sub.add_parser("discretization", help="stability, resonance and runtime against n")
     plant_arguments(p)
     p.add_argument("--n", type=cell_list, required=True, metavar="N1,N2,...")
-    p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], default="fd")
+    p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], help="beam model (default fd)")
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
     output_argument(p, "--csv", "FILE.csv", "write the table, one row per n", suffixes=(".csv",), stdout=True)
@@ -193,7 +199,7 @@ def register(sub) -> None:
     target = p.add_mutually_exclusive_group(required=True)
     target.add_argument("--target-resonance", type=positive_float, metavar="HZ")
     target.add_argument("--target-peak-gain", type=positive_float, metavar="G")
-    p.add_argument("--model", choices=MODEL_NAMES, default="analytic")
+    p.add_argument("--model", choices=MODEL_NAMES, help="beam model (default analytic)")
     p.add_argument("--n", type=cells)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_tune)
