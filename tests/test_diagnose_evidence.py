@@ -179,3 +179,29 @@ def test_a_preset_with_no_filter_to_check_says_so(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "recommended filter frequencies: none" in out
     assert "condition check (model nucor-testbed): none to make, no filter is recommended" in out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_noise_as_large_as_the_oscillation_is_no_transient(seed):
+    """A stationary sine under white noise of its own amplitude: the orders only the noise makes scatter
+    with a Rayleigh tail, which the scatter of window differences underrates; a tester got a 14 s
+    "start-up transient" (3 seeds in 32 still did, before the amplitudes' own standard errors counted)."""
+    sine = 3e-3 * np.sin(W * T)
+    d = diagnose_signals(T, sine + noise(100 + seed, 3e-3), LEVER * sine + noise(200 + seed, 3e-3))
+    assert d.periodic and d.span_from == "whole" and d.settling.start_s == 0.0
+
+
+def test_a_second_tone_is_named_not_folded_into_one_fundamental(tmp_path, capsys):
+    """Two equal tones, 4.6 and 5.3 Hz: the analysis fits the harmonics of one; the other is a second
+    oscillation of the piston, named with its frequency and amplitude (before: one f₀, 0.55 % THD, silence)."""
+    both = 3e-3 * (np.sin(W * T) + np.sin(2 * np.pi * 5.3 * T))
+    code, result = diagnose_csv(tmp_path, capsys, both, LEVER * both)
+    assert code == 0 and result["piston_line"] is not None
+    assert result["piston_line"]["frequency_hz"] == pytest.approx(5.3, abs=0.01)
+    assert result["piston_line"]["amplitude_m"] == pytest.approx(3e-3, rel=0.01)
+    assert result["free_line"] is None  # through the lever: not the beam's own
+    main(["diagnose", str(tmp_path / "rec.csv")])
+    assert "a second oscillation in the piston at 5.3 Hz" in capsys.readouterr().out
+    # One tone with its harmonics has none.
+    code, result = diagnose_csv(tmp_path, capsys, PISTON, LEVER * PISTON)
+    assert result["piston_line"] is None

@@ -132,7 +132,11 @@ class Diagnosis:
     resonant_orders
         Significant harmonics amplified beyond :data:`RESONANCE_FACTOR` × the fundamental's ratio.
     free_line
-        The largest significant non-harmonic line of the mold, or None.
+        The largest significant non-harmonic line of the mold that the beam
+        amplifies beyond the piston's (a mode ringing), or None.
+    piston_line
+        The largest significant non-harmonic line of the piston (a second
+        oscillation, not a harmonic of f₀, which the harmonics leave out), or None.
     recommended_hz
         Filter frequencies: significant mold harmonics adding ≥ :data:`VELOCITY_SHARE`
         to the mold velocity THD, largest first.
@@ -162,6 +166,7 @@ class Diagnosis:
     velocity_thd: dict[str, float]
     resonant_orders: list[int]
     free_line: FreeLine | None
+    piston_line: FreeLine | None
     recommended_hz: list[float]
     reference_t: complex | None
     signals: dict[str, np.ndarray] = dataclasses.field(repr=False)
@@ -215,6 +220,7 @@ class Diagnosis:
             "resonance_excited": self.resonance_excited,
             "resonant_orders": self.resonant_orders,
             "free_line": None if self.free_line is None else self.free_line.to_dict(),
+            "piston_line": None if self.piston_line is None else self.piston_line.to_dict(),
             "recommended_filter_hz": self.recommended_hz,
             "T_data_fundamental": pair(self.reference_t),
         }
@@ -303,17 +309,9 @@ def _from_acceleration(acc: HarmonicAnalysis) -> HarmonicAnalysis:
     return HarmonicAnalysis(acc.fundamental_hz, acc.window_s, float("nan"), harmonics, float("nan"))
 
 
-def _free_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float, piston: NoiseFloor,
-               base_ratio: float) -> FreeLine | None:
-    """The largest line of the mold's residual between ``f₀/2`` and ``top_hz``, away from the
-    harmonics, if it is significant, matters to the velocity, and is the beam's own.
-
-    The beam's own: amplified from the piston's residual at that frequency by
-    more than :data:`RESONANCE_FACTOR` × the fundamental's ratio, the rule a
-    resonant harmonic meets. A line the piston carries as well (harmonics of
-    a square reference beyond the fitted orders, folded about the Nyquist
-    frequency; a hum in both sensors) passes through the lever, not a mode.
-    """
+def _largest_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float) -> FreeLine | None:
+    """The largest line of a residual between ``f₀/2`` and ``top_hz``, away from the harmonics, if it is
+    significant and adds at least :data:`VELOCITY_SHARE` to the velocity (as a harmonic would)."""
     f, amp = floor.spectrum.frequency_hz, floor.spectrum.amplitude
     band = floor.noise_bins & (f > 0.5 * analysis.fundamental_hz) & (f < top_hz)
     if not band.any():
@@ -323,12 +321,26 @@ def _free_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float, pis
     share = float(f[i] / analysis.fundamental_hz * amp[i] / analysis.amplitude(1))
     if snr < SNR_THRESHOLD or share < VELOCITY_SHARE:
         return None
-    # What the piston has there: its residual, or its floor where it has no line.
-    at_piston = max(float(np.interp(f[i], piston.spectrum.frequency_hz, piston.spectrum.amplitude)),
-                    piston.at(float(f[i])))
-    if not amp[i] > RESONANCE_FACTOR * base_ratio * at_piston:
-        return None
     return FreeLine(float(f[i]), float(amp[i]), snr, share)
+
+
+def _free_line(floor: NoiseFloor, analysis: HarmonicAnalysis, top_hz: float, piston: NoiseFloor,
+               base_ratio: float) -> FreeLine | None:
+    """The mold's :func:`_largest_line`, if it is the beam's own.
+
+    The beam's own: amplified from the piston's residual at that frequency by
+    more than :data:`RESONANCE_FACTOR` × the fundamental's ratio, the rule a
+    resonant harmonic meets. A line the piston carries as well (harmonics of
+    a square reference beyond the fitted orders, folded about the Nyquist
+    frequency; a hum in both sensors) passes through the lever, not a mode.
+    """
+    line = _largest_line(floor, analysis, top_hz)
+    if line is None:
+        return None
+    # What the piston has there: its residual, or its floor where it has no line.
+    at_piston = max(float(np.interp(line.frequency_hz, piston.spectrum.frequency_hz, piston.spectrum.amplitude)),
+                    piston.at(line.frequency_hz))
+    return line if line.amplitude > RESONANCE_FACTOR * base_ratio * at_piston else None
 
 
 def _span(record: tuple[float, float], start: float | None, end: float | None, dt: float) -> tuple[float, float]:
@@ -492,6 +504,9 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     recommended = [f for share, f in shares if share >= VELOCITY_SHARE]
     free = (None if mold_is_acceleration or not periodic
             else _free_line(floors["mold"], m_raw, top, floors["piston"], base_ratio))
+    # A second oscillation the piston makes (another tone of the reference, a hum): not a harmonic of f₀, so
+    # the harmonic analysis does not describe it; it is named rather than left in the residual.
+    other = _largest_line(floors["piston"], pa, top) if periodic else None
     t_data = None
     if periodic and reference is not None and np.isfinite(reference[window]).sum() > MIN_USABLE:
         r = harmonic_analysis(tg, reference, f0, periods=periods, end=hi, orders=(1,))
@@ -506,4 +521,4 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     return Diagnosis(source, periodic, why, f0, record, (lo, hi), span_from, found, periods, pa.window_s, 1.0 / dt,
                      missing, sampling.gap_samples, pa, ma, "acceleration" if mold_is_acceleration else "position",
                      snr, dropped, amplification, {"piston": vel_thd(pa), "mold": vel_thd(ma)}, resonant, free,
-                     recommended, t_data, signals)
+                     other, recommended, t_data, signals)

@@ -9,11 +9,14 @@ their harmonic amplitudes (least squares, with a mean and a trend). The
 later half of the record is the reference: its median amplitudes, and their
 spread (the scatter of differences between windows that do not overlap:
 1.4826 × their median absolute deviation / √2, the standard deviation of
-Gaussian scatter; a drift does not count). A window is *unsettled* when any amplitude of any signal
-differs from the reference by more than :data:`TOLERANCE` × that signal's
-fundamental amplitude or :data:`SPREAD_FACTOR` × the spread, whichever is
-larger (noise alone moves amplitudes by the spread). The steady part begins
-with the window after the last unsettled one.
+Gaussian scatter; a drift does not count), or the amplitudes' standard error
+from the residual of the windows' fits, if larger (an order that only noise
+makes scatters with a Rayleigh tail the differences underrate). A window is
+*unsettled* when any amplitude of any signal differs from the reference by
+more than :data:`TOLERANCE` × that signal's fundamental amplitude or
+:data:`SPREAD_FACTOR` × the spread, whichever is larger (noise alone moves
+amplitudes by the spread). The steady part begins with the window after the
+last unsettled one.
 """
 
 from __future__ import annotations
@@ -80,7 +83,8 @@ class Settling:
 
 
 def _window_amplitudes(t: np.ndarray, x: np.ndarray, f0: float, orders: int, t0: float) -> np.ndarray:
-    """Amplitudes of orders 1…``orders`` of ``x`` on ``[t0, t0 + WINDOW_PERIODS/f0)`` (NaN if too few samples).
+    """Amplitudes of orders 1…``orders`` of ``x`` on ``[t0, t0 + WINDOW_PERIODS/f0)``, then the standard error
+    an amplitude has from the fit's residual (NaN if too few samples).
 
     ``t`` ascends: the window is a slice found by bisection, so that the
     thousands of windows of a long record cost their own samples, not the record's.
@@ -89,7 +93,7 @@ def _window_amplitudes(t: np.ndarray, x: np.ndarray, f0: float, orders: int, t0:
     t, x = t[lo:hi], x[lo:hi]
     sel = np.isfinite(x)
     if sel.sum() < 2 * (2 * orders + 2):
-        return np.full(orders, np.nan)
+        return np.full(orders + 1, np.nan)
     ts = t[sel]
     w = 2 * math.pi * f0 * ts
     columns = [np.ones_like(ts), ts - ts.mean()]
@@ -101,7 +105,10 @@ def _window_amplitudes(t: np.ndarray, x: np.ndarray, f0: float, orders: int, t0:
         coef = np.linalg.solve(basis.T @ basis, basis.T @ x[sel])
     except np.linalg.LinAlgError:
         coef, *_ = np.linalg.lstsq(basis, x[sel], rcond=None)
-    return np.hypot(coef[2::2], coef[3::2])
+    # The standard error of each cosine and sine coefficient, from the fit's residual: σ √(2/N).
+    dof = max(ts.size - basis.shape[1], 1)
+    error = math.sqrt(float(np.sum((x[sel] - basis @ coef) ** 2)) / dof * 2.0 / ts.size)
+    return np.append(np.hypot(coef[2::2], coef[3::2]), error)
 
 
 def settling(t: np.ndarray, signals: dict[str, np.ndarray], fundamental_hz: float, orders: int,
@@ -125,8 +132,9 @@ def settling(t: np.ndarray, signals: dict[str, np.ndarray], fundamental_hz: floa
     starts = start_s + np.arange(max(count, 0)) / f0
     names = list(signals)
     weights = weights or {}
-    amplitude = {name: np.array([_window_amplitudes(t, x, f0, orders, s) for s in starts]).reshape(-1, orders)
-                 * weights.get(name, np.ones(orders)) for name, x in signals.items()}
+    fits = {name: np.array([_window_amplitudes(t, x, f0, orders, s) for s in starts]).reshape(-1, orders + 1)
+            for name, x in signals.items()}
+    amplitude = {name: fit[:, :orders] * weights.get(name, np.ones(orders)) for name, fit in fits.items()}
     # A window inside a gap of the record has no amplitudes: it is neither evidence nor reference.
     valid = np.all([np.all(np.isfinite(a), axis=1) for a in amplitude.values()], axis=0)
     later = (starts >= 0.5 * (start_s + end_s)) & valid
@@ -145,7 +153,10 @@ def settling(t: np.ndarray, signals: dict[str, np.ndarray], fundamental_hz: floa
         # slow drift (a record that never settles) does not count as scatter.
         apart = a[pairs + WINDOW_PERIODS] - a[pairs]
         spread = 1.4826 * np.median(np.abs(apart - np.median(apart, axis=0)), axis=0) / math.sqrt(2)
-        allowed = np.maximum(TOLERANCE * ref[0], SPREAD_FACTOR * spread)
+        # An order the noise alone makes (Rayleigh-distributed, heavier-tailed than the scatter of
+        # differences shows) is judged against the noise too: the amplitudes' standard error in the fits.
+        noise = np.median(fits[name][later, orders]) * weights.get(name, np.ones(orders))
+        allowed = np.maximum(TOLERANCE * ref[0], SPREAD_FACTOR * np.maximum(spread, noise))
         reference[name], limit[name] = ref, allowed
         unsettled |= valid & np.any(np.abs(np.nan_to_num(a) - ref) > allowed, axis=1)
     last = np.flatnonzero(unsettled)

@@ -102,6 +102,11 @@ def cmd_diagnose(args) -> int:
             f"{d.amplification[k - 1][2]:.1f}× (fundamental: {d.amplification[0][2]:.2f}×)" for k in d.resonant_orders))
     else:
         print("  no resonance excited: no significant harmonic is amplified beyond 3× the lever's ratio")
+    if d.piston_line:
+        line = d.piston_line
+        print(f"  a second oscillation in the piston at {line.frequency_hz:.4g} Hz, {1e3 * line.amplitude:.5f} mm "
+              f"(SNR {line.snr:.3g}), not a harmonic of f₀: the harmonics and THD above describe only the part at "
+              "f₀ and its multiples")
     if d.free_line:
         print(f"  free (non-harmonic) line in the mold: {d.free_line.frequency_hz:.3f} Hz, "
               f"{1e3 * d.free_line.amplitude:.5f} mm, SNR {d.free_line.snr:.3g} (a lightly damped mode ringing)")
