@@ -192,6 +192,23 @@ def time_near_float_max(tmp):
     return csv(tmp, [*rows(), "1e302,0,0"]), []
 
 
+@case("rec.csv: column 'time' has no unit and steps by 1 (the median step): as seconds that is 1 Hz sampling",
+      "`time [ms]`")
+def millisecond_ticks_without_a_unit(tmp):
+    return csv(tmp, rows(np.rint(1e3 * T))), []
+
+
+@case("rec.h5: column 'time' has no unit and steps by 1000 (the median step)", "an HDF5 `unit` attribute")
+def microsecond_ticks_without_a_unit_h5(tmp):
+    return h5(tmp, {"time": np.rint(1e6 * T), "piston": PISTON, "mold": MOLD}), []
+
+
+@case("rec.csv: column 'time': a median step of 0.001 us is 1e+09 Hz sampling", "allowed: 1 to 1e+07 Hz",
+      "is the time unit right?")
+def time_unit_far_too_fine(tmp):
+    return csv(tmp, rows(T), header="time [us],piston,mold"), []
+
+
 # --- what the analysis needs -------------------------------------------------------------------------------------
 
 @case("rec.csv: the record (0–0.5 s) holds 2.30 periods of", "at least 8 whole periods are needed")
@@ -491,4 +508,16 @@ def test_what_the_rules_allow_is_read(tmp_path, capsys):
 
     result = json.loads(capsys.readouterr().out)
     assert result["gap_samples"] == 100 and result["missing_fraction"] > 0.03
+    assert result["fundamental_hz"] == pytest.approx(4.6, abs=1e-3)
+
+
+@pytest.mark.parametrize("unit, factor", [("ms", 1e3), ("us", 1e6), ("µs", 1e6), ("μs", 1e6), ("s", 1.0)])
+def test_a_time_unit_scales_the_frequencies(tmp_path, capsys, unit, factor):
+    """Clock ticks with their unit are read in it (`us` and `µs` as `um` and `µm` are); the fundamental is
+    the recording's, not 1000× off."""
+    path = csv(tmp_path, rows(np.rint(factor * T * 1e3) / 1e3), header=f"time [{unit}],piston,mold")
+    assert main(["diagnose", str(path), "--json"]) == 0
+    import json
+
+    result = json.loads(capsys.readouterr().out)
     assert result["fundamental_hz"] == pytest.approx(4.6, abs=1e-3)

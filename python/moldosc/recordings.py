@@ -22,6 +22,13 @@ out what it could not use; the rules below apply to whatever it returns.
   for. Nor is an HDF5 dataset whose data lie in other files (external storage,
   virtual datasets): only the file given is read.
 * Signals used together have one sample each per time step (equal length).
+* A time column is in seconds unless its unit says otherwise (``time [ms]``,
+  ``time [us]``, an HDF5 ``unit`` attribute). Its sample rate lies within
+  :data:`MIN_RATE_HZ` … :data:`MAX_RATE_HZ`, the rates ``--rate`` allows; one
+  without a unit must step by less than 1 (a step of 1 or more is 1 Hz
+  sampling or slower as seconds: the ticks of a millisecond or microsecond
+  clock, taken as seconds, would scale every frequency by 1000 or 10⁶), else
+  it is refused with a request for its unit, never read as seconds.
 * A time column increases strictly and lies on a uniform grid: every time is
   within :data:`JITTER_LIMIT` sample periods of ``t₀ + k·Δt``. Whole missing
   samples (gaps) are allowed and become NaN, up to :data:`MAX_MISSING` of the
@@ -52,7 +59,8 @@ __all__ = ["Recording", "Sampling", "check_signal", "read_recording", "sample_ti
 
 #: Factors to SI of the units a recording may use.
 UNIT_FACTORS = {
-    "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "s": 1.0, "ms": 1e-3,
+    "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6,
+    "μs": 1e-6,
     "m/s": 1.0, "mm/s": 1e-3, "m/s^2": 1.0, "m/s2": 1.0, "mm/s^2": 1e-3, "mm/s2": 1e-3, "g": 9.80665,
 }
 ACCELERATION_UNITS = {"m/s^2", "m/s2", "mm/s^2", "mm/s2", "g"}
@@ -397,7 +405,21 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
     if t.size != length:
         raise ConfigError(f"{recording.source}: the time column {key!r} has {t.size} samples but the signals have "
                           f"{length}: signals recorded together have one sample each per time step")
-    uniform_sampling(t, f"{recording.source}: column {key!r}", recording.where)
+    label = f"{recording.source}: column {key!r}"
+    dt = uniform_sampling(t, label, recording.where).dt
+    unit = recording.unit(key)
+    ask = ("give its unit (a CSV header such as `time [ms]` or `time [us]`, an HDF5 `unit` attribute) or write it "
+           "in seconds")
+    if unit in (None, "", "-") and dt >= 1.0:
+        raise ConfigError(f"{label} has no unit and steps by {dt:.6g} (the median step): as seconds that is "
+                          f"{1 / dt:.3g} Hz sampling, too slow for an oscillator's signals (clock ticks in ms or us?); "
+                          f"{ask}")
+    rate = 1 / dt
+    if not MIN_RATE_HZ * (1 - 1e-9) <= rate <= MAX_RATE_HZ * (1 + 1e-9):
+        shown = "s" if unit in (None, "", "-") else unit
+        raise ConfigError(f"{label}: a median step of {dt / UNIT_FACTORS.get(shown, 1.0):.6g} {shown} is {rate:.3g} Hz "
+                          f"sampling; allowed: {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz, the rates an oscillator's signals "
+                          "are recorded at (is the time unit right? name it, e.g. `time [ms]`)")
     return t
 
 
