@@ -409,6 +409,86 @@ def matrix_dataset(tmp):
     return h5(tmp, {"time": T, "piston": PISTON, "mold": np.vstack([MOLD, MOLD])}), []
 
 
+def mat73(tmp: Path, variables: dict[str, tuple[object, dict]]) -> Path:
+    """A MATLAB v7.3 MAT-file as MATLAB writes it: HDF5 after a 512-byte header, each variable with its
+    MATLAB_class (and MATLAB_empty) attribute; ``variables``: name → (data, attributes)."""
+    path = tmp / "rec.mat"
+    with h5py.File(path, "w", userblock_size=512) as f:
+        for name, (data, attrs) in variables.items():
+            if isinstance(data, dict):
+                group = f.create_group(name)
+                for field, value in data.items():
+                    group[field] = value
+                    group[field].attrs["MATLAB_class"] = np.bytes_(b"double")
+                target = group
+            else:
+                f[name] = data
+                target = f[name]
+            for key, value in attrs.items():
+                target.attrs[key] = value
+        refs = f.create_group("#refs#")
+        refs["a"] = PISTON  # a cell's contents: MATLAB's storage, not a variable
+        refs["a"].attrs["MATLAB_class"] = np.bytes_(b"double")
+    header = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Mon Jan  1 00:00:00 2024 HDF5 schema 1.00 ."
+    with path.open("r+b") as out:
+        out.write(header.ljust(116) + b"\0" * 8 + b"\x00\x02" + b"IM")
+    return path
+
+
+def double(values) -> tuple[object, dict]:
+    return values, {"MATLAB_class": np.bytes_(b"double")}
+
+
+@case("rec.mat: 'piston' cannot be the piston position: a MATLAB char, not numbers")
+def char_variable_v73(tmp):
+    text = np.frombuffer("three millimetres, more or less".encode("utf-16-le"), np.uint16).reshape(-1, 1)
+    return mat73(tmp, {"piston": (text, {"MATLAB_class": np.bytes_(b"char")}), "mold": double(MOLD)}), \
+        ["--rate", "1000"]
+
+
+@case("rec.mat: 'piston' cannot be the piston position: empty (MATLAB_empty)")
+def empty_variable_v73(tmp):
+    # MATLAB stores an empty array as its dimensions, [0 0]: two numbers that are not samples.
+    return mat73(tmp, {"piston": (np.array([0, 0], np.uint64), {"MATLAB_class": np.bytes_(b"double"),
+                                                                 "MATLAB_empty": np.uint8(1)}),
+                       "mold": double(MOLD)}), ["--rate", "1000"]
+
+
+@case("rec.mat: 'mold' cannot be the mold position: true/false values, not numbers")
+def logical_variable_v73(tmp):
+    return mat73(tmp, {"piston": double(PISTON),
+                       "mold": ((MOLD > 0).astype(np.uint8), {"MATLAB_class": np.bytes_(b"logical")})}), \
+        ["--rate", "1000"]
+
+
+@case("rec.mat: no numeric columns found", "piston: a MATLAB char, not numbers", "s: a MATLAB struct, not numbers",
+      "c: a MATLAB cell, not numbers", "e: empty (MATLAB_empty)")
+def nothing_numeric_v73(tmp):
+    text = np.frombuffer("abc".encode("utf-16-le"), np.uint16).reshape(-1, 1)
+    return mat73(tmp, {"piston": (text, {"MATLAB_class": np.bytes_(b"char")}),
+                       "s": ({"piston": PISTON, "mold": MOLD}, {"MATLAB_class": np.bytes_(b"struct")}),
+                       "c": (np.array([1, 2], np.uint64), {"MATLAB_class": np.bytes_(b"cell")}),
+                       "e": (np.array([0, 0], np.uint64), {"MATLAB_class": np.bytes_(b"double"),
+                                                           "MATLAB_empty": np.uint8(1)})}), ["--rate", "1000"]
+
+
+@case("rec.h5: 'piston' cannot be the piston position: an external link (to '/piston' in 'other.h5')",
+      "only the file given is read")
+def external_link_asked_for(tmp):
+    path = h5(tmp, {"time": T, "mold": MOLD})
+    with h5py.File(path, "a") as f:
+        f["piston"] = h5py.ExternalLink("other.h5", "/piston")
+    return path, []
+
+
+@case("rec.h5: no numeric columns found", "piston: an external link (to '/piston' in 'other.h5')")
+def only_external_links(tmp):
+    path = tmp / "rec.h5"
+    with h5py.File(path, "w") as f:
+        f["piston"] = h5py.ExternalLink("other.h5", "/piston")
+    return path, []
+
+
 # --- the model's configuration (diagnose --preset --config) -------------------------------------------------------
 
 def config(tmp: Path, content: bytes) -> tuple[Path, list[str]]:
@@ -516,6 +596,20 @@ def test_a_time_unit_scales_the_frequencies(tmp_path, capsys, unit, factor):
     """Clock ticks with their unit are read in it (`us` and `µs` as `um` and `µm` are); the fundamental is
     the recording's, not 1000× off."""
     path = csv(tmp_path, rows(np.rint(factor * T * 1e3) / 1e3), header=f"time [{unit}],piston,mold")
+    assert main(["diagnose", str(path), "--json"]) == 0
+    import json
+
+    result = json.loads(capsys.readouterr().out)
+    assert result["fundamental_hz"] == pytest.approx(4.6, abs=1e-3)
+
+
+def test_a_v73_mat_file_reads_its_numeric_variables(tmp_path, capsys):
+    """The other side: double and single variables of a v7.3 file (MATLAB's N×1 columns) are signals, beside
+    text, a struct and MATLAB's #refs# storage, which are not."""
+    text = np.frombuffer("a note".encode("utf-16-le"), np.uint16).reshape(-1, 1)
+    path = mat73(tmp_path, {"time": double(T.reshape(1, -1)), "piston": double(PISTON.reshape(1, -1)),
+                            "mold": (MOLD.astype(np.float32).reshape(1, -1), {"MATLAB_class": np.bytes_(b"single")}),
+                            "note": (text, {"MATLAB_class": np.bytes_(b"char")})})
     assert main(["diagnose", str(path), "--json"]) == 0
     import json
 

@@ -20,7 +20,12 @@ out what it could not use; the rules below apply to whatever it returns.
 * A .mat or HDF5 entry that is not such a vector (complex, a matrix, text, a
   single value, a struct) is not a column; the reason is shown if it is asked
   for. Nor is an HDF5 dataset whose data lie in other files (external storage,
-  virtual datasets): only the file given is read.
+  virtual datasets) or an external link: only the file given is read.
+* An HDF5 entry with a ``MATLAB_class`` attribute (a v7.3 MAT-file is HDF5) is
+  a MATLAB variable: only the numeric classes (double, single, int*, uint*)
+  may be signals; char, logical, cell, struct (and the datasets a struct
+  holds), objects are not, nor MATLAB's own ``#refs#`` storage, and a
+  variable marked ``MATLAB_empty`` is empty (it stores its dimensions).
 * Signals used together have one sample each per time step (equal length).
 * A time column is in seconds unless its unit says otherwise (``time [ms]``,
   ``time [us]``, an HDF5 ``unit`` attribute). Its sample rate lies within
@@ -577,6 +582,23 @@ def _not_a_signal(kind: str, shape: tuple[int, ...]) -> str | None:
 _MAT_NUMERIC = {"double", "single", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
 
 
+def _matlab_class_reason(kind: str) -> str | None:
+    """Why a MATLAB variable of class ``kind`` is not a column (None: a numeric class, which may be one)."""
+    if kind in _MAT_NUMERIC:
+        return None
+    return "true/false values, not numbers" if kind == "logical" else f"a MATLAB {_short(kind, 20)}, not numbers"
+
+
+#: Groups of a MATLAB v7.3 file that hold MATLAB's own storage (cell contents, objects), not variables.
+_MATLAB_INTERNAL = ("#refs#", "#subsystem#")
+
+
+def _text_attribute(value: object) -> object:
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.ravel()[0]
+    return value.decode("utf-8", errors="replace") if isinstance(value, bytes) else value
+
+
 def _read_mat(path: Path) -> Recording:
     import scipy.io
 
@@ -588,8 +610,7 @@ def _read_mat(path: Path) -> Recording:
     skipped: dict[str, str] = {}
     sizes: dict[str, int] = {}
     for name, shape, kind in declared:
-        reason = (_not_a_signal("f", tuple(shape)) if kind in _MAT_NUMERIC
-                  else f"a MATLAB {kind}, not numbers" if kind != "logical" else "true/false values, not numbers")
+        reason = _matlab_class_reason(kind) or _not_a_signal("f", tuple(shape))
         if reason is None:
             sizes[name] = math.prod(shape)
         else:
@@ -615,30 +636,65 @@ def _read_hdf5(path: Path) -> Recording:
     stored: dict[str, str | bytes] = {}
     units: dict[str, str | None] = {}
     skipped: dict[str, str] = {}
+    with path.open("rb") as raw:
+        matlab = raw.read(6) == b"MATLAB"  # a v7.3 MAT-file: HDF5 after MATLAB's 512-byte header
+    # A dataset or group with a MATLAB_class attribute is a MATLAB variable (in a .mat file, or one saved as
+    # .h5): only the numeric classes may be signals; text (char), cells, structs, logical and objects are
+    # not, nor the datasets a struct or object holds, nor MATLAB's own storage (#refs#) in a MAT-file. An
+    # empty variable (MATLAB_empty) is stored as its dimensions: not two samples.
+    classed: dict[str, str] = {}
+    datasets: list[tuple[str, str | bytes, int, str | None, str | None]] = []
     with h5py.File(path, "r") as f:
         def visit(raw_name, obj):
-            if not isinstance(obj, h5py.Dataset):
-                return
             # h5py gives a name that is not UTF-8 as bytes
             name = raw_name.decode("utf-8", errors="replace") if isinstance(raw_name, bytes) else raw_name
+            kind = obj.attrs.get("MATLAB_class")
+            reason = None
+            if kind is not None:
+                kind = _text_attribute(kind)
+                reason = _matlab_class_reason(kind if isinstance(kind, str) else "class of no name")
+                if isinstance(obj, h5py.Group):
+                    classed[name] = reason or f"a MATLAB {kind} stored as a group, not numbers"
+                    return
+            if not isinstance(obj, h5py.Dataset):
+                return
+            if reason is None and kind is not None and obj.attrs.get("MATLAB_empty", 0):
+                reason = "empty (MATLAB_empty)"
             # An empty dataspace has no shape; only what can be a signal is read (a corrupt file may claim
             # a dataset of any size).
-            reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)
+            if reason is None:
+                reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)
             # Data kept in other files (external storage, a virtual dataset's sources) is not this file's:
             # reading it would open whatever the file names, a FIFO or a device included.
             if obj.external or obj.is_virtual:
                 reason = reason or "its data lie in other files (external or virtual dataset); not read"
-            unit = obj.attrs.get("unit")
-            if isinstance(unit, bytes):
-                unit = unit.decode("utf-8", errors="replace")
+            unit = _text_attribute(obj.attrs.get("unit"))
             if unit is not None and not isinstance(unit, str):
                 reason = reason or "its unit attribute is not text"
                 unit = None
-            if reason is None:
-                sizes[name], stored[name], units[name] = math.prod(obj.shape), raw_name, unit
-            else:
-                skipped[name] = reason
+            size = 0 if reason is not None else math.prod(obj.shape)
+            datasets.append((name, raw_name, size, unit, reason))
         f.visititems(visit)
+
+        def link(raw_name, target):
+            # Not followed (visititems does not cross into other files): named, so that a column asked for by
+            # the link's name is not just "missing".
+            if isinstance(target, h5py.ExternalLink):
+                name = raw_name.decode("utf-8", errors="replace") if isinstance(raw_name, bytes) else raw_name
+                skipped[name] = (f"an external link (to {_short(target.path, 40)!r} in {_short(target.filename, 40)!r}); "
+                                 "only the file given is read")
+        f.visititems_links(link)
+    for name, raw_name, size, unit, reason in datasets:
+        parts = name.split("/")
+        if matlab and parts[0] in _MATLAB_INTERNAL:
+            continue
+        if any("/".join(parts[:i]) in classed for i in range(1, len(parts))):
+            continue  # a field of a struct (or an object's member): the struct is listed, not its parts
+        if reason is None:
+            sizes[name], stored[name], units[name] = size, raw_name, unit
+        else:
+            skipped[name] = reason
+    skipped.update(classed)
 
     def load(name: str) -> np.ndarray:
         with _reading(path, "HDF5"), h5py.File(path, "r") as f:
