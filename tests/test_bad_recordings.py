@@ -98,9 +98,26 @@ def non_numeric_cell(tmp):
     return csv(tmp, replaced(rows(), 4, "0.004,abc,1e-3")), []
 
 
-@case("rec.csv, line 2, column 'time': '0,0' is not a number", "decimal comma? use a decimal point")
+@case("rec.csv, line 2, column 'time': '0,0' is not a number", "(decimal commas? use a point as decimal separator)")
 def decimal_commas(tmp):
     return csv(tmp, [r.replace(",", ";").replace(".", ",") for r in rows()], header="time;piston;mold"), []
+
+
+@case("rec.csv, line 2, column 'time': '0,0' is not a number", "(decimal commas? use a point as decimal separator)")
+def quoted_decimal_commas(tmp):
+    return csv(tmp, [",".join(f'"{c}"' for c in r.replace(".", ";").split(",")).replace(";", ",")
+                     for r in rows()]), []
+
+
+@case("rec.csv, line 2: 4 cells, but the header (line 1) names 3 columns (decimal commas? use a point as decimal "
+      "separator)")
+def decimal_commas_under_a_comma_header(tmp):
+    return csv(tmp, ["0,5;1,5;2,5"] * 3000), []
+
+
+@case("rec.csv, line 2: 4 cells, but the header (line 1) names 2 columns (decimal commas?")
+def decimal_commas_split_at_the_comma(tmp):
+    return csv(tmp, ["0,5,1,5"] * 3000, header="time,piston"), []
 
 
 @case("rec.csv, line 1: columns 2 and 3 are both named 'piston'", "unique")
@@ -504,6 +521,18 @@ def binary_config(tmp):
 @case("plant.toml: not valid TOML")
 def garbage_config(tmp):
     return config(tmp, "ünïcödé = = [\n".encode())
+
+
+@case("plant.toml: not valid TOML (line 3, column 13: a string opened here is never closed)")
+def unterminated_string_config(tmp):
+    return config(tmp, b'base = "nucor-testbed"\n[beam]\nmold_mass = "2.4 t\n\n[servo]\n')
+
+
+@case("rec.csv, line 6, column 'piston': 'abc' is not a number")
+def config_with_a_byte_order_mark(tmp):
+    # The configuration is read (a BOM is no TOML error): the recording's error comes next.
+    _, args = config(tmp, b'\xef\xbb\xbfbase = "nucor-testbed"\n[beam]\nmold_mass = "2.4 t"\n')
+    return csv(tmp, replaced(rows(), 4, "0.004,abc,1e-3")), args
 
 
 @case("plant.toml: arrays or tables nested too deeply")

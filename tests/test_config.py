@@ -82,6 +82,27 @@ def test_user_file_errors(tmp_path):
         load_plant("no-such-plant")
 
 
+def test_a_byte_order_mark_before_the_toml_is_dropped(tmp_path):
+    f = tmp_path / "mine.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + 'base = "nucor-testbed"\n[beam]\nmold_mass = "2.4 t"\n'.encode())
+    assert load_plant(config_file=f).beam.mold_mass == pytest.approx(2400.0)
+
+
+@pytest.mark.parametrize("text, where", [
+    ('base = "nucor-testbed"\nname = "mine\n[beam]\nmold_mass = 1\n', "line 2, column 8"),
+    ("base = 'nucor-testbed'\n# it's a comment\n[beam]\nmold_mass = 'heavy\n", "line 4, column 13"),
+    ('base = "nucor-testbed"\ndescription = """a\nplant "quoted" \\"""\n[beam]\n', "line 2, column 15"),
+    ("name = 'x'\ndescription = '''a\nplant\n", "line 2, column 15"),
+])
+def test_a_string_never_closed_is_reported_where_it_opens(tmp_path, text, where):
+    """tomllib says "at end of document"; the user needs the quote that opened the string."""
+    f = tmp_path / "mine.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_plant(config_file=f)
+    assert f"not valid TOML ({where}: a string opened here is never closed)" in str(err.value)
+
+
 def test_override_syntax():
     assert parse_override("beam.mold_mass=2300") == (["beam", "mold_mass"], 2300)
     assert parse_override("beam.youngs_modulus=200 GPa") == (["beam", "youngs_modulus"], "200 GPa")

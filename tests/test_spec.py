@@ -87,6 +87,11 @@ def test_bad_spec_files_get_one_clear_line(tmp_path, capsys):
         "beside": (json.dumps(good | {"extra": 1}), "unknown key 'extra'"),
         "twice": (json.dumps(good).replace('"n": 35', '"n": 35, "n": 20000'), "key 'n' given twice"),
         "nan": (json.dumps(good).replace('"duration_s": 1.0', '"duration_s": NaN'), "NaN is not a number"),
+        # Python reads 1e400 as inf; the core's parser then said "expected value".
+        "beyond a double": (json.dumps(good).replace('"duration_s": 1.0', '"duration_s": 1e400'),
+                            "the number 1e400 at line 1 column "),
+        "integer beyond a double": (json.dumps(good).replace('"duration_s": 1.0', '"duration_s": -1' + "0" * 400),
+                                    "is out of the range of a double"),
         "origin's law": (json.dumps(good | {"origin": good["origin"] | {"operation": good["origin"]["operation"]
                                                                          | {"controller": "imc"}}}),
                          "controller.kind is 'p'"),
@@ -205,3 +210,35 @@ def test_what_cannot_run_is_refused_before_anything_is_written(tmp_path, capsys)
     assert main(["simulate", "nucor-testbed", "--n", "20", "--no-match-resonance", "--rate", "1e7",
                  "--duration", "1000"]) == 2
     assert "--duration" in capsys.readouterr().err
+
+
+def test_a_number_beyond_a_double_is_named_with_its_position(tmp_path):
+    good = prepare(load_preset("nucor-testbed"), controller="p", duration=1.0).spec.to_json()
+    assert '  "duration_s": 1.0' in good
+    path = tmp_path / "big.json"
+    path.write_text(good.replace('"duration_s": 1.0', '"duration_s": 1e400'))
+    before = good[: good.index('"duration_s"')]
+    line, column = before.count("\n") + 1, len(before) - before.rfind("\n") + len('"duration_s": ')
+    with pytest.raises(ConfigError) as err:
+        read_spec(path)
+    assert f"the number 1e400 at line {line} column {column} (char " in str(err.value)
+    assert "out of the range of a double (magnitude at most 1.798e+308)" in str(err.value)
+
+
+def test_a_result_file_s_spec_attribute_is_capped_as_a_spec_file_is(tmp_path):
+    from moldosc.io import TEXT_INPUT_BYTES
+
+    good = prepare(load_preset("nucor-testbed"), controller="p", duration=1.0).spec.to_json()
+    padded = good[:-2] + " " * (TEXT_INPUT_BYTES + 1 - len(good)) + good[-2:]
+    for name, value in (("variable", padded), ("fixed", np.bytes_(padded.encode()))):
+        path = tmp_path / f"{name}.h5"
+        with h5py.File(path, "w", libver="latest") as f:  # dense attribute storage holds more than 64 KiB
+            f.attrs["spec"] = value
+        with pytest.raises(ConfigError) as err:
+            read_spec(path)
+        assert f"its spec attribute holds {TEXT_INPUT_BYTES + 1} bytes" in str(err.value), name
+        assert f"at most {TEXT_INPUT_BYTES} (1 MiB)" in str(err.value), name
+    path = tmp_path / "fits.h5"
+    with h5py.File(path, "w", libver="latest") as f:
+        f.attrs["spec"] = good
+    assert read_spec(path).data["duration_s"] == 1.0

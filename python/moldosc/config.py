@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -421,10 +422,57 @@ def _nesting(data: object) -> int:
     return deepest
 
 
+def _unclosed_string(text: str) -> tuple[int, int] | None:
+    """Line and column (1-based) where a TOML string opens that is still open at the end of ``text``.
+
+    tomllib reports a string never closed at the end of the document; the user needs the quote that
+    opened it. Comments and the four kinds of string (basic and literal, single- and multi-line) are
+    followed, a basic string's backslash escapes included.
+    """
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            end = text.find("\n", i)
+            i = n if end < 0 else end + 1
+            continue
+        if c not in "\"'":
+            i += 1
+            continue
+        quote = c * 3 if text.startswith(c * 3, i) else c
+        start, j = i, i + len(quote)
+        while True:
+            # Open at the end, or a single-line string cut by its line's end (tomllib looks for a literal
+            # string's closing quote to the end of the document): the first string not closed is the one.
+            if j >= n or (len(quote) == 1 and text[j] == "\n"):
+                line = text.count("\n", 0, start) + 1
+                return line, start - (text.rfind("\n", 0, start) + 1) + 1
+            if c == '"' and text[j] == "\\":
+                j += 2
+            elif text.startswith(quote, j):
+                # A multi-line string may end in one or two more quotes: they are its content.
+                j += len(quote)
+                while len(quote) == 3 and j < n and text[j] == c:
+                    j += 1
+                break
+            else:
+                j += 1
+        i = j
+    return None
+
+
 def _read_toml(text: str, source: str) -> dict[str, Any]:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        # A string never closed: tomllib reports the end of the document (or, for a single-line basic string,
+        # its line's end); the quote that opened it is what to show.
+        message = str(exc)
+        cut = re.fullmatch(r"Illegal character '\\n' \(at line (\d+), column \d+\)", message)
+        opened = _unclosed_string(text) if cut or "(at end of document)" in message else None
+        if opened is not None and (cut is None or int(cut.group(1)) == opened[0]):
+            raise ConfigError(f"{source}: not valid TOML (line {opened[0]}, column {opened[1]}: a string opened "
+                              "here is never closed)") from None
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
     except ValueError:  # Python reads at most 4300 digits of an integer
         raise ConfigError(f"{source}: an integer of more than 4300 digits; no parameter is that large") from None
@@ -554,7 +602,8 @@ def load_plant(
     if config_file is not None:
         path = check_input_file(config_file, "config_file", TEXT_INPUT_BYTES)
         try:
-            text = path.read_text(encoding="utf-8")
+            # A byte-order mark (Windows editors write one) is not part of the TOML: dropped, as the CSV reader does.
+            text = path.read_text(encoding="utf-8-sig")
         except OSError as exc:
             raise ConfigError(f"config_file = {str(path)!r}: cannot read ({exc.strerror})", key="config_file") from None
         except UnicodeDecodeError as exc:

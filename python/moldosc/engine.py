@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any, TextIO
@@ -138,19 +140,29 @@ def read_spec(path: str | Path) -> RunSpec:
     if hdf5:
         import h5py
 
+        too_large = (f"spec file {path}: its spec attribute holds {{}} bytes; a run specification is read whole as "
+                     f"text and may have at most {TEXT_INPUT_BYTES} ({TEXT_INPUT_BYTES // 2**20} MiB), as a spec "
+                     "JSON file")
         try:
             with h5py.File(path, "r") as f:
+                if "spec" not in f.attrs:
+                    raise ConfigError(f"spec file {path}: this result file stores no run specification")
+                attribute = f.attrs.get_id("spec")
+                # A fixed-size text's size is known before reading it; a variable-length one's only after.
+                if not attribute.get_type().is_variable_str() and attribute.get_storage_size() > TEXT_INPUT_BYTES:
+                    raise ConfigError(too_large.format(attribute.get_storage_size()))
                 stored = f.attrs.get("spec")
         except OSError as exc:
             raise ConfigError(f"spec file {path}: cannot read as HDF5 ({exc})") from None
-        if stored is None:
-            raise ConfigError(f"spec file {path}: this result file stores no run specification")
         if isinstance(stored, (bytes, np.bytes_)):
             try:
                 stored = bytes(stored).decode("utf-8")
             except UnicodeDecodeError:
                 raise ConfigError(f"spec file {path}: its spec attribute is not UTF-8 text") from None
-        return _spec_from_file_text(str(stored), path)
+        text = str(stored)
+        if len(text.encode("utf-8", errors="surrogatepass")) > TEXT_INPUT_BYTES:
+            raise ConfigError(too_large.format(len(text.encode("utf-8", errors="surrogatepass"))))
+        return _spec_from_file_text(text, path)
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -170,11 +182,53 @@ def _no_constant(name: str) -> None:
     raise ValueError(f"{name} is not a number a run can use (JSON has no {name})")
 
 
+class _OutOfRange(ValueError):
+    """A JSON number beyond a double's range (Python would read 1e400 as inf, which no run can use)."""
+
+    def __init__(self, token: str):
+        super().__init__(token)
+        self.token = token
+
+
+def _finite_float(token: str) -> float:
+    value = float(token)
+    if not math.isfinite(value):
+        raise _OutOfRange(token)
+    return value
+
+
+def _double_int(token: str) -> int:
+    value = int(token)
+    if abs(value) > sys.float_info.max:
+        raise _OutOfRange(token)
+    return value
+
+
+def _number_position(text: str, token: str) -> str:
+    """``line L column C (char P)`` of the first number ``token`` in the JSON ``text`` outside its strings."""
+    in_string = escaped = False
+    for i, c in enumerate(text):
+        if in_string:
+            in_string = escaped or c != '"'
+            escaped = not escaped and c == "\\"
+        elif c == '"':
+            in_string = True
+        elif text.startswith(token, i) and (i == 0 or text[i - 1] in " \t\r\n,:[{"):
+            line = text.count("\n", 0, i) + 1
+            return f"line {line} column {i - (text.rfind(chr(10), 0, i) + 1) + 1} (char {i})"
+    return "unknown position"
+
+
 def _spec_from_file_text(text: str, path: Path) -> RunSpec:
     try:
-        data = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constant)
+        data = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constant,
+                          parse_float=_finite_float, parse_int=_double_int)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"spec file {path}: not JSON ({exc})") from None
+    except _OutOfRange as exc:
+        shown = exc.token if len(exc.token) <= 30 else exc.token[:29] + "…"
+        raise ConfigError(f"spec file {path}: the number {shown} at {_number_position(text, exc.token)} is out of "
+                          f"the range of a double (magnitude at most {sys.float_info.max:.4g})") from None
     except ValueError as exc:  # the hooks' refusals; integers beyond the digit limit
         raise ConfigError(f"spec file {path}: not a valid spec file ({' '.join(str(exc).split())[:120]})") from None
     except RecursionError:

@@ -436,6 +436,25 @@ def _number(cell: str) -> float:
     return math.nan if not text or text.lower() == "nan" else plain_number(text)
 
 
+#: A number written with a decimal comma (``1,5``, ``-0,25e-3``).
+_DECIMAL_COMMA = re.compile(r"\s*[+-]?\d+,\d+(?:[eE][+-]?\d+)?\s*")
+_DECIMAL_COMMA_HINT = " (decimal commas? use a point as decimal separator)"
+
+
+def _decimal_comma_hint(cells: list[str], delimiter: str, columns: int) -> str:
+    """The hint for a row that does not parse, when its cells look like numbers with decimal commas:
+    a cell ``1,5`` (quoted, or between ``;``/tabs), or a ``,``-separated row split at its decimal commas
+    (more cells than columns, each of digits, or with another separator inside: ``1,5;2,5``)."""
+    if any(_DECIMAL_COMMA.fullmatch(c) for c in cells):
+        return _DECIMAL_COMMA_HINT
+    if delimiter == ",":
+        line = ",".join(cells)
+        digits = all(re.fullmatch(r"\s*[+-]?\d+(?:[eE][+-]?\d+)?\s*", c) for c in cells)
+        if re.search(r"\d,\d+[;\t]", line) or (len(cells) > columns and digits):
+            return _DECIMAL_COMMA_HINT
+    return ""
+
+
 def _read_csv(path: Path) -> Recording:
     size = path.stat().st_size
     check_memory(CSV_MEMORY_PER_BYTE * size, f"reading {path} ({size / 1e6:.3g} MB of text)",
@@ -478,9 +497,10 @@ def _read_csv(path: Path) -> Recording:
                 if not row:
                     row = [""] * len(header)  # an empty line inside the data: a sample with every value missing
                 else:
+                    hint = _decimal_comma_hint(row, delimiter, len(header))
                     raise ConfigError(f"{path}, line {reader.line_num}: {len(row)} cells, but the header "
-                                      f"(line {header_line}) names {len(header)} columns; every row has one cell "
-                                      "per column (an empty cell is a missing sample)")
+                                      f"(line {header_line}) names {len(header)} columns{hint}; every row has one "
+                                      "cell per column (an empty cell is a missing sample)")
             rows.append(row)
             row_lines.append(reader.line_num)
     except csv.Error as exc:
@@ -503,7 +523,7 @@ def _read_csv(path: Path) -> Recording:
             try:
                 data[i, j] = _number(cell)
             except ValueError:
-                hint = " (a decimal comma? use a decimal point)" if "," in cell else ""
+                hint = _decimal_comma_hint(row, delimiter, len(header))
                 raise ConfigError(f"{path}, line {row_lines[i]}, column {names[j][0]!r}: {_short(cell, 30)!r} is "
                                   f"not a number{hint}; allowed: a number, or an empty cell or NaN for a missing "
                                   "sample") from None
