@@ -108,3 +108,35 @@ def test_override_syntax():
     assert parse_override("beam.youngs_modulus=200 GPa") == (["beam", "youngs_modulus"], "200 GPa")
     with pytest.raises(ConfigError, match="section.key=value"):
         parse_override("beam.mold_mass")
+
+
+def test_a_mold_the_servo_cannot_hold_is_refused_as_the_core_refuses_it():
+    """The holding limit is the plant's (validation), not only simulate's: the same force, the same bound as
+    the core's Plant::equilibrium, on either side of the limit."""
+    import json
+
+    from moldosc import _core
+    from moldosc.config import _held_at_rest
+    from moldosc.engine import build_spec
+
+    plant = load_preset("nucor-testbed")
+    servo, d = plant.servo, plant.discretization
+    most = servo.piston_area * (servo.supply_pressure - servo.tank_pressure)
+
+    def held(mass):
+        return _held_at_rest(plant.beam.model_copy(update={"mold_mass": mass}), d.n, d.model, servo.piston_mass)
+
+    # |held| grows linearly with the mold's weight: the mass at the limit.
+    a, b = held(1000.0), held(2000.0)
+    limit = 1000.0 + (-most - a) / ((b - a) / 1000.0)
+    below = plant.with_section("operation", match_resonance=None).with_beam(mold_mass=limit * (1 - 1e-6))
+    _core.Simulation(build_spec(below, duration_s=0.1).text)  # the core holds it too
+    with pytest.raises(ConfigError) as err:
+        below.with_beam(mold_mass=limit * (1 + 1e-6))
+    assert f"at rest the piston carries {most:.0f} N" in str(err.value)
+    assert f"more than the servo can hold, servo.piston_area × (servo.supply_pressure − servo.tank_pressure) = " \
+           f"{most:.0f} N" in str(err.value)
+    spec = json.loads(build_spec(below, duration_s=0.1).text)
+    spec["plant"]["beam"]["mold_mass"] = limit * (1 + 1e-6)
+    with pytest.raises(_core.ParameterError, match="more than the servo can hold"):
+        _core.Simulation(json.dumps(spec))

@@ -113,3 +113,21 @@ def test_a_configuration_key_is_named_by_the_flag_that_set_it_where_the_command_
     assert main(["show", "nucor-testbed", "--set", "operation.gain=1e9"]) == 2
     err = capsys.readouterr().err
     assert "--gain" not in err and "operation.gain = 1000000000.0: outside" in err
+
+
+@pytest.mark.parametrize("argv", [["show"], ["freqresp"], ["modes"], ["condition", "--frequency", "9.2", "--no-simulate"],
+                                  ["tune", "--param", "mold_damping", "--target-peak-gain", "30"]],
+                         ids=lambda a: a[0])
+def test_a_mold_the_servo_cannot_hold_is_refused_by_every_command(capsys, argv):
+    """Not only simulate: a plant whose servo cannot hold the mold at rest is no plant (config validation)."""
+    assert main([argv[0], "nucor-testbed", "--set", "beam.mold_mass=20000", *argv[1:]]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "beam.mold_mass=20000: at rest the piston carries 196180 N" in err, err
+    assert "more than the servo can hold" in err and "= 94195 N: a lighter mold (beam.mold_mass)" in err, err
+
+
+def test_a_tuned_mold_the_servo_cannot_hold_is_not_an_answer(capsys):
+    assert main(["tune", "nucor-testbed", "--param", "mold_mass", "--target-resonance", "4.2"]) == 2
+    err = capsys.readouterr().err
+    assert "mold_mass = 10401.9 kg meets the target resonance_hz = 4.2, but not as a plant" in err, err
+    assert "more than the servo can hold" in err

@@ -320,6 +320,22 @@ class Calibration(_Section):
         return f"resonance {self.target_resonance_hz:g} Hz"
 
 
+@functools.lru_cache(maxsize=64)
+def _held_at_rest(beam: BeamConfig, n: int, scheme: str, piston_mass: float) -> float:
+    """The force [N] the servo holds with the plant at rest, as the core computes it for a run
+    (``Plant::equilibrium``): the piston's and the piston end's weight less the beam's static force on the
+    piston, for the configured discretization (the analytic beam where the core cannot build that one; the
+    beam's own refusal then comes from what builds it)."""
+    try:
+        model = _core.FdBeam(beam.to_core(), n, scheme)
+        _, _, force = model.static_response(0.0, beam.gravity)
+        end_mass = model.piston_end_mass
+    except _core.ParameterError:
+        _, force = _core.analytic_static_gravity(beam.to_core())
+        end_mass = 0.0
+    return (piston_mass + end_mass) * beam.gravity - force
+
+
 class PlantConfig(_Section):
     """A complete plant: what a preset or a user's file describes."""
 
@@ -357,6 +373,23 @@ class PlantConfig(_Section):
             raise ValueError(f"servo.initial_pressure = {servo.initial_pressure:g} Pa: a chamber's pressure lies "
                              f"between servo.tank_pressure = {servo.tank_pressure:g} Pa and servo.supply_pressure = "
                              f"{servo.supply_pressure:g} Pa")
+        return self
+
+    @model_validator(mode="after")
+    def _servo_holds_the_weight(self):
+        # The core's rule (plant.rs, Plant::equilibrium), checked here so that every command refuses such a
+        # plant, not only the ones that simulate it: at rest the piston carries its own weight and what the beam
+        # passes on through the pivot, which a (P_s − P_t) must exceed.
+        servo = self.servo
+        held = _held_at_rest(self.beam, self.discretization.n, self.discretization.model, servo.piston_mass)
+        most = servo.piston_area * (servo.supply_pressure - servo.tank_pressure)
+        try:
+            servo.to_core().equilibrium(held)
+        except _core.ParameterError:
+            raise ValueError(f"at rest the piston carries {abs(held):.0f} N (its mass and the beam's and mold's "
+                             "weight through the pivot), more than the servo can hold, servo.piston_area × "
+                             f"(servo.supply_pressure − servo.tank_pressure) = {most:.0f} N: a lighter mold "
+                             "(beam.mold_mass), or a larger supply pressure or piston area") from None
         return self
 
     def with_beam(self, **changes: float) -> PlantConfig:

@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 
 from moldosc.analysis.freqresp import resonance
 from moldosc.beam import beam_model, shear_cutoff_hz
-from moldosc.config import PlantConfig
+from moldosc.config import BeamConfig, PlantConfig
 from moldosc.errors import ConfigError, TuningError
 
 __all__ = ["TUNABLE", "TuningResult", "tune"]
@@ -92,8 +92,13 @@ def tune(
         start = 1.0
     fmax = min(max(60.0, 4.0 * target), cutoff) if quantity == "resonance_hz" else 60.0
 
+    beam_values = plant.beam.model_dump()
+
     def measure(log_value: float) -> float:
-        beam = beam_model(plant.with_beam(**{param: math.exp(log_value)}), model, n)
+        # A trial value is a beam to measure, validated as a beam; the plant's own checks (the servo holding
+        # the weight) are for the answer, which is validated as a plant below.
+        trial = BeamConfig.model_validate(beam_values | {param: math.exp(log_value)})
+        beam = beam_model(plant.model_copy(update={"beam": trial}), model, n)
         peak = resonance(beam, fmax=fmax)
         return peak.frequency_hz if quantity == "resonance_hz" else peak.gain
 
@@ -140,5 +145,10 @@ def tune(
             f"target {quantity} = {target:g} cannot be reached by {param}: the model's dominant resonance jumps "
             f"past it between {lo:.6g} and {hi:.6g} {TUNABLE[param]} (from {measure(bracket[0]):.6g} to "
             f"{measure(bracket[1]):.6g}: another mode takes over)")
-    label = beam_model(plant.with_beam(**{param: value}), model, n).label
+    try:
+        tuned = plant.with_beam(**{param: value})
+    except ConfigError as exc:
+        raise TuningError(f"{param} = {value:.6g} {TUNABLE[param]} meets the target {quantity} = {target:g}, but "
+                          f"not as a plant: {exc}") from None
+    label = beam_model(tuned, model, n).label
     return TuningResult(param, value, reached_there, target, quantity, label)
