@@ -318,8 +318,15 @@ def test_a_plant_the_servo_cannot_hold_is_told_in_the_plants_words(capsys):
     err = _error(capsys, ["simulate", "nucor-testbed", "--set", "beam.mold_mass=1e6", *quick])
     servo = load_preset("nucor-testbed").servo
     most = servo.piston_area * (servo.supply_pressure - servo.tank_pressure)
-    assert f"more than the servo can hold, piston_area × (supply_pressure − tank_pressure) = {most:.0f} N" in err
+    assert (f"more than the servo can hold, servo.piston_area × (servo.supply_pressure − servo.tank_pressure) = "
+            f"{most:.0f} N") in err
     assert "held force" not in err and "argument `" not in err
+    # The core says the same of a spec (its Plant::equilibrium is the rule the configuration applies).
+    spec = _spec()
+    spec["plant"]["beam"]["mold_mass"] = 1e6
+    with pytest.raises(ParameterError, match=f"more than the servo can hold, piston_area × \\(supply_pressure − "
+                                             f"tank_pressure\\) = {most:.0f} N"):
+        _core.Simulation(json.dumps(spec))
     err = _error(capsys, ["simulate", "nucor-testbed", "--start", "pressures", "--set",
                           "servo.initial_pressure=1e9", *quick])
     assert "servo.initial_pressure = 1e+09 Pa: a chamber's pressure lies between servo.tank_pressure" in err
