@@ -35,10 +35,46 @@ def _error(capsys, argv: list[str]) -> str:
 @pytest.mark.parametrize("value, unit, expected", [
     ("40 Hz", "rad/s", 80 * math.pi), ("1 kHz", "rad/s", 2000 * math.pi), ("251.32741228718345 rad/s", "Hz", 40.0),
     ("600 rpm", "Hz", 10.0), ("600 rpm", "rad/s", 20 * math.pi), ("90 deg/s", "Hz", 0.25),
-    ("2 turn/s", "rad/s", 4 * math.pi), ("3 1/s", "Hz", 3.0), ("3 1/s", "rad/s", 3.0), ("4.6 Hz", "Hz", 4.6),
+    ("2 turn/s", "rad/s", 4 * math.pi), ("4.6 Hz", "Hz", 4.6), ("3 1/s", "1/s", 3.0),
 ])
 def test_cycles_and_radians_convert(value, unit, expected):
     assert to_si(value, unit) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("value", ["3 1/s", "3 s^-1", "3 s**-1", "3 1/min"])
+@pytest.mark.parametrize("unit", ["Hz", "rad/s"])
+def test_a_bare_reciprocal_time_is_refused_for_a_frequency(value, unit):
+    """1/s was taken in the key's unit: 1 Hz for reference_frequency, 1 rad/s (0.16 Hz) for spool_frequency."""
+    with pytest.raises(ValueError) as err:
+        to_si(value, unit)
+    assert str(err.value) == (f"{value!r} does not say cycles or radians (a bare 1/s is 1 Hz or 1 rad/s); expected "
+                              f"{unit}: write the frequency in Hz or rad/s")
+
+
+@pytest.mark.parametrize("key", ["servo.spool_frequency", "operation.reference_frequency"])
+def test_a_frequency_key_given_in_1_per_s_names_the_key(capsys, key):
+    err = _error(capsys, ["show", "nucor-testbed", "--set", f"{key}='40 1/s'"])
+    assert f"{key} = '40 1/s': '40 1/s' does not say cycles or radians" in err, err
+    assert "write the frequency in Hz or rad/s" in err
+
+
+@pytest.mark.parametrize("value, token", [("4_6", "4_6"), ("[9.2, 1_3.8]", "1_3.8"), ("0x10", "0x10"),
+                                          ("4.6e1_0", "4.6e1_0")])
+def test_a_set_number_is_plain_digits_as_on_every_flag(capsys, value, token):
+    """TOML reads 4_6 as 46 and 0x10 as 16: on the command line these are slips, refused as flags refuse them."""
+    err = _error(capsys, ["show", "nucor-testbed", "--set", f"operation.imc_frequencies={value}"
+                          if value.startswith("[") else f"operation.reference_frequency={value}"])
+    assert f"--set: override 'operation." in err and f"{token!r} is not a number as --set takes it" in err, err
+    assert "no underscores or 0x/0o/0b prefixes" in err
+
+
+def test_a_toml_file_keeps_toml_numbers(tmp_path):
+    """In a file the syntax is TOML's: 4_600 is 4600 there (a quoted string keeps its underscore)."""
+    f = tmp_path / "mine.toml"
+    f.write_text('base = "nucor-testbed"\nname = "mold_1_2"\n[beam]\nmold_mass = 2_300\n')
+    plant = load_plant(config_file=f)
+    assert plant.beam.mold_mass == 2300.0 and plant.name == "mold_1_2"
+    assert load_plant("nucor-testbed", overrides=['name="a_1_2"']).name == "a_1_2"
 
 
 def test_an_angle_where_none_belongs_is_refused():

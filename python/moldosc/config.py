@@ -33,7 +33,7 @@ from pydantic import (
 from pydantic_core import core_schema
 
 from moldosc import _core
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, quoted
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file
 from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, MODAL_INTEGRATOR, MODAL_MAX_CELLS, SCHEDULE, SCHEMES
 from moldosc.units import to_si
@@ -604,6 +604,17 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         value = raw.strip()
     except RecursionError:
         raise ConfigError(f"override {text[:60]!r}: the value is nested too deeply", key="override") from None
+    else:
+        # A number on the command line is written as on every flag (errors.plain_number): TOML would also read
+        # 4_6 as 46 and 0x10 as 16, a typing slip taken for a value. TOML files keep TOML's syntax.
+        outside_strings = re.sub(r'"(?:[^"\\]|\\.)*"|\'[^\']*\'', '""', raw)
+        odd = re.search(r"\d_\d|\b0[xob][0-9a-fA-F_]", outside_strings)
+        if odd is not None:
+            token = re.search(r"[+-]?[0-9A-Za-z_.+-]*" + re.escape(odd.group()) + r"[0-9A-Za-z_.]*", outside_strings)
+            shown = token.group() if token else odd.group()
+            raise ConfigError(f"override {quoted(text)}: {shown!r} is not a number as --set takes it; write plain "
+                              "decimal digits with a point and an exponent (46, 4.6, 4.6e1), no underscores or "
+                              "0x/0o/0b prefixes", key="override")
     return path, value
 
 

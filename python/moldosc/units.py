@@ -2,7 +2,9 @@
 
 A value is either a plain number, taken in the field's documented SI unit, or
 a string with a unit (``"200 GPa"``, ``"34.5 in"``), converted with pint and
-checked for the right dimension.
+checked for the right dimension. Frequencies convert between cycles (Hz,
+rpm) and radians (rad/s); a bare ``1/s`` (``s^-1``), which says neither, is
+refused for a frequency key.
 """
 
 from __future__ import annotations
@@ -44,8 +46,10 @@ def _convert(quantity, target, value: object, unit: str) -> float:
     if have_angle == want_angle:
         return have / want
     if have_angle == 0:
-        # A bare 1/s is the SI unit of any frequency: taken in the key's own unit (Hz as Hz, rad/s as rad/s).
-        return float(quantity.to(target.units).magnitude)
+        # A bare 1/s (s^-1) counts neither cycles nor radians: 1/s would be 1 Hz for a key in Hz and 1 rad/s
+        # (0.16 Hz) for a key in rad/s. Which one is meant is for the user to say.
+        raise ValueError(f"{value!r} does not say cycles or radians (a bare 1/s is 1 Hz or 1 rad/s); expected "
+                         f"{unit}: write the frequency in Hz or rad/s")
     raise ValueError(f"{value!r} is an angle to the power {have_angle} (radians or cycles), expected {unit}")
 
 
