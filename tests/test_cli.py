@@ -29,8 +29,9 @@ def test_every_command_on_every_preset(capsys, preset):
 
     d = run_json(capsys, "discretization", preset, "--n", "8,16", "--json")
     assert [r["n"] for r in d["rows"]] == [8, 16]
-    assert set(d["rows"][0]) >= {"n", "max_real_eig", "stable", "damped_natural_hz", "resonance_hz",
-                                 "normalized_resonance", "seconds"}
+    assert set(d["rows"][0]) >= {"n", "max_real_eig_per_s", "stable", "resolution_per_s", "damped_natural_hz",
+                                 "resonance_hz", "normalized_resonance", "time_s"}
+    assert not {"max_real_eig", "resolution", "seconds"} & set(d["rows"][0])
     assert d["analytic_resonance_hz"] == pytest.approx(target, abs=0.01)
 
     t = run_json(capsys, "tune", preset, "--param", "mold_mass", "--target-resonance", "8", "--json")

@@ -87,9 +87,10 @@ def test_discretization_csv_is_its_json(capsys, tmp_path):
     text = out.read_text()
     assert _rows(text)[0] == HEADERS["discretization"]
     cols = _columns(text)
-    json_key = {"max_real_eig_per_s": "max_real_eig", "resolution_per_s": "resolution", "time_s": "seconds"}
+    # One schema: the CSV's columns are the JSON rows' keys, in the same order.
+    assert [list(r) for r in data["rows"]] == [HEADERS["discretization"]] * len(data["rows"])
     for column in HEADERS["discretization"]:
-        assert cols[column] == [r[json_key.get(column, column)] for r in data["rows"]], column
+        assert cols[column] == [r[column] for r in data["rows"]], column
     assert cols["n"] == [8, 16] and cols["stable"] == [True, True]
 
 

@@ -425,7 +425,7 @@ def test_the_discretization_study_gives_the_same_three_verdicts_as_modes(capsys)
     assert "not resolved for n = 8" in out and "fd-collocated" not in out
     assert main(["discretization", "nucor-testbed", "--n", "8", "--json"]) == 0
     row = json.loads(capsys.readouterr().out)["rows"][0]
-    assert row["verdict"] == "stable" and row["max_real_eig"] < -100 * row["resolution"]
+    assert row["verdict"] == "stable" and row["max_real_eig_per_s"] < -100 * row["resolution_per_s"]
 
 
 @pytest.mark.parametrize("fmin, fmax, points, expected", [

@@ -23,40 +23,31 @@ from moldosc.io import write_csv
 
 __all__ = ["CSV_COLUMNS", "DiscretizationRow", "DiscretizationStudy", "discretization_study"]
 
-#: The fields of a :class:`DiscretizationRow` and their CSV column names (units in the names; the ratios
-#: ``normalized_*`` are to the analytical value, the gain is ``|x_m/x_p|``, time is wall time).
-CSV_COLUMNS = {
-    "n": "n",
-    "max_real_eig": "max_real_eig_per_s",
-    "stable": "stable",
-    "verdict": "verdict",
-    "resolution": "resolution_per_s",
-    "damped_natural_hz": "damped_natural_hz",
-    "normalized_damped_natural": "normalized_damped_natural",
-    "resonance_hz": "resonance_hz",
-    "resonance_gain": "resonance_gain",
-    "normalized_resonance": "normalized_resonance",
-    "seconds": "time_s",
-}
+#: The fields of a :class:`DiscretizationRow`, which are its CSV columns and its JSON keys alike (units in
+#: the names; the ratios ``normalized_*`` are to the analytical value, the gain is ``|x_m/x_p|``, time is
+#: wall time).
+CSV_COLUMNS = ("n", "max_real_eig_per_s", "stable", "verdict", "resolution_per_s", "damped_natural_hz",
+               "normalized_damped_natural", "resonance_hz", "resonance_gain", "normalized_resonance", "time_s")
 
 
 @dataclasses.dataclass(frozen=True)
 class DiscretizationRow:
-    """One discretization ``n`` of the study (frequencies in Hz, seconds wall time)."""
+    """One discretization ``n`` of the study (frequencies in Hz, ``time_s`` wall time); the field names
+    are the CSV's columns and the JSON's keys."""
 
     n: int
-    max_real_eig: float
-    #: Shown stable; ``verdict`` is ``stable``, ``unstable`` or ``unresolved`` (within ``resolution``
+    max_real_eig_per_s: float
+    #: Shown stable; ``verdict`` is ``stable``, ``unstable`` or ``unresolved`` (within ``resolution_per_s``
     #: [1/s] of zero, :class:`~moldosc.analysis.modes.ModalAnalysis`).
     stable: bool
     verdict: str
-    resolution: float
+    resolution_per_s: float
     damped_natural_hz: float
     normalized_damped_natural: float
     resonance_hz: float
     resonance_gain: float
     normalized_resonance: float
-    seconds: float
+    time_s: float
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -96,7 +87,7 @@ class DiscretizationStudy:
     def to_csv_rows(self) -> list[list]:
         """The header (:data:`CSV_COLUMNS`), then one row per ``n``; the analytical reference values are
         in :meth:`to_dict`."""
-        return [list(CSV_COLUMNS.values()), *([getattr(r, field) for field in CSV_COLUMNS] for r in self.rows)]
+        return [list(CSV_COLUMNS), *([getattr(r, field) for field in CSV_COLUMNS] for r in self.rows)]
 
     def to_csv(self, target: str | os.PathLike | TextIO) -> None:
         """Write :meth:`to_csv_rows` to a path (atomically) or an open text stream."""
@@ -131,16 +122,16 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
         rows.append(
             DiscretizationRow(
                 n=n,
-                max_real_eig=analysis.max_real_eig,
+                max_real_eig_per_s=analysis.max_real_eig,
                 stable=analysis.stable,
                 verdict=analysis.verdict,
-                resolution=analysis.resolution,
+                resolution_per_s=analysis.resolution,
                 damped_natural_hz=mode.damped_frequency_hz,
                 normalized_damped_natural=float("nan"),
                 resonance_hz=peak.frequency_hz,
                 resonance_gain=peak.gain,
                 normalized_resonance=peak.frequency_hz / ref.frequency_hz,
-                seconds=seconds,
+                time_s=seconds,
             )
         )
     assert pole is not None  # ns is not empty

@@ -111,9 +111,9 @@ def cmd_discretization(args) -> int:
           f"{'resonance [Hz]':>14s} {'/analytic':>10s} {'time [s]':>9s}")
     for r in study.rows:
         shown = {"stable": "yes", "unstable": "NO", "unresolved": "?"}[r.verdict]
-        print(f"  {r.n:5d} {r.max_real_eig:14.4g} {shown:>7s} {r.damped_natural_hz:12.5f} "
+        print(f"  {r.n:5d} {r.max_real_eig_per_s:14.4g} {shown:>7s} {r.damped_natural_hz:12.5f} "
               f"{r.normalized_damped_natural:10.6f} {r.resonance_hz:14.5f} {r.normalized_resonance:10.6f} "
-              f"{r.seconds:9.2f}")
+              f"{r.time_s:9.2f}")
     if study.unstable_n:
         why = (": the one-sided boundary stencils of fd-collocated make its stiffness non-symmetric (docs/beam.md); "
                "use --model fd") if args.model == "fd-collocated" else ""

@@ -56,7 +56,7 @@ def discretization_plot(studies: list[DiscretizationStudy], title: str = ""):
         stable = np.array([r.stable for r in st.rows])
         if (~stable).any():
             ax_err.loglog(n[~stable], err[~stable], "x", color="red", ms=10, mew=2)
-        re = np.array([r.max_real_eig for r in st.rows])
+        re = np.array([r.max_real_eig_per_s for r in st.rows])
         ax_re.semilogx(n, re, "o-", color=line.get_color(), label=st.model)
     if studies:
         st = studies[0]

@@ -33,13 +33,13 @@ def _discretization_section(study) -> str:
     rows = [
         [
             str(r.n),
-            f"{r.max_real_eig:.4g}",
+            f"{r.max_real_eig_per_s:.4g}",
             "yes" if r.stable else "**no**",
             f"{r.damped_natural_hz:.4f}",
             f"{r.normalized_damped_natural:.5f}",
             f"{r.resonance_hz:.4f}",
             f"{r.normalized_resonance:.5f}",
-            f"{r.seconds:.2f}",
+            f"{r.time_s:.2f}",
         ]
         for r in study.rows
     ]
@@ -120,8 +120,8 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
         md.append("")
     md += ["### `spectral` (n = polynomial degree per half beam)", "",
            table(["n", "unknowns", "max Re λ [1/s]", "|resonance / analytic − 1|", "time [s]"],
-                 [[str(r.n), str(4 * r.n), f"{r.max_real_eig:.4g}", f"{abs(r.normalized_resonance - 1):.2e}",
-                   f"{r.seconds:.2f}"] for r in spectral.rows]),
+                 [[str(r.n), str(4 * r.n), f"{r.max_real_eig_per_s:.4g}", f"{abs(r.normalized_resonance - 1):.2e}",
+                   f"{r.time_s:.2f}"] for r in spectral.rows]),
            "",
            "The spectral element converges exponentially: a few degrees reach what `fd` does not reach "
            "with hundreds of cells (its error falls as n⁻²).", ""]
