@@ -84,7 +84,7 @@ def test_user_file_errors(tmp_path):
 
 def test_a_byte_order_mark_before_the_toml_is_dropped(tmp_path):
     f = tmp_path / "mine.toml"
-    f.write_bytes(b"\xef\xbb\xbf" + 'base = "nucor-testbed"\n[beam]\nmold_mass = "2.4 t"\n'.encode())
+    f.write_bytes(b"\xef\xbb\xbf" + b'base = "nucor-testbed"\n[beam]\nmold_mass = "2.4 t"\n')
     assert load_plant(config_file=f).beam.mold_mass == pytest.approx(2400.0)
 
 

@@ -115,7 +115,8 @@ def test_a_configuration_key_is_named_by_the_flag_that_set_it_where_the_command_
     assert "--gain" not in err and "operation.gain = 1000000000.0: outside" in err
 
 
-@pytest.mark.parametrize("argv", [["show"], ["freqresp"], ["modes"], ["condition", "--frequency", "9.2", "--no-simulate"],
+@pytest.mark.parametrize("argv", [["show"], ["freqresp"], ["modes"],
+                                  ["condition", "--frequency", "9.2", "--no-simulate"],
                                   ["tune", "--param", "mold_damping", "--target-peak-gain", "30"]],
                          ids=lambda a: a[0])
 def test_a_mold_the_servo_cannot_hold_is_refused_by_every_command(capsys, argv):

@@ -64,7 +64,7 @@ def test_a_set_number_is_plain_digits_as_on_every_flag(capsys, value, token):
     """TOML reads 4_6 as 46 and 0x10 as 16: on the command line these are slips, refused as flags refuse them."""
     err = _error(capsys, ["show", "nucor-testbed", "--set", f"operation.imc_frequencies={value}"
                           if value.startswith("[") else f"operation.reference_frequency={value}"])
-    assert f"--set: override 'operation." in err and f"{token!r} is not a number as --set takes it" in err, err
+    assert "--set: override 'operation." in err and f"{token!r} is not a number as --set takes it" in err, err
     assert "no underscores or 0x/0o/0b prefixes" in err
 
 

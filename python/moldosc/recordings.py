@@ -422,9 +422,10 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
     rate = 1 / dt
     if not MIN_RATE_HZ * (1 - 1e-9) <= rate <= MAX_RATE_HZ * (1 + 1e-9):
         shown = "s" if unit in (None, "", "-") else unit
-        raise ConfigError(f"{label}: a median step of {dt / UNIT_FACTORS.get(shown, 1.0):.6g} {shown} is {rate:.3g} Hz "
-                          f"sampling; allowed: {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz, the rates an oscillator's signals "
-                          "are recorded at (is the time unit right? name it, e.g. `time [ms]`)")
+        step = dt / UNIT_FACTORS.get(shown, 1.0)
+        raise ConfigError(f"{label}: a median step of {step:.6g} {shown} is {rate:.3g} Hz sampling; allowed: "
+                          f"{MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz, the rates an oscillator's signals are recorded at "
+                          "(is the time unit right? name it, e.g. `time [ms]`)")
     return t
 
 
@@ -701,8 +702,8 @@ def _read_hdf5(path: Path) -> Recording:
             # the link's name is not just "missing".
             if isinstance(target, h5py.ExternalLink):
                 name = raw_name.decode("utf-8", errors="replace") if isinstance(raw_name, bytes) else raw_name
-                skipped[name] = (f"an external link (to {_short(target.path, 40)!r} in {_short(target.filename, 40)!r}); "
-                                 "only the file given is read")
+                to = f"{_short(target.path, 40)!r} in {_short(target.filename, 40)!r}"
+                skipped[name] = f"an external link (to {to}); only the file given is read"
         f.visititems_links(link)
     for name, raw_name, size, unit, reason in datasets:
         parts = name.split("/")
