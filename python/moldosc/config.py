@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -32,7 +33,7 @@ from pydantic import (
 from pydantic_core import core_schema
 
 from moldosc import _core
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, quoted
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file
 from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, MODAL_INTEGRATOR, MODAL_MAX_CELLS, SCHEDULE, SCHEMES
 from moldosc.units import to_si
@@ -319,6 +320,22 @@ class Calibration(_Section):
         return f"resonance {self.target_resonance_hz:g} Hz"
 
 
+@functools.lru_cache(maxsize=64)
+def _held_at_rest(beam: BeamConfig, n: int, scheme: str, piston_mass: float) -> float:
+    """The force [N] the servo holds with the plant at rest, as the core computes it for a run
+    (``Plant::equilibrium``): the piston's and the piston end's weight less the beam's static force on the
+    piston, for the configured discretization (the analytic beam where the core cannot build that one; the
+    beam's own refusal then comes from what builds it)."""
+    try:
+        model = _core.FdBeam(beam.to_core(), n, scheme)
+        _, _, force = model.static_response(0.0, beam.gravity)
+        end_mass = model.piston_end_mass
+    except _core.ParameterError:
+        _, force = _core.analytic_static_gravity(beam.to_core())
+        end_mass = 0.0
+    return (piston_mass + end_mass) * beam.gravity - force
+
+
 class PlantConfig(_Section):
     """A complete plant: what a preset or a user's file describes."""
 
@@ -356,6 +373,23 @@ class PlantConfig(_Section):
             raise ValueError(f"servo.initial_pressure = {servo.initial_pressure:g} Pa: a chamber's pressure lies "
                              f"between servo.tank_pressure = {servo.tank_pressure:g} Pa and servo.supply_pressure = "
                              f"{servo.supply_pressure:g} Pa")
+        return self
+
+    @model_validator(mode="after")
+    def _servo_holds_the_weight(self):
+        # The core's rule (plant.rs, Plant::equilibrium), checked here so that every command refuses such a
+        # plant, not only the ones that simulate it: at rest the piston carries its own weight and what the beam
+        # passes on through the pivot, which a (P_s − P_t) must exceed.
+        servo = self.servo
+        held = _held_at_rest(self.beam, self.discretization.n, self.discretization.model, servo.piston_mass)
+        most = servo.piston_area * (servo.supply_pressure - servo.tank_pressure)
+        try:
+            servo.to_core().equilibrium(held)
+        except _core.ParameterError:
+            raise ValueError(f"at rest the piston carries {abs(held):.0f} N (its mass and the beam's and mold's "
+                             "weight through the pivot), more than the servo can hold, servo.piston_area × "
+                             f"(servo.supply_pressure − servo.tank_pressure) = {most:.0f} N: a lighter mold "
+                             "(beam.mold_mass), or a larger supply pressure or piston area") from None
         return self
 
     def with_beam(self, **changes: float) -> PlantConfig:
@@ -421,10 +455,57 @@ def _nesting(data: object) -> int:
     return deepest
 
 
+def _unclosed_string(text: str) -> tuple[int, int] | None:
+    """Line and column (1-based) where a TOML string opens that is still open at the end of ``text``.
+
+    tomllib reports a string never closed at the end of the document; the user needs the quote that
+    opened it. Comments and the four kinds of string (basic and literal, single- and multi-line) are
+    followed, a basic string's backslash escapes included.
+    """
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            end = text.find("\n", i)
+            i = n if end < 0 else end + 1
+            continue
+        if c not in "\"'":
+            i += 1
+            continue
+        quote = c * 3 if text.startswith(c * 3, i) else c
+        start, j = i, i + len(quote)
+        while True:
+            # Open at the end, or a single-line string cut by its line's end (tomllib looks for a literal
+            # string's closing quote to the end of the document): the first string not closed is the one.
+            if j >= n or (len(quote) == 1 and text[j] == "\n"):
+                line = text.count("\n", 0, start) + 1
+                return line, start - (text.rfind("\n", 0, start) + 1) + 1
+            if c == '"' and text[j] == "\\":
+                j += 2
+            elif text.startswith(quote, j):
+                # A multi-line string may end in one or two more quotes: they are its content.
+                j += len(quote)
+                while len(quote) == 3 and j < n and text[j] == c:
+                    j += 1
+                break
+            else:
+                j += 1
+        i = j
+    return None
+
+
 def _read_toml(text: str, source: str) -> dict[str, Any]:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        # A string never closed: tomllib reports the end of the document (or, for a single-line basic string,
+        # its line's end); the quote that opened it is what to show.
+        message = str(exc)
+        cut = re.fullmatch(r"Illegal character '\\n' \(at line (\d+), column \d+\)", message)
+        opened = _unclosed_string(text) if cut or "(at end of document)" in message else None
+        if opened is not None and (cut is None or int(cut.group(1)) == opened[0]):
+            raise ConfigError(f"{source}: not valid TOML (line {opened[0]}, column {opened[1]}: a string opened "
+                              "here is never closed)") from None
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
     except ValueError:  # Python reads at most 4300 digits of an integer
         raise ConfigError(f"{source}: an integer of more than 4300 digits; no parameter is that large") from None
@@ -523,6 +604,17 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         value = raw.strip()
     except RecursionError:
         raise ConfigError(f"override {text[:60]!r}: the value is nested too deeply", key="override") from None
+    else:
+        # A number on the command line is written as on every flag (errors.plain_number): TOML would also read
+        # 4_6 as 46 and 0x10 as 16, a typing slip taken for a value. TOML files keep TOML's syntax.
+        outside_strings = re.sub(r'"(?:[^"\\]|\\.)*"|\'[^\']*\'', '""', raw)
+        odd = re.search(r"\d_\d|\b0[xob][0-9a-fA-F_]", outside_strings)
+        if odd is not None:
+            token = re.search(r"[+-]?[0-9A-Za-z_.+-]*" + re.escape(odd.group()) + r"[0-9A-Za-z_.]*", outside_strings)
+            shown = token.group() if token else odd.group()
+            raise ConfigError(f"override {quoted(text)}: {shown!r} is not a number as --set takes it; write plain "
+                              "decimal digits with a point and an exponent (46, 4.6, 4.6e1), no underscores or "
+                              "0x/0o/0b prefixes", key="override")
     return path, value
 
 
@@ -554,7 +646,8 @@ def load_plant(
     if config_file is not None:
         path = check_input_file(config_file, "config_file", TEXT_INPUT_BYTES)
         try:
-            text = path.read_text(encoding="utf-8")
+            # A byte-order mark (Windows editors write one) is not part of the TOML: dropped, as the CSV reader does.
+            text = path.read_text(encoding="utf-8-sig")
         except OSError as exc:
             raise ConfigError(f"config_file = {str(path)!r}: cannot read ({exc.strerror})", key="config_file") from None
         except UnicodeDecodeError as exc:

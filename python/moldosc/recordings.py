@@ -20,8 +20,20 @@ out what it could not use; the rules below apply to whatever it returns.
 * A .mat or HDF5 entry that is not such a vector (complex, a matrix, text, a
   single value, a struct) is not a column; the reason is shown if it is asked
   for. Nor is an HDF5 dataset whose data lie in other files (external storage,
-  virtual datasets): only the file given is read.
+  virtual datasets) or an external link: only the file given is read.
+* An HDF5 entry with a ``MATLAB_class`` attribute (a v7.3 MAT-file is HDF5) is
+  a MATLAB variable: only the numeric classes (double, single, int*, uint*)
+  may be signals; char, logical, cell, struct (and the datasets a struct
+  holds), objects are not, nor MATLAB's own ``#refs#`` storage, and a
+  variable marked ``MATLAB_empty`` is empty (it stores its dimensions).
 * Signals used together have one sample each per time step (equal length).
+* A time column is in seconds unless its unit says otherwise (``time [ms]``,
+  ``time [us]``, an HDF5 ``unit`` attribute). Its sample rate lies within
+  :data:`MIN_RATE_HZ` … :data:`MAX_RATE_HZ`, the rates ``--rate`` allows; one
+  without a unit must step by less than 1 (a step of 1 or more is 1 Hz
+  sampling or slower as seconds: the ticks of a millisecond or microsecond
+  clock, taken as seconds, would scale every frequency by 1000 or 10⁶), else
+  it is refused with a request for its unit, never read as seconds.
 * A time column increases strictly and lies on a uniform grid: every time is
   within :data:`JITTER_LIMIT` sample periods of ``t₀ + k·Δt``. Whole missing
   samples (gaps) are allowed and become NaN, up to :data:`MAX_MISSING` of the
@@ -52,7 +64,8 @@ __all__ = ["Recording", "Sampling", "check_signal", "read_recording", "sample_ti
 
 #: Factors to SI of the units a recording may use.
 UNIT_FACTORS = {
-    "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "s": 1.0, "ms": 1e-3,
+    "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6,
+    "μs": 1e-6,
     "m/s": 1.0, "mm/s": 1e-3, "m/s^2": 1.0, "m/s2": 1.0, "mm/s^2": 1e-3, "mm/s2": 1e-3, "g": 9.80665,
 }
 ACCELERATION_UNITS = {"m/s^2", "m/s2", "mm/s^2", "mm/s2", "g"}
@@ -404,7 +417,22 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
     if t.size != length:
         raise ConfigError(f"{recording.source}: the time column {key!r} has {t.size} samples but the signals have "
                           f"{length}: signals recorded together have one sample each per time step")
-    uniform_sampling(t, f"{recording.source}: column {key!r}", recording.where)
+    label = f"{recording.source}: column {key!r}"
+    dt = uniform_sampling(t, label, recording.where).dt
+    unit = recording.unit(key)
+    ask = ("give its unit (a CSV header such as `time [ms]` or `time [us]`, an HDF5 `unit` attribute) or write it "
+           "in seconds")
+    if unit in (None, "", "-") and dt >= 1.0:
+        raise ConfigError(f"{label} has no unit and steps by {dt:.6g} (the median step): as seconds that is "
+                          f"{1 / dt:.3g} Hz sampling, too slow for an oscillator's signals (clock ticks in ms or us?); "
+                          f"{ask}")
+    rate = 1 / dt
+    if not MIN_RATE_HZ * (1 - 1e-9) <= rate <= MAX_RATE_HZ * (1 + 1e-9):
+        shown = "s" if unit in (None, "", "-") else unit
+        step = dt / UNIT_FACTORS.get(shown, 1.0)
+        raise ConfigError(f"{label}: a median step of {step:.6g} {shown} is {rate:.3g} Hz sampling; allowed: "
+                          f"{MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz, the rates an oscillator's signals are recorded at "
+                          "(is the time unit right? name it, e.g. `time [ms]`)")
     return t
 
 
@@ -414,6 +442,25 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
 def _number(cell: str) -> float:
     text = cell.strip()
     return math.nan if not text or text.lower() == "nan" else plain_number(text)
+
+
+#: A number written with a decimal comma (``1,5``, ``-0,25e-3``).
+_DECIMAL_COMMA = re.compile(r"\s*[+-]?\d+,\d+(?:[eE][+-]?\d+)?\s*")
+_DECIMAL_COMMA_HINT = " (decimal commas? use a point as decimal separator)"
+
+
+def _decimal_comma_hint(cells: list[str], delimiter: str, columns: int) -> str:
+    """The hint for a row that does not parse, when its cells look like numbers with decimal commas:
+    a cell ``1,5`` (quoted, or between ``;``/tabs), or a ``,``-separated row split at its decimal commas
+    (more cells than columns, each of digits, or with another separator inside: ``1,5;2,5``)."""
+    if any(_DECIMAL_COMMA.fullmatch(c) for c in cells):
+        return _DECIMAL_COMMA_HINT
+    if delimiter == ",":
+        line = ",".join(cells)
+        digits = all(re.fullmatch(r"\s*[+-]?\d+(?:[eE][+-]?\d+)?\s*", c) for c in cells)
+        if re.search(r"\d,\d+[;\t]", line) or (len(cells) > columns and digits):
+            return _DECIMAL_COMMA_HINT
+    return ""
 
 
 def _read_csv(path: Path) -> Recording:
@@ -458,9 +505,10 @@ def _read_csv(path: Path) -> Recording:
                 if not row:
                     row = [""] * len(header)  # an empty line inside the data: a sample with every value missing
                 else:
+                    hint = _decimal_comma_hint(row, delimiter, len(header))
                     raise ConfigError(f"{path}, line {reader.line_num}: {len(row)} cells, but the header "
-                                      f"(line {header_line}) names {len(header)} columns; every row has one cell "
-                                      "per column (an empty cell is a missing sample)")
+                                      f"(line {header_line}) names {len(header)} columns{hint}; every row has one "
+                                      "cell per column (an empty cell is a missing sample)")
             rows.append(row)
             row_lines.append(reader.line_num)
     except csv.Error as exc:
@@ -483,7 +531,7 @@ def _read_csv(path: Path) -> Recording:
             try:
                 data[i, j] = _number(cell)
             except ValueError:
-                hint = " (a decimal comma? use a decimal point)" if "," in cell else ""
+                hint = _decimal_comma_hint(row, delimiter, len(header))
                 raise ConfigError(f"{path}, line {row_lines[i]}, column {names[j][0]!r}: {_short(cell, 30)!r} is "
                                   f"not a number{hint}; allowed: a number, or an empty cell or NaN for a missing "
                                   "sample") from None
@@ -562,6 +610,23 @@ def _not_a_signal(kind: str, shape: tuple[int, ...]) -> str | None:
 _MAT_NUMERIC = {"double", "single", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
 
 
+def _matlab_class_reason(kind: str) -> str | None:
+    """Why a MATLAB variable of class ``kind`` is not a column (None: a numeric class, which may be one)."""
+    if kind in _MAT_NUMERIC:
+        return None
+    return "true/false values, not numbers" if kind == "logical" else f"a MATLAB {_short(kind, 20)}, not numbers"
+
+
+#: Groups of a MATLAB v7.3 file that hold MATLAB's own storage (cell contents, objects), not variables.
+_MATLAB_INTERNAL = ("#refs#", "#subsystem#")
+
+
+def _text_attribute(value: object) -> object:
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.ravel()[0]
+    return value.decode("utf-8", errors="replace") if isinstance(value, bytes) else value
+
+
 def _read_mat(path: Path) -> Recording:
     import scipy.io
 
@@ -573,8 +638,7 @@ def _read_mat(path: Path) -> Recording:
     skipped: dict[str, str] = {}
     sizes: dict[str, int] = {}
     for name, shape, kind in declared:
-        reason = (_not_a_signal("f", tuple(shape)) if kind in _MAT_NUMERIC
-                  else f"a MATLAB {kind}, not numbers" if kind != "logical" else "true/false values, not numbers")
+        reason = _matlab_class_reason(kind) or _not_a_signal("f", tuple(shape))
         if reason is None:
             sizes[name] = math.prod(shape)
         else:
@@ -600,30 +664,65 @@ def _read_hdf5(path: Path) -> Recording:
     stored: dict[str, str | bytes] = {}
     units: dict[str, str | None] = {}
     skipped: dict[str, str] = {}
+    with path.open("rb") as raw:
+        matlab = raw.read(6) == b"MATLAB"  # a v7.3 MAT-file: HDF5 after MATLAB's 512-byte header
+    # A dataset or group with a MATLAB_class attribute is a MATLAB variable (in a .mat file, or one saved as
+    # .h5): only the numeric classes may be signals; text (char), cells, structs, logical and objects are
+    # not, nor the datasets a struct or object holds, nor MATLAB's own storage (#refs#) in a MAT-file. An
+    # empty variable (MATLAB_empty) is stored as its dimensions: not two samples.
+    classed: dict[str, str] = {}
+    datasets: list[tuple[str, str | bytes, int, str | None, str | None]] = []
     with h5py.File(path, "r") as f:
         def visit(raw_name, obj):
-            if not isinstance(obj, h5py.Dataset):
-                return
             # h5py gives a name that is not UTF-8 as bytes
             name = raw_name.decode("utf-8", errors="replace") if isinstance(raw_name, bytes) else raw_name
+            kind = obj.attrs.get("MATLAB_class")
+            reason = None
+            if kind is not None:
+                kind = _text_attribute(kind)
+                reason = _matlab_class_reason(kind if isinstance(kind, str) else "class of no name")
+                if isinstance(obj, h5py.Group):
+                    classed[name] = reason or f"a MATLAB {kind} stored as a group, not numbers"
+                    return
+            if not isinstance(obj, h5py.Dataset):
+                return
+            if reason is None and kind is not None and obj.attrs.get("MATLAB_empty", 0):
+                reason = "empty (MATLAB_empty)"
             # An empty dataspace has no shape; only what can be a signal is read (a corrupt file may claim
             # a dataset of any size).
-            reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)
+            if reason is None:
+                reason = "empty" if obj.shape is None else _not_a_signal(obj.dtype.kind, obj.shape)
             # Data kept in other files (external storage, a virtual dataset's sources) is not this file's:
             # reading it would open whatever the file names, a FIFO or a device included.
             if obj.external or obj.is_virtual:
                 reason = reason or "its data lie in other files (external or virtual dataset); not read"
-            unit = obj.attrs.get("unit")
-            if isinstance(unit, bytes):
-                unit = unit.decode("utf-8", errors="replace")
+            unit = _text_attribute(obj.attrs.get("unit"))
             if unit is not None and not isinstance(unit, str):
                 reason = reason or "its unit attribute is not text"
                 unit = None
-            if reason is None:
-                sizes[name], stored[name], units[name] = math.prod(obj.shape), raw_name, unit
-            else:
-                skipped[name] = reason
+            size = 0 if reason is not None else math.prod(obj.shape)
+            datasets.append((name, raw_name, size, unit, reason))
         f.visititems(visit)
+
+        def link(raw_name, target):
+            # Not followed (visititems does not cross into other files): named, so that a column asked for by
+            # the link's name is not just "missing".
+            if isinstance(target, h5py.ExternalLink):
+                name = raw_name.decode("utf-8", errors="replace") if isinstance(raw_name, bytes) else raw_name
+                to = f"{_short(target.path, 40)!r} in {_short(target.filename, 40)!r}"
+                skipped[name] = f"an external link (to {to}); only the file given is read"
+        f.visititems_links(link)
+    for name, raw_name, size, unit, reason in datasets:
+        parts = name.split("/")
+        if matlab and parts[0] in _MATLAB_INTERNAL:
+            continue
+        if any("/".join(parts[:i]) in classed for i in range(1, len(parts))):
+            continue  # a field of a struct (or an object's member): the struct is listed, not its parts
+        if reason is None:
+            sizes[name], stored[name], units[name] = size, raw_name, unit
+        else:
+            skipped[name] = reason
+    skipped.update(classed)
 
     def load(name: str) -> np.ndarray:
         with _reading(path, "HDF5"), h5py.File(path, "r") as f:
