@@ -54,7 +54,7 @@ def test_simulate_json_summary_and_files(capsys, tmp_path):
         (["simulate", "nucor-testbed", "--set", "servo.spool_limit=-1"], "servo.spool_limit = -1"),
         (["simulate", "nucor-testbed", "--set", "operation.integrator='euler'"], "unknown integrator"),
         (["simulate", "nucor-testbed", "--imc-frequencies", "28"], "Use the modified topology"),
-        (["simulate", "nucor-testbed", "--duration", "3", "--timing", "continuous"], "continuous timing needs rk4"),
+        (["simulate", "nucor-testbed", "--duration", "3", "--timing", "continuous"], "the modal step does not carry"),
     ],
 )
 def test_simulate_errors_exit_2_with_a_message(capsys, tmp_path, argv, message):

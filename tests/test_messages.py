@@ -89,6 +89,28 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
         assert message in err and err.count("\n") == 1, err
 
 
+@pytest.mark.parametrize("argv, told", [
+    (["simulate", "nucor-testbed", "--timing", "continuous"],
+     'operation.timing = "continuous" with operation.integrator = "modal-etd2"'),
+    (["simulate", "nucor-testbed", "--model", "spectral", "--n", "200"],
+     "preset nucor-testbed: discretization.n = 200: the spectral model's polynomial degree per half beam is at most "
+     "96"),
+    (["simulate", "nucor-testbed", "--no-match-resonance", "--set", "beam.youngs_modulus=1e18"],
+     "--integrator: modal-etd2 could not reduce this beam to its modes"),
+    (["show", "nucor-testbed", "--set", "operation=1"], "operation = 1: must be a section of keys (a TOML table)"),
+    (["show", "nucor-testbed", "--set", "beam.mold_mass=1979-05-27T07:32:00"],
+     "beam.mold_mass = 1979-05-27T07:32:00: expected a number"),
+    (["simulate", "nucor-testbed", "--n", "2000"], "preset nucor-testbed: discretization.n = 2000: modal-etd2"),
+])
+def test_the_cores_refusals_are_told_in_the_configurations_keys(capsys, argv, told):
+    """The core's own words named its arguments (`integrator`, `n`) or its solver ("subspace iteration did not
+    converge"); pydantic's named its types and Python's repr; the source listed overrides never typed."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert told in err and err.count("\n") == 1, err
+    assert "argument `" not in err and "Input should" not in err and "with overrides" not in err
+
+
 def test_a_set_of_the_beam_model_is_the_model_an_analysis_evaluates(capsys):
     """`freqresp --set discretization.model=spectral` ran the analytic model (its --model default)."""
     assert main(["freqresp", "nucor-testbed", "--points", "50", "--set", 'discretization.model="spectral"',
@@ -146,7 +168,7 @@ def test_a_mold_the_servo_cannot_hold_is_refused_by_every_command(capsys, argv):
     """Not only simulate: a plant whose servo cannot hold the mold at rest is no plant (config validation)."""
     assert main([argv[0], "nucor-testbed", "--set", "beam.mold_mass=20000", *argv[1:]]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "beam.mold_mass=20000: at rest the piston carries 196180 N" in err, err
+    assert err.count("\n") == 1 and "preset nucor-testbed: at rest the piston carries 196180 N" in err, err
     assert "more than the servo can hold" in err and "= 94195 N: a lighter mold (beam.mold_mass)" in err, err
 
 

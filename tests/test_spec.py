@@ -200,7 +200,7 @@ def test_prepare_with_a_design_runs_that_design():
 
 def test_what_cannot_run_is_refused_before_anything_is_written(tmp_path, capsys):
     spec = tmp_path / "never.json"
-    for flags, message in ((["--timing", "continuous"], "continuous timing needs rk4"),
+    for flags, message in ((["--timing", "continuous"], "the modal step does not carry"),
                            (["--model", "fd-collocated"], "symmetric stiffness"),
                            # A recording beyond any memory: refused up front, not an allocation abort.
                            (["--duration", "1e9", "--no-match-resonance"], "memory")):

@@ -233,7 +233,11 @@ def test_a_probe_below_the_rounding_floor_is_refused_before_any_work(capsys):
 def test_bench_needs_a_run_per_configuration(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["bench", "--repeat", "0"])
-    assert exit_.value.code == 2 and "--repeat: 0: must be a whole number ≥ 1" in capsys.readouterr().err
+    assert exit_.value.code == 2 and "--repeat: 0: must be a whole number from 1 to 50" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench", "--repeat", "1000000000"])
+    assert exit_.value.code == 2 and "--repeat: 1000000000: must be a whole number from 1 to 50" in (
+        capsys.readouterr().err)
 
 
 def test_analytic_and_fd_models_agree_below_the_cutoff():
@@ -512,3 +516,21 @@ def test_a_peak_beside_the_end_of_the_grid_is_found(fmin, fmax, points, expected
     found = frequency_response(beam, fmin, fmax, points).peaks
     assert [round(p.frequency_hz, 5) for p in found] == expected
     assert all(p.gain == pytest.approx(40, rel=1e-3) for p in found)
+
+
+def test_the_nyquist_frequency_of_the_control_rate_is_checked_before_the_design(capsys, monkeypatch):
+    """A filter or a reference at or above the control loop's Nyquist frequency is refused in the configuration's
+    keys before the filter design (400 harmonics were designed for 40 s, then refused by the core's spec check in
+    its own paths)."""
+    from moldosc import design
+
+    monkeypatch.setattr(design, "design_filters", lambda *a, **k: pytest.fail("the design started"))
+    many = ",".join(f"{4.6 * k:.4f}" for k in range(2, 402))
+    assert ("operation.imc_frequencies: 1002.8 Hz is not below the Nyquist frequency 1000 Hz of "
+            "operation.control_rate = 2000 Hz") in _error(capsys, ["simulate", "nucor-testbed", "--controller", "imc",
+                                                                   "--imc-frequencies", many])
+    assert "999 Hz (it follows the reference up to 1998 Hz) is not below the Nyquist frequency" in _error(
+        capsys, ["simulate", "nucor-testbed", "--controller", "imc", "--imc-frequencies", "999",
+                 "--set", "operation.frequency_schedule=[[0, 4.6], [5, 9.2]]"])
+    assert ("operation.reference_frequency = 4.6 Hz: the reference must stay below the Nyquist frequency 0.5 Hz of "
+            "operation.control_rate = 1 Hz") in _error(capsys, ["simulate", "nucor-testbed", "--rate", "1"])

@@ -24,6 +24,7 @@ __all__ = [
     "integrators",
     "MODAL_INTEGRATOR",
     "MODAL_MAX_CELLS",
+    "SPECTRAL_MAX_DEGREE",
     "SECONDS_PER_VALUE",
     "fmu_model_description",
     "Realtime",
@@ -89,6 +90,7 @@ def integrators() -> list[str]: ...
 
 MODAL_INTEGRATOR: str
 MODAL_MAX_CELLS: int
+SPECTRAL_MAX_DEGREE: int
 SECONDS_PER_VALUE: float
 
 def channel_table() -> list[tuple[str, str, str]]: ...

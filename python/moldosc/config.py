@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import datetime
 import functools
 import re
 import tomllib
@@ -35,7 +36,15 @@ from pydantic_core import core_schema
 from moldosc import _core
 from moldosc.errors import ConfigError, quoted
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file
-from moldosc.tables import CONTROLLER_KINDS, INTEGRATORS, MODAL_INTEGRATOR, MODAL_MAX_CELLS, SCHEDULE, SCHEMES
+from moldosc.tables import (
+    CONTROLLER_KINDS,
+    INTEGRATORS,
+    MODAL_INTEGRATOR,
+    MODAL_MAX_CELLS,
+    SCHEDULE,
+    SCHEMES,
+    SPECTRAL_MAX_DEGREE,
+)
 from moldosc.units import to_si
 
 __all__ = [
@@ -271,6 +280,21 @@ class OperationConfig(_Section):
                 where = "the reference frequency (imc_fundamental)" if fundamental else "another filter"
                 raise ValueError(f"imc_frequencies: {f:g} Hz is also {where}: two internal models at one frequency "
                                  "make the design singular; give each filter its own frequency")
+        # The core's rule (spec.rs), checked here in the configuration's keys and before a design of minutes.
+        nyquist = 0.5 * self.control_rate
+        points = self.frequency_schedule or [(0.0, self.reference_frequency)]
+        top = max(f_hz for _, f_hz in points)
+        if top >= nyquist:
+            which = "frequency_schedule reaches" if self.frequency_schedule else "reference_frequency ="
+            raise ValueError(f"operation.{which} {top:g} Hz: the reference must stay below the Nyquist frequency "
+                             f"{nyquist:g} Hz of operation.control_rate = {self.control_rate:g} Hz")
+        scale = top / points[0][1] if self.imc_follow_reference else 1.0
+        for f in self.imc_frequencies:
+            if f * scale >= nyquist:
+                moved = f" (it follows the reference up to {f * scale:g} Hz)" if scale != 1.0 else ""
+                raise ValueError(f"operation.imc_frequencies: {f:g} Hz{moved} is not below the Nyquist frequency "
+                                 f"{nyquist:g} Hz of operation.control_rate = {self.control_rate:g} Hz: a filter "
+                                 "acts only below it")
         if self.imc_phases is not None and len(self.imc_phases) != len(self.filter_frequencies):
             raise ValueError(f"imc_phases has {len(self.imc_phases)} values for {len(self.filter_frequencies)} "
                              "filters (imc_frequencies, then the fundamental if imc_fundamental)")
@@ -296,6 +320,13 @@ class DiscretizationConfig(_Section):
     )
     n: int = Field(ge=4, le=20000, description="cells per half beam")
 
+    @model_validator(mode="after")
+    def _spectral_degree(self):
+        if self.model == "spectral" and self.n > SPECTRAL_MAX_DEGREE:
+            raise ValueError(f"discretization.n = {self.n}: the spectral model's polynomial degree per half beam is "
+                             f"at most {SPECTRAL_MAX_DEGREE} (its error falls to rounding well before, "
+                             "docs/beam.md); use fewer")
+        return self
 
 
 class Calibration(_Section):
@@ -355,6 +386,16 @@ class PlantConfig(_Section):
             raise ValueError(f"discretization.n = {d.n}: modal-etd2 reduces an fd beam of at most {MODAL_MAX_CELLS} "
                              "cells per half beam (its subspace iteration converges no further); use fewer cells or "
                              "operation.integrator = \"rk4\"")
+        return self
+
+    @model_validator(mode="after")
+    def _integrator_fits_the_timing(self):
+        op = self.operation
+        if op.timing == "continuous" and op.integrator == MODAL_INTEGRATOR and not CONTROLLER_KINDS[op.controller][2]:
+            # The core's rule (simulation.rs): a continuous law needs the plant's full state at every substep.
+            raise ValueError(f"operation.timing = \"continuous\" with operation.integrator = \"{MODAL_INTEGRATOR}\": "
+                             "a controller in continuous time is integrated with the plant's whole state, which the "
+                             "modal step does not carry; use operation.integrator = \"rk4\"")
         return self
 
     @model_validator(mode="after")
@@ -556,6 +597,28 @@ def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: pydantic's words for a value of the wrong type, in the words of a TOML file.
+_PLAIN_WORDS = (("Input should be", "must be"), ("a valid dictionary", "a section of keys (a TOML table)"),
+                ("a valid number", "a number"), ("a valid integer", "a whole number"),
+                ("a valid string", "text in quotes"), ("a valid boolean", "true or false"),
+                ("a valid list", "a list [ … ]"), ("unable to parse string as a number", "not a number"),
+                ("unable to parse string as an integer", "not a whole number"))
+
+
+def _plain(msg: str) -> str:
+    """A validation message without pydantic's type names (``or instance of OperationConfig``)."""
+    msg = re.sub(r",? or instance of \w+", "", msg)
+    for theirs, ours in _PLAIN_WORDS:
+        msg = msg.replace(theirs, ours)
+    return msg
+
+
+def _shown(value: Any) -> str:
+    """A value as the user wrote it: TOML's dates and times in its own notation, not as Python's repr."""
+    text = value.isoformat() if isinstance(value, datetime.date | datetime.time) else repr(value)
+    return text if len(text) <= 60 else text[:59] + "…"
+
+
 def _format_errors(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
@@ -568,11 +631,14 @@ def _format_errors(err: ValidationError, source: str) -> str:
         elif e["type"] == "missing":
             lines.append(f"{key}: missing")
         else:
-            msg = e["msg"].removeprefix("Value error, ")
+            msg = _plain(e["msg"].removeprefix("Value error, "))
             value = e.get("input")
-            shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:59] + "…"
+            shown = _shown(value)
             # A whole section failing a cross-field check: the message names the fields.
-            lines.append(f"{key}: {msg}" if isinstance(value, dict) else f"{key} = {shown}: {msg}")
+            if isinstance(value, dict):
+                lines.append(msg if msg.startswith(f"{key}.") else f"{key}: {msg}")
+            else:
+                lines.append(f"{key} = {shown}: {msg}")
     # One line: the first problem in full, the others by key (a long list reads as noise at a prompt).
     more = [line.split(" = ", 1)[0].split(": ", 1)[0] for line in lines[1:]]
     tail = f" (and {len(more)} more: {', '.join(more)})" if more else ""
@@ -682,6 +748,6 @@ def load_plant(
         if path_keys[0] == "beam":
             # Changing the beam invalidates the record of how it was tuned.
             data.pop("calibration", None)
-    if overrides:
-        source += " with overrides " + " ".join(o if len(o) <= 60 else o[:59] + "…" for o in overrides)
+    # The source names the preset and the file; an override's error names its key, which the user typed (or a
+    # flag that sets it, which the CLI shows), so listing the overrides would only repeat them, flags as keys.
     return validate_plant(data, source)

@@ -28,10 +28,10 @@ import numpy as np
 
 from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, SingularSystemError
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
 from moldosc.limits import check_disk, check_memory, interruptible
-from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, SECONDS_PER_VALUE
+from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, MODAL_INTEGRATOR, SECONDS_PER_VALUE
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
            "simulation_of"]
@@ -319,7 +319,18 @@ def core_simulation(spec: RunSpec) -> _core.Simulation:
     Building reduces a large beam to its modes (seconds to minutes at big n,
     without the GIL): in a worker, so that a stop signal does not wait for it.
     """
-    return interruptible(lambda: _core.Simulation(spec.text))
+    try:
+        return interruptible(lambda: _core.Simulation(spec.text))
+    except SingularSystemError as exc:
+        if spec.data["solver"]["integrator"] != MODAL_INTEGRATOR:
+            raise
+        # The modal reduction's eigen-solver failing is a property of the beam it was given (modes spread over
+        # too many decades: a beam far stiffer, shorter or lighter than any oscillator's), not a fault of the run.
+        beam = spec.data["plant"]["beam"]
+        shown = ", ".join(f"beam.{k} = {beam[k]:g}" for k in ("youngs_modulus", "half_length", "density") if k in beam)
+        raise ConfigError(f"{MODAL_INTEGRATOR} could not reduce this beam to its modes ({exc}): its parameters "
+                          f"({shown}) may be far from a real oscillator's; check them, or use operation.integrator = "
+                          "\"rk4\"", key="operation.integrator") from None
 
 
 def simulation_of(plant: PlantConfig, **spec_options: Any) -> _core.Simulation:

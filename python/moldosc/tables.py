@@ -6,7 +6,7 @@ from __future__ import annotations
 from moldosc import _core
 
 __all__ = ["CHANNEL_UNITS", "CONTROLLER_KINDS", "EXTERNAL_CONTROLLER", "INTEGRATORS", "MODAL_INTEGRATOR",
-           "MODAL_MAX_CELLS", "MODAL_SCHEMES", "SECONDS_PER_VALUE", "SCHEMES", "SCHEDULE"]
+           "MODAL_MAX_CELLS", "MODAL_SCHEMES", "SECONDS_PER_VALUE", "SCHEMES", "SCHEDULE", "SPECTRAL_MAX_DEGREE"]
 
 #: Recorded channel → unit, in recording order.
 CHANNEL_UNITS: dict[str, str] = {name: unit for name, unit, _ in _core.channel_table()}
@@ -28,6 +28,9 @@ MODAL_INTEGRATOR: str = _core.MODAL_INTEGRATOR
 
 #: Cells per half beam of an fd model the modal integrator can reduce (the core refuses more).
 MODAL_MAX_CELLS: int = _core.MODAL_MAX_CELLS
+
+#: Highest polynomial degree per half beam of the spectral model (the core refuses more).
+SPECTRAL_MAX_DEGREE: int = _core.SPECTRAL_MAX_DEGREE
 
 #: Cost of advancing one state value by one substep [s], the core's work estimate (measured: rk4 on fd
 #: n = 600, 4800 values, 64 µs a substep).

@@ -349,6 +349,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(integrators, m)?)?;
     m.add("MODAL_INTEGRATOR", moldosc_core::simulation::MODAL_ETD2)?;
     m.add("MODAL_MAX_CELLS", moldosc_core::spec::MODAL_MAX_CELLS)?;
+    m.add("SPECTRAL_MAX_DEGREE", moldosc_core::beam::spectral::MAX_DEGREE)?;
     m.add("SECONDS_PER_VALUE", moldosc_core::spec::SECONDS_PER_VALUE)?;
     Ok(())
 }
