@@ -534,3 +534,19 @@ def test_the_nyquist_frequency_of_the_control_rate_is_checked_before_the_design(
                  "--set", "operation.frequency_schedule=[[0, 4.6], [5, 9.2]]"])
     assert ("operation.reference_frequency = 4.6 Hz: the reference must stay below the Nyquist frequency 0.5 Hz of "
             "operation.control_rate = 1 Hz") in _error(capsys, ["simulate", "nucor-testbed", "--rate", "1"])
+
+
+def test_long_work_is_announced_with_its_estimate_before_it_starts(capsys, monkeypatch):
+    """Work that fits the machine but takes minutes (a dense eigen-analysis at n = 1500, rk4 at large n) is
+    said before it starts, with its estimate and how to shorten it; short work says nothing."""
+    import importlib
+
+    modes = importlib.import_module("moldosc.analysis.modes")  # the package's `modes` is the function
+
+    assert main(["modes", "nucor-testbed", "--n", "8", "--json"]) == 0
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(modes, "EIG_SECONDS_PER_CUBE", 1.0)  # as if the machine were 10⁹ times slower
+    assert main(["modes", "nucor-testbed", "--n", "8", "--json"]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("moldosc: the dense eigen-analysis of fd n=8 (64 × 64 state matrix) takes about 72.8 h")
+    assert "Ctrl-C stops it" in err and err.count("\n") == 1

@@ -30,7 +30,7 @@ from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError, SingularSystemError
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
-from moldosc.limits import check_disk, check_memory, interruptible
+from moldosc.limits import announce_long_work, check_disk, check_memory, interruptible
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, MODAL_INTEGRATOR, SECONDS_PER_VALUE
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
@@ -506,6 +506,9 @@ def _run_interruptibly(sim: _core.Simulation, steps: int) -> np.ndarray:
     gives, bit for bit; a stop signal takes effect between them.
     """
     per_step = max(1, sim.substeps) * max(1, len(sim.state)) * SECONDS_PER_VALUE
+    announce_long_work(steps * per_step, f"the run of {steps} steps ({sim.integrator}, {len(sim.state)} state "
+                       f"values, {sim.substeps} substeps per step)", "a shorter run, fewer cells or the modal "
+                       "integrator take less")
     chunk = max(1, int(CHUNK_SECONDS / per_step))
     out = np.empty((len(_core.Simulation.channels()), steps))
     for begin in range(0, steps, chunk):

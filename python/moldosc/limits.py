@@ -8,6 +8,7 @@ minutes later.
 
 from __future__ import annotations
 
+import logging
 import os
 import resource
 import threading
@@ -16,7 +17,14 @@ from typing import TypeVar
 
 from moldosc.errors import ConfigError
 
-__all__ = ["available_memory", "check_disk", "check_memory", "interruptible", "work_in_progress"]
+__all__ = ["LONG_WORK_S", "announce_long_work", "available_memory", "check_disk", "check_memory", "interruptible",
+           "work_in_progress"]
+
+#: Work estimated to take longer than this [s] is announced before it starts (:func:`announce_long_work`).
+LONG_WORK_S = 10.0
+
+#: The logger long work is announced on; the CLI shows it on stderr, a library user decides.
+work_log = logging.getLogger("moldosc.work")
 
 _WORKER = "moldosc-work"
 
@@ -71,6 +79,19 @@ def check_memory(needed_bytes: float, what: str, hint: str, key: str | None = No
     if available is not None and needed_bytes > available:
         raise ConfigError(f"{what} needs {needed_bytes / 1e9:.3g} GB, more than the {available / 1e9:.3g} GB of "
                           f"memory available: {hint}", key=key)
+
+
+def announce_long_work(seconds: float, what: str, hint: str) -> None:
+    """Say, before it starts, that ``what`` takes about ``seconds`` (when more than :data:`LONG_WORK_S`).
+
+    Work that fits the machine is not refused for its length, but nobody
+    should wait minutes without knowing why: the estimate, the way to stop
+    (a stop signal ends it at once) and ``hint``, how to make it shorter.
+    """
+    if seconds > LONG_WORK_S:
+        span = (f"{seconds:.2g} s" if seconds < 120 else f"{seconds / 60:.2g} min" if seconds < 7200
+                else f"{seconds / 3600:.3g} h")
+        work_log.info("%s takes about %s here (Ctrl-C stops it); %s", what, span, hint)
 
 
 def interruptible(call: Callable[[], _T]) -> _T:

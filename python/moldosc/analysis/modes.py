@@ -12,7 +12,7 @@ from moldosc.analysis.freqresp import refine_peak
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.errors import MoldoscError
 from moldosc.io import write_csv
-from moldosc.limits import check_memory, interruptible
+from moldosc.limits import announce_long_work, check_memory, interruptible
 
 __all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit", "modes"]
 
@@ -123,10 +123,16 @@ def check_modes_fit(beam: FdBeam) -> None:
     _check_dense(beam.state_space().A.shape[0], beam.label)
 
 
+#: Seconds per (state size)³ of NumPy's dense ``eigvals`` of a beam's state matrix, measured on the 2-core
+#: development machine (fd n = 300, 2400 × 2400: 4.3 s; n = 200: 1.5 s), for the announcement of long work.
+EIG_SECONDS_PER_CUBE = 3.1e-10
+
+
 def _check_dense(size: int, label: str) -> None:
+    what = f"the dense eigen-analysis of {label} ({size} × {size} state matrix)"
     # The matrix, LAPACK's Hessenberg copy and its workspace.
-    check_memory(3 * 8.0 * size**2, f"the dense eigen-analysis of {label} ({size} × {size} state matrix)",
-                 "use fewer cells (--n)", key="cells")
+    check_memory(3 * 8.0 * size**2, what, "use fewer cells (--n)", key="cells")
+    announce_long_work(EIG_SECONDS_PER_CUBE * size**3, what, "fewer cells (--n) take (n₁/n₂)³ less")
 
 
 def modes(beam: FdBeam) -> ModalAnalysis:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import os
 import signal
 import sys
@@ -26,7 +27,7 @@ import threading
 from collections.abc import Iterator
 from typing import NoReturn
 
-from moldosc import stopping
+from moldosc import limits, stopping
 from moldosc.cli import diagnose, jobs, model, serve, simulate
 from moldosc.cli.common import EXIT_USAGE, Parser, check_outputs, message, version
 from moldosc.errors import CORE_ERRORS, MoldoscError
@@ -101,8 +102,33 @@ def _usable_streams() -> None:
             stream.reconfigure(errors="backslashreplace")
 
 
+class _Stderr(logging.StreamHandler):
+    """A handler writing to whatever ``sys.stderr`` is when it writes (it is replaced by tests and by
+    :func:`_usable_streams`), not to the stream of the day it was made."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
+def _show_work_notes() -> None:
+    """Announcements of long work (:func:`moldosc.limits.announce_long_work`) on stderr, once per process."""
+    log = limits.work_log
+    if not log.handlers:
+        handler = _Stderr()
+        handler.setFormatter(logging.Formatter("moldosc: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
     _usable_streams()
+    _show_work_notes()
     parser = build_parser()
     args = parser.parse_args(argv)
     with stop_signals():
