@@ -118,6 +118,23 @@ def test_an_hdf5_dataset_is_decoded_only_when_asked_for(tmp_path, monkeypatch):
         rec.get("bomb", "piston")
 
 
+def test_an_hdf5_dataset_in_tiny_chunks_counts_the_memory_its_chunk_index_takes(tmp_path, monkeypatch):
+    """HDF5 keeps ~4 kB per chunk while it reads a chunked dataset: 10⁶ samples in chunks of one took 4 GB
+    against an estimate of 8 MB. The estimate counts the chunks, and the message says how it is stored."""
+    import h5py
+
+    path = tmp_path / "r.h5"
+    with h5py.File(path, "w") as f:
+        f.create_dataset("piston", data=np.zeros(20_000), chunks=(1,))
+        f.create_dataset("mold", data=np.zeros(20_000), chunks=(10_000,))
+    rec = read_recording(path)
+    _small_memory(monkeypatch, 50e6)
+    assert rec.get("mold", "mold").size == 20_000  # 2 chunks: 0.16 MB and 8 kB
+    with pytest.raises(ConfigError, match=r"column 'piston' \(20000 samples, in 20000 chunks\) needs 0.0821 GB, more "
+                                          r"than the 0.05 GB .* or store it in larger chunks"):
+        rec.get("piston", "piston")
+
+
 def test_a_mat_variable_is_loaded_only_when_asked_for_and_after_its_memory_check(tmp_path, monkeypatch):
     """A v5 file may hold compressed variables that decode to gigabytes (a tester's file took 5.7 GB to read
     beside its signals): each variable is loaded alone, when asked for, after checking its declared size."""

@@ -132,6 +132,11 @@ class _NotASignal(ConfigError):
         self.reason = reason
 
 
+#: Memory HDF5 takes per chunk while it reads a chunked dataset (its chunk index and cache), measured with
+#: `/usr/bin/time -f %M` reading 2·10⁵ samples stored in chunks of one: 790 MB above the interpreter's.
+HDF5_BYTES_PER_CHUNK = 4096
+
+
 class _Stored(Mapping[str, np.ndarray]):
     """Columns of a file read when first asked for.
 
@@ -141,15 +146,21 @@ class _Stored(Mapping[str, np.ndarray]):
     needs.
     """
 
-    def __init__(self, source: str, sizes: dict[str, int], load: Callable[[str], np.ndarray]):
+    def __init__(self, source: str, sizes: dict[str, int], load: Callable[[str], np.ndarray],
+                 chunks: dict[str, int] | None = None):
         self._source, self._sizes, self._load = source, sizes, load
+        self._chunks = chunks or {}
         self._loaded: dict[str, np.ndarray] = {}
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name not in self._loaded:
-            size = self._sizes[name]
-            check_memory(8.0 * size, f"{self._source}: column {name!r} ({size} samples)",
-                         "this recording is larger than this machine can analyse at once: cut it into shorter parts")
+            size, chunks = self._sizes[name], self._chunks.get(name, 0)
+            # The chunks are named where their index is a good part of the need.
+            stored = f", in {chunks} chunks" if HDF5_BYTES_PER_CHUNK * chunks > 0.1 * 8.0 * size else ""
+            check_memory(8.0 * size + HDF5_BYTES_PER_CHUNK * chunks,
+                         f"{self._source}: column {name!r} ({size} samples{stored})",
+                         "this recording is larger than this machine can analyse at once: cut it into shorter parts"
+                         + (" or store it in larger chunks" if stored else ""))
             self._loaded[name] = self._load(name)
         return self._loaded[name]
 
@@ -661,6 +672,7 @@ def _read_hdf5(path: Path) -> Recording:
     import h5py
 
     sizes: dict[str, int] = {}
+    chunk_counts: dict[str, int] = {}
     stored: dict[str, str | bytes] = {}
     units: dict[str, str | None] = {}
     skipped: dict[str, str] = {}
@@ -671,7 +683,7 @@ def _read_hdf5(path: Path) -> Recording:
     # not, nor the datasets a struct or object holds, nor MATLAB's own storage (#refs#) in a MAT-file. An
     # empty variable (MATLAB_empty) is stored as its dimensions: not two samples.
     classed: dict[str, str] = {}
-    datasets: list[tuple[str, str | bytes, int, str | None, str | None]] = []
+    datasets: list[tuple[str, str | bytes, int, int, str | None, str | None]] = []
     with h5py.File(path, "r") as f:
         def visit(raw_name, obj):
             # h5py gives a name that is not UTF-8 as bytes
@@ -701,7 +713,9 @@ def _read_hdf5(path: Path) -> Recording:
                 reason = reason or "its unit attribute is not text"
                 unit = None
             size = 0 if reason is not None else math.prod(obj.shape)
-            datasets.append((name, raw_name, size, unit, reason))
+            chunks = (math.prod(-(-extent // side) for extent, side in zip(obj.shape, obj.chunks))
+                      if size and obj.chunks else 0)
+            datasets.append((name, raw_name, size, chunks, unit, reason))
         f.visititems(visit)
 
         def link(raw_name, target):
@@ -712,14 +726,14 @@ def _read_hdf5(path: Path) -> Recording:
                 to = f"{_short(target.path, 40)!r} in {_short(target.filename, 40)!r}"
                 skipped[name] = f"an external link (to {to}); only the file given is read"
         f.visititems_links(link)
-    for name, raw_name, size, unit, reason in datasets:
+    for name, raw_name, size, chunks, unit, reason in datasets:
         parts = name.split("/")
         if matlab and parts[0] in _MATLAB_INTERNAL:
             continue
         if any("/".join(parts[:i]) in classed for i in range(1, len(parts))):
             continue  # a field of a struct (or an object's member): the struct is listed, not its parts
         if reason is None:
-            sizes[name], stored[name], units[name] = size, raw_name, unit
+            sizes[name], chunk_counts[name], stored[name], units[name] = size, chunks, raw_name, unit
         else:
             skipped[name] = reason
     skipped.update(classed)
@@ -728,7 +742,7 @@ def _read_hdf5(path: Path) -> Recording:
         with _reading(path, "HDF5"), h5py.File(path, "r") as f:
             return np.asarray(f[stored[name]][()], dtype=float).ravel()
 
-    return Recording(str(path), _Stored(str(path), sizes, load), units, skipped)
+    return Recording(str(path), _Stored(str(path), sizes, load, chunk_counts), units, skipped)
 
 
 #: Each suffix's reader and the format's name in messages.
