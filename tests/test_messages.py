@@ -177,3 +177,18 @@ def test_a_tuned_mold_the_servo_cannot_hold_is_not_an_answer(capsys):
     err = capsys.readouterr().err
     assert "mold_mass = 10401.9 kg meets the target resonance_hz = 4.2, but not as a plant" in err, err
     assert "more than the servo can hold" in err
+
+
+def test_an_unknown_option_sends_the_user_to_its_commands_help(capsys):
+    """`simulate --bogus` pointed at `moldosc --help`, which does not list simulate's options."""
+    for argv, prog in ((["simulate", "nucor-testbed", "--bogus"], "moldosc simulate"),
+                       (["fmu", "export", "nucor-testbed", "--bogus"], "moldosc fmu export")):
+        with pytest.raises(SystemExit) as refused:
+            main(argv)
+        err = capsys.readouterr().err
+        assert refused.value.code == 2 and err.startswith(f"{prog}: error: unrecognized arguments: --bogus"), err
+        assert f"(`{prog} --help` lists the options)" in err
+    # A flag's range is the computation's: a response needs 3 points for a peak.
+    with pytest.raises(SystemExit):
+        main(["freqresp", "nucor-testbed", "--points", "0"])
+    assert "--points: 0: must be a whole number from 3 to 1000000" in capsys.readouterr().err

@@ -104,6 +104,9 @@ def refine_peak(model: BeamModel, f_lo: float, f_hi: float) -> Peak:
 #: Grid points beyond which a response shows nothing more: peaks are refined between grid points anyway.
 MAX_POINTS = 1_000_000
 
+#: Fewest grid points: a peak is a point above both neighbours.
+MIN_POINTS = 3
+
 
 def _grid(model: BeamModel, fmin: float, fmax: float, points: int) -> np.ndarray:
     if not (np.isfinite(fmin) and fmin >= MIN_FREQUENCY_HZ):
@@ -117,9 +120,9 @@ def _grid(model: BeamModel, fmin: float, fmax: float, points: int) -> np.ndarray
         raise ConfigError(f"fmax = {fmax:g} Hz: above {cutoff:.5g} Hz, the cut-off of the beam's shear spectrum, where "
                           "the Timoshenko model no longer describes the structure (its peaks there are artefacts)",
                           key="fmax")
-    if not 3 <= points <= MAX_POINTS:
-        raise ConfigError(f"points = {points}: must be from 3 to {MAX_POINTS} (peaks are refined between grid "
-                          "points; a denser grid shows nothing more)", key="points")
+    if not MIN_POINTS <= points <= MAX_POINTS:
+        raise ConfigError(f"points = {points}: must be from {MIN_POINTS} to {MAX_POINTS} (peaks are refined between "
+                          "grid points; a denser grid shows nothing more)", key="points")
     return np.geomspace(fmin, fmax, points)
 
 

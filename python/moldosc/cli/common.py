@@ -20,7 +20,7 @@ import numpy as np
 from moldosc.config import PlantConfig, load_plant, parse_override
 from moldosc.errors import ConfigError, plain_number, printable
 from moldosc.io import atomic_paths, check_output_dir, check_output_path, check_replaceable, is_stdout
-from moldosc.tables import CONTROLLER_KINDS
+from moldosc.tables import CONTROLLER_KINDS, MODAL_MAX_CELLS, SPECTRAL_MAX_DEGREE
 
 EXIT_USAGE = 2
 
@@ -117,6 +117,12 @@ def cells(text: str) -> int:
     return whole_number(text, 4, 20000, "n = ")
 
 
+#: What ``--n`` allows, for the help of every command that has it (the models' own limits are checked with
+#: the model: the modal integrator's cells, the spectral degree).
+CELLS_HELP = (f"cells per half beam, 4 to 20000 (at most {MODAL_MAX_CELLS} for fd with the modal-etd2 integrator; "
+              f"spectral: the polynomial degree, at most {SPECTRAL_MAX_DEGREE})")
+
+
 def _listed(text: str, item: Callable[[str], float], example: str) -> list:
     """A comma-separated list: every entry given (no empty one between commas), each once."""
     parts = text.split(",")
@@ -167,10 +173,18 @@ class Parser(argparse.ArgumentParser):
 
     def parse_known_args(self, args=None, namespace=None):
         parsed, rest = super().parse_known_args(args, namespace)
-        # A subcommand's parser finishes first: its flags are the ones its errors may name.
+        # A subcommand's parser finishes first: its flags are the ones its errors may name, and its
+        # --help is where an unknown option sends the user.
         if not hasattr(parsed, "option_strings"):
             parsed.option_strings = frozenset(self._option_string_actions)
+            parsed.innermost_parser = self
         return parsed, rest
+
+    def parse_args(self, args=None, namespace=None):
+        parsed, rest = self.parse_known_args(args, namespace)
+        if rest:
+            getattr(parsed, "innermost_parser", self).error(f"unrecognized arguments: {' '.join(rest)}")
+        return parsed
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n  (`{self.prog} --help` lists the options)\n")

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from moldosc import analysis
+from moldosc.analysis.freqresp import MAX_POINTS, MIN_POINTS
 from moldosc.beam import MODEL_NAMES, FdBeam, beam_model
 from moldosc.cli.common import (
+    CELLS_HELP,
     EXIT_NEGATIVE,
     beam_choice,
     cell_list,
@@ -13,9 +15,9 @@ from moldosc.cli.common import (
     plant_arguments,
     plant_of,
     positive_float,
-    positive_int,
     print_json,
     stdout_taken,
+    whole_number,
     write_outputs,
 )
 from moldosc.config import list_presets, load_plant, parameter_table, parse_override
@@ -151,6 +153,10 @@ def cmd_tune(args) -> None:
     print(f"{plant.name}, {result.model}: {result.param} = {value} gives {what}")
 
 
+def _points(text: str) -> int:
+    return whole_number(text, MIN_POINTS, MAX_POINTS)
+
+
 def register(sub) -> None:
     """Add this module's commands to the ``moldosc`` parser."""
     p = sub.add_parser("presets", help="list the shipped plants")
@@ -164,10 +170,11 @@ def register(sub) -> None:
     p = sub.add_parser("freqresp", help="frequency response x_m/x_p and its peaks")
     plant_arguments(p)
     p.add_argument("--model", choices=MODEL_NAMES, help="beam model (default analytic)")
-    p.add_argument("--n", type=cells, help="cells per half beam (fd models)")
+    p.add_argument("--n", type=cells, help=CELLS_HELP)
     p.add_argument("--fmin", type=positive_float, default=0.5, help="Hz (default 0.5)")
     p.add_argument("--fmax", type=positive_float, default=50.0, help="Hz (default 50)")
-    p.add_argument("--points", type=positive_int, default=2000, help="log-spaced points (default 2000)")
+    p.add_argument("--points", type=_points, default=2000,
+                   help=f"log-spaced points, {MIN_POINTS} to {MAX_POINTS} (default 2000)")
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
     output_argument(p, "--csv", "FILE.csv", "write frequency_hz,magnitude,phase_deg per point", suffixes=(".csv",),
@@ -177,7 +184,7 @@ def register(sub) -> None:
     p = sub.add_parser("modes", help="eigenfrequencies and damping of the discretized beam (piston end held)")
     plant_arguments(p)
     p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"])
-    p.add_argument("--n", type=cells)
+    p.add_argument("--n", type=cells, help=CELLS_HELP)
     p.add_argument("--all", action="store_true", help="print every mode")
     p.add_argument("--json", action="store_true")
     output_argument(p, "--csv", "FILE.csv", "write frequency_hz,damped_frequency_hz,damping_ratio per mode",
@@ -200,6 +207,6 @@ def register(sub) -> None:
     target.add_argument("--target-resonance", type=positive_float, metavar="HZ")
     target.add_argument("--target-peak-gain", type=positive_float, metavar="G")
     p.add_argument("--model", choices=MODEL_NAMES, help="beam model (default analytic)")
-    p.add_argument("--n", type=cells)
+    p.add_argument("--n", type=cells, help=CELLS_HELP)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_tune)

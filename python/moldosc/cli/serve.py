@@ -7,6 +7,7 @@ from pathlib import Path
 
 from moldosc import stopping
 from moldosc.cli.common import (
+    CELLS_HELP,
     EXIT_USAGE,
     LAW_KINDS,
     cells,
@@ -130,7 +131,7 @@ def register(sub) -> None:
     plant_arguments(e)
     e.add_argument("--controller", choices=list(CONTROLLER_KINDS), default=EXTERNAL_CONTROLLER,
                    help="none: input u drives the valve (default); p / imc: input r, internal controller")
-    e.add_argument("--n", type=cells, help="cells per half beam (spectral: degree)")
+    e.add_argument("--n", type=cells, help=CELLS_HELP)
     output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True)
     e.set_defaults(func=cmd_fmu_export)
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from moldosc.beam import MODEL_NAMES
 from moldosc.cli.common import (
+    CELLS_HELP,
     EXIT_NEGATIVE,
     LAW_KINDS,
     cells,
@@ -235,7 +236,7 @@ def register(sub) -> None:
     match.add_argument("--match-resonance", type=positive_float, metavar="HZ",
                        help="tune the mold mass so the discretized beam resonates at HZ")
     match.add_argument("--no-match-resonance", action="store_true", help="keep the preset's mold mass")
-    p.add_argument("--n", type=cells, help="cells per half beam")
+    p.add_argument("--n", type=cells, help=CELLS_HELP)
     p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"])
     p.add_argument("--start", choices=["equilibrium", "pressures"],
                    help="static equilibrium (default) or servo.initial_pressure in both chambers")
