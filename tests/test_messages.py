@@ -182,7 +182,7 @@ def test_a_tuned_mold_the_servo_cannot_hold_is_not_an_answer(capsys):
 def test_an_unknown_option_sends_the_user_to_its_commands_help(capsys):
     """`simulate --bogus` pointed at `moldosc --help`, which does not list simulate's options."""
     for argv, prog in ((["simulate", "nucor-testbed", "--bogus"], "moldosc simulate"),
-                       (["fmu", "export", "nucor-testbed", "--bogus"], "moldosc fmu export")):
+                       (["fmu", "export", "nucor-testbed", "--out", "x.fmu", "--bogus"], "moldosc fmu export")):
         with pytest.raises(SystemExit) as refused:
             main(argv)
         err = capsys.readouterr().err
