@@ -205,3 +205,15 @@ def test_a_second_tone_is_named_not_folded_into_one_fundamental(tmp_path, capsys
     # One tone with its harmonics has none.
     code, result = diagnose_csv(tmp_path, capsys, PISTON, LEVER * PISTON)
     assert result["piston_line"] is None
+
+
+def test_a_signal_far_below_any_sensor_is_refused_with_the_likely_cause(tmp_path, capsys):
+    """A 1e-303 m sine got "stands 8.85e-05× above the local noise floor": the floor was the analysis's own
+    precision limit. Values that small are no measurement; zero (a still mold) stays a finding."""
+    sine = 1e-303 * np.sin(W * T)
+    path = tmp_path / "rec.csv"
+    np.savetxt(path, np.column_stack([T, sine, 1.3 * sine]), delimiter=",", header="time [s],piston [m],mold [m]",
+               comments="")
+    assert main(["diagnose", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "column 'piston': its largest value is 1e-303 m, below 1e-12 m" in err and err.count("\n") == 1

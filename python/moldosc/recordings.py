@@ -40,7 +40,8 @@ out what it could not use; the rules below apply to whatever it returns.
   record.
 * A signal's values are plausible for what it is (:data:`SIGNAL_LIMITS`): a
   position of a mold oscillator within ±1 m, an acceleration within
-  ±1000 m/s², which also keeps every sum of squares the analysis forms finite.
+  ±1000 m/s², which also keeps every sum of squares the analysis forms finite;
+  and, unless it is zero, some value above :data:`SIGNAL_FLOOR`.
 """
 
 from __future__ import annotations
@@ -89,6 +90,11 @@ MAX_MISSING = 0.5
 
 #: Largest magnitude (SI) of each kind of signal, and its unit.
 SIGNAL_LIMITS = {"position": (1.0, "m"), "acceleration": (1000.0, "m/s²")}
+
+#: Below this largest magnitude (SI) a signal that is not zero is no measurement of a mold oscillator: a
+#: picometre, or a picometre per second squared, is a millionth of what its sensors resolve (an LVDT ~1 µm);
+#: such values come from a wrong unit or from numbers that are not the signal (a tester's 1e-303 m sine).
+SIGNAL_FLOOR = 1e-12
 
 _NAME_UNIT = re.compile(r"^\s*(.*?)\s*\[([^\]]*)\]\s*$")
 
@@ -306,6 +312,11 @@ def check_signal(values: np.ndarray, kind: str, label: str, where: Where = _samp
         article = "an" if kind[0] in "aeiou" else "a"
         raise ConfigError(f"{label}, {where(i)}: {values[i]:.6g} {unit} is not {article} {kind} of a mold oscillator; "
                           f"allowed: |value| ≤ {limit:g} {unit} (is the unit right? name it, e.g. `piston [mm]`)")
+    largest = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 0.0
+    if 0.0 < largest < SIGNAL_FLOOR:
+        raise ConfigError(f"{label}: its largest value is {largest:.3g} {unit}, below {SIGNAL_FLOOR:g} {unit}: no "
+                          f"sensor resolves {'a motion' if kind == 'position' else 'an acceleration'} that small (is "
+                          "the unit right? name it, e.g. `piston [mm]`); a signal that does not move is zero")
 
 
 # --- the time axis -------------------------------------------------------------------------------------------
