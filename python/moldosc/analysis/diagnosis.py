@@ -56,7 +56,7 @@ from moldosc.analysis.harmonics import (
 )
 from moldosc.analysis.steady import WINDOW_PERIODS, Settling, settling
 from moldosc.errors import ConfigError
-from moldosc.limits import check_memory
+from moldosc.limits import announce_long_work, check_memory
 from moldosc.recordings import MAX_MISSING, check_signal, uniform_sampling
 
 __all__ = ["Diagnosis", "FreeLine", "diagnose_signals"]
@@ -247,6 +247,10 @@ def _usable(label: str, x: np.ndarray) -> None:
 ANALYSIS_BYTES_PER_SAMPLE = 330
 ANALYSIS_BYTES_PER_SAMPLE_ORDER = 52
 
+#: Its time on the 2-core development machine, the same way: 8.7 s at 2 orders, 15 s at 6, 45 s at 20.
+ANALYSIS_SECONDS_PER_SAMPLE = 4.5e-6
+ANALYSIS_SECONDS_PER_SAMPLE_ORDER = 2.0e-6
+
 
 def estimate_fundamental(t: np.ndarray, x: np.ndarray, orders: int = 1) -> float:
     """The strongest line of ``x`` above two cycles per record, refined by the
@@ -410,9 +414,11 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
         raise ConfigError(f"orders = {orders}: must be a whole number from 1 to {MAX_ORDERS}", key="orders")
     sampling = uniform_sampling(t, label("time"))
     samples = sampling.time.size
-    check_memory(samples * (ANALYSIS_BYTES_PER_SAMPLE + ANALYSIS_BYTES_PER_SAMPLE_ORDER * orders),
-                 f"diagnosing {samples} samples with orders 1…{orders}",
-                 "analyse a part of the record (--start/--end) or fewer orders (--orders)")
+    what = f"diagnosing {samples} samples with orders 1…{orders}"
+    shorter = "analyse a part of the record (--start/--end) or fewer orders (--orders)"
+    check_memory(samples * (ANALYSIS_BYTES_PER_SAMPLE + ANALYSIS_BYTES_PER_SAMPLE_ORDER * orders), what, shorter)
+    announce_long_work(samples * (ANALYSIS_SECONDS_PER_SAMPLE + ANALYSIS_SECONDS_PER_SAMPLE_ORDER * orders), what,
+                       shorter)
     check_signal(piston, "position", label("piston"))
     check_signal(mold, "acceleration" if mold_is_acceleration else "position", label("mold"))
     if reference is not None:
