@@ -117,7 +117,10 @@ def test_a_stop_signal_ends_a_long_dense_eigen_analysis_at_once():
     sent = time.monotonic()
     run.send_signal(signal.SIGTERM)
     out, err = run.communicate(timeout=120)
-    assert run.returncode == 143 and err == "moldosc modes: stopped by SIGTERM\n", err
+    # Before the work, the estimate of it (about 20 s on the development machine); after the stop, nothing more.
+    *before, last = err.splitlines()
+    assert run.returncode == 143 and last == "moldosc modes: stopped by SIGTERM", err
+    assert all(line.startswith("moldosc: the dense eigen-analysis of") for line in before), err
     assert time.monotonic() - sent < 2.0 and "natural" not in out
 
 

@@ -162,7 +162,9 @@ def test_freqresp_stops_at_the_beam_theorys_shear_cutoff(capsys):
     shear_speed = math.sqrt(beam.shear_coefficient * beam.shear_modulus / beam.density)
     assert 2 * math.pi * cutoff == pytest.approx(shear_speed / radius, rel=1e-12)
     assert "above 5843.9 Hz, the cut-off" in _error(capsys, ["freqresp", "nucor-testbed", "--fmax", "1e12"])
-    assert "must be from 3 to 1000000" in _error(capsys, ["freqresp", "nucor-testbed", "--points", "100000000"])
+    with pytest.raises(SystemExit):
+        main(["freqresp", "nucor-testbed", "--points", "100000000"])
+    assert "--points: 100000000: must be a whole number from 3 to 1000000" in capsys.readouterr().err
     assert main(["freqresp", "nucor-testbed", "--fmax", "5800", "--points", "200"]) == 0
 
 

@@ -289,7 +289,7 @@ class OperationConfig(_Section):
             raise ValueError(f"operation.{which} {top:g} Hz: the reference must stay below the Nyquist frequency "
                              f"{nyquist:g} Hz of operation.control_rate = {self.control_rate:g} Hz")
         scale = top / points[0][1] if self.imc_follow_reference else 1.0
-        for f in self.imc_frequencies:
+        for f in self.imc_frequencies if CONTROLLER_KINDS[self.controller][0] else ():
             if f * scale >= nyquist:
                 moved = f" (it follows the reference up to {f * scale:g} Hz)" if scale != 1.0 else ""
                 raise ValueError(f"operation.imc_frequencies: {f:g} Hz{moved} is not below the Nyquist frequency "
