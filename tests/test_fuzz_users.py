@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from moldosc.errors import ConfigError
 from moldosc.serve.endpoints import parse_opcua, parse_udp
-from moldosc.serve.opcua import load_users, parse_users, parse_users_file
+from moldosc.serve.users import Account, load_users, parse_users, parse_users_file
 
 pytestmark = pytest.mark.fuzz
 
@@ -45,9 +45,10 @@ def _one_line(exc: ConfigError, *, source: str = "") -> str:
     return text
 
 
-def _valid(users: dict[str, str]) -> None:
-    for name, password in users.items():
-        assert name and password and ":" not in name and name == name.strip()
+def _valid(users: dict[str, Account]) -> None:
+    for name, account in users.items():
+        password = account.secret
+        assert name and password and ":" not in name and name == name.strip() and account.role == "operator"
         assert not any(c in "\n\r\x00" for c in name + password)
 
 
@@ -90,7 +91,7 @@ _plain = st.characters(blacklist_categories=("C", "Zl", "Zp", "Zs"), blacklist_c
        st.sampled_from(["\n", "\r\n"]))
 def test_a_well_formed_file_reads_back_exactly(users, newline):
     data = ("# users" + newline + newline.join(f"{n}:{p}" for n, p in users.items()) + newline).encode()
-    assert parse_users_file(data) == users
+    assert parse_users_file(data) == {name: Account("operator", password, False) for name, password in users.items()}
 
 
 @given(st.text(max_size=200).filter(lambda t: "\x00" not in t))  # the environment holds no NUL

@@ -13,7 +13,7 @@ import moldosc.serve.server as server
 from moldosc.cli import main
 from moldosc.errors import ConfigError
 from moldosc.serve.endpoints import check_endpoints, parse_opcua, parse_udp
-from moldosc.serve.opcua import USERS_FILE_LIMIT, load_users, parse_users_file
+from moldosc.serve.users import USERS_FILE_LIMIT, Account, load_users, parse_users_file
 
 SERVE = ["serve", "nucor-testbed"]
 
@@ -224,7 +224,7 @@ BAD_USERS = [
     (b"\x00\x01\x02binary", "line 1 holds a NUL byte: this is a binary file"),
     (b"alice:pw\n\x89PNG\r\n\x1a\n", "line 2 is not UTF-8 text"),
     (b"alice:\xff\xfe\n", "line 1 is not UTF-8 text"),
-    (f"\n# ops\n{SECRET}\n".encode(), "line 3 has no ':' between user name and password"),
+    (f"\n# ops\n{SECRET}\n".encode(), "line 3 has no ':' after the user name"),
     (f":{SECRET}\n".encode(), "line 1: no user name before the ':'"),
     (b"alice:\n", "line 1: the password after the ':' is empty"),
     (b"alice:   \n", "line 1: the password after the ':' is empty"),
@@ -232,8 +232,13 @@ BAD_USERS = [
     (f"alice:{SECRET}\x07\n".encode(), "line 1 holds the control character U+0007"),
     (f"alice:{SECRET}\rbob:x\n".encode(), "line 1 holds the control character U+000D"),
     (f"alice:{SECRET}\u2028bob:x\n".encode(), "line 1 holds the control character U+2028"),
-    (b"\n\n# only comments\n   \n", "holds no user:password line"),
-    (b"", "holds no user:password line"),
+    (b"\n\n# only comments\n   \n", "holds no account"),
+    (b"", "holds no account"),
+    (b"alice:admin:$scrypt$ln=15,r=8,p=1$AAAAAAAAAAAAAAAAAAAAAA$AAAAAAAAAAAAAAAAAAAAAA\n",
+     "line 1: role 'admin' is not one of viewer, operator"),
+    (b"alice:viewer:$scrypt$ln=30,r=8,p=1$AAAAAAAAAAAAAAAAAAAAAA$AAAAAAAAAAAAAAAAAAAAAA\n",
+     "line 1: the password key is malformed (scrypt ln = 30: allowed 10 to 20)"),
+    (b"alice:viewer:$scrypt$ln=15,r=8,p=1$short$AAAAAAAAAAAAAAAAAAAAAA\n", "line 1: the password key is malformed"),
 ]
 
 
@@ -283,12 +288,13 @@ def test_users_files_as_editors_write_them_are_read_as_before(tmp_path, monkeypa
     # CRLF line endings, a byte-order mark, comments (indented too), blank lines; a password keeps its
     # colons, inner spaces and a space after the colon, as it always has.
     data = "\ufeff# operators\r\n\r\nalice:one: two\r\n   # retired: carol\r\n  bob: x\t\r\n".encode()
-    assert parse_users_file(data) == {"alice": "one: two", "bob": " x"}
+    expected = {"alice": Account("operator", "one: two", False), "bob": Account("operator", " x", False)}
+    assert parse_users_file(data) == expected
     f = tmp_path / "users"
     f.write_bytes(data)
-    assert load_users(f) == {"alice": "one: two", "bob": " x"}
+    assert load_users(f) == expected
     monkeypatch.setenv("MOLDOSC_OPCUA_USERS", "carol:pw, dave:a:b ,")
-    assert load_users(None) == {"carol": "pw", "dave": "a:b"}
+    assert load_users(None) == {"carol": Account("operator", "pw", False), "dave": Account("operator", "a:b", False)}
 
 
 @pytest.mark.parametrize("value, message", [
@@ -339,3 +345,45 @@ def test_the_login_guard_locks_out_doubles_and_forgives():
     assert guard.locked_for("bob", "p", WINDOW_S + 10) == 0
     guard.succeeded("bob", "p")
     assert guard.locked_for("bob", "p", WINDOW_S + 10) == 0
+
+
+def test_adduser_keeps_passwords_as_scrypt_keys_in_a_private_file(tmp_path, capsys, monkeypatch):
+    """`moldosc opcua adduser FILE NAME --role R` (the password from standard input, never an argument): a
+    file readable by its owner only, one name:role:$scrypt$ line per account, the other lines kept; a short
+    password, a second account of one name, or a role the server does not know are refused; a users file
+    others can write is refused by the server (they could add an operator)."""
+    import io
+
+    users = tmp_path / "users"
+
+    def adduser(*argv, password="a long passphrase\n"):
+        monkeypatch.setattr("sys.stdin", io.StringIO(password))
+        try:
+            return main(["opcua", "adduser", str(users), *argv])
+        except SystemExit as exit_:
+            return exit_.code
+
+    users.write_text("# the plant's accounts\nlegacy:kept in clear\n")
+    users.chmod(0o644)
+    assert adduser("alice", "--role", "viewer") == 0 and "added alice (viewer)" in capsys.readouterr().out
+    assert stat_mode(users) == 0o600
+    lines = users.read_text().splitlines()
+    assert lines[:2] == ["# the plant's accounts", "legacy:kept in clear"]
+    assert lines[2].startswith("alice:viewer:$scrypt$ln=15,r=8,p=1$") and "passphrase" not in users.read_text()
+    accounts = load_users(users)
+    assert accounts["alice"].role == "viewer" and accounts["alice"].verifies("a long passphrase")
+    assert not accounts["alice"].verifies("a long passphrasE") and accounts["legacy"].role == "operator"
+    assert adduser("alice") == 2 and "already has the user 'alice'; give --replace" in capsys.readouterr().err
+    assert adduser("alice", "--replace", password="another passphrase\n") == 0
+    assert load_users(users)["alice"].role == "operator" and load_users(users)["alice"].verifies("another passphrase")
+    assert adduser("bob", password="short\n") == 2 and "at least 10 characters" in capsys.readouterr().err
+    assert adduser("bob", "--role", "admin") == 2
+    assert "invalid choice: 'admin'" in capsys.readouterr().err
+    assert adduser("bob", password="") == 2 and "no password" in capsys.readouterr().err
+    assert sorted(load_users(users)) == ["alice", "legacy"]
+    users.chmod(0o666)
+    _refusal(capsys, ["--opcua", "opc.tcp://127.0.0.1:4840/", "--users", str(users)], "others can write it")
+
+
+def stat_mode(path) -> int:
+    return os.stat(path).st_mode & 0o777

@@ -3,6 +3,7 @@ login over Basic256Sha256 SignAndEncrypt, measurements with units, checked
 writes, methods, refused credentials, a P loop closed over OPC UA."""
 
 import asyncio
+import json
 import os
 import socket
 import stat
@@ -18,11 +19,13 @@ from cryptography.x509.oid import ExtendedKeyUsageOID  # noqa: E402
 
 from moldosc.config import load_preset  # noqa: E402
 from moldosc.errors import ConfigError  # noqa: E402
-from moldosc.serve.opcua import NAMESPACE, OpcUaOptions, OpcUaServer, load_users  # noqa: E402
+from moldosc.serve.opcua import NAMESPACE, OpcUaOptions, OpcUaServer  # noqa: E402
 from moldosc.serve.server import start_session  # noqa: E402
+from moldosc.serve.users import Account, load_users  # noqa: E402
 
 TESTBED = load_preset("nucor-testbed")
-USERS = {"operator": "correct horse battery"}
+PASSWORD = "correct horse battery"
+USERS = {"operator": Account("operator", PASSWORD, hashed=False)}
 
 
 def _free_port():
@@ -44,7 +47,7 @@ def served(tmp_path_factory):
     session.stop()
 
 
-async def _connect(endpoint, tmp, user="operator", password=USERS["operator"], secure=True, timeout=4.0):
+async def _connect(endpoint, tmp, user="operator", password=PASSWORD, secure=True, timeout=4.0):
     client = Client(endpoint, timeout=timeout)
     client.application_uri = "urn:moldosc:test-client"
     if user is not None:
@@ -250,7 +253,7 @@ def test_node_opcua_client_closes_the_loop(served, gain, amplitude, f):
     session.realtime.reset()
     session.realtime.start()
     out = tmp / "node-result.json"
-    proc = subprocess.run(["node", "p_loop_client.js", endpoint, "operator", USERS["operator"], "9", str(gain),
+    proc = subprocess.run(["node", "p_loop_client.js", endpoint, "operator", PASSWORD, "9", str(gain),
                            str(amplitude), str(f), str(out)], cwd=NODE_DIR, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -302,9 +305,9 @@ def test_filter_width_is_writable_and_checked(tmp_path):
 def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_path, monkeypatch):
     f = tmp_path / "users"
     f.write_text("# operators\nalice:one two\nbob:x\n")
-    assert load_users(f) == {"alice": "one two", "bob": "x"}
+    assert load_users(f) == {"alice": Account("operator", "one two", False), "bob": Account("operator", "x", False)}
     monkeypatch.setenv("MOLDOSC_OPCUA_USERS", "carol:pw")
-    assert load_users(None) == {"carol": "pw"}
+    assert load_users(None) == {"carol": Account("operator", "pw", False)}
     monkeypatch.delenv("MOLDOSC_OPCUA_USERS")
     session = start_session(TESTBED, "external", 1000.0)
     try:
@@ -314,7 +317,7 @@ def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_pa
             OpcUaServer(session, OpcUaOptions(endpoint="opc.tcp://0.0.0.0:4840/", users=USERS))
         with pytest.raises(ConfigError, match="expected opc.tcp://HOST:PORT/PATH"):
             OpcUaServer(session, OpcUaOptions(endpoint="http://127.0.0.1/", users=USERS))
-        with pytest.raises(ConfigError, match="user:password"):
+        with pytest.raises(ConfigError, match="name:password"):
             f.write_text("nopassword\n")
             load_users(f)
     finally:
@@ -450,7 +453,7 @@ def test_no_session_on_an_unencrypted_channel(served):
     async def attempt():
         client = Client(endpoint)
         client.set_user("operator")
-        client.set_password(USERS["operator"])
+        client.set_password(PASSWORD)
         await client.connect_socket()
         try:
             await client.send_hello()
@@ -466,7 +469,7 @@ def test_no_session_on_an_unencrypted_channel(served):
             await client.uaclient.create_session(params)
             activate = ua.ActivateSessionParameters()
             activate.UserIdentityToken = ua.UserNameIdentityToken(UserName="operator",
-                                                                  Password=USERS["operator"].encode())
+                                                                  Password=PASSWORD.encode())
             activate.UserIdentityToken.PolicyId = "username"
             await client.uaclient.activate_session(activate)
             return await client.uaclient.read(ua.ReadParameters(NodesToRead=[ua.ReadValueId(
@@ -524,7 +527,7 @@ def test_wrong_passwords_lock_the_user_out_and_every_attempt_is_audited(tmp_path
             with pytest.raises(ua.UaStatusCodeError):
                 asyncio.run(attempt("wrong"))
         with pytest.raises(ua.UaStatusCodeError):
-            asyncio.run(attempt(USERS["operator"]))
+            asyncio.run(attempt(PASSWORD))
         assert server.logins.locked_for("operator", None, __import__("time").monotonic()) > 20
     finally:
         server.stop()
@@ -537,3 +540,66 @@ def test_wrong_passwords_lock_the_user_out_and_every_attempt_is_audited(tmp_path
     assert all(e["user"] == "operator" and e["peer"].startswith("127.0.0.1:") and e["time"].endswith("+00:00")
                for e in logins)
     assert "correct horse" not in log.read_text() and "wrong" not in {e.get("detail") for e in logins}
+
+
+def test_a_viewer_reads_and_subscribes_but_cannot_write_or_call(tmp_path):
+    """Roles (users file `name:role:$scrypt$…`, written by `moldosc opcua adduser`): before, every user and
+    anonymous could Stop, Reset and write every input. A viewer's write or call is BadUserAccessDenied,
+    recorded in the audit log; an operator's goes through; an anonymous session is a viewer."""
+    from moldosc.serve.users import add_user
+
+    users_file = tmp_path / "users"
+    add_user(users_file, "watcher", "viewer", "a viewer's passphrase")
+    add_user(users_file, "driver", "operator", "an operator's passphrase")
+    assert os.stat(users_file).st_mode & 0o777 == 0o600 and b"passphrase" not in users_file.read_bytes()
+    users = load_users(users_file)
+    assert {name: (a.role, a.hashed) for name, a in users.items()} == {"watcher": ("viewer", True),
+                                                                       "driver": ("operator", True)}
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=users, cert_dir=tmp_path / "server",
+                                               allow_anonymous=True))
+    server.start()
+
+    async def scenario():
+        viewer = await _connect(endpoint, tmp_path, "watcher", "a viewer's passphrase")
+        try:
+            ns, node = await _nodes(viewer)
+            assert await (await node("Status", "steps")).read_value() >= 0
+            handler = type("H", (), {"datachange_notification": lambda self, *a: None})()
+            subscription = await viewer.create_subscription(50, handler)
+            await subscription.subscribe_data_change(await node("Measurements", "x_p"))
+            with pytest.raises(ua.UaStatusCodeError, match="BadUserAccessDenied"):
+                await (await node("Inputs", "u")).write_value(1e-5)
+            with pytest.raises(ua.UaStatusCodeError, match="BadUserAccessDenied"):
+                await (await node()).call_method(f"{ns}:Stop")
+        finally:
+            await viewer.disconnect()
+        anonymous = await _connect(endpoint, tmp_path, None)
+        try:
+            ns, node = await _nodes(anonymous)
+            with pytest.raises(ua.UaStatusCodeError, match="BadUserAccessDenied"):
+                await (await node("Inputs", "u")).write_value(1e-5)
+        finally:
+            await anonymous.disconnect()
+        operator = await _connect(endpoint, tmp_path, "driver", "an operator's passphrase")
+        try:
+            ns, node = await _nodes(operator)
+            await (await node("Inputs", "u")).write_value(2e-5)
+            await asyncio.sleep(0.05)
+            assert await (await node("Measurements", "u_applied")).read_value() == pytest.approx(2e-5)
+        finally:
+            await operator.disconnect()
+
+    try:
+        asyncio.run(scenario())
+        assert session.status()["error"] is None
+    finally:
+        server.stop()
+        session.stop()
+    audit = [json.loads(line) for line in (tmp_path / "server" / "audit.jsonl").read_text().splitlines()]
+    refusals = [(e["user"], e["detail"]) for e in audit if e["event"] == "request" and e["result"] == "refused"]
+    assert all(e["peer"].startswith("127.0.0.1:") for e in audit if e["event"] == "request")
+    assert refusals == [("watcher", "WriteRequest needs the operator role"),
+                        ("watcher", "CallRequest needs the operator role"),
+                        (None, "WriteRequest needs the operator role")]

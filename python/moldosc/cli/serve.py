@@ -19,6 +19,7 @@ from moldosc.cli.common import (
 )
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
+from moldosc.serve.users import ROLES
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
 
@@ -30,6 +31,30 @@ def cmd_fmu_export(args) -> None:
     result = export_fmu(plant, args.controller, args.out)
     print(f"{result.path}: FMI 2.0 co-simulation FMU of {plant.name} (controller {result.controller}, "
           f"model identifier {result.model_identifier}, GUID {result.guid})")
+
+def _new_password(name: str) -> str:
+    """The password of a new account: asked twice at a terminal, else the first line of standard input (a
+    script's pipe); never a command-line argument, which other users see in the process list."""
+    if sys.stdin.isatty():
+        import getpass
+
+        first = getpass.getpass(f"password for {name}: ")
+        if getpass.getpass("again: ") != first:
+            raise ConfigError("the two passwords differ; nothing was written")
+        return first
+    line = sys.stdin.readline()
+    if not line:
+        raise ConfigError("no password: give it on standard input (one line), or run at a terminal to be asked")
+    return line.removesuffix("\n").removesuffix("\r")
+
+
+def cmd_opcua_adduser(args) -> None:
+    from moldosc.serve.users import add_user
+
+    replaced = add_user(args.file, args.name, args.role, _new_password(args.name), replace=args.replace)
+    print(f"{args.file}: {'changed' if replaced else 'added'} {args.name} ({args.role}), the password kept as an "
+          "scrypt key; the file is readable by you only")
+
 
 #: --watchdog when not given: 20 ms, or two steps where a step is longer.
 DEFAULT_WATCHDOG_S = 0.02
@@ -73,7 +98,8 @@ def cmd_serve(args) -> int:
     check_endpoints(args.udp, args.opcua, args.allow_remote)
     options = None
     if args.opcua is not None:
-        from moldosc.serve.opcua import OpcUaOptions, check_cert_dir, load_users
+        from moldosc.serve.opcua import OpcUaOptions, check_cert_dir
+        from moldosc.serve.users import load_users
 
         cert_dir = Path(args.cert_dir or ".moldosc-opcua")
         check_cert_dir(cert_dir)
@@ -135,6 +161,17 @@ def register(sub) -> None:
     output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True)
     e.set_defaults(func=cmd_fmu_export)
 
+    p = sub.add_parser("opcua", help="administer the OPC UA server: its users")
+    admin = p.add_subparsers(dest="opcua_command", required=True, metavar="ACTION")
+    a = admin.add_parser("adduser", help="add an account to a users file, its password kept as an scrypt key "
+                         "(asked at a terminal, else read from standard input)")
+    a.add_argument("file", metavar="FILE", help="the users file (made if missing, readable by you only)")
+    a.add_argument("name", metavar="NAME", help="the user name")
+    a.add_argument("--role", choices=ROLES, default="operator",
+                   help="viewer: read and subscribe; operator: also write the inputs and call methods (default)")
+    a.add_argument("--replace", action="store_true", help="change the role or password of an existing account")
+    a.set_defaults(func=cmd_opcua_adduser)
+
     p = sub.add_parser("serve", help="the plant in real time, for a production controller (UDP fast path)")
     plant_arguments(p)
     p.add_argument("--controller", choices=["external", *LAW_KINDS], default="external",
@@ -143,7 +180,8 @@ def register(sub) -> None:
                    help="step rate, at least 10, at most what one step's measured cost allows (default 1000)")
     p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")
     p.add_argument("--opcua", metavar="ENDPOINT", help="serve OPC UA, e.g. opc.tcp://127.0.0.1:4840/moldosc/")
-    p.add_argument("--users", metavar="FILE", help="OPC UA users, user:password per line (else $MOLDOSC_OPCUA_USERS)")
+    p.add_argument("--users", metavar="FILE", help="OPC UA accounts, name:role:key per line (`moldosc opcua adduser`; "
+                   "else $MOLDOSC_OPCUA_USERS)")
     output_argument(p, "--cert-dir", "DIR", "where the server's certificate is created on first start (default "
             ".moldosc-opcua)", folder=True)
     p.add_argument("--allow-anonymous", action="store_true", help="OPC UA: accept anonymous clients (warns)")

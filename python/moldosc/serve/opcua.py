@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import hmac
 import logging
 import math
 import os
@@ -20,16 +19,14 @@ import threading
 import time
 from pathlib import Path
 
-from moldosc.errors import ConfigError, MoldoscError, quoted
+from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginGuard
+from moldosc.serve.users import USERS_ENV, Account, unknown_account
 
-__all__ = ["OpcUaOptions", "OpcUaServer", "load_users", "parse_users", "parse_users_file"]
+__all__ = ["OpcUaOptions", "OpcUaServer"]
 
 log = logging.getLogger("moldosc.opcua")
-
-#: Environment variable with ``user:password[,user:password…]``.
-USERS_ENV = "MOLDOSC_OPCUA_USERS"
 
 NAMESPACE = "urn:moldosc:testbed"
 #: Most writes to the inputs one WriteRequest may make (a filter width costs a design check each);
@@ -46,173 +43,10 @@ MEASUREMENTS = [("x_p", "piston", "m", "piston position"), ("x_m", "mold", "m", 
                 ("u_applied", "command", "m", "spool command applied"), ("sim_time", "time", "s", "simulated time")]
 
 
-#: The largest users file read: it holds a few lines of user:password, so a
-#: bigger file is the wrong file (and is not read into memory whole).
-USERS_FILE_LIMIT = 1 << 20
-
-#: Characters of a file name shown in a message (a path is worth reading whole, a flood is not).
-PATH_SHOWN = 240
-
-#: Characters no user name or password may hold: controls (a tab inside a
-#: password is kept) and the Unicode line and paragraph separators.
-_CONTROL = {chr(c) for c in (*range(0x20), *range(0x7F, 0xA0)) if c != 0x09} | {"\u2028", "\u2029"}
-
-
-def load_users(path: str | Path | None) -> dict[str, str]:
-    """Users from a file or from ``$MOLDOSC_OPCUA_USERS``.
-
-    Parameters
-    ----------
-    path
-        A text file (UTF-8) with ``user:password`` per line, or None for the
-        environment variable (``user:password[,user:password…]``). See
-        :func:`parse_users` for what an entry may be.
-
-    Returns
-    -------
-    dict
-        Password of each user name (empty where the variable is unset).
-
-    Raises
-    ------
-    ConfigError
-        One line naming the file (or variable) and the line (or entry) at
-        fault; a password is never shown.
-    """
-    if path is None:
-        text = os.environ.get(USERS_ENV, "")
-        return parse_users([(i, entry) for i, entry in enumerate(text.split(","), 1)], f"${USERS_ENV}", "entry",
-                           None)
-    where = f"users = {quoted(os.fspath(path), PATH_SHOWN)}"
-    return parse_users_file(_read_users_file(path, where), where)
-
-
-def _read_users_file(path: str | Path, where: str) -> bytes:
-    try:
-        # Non-blocking, so that a FIFO given by mistake is refused below instead of waiting for a writer.
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-    except OSError as exc:
-        raise ConfigError(f"{where}: cannot read ({exc.strerror})", key="users") from None
-    except ValueError:  # a NUL in the path
-        raise ConfigError(f"{where}: not a usable path", key="users") from None
-    mode = os.fstat(fd).st_mode
-    if not stat.S_ISREG(mode):
-        os.close(fd)
-        what = "is a directory, not a users file" if stat.S_ISDIR(mode) else \
-            "is not a regular file (a FIFO, device or socket)"
-        raise ConfigError(f"{where}: {what}", key="users")
-    with os.fdopen(fd, "rb") as f:
-        try:
-            data = f.read(USERS_FILE_LIMIT + 1)
-        except OSError as exc:
-            raise ConfigError(f"{where}: cannot read ({exc.strerror})", key="users") from None
-    if len(data) > USERS_FILE_LIMIT:
-        raise ConfigError(f"{where}: is larger than {USERS_FILE_LIMIT >> 20} MiB; a users file holds lines of "
-                          "user:password", key="users")
-    return data
-
-
-def parse_users_file(data: bytes, where: str = "users file") -> dict[str, str]:
-    """Users from the bytes of a users file.
-
-    UTF-8 text (a leading byte-order mark is dropped), lines ending in LF or
-    CRLF; blank lines and lines whose first non-blank character is ``#`` are
-    skipped. See :func:`parse_users`.
-
-    Parameters
-    ----------
-    data
-        The file's content.
-    where
-        How messages name the file (``users = 'FILE'``).
-
-    Raises
-    ------
-    ConfigError
-        Key ``users``; one line, no password shown.
-    """
-    lines = data.split(b"\n")
-    for number, raw in enumerate(lines, 1):
-        if b"\0" in raw:
-            raise ConfigError(f"{where}: line {number} holds a NUL byte: this is a binary file, not user:password "
-                              "text", key="users")
-    entries = []
-    for number, raw in enumerate(lines, 1):
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError:
-            raise ConfigError(f"{where}: line {number} is not UTF-8 text", key="users") from None
-        if number == 1:
-            text = text.removeprefix("\ufeff")  # the mark some editors put first
-        entries.append((number, text.removesuffix("\r")))
-    users = parse_users(entries, where, "line", "users")
-    if not users:
-        raise ConfigError(f"{where}: holds no user:password line", key="users")
-    return users
-
-
-def parse_users(entries: list[tuple[int, str]], where: str, unit: str, key: str | None) -> dict[str, str]:
-    """Users from numbered ``user:password`` entries.
-
-    An entry is stripped of surrounding white space; blank entries and those
-    starting with ``#`` are skipped. The user name is what comes before the
-    first ``:`` (nothing else, no spaces before the colon), the password
-    everything after it (it may hold ``:`` and spaces). Neither may be empty
-    or hold control characters, and each user is given once.
-
-    Parameters
-    ----------
-    entries
-        (number, text) of each line or entry, numbered as the user sees them.
-    where
-        How messages name the source.
-    unit
-        ``line`` or ``entry``, for messages.
-    key
-        The error's key (None for the environment variable).
-
-    Raises
-    ------
-    ConfigError
-        One line naming the source and the entry by its number: nothing of
-        the entries is shown (a line without ``:`` may be a password, a
-        "name" may be the end of one).
-    """
-    users: dict[str, str] = {}
-    seen: dict[str, list[int]] = {}
-    for number, text in entries:
-        entry = text.strip()
-        if not entry or entry.startswith("#"):
-            continue
-        at = f"{where}: {unit} {number}"
-        bad = sorted({c for c in entry if c in _CONTROL or "\ud800" <= c <= "\udfff"})
-        if bad:
-            what = "is not UTF-8 text" if "\ud800" <= bad[-1] <= "\udfff" else \
-                f"holds the control character U+{ord(bad[0]):04X}"
-            raise ConfigError(f"{at} {what}; expected user:password", key=key)
-        name, colon, password = entry.partition(":")
-        if not colon:
-            raise ConfigError(f"{at} has no ':' between user name and password; expected user:password", key=key)
-        if not name:
-            raise ConfigError(f"{at}: no user name before the ':'; expected user:password", key=key)
-        if name != name.rstrip():
-            raise ConfigError(f"{at}: the user name is followed by spaces before the ':'", key=key)
-        if not password:
-            raise ConfigError(f"{at}: the password after the ':' is empty", key=key)
-        seen.setdefault(name, []).append(number)
-        users[name] = password
-    for numbers in seen.values():
-        if len(numbers) > 1:
-            listed = ", ".join(map(str, numbers[:-1])) + f" and {numbers[-1]}"
-            units = "entries" if unit == "entry" else f"{unit}s"
-            raise ConfigError(f"{where}: {units} {listed} name the same user: give each user once", key=key)
-    return users
-
-
 @dataclasses.dataclass(frozen=True)
 class OpcUaOptions:
     endpoint: str = "opc.tcp://127.0.0.1:4840/moldosc/"
-    users: dict[str, str] = dataclasses.field(default_factory=dict)
+    users: dict[str, Account] = dataclasses.field(default_factory=dict)
     cert_dir: Path = Path(".moldosc-opcua")
     allow_anonymous: bool = False
     allow_insecure: bool = False
@@ -306,8 +140,12 @@ class OpcUaServer:
     def __init__(self, session, options: OpcUaOptions):
         self.endpoint = parse_opcua(options.endpoint, allow_remote=options.allow_remote)
         if not options.users and not options.allow_anonymous:
-            raise ConfigError(f"no OPC UA users: give a users file (user:password per line) or set {USERS_ENV}; "
-                              "there is no built-in default")
+            raise ConfigError("no OPC UA users: give a users file (`moldosc opcua adduser FILE NAME`) or set "
+                              f"{USERS_ENV}; there is no built-in default")
+        clear = sorted(name for name, account in options.users.items() if not account.hashed)
+        if clear:
+            log.warning("OPC UA: %d account(s) keep the password in clear (%s): `moldosc opcua adduser FILE NAME "
+                        "--replace` keeps it as an scrypt key instead", len(clear), ", ".join(clear[:5]))
         self.session = session
         self.options = options
         self.refused_logins = 0
@@ -357,7 +195,8 @@ class OpcUaServer:
         if result != "accepted":
             log.warning("OPC UA: %s %s (user %r, peer %s)%s", event, result, user, peer,
                         f": {detail}" if detail else "")
-            self.refused_logins += 1
+            if event != "request":
+                self.refused_logins += 1
 
     # -- the server -----------------------------------------------------------------------------
     async def _serve(self) -> None:
@@ -367,6 +206,7 @@ class OpcUaServer:
         from asyncua.server.user_managers import UserManager
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
+        from moldosc.serve.roles import role_ruleset
         from moldosc.serve.secure_channels import current_peer, install, require_encrypted_sessions
 
         outer = self
@@ -376,8 +216,8 @@ class OpcUaServer:
                 peer, now = current_peer(), time.monotonic()
                 if username is None:
                     if outer.options.allow_anonymous:
-                        outer._record("login", "accepted", peer=peer, detail="anonymous")
-                        return User(role=UserRole.User)
+                        outer._record("login", "accepted", peer=peer, detail="anonymous, viewer")
+                        return User(role=UserRole.Anonymous)
                     outer._record("login", "refused", peer=peer, detail="anonymous")
                     return None
                 wait = outer.logins.locked_for(username, peer, now)
@@ -385,10 +225,10 @@ class OpcUaServer:
                     outer._record("login", "locked out", user=username, peer=peer, detail=f"{wait:.0f} s more")
                     outer.logins.refused(username, peer, now)
                     return None
-                expected = outer.options.users.get(username)
-                if expected is not None and hmac.compare_digest(expected.encode(), (password or "").encode()):
+                account = outer.options.users.get(username)
+                if (account or unknown_account()).verifies(password or "") and account is not None:
                     outer.logins.succeeded(username, peer)
-                    outer._record("login", "accepted", user=username, peer=peer)
+                    outer._record("login", "accepted", user=username, peer=peer, detail=account.role)
                     return User(role=UserRole.User, name=username)
                 outer._record("login", "refused", user=username, peer=peer, detail="wrong user name or password")
                 outer.logins.refused(username, peer, now)
@@ -403,7 +243,10 @@ class OpcUaServer:
         policies = [ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt]
         if self.options.allow_insecure:
             policies.append(ua.SecurityPolicyType.NoSecurity)
-        server.set_security_policy(policies)
+        server.set_security_policy(policies, permission_ruleset=role_ruleset(
+            lambda name: self.options.users[name].role if name in self.options.users else None,
+            lambda user, request, needed: outer._record("request", "refused", user=user, peer=current_peer(),
+                                                        detail=f"{request} needs the {needed} role")))
         install()
         if not self.options.allow_insecure:
             require_encrypted_sessions(server.iserver, lambda peer: outer._record(

@@ -8,7 +8,7 @@ password in clear. A server marked by :func:`require_encrypted_sessions`
 answers CreateSession and ActivateSession on such a channel with
 ``BadSecurityPolicyRejected`` and counts the refusal; discovery still works.
 
-While a session request is handled, :func:`current_peer` names the
+While a request is handled, :func:`current_peer` names the
 client's address, so that the login check can count refusals per peer and
 the audit log can say who it was.
 
@@ -43,19 +43,19 @@ _peer: contextvars.ContextVar[str | None] = contextvars.ContextVar("moldosc_opcu
 
 
 def current_peer() -> str | None:
-    """``host:port`` of the client whose session request is being handled (None elsewhere)."""
+    """``host:port`` of the client whose request is being handled (None elsewhere)."""
     return _peer.get()
 
 
 class _SessionsOnEncryptedChannels(UaProcessor):
     async def _process_message(self, typeid, requesthdr, seqhdr, body):
         refuse: Callable[[str], None] | None = getattr(self.iserver, _MARK, None)
-        if typeid not in _SESSION_REQUESTS:
-            return await super()._process_message(typeid, requesthdr, seqhdr, body)
         peer = ":".join(map(str, self.name[:2])) if isinstance(self.name, tuple) else str(self.name)
-        if refuse is not None and self._connection.security_policy.URI == _NONE_POLICY:
+        if (typeid in _SESSION_REQUESTS and refuse is not None
+                and self._connection.security_policy.URI == _NONE_POLICY):
             refuse(peer)
             raise ServiceError(ua.StatusCodes.BadSecurityPolicyRejected)
+        # Every request knows its peer: a login, and a request its role does not allow, are recorded with it.
         token = _peer.set(peer)
         try:
             return await super()._process_message(typeid, requesthdr, seqhdr, body)
