@@ -20,6 +20,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID  # noqa: E402
 from moldosc.config import load_preset  # noqa: E402
 from moldosc.errors import ConfigError  # noqa: E402
 from moldosc.serve.opcua import NAMESPACE, OpcUaOptions, OpcUaServer  # noqa: E402
+from moldosc.serve.pki import PkiFolder  # noqa: E402
 from moldosc.serve.server import start_session  # noqa: E402
 from moldosc.serve.users import Account, load_users  # noqa: E402
 
@@ -47,7 +48,9 @@ def served(tmp_path_factory):
     session.stop()
 
 
-async def _connect(endpoint, tmp, user="operator", password=PASSWORD, secure=True, timeout=4.0):
+async def _connect(endpoint, tmp, user="operator", password=PASSWORD, secure=True, timeout=4.0, trust=True):
+    """A client of the server whose --cert-dir is ``tmp``/server, its certificate trusted there (as an operator
+    does with `moldosc opcua trust`) unless ``trust`` is False."""
     client = Client(endpoint, timeout=timeout)
     client.application_uri = "urn:moldosc:test-client"
     if user is not None:
@@ -57,6 +60,8 @@ async def _connect(endpoint, tmp, user="operator", password=PASSWORD, secure=Tru
         key, cert = tmp / "client-key.pem", tmp / "client-cert.der"
         await setup_self_signed_certificate(key, cert, client.application_uri, "localhost",
                                             [ExtendedKeyUsageOID.CLIENT_AUTH], {"commonName": "moldosc test"})
+        if trust:
+            PkiFolder(tmp / "server").trust(str(cert))
         await client.set_security_string(f"Basic256Sha256,SignAndEncrypt,{cert},{key}")
     await client.connect()
     return client
@@ -253,9 +258,20 @@ def test_node_opcua_client_closes_the_loop(served, gain, amplitude, f):
     session.realtime.reset()
     session.realtime.start()
     out = tmp / "node-result.json"
-    proc = subprocess.run(["node", "p_loop_client.js", endpoint, "operator", PASSWORD, "9", str(gain),
-                           str(amplitude), str(f), str(out)], cwd=NODE_DIR, capture_output=True, text=True,
-                          timeout=120)
+    pki = PkiFolder(tmp / "server")
+
+    def run():
+        return subprocess.run(["node", "p_loop_client.js", endpoint, "operator", PASSWORD, "9", str(gain),
+                               str(amplitude), str(f), str(out)], cwd=NODE_DIR, capture_output=True, text=True,
+                              timeout=120)
+
+    proc = run()
+    rejected = [s for s in pki.summaries() if s.folder == "rejected"]
+    if proc.returncode != 0 and rejected:
+        # node-opcua's own certificate, unknown to the server on its first visit: an operator trusts it.
+        for summary in rejected:
+            pki.trust(summary.thumbprint)
+        proc = run()
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())
     assert result["refusedPassword"] is True and result["nanWrite"] == "BadOutOfRange"
@@ -603,3 +619,26 @@ def test_a_viewer_reads_and_subscribes_but_cannot_write_or_call(tmp_path):
     assert refusals == [("watcher", "WriteRequest needs the operator role"),
                         ("watcher", "CallRequest needs the operator role"),
                         (None, "WriteRequest needs the operator role")]
+
+
+def test_an_unknown_client_certificate_gets_no_session_until_trusted(served):
+    """The client's certificate is checked at CreateSession against --cert-dir/pki: unknown, it is refused
+    (BadCertificateUntrusted), kept in pki/rejected/certs and audited; trusted, the same client gets in."""
+    session, server, endpoint, tmp = served
+    stranger = tmp / "stranger"
+    stranger.mkdir(exist_ok=True)
+    pki = PkiFolder(tmp / "server")
+
+    async def attempt():
+        client = await _connect(endpoint, stranger, trust=False)
+        await client.disconnect()
+
+    with pytest.raises(ua.UaStatusCodeError, match="BadCertificateUntrusted"):
+        asyncio.run(attempt())
+    (rejected,) = [s for s in pki.summaries() if s.folder == "rejected"]
+    assert rejected.uri == "urn:moldosc:test-client"
+    audit = [json.loads(line) for line in (tmp / "server" / "audit.jsonl").read_text().splitlines()]
+    assert any(e["event"] == "certificate" and e["result"] == "refused" and "BadCertificateUntrusted" in e["detail"]
+               for e in audit)
+    pki.trust(rejected.thumbprint[:10])
+    asyncio.run(attempt())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -54,6 +55,30 @@ def cmd_opcua_adduser(args) -> None:
     replaced = add_user(args.file, args.name, args.role, _new_password(args.name), replace=args.replace)
     print(f"{args.file}: {'changed' if replaced else 'added'} {args.name} ({args.role}), the password kept as an "
           "scrypt key; the file is readable by you only")
+
+
+def cmd_opcua_trust(args) -> None:
+    from moldosc.serve.pki import PkiFolder
+
+    summary = PkiFolder(args.cert_dir).trust(args.certificate)
+    print(f"trusted {summary.subject} ({summary.uri or 'no URI'}), thumbprint {summary.thumbprint}, valid "
+          f"{summary.not_before:%Y-%m-%d} to {summary.not_after:%Y-%m-%d}: its client is accepted at its next "
+          "session")
+
+
+def cmd_opcua_certs(args) -> None:
+    from moldosc.serve.pki import PkiFolder
+
+    summaries = PkiFolder(args.cert_dir).summaries()
+    if args.json:
+        print_json([dataclasses.asdict(s) | {"file": str(s.file), "not_before": s.not_before.isoformat(),
+                                             "not_after": s.not_after.isoformat()} for s in summaries])
+        return
+    if not summaries:
+        print(f"no certificates in {args.cert_dir}/pki (trusted, issuers, rejected)")
+    for s in summaries:
+        print(f"{s.folder:9s} {s.thumbprint[:16]}  {s.not_before:%Y-%m-%d}…{s.not_after:%Y-%m-%d}  {s.subject}  "
+              f"{s.uri or '-'}")
 
 
 #: --watchdog when not given: 20 ms, or two steps where a step is longer.
@@ -161,7 +186,7 @@ def register(sub) -> None:
     output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True)
     e.set_defaults(func=cmd_fmu_export)
 
-    p = sub.add_parser("opcua", help="administer the OPC UA server: its users")
+    p = sub.add_parser("opcua", help="administer the OPC UA server: its users and the client certificates it trusts")
     admin = p.add_subparsers(dest="opcua_command", required=True, metavar="ACTION")
     a = admin.add_parser("adduser", help="add an account to a users file, its password kept as an scrypt key "
                          "(asked at a terminal, else read from standard input)")
@@ -171,6 +196,15 @@ def register(sub) -> None:
                    help="viewer: read and subscribe; operator: also write the inputs and call methods (default)")
     a.add_argument("--replace", action="store_true", help="change the role or password of an existing account")
     a.set_defaults(func=cmd_opcua_adduser)
+    t = admin.add_parser("trust", help="trust a client certificate: a file, or the start of the thumbprint of a "
+                         "rejected one (`certs` lists them)")
+    t.add_argument("certificate", metavar="CERT", help="a DER or PEM file, or a thumbprint's first characters")
+    t.add_argument("--cert-dir", default=".moldosc-opcua", metavar="DIR", help="the server's --cert-dir")
+    t.set_defaults(func=cmd_opcua_trust)
+    c = admin.add_parser("certs", help="list the trusted, issuer and rejected certificates")
+    c.add_argument("--cert-dir", default=".moldosc-opcua", metavar="DIR", help="the server's --cert-dir")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_opcua_certs)
 
     p = sub.add_parser("serve", help="the plant in real time, for a production controller (UDP fast path)")
     plant_arguments(p)

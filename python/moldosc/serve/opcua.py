@@ -22,6 +22,7 @@ from pathlib import Path
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginGuard
+from moldosc.serve.pki import CertificateRefused, PkiFolder
 from moldosc.serve.users import USERS_ENV, Account, unknown_account
 
 __all__ = ["OpcUaOptions", "OpcUaServer"]
@@ -249,8 +250,8 @@ class OpcUaServer:
                                                         detail=f"{request} needs the {needed} role")))
         install()
         if not self.options.allow_insecure:
-            require_encrypted_sessions(server.iserver, lambda peer: outer._record(
-                "session", "refused", peer=peer, detail="unencrypted channel"))
+            require_encrypted_sessions(server.iserver, lambda peer, why: outer._record(
+                "session", "refused", peer=peer, detail=why))
         tokens: list[type] = [ua.UserNameIdentityToken]
         if self.options.allow_anonymous:
             tokens.append(ua.AnonymousIdentityToken)
@@ -269,6 +270,20 @@ class OpcUaServer:
         check_cert_dir(cert_dir)
         await server.load_certificate(str(cert))
         await server.load_private_key(str(key))
+        pki = PkiFolder(cert_dir)
+        pki.create()
+
+        async def validate(certificate, description) -> None:
+            from asyncua.common.utils import ServiceError
+            from cryptography.hazmat.primitives.serialization import Encoding
+
+            try:
+                pki.check(certificate.public_bytes(Encoding.DER), description.ApplicationUri)
+            except CertificateRefused as refusal:
+                outer._record("certificate", "refused", peer=current_peer(), detail=str(refusal))
+                raise ServiceError(getattr(ua.StatusCodes, refusal.status)) from None
+
+        server.set_certificate_validator(validate)
 
         ns = await server.register_namespace(NAMESPACE)
         testbed = await server.nodes.objects.add_object(ns, "Testbed")

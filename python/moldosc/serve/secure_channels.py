@@ -28,12 +28,14 @@ from asyncua import ua
 from asyncua.common.utils import ServiceError
 from asyncua.server import binary_server_asyncio
 from asyncua.server.uaprocessor import UaProcessor
+from asyncua.ua.ua_binary import struct_from_binary
 
 __all__ = ["current_peer", "install", "require_encrypted_sessions"]
 
 log = logging.getLogger("moldosc.serve")
 
 _NONE_POLICY = "http://opcfoundation.org/UA/SecurityPolicy#None"
+_CREATE_SESSION = ua.NodeId(ua.Int32(ua.ObjectIds.CreateSessionRequest_Encoding_DefaultBinary))
 _SESSION_REQUESTS = {ua.NodeId(ua.Int32(ua.ObjectIds.CreateSessionRequest_Encoding_DefaultBinary)),
                      ua.NodeId(ua.Int32(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary))}
 #: Attribute of an asyncua InternalServer holding the refusal callback of a marked server.
@@ -49,12 +51,22 @@ def current_peer() -> str | None:
 
 class _SessionsOnEncryptedChannels(UaProcessor):
     async def _process_message(self, typeid, requesthdr, seqhdr, body):
-        refuse: Callable[[str], None] | None = getattr(self.iserver, _MARK, None)
+        refuse: Callable[[str, str], None] | None = getattr(self.iserver, _MARK, None)
         peer = ":".join(map(str, self.name[:2])) if isinstance(self.name, tuple) else str(self.name)
         if (typeid in _SESSION_REQUESTS and refuse is not None
                 and self._connection.security_policy.URI == _NONE_POLICY):
-            refuse(peer)
+            refuse(peer, "unencrypted channel")
             raise ServiceError(ua.StatusCodes.BadSecurityPolicyRejected)
+        if typeid == _CREATE_SESSION and self._connection.security_policy.URI != _NONE_POLICY:
+            # The certificate checked must be the one the channel is encrypted with: asyncua checks the one
+            # the request names, and none when the request leaves it out.
+            params = struct_from_binary(ua.CreateSessionParameters, body.copy())
+            if params.ClientCertificate != self._connection.security_policy.peer_certificate:
+                if refuse is not None:
+                    refuse(peer, "the session's certificate is not the channel's")
+                else:
+                    log.warning("OPC UA: session refused (peer %s): its certificate is not the channel's", peer)
+                raise ServiceError(ua.StatusCodes.BadCertificateInvalid)
         # Every request knows its peer: a login, and a request its role does not allow, are recorded with it.
         token = _peer.set(peer)
         try:
@@ -68,8 +80,8 @@ def install() -> None:
     binary_server_asyncio.UaProcessor = _SessionsOnEncryptedChannels  # type: ignore[misc]
 
 
-def require_encrypted_sessions(iserver, on_refusal: Callable[[str], None]) -> None:
+def require_encrypted_sessions(iserver, on_refusal: Callable[[str, str], None]) -> None:
     """Refuse sessions on unencrypted channels of the server whose InternalServer is ``iserver``;
-    ``on_refusal(peer)`` is called for each refusal (before the answer is sent)."""
+    ``on_refusal(peer, why)`` is called for each refusal (before the answer is sent)."""
     setattr(iserver, _MARK, on_refusal)
     install()
