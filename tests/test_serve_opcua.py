@@ -642,3 +642,54 @@ def test_an_unknown_client_certificate_gets_no_session_until_trusted(served):
                for e in audit)
     pki.trust(rejected.thumbprint[:10])
     asyncio.run(attempt())
+
+
+def test_connections_before_login_are_bounded_per_host_and_in_time(tmp_path, monkeypatch):
+    """Before, 1000 idle TCP connections locked a real login out for 30 s and a declared 200 MB message was
+    buffered as it came. Now one host holds at most 8 connections, one without a session is closed after
+    max_pending_activation_seconds, and a chunk declared larger than the receive buffer closes its connection
+    at once."""
+    from moldosc.serve import opcua
+    from moldosc.serve.secure_channels import MAX_CONNECTIONS_PER_HOST
+
+    monkeypatch.setitem(opcua.RESOURCE_LIMITS, "max_pending_activation_seconds", 3.0)
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
+    port = _free_port()
+    endpoint = f"opc.tcp://127.0.0.1:{port}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
+    server.start()
+
+    def closed_by_server(sock, timeout=3.0) -> bool:
+        sock.settimeout(timeout)
+        try:
+            return sock.recv(1) == b""
+        except (ConnectionResetError, BrokenPipeError):
+            return True
+        except TimeoutError:
+            return False
+
+    idle = []
+    try:
+        idle = [socket.create_connection(("127.0.0.1", port)) for _ in range(MAX_CONNECTIONS_PER_HOST)]
+        one_more = socket.create_connection(("127.0.0.1", port))
+        assert closed_by_server(one_more, 1.0), "a 9th connection from one host is refused at once"
+        one_more.close()
+        # The idle ones hold no session: closed after the activation grace (3 s here, 10 s by default).
+        assert all(closed_by_server(s, 6.0) for s in idle)
+        huge = socket.create_connection(("127.0.0.1", port))
+        huge.sendall(b"HELF" + (200 << 20).to_bytes(4, "little") + b"\0" * 1024)
+        assert closed_by_server(huge, 1.0), "a chunk declared at 200 MB is refused at its header"
+        huge.close()
+
+        async def login():
+            client = await _connect(endpoint, tmp_path)
+            ns, node = await _nodes(client)
+            assert await (await node("Status", "steps")).read_value() >= 0
+            await client.disconnect()
+
+        asyncio.run(login())
+    finally:
+        for s in idle:
+            s.close()
+        server.stop()
+        session.stop()

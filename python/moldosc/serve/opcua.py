@@ -56,6 +56,29 @@ class OpcUaOptions:
     update_s: float = 0.005
 
 
+#: What one server gives its clients at most (asyncua's knobs; its defaults are sized for a busy data hub, not
+#: for a plant's controller and a few viewers). A connection that has activated no session within
+#: ``max_pending_activation_seconds`` is closed; a subscription whose client stops publishing expires after
+#: ``max_lifetime_count`` publishing intervals, and keeps at most ``max_unacked_messages_per_subscription``
+#: notifications unacknowledged.
+RESOURCE_LIMITS = {"max_connections": 64, "max_pending_activation_seconds": 10.0,
+                   "max_pending_messages_per_connection": 32, "max_subscriptions": 64,
+                   "max_monitored_item_queue_size": 100, "max_unacked_messages_per_subscription": 100,
+                   "max_lifetime_count": 600, "max_keep_alive_count": 200}
+#: The largest request accepted [bytes]: a WriteRequest of MAX_INPUT_WRITES inputs is a few kB.
+MAX_MESSAGE_BYTES = 1 << 20
+
+
+def _bound_resources(server) -> None:
+    for name, value in RESOURCE_LIMITS.items():
+        if not hasattr(server.iserver, name):
+            raise ConfigError(f"the installed asyncua has no {name}: the OPC UA server's resources cannot be bound")
+        setattr(server.iserver, name, value)
+    limits = server.limits
+    limits.max_message_size = MAX_MESSAGE_BYTES
+    limits.max_chunk_count = -(-MAX_MESSAGE_BYTES // limits.max_recv_buffer)
+
+
 #: The server's key pair in ``--cert-dir``.
 SERVER_KEY, SERVER_CERT = "server-key.pem", "server-cert.der"
 #: The audit log in ``--cert-dir`` (JSON lines: time, peer, user, event, result).
@@ -237,6 +260,7 @@ class OpcUaServer:
 
         server = Server(user_manager=Users())
         await server.init()
+        _bound_resources(server)
         server.set_endpoint(self.options.endpoint)
         server.set_server_name("moldosc real-time testbed")
         uri = "urn:moldosc:server"

@@ -75,9 +75,44 @@ class _SessionsOnEncryptedChannels(UaProcessor):
             _peer.reset(token)
 
 
+#: Connections one client host may hold at once: a controller needs one or two; a flood of idle ones from
+#: one host must not take the server's every place (a tester's 1000 locked out a real login).
+MAX_CONNECTIONS_PER_HOST = 8
+
+
+class _BoundedConnections(binary_server_asyncio.OPCUAProtocol):
+    """A connection that counts against its host's places, and whose chunks are no larger than the
+    transport's receive buffer: a chunk declared larger is refused at its header, not buffered whole."""
+
+    def connection_made(self, transport) -> None:
+        peer = transport.get_extra_info("peername")
+        host = peer[0] if isinstance(peer, tuple) else peer
+        same = sum(1 for c in self.clients if isinstance(c.peer_name, tuple) and c.peer_name[0] == host)
+        if same >= MAX_CONNECTIONS_PER_HOST:
+            log.warning("OPC UA: connection from %s refused: its host holds %d already", peer, same)
+            transport.close()
+            return
+        super().connection_made(transport)
+
+    def data_received(self, data: bytes) -> None:
+        if self.transport is None:
+            return  # refused in connection_made
+        head = self._buffer + data[:8] if len(self._buffer) < 8 else self._buffer[:8]
+        if len(head) >= 8:
+            size = int.from_bytes(head[4:8], "little")  # MessageSize: the whole chunk, header included
+            if size > self.limits.max_recv_buffer:
+                log.warning("OPC UA: connection from %s closed: a chunk of %d bytes declared, more than the %d "
+                            "its receive buffer allows", self.peer_name, size, self.limits.max_recv_buffer)
+                self.transport.close()
+                self._buffer = b""
+                return
+        super().data_received(data)
+
+
 def install() -> None:
-    """Make asyncua's binary servers use the processor above (idempotent)."""
+    """Make asyncua's binary servers use the processor and connections above (idempotent)."""
     binary_server_asyncio.UaProcessor = _SessionsOnEncryptedChannels  # type: ignore[misc]
+    binary_server_asyncio.OPCUAProtocol = _BoundedConnections  # type: ignore[misc]
 
 
 def require_encrypted_sessions(iserver, on_refusal: Callable[[str, str], None]) -> None:
