@@ -2,6 +2,7 @@
 a P controller in another process-like client closing a 1 kHz loop, fuzzed
 packets, the watchdog, the recording."""
 
+import os
 import random
 import socket
 import time
@@ -315,3 +316,79 @@ def test_reset_forgets_the_sequence_so_a_restarted_controller_is_heard():
         assert applied_after(_command(1, 1e-5)) == 2, "after Reset the controller starts again at 1"
     finally:
         session.stop()
+
+
+def test_with_a_key_only_the_controller_that_holds_it_commands_the_valve(tmp_path):
+    """Before, a second local process guessed the sequence, took the measurements, jumped the sequence ahead
+    so the real controller's packets counted as stale, and held the piston where it wanted. With a key
+    (packets version 2, HMAC-SHA256): unsigned or wrongly signed packets are counted and ignored (and get no
+    measurement back: no reflector); a restarted controller's new session is accepted at once; a replay of
+    a replaced session is stale; an allow-list drops other senders."""
+    import secrets
+
+    from moldosc.serve.packets import decode_measurement, encode_command
+
+    key = secrets.token_bytes(32)
+    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_key=key, watchdog_s=1.0)
+    try:
+        controller, addr = _client(session)
+        intruder, _ = _client(session)
+        first = [encode_command(seq, 1e-5, key, session=0xA11CE) for seq in range(1, 4)]
+        for packet in first:
+            controller.sendto(packet, addr)
+        reply = decode_measurement(controller.recvfrom(256)[0], key)
+        assert reply["session"] == 0xA11CE and reply["acknowledged"] >= 1
+        with pytest.raises(ValueError):
+            decode_measurement(controller.recvfrom(256)[0], secrets.token_bytes(32))
+        # The intruder: version 1, a guessed key, a sequence far ahead; nothing of it is applied.
+        intruder.sendto(_command(2**31 - 1, -1e-4), addr)
+        intruder.sendto(encode_command(2**31 - 1, -1e-4, secrets.token_bytes(32), session=0xA11CE), addr)
+        time.sleep(0.05)
+        counts = session.status()["packets"]
+        assert counts["unauthenticated"] == 2 and counts["applied"] == 3
+        intruder.settimeout(0.2)
+        with pytest.raises(TimeoutError):
+            intruder.recvfrom(256)  # it is sent no measurements
+        # The controller restarts: a new session from sequence 1, accepted at once; the old one's packets,
+        # replayed, are stale.
+        controller.sendto(encode_command(1, 2e-5, key, session=0xB0B), addr)
+        time.sleep(0.05)
+        for packet in first:
+            controller.sendto(packet, addr)
+        time.sleep(0.05)
+        status = session.status()
+        assert status["packets"]["applied"] == 4 and status["packets"]["stale"] == 3
+        assert status["packets"]["kernel_drops"] == 0  # the kernel's count for the socket (/proc/net/udp)
+        assert session.realtime.outputs()["command"] == pytest.approx(2e-5)
+    finally:
+        session.stop()
+    fenced = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_allow=("127.0.0.2",))
+    try:
+        s, addr = _client(fenced)
+        s.sendto(_command(1, 1e-5), addr)
+        time.sleep(0.05)
+        counts = fenced.status()["packets"]
+        assert counts["not_allowed"] == 1 and counts["applied"] == 0
+    finally:
+        fenced.stop()
+
+
+def test_a_key_file_is_made_private_and_a_remote_fast_path_needs_one(tmp_path, capsys):
+    from moldosc.cli import main
+    from moldosc.serve.packets import load_key
+
+    path = tmp_path / "udp.key"
+    assert main(["udpkey", str(path)]) == 0
+    assert os.stat(path).st_mode & 0o777 == 0o600 and len(load_key(path)) == 32
+    assert main(["udpkey", str(path)]) == 2 and "a key is not replaced" in capsys.readouterr().err
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    os.chmod(path, 0o644)
+    assert main(["serve", "nucor-testbed", "--udp", f"127.0.0.1:{port}", "--udp-key", str(path), "--duration",
+                 "1"]) == 2
+    assert "others can read it (mode 644)" in capsys.readouterr().err
+    assert main(["serve", "nucor-testbed", "--udp", f"0.0.0.0:{port}", "--allow-remote", "--duration", "1"]) == 2
+    assert "a UDP fast path beyond loopback needs authenticated packets: give --udp-key" in capsys.readouterr().err
+    assert main(["serve", "nucor-testbed", "--controller", "p", "--udp-key", str(path), "--duration", "1"]) == 2
+    assert "--udp-key applies to the UDP fast path" in capsys.readouterr().err

@@ -44,6 +44,8 @@ fn status_dict<'py>(py: Python<'py>, s: &Status) -> PyResult<Bound<'py, PyDict>>
         ("out_of_range", p.out_of_range),
         ("duplicate", p.duplicate),
         ("stale", p.stale),
+        ("unauthenticated", p.unauthenticated),
+        ("not_allowed", p.not_allowed),
         ("sent", p.sent),
         ("send_errors", p.send_errors),
     ] {
@@ -58,8 +60,11 @@ impl PyRealtime {
     /// Steps a copy of `simulation` at its own control rate. `external`: the
     /// command comes from clients (UDP packets, `write_command`), and after
     /// `watchdog_s` of silence the valve goes to the holding command.
+    /// `key`: 32 bytes; then only authenticated (version 2) packets are commands. `allow`: the only source
+    /// addresses read (empty: any).
     #[new]
-    #[pyo3(signature = (simulation, *, external, watchdog_s=0.02, udp=None, record=false, record_limit=50_000_000))]
+    #[pyo3(signature = (simulation, *, external, watchdog_s=0.02, udp=None, record=false, record_limit=50_000_000, key=None, allow=Vec::new()))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         simulation: &PySimulation,
         external: bool,
@@ -67,12 +72,24 @@ impl PyRealtime {
         udp: Option<String>,
         record: bool,
         record_limit: usize,
+        key: Option<Vec<u8>>,
+        allow: Vec<String>,
     ) -> PyResult<Self> {
         let sim = simulation.inner.clone();
         let udp = match udp {
             Some(text) => Some(text.parse().map_err(|_| PyValueError::new_err(format!("udp = {text:?}: expected HOST:PORT, e.g. 127.0.0.1:5005")))?),
             None => None,
         };
+        let key: Option<moldosc_rt::packet::Key> = match key {
+            Some(bytes) => Some(bytes.as_slice().try_into().map_err(|_| {
+                PyValueError::new_err(format!("key: {} bytes; the UDP key is 32 bytes", bytes.len()))
+            })?),
+            None => None,
+        };
+        let allow = allow
+            .iter()
+            .map(|a| a.parse().map_err(|_| PyValueError::new_err(format!("allow: {a:?} is not an IP address"))))
+            .collect::<PyResult<Vec<std::net::IpAddr>>>()?;
         let options = RealtimeOptions {
             rate_hz: 1.0 / sim.period(),
             external,
@@ -80,6 +97,8 @@ impl PyRealtime {
             safe_command: sim.command(),
             command_limit: sim.plant().servo().params().spool_limit,
             udp,
+            key,
+            allow,
             record,
             record_limit,
         };

@@ -12,7 +12,8 @@
 //! applied for hundreds of back-to-back steps. The watchdog counts steps, not
 //! wall time: catch-up steps without a fresh command count as silence.
 
-use std::net::{SocketAddr, UdpSocket};
+use std::collections::VecDeque;
+use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
@@ -24,7 +25,10 @@ use moldosc_core::simulation::{
 };
 
 use crate::error::{RealtimeError, Result};
-use crate::packet::{decode_command, encode_measurement, Measurement, Rejection, FLAG_WATCHDOG};
+use crate::packet::{
+    decode_command, encode_measurement, encode_measurement_v2, is_newer, Command, Key, Measurement, Rejection,
+    FLAG_WATCHDOG, RETIRED_SESSIONS,
+};
 use crate::stats::LatenessHistogram;
 
 
@@ -60,6 +64,10 @@ pub struct RealtimeOptions {
     pub command_limit: f64,
     /// Where to listen for command packets (measurements go back to the sender).
     pub udp: Option<SocketAddr>,
+    /// With a key, only authenticated (version 2) command packets are applied and measurements are signed.
+    pub key: Option<Key>,
+    /// The only source addresses whose packets are read (empty: any).
+    pub allow: Vec<IpAddr>,
     /// Keep every sample (up to `record_limit`).
     pub record: bool,
     pub record_limit: usize,
@@ -75,6 +83,10 @@ pub struct PacketCounts {
     pub out_of_range: u64,
     pub duplicate: u64,
     pub stale: u64,
+    /// With a key: version 1 packets and packets whose HMAC is not the key's.
+    pub unauthenticated: u64,
+    /// From a source address not in the allow-list.
+    pub not_allowed: u64,
     pub sent: u64,
     pub send_errors: u64,
 }
@@ -182,6 +194,8 @@ impl Runner {
             socket,
             peer: None,
             last_sequence: None,
+            session: None,
+            retired: VecDeque::new(),
             silent_steps: u64::MAX,
             watchdog_steps: (options.watchdog_s * options.rate_hz).ceil().max(1.0) as u64,
             fresh: false,
@@ -315,6 +329,9 @@ struct Worker {
     socket: Option<UdpSocket>,
     peer: Option<SocketAddr>,
     last_sequence: Option<u32>,
+    /// The controller's session (authenticated packets), and the sessions it replaced, newest last.
+    session: Option<u32>,
+    retired: VecDeque<u32>,
     /// Steps since the last fresh command (external mode): the watchdog's measure.
     silent_steps: u64,
     watchdog_steps: u64,
@@ -399,8 +416,12 @@ impl Worker {
                 restart
             }
             Request::Reset(s) => {
-                // A controller restarted with the plant counts its packets from the start again.
+                // A controller restarted with the plant counts its packets from the start again; the sessions
+                // it replaced stay refused.
                 self.last_sequence = None;
+                if let Some(old) = self.session.take() {
+                    self.retire(old);
+                }
                 self.restore(&s);
                 false
             }
@@ -431,33 +452,67 @@ impl Worker {
     }
 
     fn receive(&mut self) {
-        let Some(socket) = &self.socket else { return };
+        // Out of `self` while the packets are judged (which changes the session state); put back below.
+        let Some(socket) = self.socket.take() else { return };
         // Longer datagrams are cut to the buffer and counted as truncated.
         let mut buf = [0u8; 512];
         while let Ok((len, from)) = socket.recv_from(&mut buf) {
-            let p = &mut self.status.packets;
-            p.received += 1;
-            match decode_command(
-                &buf[..len.min(buf.len())],
-                self.options.command_limit,
-                self.last_sequence,
-            ) {
+            self.status.packets.received += 1;
+            if !self.options.allow.is_empty() && !self.options.allow.contains(&from.ip()) {
+                self.status.packets.not_allowed += 1;
+                continue;
+            }
+            let decoded = decode_command(&buf[..len.min(buf.len())], self.options.command_limit,
+                                         self.options.key.as_ref());
+            match decoded.and_then(|c| self.accept(c)) {
                 Ok(c) => {
-                    p.applied += 1;
-                    self.last_sequence = Some(c.sequence);
+                    self.status.packets.applied += 1;
                     self.peer = Some(from);
                     if self.options.external {
                         let _ = self.sim.set_command(c.command);
                         self.fresh = true;
                     }
                 }
-                Err(Rejection::Truncated) => p.truncated += 1,
-                Err(Rejection::Malformed) => p.malformed += 1,
-                Err(Rejection::OutOfRange) => p.out_of_range += 1,
-                Err(Rejection::Duplicate) => p.duplicate += 1,
-                Err(Rejection::Stale) => p.stale += 1,
+                Err(rejection) => {
+                    let p = &mut self.status.packets;
+                    *match rejection {
+                        Rejection::Truncated => &mut p.truncated,
+                        Rejection::Malformed => &mut p.malformed,
+                        Rejection::Unauthenticated => &mut p.unauthenticated,
+                        Rejection::OutOfRange => &mut p.out_of_range,
+                        Rejection::Duplicate => &mut p.duplicate,
+                        Rejection::Stale => &mut p.stale,
+                    } += 1;
+                }
             }
         }
+        self.socket = Some(socket);
+    }
+
+    /// A well-formed command's place in its session: applied if it follows the session's last one, or if it
+    /// opens a new session (a restarted controller, accepted at once) that was never replaced.
+    fn accept(&mut self, c: Command) -> std::result::Result<Command, Rejection> {
+        if self.options.key.is_some() && self.session != Some(c.session) {
+            if self.retired.contains(&c.session) {
+                return Err(Rejection::Stale);
+            }
+            if let Some(old) = self.session.replace(c.session) {
+                self.retire(old);
+            }
+            self.last_sequence = None;
+        }
+        if let Some(last) = self.last_sequence {
+            is_newer(c.sequence, last)?;
+        }
+        self.last_sequence = Some(c.sequence);
+        Ok(c)
+    }
+
+    fn retire(&mut self, session: u32) {
+        if self.retired.len() == RETIRED_SESSIONS {
+            self.retired.pop_front();
+        }
+        self.retired.push_back(session);
     }
 
     fn restore(&mut self, snapshot: &Snapshot) {
@@ -550,7 +605,11 @@ impl Worker {
                 self.sim.command(),
             ],
         };
-        match socket.send_to(&encode_measurement(&m), peer) {
+        let sent = match &self.options.key {
+            Some(key) => socket.send_to(&encode_measurement_v2(key, self.session.unwrap_or(0), &m), peer),
+            None => socket.send_to(&encode_measurement(&m), peer),
+        };
+        match sent {
             Ok(_) => self.status.packets.sent += 1,
             Err(_) => self.status.packets.send_errors += 1,
         }

@@ -40,6 +40,8 @@ FLAGS = {
     "rate_hz": "--rate",
     "watchdog_s": "--watchdog",
     "udp": "--udp",
+    "udp_key": "--udp-key",
+    "udp_allow": "--udp-allow",
     "allow_remote": "--allow-remote",
     "out": "--out",
     "param": "--param",

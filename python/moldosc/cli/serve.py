@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -57,6 +58,23 @@ def cmd_opcua_adduser(args) -> None:
           "scrypt key; the file is readable by you only")
 
 
+def _addresses(text: str) -> list[str]:
+    from moldosc.serve.server import allowed_address
+
+    try:
+        return [allowed_address(part) for part in text.split(",")]
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("udp_allow: ")) from None
+
+
+def cmd_udpkey(args) -> None:
+    from moldosc.serve.packets import new_key_file
+
+    path = new_key_file(args.file)
+    print(f"{path}: a new 32-byte key for `moldosc serve --udp-key {path}` and its controller (readable by you "
+          "only; give the controller a copy over a channel you trust)")
+
+
 def cmd_opcua_trust(args) -> None:
     from moldosc.serve.pki import PkiFolder
 
@@ -91,6 +109,9 @@ def _refuse_ignored(args) -> None:
                         ("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
         if given and args.opcua is None:
             raise ConfigError(f"{flag} applies to the OPC UA server: give --opcua ENDPOINT with it, or leave it out")
+    for flag, given in (("--udp-key", args.udp_key is not None), ("--udp-allow", bool(args.udp_allow))):
+        if given and args.udp is None:
+            raise ConfigError(f"{flag} applies to the UDP fast path: give --udp HOST:PORT with it, or leave it out")
     if any(o.partition("=")[0].strip().replace(" ", "") == "operation.control_rate" for o in args.overrides):
         raise ConfigError("--set operation.control_rate: serve steps the plant at --rate, which sets the control "
                           "rate; give --rate instead")
@@ -121,6 +142,11 @@ def cmd_serve(args) -> int:
     if args.record is not None:
         check_recording(args.record, args.rate, args.duration)
     check_endpoints(args.udp, args.opcua, args.allow_remote)
+    udp_key = None
+    if args.udp_key is not None:
+        from moldosc.serve.packets import load_key
+
+        udp_key = load_key(args.udp_key)
     options = None
     if args.opcua is not None:
         from moldosc.serve.opcua import OpcUaOptions, check_cert_dir
@@ -139,7 +165,8 @@ def cmd_serve(args) -> int:
                       + ("anonymous clients" if flag == "--allow-anonymous" else "unencrypted, unsigned connections"),
                       file=sys.stderr)
     testbed = open_testbed(plant, args.controller, args.rate, args.udp, watchdog, record=args.record is not None,
-                           allow_remote=args.allow_remote, opcua=options)
+                           allow_remote=args.allow_remote, opcua=options, udp_key=udp_key,
+                           udp_allow=tuple(args.udp_allow or ()))
     session = testbed.session
     # Ctrl-C, SIGTERM and SIGHUP (raised here as KeyboardInterrupt, see moldosc.cli.main) end the session
     # the same way as --duration: the loop stops and the recording is written.
@@ -186,6 +213,10 @@ def register(sub) -> None:
     output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True)
     e.set_defaults(func=cmd_fmu_export)
 
+    p = sub.add_parser("udpkey", help="make a key for the UDP fast path's authenticated packets (mode 0600)")
+    p.add_argument("file", metavar="FILE", help="the key file to make (never replaced)")
+    p.set_defaults(func=cmd_udpkey)
+
     p = sub.add_parser("opcua", help="administer the OPC UA server: its users and the client certificates it trusts")
     admin = p.add_subparsers(dest="opcua_command", required=True, metavar="ACTION")
     a = admin.add_parser("adduser", help="add an account to a users file, its password kept as an scrypt key "
@@ -213,6 +244,10 @@ def register(sub) -> None:
     p.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
                    help="step rate, at least 10, at most what one step's measured cost allows (default 1000)")
     p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")
+    p.add_argument("--udp-key", metavar="FILE", help="authenticate the UDP packets (version 2, HMAC-SHA256) with "
+                   "this key (`moldosc udpkey FILE`); needed beyond loopback")
+    p.add_argument("--udp-allow", type=_addresses, metavar="ADDR,...",
+                   help="read UDP packets only from these source addresses")
     p.add_argument("--opcua", metavar="ENDPOINT", help="serve OPC UA, e.g. opc.tcp://127.0.0.1:4840/moldosc/")
     p.add_argument("--users", metavar="FILE", help="OPC UA accounts, name:role:key per line (`moldosc opcua adduser`; "
                    "else $MOLDOSC_OPCUA_USERS)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import json
 import math
 import os
@@ -176,13 +177,16 @@ class RealtimeSession:
     spec: RunSpec
 
     def status(self) -> dict:
-        return self.realtime.status()
+        """The loop's status; its packet counters hold the kernel's drops too (``kernel_drops``)."""
+        status = self.realtime.status()
+        status["packets"]["kernel_drops"] = kernel_drops(self.realtime.udp_address)
+        return status
 
     def stop(self) -> dict:
         """Stops the loop; returns the final status."""
         self.realtime.pause()
         time.sleep(0.01)
-        status = self.realtime.status()
+        status = self.status()
         self.realtime.stop()
         return status
 
@@ -206,7 +210,8 @@ class RealtimeSession:
 
 def start_session(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0,
                   udp: str | None = None, watchdog_s: float = 0.02, record: bool = False,
-                  allow_remote: bool = False, running: bool = True) -> RealtimeSession:
+                  allow_remote: bool = False, running: bool = True, udp_key: bytes | None = None,
+                  udp_allow: tuple[str, ...] = ()) -> RealtimeSession:
     """Build the plant (mold mass matched, filters designed) and start its loop.
 
     ``controller="external"``: the valve command comes from clients; after
@@ -214,7 +219,10 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     load, until commands resume. ``running=False`` leaves the loop paused
     (``session.realtime.start()`` starts it). ``udp`` is ``HOST:PORT``
     (:func:`~moldosc.serve.endpoints.parse_udp`; port 0 picks a free one,
-    read back from ``session.realtime.udp_address``).
+    read back from ``session.realtime.udp_address``). ``udp_key`` (32 bytes,
+    :func:`~moldosc.serve.packets.load_key`): only authenticated packets are
+    commands, and measurements are signed; a UDP address other than loopback
+    needs one. ``udp_allow``: the only source addresses whose packets are read.
 
     Raises
     ------
@@ -230,6 +238,12 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     check_timing(rate_hz, watchdog_s, external)
     # Port 0 (any free port) is for callers that read the address back, as tests do.
     endpoint, _ = check_endpoints(udp, None, allow_remote, any_port=True)
+    if endpoint is not None and not endpoint.loopback and udp_key is None:
+        # Unauthenticated, anyone who can send a datagram there takes the valve (and one spoofed packet makes
+        # the plant send measurements wherever it says, every step).
+        raise ConfigError(f"udp = {udp!r}: a UDP fast path beyond loopback needs authenticated packets: give "
+                          "--udp-key FILE (`moldosc udpkey FILE` makes one)", key="udp")
+    allowed = [allowed_address(a) for a in udp_allow]
     plant = plant.with_section("operation", control_rate=rate_hz, timing="discrete")
     try:
         prepared = prepare(plant, controller=EXTERNAL_CONTROLLER if external else controller, batch=False)
@@ -240,7 +254,7 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     address = None if endpoint is None else endpoint.socket_address
     try:
         realtime = _core.Realtime(sim, external=external, watchdog_s=watchdog_s, udp=address, record=record,
-                                  record_limit=RECORD_LIMIT)
+                                  record_limit=RECORD_LIMIT, key=udp_key, allow=allowed)
     except RuntimeError:
         # The port was free when checked; if it was taken since, say so as that check does.
         if endpoint is not None:
@@ -251,12 +265,43 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     return RealtimeSession(prepared.plant, controller, realtime, time.time(), prepared.spec)
 
 
+def allowed_address(text: str) -> str:
+    """An IP address of the UDP allow-list, in its normal form (brackets of IPv6 dropped)."""
+    try:
+        return str(ipaddress.ip_address(text.strip().strip("[]")))
+    except ValueError:
+        raise ConfigError(f"udp_allow: {text!r} is not an IP address (e.g. 192.168.10.7 or ::1)",
+                          key="udp_allow") from None
+
+
+def kernel_drops(address: str | None) -> int | None:
+    """Datagrams the kernel dropped for the socket bound to ``address`` (its receive buffer was full), from
+    ``/proc/net/udp``/``udp6``; None where unknown (another system, or no socket)."""
+    if address is None:
+        return None
+    port = int(address.rsplit(":", 1)[1])
+    found = None
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table, encoding="ascii") as f:
+                next(f, None)
+                for line in f:
+                    fields = line.split()
+                    if len(fields) >= 13 and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                        found = (found or 0) + int(fields[-1])
+        except (OSError, ValueError):
+            continue
+    return found
+
+
 def status_line(status: dict) -> str:
     p = status["packets"]
-    rejected = p["truncated"] + p["malformed"] + p["out_of_range"] + p["duplicate"] + p["stale"]
+    rejected = (p["truncated"] + p["malformed"] + p["out_of_range"] + p["duplicate"] + p["stale"]
+                + p["unauthenticated"] + p["not_allowed"])
     stalls = f"stalls {status['stalls']} ({status['stalled_s']:.3f} s lost)  " if status["stalls"] else ""
     return (f"t = {status['sim_time_s']:9.3f} s  steps {status['steps']}  late {status['late_steps']}  "
             f"lateness p99.9 {1e6 * status['lateness_p999_s']:.0f} µs, "
             f"worst {1e6 * status['lateness_worst_s']:.0f} µs  "
             f"watchdog {'TRIPPED' if status['watchdog_tripped'] else 'ok'} ({status['watchdog_trips']} trips)  "
-            f"{stalls}packets in {p['received']} applied {p['applied']} rejected {rejected} out {p['sent']}")
+            f"{stalls}packets in {p['received']} applied {p['applied']} rejected {rejected} out {p['sent']}"
+            + (f" dropped by the kernel {p['kernel_drops']}" if p.get("kernel_drops") else ""))
