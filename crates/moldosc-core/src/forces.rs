@@ -79,3 +79,75 @@ impl ForceElement for SpringDamper {
         -self.stiffness * position - self.damping * velocity
     }
 }
+
+/// The cylinder's mechanical end stops: a stiff, damped contact that the
+/// piston meets at `±position` \[m\] (inside the half stroke, where the
+/// chamber model ends), so that a command that drives it there leaves it
+/// resting on a stop instead of ending the simulation. In contact, `F =
+/// −k δ − c ẋ` with `δ` the depth beyond the stop \[N/m, N·s/m\]; a contact
+/// pushes and never pulls (the force is clipped at 0 as the piston leaves).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EndStops {
+    pub position: f64,
+    pub stiffness: f64,
+    pub damping: f64,
+}
+
+impl EndStops {
+    /// How deep the piston is in a stop \[m\] (0 off them; negative at the retracted one).
+    pub fn depth(&self, position: f64) -> f64 {
+        if position > self.position {
+            position - self.position
+        } else if position < -self.position {
+            position + self.position
+        } else {
+            0.0
+        }
+    }
+}
+
+impl ForceElement for EndStops {
+    fn name(&self) -> &str {
+        "end stops"
+    }
+    fn site(&self) -> Site {
+        Site::Piston
+    }
+    fn kind(&self) -> ForceKind {
+        ForceKind::Nonlinear {
+            stiffness_bound: self.stiffness,
+            damping_bound: self.damping,
+        }
+    }
+    fn force(&self, _time: f64, position: f64, velocity: f64) -> f64 {
+        let depth = self.depth(position);
+        if depth == 0.0 {
+            return 0.0;
+        }
+        let push = -self.stiffness * depth - self.damping * velocity;
+        if depth > 0.0 {
+            push.min(0.0)
+        } else {
+            push.max(0.0)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_end_stop_pushes_back_in_contact_and_never_pulls() {
+        let stops = EndStops { position: 0.01, stiffness: 1e8, damping: 1e5 };
+        assert_eq!(stops.force(0.0, 0.0099, 5.0), 0.0);
+        assert_eq!(stops.force(0.0, -0.0099, -5.0), 0.0);
+        // 0.1 mm deep, at rest: the spring alone; moving in: the damper adds.
+        assert!((stops.force(0.0, 0.0101, 0.0) + 1e4).abs() < 1e-6);
+        assert!((stops.force(0.0, 0.0101, 0.1) + 2e4).abs() < 1e-6);
+        assert!((stops.force(0.0, -0.0101, 0.0) - 1e4).abs() < 1e-6);
+        // Leaving fast, the damper would pull: the contact lets go instead.
+        assert_eq!(stops.force(0.0, 0.0101, -1.0), 0.0);
+        assert_eq!(stops.force(0.0, -0.0101, 1.0), 0.0);
+    }
+}

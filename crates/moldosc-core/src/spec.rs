@@ -12,11 +12,14 @@
 //! The spec is the *prepared* run: the mold mass already matched, the filter
 //! phases already designed. Preparation (design) lives above the core.
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use crate::beam::{self, FdScheme};
 use crate::control::registry::{law_kind, EXTERNAL};
 use crate::error::{Error, Result};
+use crate::forces::EndStops;
 use crate::params::{BeamParams, ServoParams};
 use crate::plant::Plant;
 use crate::reference::{FrequencySchedule, Oscillation, Probe, Reference};
@@ -56,6 +59,21 @@ pub struct PlantSpec {
     pub servo: ServoParams,
     /// Second-order spool (false: the spool follows the command at once).
     pub spool_dynamics: bool,
+    /// The cylinder's end stops (None: the run ends where the piston reaches the chamber ends).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end_stops: Option<EndStopSpec>,
+}
+
+/// The end stops' contact (see [`crate::forces::EndStops`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EndStopSpec {
+    /// Where the piston meets a stop, `±position_m` \[m\], inside the half stroke.
+    pub position_m: f64,
+    /// Contact stiffness \[N/m\].
+    pub stiffness_n_per_m: f64,
+    /// Contact damping \[N·s/m\].
+    pub damping_n_s_per_m: f64,
 }
 
 /// When the law acts.
@@ -229,7 +247,15 @@ impl SimulationSpec {
         let p = &self.plant;
         let scheme = FdScheme::from_name(&p.scheme)?;
         let beam = beam::finite_difference(p.beam, p.n, scheme)?;
-        Ok(Plant::new(beam, Servo::new(p.servo)?, p.spool_dynamics))
+        let plant = Plant::new(beam, Servo::new(p.servo)?, p.spool_dynamics);
+        match p.end_stops {
+            Some(s) => plant.with_force(Arc::new(EndStops {
+                position: s.position_m,
+                stiffness: s.stiffness_n_per_m,
+                damping: s.damping_n_s_per_m,
+            })),
+            None => Ok(plant),
+        }
     }
 
     /// Where the command comes from, through the law registry.
@@ -318,6 +344,38 @@ impl SimulationSpec {
         }
         let nyquist = 0.5 * c.rate_hz;
         let half_stroke = self.plant.servo.half_stroke;
+        if let Some(stops) = &self.plant.end_stops {
+            let servo = &self.plant.servo;
+            if self.solver.integrator == crate::simulation::MODAL_ETD2 {
+                // Measured against rk4 (tests/doors.rs): the modal step takes the stiff contact explicitly on
+                // the kept modes; it was unstable at a step the linear mechanics allow, and once stable it
+                // misplaced the resting depth by ~20 %.
+                return Err(spec_error("solver.integrator", format!(
+                    "{}: end stops need rk4 (the modal step does not resolve the stiff contact)",
+                    crate::simulation::MODAL_ETD2)));
+            }
+            if !(stops.position_m > 0.0 && stops.position_m < half_stroke) {
+                return Err(spec_error("plant.end_stops.position_m", format!(
+                    "{} m: must lie inside the half stroke plant.servo.half_stroke = {half_stroke} m",
+                    stops.position_m)));
+            }
+            positive("plant.end_stops.stiffness_n_per_m", stops.stiffness_n_per_m, "N/m")?;
+            if !(stops.damping_n_s_per_m.is_finite() && stops.damping_n_s_per_m >= 0.0) {
+                return Err(spec_error("plant.end_stops.damping_n_s_per_m", format!(
+                    "{}: must be a finite number of N·s/m ≥ 0", stops.damping_n_s_per_m)));
+            }
+            // The most the servo can push (the full pressure difference on the piston), with the weight it
+            // holds at rest: pressed onto a stop by both, the piston must stay short of the chamber ends, where
+            // the model ends. The weight is bounded by the servo's own limit (the plant refuses a heavier one).
+            let force = 2.0 * servo.piston_area * (servo.supply_pressure - servo.tank_pressure).abs();
+            let depth = force / stops.stiffness_n_per_m;
+            if stops.position_m + depth >= half_stroke {
+                return Err(spec_error("plant.end_stops.stiffness_n_per_m", format!(
+                    "{} N/m: the servo's largest force {force:.0} N presses the piston {depth:.3e} m into a stop at \
+                     {} m, beyond the half stroke {half_stroke} m; a stiffer stop or one further in",
+                    stops.stiffness_n_per_m, stops.position_m)));
+            }
+        }
         for (i, f) in c.filters.iter().enumerate() {
             let key = |field: &str| format!("controller.filters[{i}].{field}");
             positive(&key("frequency_hz"), f.frequency_hz, "Hz")?;

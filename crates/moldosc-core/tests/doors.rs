@@ -6,7 +6,9 @@ use std::f64::consts::TAU;
 use moldosc_core::control::{Command, ControlLaw, DiscreteLaw, FeedbackLaw, Measured};
 use moldosc_core::integrate::{Integrator, OdeSystem};
 use moldosc_core::simulation::{Control, Sample};
-use moldosc_core::spec::{ControllerSpec, FilterSpec, PlantSpec, ReferenceSpec, SolverSpec, StartSpec, Timing};
+use moldosc_core::spec::{
+    ControllerSpec, EndStopSpec, FilterSpec, PlantSpec, ReferenceSpec, SolverSpec, StartSpec, Timing,
+};
 use moldosc_core::{Error, Result, SimulationSpec};
 
 mod common;
@@ -22,6 +24,7 @@ fn testbed_spec(kind: &str) -> SimulationSpec {
             n: 20,
             servo: spec_servo(),
             spool_dynamics: true,
+            end_stops: None,
         },
         controller: ControllerSpec {
             kind: kind.into(),
@@ -279,4 +282,41 @@ fn an_integrator_added_through_the_door_converges_at_its_declared_order() {
         let slope = (pair[0] / pair[1]).log2();
         assert!((slope - f64::from(heun.order())).abs() < 0.1, "observed order {slope:.3} ({errors:?})");
     }
+}
+
+
+#[test]
+fn a_piston_driven_into_its_end_stop_rests_on_it_instead_of_ending_the_run() {
+    // The valve held fully open: without stops the run ends where the chamber model ends (the error offline
+    // studies keep); with them the piston comes to rest on the stop, pressed in by at most the servo's largest
+    // force over the contact stiffness.
+    let mut spec = testbed_spec("none");
+    let servo = spec.plant.servo;
+    let limit = servo.spool_limit;
+    let run = |spec: &SimulationSpec| -> Result<Vec<Sample>> {
+        let mut sim = spec.build()?;
+        sim.set_command(limit)?;
+        let mut out = Vec::new();
+        sim.run(4000, |s| out.push(*s))?;
+        Ok(out)
+    };
+    assert!(matches!(run(&spec), Err(Error::OutOfStroke { .. })));
+    let position = 0.98 * servo.half_stroke;
+    let stiffness = 7e8;
+    spec.plant.end_stops = Some(EndStopSpec { position_m: position, stiffness_n_per_m: stiffness, damping_n_s_per_m: 3e5 });
+    // The modal step does not resolve the stiff contact: refused, naming the integrator.
+    assert!(matches!(spec.build().err(), Some(Error::Spec { key, .. }) if key == "solver.integrator"));
+    spec.solver.integrator = "rk4".into();
+    let out = run(&spec).expect("the piston is held by its stop");
+    // From 0.5 s on (the approach done) the piston stays on the stop: pressed in by the full pressure
+    // difference and the weight it holds (less than that force: the servo holds it), so less than twice
+    // A (P_s − P_t) / k, and never back off it or through to the chamber end.
+    let force = servo.piston_area * (servo.supply_pressure - servo.tank_pressure);
+    for s in &out[1000..] {
+        let depth = s.plant.piston - position;
+        assert!(depth > 0.0 && depth < 2.0 * force / stiffness, "t = {} s: depth {depth} m", s.time);
+    }
+    // A stop that the servo could press the piston through to the chamber end is refused, naming its key.
+    spec.plant.end_stops = Some(EndStopSpec { position_m: position, stiffness_n_per_m: 1e3, damping_n_s_per_m: 0.0 });
+    assert!(matches!(spec.build().err(), Some(Error::Spec { key, .. }) if key == "plant.end_stops.stiffness_n_per_m"));
 }
