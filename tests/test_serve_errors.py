@@ -239,6 +239,8 @@ BAD_USERS = [
     (b"alice:viewer:$scrypt$ln=30,r=8,p=1$AAAAAAAAAAAAAAAAAAAAAA$AAAAAAAAAAAAAAAAAAAAAA\n",
      "line 1: the password key is malformed (scrypt ln = 30: allowed 10 to 20)"),
     (b"alice:viewer:$scrypt$ln=15,r=8,p=1$short$AAAAAAAAAAAAAAAAAAAAAA\n", "line 1: the password key is malformed"),
+    (b"alice:viewer:$scrypt$ln=20,r=16,p=1$AAAAAAAAAAAAAAAAAAAAAA$AAAAAAAAAAAAAAAAAAAAAA\n",
+     "take 2048 MiB a login; allowed 256 MiB"),
 ]
 
 

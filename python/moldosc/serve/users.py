@@ -59,6 +59,9 @@ SCRYPT_LN, SCRYPT_R, SCRYPT_P = 15, 8, 1
 #: gigabytes (the file is the operator's, but a wrong one should not stall the server).
 _SCRYPT_LIMITS = {"ln": (10, 20), "r": (1, 16), "p": (1, 4)}
 _SCRYPT_KEY_BYTES = 32
+#: The most memory one login's key derivation may take (128 · r · 2**ln bytes): a few logins at once must not
+#: take the machine's memory from the real-time loop.
+_SCRYPT_MAX_MEMORY = 256 << 20
 
 _HASHED = re.compile(r"^([A-Za-z0-9_-]+):\$scrypt\$(.*)$")
 _PARAMS = re.compile(r"^ln=(\d+),r=(\d+),p=(\d+)\$([A-Za-z0-9+/]+)\$([A-Za-z0-9+/]+)$")
@@ -104,6 +107,9 @@ def _scrypt_parts(text: str) -> tuple[int, int, int, bytes, bytes]:
         low, high = _SCRYPT_LIMITS[name]
         if not low <= value <= high:
             raise ValueError(f"scrypt {name} = {value}: allowed {low} to {high}")
+    if 128 * r << ln > _SCRYPT_MAX_MEMORY:
+        raise ValueError(f"scrypt ln = {ln}, r = {r} take {128 * r << ln >> 20} MiB a login; allowed "
+                         f"{_SCRYPT_MAX_MEMORY >> 20} MiB")
     try:
         salt, key = _unb64(match.group(4)), _unb64(match.group(5))
     except ValueError:
