@@ -392,3 +392,69 @@ def test_a_key_file_is_made_private_and_a_remote_fast_path_needs_one(tmp_path, c
     assert "a UDP fast path beyond loopback needs authenticated packets: give --udp-key" in capsys.readouterr().err
     assert main(["serve", "nucor-testbed", "--controller", "p", "--udp-key", str(path), "--duration", "1"]) == 2
     assert "--udp-key applies to the UDP fast path" in capsys.readouterr().err
+
+
+def test_a_recording_streams_to_disk_and_a_killed_server_keeps_all_but_its_last_second(tmp_path):
+    """Before, the recording was held in memory and written at the end: a SIGKILL, a crash or a second signal
+    lost it, and it was silently cut at 50 M samples. It is now appended every second to NAME.*.part.h5 (HDF5,
+    SWMR, flushed) and renamed into place at the end."""
+    import signal
+    import subprocess
+    import sys
+
+    import h5py
+
+    target = tmp_path / "run.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "serve", "nucor-testbed", "--controller", "p",
+                             "--duration", "30", "--record", str(target)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob("run.*.part.h5")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(3.5)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)
+    (part,) = tmp_path.glob("run.*.part.h5")
+    assert not target.exists()
+    # The writer died with the file open: a SWMR reader (and so `moldosc diagnose`) reads it to its last flush.
+    with h5py.File(part, "r", swmr=True) as f:
+        assert f["signals/piston"].attrs["unit"] == "m" and "spec" in f.attrs
+    from moldosc.recordings import read_recording
+
+    t = read_recording(part).get("time", "time")
+    assert t.size >= 2000 and np.all(np.diff(t) > 0), t.size  # at least 2 s of the 3.5 kept at 1 kHz
+
+
+def test_a_recording_that_meets_a_full_disk_says_where_what_it_kept_is(tmp_path, monkeypatch):
+    import h5py
+
+    from moldosc.errors import OutputError
+    from moldosc.serve.recording import RecordingStream
+
+    class Loop:
+        def __init__(self):
+            self.calls = 0
+
+        def take_recording(self):
+            self.calls += 1
+            return np.full((2, 100), float(self.calls))
+
+    loop = Loop()
+    stream = RecordingStream(tmp_path / "r.h5", loop, {"time": "s", "piston": "m"}, {"controller": "p"})
+    stream._append()
+    real = h5py.Dataset.resize
+
+    def full(self, size):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(h5py.Dataset, "resize", full)
+    with pytest.raises(OutputError, match=r"No space left on device; the samples written until then are in "
+                                          r".*\.part\.h5"):
+        stream.close({"steps": 300})
+    monkeypatch.setattr(h5py.Dataset, "resize", real)
+    (part,) = tmp_path.glob("r.*.part.h5")
+    with h5py.File(part, "r") as f:
+        assert f["signals/time"].shape == (100,)
+    assert not (tmp_path / "r.h5").exists()

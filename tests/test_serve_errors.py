@@ -174,8 +174,9 @@ BAD_TIMES = [
     (["--udp", "127.0.0.1:5005", "--watchdog", "30", "--duration", "10"],
      "--watchdog: watchdog_s = 30 s is longer than the session (duration = 10 s)"),
     (["--controller", "p", "--duration", "1e-9"], "--duration: duration = 1e-09: must be at least one step (0.001 s"),
-    (["--controller", "p", "--duration", "1e6", "--record", "r.h5"],
-     "--duration: duration = 1e+06: a recording keeps at most 50000000 steps"),
+    # The recording streams to disk: its bound is the disk's (7.2 TB for 10⁸ s at 1 kHz).
+    (["--controller", "p", "--duration", "1e8", "--record", "r.h5"],
+     "--record: the file of a recording of 1e+08 s at rate_hz = 1000 needs up to"),
 ]
 
 

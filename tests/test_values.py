@@ -263,13 +263,12 @@ def test_condition_frequencies_the_loop_and_the_probe_cannot_resolve_are_refused
     assert "at least 0.46 Hz" in _error(capsys, ["condition", "nucor-testbed", "--frequency", "0.1"])
 
 
-def test_a_recording_the_memory_or_the_disk_cannot_hold_is_refused_before_the_session(capsys, monkeypatch, tmp_path):
+def test_a_recording_the_disk_cannot_hold_is_refused_before_the_session(capsys, monkeypatch, tmp_path):
+    """The recording streams to disk (a second of samples in memory), so only the disk bounds it."""
     from moldosc.serve import server
 
     monkeypatch.setattr(limits, "available_memory", lambda: 10**6)
-    assert "--duration: a recording of 10 s at rate_hz = 1000 needs 0.00216 GB, more than the 0.001 GB" in _error(
-        capsys, ["serve", "nucor-testbed", "--controller", "p", "--duration", "10", "--record", str(tmp_path / "r.h5")])
-    monkeypatch.setattr(limits, "available_memory", lambda: None)
+    server.check_recording(tmp_path / "r.h5", 1000.0, 10.0)  # 0.72 MB of samples, 1 MB of memory: fine
 
     class Full:
         f_bavail, f_frsize = 10, 4096

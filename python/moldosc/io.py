@@ -39,8 +39,8 @@ from moldosc.errors import ConfigError, OutputError
 from moldosc.stopping import checkpoint
 
 __all__ = ["FIGURE_SUFFIXES", "STDOUT", "TEXT_INPUT_BYTES", "atomic_dir", "atomic_path", "atomic_paths",
-           "check_input_file", "check_output_dir", "check_output_path", "check_replaceable", "is_stdout", "write_csv",
-           "write_hdf5", "write_json", "write_text"]
+           "check_input_file", "check_output_dir", "check_output_path", "check_replaceable", "file_mode", "is_stdout",
+           "write_csv", "write_hdf5", "write_json", "write_text"]
 
 #: Figure formats a figure output accepts (matplotlib picks the format from the suffix).
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
@@ -61,7 +61,7 @@ def _umask() -> int:
     return mask
 
 
-def _file_mode() -> int:
+def file_mode() -> int:
     """``0666 & ~umask``: what ``open(..., "w")`` would give a new file."""
     return 0o666 & ~_umask()
 
@@ -226,7 +226,7 @@ def atomic_paths(paths: Sequence[str | os.PathLike]) -> Iterator[list[Path]]:
             temporaries.append(Path(name))
         yield temporaries
         checkpoint()  # a stop that came while writing: nothing is committed
-        mode = _file_mode()
+        mode = file_mode()
         for tmp in temporaries:
             os.chmod(tmp, mode)
         for tmp, target in zip(temporaries, targets):

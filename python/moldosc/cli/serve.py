@@ -131,7 +131,7 @@ def cmd_serve(args) -> int:
     import time as _time
 
     from moldosc.serve.endpoints import check_endpoints
-    from moldosc.serve.server import RECORD_LIMIT, check_recording, check_timing, status_line
+    from moldosc.serve.server import check_recording, check_timing, status_line
     from moldosc.serve.testbed import open_testbed
 
     # Everything that can be refused is, before the plant is built or anything listens.
@@ -168,6 +168,12 @@ def cmd_serve(args) -> int:
                            allow_remote=args.allow_remote, opcua=options, udp_key=udp_key,
                            udp_allow=tuple(args.udp_allow or ()))
     session = testbed.session
+    if args.record is not None:
+        try:
+            session.start_recording(args.record)
+        except BaseException:
+            testbed.stop()
+            raise
     # Ctrl-C, SIGTERM and SIGHUP (raised here as KeyboardInterrupt, see moldosc.cli.main) end the session
     # the same way as --duration: the loop stops and the recording is written.
     try:
@@ -188,10 +194,9 @@ def cmd_serve(args) -> int:
         stopping.clear()
     status = testbed.stop()
     if args.record is not None:
-        print("  writing the recording (a second Ctrl-C abandons it)", flush=True)
+        print("  completing the recording (a second Ctrl-C leaves it as the .part.h5 file beside it)", flush=True)
         session.write_recording(args.record, status)
-        kept = "" if status["steps"] <= RECORD_LIMIT else f" (its first {RECORD_LIMIT} of {status['steps']} steps)"
-        print(f"  recording written to {args.record}{kept}")
+        print(f"  recording written to {args.record} ({status['steps']} steps)")
     if args.json:
         print_json(status)
     if status["error"]:
@@ -261,6 +266,7 @@ def register(sub) -> None:
                         "step (default 0.02, or 2 steps if longer)")
     p.add_argument("--duration", type=positive_float, metavar="S",
                    help="stop after S seconds of wall time (Ctrl-C, SIGTERM or SIGHUP stop it before)")
-    output_argument(p, "--record", "FILE.h5", "write every step to HDF5 when stopped", suffixes=(".h5", ".hdf5"))
+    output_argument(p, "--record", "FILE.h5", "stream every step to HDF5 (as FILE.*.part.h5 while serving)",
+                    suffixes=(".h5", ".hdf5"))
     p.add_argument("--json", action="store_true", help="print the final status as JSON")
     p.set_defaults(func=cmd_serve)

@@ -19,7 +19,7 @@ from moldosc.config import PlantConfig
 from moldosc.engine import RunSpec, core_simulation
 from moldosc.errors import ConfigError
 from moldosc.io import write_hdf5
-from moldosc.limits import check_disk, check_memory
+from moldosc.limits import check_disk
 from moldosc.prepare import prepare
 from moldosc.serve.endpoints import check_bindable, check_endpoints
 from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
@@ -48,7 +48,8 @@ STEP_SHARE = 0.5
 #: Steps timed on a copy of the plant before the loop starts.
 TIMING_STEPS = 200
 
-#: Steps a recording keeps (9 channels of 8 bytes: 3.6 GB in memory).
+#: Samples the loop holds between two appends of the streamed recording (a second is a few thousand; the
+#: bound is for a stream that stopped, whose loop must not fill the memory).
 RECORD_LIMIT = 50_000_000
 
 
@@ -111,10 +112,9 @@ def check_timing(rate_hz: float, watchdog_s: float, external: bool, duration_s: 
     external
         Whether the command comes from outside (the watchdog applies).
     duration_s
-        The session's length, if it has one: at least one step, and with
-        ``record`` no more steps than :data:`RECORD_LIMIT`.
+        The session's length, if it has one: at least one step.
     record
-        Whether every step is recorded.
+        Whether every step is recorded (streamed to disk: no limit but the disk's).
 
     Raises
     ------
@@ -140,29 +140,20 @@ def check_timing(rate_hz: float, watchdog_s: float, external: bool, duration_s: 
     if external and watchdog_s > duration_s:
         raise ConfigError(f"watchdog_s = {watchdog_s:g} s is longer than the session (duration = {duration_s:g} s): "
                           "it could never trip", key="watchdog_s")
-    if record and duration_s * rate_hz > RECORD_LIMIT:
-        raise ConfigError(f"duration = {duration_s:g}: a recording keeps at most {RECORD_LIMIT} steps "
-                          f"({RECORD_LIMIT / rate_hz:.0f} s at rate_hz = {rate_hz:g}); record a shorter session",
-                          key="duration")
-
-
-#: Peak memory per recorded step: the loop's growing buffer (up to twice its samples), the copy handed to
-#: Python, and the HDF5 image built before it is written (measured ~180 B/step at 100 kHz).
-RECORD_BYTES_PER_STEP = 3 * 8 * len(RECORD_CHANNELS)
 
 
 def check_recording(path: str | Path, rate_hz: float, duration_s: float | None) -> None:
-    """Refuse, before the session, a recording the memory or the disk cannot hold.
+    """Refuse, before the session, a recording of ``duration_s`` the disk cannot hold.
 
-    Without ``duration_s`` the session may run until :data:`RECORD_LIMIT` steps.
+    The recording is streamed to disk (:mod:`moldosc.serve.recording`), so its memory is a second of
+    samples; without ``duration_s`` its size is not known, and a disk that fills is reported when it does.
     """
-    steps = RECORD_LIMIT if duration_s is None else min(RECORD_LIMIT, duration_s * rate_hz)
-    span = f"{steps / rate_hz:.4g} s at rate_hz = {rate_hz:g}" + (" (its longest: no --duration)"
-                                                                 if duration_s is None else "")
-    hint = "record a shorter session (--duration)"
-    check_memory(steps * RECORD_BYTES_PER_STEP, f"a recording of {span}", hint, key="duration")
+    if duration_s is None:
+        return
+    steps = duration_s * rate_hz
     folder = Path(os.path.abspath(os.fspath(path))).parent
-    check_disk(folder, steps * 8 * len(RECORD_CHANNELS), f"the file of a recording of {span}", hint, key="record")
+    check_disk(folder, steps * 8 * len(RECORD_CHANNELS), f"the file of a recording of {duration_s:g} s at "
+               f"rate_hz = {rate_hz:g}", "record a shorter session (--duration)", key="record")
 
 
 @dataclasses.dataclass
@@ -180,6 +171,8 @@ class RealtimeSession:
         """The loop's status; its packet counters hold the kernel's drops too (``kernel_drops``)."""
         status = self.realtime.status()
         status["packets"]["kernel_drops"] = kernel_drops(self.realtime.udp_address)
+        stream = getattr(self, "_stream", None)
+        status["recording_error"] = None if stream is None else stream.failure
         return status
 
     def stop(self) -> dict:
@@ -190,8 +183,20 @@ class RealtimeSession:
         self.realtime.stop()
         return status
 
+    def start_recording(self, path: str | Path) -> None:
+        """Stream every recorded sample to ``path`` while the session runs
+        (:class:`~moldosc.serve.recording.RecordingStream`); :meth:`write_recording` completes it."""
+        from moldosc.serve.recording import RecordingStream
+
+        self._stream = RecordingStream(path, self.realtime, RECORD_CHANNELS, {
+            "config": self.plant.model_dump_json(), "controller": self.controller, "spec": self.spec.to_json()})
+
     def write_recording(self, path: str | Path, status: dict) -> Path:
-        """Every recorded sample to HDF5 (``/signals/NAME`` with units), atomically."""
+        """Every recorded sample to HDF5 (``/signals/NAME`` with units), atomically: the stream
+        :meth:`start_recording` began completed and put in place, or, without one, all at once."""
+        stream = getattr(self, "_stream", None)
+        if stream is not None:
+            return stream.close(status)
         data = self.realtime.take_recording()
 
         def build(f) -> None:
@@ -304,4 +309,5 @@ def status_line(status: dict) -> str:
             f"worst {1e6 * status['lateness_worst_s']:.0f} µs  "
             f"watchdog {'TRIPPED' if status['watchdog_tripped'] else 'ok'} ({status['watchdog_trips']} trips)  "
             f"{stalls}packets in {p['received']} applied {p['applied']} rejected {rejected} out {p['sent']}"
-            + (f" dropped by the kernel {p['kernel_drops']}" if p.get("kernel_drops") else ""))
+            + (f" dropped by the kernel {p['kernel_drops']}" if p.get("kernel_drops") else "")
+            + (f"  RECORDING STOPPED: {status['recording_error']}" if status.get("recording_error") else ""))
