@@ -4,6 +4,8 @@
 # changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+FMU_TRIPLE=x86_64-unknown-linux-gnu
+FMU_GLIBC=2.17
 if ! command -v cargo >/dev/null 2>&1; then
     echo "moldosc setup: cargo (Rust) is required: https://rustup.rs" >&2
     exit 1
@@ -21,7 +23,8 @@ fi
 VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" \
     .venv/bin/maturin develop --release --quiet 2>&1 | grep -v -E "^(📦|✏️|🛠|🔗|🐍)|Requirement already satisfied" || true
 .venv/bin/python -c "import moldosc" || { echo "moldosc setup: the extension did not build" >&2; exit 1; }
-# The FMU's shared library (moldosc fmu export packs it).
-cargo build --release --quiet -p moldosc-fmu
+# The FMU's shared library (moldosc fmu export packs it), linked by zig against glibc 2.17 (the manylinux2014
+# baseline: RHEL 7 and everything since), so that an importer on an older distribution than this one loads it.
+PATH="$PWD/.venv/bin:$PATH" cargo zigbuild --release --quiet -p moldosc-fmu --target "$FMU_TRIPLE.$FMU_GLIBC"
 mkdir -p python/moldosc/fmu_binaries/linux64
-cp -f target/release/libmoldosc_plant.so python/moldosc/fmu_binaries/linux64/moldosc_plant.so
+cp -f "target/$FMU_TRIPLE/release/libmoldosc_plant.so" python/moldosc/fmu_binaries/linux64/moldosc_plant.so

@@ -317,3 +317,23 @@ def test_the_valve_input_starts_at_the_holding_command(exported, tmp_path):
     assert abs(slave.getReal([vr["x_p"]])[0]) < 1e-9, "1 s with u left alone: the piston is where it started"
     slave.terminate()
     slave.freeInstance()
+
+
+def test_the_binary_needs_no_glibc_newer_than_2_17(exported, tmp_path):
+    """The FMU's library is linked against the glibc 2.17 baseline (zig, `scripts/setup.sh`): before, it needed
+    2.35 and did not load on Debian 11, Ubuntu 20.04 or RHEL 8/9. Every versioned glibc symbol it imports
+    (objdump -T) is at most GLIBC_2.17."""
+    import re
+    import shutil
+    import subprocess
+    import zipfile
+
+    if shutil.which("objdump") is None:
+        pytest.skip("objdump (binutils) is needed to read the library's symbol versions")
+    with zipfile.ZipFile(exported["nucor-testbed", "none"]) as fmu:
+        library = tmp_path / "moldosc_plant.so"
+        library.write_bytes(fmu.read("binaries/linux64/moldosc_plant.so"))
+    table = subprocess.run(["objdump", "-T", str(library)], capture_output=True, text=True, check=True).stdout
+    versions = {tuple(int(p) for p in v.split(".")) for v in re.findall(r"GLIBC_([0-9.]+)", table)}
+    assert versions and max(versions) <= (2, 17), sorted(versions)
+    assert "fmi2DoStep" in table
