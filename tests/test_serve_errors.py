@@ -390,3 +390,34 @@ def test_adduser_keeps_passwords_as_scrypt_keys_in_a_private_file(tmp_path, caps
 
 def stat_mode(path) -> int:
     return os.stat(path).st_mode & 0o777
+
+
+def test_realtime_scheduling_is_applied_or_refused_with_what_it_needs(capsys, tmp_path):
+    """`--realtime`: the loop's thread under SCHED_FIFO 50 (on `--cpu N`) with the memory locked, shown in the
+    status; where the system does not allow it, one line saying what it needs (never a silent fallback)."""
+    import shutil
+    import subprocess
+    import sys
+
+    _refusal(capsys, ["--controller", "p", "--duration", "1", "--cpu", "0"], "--cpu applies with --realtime")
+    _refusal(capsys, ["--controller", "p", "--duration", "1", "--realtime", "--cpu", "4096"],
+             "cpu = 4096: must be a CPU of this machine")
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        pytest.skip("needs root (to have the privilege) and setpriv (to run without it)")
+    from moldosc.config import load_preset
+    from moldosc.serve.server import start_session
+
+    session = start_session(load_preset("nucor-testbed"), "p", 1000.0, realtime_priority=50, cpu=0)
+    try:
+        assert session.status()["scheduling"] == "SCHED_FIFO 50"
+    finally:
+        session.stop()
+    command = [sys.executable, "-m", "moldosc.cli", "serve", "nucor-testbed", "--controller", "p", "--duration", "1",
+               "--realtime"]
+    run = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", *command],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                         env={**os.environ, "HOME": str(tmp_path)})
+    assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
+    (line,) = run.stderr.strip().splitlines()
+    assert line.startswith("moldosc serve: error: --realtime: cannot lock the memory") or "SCHED_FIFO" in line, line
+    assert "leave --realtime out" in line

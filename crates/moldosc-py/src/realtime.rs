@@ -11,7 +11,11 @@ use pyo3::types::PyDict;
 use crate::simulation::{snapshot_from_dict, snapshot_to_dict, PySimulation};
 
 fn err(e: RealtimeError) -> PyErr {
-    PyRuntimeError::new_err(e.to_string())
+    match e {
+        // What the system refused of what the user asked for (`--realtime`, `--cpu`): a parameter error.
+        RealtimeError::Scheduling(text) => crate::errors::ParameterError::new_err(text),
+        other => PyRuntimeError::new_err(other.to_string()),
+    }
 }
 
 #[pyclass(name = "Realtime", module = "moldosc._core")]
@@ -34,6 +38,7 @@ fn status_dict<'py>(py: Python<'py>, s: &Status) -> PyResult<Bound<'py, PyDict>>
     d.set_item("stalled_s", s.stalled_s)?;
     d.set_item("sim_time_s", s.sim_time)?;
     d.set_item("error", s.error.clone())?;
+    d.set_item("scheduling", s.scheduling.clone())?;
     let p = &s.packets;
     let packets = PyDict::new(py);
     for (k, v) in [
@@ -63,7 +68,8 @@ impl PyRealtime {
     /// `key`: 32 bytes; then only authenticated (version 2) packets are commands. `allow`: the only source
     /// addresses read (empty: any).
     #[new]
-    #[pyo3(signature = (simulation, *, external, watchdog_s=0.02, udp=None, record=false, record_limit=50_000_000, key=None, allow=Vec::new()))]
+    /// `realtime_priority`: SCHED_FIFO at that priority for the loop's thread, `cpu` its CPU, the memory locked.
+    #[pyo3(signature = (simulation, *, external, watchdog_s=0.02, udp=None, record=false, record_limit=50_000_000, key=None, allow=Vec::new(), realtime_priority=None, cpu=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         simulation: &PySimulation,
@@ -74,6 +80,8 @@ impl PyRealtime {
         record_limit: usize,
         key: Option<Vec<u8>>,
         allow: Vec<String>,
+        realtime_priority: Option<i32>,
+        cpu: Option<usize>,
     ) -> PyResult<Self> {
         let sim = simulation.inner.clone();
         let udp = match udp {
@@ -99,6 +107,7 @@ impl PyRealtime {
             udp,
             key,
             allow,
+            scheduling: realtime_priority.map(|priority| moldosc_rt::scheduling::Scheduling { priority, cpu }),
             record,
             record_limit,
         };

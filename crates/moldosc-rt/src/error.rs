@@ -21,6 +21,9 @@ pub enum RealtimeError {
     Socket(#[source] std::io::Error),
     #[error("cannot start the real-time thread: {0}")]
     Thread(#[source] std::io::Error),
+    /// Real-time scheduling asked for and refused by the system (the message says what it needs).
+    #[error("{0}")]
+    Scheduling(String),
     #[error("the real-time loop has stopped")]
     Stopped,
     #[error("the real-time loop did not answer")]

@@ -5,6 +5,7 @@
 pub mod error;
 pub mod packet;
 pub mod runner;
+pub mod scheduling;
 pub mod stats;
 
 pub use error::RealtimeError;

@@ -25,6 +25,7 @@ use moldosc_core::simulation::{
 };
 
 use crate::error::{RealtimeError, Result};
+use crate::scheduling::{self, Scheduling};
 use crate::packet::{
     decode_command, encode_measurement, encode_measurement_v2, is_newer, Command, Key, Measurement, Rejection,
     FLAG_WATCHDOG, RETIRED_SESSIONS,
@@ -68,6 +69,8 @@ pub struct RealtimeOptions {
     pub key: Option<Key>,
     /// The only source addresses whose packets are read (empty: any).
     pub allow: Vec<IpAddr>,
+    /// Real-time scheduling of the loop's thread and locked memory (None: the system's default).
+    pub scheduling: Option<Scheduling>,
     /// Keep every sample (up to `record_limit`).
     pub record: bool,
     pub record_limit: usize,
@@ -109,6 +112,8 @@ pub struct Status {
     pub sim_time: f64,
     /// Why the loop stopped by itself (the simulation diverged), if it did.
     pub error: Option<String>,
+    /// The loop thread's scheduling policy (`SCHED_FIFO 50`, `SCHED_OTHER`).
+    pub scheduling: String,
 }
 
 enum Request {
@@ -201,10 +206,31 @@ impl Runner {
             fresh: false,
             status: Status::default(),
         };
+        if options.scheduling.is_some() {
+            scheduling::lock_memory()?;
+        }
+        // The thread puts itself under the scheduling asked for before its first step, and says whether it could.
+        let (ready, started) = mpsc::sync_channel(1);
+        let asked = options.scheduling;
         let thread = std::thread::Builder::new()
             .name("moldosc-realtime".into())
-            .spawn(move || worker.run())
+            .spawn(move || {
+                let applied = asked.as_ref().map_or(Ok(()), scheduling::apply).map(|()| scheduling::describe());
+                let refused = applied.is_err();
+                let _ = ready.send(applied);
+                if !refused {
+                    worker.run();
+                }
+            })
             .map_err(RealtimeError::Thread)?;
+        match started.recv() {
+            Ok(Ok(policy)) => lock(&exchange).status.scheduling = policy,
+            Ok(Err(refusal)) => {
+                let _ = thread.join();
+                return Err(refusal);
+            }
+            Err(_) => return Err(RealtimeError::NoAnswer),
+        }
         Ok(Self {
             exchange,
             stop,
@@ -341,6 +367,7 @@ struct Worker {
 
 impl Worker {
     fn run(mut self) {
+        self.status.scheduling = lock(&self.exchange).status.scheduling.clone();
         let period = Duration::from_secs_f64(1.0 / self.options.rate_hz);
         let late = period.mul_f64(LATE_FRACTION);
         let mut origin = Instant::now();

@@ -42,6 +42,8 @@ FLAGS = {
     "udp": "--udp",
     "udp_key": "--udp-key",
     "udp_allow": "--udp-allow",
+    "cpu": "--cpu",
+    "realtime": "--realtime",
     "allow_remote": "--allow-remote",
     "out": "--out",
     "param": "--param",

@@ -18,6 +18,7 @@ from moldosc.cli.common import (
     plant_of,
     positive_float,
     print_json,
+    whole_number,
 )
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
@@ -99,6 +100,10 @@ def cmd_opcua_certs(args) -> None:
               f"{s.uri or '-'}")
 
 
+#: The SCHED_FIFO priority of --realtime: that of the kernel's threaded interrupt handlers (50), which a higher
+#: one could starve (the network's among them), and the one `chrt -f 50` was measured at.
+REALTIME_PRIORITY = 50
+
 #: --watchdog when not given: 20 ms, or two steps where a step is longer.
 DEFAULT_WATCHDOG_S = 0.02
 
@@ -109,6 +114,8 @@ def _refuse_ignored(args) -> None:
                         ("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
         if given and args.opcua is None:
             raise ConfigError(f"{flag} applies to the OPC UA server: give --opcua ENDPOINT with it, or leave it out")
+    if args.cpu is not None and not args.realtime:
+        raise ConfigError("--cpu applies with --realtime: give both, or leave --cpu out")
     for flag, given in (("--udp-key", args.udp_key is not None), ("--udp-allow", bool(args.udp_allow))):
         if given and args.udp is None:
             raise ConfigError(f"{flag} applies to the UDP fast path: give --udp HOST:PORT with it, or leave it out")
@@ -166,7 +173,8 @@ def cmd_serve(args) -> int:
                       file=sys.stderr)
     testbed = open_testbed(plant, args.controller, args.rate, args.udp, watchdog, record=args.record is not None,
                            allow_remote=args.allow_remote, opcua=options, udp_key=udp_key,
-                           udp_allow=tuple(args.udp_allow or ()))
+                           udp_allow=tuple(args.udp_allow or ()),
+                           realtime_priority=REALTIME_PRIORITY if args.realtime else None, cpu=args.cpu)
     session = testbed.session
     if args.record is not None:
         try:
@@ -178,7 +186,8 @@ def cmd_serve(args) -> int:
     # the same way as --duration: the loop stops and the recording is written.
     try:
         udp = session.realtime.udp_address
-        print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz"
+        scheduling = session.status()["scheduling"] + (f" on CPU {args.cpu}" if args.cpu is not None else "")
+        print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz, {scheduling}"
               + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if options else "")
               + "; Ctrl-C stops", flush=True)
         stop_at = None if args.duration is None else _time.monotonic() + args.duration
@@ -261,6 +270,11 @@ def register(sub) -> None:
     p.add_argument("--allow-anonymous", action="store_true", help="OPC UA: accept anonymous clients (warns)")
     p.add_argument("--allow-insecure", action="store_true", help="OPC UA: offer the None security policy (warns)")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback --udp / --opcua addresses")
+    p.add_argument("--realtime", action="store_true",
+                   help=f"run the loop's thread under SCHED_FIFO (priority {REALTIME_PRIORITY}) with the memory "
+                        "locked; needs CAP_SYS_NICE / an rtprio limit, said if missing")
+    p.add_argument("--cpu", type=lambda text: whole_number(text, 0, None), metavar="N",
+                   help="with --realtime: the CPU the loop's thread runs on")
     p.add_argument("--watchdog", type=positive_float, metavar="S",
                    help="external mode: silence after which the valve goes to its safe position, at least one "
                         "step (default 0.02, or 2 steps if longer)")

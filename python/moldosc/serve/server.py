@@ -216,7 +216,8 @@ class RealtimeSession:
 def start_session(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0,
                   udp: str | None = None, watchdog_s: float = 0.02, record: bool = False,
                   allow_remote: bool = False, running: bool = True, udp_key: bytes | None = None,
-                  udp_allow: tuple[str, ...] = ()) -> RealtimeSession:
+                  udp_allow: tuple[str, ...] = (), realtime_priority: int | None = None,
+                  cpu: int | None = None) -> RealtimeSession:
     """Build the plant (mold mass matched, filters designed) and start its loop.
 
     ``controller="external"``: the valve command comes from clients; after
@@ -228,6 +229,9 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     :func:`~moldosc.serve.packets.load_key`): only authenticated packets are
     commands, and measurements are signed; a UDP address other than loopback
     needs one. ``udp_allow``: the only source addresses whose packets are read.
+    ``realtime_priority``: the loop's thread under SCHED_FIFO at that priority
+    (on ``cpu`` if given) and the memory locked; refused, with what it needs,
+    where the system does not allow it.
 
     Raises
     ------
@@ -237,6 +241,13 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
         ``allow_remote``) or taken ``udp``. After: a rate whose step the
         computation cannot keep, or at which the internal loop fails offline.
     """
+    if realtime_priority is not None and not (isinstance(realtime_priority, int) and 1 <= realtime_priority <= 99):
+        raise ConfigError(f"realtime_priority = {realtime_priority!r}: a SCHED_FIFO priority is 1 to 99",
+                          key="realtime")
+    cpus = os.cpu_count() or 1
+    if cpu is not None and (realtime_priority is None or not (isinstance(cpu, int) and 0 <= cpu < cpus)):
+        raise ConfigError(f"cpu = {cpu!r}: " + ("applies with --realtime" if realtime_priority is None else
+                          f"must be a CPU of this machine, 0 to {cpus - 1}"), key="cpu")
     if controller not in CONTROLLERS:
         raise ConfigError(f"controller = {controller!r}: must be one of {', '.join(CONTROLLERS)}", key="controller")
     external = controller == "external"
@@ -259,7 +270,8 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     address = None if endpoint is None else endpoint.socket_address
     try:
         realtime = _core.Realtime(sim, external=external, watchdog_s=watchdog_s, udp=address, record=record,
-                                  record_limit=RECORD_LIMIT, key=udp_key, allow=allowed)
+                                  record_limit=RECORD_LIMIT, key=udp_key, allow=allowed,
+                                  realtime_priority=realtime_priority, cpu=cpu)
     except RuntimeError:
         # The port was free when checked; if it was taken since, say so as that check does.
         if endpoint is not None:

@@ -29,7 +29,8 @@ class Testbed:
 def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0, udp: str | None = None,
                  watchdog_s: float = 0.02, record: bool = False, allow_remote: bool = False,
                  opcua: OpcUaOptions | None = None, udp_key: bytes | None = None,
-                 udp_allow: tuple[str, ...] = ()) -> Testbed:
+                 udp_allow: tuple[str, ...] = (), realtime_priority: int | None = None,
+                 cpu: int | None = None) -> Testbed:
     """Start the loop and its interfaces (see :func:`~moldosc.serve.server.start_session`).
 
     Both endpoints are parsed and checked to be free before the plant is built
@@ -38,7 +39,8 @@ def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: floa
     check_endpoints(udp, None if opcua is None else opcua.endpoint, allow_remote)
     # With OPC UA the loop starts once the server is up (its first start makes a certificate).
     session = start_session(plant, controller, rate_hz, udp, watchdog_s, record=record, allow_remote=allow_remote,
-                            running=opcua is None, udp_key=udp_key, udp_allow=udp_allow)
+                            running=opcua is None, udp_key=udp_key, udp_allow=udp_allow,
+                            realtime_priority=realtime_priority, cpu=cpu)
     if opcua is None:
         return Testbed(session, None)
     server = None
