@@ -196,6 +196,38 @@ def test_bad_calls_and_non_finite_inputs_are_errors_not_crashes(exported, tmp_pa
     slave.freeInstance()
 
 
+def test_inputs_and_experiment_times_outside_what_the_plant_can_do_are_refused(exported, tmp_path):
+    """`u` beyond the spool's travel (`r` beyond the stroke) is fmi2Error and the input keeps its value; a start
+    time too large for a double to resolve the 0.5 ms sample clock (1e300 s), or a stop time before the start,
+    is refused at fmi2SetupExperiment."""
+    log = []
+    slave, vr, _ = _slave(exported["nucor-testbed", "none"], tmp_path / "times", log)
+    for start, stop in ((1e300, None), (1e7, None), (5.0, 1.0)):
+        with pytest.raises(FMICallException):
+            slave.setupExperiment(startTime=start, stopTime=stop)
+    messages = " | ".join(msg for _, msg in log)
+    assert "start time 1e300 s: must be finite and within ±2.2518e6 s" in messages
+    assert "stop time 1 s: must be finite and not before the start time 5 s" in messages
+    slave.setupExperiment(startTime=1e6)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    held = slave.getReal([vr["u"]])[0]
+    with pytest.raises(FMICallException):
+        slave.setReal([vr["u"]], [0.5])
+    assert slave.getReal([vr["u"]])[0] == held
+    assert "u = 0.5 m rejected: beyond the spool's travel" in " | ".join(msg for _, msg in log)
+    slave.doStep(1e6, DT)  # a million seconds in, the clock still takes its steps
+    slave.doStep(1e6 + DT, DT)
+    slave.freeInstance()
+    log.clear()
+    slave, vr, _ = _slave(exported["nucor-testbed", "p"], tmp_path / "reference", log)
+    _start(slave)
+    with pytest.raises(FMICallException):
+        slave.setReal([vr["r"]], [0.02])
+    assert "r = 0.02 m rejected: beyond the piston's half stroke" in " | ".join(msg for _, msg in log)
+    slave.freeInstance()
+
+
 def test_variable_communication_steps_keep_the_controller_clock(exported, tmp_path):
     """Steps of 0.3/0.7 ms against 0.5 ms, a held 1 mm reference: the internal
     2 kHz controller samples on its own grid either way."""

@@ -213,11 +213,11 @@ pub unsafe extern "C" fn fmi2SetupExperiment(
     _tolerance_defined: c_int,
     _tolerance: f64,
     start_time: f64,
-    _stop_time_defined: c_int,
-    _stop_time: f64,
+    stop_time_defined: c_int,
+    stop_time: f64,
 ) -> Fmi2Status {
     with(c, |comp| {
-        let r = comp.instance.setup(start_time);
+        let r = comp.instance.setup(start_time, (stop_time_defined != 0).then_some(stop_time));
         comp.report(r)
     })
 }

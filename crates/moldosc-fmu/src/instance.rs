@@ -1,7 +1,7 @@
 //! One FMU instance: its FMI state machine, parameters, input and the core
 //! simulation it steps. No C types here (see `api.rs`).
 
-use moldosc_core::simulation::{Reference, Simulation, Snapshot};
+use moldosc_core::simulation::{Reference, Simulation, Snapshot, SAMPLE_SNAP};
 
 use crate::config::{ControllerKind, FmuConfig};
 use crate::error::FmuError;
@@ -76,12 +76,24 @@ impl Instance {
         *self = Self::new(self.nominal.clone());
     }
 
-    pub fn setup(&mut self, start_time: f64) -> Result<(), FmuError> {
+    pub fn setup(&mut self, start_time: f64, stop_time: Option<f64>) -> Result<(), FmuError> {
         if self.phase != Phase::Instantiated {
             return Err(refused!("fmi2SetupExperiment is allowed only after instantiation, not in {:?}", self.phase));
         }
-        if !start_time.is_finite() {
-            return Err(refused!("start time {start_time}: must be finite"));
+        // The sample clock snaps a communication time within SAMPLE_SNAP of a period onto the sample: a start
+        // time so large that a double cannot resolve that (its spacing there is |t| ε) would drift instead.
+        let period = 1.0 / self.config.spec.controller.rate_hz;
+        let latest = SAMPLE_SNAP * period / f64::EPSILON;
+        if !(start_time.is_finite() && start_time.abs() <= latest) {
+            return Err(refused!(
+                "start time {start_time:e} s: must be finite and within ±{latest:.4e} s (beyond, a double cannot \
+                 resolve the {period:e} s sample period to {SAMPLE_SNAP:e} of itself)"
+            ));
+        }
+        if let Some(stop) = stop_time {
+            if !(stop.is_finite() && stop >= start_time) {
+                return Err(refused!("stop time {stop} s: must be finite and not before the start time {start_time} s"));
+            }
         }
         self.start_time = start_time;
         Ok(())
@@ -129,6 +141,17 @@ impl Instance {
             Causality::Input => {
                 if matches!(self.phase, Phase::Terminated | Phase::Failed) {
                     return Err(refused!("{} cannot be set in state {:?}", v.name, self.phase));
+                }
+                // What the input can be: the spool's travel for a valve command, the stroke for a reference. A
+                // value refused leaves the input as it was (FMI 2.0 §2.1.3: fmi2Error, the instance goes on).
+                let servo = &self.config.spec.plant.servo;
+                let (limit, what) = match self.config.controller {
+                    ControllerKind::None => (servo.spool_limit, "the spool's travel"),
+                    _ => (servo.half_stroke, "the piston's half stroke"),
+                };
+                if value.abs() > limit {
+                    return Err(refused!("{} = {value} m rejected: beyond {what} ±{limit} m; the input keeps {} m",
+                                        v.name, self.input));
                 }
                 self.input = value;
                 self.input_set = true;

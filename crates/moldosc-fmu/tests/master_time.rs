@@ -21,7 +21,7 @@ fn run(steps: usize, mut time: impl FnMut(usize) -> f64) -> Vec<f64> {
     let vr = |name: &str| vars.iter().find(|v| v.name == name).expect(name).value_reference;
     let (r, x_m) = (vr("r"), vr("x_m"));
     let mut fmu = Instance::new(config);
-    fmu.setup(0.0).unwrap();
+    fmu.setup(0.0, None).unwrap();
     fmu.enter_initialization().unwrap();
     fmu.exit_initialization().unwrap();
     let mut mold = Vec::with_capacity(steps);
