@@ -220,6 +220,18 @@ def microsecond_ticks_without_a_unit_h5(tmp):
     return h5(tmp, {"time": np.rint(1e6 * T), "piston": PISTON, "mold": MOLD}), []
 
 
+@case("rec.csv: column 'time' has no unit and steps by 0.5 (the median step): as seconds that is 2 Hz sampling",
+      "a sample index, or clock ticks in ms or us?")
+def half_millisecond_ticks_without_a_unit(tmp):
+    # A tester's 2 kHz record in ms (steps of 0.5) was read as 2 Hz: f₀ = 0.0046 Hz, with a whole diagnosis.
+    return csv(tmp, rows(0.5 * np.arange(T.size))), []
+
+
+@case("rec.csv: column 'time' has no unit and steps by 1 (the median step)", "a sample index")
+def a_sample_index_as_time(tmp):
+    return csv(tmp, rows(np.arange(T.size, dtype=float))), []
+
+
 @case("rec.csv: column 'time': a median step of 0.001 us is 1e+09 Hz sampling", "allowed: 1 to 1e+07 Hz",
       "is the time unit right?")
 def time_unit_far_too_fine(tmp):
@@ -268,8 +280,9 @@ def missing_column(tmp):
 @case("rec.csv: piston: its strongest line, 4.6 Hz, lies above 80 % of the Nyquist frequency (5 Hz)",
       "record at least 11.5 Hz")
 def sampled_too_slowly(tmp):
-    t = np.arange(0, 10, 0.1)
-    return csv(tmp, rows(t, 3e-3 * np.sin(2 * np.pi * 4.6 * t), -3e-3 * np.sin(2 * np.pi * 4.6 * t))), []
+    t = np.arange(0, 10, 0.1)  # 10 Hz, in seconds as it says (without a unit, that slow a clock is asked about)
+    return csv(tmp, rows(t, 3e-3 * np.sin(2 * np.pi * 4.6 * t), -3e-3 * np.sin(2 * np.pi * 4.6 * t)),
+               header="time [s],piston,mold"), []
 
 
 @case("rec.csv: the harmonics keep changing until", "give start (and end)")

@@ -421,6 +421,12 @@ def regular_sampling(length: int, rate_hz: float) -> Sampling:
 MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 1e7
 
 
+#: The slowest sampling a time column without a unit is taken as seconds at: a mold oscillates at 0.5 to
+#: 10 Hz and its harmonics up to 6 need ~10× that; slower "seconds" are a sample index or milliseconds
+#: (a tester's 0.5 ms ticks read as 2 Hz gave f₀ = 0.0046 Hz). A slow recording in seconds says `time [s]`.
+UNITLESS_MIN_RATE_HZ = 20.0
+
+
 def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np.ndarray:
     """The recording's time column (checked to be a uniform time axis), or ``k / rate_hz``."""
     key = recording.time_key()
@@ -444,10 +450,10 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
     unit = recording.unit(key)
     ask = ("give its unit (a CSV header such as `time [ms]` or `time [us]`, an HDF5 `unit` attribute) or write it "
            "in seconds")
-    if unit in (None, "", "-") and dt >= 1.0:
+    if unit in (None, "", "-") and 1 / dt < UNITLESS_MIN_RATE_HZ:
         raise ConfigError(f"{label} has no unit and steps by {dt:.6g} (the median step): as seconds that is "
-                          f"{1 / dt:.3g} Hz sampling, too slow for an oscillator's signals (clock ticks in ms or us?); "
-                          f"{ask}")
+                          f"{1 / dt:.3g} Hz sampling, below the {UNITLESS_MIN_RATE_HZ:g} Hz that shows an "
+                          f"oscillator's harmonics (a sample index, or clock ticks in ms or us?); {ask}")
     rate = 1 / dt
     if not MIN_RATE_HZ * (1 - 1e-9) <= rate <= MAX_RATE_HZ * (1 + 1e-9):
         shown = "s" if unit in (None, "", "-") else unit
