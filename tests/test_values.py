@@ -551,3 +551,14 @@ def test_long_work_is_announced_with_its_estimate_before_it_starts(capsys, monke
     err = capsys.readouterr().err
     assert err.startswith("moldosc: the dense eigen-analysis of fd n=8 (64 × 64 state matrix) takes about 72.8 h")
     assert "Ctrl-C stops it" in err and err.count("\n") == 1
+
+
+def test_a_run_beyond_the_work_limit_is_refused_before_the_resonance_matching(capsys, monkeypatch):
+    """rk4 at n = 20000: the core refuses 156 hours of work in a second, but `simulate` first matched the mold
+    mass on that model for minutes (a tester stopped it after 2 min)."""
+    import importlib
+
+    prepare = importlib.import_module("moldosc.prepare")  # the package's `prepare` is the function
+    monkeypatch.setattr(prepare, "match_resonance", lambda plant: pytest.fail("the matching started"))
+    assert "about 156 hours of computation" in _error(capsys, ["simulate", "nucor-testbed", "--duration", "3", "--n",
+                                                               "20000", "--integrator", "rk4"])

@@ -17,9 +17,9 @@ from moldosc.analysis.settling import default_duration
 from moldosc.analysis.tuning import TuningResult, tune
 from moldosc.config import PlantConfig
 from moldosc.design import FilterDesign, design_filters
-from moldosc.engine import RunSpec, build_spec
+from moldosc.engine import RunSpec, build_spec, core_simulation
 from moldosc.errors import ConfigError
-from moldosc.tables import CONTROLLER_KINDS
+from moldosc.tables import CONTROLLER_KINDS, MODAL_INTEGRATOR
 
 __all__ = ["Prepared", "match_resonance", "prepare"]
 
@@ -65,6 +65,16 @@ def match_resonance(plant: PlantConfig) -> tuple[PlantConfig, TuningResult | Non
     return plant.with_beam(mold_mass=result.value), result
 
 
+def _check_work_before_matching(plant: PlantConfig, duration: float | None) -> None:
+    """The core's limit on a batch run's work (``spec.rs``, ``MAX_RUN_WORK``), applied to the plant before the
+    resonance matching and the filter design, which take minutes on a model large enough to exceed it (a tester
+    waited over 2 min for rk4 at n = 20000, which the core then refuses in a second). Under P control: the
+    filters' few states do not change the estimate."""
+    law = plant.with_section("operation", controller="p")
+    core_simulation(build_spec(law, controller="p", duration_s=default_duration(law) if duration is None
+                               else duration))
+
+
 def prepare(
     plant: PlantConfig,
     *,
@@ -106,6 +116,8 @@ def prepare(
     if controller is not None and controller not in CONTROLLER_KINDS:
         raise ConfigError(f"controller = {controller!r}: must be one of {', '.join(CONTROLLER_KINDS)}",
                           key="controller")
+    if batch and plant.operation.integrator != MODAL_INTEGRATOR:
+        _check_work_before_matching(plant, duration)
     matching = None
     if not matched:
         plant, matching = match_resonance(plant)
