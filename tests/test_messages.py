@@ -82,6 +82,9 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
          "discretization.model is given by --model fd and by --set"),
         (["freqresp", "nucor-testbed", "--set", "discretization.n=30"], "the analytic model this command evaluates"),
         (["discretization", "nucor-testbed", "--n", "8", "--set", "discretization.n=30"], "runs every n of --n"),
+        # The resonance matching replaces the mold mass: a report said "modified: 2000 kg" over 2163 kg results.
+        (["reproduce", "nucor-testbed", "--set", "beam.mold_mass=2000"], "matches the mold mass to the resonance"),
+        (["simulate", "nucor-testbed", "--set", "beam.mold_mass=2000"], "give --no-match-resonance"),
     ]
     for argv, message in cases:
         assert main(argv) == 2, argv

@@ -15,13 +15,13 @@ import math
 
 from moldosc.analysis.settling import default_duration
 from moldosc.analysis.tuning import TuningResult, tune
-from moldosc.config import PlantConfig
+from moldosc.config import PlantConfig, parse_override
 from moldosc.design import FilterDesign, design_filters
 from moldosc.engine import RunSpec, build_spec, core_simulation
 from moldosc.errors import ConfigError
 from moldosc.tables import CONTROLLER_KINDS, MODAL_INTEGRATOR
 
-__all__ = ["Prepared", "match_resonance", "prepare"]
+__all__ = ["Prepared", "check_matched_overrides", "match_resonance", "prepare"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +63,19 @@ def match_resonance(plant: PlantConfig) -> tuple[PlantConfig, TuningResult | Non
         # The target is this key's value: say so, not the tuning's argument.
         raise ConfigError(f"operation.match_resonance: {exc}", key="operation.match_resonance") from None
     return plant.with_beam(mold_mass=result.value), result
+
+
+def check_matched_overrides(plant: PlantConfig, overrides: list[str]) -> None:
+    """Refuse a ``--set beam.mold_mass`` that the resonance matching would replace before the run (a tester's
+    report said "modified: beam.mold_mass = 2000 kg" above results of the matched 2163 kg)."""
+    if plant.operation.match_resonance is None:
+        return
+    for text in overrides:
+        if parse_override(text)[0] == ["beam", "mold_mass"]:
+            raise ConfigError(f"{text!r}: the run matches the mold mass to the resonance operation.match_resonance = "
+                              f"{plant.operation.match_resonance:g} Hz first, which would replace it; give "
+                              "--no-match-resonance (or --set operation.match_resonance=false) to run this mass",
+                              key="override")
 
 
 def _check_work_before_matching(plant: PlantConfig, duration: float | None) -> None:

@@ -9,6 +9,7 @@ from moldosc.cli.common import output_argument, override_arguments, print_json, 
 from moldosc.config import load_plant, load_preset, plant_differences
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir, check_output_dir, check_replaceable
+from moldosc.prepare import check_matched_overrides
 
 #: Every file a case report may write (:func:`moldosc.reports.case_report`; a test holds it to this list).
 REPORT_FILES = ("report.md", "summary.json", "positions.png", "mold_velocity.png", "spectra.png", "spectra_zoom.png",
@@ -72,6 +73,7 @@ def cmd_reproduce(args) -> None:
     from moldosc.reports import case_report
 
     plant = load_plant(args.case, args.config, args.overrides)
+    check_matched_overrides(plant, args.overrides)
     changes = plant_differences(load_preset(args.case), plant)
     if changes:
         # A modified case is another plant: the report says so where it describes the plant.

@@ -21,6 +21,7 @@ from moldosc.cli.common import (
     whole_number,
 )
 from moldosc.config import load_plant
+from moldosc.prepare import check_matched_overrides
 from moldosc.errors import ConfigError
 from moldosc.serve.users import ROLES
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER
@@ -31,6 +32,7 @@ def cmd_fmu_export(args) -> None:
 
     overrides = list(args.overrides) + ([f"discretization.n={args.n}"] if args.n is not None else [])
     plant = load_plant(args.preset, args.config, overrides)
+    check_matched_overrides(plant, args.overrides)
     result = export_fmu(plant, args.controller, args.out)
     print(f"{result.path}: FMI 2.0 co-simulation FMU of {plant.name} (controller {result.controller}, "
           f"model identifier {result.model_identifier}, GUID {result.guid})")
@@ -165,6 +167,7 @@ def cmd_serve(args) -> int:
                                allow_anonymous=args.allow_anonymous, allow_insecure=args.allow_insecure,
                                allow_remote=args.allow_remote)
     plant = plant_of(args)
+    check_matched_overrides(plant, args.overrides)
     if options is not None:
         for flag, on in (("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
             if on:

@@ -150,10 +150,11 @@ def cmd_simulate(args) -> None:
         result = simulate_spec(spec)
     else:
         from moldosc.engine import check_recording_files, runnable
-        from moldosc.prepare import prepare
+        from moldosc.prepare import check_matched_overrides, prepare
         from moldosc.simulate import simulate_prepared
 
         plant = load_plant(args.preset, args.config, args.overrides + _simulate_overrides(args))
+        check_matched_overrides(plant, args.overrides)
         prepared = prepare(plant, duration=args.duration)
         if prepared.spec.duration_s is not None:
             check_summarizable(prepared.spec.duration_s, prepared.plant)
