@@ -562,3 +562,12 @@ def test_a_run_beyond_the_work_limit_is_refused_before_the_resonance_matching(ca
     monkeypatch.setattr(prepare, "match_resonance", lambda plant: pytest.fail("the matching started"))
     assert "about 156 hours of computation" in _error(capsys, ["simulate", "nucor-testbed", "--duration", "3", "--n",
                                                                "20000", "--integrator", "rk4"])
+
+
+def test_a_small_closed_loop_response_is_shown_as_it_is_not_as_zero(capsys):
+    """At 999 Hz the testbed's loop passes |T| ≈ 3e-5: it was printed "T = 0.0000 … SATISFIED"; it is shown in
+    significant digits, with the time constant a filter there would settle with (about a minute: useless)."""
+    assert main(["condition", "nucor-testbed", "--frequency", "999", "--no-simulate"]) == 0
+    out = capsys.readouterr().out
+    assert "|T| = 2.839e-05" in out and "0.0000" not in out
+    assert "(it settles with τ = 5" in out

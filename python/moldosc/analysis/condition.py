@@ -262,9 +262,10 @@ class ConditionCheck:
         t = self.best
         shift = self.root_shift()
         if self.satisfied:
-            return (f"Re T = {t.real:.4f} > 0: the filter's pole moves by {shift.real:.3f} {shift.imag:+.3f}j 1/s, "
-                    "into the left half plane; the plain filter is stable")
-        return (f"Re T = {t.real:.4f} ≤ 0 (T = {t.real:.4f} {t.imag:+.4f}j, arg T = "
+            return (f"Re T = {t.real:.4g} > 0: the filter's pole moves by {shift.real:.3g} {shift.imag:+.3g}j 1/s "
+                    f"(it settles with τ = {-1 / shift.real:.3g} s), into the left half plane; the plain filter is "
+                    "stable")
+        return (f"Re T = {t.real:.4g} ≤ 0 (T = {t.real:.4g} {t.imag:+.4g}j, arg T = "
                 f"{math.degrees(cmath.phase(t)):.1f}°): the plain filter's pole would move by {shift.real:+.3f} "
                 f"{shift.imag:+.3f}j 1/s, into the right half plane, and the loop would go unstable. Use the "
                 f"modified topology (operation.imc_topology = \"modified\"), which rotates the filter by arg T so "

@@ -122,12 +122,12 @@ def cmd_diagnose(args) -> int:
     print("  recommended filter frequencies: " + (", ".join(f"{f:.4g} Hz" for f in d.recommended_hz) or "none")
           + cause)
     if d.reference_t is not None:
-        print(f"  T = x_p/r at f₀ from the data: {d.reference_t.real:.4f} {d.reference_t.imag:+.4f}j "
+        print(f"  T = x_p/r at f₀ from the data: {d.reference_t.real:.4g} {d.reference_t.imag:+.4g}j "
               "(the recorded reference has no content at the harmonics, so T there needs --preset)")
     for c in conditions:
         t_sim = complex(*c["T_sim"])
-        print(f"  condition at {c['frequency_hz']:.4g} Hz (model {args.preset}): T = x_p/r = {t_sim.real:.4f} "
-              f"{t_sim.imag:+.4f}j, {'satisfied' if c['satisfied'] else 'VIOLATED'}")
+        print(f"  condition at {c['frequency_hz']:.4g} Hz (model {args.preset}): T = x_p/r = {t_sim.real:.4g} "
+              f"{t_sim.imag:+.4g}j, {'satisfied' if c['satisfied'] else 'VIOLATED'}")
     if not args.preset and d.recommended_hz:
         print("  condition check: give --preset NAME to check it with a model at the recording's frequency")
     elif args.preset and not d.recommended_hz:

@@ -83,7 +83,7 @@ def _print_summary(result, summary) -> None:
     if result.design is not None:
         for st in result.design.stages:
             t = st.check.t_model
-            print(f"  filter {st.frequency_hz:g} Hz: T = x_p/r = {t.real:.4f} {t.imag:+.4f}j of the loop it joins, "
+            print(f"  filter {st.frequency_hz:g} Hz: T = x_p/r = {t.real:.4g} {t.imag:+.4g}j of the loop it joins, "
                   f"φ = {st.phase_deg:.1f}°, exact pole {st.pole_near.real:.3f} {st.pole_near.imag:+.3f}j 1/s")
     w0, w1 = summary.piston.position.window_s
     print(f"  last {summary.periods} periods ({w0:.3f}–{w1:.3f} s); settled: {'yes' if summary.settled else 'NO'}")
@@ -204,8 +204,8 @@ def cmd_condition(args) -> int:
     if check.probe is not None:
         rows.append((f"simulation, probe {1e6 * check.probe.amplitude:g} µm", check.probe.t))
     for label, t in rows:
-        print(f"  {label:36s} T = {t.real:+.4f} {t.imag:+.4f}j   |T| = {abs(t):.4f}   "
-              f"arg T = {np.degrees(np.angle(t)):+7.2f}°   Re T = {t.real:+.4f}")
+        print(f"  {label:36s} T = {t.real:+.4g} {t.imag:+.4g}j   |T| = {abs(t):.4g}   "
+              f"arg T = {np.degrees(np.angle(t)):+7.2f}°   Re T = {t.real:+.4g}")
     if check.probe is not None and check.probe.a is not None:
         print(f"  {'probe-phase-sensitive part A':36s} |A| = {abs(check.probe.a):.4f} (stable needs |A| < |T|)")
     print(f"  verdict: technical condition {'SATISFIED' if check.satisfied else 'VIOLATED'}: "
