@@ -527,9 +527,11 @@ def test_the_nyquist_frequency_of_the_control_rate_is_checked_before_the_design(
 
     monkeypatch.setattr(design, "design_filters", lambda *a, **k: pytest.fail("the design started"))
     many = ",".join(f"{4.6 * k:.4f}" for k in range(2, 402))
+    assert "imc_frequencies: 400 filters; at most 200" in _error(
+        capsys, ["simulate", "nucor-testbed", "--controller", "imc", "--imc-frequencies", many])
     assert ("operation.imc_frequencies: 1002.8 Hz is not below the Nyquist frequency 1000 Hz of "
             "operation.control_rate = 2000 Hz") in _error(capsys, ["simulate", "nucor-testbed", "--controller", "imc",
-                                                                   "--imc-frequencies", many])
+                                                                   "--imc-frequencies", "9.2,1002.8"])
     assert "999 Hz (it follows the reference up to 1998 Hz) is not below the Nyquist frequency" in _error(
         capsys, ["simulate", "nucor-testbed", "--controller", "imc", "--imc-frequencies", "999",
                  "--set", "operation.frequency_schedule=[[0, 4.6], [5, 9.2]]"])

@@ -273,13 +273,20 @@ class OperationConfig(_Section):
                 raise ValueError(f"frequency_schedule starts at {f0:g} Hz but reference_frequency is "
                                  f"{self.reference_frequency:g} Hz: they must agree at t = 0")
         frequencies = self.filter_frequencies
-        for i, f in enumerate(frequencies):
-            twin = next((g for g in frequencies[:i] if abs(g - f) <= 1e-9 * f), None)
-            if twin is not None:
-                fundamental = i == len(self.imc_frequencies)
+        if len(frequencies) > MAX_FILTERS:
+            raise ValueError(f"imc_frequencies: {len(frequencies)} filters; at most {MAX_FILTERS} (the design checks "
+                             "every filter's pole in the loop with all of them: 168 took 13 s on the development "
+                             "machine)")
+        # Neighbours in frequency order: twins found in n log n, not by comparing every pair.
+        order = sorted(range(len(frequencies)), key=frequencies.__getitem__)
+        for a, b in zip(order, order[1:]):
+            f, g = frequencies[a], frequencies[b]
+            if abs(g - f) <= 1e-9 * g:
+                fundamental = max(a, b) == len(self.imc_frequencies)
                 where = "the reference frequency (imc_fundamental)" if fundamental else "another filter"
-                raise ValueError(f"imc_frequencies: {f:g} Hz is also {where}: two internal models at one frequency "
-                                 "make the design singular; give each filter its own frequency")
+                raise ValueError(f"imc_frequencies: {frequencies[max(a, b)]:g} Hz is also {where}: two internal "
+                                 "models at one frequency make the design singular; give each filter its own "
+                                 "frequency")
         # The core's rule (spec.rs), checked here in the configuration's keys and before a design of minutes.
         nyquist = 0.5 * self.control_rate
         points = self.frequency_schedule or [(0.0, self.reference_frequency)]
@@ -310,6 +317,10 @@ class OperationConfig(_Section):
         if self.frequency_schedule is None:
             return self.reference_frequency
         return float(SCHEDULE([(t_s, f_hz) for t_s, f_hz in self.frequency_schedule], np.array([float(t)]))[0][0])
+
+
+#: Most internal-model filters a plant may have (see OperationConfig._consistent_filters).
+MAX_FILTERS = 200
 
 
 class DiscretizationConfig(_Section):
