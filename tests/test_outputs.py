@@ -271,3 +271,25 @@ def test_unreadable_inputs_and_long_folder_names_are_one_line(tmp_path, capsys):
     assert main(["reproduce", "nucor-testbed", "--out", str(tmp_path / ("c" * 260))]) == 2
     err = capsys.readouterr().err
     assert "File name too long" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv", [["reproduce", "nucor-testbed", "--out", "OUT"], ["fmu", "export", "nucor-testbed",
+                                                                                   "--out", "OUT/t.fmu"],
+                                  ["freqresp", "nucor-testbed", "--plot", "OUT/f.png"]])
+def test_an_output_the_disk_cannot_hold_is_refused_before_the_work(tmp_path, capsys, monkeypatch, argv):
+    """`reproduce --out` on a full disk failed after 16 s of work; every output with a known size checks the
+    free space first."""
+    from moldosc import limits
+
+    class Full:
+        f_bavail, f_frsize = 10, 4096  # 41 kB
+
+    monkeypatch.setattr(limits.os, "statvfs", lambda folder: Full())
+    import moldosc.reports
+
+    monkeypatch.setattr(moldosc.reports, "case_report", lambda *a, **k: pytest.fail("the work started"))
+    argv = [a.replace("OUT", str(tmp_path / "out")) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "more than the 0.041 MB free" in err and err.count("\n") == 1, err
+    assert not list(tmp_path.iterdir())

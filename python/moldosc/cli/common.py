@@ -20,6 +20,7 @@ import numpy as np
 from moldosc.config import PlantConfig, load_plant, parse_override
 from moldosc.errors import ConfigError, plain_number, printable
 from moldosc.io import atomic_paths, check_output_dir, check_output_path, check_replaceable, is_stdout
+from moldosc.limits import check_disk
 from moldosc.tables import CONTROLLER_KINDS, MODAL_MAX_CELLS, SPECTRAL_MAX_DEGREE
 
 EXIT_USAGE = 2
@@ -206,23 +207,26 @@ class Output:
     stdout: bool
     #: A folder output's file names (every one it may write), checked against the folder before any work.
     files: tuple[str, ...] = ()
+    #: Free space [bytes] the output needs at most, checked before any work (0: not known up front).
+    room: int = 0
 
 
 def output_argument(p: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, folder: bool = False,
             suffixes: tuple[str, ...] | None = None, required: bool = False, default: str | None = None,
-            stdout: bool = False, files: tuple[str, ...] = ()) -> None:
+            stdout: bool = False, files: tuple[str, ...] = (), room: int = 0) -> None:
     """An output argument; every one is checked before the command starts (:func:`check_outputs`).
 
     ``stdout``: the value ``-`` writes the output to standard output; the command then prints
     nothing else there (:func:`stdout_taken`, :func:`say`). ``files``: the names a folder output
     may write, so that one of them squatted in an existing folder (a directory, link or special
-    file of that name) is refused before the work, not after it.
+    file of that name) is refused before the work, not after it. ``room``: the free space [bytes] it needs
+    at most, checked before the work (a full disk found after 16 s of `reproduce` lost them).
     """
     if stdout:
         metavar, help = f"{metavar}|-", f"{help} (- : to standard output, instead of the printed summary)"
     action = p.add_argument(flag, metavar=metavar, help=help, required=required, default=default)
     outputs = list(p.get_default("outputs") or [])
-    p.set_defaults(outputs=[*outputs, Output(action.dest, flag, folder, suffixes, stdout, files)])
+    p.set_defaults(outputs=[*outputs, Output(action.dest, flag, folder, suffixes, stdout, files, room)])
 
 
 def _stdout_outputs(args) -> list[str]:
@@ -262,6 +266,11 @@ def check_outputs(args) -> None:
             continue  # standard output
         if o.folder:
             check_replaceable(path, o.files, str(value))
+        if o.room:
+            existing = Path(os.path.abspath(path))
+            while not existing.is_dir():  # the folders missing are made when it is written
+                existing = existing.parent
+            check_disk(existing, o.room, f"{o.flag} {value}", "free space or write elsewhere", key=o.dest)
         where = resolved(path)
         for taken, by in ((inputs, "the input"), (seen, "the output")):
             if where in taken:

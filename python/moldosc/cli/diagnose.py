@@ -189,6 +189,6 @@ def register(sub) -> None:
     p.add_argument("--preset", help="check the technical condition with this model at the recording's frequency")
     override_arguments(p)
     output_argument(p, "--out", "DIR", "write spectra.png, diagnosis.png and diagnosis.json", folder=True,
-                    files=DIAGNOSIS_FILES)
+                    files=DIAGNOSIS_FILES, room=1 << 20)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_diagnose)

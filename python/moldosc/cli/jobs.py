@@ -9,7 +9,11 @@ from moldosc.cli.common import output_argument, override_arguments, print_json, 
 from moldosc.config import load_plant, load_preset, plant_differences
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir, check_output_dir, check_replaceable
+from moldosc.limits import check_disk
 from moldosc.prepare import check_matched_overrides
+
+#: Free space a report needs at most: 4 × the 0.96 MB the testbed's takes (`du -sb reports/nucor-testbed`).
+REPORT_ROOM = 4 << 20
 
 #: Every file a case report may write (:func:`moldosc.reports.case_report`; a test holds it to this list).
 REPORT_FILES = ("report.md", "summary.json", "positions.png", "mold_velocity.png", "spectra.png", "spectra_zoom.png",
@@ -83,6 +87,10 @@ def cmd_reproduce(args) -> None:
     out = Path(args.out or f"reports/{args.case}")
     if args.out is None:  # the default folder, which check_outputs did not see
         check_replaceable(check_output_dir(out, "--out"), REPORT_FILES)
+        existing = out.resolve()
+        while not existing.is_dir():
+            existing = existing.parent
+        check_disk(existing, REPORT_ROOM, f"--out {out}", "free space or give --out elsewhere", key="out")
     # Built aside and moved in when complete: a failure leaves no half report.
     with atomic_dir(out) as work:
         report = case_report(plant, work)
@@ -102,6 +110,6 @@ def register(sub) -> None:
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
     p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal"])
     output_argument(p, "--out", "DIR", "output folder (default reports/CASE)", folder=True,
-                    files=REPORT_FILES)
+                    files=REPORT_FILES, room=REPORT_ROOM)
     override_arguments(p)
     p.set_defaults(func=cmd_reproduce)

@@ -176,7 +176,8 @@ def register(sub) -> None:
     p.add_argument("--points", type=_points, default=2000,
                    help=f"log-spaced points, {MIN_POINTS} to {MAX_POINTS} (default 2000)")
     p.add_argument("--json", action="store_true")
-    output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
+    output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES,
+                    room=1 << 20)
     output_argument(p, "--csv", "FILE.csv", "write frequency_hz,magnitude,phase_deg per point", suffixes=(".csv",),
                     stdout=True)
     p.set_defaults(func=cmd_freqresp)
@@ -196,7 +197,8 @@ def register(sub) -> None:
     p.add_argument("--n", type=cell_list, required=True, metavar="N1,N2,...")
     p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], help="beam model (default fd)")
     p.add_argument("--json", action="store_true")
-    output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES)
+    output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES,
+                    room=1 << 20)
     output_argument(p, "--csv", "FILE.csv", "write the table, one row per n", suffixes=(".csv",), stdout=True)
     p.set_defaults(func=cmd_discretization)
 

@@ -21,8 +21,8 @@ from moldosc.cli.common import (
     whole_number,
 )
 from moldosc.config import load_plant
-from moldosc.prepare import check_matched_overrides
 from moldosc.errors import ConfigError
+from moldosc.prepare import check_matched_overrides
 from moldosc.serve.users import ROLES
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
@@ -227,7 +227,8 @@ def register(sub) -> None:
     e.add_argument("--controller", choices=list(CONTROLLER_KINDS), default=EXTERNAL_CONTROLLER,
                    help="none: input u drives the valve (default); p / imc: input r, internal controller")
     e.add_argument("--n", type=cells, help=CELLS_HELP)
-    output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True)
+    # An FMU is its ~1.1 MB library and a few kB of description: 4 MB of room.
+    output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True, room=4 << 20)
     e.set_defaults(func=cmd_fmu_export)
 
     p = sub.add_parser("udpkey", help="make a key for the UDP fast path's authenticated packets (mode 0600)")
