@@ -39,7 +39,7 @@ def test_every_parameter_has_a_unit_and_a_meaning(testbed):
         ("discretization.n=3", "discretization.n = 3"),
         ("discretization.model=chebyshev", "discretization.model = 'chebyshev'"),
         ("beam.youngs_modulus='7 kg'", "beam.youngs_modulus = '7 kg'"),
-        ("beam.density=true", "beam.density = True"),
+        ("beam.density=true", "beam.density = true"),
         ("solver.tol=1", "solver: unknown key"),
         ("servo.supply_pressure='3000 m'", "servo.supply_pressure = '3000 m'"),
         ("operation.controller='pid'", "operation.controller = 'pid'"),

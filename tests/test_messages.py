@@ -103,6 +103,9 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
     (["show", "nucor-testbed", "--set", "operation=1"], "operation = 1: must be a section of keys (a TOML table)"),
     (["show", "nucor-testbed", "--set", "beam.mold_mass=1979-05-27T07:32:00"],
      "beam.mold_mass = 1979-05-27T07:32:00: expected a number"),
+    (["show", "nucor-testbed", "--set", "discretization.n=true"], "discretization.n = true: must be a whole number"),
+    (["show", "nucor-testbed", "--set", 'operation.imc_phases=["57 deg"]'],
+     "'57 deg': must be a plain number (this key takes no unit string)"),
     (["simulate", "nucor-testbed", "--n", "2000"], "preset nucor-testbed: discretization.n = 2000: modal-etd2"),
 ])
 def test_the_cores_refusals_are_told_in_the_configurations_keys(capsys, argv, told):

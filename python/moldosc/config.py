@@ -27,6 +27,7 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
+    StrictInt,
     ValidationError,
     field_validator,
     model_validator,
@@ -329,7 +330,8 @@ class DiscretizationConfig(_Section):
     model: Annotated[str, _one_of("beam model", tuple(SCHEMES))] = Field(
         description="discretized beam model (spectral: n is the polynomial degree)"
     )
-    n: int = Field(ge=4, le=20000, description="cells per half beam")
+    # Strict: true is not 1 cell (Python's bool is an int), nor 4.0 a whole number of them.
+    n: StrictInt = Field(ge=4, le=20000, description="cells per half beam")
 
     @model_validator(mode="after")
     def _spectral_degree(self):
@@ -345,7 +347,7 @@ class Calibration(_Section):
 
     param: Literal["mold_mass", "inertia_factor", "mold_damping"]
     model: Annotated[str, _one_of("model", ("analytic", *SCHEMES))]
-    n: int | None = Field(default=None, ge=4, le=20000)
+    n: StrictInt | None = Field(default=None, ge=4, le=20000)
     target_resonance_hz: float | None = Field(default=None, gt=0)
     target_peak_gain: float | None = Field(default=None, gt=0)
 
@@ -612,7 +614,9 @@ def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
 _PLAIN_WORDS = (("Input should be", "must be"), ("a valid dictionary", "a section of keys (a TOML table)"),
                 ("a valid number", "a number"), ("a valid integer", "a whole number"),
                 ("a valid string", "text in quotes"), ("a valid boolean", "true or false"),
-                ("a valid list", "a list [ … ]"), ("unable to parse string as a number", "not a number"),
+                ("a valid list", "a list [ … ]"),
+                ("a number, unable to parse string as a number", "a plain number (this key takes no unit string)"),
+                ("unable to parse string as a number", "not a number"),
                 ("unable to parse string as an integer", "not a whole number"))
 
 
@@ -626,6 +630,8 @@ def _plain(msg: str) -> str:
 
 def _shown(value: Any) -> str:
     """A value as the user wrote it: TOML's dates and times in its own notation, not as Python's repr."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
     text = value.isoformat() if isinstance(value, datetime.date | datetime.time) else repr(value)
     return text if len(text) <= 60 else text[:59] + "…"
 
