@@ -189,6 +189,11 @@ def test_noise_as_large_as_the_oscillation_is_no_transient(seed):
     sine = 3e-3 * np.sin(W * T)
     d = diagnose_signals(T, sine + noise(100 + seed, 3e-3), LEVER * sine + noise(200 + seed, 3e-3))
     assert d.periodic and d.span_from == "whole" and d.settling.start_s == 0.0
+    # No harmonic stands above the noise: no distortion figure is made from the noise's lines (it was ~9 %).
+    shown = [k for k in range(2, 7) if d.significant("mold", k)]
+    assert shown or math.isnan(d.velocity_thd["mold"]), shown
+    if not shown:
+        assert d.to_dict()["velocity_thd"]["mold"] is None
 
 
 def test_a_second_tone_is_named_not_folded_into_one_fundamental(tmp_path, capsys):

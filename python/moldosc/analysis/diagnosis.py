@@ -128,7 +128,8 @@ class Diagnosis:
     amplification
         ``(order, f, |X_m/X_p|)`` per harmonic (NaN where the piston's amplitude is 0).
     velocity_thd
-        THD of the piston's and the mold's velocity (from ``kω X_k``).
+        THD of the piston's and the mold's velocity (from ``kω X_k`` of the
+        significant harmonics; NaN, None in JSON, where none is significant).
     resonant_orders
         Significant harmonics amplified beyond :data:`RESONANCE_FACTOR` × the fundamental's ratio.
     free_line
@@ -487,9 +488,13 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     amplification = [(hp.order, hp.frequency_hz, hm.amplitude / hp.amplitude if hp.amplitude > 0 else math.nan)
                      for hp, hm in zip(pa.harmonics, ma.harmonics)]
 
-    def vel_thd(a: HarmonicAnalysis) -> float:
-        rest = math.sqrt(sum((h.order * h.amplitude) ** 2 for h in a.harmonics[1:]))
-        return rest / a.harmonics[0].amplitude if a.harmonics[0].amplitude > 0 else math.nan
+    def vel_thd(a: HarmonicAnalysis, name: str) -> float:
+        # From the harmonics the data show (SNR ≥ threshold): one below the noise floor is the noise's, not the
+        # oscillator's (a tester's record of noise gave "THD 8.58 %" with no harmonic above it). None shown: NaN.
+        shown = [h for h in a.harmonics[1:] if snr[name][h.order - 1] >= SNR_THRESHOLD]
+        if not shown or not a.harmonics[0].amplitude > 0:
+            return math.nan
+        return math.sqrt(sum((h.order * h.amplitude) ** 2 for h in shown)) / a.harmonics[0].amplitude
 
     periodic = snr["piston"][0] >= SNR_THRESHOLD and snr["mold"][0] >= SNR_THRESHOLD
     why = None
@@ -526,5 +531,5 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
                **{f"{k}_velocity": v for k, v in velocity.items()}}
     return Diagnosis(source, periodic, why, f0, record, (lo, hi), span_from, found, periods, pa.window_s, 1.0 / dt,
                      missing, sampling.gap_samples, pa, ma, "acceleration" if mold_is_acceleration else "position",
-                     snr, dropped, amplification, {"piston": vel_thd(pa), "mold": vel_thd(ma)}, resonant, free,
+                     snr, dropped, amplification, {"piston": vel_thd(pa, "piston"), "mold": vel_thd(ma, "mold")}, resonant, free,
                      other, recommended, t_data, signals)

@@ -95,7 +95,9 @@ def cmd_diagnose(args) -> int:
         lo, hi = d.dropped_orders[0], d.dropped_orders[-1]
         print(f"  harmonic{'s' if hi > lo else ''} {lo}{f'–{hi}' if hi > lo else ''} not analysed: above "
               f"80 % of the Nyquist frequency ({0.5 * d.sample_rate_hz:.4g} Hz) of the sampling")
-    print(f"  velocity THD: piston {100 * d.velocity_thd['piston']:.2f} %, mold {100 * d.velocity_thd['mold']:.2f} %")
+    thd = {k: (f"{100 * v:.2f} %" if math.isfinite(v) else "— (no harmonic above the noise threshold)")
+           for k, v in d.velocity_thd.items()}
+    print(f"  velocity THD (from the significant harmonics): piston {thd['piston']}, mold {thd['mold']}")
     if d.resonance_excited:
         print("  a resonance is being excited: " + ", ".join(
             f"harmonic {k} ({d.amplification[k - 1][1]:.3f} Hz) reaches the mold amplified "

@@ -3,6 +3,8 @@ harmonic, the differentiated velocities and where the start-up transient ends.""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from moldosc.analysis.diagnosis import RESONANCE_FACTOR, Diagnosis
@@ -39,7 +41,7 @@ def diagnosis_plot(d: Diagnosis, periods: float = 3):
             bx.plot(t[sel], 1e3 * v[sel], label=f"{name} velocity (Savitzky–Golay)")
     bx.set_xlabel("time [s]")
     bx.set_ylabel("velocity [mm/s]")
-    thd = ", ".join(f"{k} {100 * v:.2f} %" for k, v in d.velocity_thd.items())
+    thd = ", ".join(f"{k} {100 * v:.2f} %" if math.isfinite(v) else f"{k} —" for k, v in d.velocity_thd.items())
     bx.set_title(f"Velocity over the last {periods:g} periods\n(THD: {thd})", fontsize=9)
     bx.legend(fontsize=8)
     bx.grid(True, alpha=0.3)
