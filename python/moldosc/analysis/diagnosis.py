@@ -531,5 +531,5 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
                **{f"{k}_velocity": v for k, v in velocity.items()}}
     return Diagnosis(source, periodic, why, f0, record, (lo, hi), span_from, found, periods, pa.window_s, 1.0 / dt,
                      missing, sampling.gap_samples, pa, ma, "acceleration" if mold_is_acceleration else "position",
-                     snr, dropped, amplification, {"piston": vel_thd(pa, "piston"), "mold": vel_thd(ma, "mold")}, resonant, free,
-                     other, recommended, t_data, signals)
+                     snr, dropped, amplification, {"piston": vel_thd(pa, "piston"), "mold": vel_thd(ma, "mold")},
+                     resonant, free, other, recommended, t_data, signals)
