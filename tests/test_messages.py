@@ -85,6 +85,12 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
         # The resonance matching replaces the mold mass: a report said "modified: 2000 kg" over 2163 kg results.
         (["reproduce", "nucor-testbed", "--set", "beam.mold_mass=2000"], "matches the mold mass to the resonance"),
         (["simulate", "nucor-testbed", "--set", "beam.mold_mass=2000"], "give --no-match-resonance"),
+        # A --set of what a flag of the command decides (its default too) would be dropped without a word.
+        (["condition", "nucor-testbed", "--frequency", "9.2", "--set", "operation.controller=\"imc\""],
+         "--loop decides operation.controller"),
+        (["fmu", "export", "nucor-testbed", "--out", "x.fmu", "--set", "operation.controller=\"imc\""],
+         "--controller decides operation.controller"),
+        (["simulate", "nucor-testbed", "--write-spec", "s.json", "--json"], "it runs nothing for --out / --csv / --json"),
     ]
     for argv, message in cases:
         assert main(argv) == 2, argv

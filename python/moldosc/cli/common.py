@@ -333,6 +333,16 @@ def plant_of(args) -> PlantConfig:
     return load_plant(args.preset, args.config, args.overrides)
 
 
+def refuse_set_of_flag_keys(args, keys: dict[str, str]) -> None:
+    """Refuse a ``--set`` of a key that a flag of this command decides (``keys``: key → flag): the flag
+    (or its default) would win without a word."""
+    for text in args.overrides:
+        key = ".".join(parse_override(text)[0])
+        if key in keys:
+            raise ConfigError(f"{text!r}: {keys[key]} decides {key} in this command; give {keys[key]} instead",
+                              key="override")
+
+
 def beam_choice(args, plant: PlantConfig, default_model: str) -> tuple[str, int | None]:
     """The beam model and cells an analysis command evaluates.
 

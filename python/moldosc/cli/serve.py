@@ -18,6 +18,7 @@ from moldosc.cli.common import (
     plant_of,
     positive_float,
     print_json,
+    refuse_set_of_flag_keys,
     whole_number,
 )
 from moldosc.config import load_plant
@@ -30,6 +31,7 @@ from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 def cmd_fmu_export(args) -> None:
     from moldosc.fmu import export_fmu
 
+    refuse_set_of_flag_keys(args, {"operation.controller": "--controller"})
     overrides = list(args.overrides) + ([f"discretization.n={args.n}"] if args.n is not None else [])
     plant = load_plant(args.preset, args.config, overrides)
     check_matched_overrides(plant, args.overrides)
@@ -145,6 +147,7 @@ def cmd_serve(args) -> int:
 
     # Everything that can be refused is, before the plant is built or anything listens.
     _refuse_ignored(args)
+    refuse_set_of_flag_keys(args, {"operation.controller": "--controller"})
     external = args.controller == "external"
     watchdog = args.watchdog if args.watchdog is not None else max(DEFAULT_WATCHDOG_S, 2.0 / args.rate)
     check_timing(args.rate, watchdog, external, args.duration, record=args.record is not None)

@@ -19,6 +19,7 @@ from moldosc.cli.common import (
     plant_of,
     positive_float,
     print_json,
+    refuse_set_of_flag_keys,
     say,
     stdout_taken,
     write_outputs,
@@ -126,8 +127,8 @@ def write_results(result, summary: dict, h5: str | None, table: str | None,
 def cmd_simulate(args) -> None:
     from moldosc.analysis.summary import check_summarizable, summarize_run
 
-    if args.write_spec and (args.out or args.csv):
-        raise ConfigError("--write-spec writes the spec and stops: it runs nothing for --out / --csv to hold")
+    if args.write_spec and (args.out or args.csv or args.json):
+        raise ConfigError("--write-spec writes the spec and stops: it runs nothing for --out / --csv / --json to hold")
     if args.spec is not None:
         from moldosc.engine import check_recording_files, read_spec, runnable
         from moldosc.simulate import simulate_spec
@@ -185,6 +186,7 @@ def cmd_condition(args) -> int:
     from moldosc.analysis.condition import PROBE_AMPLITUDE
     from moldosc.checks import loop_condition
 
+    refuse_set_of_flag_keys(args, {"operation.controller": "--loop"})
     if args.no_simulate and args.probe_amplitude is not None:
         raise ConfigError("--probe-amplitude with --no-simulate: the probe is a simulation's; give one or the other")
     probe = PROBE_AMPLITUDE if args.probe_amplitude is None else args.probe_amplitude
