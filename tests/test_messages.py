@@ -90,7 +90,8 @@ def test_an_option_that_would_be_ignored_is_refused(capsys, tmp_path):
          "--loop decides operation.controller"),
         (["fmu", "export", "nucor-testbed", "--out", "x.fmu", "--set", "operation.controller=\"imc\""],
          "--controller decides operation.controller"),
-        (["simulate", "nucor-testbed", "--write-spec", "s.json", "--json"], "it runs nothing for --out / --csv / --json"),
+        (["simulate", "nucor-testbed", "--write-spec", "s.json", "--json"],
+         "it runs nothing for --out / --csv / --json"),
     ]
     for argv, message in cases:
         assert main(argv) == 2, argv
