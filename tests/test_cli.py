@@ -104,3 +104,14 @@ def test_beam_report(tmp_path, testbed):
     fd35 = abs(fd_rows["rows"][1]["normalized_resonance"] - 1)
     assert errors[8] < 1e-5 * fd35 and errors[4] > 10 * errors[6]
     assert not list(tmp_path.glob(".*")), "no temporary files left behind"
+
+
+def test_a_closed_standard_output_is_an_error_not_a_silent_success():
+    """`moldosc show PRESET >&-` exited 0 having written nothing anywhere."""
+    import shlex
+    import subprocess
+    import sys
+
+    command = f"exec 1>&-; {shlex.quote(sys.executable)} -m moldosc.cli show nucor-testbed"
+    run = subprocess.run(["bash", "-c", command], capture_output=False, stderr=subprocess.PIPE, text=True, timeout=60)
+    assert run.returncode == 2 and "standard output is closed" in run.stderr, run.stderr

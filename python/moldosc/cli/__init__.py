@@ -91,15 +91,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _usable_streams() -> None:
+def _usable_streams() -> bool:
     """Standard streams a command can always write: a closed one goes to the null device, and a
-    character the terminal's encoding lacks (λ, ζ, µ under PYTHONIOENCODING=ascii) is escaped."""
+    character the terminal's encoding lacks (λ, ζ, µ under PYTHONIOENCODING=ascii) is escaped.
+    Returns whether standard output was open (a closed one would swallow the command's results)."""
+    stdout_open = sys.stdout is not None
     for name in ("stdout", "stderr"):
         stream = getattr(sys, name)
         if stream is None:
             setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))  # noqa: SIM115 (lives as long as the process)
         elif hasattr(stream, "reconfigure"):
             stream.reconfigure(errors="backslashreplace")
+    return stdout_open
 
 
 class _Stderr(logging.StreamHandler):
@@ -127,10 +130,14 @@ def _show_work_notes() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    _usable_streams()
+    stdout_open = _usable_streams()
     _show_work_notes()
     parser = build_parser()
     args = parser.parse_args(argv)
+    if not stdout_open:
+        print(f"moldosc {args.command}: error: standard output is closed, so what the command says would be lost; "
+              "give it somewhere to write (>/dev/null to discard it)", file=sys.stderr)
+        return EXIT_USAGE
     with stop_signals():
         try:
             check_outputs(args)
