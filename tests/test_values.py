@@ -230,6 +230,9 @@ def test_reproduce_runs_the_case_it_names(capsys, tmp_path):
 def test_a_probe_below_the_rounding_floor_is_refused_before_any_work(capsys):
     assert "must be at least 1.5e-11 m (1e-09 of the half stroke)" in _error(
         capsys, ["condition", "nucor-testbed", "--frequency", "9.2", "--probe-amplitude", "1e-17"])
+    # Too large: out of the linear range the model's T describes (a 10 mm probe on the 3 mm reference).
+    assert "probe amplitude 0.01 m: at most 0.0003 m (0.1 of the reference amplitude)" in _error(
+        capsys, ["condition", "nucor-testbed", "--frequency", "9.2", "--probe-amplitude", "0.01"])
 
 
 def test_bench_needs_a_run_per_configuration(capsys):

@@ -42,6 +42,11 @@ __all__ = ["ConditionCheck", "LinearLoop", "ProbeResponse", "check_condition", "
 #: Default probe amplitude [m]: 1/300 of the nominal stroke, linear to 0.1 % there.
 PROBE_AMPLITUDE = 1e-5
 
+#: Largest probe, as a share of the reference amplitude: T is the loop linearised about its orbit, so the probe
+#: must be small against the orbit (a tester's 10 mm probe on the 3 mm reference gave T = −0.011−0.030j
+#: against the model's 0.331−0.825j, and a "VIOLATED" the model does not support).
+PROBE_CEILING = 0.1
+
 #: Reference periods the probe fit uses, at the end of the run.
 FIT_PERIODS = 10
 
@@ -188,6 +193,13 @@ def _check_probe(plant: PlantConfig, amplitude: float) -> None:
         raise ConfigError(f"probe amplitude {amplitude:g} m: must be at least {floor:.3g} m ({PROBE_FLOOR:g} of the "
                           "half stroke): a smaller response drowns in the rounding errors of the two runs it is the "
                           "difference of", key="probe_amplitude")
+    reference = plant.operation.reference_amplitude
+    ceiling = PROBE_CEILING * (reference if reference > 0 else plant.servo.half_stroke)
+    if amplitude > ceiling:
+        raise ConfigError(f"probe amplitude {amplitude:g} m: at most {ceiling:.3g} m ({PROBE_CEILING:g} of the "
+                          f"{'reference amplitude' if reference > 0 else 'half stroke'}): the probe measures the loop "
+                          "linearised about its orbit, and a larger one drives it out of that linear range",
+                          key="probe_amplitude")
 
 
 def probe_response(plant: PlantConfig, frequency_hz: float, amplitude: float = PROBE_AMPLITUDE) -> ProbeResponse:
