@@ -576,3 +576,14 @@ def test_a_small_closed_loop_response_is_shown_as_it_is_not_as_zero(capsys):
     out = capsys.readouterr().out
     assert "|T| = 2.839e-05" in out and "0.0000" not in out
     assert "(it settles with τ = 5" in out
+
+
+def test_a_modal_cutoff_below_the_analysed_frequencies_is_refused(capsys):
+    """A 1 Hz cut-off, below the testbed's first mode, moved the 2nd harmonic by 11 % without a word."""
+    from moldosc import config
+    from moldosc.analysis.harmonics import DEFAULT_ORDERS
+
+    assert config.ANALYSED_ORDERS == max(DEFAULT_ORDERS)  # the configuration's copy of the summary's orders
+    assert "operation.modal_cutoff = 1 Hz: the modal step must keep the modes up to 2 × the highest frequency" in (
+        _error(capsys, ["show", "nucor-testbed", "--set", "operation.modal_cutoff=1"]))
+    assert main(["show", "nucor-testbed", "--set", "operation.modal_cutoff=60"]) == 0

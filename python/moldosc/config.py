@@ -320,6 +320,12 @@ class OperationConfig(_Section):
         return float(SCHEDULE([(t_s, f_hz) for t_s, f_hz in self.frequency_schedule], np.array([float(t)]))[0][0])
 
 
+#: Harmonic orders of the reference a run's summary analyses (moldosc.analysis.harmonics.DEFAULT_ORDERS).
+ANALYSED_ORDERS = 6
+#: The modal step's cut-off must lie this far above the highest analysed frequency (a mode near it shapes
+#: the response there).
+MODAL_CUTOFF_MARGIN = 2.0
+
 #: Most internal-model filters a plant may have (see OperationConfig._consistent_filters).
 MAX_FILTERS = 200
 
@@ -409,6 +415,24 @@ class PlantConfig(_Section):
             raise ValueError(f"operation.timing = \"continuous\" with operation.integrator = \"{MODAL_INTEGRATOR}\": "
                              "a controller in continuous time is integrated with the plant's whole state, which the "
                              "modal step does not carry; use operation.integrator = \"rk4\"")
+        return self
+
+    @model_validator(mode="after")
+    def _modes_kept_cover_the_analysed_frequencies(self):
+        op = self.operation
+        if op.integrator != MODAL_INTEGRATOR:
+            return self
+        # The modal step keeps the modes below the cut-off and corrects the rest statically: a cut-off near or below
+        # a frequency the run excites and analyses changes the response there (a tester's 1 Hz cut-off, below the
+        # testbed's first mode at 9 Hz, moved the 2nd harmonic by 11 % without a word).
+        points = op.frequency_schedule or [(0.0, op.reference_frequency)]
+        top = max([f for _, f in points]) * ANALYSED_ORDERS
+        highest = max([top, *op.filter_frequencies]) if CONTROLLER_KINDS[op.controller][0] else top
+        if op.modal_cutoff < MODAL_CUTOFF_MARGIN * highest:
+            raise ValueError(f"operation.modal_cutoff = {op.modal_cutoff:g} Hz: the modal step must keep the modes "
+                             f"up to {MODAL_CUTOFF_MARGIN:g} × the highest frequency the run analyses ({highest:g} "
+                             f"Hz: harmonic {ANALYSED_ORDERS} of the reference, or a filter), at least "
+                             f"{MODAL_CUTOFF_MARGIN * highest:g} Hz")
         return self
 
     @model_validator(mode="after")
