@@ -205,6 +205,8 @@ def test_a_second_tone_is_named_not_folded_into_one_fundamental(tmp_path, capsys
     assert result["piston_line"]["frequency_hz"] == pytest.approx(5.3, abs=0.01)
     assert result["piston_line"]["amplitude_m"] == pytest.approx(3e-3, rel=0.01)
     assert result["free_line"] is None  # through the lever: not the beam's own
+    # It leaks into the fitted harmonics of f₀: nothing is claimed of them (a 4.6 + 6.1 Hz record got a filter).
+    assert result["recommended_filter_hz"] == [] and result["resonant_orders"] == []
     main(["diagnose", str(tmp_path / "rec.csv")])
     assert "a second oscillation in the piston at 5.3 Hz" in capsys.readouterr().out
     # One tone with its harmonics has none.

@@ -241,6 +241,10 @@ def _usable(label: str, x: np.ndarray) -> None:
         raise ConfigError(f"{label}: constant ({x[finite][0]:g}) in the part analysed: no usable signal")
 
 
+#: A second oscillation of the piston at least this share of the fundamental's amplitude leaves no claim about
+#: the harmonics of f₀ (resonance, filters): the fit cannot separate them from it.
+SECOND_TONE_SHARE = 0.1
+
 #: Memory the analysis takes beyond the recording, per sample of the record's grid and per harmonic order
 #: analysed (the least-squares bases of the whole record, their solver's copies, padded spectra). Measured
 #: with `/usr/bin/time -f %M moldosc diagnose` on 10⁶ samples: 490 MB at 2 orders, 678 MB at 6, 1341 MB at 20,
@@ -518,6 +522,11 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     # A second oscillation the piston makes (another tone of the reference, a hum): not a harmonic of f₀, so
     # the harmonic analysis does not describe it; it is named rather than left in the residual.
     other = _largest_line(floors["piston"], pa, top) if periodic else None
+    if other is not None and other.amplitude >= SECOND_TONE_SHARE * pa.amplitude(1):
+        # A second oscillation that large leaks into the fitted harmonics of f₀ (they are not orthogonal to it
+        # over the window): their amplitudes, ratios and the advice drawn from them describe the mixture. A
+        # tester's 4.6 + 6.1 Hz record without harmonics got "recommended: 9.195 Hz".
+        resonant, recommended = [], []
     t_data = None
     if periodic and reference is not None and np.isfinite(reference[window]).sum() > MIN_USABLE:
         r = harmonic_analysis(tg, reference, f0, periods=periods, end=hi, orders=(1,))

@@ -23,7 +23,7 @@ DIAGNOSIS_FILES = ("spectra.png", "diagnosis.png", "diagnosis.json")
 
 
 def cmd_diagnose(args) -> int:
-    from moldosc.analysis.diagnosis import SNR_THRESHOLD, VELOCITY_SHARE, diagnose_signals
+    from moldosc.analysis.diagnosis import SECOND_TONE_SHARE, SNR_THRESHOLD, VELOCITY_SHARE, diagnose_signals
     from moldosc.recordings import is_acceleration, read_recording, sample_times
 
     if args.mold and args.mold_acceleration:
@@ -108,7 +108,9 @@ def cmd_diagnose(args) -> int:
         line = d.piston_line
         print(f"  a second oscillation in the piston at {line.frequency_hz:.4g} Hz, {1e3 * line.amplitude:.5f} mm "
               f"(SNR {line.snr:.3g}), not a harmonic of f₀: the harmonics and THD above describe only the part at "
-              "f₀ and its multiples")
+              "f₀ and its multiples" + ("; it is too large to separate them from it, so no resonance or filter is "
+                                        "claimed" if line.amplitude >= SECOND_TONE_SHARE * d.piston.amplitude(1)
+                                        else ""))
     if d.free_line:
         print(f"  free (non-harmonic) line in the mold: {d.free_line.frequency_hz:.3f} Hz, "
               f"{1e3 * d.free_line.amplitude:.5f} mm, SNR {d.free_line.snr:.3g} (a lightly damped mode ringing)")
