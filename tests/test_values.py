@@ -587,3 +587,11 @@ def test_a_modal_cutoff_below_the_analysed_frequencies_is_refused(capsys):
     assert "operation.modal_cutoff = 1 Hz: the modal step must keep the modes up to 2 × the highest frequency" in (
         _error(capsys, ["show", "nucor-testbed", "--set", "operation.modal_cutoff=1"]))
     assert main(["show", "nucor-testbed", "--set", "operation.modal_cutoff=60"]) == 0
+
+
+def test_the_memory_a_run_needs_counts_its_summary(capsys, monkeypatch):
+    """At 1 MHz for 3 s the summary's fits took more memory than the recording (1.20 GB measured against an
+    estimate of 0.67 GB): the estimate counts a fit's basis over one summary window."""
+    monkeypatch.setattr(limits, "available_memory", lambda: 1.0e9)
+    assert ("(3e+06 samples of 14 channels) and its summary needs 1.48 GB, more than the 1 GB" in
+            _error(capsys, ["simulate", "nucor-testbed", "--no-match-resonance", "--duration", "3", "--rate", "1e6"]))

@@ -443,12 +443,26 @@ CSV_BLOCK_ROWS = 4096
 RECORDING_COPIES = 2
 
 
-def _check_recording_fits(duration_s: float, rate_hz: float) -> None:
-    """Refuse, before the run, a recording larger than the memory there is."""
+#: Bytes per sample of the summary's window that its harmonic fits take (a basis of a mean, a trend and six
+#: harmonics, 14 columns, and the solver's copies of it); measured: `simulate --rate 1e6 --duration 3` peaks at
+#: 1.20 GB (`/usr/bin/time -f %M`), the recording's two copies 0.67 GB of it.
+SUMMARY_BYTES_PER_SAMPLE = 14 * 8 * 3
+
+#: Periods of the lowest reference frequency one of the summary's fits spans (its windows are fitted one at a
+#: time: 10 periods, and one more for the casting metrics).
+SUMMARY_PERIODS = 11
+
+
+def _check_recording_fits(spec: RunSpec, duration_s: float, rate_hz: float) -> None:
+    """Refuse, before the run, a recording and its summary larger than the memory there is."""
     samples = duration_s * rate_hz
-    check_memory(samples * len(SIGNAL_UNITS) * 8 * RECORDING_COPIES,
+    reference = spec.data.get("reference", {})
+    lowest = min((f for _, f in reference.get("frequency_schedule", [])), default=None)
+    window = duration_s if not lowest else min(duration_s, SUMMARY_PERIODS / lowest)
+    check_memory(samples * len(SIGNAL_UNITS) * 8 * RECORDING_COPIES + window * rate_hz * SUMMARY_BYTES_PER_SAMPLE,
                  f"the recording of duration = {duration_s:g} s at {rate_hz:g} Hz ({samples:.3g} samples of "
-                 f"{len(SIGNAL_UNITS)} channels)", "shorten the run or lower the rate", key="duration")
+                 f"{len(SIGNAL_UNITS)} channels) and its summary", "shorten the run or lower the rate",
+                 key="duration")
 
 
 #: Bytes a sample of one signal takes at most: in the HDF5 file (uncompressed; gzip usually halves it) and in
@@ -491,7 +505,7 @@ def runnable(spec: RunSpec) -> _core.Simulation:
     if spec.data["controller"]["kind"] == EXTERNAL_CONTROLLER:
         raise ConfigError(f"controller.kind = {EXTERNAL_CONTROLLER!r}: the command comes from outside at every step; "
                           "a batch run needs a control law (p, imc)", key="controller")
-    _check_recording_fits(duration, spec.data["controller"]["rate_hz"])
+    _check_recording_fits(spec, duration, spec.data["controller"]["rate_hz"])
     return core_simulation(spec)
 
 
