@@ -542,6 +542,17 @@ def test_the_nyquist_frequency_of_the_control_rate_is_checked_before_the_design(
             "operation.control_rate = 1 Hz") in _error(capsys, ["simulate", "nucor-testbed", "--rate", "1"])
 
 
+def test_a_discretization_study_announces_the_time_of_all_its_analyses(capsys, monkeypatch):
+    """391 values of n: only the largest one's analysis (10 s) was announced; the study took minutes."""
+    import importlib
+
+    modes = importlib.import_module("moldosc.analysis.modes")
+    monkeypatch.setattr(modes, "EIG_SECONDS_PER_CUBE", 1e-5)  # 17 s for the three, 9 s for the largest
+    assert main(["discretization", "nucor-testbed", "--n", "8,10,12", "--json"]) in (0, 1)
+    err = capsys.readouterr().err
+    assert "moldosc: 3 dense eigen-analyses (the largest 96 × 96): about" in err, err
+
+
 def test_long_work_is_announced_with_its_estimate_before_it_starts(capsys, monkeypatch):
     """Work that fits the machine but takes minutes (a dense eigen-analysis at n = 1500, rk4 at large n) is
     said before it starts, with its estimate and how to shorten it; short work says nothing."""
@@ -554,7 +565,7 @@ def test_long_work_is_announced_with_its_estimate_before_it_starts(capsys, monke
     monkeypatch.setattr(modes, "EIG_SECONDS_PER_CUBE", 1.0)  # as if the machine were 10⁹ times slower
     assert main(["modes", "nucor-testbed", "--n", "8", "--json"]) == 0
     err = capsys.readouterr().err
-    assert err.startswith("moldosc: the dense eigen-analysis of fd n=8 (64 × 64 state matrix) takes about 72.8 h")
+    assert err.startswith("moldosc: the dense eigen-analysis of fd n=8 (64 × 64 state matrix): about 72.8 h of work")
     assert "Ctrl-C stops it" in err and err.count("\n") == 1
 
 

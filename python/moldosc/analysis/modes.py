@@ -118,9 +118,15 @@ class ModalAnalysis:
         write_csv(target, self.to_csv_rows())
 
 
-def check_modes_fit(beam: FdBeam) -> None:
-    """Refuse, before any work, a dense eigen-analysis of ``beam`` larger than the memory there is."""
-    _check_dense(beam.state_space().A.shape[0], beam.label)
+def check_modes_fit(beam: FdBeam, more: list[int] = ()) -> None:
+    """Refuse, before any work, a dense eigen-analysis of ``beam`` larger than the memory there is; with
+    ``more`` (the state sizes of other analyses to follow), announce the time of them all."""
+    size = beam.state_space().A.shape[0]
+    _check_dense(size, beam.label)
+    if more:
+        announce_long_work(EIG_SECONDS_PER_CUBE * sum(m**3 for m in more),
+                           f"{len(more)} dense eigen-analyses (the largest {size} × {size})",
+                           "fewer or smaller n take less")
 
 
 #: Seconds per (state size)³ of NumPy's dense ``eigvals`` of a beam's state matrix, measured on the 2-core
