@@ -511,6 +511,15 @@ def external_link_asked_for(tmp):
     return path, []
 
 
+@case("rec.h5: no time column (time or t); 'time' is an external link (to '/t' in 'other.h5')",
+      "give the sample rate")
+def time_as_an_external_link(tmp):
+    path = h5(tmp, {"piston": PISTON, "mold": MOLD})
+    with h5py.File(path, "a") as f:
+        f["time"] = h5py.ExternalLink("other.h5", "/t")
+    return path, []
+
+
 @case("rec.h5: no numeric columns found", "piston: an external link (to '/piston' in 'other.h5')")
 def only_external_links(tmp):
     path = tmp / "rec.h5"

@@ -432,7 +432,11 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
     key = recording.time_key()
     if key is None:
         if rate_hz is None:
-            raise ConfigError(f"{recording.source}: no time column ({' or '.join(TIME_NAMES)}); give the sample rate",
+            # A time-named entry that is not a column (an external link, text) is said, not passed over.
+            unusable = [f"{name!r} is {why}" for name, why in recording.skipped.items()
+                        if name.rsplit("/", 1)[-1].lower() in TIME_NAMES]
+            raise ConfigError(f"{recording.source}: no time column ({' or '.join(TIME_NAMES)})"
+                              + (f"; {'; '.join(unusable)}" if unusable else "") + "; give the sample rate",
                               key="sample_rate")
         if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
             raise ConfigError(f"sample_rate = {rate_hz:g} Hz: must be from {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz, the "
