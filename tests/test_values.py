@@ -606,3 +606,24 @@ def test_the_memory_a_run_needs_counts_its_summary(capsys, monkeypatch):
     monkeypatch.setattr(limits, "available_memory", lambda: 1.0e9)
     assert ("(3e+06 samples of 14 channels) and its summary needs 1.48 GB, more than the 1 GB" in
             _error(capsys, ["simulate", "nucor-testbed", "--no-match-resonance", "--duration", "3", "--rate", "1e6"]))
+
+
+def test_a_long_tuning_is_announced(monkeypatch):
+    """Matching the mold mass on spectral n = 96 (a dense solve per frequency) ran minutes without a word: the
+    tuning announces its estimate (~8000 response points) before it starts."""
+    import moldosc.analysis.tuning as tuning
+
+    class Announced(Exception):
+        pass
+
+    said = []
+
+    def announce(seconds, what, hint):
+        said.append((what, seconds))
+        raise Announced
+
+    monkeypatch.setattr(tuning, "announce_long_work", announce)
+    with pytest.raises(Announced):
+        tuning.tune(load_preset("nucor-testbed"), "mold_mass", target_resonance_hz=9.2, model="spectral", n=96)
+    (what, seconds), = said
+    assert what == "tuning mold_mass on spectral n=96" and seconds > 60

@@ -46,6 +46,10 @@ class BeamModel(Protocol):
     def label(self) -> str:
         """Short human-readable name, e.g. ``fd n=35``."""
 
+    @property
+    def seconds_per_point(self) -> float:
+        """About how long one frequency of :meth:`response` takes [s] (to announce long work)."""
+
 
 def _as_s(s: np.ndarray | complex) -> np.ndarray:
     return np.ascontiguousarray(np.atleast_1d(np.asarray(s, dtype=np.complex128)))
@@ -71,6 +75,8 @@ class AnalyticBeam:
     """The continuous two-span Timoshenko beam of SPEC §2.1."""
 
     name = "analytic"
+    #: One frequency: an 8 × 8 solve (measured 1.6 µs).
+    seconds_per_point = 1.6e-6
 
     def __init__(self, config: BeamConfig):
         self.config = config
@@ -121,6 +127,11 @@ def _csr(t: dict) -> sp.csr_matrix:
     return sp.coo_matrix((t["values"], (t["rows"], t["cols"])), shape=tuple(t["shape"])).tocsr()
 
 
+#: Measured seconds of one response point: fd 1.05e-7 per unknown (n = 200), spectral 2.6e-10 per unknown³.
+FD_SECONDS_PER_DOF = 1.05e-7
+SPECTRAL_SECONDS_PER_DOF3 = 2.6e-10
+
+
 class FdBeam:
     """A finite-difference beam (SPEC §2.2) with ``n`` cells per half beam."""
 
@@ -136,6 +147,14 @@ class FdBeam:
 
     def response(self, s):
         return self._core.response(_as_s(s))
+
+    @property
+    def seconds_per_point(self) -> float:
+        """About how long one frequency of :meth:`response` takes [s] on the development machine: the fd
+        schemes solve a banded system (fd n = 200: 0.084 ms), the spectral one a dense one (n = 96, 384
+        unknowns: 14.5 ms), so that a long sweep or tuning can be announced."""
+        dofs = len(self.dof_positions)
+        return SPECTRAL_SECONDS_PER_DOF3 * dofs**3 if self.name == "spectral" else FD_SECONDS_PER_DOF * dofs
 
     @property
     def dof_positions(self) -> np.ndarray:

@@ -89,7 +89,7 @@ def announce_long_work(seconds: float, what: str, hint: str) -> None:
     (a stop signal ends it at once) and ``hint``, how to make it shorter.
     """
     if seconds > LONG_WORK_S:
-        span = (f"{seconds:.2g} s" if seconds < 120 else f"{seconds / 60:.2g} min" if seconds < 7200
+        span = (f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.2g} min" if seconds < 7200
                 else f"{seconds / 3600:.3g} h")
         work_log.info("%s: about %s of work here (Ctrl-C stops it); %s", what, span, hint)
 

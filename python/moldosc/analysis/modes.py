@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 from typing import TextIO
 
 import numpy as np
@@ -118,7 +119,7 @@ class ModalAnalysis:
         write_csv(target, self.to_csv_rows())
 
 
-def check_modes_fit(beam: FdBeam, more: list[int] = ()) -> None:
+def check_modes_fit(beam: FdBeam, more: Sequence[int] = ()) -> None:
     """Refuse, before any work, a dense eigen-analysis of ``beam`` larger than the memory there is; with
     ``more`` (the state sizes of other analyses to follow), announce the time of them all."""
     size = beam.state_space().A.shape[0]

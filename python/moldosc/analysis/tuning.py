@@ -12,6 +12,7 @@ from moldosc.analysis.freqresp import resonance
 from moldosc.beam import beam_model, shear_cutoff_hz
 from moldosc.config import BeamConfig, PlantConfig
 from moldosc.errors import ConfigError, TuningError
+from moldosc.limits import announce_long_work
 
 __all__ = ["TUNABLE", "TuningResult", "tune"]
 
@@ -51,6 +52,11 @@ class TuningResult:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+#: Frequency-response points a tuning evaluates (measured: a mold-mass matching of the testbed on spectral
+#: n = 40 evaluated 7905 in 118 calls), for the announcement of a long one.
+TUNE_POINTS = 8000
 
 
 def tune(
@@ -93,6 +99,9 @@ def tune(
     fmax = min(max(60.0, 4.0 * target), cutoff) if quantity == "resonance_hz" else 60.0
 
     beam_values = plant.beam.model_dump()
+    first = beam_model(plant, model, n)
+    announce_long_work(TUNE_POINTS * first.seconds_per_point, f"tuning {param} on {first.label}",
+                       "fewer cells (--n), an fd model, or no matching (--no-match-resonance) take less")
 
     def measure(log_value: float) -> float:
         # A trial value is a beam to measure, validated as a beam; the plant's own checks (the servo holding
