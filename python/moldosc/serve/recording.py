@@ -91,6 +91,12 @@ class RecordingStream:
             return
         self.samples += count
 
+    def halt(self) -> None:
+        """Stop appending from the stream's thread (before the loop is stopped: the loop's handle may not be
+        borrowed by two threads when one of them stops it); :meth:`close` appends the rest."""
+        self._stop.set()
+        self._thread.join()
+
     def close(self, status: dict) -> Path:
         """Append the last samples, store ``status`` and put the file in place.
 
@@ -100,8 +106,7 @@ class RecordingStream:
             When the stream stopped before (a full disk): the partial file keeps what was written, and the
             message says where.
         """
-        self._stop.set()
-        self._thread.join()
+        self.halt()
         self._append()
         try:
             if self.failure is None:

@@ -177,6 +177,9 @@ class RealtimeSession:
 
     def stop(self) -> dict:
         """Stops the loop; returns the final status."""
+        stream = getattr(self, "_stream", None)
+        if stream is not None:
+            stream.halt()  # no append from its thread while the loop is stopped
         self.realtime.pause()
         time.sleep(0.01)
         status = self.status()
