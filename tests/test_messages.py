@@ -143,6 +143,10 @@ def test_an_option_given_twice_is_refused_not_silently_replaced(capsys, tmp_path
     assert refused.value.code == 2
     assert "moldosc freqresp: error: --csv given twice; give it once" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+    # A switch too: `--json --json` is a slip.
+    with pytest.raises(SystemExit) as refused:
+        main(["show", "nucor-testbed", "--json", "--json"])
+    assert refused.value.code == 2 and "--json given twice; give it once" in capsys.readouterr().err
     # --set is a list: each one sets a key.
     assert main(["show", "nucor-testbed", "--set", "beam.mold_mass=2000", "--set", "beam.gravity=9.8"]) == 0
 

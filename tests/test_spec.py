@@ -242,3 +242,14 @@ def test_a_result_file_s_spec_attribute_is_capped_as_a_spec_file_is(tmp_path):
     with h5py.File(path, "w", libver="latest") as f:
         f.attrs["spec"] = good
     assert read_spec(path).data["duration_s"] == 1.0
+
+
+def test_a_spec_file_with_a_byte_order_mark_reads_as_one_without(tmp_path):
+    """TOML and CSV files accept an editor's byte-order mark; a spec JSON file was refused for one."""
+    from moldosc.engine import read_spec
+
+    plain = tmp_path / "plain.json"
+    assert main(["simulate", "nucor-testbed", "--duration", "3", "--write-spec", str(plain)]) == 0
+    marked = tmp_path / "marked.json"
+    marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    assert read_spec(marked).digest == read_spec(plain).digest

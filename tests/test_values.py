@@ -341,6 +341,13 @@ def test_an_address_space_limit_counts_as_the_memory_there_is(monkeypatch):
     assert room is not None and room < 10**9
 
 
+@pytest.mark.parametrize("text", ["2pi Hz", "4.6e Hz", "2 pi Hz"])
+def test_a_constant_in_a_unit_string_is_refused(capsys, text):
+    # pint multiplied the number by π ('2pi Hz' was 6.283 Hz) or by the elementary charge ('4.6e Hz').
+    assert "is a constant, not a unit" in _error(capsys, ["show", "nucor-testbed", "--set",
+                                                          f'operation.reference_frequency="{text}"'])
+
+
 @pytest.mark.parametrize("text", ["9**9**9**9 kg", "2**10000 kg", "1 kg; 2", "3000 kg, 1", "2e3 kg == 1", "kg"])
 def test_a_quantity_is_a_number_and_a_unit_and_nothing_pint_would_evaluate(capsys, text):
     # Before: a hang (pint evaluated the power), an OverflowError, or a silent 2 kg.

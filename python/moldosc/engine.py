@@ -165,7 +165,7 @@ def read_spec(path: str | Path) -> RunSpec:
             raise ConfigError(too_large.format(len(text.encode("utf-8", errors="surrogatepass"))))
         return _spec_from_file_text(text, path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark, as some editors write, is dropped
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"spec file {path}: cannot read ({exc})") from None
     return _spec_from_file_text(text, path)

@@ -61,6 +61,11 @@ _UNIT = re.compile(r"(?:1\s*/\s*)?[(\s]*[A-Za-zµμΩ°%_]+(?:(?:\^|\*\*)-?\d{1,
                    r"(?:(?:\s*[*/·.]\s*|\s+)[(\s]*[A-Za-zµμΩ°%_]+(?:(?:\^|\*\*)-?\d{1,2}(?:\.\d{1,3})?)?[)\s]*){0,7}")
 
 
+#: Words pint reads as constants rather than units (π, Euler's number as the elementary charge's symbol, the
+#: speed of light): in a unit string they multiply the number silently.
+_CONSTANTS = frozenset({"pi", "π", "e", "c", "elementary_charge", "speed_of_light"})
+
+
 def _number_and_unit(value: str) -> tuple[float, str]:
     match = _QUANTITY.fullmatch(value)
     if match is None or len(value) > 80:
@@ -69,6 +74,11 @@ def _number_and_unit(value: str) -> tuple[float, str]:
     if unit and (not _UNIT.fullmatch(unit) or unit.count("(") != unit.count(")")):
         raise ValueError(f"cannot read {value!r} as a quantity: {unit!r} is not a unit (letters joined by * and /, "
                          "small exponents), e.g. '200 GPa', '1.2 m/min'")
+    constant = next((word for word in re.findall(r"[A-Za-zµμΩ°%_]+", unit) if word in _CONSTANTS), None)
+    if constant is not None:
+        # pint reads these as physical constants: '2pi Hz' was 6.283 Hz, '4.6e Hz' a current.
+        raise ValueError(f"cannot read {value!r} as a quantity: {constant!r} is a constant, not a unit; write the "
+                         "number itself (e.g. '6.283 Hz', '4.6 Hz')")
     return plain_number(number), unit
 
 

@@ -167,6 +167,17 @@ class _StoreOnce(argparse._StoreAction):
         super().__call__(parser, namespace, values, option_string)
 
 
+class _FlagOnce(argparse._StoreTrueAction):
+    """A switch given once, as a value option is: `--json --json` is a slip, not a louder request."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        seen = namespace.__dict__.setdefault("_given", set())
+        if self.dest in seen:
+            parser.error(f"{option_string} given twice; give it once")
+        seen.add(self.dest)
+        super().__call__(parser, namespace, values, option_string)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with the project's error form: one line, then where the options are listed;
     an option that takes one value may be given once."""
@@ -174,6 +185,8 @@ class Parser(argparse.ArgumentParser):
     def add_argument(self, *args, **kwargs):
         if args and args[0].startswith("-") and kwargs.get("action", "store") == "store":
             kwargs["action"] = _StoreOnce
+        elif args and args[0].startswith("-") and kwargs.get("action") == "store_true":
+            kwargs["action"] = _FlagOnce
         return super().add_argument(*args, **kwargs)
 
     def parse_known_args(self, args=None, namespace=None):
