@@ -634,3 +634,10 @@ def test_a_long_tuning_is_announced(monkeypatch):
         tuning.tune(load_preset("nucor-testbed"), "mold_mass", target_resonance_hz=9.2, model="spectral", n=96)
     (what, seconds), = said
     assert what == "tuning mold_mass on spectral n=96" and seconds > 60
+
+
+def test_a_thd_of_the_orders_a_slow_record_resolves_says_it_is_partial(capsys):
+    """At 30 Hz the 3rd harmonic and above are not analysed: the THD printed is of order 2 alone and says so."""
+    assert main(["simulate", "nucor-testbed", "--no-match-resonance", "--rate", "30", "--duration", "30"]) == 0
+    out = capsys.readouterr().out
+    assert "harmonics 3 and above (13.8 Hz on)" in out and out.count("THD (order 2 only) position") == 2

@@ -105,8 +105,11 @@ def _print_summary(result, summary) -> None:
                            summary.amplification()):
         ratio = f"{amp['ratio']:12.3f}" if amp["ratio"] is not None else f"{'-':>12s}"
         print(f"  {hp.order:5d} {hp.frequency_hz:8.3f} {hp.amplitude * 1e3:12.5f} {hm.amplitude * 1e3:12.5f} {ratio}")
+    # A THD of the orders below the record's Nyquist frequency only is a partial one, and says so.
+    last = summary.above_nyquist[0] - 1 if summary.above_nyquist else None
+    partial = "" if last is None else " (order 2 only)" if last == 2 else f" (orders 2–{last} only)"
     for name, s in (("piston", summary.piston), ("mold", summary.mold)):
-        thd = (f"THD position {s.position.thd * 100:7.3f} %   velocity {s.velocity.thd * 100:7.3f} %"
+        thd = (f"THD{partial} position {s.position.thd * 100:7.3f} %   velocity {s.velocity.thd * 100:7.3f} %"
                if summary.distortion_defined else "THD -")
         print(f"  {name:6s} mean {s.position.mean * 1e3:+9.4f} mm   {thd}")
     if summary.pressures_mean_pa:
