@@ -30,7 +30,7 @@ from moldosc import _core
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.errors import ConfigError, SingularSystemError
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
-from moldosc.limits import announce_long_work, check_disk, check_memory, interruptible
+from moldosc.limits import announce_long_work, check_disk, check_memory, existing_folder, interruptible
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER, MODAL_INTEGRATOR, SECONDS_PER_VALUE
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
@@ -478,13 +478,11 @@ def check_recording_files(spec: RunSpec, hdf5: str | None, table: str | None) ->
     if spec.duration_s is None:
         return
     cells = spec.duration_s * spec.data["controller"]["rate_hz"] * len(SIGNAL_UNITS)
-    needed: dict[int, tuple[str, float, list[str]]] = {}
+    needed: dict[int, tuple[Path, float, list[str]]] = {}
     for path, kind, flag in ((hdf5, "hdf5", "--out"), (table, "csv", "--csv")):
         if not path or path == "-":
             continue
-        folder = os.path.dirname(os.path.abspath(path))
-        while not os.path.isdir(folder):  # the folder is made when the file is written
-            folder = os.path.dirname(folder)
+        folder = existing_folder(path)
         device = os.stat(folder).st_dev
         _, total, flags = needed.get(device, (folder, 0.0, []))
         needed[device] = (folder, total + cells * FILE_BYTES_PER_CELL[kind], [*flags, flag])

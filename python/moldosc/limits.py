@@ -13,12 +13,13 @@ import os
 import resource
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 from moldosc.errors import ConfigError
 
-__all__ = ["LONG_WORK_S", "announce_long_work", "available_memory", "check_disk", "check_memory", "interruptible",
-           "work_in_progress"]
+__all__ = ["LONG_WORK_S", "announce_long_work", "available_memory", "check_disk", "check_memory", "existing_folder",
+           "interruptible", "work_in_progress"]
 
 #: Work estimated to take longer than this [s] is announced before it starts (:func:`announce_long_work`).
 LONG_WORK_S = 10.0
@@ -55,8 +56,19 @@ def available_memory() -> int | None:
     return available
 
 
-def check_disk(folder: str | os.PathLike, needed_bytes: float, what: str, hint: str, key: str | None = None) -> None:
-    """Refuse ``what`` when ``folder``'s file system has less free space than ``needed_bytes``."""
+def existing_folder(path: str | os.PathLike) -> Path:
+    """The folder ``path`` is (or an output at ``path`` goes into), else the nearest one above it that
+    exists: the missing ones are made when the output is written, on that folder's file system."""
+    folder = Path(os.path.abspath(os.fspath(path)))
+    while not folder.is_dir() and folder != folder.parent:
+        folder = folder.parent
+    return folder
+
+
+def check_disk(where: str | os.PathLike, needed_bytes: float, what: str, hint: str, key: str | None = None) -> None:
+    """Refuse ``what`` when the file system of ``where`` (a folder, or an output's path: see
+    :func:`existing_folder`) has less free space than ``needed_bytes``."""
+    folder = existing_folder(where)
     try:
         stat = os.statvfs(folder)
     except OSError:

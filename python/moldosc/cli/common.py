@@ -155,9 +155,9 @@ def version() -> str:
     return _core.__version__
 
 
-class _StoreOnce(argparse._StoreAction):
-    """A value option given once: argparse keeps the last of ``--csv a --csv b`` without a word, and
-    the first output is silently not written."""
+class _Once(argparse.Action):
+    """An option given once: argparse keeps the last of ``--csv a --csv b`` without a word (the first
+    output is silently not written), and ``--json --json`` is a slip, not a louder request."""
 
     def __call__(self, parser, namespace, values, option_string=None):
         seen = namespace.__dict__.setdefault("_given", set())
@@ -167,15 +167,12 @@ class _StoreOnce(argparse._StoreAction):
         super().__call__(parser, namespace, values, option_string)
 
 
-class _FlagOnce(argparse._StoreTrueAction):
-    """A switch given once, as a value option is: `--json --json` is a slip, not a louder request."""
+class _StoreOnce(_Once, argparse._StoreAction):
+    """A value option given once."""
 
-    def __call__(self, parser, namespace, values, option_string=None):
-        seen = namespace.__dict__.setdefault("_given", set())
-        if self.dest in seen:
-            parser.error(f"{option_string} given twice; give it once")
-        seen.add(self.dest)
-        super().__call__(parser, namespace, values, option_string)
+
+class _FlagOnce(_Once, argparse._StoreTrueAction):
+    """A switch given once."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -257,6 +254,16 @@ def say(args, text: str) -> None:
     print(text, file=sys.stderr if stdout_taken(args) else sys.stdout)
 
 
+def check_folder_output(value: str | os.PathLike, flag: str, files: Sequence[str] = (), room: int = 0) -> Path:
+    """A folder output checked before the work: usable as a folder (:func:`moldosc.io.check_output_dir`), none
+    of ``files`` squatted in it (:func:`moldosc.io.check_replaceable`), ``room`` bytes free for it."""
+    path = check_output_dir(value, flag)
+    check_replaceable(path, files, str(value))
+    if room:
+        check_disk(path, room, f"{flag} {value}", "free space or write elsewhere", key=flag.lstrip("-"))
+    return path
+
+
 def check_outputs(args) -> None:
     """Refuse unusable output paths before any work (the rule is :mod:`moldosc.io`'s)."""
     # Standard output holds one thing.
@@ -273,17 +280,12 @@ def check_outputs(args) -> None:
         value = getattr(args, o.dest)
         if value is None:
             continue
-        path = (check_output_dir(value, o.flag) if o.folder
+        path = (check_folder_output(value, o.flag, o.files, o.room) if o.folder
                 else check_output_path(value, o.flag, o.suffixes, stdout=o.stdout))
         if path is None:
             continue  # standard output
-        if o.folder:
-            check_replaceable(path, o.files, str(value))
-        if o.room:
-            existing = Path(os.path.abspath(path))
-            while not existing.is_dir():  # the folders missing are made when it is written
-                existing = existing.parent
-            check_disk(existing, o.room, f"{o.flag} {value}", "free space or write elsewhere", key=o.dest)
+        if o.room and not o.folder:
+            check_disk(path, o.room, f"{o.flag} {value}", "free space or write elsewhere", key=o.dest)
         where = resolved(path)
         for taken, by in ((inputs, "the input"), (seen, "the output")):
             if where in taken:

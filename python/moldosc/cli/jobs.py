@@ -5,11 +5,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from moldosc.cli.common import output_argument, override_arguments, print_json, whole_number
+from moldosc.cli.common import check_folder_output, output_argument, override_arguments, print_json, whole_number
 from moldosc.config import load_plant, load_preset, plant_differences
 from moldosc.errors import ConfigError
-from moldosc.io import atomic_dir, check_output_dir, check_replaceable
-from moldosc.limits import check_disk
+from moldosc.io import atomic_dir
 from moldosc.prepare import check_matched_overrides
 
 #: Free space a report needs at most: 4 × the 0.96 MB the testbed's takes (`du -sb reports/nucor-testbed`).
@@ -86,11 +85,7 @@ def cmd_reproduce(args) -> None:
         print(f"reproducing {args.case} modified: {'; '.join(changes)}")
     out = Path(args.out or f"reports/{args.case}")
     if args.out is None:  # the default folder, which check_outputs did not see
-        check_replaceable(check_output_dir(out, "--out"), REPORT_FILES)
-        existing = out.resolve()
-        while not existing.is_dir():
-            existing = existing.parent
-        check_disk(existing, REPORT_ROOM, f"--out {out}", "free space or give --out elsewhere", key="out")
+        check_folder_output(out, "--out", REPORT_FILES, REPORT_ROOM)
     # Built aside and moved in when complete: a failure leaves no half report.
     with atomic_dir(out) as work:
         report = case_report(plant, work)

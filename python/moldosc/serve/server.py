@@ -151,8 +151,7 @@ def check_recording(path: str | Path, rate_hz: float, duration_s: float | None) 
     if duration_s is None:
         return
     steps = duration_s * rate_hz
-    folder = Path(os.path.abspath(os.fspath(path))).parent
-    check_disk(folder, steps * 8 * len(RECORD_CHANNELS), f"the file of a recording of {duration_s:g} s at "
+    check_disk(path, steps * 8 * len(RECORD_CHANNELS), f"the file of a recording of {duration_s:g} s at "
                f"rate_hz = {rate_hz:g}", "record a shorter session (--duration)", key="record")
 
 
