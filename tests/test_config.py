@@ -2,7 +2,7 @@
 
 import pytest
 
-from moldosc.config import list_presets, load_plant, load_preset, parameter_table, parse_override
+from moldosc.config import list_presets, load_plant, load_preset, parameter_table, parse_override, validate_plant
 from moldosc.errors import ConfigError
 
 
@@ -24,8 +24,8 @@ def test_derived_presets_scale_only_the_inertia(testbed):
 
 def test_every_parameter_has_a_unit_and_a_meaning(testbed):
     rows = parameter_table(testbed)
-    sections = (testbed.beam, testbed.servo, testbed.discretization, testbed.operation)
-    assert len(rows) == sum(len(type(s).model_fields) for s in sections) == 50
+    sections = (testbed.beam, testbed.servo, testbed.discretization, testbed.operation, testbed.end_stops)
+    assert len(rows) == sum(len(type(s).model_fields) for s in sections) == 54
     assert all(unit and meaning for _, _, unit, meaning in rows)
     units = {key: unit for key, _, unit, _ in rows}
     assert units["servo.orifice_coefficient"] == "m^2/(s*Pa^0.5)" and units["operation.control_rate"] == "Hz"
@@ -44,12 +44,31 @@ def test_every_parameter_has_a_unit_and_a_meaning(testbed):
         ("servo.supply_pressure='3000 m'", "servo.supply_pressure = '3000 m'"),
         ("operation.controller='pid'", "operation.controller = 'pid'"),
         ("operation.imc_frequencies=[]", "operation.imc_frequencies = []"),
+        ("end_stops.model=soft", "end_stops.model = 'soft'"),
+        ("end_stops.position='15 mm'", "end_stops.position = 0.015 m: must lie inside the stroke"),
+        ("end_stops.stiffness='1e6 N/m'", "end_stops.stiffness = 1e+06 N/m: the servo's largest push 188390 N"),
+        ("end_stops.damping=-1", "end_stops.damping = -1"),
     ],
 )
 def test_bad_values_name_the_key(override, key):
     with pytest.raises(ConfigError) as err:
         load_plant("nucor-testbed", overrides=[override])
     assert key in str(err.value)
+
+
+def test_a_plant_file_without_end_stops_has_none_and_the_preset_serves_with_them(tmp_path):
+    from moldosc.prepare import prepare
+
+    data = load_preset("nucor-testbed").model_dump(exclude={"end_stops", "calibration"})
+    plain = validate_plant(data, "a file without [end_stops]")
+    assert plain.end_stops is None
+    assert "end_stops" not in prepare(plain, controller="none", batch=False).spec.data["plant"]
+    preset = load_preset("nucor-testbed")
+    served = prepare(preset, controller="none", batch=False)
+    # "auto": on where a controller under test drives the plant, and the kept configuration says so.
+    assert served.spec.data["plant"]["end_stops"]["position_m"] == preset.end_stops.position
+    assert served.plant.end_stops.model == "contact"
+    assert "end_stops" not in prepare(preset, controller="none", duration=0.1).spec.data["plant"]
 
 
 def test_units_are_converted():

@@ -185,13 +185,40 @@ def test_bad_calls_and_non_finite_inputs_are_errors_not_crashes(exported, tmp_pa
     messages = " | ".join(msg for _, msg in log)
     assert "fmi2DoStep is not allowed in state Instantiated" in messages
     assert "u = NaN rejected: must be finite" in messages and "unknown value reference 9999" in messages
-    # A valve held wide open drives the piston to its stroke: an error with the time, then Failed.
-    slave.setReal([vr["u"]], [1e-3])
-    t = DT
-    with pytest.raises(FMICallException):
-        for _ in range(20000):
+    slave.freeInstance()
+
+
+def test_a_valve_held_open_leaves_the_piston_on_its_end_stop(exported, tmp_path):
+    """Any command with a non-zero mean failed the step once the piston reached its stroke (0.65 s at full
+    opening). The FMU has the preset's end stops (end_stops.model = "auto"): the piston rests on the stop and
+    comes back off it; an FMU exported with end_stops.model = "error" keeps the offline studies' error."""
+    testbed = load_preset("nucor-testbed")
+    slave, vr, _ = _slave(exported["nucor-testbed", "none"], tmp_path)
+    _start(slave)
+    t = 0.0
+
+    def hold(u, seconds):
+        nonlocal t
+        slave.setReal([vr["u"]], [u])
+        for _ in range(round(seconds / DT)):
             slave.doStep(t, DT)
             t += DT
+        return slave.getReal([vr["x_p"]])[0]
+
+    on_stop = hold(1e-3, 2.0)
+    assert testbed.end_stops.position < on_stop < testbed.servo.half_stroke
+    assert hold(-0.3e-3, 0.2) < testbed.end_stops.position - 1e-3
+    slave.terminate()
+    slave.freeInstance()
+    strict = tmp_path / "strict.fmu"
+    assert main(["fmu", "export", "nucor-testbed", "--controller", "none", "--set", "end_stops.model=error",
+                 "--out", str(strict)]) == 0
+    log = []
+    slave, vr, _ = _slave(strict, tmp_path, log)
+    _start(slave)
+    t = 0.0
+    with pytest.raises(FMICallException):
+        hold(1e-3, 2.0)
     assert "end of its stroke" in " | ".join(msg for _, msg in log)
     slave.freeInstance()
 

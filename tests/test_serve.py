@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from moldosc.config import load_preset
-from moldosc.engine import simulation_of
+from moldosc.engine import core_simulation
 from moldosc.errors import ConfigError
-from moldosc.serve.server import COMMAND_FORMAT, MEASUREMENT_FORMAT, start_session
+from moldosc.serve.server import COMMAND_FORMAT, MEASUREMENT_FORMAT, start_session, status_line
 
 TESTBED = load_preset("nucor-testbed")
 
@@ -53,7 +53,7 @@ def _p_loop(seconds, rate=1000.0):
 def _replay(session, recording):
     """The same commands through an offline copy of the plant: the real-time
     loop must not have changed the physics."""
-    sim = simulation_of(session.plant.with_section("operation", controller="p"), controller="none")
+    sim = core_simulation(session.spec)
     xs = []
     for u in recording[8]:
         sim.set_command(float(u))
@@ -212,7 +212,7 @@ def test_watchdog_fires_on_silence_and_releases_on_commands():
     out = session.realtime.outputs()
     assert status["watchdog_tripped"] and status["watchdog_trips"] == 1
     # The safe position is the spool position that holds the load at rest, not the last command.
-    holding = simulation_of(session.plant.with_section("operation", controller="p"), controller="none").step()
+    holding = core_simulation(session.spec).step()
     assert out["command"] == pytest.approx(holding["command"], rel=1e-12)
     talk(0.1, 2e-5)
     status = session.stop()
@@ -458,3 +458,56 @@ def test_a_recording_that_meets_a_full_disk_says_where_what_it_kept_is(tmp_path,
     with h5py.File(part, "r") as f:
         assert f["signals/time"].shape == (100,)
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_a_controller_that_drives_the_piston_into_its_end_stop_sees_it_rest_there():
+    """A command with a non-zero mean ended the session where the piston reached the stroke end. With the
+    preset's end stops (on in serve: end_stops.model = "auto") the piston rests on the stop, the status says
+    so, and the session goes on: the controller takes it back off the stop."""
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=10.0)
+    stops = TESTBED.end_stops
+    assert session.spec.data["plant"]["end_stops"]["position_m"] == stops.position
+    try:
+        session.realtime.write_command(TESTBED.servo.spool_limit)
+        deadline = time.monotonic() + 20
+        while session.status()["sim_time_s"] < 1.0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        status = session.status()
+        piston = session.realtime.outputs()["piston"]
+        assert status["error"] is None and status["running"], status
+        assert status["on_end_stop"] == 1 and status["end_stop_steps"] > 0, status
+        assert "ON END STOP (extended)" in status_line(status)
+        # Pressed in by less than the servo's largest push allows, never through to the chamber end.
+        assert stops.position < piston < TESTBED.servo.half_stroke
+        session.realtime.write_command(-0.3 * TESTBED.servo.spool_limit)
+        start = status["sim_time_s"]
+        while session.status()["sim_time_s"] < start + 0.3 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        status = session.status()
+        assert status["on_end_stop"] == 0 and status["error"] is None, status
+        assert session.realtime.outputs()["piston"] < stops.position - 1e-3
+        assert "end stops:" in status_line(status)
+    finally:
+        session.stop()
+
+
+def test_the_soak_counts_the_controllers_silences_per_watchdog_time(capsys):
+    """`moldosc bench --soak`: the measurement the default watchdog is chosen from."""
+    import json
+
+    from moldosc.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench", "--soak", "0.5"])
+    assert exit_.value.code == 2 and "a soak lasts 1 … 7200 s" in capsys.readouterr().err
+    assert main(["bench", "--soak", "2", "--fmu"]) == 2
+    assert "--soak with --fmu" in capsys.readouterr().err
+    assert main(["bench", "--soak", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["steps"] > 1000 and result["replies_lost"] == 0
+    # Every silence ended by a command is in one bucket, and a longer watchdog trips no more often.
+    assert sum(result["silences"]) <= result["steps"]
+    lows = [low for low, _ in result["trips"].values()]
+    assert lows == sorted(lows, reverse=True)
+    longest_steps = round(result["longest_silence_s"] * result["rate_hz"])
+    assert longest_steps == 0 or result["silences"][longest_steps.bit_length() - 1] >= 1

@@ -316,7 +316,9 @@ def test_a_loop_that_fails_while_serving_exits_2_and_keeps_the_recording(capsys,
     is still one line and status 2, after the recording is written."""
     monkeypatch.setattr(server, "TIMING_STEPS", 3)  # too short to see the 10 Hz P loop leave the stroke
     record = tmp_path / "failed.h5"
-    assert main([*SERVE, "--controller", "p", "--rate", "10", "--duration", "3", "--record", str(record)]) == 2
+    # Without end stops (the preset's serve on them): the 10 Hz loop would bang its stops and go on.
+    assert main([*SERVE, "--controller", "p", "--rate", "10", "--duration", "3", "--record", str(record),
+                 "--set", "end_stops.model=error"]) == 2
     captured = capsys.readouterr()
     (line,) = captured.err.splitlines()
     assert line.startswith("moldosc serve: error: the loop stopped: simulation stopped at t = ") and "stroke" in line

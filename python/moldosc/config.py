@@ -11,7 +11,6 @@ A configuration file may start from a preset with ``base = "nucor-testbed"``.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import datetime
 import functools
 import re
@@ -22,20 +21,17 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import (
-    AfterValidator,
-    BaseModel,
     BeforeValidator,
-    ConfigDict,
     Field,
     StrictInt,
     ValidationError,
     field_validator,
     model_validator,
 )
-from pydantic_core import core_schema
 
 from moldosc import _core
 from moldosc.errors import ConfigError, quoted
+from moldosc.fields import Quantity, Section, one_of, quantity
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file
 from moldosc.tables import (
     CONTROLLER_KINDS,
@@ -52,6 +48,7 @@ __all__ = [
     "BeamConfig",
     "Calibration",
     "DiscretizationConfig",
+    "EndStopsConfig",
     "OperationConfig",
     "ServoConfig",
     "PlantConfig",
@@ -66,115 +63,67 @@ __all__ = [
 ]
 
 
-@dataclasses.dataclass(frozen=True)
-class _Quantity:
-    """Metadata of a physical quantity field: ``Annotated[float, _quantity(unit, lo, hi), Field(...)]``.
-
-    The value is converted to SI from ``unit`` (or from a string with its own
-    unit), then checked against ``[lo, hi]``: the span of oscillators the
-    model is built for, from bench mockups to the heaviest slab casters, wide
-    by orders of magnitude on purpose. A value outside is a slip (a unit, an
-    exponent), never a plant, and would give a silently meaningless result.
-    """
-
-    unit: str
-    lo: float
-    hi: float
-
-    def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> core_schema.CoreSchema:
-        return core_schema.no_info_before_validator_function(self.validate, handler(source))
-
-    def validate(self, value: object) -> float:
-        number = to_si(value, self.unit)
-        if not self.lo <= number <= self.hi:
-            unit = "" if self.unit == "1" else f" {self.unit}"
-            given = f" (it is {number:g}{unit})" if isinstance(value, str) else ""
-            raise ValueError(f"outside {self.lo:g} … {self.hi:g}{unit}, the range of oscillators this model is "
-                             f"built for{given}")
-        return number
-
-
-def _quantity(unit: str, lo: float, hi: float) -> _Quantity:
-    return _Quantity(unit, lo, hi)
-
-
-def _one_of(what: str, names: tuple[str, ...]) -> AfterValidator:
-    """Validates a name against the core's ``names`` (one of its tables)."""
-
-    def check(name: str) -> str:
-        if name not in names:
-            raise ValueError(f"unknown {what}; available: {', '.join(names)}")
-        return name
-
-    return AfterValidator(check)
-
-
 #: Controller kinds with a law of their own (the external kind is for stepped runs).
 _LAW_KINDS = tuple(k for k, (_, _, external) in CONTROLLER_KINDS.items() if not external)
 
 
-class _Section(BaseModel):
-    # No infinities or NaN anywhere (TOML writes them `inf`, `nan`): a range check alone lets inf through.
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
-class BeamConfig(_Section):
+class BeamConfig(Section):
     """Beam and mold of SPEC §2 (all fields required; values come from presets)."""
 
-    youngs_modulus: Annotated[float, _quantity("Pa", 1e6, 1e18), Field(description="Young's modulus E")]
-    shear_modulus: Annotated[float, _quantity("Pa", 1e5, 1e18), Field(description="shear modulus G")]
-    density: Annotated[float, _quantity("kg/m^3", 1.0, 1e5), Field(description="density ρ")]
-    area: Annotated[float, _quantity("m^2", 1e-8, 10.0), Field(description="effective cross-section a_b")]
+    youngs_modulus: Annotated[float, quantity("Pa", 1e6, 1e18), Field(description="Young's modulus E")]
+    shear_modulus: Annotated[float, quantity("Pa", 1e5, 1e18), Field(description="shear modulus G")]
+    density: Annotated[float, quantity("kg/m^3", 1.0, 1e5), Field(description="density ρ")]
+    area: Annotated[float, quantity("m^2", 1e-8, 10.0), Field(description="effective cross-section a_b")]
     second_moment: Annotated[
-        float, _quantity("m^4", 1e-16, 10.0), Field(description="second moment of area I (before inertia_factor)")
+        float, quantity("m^4", 1e-16, 10.0), Field(description="second moment of area I (before inertia_factor)")
     ]
-    inertia_factor: Annotated[float, _quantity("1", 1e-3, 1e3), Field(description="factor k on I, in EI and ρI")]
+    inertia_factor: Annotated[float, quantity("1", 1e-3, 1e3), Field(description="factor k on I, in EI and ρI")]
     shear_coefficient: Annotated[
-        float, _quantity("1", 1e-3, 10.0), Field(description="Timoshenko shear coefficient k'")
+        float, quantity("1", 1e-3, 10.0), Field(description="Timoshenko shear coefficient k'")
     ]
-    half_length: Annotated[float, _quantity("m", 1e-3, 100.0), Field(description="half length l (pivot to either end)")]
-    mold_mass: Annotated[float, _quantity("kg", 1e-3, 1e7), Field(description="mold mass M")]
+    half_length: Annotated[float, quantity("m", 1e-3, 100.0), Field(description="half length l (pivot to either end)")]
+    mold_mass: Annotated[float, quantity("kg", 1e-3, 1e7), Field(description="mold mass M")]
     damping_transverse: Annotated[
-        float, _quantity("kg/(m*s)", 0.0, 1e12), Field(description="distributed transverse damping γ_y")
+        float, quantity("kg/(m*s)", 0.0, 1e12), Field(description="distributed transverse damping γ_y")
     ]
     damping_rotational: Annotated[
-        float, _quantity("kg*m/s", 0.0, 1e12), Field(description="distributed rotational damping γ_ψ")
+        float, quantity("kg*m/s", 0.0, 1e12), Field(description="distributed rotational damping γ_ψ")
     ]
-    mold_damping: Annotated[float, _quantity("N*s/m", 0.0, 1e12), Field(description="mold viscous damping γ_m")]
-    gravity: Annotated[float, _quantity("m/s^2", 0.0, 100.0), Field(description="gravitational acceleration g")]
+    mold_damping: Annotated[float, quantity("N*s/m", 0.0, 1e12), Field(description="mold viscous damping γ_m")]
+    gravity: Annotated[float, quantity("m/s^2", 0.0, 100.0), Field(description="gravitational acceleration g")]
 
     def to_core(self) -> _core.BeamParams:
         """The core's typed parameter struct."""
         return _core.BeamParams(**self.model_dump())
 
 
-class ServoConfig(_Section):
+class ServoConfig(Section):
     """Valve, cylinder and spool of SPEC §3 (values come from presets)."""
 
-    underlap: Annotated[float, _quantity("m", 1e-9, 1e-2), Field(description="valve underlap d of each metering edge")]
-    piston_area: Annotated[float, _quantity("m^2", 1e-6, 10.0), Field(description="piston area a (both sides)")]
-    supply_pressure: Annotated[float, _quantity("Pa", 1e3, 1e9), Field(description="supply pressure P_s")]
-    tank_pressure: Annotated[float, _quantity("Pa", 0.0, 1e9), Field(description="tank pressure P_t")]
+    underlap: Annotated[float, quantity("m", 1e-9, 1e-2), Field(description="valve underlap d of each metering edge")]
+    piston_area: Annotated[float, quantity("m^2", 1e-6, 10.0), Field(description="piston area a (both sides)")]
+    supply_pressure: Annotated[float, quantity("Pa", 1e3, 1e9), Field(description="supply pressure P_s")]
+    tank_pressure: Annotated[float, quantity("Pa", 0.0, 1e9), Field(description="tank pressure P_t")]
     orifice_coefficient: Annotated[
         float,
-        _quantity("m^2/(s*Pa^0.5)", 1e-12, 1.0),
+        quantity("m^2/(s*Pa^0.5)", 1e-12, 1.0),
         Field(description="orifice coefficient c (with area gradient)"),
     ]
-    bulk_modulus: Annotated[float, _quantity("Pa", 1e6, 1e11), Field(description="oil bulk modulus β")]
-    dead_volume_a: Annotated[float, _quantity("m^3", 1e-9, 10.0), Field(description="dead volume V_A of chamber A")]
-    dead_volume_b: Annotated[float, _quantity("m^3", 1e-9, 10.0), Field(description="dead volume V_B of chamber B")]
-    half_stroke: Annotated[float, _quantity("m", 1e-5, 10.0), Field(description="half stroke L of the piston")]
-    piston_mass: Annotated[float, _quantity("kg", 1e-3, 1e6), Field(description="piston and rod mass m")]
-    piston_friction: Annotated[float, _quantity("N*s/m", 0.0, 1e12), Field(description="piston viscous friction b")]
-    spool_frequency: Annotated[float, _quantity("rad/s", 1.0, 1e6), Field(description="spool natural frequency ω_s")]
-    spool_damping: Annotated[float, _quantity("1", 1e-3, 100.0), Field(description="spool damping ratio ζ_s")]
-    spool_limit: Annotated[float, _quantity("m", 1e-7, 1.0), Field(description="spool travel limit x_s,max")]
+    bulk_modulus: Annotated[float, quantity("Pa", 1e6, 1e11), Field(description="oil bulk modulus β")]
+    dead_volume_a: Annotated[float, quantity("m^3", 1e-9, 10.0), Field(description="dead volume V_A of chamber A")]
+    dead_volume_b: Annotated[float, quantity("m^3", 1e-9, 10.0), Field(description="dead volume V_B of chamber B")]
+    half_stroke: Annotated[float, quantity("m", 1e-5, 10.0), Field(description="half stroke L of the piston")]
+    piston_mass: Annotated[float, quantity("kg", 1e-3, 1e6), Field(description="piston and rod mass m")]
+    piston_friction: Annotated[float, quantity("N*s/m", 0.0, 1e12), Field(description="piston viscous friction b")]
+    spool_frequency: Annotated[float, quantity("rad/s", 1.0, 1e6), Field(description="spool natural frequency ω_s")]
+    spool_damping: Annotated[float, quantity("1", 1e-3, 100.0), Field(description="spool damping ratio ζ_s")]
+    spool_limit: Annotated[float, quantity("m", 1e-7, 1.0), Field(description="spool travel limit x_s,max")]
     laminar_band: Annotated[
-        float, _quantity("Pa", 1.0, 1e8), Field(description="half width of the laminar band of the orifice law")
+        float, quantity("Pa", 1.0, 1e8), Field(description="half width of the laminar band of the orifice law")
     ]
     spool_dynamics: bool = Field(description="second-order spool (false: spool follows u at once)")
     initial_pressure: Annotated[
-        float, _quantity("Pa", 1e3, 1e9), Field(description="both chamber pressures of the 'pressures' start")
+        float, quantity("Pa", 1e3, 1e9), Field(description="both chamber pressures of the 'pressures' start")
     ]
 
     @model_validator(mode="after")
@@ -189,22 +138,22 @@ class ServoConfig(_Section):
         return _core.ServoParams(**self.model_dump(exclude={"spool_dynamics", "initial_pressure"}))
 
 
-class OperationConfig(_Section):
+class OperationConfig(Section):
     """How the plant is run: reference, controller, timing and casting conditions."""
 
     reference_amplitude: Annotated[
-        float, _quantity("m", 0.0, 10.0), Field(description="reference stroke amplitude (half of peak to peak)")
+        float, quantity("m", 0.0, 10.0), Field(description="reference stroke amplitude (half of peak to peak)")
     ]
     reference_frequency: Annotated[
-        float, _quantity("Hz", 1e-3, 1e3), Field(description="reference (oscillation) frequency")
+        float, quantity("Hz", 1e-3, 1e3), Field(description="reference (oscillation) frequency")
     ]
-    controller: Annotated[str, _one_of("controller", _LAW_KINDS)] = Field(
+    controller: Annotated[str, one_of("controller", _LAW_KINDS)] = Field(
         description="default controller of `moldosc simulate` (a kind of the core's registry with a law of its own)"
     )
     gain: Annotated[
-        float, _quantity("1", 1e-9, 1e6), Field(description="proportional gain K (m of spool per m of error)")
+        float, quantity("1", 1e-9, 1e6), Field(description="proportional gain K (m of spool per m of error)")
     ]
-    imc_frequencies: list[Annotated[float, _quantity("Hz", 1e-3, 1e6)]] = Field(
+    imc_frequencies: list[Annotated[float, quantity("Hz", 1e-3, 1e6)]] = Field(
         min_length=1, description="frequencies the internal-model filters remove [Hz]", json_schema_extra={"unit": "Hz"}
     )
     imc_zeta: float = Field(gt=0, le=1, description="filter damping ζ (notch width)")
@@ -226,7 +175,7 @@ class OperationConfig(_Section):
         default=True, description="filters stay on their harmonics when the reference frequency changes"
     )
     frequency_schedule: list[
-        tuple[Annotated[float, _quantity("s", 0.0, 1e9)], Annotated[float, _quantity("Hz", 1e-3, 1e3)]]
+        tuple[Annotated[float, quantity("s", 0.0, 1e9)], Annotated[float, quantity("Hz", 1e-3, 1e3)]]
     ] | None = Field(
         default=None,
         description="reference frequency over time, [[t s, f Hz], ...], piecewise linear; f at t = 0 must be "
@@ -234,7 +183,7 @@ class OperationConfig(_Section):
         json_schema_extra={"unit": "[s, Hz]"},
     )
     control_rate: Annotated[
-        float, _quantity("Hz", 1.0, 1e7), Field(description="controller sample rate (zero-order hold)")
+        float, quantity("Hz", 1.0, 1e7), Field(description="controller sample rate (zero-order hold)")
     ]
     timing: Literal["discrete", "continuous"] = Field(description="controller in discrete or continuous time")
     match_resonance: Annotated[
@@ -246,11 +195,11 @@ class OperationConfig(_Section):
     start: Literal["equilibrium", "pressures"] = Field(
         description="start at the computed static equilibrium or at servo.initial_pressure in both chambers"
     )
-    casting_speed: Annotated[float, _quantity("m/s", 1e-5, 1.0), Field(description="strand casting speed v_c")]
-    integrator: Annotated[str, _one_of("integrator", INTEGRATORS)] = Field(description="time integrator (the core's)")
+    casting_speed: Annotated[float, quantity("m/s", 1e-5, 1.0), Field(description="strand casting speed v_c")]
+    integrator: Annotated[str, one_of("integrator", INTEGRATORS)] = Field(description="time integrator (the core's)")
     modal_cutoff: Annotated[
         float,
-        _quantity("Hz", 1.0, 1e9),
+        quantity("Hz", 1.0, 1e9),
         Field(description="modal-etd2 keeps the mechanical modes below this frequency"),
     ]
 
@@ -330,10 +279,10 @@ MODAL_CUTOFF_MARGIN = 2.0
 MAX_FILTERS = 200
 
 
-class DiscretizationConfig(_Section):
+class DiscretizationConfig(Section):
     """Default discretized beam model of the plant."""
 
-    model: Annotated[str, _one_of("beam model", tuple(SCHEMES))] = Field(
+    model: Annotated[str, one_of("beam model", tuple(SCHEMES))] = Field(
         description="discretized beam model (spectral: n is the polynomial degree)"
     )
     # Strict: true is not 1 cell (Python's bool is an int), nor 4.0 a whole number of them.
@@ -348,11 +297,11 @@ class DiscretizationConfig(_Section):
         return self
 
 
-class Calibration(_Section):
+class Calibration(Section):
     """Record of how a tuned preset value was obtained (SPEC §6.4)."""
 
     param: Literal["mold_mass", "inertia_factor", "mold_damping"]
-    model: Annotated[str, _one_of("model", ("analytic", *SCHEMES))]
+    model: Annotated[str, one_of("model", ("analytic", *SCHEMES))]
     n: StrictInt | None = Field(default=None, ge=4, le=20000)
     target_resonance_hz: float | None = Field(default=None, gt=0)
     target_peak_gain: float | None = Field(default=None, gt=0)
@@ -386,7 +335,22 @@ def _held_at_rest(beam: BeamConfig, n: int, scheme: str, piston_mass: float) -> 
     return (piston_mass + end_mass) * beam.gravity - force
 
 
-class PlantConfig(_Section):
+class EndStopsConfig(Section):
+    """The cylinder's mechanical end stops: a stiff, damped contact at ``±position``."""
+
+    model: Literal["auto", "contact", "error"] = Field(
+        description="contact: the piston rests on a stop; error: a run ends where the piston reaches the stroke end; "
+                    "auto: contact in serve and the FMU (a controller under test meets the stop), error offline")
+    position: Annotated[float, quantity("m", 1e-6, 10.0), Field(description="where the piston meets a stop (±)")]
+    stiffness: Annotated[float, quantity("N/m", 1e3, 1e13), Field(description="contact stiffness")]
+    damping: Annotated[float, quantity("N*s/m", 0.0, 1e12), Field(description="contact damping")]
+
+    def to_spec(self) -> dict[str, float]:
+        """The core spec's ``plant.end_stops``."""
+        return {"position_m": self.position, "stiffness_n_per_m": self.stiffness, "damping_n_s_per_m": self.damping}
+
+
+class PlantConfig(Section):
     """A complete plant: what a preset or a user's file describes."""
 
     name: str
@@ -396,6 +360,27 @@ class PlantConfig(_Section):
     discretization: DiscretizationConfig
     operation: OperationConfig
     calibration: list[Calibration] = Field(default_factory=list)
+    #: None (a file without the section): every run ends where the piston reaches the stroke end.
+    end_stops: EndStopsConfig | None = None
+
+    @model_validator(mode="after")
+    def _stops_inside_the_stroke(self):
+        stops, servo = self.end_stops, self.servo
+        if stops is None:
+            return self
+        # The core's rule (spec.rs), with the user's keys: the piston pressed onto a stop by the servo's whole
+        # pressure difference and the weight it holds (together at most twice a (P_s − P_t)) stays inside the
+        # stroke, where the chamber model ends.
+        if not stops.position < servo.half_stroke:
+            raise ValueError(f"end_stops.position = {stops.position:g} m: must lie inside the stroke, below "
+                             f"servo.half_stroke = {servo.half_stroke:g} m")
+        force = 2.0 * servo.piston_area * (servo.supply_pressure - servo.tank_pressure)
+        if stops.position + force / stops.stiffness >= servo.half_stroke:
+            raise ValueError(f"end_stops.stiffness = {stops.stiffness:g} N/m: the servo's largest push {force:.0f} N "
+                             f"presses the piston {force / stops.stiffness:.3g} m into a stop at {stops.position:g} m, "
+                             f"beyond servo.half_stroke = {servo.half_stroke:g} m; at least "
+                             f"{force / (servo.half_stroke - stops.position):.3g} N/m, or a stop further in")
+        return self
 
     @model_validator(mode="after")
     def _reducible(self):
@@ -484,7 +469,7 @@ class PlantConfig(_Section):
 def field_unit(field) -> str:
     """The unit of a configuration field (``-`` for a pure number)."""
     for item in field.metadata:
-        if isinstance(item, _Quantity):
+        if isinstance(item, Quantity):
             return "-" if item.unit == "1" else item.unit
     extra = field.json_schema_extra
     return extra["unit"] if isinstance(extra, dict) else "-"
@@ -493,8 +478,10 @@ def field_unit(field) -> str:
 def parameter_table(plant: PlantConfig) -> list[tuple[str, object, str, str]]:
     """Rows ``(key, value, unit, description)`` of every parameter of ``plant``."""
     rows = []
-    for section in ("beam", "servo", "discretization", "operation"):
+    for section in ("beam", "servo", "discretization", "operation", "end_stops"):
         config = getattr(plant, section)
+        if config is None:
+            continue
         for name, field in type(config).model_fields.items():
             rows.append((f"{section}.{name}", getattr(config, name), field_unit(field), field.description or ""))
     return rows

@@ -76,6 +76,12 @@ class RunSpec:
     def duration_s(self) -> float | None:
         return self.data.get("duration_s")
 
+    def without_end_stops(self) -> RunSpec:
+        """This run as offline studies take it: it ends where the piston reaches the stroke end."""
+        data = self.data
+        data["plant"].pop("end_stops", None)
+        return RunSpec.from_text(json.dumps(data), self.origin)
+
     def with_duration(self, duration_s: float) -> RunSpec:
         """The same run for another number of simulated seconds."""
         return RunSpec.from_text(json.dumps(self.data | {"duration_s": duration_s}), self.origin)
@@ -289,6 +295,8 @@ def build_spec(
             "n": plant.discretization.n,
             "servo": plant.servo.model_dump(exclude={"spool_dynamics", "initial_pressure"}),
             "spool_dynamics": plant.servo.spool_dynamics,
+            **({"end_stops": plant.end_stops.to_spec()}
+               if plant.end_stops is not None and plant.end_stops.model == "contact" else {}),
         },
         "controller": {
             "kind": kind,

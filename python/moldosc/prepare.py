@@ -119,7 +119,8 @@ def prepare(
         :func:`~moldosc.analysis.settling.default_duration`.
     batch
         Whether the spec is for a run of a given length (``simulate``) or
-        a stepped one (FMU, real time: no duration).
+        a stepped one (FMU, real time: no duration, and the end stops of
+        ``end_stops.model = "auto"``).
 
     Raises
     ------
@@ -149,4 +150,7 @@ def prepare(
         duration_s = default_duration(plant) if duration is None else duration
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ConfigError(f"duration = {duration_s}: must be a finite number of seconds > 0", key="duration")
+    if not batch and plant.end_stops is not None and plant.end_stops.model == "auto":
+        # A controller under test (the FMU, serve) meets the stops; the configuration kept with the run says so.
+        plant = plant.with_section("end_stops", model="contact")
     return Prepared(plant, build_spec(plant, controller=kind, duration_s=duration_s), matching, design)

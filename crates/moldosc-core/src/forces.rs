@@ -50,7 +50,46 @@ pub trait ForceElement: Debug + Send + Sync {
     /// The force \[N\] along the site's coordinate at `time` \[s\], with the
     /// site at `position` moving at `velocity` \[m, m/s\].
     fn force(&self, time: f64, position: f64, velocity: f64) -> f64;
+
+    /// The force `F` at a site that sits behind a spring of flexibility
+    /// `compliance` \[m/N\] (the modal reduction's dropped modes, which
+    /// follow `F` quasi-statically): the solution of
+    /// `F = force(t, free_position + compliance · F, velocity)`, with
+    /// `free_position` where the site would be without this force \[m\].
+    ///
+    /// By default, Newton's method on that equation with the slope
+    /// [`Self::stiffness`]: exact for any element, one extra evaluation for
+    /// one that does not depend on position. An element with a closed form
+    /// (a piecewise linear contact) overrides it.
+    fn force_behind(&self, time: f64, free_position: f64, velocity: f64, compliance: f64) -> f64 {
+        let mut value = self.force(time, free_position, velocity);
+        if compliance == 0.0 {
+            return value;
+        }
+        for _ in 0..NEWTON_ITERATIONS {
+            let position = free_position + compliance * value;
+            let at = self.force(time, position, velocity);
+            let residual = value - at;
+            if residual.abs() <= 1e-12 * value.abs().max(at.abs()) || residual == 0.0 {
+                return at;
+            }
+            let derivative = 1.0 + compliance * self.stiffness(time, position, velocity);
+            value = if derivative.is_finite() && derivative.abs() > 1e-12 { value - residual / derivative } else { at };
+        }
+        value
+    }
+
+    /// `−∂F/∂s` at `position` and `velocity` \[N/m\]: how stiff the element
+    /// is there (by default a central difference).
+    fn stiffness(&self, time: f64, position: f64, velocity: f64) -> f64 {
+        let ds = 1e-7 * position.abs().max(1e-6);
+        (self.force(time, position - ds, velocity) - self.force(time, position + ds, velocity)) / (2.0 * ds)
+    }
 }
+
+/// Newton iterations of [`ForceElement::force_behind`]'s default (a smooth
+/// force converges in a few; the bound only stops a pathological one).
+const NEWTON_ITERATIONS: usize = 20;
 
 /// A linear spring and damper to ground at a site: `F = −k s − c ṡ`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -120,7 +159,39 @@ impl ForceElement for EndStops {
         }
     }
     fn force(&self, _time: f64, position: f64, velocity: f64) -> f64 {
-        let depth = self.depth(position);
+        self.push(self.depth(position), velocity)
+    }
+
+    /// In contact the force is linear in the depth, so behind a compliance
+    /// `r` the depth is `δ = (δ_free − r c v) / (1 + r k)` in closed form
+    /// (the contact's own compliance shares the load with `r`).
+    fn stiffness(&self, _time: f64, position: f64, velocity: f64) -> f64 {
+        if self.push(self.depth(position), velocity) == 0.0 {
+            0.0
+        } else {
+            self.stiffness
+        }
+    }
+
+    fn force_behind(&self, _time: f64, free_position: f64, velocity: f64, compliance: f64) -> f64 {
+        let free_depth = self.depth(free_position);
+        if free_depth == 0.0 {
+            return 0.0;
+        }
+        let depth = (free_depth - compliance * self.damping * velocity) / (1.0 + compliance * self.stiffness);
+        if depth * free_depth <= 0.0 {
+            // Moving in so fast that the damper alone would push the site back past the stop: the force is
+            // discontinuous at the surface (0 off it, −c v on it), and the one consistent value holds the
+            // site on the surface.
+            return -free_depth / compliance;
+        }
+        self.push(depth, velocity)
+    }
+}
+
+impl EndStops {
+    /// The contact force at `depth` moving at `velocity`: spring and damper, clipped so it never pulls.
+    fn push(&self, depth: f64, velocity: f64) -> f64 {
         if depth == 0.0 {
             return 0.0;
         }

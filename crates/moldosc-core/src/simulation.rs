@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::integrate::{self, Etd2, FixedStep, Integrator, OdeSystem, StepController, StepLimits};
 use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
-use crate::reduced::ReducedPlant;
+use crate::reduced::{ModalStepper, ReducedPlant};
 pub use crate::reference::{FrequencySchedule, Oscillation, Probe, Reference};
 
 /// User-facing name of the reduced-plant exponential integrator.
@@ -25,8 +25,9 @@ pub const MODAL_ETD2: &str = "modal-etd2";
 /// are divided into steps no longer than this.
 pub const MODAL_STEP: f64 = 5e-4;
 
-/// What bounds the step of `modal-etd2`: its accuracy step [`MODAL_STEP`]
-/// (the exponential integrator is stable for any step).
+/// What bounds the regular step of `modal-etd2`: its accuracy step
+/// [`MODAL_STEP`] (the exponential step is exact on the linear part for any
+/// step; where a stiff force element acts, [`ModalStepper`] refines it).
 pub fn modal_step_limits() -> StepLimits {
     StepLimits {
         stability: None,
@@ -172,7 +173,7 @@ enum Stepper {
     /// A general integrator on the full state.
     Full(Box<dyn Integrator + Send + Sync>),
     /// ETD2 on the modal reduction.
-    Reduced(Box<(ReducedPlant, Etd2)>),
+    Reduced(Box<ModalStepper>),
 }
 
 impl Clone for Stepper {
@@ -236,9 +237,6 @@ pub struct Simulation {
     uses_mold: bool,
     /// Control updates made so far: the next is due at `samples · period`.
     samples: u64,
-    /// ETD2 steps of other lengths than the regular substep (communication
-    /// steps that end between samples), by step length.
-    odd_steps: Vec<(f64, Etd2)>,
     /// `N` on the reduced plant's varying rows at the start of a period
     /// (evaluated with the outputs, reused by the first substep).
     known_start: Vec<f64>,
@@ -291,10 +289,10 @@ impl Simulation {
             }
             let reduced = ReducedPlant::new(plant.clone(), options.modal_cutoff_hz)?;
             let substeps = controller.substeps(period, &modal_step_limits());
-            let etd = Etd2::new(&reduced, period / substeps as f64);
             let len = reduced.state_len();
             known_start = vec![0.0; integrate::Semilinear::varying(&reduced).len()];
-            (Stepper::Reduced(Box::new((reduced, etd))), len, substeps)
+            let stepper = ModalStepper::new(reduced, period / substeps as f64, &controller);
+            (Stepper::Reduced(Box::new(stepper)), len, substeps)
         } else {
             let len = plant.state_len() + controller_states;
             let integrator = integrate::by_name(&options.integrator, len)?;
@@ -316,7 +314,6 @@ impl Simulation {
             followed: None,
             uses_mold,
             samples: 0,
-            odd_steps: Vec::new(),
             known_start,
         };
         if options.filters_follow_reference {
@@ -353,7 +350,7 @@ impl Simulation {
         };
         match &self.stepper {
             Stepper::Full(_) => self.state[..n].copy_from_slice(&plant_state),
-            Stepper::Reduced(r) => self.state = r.0.reduce(&plant_state),
+            Stepper::Reduced(r) => self.state = r.plant().reduce(&plant_state),
         }
         let error = r0 - self.plant.piston(&plant_state);
         match &mut self.law {
@@ -407,7 +404,7 @@ impl Simulation {
     /// The modal reduction, for `modal-etd2`.
     pub fn reduced_plant(&self) -> Option<&ReducedPlant> {
         match &self.stepper {
-            Stepper::Reduced(r) => Some(&r.0),
+            Stepper::Reduced(r) => Some(r.plant()),
             Stepper::Full(_) => None,
         }
     }
@@ -416,7 +413,7 @@ impl Simulation {
     fn piston_now(&self) -> f64 {
         match &self.stepper {
             Stepper::Full(_) => self.plant.piston(&self.state),
-            Stepper::Reduced(r) => r.0.piston_at(self.time, &self.state),
+            Stepper::Reduced(r) => r.plant().piston_at(self.time, &self.state),
         }
     }
 
@@ -478,7 +475,7 @@ impl Simulation {
         let (outputs, start) = match &self.stepper {
             Stepper::Reduced(r) => {
                 let outputs = r
-                    .0
+                    .plant()
                     .outputs_and_remainder_at(self.time, &self.state, self.command, &mut self.known_start)
                     .map_err(|cause| self.diverged(cause))?;
                 (outputs, true)
@@ -573,7 +570,7 @@ impl Simulation {
     pub fn outputs(&self) -> Result<PlantOutputs> {
         match &self.stepper {
             Stepper::Reduced(r) => {
-                r.0.outputs_at(self.time, &self.state, self.command).map_err(|cause| self.diverged(cause))
+                r.plant().outputs_at(self.time, &self.state, self.command).map_err(|cause| self.diverged(cause))
             }
             Stepper::Full(_) => Ok(self.plant.outputs(&self.state[..self.plant.state_len()], self.command)),
         }
@@ -598,38 +595,12 @@ impl Simulation {
         };
         let n = self.plant.state_len();
         let start = self.time;
-        // ETD2 steps of another length than the regular one (found or made once per call).
-        let odd = match &self.stepper {
-            Stepper::Reduced(r) if (h - regular).abs() > 1e-12 * regular => {
-                Some(match self.odd_steps.iter().position(|(len, _)| *len == h) {
-                    Some(i) => i,
-                    None => {
-                        // Few distinct lengths occur (the remainders of communication steps); keep the last ones.
-                        if self.odd_steps.len() >= 8 {
-                            self.odd_steps.remove(0);
-                        }
-                        self.odd_steps.push((h, Etd2::new(&r.0, h)));
-                        self.odd_steps.len() - 1
-                    }
-                })
-            }
-            _ => None,
-        };
         for k in 0..substeps {
             let t = start + k as f64 * h;
             match (&mut self.stepper, &self.law) {
                 (Stepper::Reduced(r), _) => {
-                    let (reduced, regular_etd) = &mut **r;
-                    let etd = match odd {
-                        Some(i) => &mut self.odd_steps[i].1,
-                        None => regular_etd,
-                    };
-                    if known_start && k == 0 {
-                        etd.step_from_at(reduced, t, &mut self.state, self.command, &self.known_start)?
-                    } else {
-                        etd.step_at(reduced, t, &mut self.state, self.command)?
-                    }
-                    reduced.project(&mut self.state);
+                    let start = (known_start && k == 0).then_some(self.known_start.as_slice());
+                    r.step(t, h, &mut self.state, self.command, start)?;
                 }
                 (Stepper::Full(integrator), Law::Continuous(c)) => {
                     let system = ClosedLoop {
@@ -741,7 +712,7 @@ impl Simulation {
             return Err(Error::argument("state length", x.len(), "the simulation's state length"));
         }
         match (&self.stepper, &self.law) {
-            (Stepper::Reduced(r), _) => r.0.rhs_at(t, x, self.command, out),
+            (Stepper::Reduced(r), _) => r.plant().rhs_at(t, x, self.command, out),
             (Stepper::Full(_), Law::Continuous(c)) => ClosedLoop {
                 plant: &self.plant,
                 controller: c.as_ref(),

@@ -346,14 +346,6 @@ impl SimulationSpec {
         let half_stroke = self.plant.servo.half_stroke;
         if let Some(stops) = &self.plant.end_stops {
             let servo = &self.plant.servo;
-            if self.solver.integrator == crate::simulation::MODAL_ETD2 {
-                // Measured against rk4 (tests/doors.rs): the modal step takes the stiff contact explicitly on
-                // the kept modes; it was unstable at a step the linear mechanics allow, and once stable it
-                // misplaced the resting depth by ~20 %.
-                return Err(spec_error("solver.integrator", format!(
-                    "{}: end stops need rk4 (the modal step does not resolve the stiff contact)",
-                    crate::simulation::MODAL_ETD2)));
-            }
             if !(stops.position_m > 0.0 && stops.position_m < half_stroke) {
                 return Err(spec_error("plant.end_stops.position_m", format!(
                     "{} m: must lie inside the half stroke plant.servo.half_stroke = {half_stroke} m",

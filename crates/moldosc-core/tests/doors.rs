@@ -287,36 +287,69 @@ fn an_integrator_added_through_the_door_converges_at_its_declared_order() {
 
 #[test]
 fn a_piston_driven_into_its_end_stop_rests_on_it_instead_of_ending_the_run() {
-    // The valve held fully open: without stops the run ends where the chamber model ends (the error offline
-    // studies keep); with them the piston comes to rest on the stop, pressed in by at most the servo's largest
-    // force over the contact stiffness.
+    // The valve held fully open, then reversed to the other stop and back: without stops the run ends where the
+    // chamber model ends (the error offline studies keep); with them the piston comes to rest on each stop, held
+    // there by the contact alone, in both integrators.
     let mut spec = testbed_spec("none");
+    spec.controller.rate_hz = 1000.0;
     let servo = spec.plant.servo;
     let limit = servo.spool_limit;
+    let commands = |i: usize| if i < 600 { limit } else if i < 1300 { -0.5 * limit } else { 0.5 * limit };
     let run = |spec: &SimulationSpec| -> Result<Vec<Sample>> {
         let mut sim = spec.build()?;
-        sim.set_command(limit)?;
         let mut out = Vec::new();
-        sim.run(4000, |s| out.push(*s))?;
+        for i in 0..2100 {
+            sim.set_command(commands(i))?;
+            sim.run(1, |s| out.push(*s))?;
+        }
         Ok(out)
     };
     assert!(matches!(run(&spec), Err(Error::OutOfStroke { .. })));
     let position = 0.98 * servo.half_stroke;
-    let stiffness = 7e8;
-    spec.plant.end_stops = Some(EndStopSpec { position_m: position, stiffness_n_per_m: stiffness, damping_n_s_per_m: 3e5 });
-    // The modal step does not resolve the stiff contact: refused, naming the integrator.
-    assert!(matches!(spec.build().err(), Some(Error::Spec { key, .. }) if key == "solver.integrator"));
+    let (stiffness, damping) = (1.26e9, 3e5);
+    spec.plant.end_stops = Some(EndStopSpec { position_m: position, stiffness_n_per_m: stiffness, damping_n_s_per_m: damping });
+    let modal = run(&spec).expect("the piston is held by its stops (modal-etd2)");
     spec.solver.integrator = "rk4".into();
-    let out = run(&spec).expect("the piston is held by its stop");
-    // From 0.5 s on (the approach done) the piston stays on the stop: pressed in by the full pressure
-    // difference and the weight it holds (less than that force: the servo holds it), so less than twice
-    // A (P_s − P_t) / k, and never back off it or through to the chamber end.
-    let force = servo.piston_area * (servo.supply_pressure - servo.tank_pressure);
-    for s in &out[1000..] {
-        let depth = s.plant.piston - position;
-        assert!(depth > 0.0 && depth < 2.0 * force / stiffness, "t = {} s: depth {depth} m", s.time);
+    let full = run(&spec).expect("the piston is held by its stops (rk4)");
+    let gravity = spec.plant.beam.gravity;
+    for (range, sign) in [(400..600, 1.0), (1100..1300, -1.0), (1900..2100, 1.0)] {
+        for out in [&modal, &full] {
+            for s in &out[range.clone()] {
+                // At rest on the stop, the contact holds what the oil and the beam push it with (the spring
+                // alone: the damper is idle), pressing it in by less than the servo's largest force allows.
+                let p = &s.plant;
+                let depth = sign * (p.piston - sign * position);
+                let push = servo.piston_area * (p.pressure_a - p.pressure_b) - servo.piston_mass * gravity + p.beam_force;
+                assert!(depth > 0.0 && depth < 2e-4, "t = {} s: depth {depth} m", s.time);
+                assert!((stiffness * depth * sign - push).abs() < 0.01 * push.abs(), "t = {} s: {} N vs {push} N", s.time, stiffness * depth);
+            }
+        }
     }
+    // The modal step follows the full model through the contacts, the approaches and the releases. Measured: on
+    // the stops within 0.1 µm; at worst 8.7 µm in the few ms after a release at full valve opening (0.13 m/s
+    // reached in ~2 ms, the oil column ringing: 0.5 ms steps again there), 0.03 % of the 29 mm travelled.
+    let worst = modal.iter().zip(&full).map(|(a, b)| (a.plant.piston - b.plant.piston).abs()).fold(0.0, f64::max);
+    assert!(worst < 1.5e-5, "modal-etd2 vs rk4: {worst} m");
+    let resting = |out: &[Sample]| out[400..600].iter().map(|s| s.plant.piston).sum::<f64>() / 200.0;
+    assert!((resting(&modal) - resting(&full)).abs() < 1e-7, "{} vs {}", resting(&modal), resting(&full));
     // A stop that the servo could press the piston through to the chamber end is refused, naming its key.
     spec.plant.end_stops = Some(EndStopSpec { position_m: position, stiffness_n_per_m: 1e3, damping_n_s_per_m: 0.0 });
     assert!(matches!(spec.build().err(), Some(Error::Spec { key, .. }) if key == "plant.end_stops.stiffness_n_per_m"));
+}
+
+#[test]
+fn away_from_its_stops_the_plant_runs_bit_for_bit_as_without_them() {
+    // The stiff contact refines the modal step only where it acts: a loop that never reaches the stops takes
+    // the very steps of the plant without them.
+    let mut spec = testbed_spec("imc");
+    let plain = record(spec.build().unwrap(), 2000);
+    let servo = spec.plant.servo;
+    spec.plant.end_stops =
+        Some(EndStopSpec { position_m: 0.98 * servo.half_stroke, stiffness_n_per_m: 1.26e9, damping_n_s_per_m: 3.4e5 });
+    let stopped = record(spec.build().unwrap(), 2000);
+    assert!(plain.iter().zip(&stopped).all(|(x, y)| x.values().map(f64::to_bits) == y.values().map(f64::to_bits)));
+    // And a stop inside the stroke it sweeps changes it (the contact is there).
+    spec.plant.end_stops = Some(EndStopSpec { position_m: 2e-3, stiffness_n_per_m: 1.26e9, damping_n_s_per_m: 3.4e5 });
+    let hit = record(spec.build().unwrap(), 2000);
+    assert!(hit.iter().map(|s| s.plant.piston).fold(0.0, f64::max) < 2.2e-3);
 }

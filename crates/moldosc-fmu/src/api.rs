@@ -118,7 +118,17 @@ fn uri_to_path(uri: &str) -> Result<std::path::PathBuf, String> {
             i += 1;
         }
     }
-    Ok(std::path::PathBuf::from(String::from_utf8(out).map_err(|_| "resource path is not UTF-8".to_string())?))
+    let path = String::from_utf8(out).map_err(|_| "resource path is not UTF-8".to_string())?;
+    Ok(std::path::PathBuf::from(drive_path(&path, cfg!(windows))))
+}
+
+/// On Windows a URI's path `/C:/dir` names the drive path `C:/dir` (RFC 8089): the slash before the
+/// drive letter is the URI's, not the file system's (`file:///C:/…` is what importers pass).
+fn drive_path(path: &str, windows: bool) -> &str {
+    match path.as_bytes() {
+        [b'/', letter, b':', ..] if windows && letter.is_ascii_alphabetic() => &path[1..],
+        _ => path,
+    }
 }
 
 static TYPES_PLATFORM: &CStr = c"default";
@@ -489,4 +499,22 @@ pub unsafe extern "C" fn fmi2GetBooleanStatus(c: *mut c_void, kind: c_int, value
 #[no_mangle]
 pub unsafe extern "C" fn fmi2GetStringStatus(c: *mut c_void, _kind: c_int, _value: *mut *const c_char) -> Fmi2Status {
     with(c, |_| DISCARD)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resource_uri_names_the_folder_on_either_system() {
+        assert_eq!(uri_to_path("file:///tmp/a%20b/resources").unwrap(), std::path::PathBuf::from("/tmp/a b/resources"));
+        assert_eq!(uri_to_path("file://localhost/tmp/x").unwrap(), std::path::PathBuf::from("/tmp/x"));
+        assert!(uri_to_path("http://host/x").is_err());
+        // Windows importers pass file:///C:/…; the slash before the drive is the URI's.
+        assert_eq!(drive_path("/C:/Users/me/resources", true), "C:/Users/me/resources");
+        assert_eq!(drive_path("/z:/x", true), "z:/x");
+        assert_eq!(drive_path("/C:/x", false), "/C:/x");
+        assert_eq!(drive_path("/tmp/C:", true), "/tmp/C:");
+        assert_eq!(drive_path("/1:/x", true), "/1:/x");
+    }
 }

@@ -39,6 +39,10 @@ fn status_dict<'py>(py: Python<'py>, s: &Status) -> PyResult<Bound<'py, PyDict>>
     d.set_item("sim_time_s", s.sim_time)?;
     d.set_item("error", s.error.clone())?;
     d.set_item("scheduling", s.scheduling.clone())?;
+    d.set_item("longest_silence_steps", s.longest_silence_steps)?;
+    d.set_item("silences", s.silences.to_vec())?;
+    d.set_item("on_end_stop", s.on_end_stop)?;
+    d.set_item("end_stop_steps", s.end_stop_steps)?;
     let p = &s.packets;
     let packets = PyDict::new(py);
     for (k, v) in [
@@ -110,6 +114,7 @@ impl PyRealtime {
             scheduling: realtime_priority.map(|priority| moldosc_rt::scheduling::Scheduling { priority, cpu }),
             record,
             record_limit,
+            end_stops: simulation.spec.plant.end_stops.map(|s| s.position_m),
         };
         Ok(Self {
             runner: Runner::spawn(sim, options).map_err(err)?,

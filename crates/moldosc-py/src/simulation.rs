@@ -89,7 +89,7 @@ fn bad(name: &str, value: impl std::fmt::Display, allowed: &str) -> PyErr {
 #[pyclass(name = "Simulation", module = "moldosc._core")]
 pub struct PySimulation {
     pub(crate) inner: Simulation,
-    spec: SimulationSpec,
+    pub(crate) spec: SimulationSpec,
 }
 
 #[pymethods]

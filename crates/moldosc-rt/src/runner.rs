@@ -74,6 +74,8 @@ pub struct RealtimeOptions {
     /// Keep every sample (up to `record_limit`).
     pub record: bool,
     pub record_limit: usize,
+    /// Where the piston meets its end stops, `±` \[m\] (None: the plant has none).
+    pub end_stops: Option<f64>,
 }
 
 /// Counters of the UDP fast path.
@@ -93,6 +95,9 @@ pub struct PacketCounts {
     pub sent: u64,
     pub send_errors: u64,
 }
+
+/// Entries of [`Status::silences`].
+pub const SILENCE_BUCKETS: usize = 16;
 
 /// What the loop reports.
 #[derive(Debug, Clone, Default)]
@@ -114,6 +119,14 @@ pub struct Status {
     pub error: Option<String>,
     /// The loop thread's scheduling policy (`SCHED_FIFO 50`, `SCHED_OTHER`).
     pub scheduling: String,
+    /// The longest run of steps without a fresh command between two commands (external mode).
+    pub longest_silence_steps: u64,
+    /// Those runs by length: entry `k` counts runs of `2^k … 2^(k+1) − 1` steps (the last: longer).
+    pub silences: [u64; SILENCE_BUCKETS],
+    /// The end stop the piston rests on after the latest step: +1 (extended), −1 (retracted), 0 (neither).
+    pub on_end_stop: i8,
+    /// Steps that ended with the piston on an end stop.
+    pub end_stop_steps: u64,
 }
 
 enum Request {
@@ -215,8 +228,14 @@ impl Runner {
         let thread = std::thread::Builder::new()
             .name("moldosc-realtime".into())
             .spawn(move || {
+                let mut worker = worker;
                 let applied = asked.as_ref().map_or(Ok(()), scheduling::apply).map(|()| scheduling::describe());
                 let refused = applied.is_err();
+                // The worker's own status says it from its first publication on (the exchange's is set for
+                // readers before that): read back from the exchange, it raced the caller's write.
+                if let Ok(policy) = &applied {
+                    worker.status.scheduling = policy.clone();
+                }
                 let _ = ready.send(applied);
                 if !refused {
                     worker.run();
@@ -367,7 +386,6 @@ struct Worker {
 
 impl Worker {
     fn run(mut self) {
-        self.status.scheduling = lock(&self.exchange).status.scheduling.clone();
         let period = Duration::from_secs_f64(1.0 / self.options.rate_hz);
         let late = period.mul_f64(LATE_FRACTION);
         let mut origin = Instant::now();
@@ -556,6 +574,12 @@ impl Worker {
                 self.fresh = true;
             }
             if self.fresh {
+                if self.silent_steps > 0 && self.silent_steps < u64::MAX {
+                    // A silence between two commands ends (not the wait for the first one).
+                    self.status.longest_silence_steps = self.status.longest_silence_steps.max(self.silent_steps);
+                    let bucket = (63 - self.silent_steps.leading_zeros() as usize).min(SILENCE_BUCKETS - 1);
+                    self.status.silences[bucket] += 1;
+                }
                 self.silent_steps = 0;
             } else {
                 self.status.steps_without_command += 1;
@@ -596,6 +620,16 @@ impl Worker {
             }
         }
         let after = self.sim.outputs()?;
+        if let Some(position) = self.options.end_stops {
+            self.status.on_end_stop = if after.piston >= position {
+                1
+            } else if after.piston <= -position {
+                -1
+            } else {
+                0
+            };
+            self.status.end_stop_steps += u64::from(self.status.on_end_stop != 0);
+        }
         self.send_measurement(Some(after));
         lock(&self.exchange).latest = Some(Sample {
             time: self.sim.time(),

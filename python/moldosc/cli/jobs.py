@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
-from moldosc.cli.common import check_folder_output, output_argument, override_arguments, print_json, whole_number
+from moldosc.cli.common import (
+    check_folder_output,
+    output_argument,
+    override_arguments,
+    positive_float,
+    print_json,
+    whole_number,
+)
 from moldosc.config import load_plant, load_preset, plant_differences
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir
@@ -30,9 +38,30 @@ def _repeat(text: str) -> int:
     return whole_number(text, 1, MAX_REPEAT)
 
 
+MIN_SOAK_S, MAX_SOAK_S = 1.0, 7200.0
+
+
+def _soak_seconds(text: str) -> float:
+    value = positive_float(text)
+    if not MIN_SOAK_S <= value <= MAX_SOAK_S:
+        raise argparse.ArgumentTypeError(f"{text!r}: a soak lasts {MIN_SOAK_S:g} … {MAX_SOAK_S:g} s")
+    return value
+
+
 def cmd_bench(args) -> None:
     from moldosc.benchmarks import run_bench
 
+    if args.soak is not None:
+        from moldosc.benchmarks.soak import run_soak, soak_table
+
+        ignored = [flag for flag, given in (("--quick", args.quick), ("--repeat", args.repeat is not None),
+                                            ("--fmu", args.fmu)) if given]
+        if ignored:
+            raise ConfigError(f"--soak with {' and '.join(ignored)}: the soak is one served session of that length; "
+                              "those options set the other tables")
+        soak = run_soak(args.soak)
+        print_json(soak.to_dict()) if args.json else print(soak_table(soak))
+        return
     if args.fmu:
         from moldosc.benchmarks.fmu import fmu_step_cost
 
@@ -99,6 +128,9 @@ def register(sub) -> None:
     p.add_argument("--repeat", type=_repeat, help=f"runs per moldosc configuration (median; default {DEFAULT_REPEAT}, "
                    f"at most {MAX_REPEAT})")
     p.add_argument("--fmu", action="store_true", help="instead: the cost of one FMU step through FMPy")
+    p.add_argument("--soak", type=_soak_seconds, metavar="SECONDS",
+                   help=f"instead: serve the testbed at 1 kHz under a UDP P controller for SECONDS ({MIN_SOAK_S:g} … "
+                        f"{MAX_SOAK_S:g}) and count its silences per watchdog time")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -358,6 +358,10 @@ class OpcUaServer:
             "watchdog_tripped": await variable(status_folder, "watchdog_tripped", False, None,
                                                "valve at its safe position for lack of commands", st.Boolean),
             "watchdog_trips": await variable(status_folder, "watchdog_trips", 0, "1", "times tripped", st.UInt64),
+            "on_end_stop": await variable(status_folder, "on_end_stop", 0, "1", "the end stop the piston rests on: "
+                                          "+1 extended, -1 retracted, 0 neither", st.Int16),
+            "end_stop_steps": await variable(status_folder, "end_stop_steps", 0, "1",
+                                             "steps that ended with the piston on an end stop", st.UInt64),
         }
         self._install_write_checks(server, ua)
         await self._add_methods(testbed, ns, ua)
@@ -498,5 +502,6 @@ class OpcUaServer:
         status = self.session.realtime.status()
         for key, node in self._status.items():
             value = status[key]
-            vtype = {bool: ua.VariantType.Boolean, int: ua.VariantType.UInt64}.get(type(value), ua.VariantType.Double)
+            vtype = (ua.VariantType.Int16 if key == "on_end_stop" else
+                     {bool: ua.VariantType.Boolean, int: ua.VariantType.UInt64}.get(type(value), ua.VariantType.Double))
             await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(value, vtype)))

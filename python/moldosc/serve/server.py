@@ -80,10 +80,12 @@ def _check_rate(prepared_spec: RunSpec, rate_hz: float, controller: str, udp: bo
     """Refuse a rate the computation cannot keep: one step of this plant
     (timed on a copy) and, with the UDP fast path, its packets (timed on
     loopback) must fit in :data:`STEP_SHARE` of the period; with the
-    controller inside, the loop must not leave the stroke on its own."""
-    probe = core_simulation(prepared_spec)
+    controller inside, the loop must not leave the stroke on its own (nor
+    reach an end stop: it is run without them, as offline)."""
     try:
-        ns = probe.step_times(TIMING_STEPS)
+        if prepared_spec.data["controller"]["kind"] != EXTERNAL_CONTROLLER:
+            core_simulation(prepared_spec.without_end_stops()).step_times(TIMING_STEPS)
+        ns = core_simulation(prepared_spec).step_times(TIMING_STEPS)
     except _core.SimulationDiverged as exc:
         raise _unstable(rate_hz, controller, exc) from None
     plant = float(np.median(ns)) * 1e-9
@@ -324,4 +326,14 @@ def status_line(status: dict) -> str:
             f"watchdog {'TRIPPED' if status['watchdog_tripped'] else 'ok'} ({status['watchdog_trips']} trips)  "
             f"{stalls}packets in {p['received']} applied {p['applied']} rejected {rejected} out {p['sent']}"
             + (f" dropped by the kernel {p['kernel_drops']}" if p.get("kernel_drops") else "")
+            + _end_stop(status)
             + (f"  RECORDING STOPPED: {status['recording_error']}" if status.get("recording_error") else ""))
+
+
+def _end_stop(status: dict) -> str:
+    """The status line's word on the end stops: the piston on one now, or how long it rested on them."""
+    side = status.get("on_end_stop", 0)
+    if side:
+        return f"  ON END STOP ({'extended' if side > 0 else 'retracted'})"
+    steps = status.get("end_stop_steps", 0)
+    return f"  end stops: {steps} steps" if steps else ""

@@ -101,6 +101,11 @@ impl Etd2 {
         self.step
     }
 
+    /// The predicted end point `a` of the last step (where `N` was evaluated besides its start).
+    pub fn predicted(&self) -> &[f64] {
+        &self.predicted
+    }
+
     /// Advances `y` by one step with the input `command` held (a system
     /// whose `N` does not depend on time; otherwise [`Self::step_at`]).
     pub fn step(&mut self, system: &impl Semilinear, y: &mut [f64], command: f64) -> Result<()> {

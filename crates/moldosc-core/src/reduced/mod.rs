@@ -23,20 +23,26 @@
 //! `d_j`, adds `Φᵀ e_{d_j} F_j` to `N` (then `N` varies on the modal
 //! acceleration rows too), and the dropped modes follow its change from rest
 //! quasi-statically, `R e_{d_j} (F_j − F_j⁰)`, in the piston position and the
-//! outputs, as they follow the piston force. `F_j` is evaluated explicitly:
-//! at its site's position from the kept modes and the piston force's static
-//! correction, and at its site's modal velocity.
+//! outputs, as they follow the piston force. `F_j` is evaluated explicitly
+//! at its site's modal velocity and at its site's position from the kept
+//! modes and the piston force's static correction, solved behind the dropped
+//! modes' flexibility at the site (its own change moves them too:
+//! [`ForceElement::force_behind`]; for a stiff contact that flexibility
+//! carries most of the load). What the element's stiffness adds to the kept
+//! modes bounds the step where it acts ([`ModalStepper`]).
 
 mod eigen;
+mod stepper;
 
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
 
 pub use eigen::{lowest_modes, lowest_modes_loaded, Entries, ModalBasis};
+pub use stepper::{ModalStepper, EXPLICIT_LIMIT};
 
 use crate::error::{Error, Result};
-use crate::forces::{ForceElement, ForceKind};
+use crate::forces::{ForceElement, ForceKind, Site};
 use crate::integrate::Semilinear;
 use crate::linalg::central_differences;
 use crate::plant::{Plant, PlantOutputs};
@@ -85,6 +91,20 @@ pub struct ReducedPlant {
     nonlinear: Vec<ModalForce>,
 }
 
+/// What the nonlinear force elements add through the dropped modes'
+/// quasi-static response to them.
+#[derive(Debug, Clone, Copy, Default)]
+struct ForceEffects {
+    /// Static corrections at the piston, the mold and in the beam force \[m, m, N\].
+    change: [f64; 3],
+    /// Rate of the corrections at the piston and the mold per unit piston
+    /// velocity, `−Σ r k` over the elements at the piston of stiffness `k`
+    /// (their own `Ḟ = −k ẋ_p`) \[1\].
+    per_piston_velocity: [f64; 2],
+    /// Whether an element with a stiffness bound pushes now (an end stop in contact).
+    engaged: bool,
+}
+
 /// A nonlinear force element as the reduced plant sees it.
 #[derive(Debug, Clone)]
 struct ModalForce {
@@ -100,6 +120,9 @@ struct ModalForce {
     from_piston: f64,
     /// `R e_d` at the piston, the mold and in the beam force \[m/N, m/N, N/N\].
     correction: [f64; 3],
+    /// `(R e_d)[d]`: the dropped modes' flexibility at its own site \[m/N\],
+    /// which its force is solved behind ([`ForceElement::force_behind`]).
+    compliance: f64,
 }
 
 impl ReducedPlant {
@@ -185,6 +208,7 @@ impl ReducedPlant {
                     row: (0..m).map(|k| modes[(d, k)]).collect(),
                     from_piston: flexibility[d],
                     correction: [r[0], r[mold_unknown], plant.beam_force_of(&r[1..], r[0])],
+                    compliance: r[d],
                 }
             })
             .collect();
@@ -281,7 +305,7 @@ impl ReducedPlant {
         if self.nonlinear.is_empty() {
             self.modal_piston(y)
         } else {
-            self.modal_piston(y) + self.force_elements(t, y, None)[0]
+            self.modal_piston(y) + self.force_elements(t, y, None).change[0]
         }
     }
 
@@ -299,23 +323,59 @@ impl ReducedPlant {
         !self.nonlinear.is_empty()
     }
 
-    /// Evaluates the nonlinear force elements at `(t, y)`: returns the sum of
-    /// their static corrections at the piston, the mold and in the beam force,
-    /// and writes `Σ_j Φ[d_j, k] F_j` into `modal` (the modal acceleration rows of `N`).
-    fn force_elements(&self, t: f64, y: &[f64], mut modal: Option<&mut [f64]>) -> [f64; 3] {
+    /// A bound on the rate \[1/s\] that the nonlinear force elements add to
+    /// the kept modes, which the step treats explicitly (`None` without
+    /// them): element `j` of stiffness and damping bounds `k_j`, `c_j` adds
+    /// `k_j / (1 + r_j k_j) · φ_j φ_jᵀ` (in series with the dropped modes'
+    /// flexibility `r_j` at its site) and `c_j φ_j φ_jᵀ`, `φ_j` the kept modes at its site.
+    pub fn force_rate(&self) -> Option<f64> {
+        if self.nonlinear.is_empty() {
+            return None;
+        }
+        let (mut stiffness, mut damping) = (0.0, 0.0);
+        for f in &self.nonlinear {
+            if let ForceKind::Nonlinear { stiffness_bound, damping_bound } = f.element.kind() {
+                let weight: f64 = f.row.iter().map(|v| v * v).sum();
+                stiffness += stiffness_bound / (1.0 + f.compliance * stiffness_bound) * weight;
+                damping += damping_bound * weight;
+            }
+        }
+        Some(stiffness.sqrt() + damping)
+    }
+
+    /// Whether a force element with a stiffness bound acts at `(t, y)` (an
+    /// end stop in contact): where the step is refined ([`ModalStepper`]).
+    pub fn stiff_force_engaged(&self, t: f64, y: &[f64]) -> bool {
+        !self.nonlinear.is_empty() && self.force_elements(t, y, None).engaged
+    }
+
+    /// Evaluates the nonlinear force elements at `(t, y)`: returns what their
+    /// static corrections add (see [`ForceEffects`]) and writes
+    /// `Σ_j Φ[d_j, k] F_j` into `modal` (the modal acceleration rows of `N`).
+    fn force_elements(&self, t: f64, y: &[f64], mut modal: Option<&mut [f64]>) -> ForceEffects {
         let m = self.modes();
         let piston_change = self.force_change(y);
-        let mut sums = [0.0; 3];
+        let mut effects = ForceEffects::default();
         if let Some(out) = modal.as_deref_mut() {
             out.fill(0.0);
         }
         for f in &self.nonlinear {
-            let position = f.rest_position + Self::dot(&f.row, &y[..m]) + f.from_piston * piston_change;
+            // Where the site would be without this force: its own change moves the dropped modes too.
+            let free = f.rest_position + Self::dot(&f.row, &y[..m]) + f.from_piston * piston_change
+                - f.compliance * f.rest_force;
             let velocity = Self::dot(&f.row, &y[m..2 * m]);
-            let value = f.element.force(t, position, velocity);
+            let value = f.element.force_behind(t, free, velocity, f.compliance);
             let change = value - f.rest_force;
-            for (sum, c) in sums.iter_mut().zip(&f.correction) {
+            if value != 0.0 && matches!(f.element.kind(), ForceKind::Nonlinear { stiffness_bound, .. } if stiffness_bound > 0.0) {
+                effects.engaged = true;
+            }
+            for (sum, c) in effects.change.iter_mut().zip(&f.correction) {
                 *sum += c * change;
+            }
+            if f.element.site() == Site::Piston {
+                let stiffness = f.element.stiffness(t, free + f.compliance * value, velocity);
+                effects.per_piston_velocity[0] -= f.correction[0] * stiffness;
+                effects.per_piston_velocity[1] -= f.correction[1] * stiffness;
             }
             if let Some(out) = modal.as_deref_mut() {
                 for (o, r) in out.iter_mut().zip(&f.row) {
@@ -323,7 +383,7 @@ impl ReducedPlant {
                 }
             }
         }
-        sums
+        effects
     }
 
     /// Piston velocity and the hydraulic rates `[Ṗ_A, Ṗ_B, ẋ_s, ẍ_s]` at `y`.
@@ -333,11 +393,14 @@ impl ReducedPlant {
     /// (the beam end's compliance in series with the oil). With
     /// `Ṗ = β/V (q ∓ a ẋ_p)` that is linear in `ẋ_p` and solved in closed form.
     fn motion(&self, y: &[f64], command: f64) -> (f64, [f64; 4], ValveFlows) {
-        self.motion_from(self.modal_piston(y), y, command)
+        self.motion_from(self.modal_piston(y), y, command, 0.0)
     }
 
-    /// [`Self::motion`] with the piston at `piston` \[m\].
-    fn motion_from(&self, piston: f64, y: &[f64], command: f64) -> (f64, [f64; 4], ValveFlows) {
+    /// [`Self::motion`] with the piston at `piston` \[m\], where force
+    /// elements at the piston move it by `feedback` times its velocity through
+    /// the dropped modes (`−r k`, `k` their stiffness: a contact holds the
+    /// piston against the oil's push; see [`ForceEffects`]).
+    fn motion_from(&self, piston: f64, y: &[f64], command: f64, feedback: f64) -> (f64, [f64; 4], ValveFlows) {
         let m = self.modes();
         let h = self.hydraulic_offset();
         let modal_velocity = Self::dot(&self.piston_row, &y[m..2 * m]);
@@ -348,7 +411,7 @@ impl ReducedPlant {
         let (va, vb) = servo.chamber_volumes(piston);
         let r = self.correction[0] * p.piston_area * p.bulk_modulus;
         let velocity = (modal_velocity + r * (flows.into_a / va + flows.out_of_b / vb))
-            / (1.0 + r * p.piston_area * (1.0 / va + 1.0 / vb));
+            / (1.0 + r * p.piston_area * (1.0 / va + 1.0 / vb) - feedback);
         (velocity, self.plant.hydraulic_rates_with(piston, velocity, hydraulic, flows, command), flows)
     }
 
@@ -462,32 +525,31 @@ impl ReducedPlant {
             None if !self.nonlinear.is_empty() => (Some(self.force_elements(t, y, None)), None),
             None => (None, None),
         };
-        let mut piston = self.modal_piston(y);
-        if let Some(f) = forces {
-            piston += f[0];
-        }
+        let effects = forces.unwrap_or_default();
+        let piston = self.modal_piston(y) + effects.change[0];
         self.plant.check_stroke(piston)?;
-        let (piston_velocity, rates, flows) = self.motion_from(piston, y, command);
+        let (piston_velocity, rates, flows) =
+            self.motion_from(piston, y, command, effects.per_piston_velocity[0]);
         let servo = self.plant.servo();
         let spool = self.plant.spool_position(y[h + 2], command);
         let change = self.force_change(y);
         let change_rate = servo.params().piston_area * (rates[0] - rates[1]);
-        let mut outputs = PlantOutputs {
+        let outputs = PlantOutputs {
             piston,
             piston_velocity,
-            mold: self.rest_outputs[0] + Self::dot(&self.mold_row, &y[..m]) + self.correction[1] * change,
-            mold_velocity: Self::dot(&self.mold_row, &y[m..2 * m]) + self.correction[1] * change_rate,
+            mold: self.rest_outputs[0] + Self::dot(&self.mold_row, &y[..m]) + self.correction[1] * change
+                + effects.change[1],
+            mold_velocity: Self::dot(&self.mold_row, &y[m..2 * m])
+                + self.correction[1] * change_rate
+                + effects.per_piston_velocity[1] * piston_velocity,
             pressure_a: y[h],
             pressure_b: y[h + 1],
             spool,
-            beam_force: self.rest_outputs[1] + Self::dot(&self.force_row, &y[..m]) + self.correction[2] * change,
+            beam_force: self.rest_outputs[1] + Self::dot(&self.force_row, &y[..m]) + self.correction[2] * change
+                + effects.change[2],
             flow_a: flows.into_a,
             flow_b: flows.out_of_b,
         };
-        if let Some(f) = forces {
-            outputs.mold += f[1];
-            outputs.beam_force += f[2];
-        }
         if let Some(out) = remainder {
             out.copy_from_slice(&self.remainder_from_rates(y, rates));
         }
@@ -632,9 +694,10 @@ impl Semilinear for ReducedPlant {
         }
         let m = self.modes();
         let (modal, hydraulic) = out.split_at_mut(m);
-        let piston = self.modal_piston(y) + self.force_elements(t, y, Some(modal))[0];
+        let effects = self.force_elements(t, y, Some(modal));
+        let piston = self.modal_piston(y) + effects.change[0];
         self.plant.check_stroke(piston)?;
-        let (_, rates, _) = self.motion_from(piston, y, command);
+        let (_, rates, _) = self.motion_from(piston, y, command, effects.per_piston_velocity[0]);
         hydraulic.copy_from_slice(&self.remainder_from_rates(y, rates));
         Ok(())
     }
