@@ -28,3 +28,7 @@ VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" \
 PATH="$PWD/.venv/bin:$PATH" cargo zigbuild --release --quiet -p moldosc-fmu --target "$FMU_TRIPLE.$FMU_GLIBC"
 mkdir -p python/moldosc/fmu_binaries/linux64
 cp -f "target/$FMU_TRIPLE/release/libmoldosc_plant.so" python/moldosc/fmu_binaries/linux64/moldosc_plant.so
+# The Windows binary (x86_64-pc-windows-gnu, see the script for how it is built here).
+dll=$(bash scripts/build-fmu-win64.sh)
+mkdir -p python/moldosc/fmu_binaries/win64
+cp -f "$dll" python/moldosc/fmu_binaries/win64/moldosc_plant.dll

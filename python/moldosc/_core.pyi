@@ -154,7 +154,7 @@ class Simulation:
 @final
 class Realtime:
     def __new__(
-        cls, simulation: Simulation, *, external: bool, watchdog_s: float = 0.02, udp: str | None = None,
+        cls, simulation: Simulation, *, external: bool, watchdog_s: float, udp: str | None = None,
         record: bool = False, record_limit: int = 50_000_000, key: bytes | None = None, allow: list[str] = ...,
         realtime_priority: int | None = None, cpu: int | None = None,
     ) -> Realtime: ...

@@ -1,7 +1,8 @@
 """Export of the plant as an FMI 2.0 co-simulation FMU.
 
-The FMU is the Rust crate ``moldosc-fmu`` (``binaries/linux64/moldosc_plant.so``,
-built by ``scripts/setup.sh``), the plant's configuration as
+The FMU is the Rust crate ``moldosc-fmu`` (``binaries/linux64/moldosc_plant.so``
+and ``binaries/win64/moldosc_plant.dll``, both built by ``scripts/setup.sh``; the
+DLL cross-built by ``scripts/build-fmu-win64.sh``), the plant's configuration as
 its run specification as ``resources/moldosc-spec.json`` (the core's JSON
 text form) and ``modelDescription.xml``, which the crate's own variable table
 generates from that spec (``_core.fmu_model_description``), so the
@@ -41,17 +42,21 @@ class FmuExport:
     controller: str
     #: The run specification in ``resources/`` (JSON).
     config_text: str
+    #: The FMI platforms whose binary it holds.
+    platforms: tuple[str, ...] = ("linux64", "win64")
 
 
-def _library() -> Path:
-    override = os.environ.get(LIBRARY_ENV)
-    if override:
-        path = Path(override)
-    else:
-        path = Path(str(resources.files("moldosc") / "fmu_binaries" / "linux64" / "moldosc_plant.so"))
+#: The binary of each FMI platform: ``binaries/PLATFORM/ID.SUFFIX`` in the FMU.
+BINARIES = {"linux64": ("moldosc_plant.so", ".so"), "win64": ("moldosc_plant.dll", ".dll")}
+
+
+def _library(platform: str) -> Path:
+    name = BINARIES[platform][0]
+    override = os.environ.get(LIBRARY_ENV) if platform == "linux64" else None
+    path = Path(override) if override else Path(str(resources.files("moldosc") / "fmu_binaries" / platform / name))
     if not path.is_file():
-        raise ConfigError(f"the FMU library {path} is missing: run `bash scripts/setup.sh` to build it "
-                          f"(or point {LIBRARY_ENV} at one)")
+        raise ConfigError(f"the FMU's {platform} binary {path} is missing: run `bash scripts/setup.sh` to build it"
+                          + (f" (or point {LIBRARY_ENV} at one)" if platform == "linux64" else ""))
     return path
 
 
@@ -75,14 +80,15 @@ def export_fmu(plant: PlantConfig, controller: str, out: str | Path) -> FmuExpor
     prepared = prepare(plant.with_section("operation", frequency_schedule=None), controller=controller, batch=False)
     plant, text = prepared.plant, prepared.spec.text
     xml, guid, identifier, resource = _core.fmu_model_description(text)
-    library = _library()
+    libraries = {platform: _library(platform) for platform in BINARIES}
     with atomic_path(out) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)
-            z.write(library, f"binaries/linux64/{identifier}.so")
+            for platform, library in libraries.items():
+                z.write(library, f"binaries/{platform}/{identifier}{BINARIES[platform][1]}")
             z.writestr(f"resources/{resource}", text)
             z.writestr("documentation/index.html", _documentation(plant, controller, guid))
-    return FmuExport(out, guid, identifier, controller, text)
+    return FmuExport(out, guid, identifier, controller, text, tuple(libraries))
 
 
 def _documentation(plant: PlantConfig, controller: str, guid: str) -> str:

@@ -73,7 +73,7 @@ impl PyRealtime {
     /// addresses read (empty: any).
     #[new]
     /// `realtime_priority`: SCHED_FIFO at that priority for the loop's thread, `cpu` its CPU, the memory locked.
-    #[pyo3(signature = (simulation, *, external, watchdog_s=0.02, udp=None, record=false, record_limit=50_000_000, key=None, allow=Vec::new(), realtime_priority=None, cpu=None))]
+    #[pyo3(signature = (simulation, *, external, watchdog_s, udp=None, record=false, record_limit=50_000_000, key=None, allow=Vec::new(), realtime_priority=None, cpu=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         simulation: &PySimulation,

@@ -24,6 +24,7 @@ from moldosc.cli.common import (
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
 from moldosc.prepare import check_matched_overrides
+from moldosc.serve.server import DEFAULT_WATCHDOG_S
 from moldosc.serve.users import ROLES
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
@@ -37,7 +38,7 @@ def cmd_fmu_export(args) -> None:
     check_matched_overrides(plant, args.overrides)
     result = export_fmu(plant, args.controller, args.out)
     print(f"{result.path}: FMI 2.0 co-simulation FMU of {plant.name} (controller {result.controller}, "
-          f"model identifier {result.model_identifier}, GUID {result.guid})")
+          f"model identifier {result.model_identifier}, GUID {result.guid}, binaries {' and '.join(result.platforms)})")
 
 def _new_password(name: str) -> str:
     """The password of a new account: asked twice at a terminal, else the first line of standard input (a
@@ -107,9 +108,6 @@ def cmd_opcua_certs(args) -> None:
 #: The SCHED_FIFO priority of --realtime: that of the kernel's threaded interrupt handlers (50), which a higher
 #: one could starve (the network's among them), and the one `chrt -f 50` was measured at.
 REALTIME_PRIORITY = 50
-
-#: --watchdog when not given: 20 ms, or two steps where a step is longer.
-DEFAULT_WATCHDOG_S = 0.02
 
 
 def _refuse_ignored(args) -> None:
@@ -284,7 +282,8 @@ def register(sub) -> None:
                    help="with --realtime: the CPU the loop's thread runs on")
     p.add_argument("--watchdog", type=positive_float, metavar="S",
                    help="external mode: silence after which the valve goes to its safe position, at least one "
-                        "step (default 0.02, or 2 steps if longer)")
+                        f"step (default {DEFAULT_WATCHDOG_S:g}, or 2 steps if longer; measured by `moldosc bench "
+                        "--soak`)")
     p.add_argument("--duration", type=positive_float, metavar="S",
                    help="stop after S seconds of wall time (Ctrl-C, SIGTERM or SIGHUP stop it before)")
     output_argument(p, "--record", "FILE.h5", "stream every step to HDF5 (as FILE.*.part.h5 while serving)",

@@ -48,6 +48,13 @@ STEP_SHARE = 0.5
 #: Steps timed on a copy of the plant before the loop starts.
 TIMING_STEPS = 200
 
+#: The watchdog when not given (external mode) [s]: measured by `moldosc bench --soak 600` (testbed at 1 kHz, a
+#: UDP P controller in another process, this shared 2-core VM): the longest run of steps without a fresh command
+#: was 76 ms (during a 76 ms stall of the loop itself, whose catch-up steps count as silence); runs of 64 … 127
+#: steps: 2, of 128 or more: none. 20 ms would have tripped 9 … 14 times in those 10 minutes; 0.2 s is 2.6× the
+#: longest seen. A controller that needs the valve safe sooner sets --watchdog.
+DEFAULT_WATCHDOG_S = 0.2
+
 #: Samples the loop holds between two appends of the streamed recording (a second is a few thousand; the
 #: bound is for a stream that stopped, whose loop must not fill the memory).
 RECORD_LIMIT = 50_000_000
@@ -218,7 +225,7 @@ class RealtimeSession:
 
 
 def start_session(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0,
-                  udp: str | None = None, watchdog_s: float = 0.02, record: bool = False,
+                  udp: str | None = None, watchdog_s: float = DEFAULT_WATCHDOG_S, record: bool = False,
                   allow_remote: bool = False, running: bool = True, udp_key: bytes | None = None,
                   udp_allow: tuple[str, ...] = (), realtime_priority: int | None = None,
                   cpu: int | None = None) -> RealtimeSession:

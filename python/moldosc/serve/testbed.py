@@ -9,7 +9,7 @@ import dataclasses
 from moldosc.config import PlantConfig
 from moldosc.serve.endpoints import check_endpoints
 from moldosc.serve.opcua import OpcUaOptions, OpcUaServer
-from moldosc.serve.server import RealtimeSession, start_session
+from moldosc.serve.server import DEFAULT_WATCHDOG_S, RealtimeSession, start_session
 
 __all__ = ["Testbed", "open_testbed"]
 
@@ -27,7 +27,7 @@ class Testbed:
 
 
 def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: float = 1000.0, udp: str | None = None,
-                 watchdog_s: float = 0.02, record: bool = False, allow_remote: bool = False,
+                 watchdog_s: float = DEFAULT_WATCHDOG_S, record: bool = False, allow_remote: bool = False,
                  opcua: OpcUaOptions | None = None, udp_key: bytes | None = None,
                  udp_allow: tuple[str, ...] = (), realtime_priority: int | None = None,
                  cpu: int | None = None) -> Testbed:
