@@ -511,3 +511,33 @@ def test_the_soak_counts_the_controllers_silences_per_watchdog_time(capsys):
     assert lows == sorted(lows, reverse=True)
     longest_steps = round(result["longest_silence_s"] * result["rate_hz"])
     assert longest_steps == 0 or result["silences"][longest_steps.bit_length() - 1] >= 1
+
+
+def test_a_stop_too_damped_for_the_rate_is_refused_by_its_cost_on_the_stop():
+    """The rate check timed steps off the stops only; on a stop the modal step is refined, and a heavily
+    damped contact made each 1 kHz step take 4 ms there (the loop fell seconds behind)."""
+    damped = TESTBED.with_section("end_stops", damping=1e8)
+    with pytest.raises(ConfigError, match="with the piston on an end stop .* end_stops.damping"):
+        start_session(damped, "external", 1000.0, udp="127.0.0.1:0", running=False)
+
+
+def test_a_session_shorter_than_the_default_watchdog_takes_the_session_as_its_watchdog(capsys):
+    from moldosc.cli import main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    argv = ["serve", "nucor-testbed", "--udp", f"127.0.0.1:{port}", "--duration", "0.05"]
+    assert main([*argv, "--json"]) == 0
+    capsys.readouterr()
+    assert main([*argv, "--watchdog", "0.2"]) == 2
+    assert "longer than the session" in capsys.readouterr().err
+
+
+def test_the_soak_never_counts_a_trip_for_a_watchdog_longer_than_the_longest_silence():
+    from moldosc.benchmarks.soak import SoakResult
+
+    # Silences of 4 steps (bucket 2) and one of 7 (bucket 2 too): the longest 7 ms at 1 kHz.
+    result = SoakResult(10.0, 1000.0, 10000, 0, 0.0, 0.0, 0, 0.007, (0, 0, 3) + (0,) * 13, 0)
+    assert result.trips(0.005) == (1, 3) and result.trips(0.004) == (3, 3)
+    assert result.trips(0.008) == (0, 0) and result.trips(0.1) == (0, 0)

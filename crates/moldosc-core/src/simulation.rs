@@ -292,6 +292,19 @@ impl Simulation {
             let len = reduced.state_len();
             known_start = vec![0.0; integrate::Semilinear::varying(&reduced).len()];
             let stepper = ModalStepper::new(reduced, period / substeps as f64, &controller);
+            let refined = substeps.saturating_mul(stepper.refinement());
+            if stepper.refinement() > 1 && refined > MAX_SUBSTEPS {
+                // Where a stiff force element acts each step is divided further: bounded like any step.
+                let names: Vec<&str> = plant.force_elements().map(|f| f.name()).collect();
+                return Err(Error::Spec {
+                    key: "plant.end_stops".to_string(),
+                    message: format!(
+                        "{}: {refined} substeps per {period:e} s period where they act, at most {MAX_SUBSTEPS}: too \
+                         stiff or too damped for the modal step; a softer or less damped contact",
+                        names.join(", ")
+                    ),
+                });
+            }
             (Stepper::Reduced(Box::new(stepper)), len, substeps)
         } else {
             let len = plant.state_len() + controller_states;

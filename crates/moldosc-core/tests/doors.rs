@@ -332,6 +332,14 @@ fn a_piston_driven_into_its_end_stop_rests_on_it_instead_of_ending_the_run() {
     assert!(worst < 1.5e-5, "modal-etd2 vs rk4: {worst} m");
     let resting = |out: &[Sample]| out[400..600].iter().map(|s| s.plant.piston).sum::<f64>() / 200.0;
     assert!((resting(&modal) - resting(&full)).abs() < 1e-7, "{} vs {}", resting(&modal), resting(&full));
+    // A contact so damped that the modal step would divide a period into more than a million substeps on it
+    // is refused before the run (it took 27 s per step), as rk4's own limit is.
+    spec.solver.integrator = "modal-etd2".into();
+    spec.plant.end_stops = Some(EndStopSpec { position_m: position, stiffness_n_per_m: stiffness, damping_n_s_per_m: 1e12 });
+    match spec.build().err() {
+        Some(Error::Spec { key, message }) => assert!(key == "plant.end_stops" && message.contains("substeps"), "{message}"),
+        other => panic!("{other:?}"),
+    }
     // A stop that the servo could press the piston through to the chamber end is refused, naming its key.
     spec.plant.end_stops = Some(EndStopSpec { position_m: position, stiffness_n_per_m: 1e3, damping_n_s_per_m: 0.0 });
     assert!(matches!(spec.build().err(), Some(Error::Spec { key, .. }) if key == "plant.end_stops.stiffness_n_per_m"));

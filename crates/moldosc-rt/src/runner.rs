@@ -96,6 +96,9 @@ pub struct PacketCounts {
     pub send_errors: u64,
 }
 
+/// How far off a stop's surface the piston must be for the status to say it left the stop \[m\].
+pub const END_STOP_CLEARANCE: f64 = 1e-5;
+
 /// Entries of [`Status::silences`].
 pub const SILENCE_BUCKETS: usize = 16;
 
@@ -621,7 +624,12 @@ impl Worker {
         }
         let after = self.sim.outputs()?;
         if let Some(position) = self.options.end_stops {
-            self.status.on_end_stop = if after.piston >= position {
+            // On a stop from its surface on; off it once clear of the surface by END_STOP_CLEARANCE (a piston
+            // resting on the surface would flicker between the two).
+            let side = f64::from(self.status.on_end_stop);
+            self.status.on_end_stop = if side != 0.0 && side * after.piston > position - END_STOP_CLEARANCE {
+                self.status.on_end_stop
+            } else if after.piston >= position {
                 1
             } else if after.piston <= -position {
                 -1

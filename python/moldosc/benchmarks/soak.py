@@ -51,7 +51,12 @@ class SoakResult:
         """``(at least, at most)`` trips of a watchdog of ``watchdog_s``: the runs of as many steps or more
         (the buckets wholly above it, and those with the one it falls in; equal at a power of two of steps)."""
         steps = max(watchdog_s * self.rate_hz, 1.0)
-        return sum(self.silences[math.ceil(math.log2(steps)):]), sum(self.silences[math.floor(math.log2(steps)):])
+        longest = round(self.longest_silence_s * self.rate_hz)
+        if steps > longest:
+            return 0, 0  # longer than the longest silence: it never tripped
+        # The longest silence alone trips it once.
+        return (max(1, sum(self.silences[math.ceil(math.log2(steps)):])),
+                max(1, sum(self.silences[math.floor(math.log2(steps)):])))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self) | {"trips": {f"{w:g}": self.trips(w) for w in CANDIDATES_S}}

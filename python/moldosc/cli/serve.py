@@ -147,7 +147,9 @@ def cmd_serve(args) -> int:
     _refuse_ignored(args)
     refuse_set_of_flag_keys(args, {"operation.controller": "--controller"})
     external = args.controller == "external"
-    watchdog = args.watchdog if args.watchdog is not None else max(DEFAULT_WATCHDOG_S, 2.0 / args.rate)
+    # The default fits a session shorter than itself (a given --watchdog longer than the session is refused).
+    default = DEFAULT_WATCHDOG_S if args.duration is None else min(DEFAULT_WATCHDOG_S, args.duration)
+    watchdog = args.watchdog if args.watchdog is not None else max(default, 2.0 / args.rate)
     check_timing(args.rate, watchdog, external, args.duration, record=args.record is not None)
     if args.record is not None:
         check_recording(args.record, args.rate, args.duration)

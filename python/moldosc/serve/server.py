@@ -50,10 +50,10 @@ TIMING_STEPS = 200
 
 #: The watchdog when not given (external mode) [s]: measured by `moldosc bench --soak 600` (testbed at 1 kHz, a
 #: UDP P controller in another process, this shared 2-core VM): the longest run of steps without a fresh command
-#: was 76 ms (during a 76 ms stall of the loop itself, whose catch-up steps count as silence); runs of 64 … 127
-#: steps: 2, of 128 or more: none. 20 ms would have tripped 9 … 14 times in those 10 minutes; 0.2 s is 2.6× the
-#: longest seen. A controller that needs the valve safe sooner sets --watchdog.
-DEFAULT_WATCHDOG_S = 0.2
+#: was 76 ms (during a 76 ms stall of the loop itself, whose catch-up steps count as silence); 20 ms would have
+#: tripped 9 … 14 times in those 10 minutes, 0.1 s never. Not longer: at full opening the piston crosses the whole
+#: stroke in ~75 ms (0.41 m/s), so a controller that needs the valve safe sooner sets --watchdog.
+DEFAULT_WATCHDOG_S = 0.1
 
 #: Samples the loop holds between two appends of the streamed recording (a second is a few thousand; the
 #: bound is for a stream that stopped, whose loop must not fill the memory).
@@ -98,12 +98,36 @@ def _check_rate(prepared_spec: RunSpec, rate_hz: float, controller: str, udp: bo
     plant = float(np.median(ns)) * 1e-9
     packets = _udp_step_cost() if udp else 0.0
     highest = STEP_SHARE / (plant + packets)
+    where = ""
+    if rate_hz <= highest:
+        # Off the stops it keeps time: on one too? (The modal step is refined there.)
+        on_stop = _step_cost_on_a_stop(prepared_spec)
+        if on_stop is not None and rate_hz > STEP_SHARE / (on_stop + packets):
+            plant, where = on_stop, " with the piston on an end stop (where the modal step is refined)"
+            highest = STEP_SHARE / (plant + packets)
     if rate_hz > highest:
         parts = f"{1e6 * plant:.2f} µs for the plant" + (f" + {1e6 * packets:.2f} µs for its UDP packets"
                                                           if udp else "")
-        raise ConfigError(f"rate_hz = {rate_hz:g}: one step takes {parts} on this machine (timed), so the loop keeps "
-                          f"time up to about {highest:.0f} Hz (a step may use {STEP_SHARE:.0%} of its period): "
-                          "choose a lower rate", key="rate_hz")
+        raise ConfigError(f"rate_hz = {rate_hz:g}: one step{where} takes {parts} on this machine (timed), so the loop "
+                          f"keeps time up to about {highest:.0f} Hz (a step may use {STEP_SHARE:.0%} of its period): "
+                          "choose a lower rate" + (", or a softer or less damped stop (end_stops.stiffness, "
+                                                   "end_stops.damping)" if where else ""), key="rate_hz")
+
+
+def _step_cost_on_a_stop(spec: RunSpec) -> float | None:
+    """Seconds one step takes with the piston resting on its extended end stop (None without stops): the plant
+    of ``spec`` under a held, fully open valve, timed once the piston is on the stop (2 s at most to get there)."""
+    data = spec.data
+    stops = data["plant"].get("end_stops")
+    if stops is None:
+        return None
+    data["controller"] |= {"kind": EXTERNAL_CONTROLLER, "gain": None, "filters": []}
+    probe = core_simulation(RunSpec.from_text(json.dumps(data)))
+    probe.set_command(data["plant"]["servo"]["spool_limit"])
+    for _ in range(int(2.0 * data["controller"]["rate_hz"])):
+        if probe.step()["piston"] >= stops["position_m"]:
+            return float(np.median(probe.step_times(TIMING_STEPS))) * 1e-9
+    return None
 
 
 def check_timing(rate_hz: float, watchdog_s: float, external: bool, duration_s: float | None = None,
