@@ -107,3 +107,20 @@ def test_caster_reports(tmp_path, capsys, case, orders, reduction):
         assert study["imc"]["max_velocity_thd"] < study["p"]["max_velocity_thd"]
     for fig in ("positions.png", "spectra_zoom.png", "scheduling.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
+
+
+def test_an_offline_run_with_its_end_stops_says_how_long_the_piston_rested_on_them(capsys):
+    """Stops at ±1 mm under a 3 mm reference: the piston banged them, and the summary blamed "saturation or a
+    slow loop" without a word about the stops."""
+    argv = ["simulate", "nucor-testbed", "--duration", "3", "--set", "end_stops.model=contact"]
+    assert main([*argv, "--set", "end_stops.position=0.001"]) == 0
+    out = capsys.readouterr().out
+    assert "does not follow the reference (the piston rests on its end stops)" in out
+    line = next(x for x in out.splitlines() if "was on an end stop for" in x)
+    run = float(line.split("for ")[1].split(" s")[0])
+    assert 0.5 < run < 3.0, line
+    # The stops where the preset has them: never reached by the 3 mm oscillation; offline (model "auto") none.
+    assert main([*argv, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["end_stop_s"] == {"run": 0.0, "window": 0.0}
+    assert main(["simulate", "nucor-testbed", "--duration", "3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["end_stop_s"] is None

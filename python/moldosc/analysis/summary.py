@@ -80,6 +80,8 @@ class OscillationSummary:
     #: The reference amplitude [m] (None: not known) and the smallest amplitude [m] a run resolves.
     reference_amplitude: float | None = None
     resolution: float = 0.0
+    #: Seconds the piston rested on an end stop over the whole run, and within the window (None: no stops).
+    end_stop_s: tuple[float, float] | None = None
 
     @property
     def following(self) -> float | None:
@@ -154,6 +156,8 @@ class OscillationSummary:
             "casting": self.casting.to_dict(),
             "settled": self.settled,
             "settling_change": self.largest_change(),
+            "end_stop_s": None if self.end_stop_s is None else {"run": self.end_stop_s[0],
+                                                                "window": self.end_stop_s[1]},
         }
 
 
@@ -240,6 +244,14 @@ def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
     windows see: the reference's at the end of the run (a frequency
     schedule's final one), with the configuration's casting speed."""
     op = result.config.operation
-    return summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed, periods=periods,
-                     reference_amplitude=op.reference_amplitude,
-                     resolution=RESOLVABLE * result.config.servo.half_stroke)
+    summary = summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed,
+                        periods=periods, reference_amplitude=op.reference_amplitude,
+                        resolution=RESOLVABLE * result.config.servo.half_stroke)
+    stops = result.spec.data["plant"].get("end_stops")
+    if stops is None:
+        return summary
+    t, on = result.signals["time"], np.abs(result.signals["piston"]) >= stops["position_m"]
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    w0, w1 = summary.piston.position.window_s
+    window = (t >= w0) & (t <= w1)
+    return dataclasses.replace(summary, end_stop_s=(dt * int(on.sum()), dt * int((on & window).sum())))

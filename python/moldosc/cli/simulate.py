@@ -91,8 +91,14 @@ def _print_summary(result, summary) -> None:
     if not summary.oscillating:
         print(f"  no oscillation: {summary.stillness}; distortion and mold/piston ratios are not defined")
     elif summary.following is not None and summary.following < FOLLOWS_WELL:
+        why = ("the piston rests on its end stops" if summary.end_stop_s and summary.end_stop_s[1] > 0
+               else "saturation or a slow loop")
         print(f"  the piston's fundamental is {summary.following:.3g} of the reference amplitude: the loop does not "
-              "follow the reference (saturation or a slow loop); the figures describe the motion it makes")
+              f"follow the reference ({why}); the figures describe the motion it makes")
+    if summary.end_stop_s and summary.end_stop_s[0] > 0:
+        run, window = summary.end_stop_s
+        print(f"  the piston was on an end stop for {run:.4g} s of the run ({window:.4g} s of the last "
+              f"{summary.periods} periods)")
     if summary.above_nyquist:
         from moldosc.analysis.harmonics import NYQUIST_FRACTION
 
