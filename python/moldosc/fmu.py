@@ -43,7 +43,7 @@ class FmuExport:
     #: The run specification in ``resources/`` (JSON).
     config_text: str
     #: The FMI platforms whose binary it holds.
-    platforms: tuple[str, ...] = ("linux64", "win64")
+    platforms: tuple[str, ...]
 
 
 #: The binary of each FMI platform: ``binaries/PLATFORM/ID.SUFFIX`` in the FMU.

@@ -162,9 +162,7 @@ impl ForceElement for EndStops {
         self.push(self.depth(position), velocity)
     }
 
-    /// In contact the force is linear in the depth, so behind a compliance
-    /// `r` the depth is `δ = (δ_free − r c v) / (1 + r k)` in closed form
-    /// (the contact's own compliance shares the load with `r`).
+    /// `k` in contact while it pushes, 0 off the stops or letting go.
     fn stiffness(&self, _time: f64, position: f64, velocity: f64) -> f64 {
         if self.push(self.depth(position), velocity) == 0.0 {
             0.0
@@ -173,6 +171,9 @@ impl ForceElement for EndStops {
         }
     }
 
+    /// In contact the force is linear in the depth, so behind a compliance
+    /// `r` the depth is `δ = (δ_free − r c v) / (1 + r k)` in closed form
+    /// (the contact's own compliance shares the load with `r`).
     fn force_behind(&self, _time: f64, free_position: f64, velocity: f64, compliance: f64) -> f64 {
         let free_depth = self.depth(free_position);
         if free_depth == 0.0 {

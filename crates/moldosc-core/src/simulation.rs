@@ -185,6 +185,24 @@ impl Clone for Stepper {
     }
 }
 
+/// Where a stiff force element acts, the modal step divides each substep
+/// into `refinement` more ([`ModalStepper`]): bounded as any substeps are.
+fn check_refinement(substeps: usize, refinement: usize, period: f64, plant: &Plant) -> Result<()> {
+    let refined = substeps.saturating_mul(refinement);
+    if refinement == 1 || refined <= MAX_SUBSTEPS {
+        return Ok(());
+    }
+    let names: Vec<&str> = plant.force_elements().map(|f| f.name()).collect();
+    Err(Error::Spec {
+        key: "plant.end_stops".to_string(),
+        message: format!(
+            "{}: {refined} substeps per {period:e} s period where they act, at most {MAX_SUBSTEPS}: too stiff or \
+             too damped for the modal step; a softer or less damped contact",
+            names.join(", ")
+        ),
+    })
+}
+
 /// Substeps a control period may take. A step ends in rounding well before a
 /// million substeps per period (the state moves by ~1e-16 of itself per step),
 /// and the run would take a second of computation per simulated period.
@@ -292,19 +310,6 @@ impl Simulation {
             let len = reduced.state_len();
             known_start = vec![0.0; integrate::Semilinear::varying(&reduced).len()];
             let stepper = ModalStepper::new(reduced, period / substeps as f64, &controller);
-            let refined = substeps.saturating_mul(stepper.refinement());
-            if stepper.refinement() > 1 && refined > MAX_SUBSTEPS {
-                // Where a stiff force element acts each step is divided further: bounded like any step.
-                let names: Vec<&str> = plant.force_elements().map(|f| f.name()).collect();
-                return Err(Error::Spec {
-                    key: "plant.end_stops".to_string(),
-                    message: format!(
-                        "{}: {refined} substeps per {period:e} s period where they act, at most {MAX_SUBSTEPS}: too \
-                         stiff or too damped for the modal step; a softer or less damped contact",
-                        names.join(", ")
-                    ),
-                });
-            }
             (Stepper::Reduced(Box::new(stepper)), len, substeps)
         } else {
             let len = plant.state_len() + controller_states;
@@ -313,6 +318,9 @@ impl Simulation {
             (Stepper::Full(integrator), len, substeps)
         };
         check_substeps(substeps, period, options)?;
+        if let Stepper::Reduced(r) = &stepper {
+            check_refinement(substeps, r.refinement(), period, &plant)?;
+        }
         let mut sim = Self {
             plant,
             law,

@@ -105,10 +105,7 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
         raise ConfigError("cells: give at least one number of cells, e.g. 20, 35, 100", key="cells")
     if model == "analytic":
         raise ConfigError("model = 'analytic': the discretization study needs a finite-difference model")
-    largest = FdBeam(plant.beam, max(ns), model)
-    # The state grows in proportion to n: the others' sizes follow from the largest's.
-    size = largest.state_space().A.shape[0]
-    check_modes_fit(largest, [round(size * n / max(ns)) for n in ns])
+    check_modes_fit(FdBeam(plant.beam, max(ns), model), ns)
     analytic = AnalyticBeam(plant.beam)
     ref = resonance(analytic)
     rows = []

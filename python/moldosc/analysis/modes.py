@@ -119,12 +119,14 @@ class ModalAnalysis:
         write_csv(target, self.to_csv_rows())
 
 
-def check_modes_fit(beam: FdBeam, more: Sequence[int] = ()) -> None:
+def check_modes_fit(beam: FdBeam, cells: Sequence[int] = ()) -> None:
     """Refuse, before any work, a dense eigen-analysis of ``beam`` larger than the memory there is; with
-    ``more`` (the state sizes of other analyses to follow), announce the time of them all."""
+    ``cells`` (those of the same model's analyses to follow, ``beam``'s the largest), announce the time of
+    them all (the state grows in proportion to the cells)."""
     size = beam.state_space().A.shape[0]
     _check_dense(size, beam.label)
-    if more:
+    if cells:
+        more = [round(size * n / beam.n) for n in cells]
         announce_long_work(EIG_SECONDS_PER_CUBE * sum(m**3 for m in more),
                            f"{len(more)} dense eigen-analyses (the largest {size} × {size})",
                            "fewer or smaller n take less")

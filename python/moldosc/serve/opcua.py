@@ -348,21 +348,23 @@ class OpcUaServer:
         for nodeid in self._inputs:
             await server.get_node(nodeid).set_writable()
         st = ua.VariantType
-        self._status = {
-            "running": await variable(status_folder, "running", False, None, "stepping", st.Boolean),
-            "steps": await variable(status_folder, "steps", 0, "1", "steps taken", st.UInt64),
-            "late_steps": await variable(status_folder, "late_steps", 0, "1",
-                                         "steps started > 0.1 period after their slot", st.UInt64),
-            "lateness_worst_s": await variable(status_folder, "worst_lateness", 0.0, "s", "worst start lateness"),
-            "lateness_p999_s": await variable(status_folder, "p999_lateness", 0.0, "s", "99.9 % start lateness"),
-            "watchdog_tripped": await variable(status_folder, "watchdog_tripped", False, None,
-                                               "valve at its safe position for lack of commands", st.Boolean),
-            "watchdog_trips": await variable(status_folder, "watchdog_trips", 0, "1", "times tripped", st.UInt64),
-            "on_end_stop": await variable(status_folder, "on_end_stop", 0, "1", "the end stop the piston rests on: "
-                                          "+1 extended, -1 retracted, 0 neither", st.Int16),
-            "end_stop_steps": await variable(status_folder, "end_stop_steps", 0, "1",
-                                             "steps that ended with the piston on an end stop", st.UInt64),
-        }
+        # (status key, node name, unit, description, its variant type): each value is written as its node's type.
+        status_variables = (
+            ("running", "running", None, "stepping", st.Boolean),
+            ("steps", "steps", "1", "steps taken", st.UInt64),
+            ("late_steps", "late_steps", "1", "steps started > 0.1 period after their slot", st.UInt64),
+            ("lateness_worst_s", "worst_lateness", "s", "worst start lateness", st.Double),
+            ("lateness_p999_s", "p999_lateness", "s", "99.9 % start lateness", st.Double),
+            ("watchdog_tripped", "watchdog_tripped", None, "valve at its safe position for lack of commands",
+             st.Boolean),
+            ("watchdog_trips", "watchdog_trips", "1", "times tripped", st.UInt64),
+            ("on_end_stop", "on_end_stop", "1", "the end stop the piston rests on: +1 extended, -1 retracted, "
+             "0 neither", st.Int16),
+            ("end_stop_steps", "end_stop_steps", "1", "steps that ended with the piston on an end stop", st.UInt64),
+        )
+        initial = {st.Boolean: False, st.UInt64: 0, st.Int16: 0, st.Double: 0.0}
+        self._status = {key: (await variable(status_folder, name, initial[vtype], unit, description, vtype), vtype)
+                        for key, name, unit, description, vtype in status_variables}
         self._install_write_checks(server, ua)
         await self._add_methods(testbed, ns, ua)
 
@@ -500,8 +502,5 @@ class OpcUaServer:
                 value = ua.DataValue(ua.Variant(out[key], ua.VariantType.Double))
                 await server.write_attribute_value(node.nodeid, value)
         status = self.session.realtime.status()
-        for key, node in self._status.items():
-            value = status[key]
-            vtype = (ua.VariantType.Int16 if key == "on_end_stop" else
-                     {bool: ua.VariantType.Boolean, int: ua.VariantType.UInt64}.get(type(value), ua.VariantType.Double))
-            await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(value, vtype)))
+        for key, (node, vtype) in self._status.items():
+            await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(status[key], vtype)))

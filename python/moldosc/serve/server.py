@@ -92,10 +92,9 @@ def _check_rate(prepared_spec: RunSpec, rate_hz: float, controller: str, udp: bo
     try:
         if prepared_spec.data["controller"]["kind"] != EXTERNAL_CONTROLLER:
             core_simulation(prepared_spec.without_end_stops()).step_times(TIMING_STEPS)
-        ns = core_simulation(prepared_spec).step_times(TIMING_STEPS)
+        plant = _step_cost(core_simulation(prepared_spec))
     except _core.SimulationDiverged as exc:
         raise _unstable(rate_hz, controller, exc) from None
-    plant = float(np.median(ns)) * 1e-9
     packets = _udp_step_cost() if udp else 0.0
     highest = STEP_SHARE / (plant + packets)
     where = ""
@@ -126,8 +125,13 @@ def _step_cost_on_a_stop(spec: RunSpec) -> float | None:
     probe.set_command(data["plant"]["servo"]["spool_limit"])
     for _ in range(int(2.0 * data["controller"]["rate_hz"])):
         if probe.step()["piston"] >= stops["position_m"]:
-            return float(np.median(probe.step_times(TIMING_STEPS))) * 1e-9
+            return _step_cost(probe)
     return None
+
+
+def _step_cost(sim: _core.Simulation) -> float:
+    """Seconds one step of ``sim`` takes here: the median of :data:`TIMING_STEPS` timed steps."""
+    return float(np.median(sim.step_times(TIMING_STEPS))) * 1e-9
 
 
 def check_timing(rate_hz: float, watchdog_s: float, external: bool, duration_s: float | None = None,
