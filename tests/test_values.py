@@ -135,9 +135,9 @@ def test_a_dense_eigen_analysis_beyond_memory_is_refused_before_any_work(capsys,
     called = []
     import moldosc.analysis.discretization as study
 
-    monkeypatch.setattr(study, "modes", lambda beam: called.append(beam) or pytest.fail("modes ran"))
+    monkeypatch.setattr(study, "modes", lambda beam, method: called.append(beam) or pytest.fail("modes ran"))
     # n = 300: 2400 × 2400 needs 0.14 GB > 0.1 GB; n = 20 would fit but must not run first.
-    err = _error(capsys, ["discretization", "nucor-testbed", "--n", "20,300"])
+    err = _error(capsys, ["discretization", "nucor-testbed", "--n", "20,300", "--dense"])
     assert "--n: the dense eigen-analysis of fd n=300 (2400 × 2400 state matrix) needs 0.138 GB" in err
     assert not called
 
@@ -555,7 +555,7 @@ def test_a_discretization_study_announces_the_time_of_all_its_analyses(capsys, m
 
     modes = importlib.import_module("moldosc.analysis.modes")
     monkeypatch.setattr(modes, "EIG_SECONDS_PER_CUBE", 1e-5)  # 17 s for the three, 9 s for the largest
-    assert main(["discretization", "nucor-testbed", "--n", "8,10,12", "--json"]) in (0, 1)
+    assert main(["discretization", "nucor-testbed", "--n", "8,10,12", "--dense", "--json"]) in (0, 1)
     err = capsys.readouterr().err
     assert "moldosc: 3 dense eigen-analyses (the largest 96 × 96): about" in err, err
 
@@ -570,9 +570,10 @@ def test_long_work_is_announced_with_its_estimate_before_it_starts(capsys, monke
     assert main(["modes", "nucor-testbed", "--n", "8", "--json"]) == 0
     assert capsys.readouterr().err == ""
     monkeypatch.setattr(modes, "EIG_SECONDS_PER_CUBE", 1.0)  # as if the machine were 10⁹ times slower
-    assert main(["modes", "nucor-testbed", "--n", "8", "--json"]) == 0
+    # n = 9: the analysis at n = 8 is done (and kept), so it would take no time now.
+    assert main(["modes", "nucor-testbed", "--n", "9", "--dense", "--json"]) == 0
     err = capsys.readouterr().err
-    assert err.startswith("moldosc: the dense eigen-analysis of fd n=8 (64 × 64 state matrix): about 72.8 h of work")
+    assert err.startswith("moldosc: the dense eigen-analysis of fd n=9 (72 × 72 state matrix): about 104 h of work")
     assert "Ctrl-C stops it" in err and err.count("\n") == 1
 
 

@@ -2,7 +2,8 @@
 
 from moldosc.analysis.discretization import DiscretizationRow, DiscretizationStudy, discretization_study
 from moldosc.analysis.freqresp import FrequencyResponse, Peak, frequency_response, resonance
-from moldosc.analysis.modes import AnalyticMode, ModalAnalysis, Mode, analytic_modes, analytic_pole, modes
+from moldosc.analysis.modes import (AnalyticMode, ModalAnalysis, Mode, analytic_modes, analytic_pole, lowest_modes,
+                                   modes)
 from moldosc.analysis.tuning import TUNABLE, TuningResult, tune
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "analytic_pole",
     "discretization_study",
     "frequency_response",
+    "lowest_modes",
     "modes",
     "resonance",
     "tune",

@@ -94,18 +94,20 @@ class DiscretizationStudy:
         write_csv(target, self.to_csv_rows())
 
 
-def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -> DiscretizationStudy:
+def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd",
+                         method: str = "auto") -> DiscretizationStudy:
     """Run the study of SPEC §2.2 for the cell counts ``ns``.
 
     The damped natural frequency is that of the eigenvalue nearest the
     resonance; the analytical one is the pole of the continuous ``H(s)``
-    found from the first discretization's eigenvalue.
+    found from the first discretization's eigenvalue. ``method`` is the
+    eigen-analysis's (:func:`~moldosc.analysis.modes.modes`).
     """
     if not ns:
         raise ConfigError("cells: give at least one number of cells, e.g. 20, 35, 100", key="cells")
     if model == "analytic":
         raise ConfigError("model = 'analytic': the discretization study needs a finite-difference model")
-    check_modes_fit(FdBeam(plant.beam, max(ns), model), ns)
+    check_modes_fit(FdBeam(plant.beam, max(ns), model), ns, method)
     analytic = AnalyticBeam(plant.beam)
     ref = resonance(analytic)
     rows = []
@@ -113,7 +115,7 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd") -
     for n in ns:
         start = time.perf_counter()
         beam = FdBeam(plant.beam, n, model)
-        analysis = modes(beam)
+        analysis = modes(beam, method)
         peak = resonance(beam)
         mode = analysis.nearest(peak.frequency_hz)
         seconds = time.perf_counter() - start

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from collections.abc import Sequence
 from typing import TextIO
@@ -10,12 +11,20 @@ from typing import TextIO
 import numpy as np
 
 from moldosc.analysis.freqresp import refine_peak
+from moldosc.analysis.eigen import (
+    REAL_FLOOR,
+    EigenSearchIncomplete,
+    SecondOrderPencil, lowest_eigenvalues,
+    sliced_eigenvalues,
+    split_real,
+)
 from moldosc.beam import AnalyticBeam, FdBeam
-from moldosc.errors import MoldoscError
+from moldosc.config import BeamConfig
+from moldosc.errors import ConfigError, MoldoscError
 from moldosc.io import write_csv
-from moldosc.limits import announce_long_work, check_memory, interruptible
+from moldosc.limits import announce_long_work, check_memory, interruptible, work_log
 
-__all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit", "modes"]
+__all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit", "lowest_modes", "modes"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,50 +128,118 @@ class ModalAnalysis:
         write_csv(target, self.to_csv_rows())
 
 
-def check_modes_fit(beam: FdBeam, cells: Sequence[int] = ()) -> None:
-    """Refuse, before any work, a dense eigen-analysis of ``beam`` larger than the memory there is; with
+def check_modes_fit(beam: FdBeam, cells: Sequence[int] = (), method: str = "auto") -> None:
+    """Refuse, before any work, an eigen-analysis of ``beam`` larger than the memory there is; with
     ``cells`` (those of the same model's analyses to follow, ``beam``'s the largest), announce the time of
     them all (the state grows in proportion to the cells)."""
     size = beam.state_space().A.shape[0]
-    _check_dense(size, beam.label)
+    chosen = _method(size, method)
+    if chosen == "dense":
+        check_memory(DENSE_BYTES_PER_SIZE2 * size**2, f"the dense eigen-analysis of {beam.label} ({size} × {size} "
+                     "state matrix)", "use fewer cells (--n) or leave --dense out", key="cells")
     if cells:
         more = [round(size * n / beam.n) for n in cells]
-        announce_long_work(EIG_SECONDS_PER_CUBE * sum(m**3 for m in more),
-                           f"{len(more)} dense eigen-analyses (the largest {size} × {size})",
+        announce_long_work(sum(_seconds(m, _method(m, method)) for m in more),
+                           f"{len(more)} {chosen} eigen-analyses (the largest {size} × {size})",
                            "fewer or smaller n take less")
 
 
 #: Seconds per (state size)³ of NumPy's dense ``eigvals`` of a beam's state matrix, measured on the 2-core
-#: development machine (fd n = 300, 2400 × 2400: 4.3 s; n = 200: 1.5 s), for the announcement of long work.
+#: development machine (fd n = 300, 2400 × 2400: 4.3 s; n = 200: 1.5 s).
 EIG_SECONDS_PER_CUBE = 3.1e-10
+#: Seconds of the sliced analysis (:func:`~moldosc.analysis.eigen.sliced_eigenvalues`): per (state size)²
+#: and per state value, fitted to fd n = 100, 300, 600 (state 800, 2400, 4800: 0.33, 1.6, 5.3 s) on the
+#: same machine.
+SLICED_SECONDS_PER_SIZE2 = 2.2e-7
+SLICED_SECONDS_PER_SIZE = 2.5e-4
+#: Bytes per (state size)² of the dense analysis: the matrix, LAPACK's Hessenberg copy and its workspace.
+DENSE_BYTES_PER_SIZE2 = 3 * 8.0
+
+#: ``method`` of :func:`modes`: the faster of the two by the measured costs, or one of them.
+METHODS = ("auto", "dense", "sliced")
 
 
-def _check_dense(size: int, label: str) -> None:
-    what = f"the dense eigen-analysis of {label} ({size} × {size} state matrix)"
-    # The matrix, LAPACK's Hessenberg copy and its workspace.
-    check_memory(3 * 8.0 * size**2, what, "use fewer cells (--n)", key="cells")
-    announce_long_work(EIG_SECONDS_PER_CUBE * size**3, what, "fewer cells (--n) take (n₁/n₂)³ less")
+def _seconds(size: int, method: str) -> float:
+    if method == "dense":
+        return EIG_SECONDS_PER_CUBE * size**3
+    return SLICED_SECONDS_PER_SIZE2 * size**2 + SLICED_SECONDS_PER_SIZE * size
 
 
-def modes(beam: FdBeam) -> ModalAnalysis:
+def _method(size: int, method: str) -> str:
+    if method not in METHODS:
+        raise ConfigError(f"method = {method!r}: must be one of {', '.join(METHODS)}", key="method")
+    if method != "auto":
+        return method
+    return "dense" if _seconds(size, "dense") <= _seconds(size, "sliced") else "sliced"
+
+
+def modes(beam: FdBeam, method: str = "auto") -> ModalAnalysis:
     """All eigenvalues of the discretized beam with the piston end held.
 
-    Dense LAPACK eigenvalues of the ``8n × 8n`` state matrix: O(n³), a few
-    seconds at n = 100 and minutes at n = 600 on two cores.
+    ``method = "dense"``: LAPACK on the ``8n × 8n`` state matrix, O(n³) (4 s at n = 300 on two cores);
+    ``"sliced"``: the second-order form in slices along the imaginary axis
+    (:func:`~moldosc.analysis.eigen.sliced_eigenvalues`), O(n²) (1.6 s at n = 300, 5 s at n = 600), its
+    largest real part within 1e-8 relative of dense LAPACK (``tests/test_eigen.py``); ``"auto"``: the
+    faster of the two for the size (dense up to about n = 150). Repeated analyses of one model are
+    computed once (the result is immutable).
     """
+    chosen = _method(beam.state_space().A.shape[0], method)
+    try:
+        return _modes(beam.config, beam.n, beam.name, chosen)
+    except EigenSearchIncomplete as why:
+        if method != "auto":
+            raise
+        work_log.info("%s: %s; the dense analysis takes over", beam.label, why.args[0].split(";")[0])
+        return _modes(beam.config, beam.n, beam.name, "dense")
+
+
+@functools.lru_cache(maxsize=32)
+def _modes(config: BeamConfig, n: int, scheme: str, method: str) -> ModalAnalysis:
+    beam = FdBeam(config, n, scheme)
     sparse = beam.state_space().A
-    _check_dense(sparse.shape[0], beam.label)
+    size = sparse.shape[0]
+    what = f"the {method} eigen-analysis of {beam.label} ({size} × {size} state matrix)"
+    announce_long_work(_seconds(size, method), what, "fewer cells (--n) take less")
     resolution = float(np.finfo(float).eps * abs(sparse).sum(axis=0).max())
-    a = sparse.toarray()
-    # NumPy's LAPACK releases the GIL (SciPy's does not), so a stop signal
-    # reaches the main thread while the O(n³) work runs.
-    lam = interruptible(lambda: np.linalg.eigvals(a))
+    if method == "dense":
+        check_memory(DENSE_BYTES_PER_SIZE2 * size**2, what, "use fewer cells (--n) or leave --dense out", key="cells")
+        a = sparse.toarray()
+        # NumPy's LAPACK releases the GIL (SciPy's does not), so a stop signal
+        # reaches the main thread while the O(n³) work runs.
+        lam = interruptible(lambda: np.linalg.eigvals(a))
+    else:
+        lam = sliced_eigenvalues(SecondOrderPencil.of(beam))
     # An imaginary part the solver cannot resolve does not make a mode oscillate.
-    floor = np.maximum(1e-9 * np.maximum(np.abs(lam), 1.0), resolution)
+    floor = np.maximum(REAL_FLOOR * np.maximum(np.abs(lam), 1.0), resolution)
     oscillatory = lam[lam.imag > floor]
     real = np.sort(lam[np.abs(lam.imag) <= floor].real)
     found = sorted((Mode.from_eigenvalue(z) for z in oscillatory), key=lambda m: m.frequency_hz)
     return ModalAnalysis(beam.label, found, real, float(lam.real.max()), resolution)
+
+
+def lowest_modes(beam: FdBeam, below_hz: float, at_least: int = 0) -> list[Mode]:
+    """Every oscillatory mode whose natural frequency is below ``below_hz`` and at least the lowest
+    ``at_least`` (fewer only if the beam has fewer), ascending, from the eigenvalues nearest zero of the
+    second-order form (no full spectrum: O(n) per eigenvalue asked)."""
+    return list(_lowest_modes(beam.config, beam.n, beam.name, float(below_hz), at_least))
+
+
+@functools.lru_cache(maxsize=64)
+def _lowest_modes(config: BeamConfig, n: int, scheme: str, below_hz: float, at_least: int) -> tuple[Mode, ...]:
+    pencil = SecondOrderPencil.of(FdBeam(config, n, scheme))
+    count = max(16, 2 * at_least + 4)
+    while True:
+        lam = lowest_eigenvalues(pencil, count)
+        _, upper = split_real(lam)
+        found = sorted((Mode.from_eigenvalue(z) for z in upper), key=lambda m: m.frequency_hz)
+        # Every eigenvalue nearer zero than the farthest one found is among those found.
+        reach_hz = float(np.abs(lam[-1])) / (2 * np.pi)
+        whole = count >= 2 * pencil.size
+        if whole or (reach_hz > below_hz and sum(m.frequency_hz < reach_hz for m in found) >= at_least):
+            break
+        count = min(2 * count, 2 * pencil.size)
+    inside = [m for m in found if m.frequency_hz < reach_hz or whole]
+    return tuple(m for i, m in enumerate(inside) if m.frequency_hz < below_hz or i < at_least)
 
 
 def analytic_pole(beam: AnalyticBeam, guess: complex, tol: float = 1e-12, max_iter: int = 60) -> complex:
@@ -213,7 +290,7 @@ def analytic_modes(beam: AnalyticBeam, fmax_hz: float, seed_cells: int = 100) ->
     ``fd`` model with ``seed_cells`` cells seeds :func:`analytic_pole`, and
     the peak is refined in a bracket of a few half-power widths around it.
     """
-    seeds = modes(FdBeam(beam.config, seed_cells, "fd")).modes
+    seeds = lowest_modes(FdBeam(beam.config, seed_cells, "fd"), 2 * fmax_hz)
     found: list[AnalyticMode] = []
     for seed in seeds:
         if seed.damped_frequency_hz > 1.1 * fmax_hz:

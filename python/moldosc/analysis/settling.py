@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from moldosc.analysis.modes import modes
+from moldosc.analysis.modes import lowest_modes
 from moldosc.beam import FdBeam
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
@@ -33,11 +33,16 @@ def default_duration(plant: PlantConfig) -> float:
     whole periods. The fast-decaying upper modes are not waited for.
     """
     d = plant.discretization
-    found = modes(FdBeam(plant.beam, min(d.n, 50), d.model)).modes
-    if not found:
+    beam = FdBeam(plant.beam, min(d.n, 50), d.model)
+    f_ref = plant.operation.reference_frequency
+    first = lowest_modes(beam, 0.0, at_least=1)
+    if not first:
         raise ConfigError("duration: the beam model has no oscillatory mode to derive a duration from; give one",
                           key="duration")
-    f_ref = plant.operation.reference_frequency
+    # Up to twice the band in natural frequency: a mode left out has ζ > 0.87 (damped ≤ band < natural/2)
+    # and decays at ζω_n > 2π·1.7·band, far faster than the first mode.
+    found = lowest_modes(beam, 2 * max(MAX_ORDER * f_ref, first[0].damped_frequency_hz))
+    # The band from the same eigenvalues it is compared with (another search differs in the last digits).
     band = max(MAX_ORDER * f_ref, found[0].damped_frequency_hz)
     decay = min(-m.eigenvalue.real for m in found if m.damped_frequency_hz <= band)
     if decay <= 0:

@@ -22,7 +22,7 @@ from moldosc.cli.common import (
 )
 from moldosc.config import list_presets, load_plant, parameter_table, parse_override
 from moldosc.errors import ConfigError, MoldoscError
-from moldosc.io import FIGURE_SUFFIXES
+from moldosc.io import FIGURE_SUFFIXES, write_csv
 
 
 def cmd_presets(args) -> None:
@@ -71,7 +71,9 @@ def cmd_modes(args) -> int:
     if model == "analytic":
         raise MoldoscError("model = 'analytic': modes are computed for a finite-difference model (fd, fd-collocated)")
     beam = FdBeam(plant.beam, n or plant.discretization.n, model)
-    result = analysis.modes(beam)
+    if args.lowest is not None:
+        return _lowest_modes(args, plant, beam)
+    result = analysis.modes(beam, _method(args))
     verdict = 0 if result.stable else EXIT_NEGATIVE
     write_outputs([(args.csv, result.to_csv)])
     if args.json:
@@ -91,13 +93,36 @@ def cmd_modes(args) -> int:
         print(f"  … {len(result.modes) - len(shown)} more (--all)")
     return verdict
 
+def _method(args) -> str:
+    return "dense" if args.dense else "auto"
+
+def _lowest_modes(args, plant, beam) -> int:
+    if args.dense:
+        raise ConfigError("--lowest with --dense: the lowest modes come from the second-order form without the "
+                          "dense matrix; leave one out", key="lowest")
+    found = analysis.lowest_modes(beam, 0.0, at_least=args.lowest)
+    rows = [["frequency_hz", "damped_frequency_hz", "damping_ratio"],
+            *([m.frequency_hz, m.damped_frequency_hz, m.damping_ratio] for m in found)]
+    write_outputs([(args.csv, lambda target: write_csv(target, rows))])
+    if args.json:
+        print_json({"model": beam.label, "lowest": args.lowest, "modes": [m.to_dict() for m in found]})
+        return 0
+    if stdout_taken(args):
+        return 0
+    print(f"{plant.name}, {beam.label}: the {len(found)} lowest modes (no stability verdict: leave --lowest out "
+          "for every eigenvalue)")
+    for m in found:
+        print(f"  natural {m.frequency_hz:14.4f} Hz  damped {m.damped_frequency_hz:14.4f} Hz  "
+              f"damping ratio ζ = {m.damping_ratio:.4e}")
+    return 0
+
 def cmd_discretization(args) -> int:
     plant = plant_of(args)
     if any(parse_override(text)[0] == ["discretization", "n"] for text in args.overrides):
         raise ConfigError("--set discretization.n: the study runs every n of --n; leave the --set out",
                           key="override")
     model, _ = beam_choice(args, plant, "fd")
-    study = analysis.discretization_study(plant, args.n, model)
+    study = analysis.discretization_study(plant, args.n, model, _method(args))
     verdict = EXIT_NEGATIVE if study.unstable_n or study.unresolved_n else 0
     plot = None
     if args.plot:
@@ -157,6 +182,17 @@ def _points(text: str) -> int:
     return whole_number(text, MIN_POINTS, MAX_POINTS)
 
 
+def _mode_count(text: str) -> int:
+    return whole_number(text, 1, MAX_LOWEST_MODES)
+
+
+#: At most this many lowest modes (``--lowest``): beyond it the full spectrum is the faster way.
+MAX_LOWEST_MODES = 500
+
+DENSE_HELP = ("every eigenvalue by dense LAPACK on the 8n × 8n state matrix (O(n³); the default takes the faster "
+              "of it and the sliced second-order analysis, O(n²))")
+
+
 def register(sub) -> None:
     """Add this module's commands to the ``moldosc`` parser."""
     p = sub.add_parser("presets", help="list the shipped plants")
@@ -187,6 +223,9 @@ def register(sub) -> None:
     p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"])
     p.add_argument("--n", type=cells, help=CELLS_HELP)
     p.add_argument("--all", action="store_true", help="print every mode")
+    p.add_argument("--lowest", type=_mode_count, metavar="K",
+                   help="only the K lowest modes, without the full spectrum and its stability verdict (fast at any n)")
+    p.add_argument("--dense", action="store_true", help=DENSE_HELP)
     p.add_argument("--json", action="store_true")
     output_argument(p, "--csv", "FILE.csv", "write frequency_hz,damped_frequency_hz,damping_ratio per mode",
                     suffixes=(".csv",), stdout=True)
@@ -196,6 +235,7 @@ def register(sub) -> None:
     plant_arguments(p)
     p.add_argument("--n", type=cell_list, required=True, metavar="N1,N2,...")
     p.add_argument("--model", choices=[m for m in MODEL_NAMES if m != "analytic"], help="beam model (default fd)")
+    p.add_argument("--dense", action="store_true", help=DENSE_HELP)
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES,
                     room=1 << 20)
