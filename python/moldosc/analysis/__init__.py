@@ -2,8 +2,7 @@
 
 from moldosc.analysis.discretization import DiscretizationRow, DiscretizationStudy, discretization_study
 from moldosc.analysis.freqresp import FrequencyResponse, Peak, frequency_response, resonance
-from moldosc.analysis.modes import (AnalyticMode, ModalAnalysis, Mode, analytic_modes, analytic_pole, lowest_modes,
-                                   modes)
+from moldosc.analysis.modes import AnalyticMode, ModalAnalysis, Mode, analytic_modes, analytic_pole, lowest_modes, modes
 from moldosc.analysis.tuning import TUNABLE, TuningResult, tune
 
 __all__ = [

@@ -10,21 +10,23 @@ from typing import TextIO
 
 import numpy as np
 
-from moldosc.analysis.freqresp import refine_peak
 from moldosc.analysis.eigen import (
     REAL_FLOOR,
     EigenSearchIncomplete,
-    SecondOrderPencil, lowest_eigenvalues,
+    SecondOrderPencil,
+    lowest_eigenvalues,
     sliced_eigenvalues,
     split_real,
 )
+from moldosc.analysis.freqresp import refine_peak
 from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.config import BeamConfig
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.io import write_csv
 from moldosc.limits import announce_long_work, check_memory, interruptible, work_log
 
-__all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit", "lowest_modes", "modes"]
+__all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit",
+           "lowest_modes", "modes"]
 
 
 @dataclasses.dataclass(frozen=True)

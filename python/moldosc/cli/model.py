@@ -101,8 +101,8 @@ def _lowest_modes(args, plant, beam) -> int:
         raise ConfigError("--lowest with --dense: the lowest modes come from the second-order form without the "
                           "dense matrix; leave one out", key="lowest")
     found = analysis.lowest_modes(beam, 0.0, at_least=args.lowest)
-    rows = [["frequency_hz", "damped_frequency_hz", "damping_ratio"],
-            *([m.frequency_hz, m.damped_frequency_hz, m.damping_ratio] for m in found)]
+    rows: list[list[object]] = [["frequency_hz", "damped_frequency_hz", "damping_ratio"]]
+    rows += [[m.frequency_hz, m.damped_frequency_hz, m.damping_ratio] for m in found]
     write_outputs([(args.csv, lambda target: write_csv(target, rows))])
     if args.json:
         print_json({"model": beam.label, "lowest": args.lowest, "modes": [m.to_dict() for m in found]})
