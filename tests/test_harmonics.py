@@ -87,3 +87,59 @@ def test_a_distorted_velocity_splits_the_negative_strip():
     m = casting_metrics(t, v, F0, 0.02)
     assert list(m.intervals_per_cycle) == [2] * 10
     assert m.to_dict()["split_cycles"] == 10
+
+
+def _chirp_record(gap: bool = False):
+    from moldosc.analysis.sliding import reference_phase
+
+    t = np.arange(0.0, 30.0, 1 / 2000.0)
+    phase = reference_phase(t, [(0.0, 4.6), (8.0, 4.6), (20.0, 9.2)], 4.6)
+    x = 3e-3 * np.cos(phase + 0.2) + 2e-5 * np.cos(2 * phase - 1.0) + 1e-6 * np.sin(5 * phase) + 1e-4 * t / 30
+    if gap:
+        x[5000] = np.nan
+    return t, x, phase
+
+
+def test_sliding_harmonics_read_each_order_of_a_chirp():
+    """Amplitudes of orders 1, 2, 5 along a frequency ramp, the others zero, the drift taken by the mean
+    and slope columns; the window frequency follows the schedule."""
+    from moldosc.analysis.sliding import sliding_harmonics
+
+    t, x, phase = _chirp_record()
+    found = sliding_harmonics(t, x, phase)
+    expected = np.array([3e-3, 2e-5, 0.0, 0.0, 1e-6, 0.0])
+    assert np.max(np.abs(found.amplitude - expected)) < 1e-12 * 3e-3
+    ramp = (found.time > 8.5) & (found.time < 19.5)
+    assert np.allclose(found.frequency_hz[ramp], 4.6 + 4.6 * (found.time[ramp] - 8) / 12, rtol=1e-3)
+
+
+def test_sliding_harmonics_from_running_sums_equal_each_windows_least_squares():
+    """The one-pass fit against a least squares per window (the path a record with a gap takes)."""
+    from moldosc.analysis import sliding
+
+    t, x, phase = _chirp_record()
+    fast = sliding.sliding_harmonics(t, x, phase)
+    cycles = phase / (2 * np.pi)
+    starts = np.arange(cycles[0], cycles[-1] - 4.0, 1.0)
+    slow = sliding._window_by_window(t, x, phase, cycles, starts, 6, 4.0)
+    assert np.max(np.abs(fast.amplitude - slow.amplitude)) < 1e-12 * 3e-3
+    assert np.allclose(fast.time, slow.time, rtol=0, atol=1e-9)
+    assert np.allclose(fast.frequency_hz, slow.frequency_hz, rtol=1e-12)
+    t, x, phase = _chirp_record(gap=True)
+    with_gap = sliding.sliding_harmonics(t, x, phase)
+    assert np.max(np.abs(with_gap.amplitude - fast.amplitude)) < 1e-9 * 3e-3
+
+
+def test_the_spectrum_by_chirp_z_is_the_direct_sum():
+    """Uniform samples and grid (the chirp-z transform) against the direct sum the uneven record takes."""
+    from moldosc.analysis import harmonics
+
+    t = np.arange(0.0, 6.0, 1 / 5000.0)
+    x = 3e-3 * np.cos(2 * np.pi * 4.6 * t + 0.3) + 1e-6 * np.cos(2 * np.pi * 9.2 * t)
+    for grid in (np.linspace(0.0, 40.0, 401), np.linspace(4.0, 5.2, 1201)):
+        fast = spectrum(t, x, 4.6, periods=10, frequency_hz=grid)
+        tw, xw = harmonics._windowed(t, x, 4.6, 10, None)
+        window = np.hanning(tw.size + 2)[1:-1]
+        direct = np.exp(-2j * np.pi * np.outer(grid, tw - tw[0])) @ (window * (xw - xw.mean()))
+        assert np.max(np.abs(fast.amplitude - 2 / window.sum() * np.abs(direct))) < 1e-10 * 3e-3
+    assert harmonics._uniform_step(np.array([0.0, 1.0, 2.5])) is None

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 import scipy.fft
+import scipy.signal
 
 from moldosc.errors import ConfigError
 
@@ -245,15 +246,31 @@ def spectrum(
         fmax = fmax_hz if fmax_hz is not None else 8 * fundamental_hz
         frequency_hz = np.linspace(0.0, fmax, int(math.ceil(fmax * span * points_per_bin)) + 1)
     frequency_hz = np.asarray(frequency_hz, dtype=float)
-    amplitude = np.empty_like(frequency_hz)
-    weighted = window * xw
-    scale = 2.0 / window.sum()
+    amplitude = (2.0 / window.sum()) * np.abs(_dtft(tw - tw[0], window * xw, frequency_hz))
+    return Spectrum(frequency_hz, amplitude, (float(tw[0]), float(tw[0]) + span))
+
+
+def _uniform_step(values: np.ndarray) -> float | None:
+    """The step of ``values`` if they lie on a uniform grid (to 1e-9 of a step), else None."""
+    if values.size < 2:
+        return None
+    step = (values[-1] - values[0]) / (values.size - 1)
+    grid = values[0] + step * np.arange(values.size)
+    return float(step) if step > 0 and np.max(np.abs(values - grid)) <= 1e-9 * step else None
+
+
+def _dtft(tau: np.ndarray, x: np.ndarray, frequency_hz: np.ndarray) -> np.ndarray:
+    """``Σ_n x_n exp(−2πj f τ_n)`` at each ``f``: a chirp-z transform (O((N + M) log)) where the samples
+    and the frequencies are uniform, the direct sum where a gap or jitter makes the samples uneven."""
+    dt, df = _uniform_step(tau), _uniform_step(frequency_hz)
+    if dt is not None and df is not None:
+        return scipy.signal.czt(x, m=frequency_hz.size, w=np.exp(-2j * np.pi * df * dt),
+                                a=np.exp(2j * np.pi * frequency_hz[0] * dt))
+    out = np.empty(frequency_hz.size, dtype=complex)
     # Blocks of frequencies keep the phase matrix small for long records.
     for lo in range(0, frequency_hz.size, 256):
-        f = frequency_hz[lo : lo + 256]
-        phase = np.exp(-2j * np.pi * np.outer(f, tw - tw[0]))
-        amplitude[lo : lo + 256] = scale * np.abs(phase @ weighted)
-    return Spectrum(frequency_hz, amplitude, (float(tw[0]), float(tw[0]) + span))
+        out[lo : lo + 256] = np.exp(-2j * np.pi * np.outer(frequency_hz[lo : lo + 256], tau)) @ x
+    return out
 
 
 #: Bins (``1/T_window``) on each side of a harmonic left out of a noise floor: the Hann main lobe.
