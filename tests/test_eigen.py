@@ -101,4 +101,8 @@ def test_an_eigenvalue_far_from_the_imaginary_axis_is_not_silently_missed():
 def test_modal_analyses_of_one_model_are_computed_once():
     beam = FdBeam(load_preset("nucor-testbed").beam, 30, "fd")
     assert modes(beam) is modes(FdBeam(load_preset("nucor-testbed").beam, 30, "fd"))
+    heard: list[float] = []
+    fresh = FdBeam(load_preset("nucor-testbed").beam, 31, "fd")
+    assert modes(fresh, "sliced", lambda fraction, what: heard.append(fraction)) is modes(fresh, "sliced")
+    assert heard == sorted(heard) and heard[-1] == 1.0 and len(heard) > 3
     assert modes(beam, "dense") is not modes(beam, "sliced")

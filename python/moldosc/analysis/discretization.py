@@ -20,6 +20,7 @@ from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.io import write_csv
+from moldosc.progress import ProgressReport, silent
 
 __all__ = ["CSV_COLUMNS", "DiscretizationRow", "DiscretizationStudy", "discretization_study"]
 
@@ -94,14 +95,15 @@ class DiscretizationStudy:
         write_csv(target, self.to_csv_rows())
 
 
-def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd",
-                         method: str = "auto") -> DiscretizationStudy:
+def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd", method: str = "auto",
+                         progress: ProgressReport = silent) -> DiscretizationStudy:
     """Run the study of SPEC §2.2 for the cell counts ``ns``.
 
     The damped natural frequency is that of the eigenvalue nearest the
     resonance; the analytical one is the pole of the continuous ``H(s)``
     found from the first discretization's eigenvalue. ``method`` is the
-    eigen-analysis's (:func:`~moldosc.analysis.modes.modes`).
+    eigen-analysis's (:func:`~moldosc.analysis.modes.modes`); ``progress``
+    hears of each ``n`` as it starts, weighted by its expected cost.
     """
     if not ns:
         raise ConfigError("cells: give at least one number of cells, e.g. 20, 35, 100", key="cells")
@@ -112,7 +114,10 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd",
     ref = resonance(analytic)
     rows = []
     pole: complex | None = None
-    for n in ns:
+    # The eigen-analysis dominates; its cost grows with the state (dense: cubed, sliced: squared).
+    weights = [max(n, 10) ** 2 for n in ns]
+    for i, n in enumerate(ns):
+        progress(sum(weights[:i]) / sum(weights), f"{model} n = {n}")
         start = time.perf_counter()
         beam = FdBeam(plant.beam, n, model)
         analysis = modes(beam, method)
@@ -136,6 +141,7 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd",
                 time_s=seconds,
             )
         )
+    progress(1.0, f"{model} done")
     assert pole is not None  # ns is not empty
     exact_pole = analytic_pole(analytic, pole)
     damped = exact_pole.imag / (2 * math.pi)

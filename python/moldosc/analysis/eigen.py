@@ -33,6 +33,7 @@ from scipy.linalg import lapack
 
 from moldosc.beam import FdBeam
 from moldosc.errors import MoldoscError
+from moldosc.progress import ProgressReport, silent
 
 __all__ = ["EigenSearchIncomplete", "SecondOrderPencil", "lowest_eigenvalues", "sliced_eigenvalues", "split_real"]
 
@@ -139,8 +140,10 @@ def split_real(lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lam[np.abs(lam.imag) <= floor].real, lam[lam.imag > floor]
 
 
-def sliced_eigenvalues(pencil: SecondOrderPencil, per_slice: int = SLICE_EIGENVALUES) -> np.ndarray:
-    """Every eigenvalue of the pencil, conjugate pairs included (``2N`` values), by slices.
+def sliced_eigenvalues(pencil: SecondOrderPencil, per_slice: int = SLICE_EIGENVALUES,
+                       progress: ProgressReport = silent) -> np.ndarray:
+    """Every eigenvalue of the pencil, conjugate pairs included (``2N`` values), by slices;
+    ``progress`` hears the share accounted for after each slice.
 
     Raises
     ------
@@ -177,6 +180,7 @@ def sliced_eigenvalues(pencil: SecondOrderPencil, per_slice: int = SLICE_EIGENVA
         real_found.append(real)
         upper_found.append(upper)
         counted += len(real) + 2 * len(upper)
+        progress(counted / total, f"{counted} of {total} eigenvalues")
         if hi == math.inf:
             break
         lo, centre = hi, hi + 0.8 * half

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import os
@@ -24,6 +25,7 @@ from moldosc.config import BeamConfig
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.io import write_csv
 from moldosc.limits import announce_long_work, check_memory, interruptible, work_log
+from moldosc.progress import ProgressReport, silent
 
 __all__ = ["AnalyticMode", "ModalAnalysis", "Mode", "analytic_modes", "analytic_pole", "check_modes_fit",
            "lowest_modes", "modes"]
@@ -175,7 +177,7 @@ def _method(size: int, method: str) -> str:
     return "dense" if _seconds(size, "dense") <= _seconds(size, "sliced") else "sliced"
 
 
-def modes(beam: FdBeam, method: str = "auto") -> ModalAnalysis:
+def modes(beam: FdBeam, method: str = "auto", progress: ProgressReport = silent) -> ModalAnalysis:
     """All eigenvalues of the discretized beam with the piston end held.
 
     ``method = "dense"``: LAPACK on the ``8n × 8n`` state matrix, O(n³) (4 s at n = 300 on two cores);
@@ -183,21 +185,34 @@ def modes(beam: FdBeam, method: str = "auto") -> ModalAnalysis:
     (:func:`~moldosc.analysis.eigen.sliced_eigenvalues`), O(n²) (1.6 s at n = 300, 5 s at n = 600), its
     largest real part within 1e-8 relative of dense LAPACK (``tests/test_eigen.py``); ``"auto"``: the
     faster of the two for the size (dense up to about n = 150). Repeated analyses of one model are
-    computed once (the result is immutable).
+    computed once (the result is immutable). ``progress`` hears how much of the spectrum is found.
     """
     chosen = _method(beam.state_space().A.shape[0], method)
     try:
-        return _modes(beam.config, beam.n, beam.name, chosen)
+        return _kept_analysis(beam, chosen, progress)
     except EigenSearchIncomplete as why:
         if method != "auto":
             raise
         work_log.info("%s: %s; the dense analysis takes over", beam.label, why.args[0].split(";")[0])
-        return _modes(beam.config, beam.n, beam.name, "dense")
+        return _kept_analysis(beam, "dense", progress)
 
 
-@functools.lru_cache(maxsize=32)
-def _modes(config: BeamConfig, n: int, scheme: str, method: str) -> ModalAnalysis:
-    beam = FdBeam(config, n, scheme)
+#: Analyses already made in this process, by model and method, the oldest forgotten first.
+_ANALYSES: collections.OrderedDict[tuple, ModalAnalysis] = collections.OrderedDict()
+KEPT_ANALYSES = 32
+
+
+def _kept_analysis(beam: FdBeam, method: str, progress: ProgressReport) -> ModalAnalysis:
+    key = (beam.config, beam.n, beam.name, method)
+    if key not in _ANALYSES:
+        _ANALYSES[key] = _analysis(beam, method, progress)
+        while len(_ANALYSES) > KEPT_ANALYSES:
+            _ANALYSES.popitem(last=False)
+    _ANALYSES.move_to_end(key)
+    return _ANALYSES[key]
+
+
+def _analysis(beam: FdBeam, method: str, progress: ProgressReport) -> ModalAnalysis:
     sparse = beam.state_space().A
     size = sparse.shape[0]
     what = f"the {method} eigen-analysis of {beam.label} ({size} × {size} state matrix)"
@@ -210,7 +225,7 @@ def _modes(config: BeamConfig, n: int, scheme: str, method: str) -> ModalAnalysi
         # reaches the main thread while the O(n³) work runs.
         lam = interruptible(lambda: np.linalg.eigvals(a))
     else:
-        lam = sliced_eigenvalues(SecondOrderPencil.of(beam))
+        lam = sliced_eigenvalues(SecondOrderPencil.of(beam), progress=progress)
     # An imaginary part the solver cannot resolve does not make a mode oscillate.
     floor = np.maximum(REAL_FLOOR * np.maximum(np.abs(lam), 1.0), resolution)
     oscillatory = lam[lam.imag > floor]

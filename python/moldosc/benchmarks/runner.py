@@ -24,6 +24,7 @@ from moldosc.config import PlantConfig, load_preset
 from moldosc.engine import simulation_of
 from moldosc.errors import ConfigError
 from moldosc.prepare import match_resonance
+from moldosc.progress import ProgressReport, silent
 
 __all__ = ["BenchRow", "BenchResult", "run_bench"]
 
@@ -58,11 +59,13 @@ class BenchResult:
     p999_step_us: float
     step_count: int
     reference_check: dict
+    #: ``"PEER at rtol R: why"`` for each peer run that failed (the table shows the tolerance that did not).
+    peer_failures: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         return {"rows": [r.to_dict() for r in self.rows], "worst_step_us": self.worst_step_us,
                 "p999_step_us": self.p999_step_us, "step_count": self.step_count,
-                "reference_check": self.reference_check}
+                "reference_check": self.reference_check, "peer_failures": list(self.peer_failures)}
 
 
 def case(n: int, model: str = "fd") -> PlantConfig:
@@ -117,8 +120,8 @@ def _errors(run: dict, reference: dict) -> tuple[float, float]:
             float(np.abs(run["piston"][:k] - reference["piston"][:k]).max()))
 
 
-def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResult:
-    """Measure every configuration (see the module docs)."""
+def run_bench(quick: bool = False, repeat: int = 3, progress: ProgressReport = silent) -> BenchResult:
+    """Measure every configuration (see the module docs); ``progress`` hears of each as it starts."""
     if repeat < 1:
         raise ConfigError(f"repeat = {repeat}: a median needs at least one run per configuration", key="repeat")
     rate = 2000.0
@@ -128,13 +131,24 @@ def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResu
     peer_steps = round(peer_seconds * rate)
     cells = (35, 100) if quick else (35, 100, 300, 600)
     rows: list[BenchRow] = []
+    from moldosc.benchmarks.peers import PEERS
 
-    progress(f"reference: rk4 at n = 35, {seconds:g} s")
+    tolerances = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+    # Runs in the order below; a peer that meets the target early skips its tighter tolerances.
+    total = 1 + 2 * len(cells) + 1 + len(PEERS) * len(tolerances) + 1
+    started = 0
+
+    def starting(what: str) -> None:
+        nonlocal started
+        progress(started / total, what)
+        started += 1
+
+    starting(f"reference: rk4 at n = 35, {seconds:g} s")
     rk4 = _in_child(_own, {"n": 35, "integrator": "rk4", "steps": steps, "repeat": 1})
     references = {35: rk4}
     fine_check = None
     for n in cells:
-        progress(f"reference: modal-etd2 (cut-off {FINE_CUTOFF_HZ:g} Hz, h = T/{FINE_DIVISIONS}) at n = {n}")
+        starting(f"reference: modal-etd2 (cut-off {FINE_CUTOFF_HZ:g} Hz, h = T/{FINE_DIVISIONS}) at n = {n}")
         fine = _in_child(_own, {"n": n, "integrator": DEFAULT, "steps": steps, "repeat": 1,
                                 "cutoff": FINE_CUTOFF_HZ, "max_step": 1.0 / rate / FINE_DIVISIONS})
         if n == 35:
@@ -145,7 +159,7 @@ def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResu
     rows.append(BenchRow("rk4", 35, seconds, rk4["wall"], seconds / rk4["wall"], 0.0, 0.0, rk4["mem"],
                          rk4["setup"], "the reference itself"))
     for n in cells:
-        progress(f"{DEFAULT} at n = {n}")
+        starting(f"{DEFAULT} at n = {n}")
         run = _in_child(_own, {"n": n, "integrator": DEFAULT, "steps": steps, "repeat": repeat})
         xm, xp = _errors(run, references[n])
         rows.append(BenchRow(DEFAULT, n, seconds, run["wall"], seconds / run["wall"], xm, xp, run["mem"],
@@ -154,23 +168,22 @@ def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResu
             head = {k: run[k][:peer_steps] for k in ("mold", "piston")}
             # The peers must reach moldosc's own error over their (shorter) horizon.
             target = max(_errors(head, rk4))
-    progress(f"{DEFAULT} on the spectral beam (degree {SPECTRAL_DEGREE})")
+    starting(f"{DEFAULT} on the spectral beam (degree {SPECTRAL_DEGREE})")
     spectral = {"n": SPECTRAL_DEGREE, "model": "spectral", "integrator": DEFAULT, "steps": steps}
     fine = _in_child(_own, {**spectral, "repeat": 1, "cutoff": FINE_CUTOFF_HZ, "max_step": 1.0 / rate / FINE_DIVISIONS})
     run = _in_child(_own, {**spectral, "repeat": repeat})
     xm, xp = _errors(run, fine)
     rows.append(BenchRow(DEFAULT, SPECTRAL_DEGREE, seconds, run["wall"], seconds / run["wall"], xm, xp, run["mem"],
                          run["setup"], "spectral beam (n = degree), same integrator settings"))
-    from moldosc.benchmarks.peers import PEERS
-
+    failures: list[str] = []
     for peer in PEERS:
         chosen = None
-        for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
-            progress(f"{peer} at n = 35, rtol {rtol:g}, {peer_seconds:g} s")
+        for rtol in tolerances:
+            starting(f"{peer} at n = 35, rtol {rtol:g}, {peer_seconds:g} s")
             try:
                 run = _in_child(_peer, {"n": 35, "peer": peer, "steps": peer_steps, "rtol": rtol})
             except Exception as exc:  # a peer that fails at a tolerance is reported, not fatal
-                progress(f"  {peer} failed at rtol {rtol:g}: {exc}")
+                failures.append(f"{peer} at rtol {rtol:g}: {exc}")
                 continue
             xm, xp = _errors(run, rk4)
             chosen = (rtol, run, xm, xp)
@@ -181,8 +194,8 @@ def run_bench(quick: bool = False, repeat: int = 3, progress=print) -> BenchResu
         rtol, run, xm, xp = chosen
         rows.append(BenchRow(peer, 35, peer_seconds, run["wall"], peer_seconds / run["wall"], xm, xp, run["mem"],
                              0.0, f"rtol {rtol:g}, restarted every control period (ZOH)"))
-    progress(f"worst control step: {DEFAULT} at n = 35 over {seconds:g} s")
+    starting(f"worst control step: {DEFAULT} at n = 35 over {seconds:g} s")
     sim = simulation_of(case(35).with_section("operation", integrator=DEFAULT))
     times = sim.step_times(steps) / 1e3
     return BenchResult(rows, float(times.max()), float(np.percentile(times, 99.9)), int(times.size),
-                       fine_check or {})
+                       fine_check or {}, tuple(failures))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from moldosc.cli.common import (
@@ -18,6 +17,7 @@ from moldosc.config import load_plant, load_preset, plant_differences
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_dir
 from moldosc.prepare import check_matched_overrides
+from moldosc.progress import terminal_progress
 
 #: Free space a report needs at most: 4 × the 0.96 MB the testbed's takes (`du -sb reports/nucor-testbed`).
 REPORT_ROOM = 4 << 20
@@ -83,8 +83,8 @@ def cmd_bench(args) -> None:
               "Simulation.step inside Rust")
         return
 
-    quiet = (lambda _msg: None) if args.json else (lambda msg: print(f"  … {msg}", file=sys.stderr))
-    result = run_bench(quick=args.quick, repeat=args.repeat or DEFAULT_REPEAT, progress=quiet)
+    with terminal_progress("bench", quiet=args.json) as progress:
+        result = run_bench(quick=args.quick, repeat=args.repeat or DEFAULT_REPEAT, progress=progress)
     if args.json:
         print_json(result.to_dict())
         return
@@ -98,6 +98,8 @@ def cmd_bench(args) -> None:
     if c:
         print(f"reference for n > 35 (modal-etd2, fine) vs rk4 at n = 35: max|Δx_m| {c['max_diff_xm_m']:.2e} m, "
               f"max|Δx_p| {c['max_diff_xp_m']:.2e} m")
+    for failure in result.peer_failures:
+        print(f"peer failed: {failure}")
     print(f"one 2 kHz control step (modal-etd2, n = 35, {result.step_count} steps): "
           f"worst {result.worst_step_us:.1f} µs, 99.9 % {result.p999_step_us:.2f} µs")
 
@@ -116,8 +118,8 @@ def cmd_reproduce(args) -> None:
     if args.out is None:  # the default folder, which check_outputs did not see
         check_folder_output(out, "--out", REPORT_FILES, REPORT_ROOM)
     # Built aside and moved in when complete: a failure leaves no half report.
-    with atomic_dir(out) as work:
-        report = case_report(plant, work)
+    with atomic_dir(out) as work, terminal_progress(f"reproduce {args.case}") as progress:
+        report = case_report(plant, work, progress=progress)
     print(f"report written to {out / report.markdown.name} (figures and summary.json beside it)")
 
 

@@ -23,6 +23,7 @@ from moldosc.cli.common import (
 from moldosc.config import list_presets, load_plant, parameter_table, parse_override
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.io import FIGURE_SUFFIXES, write_csv
+from moldosc.progress import terminal_progress
 
 
 def cmd_presets(args) -> None:
@@ -73,7 +74,8 @@ def cmd_modes(args) -> int:
     beam = FdBeam(plant.beam, n or plant.discretization.n, model)
     if args.lowest is not None:
         return _lowest_modes(args, plant, beam)
-    result = analysis.modes(beam, _method(args))
+    with terminal_progress(f"modes {beam.label}", quiet=args.json) as progress:
+        result = analysis.modes(beam, _method(args), progress)
     verdict = 0 if result.stable else EXIT_NEGATIVE
     write_outputs([(args.csv, result.to_csv)])
     if args.json:
@@ -122,7 +124,8 @@ def cmd_discretization(args) -> int:
         raise ConfigError("--set discretization.n: the study runs every n of --n; leave the --set out",
                           key="override")
     model, _ = beam_choice(args, plant, "fd")
-    study = analysis.discretization_study(plant, args.n, model, _method(args))
+    with terminal_progress("discretization", quiet=args.json) as progress:
+        study = analysis.discretization_study(plant, args.n, model, _method(args), progress)
     verdict = EXIT_NEGATIVE if study.unstable_n or study.unresolved_n else 0
     plot = None
     if args.plot:

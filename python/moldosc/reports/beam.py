@@ -18,6 +18,7 @@ from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.config import PlantConfig, list_presets, load_preset, parameter_table
 from moldosc.io import write_json, write_text
 from moldosc.plotting import discretization_plot, frequency_response_plot, save_figure
+from moldosc.progress import ProgressReport, silent, within
 from moldosc.reports.markdown import Report, table
 
 __all__ = ["REPORT_CELLS", "beam_report", "beam_sections"]
@@ -49,7 +50,8 @@ def _discretization_section(study) -> str:
     )
 
 
-def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT_CELLS) -> tuple[list[str], dict]:
+def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT_CELLS,
+                  progress: ProgressReport = silent) -> tuple[list[str], dict]:
     """Run the beam analyses of ``plant``, write their figures into ``out``;
     return the Markdown lines (headed ``##``) and the summary entries."""
     analytic = AnalyticBeam(plant.beam)
@@ -57,6 +59,7 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
     fd = FdBeam(plant.beam, n0, "fd")
     colloc = FdBeam(plant.beam, n0, "fd-collocated")
 
+    progress(0.0, "frequency responses")
     wide = [frequency_response(m, 0.5, 50.0, 3000) for m in (analytic, fd, colloc)]
     ref = resonance(analytic)
     zoom_lo, zoom_hi = 0.85 * ref.frequency_hz, 1.15 * ref.frequency_hz
@@ -66,10 +69,12 @@ def beam_sections(plant: PlantConfig, out: Path, cells: tuple[int, ...] = REPORT
         frequency_response_plot(zoom, f"{plant.name}: around the resonance", xlim=(zoom_lo, zoom_hi)),
         out / "freqresp_zoom.png",
     )
+    progress(0.1, "analytic modes")
     high = analytic_modes(analytic, 1200.0)
-    studies = [discretization_study(plant, list(cells), model) for model in ("fd", "fd-collocated")]
+    studies = [discretization_study(plant, list(cells), model, progress=within(progress, lo, lo + 0.38))
+               for lo, model in ((0.12, "fd"), (0.5, "fd-collocated"))]
     save_figure(discretization_plot(studies, f"{plant.name}: discretization"), out / "discretization.png")
-    spectral = discretization_study(plant, list(SPECTRAL_DEGREES), "spectral")
+    spectral = discretization_study(plant, list(SPECTRAL_DEGREES), "spectral", progress=within(progress, 0.88, 0.98))
     modal = modes(fd)
     sag_exact = analytic.static_sag()
     sag_fd = fd.static_sag()

@@ -20,6 +20,7 @@ from moldosc.config import PlantConfig
 from moldosc.design import FilterDesign
 from moldosc.io import write_json, write_text
 from moldosc.plotting import mold_velocity_plot, positions_plot, save_figure, scheduling_plot, spectra_plot
+from moldosc.progress import ProgressReport, silent, within
 from moldosc.reports.beam import REPORT_CELLS, beam_sections
 from moldosc.reports.markdown import Report, table
 from moldosc.scheduling import IGNORE_BEFORE_S
@@ -190,20 +191,23 @@ def _scheduling_section(case: FilterCase, out: Path) -> list[str]:
 
 
 def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] = REPORT_CELLS,
-                case: FilterCase | None = None) -> Report:
+                case: FilterCase | None = None, progress: ProgressReport = silent) -> Report:
     """Design the filters of ``plant``, simulate with and without them and
     write the report.
 
     The filter settings, reference and rate come from ``plant.operation``;
     the mold mass is matched first if ``operation.match_resonance`` is set.
-    Pass ``case`` to report runs already made by :func:`run_filter_case`.
+    Pass ``case`` to report runs already made by :func:`run_filter_case`;
+    ``progress`` hears of each stage.
     """
     started = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     op = plant.operation
     if case is None:
+        progress(0.0, "filter design, runs and frequency scheduling")
         case = run_filter_case(plant, with_scheduling=True)
+    progress(0.35, "spectra and figures")
     matched, matching, runs, tracking = case.matched, case.matching, case.runs, case.tracking
     s_p, s_f = case.plain.summary, case.filtered.summary
     f0, vc = op.reference_frequency, op.casting_speed
@@ -230,7 +234,7 @@ def case_report(plant: PlantConfig, out_dir: str | Path, cells: tuple[int, ...] 
     save_figure(spectra_plot(panels, f"Zoom {zoom[0]:g}–{zoom[1]:g} Hz", log=False, marks_hz=marks),
                 out / "spectra_zoom.png")
 
-    beam_md, beam_summary = beam_sections(plant, out, cells)
+    beam_md, beam_summary = beam_sections(plant, out, cells, progress=within(progress, 0.45, 1.0, "beam: "))
 
     md = [f"# moldosc — {plant.name}: resonance excitation and the internal-model filter", "", plant.description, ""]
     md += ["## The case", ""]
