@@ -204,12 +204,13 @@ KEPT_ANALYSES = 32
 
 def _kept_analysis(beam: FdBeam, method: str, progress: ProgressReport) -> ModalAnalysis:
     key = (beam.config, beam.n, beam.name, method)
-    if key not in _ANALYSES:
-        _ANALYSES[key] = _analysis(beam, method, progress)
-        while len(_ANALYSES) > KEPT_ANALYSES:
-            _ANALYSES.popitem(last=False)
+    found = _ANALYSES.get(key)
+    if found is None:
+        found = _ANALYSES[key] = _analysis(beam, method, progress)
     _ANALYSES.move_to_end(key)
-    return _ANALYSES[key]
+    while len(_ANALYSES) > KEPT_ANALYSES:
+        _ANALYSES.popitem(last=False)
+    return found
 
 
 def _analysis(beam: FdBeam, method: str, progress: ProgressReport) -> ModalAnalysis:

@@ -51,6 +51,18 @@ def _soak_seconds(text: str) -> float:
 def cmd_bench(args) -> None:
     from moldosc.benchmarks import run_bench
 
+    if args.analyses:
+        from moldosc.benchmarks.analyses import analysis_table, run_analyses
+
+        ignored = [flag for flag, given in (("--repeat", args.repeat is not None), ("--fmu", args.fmu),
+                                            ("--soak", args.soak is not None)) if given]
+        if ignored:
+            raise ConfigError(f"--analyses with {' and '.join(ignored)}: the analyses' table times each analysis "
+                              "once a way, in fresh processes; those options set the other tables")
+        with terminal_progress("bench --analyses", quiet=args.json) as progress:
+            rows = run_analyses(quick=args.quick, progress=progress)
+        print_json([r.to_dict() for r in rows]) if args.json else print(analysis_table(rows))
+        return
     if args.soak is not None:
         from moldosc.benchmarks.soak import run_soak, soak_table
 
@@ -130,6 +142,9 @@ def register(sub) -> None:
     p.add_argument("--repeat", type=_repeat, help=f"runs per moldosc configuration (median; default {DEFAULT_REPEAT}, "
                    f"at most {MAX_REPEAT})")
     p.add_argument("--fmu", action="store_true", help="instead: the cost of one FMU step through FMPy")
+    p.add_argument("--analyses", action="store_true",
+                   help="instead: wall time of reproduce, the discretization table, modes and condition, each beside "
+                        "the same analysis by dense LAPACK (--quick: the testbed, n to 100)")
     p.add_argument("--soak", type=_soak_seconds, metavar="SECONDS",
                    help=f"instead: serve the testbed at 1 kHz under a UDP P controller for SECONDS ({MIN_SOAK_S:g} … "
                         f"{MAX_SOAK_S:g}) and count its silences per watchdog time")
