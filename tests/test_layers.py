@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "moldosc"
 #: Layer of each module (a prefix names a package); a module may import its own layer and below.
 LAYERS: list[tuple[int, tuple[str, ...]]] = [
     (0, ("moldosc._core", "moldosc.errors", "moldosc.units", "moldosc.io", "moldosc.tables",
-         "moldosc.limits", "moldosc.stopping", "moldosc.fields")),
+         "moldosc.limits", "moldosc.stopping", "moldosc.fields", "moldosc.progress")),
     (10, ("moldosc.config", "moldosc.recordings")),
     (20, ("moldosc.engine", "moldosc.beam")),
     (30, ("moldosc.analysis",)),
@@ -23,8 +23,9 @@ LAYERS: list[tuple[int, tuple[str, ...]]] = [
     (50, ("moldosc.design",)),
     (60, ("moldosc.prepare",)),
     (70, ("moldosc.simulate", "moldosc.checks")),
-    (80, ("moldosc.scheduling", "moldosc.case", "moldosc.fmu", "moldosc.serve", "moldosc.benchmarks")),
+    (80, ("moldosc.scheduling", "moldosc.case", "moldosc.fmu", "moldosc.serve")),
     (90, ("moldosc.reports",)),
+    (95, ("moldosc.benchmarks",)),
     (100, ("moldosc.cli", "moldosc")),
 ]
 

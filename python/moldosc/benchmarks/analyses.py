@@ -17,6 +17,7 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
+from moldosc.config import load_preset
 from moldosc.progress import ProgressReport, silent
 
 __all__ = ["AnalysisRow", "analysis_table", "run_analyses"]
@@ -67,7 +68,6 @@ def _the_old_way() -> Iterator[None]:
 
 def _job(task: dict) -> dict:
     """Child process: one analysis, new or old, timed; the largest real part where it has one."""
-    from moldosc import load_preset
     from moldosc.analysis import freqresp
     from moldosc.beam import FdBeam
 
