@@ -21,16 +21,6 @@ pub fn signed_sqrt(delta: f64, band: f64) -> f64 {
     }
 }
 
-/// `d/dδ` of [`signed_sqrt`] (positive; `1/(2√|δ|)` outside the laminar band).
-fn signed_sqrt_slope(delta: f64, band: f64) -> f64 {
-    if delta.abs() >= band {
-        0.5 / delta.abs().sqrt()
-    } else {
-        let z = delta / band;
-        (1.25 - 0.75 * z * z) / band.sqrt()
-    }
-}
-
 /// Flows through the valve: `(q_A into A, q_B out of B)` \[m³/s\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ValveFlows {
@@ -77,20 +67,6 @@ impl Servo {
                 * (open_supply * root(pressure_b - p.tank_pressure)
                     - open_tank * root(p.supply_pressure - pressure_b)),
         }
-    }
-
-    /// How fast the valve alone relaxes each chamber's pressure at this point, `(β/V_A |∂q_A/∂P_A|,
-    /// β/V_B |∂q_B/∂P_B|)` \[1/s\]: the orifices' flow falls as the pressure they pass across falls, most
-    /// steeply at a wide opening across a small pressure drop.
-    pub fn valve_relaxation(&self, piston: f64, spool: f64, pressure_a: f64, pressure_b: f64) -> (f64, f64) {
-        let p = &self.p;
-        let open_supply = (p.underlap + spool).max(0.0);
-        let open_tank = (p.underlap - spool).max(0.0);
-        let slope = |dp: f64| signed_sqrt_slope(dp, p.laminar_band);
-        let (va, vb) = self.chamber_volumes(piston);
-        let a = open_supply * slope(p.supply_pressure - pressure_a) + open_tank * slope(pressure_a - p.tank_pressure);
-        let b = open_supply * slope(pressure_b - p.tank_pressure) + open_tank * slope(p.supply_pressure - pressure_b);
-        (p.bulk_modulus / va * p.orifice_coefficient * a, p.bulk_modulus / vb * p.orifice_coefficient * b)
     }
 
     /// Oil volumes of chambers A and B at piston position `x_p` \[m³\].

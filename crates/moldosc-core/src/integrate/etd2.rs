@@ -10,20 +10,6 @@
 //! Y_{n+1} = a + h φ₂(hA) (N(a) − N(Y_n)),     φ₁(z) = (e^z − 1)/z,  φ₂(z) = (e^z − 1 − z)/z².
 //! ```
 //!
-//! Once `N` at the previous step is known, the exponential Adams–Bashforth
-//! step of the same order (Cox and Matthews' ETD2) needs `N` at the step
-//! start only:
-//!
-//! ```text
-//! Y_{n+1} = e^{hA} Y_n + h φ₁(hA) c + h (φ₁ + φ₂)(hA) N_n − h φ₂(hA) N*_{n−1},
-//! ```
-//!
-//! where `N*_{n−1}` is `N` at `Y_{n−1}` under the command held over this step:
-//! the command is a zero-order hold that jumps at every step, and an
-//! extrapolation across the jump would cost the method its order. Where `N`
-//! is affine in the command ([`Semilinear::command_slope`], the spool's
-//! acceleration), `N*_{n−1} = N_{n−1} + (∂N/∂u)(u_n − u_{n−1})` exactly.
-//!
 //! Here `N = c + N_v` with `c` constant and `N_v` non-zero in a few rows only
 //! ([`Semilinear`]), so a step costs one dense product with `e^{hA}` and a
 //! few column updates. The matrix functions come from one exponential of an augmented matrix
@@ -53,19 +39,6 @@ pub trait Semilinear {
         let _ = t;
         self.remainder(y, command, out)
     }
-    /// Where `N(Y, ·)` is affine in the command at `y` (for every command),
-    /// writes its slope `∂N/∂u` on the varying rows into `out` and returns
-    /// true; false where it is not or not known to be (the default).
-    fn command_slope(&self, y: &[f64], out: &mut [f64]) -> bool {
-        let _ = (y, out);
-        false
-    }
-    /// A bound on how fast `N` alone moves `Y` near `(y, u)` \[1/s\] (its Jacobian's eigenvalues), where
-    /// known: what the explicit multistep's stability asks of the step (the default: unknown).
-    fn explicit_rate(&self, y: &[f64], command: f64) -> Option<f64> {
-        let _ = (y, command);
-        None
-    }
 }
 
 /// The ETD2RK stepper of one reduced plant and one step size.
@@ -85,8 +58,6 @@ pub struct Etd2 {
     /// one after the other.
     phi1: Vec<f64>,
     phi2: Vec<f64>,
-    /// Columns of `h (φ₁ + φ₂)(hA)` for the varying rows: the multistep weight of `N_n`.
-    adams: Vec<f64>,
     predicted: Vec<f64>,
     start: Vec<f64>,
     end: Vec<f64>,
@@ -113,16 +84,13 @@ impl Etd2 {
         };
         let phi1_full = exp.view((0, s), (s, s)) * step;
         let constant_input = (&phi1_full * DVector::from_column_slice(system.constant())).as_slice().to_vec();
-        let phi1 = by_columns(s + varying.start, s, width, step);
-        let phi2 = by_columns(2 * s + varying.start, s, width, step);
         Self {
             step,
             size: s,
             propagator: by_columns(0, s, s, 1.0),
             constant_input,
-            adams: phi1.iter().zip(&phi2).map(|(a, b)| a + b).collect(),
-            phi1,
-            phi2,
+            phi1: by_columns(s + varying.start, s, width, step),
+            phi2: by_columns(2 * s + varying.start, s, width, step),
             predicted: vec![0.0; s],
             start: vec![0.0; width],
             end: vec![0.0; width],
@@ -136,28 +104,6 @@ impl Etd2 {
     /// The predicted end point `a` of the last step (where `N` was evaluated besides its start).
     pub fn predicted(&self) -> &[f64] {
         &self.predicted
-    }
-
-    /// `N` at the start of the last step taken by [`Self::step_at`] or [`Self::step_from_at`].
-    pub fn start_remainder(&self) -> &[f64] {
-        &self.start
-    }
-
-    /// The exponential Adams–Bashforth step (see the module docs): advances
-    /// `y` by one step from `N_n = current` at its start and `N*_{n−1} =
-    /// previous` at the step before, both under this step's command. Evaluates
-    /// nothing.
-    pub fn step_adams(&mut self, y: &mut [f64], current: &[f64], previous: &[f64]) {
-        let s = self.size;
-        self.predicted.copy_from_slice(&self.constant_input);
-        for (column, &weight) in self.propagator.chunks_exact(s).zip(y.iter()) {
-            axpy(&mut self.predicted, column, weight);
-        }
-        for ((now, before), (&n, &p)) in self.adams.chunks_exact(s).zip(self.phi2.chunks_exact(s)).zip(current.iter().zip(previous)) {
-            axpy(&mut self.predicted, now, n);
-            axpy(&mut self.predicted, before, -p);
-        }
-        y.copy_from_slice(&self.predicted);
     }
 
     /// Advances `y` by one step with the input `command` held (a system

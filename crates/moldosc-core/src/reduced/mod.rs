@@ -701,26 +701,4 @@ impl Semilinear for ReducedPlant {
         hydraulic.copy_from_slice(&self.remainder_from_rates(y, rates));
         Ok(())
     }
-
-    /// The command enters `N` only through the spool's acceleration `ω_s² (u − x_s) − …`, the last
-    /// varying row, while the spool is inside its travel (at the limit the acceleration is cut off, and
-    /// the valve without spool dynamics opens with the command itself: neither is affine).
-    fn command_slope(&self, y: &[f64], out: &mut [f64]) -> bool {
-        let p = self.plant.servo().params();
-        if !(self.plant.spool_dynamics() && y[self.hydraulic_offset() + 2].abs() < p.spool_limit) {
-            return false;
-        }
-        out.fill(0.0);
-        out[out.len() - 1] = p.spool_frequency * p.spool_frequency;
-        true
-    }
-
-    /// The valve's relaxation of the chamber pressures (the linear part holds it at rest only, where the
-    /// opening is the underlap's): both chambers' rates added, a bound on what the coupled pair does.
-    fn explicit_rate(&self, y: &[f64], command: f64) -> Option<f64> {
-        let h = self.hydraulic_offset();
-        let spool = self.plant.spool_position(y[h + 2], command);
-        let (a, b) = self.plant.servo().valve_relaxation(self.modal_piston(y), spool, y[h], y[h + 1]);
-        Some(a + b)
-    }
 }
