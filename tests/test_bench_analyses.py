@@ -5,8 +5,8 @@ import importlib
 import numpy as np
 
 from moldosc import load_preset
-from moldosc.benchmarks.analyses import AnalysisRow, _the_old_way, analysis_table
 from moldosc.beam import FdBeam
+from moldosc.benchmarks.analyses import AnalysisRow, _the_old_way, analysis_table
 from moldosc.cli import main
 
 
