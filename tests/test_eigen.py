@@ -106,3 +106,39 @@ def test_modal_analyses_of_one_model_are_computed_once():
     assert modes(fresh, "sliced", lambda fraction, what: heard.append(fraction)) is modes(fresh, "sliced")
     assert heard == sorted(heard) and heard[-1] == 1.0 and len(heard) > 3
     assert modes(beam, "dense") is not modes(beam, "sliced")
+
+
+
+def _newton(pencil: SecondOrderPencil, lam: complex, iterations: int = 12) -> complex:
+    """``λ`` refined on ``Q(λ) x = 0`` by Newton on the two-sided Rayleigh quotient (banded solves only)."""
+    import scipy.sparse.linalg as sla
+
+    stiffness = pencil.stiffness.astype(complex)
+    x = y = np.ones(pencil.size, dtype=complex)
+    for _ in range(iterations):
+        q = (stiffness + sp.diags(lam**2 * pencil.mass + lam * pencil.damping)).tocsc()
+        slope = sp.diags(2 * lam * pencil.mass + pencil.damping)
+        lu = sla.splu(q)
+        x = lu.solve(slope @ x)
+        y = lu.solve(slope.conj().T @ y, trans="H")
+        x, y = x / np.linalg.norm(x), y / np.linalg.norm(y)
+        lam = lam - (y.conj() @ (q @ x)) / (y.conj() @ (slope @ x))
+    return complex(lam)
+
+
+def test_the_lowest_modes_solve_the_quadratic_problem_where_dense_lapack_cannot_tell():
+    """Against Newton on ``Q(λ) x = 0``: the first mode to 1e-11 (dense LAPACK is 3e-9 off it at fd-collocated
+    n = 300), the next ones to 1e-8 (the shift-and-invert about zero sees them through ``K``'s condition); and
+    a beam so stiff (E = 1e18 Pa, ``K``'s condition beyond 1e16: to 1e-6) that dense LAPACK's resolution
+    hides its first mode altogether."""
+    from moldosc.config import load_plant
+
+    stiff = load_plant("nucor-testbed", overrides=["beam.youngs_modulus=1e18"])
+    for plant, n, scheme, first, next_ in [(load_preset("nucor-testbed"), 300, "fd-collocated", 1e-11, 1e-8),
+                                           (stiff, 50, "fd", 1e-6, 1e-6)]:
+        beam = FdBeam(plant.beam, n, scheme)
+        pencil = SecondOrderPencil.of(beam)
+        for i, mode in enumerate(lowest_modes(beam, 0.0, at_least=3)):
+            exact = _newton(pencil, mode.eigenvalue)
+            assert abs(mode.eigenvalue - exact) < (first if i == 0 else next_) * abs(exact), (scheme, n, i)
+    assert modes(beam, "dense").modes[0].frequency_hz > 1000 > lowest_modes(beam, 0.0, at_least=1)[0].frequency_hz
