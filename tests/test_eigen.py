@@ -1,5 +1,7 @@
 """The structured eigen-analysis (second-order form, slices along the imaginary axis) against dense LAPACK."""
 
+import json
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -8,8 +10,8 @@ from moldosc import load_preset
 from moldosc.analysis.eigen import (
     EigenSearchIncomplete,
     SecondOrderPencil,
-    lowest_eigenvalues,
     sliced_eigenvalues,
+    slices,
 )
 from moldosc.analysis.modes import lowest_modes, modes
 from moldosc.beam import FdBeam
@@ -74,16 +76,17 @@ def test_the_lowest_modes_are_the_dense_analysis_lowest():
     assert len(lowest_modes(beam, 0.0, at_least=7)) == 7
 
 
-def test_the_lowest_eigenvalue_of_a_chain_is_its_closed_form():
-    """A single mass on a spring with a dashpot per unknown, uncoupled: λ = −c/2m ± j√(k/m − (c/2m)²)."""
+def test_the_first_slice_of_a_chain_holds_its_closed_form():
+    """Uncoupled masses on springs with dashpots: λ = −c/2m ± j√(k/m − (c/2m)²), the slowest first."""
     count = 60
     mass, damping = np.full(count, 2.0), np.full(count, 0.4)
     stiffness = sp.diags(np.linspace(100.0, 1e4, count)).tocsr()
-    lam = lowest_eigenvalues(SecondOrderPencil(mass, damping, stiffness), 6)
+    first = next(slices(SecondOrderPencil(mass, damping, stiffness)))
+    lam = first.upper[np.argmin(np.abs(first.upper))]
     decay = 0.4 / 4.0
-    expected = -decay + 1j * np.sqrt(100.0 / 2.0 - decay**2)
-    assert lam[0].real == pytest.approx(expected.real, rel=1e-12)
-    assert abs(lam[0].imag) == pytest.approx(expected.imag, rel=1e-12)
+    assert lam.real == pytest.approx(-decay, rel=1e-12)
+    assert lam.imag == pytest.approx(np.sqrt(100.0 / 2.0 - decay**2), rel=1e-12)
+    assert first.lo == 0.0 and first.real.size == 0
 
 
 def test_an_eigenvalue_far_from_the_imaginary_axis_is_not_silently_missed():
@@ -142,3 +145,16 @@ def test_the_lowest_modes_solve_the_quadratic_problem_where_dense_lapack_cannot_
             exact = _newton(pencil, mode.eigenvalue)
             assert abs(mode.eigenvalue - exact) < (first if i == 0 else next_) * abs(exact), (scheme, n, i)
     assert modes(beam, "dense").modes[0].frequency_hz > 1000 > lowest_modes(beam, 0.0, at_least=1)[0].frequency_hz
+
+
+def test_the_lowest_modes_up_to_every_unknown_and_no_further(capsys):
+    """n = 4 has 16 unknowns: 14 or 16 lowest modes are the whole spectrum's (the state too small for Arnoldi
+    is solved whole), 17 is refused in one line."""
+    from moldosc.cli import main
+
+    assert main(["modes", "nucor-testbed", "--n", "4", "--lowest", "16", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    dense = modes(FdBeam(load_preset("nucor-testbed").beam, 4, "fd"), "dense").modes
+    assert [m["frequency_hz"] for m in out["modes"]] == pytest.approx([m.frequency_hz for m in dense], rel=1e-9)
+    assert main(["modes", "nucor-testbed", "--n", "4", "--lowest", "17"]) == 2
+    assert "--lowest 17: fd n=4 has 16 unknowns, so at most 16 modes" in capsys.readouterr().err

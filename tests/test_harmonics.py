@@ -142,4 +142,20 @@ def test_the_spectrum_by_chirp_z_is_the_direct_sum():
         window = np.hanning(tw.size + 2)[1:-1]
         direct = np.exp(-2j * np.pi * np.outer(grid, tw - tw[0])) @ (window * (xw - xw.mean()))
         assert np.max(np.abs(fast.amplitude - 2 / window.sum() * np.abs(direct))) < 1e-10 * 3e-3
-    assert harmonics._uniform_step(np.array([0.0, 1.0, 2.5])) is None
+    assert harmonics._uniform_step(np.array([0.0, 1.0, 2.5]), 1e-9) is None
+
+
+def test_sliding_harmonics_keep_their_digits_with_an_offset_and_short_windows():
+    """A 1e3 offset beside a 3e-3 fundamental, and half-period windows (fitted window by window: the normal
+    equations would square their condition), against the per-window least squares."""
+    from moldosc.analysis import sliding
+
+    t, x, phase = _chirp_record()
+    x = x + 1e3
+    cycles = phase / (2 * np.pi)
+    for periods in (4.0, 0.5):
+        found = sliding.sliding_harmonics(t, x, phase, window_periods=periods)
+        starts = np.arange(cycles[0], cycles[-1] - periods, 1.0)
+        each = sliding._window_by_window(t, x, phase, cycles, starts, 6, periods)
+        # The samples carry ε·1e3 = 1.1e-13 of rounding themselves (the running sums had lost 2.5e-9).
+        assert np.max(np.abs(found.amplitude - each.amplitude)) < 4 * np.finfo(float).eps * 1e3, periods

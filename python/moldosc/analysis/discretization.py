@@ -20,7 +20,7 @@ from moldosc.beam import AnalyticBeam, FdBeam
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.io import write_csv
-from moldosc.progress import ProgressReport, silent
+from moldosc.progress import ProgressReport, silent, within
 
 __all__ = ["CSV_COLUMNS", "DiscretizationRow", "DiscretizationStudy", "discretization_study"]
 
@@ -117,10 +117,11 @@ def discretization_study(plant: PlantConfig, ns: list[int], model: str = "fd", m
     # The eigen-analysis dominates; its cost grows with the state (dense: cubed, sliced: squared).
     weights = [max(n, 10) ** 2 for n in ns]
     for i, n in enumerate(ns):
-        progress(sum(weights[:i]) / sum(weights), f"{model} n = {n}")
+        done, share = sum(weights[:i]) / sum(weights), weights[i] / sum(weights)
+        progress(done, f"{model} n = {n}")
         start = time.perf_counter()
         beam = FdBeam(plant.beam, n, model)
-        analysis = modes(beam, method)
+        analysis = modes(beam, method, within(progress, done, done + share, f"{model} n = {n}: "))
         peak = resonance(beam)
         mode = analysis.nearest(peak.frequency_hz)
         seconds = time.perf_counter() - start

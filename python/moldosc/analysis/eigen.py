@@ -8,14 +8,16 @@ order), so ``Q(σ) = σ²M + σC + K`` factorizes in O(N) and the shift-and-inve
 
 Two uses:
 
-* :func:`lowest_eigenvalues`: the eigenvalues nearest zero (the lowest modes), Arnoldi on the
-  operator at σ = 0; what settling times, seeds and mode tables need.
 * :func:`sliced_eigenvalues`: every eigenvalue, in slices along the imaginary axis. Each slice
   asks Arnoldi for the ``k`` eigenvalues nearest a shift ``σ = iy``; all eigenvalues closer than
   the farthest of them are then known, and the slice keeps those whose imaginary part lies in
   its own interval ``[lo, hi)``. The intervals are disjoint and chosen so that each one's part of
   a strip around the axis lies in its slice's disk; the count of what was kept must come to
   ``2N`` (a real eigenvalue once, a complex pair twice), which certifies that none was missed.
+* The lowest modes (settling times, seeds, ``modes --lowest``): the first slices of the same walk
+  (:func:`slices`), as far up as the modes asked for. Each eigenvalue is found near its own shift:
+  Arnoldi about zero alone would see the upper ones through the condition of ``K`` (1e-7 off at
+  30 kHz).
 
 Why not fewer: the rightmost eigenvalues of ``fd`` are its transverse grid modes, about half the
 spectrum, whose real parts differ in the sixth digit, so the largest real part needs all of them.
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,7 +38,7 @@ from moldosc.beam import FdBeam
 from moldosc.errors import MoldoscError
 from moldosc.progress import ProgressReport, silent
 
-__all__ = ["EigenSearchIncomplete", "SecondOrderPencil", "lowest_eigenvalues", "sliced_eigenvalues", "split_real"]
+__all__ = ["EigenSearchIncomplete", "SecondOrderPencil", "Slice", "sliced_eigenvalues", "slices", "split_real"]
 
 #: Eigenvalues asked of Arnoldi per slice; its basis holds twice as many. Measured on the 2-core
 #: development machine (fd n = 300 / 600): 10 took 1.85 / 5.9 s, 16 1.6 / 5.3 s, 25 1.7 / 5.4 s, 40 2.2 s,
@@ -87,6 +90,13 @@ class SecondOrderPencil:
         offset = coo.col.astype(np.int64) - coo.row
         return int(max(0, -offset.min(initial=0))), int(max(0, offset.max(initial=0)))
 
+    def state_matrix(self) -> np.ndarray:
+        """The dense state matrix ``[[0, I], [−M⁻¹K, −M⁻¹C]]`` (for small models)."""
+        n = self.size
+        top = np.hstack([np.zeros((n, n)), np.eye(n)])
+        bottom = np.hstack([-self.stiffness.toarray() / self.mass[:, None], -np.diag(self.damping / self.mass)])
+        return np.vstack([top, bottom])
+
     def inverse_about(self, sigma: complex) -> sla.LinearOperator:
         """``(A − σI)⁻¹`` as an operator on states ``[q; q̇]`` (one banded LU of ``Q(σ)``)."""
         n = self.size
@@ -113,31 +123,67 @@ class SecondOrderPencil:
 def _nearest(pencil: SecondOrderPencil, sigma: complex, count: int) -> np.ndarray:
     """The ``count`` eigenvalues nearest ``sigma`` (all of them when ``count`` reaches the state)."""
     size = 2 * pencil.size
-    count = min(count, size)
-    if count >= size - 1:
-        # Arnoldi needs a basis larger than what it finds: a small state is solved whole.
-        inverse = pencil.inverse_about(sigma)
-        theta = np.linalg.eigvals(inverse.matmat(np.eye(size, dtype=complex)))
-    else:
-        try:
-            theta = sla.eigs(pencil.inverse_about(sigma), k=count, which="LM", tol=0.0,
-                             ncv=min(size - 1, 2 * count + 1), return_eigenvectors=False)
-        except sla.ArpackError as error:  # ArpackNoConvergence is one
-            raise EigenSearchIncomplete(f"Arnoldi did not converge at the shift σ = {sigma:.6g} 1/s ({error}); "
-                                        "use the dense analysis (--dense)") from None
+    if count >= size - 2:
+        # Arnoldi needs a basis larger than what it finds (ncv > k + 1, ncv ≤ size): a state this small is
+        # solved whole.
+        lam = np.linalg.eigvals(pencil.state_matrix())
+        return lam[np.argsort(np.abs(lam - sigma))][:count]
+    # A fixed start vector: the same model gives the same digits on every run.
+    start = np.random.default_rng(size).standard_normal(size).astype(complex)
+    try:
+        theta = sla.eigs(pencil.inverse_about(sigma), k=count, which="LM", tol=0.0, v0=start,
+                         ncv=min(size - 1, 2 * count + 1), return_eigenvectors=False)
+    except sla.ArpackError as error:  # ArpackNoConvergence is one
+        raise EigenSearchIncomplete(f"Arnoldi did not converge at the shift σ = {sigma:.6g} 1/s ({error}); "
+                                    "use the dense analysis (--dense)") from None
     return sigma + 1.0 / theta
-
-
-def lowest_eigenvalues(pencil: SecondOrderPencil, count: int) -> np.ndarray:
-    """The ``count`` eigenvalues of smallest modulus (conjugates included), ascending in ``|λ|``."""
-    lam = _nearest(pencil, 0.0, count)
-    return lam[np.argsort(np.abs(lam))]
 
 
 def split_real(lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Real eigenvalues and the complex ones with a positive imaginary part."""
     floor = REAL_FLOOR * np.maximum(np.abs(lam), 1.0)
     return lam[np.abs(lam.imag) <= floor].real, lam[lam.imag > floor]
+
+
+@dataclasses.dataclass(frozen=True)
+class Slice:
+    """What one slice accounts for: the real eigenvalues (first slice only) and the upper ones with
+    imaginary parts in ``[lo, hi)``; every eigenvalue there within the strip is among them."""
+
+    real: np.ndarray
+    upper: np.ndarray
+    lo: float
+    hi: float
+
+
+def slices(pencil: SecondOrderPencil, per_slice: int = SLICE_EIGENVALUES) -> Iterator[Slice]:
+    """The slices up the imaginary axis, the lowest first, until the last reaches past the spectrum
+    (see the module docs); a consumer may stop early (the lowest modes need the first few)."""
+    total = 2 * pencil.size
+    bound = pencil.state_norm1()
+    counted, lo, centre = 0, 0.0, 0.0
+    while counted < total and centre <= 2.0 * bound:
+        lam = _nearest(pencil, 1j * centre, per_slice)
+        radius = float(np.max(np.abs(lam - 1j * centre)))
+        # Every eigenvalue nearer the shift than the farthest one found is among those found; the strip
+        # |Re λ| < radius/4 is covered over imaginary parts within `half` of the shift.
+        trusted = lam[np.abs(lam - 1j * centre) < radius * (1 - 1e-9)]
+        half = STRIP_HALF_HEIGHT * radius
+        if centre - half > lo * (1 + 1e-12):
+            centre = lo + 0.5 * half  # the slices are denser here: step back so that nothing is skipped
+            continue
+        real, upper = split_real(trusted) if lo == 0.0 else (np.empty(0), trusted[trusted.imag > 0])
+        upper = upper[upper.imag >= lo]
+        if len(lam) >= total - 2 or counted + len(real) + 2 * len(upper) >= total or centre + half >= bound:
+            hi = math.inf
+        else:
+            hi = _gap(np.sort(upper.imag), centre + 0.7 * half, centre + half)
+        upper = upper[upper.imag < hi]
+        counted += len(real) + 2 * len(upper)
+        yield Slice(real, upper, lo, hi)
+        if hi == math.inf:
+            return
+        lo, centre = hi, hi + 0.8 * half
 
 
 def sliced_eigenvalues(pencil: SecondOrderPencil, per_slice: int = SLICE_EIGENVALUES,
@@ -152,41 +198,18 @@ def sliced_eigenvalues(pencil: SecondOrderPencil, per_slice: int = SLICE_EIGENVA
         ``2N`` eigenvalues: some lie outside the strip the slices cover.
     """
     total = 2 * pencil.size
-    bound = pencil.state_norm1()
     real_found: list[np.ndarray] = []
     upper_found: list[np.ndarray] = []
-    counted, lo, centre = 0, 0.0, 0.0
-    while counted < total:
-        if centre > 2.0 * bound:
-            raise EigenSearchIncomplete(
-                f"the sliced eigen-analysis accounted for {counted} of {total} eigenvalues along the imaginary "
-                "axis (the others lie far from it); use the dense analysis (--dense)")
-        lam = _nearest(pencil, 1j * centre, per_slice)
-        radius = float(np.max(np.abs(lam - 1j * centre)))
-        # Every eigenvalue nearer the shift than the farthest one found is among those found; the strip
-        # |Re λ| < radius/4 is covered over imaginary parts within `half` of the shift.
-        trusted = lam[np.abs(lam - 1j * centre) < radius * (1 - 1e-9)]
-        half = STRIP_HALF_HEIGHT * radius
-        if centre - half > lo * (1 + 1e-12):
-            centre = lo + 0.5 * half  # the slices are denser here: step back so that nothing is skipped
-            continue
-        real, upper = split_real(trusted) if lo == 0.0 else (np.empty(0), trusted[trusted.imag > 0])
-        upper = upper[upper.imag >= lo]
-        if counted + len(real) + 2 * len(upper) >= total or centre + half >= bound:
-            hi = math.inf
-        else:
-            hi = _gap(np.sort(upper.imag), centre + 0.7 * half, centre + half)
-        upper = upper[upper.imag < hi]
-        real_found.append(real)
-        upper_found.append(upper)
-        counted += len(real) + 2 * len(upper)
+    counted = 0
+    for piece in slices(pencil, per_slice):
+        real_found.append(piece.real)
+        upper_found.append(piece.upper)
+        counted += len(piece.real) + 2 * len(piece.upper)
         progress(counted / total, f"{counted} of {total} eigenvalues")
-        if hi == math.inf:
-            break
-        lo, centre = hi, hi + 0.8 * half
     if counted != total:
-        raise EigenSearchIncomplete(f"the sliced eigen-analysis accounted for {counted} of {total} eigenvalues; "
-                                    "use the dense analysis (--dense)")
+        raise EigenSearchIncomplete(f"the sliced eigen-analysis accounted for {counted} of {total} eigenvalues "
+                                    "along the imaginary axis (the others lie far from it); use the dense "
+                                    "analysis (--dense)")
     upper_all = np.concatenate(upper_found)
     return np.concatenate([np.concatenate(real_found).astype(complex), upper_all, upper_all.conj()])
 

@@ -250,26 +250,38 @@ def spectrum(
     return Spectrum(frequency_hz, amplitude, (float(tw[0]), float(tw[0]) + span))
 
 
-def _uniform_step(values: np.ndarray) -> float | None:
-    """The step of ``values`` if they lie on a uniform grid (to 1e-9 of a step), else None."""
+def _uniform_step(values: np.ndarray, tolerance: float) -> float | None:
+    """The step of ``values`` if each lies within ``tolerance`` of a uniform grid, else None."""
     if values.size < 2:
         return None
     step = (values[-1] - values[0]) / (values.size - 1)
     grid = values[0] + step * np.arange(values.size)
-    return float(step) if step > 0 and np.max(np.abs(values - grid)) <= 1e-9 * step else None
+    return float(step) if step > 0 and np.max(np.abs(values - grid)) <= tolerance else None
+
+
+#: Phase [rad] a sample time's distance from the uniform grid may turn the highest frequency by for the chirp-z
+#: transform (which takes the grid's times): its amplitudes then stay within 1e-9 of the direct sum's.
+CZT_PHASE_TOLERANCE = 1e-9
+
+#: Values of the direct sum's phase matrix at a time (frequencies × samples): 64 MB.
+DIRECT_SUM_BLOCK = 4_000_000
 
 
 def _dtft(tau: np.ndarray, x: np.ndarray, frequency_hz: np.ndarray) -> np.ndarray:
     """``Σ_n x_n exp(−2πj f τ_n)`` at each ``f``: a chirp-z transform (O((N + M) log)) where the samples
     and the frequencies are uniform, the direct sum where a gap or jitter makes the samples uneven."""
-    dt, df = _uniform_step(tau), _uniform_step(frequency_hz)
+    top = float(np.max(np.abs(frequency_hz), initial=0.0))
+    jitter = CZT_PHASE_TOLERANCE / (2 * np.pi * top) if top > 0 else math.inf
+    dt = _uniform_step(tau, jitter)
+    df = _uniform_step(frequency_hz, 1e-9 * float(np.ptp(frequency_hz)) / max(frequency_hz.size - 1, 1))
     if dt is not None and df is not None:
         return scipy.signal.czt(x, m=frequency_hz.size, w=np.exp(-2j * np.pi * df * dt),
                                 a=np.exp(2j * np.pi * frequency_hz[0] * dt))
     out = np.empty(frequency_hz.size, dtype=complex)
     # Blocks of frequencies keep the phase matrix small for long records.
-    for lo in range(0, frequency_hz.size, 256):
-        out[lo : lo + 256] = np.exp(-2j * np.pi * np.outer(frequency_hz[lo : lo + 256], tau)) @ x
+    block = max(1, DIRECT_SUM_BLOCK // max(tau.size, 1))
+    for lo in range(0, frequency_hz.size, block):
+        out[lo : lo + block] = np.exp(-2j * np.pi * np.outer(frequency_hz[lo : lo + block], tau)) @ x
     return out
 
 

@@ -15,9 +15,8 @@ from moldosc.analysis.eigen import (
     REAL_FLOOR,
     EigenSearchIncomplete,
     SecondOrderPencil,
-    lowest_eigenvalues,
     sliced_eigenvalues,
-    split_real,
+    slices,
 )
 from moldosc.analysis.freqresp import refine_peak
 from moldosc.beam import AnalyticBeam, FdBeam
@@ -227,8 +226,11 @@ def _analysis(beam: FdBeam, method: str, progress: ProgressReport) -> ModalAnaly
         lam = interruptible(lambda: np.linalg.eigvals(a))
     else:
         lam = sliced_eigenvalues(SecondOrderPencil.of(beam), progress=progress)
-    # An imaginary part the solver cannot resolve does not make a mode oscillate.
-    floor = np.maximum(REAL_FLOOR * np.maximum(np.abs(lam), 1.0), resolution)
+    # An imaginary part the solver cannot resolve does not make a mode oscillate: the dense solver's backward
+    # error is ε‖A‖₁ for every eigenvalue, the slices find each one near its own shift, to its own size.
+    floor = REAL_FLOOR * np.maximum(np.abs(lam), 1.0)
+    if method == "dense":
+        floor = np.maximum(floor, resolution)
     oscillatory = lam[lam.imag > floor]
     real = np.sort(lam[np.abs(lam.imag) <= floor].real)
     found = sorted((Mode.from_eigenvalue(z) for z in oscillatory), key=lambda m: m.frequency_hz)
@@ -237,26 +239,30 @@ def _analysis(beam: FdBeam, method: str, progress: ProgressReport) -> ModalAnaly
 
 def lowest_modes(beam: FdBeam, below_hz: float, at_least: int = 0) -> list[Mode]:
     """Every oscillatory mode whose natural frequency is below ``below_hz`` and at least the lowest
-    ``at_least`` (fewer only if the beam has fewer), ascending, from the eigenvalues nearest zero of the
-    second-order form (no full spectrum: O(n) per eigenvalue asked)."""
-    return list(_lowest_modes(beam.config, beam.n, beam.name, float(below_hz), at_least))
+    ``at_least`` (fewer only if the beam has fewer), ascending, from the first slices of the sliced
+    analysis (:func:`~moldosc.analysis.eigen.slices`; no full spectrum). A mode farther from the imaginary
+    axis than a quarter of its slice's radius (a damping ratio of a few per cent at the top of a fine
+    model's spectrum) is not among them; :func:`modes` counts every eigenvalue."""
+    try:
+        return list(_lowest_modes(beam.config, beam.n, beam.name, float(below_hz), at_least))
+    except EigenSearchIncomplete:
+        # Slices that do not converge (a spectrum far from the imaginary axis): every eigenvalue instead,
+        # dense where that fits.
+        found = modes(beam).modes
+        return [m for i, m in enumerate(found) if m.frequency_hz < below_hz or i < at_least]
 
 
 @functools.lru_cache(maxsize=64)
 def _lowest_modes(config: BeamConfig, n: int, scheme: str, below_hz: float, at_least: int) -> tuple[Mode, ...]:
-    pencil = SecondOrderPencil.of(FdBeam(config, n, scheme))
-    count = max(16, 2 * at_least + 4)
-    while True:
-        lam = lowest_eigenvalues(pencil, count)
-        _, upper = split_real(lam)
-        found = sorted((Mode.from_eigenvalue(z) for z in upper), key=lambda m: m.frequency_hz)
-        # Every eigenvalue nearer zero than the farthest one found is among those found.
-        reach_hz = float(np.abs(lam[-1])) / (2 * np.pi)
-        whole = count >= 2 * pencil.size
-        if whole or (reach_hz > below_hz and sum(m.frequency_hz < reach_hz for m in found) >= at_least):
+    found: list[Mode] = []
+    reach_hz = 0.0
+    for piece in slices(SecondOrderPencil.of(FdBeam(config, n, scheme))):
+        found += [Mode.from_eigenvalue(z) for z in piece.upper]
+        # Every mode with a natural frequency below the slice's top is found: its damped one is lower still.
+        reach_hz = piece.hi / (2 * np.pi)
+        if reach_hz > below_hz and sum(m.frequency_hz < reach_hz for m in found) >= at_least:
             break
-        count = min(2 * count, 2 * pencil.size)
-    inside = [m for m in found if m.frequency_hz < reach_hz or whole]
+    inside = sorted((m for m in found if m.frequency_hz < reach_hz), key=lambda m: m.frequency_hz)
     return tuple(m for i, m in enumerate(inside) if m.frequency_hz < below_hz or i < at_least)
 
 

@@ -59,8 +59,13 @@ def sliding_harmonics(t: np.ndarray, x: np.ndarray, phase: np.ndarray, orders: i
     t, x, phase = (np.asarray(a, float) for a in (t, x, phase))
     cycles = phase / (2 * np.pi)
     starts = np.arange(cycles[0], cycles[-1] - window_periods, step_periods)
-    if not np.all(np.isfinite(x)) or np.any(np.diff(cycles) < 0):
+    # Over less than two periods the harmonic columns are far from orthogonal, and the normal equations would
+    # square their condition (0.5 periods: 1e-3 of the fundamental lost).
+    if window_periods < MIN_NORMAL_PERIODS or not np.all(np.isfinite(x)) or np.any(np.diff(cycles) < 0):
         return _window_by_window(t, x, phase, cycles, starts, orders, window_periods)
+    # The mean column takes the signal's offset; without it first, a large offset (1e3 beside 3e-3) cancels
+    # in the running sums.
+    x = x - x.mean()
     # The phase rises, so each window is a run of samples [first, end).
     first = np.searchsorted(cycles, starts, side="left")
     end = np.searchsorted(cycles, starts + window_periods, side="left")
@@ -76,6 +81,10 @@ def sliding_harmonics(t: np.ndarray, x: np.ndarray, phase: np.ndarray, orders: i
         # The window's mean time from the sums: the 1 and t columns' entries.
         centres = t[0] + (gram[at_end, 0, 1] - gram[at_first, 0, 1]) / (gram[at_end, 0, 0] - gram[at_first, 0, 0])
     return SlidingHarmonics(centres, freqs, np.hypot(coef[:, 2::2], coef[:, 3::2]))
+
+
+#: Shortest window (reference periods) fitted through the normal equations; shorter ones window by window.
+MIN_NORMAL_PERIODS = 2.0
 
 
 def _running_sums(tau: np.ndarray, th: np.ndarray, x: np.ndarray, orders: int,

@@ -24,7 +24,8 @@ __all__ = ["AnalysisRow", "analysis_table", "run_analyses"]
 
 #: The sources' discretization table (SPEC §2.2).
 TABLE_CELLS = (20, 35, 48, 56, 100, 300, 600)
-QUICK_CELLS = (20, 35, 48, 56, 100)
+#: Up to 300: below about 150 the default analysis is the dense one, and the row would compare it with itself.
+QUICK_CELLS = (20, 35, 100, 300)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,7 +107,7 @@ def _in_child(task: dict) -> dict:
 
 
 def run_analyses(quick: bool = False, progress: ProgressReport = silent) -> list[AnalysisRow]:
-    """Measure every analysis both ways (``quick``: the testbed only, the table to n = 100)."""
+    """Measure every analysis both ways (``quick``: the testbed only, the table at n = 20, 35, 100, 300)."""
     cases = ("nucor-testbed",) if quick else ("nucor-testbed", "nucor-caster", "severstal")
     cells = QUICK_CELLS if quick else TABLE_CELLS
     plan: list[tuple[str, str, dict, bool]] = []  # (analysis, detail, task, with the old way)

@@ -144,7 +144,7 @@ def register(sub) -> None:
     p.add_argument("--fmu", action="store_true", help="instead: the cost of one FMU step through FMPy")
     p.add_argument("--analyses", action="store_true",
                    help="instead: wall time of reproduce, the discretization table, modes and condition, each beside "
-                        "the same analysis by dense LAPACK (--quick: the testbed, n to 100)")
+                        "the same analysis by dense LAPACK (--quick: the testbed, n = 20, 35, 100, 300)")
     p.add_argument("--soak", type=_soak_seconds, metavar="SECONDS",
                    help=f"instead: serve the testbed at 1 kHz under a UDP P controller for SECONDS ({MIN_SOAK_S:g} … "
                         f"{MAX_SOAK_S:g}) and count its silences per watchdog time")

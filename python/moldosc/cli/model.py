@@ -99,9 +99,13 @@ def _method(args) -> str:
     return "dense" if args.dense else "auto"
 
 def _lowest_modes(args, plant, beam) -> int:
-    if args.dense:
-        raise ConfigError("--lowest with --dense: the lowest modes come from the second-order form without the "
-                          "dense matrix; leave one out", key="lowest")
+    if args.dense or args.all:
+        raise ConfigError(f"--lowest with {'--dense' if args.dense else '--all'}: the lowest modes come from the "
+                          "second-order form without the full spectrum; leave one out", key="lowest")
+    unknowns = len(beam.dof_positions)
+    if args.lowest > unknowns:
+        raise ConfigError(f"--lowest {args.lowest}: {beam.label} has {unknowns} unknowns, so at most {unknowns} "
+                          "modes", key="lowest")
     found = analysis.lowest_modes(beam, 0.0, at_least=args.lowest)
     rows: list[list[object]] = [["frequency_hz", "damped_frequency_hz", "damping_ratio"]]
     rows += [[m.frequency_hz, m.damped_frequency_hz, m.damping_ratio] for m in found]
@@ -110,6 +114,9 @@ def _lowest_modes(args, plant, beam) -> int:
         print_json({"model": beam.label, "lowest": args.lowest, "modes": [m.to_dict() for m in found]})
         return 0
     if stdout_taken(args):
+        return 0
+    if not found:
+        print(f"{plant.name}, {beam.label}: no oscillatory mode (every eigenvalue found is real: overdamped)")
         return 0
     print(f"{plant.name}, {beam.label}: the {len(found)} lowest modes (no stability verdict: leave --lowest out "
           "for every eigenvalue)")
