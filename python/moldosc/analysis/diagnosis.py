@@ -42,9 +42,6 @@ import dataclasses
 import math
 
 import numpy as np
-import scipy.fft
-import scipy.optimize
-import scipy.signal
 
 from moldosc.analysis.harmonics import (
     NYQUIST_FRACTION,
@@ -261,6 +258,11 @@ def estimate_fundamental(t: np.ndarray, x: np.ndarray, orders: int = 1) -> float
     """The strongest line of ``x`` above two cycles per record, refined by the
     best least-squares fit of a fundamental and its harmonics 2…``orders``
     (harmonics left out of the fit would pull a single sinusoid off its frequency)."""
+    # 0.4 s each to import: only where they are used, not by every command that loads the analyses.
+    import scipy.fft
+    import scipy.optimize
+    import scipy.signal
+
     ok = np.isfinite(x) & np.isfinite(t)
     dt = float(np.median(np.diff(t[ok])))
     grid = np.arange(t[ok][0], t[ok][-1], dt)
@@ -299,6 +301,8 @@ def estimate_fundamental(t: np.ndarray, x: np.ndarray, orders: int = 1) -> float
 def savgol_velocity(t: np.ndarray, x: np.ndarray, fundamental_hz: float, orders: int) -> np.ndarray:
     """``dx/dt`` by a cubic Savitzky–Golay filter about 1/8 of the highest
     analysed harmonic's period long (NaN where the position is)."""
+    import scipy.signal
+
     ok = np.isfinite(x)
     dt = float(np.median(np.diff(t)))
     filled = np.interp(t, t[ok], x[ok])

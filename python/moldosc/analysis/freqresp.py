@@ -7,7 +7,6 @@ import os
 from typing import TextIO
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from moldosc.beam import BeamModel, shear_cutoff_hz
 from moldosc.errors import ConfigError
@@ -92,6 +91,8 @@ def _gain(model: BeamModel, f_hz: float) -> float:
 
 def refine_peak(model: BeamModel, f_lo: float, f_hi: float) -> Peak:
     """Maximise ``|H|`` on ``[f_lo, f_hi]`` (a bracket of one local maximum)."""
+    from scipy.optimize import minimize_scalar  # 0.4 s to import: only where it is used
+
     res = minimize_scalar(
         lambda f: -_gain(model, f),
         bounds=(f_lo, f_hi),

@@ -23,7 +23,6 @@ import math
 
 import numpy as np
 import scipy.fft
-import scipy.signal
 
 from moldosc.errors import ConfigError
 
@@ -275,6 +274,8 @@ def _dtft(tau: np.ndarray, x: np.ndarray, frequency_hz: np.ndarray) -> np.ndarra
     dt = _uniform_step(tau, jitter)
     df = _uniform_step(frequency_hz, 1e-9 * float(np.ptp(frequency_hz)) / max(frequency_hz.size - 1, 1))
     if dt is not None and df is not None:
+        import scipy.signal  # 0.4 s to import: only where it is used
+
         return scipy.signal.czt(x, m=frequency_hz.size, w=np.exp(-2j * np.pi * df * dt),
                                 a=np.exp(2j * np.pi * frequency_hz[0] * dt))
     out = np.empty(frequency_hz.size, dtype=complex)

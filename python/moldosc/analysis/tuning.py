@@ -6,8 +6,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from scipy.optimize import brentq
-
 from moldosc.analysis.freqresp import resonance
 from moldosc.beam import beam_model, shear_cutoff_hz
 from moldosc.config import BeamConfig, PlantConfig
@@ -142,6 +140,8 @@ def tune(
             f"{start / _SPAN:g}…{start * _SPAN:g} {TUNABLE[param]}: the model gives "
             f"{min(reached):.6g}…{max(reached):.6g}"
         )
+    from scipy.optimize import brentq  # 0.4 s to import: only where it is used
+
     log_value = brentq(residual, *bracket, xtol=1e-14, rtol=rtol)
     value = math.exp(log_value)
     # The dominant resonance can jump from one mode to another between two values (a light mold lets a
