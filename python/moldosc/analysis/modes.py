@@ -135,7 +135,7 @@ def check_modes_fit(beam: FdBeam, cells: Sequence[int] = (), method: str = "auto
     """Refuse, before any work, an eigen-analysis of ``beam`` larger than the memory there is; with
     ``cells`` (those of the same model's analyses to follow, ``beam``'s the largest), announce the time of
     them all (the state grows in proportion to the cells)."""
-    size = beam.state_space().A.shape[0]
+    size = _state_size(beam)
     chosen = _method(size, method)
     if chosen == "dense":
         check_memory(DENSE_BYTES_PER_SIZE2 * size**2, f"the dense eigen-analysis of {beam.label} ({size} × {size} "
@@ -162,6 +162,11 @@ DENSE_BYTES_PER_SIZE2 = 3 * 8.0
 METHODS = ("auto", "dense", "sliced")
 
 
+def _state_size(beam: FdBeam) -> int:
+    """Values of the state ``[q, q̇]``: twice the unknowns (no state matrix built to learn it)."""
+    return 2 * len(beam.dof_positions)
+
+
 def _seconds(size: int, method: str) -> float:
     if method == "dense":
         return EIG_SECONDS_PER_CUBE * size**3
@@ -186,7 +191,7 @@ def modes(beam: FdBeam, method: str = "auto", progress: ProgressReport = silent)
     faster of the two for the size (dense up to about n = 150). Repeated analyses of one model are
     computed once (the result is immutable). ``progress`` hears how much of the spectrum is found.
     """
-    chosen = _method(beam.state_space().A.shape[0], method)
+    chosen = _method(_state_size(beam), method)
     try:
         return _kept_analysis(beam, chosen, progress)
     except EigenSearchIncomplete as why:

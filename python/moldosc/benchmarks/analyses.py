@@ -11,12 +11,12 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import importlib
-import multiprocessing
 import tempfile
 import time
 from collections.abc import Iterator
 from typing import Any
 
+from moldosc.benchmarks.runner import in_fresh_process
 from moldosc.config import load_preset
 from moldosc.progress import ProgressReport, silent
 
@@ -48,10 +48,14 @@ class AnalysisRow:
         return {**dataclasses.asdict(self), "speedup": self.speedup}
 
 
+#: The module (the package's ``moldosc.analysis.modes`` is the function): the old way patches it.
+_MODES: Any = importlib.import_module("moldosc.analysis.modes")
+
+
 @contextlib.contextmanager
 def _the_old_way() -> Iterator[None]:
     """Every eigen-analysis dense and computed afresh, as before the structured analysis (in a child)."""
-    modes: Any = importlib.import_module("moldosc.analysis.modes")  # the package's `modes` is the function
+    modes = _MODES
 
     def dense_lowest(config, n, scheme, below_hz, at_least):
         found = modes.modes(modes.FdBeam(config, n, scheme), "dense").modes
@@ -72,8 +76,7 @@ def _job(task: dict) -> dict:
     from moldosc.analysis import freqresp
     from moldosc.beam import FdBeam
 
-    modes: Any = importlib.import_module("moldosc.analysis.modes")
-
+    modes = _MODES
     plant = load_preset(task["preset"])
     with _the_old_way() if task["old"] else contextlib.nullcontext():
         start = time.perf_counter()
@@ -101,11 +104,6 @@ def _job(task: dict) -> dict:
     return {"wall": wall, "max_re": max_re}
 
 
-def _in_child(task: dict) -> dict:
-    with multiprocessing.get_context("spawn").Pool(1) as pool:
-        return pool.apply(_job, (task,))
-
-
 def run_analyses(quick: bool = False, progress: ProgressReport = silent) -> list[AnalysisRow]:
     """Measure every analysis both ways (``quick``: the testbed only, the table at n = 20, 35, 100, 300)."""
     cases = ("nucor-testbed",) if quick else ("nucor-testbed", "nucor-caster", "severstal")
@@ -124,8 +122,8 @@ def run_analyses(quick: bool = False, progress: ProgressReport = silent) -> list
     rows = []
     for i, (analysis, detail, task, with_old) in enumerate(plan):
         progress(i / len(plan), f"{analysis} {detail}")
-        new = _in_child({**task, "old": False})
-        old = _in_child({**task, "old": True}) if with_old else None
+        new = in_fresh_process(_job, {**task, "old": False})
+        old = in_fresh_process(_job, {**task, "old": True}) if with_old else None
         diff = None
         if old is not None and new["max_re"] is not None:
             diff = abs(new["max_re"] - old["max_re"]) / abs(old["max_re"])

@@ -109,7 +109,8 @@ def _peer(task: dict) -> dict:
     return {"wall": time.perf_counter() - start, "setup": 0.0, "mem": _peak_mb(), **out}
 
 
-def _in_child(func, task: dict) -> dict:
+def in_fresh_process(func, task: dict) -> dict:
+    """``func(task)`` in a freshly spawned process: its peak memory its own, nothing kept from another run."""
     with multiprocessing.get_context("spawn").Pool(1) as pool:
         return pool.apply(func, (task,))
 
@@ -144,12 +145,12 @@ def run_bench(quick: bool = False, repeat: int = 3, progress: ProgressReport = s
         started += 1
 
     starting(f"reference: rk4 at n = 35, {seconds:g} s")
-    rk4 = _in_child(_own, {"n": 35, "integrator": "rk4", "steps": steps, "repeat": 1})
+    rk4 = in_fresh_process(_own, {"n": 35, "integrator": "rk4", "steps": steps, "repeat": 1})
     references = {35: rk4}
     fine_check = None
     for n in cells:
         starting(f"reference: modal-etd2 (cut-off {FINE_CUTOFF_HZ:g} Hz, h = T/{FINE_DIVISIONS}) at n = {n}")
-        fine = _in_child(_own, {"n": n, "integrator": DEFAULT, "steps": steps, "repeat": 1,
+        fine = in_fresh_process(_own, {"n": n, "integrator": DEFAULT, "steps": steps, "repeat": 1,
                                 "cutoff": FINE_CUTOFF_HZ, "max_step": 1.0 / rate / FINE_DIVISIONS})
         if n == 35:
             xm, xp = _errors(fine, rk4)
@@ -160,7 +161,7 @@ def run_bench(quick: bool = False, repeat: int = 3, progress: ProgressReport = s
                          rk4["setup"], "the reference itself"))
     for n in cells:
         starting(f"{DEFAULT} at n = {n}")
-        run = _in_child(_own, {"n": n, "integrator": DEFAULT, "steps": steps, "repeat": repeat})
+        run = in_fresh_process(_own, {"n": n, "integrator": DEFAULT, "steps": steps, "repeat": repeat})
         xm, xp = _errors(run, references[n])
         rows.append(BenchRow(DEFAULT, n, seconds, run["wall"], seconds / run["wall"], xm, xp, run["mem"],
                              run["setup"], "cut-off 2 kHz with static correction, one step per period"))
@@ -170,8 +171,9 @@ def run_bench(quick: bool = False, repeat: int = 3, progress: ProgressReport = s
             target = max(_errors(head, rk4))
     starting(f"{DEFAULT} on the spectral beam (degree {SPECTRAL_DEGREE})")
     spectral = {"n": SPECTRAL_DEGREE, "model": "spectral", "integrator": DEFAULT, "steps": steps}
-    fine = _in_child(_own, {**spectral, "repeat": 1, "cutoff": FINE_CUTOFF_HZ, "max_step": 1.0 / rate / FINE_DIVISIONS})
-    run = _in_child(_own, {**spectral, "repeat": repeat})
+    fine = in_fresh_process(_own, {**spectral, "repeat": 1, "cutoff": FINE_CUTOFF_HZ,
+                                   "max_step": 1.0 / rate / FINE_DIVISIONS})
+    run = in_fresh_process(_own, {**spectral, "repeat": repeat})
     xm, xp = _errors(run, fine)
     rows.append(BenchRow(DEFAULT, SPECTRAL_DEGREE, seconds, run["wall"], seconds / run["wall"], xm, xp, run["mem"],
                          run["setup"], "spectral beam (n = degree), same integrator settings"))
@@ -181,7 +183,7 @@ def run_bench(quick: bool = False, repeat: int = 3, progress: ProgressReport = s
         for rtol in tolerances:
             starting(f"{peer} at n = 35, rtol {rtol:g}, {peer_seconds:g} s")
             try:
-                run = _in_child(_peer, {"n": 35, "peer": peer, "steps": peer_steps, "rtol": rtol})
+                run = in_fresh_process(_peer, {"n": 35, "peer": peer, "steps": peer_steps, "rtol": rtol})
             except Exception as exc:  # a peer that fails at a tolerance is reported, not fatal
                 failures.append(f"{peer} at rtol {rtol:g}: {exc}")
                 continue
