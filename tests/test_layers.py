@@ -24,6 +24,7 @@ LAYERS: list[tuple[int, tuple[str, ...]]] = [
     (60, ("moldosc.prepare",)),
     (70, ("moldosc.simulate", "moldosc.checks")),
     (80, ("moldosc.scheduling", "moldosc.case", "moldosc.fmu", "moldosc.serve")),
+    (85, ("moldosc.sweeps",)),
     (90, ("moldosc.reports",)),
     (95, ("moldosc.benchmarks",)),
     (100, ("moldosc.cli", "moldosc")),

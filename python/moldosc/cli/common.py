@@ -78,6 +78,19 @@ FLAGS = {
     "record": "--record",
     "start": "--start",
     "end": "--end",
+    "grid": "--grid",
+    "sample": "--sample",
+    "samples": "--samples",
+    "seed": "--seed",
+    "method": "--method",
+    "metric": "--metric",
+    "design": "--design",
+    "scheduler": "--scheduler",
+    "workers": "--workers",
+    "resume": "--resume",
+    "vary": "--vary",
+    "design_at": "--design-at",
+    "within": "--within",
 }
 
 

@@ -1,0 +1,183 @@
+"""Where a sweep's batches run: an embedded Dask ``LocalCluster``, an existing
+cluster at a scheduler's address, a user's own ``Client``, or this process.
+
+Batches are submitted once each and collected as they finish; a batch the
+cluster could not compute (its worker died more often than the scheduler's
+``distributed.scheduler.allowed-failures``, an error while unpacking it)
+comes back as one ``failed`` row per sample with the reason, so no sample is
+ever lost. A worker that dies mid-sweep has its batches re-run elsewhere by
+the scheduler itself.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import re
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from moldosc.errors import ConfigError
+
+__all__ = ["Engine", "batch_size", "open_engine"]
+
+#: Wall time one batch should take: long against Dask's few milliseconds per task (under 1 % of it), short
+#: enough that an interrupted sweep loses little and the progress bar moves.
+BATCH_SECONDS = 0.5
+#: Batches per worker at least, so that a slow batch at the end does not leave the others idle for long.
+BATCHES_PER_WORKER = 4
+#: How long to wait for a scheduler that was named.
+CONNECT_TIMEOUT_S = 10.0
+SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://[A-Za-z0-9._\-\[\]:]+:\d{1,5}")
+
+Rows = list[dict[str, Any]]
+BatchFunction = Callable[[str, Sequence[tuple[int, Sequence[float]]]], Rows]
+
+
+def batch_size(samples: int, workers: int, seconds_per_sample: float) -> int:
+    """Samples per batch: :data:`BATCH_SECONDS` of work, but at least :data:`BATCHES_PER_WORKER` batches per worker."""
+    by_time = max(1, math.ceil(BATCH_SECONDS / max(seconds_per_sample, 1e-6)))
+    by_balance = max(1, math.ceil(samples / (BATCHES_PER_WORKER * max(1, workers))))
+    return min(by_time, by_balance)
+
+
+class Engine:
+    """Runs batches: through ``client`` (a ``distributed.Client``) or, without one, here, one after another."""
+
+    def __init__(self, client: Any | None, description: str, dashboard: str | None):
+        self.client = client
+        self.description = description
+        self.dashboard = dashboard
+
+    @property
+    def workers(self) -> int:
+        if self.client is None:
+            return 1
+        return max(1, sum(w.get("nthreads", 1) for w in self.client.scheduler_info()["workers"].values()))
+
+    def map(self, function: BatchFunction, spec_text: str, batches: Sequence[Sequence[tuple[int, Sequence[float]]]],
+            failed_rows: Callable[[Sequence[tuple[int, Sequence[float]]], str], Rows]) -> Iterator[Rows]:
+        """The rows of every batch, in the order they finish."""
+        if self.client is None:
+            for batch in batches:
+                yield function(spec_text, batch)
+            return
+        from distributed import as_completed
+
+        futures = {}
+        for batch in batches:
+            future = self.client.submit(function, spec_text, batch, pure=False)
+            futures[future.key] = (future, batch)
+        try:
+            for future in as_completed([f for f, _ in futures.values()]):
+                batch = futures[future.key][1]
+                if future.status == "finished":
+                    yield future.result()
+                else:
+                    try:
+                        reason = f"{type(future.exception()).__name__}: {future.exception()}"
+                    except Exception as exc:  # noqa: BLE001 (the reason itself could not be fetched)
+                        reason = f"{type(exc).__name__}: {exc}"
+                    yield failed_rows(batch, f"the cluster could not compute its batch ({reason})")
+                future.release()
+        finally:
+            # Interrupted: nothing keeps running for nobody.
+            self.client.cancel([f for f, _ in futures.values()])
+
+
+def _worker_version() -> str:
+    import moldosc
+
+    return moldosc.__version__
+
+
+def _check_workers(client: Any, where: str) -> None:
+    """The cluster's workers exist and run this moldosc (a task pickled here names its functions by module)."""
+    import moldosc
+
+    info = client.scheduler_info()
+    if not info.get("workers"):
+        raise ConfigError(f"scheduler = {where!r}: the cluster has no workers; start some (dask worker {where})",
+                          key="scheduler")
+    try:
+        versions = client.run(_worker_version)
+    except Exception as exc:  # noqa: BLE001 (whatever the workers answered)
+        raise ConfigError(f"scheduler = {where!r}: its workers cannot run moldosc ({type(exc).__name__}: {exc}); "
+                          "install the same moldosc in the workers' environment", key="scheduler") from None
+    other = {w: v for w, v in versions.items() if v != moldosc.__version__}
+    if other:
+        worker, version = next(iter(other.items()))
+        raise ConfigError(f"scheduler = {where!r}: worker {worker} runs moldosc {version}, this is "
+                          f"{moldosc.__version__}; a sweep's results must come from one version", key="scheduler")
+
+
+@contextlib.contextmanager
+def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> Iterator[Engine]:
+    """The engine of ``scheduler``: ``"local"`` (an embedded ``LocalCluster`` of ``workers`` processes, one per core
+    by default, closed afterwards), ``"serial"`` (this process), a scheduler address ``tcp://HOST:PORT`` (its
+    cluster's workers; ``workers`` must be left out) or a ``distributed.Client`` (used as it is, left open)."""
+    if workers is not None and not 1 <= workers <= 1024:
+        raise ConfigError(f"workers = {workers}: 1 … 1024", key="workers")
+    if scheduler == "serial":
+        if workers not in (None, 1):
+            raise ConfigError(f"workers = {workers} with scheduler = 'serial': a serial sweep is one process",
+                              key="workers")
+        yield Engine(None, "this process, serially", None)
+        return
+    if not isinstance(scheduler, str):
+        if workers is not None:
+            raise ConfigError("workers with a client of your own: its cluster decides its workers", key="workers")
+        _check_workers(scheduler, str(getattr(scheduler, "scheduler", scheduler)))
+        yield Engine(scheduler, f"the client's cluster at {scheduler.scheduler.address}", scheduler.dashboard_link)
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler == "local":
+        count = workers or len(os.sched_getaffinity(0))
+        with _quiet_dask():
+            # Loopback only: the dashboard and the workers' ports are nobody else's business.
+            cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+            client = Client(cluster)
+        try:
+            yield Engine(client, f"a local cluster of {count} worker process{'es' if count > 1 else ''}",
+                         client.dashboard_link)
+        finally:
+            with _quiet_dask():
+                client.close()
+                cluster.close()
+        return
+    if not SCHEDULER_ADDRESS.fullmatch(scheduler):
+        raise ConfigError(f"scheduler = {scheduler!r}: local, serial or a scheduler's address tcp://HOST:PORT "
+                          "(tls://HOST:PORT with a TLS configuration of Dask's)", key="scheduler")
+    if workers is not None:
+        raise ConfigError(f"workers = {workers} with scheduler = {scheduler!r}: that cluster's workers are its own; "
+                          "start more with dask worker", key="workers")
+    try:
+        with _quiet_dask():
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"scheduler = {scheduler!r}: cannot reach it ({exc}); start one with `dask scheduler` or "
+                          "leave --scheduler out for a local cluster", key="scheduler") from None
+    try:
+        _check_workers(client, scheduler)
+        yield Engine(client, f"the cluster at {scheduler}", client.dashboard_link)
+    finally:
+        with _quiet_dask():
+            client.close()
+
+
+@contextlib.contextmanager
+def _quiet_dask() -> Iterator[None]:
+    """Dask's own start-up and shut-down chatter (ports, "closing") stays out of the command's output."""
+    loggers = [logging.getLogger(name) for name in ("distributed", "tornado", "bokeh")]
+    levels = [log.level for log in loggers]
+    for log in loggers:
+        log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        for log, level in zip(loggers, levels):
+            log.setLevel(level)

@@ -1,0 +1,239 @@
+"""One sample of a sweep: the plant at a point of the space, run and measured.
+
+A sweep travels as one :class:`SweepSpec` (JSON text, a few kB): the nominal
+configuration as prepared (mold mass matched, filters designed), the space,
+the metrics and how the filters are treated. A task is that text and a batch
+of ``(sample, values)``; :func:`evaluate` turns each into one row. Whatever
+happens to a sample, it gets its row: ``status`` says what (``ok``,
+``diverged``, ``refused`` by the design, ``invalid`` configuration,
+``failed`` for anything else) and ``error`` the message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import re
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from moldosc.analysis.condition import linear_loop
+from moldosc.analysis.freqresp import resonance
+from moldosc.analysis.harmonics import DEFAULT_ORDERS
+from moldosc.analysis.summary import summarize_run
+from moldosc.beam import beam_model
+from moldosc.config import PlantConfig, validate_plant
+from moldosc.design import ConditionViolated, design_filters
+from moldosc.engine import build_spec, run
+from moldosc.errors import ConfigError, SimulationDiverged
+from moldosc.sweeps.space import ParameterSpace
+from moldosc.tables import CONTROLLER_KINDS
+
+__all__ = ["METRICS", "STATUSES", "SweepSpec", "evaluate", "evaluate_batch", "p_loop_of", "plant_at"]
+
+#: What a sample's ``status`` may be.
+STATUSES = ("ok", "diverged", "refused", "invalid", "failed")
+
+#: Metric name → (its columns with their units, what it is).
+METRICS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
+    "harmonics": (tuple((f"{body}_h{k}_m", "m") for body in ("piston", "mold") for k in DEFAULT_ORDERS),
+                  "harmonic amplitudes of piston and mold position over the last 10 periods"),
+    "thd": ((("piston_velocity_thd", "1"), ("mold_velocity_thd", "1")),
+            "total harmonic distortion of the piston and mold velocity"),
+    "strip": ((("negative_strip_s", "s"), ("negative_strip_ratio", "1")),
+              "the mold's negative strip time t_N and its share of the period"),
+    "poles": ((("pole_max_real", "1/s"), ("pole_max_hz", "Hz"), ("stable", "bool"), ("poles_real", "1/s"),
+               ("poles_imag", "1/s")),
+              "the exact closed-loop poles of the linearised loop (the largest real part is the stability margin)"),
+    "resonance": ((("resonance_hz", "Hz"),), "the beam's resonance (piston → mold peak) of the sample's plant"),
+}
+#: The metrics that need the nonlinear run.
+SIMULATED = ("harmonics", "thd", "strip")
+#: Columns every row has, whatever the metrics.
+STATUS_COLUMNS = (("sample", "1"), ("seed", "1"), ("status", ""), ("error", ""), ("diverged_at_s", "s"))
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """Everything a sweep's samples need, as one serializable value.
+
+    Attributes
+    ----------
+    preset
+        The name the nominal plant came from (a label).
+    base
+        The nominal configuration as prepared (``PlantConfig.model_dump``):
+        mold mass matched, ``operation.match_resonance`` off (samples are
+        not matched again), filters' phases designed.
+    space
+        The points.
+    metrics
+        Names of :data:`METRICS`.
+    controller
+        The control law run (``p`` or ``imc``).
+    design
+        ``nominal``: the filters designed at nominal are held fixed (the sources' practice); ``each``: every
+        sample is designed again (a design that refuses the sample records it as ``refused``).
+    duration_s
+        Simulated seconds of each run.
+    """
+
+    preset: str
+    base: dict[str, Any]
+    space: ParameterSpace
+    metrics: tuple[str, ...]
+    controller: str
+    design: str
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        unknown = [m for m in self.metrics if m not in METRICS]
+        if unknown or not self.metrics:
+            raise ConfigError(f"metric = {', '.join(unknown) or '(none)'}: choose from {', '.join(METRICS)}",
+                              key="metric")
+        if self.design not in ("nominal", "each"):
+            raise ConfigError(f"design = {self.design!r}: nominal or each", key="design")
+
+    def to_json(self) -> str:
+        return json.dumps({"format": "moldosc-sweep/1", "preset": self.preset, "base": self.base,
+                           "space": self.space.to_dict(), "metrics": list(self.metrics),
+                           "controller": self.controller, "design": self.design, "duration_s": self.duration_s},
+                          sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> SweepSpec:
+        data = json.loads(text)
+        if data.get("format") != "moldosc-sweep/1":
+            raise ConfigError(f"format = {data.get('format')!r}: not a moldosc sweep (moldosc-sweep/1)", key="format")
+        return cls(data["preset"], data["base"], ParameterSpace.from_dict(data["space"]), tuple(data["metrics"]),
+                   data["controller"], data["design"], float(data["duration_s"]))
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+
+    @property
+    def columns(self) -> list[tuple[str, str]]:
+        """Every column of the table with its unit, in order."""
+        keys = [(k, _unit_of(k)) for k in self.space.keys]
+        return [*STATUS_COLUMNS[:2], *keys, *STATUS_COLUMNS[2:],
+                *(c for m in METRICS if m in self.metrics for c in METRICS[m][0])]
+
+    @functools.cached_property
+    def nominal(self) -> PlantConfig:
+        return validate_plant(json.loads(json.dumps(self.base)), f"{self.preset} (nominal)")
+
+
+def _unit_of(key: str) -> str:
+    from moldosc.sweeps.space import key_info
+
+    return key_info(key).unit
+
+
+def plant_at(nominal: PlantConfig, changes: dict[str, float]) -> PlantConfig:
+    """``nominal`` with ``changes`` (dotted key → SI value), validated.
+
+    A reference frequency moves the filters with it where they follow the
+    reference (``operation.imc_follow_reference``), and a frequency schedule
+    with it: the casting speed that changes the oscillation frequency keeps
+    the filters on its harmonics, as the frequency scheduling does.
+    """
+    data = nominal.model_dump()
+    for key, value in changes.items():
+        section, name = key.split(".")
+        if data.get(section) is None:
+            raise ConfigError(f"{key}: the plant has no [{section}] section to vary", key=key)
+        if name == "n" and section == "discretization":
+            value = int(round(value))
+        data[section][name] = value
+    op, f_nominal = data["operation"], nominal.operation.reference_frequency
+    if "operation.reference_frequency" in changes and nominal.operation.imc_follow_reference:
+        scale = op["reference_frequency"] / f_nominal
+        if "operation.imc_frequencies" not in changes:
+            op["imc_frequencies"] = [f * scale for f in nominal.operation.imc_frequencies]
+        if nominal.operation.frequency_schedule is not None:
+            op["frequency_schedule"] = [[t, f * scale] for t, f in nominal.operation.frequency_schedule]
+    return validate_plant(data, f"{nominal.name} at the sample")
+
+
+def p_loop_of(plant: PlantConfig) -> PlantConfig:
+    """The plant under P control alone (the loop the filters are designed on)."""
+    return plant.with_section("operation", controller="p", imc_phases=None, imc_fundamental=False)
+
+
+def closed_loop_poles(plant: PlantConfig, controller: str) -> np.ndarray:
+    """Exact poles of the loop of ``plant`` under ``controller``, linearised on the orbit, fastest-growing first."""
+    loop = linear_loop(p_loop_of(plant))
+    if controller == "p":
+        return loop.poles()
+    return loop.with_law_of(plant.with_section("operation", controller=controller)).poles()
+
+
+_STOPPED_AT = re.compile(r"stopped at t = ([0-9.eE+-]+) s")
+
+
+def empty_row(spec: SweepSpec, index: int, values: Sequence[float]) -> dict[str, Any]:
+    row: dict[str, Any] = {name: None for name, _ in spec.columns}
+    row.update(sample=index, seed=spec.space.seed, status="ok")
+    row.update(zip(spec.space.keys, (float(v) for v in values)))
+    return row
+
+
+def evaluate(spec: SweepSpec, index: int, values: Sequence[float]) -> dict[str, Any]:
+    """The row of sample ``index`` at ``values`` (in the order of the space's keys)."""
+    row = empty_row(spec, index, values)
+    try:
+        _measure(spec, dict(zip(spec.space.keys, (float(v) for v in values))), row)
+    except ConfigError as exc:
+        row.update(status="invalid" if not isinstance(exc, ConditionViolated) else "refused", error=str(exc))
+    except SimulationDiverged as exc:
+        found = _STOPPED_AT.search(str(exc))
+        row.update(status="diverged", error=str(exc), diverged_at_s=float(found.group(1)) if found else None)
+    except Exception as exc:  # noqa: BLE001 (a sample's failure is its row's, never the sweep's)
+        row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
+    return row
+
+
+def _measure(spec: SweepSpec, changes: dict[str, float], row: dict[str, Any]) -> None:
+    plant = plant_at(spec.nominal, changes)
+    metrics = spec.metrics
+    if "resonance" in metrics:
+        row["resonance_hz"] = resonance(beam_model(plant)).frequency_hz
+    has_filters = CONTROLLER_KINDS[spec.controller][0]
+    if has_filters and spec.design == "each":
+        plant = design_filters(plant.with_section("operation", controller=spec.controller, imc_phases=None)).plant
+    if "poles" in metrics:
+        poles = closed_loop_poles(plant, spec.controller)
+        top = complex(poles[0])
+        row.update(pole_max_real=top.real, pole_max_hz=abs(top.imag) / (2 * math.pi), stable=bool(top.real < 0),
+                   poles_real=[float(p.real) for p in poles], poles_imag=[float(p.imag) for p in poles])
+    if not any(m in metrics for m in SIMULATED):
+        return
+    result = run(build_spec(plant, controller=spec.controller, duration_s=spec.duration_s), plant)
+    summary = summarize_run(result)
+    if "harmonics" in metrics:
+        for body, signal in (("piston", summary.piston), ("mold", summary.mold)):
+            for h in signal.position.harmonics:
+                row[f"{body}_h{h.order}_m"] = h.amplitude
+    if "thd" in metrics:
+        row.update(piston_velocity_thd=summary.piston.velocity.thd, mold_velocity_thd=summary.mold.velocity.thd)
+    if "strip" in metrics:
+        t_n = summary.casting.negative_strip_time
+        row.update(negative_strip_s=t_n, negative_strip_ratio=t_n * summary.fundamental_hz)
+
+
+def evaluate_batch(spec_text: str, batch: Sequence[tuple[int, Sequence[float]]]) -> list[dict[str, Any]]:
+    """The rows of a batch of samples (the unit of work a worker receives)."""
+    spec = _parsed(spec_text)
+    return [evaluate(spec, index, values) for index, values in batch]
+
+
+@functools.lru_cache(maxsize=4)
+def _parsed(spec_text: str) -> SweepSpec:
+    """The spec of a batch, parsed once per worker process (a sweep sends the same text with every batch)."""
+    return SweepSpec.from_json(spec_text)

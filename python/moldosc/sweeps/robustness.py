@@ -1,0 +1,441 @@
+"""Robustness of a filter design: how far the plant may drift before it fails.
+
+The filters are designed once, at the design plant (nominal, as the sources
+do, or another point given), and held fixed (frequencies following the
+reference, phases, ζ) while the plant varies. At a varied plant the loop is
+judged by its exact closed-loop poles (the loop linearised on its orbit):
+
+* **stable**: every pole in the left half plane;
+* **removed**: stable, and the slowest pole brings the harmonic 10× down
+  (``t₁₀ = ln 10 / −Re p``) within ``within`` seconds: a filter whose pole
+  sits at the axis removes nothing in the time a caster gives it.
+
+For each varied quantity alone, the band around nominal where both hold is
+found by a scan and bisection to 0.1 % of its range, with what limits it
+(which pole crosses, near what); jointly, over samples of the whole box, the
+fraction that fails and the worst case (a bounded search from the worst
+samples); and all of it for each ζ asked. Each bound limited by a pole is
+confirmed by nonlinear simulations just inside and just outside it
+(:func:`confirm`). The work runs as Dask tasks (:mod:`moldosc.sweeps.cluster`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from moldosc.analysis.freqresp import resonance
+from moldosc.beam import beam_model
+from moldosc.config import PlantConfig, validate_plant
+from moldosc.design import ConditionViolated, design_filters
+from moldosc.errors import ConfigError
+from moldosc.prepare import match_resonance
+from moldosc.progress import ProgressReport, silent
+from moldosc.sweeps.cluster import open_engine
+from moldosc.sweeps.confirm import confirm
+from moldosc.sweeps.evaluate import closed_loop_poles, plant_at
+from moldosc.sweeps.space import Distribution, ParameterSpace, key_info, nominal_value, parse_range, parse_value
+
+__all__ = ["RobustnessResult", "Verdict", "robustness", "verdict"]
+
+#: The harmonic counts as removed once it is this many times below where it started (P control's level).
+REMOVAL_FACTOR = 10.0
+#: Bisection stops at this share of a quantity's range.
+TOLERANCE = 1e-3
+#: Evenly spaced points between nominal and a range's end, checked before the bisection: a band that closes
+#: and opens again along the way is not mistaken for one that holds up to the end.
+SCAN_POINTS = 8
+#: Samples of the joint study by default, and starts of the worst-case search.
+DEFAULT_SAMPLES = 256
+WORST_STARTS = 3
+WORST_EVALUATIONS = 80
+
+
+@dataclasses.dataclass(frozen=True)
+class Verdict:
+    """The fixed design at one varied plant."""
+
+    pole: complex
+    resonance_hz: float
+    within_s: float
+
+    @property
+    def stable(self) -> bool:
+        return self.pole.real < 0
+
+    @property
+    def t10_s(self) -> float:
+        """Time for the slowest pole to fall by :data:`REMOVAL_FACTOR` [s] (inf where it does not fall)."""
+        return math.log(REMOVAL_FACTOR) / -self.pole.real if self.stable else math.inf
+
+    @property
+    def removed(self) -> bool:
+        return self.t10_s <= self.within_s
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"pole_real": self.pole.real, "pole_hz": abs(self.pole.imag) / (2 * math.pi), "stable": self.stable,
+                "t10_s": self.t10_s if math.isfinite(self.t10_s) else None, "removed": self.removed,
+                "resonance_hz": self.resonance_hz}
+
+
+def verdict(design: PlantConfig, changes: dict[str, float], within_s: float) -> Verdict:
+    """The design's filters (held fixed) on ``design``'s plant with ``changes``."""
+    plant = plant_at(design, changes)
+    pole = complex(closed_loop_poles(plant, "imc")[0])
+    return Verdict(pole, _resonance(plant), within_s)
+
+
+def _resonance(plant: PlantConfig) -> float:
+    try:
+        return resonance(beam_model(plant)).frequency_hz
+    except ConfigError:
+        return math.nan  # no peak in the searched band: the quantity engineers think in does not exist there
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """A robustness study as one serializable value: the varied plant's nominal, each ζ's design, the ranges."""
+
+    preset: str
+    designs: dict[str, dict[str, Any]]  # ζ (text) → the nominal plant carrying that ζ's designed filters
+    ranges: dict[str, tuple[float, float]]
+    nominal: dict[str, float]
+    within_s: float
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> Study:
+        data = json.loads(text)
+        data["ranges"] = {k: tuple(v) for k, v in data["ranges"].items()}
+        return cls(**data)
+
+    def design(self, zeta: str) -> PlantConfig:
+        return _design_plant(self.to_json(), zeta)
+
+
+@functools.lru_cache(maxsize=16)
+def _design_plant(study_text: str, zeta: str) -> PlantConfig:
+    return validate_plant(json.loads(study_text)["designs"][zeta], f"design at ζ = {zeta}")
+
+
+def _side(study: Study, zeta: str, key: str, side: str, criterion: str) -> dict[str, Any]:
+    """The bound of ``key`` on ``side`` (``low``/``high``) where ``criterion`` (``removed``/``stable``) stops."""
+    design = study.design(zeta)
+    nominal = study.nominal[key]
+    end = study.ranges[key][0 if side == "low" else 1]
+    width = study.ranges[key][1] - study.ranges[key][0]
+
+    def judge(x: float) -> Verdict | None:
+        try:
+            return verdict(design, {key: x}, study.within_s)
+        except ConfigError:
+            return None  # not a plant (the rules of the configuration): a bound as well
+
+    def ok(v: Verdict | None) -> bool:
+        return v is not None and bool(getattr(v, criterion))
+
+    good, good_v = nominal, judge(nominal)
+    if not ok(good_v):
+        return {"bound": None, "limited_by": f"fails at nominal ({_mechanism(good_v, design, criterion)})",
+                "evaluations": 1}
+    bad = bad_v = None
+    evaluations = 1
+    for x in np.linspace(nominal, end, SCAN_POINTS + 1)[1:]:
+        v = judge(float(x))
+        evaluations += 1
+        if not ok(v):
+            bad, bad_v = float(x), v
+            break
+        good, good_v = float(x), v
+    if bad is None:
+        return {"bound": end, "limited_by": "range", "evaluations": evaluations, "at_bound": good_v.to_dict()}
+    while abs(bad - good) > TOLERANCE * width:
+        mid = 0.5 * (good + bad)
+        v = judge(mid)
+        evaluations += 1
+        if ok(v):
+            good, good_v = mid, v
+        else:
+            bad, bad_v = mid, v
+    assert good_v is not None
+    return {"bound": good, "outside": bad, "limited_by": _mechanism(bad_v, design, criterion),
+            "evaluations": evaluations, "at_bound": good_v.to_dict(),
+            "beyond": bad_v.to_dict() if bad_v is not None else None}
+
+
+def _mechanism(v: Verdict | None, design: PlantConfig, criterion: str) -> str:
+    """What fails: the pole that crosses (and what it sits near) or the plant that is not one."""
+    if v is None:
+        return "the configuration's rules (not a plant there)"
+    f = abs(v.pole.imag) / (2 * math.pi)
+    near = _nearest_feature(f, design, v.resonance_hz)
+    if not v.stable:
+        return f"the pole at {f:.3g} Hz{near} crosses into the right half plane (Re p = {v.pole.real:+.3g} 1/s)"
+    return f"the pole at {f:.3g} Hz{near} decays too slowly (t10 = {v.t10_s:.3g} s > {v.within_s:.3g} s)"
+
+
+def _nearest_feature(f: float, design: PlantConfig, resonance_hz: float) -> str:
+    features = [(g, f"the filter at {g:g} Hz") for g in design.operation.filter_frequencies]
+    if math.isfinite(resonance_hz):
+        features.append((resonance_hz, f"the beam resonance at {resonance_hz:.3g} Hz"))
+    if f < 1e-9 or not features:
+        return " (real)" if f < 1e-9 else ""
+    g, what = min(features, key=lambda item: abs(item[0] - f))
+    return f", near {what}" if abs(g - f) <= 0.2 * g else ""
+
+
+def _joint(study: Study, zeta: str, unit_points: Sequence[Sequence[float]]) -> list[dict[str, Any]]:
+    """Verdicts at points of the unit box (each coordinate 0 … 1 across its key's range)."""
+    design = study.design(zeta)
+    out = []
+    for u in unit_points:
+        changes = _changes(study, u)
+        try:
+            v = verdict(design, changes, study.within_s)
+            out.append({"changes": changes, **v.to_dict()})
+        except ConfigError as exc:
+            out.append({"changes": changes, "error": str(exc), "stable": False, "removed": False,
+                        "pole_real": math.inf})
+    return out
+
+
+def _changes(study: Study, u: Sequence[float]) -> dict[str, float]:
+    return {k: lo + (hi - lo) * float(x) for (k, (lo, hi)), x in zip(study.ranges.items(), u)}
+
+
+def _worst(study: Study, zeta: str, start: Sequence[float]) -> dict[str, Any]:
+    """The largest real part of the fastest pole found inside the box from ``start`` (a bounded search)."""
+    from scipy.optimize import minimize
+
+    design = study.design(zeta)
+
+    def growth(u: np.ndarray) -> float:
+        try:
+            return -verdict(design, _changes(study, np.clip(u, 0, 1)), study.within_s).pole.real
+        except ConfigError:
+            return -1e3  # outside the plants: the worst of all (the bound search names it)
+
+    found = minimize(growth, np.asarray(start, float), method="Powell", bounds=[(0, 1)] * len(start),
+                     options={"maxfev": WORST_EVALUATIONS, "xtol": TOLERANCE})
+    changes = _changes(study, np.clip(found.x, 0, 1))
+    try:
+        v = verdict(design, changes, study.within_s)
+        return {"changes": changes, **v.to_dict(), "evaluations": int(found.nfev)}
+    except ConfigError as exc:
+        return {"changes": changes, "error": str(exc), "evaluations": int(found.nfev)}
+
+
+def study_task(study_text: str, job: tuple) -> tuple[tuple, Any]:
+    """One piece of a study, as a worker runs it: ``(job, result)``."""
+    study = Study.from_json(study_text)
+    kind, zeta, *rest = job
+    if kind == "side":
+        return job, _side(study, zeta, *rest)
+    if kind == "joint":
+        return job, _joint(study, zeta, rest[0])
+    if kind == "worst":
+        return job, _worst(study, zeta, rest[0])
+    if kind == "confirm":
+        key, value, duration = rest
+        return job, confirm(study.design(zeta), {key: value}, duration)
+    raise ValueError(f"unknown job {kind!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RobustnessResult:
+    """A finished study: per ζ the bounds, the joint fractions, the worst case and the confirmations."""
+
+    preset: str
+    keys: list[str]
+    ranges: dict[str, tuple[float, float]]
+    nominal: dict[str, float]
+    within_s: float
+    samples: int
+    by_zeta: list[dict[str, Any]]
+    engine: str
+    wall_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        first = self.by_zeta[0]
+        return {"preset": self.preset, "ranges": {k: list(v) for k, v in self.ranges.items()},
+                "nominal": self.nominal, "within_s": self.within_s, "samples": self.samples,
+                "bounds": first.get("bounds"), "fraction_unstable": first.get("fraction_unstable"),
+                "fraction_not_removed": first.get("fraction_not_removed"), "worst_case": first.get("worst_case"),
+                "by_zeta": self.by_zeta, "engine": self.engine, "wall_s": self.wall_s}
+
+
+def _designs(plant: PlantConfig, design_at: dict[str, float], zetas: Sequence[float]) -> dict[str, Any]:
+    """Each ζ's design at the design plant, carried onto the nominal plant (or the reason it is refused)."""
+    out: dict[str, Any] = {}
+    at = plant_at(plant, design_at) if design_at else plant
+    for zeta in zetas:
+        key = f"{zeta:g}"
+        try:
+            designed = design_filters(at.with_section("operation", controller="imc", imc_zeta=zeta, imc_phases=None))
+        except ConditionViolated as exc:
+            out[key] = str(exc)
+            continue
+        phases = designed.plant.operation.imc_phases
+        out[key] = plant.with_section("operation", controller="imc", imc_zeta=zeta,
+                                      imc_phases=phases).model_dump(mode="json")
+    return out
+
+
+def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float] | None = None,
+               design_at: Sequence[str] = (), samples: int = DEFAULT_SAMPLES, seed: int = 0,
+               within: float | None = None, scheduler: Any = "local", workers: int | None = None,
+               progress: ProgressReport = silent) -> RobustnessResult:
+    """The robustness study of ``plant``'s filter design.
+
+    Parameters
+    ----------
+    plant
+        The nominal plant (its mold mass matched first if it asks for it).
+    vary
+        ``KEY=RANGE`` (:func:`moldosc.sweeps.space.parse_range`), e.g. ``beam.mold_mass=±20%``.
+    zetas
+        The filter dampings to study (default: ``operation.imc_zeta``); the first is the top-level answer.
+    design_at
+        ``KEY=VALUE`` changes of the plant the filters are designed at (default: the nominal itself).
+    samples
+        Sobol samples of the joint study (a power of 2).
+    within
+        Seconds the harmonic has to fall 10× (default: the nominal run's length, as ``simulate`` runs it).
+    """
+    from moldosc.analysis.settling import default_duration
+
+    clock = time.perf_counter()
+    plant, _ = match_resonance(plant)
+    plant = plant.with_section("operation", match_resonance=None, controller="imc", imc_phases=None)
+    ranges: dict[str, tuple[float, float]] = {}
+    nominal: dict[str, float] = {}
+    for text in vary:
+        key, sep, body = text.partition("=")
+        key = key.strip()
+        if not sep or not body.strip():
+            raise ConfigError(f"--vary {text!r}: expected KEY=RANGE, e.g. beam.mold_mass=±20%", key="vary")
+        info = key_info(key)
+        if key in ranges:
+            raise ConfigError(f"--vary {key} is given twice: give each key once", key="vary")
+        nominal[key] = nominal_value(plant, info)
+        low, high = parse_range(key, body, nominal[key])
+        if not low <= nominal[key] <= high:
+            raise ConfigError(f"--vary {text}: the range {low:g} … {high:g} must hold the nominal {nominal[key]:g}",
+                              key="vary")
+        ranges[key] = (low, high)
+    if not ranges:
+        raise ConfigError("give at least one --vary KEY=RANGE", key="vary")
+    changes_at = {}
+    for text in design_at:
+        key, sep, body = text.partition("=")
+        key = key.strip()
+        if not sep or not body.strip():
+            raise ConfigError(f"--design-at {text!r}: expected KEY=VALUE, e.g. beam.mold_mass=+10%", key="design_at")
+        changes_at[key] = parse_value(key, body, nominal_value(plant, key_info(key)))
+    zetas = list(zetas) if zetas else [plant.operation.imc_zeta]
+    designs = _designs(plant, changes_at, zetas)
+    refused = {z: reason for z, reason in designs.items() if isinstance(reason, str)}
+    within_s = within if within is not None else default_duration(
+        validate_plant(next((d for d in designs.values() if not isinstance(d, str)), plant.model_dump()), "design"))
+    space = ParameterSpace(distributions=tuple(Distribution(k, "uniform", lo, hi) for k, (lo, hi) in ranges.items()),
+                           samples=samples, method="sobol", seed=seed)
+    unit = space.unit_points()
+    study = Study(plant.name, {z: d for z, d in designs.items() if not isinstance(d, str)}, ranges, nominal, within_s)
+    text = study.to_json()
+    jobs: list[tuple] = []
+    for zeta in study.designs:
+        for key in ranges:
+            for side in ("low", "high"):
+                for criterion in ("removed", "stable"):
+                    jobs.append(("side", zeta, key, side, criterion))
+        for chunk in np.array_split(np.arange(samples), max(1, samples // 32)):
+            jobs.append(("joint", zeta, tuple(tuple(float(x) for x in unit[i]) for i in chunk)))
+    with open_engine(scheduler, workers) as engine:
+        results = _run_jobs(engine, text, jobs, progress, 0.0, 0.7)
+        second: list[tuple] = []
+        for zeta in study.designs:
+            joint = [r for job, rs in results.items() if job[0] == "joint" and job[1] == zeta for r in rs]
+            worst = sorted(range(len(joint)), key=lambda i: -joint[i]["pole_real"])[:WORST_STARTS]
+            for i in worst:
+                u = [(joint[i]["changes"][k] - lo) / (hi - lo) for k, (lo, hi) in ranges.items()]
+                second.append(("worst", zeta, tuple(u)))
+            for key in ranges:
+                for side in ("low", "high"):
+                    found = results[("side", zeta, key, side, "stable")]
+                    if found.get("outside") is None:
+                        continue
+                    for where in (found["bound"], found["outside"]):
+                        second.append(("confirm", zeta, key, float(where), _confirm_duration(found, within_s)))
+        results.update(_run_jobs(engine, text, second, progress, 0.7, 1.0))
+        description = engine.description
+    by_zeta = [_zeta_summary(study, zeta, results, ranges) for zeta in study.designs]
+    by_zeta += [{"zeta": float(z), "refused": reason} for z, reason in refused.items()]
+    by_zeta.sort(key=lambda entry: zetas.index(float(entry["zeta"])) if float(entry["zeta"]) in zetas else 0)
+    return RobustnessResult(plant.name, list(ranges), ranges, nominal, within_s, samples, by_zeta, description,
+                            time.perf_counter() - clock)
+
+
+def _confirm_duration(found: dict[str, Any], within_s: float) -> float:
+    """Long enough for the crossing pole's growth or decay to show: four of its time constants at either side."""
+    rates = [abs(found[w]["pole_real"]) for w in ("at_bound", "beyond") if found.get(w)]
+    slowest = min(rates) if rates else 0.0
+    return float(min(max(within_s, 4.0 / slowest if slowest > 0 else within_s), 120.0))
+
+
+def _run_jobs(engine, text: str, jobs: list[tuple], progress: ProgressReport, start: float,
+              stop: float) -> dict[tuple, Any]:
+    def failed(job: tuple, reason: str) -> tuple[tuple, Any]:
+        return job, {"error": reason}
+
+    results: dict[tuple, Any] = {}
+    for job, result in engine.map(study_task, text, jobs, failed):
+        results[job] = result
+        progress(start + (stop - start) * len(results) / max(1, len(jobs)), f"{len(results)}/{len(jobs)} pieces")
+    return results
+
+
+def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) -> dict[str, Any]:
+    design = study.design(zeta)
+    nominal = verdict(design, {}, study.within_s)
+    bounds: dict[str, Any] = {}
+    confirmations = []
+    for key, (lo, hi) in ranges.items():
+        entry: dict[str, Any] = {}
+        for side in ("low", "high"):
+            removed = results[("side", zeta, key, side, "removed")]
+            stable = results[("side", zeta, key, side, "stable")]
+            entry[side] = removed.get("bound")
+            entry[f"{side}_limited_by"] = removed.get("limited_by", removed.get("error"))
+            entry[f"stable_{side}"] = stable.get("bound")
+            entry[f"stable_{side}_limited_by"] = stable.get("limited_by", stable.get("error"))
+            at = removed.get("at_bound") or {}
+            entry[f"resonance_hz_{side}"] = at.get("resonance_hz")
+            if stable.get("outside") is not None:
+                inside = results.get(("confirm", zeta, key, float(stable["bound"]), _confirm_duration(stable,
+                                                                                                       study.within_s)))
+                outside = results.get(("confirm", zeta, key, float(stable["outside"]),
+                                       _confirm_duration(stable, study.within_s)))
+                confirmations.append({"key": key, "side": side, "inside": inside, "outside": outside,
+                                      "confirmed": bool(inside and outside and inside.get("decays")
+                                                        and not outside.get("decays"))})
+        limits = [entry["low_limited_by"], entry["high_limited_by"]]
+        entry["limited_by"] = "; ".join(f"{s}: {m}" for s, m in zip(("low", "high"), limits) if m != "range") \
+            or "range"
+        bounds[key] = entry
+    joint = [r for job, rs in results.items() if job[0] == "joint" and job[1] == zeta for r in rs]
+    worst = [r for job, r in results.items() if job[0] == "worst" and job[1] == zeta]
+    worst_case = max(worst + joint, key=lambda r: r.get("pole_real", -math.inf)) if worst or joint else None
+    return {"zeta": float(zeta), "phases_deg": list(design.operation.imc_phases or []), "nominal": nominal.to_dict(),
+            "bounds": bounds, "samples": len(joint),
+            "fraction_unstable": sum(not r["stable"] for r in joint) / max(1, len(joint)),
+            "fraction_not_removed": sum(not r["removed"] for r in joint) / max(1, len(joint)),
+            "worst_case": worst_case, "confirmations": confirmations}

@@ -1,0 +1,147 @@
+"""A sweep's results on disk: written as they come, complete at the end.
+
+While a sweep runs, each finished batch is one small Parquet file in
+``FILE.parquet.parts/`` (written aside and renamed, so a part is whole or
+absent), beside ``sweep.json``, the sweep's specification. An interrupted
+sweep leaves that folder; ``--resume`` reads which samples it holds and
+computes only the others. When every sample has its row, the parts become
+``FILE.parquet`` (one row per sample, in sample order, the specification
+and the columns' units in its metadata) and the folder is removed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from moldosc.errors import ConfigError
+from moldosc.io import atomic_paths
+from moldosc.sweeps.evaluate import SweepSpec
+
+__all__ = ["SweepStore", "read_table", "schema_of"]
+
+MANIFEST = "sweep.json"
+
+
+def schema_of(spec: SweepSpec):
+    """The Parquet schema of ``spec``'s table: a type per column, its unit as the field's metadata."""
+    import pyarrow as pa
+
+    from moldosc.sweeps.space import key_info
+
+    integer_keys = {k for k in spec.space.keys if key_info(k).integer}
+    fields = []
+    for name, unit in spec.columns:
+        if name in ("sample", "seed") or name in integer_keys:
+            kind = pa.int64()
+        elif name in ("status", "error"):
+            kind = pa.string()
+        elif name == "stable":
+            kind = pa.bool_()
+        elif name in ("poles_real", "poles_imag"):
+            kind = pa.list_(pa.float64())
+        else:
+            kind = pa.float64()
+        fields.append(pa.field(name, kind, metadata={"unit": unit}))
+    return pa.schema(fields, metadata={"moldosc.sweep": spec.to_json()})
+
+
+def read_table(path: str | os.PathLike):
+    """A sweep's Parquet file as a pyarrow Table (its :class:`SweepSpec` in ``schema.metadata``)."""
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"sweep table {os.fspath(path)!r}: cannot read it as Parquet ({exc})", key="file") from None
+
+
+class SweepStore:
+    """The parts folder of a sweep written to ``out``."""
+
+    def __init__(self, out: str | os.PathLike, spec: SweepSpec):
+        self.out = Path(out)
+        self.parts = self.out.with_name(self.out.name + ".parts")
+        self.spec = spec
+        self.schema = schema_of(spec)
+
+    def open(self, resume: bool) -> set[int]:
+        """Start the folder (or find it again with ``resume``); returns the samples it already holds."""
+        manifest = self.parts / MANIFEST
+        if self.parts.exists() and not resume:
+            raise ConfigError(f"out = {str(self.out)!r}: an interrupted sweep's rows are in {str(self.parts)!r}; give "
+                              "--resume to complete it, or remove that folder to start again", key="out")
+        if not self.parts.exists():
+            if resume:
+                raise ConfigError(f"resume: there is no interrupted sweep at {str(self.parts)!r} to complete; leave "
+                                  "--resume out to run the sweep", key="resume")
+            self.parts.mkdir(parents=True)
+            with atomic_paths([manifest]) as [tmp]:
+                tmp.write_text(self.spec.to_json())
+            return set()
+        try:
+            earlier = SweepSpec.from_json(manifest.read_text())
+        except (OSError, ValueError, KeyError) as exc:
+            raise ConfigError(f"resume: {str(manifest)!r} is not a sweep's specification ({exc})",
+                              key="resume") from None
+        if earlier.to_json() != self.spec.to_json():
+            raise ConfigError(f"resume: the interrupted sweep in {str(self.parts)!r} is another sweep "
+                              f"({_difference(earlier, self.spec)}); give the same command, or remove the folder",
+                              key="resume")
+        return self.done()
+
+    def done(self) -> set[int]:
+        import pyarrow.parquet as pq
+
+        held: set[int] = set()
+        for part in sorted(self.parts.glob("part-*.parquet")):
+            held.update(pq.read_table(part, columns=["sample"]).column("sample").to_pylist())
+        return held
+
+    def write(self, rows: Sequence[dict[str, Any]]) -> None:
+        """One finished batch, whole or not at all."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if not rows:
+            return
+        table = pa.Table.from_pylist(list(rows), schema=self.schema)
+        part = self.parts / f"part-{rows[0]['sample']:09d}-{uuid.uuid4().hex[:8]}.parquet"
+        with atomic_paths([part]) as [tmp]:
+            pq.write_table(table, tmp)
+
+    def finish(self, samples: int):
+        """Every sample's row from the parts, written to ``out``; the parts removed. Returns the table."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        parts = [pq.read_table(p, schema=self.schema) for p in sorted(self.parts.glob("part-*.parquet"))]
+        table = pa.concat_tables(parts) if parts else self.schema.empty_table()
+        # In sample order; a batch finished twice (computed again after an interruption caught its part being
+        # written) counts once.
+        _, first = np.unique(table.column("sample").to_numpy(), return_index=True)
+        table = table.take(pa.array(first, pa.int64()))
+        missing = samples - len(table)
+        if missing:
+            raise ConfigError(f"out = {str(self.out)!r}: {missing} of {samples} samples have no row; run again with "
+                              "--resume to compute them", key="out")
+        table = table.replace_schema_metadata(self.schema.metadata)
+        with atomic_paths([self.out]) as [tmp]:
+            pq.write_table(table, tmp)
+        shutil.rmtree(self.parts, ignore_errors=True)
+        return table
+
+
+def _difference(a: SweepSpec, b: SweepSpec) -> str:
+    da, db = json.loads(a.to_json()), json.loads(b.to_json())
+    for key in sorted(set(da) | set(db)):
+        if da.get(key) != db.get(key):
+            return f"its {key} differs"
+    return "it differs"

@@ -1,0 +1,183 @@
+"""Parameter sweeps: every point of a space run and measured, on Dask.
+
+:func:`sweep` prepares the nominal plant once (matching, filter design), checks
+the whole space against the configuration's rules before any work, times one
+sample to size the batches, and runs the rest where ``scheduler`` says,
+writing each batch as it finishes (:mod:`moldosc.sweeps.store`). The result is
+a :class:`SweepResult`: the table (pandas) and what it was made from.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from moldosc.config import PlantConfig
+from moldosc.errors import ConfigError
+from moldosc.prepare import prepare
+from moldosc.progress import ProgressReport, silent
+from moldosc.sweeps.cluster import batch_size, open_engine
+from moldosc.sweeps.evaluate import METRICS, STATUSES, SweepSpec, empty_row, evaluate, evaluate_batch, plant_at
+from moldosc.sweeps.space import ParameterSpace
+from moldosc.sweeps.store import SweepStore
+
+__all__ = ["SweepResult", "check_space", "nominal_spec", "sweep"]
+
+DEFAULT_METRICS = tuple(METRICS)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepResult:
+    """A finished sweep.
+
+    Attributes
+    ----------
+    spec
+        What was run.
+    table
+        One row per sample (a pyarrow Table; :meth:`frame` gives pandas).
+    path
+        The Parquet file it was written to (None: kept in memory).
+    computed
+        Samples computed by this call (the others came from an interrupted run).
+    wall_s
+        Wall time of this call [s].
+    engine
+        Where it ran.
+    """
+
+    spec: SweepSpec
+    table: Any
+    path: Path | None
+    computed: int
+    wall_s: float
+    engine: str
+
+    def frame(self):
+        """The table as a pandas DataFrame."""
+        return self.table.to_pandas()
+
+    @property
+    def counts(self) -> dict[str, int]:
+        found = Counter(self.table.column("status").to_pylist())
+        return {s: found.get(s, 0) for s in STATUSES}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"samples": len(self.table), "computed": self.computed, "status": self.counts,
+                "keys": self.spec.space.keys, "metrics": list(self.spec.metrics), "design": self.spec.design,
+                "controller": self.spec.controller, "duration_s": self.spec.duration_s,
+                "out": str(self.path) if self.path else None, "wall_s": self.wall_s, "engine": self.engine}
+
+
+def nominal_spec(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] = DEFAULT_METRICS,
+                 controller: str | None = None, design: str = "nominal", duration: float | None = None) -> SweepSpec:
+    """The :class:`SweepSpec` of a sweep around ``plant``: matched and designed once, here."""
+    prepared = prepare(plant, controller=controller, duration=duration)
+    base = prepared.plant.with_section("operation", match_resonance=None)
+    kind = controller or plant.operation.controller
+    assert prepared.spec.duration_s is not None  # a batch spec
+    return SweepSpec(plant.name, base.model_dump(mode="json"), space, tuple(dict.fromkeys(metrics)), kind, design,
+                     float(prepared.spec.duration_s))
+
+
+def check_space(spec: SweepSpec, points: np.ndarray) -> None:
+    """Every key at the lowest and the highest value the sweep gives it is a valid plant: a range that makes a
+    parameter non-physical is refused before any work, naming the key and the value."""
+    for j, key in enumerate(spec.space.keys):
+        for value in (points[:, j].min(), points[:, j].max()):
+            try:
+                plant_at(spec.nominal, {key: float(value)})
+            except ConfigError as exc:
+                raise ConfigError(f"{key} = {value:g} (an end of the sweep's range): {exc}", key=key) from None
+
+
+def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] = DEFAULT_METRICS,
+          controller: str | None = None, design: str = "nominal", duration: float | None = None,
+          out: str | Path | None = None, resume: bool = False, scheduler: Any = "local", workers: int | None = None,
+          progress: ProgressReport = silent) -> SweepResult:
+    """Run ``space`` around ``plant``.
+
+    Parameters
+    ----------
+    plant
+        The nominal configuration (matched and designed here once).
+    space
+        The grid or the samples.
+    metrics
+        Names of :data:`moldosc.sweeps.evaluate.METRICS`.
+    controller
+        ``p`` or ``imc`` (default ``operation.controller``).
+    design
+        ``nominal`` (filters designed at nominal, held fixed) or ``each``.
+    duration
+        Simulated seconds of each run (default: the nominal's settling time).
+    out
+        The Parquet file, written incrementally; None keeps the table in memory (no resume).
+    resume
+        Complete the interrupted sweep at ``out`` (the same sweep), computing only its missing samples.
+    scheduler
+        ``"local"`` (an embedded LocalCluster), ``"serial"``, ``"tcp://HOST:PORT"`` or a ``distributed.Client``.
+    workers
+        Worker processes of the local cluster (default: one per core).
+    progress
+        ``report(fraction, what)``.
+    """
+    start = time.perf_counter()
+    spec = nominal_spec(plant, space, metrics=metrics, controller=controller, design=design, duration=duration)
+    points = space.points()
+    check_space(spec, points)
+    if resume and out is None:
+        raise ConfigError("resume needs out, the file of the interrupted sweep", key="resume")
+    store = SweepStore(out, spec) if out is not None else None
+    done = store.open(resume) if store is not None else set()
+    todo = [i for i in range(len(points)) if i not in done]
+    rows: list[dict[str, Any]] = []
+    keep = rows.extend if store is None else store.write
+    with open_engine(scheduler, workers) as engine:
+        if todo:
+            progress(len(done) / len(points), f"{len(done)}/{len(points)} samples ({engine.description}"
+                     + (f", dashboard {engine.dashboard}" if engine.dashboard else "") + ")")
+            # The first sample here: it times the batches (and a broken plant fails at once, not on every worker).
+            clock = time.perf_counter()
+            first = evaluate(spec, todo[0], points[todo[0]])
+            per_sample = time.perf_counter() - clock
+            keep([first])
+            rest = todo[1:]
+            size = batch_size(len(rest), engine.workers, per_sample)
+            batches = [[(i, tuple(float(v) for v in points[i])) for i in rest[b:b + size]]
+                       for b in range(0, len(rest), size)]
+            finished = len(done) + 1
+            for batch_rows in engine.map(evaluate_batch, spec.to_json(), batches, _failed_rows(spec)):
+                keep(batch_rows)
+                finished += len(batch_rows)
+                progress(finished / len(points), f"{finished}/{len(points)} samples")
+        description = engine.description
+    if store is not None:
+        table = store.finish(len(points))
+    else:
+        import pyarrow as pa
+
+        from moldosc.sweeps.store import schema_of
+
+        rows.sort(key=lambda r: r["sample"])
+        table = pa.Table.from_pylist(rows, schema=schema_of(spec))
+    return SweepResult(spec, table, Path(out) if out is not None else None, len(todo),
+                       time.perf_counter() - start, description)
+
+
+def _failed_rows(spec: SweepSpec):
+    def rows(batch, reason: str) -> list[dict[str, Any]]:
+        out = []
+        for index, values in batch:
+            row = empty_row(spec, index, values)
+            row.update(status="failed", error=reason)
+            out.append(row)
+        return out
+
+    return rows
