@@ -86,6 +86,8 @@ class LinearLoop:
     output: np.ndarray
     period: float
     law: tuple[np.ndarray, np.ndarray, np.ndarray, float]
+    #: The largest spool travel [m] over the period the Jacobian was averaged on (None: linearised at rest).
+    orbit_spool_peak: float | None = None
 
     @staticmethod
     def sampled(jacobian, b, period) -> tuple[np.ndarray, np.ndarray]:
@@ -133,7 +135,8 @@ class LinearLoop:
         top = np.hstack([phi - d * np.outer(gamma, out), np.outer(gamma, c)])
         bottom = np.hstack([-np.outer(b, out), a])
         z = np.linalg.eigvals(np.vstack([top, bottom]))
-        s = np.log(z.astype(complex)) / self.period
+        with np.errstate(divide="ignore", invalid="ignore"):  # a pole at z = 0 (a pure delay) is s = -inf
+            s = np.log(z.astype(complex)) / self.period
         return s[np.argsort(-s.real)]
 
 
@@ -149,15 +152,17 @@ def linear_loop(plant: PlantConfig, where: str = "orbit") -> LinearLoop:
         sim.run(_settle_steps(plant, sim.period))
         per_period = max(1, round(1.0 / (plant.operation.reference_frequency * sim.period)))
         jac = b = 0.0
+        spool = 0.0
         for _ in range(per_period):
             state = sim.state.copy()
-            command = sim.step()["command"]
-            j_k, b_k, c = sim.linearization(state, command)
+            step = sim.step()
+            spool = max(spool, abs(step["spool"]))
+            j_k, b_k, c = sim.linearization(state, step["command"])
             jac, b = jac + j_k / per_period, b + b_k / per_period
     else:
         raise ValueError(f"where = {where!r}: use 'orbit' or 'rest'")
     phi, gamma = LinearLoop.sampled(jac, b, sim.period)
-    return LinearLoop(plant, phi, gamma, c, sim.period, law)
+    return LinearLoop(plant, phi, gamma, c, sim.period, law, spool if where == "orbit" else None)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -52,9 +52,14 @@ def _zeta_rows(result: RobustnessResult) -> list[list[str]]:
         t10 = entry["nominal"]["t10_s"]
         rows.append([f"{entry['zeta']:g}", f"{entry['nominal']['pole_real']:+.3f}", f"{t10:.3g}" if t10 else "-",
                      f"{100 * entry['fraction_unstable']:.1f} %", f"{100 * entry['fraction_not_removed']:.1f} %",
-                     f"{w.get('pole_real', math.nan):+.3f} at {_changes(w.get('changes', {}), result)}"
+                     f"{_growth(w)} at {_changes(w.get('changes', {}), result)}"
                      f" (f_res {_hz(w.get('resonance_hz'))} Hz)"])
     return rows
+
+
+def _growth(entry: dict[str, Any]) -> str:
+    growth = entry.get("growth_real")
+    return "off orbit" if growth is None else f"{growth:+.3f}"
 
 
 def _changes(changes: dict[str, float], result: RobustnessResult) -> str:
@@ -69,10 +74,12 @@ def _confirmation_rows(result: RobustnessResult) -> list[list[str]]:
                 r: dict[str, Any] = c[where] or {}
                 value = r.get("changes", {}).get(c["key"])
                 measured = "diverged" if r.get("diverged") else (
-                    f"{r['measured_rate']:+.3f}" if r.get("measured_rate") is not None else "-")
+                    f"{r['measured_rate']:+.3f}" if r.get("measured_rate") is not None else "at rounding")
+                if r.get("saturated"):
+                    measured += ", spool saturated"
                 ratio = r.get("harmonic_ratio")
                 rows.append([f"{entry['zeta']:g}", c["key"], c["side"], where,
-                             f"{value:.5g}" if value is not None else "-", f"{r.get('pole_real', math.nan):+.3f}",
+                             f"{value:.5g}" if value is not None else "-", _growth(r),
                              measured, f"{ratio:.3g}" if ratio is not None else "-",
                              "yes" if c["confirmed"] else "NO"])
     return rows
@@ -83,12 +90,13 @@ def robustness_table(result: RobustnessResult) -> str:
     lines = [f"robustness of the filter design of {result.preset}: removed = stable and 10x down within "
              f"{result.within_s:.3g} s ({result.samples} joint samples, {result.wall_s:.1f} s on {result.engine})",
              "", table(HEADER, robustness_rows(result)), "",
-             table(["ζ", "Re p nominal [1/s]", "t10 nominal [s]", "unstable", "not removed", "worst case"],
+             table(["ζ", "Re p nominal [1/s]", "t10 nominal [s]", "unstable", "not removed", "worst growth [1/s]"],
                    _zeta_rows(result))]
     confirmations = _confirmation_rows(result)
     if confirmations:
-        lines += ["", "nonlinear runs just inside and outside each stability bound (measured: growth rate of the "
-                      "piston at the crossing pole's frequency, 1/s; ratio: mold harmonic with filters / under P):",
+        lines += ["", "nonlinear runs just inside and outside each stability bound (Re p: the linearised growth rate; "
+                      "measured: the growth rate of the piston's departure from periodic motion, 1/s; ratio: mold "
+                      "harmonic with filters / under P at the end):",
                   table(["ζ", "quantity", "side", "where", "value", "Re p [1/s]", "measured", "ratio",
                          "confirmed"], confirmations)]
     return "\n".join(lines)

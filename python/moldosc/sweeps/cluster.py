@@ -16,9 +16,11 @@ import logging
 import math
 import os
 import re
+import socket
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from moldosc import _core
 from moldosc.errors import ConfigError
 
 __all__ = ["Engine", "batch_size", "open_engine"]
@@ -88,15 +90,11 @@ class Engine:
 
 
 def _worker_version() -> str:
-    import moldosc
-
-    return moldosc.__version__
+    return _core.__version__
 
 
 def _check_workers(client: Any, where: str) -> None:
     """The cluster's workers exist and run this moldosc (a task pickled here names its functions by module)."""
-    import moldosc
-
     info = client.scheduler_info()
     if not info.get("workers"):
         raise ConfigError(f"scheduler = {where!r}: the cluster has no workers; start some (dask worker {where})",
@@ -106,11 +104,11 @@ def _check_workers(client: Any, where: str) -> None:
     except Exception as exc:  # noqa: BLE001 (whatever the workers answered)
         raise ConfigError(f"scheduler = {where!r}: its workers cannot run moldosc ({type(exc).__name__}: {exc}); "
                           "install the same moldosc in the workers' environment", key="scheduler") from None
-    other = {w: v for w, v in versions.items() if v != moldosc.__version__}
+    other = {w: v for w, v in versions.items() if v != _core.__version__}
     if other:
         worker, version = next(iter(other.items()))
         raise ConfigError(f"scheduler = {where!r}: worker {worker} runs moldosc {version}, this is "
-                          f"{moldosc.__version__}; a sweep's results must come from one version", key="scheduler")
+                          f"{_core.__version__}; a sweep's results must come from one version", key="scheduler")
 
 
 @contextlib.contextmanager
@@ -155,7 +153,10 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
     if workers is not None:
         raise ConfigError(f"workers = {workers} with scheduler = {scheduler!r}: that cluster's workers are its own; "
                           "start more with dask worker", key="workers")
+    host, _, port = scheduler.split("://", 1)[1].rpartition(":")
     try:
+        # A plain connection first: a refused one fails at once, where the client would retry for its whole timeout.
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
         with _quiet_dask():
             client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError) as exc:

@@ -3,11 +3,14 @@
 At a varied plant the design's loop is run twice, with its filters and under
 P control alone, and two things are measured:
 
-* the **growth rate** of the piston's motion at the frequency of the pole
-  that crosses: its amplitude fitted window by window (the harmonics of the
-  reference fitted beside it) and the slope of its logarithm over the later
-  part of the run; it has the sign of the pole's real part where the
-  linearisation holds (decays inside a stability bound, grows outside);
+* the **growth rate** of the motion that is not periodic: the piston
+  position less itself a whole number of periods earlier,
+  ``d(t) = x(t) − x(t − kT)`` (:func:`steady_lag`), cancels the steady
+  oscillation with all its harmonics and leaves the free response of the
+  loop's modes; the slope of ``ln rms d`` over periods in the later part of
+  the run is the slowest mode's real part, negative inside a stability bound
+  and positive outside it where the linearisation holds;
+* whether the spool **saturates** in the last fifth of the run;
 * the **harmonic ratio**: the mold's amplitude at each filter frequency over
   the last 10 periods, with the filters over under P control (the removal
   asks for ≤ 1/10).
@@ -24,44 +27,57 @@ from moldosc.analysis.harmonics import harmonic_analysis
 from moldosc.config import PlantConfig
 from moldosc.engine import build_spec, run
 from moldosc.errors import SimulationDiverged
-from moldosc.sweeps.evaluate import closed_loop_poles, plant_at
+from moldosc.sweeps.evaluate import SATURATED, loop_poles, plant_at
 
-__all__ = ["confirm", "growth_rate"]
+__all__ = ["confirm", "confirmed", "growth_rate", "steady_lag"]
 
-#: Window of the amplitude fit, in periods of the slower of the two frequencies fitted.
-WINDOW_PERIODS = 10
-#: The share of the run, from its end, whose windows the slope is fitted to (the start-up transient is left out).
+#: The share of the run, from its end, whose periods the slope is fitted to (the start-up transient is left out).
 LATER_PART = 0.6
+#: Below this RMS [m] (numerical residue of a periodic motion) a period's departure says nothing.
+FLOOR_M = 1e-13
+#: The share of the run, from its end, whose spool travel tells a saturated steady oscillation.
+SATURATION_PART = 0.2
+
+#: The longest lag :func:`steady_lag` looks for, in reference periods.
+MAX_LAG_PERIODS = 64
 
 
-def growth_rate(t: np.ndarray, x: np.ndarray, frequency_hz: float, fundamental_hz: float,
-                orders: int = 6) -> float:
-    """Slope [1/s] of ``ln |amplitude of x at frequency_hz|`` over the later part of the record.
+def steady_lag(fundamental_hz: float, step_s: float) -> float:
+    """The shortest whole number of reference periods that is also a whole number of control steps [s].
 
-    Each window fits a mean, the harmonics of ``fundamental_hz`` (those not
-    within 5 % of ``frequency_hz``, which the component itself stands for)
-    and the component; the slope is a least-squares line through the
-    logarithms of its amplitudes.
+    A sampled loop's steady motion repeats only after both: at 4.6 Hz and 2 kHz a period is 434.78 steps, and
+    ``x(t) − x(t − T)`` over one period keeps a floor of 5e-8 m that is no mode at all; 23 periods (5 s,
+    10 000 steps) cancel to rounding. Where none up to :data:`MAX_LAG_PERIODS` fits, the one that comes
+    closest.
     """
-    window = WINDOW_PERIODS / min(frequency_hz, fundamental_hz)
-    frequencies = [frequency_hz] + [k * fundamental_hz for k in range(1, orders + 1)
-                                    if abs(k * fundamental_hz - frequency_hz) > 0.05 * frequency_hz]
-    starts = np.arange(t[0] + (1 - LATER_PART) * (t[-1] - t[0]), t[-1] - window, window / 2)
-    centres, logs = [], []
-    for a in starts:
-        inside = (t >= a) & (t < a + window)
-        tw = t[inside]
-        columns = [np.ones_like(tw)]
-        for f in frequencies:
-            columns += [np.cos(2 * np.pi * f * tw), np.sin(2 * np.pi * f * tw)]
-        coef, *_ = np.linalg.lstsq(np.stack(columns, axis=1), x[inside], rcond=None)
-        amplitude = math.hypot(coef[1], coef[2])
-        if amplitude > 0:
-            centres.append(a + window / 2)
-            logs.append(math.log(amplitude))
-    if len(centres) < 2:
+    periods = np.arange(1, MAX_LAG_PERIODS + 1)
+    steps = periods / (fundamental_hz * step_s)
+    miss = np.abs(steps - np.round(steps))
+    k = int(periods[np.argmax(miss < 1e-6)] if (miss < 1e-6).any() else periods[np.argmin(miss)])
+    return k / fundamental_hz
+
+
+def growth_rate(t: np.ndarray, x: np.ndarray, fundamental_hz: float) -> float:
+    """Slope [1/s] of ``ln rms(x(t) − x(t − lag))`` per period of the reference over the later part of the
+    record, ``lag`` the :func:`steady_lag` (NaN where fewer than 3 periods rise above :data:`FLOOR_M`)."""
+    from scipy.interpolate import CubicSpline
+
+    dt = float(t[1] - t[0])
+    lag = steady_lag(fundamental_hz, dt)
+    # Between samples where the lag is not whole steps: a cubic's error (dt⁴ x⁗/384) stays far below a line's.
+    shifted = CubicSpline(t, x)(np.clip(t - lag, t[0], None))
+    late = t >= max(t[0] + lag, t[-1] - LATER_PART * (t[-1] - t[0]))
+    d, tl = (x - shifted)[late], t[late]
+    per = max(1, int(round(1.0 / (fundamental_hz * dt))))
+    count = d.size // per
+    if count < 3:
         return math.nan
-    return float(np.polyfit(centres, logs, 1)[0])
+    rms = np.sqrt(np.mean(d[: count * per].reshape(count, per) ** 2, axis=1))
+    centres = tl[: count * per].reshape(count, per).mean(axis=1)
+    keep = rms > FLOOR_M
+    if keep.sum() < 3:
+        return math.nan
+    return float(np.polyfit(centres[keep], np.log(rms[keep]), 1)[0])
 
 
 def _mold_harmonics(plant: PlantConfig, controller: str, duration_s: float) -> dict[str, Any]:
@@ -80,21 +96,38 @@ def _mold_harmonics(plant: PlantConfig, controller: str, duration_s: float) -> d
 def confirm(design: PlantConfig, changes: dict[str, float], duration_s: float) -> dict[str, Any]:
     """The nonlinear check of ``design``'s fixed filters on the plant with ``changes`` (see the module)."""
     plant = plant_at(design, changes)
-    pole = complex(closed_loop_poles(plant, "imc")[0])
-    pole_hz = abs(pole.imag) / (2 * math.pi)
-    out: dict[str, Any] = {"changes": changes, "duration_s": duration_s, "pole_real": pole.real, "pole_hz": pole_hz}
+    found = loop_poles(plant, "imc")
+    pole = complex(found.poles[0])
+    out: dict[str, Any] = {"changes": changes, "duration_s": duration_s, "pole_real": float(pole.real),
+                           "pole_hz": abs(pole.imag) / (2 * math.pi), "orbit": found.orbit,
+                           "growth_real": None if found.orbit != "steady" else float(pole.real)}
     try:
         with_filters = _mold_harmonics(plant, "imc", duration_s)
     except SimulationDiverged as exc:
-        out.update(diverged=str(exc), decays=False, measured_rate=None, harmonic_ratio=None)
+        out.update(diverged=str(exc), measured_rate=None, saturated=None, harmonic_ratio=None)
         return out
     s = with_filters["signals"]
-    rate = growth_rate(s["time"], s["piston"], pole_hz if pole_hz > 0 else plant.operation.reference_frequency,
-                       plant.operation.reference_frequency)
+    late = s["time"] >= (1 - SATURATION_PART) * duration_s
+    rate = growth_rate(s["time"], s["piston"], plant.operation.reference_frequency)
     try:
         p_only = _mold_harmonics(plant, "p", duration_s)["amplitude"]
         ratio = max((with_filters["amplitude"][f] / p_only[f] for f in p_only if p_only[f] > 0), default=None)
     except SimulationDiverged:
         ratio = None
-    out.update(diverged=None, measured_rate=rate, decays=bool(rate < 0), harmonic_ratio=ratio)
+    out.update(diverged=None, measured_rate=rate if math.isfinite(rate) else None,
+               saturated=bool(np.abs(s["spool"][late]).max() >= SATURATED * plant.servo.spool_limit),
+               harmonic_ratio=ratio)
     return out
+
+
+def confirmed(mechanism: str, inside: dict[str, Any] | None, outside: dict[str, Any] | None) -> bool:
+    """Whether the runs at both sides of a bound show what the linearisation said limits it: the spool saturating
+    outside and not inside, or (a pole crossing, or the loop leaving the stroke) the departure from periodic
+    motion decaying inside and growing outside."""
+    if not inside or not outside or inside.get("diverged"):
+        return False
+    if mechanism == "saturated":
+        return not inside["saturated"] and bool(outside.get("diverged") or outside["saturated"])
+    decays = inside["measured_rate"] is None or inside["measured_rate"] < 0  # None: no departure above rounding
+    grows = bool(outside.get("diverged")) or (outside["measured_rate"] is not None and outside["measured_rate"] > 0)
+    return decays and grows

@@ -34,7 +34,8 @@ from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.sweeps.space import ParameterSpace
 from moldosc.tables import CONTROLLER_KINDS
 
-__all__ = ["METRICS", "STATUSES", "SweepSpec", "evaluate", "evaluate_batch", "p_loop_of", "plant_at"]
+__all__ = ["METRICS", "STATUSES", "LoopPoles", "SweepSpec", "evaluate", "evaluate_batch", "loop_poles", "p_loop_of",
+           "plant_at"]
 
 #: What a sample's ``status`` may be.
 STATUSES = ("ok", "diverged", "refused", "invalid", "failed")
@@ -47,9 +48,10 @@ METRICS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
             "total harmonic distortion of the piston and mold velocity"),
     "strip": ((("negative_strip_s", "s"), ("negative_strip_ratio", "1")),
               "the mold's negative strip time t_N and its share of the period"),
-    "poles": ((("pole_max_real", "1/s"), ("pole_max_hz", "Hz"), ("stable", "bool"), ("poles_real", "1/s"),
-               ("poles_imag", "1/s")),
-              "the exact closed-loop poles of the linearised loop (the largest real part is the stability margin)"),
+    "poles": ((("pole_max_real", "1/s"), ("pole_max_hz", "Hz"), ("p_pole_max_real", "1/s"), ("stable", "bool"), ("orbit_error", ""),
+               ("poles_real", "1/s"), ("poles_imag", "1/s")),
+              "the exact closed-loop poles of the loop linearised on its orbit (the largest real part is the "
+              "stability margin), and the P loop's alone"),
     "resonance": ((("resonance_hz", "Hz"),), "the beam's resonance (piston → mold peak) of the sample's plant"),
 }
 #: The metrics that need the nonlinear run.
@@ -166,13 +168,55 @@ def p_loop_of(plant: PlantConfig) -> PlantConfig:
     return plant.with_section("operation", controller="p", imc_phases=None, imc_fundamental=False)
 
 
-def closed_loop_poles(plant: PlantConfig, controller: str) -> np.ndarray:
-    """Exact poles of the loop of ``plant`` under ``controller``, linearised on the orbit, fastest-growing first."""
-    loop = linear_loop(p_loop_of(plant))
-    if controller == "p":
-        return loop.poles()
-    return loop.with_law_of(plant.with_section("operation", controller=controller)).poles()
+@dataclasses.dataclass(frozen=True)
+class LoopPoles:
+    """The exact poles of a loop and of the P loop beneath it, fastest-growing first [1/s].
 
+    ``orbit`` says whether the loop reached a steady oscillation to linearise on: ``steady``; ``diverged`` (it
+    left the stroke on the way: linearised at rest instead); ``saturated`` (the spool sits at its limit every
+    period, where no linearisation describes the loop). ``orbit_error`` says how, where it is not steady; the
+    loop then counts as unstable whatever its poles say.
+    """
+
+    poles: np.ndarray
+    p_poles: np.ndarray
+    orbit: str
+    orbit_error: str | None
+
+    @property
+    def stable(self) -> bool:
+        """The loop that runs is stable (the P loop beneath it may not be: the filters can hold it)."""
+        return self.orbit == "steady" and self.poles[0].real < 0
+
+
+def loop_poles(plant: PlantConfig, controller: str) -> LoopPoles:
+    """The poles of ``plant``'s loop under ``controller``, and of its P loop alone, linearised on the orbit of the
+    loop that runs.
+
+    The design linearises on the P loop's orbit, the only one it has; a plant that drifted from the design runs
+    with its filters, and where its P loop alone is unstable (the filters can hold it) the P loop's orbit is
+    not reached and a linearisation on it means nothing (found: poles jumping by 1/s between plants 1 % apart).
+    """
+    running = plant.with_section("operation", controller=controller)
+    orbit, orbit_error = "steady", None
+    try:
+        loop = linear_loop(running)
+    except SimulationDiverged as exc:
+        loop, orbit, orbit_error = linear_loop(running, "rest"), "diverged", str(exc)
+    else:
+        limit = plant.servo.spool_limit
+        if loop.orbit_spool_peak is not None and loop.orbit_spool_peak >= SATURATED * limit:
+            # Averaged across the limit's kink the Jacobian describes no loop (found: a pole jumping from -0.42 to
+            # +0.06 1/s between mold masses 0.1 % apart, where the orbit's command jumped from 0.8 to 3.6 mm).
+            orbit, orbit_error = "saturated", (f"the spool reaches its limit servo.spool_limit = {limit:g} m in "
+                                               "steady oscillation: the servo saturates every period")
+    poles = loop.poles()
+    p_poles = poles if controller == "p" else loop.with_law_of(p_loop_of(plant)).poles()
+    return LoopPoles(poles, p_poles, orbit, orbit_error)
+
+
+#: A spool at this share of its limit on the orbit is saturated.
+SATURATED = 0.999
 
 _STOPPED_AT = re.compile(r"stopped at t = ([0-9.eE+-]+) s")
 
@@ -208,10 +252,11 @@ def _measure(spec: SweepSpec, changes: dict[str, float], row: dict[str, Any]) ->
     if has_filters and spec.design == "each":
         plant = design_filters(plant.with_section("operation", controller=spec.controller, imc_phases=None)).plant
     if "poles" in metrics:
-        poles = closed_loop_poles(plant, spec.controller)
-        top = complex(poles[0])
-        row.update(pole_max_real=top.real, pole_max_hz=abs(top.imag) / (2 * math.pi), stable=bool(top.real < 0),
-                   poles_real=[float(p.real) for p in poles], poles_imag=[float(p.imag) for p in poles])
+        found = loop_poles(plant, spec.controller)
+        top = complex(found.poles[0])
+        row.update(pole_max_real=top.real, pole_max_hz=abs(top.imag) / (2 * math.pi),
+                   p_pole_max_real=float(found.p_poles[0].real), stable=found.stable, orbit_error=found.orbit_error,
+                   poles_real=[float(p.real) for p in found.poles], poles_imag=[float(p.imag) for p in found.poles])
     if not any(m in metrics for m in SIMULATED):
         return
     result = run(build_spec(plant, controller=spec.controller, duration_s=spec.duration_s), plant)
@@ -230,7 +275,20 @@ def _measure(spec: SweepSpec, changes: dict[str, float], row: dict[str, Any]) ->
 def evaluate_batch(spec_text: str, batch: Sequence[tuple[int, Sequence[float]]]) -> list[dict[str, Any]]:
     """The rows of a batch of samples (the unit of work a worker receives)."""
     spec = _parsed(spec_text)
-    return [evaluate(spec, index, values) for index, values in batch]
+    with one_blas_thread():
+        return [evaluate(spec, index, values) for index, values in batch]
+
+
+def one_blas_thread():
+    """Linear algebra on one thread while samples are computed, wherever they are.
+
+    OpenBLAS splits some products across threads, and the sums then round differently: a sample's pole moved
+    by 2e-12 1/s between this process (2 threads) and a Dask worker (1, as Dask starts them). One thread
+    everywhere makes a sample's row the same on any engine; the parallelism is the workers'.
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 @functools.lru_cache(maxsize=4)

@@ -39,8 +39,8 @@ from moldosc.errors import ConfigError
 from moldosc.prepare import match_resonance
 from moldosc.progress import ProgressReport, silent
 from moldosc.sweeps.cluster import open_engine
-from moldosc.sweeps.confirm import confirm
-from moldosc.sweeps.evaluate import closed_loop_poles, plant_at
+from moldosc.sweeps.confirm import confirm, confirmed
+from moldosc.sweeps.evaluate import LoopPoles, loop_poles, one_blas_thread, plant_at
 from moldosc.sweeps.space import Distribution, ParameterSpace, key_info, nominal_value, parse_range, parse_value
 
 __all__ = ["RobustnessResult", "Verdict", "robustness", "verdict"]
@@ -56,19 +56,33 @@ SCAN_POINTS = 8
 DEFAULT_SAMPLES = 256
 WORST_STARTS = 3
 WORST_EVALUATIONS = 80
+#: The growth rate [1/s] the worst-case search gives a plant whose P loop leaves its orbit (a finite stand-in for
+#: "unstable beyond measure", so that the search can compare).
+OFF_ORBIT = 1e3
+
+
+def badness(entry: dict[str, Any]) -> float:
+    """How unstable a verdict's entry is, for ordering: its growth rate, inf off the orbit or where it failed."""
+    growth = entry.get("growth_real")
+    return math.inf if growth is None else float(growth)
 
 
 @dataclasses.dataclass(frozen=True)
 class Verdict:
     """The fixed design at one varied plant."""
 
-    pole: complex
+    loop: LoopPoles
     resonance_hz: float
     within_s: float
 
     @property
+    def pole(self) -> complex:
+        """The loop's fastest-growing pole."""
+        return complex(self.loop.poles[0])
+
+    @property
     def stable(self) -> bool:
-        return self.pole.real < 0
+        return self.loop.stable
 
     @property
     def t10_s(self) -> float:
@@ -79,17 +93,24 @@ class Verdict:
     def removed(self) -> bool:
         return self.t10_s <= self.within_s
 
+    @property
+    def growth(self) -> float:
+        """How fast the fastest pole grows [1/s] (inf where the P loop leaves its orbit: no linearisation)."""
+        return math.inf if self.loop.orbit != "steady" else self.pole.real
+
     def to_dict(self) -> dict[str, Any]:
-        return {"pole_real": self.pole.real, "pole_hz": abs(self.pole.imag) / (2 * math.pi), "stable": self.stable,
-                "t10_s": self.t10_s if math.isfinite(self.t10_s) else None, "removed": self.removed,
-                "resonance_hz": self.resonance_hz}
+        return {"pole_real": self.pole.real, "pole_hz": abs(self.pole.imag) / (2 * math.pi),
+                "p_pole_real": float(self.loop.p_poles[0].real), "orbit": self.loop.orbit,
+                "orbit_error": self.loop.orbit_error,
+                "stable": self.stable, "t10_s": self.t10_s if math.isfinite(self.t10_s) else None,
+                "removed": self.removed, "resonance_hz": self.resonance_hz,
+                "growth_real": self.growth if math.isfinite(self.growth) else None}
 
 
 def verdict(design: PlantConfig, changes: dict[str, float], within_s: float) -> Verdict:
     """The design's filters (held fixed) on ``design``'s plant with ``changes``."""
     plant = plant_at(design, changes)
-    pole = complex(closed_loop_poles(plant, "imc")[0])
-    return Verdict(pole, _resonance(plant), within_s)
+    return Verdict(loop_poles(plant, "imc"), _resonance(plant), within_s)
 
 
 def _resonance(plant: PlantConfig) -> float:
@@ -176,10 +197,13 @@ def _mechanism(v: Verdict | None, design: PlantConfig, criterion: str) -> str:
     """What fails: the pole that crosses (and what it sits near) or the plant that is not one."""
     if v is None:
         return "the configuration's rules (not a plant there)"
-    f = abs(v.pole.imag) / (2 * math.pi)
+    if v.loop.orbit_error is not None:
+        return f"no steady oscillation to linearise on: {v.loop.orbit_error}"
+    pole = v.pole
+    f = abs(pole.imag) / (2 * math.pi)
     near = _nearest_feature(f, design, v.resonance_hz)
     if not v.stable:
-        return f"the pole at {f:.3g} Hz{near} crosses into the right half plane (Re p = {v.pole.real:+.3g} 1/s)"
+        return f"the pole at {f:.3g} Hz{near} crosses into the right half plane (Re p = {pole.real:+.3g} 1/s)"
     return f"the pole at {f:.3g} Hz{near} decays too slowly (t10 = {v.t10_s:.3g} s > {v.within_s:.3g} s)"
 
 
@@ -204,7 +228,7 @@ def _joint(study: Study, zeta: str, unit_points: Sequence[Sequence[float]]) -> l
             out.append({"changes": changes, **v.to_dict()})
         except ConfigError as exc:
             out.append({"changes": changes, "error": str(exc), "stable": False, "removed": False,
-                        "pole_real": math.inf})
+                        "growth_real": None})
     return out
 
 
@@ -220,9 +244,10 @@ def _worst(study: Study, zeta: str, start: Sequence[float]) -> dict[str, Any]:
 
     def growth(u: np.ndarray) -> float:
         try:
-            return -verdict(design, _changes(study, np.clip(u, 0, 1)), study.within_s).pole.real
+            growth = verdict(design, _changes(study, np.clip(u, 0, 1)), study.within_s).growth
         except ConfigError:
-            return -1e3  # outside the plants: the worst of all (the bound search names it)
+            return -OFF_ORBIT  # not a plant: the worst of all (the bound search names it)
+        return -min(growth, OFF_ORBIT)
 
     found = minimize(growth, np.asarray(start, float), method="Powell", bounds=[(0, 1)] * len(start),
                      options={"maxfev": WORST_EVALUATIONS, "xtol": TOLERANCE})
@@ -236,17 +261,21 @@ def _worst(study: Study, zeta: str, start: Sequence[float]) -> dict[str, Any]:
 
 def study_task(study_text: str, job: tuple) -> tuple[tuple, Any]:
     """One piece of a study, as a worker runs it: ``(job, result)``."""
-    study = Study.from_json(study_text)
+    with one_blas_thread():
+        return job, _study_piece(Study.from_json(study_text), job)
+
+
+def _study_piece(study: Study, job: tuple) -> Any:
     kind, zeta, *rest = job
     if kind == "side":
-        return job, _side(study, zeta, *rest)
+        return _side(study, zeta, *rest)
     if kind == "joint":
-        return job, _joint(study, zeta, rest[0])
+        return _joint(study, zeta, rest[0])
     if kind == "worst":
-        return job, _worst(study, zeta, rest[0])
+        return _worst(study, zeta, rest[0])
     if kind == "confirm":
         key, value, duration = rest
-        return job, confirm(study.design(zeta), {key: value}, duration)
+        return confirm(study.design(zeta), {key: value}, duration)
     raise ValueError(f"unknown job {kind!r}")
 
 
@@ -364,7 +393,7 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
         second: list[tuple] = []
         for zeta in study.designs:
             joint = [r for job, rs in results.items() if job[0] == "joint" and job[1] == zeta for r in rs]
-            worst = sorted(range(len(joint)), key=lambda i: -joint[i]["pole_real"])[:WORST_STARTS]
+            worst = sorted(range(len(joint)), key=lambda i: -badness(joint[i]))[:WORST_STARTS]
             for i in worst:
                 u = [(joint[i]["changes"][k] - lo) / (hi - lo) for k, (lo, hi) in ranges.items()]
                 second.append(("worst", zeta, tuple(u)))
@@ -386,7 +415,8 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
 
 def _confirm_duration(found: dict[str, Any], within_s: float) -> float:
     """Long enough for the crossing pole's growth or decay to show: four of its time constants at either side."""
-    rates = [abs(found[w]["pole_real"]) for w in ("at_bound", "beyond") if found.get(w)]
+    rates = [abs(badness(found[w])) for w in ("at_bound", "beyond") if found.get(w)]
+    rates = [r for r in rates if math.isfinite(r)]
     slowest = min(rates) if rates else 0.0
     return float(min(max(within_s, 4.0 / slowest if slowest > 0 else within_s), 120.0))
 
@@ -394,6 +424,9 @@ def _confirm_duration(found: dict[str, Any], within_s: float) -> float:
 def _run_jobs(engine, text: str, jobs: list[tuple], progress: ProgressReport, start: float,
               stop: float) -> dict[tuple, Any]:
     def failed(job: tuple, reason: str) -> tuple[tuple, Any]:
+        if job[0] == "joint":
+            return job, [{"error": reason, "stable": False, "removed": False, "growth_real": None}
+                         for _ in job[2]]
         return job, {"error": reason}
 
     results: dict[tuple, Any] = {}
@@ -405,7 +438,8 @@ def _run_jobs(engine, text: str, jobs: list[tuple], progress: ProgressReport, st
 
 def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) -> dict[str, Any]:
     design = study.design(zeta)
-    nominal = verdict(design, {}, study.within_s)
+    with one_blas_thread():
+        nominal = verdict(design, {}, study.within_s)
     bounds: dict[str, Any] = {}
     confirmations = []
     for key, (lo, hi) in ranges.items():
@@ -424,16 +458,16 @@ def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) ->
                                                                                                        study.within_s)))
                 outside = results.get(("confirm", zeta, key, float(stable["outside"]),
                                        _confirm_duration(stable, study.within_s)))
-                confirmations.append({"key": key, "side": side, "inside": inside, "outside": outside,
-                                      "confirmed": bool(inside and outside and inside.get("decays")
-                                                        and not outside.get("decays"))})
+                mechanism = (stable.get("beyond") or {}).get("orbit", "steady")
+                confirmations.append({"key": key, "side": side, "mechanism": mechanism, "inside": inside,
+                                      "outside": outside, "confirmed": confirmed(mechanism, inside, outside)})
         limits = [entry["low_limited_by"], entry["high_limited_by"]]
         entry["limited_by"] = "; ".join(f"{s}: {m}" for s, m in zip(("low", "high"), limits) if m != "range") \
             or "range"
         bounds[key] = entry
     joint = [r for job, rs in results.items() if job[0] == "joint" and job[1] == zeta for r in rs]
     worst = [r for job, r in results.items() if job[0] == "worst" and job[1] == zeta]
-    worst_case = max(worst + joint, key=lambda r: r.get("pole_real", -math.inf)) if worst or joint else None
+    worst_case = max(worst + joint, key=badness) if worst or joint else None
     return {"zeta": float(zeta), "phases_deg": list(design.operation.imc_phases or []), "nominal": nominal.to_dict(),
             "bounds": bounds, "samples": len(joint),
             "fraction_unstable": sum(not r["stable"] for r in joint) / max(1, len(joint)),

@@ -29,7 +29,7 @@ from typing import Any, Literal
 import numpy as np
 
 from moldosc.config import PlantConfig, parse_override
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, plain_number
 from moldosc.fields import Quantity
 from moldosc.units import to_si
 
@@ -94,7 +94,11 @@ def nominal_value(plant: PlantConfig, info: KeyInfo) -> float:
 
 def _number(text: str, info: KeyInfo, whole: str) -> float:
     try:
-        return to_si(text.strip(), info.unit) if re.search(r"[A-Za-zµμ]", text) else float(text)
+        return plain_number(text.strip())
+    except ValueError:
+        pass  # not a bare number: a number with its unit
+    try:
+        return to_si(text.strip(), info.unit)
     except ValueError as exc:
         raise ConfigError(f"{info.key}={whole}: {text.strip()!r}: {exc}", key="key") from None
 
@@ -305,7 +309,14 @@ class ParameterSpace:
 
 def space_of(plant: PlantConfig, grids: Sequence[str] = (), samples_of: Sequence[str] = (), samples: int = 0,
              method: str = "sobol", seed: int = 0) -> ParameterSpace:
-    """A :class:`ParameterSpace` from the command line's forms, relative ones around ``plant``."""
+    """A :class:`ParameterSpace` from the command line's forms.
+
+    Relative forms (``±10%``, ``x0.5``) are relative to the nominal plant as it runs: with its mold mass matched
+    where the configuration asks for it (``operation.match_resonance``), as the sweep matches it.
+    """
+    from moldosc.prepare import match_resonance
+
+    plant = match_resonance(plant)[0]
     if grids and samples_of:
         raise ConfigError("--grid and --sample together: a sweep is a grid or a sample, not both", key="grid")
     if samples_of and not samples:

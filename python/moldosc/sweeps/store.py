@@ -41,7 +41,7 @@ def schema_of(spec: SweepSpec):
     for name, unit in spec.columns:
         if name in ("sample", "seed") or name in integer_keys:
             kind = pa.int64()
-        elif name in ("status", "error"):
+        elif name in ("status", "error", "orbit_error"):
             kind = pa.string()
         elif name == "stable":
             kind = pa.bool_()

@@ -23,7 +23,7 @@ from moldosc.errors import ConfigError
 from moldosc.prepare import prepare
 from moldosc.progress import ProgressReport, silent
 from moldosc.sweeps.cluster import batch_size, open_engine
-from moldosc.sweeps.evaluate import METRICS, STATUSES, SweepSpec, empty_row, evaluate, evaluate_batch, plant_at
+from moldosc.sweeps.evaluate import METRICS, STATUSES, SweepSpec, empty_row, evaluate_batch, plant_at
 from moldosc.sweeps.space import ParameterSpace
 from moldosc.sweeps.store import SweepStore
 
@@ -135,17 +135,18 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
     if resume and out is None:
         raise ConfigError("resume needs out, the file of the interrupted sweep", key="resume")
     store = SweepStore(out, spec) if out is not None else None
-    done = store.open(resume) if store is not None else set()
-    todo = [i for i in range(len(points)) if i not in done]
     rows: list[dict[str, Any]] = []
     keep = rows.extend if store is None else store.write
     with open_engine(scheduler, workers) as engine:
+        # The parts folder once the engine is there: an unreachable cluster leaves nothing behind.
+        done = store.open(resume) if store is not None else set()
+        todo = [i for i in range(len(points)) if i not in done]
         if todo:
             progress(len(done) / len(points), f"{len(done)}/{len(points)} samples ({engine.description}"
                      + (f", dashboard {engine.dashboard}" if engine.dashboard else "") + ")")
             # The first sample here: it times the batches (and a broken plant fails at once, not on every worker).
             clock = time.perf_counter()
-            first = evaluate(spec, todo[0], points[todo[0]])
+            first, = evaluate_batch(spec.to_json(), [(todo[0], tuple(float(v) for v in points[todo[0]]))])
             per_sample = time.perf_counter() - clock
             keep([first])
             rest = todo[1:]
