@@ -163,7 +163,7 @@ def test_resume_refuses_another_sweep_and_nothing_to_resume(tmp_path):
 
 
 @pytest.mark.parametrize("grid, expected", [
-    (["beam.mold_mass=-200:2000:3"], "beam.mold_mass = -200 .*outside"),
+    (["beam.mold_mass=-200:2000:3"], "beam.mold_mass = -200 .an end of the range.*outside"),
     (["beam.nothing=1:2:3"], "no key 'nothing'"),
 ])
 def test_bad_spaces_are_refused_before_any_work(tmp_path, grid, expected):

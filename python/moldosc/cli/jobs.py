@@ -51,6 +51,19 @@ def _soak_seconds(text: str) -> float:
 def cmd_bench(args) -> None:
     from moldosc.benchmarks import run_bench
 
+    if args.sweep:
+        from moldosc.benchmarks.sweep import run_sweep_bench, sweep_bench_table
+
+        ignored = [flag for flag, given in (("--repeat", args.repeat is not None), ("--fmu", args.fmu),
+                                            ("--soak", args.soak is not None), ("--analyses", args.analyses))
+                   if given]
+        if ignored:
+            raise ConfigError(f"--sweep with {' and '.join(ignored)}: the sweep's table measures each row once; "
+                              "those options set the other tables")
+        with terminal_progress("bench --sweep", quiet=args.json) as progress:
+            sweep_rows = run_sweep_bench(quick=args.quick, progress=progress)
+        print_json([r.to_dict() for r in sweep_rows]) if args.json else print(sweep_bench_table(sweep_rows))
+        return
     if args.analyses:
         from moldosc.benchmarks.analyses import analysis_table, run_analyses
 
@@ -145,6 +158,9 @@ def register(sub) -> None:
     p.add_argument("--analyses", action="store_true",
                    help="instead: wall time of reproduce, the discretization table, modes and condition, each beside "
                         "the same analysis by dense LAPACK (--quick: the testbed, n = 20, 35, 100, 300)")
+    p.add_argument("--sweep", action="store_true",
+                   help="instead: the cost of a sweep's samples, the local cluster's scaling and the testbed's "
+                        "robustness study (--quick: fewer samples, one ζ)")
     p.add_argument("--soak", type=_soak_seconds, metavar="SECONDS",
                    help=f"instead: serve the testbed at 1 kHz under a UDP P controller for SECONDS ({MIN_SOAK_S:g} … "
                         f"{MAX_SOAK_S:g}) and count its silences per watchdog time")

@@ -26,11 +26,13 @@ import numpy as np
 from moldosc.analysis.harmonics import harmonic_analysis
 from moldosc.config import PlantConfig
 from moldosc.engine import build_spec, run
-from moldosc.errors import SimulationDiverged
+from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.sweeps.evaluate import SATURATED, loop_poles, plant_at
 
-__all__ = ["confirm", "confirmed", "growth_rate", "steady_lag"]
+__all__ = ["check_harmonic_filters", "confirm", "confirmed", "growth_rate", "harmonic_ratio", "steady_lag"]
 
+#: The harmonic counts as removed at this many times below P control's (moldosc.sweeps.robustness's rule).
+REMOVAL_FACTOR = 10.0
 #: The share of the run, from its end, whose periods the slope is fitted to (the start-up transient is left out).
 LATER_PART = 0.6
 #: Below this RMS [m] (numerical residue of a periodic motion) a period's departure says nothing.
@@ -86,46 +88,70 @@ def _mold_harmonics(plant: PlantConfig, controller: str, duration_s: float) -> d
     f0 = plant.operation.reference_frequency
     amplitude = {}
     for f in plant.operation.filter_frequencies:
-        order = f / f0
-        if abs(order - round(order)) < 1e-9 and round(order) >= 1:
-            fit = harmonic_analysis(s["time"], s["mold"], f0, periods=10, orders=[int(round(order))])
-            amplitude[f] = fit.harmonics[0].amplitude
+        order = round(f / f0)
+        fit = harmonic_analysis(s["time"], s["mold"], f0, periods=10, orders=[order])
+        amplitude[f] = fit.harmonics[0].amplitude
     return {"signals": s, "amplitude": amplitude}
 
 
+def check_harmonic_filters(plant: PlantConfig) -> None:
+    """The removal is judged at the filters' harmonics of the reference: every filter must sit on one."""
+    f0 = plant.operation.reference_frequency
+    for f in plant.operation.filter_frequencies:
+        if abs(f / f0 - round(f / f0)) > 1e-6 or round(f / f0) < 1:
+            raise ConfigError(f"operation.imc_frequencies: {f:g} Hz is not a harmonic of the reference "
+                              f"{f0:g} Hz; the removal a robustness study judges is at the reference's harmonics",
+                              key="operation.imc_frequencies")
+
+
+def harmonic_ratio(plant: PlantConfig, duration_s: float) -> tuple[float | None, str | None, dict[str, Any] | None]:
+    """The mold's largest amplitude at a filter frequency after ``duration_s`` (the last 10 periods) with the
+    filters, over the same under P control: ``(ratio, why none, the filtered run's signals)``."""
+    try:
+        with_filters = _mold_harmonics(plant, "imc", duration_s)
+    except SimulationDiverged as exc:
+        return None, f"with the filters: {exc}", None
+    try:
+        p_only = _mold_harmonics(plant, "p", duration_s)["amplitude"]
+    except SimulationDiverged as exc:
+        return None, f"under P control: {exc}", with_filters["signals"]
+    ratio = max((with_filters["amplitude"][f] / p_only[f] for f in p_only if p_only[f] > 0), default=None)
+    return ratio, None if ratio is not None else "no harmonic under P control to compare", with_filters["signals"]
+
+
 def confirm(design: PlantConfig, changes: dict[str, float], duration_s: float) -> dict[str, Any]:
-    """The nonlinear check of ``design``'s fixed filters on the plant with ``changes`` (see the module)."""
+    """The nonlinear check of ``design``'s fixed filters on the plant with ``changes`` (see the module), with runs
+    of ``duration_s``."""
     plant = plant_at(design, changes)
     found = loop_poles(plant, "imc")
     pole = complex(found.poles[0])
     out: dict[str, Any] = {"changes": changes, "duration_s": duration_s, "pole_real": float(pole.real),
                            "pole_hz": abs(pole.imag) / (2 * math.pi), "orbit": found.orbit,
                            "growth_real": None if found.orbit != "steady" else float(pole.real)}
-    try:
-        with_filters = _mold_harmonics(plant, "imc", duration_s)
-    except SimulationDiverged as exc:
-        out.update(diverged=str(exc), measured_rate=None, saturated=None, harmonic_ratio=None)
+    ratio, why, signals = harmonic_ratio(plant, duration_s)
+    if signals is None:
+        out.update(diverged=why, measured_rate=None, saturated=None, harmonic_ratio=None)
         return out
-    s = with_filters["signals"]
-    late = s["time"] >= (1 - SATURATION_PART) * duration_s
-    rate = growth_rate(s["time"], s["piston"], plant.operation.reference_frequency)
-    try:
-        p_only = _mold_harmonics(plant, "p", duration_s)["amplitude"]
-        ratio = max((with_filters["amplitude"][f] / p_only[f] for f in p_only if p_only[f] > 0), default=None)
-    except SimulationDiverged:
-        ratio = None
+    late = signals["time"] >= (1 - SATURATION_PART) * duration_s
+    rate = growth_rate(signals["time"], signals["piston"], plant.operation.reference_frequency)
     out.update(diverged=None, measured_rate=rate if math.isfinite(rate) else None,
-               saturated=bool(np.abs(s["spool"][late]).max() >= SATURATED * plant.servo.spool_limit),
+               saturated=bool(np.abs(signals["spool"][late]).max() >= SATURATED * plant.servo.spool_limit),
                harmonic_ratio=ratio)
     return out
 
 
 def confirmed(mechanism: str, inside: dict[str, Any] | None, outside: dict[str, Any] | None) -> bool:
-    """Whether the runs at both sides of a bound show what the linearisation said limits it: the spool saturating
-    outside and not inside, or (a pole crossing, or the loop leaving the stroke) the departure from periodic
-    motion decaying inside and growing outside."""
+    """Whether the runs at both sides of a bound show what the linearisation said limits it: the harmonic 10×
+    below P control inside and not outside (a removal bound), the spool saturating outside and not inside, or
+    (a pole crossing, or the loop leaving the stroke) the departure from periodic motion decaying inside and
+    growing outside."""
     if not inside or not outside or inside.get("diverged"):
         return False
+    if mechanism == "removed":
+        removed = inside["harmonic_ratio"] is not None and inside["harmonic_ratio"] <= 1 / REMOVAL_FACTOR
+        kept = bool(outside.get("diverged") or outside.get("saturated")) or (
+            outside["harmonic_ratio"] is not None and outside["harmonic_ratio"] > 1 / REMOVAL_FACTOR)
+        return removed and kept
     if mechanism == "saturated":
         return not inside["saturated"] and bool(outside.get("diverged") or outside["saturated"])
     decays = inside["measured_rate"] is None or inside["measured_rate"] < 0  # None: no departure above rounding

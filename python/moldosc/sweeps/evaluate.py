@@ -34,7 +34,7 @@ from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.sweeps.space import ParameterSpace
 from moldosc.tables import CONTROLLER_KINDS
 
-__all__ = ["METRICS", "STATUSES", "LoopPoles", "SweepSpec", "evaluate", "evaluate_batch", "loop_poles", "p_loop_of",
+__all__ = ["METRICS", "STATUSES", "LoopPoles", "SweepSpec", "check_values", "evaluate", "evaluate_batch", "loop_poles", "p_loop_of",
            "plant_at"]
 
 #: What a sample's ``status`` may be.
@@ -163,6 +163,16 @@ def plant_at(nominal: PlantConfig, changes: dict[str, float]) -> PlantConfig:
     return validate_plant(data, f"{nominal.name} at the sample")
 
 
+def check_values(nominal: PlantConfig, key: str, values) -> None:
+    """``key`` at each of ``values`` alone is a valid plant (else a :class:`ConfigError` naming the key and the
+    value): a range that makes a parameter non-physical is refused before any work."""
+    for value in values:
+        try:
+            plant_at(nominal, {key: float(value)})
+        except ConfigError as exc:
+            raise ConfigError(f"{key} = {value:g} (an end of the range): {exc}", key=key) from None
+
+
 def p_loop_of(plant: PlantConfig) -> PlantConfig:
     """The plant under P control alone (the loop the filters are designed on)."""
     return plant.with_section("operation", controller="p", imc_phases=None, imc_fundamental=False)
@@ -186,7 +196,7 @@ class LoopPoles:
     @property
     def stable(self) -> bool:
         """The loop that runs is stable (the P loop beneath it may not be: the filters can hold it)."""
-        return self.orbit == "steady" and self.poles[0].real < 0
+        return bool(self.orbit == "steady" and self.poles[0].real < 0)
 
 
 def loop_poles(plant: PlantConfig, controller: str) -> LoopPoles:

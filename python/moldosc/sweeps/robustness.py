@@ -3,20 +3,29 @@
 The filters are designed once, at the design plant (nominal, as the sources
 do, or another point given), and held fixed (frequencies following the
 reference, phases, ζ) while the plant varies. At a varied plant the loop is
-judged by its exact closed-loop poles (the loop linearised on its orbit):
+judged twice:
 
-* **stable**: every pole in the left half plane;
-* **removed**: stable, and the slowest pole brings the harmonic 10× down
-  (``t₁₀ = ln 10 / −Re p``) within ``within`` seconds: a filter whose pole
-  sits at the axis removes nothing in the time a caster gives it.
+* **stable**: by its exact closed-loop poles, the loop linearised on the orbit
+  of the loop that runs (with its filters): every pole in the left half plane,
+  and a steady oscillation to linearise on (not one that leaves the stroke or
+  saturates the spool every period);
+* **removed**: stable, and, by two nonlinear runs of ``within`` seconds (the
+  time a caster gives it: by default the length ``simulate`` runs the nominal
+  plant), the mold's harmonic at each filter frequency over the last 10
+  periods at least 10× below what P control alone leaves there. The slowest
+  pole's ``t₁₀ = ln 10 / −Re p`` says why it is not (measured: at
+  ``t₁₀ = within / 1.5`` the runs still found the harmonic only 7.7× down, the
+  filter's mode starting above P control's level: the poles alone are not the
+  criterion).
 
 For each varied quantity alone, the band around nominal where both hold is
 found by a scan and bisection to 0.1 % of its range, with what limits it
-(which pole crosses, near what); jointly, over samples of the whole box, the
-fraction that fails and the worst case (a bounded search from the worst
-samples); and all of it for each ζ asked. Each bound limited by a pole is
-confirmed by nonlinear simulations just inside and just outside it
-(:func:`confirm`). The work runs as Dask tasks (:mod:`moldosc.sweeps.cluster`).
+(which pole crosses, near what; or what the runs found); jointly, over samples
+of the whole box, the fraction that fails and the worst case (a bounded search
+from the worst samples); and all of it for each ζ asked. Each stability bound
+is confirmed by nonlinear runs on both sides of it (:mod:`moldosc.sweeps.confirm`);
+a removal bound is the runs' own verdict. The work runs as Dask tasks
+(:mod:`moldosc.sweeps.cluster`).
 """
 
 from __future__ import annotations
@@ -39,19 +48,25 @@ from moldosc.errors import ConfigError
 from moldosc.prepare import match_resonance
 from moldosc.progress import ProgressReport, silent
 from moldosc.sweeps.cluster import open_engine
-from moldosc.sweeps.confirm import confirm, confirmed
-from moldosc.sweeps.evaluate import LoopPoles, loop_poles, one_blas_thread, plant_at
+from moldosc.sweeps.confirm import REMOVAL_FACTOR, check_harmonic_filters, confirm, confirmed, harmonic_ratio
+from moldosc.sweeps.evaluate import LoopPoles, check_values, loop_poles, one_blas_thread, plant_at
 from moldosc.sweeps.space import Distribution, ParameterSpace, key_info, nominal_value, parse_range, parse_value
 
 __all__ = ["RobustnessResult", "Verdict", "robustness", "verdict"]
 
-#: The harmonic counts as removed once it is this many times below where it started (P control's level).
-REMOVAL_FACTOR = 10.0
 #: Bisection stops at this share of a quantity's range.
 TOLERANCE = 1e-3
 #: Evenly spaced points between nominal and a range's end, checked before the bisection: a band that closes
 #: and opens again along the way is not mistaken for one that holds up to the end.
 SCAN_POINTS = 8
+#: The nonlinear runs that confirm a stability bound stand where the linearised growth rate is at least this
+#: [1/s] (8× in amplitude over 40 s), found in steps of CONFIRM_STEP of the range, at most CONFIRM_STEPS of them.
+DECISIVE_RATE = 0.05
+CONFIRM_STEP = 0.005
+CONFIRM_STEPS = 10
+#: The confirming runs last this many time constants 1/|growth| at the rates they stand at, within bounds [s].
+CONFIRM_TIME_CONSTANTS = 5.0
+CONFIRM_MAX_S = 120.0
 #: Samples of the joint study by default, and starts of the worst-case search.
 DEFAULT_SAMPLES = 256
 WORST_STARTS = 3
@@ -74,6 +89,10 @@ class Verdict:
     loop: LoopPoles
     resonance_hz: float
     within_s: float
+    #: The mold's harmonic with the filters over under P control after ``within_s`` (None: not simulated, or no
+    #: run to measure it in: ``run_error`` says why).
+    ratio: float | None = None
+    run_error: str | None = None
 
     @property
     def pole(self) -> complex:
@@ -91,7 +110,8 @@ class Verdict:
 
     @property
     def removed(self) -> bool:
-        return self.t10_s <= self.within_s
+        """Stable, and the harmonic :data:`REMOVAL_FACTOR` × below P control's after ``within_s`` (simulated)."""
+        return self.stable and self.ratio is not None and self.ratio <= 1 / REMOVAL_FACTOR
 
     @property
     def growth(self) -> float:
@@ -103,14 +123,20 @@ class Verdict:
                 "p_pole_real": float(self.loop.p_poles[0].real), "orbit": self.loop.orbit,
                 "orbit_error": self.loop.orbit_error,
                 "stable": self.stable, "t10_s": self.t10_s if math.isfinite(self.t10_s) else None,
-                "removed": self.removed, "resonance_hz": self.resonance_hz,
+                "removed": self.removed, "harmonic_ratio": self.ratio, "run_error": self.run_error,
+                "resonance_hz": self.resonance_hz,
                 "growth_real": self.growth if math.isfinite(self.growth) else None}
 
 
-def verdict(design: PlantConfig, changes: dict[str, float], within_s: float) -> Verdict:
-    """The design's filters (held fixed) on ``design``'s plant with ``changes``."""
+def verdict(design: PlantConfig, changes: dict[str, float], within_s: float, simulate: bool = True) -> Verdict:
+    """The design's filters (held fixed) on ``design``'s plant with ``changes``: the linearised loop, and with
+    ``simulate`` the harmonic's removal by nonlinear runs (with the filters and under P control)."""
     plant = plant_at(design, changes)
-    return Verdict(loop_poles(plant, "imc"), _resonance(plant), within_s)
+    loop = loop_poles(plant, "imc")
+    ratio = why = None
+    if simulate and loop.stable:
+        ratio, why, _ = harmonic_ratio(plant, within_s)
+    return Verdict(loop, _resonance(plant), within_s, ratio, why)
 
 
 def _resonance(plant: PlantConfig) -> float:
@@ -157,7 +183,7 @@ def _side(study: Study, zeta: str, key: str, side: str, criterion: str) -> dict[
 
     def judge(x: float) -> Verdict | None:
         try:
-            return verdict(design, {key: x}, study.within_s)
+            return verdict(design, {key: x}, study.within_s, simulate=criterion == "removed")
         except ConfigError:
             return None  # not a plant (the rules of the configuration): a bound as well
 
@@ -188,9 +214,42 @@ def _side(study: Study, zeta: str, key: str, side: str, criterion: str) -> dict[
         else:
             bad, bad_v = mid, v
     assert good_v is not None
-    return {"bound": good, "outside": bad, "limited_by": _mechanism(bad_v, design, criterion),
-            "evaluations": evaluations, "at_bound": good_v.to_dict(),
-            "beyond": bad_v.to_dict() if bad_v is not None else None}
+    out = {"bound": good, "outside": bad, "limited_by": _mechanism(bad_v, design, criterion),
+           "evaluations": evaluations, "at_bound": good_v.to_dict(),
+           "beyond": bad_v.to_dict() if bad_v is not None else None}
+    direction = 1.0 if end > nominal else -1.0
+    within = study.within_s
+    if criterion == "removed":
+        # Simulated already, on both sides of the bound: those runs are its confirmation.
+        return out
+    inside, outside = (lambda v: v.growth <= -DECISIVE_RATE), (lambda v: v.growth >= DECISIVE_RATE)
+    points = [_decisive(judge, good, good_v, -direction, width, inside, nominal),
+              _decisive(judge, bad, bad_v, direction, width, outside, end)]
+    out["confirm_at"] = [[x, _confirm_duration(v, within)] for x, v in points]
+    return out
+
+
+def _decisive(judge, x: float, v: Verdict | None, direction: float, width: float, enough,
+              limit: float) -> tuple[float, Verdict | None]:
+    """From ``x``, steps of :data:`CONFIRM_STEP` of the range towards ``direction`` (at most
+    :data:`CONFIRM_STEPS`, never past ``limit``) until the verdict there is decisive (``enough``): a bound's own
+    neighbours grow or decay at ±0.001 1/s, which no run of minutes tells apart from zero."""
+    for _ in range(CONFIRM_STEPS):
+        if v is None or v.loop.orbit != "steady" or enough(v):
+            return x, v
+        step = x + direction * CONFIRM_STEP * width
+        if (step - limit) * direction > 0:
+            return x, v
+        x, v = step, judge(step)
+    return x, v
+
+
+def _confirm_duration(v: Verdict | None, within_s: float) -> float:
+    """Runs over :data:`CONFIRM_TIME_CONSTANTS` of the growth rate where they stand (within ``within_s`` …
+    :data:`CONFIRM_MAX_S`)."""
+    if v is None or not math.isfinite(v.growth) or v.growth == 0:
+        return within_s
+    return float(min(max(within_s, CONFIRM_TIME_CONSTANTS / abs(v.growth)), CONFIRM_MAX_S))
 
 
 def _mechanism(v: Verdict | None, design: PlantConfig, criterion: str) -> str:
@@ -204,7 +263,10 @@ def _mechanism(v: Verdict | None, design: PlantConfig, criterion: str) -> str:
     near = _nearest_feature(f, design, v.resonance_hz)
     if not v.stable:
         return f"the pole at {f:.3g} Hz{near} crosses into the right half plane (Re p = {pole.real:+.3g} 1/s)"
-    return f"the pole at {f:.3g} Hz{near} decays too slowly (t10 = {v.t10_s:.3g} s > {v.within_s:.3g} s)"
+    if v.ratio is None:
+        return f"no run to judge the removal by ({v.run_error})"
+    return (f"the harmonic is only {1 / v.ratio:.3g}× below P control after {v.within_s:.3g} s: the slowest pole, "
+            f"at {f:.3g} Hz{near}, decays at {pole.real:+.3g} 1/s (t10 = {v.t10_s:.3g} s)")
 
 
 def _nearest_feature(f: float, design: PlantConfig, resonance_hz: float) -> str:
@@ -274,8 +336,8 @@ def _study_piece(study: Study, job: tuple) -> Any:
     if kind == "worst":
         return _worst(study, zeta, rest[0])
     if kind == "confirm":
-        key, value, duration = rest
-        return confirm(study.design(zeta), {key: value}, duration)
+        key, value, duration_s = rest
+        return confirm(study.design(zeta), {key: value}, duration_s)
     raise ValueError(f"unknown job {kind!r}")
 
 
@@ -345,6 +407,7 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
     clock = time.perf_counter()
     plant, _ = match_resonance(plant)
     plant = plant.with_section("operation", match_resonance=None, controller="imc", imc_phases=None)
+    check_harmonic_filters(plant)
     ranges: dict[str, tuple[float, float]] = {}
     nominal: dict[str, float] = {}
     for text in vary:
@@ -360,6 +423,7 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
         if not low <= nominal[key] <= high:
             raise ConfigError(f"--vary {text}: the range {low:g} … {high:g} must hold the nominal {nominal[key]:g}",
                               key="vary")
+        check_values(plant, key, (low, high))
         ranges[key] = (low, high)
     if not ranges:
         raise ConfigError("give at least one --vary KEY=RANGE", key="vary")
@@ -400,10 +464,8 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
             for key in ranges:
                 for side in ("low", "high"):
                     found = results[("side", zeta, key, side, "stable")]
-                    if found.get("outside") is None:
-                        continue
-                    for where in (found["bound"], found["outside"]):
-                        second.append(("confirm", zeta, key, float(where), _confirm_duration(found, within_s)))
+                    for where, duration in found.get("confirm_at", ()):
+                        second.append(("confirm", zeta, key, float(where), float(duration)))
         results.update(_run_jobs(engine, text, second, progress, 0.7, 1.0))
         description = engine.description
     by_zeta = [_zeta_summary(study, zeta, results, ranges) for zeta in study.designs]
@@ -411,14 +473,6 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
     by_zeta.sort(key=lambda entry: zetas.index(float(entry["zeta"])) if float(entry["zeta"]) in zetas else 0)
     return RobustnessResult(plant.name, list(ranges), ranges, nominal, within_s, samples, by_zeta, description,
                             time.perf_counter() - clock)
-
-
-def _confirm_duration(found: dict[str, Any], within_s: float) -> float:
-    """Long enough for the crossing pole's growth or decay to show: four of its time constants at either side."""
-    rates = [abs(badness(found[w])) for w in ("at_bound", "beyond") if found.get(w)]
-    rates = [r for r in rates if math.isfinite(r)]
-    slowest = min(rates) if rates else 0.0
-    return float(min(max(within_s, 4.0 / slowest if slowest > 0 else within_s), 120.0))
 
 
 def _run_jobs(engine, text: str, jobs: list[tuple], progress: ProgressReport, start: float,
@@ -453,11 +507,9 @@ def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) ->
             entry[f"stable_{side}_limited_by"] = stable.get("limited_by", stable.get("error"))
             at = removed.get("at_bound") or {}
             entry[f"resonance_hz_{side}"] = at.get("resonance_hz")
-            if stable.get("outside") is not None:
-                inside = results.get(("confirm", zeta, key, float(stable["bound"]), _confirm_duration(stable,
-                                                                                                       study.within_s)))
-                outside = results.get(("confirm", zeta, key, float(stable["outside"]),
-                                       _confirm_duration(stable, study.within_s)))
+            if stable.get("confirm_at"):
+                inside, outside = (results.get(("confirm", zeta, key, float(x), float(d)))
+                                   for x, d in stable["confirm_at"])
                 mechanism = (stable.get("beyond") or {}).get("orbit", "steady")
                 confirmations.append({"key": key, "side": side, "mechanism": mechanism, "inside": inside,
                                       "outside": outside, "confirmed": confirmed(mechanism, inside, outside)})

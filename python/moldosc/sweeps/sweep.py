@@ -23,7 +23,7 @@ from moldosc.errors import ConfigError
 from moldosc.prepare import prepare
 from moldosc.progress import ProgressReport, silent
 from moldosc.sweeps.cluster import batch_size, open_engine
-from moldosc.sweeps.evaluate import METRICS, STATUSES, SweepSpec, empty_row, evaluate_batch, plant_at
+from moldosc.sweeps.evaluate import METRICS, STATUSES, SweepSpec, check_values, empty_row, evaluate_batch
 from moldosc.sweeps.space import ParameterSpace
 from moldosc.sweeps.store import SweepStore
 
@@ -50,6 +50,8 @@ class SweepResult:
         Wall time of this call [s].
     engine
         Where it ran.
+    engine_start_s
+        Of ``wall_s``, the time it took to start the engine (a local cluster's processes) or reach it [s].
     """
 
     spec: SweepSpec
@@ -58,6 +60,7 @@ class SweepResult:
     computed: int
     wall_s: float
     engine: str
+    engine_start_s: float = 0.0
 
     def frame(self):
         """The table as a pandas DataFrame."""
@@ -72,7 +75,8 @@ class SweepResult:
         return {"samples": len(self.table), "computed": self.computed, "status": self.counts,
                 "keys": self.spec.space.keys, "metrics": list(self.spec.metrics), "design": self.spec.design,
                 "controller": self.spec.controller, "duration_s": self.spec.duration_s,
-                "out": str(self.path) if self.path else None, "wall_s": self.wall_s, "engine": self.engine}
+                "out": str(self.path) if self.path else None, "wall_s": self.wall_s, "engine": self.engine,
+                "engine_start_s": self.engine_start_s}
 
 
 def nominal_spec(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] = DEFAULT_METRICS,
@@ -90,11 +94,7 @@ def check_space(spec: SweepSpec, points: np.ndarray) -> None:
     """Every key at the lowest and the highest value the sweep gives it is a valid plant: a range that makes a
     parameter non-physical is refused before any work, naming the key and the value."""
     for j, key in enumerate(spec.space.keys):
-        for value in (points[:, j].min(), points[:, j].max()):
-            try:
-                plant_at(spec.nominal, {key: float(value)})
-            except ConfigError as exc:
-                raise ConfigError(f"{key} = {value:g} (an end of the sweep's range): {exc}", key=key) from None
+        check_values(spec.nominal, key, (points[:, j].min(), points[:, j].max()))
 
 
 def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] = DEFAULT_METRICS,
@@ -137,7 +137,9 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
     store = SweepStore(out, spec) if out is not None else None
     rows: list[dict[str, Any]] = []
     keep = rows.extend if store is None else store.write
+    clock = time.perf_counter()
     with open_engine(scheduler, workers) as engine:
+        engine_start_s = time.perf_counter() - clock
         # The parts folder once the engine is there: an unreachable cluster leaves nothing behind.
         done = store.open(resume) if store is not None else set()
         todo = [i for i in range(len(points)) if i not in done]
@@ -169,7 +171,7 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
         rows.sort(key=lambda r: r["sample"])
         table = pa.Table.from_pylist(rows, schema=schema_of(spec))
     return SweepResult(spec, table, Path(out) if out is not None else None, len(todo),
-                       time.perf_counter() - start, description)
+                       time.perf_counter() - start, description, engine_start_s)
 
 
 def _failed_rows(spec: SweepSpec):
