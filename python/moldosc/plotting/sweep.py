@@ -109,7 +109,7 @@ def bands_plot(by_zeta: Sequence[Mapping[str, Any]], nominal: Mapping[str, float
     fig, ax = plt.subplots(figsize=(9, 0.9 + 0.45 * len(keys) * max(1, len(zetas))), constrained_layout=True)
     colours = plt.get_cmap("viridis")(np.linspace(0.15, 0.85, max(1, len(zetas))))
     labels, positions = [], []
-    row = 0
+    row = 0.0
     for key in keys:
         rel = lambda v, key=key: 100.0 * (v / nominal[key] - 1.0) if v is not None else math.nan  # noqa: E731
         lo, hi = ranges[key]

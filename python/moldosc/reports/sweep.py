@@ -49,7 +49,8 @@ def sweep_report(result: SweepResult, out: str | Path) -> Report:
     text = [f"# Sweep of {result.spec.preset}", "",
             f"{len(result.table)} samples of {', '.join(space.keys)} "
             f"({'grid' if space.is_grid else f'{space.samples} {space.method} samples, seed {space.seed}'}), "
-            f"controller {result.spec.controller}, filters designed {'at nominal' if result.spec.design == 'nominal' else 'per sample'}, "
+            f"controller {result.spec.controller}, filters designed "
+            f"{'at nominal' if result.spec.design == 'nominal' else 'per sample'}, "
             f"{result.spec.duration_s:.3g} s per run. Table: `{result.path}`.", "",
             table(["status", "samples"], rows), ""]
     for name, caption in figures:

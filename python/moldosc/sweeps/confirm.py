@@ -89,7 +89,7 @@ def _mold_harmonics(plant: PlantConfig, controller: str, duration_s: float) -> d
     amplitude = {}
     for f in plant.operation.filter_frequencies:
         order = round(f / f0)
-        fit = harmonic_analysis(s["time"], s["mold"], f0, periods=10, orders=[order])
+        fit = harmonic_analysis(s["time"], s["mold"], f0, periods=10, orders=(order,))
         amplitude[f] = fit.harmonics[0].amplitude
     return {"signals": s, "amplitude": amplitude}
 

@@ -34,8 +34,8 @@ from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.sweeps.space import ParameterSpace
 from moldosc.tables import CONTROLLER_KINDS
 
-__all__ = ["METRICS", "STATUSES", "LoopPoles", "SweepSpec", "check_values", "evaluate", "evaluate_batch", "loop_poles", "p_loop_of",
-           "plant_at"]
+__all__ = ["METRICS", "STATUSES", "LoopPoles", "SweepSpec", "check_values", "evaluate", "evaluate_batch", "loop_poles",
+           "p_loop_of", "plant_at"]
 
 #: What a sample's ``status`` may be.
 STATUSES = ("ok", "diverged", "refused", "invalid", "failed")
@@ -48,8 +48,8 @@ METRICS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
             "total harmonic distortion of the piston and mold velocity"),
     "strip": ((("negative_strip_s", "s"), ("negative_strip_ratio", "1")),
               "the mold's negative strip time t_N and its share of the period"),
-    "poles": ((("pole_max_real", "1/s"), ("pole_max_hz", "Hz"), ("p_pole_max_real", "1/s"), ("stable", "bool"), ("orbit_error", ""),
-               ("poles_real", "1/s"), ("poles_imag", "1/s")),
+    "poles": ((("pole_max_real", "1/s"), ("pole_max_hz", "Hz"), ("p_pole_max_real", "1/s"), ("stable", "bool"),
+               ("orbit_error", ""), ("poles_real", "1/s"), ("poles_imag", "1/s")),
               "the exact closed-loop poles of the loop linearised on its orbit (the largest real part is the "
               "stability margin), and the P loop's alone"),
     "resonance": ((("resonance_hz", "Hz"),), "the beam's resonance (piston → mold peak) of the sample's plant"),

@@ -203,6 +203,7 @@ def _side(study: Study, zeta: str, key: str, side: str, criterion: str) -> dict[
             bad, bad_v = float(x), v
             break
         good, good_v = float(x), v
+    assert good_v is not None  # nominal passed, and only passing verdicts replace it
     if bad is None:
         return {"bound": end, "limited_by": "range", "evaluations": evaluations, "at_bound": good_v.to_dict()}
     while abs(bad - good) > TOLERANCE * width:
@@ -496,7 +497,7 @@ def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) ->
         nominal = verdict(design, {}, study.within_s)
     bounds: dict[str, Any] = {}
     confirmations = []
-    for key, (lo, hi) in ranges.items():
+    for key in ranges:
         entry: dict[str, Any] = {}
         for side in ("low", "high"):
             removed = results[("side", zeta, key, side, "removed")]

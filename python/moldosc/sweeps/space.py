@@ -69,8 +69,9 @@ def key_info(key: str) -> KeyInfo:
     if section not in SWEPT_SECTIONS:
         raise ConfigError(f"{key!r}: unknown section {section!r}; a sweep varies {', '.join(SWEPT_SECTIONS)}",
                           key="key")
-    model = PlantConfig.model_fields[section].annotation
-    model = next(a for a in getattr(model, "__args__", (model,)) if a is not type(None))
+    annotation = PlantConfig.model_fields[section].annotation
+    # end_stops is optional (EndStopsConfig | None): its section's model is the member that is not None.
+    model: Any = next(a for a in getattr(annotation, "__args__", (annotation,)) if a is not type(None))
     fields = model.model_fields
     if name not in fields:
         raise ConfigError(f"{key!r}: {section} has no key {name!r}; its keys are {', '.join(fields)}", key="key")
