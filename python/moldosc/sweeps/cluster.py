@@ -22,6 +22,7 @@ from typing import Any
 
 from moldosc import _core
 from moldosc.errors import ConfigError
+from moldosc.limits import work_log
 
 __all__ = ["Engine", "batch_size", "open_engine"]
 
@@ -52,6 +53,11 @@ class Engine:
         self.client = client
         self.description = description
         self.dashboard = dashboard
+
+    def announce(self, what: str) -> None:
+        """Say where the work goes and where to watch it (the command line shows it on stderr)."""
+        watch = f"; dashboard {self.dashboard}" if self.dashboard else ""
+        work_log.info("%s on %s%s", what, self.description, watch)
 
     @property
     def workers(self) -> int:

@@ -454,6 +454,7 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
         for chunk in np.array_split(np.arange(samples), max(1, samples // 32)):
             jobs.append(("joint", zeta, tuple(tuple(float(x) for x in unit[i]) for i in chunk)))
     with open_engine(scheduler, workers) as engine:
+        engine.announce(f"the robustness study of {len(ranges)} quantities at {len(study.designs)} ζ")
         results = _run_jobs(engine, text, jobs, progress, 0.0, 0.7)
         second: list[tuple] = []
         for zeta in study.designs:

@@ -144,8 +144,8 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
         done = store.open(resume) if store is not None else set()
         todo = [i for i in range(len(points)) if i not in done]
         if todo:
-            progress(len(done) / len(points), f"{len(done)}/{len(points)} samples ({engine.description}"
-                     + (f", dashboard {engine.dashboard}" if engine.dashboard else "") + ")")
+            engine.announce(f"{len(todo)} of {len(points)} samples")
+            progress(len(done) / len(points), f"{len(done)}/{len(points)} samples")
             # The first sample here: it times the batches (and a broken plant fails at once, not on every worker).
             clock = time.perf_counter()
             first, = evaluate_batch(spec.to_json(), [(todo[0], tuple(float(v) for v in points[todo[0]]))])
