@@ -3,7 +3,8 @@
 Rows:
 
 * linearised poles at n = 35 (the testbed's loop with its filter, linearised on its orbit), evaluations per
-  second on one core (this process, one BLAS thread);
+  second on one core (this process, one BLAS thread), with the beam varied (each sample's modes are found
+  again for its settling time) and with the servo varied;
 * nonlinear 12 s runs of the testbed case with the summary's metrics, runs per second on one core;
 * a 512-sample sweep (the poles) on a LocalCluster of 1 and of 2 workers: wall time and speed-up, and the
   scheduling overhead, the 1-worker sweep's wall time over the same samples computed in this process;
@@ -65,11 +66,18 @@ def run_sweep_bench(quick: bool = False, progress: ProgressReport = silent) -> l
     points = space.points()
     poles = nominal_spec(plant, space, metrics=["poles"], controller="imc")
     runs = nominal_spec(plant, space, metrics=["harmonics", "thd", "strip"], controller="imc", duration=12.0)
+    servo = space_of(plant, grids=[f"servo.bulk_modulus=-50%:+20%:{count}"])
+    servo_poles = nominal_spec(plant, servo, metrics=["poles"], controller="imc")
     with one_blas_thread():
         evaluate(poles, 0, points[0])  # imports and caches warm
         rate, wall = _per_second(count, lambda: [evaluate(poles, i, p) for i, p in enumerate(points)])
-        rows.append(SweepBenchRow("linearised poles, n = 35", rate, "/s per core", "≥ 200",
-                                  f"{count} mold masses ±20 %, {wall:.2f} s"))
+        rows.append(SweepBenchRow("linearised poles, n = 35, beam varied", rate, "/s per core", "≥ 200",
+                                  f"{count} mold masses ±20 % (each a new beam: its modes for the settling time), "
+                                  f"{wall:.2f} s"))
+        rate, wall = _per_second(count, lambda: [evaluate(servo_poles, i, p)
+                                                 for i, p in enumerate(servo.points())])
+        rows.append(SweepBenchRow("linearised poles, n = 35, servo varied", rate, "/s per core", "≥ 200",
+                                  f"{count} bulk moduli −50 … +20 %, {wall:.2f} s"))
         progress(0.1, "nonlinear runs")
         rate, wall = _per_second(count, lambda: [evaluate(runs, i, p) for i, p in enumerate(points)])
         rows.append(SweepBenchRow("nonlinear 12 s runs + metrics", rate, "/s per core", "≥ 30",
@@ -100,9 +108,11 @@ def run_sweep_bench(quick: bool = False, progress: ProgressReport = silent) -> l
                        progress=within(progress, 0.5, 1.0, "robustness: "))
     wall = time.perf_counter() - start
     confirmed = [c["confirmed"] for z in study.by_zeta for c in z.get("confirmations", [])]
+    checked = (f"{sum(confirmed)} of {len(confirmed)} stability bounds confirmed by simulation" if confirmed
+               else "no stability bound inside the ranges to confirm")
     rows.append(SweepBenchRow("robustness study, nucor-testbed", wall, "s", "< 300",
                               f"5 quantities, ζ = {', '.join(f'{z:g}' for z in zetas)}, {study.samples} samples, "
-                              f"{len(confirmed)} bounds confirmed by simulation ({sum(confirmed)} agree)"))
+                              f"{checked}"))
     progress(1.0, "done")
     return rows
 

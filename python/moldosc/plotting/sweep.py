@@ -134,17 +134,20 @@ def bands_plot(by_zeta: Sequence[Mapping[str, Any]], nominal: Mapping[str, float
     return fig
 
 
-def tradeoff_plot(by_zeta: Sequence[Mapping[str, Any]], nominal: Mapping[str, float], title: str = ""):
-    """Against ζ: each quantity's band width where the harmonic is removed (% of nominal), and the nominal's
-    convergence time t₁₀."""
+def tradeoff_plot(by_zeta: Sequence[Mapping[str, Any]], ranges: Mapping[str, tuple[float, float]], title: str = ""):
+    """Against ζ: the share of each quantity's range where the harmonic is removed (hollow: the band reaches
+    both ends of the range, so the range, not the design, limits it), and the nominal's convergence time t₁₀."""
     entries = sorted((z for z in by_zeta if "bounds" in z), key=lambda z: z["zeta"])
     zeta = [z["zeta"] for z in entries]
     fig, (ax_band, ax_t) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6), constrained_layout=True)
-    for key in nominal:
-        width = [100.0 * (z["bounds"][key]["high"] - z["bounds"][key]["low"]) / abs(nominal[key])
-                 if z["bounds"][key]["low"] is not None else math.nan for z in entries]
-        ax_band.plot(zeta, width, "o-", label=key)
-    ax_band.set_ylabel("band where removed [% of nominal]")
+    for key, (lo, hi) in ranges.items():
+        bands = [z["bounds"][key] for z in entries]
+        share = [100.0 * (b["high"] - b["low"]) / (hi - lo) if b["low"] is not None else math.nan for b in bands]
+        (line,) = ax_band.plot(zeta, share, "-", label=key)
+        for x, y, b in zip(zeta, share, bands):
+            whole = b["limited_by"] == "range"
+            ax_band.plot(x, y, "o", color=line.get_color(), mfc="white" if whole else line.get_color())
+    ax_band.set_ylabel("share of the range where removed [%]")
     ax_band.legend(fontsize=7)
     ax_band.grid(True, alpha=0.3)
     ax_t.plot(zeta, [z["nominal"]["t10_s"] or math.nan for z in entries], "o-", color="tab:red")

@@ -107,13 +107,13 @@ def robustness_report(result: RobustnessResult, out: str | Path) -> Report:
     out = Path(out)
     title = f"{result.preset}: filter design under plant variations"
     save_figure(bands_plot(result.by_zeta, result.nominal, result.ranges, title), out / "bands.png")
-    save_figure(tradeoff_plot(result.by_zeta, result.nominal, title), out / "tradeoff.png")
+    save_figure(tradeoff_plot(result.by_zeta, result.ranges, title), out / "tradeoff.png")
     summary = result.to_dict()
     text = [f"# Robustness of the filter design: {result.preset}", "", robustness_table(result), "",
             "![bands](bands.png)", "", "*Per quantity and ζ: the range studied (grey), the band where the loop is "
             "stable (light) and where the harmonic is removed (dark).*", "", "![trade-off](tradeoff.png)", "",
-            "*Against ζ: the width of each band where the harmonic is removed, and the nominal's convergence "
-            "time.*", ""]
+            "*Against ζ: the share of each quantity's range where the harmonic is removed (hollow: the whole "
+            "range), and the nominal's convergence time.*", ""]
     markdown = out / "report.md"
     markdown.write_text("\n".join(text))
     (out / "robustness.json").write_text(json.dumps(summary, indent=2, default=str))

@@ -20,6 +20,7 @@ import numpy as np
 
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
+from moldosc.io import check_output_path
 from moldosc.prepare import prepare
 from moldosc.progress import ProgressReport, silent
 from moldosc.sweeps.cluster import batch_size, open_engine
@@ -129,6 +130,8 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
         ``report(fraction, what)``.
     """
     start = time.perf_counter()
+    if out is not None:
+        check_output_path(out, "out", (".parquet",))
     spec = nominal_spec(plant, space, metrics=metrics, controller=controller, design=design, duration=duration)
     points = space.points()
     check_space(spec, points)
