@@ -29,6 +29,7 @@ def test_ranges_absolute_relative_factor_and_units():
     ("x-1:x2", "factor"),
     ("2000", "LOW:HIGH"),
     ("5:5", "two different"),
+    ("nan:2400", "finite numbers .nan and 2400 given"),
     ("1m:2m", "dimension"),
 ])
 def test_bad_ranges_name_the_key_and_the_form(text, expected):
@@ -39,7 +40,7 @@ def test_bad_ranges_name_the_key_and_the_form(text, expected):
 
 def test_a_grid_holds_both_ends_in_its_direction():
     axis = parse_grid("beam.mold_mass=2400:2000:5", PLANT)
-    assert axis.values == (2400.0, 2300.0, 2200.0, 2100.0, 2000.0)
+    assert axis.values.tolist() == [2400.0, 2300.0, 2200.0, 2100.0, 2000.0]
     assert parse_grid("beam.mold_mass=±10%:3", PLANT).values == pytest.approx((0.9 * MASS, MASS, 1.1 * MASS))
 
 
@@ -117,6 +118,12 @@ def test_normal_samples_have_their_mean_and_spread():
     x = space.points()[:, 0]
     assert abs(x.mean() - 1.5e9) < 0.01e9
     assert abs(x.std() - 0.1e9) < 0.005e9
+
+
+def test_a_grid_of_a_million_values_is_three_numbers_in_its_spec():
+    space = space_of(PLANT, grids=["beam.mold_mass=2000:2400:1000000"])
+    assert len(str(space.to_dict())) < 200
+    assert ParameterSpace.from_dict(space.to_dict()).points()[-1, 0] == 2400.0
 
 
 def test_a_grid_is_the_product_of_its_axes():

@@ -131,16 +131,7 @@ def test_a_cluster_started_by_hand_equals_the_local_one_and_survives_a_dead_work
 
 
 def test_an_interrupted_sweep_resumes_with_only_the_missing_samples(serial, tmp_path):
-    calls = []
-
-    def interrupt_after_a_few(fraction, what):
-        calls.append(fraction)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        _sweep(tmp_path, scheduler="serial", progress=interrupt_after_a_few)
-    parts = tmp_path / "s.parquet.parts"
+    parts = _interrupted(tmp_path)
     held = pd.concat([pd.read_parquet(p) for p in parts.glob("part-*.parquet")])
     assert 0 < len(held) < len(serial)
     assert not (tmp_path / "s.parquet").exists()
@@ -226,3 +217,55 @@ def test_cli_errors_are_one_line(tmp_path, capsys, args, expected):
     assert expected in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "t.parquet.parts").exists()
+
+
+def _interrupted(tmp_path, name="s.parquet"):
+    calls = []
+
+    def interrupt(fraction, what):
+        calls.append(fraction)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _sweep(tmp_path, name, scheduler="serial", progress=interrupt)
+    return tmp_path / f"{name}.parts"
+
+
+def test_resume_refuses_parts_that_are_not_this_sweeps(tmp_path):
+    parts = _interrupted(tmp_path)
+    (parts / "part-000000500-deadbeef.parquet").write_text("garbage")
+    with pytest.raises(ConfigError, match="part-000000500-deadbeef.parquet' is not a part of this sweep .not Parquet"):
+        _sweep(tmp_path, scheduler="serial", resume=True)
+    (parts / "part-000000500-deadbeef.parquet").unlink()
+    part = next(parts.glob("part-*.parquet"))
+    table = pq.read_table(part)
+    import pyarrow as pa
+
+    shifted = table.set_column(0, "sample", pa.array([1000 + i for i in range(len(table))], pa.int64()))
+    pq.write_table(shifted, part)
+    with pytest.raises(ConfigError, match="sample 1000 is not one of the 12"):
+        _sweep(tmp_path, scheduler="serial", resume=True)
+
+
+def test_ctrl_c_at_a_terminal_ends_a_local_sweep_in_two_lines(tmp_path):
+    """Ctrl-C reaches the whole process group: the workers leave it to the command, which keeps what it has."""
+    command = [sys.executable, "-m", "moldosc.cli", "sweep", "nucor-testbed", "--grid", "beam.mold_mass=±10%:2000",
+               "--metric", "poles", "--duration", "3", "--workers", "2", "--out", str(tmp_path / "k.parquet")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
+                               start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not list((tmp_path / "k.parquet.parts").glob("sweep.json")):
+        assert time.monotonic() < deadline and process.poll() is None, process.communicate()
+        time.sleep(0.2)
+    time.sleep(5)  # the first sample (computed here) and a few batches
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    text = err.decode()
+    assert process.returncode == 130, text
+    assert "Traceback" not in text
+    assert text.strip().splitlines()[-2:] == [
+        f"moldosc sweep: the finished samples are kept in {tmp_path / 'k.parquet.parts'}; give the same command with "
+        "--resume to compute the rest", "moldosc sweep: interrupted"]
+    assert list((tmp_path / "k.parquet.parts").glob("part-*.parquet"))

@@ -12,10 +12,12 @@ before they commit a result, and the CLI after a command returns.
 
 from __future__ import annotations
 
+import contextlib
 import signal
+from collections.abc import Iterator
 from types import FrameType
 
-__all__ = ["Stopped", "checkpoint", "clear", "handle", "quiet_unraisable"]
+__all__ = ["Stopped", "checkpoint", "clear", "handle", "quiet_unraisable", "saving"]
 
 _pending: list[int] = []
 
@@ -51,6 +53,18 @@ def checkpoint() -> None:
 
 def clear() -> None:
     _pending.clear()
+
+
+@contextlib.contextmanager
+def saving() -> Iterator[None]:
+    """Inside, the stops recorded so far do not hold up the writers: what a stop leaves to save (a sweep's
+    finished rows) is committed. A new stop inside stops that too; the earlier ones are recorded again after."""
+    saved = list(_pending)
+    _pending.clear()
+    try:
+        yield
+    finally:
+        _pending[:0] = saved
 
 
 def quiet_unraisable(hook):

@@ -91,6 +91,7 @@ FLAGS = {
     "vary": "--vary",
     "design_at": "--design-at",
     "within": "--within",
+    "report": "--report",
 }
 
 

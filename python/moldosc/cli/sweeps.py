@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from moldosc.cli.common import (
     LAW_KINDS,
@@ -13,9 +12,11 @@ from moldosc.cli.common import (
     plant_of,
     positive_float,
     print_json,
+    resolved,
     say,
     whole_number,
 )
+from moldosc.errors import ConfigError
 from moldosc.progress import terminal_progress
 
 #: Every file a sweep's or a study's report may write.
@@ -60,7 +61,11 @@ def _engine_arguments(p: argparse.ArgumentParser) -> None:
 def cmd_sweep(args) -> int:
     from moldosc.sweeps import space_of, sweep
     from moldosc.sweeps.evaluate import METRICS
+    from moldosc.sweeps.store import parts_of
 
+    if args.report and resolved(args.report) == resolved(parts_of(args.out)):
+        raise ConfigError(f"--report {args.report}: that is where the sweep keeps --out's unfinished rows; give the "
+                          "report a folder of its own", key="report")
     plant = plant_of(args)
     metrics = [m for text in args.metric for m in _metrics(text)] or list(METRICS)
     space = space_of(plant, args.grid, args.sample, args.samples or 0, args.method, args.seed)
@@ -70,7 +75,7 @@ def cmd_sweep(args) -> int:
                            duration=args.duration, out=args.out, resume=args.resume, scheduler=args.scheduler,
                            workers=args.workers, progress=progress)
     except KeyboardInterrupt:
-        parts = Path(args.out).with_name(Path(args.out).name + ".parts")
+        parts = parts_of(args.out)
         if parts.exists():
             print(f"moldosc sweep: the finished samples are kept in {parts}; give the same command with --resume "
                   "to compute the rest", file=sys.stderr)

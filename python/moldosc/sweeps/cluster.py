@@ -17,6 +17,7 @@ import math
 import os
 import re
 import socket
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -31,9 +32,13 @@ __all__ = ["Engine", "batch_size", "open_engine"]
 BATCH_SECONDS = 0.5
 #: Batches per worker at least, so that a slow batch at the end does not leave the others idle for long.
 BATCHES_PER_WORKER = 4
-#: How long to wait for a scheduler that was named.
+#: How long to wait for a scheduler that was named, and for its handshake after that.
 CONNECT_TIMEOUT_S = 10.0
+HANDSHAKE_GRACE_S = 5.0
 SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://[A-Za-z0-9._\-\[\]:]+:\d{1,5}")
+
+#: Run in each local worker process as it starts (its ``dask_setup``).
+WORKER_SETUP = "moldosc.sweeps.worker"
 
 Rows = list[dict[str, Any]]
 BatchFunction = Callable[[str, Sequence[tuple[int, Sequence[float]]]], Rows]
@@ -143,7 +148,8 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
         with _quiet_dask():
             # Loopback only: the dashboard and the workers' ports are nobody else's business.
             cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
+                                   preload=[WORKER_SETUP])
             client = Client(cluster)
         try:
             yield Engine(client, f"a local cluster of {count} worker process{'es' if count > 1 else ''}",
@@ -160,20 +166,49 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
         raise ConfigError(f"workers = {workers} with scheduler = {scheduler!r}: that cluster's workers are its own; "
                           "start more with dask worker", key="workers")
     host, _, port = scheduler.split("://", 1)[1].rpartition(":")
+    if not 1 <= int(port) <= 65535:
+        raise ConfigError(f"scheduler = {scheduler!r}: port {int(port)} is not a port (1 … 65535)", key="scheduler")
     try:
         # A plain connection first: a refused one fails at once, where the client would retry for its whole timeout.
         socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
-        with _quiet_dask():
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError) as exc:
+    except OSError as exc:
         raise ConfigError(f"scheduler = {scheduler!r}: cannot reach it ({exc}); start one with `dask scheduler` or "
                           "leave --scheduler out for a local cluster", key="scheduler") from None
+    client = _connect(Client, scheduler)
     try:
         _check_workers(client, scheduler)
         yield Engine(client, f"the cluster at {scheduler}", client.dashboard_link)
     finally:
         with _quiet_dask():
             client.close()
+
+
+def _connect(client_class: Any, address: str) -> Any:
+    """A client of the scheduler at ``address``, or a :class:`ConfigError` within :data:`CONNECT_TIMEOUT_S`.
+
+    Something else listening there (a web server, anything that accepts and never answers as Dask does) held
+    the client's handshake past its own timeout for minutes, or fed its decoder a frame it took for gigabytes;
+    so the handshake runs aside, and whatever it raises or however long it takes, the answer is one line.
+    """
+    outcome: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            with _quiet_dask():
+                outcome["client"] = client_class(address, timeout=CONNECT_TIMEOUT_S)
+        except BaseException as exc:  # noqa: BLE001 (reported below, in the caller's thread)
+            outcome["error"] = exc
+
+    worker = threading.Thread(target=connect, name="moldosc-dask-connect", daemon=True)
+    worker.start()
+    worker.join(CONNECT_TIMEOUT_S + HANDSHAKE_GRACE_S)
+    if worker.is_alive() or "error" in outcome:
+        error = outcome.get("error")
+        why = (f"{type(error).__name__}: {error}" if error is not None
+               else f"no answer within {CONNECT_TIMEOUT_S + HANDSHAKE_GRACE_S:g} s")
+        raise ConfigError(f"scheduler = {address!r}: something listens there, but not a Dask scheduler that answers "
+                          f"({why[:200]}); give the address `dask scheduler` printed", key="scheduler")
+    return outcome["client"]
 
 
 @contextlib.contextmanager

@@ -100,6 +100,9 @@ class SweepSpec:
                               key="metric")
         if self.design not in ("nominal", "each"):
             raise ConfigError(f"design = {self.design!r}: nominal or each", key="design")
+        if self.design == "each" and not CONTROLLER_KINDS[self.controller][0]:
+            raise ConfigError(f"design = 'each' with controller = {self.controller!r}: that loop has no filters to "
+                              "design; sweep the filters' loop (controller imc) or leave the design out", key="design")
 
     def to_json(self) -> str:
         return json.dumps({"format": "moldosc-sweep/1", "preset": self.preset, "base": self.base,

@@ -266,8 +266,8 @@ def _mechanism(v: Verdict | None, design: PlantConfig, criterion: str) -> str:
         return f"the pole at {f:.3g} Hz{near} crosses into the right half plane (Re p = {pole.real:+.3g} 1/s)"
     if v.ratio is None:
         return f"no run to judge the removal by ({v.run_error})"
-    return (f"the harmonic is only {1 / v.ratio:.3g}× below P control after {v.within_s:.3g} s: the slowest pole, "
-            f"at {f:.3g} Hz{near}, decays at {pole.real:+.3g} 1/s (t10 = {v.t10_s:.3g} s)")
+    return (f"the harmonic is only {1 / v.ratio:.4g}× below P control (not 10×) after {v.within_s:.3g} s: the "
+            f"slowest pole, at {f:.3g} Hz{near}, decays at {pole.real:+.3g} 1/s (t10 = {v.t10_s:.3g} s)")
 
 
 def _nearest_feature(f: float, design: PlantConfig, resonance_hz: float) -> str:
@@ -435,6 +435,10 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
         if not sep or not body.strip():
             raise ConfigError(f"--design-at {text!r}: expected KEY=VALUE, e.g. beam.mold_mass=+10%", key="design_at")
         changes_at[key] = parse_value(key, body, nominal_value(plant, key_info(key)))
+        try:
+            plant_at(plant, {key: changes_at[key]})
+        except ConfigError as exc:
+            raise ConfigError(f"--design-at {text}: not a plant to design at: {exc}", key="design_at") from None
     zetas = list(zetas) if zetas else [plant.operation.imc_zeta]
     designs = _designs(plant, changes_at, zetas)
     refused = {z: reason for z, reason in designs.items() if isinstance(reason, str)}

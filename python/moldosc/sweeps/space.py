@@ -137,18 +137,30 @@ def parse_range(key: str, text: str, nominal: float) -> tuple[float, float]:
         if len(parts) != 2:
             raise ConfigError(f"{key}={text}: a range is LOW:HIGH (2000:2400, -20%:+10%, x0.5:x3) or ±P%", key="key")
         low, high = (_end(p, nominal, info, text) for p in parts)
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise ConfigError(f"{key}={text}: both ends must be finite numbers ({low:g} and {high:g} given)", key="key")
     low, high = min(low, high), max(low, high)
-    if not (math.isfinite(low) and math.isfinite(high)) or low == high:
-        raise ConfigError(f"{key}={text}: the range {low:g} … {high:g} must have two different finite ends", key="key")
+    if low == high:
+        raise ConfigError(f"{key}={text}: the range {low:g} … {high:g} must have two different ends", key="key")
     return low, high
 
 
 @dataclasses.dataclass(frozen=True)
 class Axis:
-    """A grid axis: ``key`` takes each of ``values`` [SI]."""
+    """A grid axis: ``key`` takes ``count`` evenly spaced values from ``start`` to ``stop`` [SI], both included.
+
+    Kept as its three numbers, not its values: a sweep's specification travels with every batch and is stored
+    beside its table, and a million values made each 45 MB.
+    """
 
     key: str
-    values: tuple[float, ...]
+    start: float
+    stop: float
+    count: int
+
+    @property
+    def values(self) -> np.ndarray:
+        return np.linspace(self.start, self.stop, self.count)
 
 
 def parse_grid(text: str, plant: PlantConfig) -> Axis:
@@ -165,12 +177,13 @@ def parse_grid(text: str, plant: PlantConfig) -> Axis:
     low, high = parse_range(key, head, nominal_value(plant, info))
     start, stop = (_end(p, nominal_value(plant, info), info, head) for p in head.split(":")) if ":" in head \
         else (low, high)
-    grid = np.linspace(start, stop, count)
+    axis = Axis(key, float(start), float(stop), count)
     if info.integer:
+        grid = axis.values
         if not np.all(grid == np.round(grid)):
             raise ConfigError(f"--grid {text}: {key} takes whole numbers; {count} values from {start:g} to {stop:g} "
                               f"give {grid[1]:g}", key="grid")
-    return Axis(key, tuple(float(v) for v in grid))
+    return axis
 
 
 @dataclasses.dataclass(frozen=True)
@@ -264,8 +277,8 @@ class ParameterSpace:
                                   key="samples")
             if not 0 <= self.seed < 2**63:
                 raise ConfigError(f"seed = {self.seed}: 0 … 2**63 - 1", key="seed")
-        elif math.prod(len(a.values) for a in self.axes) > MAX_POINTS:
-            raise ConfigError(f"the grid has {math.prod(len(a.values) for a in self.axes)} points; at most "
+        elif math.prod(a.count for a in self.axes) > MAX_POINTS:
+            raise ConfigError(f"the grid has {math.prod(a.count for a in self.axes)} points; at most "
                               f"{MAX_POINTS}", key="grid")
 
     @property
@@ -279,7 +292,7 @@ class ParameterSpace:
     def points(self) -> np.ndarray:
         """Every point, one row each, columns in the order of :attr:`keys` [SI]."""
         if self.axes:
-            mesh = np.meshgrid(*[np.array(a.values) for a in self.axes], indexing="ij")
+            mesh = np.meshgrid(*[a.values for a in self.axes], indexing="ij")
             return np.stack([m.ravel() for m in mesh], axis=1)
         return np.stack([d.from_unit(u) for d, u in zip(self.distributions, self.unit_points().T)], axis=1)
 
@@ -296,14 +309,14 @@ class ParameterSpace:
 
     def to_dict(self) -> dict[str, Any]:
         if self.axes:
-            return {"grid": [{"key": a.key, "values": list(a.values)} for a in self.axes]}
+            return {"grid": [dataclasses.asdict(a) for a in self.axes]}
         return {"sample": [d.to_dict() for d in self.distributions], "samples": self.samples, "method": self.method,
                 "seed": self.seed}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ParameterSpace:
         if "grid" in data:
-            return cls(axes=tuple(Axis(a["key"], tuple(a["values"])) for a in data["grid"]))
+            return cls(axes=tuple(Axis(**a) for a in data["grid"]))
         return cls(distributions=tuple(Distribution(**d) for d in data["sample"]), samples=data["samples"],
                    method=data["method"], seed=data["seed"])
 

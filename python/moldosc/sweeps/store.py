@@ -25,7 +25,7 @@ from moldosc.errors import ConfigError
 from moldosc.io import atomic_paths
 from moldosc.sweeps.evaluate import SweepSpec
 
-__all__ = ["SweepStore", "read_table", "schema_of"]
+__all__ = ["SweepStore", "parts_of", "read_table", "schema_of"]
 
 MANIFEST = "sweep.json"
 
@@ -53,6 +53,12 @@ def schema_of(spec: SweepSpec):
     return pa.schema(fields, metadata={"moldosc.sweep": spec.to_json()})
 
 
+def parts_of(out: str | os.PathLike) -> Path:
+    """The folder of an unfinished sweep's parts beside its table ``out``."""
+    out = Path(out)
+    return out.with_name(out.name + ".parts")
+
+
 def read_table(path: str | os.PathLike):
     """A sweep's Parquet file as a pyarrow Table (its :class:`SweepSpec` in ``schema.metadata``)."""
     import pyarrow.parquet as pq
@@ -66,11 +72,14 @@ def read_table(path: str | os.PathLike):
 class SweepStore:
     """The parts folder of a sweep written to ``out``."""
 
-    def __init__(self, out: str | os.PathLike, spec: SweepSpec):
+    def __init__(self, out: str | os.PathLike, spec: SweepSpec, samples: int):
         self.out = Path(out)
-        self.parts = self.out.with_name(self.out.name + ".parts")
+        self.parts = parts_of(self.out)
         self.spec = spec
+        self.samples = samples
         self.schema = schema_of(spec)
+        # The parts carry no metadata: the specification is sweep.json's, once, and the finished table's.
+        self.part_schema = self.schema.remove_metadata()
 
     def open(self, resume: bool) -> set[int]:
         """Start the folder (or find it again with ``resume``); returns the samples it already holds."""
@@ -97,12 +106,30 @@ class SweepStore:
                               key="resume")
         return self.done()
 
-    def done(self) -> set[int]:
+    def _read(self, part: Path):
+        """A part, checked: this sweep's columns, samples of this sweep; else a :class:`ConfigError` naming it."""
         import pyarrow.parquet as pq
 
+        def refuse(why: str) -> ConfigError:
+            return ConfigError(f"resume: {str(part)!r} is not a part of this sweep ({why}); remove it, and --resume "
+                               "computes its samples again", key="resume")
+
+        try:
+            table = pq.read_table(part)
+        except (OSError, ValueError) as exc:  # pyarrow's ArrowInvalid is a ValueError
+            raise refuse(f"not Parquet: {str(exc)[:120]}") from None
+        if not table.schema.remove_metadata().equals(self.part_schema):
+            raise refuse("its columns differ")
+        index = table.column("sample").to_numpy()
+        outside = index[(index < 0) | (index >= self.samples)]
+        if outside.size:
+            raise refuse(f"sample {int(outside[0])} is not one of the {self.samples}")
+        return table
+
+    def done(self) -> set[int]:
         held: set[int] = set()
         for part in sorted(self.parts.glob("part-*.parquet")):
-            held.update(pq.read_table(part, columns=["sample"]).column("sample").to_pylist())
+            held.update(self._read(part).column("sample").to_pylist())
         return held
 
     def write(self, rows: Sequence[dict[str, Any]]) -> None:
@@ -112,26 +139,26 @@ class SweepStore:
 
         if not rows:
             return
-        table = pa.Table.from_pylist(list(rows), schema=self.schema)
+        table = pa.Table.from_pylist(list(rows), schema=self.part_schema)
         part = self.parts / f"part-{rows[0]['sample']:09d}-{uuid.uuid4().hex[:8]}.parquet"
         with atomic_paths([part]) as [tmp]:
             pq.write_table(table, tmp)
 
-    def finish(self, samples: int):
+    def finish(self):
         """Every sample's row from the parts, written to ``out``; the parts removed. Returns the table."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        parts = [pq.read_table(p, schema=self.schema) for p in sorted(self.parts.glob("part-*.parquet"))]
-        table = pa.concat_tables(parts) if parts else self.schema.empty_table()
+        parts = [self._read(p) for p in sorted(self.parts.glob("part-*.parquet"))]
+        table = pa.concat_tables(parts) if parts else self.part_schema.empty_table()
         # In sample order; a batch finished twice (computed again after an interruption caught its part being
         # written) counts once.
         _, first = np.unique(table.column("sample").to_numpy(), return_index=True)
         table = table.take(pa.array(first, pa.int64()))
-        missing = samples - len(table)
+        missing = self.samples - len(table)
         if missing:
-            raise ConfigError(f"out = {str(self.out)!r}: {missing} of {samples} samples have no row; run again with "
-                              "--resume to compute them", key="out")
+            raise ConfigError(f"out = {str(self.out)!r}: {missing} of {self.samples} samples have no row; run again "
+                              "with --resume to compute them", key="out")
         table = table.replace_schema_metadata(self.schema.metadata)
         with atomic_paths([self.out]) as [tmp]:
             pq.write_table(table, tmp)

@@ -10,6 +10,7 @@ a :class:`SweepResult`: the table (pandas) and what it was made from.
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -21,8 +22,10 @@ import numpy as np
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.io import check_output_path
+from moldosc.limits import announce_long_work, check_disk
 from moldosc.prepare import prepare
 from moldosc.progress import ProgressReport, silent
+from moldosc.stopping import saving
 from moldosc.sweeps.cluster import batch_size, open_engine
 from moldosc.sweeps.evaluate import METRICS, STATUSES, SweepSpec, check_values, empty_row, evaluate_batch
 from moldosc.sweeps.space import ParameterSpace
@@ -137,9 +140,8 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
     check_space(spec, points)
     if resume and out is None:
         raise ConfigError("resume needs out, the file of the interrupted sweep", key="resume")
-    store = SweepStore(out, spec) if out is not None else None
+    store = SweepStore(out, spec, len(points)) if out is not None else None
     rows: list[dict[str, Any]] = []
-    keep = rows.extend if store is None else store.write
     clock = time.perf_counter()
     with open_engine(scheduler, workers) as engine:
         engine_start_s = time.perf_counter() - clock
@@ -153,19 +155,24 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
             clock = time.perf_counter()
             first, = evaluate_batch(spec.to_json(), [(todo[0], tuple(float(v) for v in points[todo[0]]))])
             per_sample = time.perf_counter() - clock
-            keep([first])
+            if store is not None:
+                _check_room(store, first, len(todo))
+            announce_long_work(per_sample * len(todo) / engine.workers, f"the sweep of {len(todo)} samples on "
+                               f"{engine.description}", "fewer samples, a shorter --duration, or more workers")
             rest = todo[1:]
             size = batch_size(len(rest), engine.workers, per_sample)
             batches = [[(i, tuple(float(v) for v in points[i])) for i in rest[b:b + size]]
                        for b in range(0, len(rest), size)]
             finished = len(done) + 1
-            for batch_rows in engine.map(evaluate_batch, spec.to_json(), batches, _failed_rows(spec)):
-                keep(batch_rows)
-                finished += len(batch_rows)
-                progress(finished / len(points), f"{finished}/{len(points)} samples")
+            with _Parts(store, rows) as keep:
+                keep([first])
+                for batch_rows in engine.map(evaluate_batch, spec.to_json(), batches, _failed_rows(spec)):
+                    keep(batch_rows)
+                    finished += len(batch_rows)
+                    progress(finished / len(points), f"{finished}/{len(points)} samples")
         description = engine.description
     if store is not None:
-        table = store.finish(len(points))
+        table = store.finish()
     else:
         import pyarrow as pa
 
@@ -175,6 +182,58 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
         table = pa.Table.from_pylist(rows, schema=schema_of(spec))
     return SweepResult(spec, table, Path(out) if out is not None else None, len(todo),
                        time.perf_counter() - start, description, engine_start_s)
+
+
+#: Finished rows are written as one part when this many have come, or this long after the last part [s]: an
+#: interruption loses at most that much work, and a sweep of a million samples is not a million files.
+PART_ROWS = 5000
+PART_SECONDS = 10.0
+
+
+class _Parts:
+    """Collects finished rows and writes them as parts (:data:`PART_ROWS`, :data:`PART_SECONDS`); what it holds
+    when the block ends, normally or not, is written too. Without a store, the rows are kept in ``rows``."""
+
+    def __init__(self, store: SweepStore | None, rows: list[dict[str, Any]]):
+        self.store, self.rows = store, rows
+        self.pending: list[dict[str, Any]] = []
+        self.last = time.monotonic()
+
+    def __enter__(self):
+        return self.keep
+
+    def keep(self, rows: list[dict[str, Any]]) -> None:
+        if self.store is None:
+            self.rows.extend(rows)
+            return
+        self.pending.extend(rows)
+        if len(self.pending) >= PART_ROWS or time.monotonic() - self.last >= PART_SECONDS:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.store is not None and self.pending:
+            self.store.write(self.pending)
+        self.pending, self.last = [], time.monotonic()
+
+    def __exit__(self, kind, error, trace) -> None:
+        if kind is not None and issubclass(kind, KeyboardInterrupt):
+            # The rows finished before the stop are what the stop leaves to keep (a second stop abandons them).
+            with saving():
+                self.flush()
+        else:
+            self.flush()
+
+
+#: Bytes a row takes on disk at most, over its JSON text (Parquet's columns are smaller: compressed, typed).
+ROW_BYTES_OVER_JSON = 1.0
+
+
+def _check_room(store: SweepStore, first: dict[str, Any], samples: int) -> None:
+    """The table's parts and the finished table (both exist for a moment) fit the disk, estimated from a row."""
+    per_row = ROW_BYTES_OVER_JSON * len(json.dumps(first, default=str))
+    check_disk(store.out, 2 * samples * per_row, f"the sweep's table of {samples} rows (about {per_row:.0f} bytes "
+               "each, twice while its parts become the table)", "free space, write elsewhere, or sweep fewer samples",
+               key="out")
 
 
 def _failed_rows(spec: SweepSpec):
