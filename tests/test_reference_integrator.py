@@ -121,7 +121,7 @@ def test_modal_etd2_agrees_with_rk4_on_the_testbed_case(matched):
 def test_quick_benchmark_prints_every_row():
     from moldosc.benchmarks import run_bench
 
-    result = run_bench(quick=True, repeat=1, progress=lambda _: None).to_dict()
+    result = run_bench(quick=True, repeat=1, progress=lambda fraction, what: None).to_dict()
     solvers = [(r["solver"], r["n"]) for r in result["rows"]]
     assert ("modal-etd2", 35) in solvers and ("rk4", 35) in solvers
     assert {"scipy-bdf", "scipy-lsoda", "cvode"} <= {s for s, _ in solvers}

@@ -48,18 +48,21 @@ def _soak_seconds(text: str) -> float:
     return value
 
 
+def _refuse_others(args, table: str, others: tuple[str, ...], why: str) -> None:
+    """Refuse the options of other tables given with ``table`` (they would be ignored)."""
+    given = [flag for flag in others if getattr(args, flag.lstrip("-")) not in (None, False)]
+    if given:
+        raise ConfigError(f"{table} with {' and '.join(given)}: {why}")
+
+
 def cmd_bench(args) -> None:
     from moldosc.benchmarks import run_bench
 
     if args.sweep:
         from moldosc.benchmarks.sweep import run_sweep_bench, sweep_bench_table
 
-        ignored = [flag for flag, given in (("--repeat", args.repeat is not None), ("--fmu", args.fmu),
-                                            ("--soak", args.soak is not None), ("--analyses", args.analyses))
-                   if given]
-        if ignored:
-            raise ConfigError(f"--sweep with {' and '.join(ignored)}: the sweep's table measures each row once; "
-                              "those options set the other tables")
+        _refuse_others(args, "--sweep", ("--repeat", "--fmu", "--soak", "--analyses"),
+                       "the sweep's table measures each row once; those options set the other tables")
         with terminal_progress("bench --sweep", quiet=args.json) as progress:
             sweep_rows = run_sweep_bench(quick=args.quick, progress=progress)
         print_json([r.to_dict() for r in sweep_rows]) if args.json else print(sweep_bench_table(sweep_rows))
@@ -67,11 +70,8 @@ def cmd_bench(args) -> None:
     if args.analyses:
         from moldosc.benchmarks.analyses import analysis_table, run_analyses
 
-        ignored = [flag for flag, given in (("--repeat", args.repeat is not None), ("--fmu", args.fmu),
-                                            ("--soak", args.soak is not None)) if given]
-        if ignored:
-            raise ConfigError(f"--analyses with {' and '.join(ignored)}: the analyses' table times each analysis "
-                              "once a way, in fresh processes; those options set the other tables")
+        _refuse_others(args, "--analyses", ("--repeat", "--fmu", "--soak"), "the analyses' table times each "
+                       "analysis once a way, in fresh processes; those options set the other tables")
         with terminal_progress("bench --analyses", quiet=args.json) as progress:
             rows = run_analyses(quick=args.quick, progress=progress)
         print_json([r.to_dict() for r in rows]) if args.json else print(analysis_table(rows))
@@ -79,21 +79,16 @@ def cmd_bench(args) -> None:
     if args.soak is not None:
         from moldosc.benchmarks.soak import run_soak, soak_table
 
-        ignored = [flag for flag, given in (("--quick", args.quick), ("--repeat", args.repeat is not None),
-                                            ("--fmu", args.fmu)) if given]
-        if ignored:
-            raise ConfigError(f"--soak with {' and '.join(ignored)}: the soak is one served session of that length; "
-                              "those options set the other tables")
+        _refuse_others(args, "--soak", ("--quick", "--repeat", "--fmu"),
+                       "the soak is one served session of that length; those options set the other tables")
         soak = run_soak(args.soak)
         print_json(soak.to_dict()) if args.json else print(soak_table(soak))
         return
     if args.fmu:
         from moldosc.benchmarks.fmu import fmu_step_cost
 
-        ignored = [flag for flag, given in (("--quick", args.quick), ("--repeat", args.repeat is not None)) if given]
-        if ignored:
-            raise ConfigError(f"--fmu with {' and '.join(ignored)}: the FMU's step cost is one fixed measurement per "
-                              "controller; those options set the integrator table's runs")
+        _refuse_others(args, "--fmu", ("--quick", "--repeat"), "the FMU's step cost is one fixed measurement per "
+                       "controller; those options set the integrator table's runs")
 
         costs = fmu_step_cost()
         if args.json:
