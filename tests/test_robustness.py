@@ -112,6 +112,16 @@ def test_bad_variations_are_refused_before_any_work(vary, expected):
         robustness(CASTER, vary, samples=2, scheduler="serial")
 
 
+@pytest.mark.parametrize("options, expected", [
+    ({"zetas": [0.1, 0.1]}, "given twice"),
+    ({"within": 0.5}, "within = 0.5 s: the removal is judged over the last 10 periods"),
+    ({"within": 1e5}, "… 600 s"),
+])
+def test_bad_study_settings_are_refused_before_any_work(options, expected):
+    with pytest.raises(ConfigError, match=expected):
+        robustness(CASTER, ["beam.mold_mass=±10%"], samples=2, scheduler="serial", **options)
+
+
 def test_filters_off_the_harmonics_are_refused():
     plant = CASTER.with_section("operation", imc_frequencies=[9.0])
     with pytest.raises(ConfigError, match="not a harmonic"):

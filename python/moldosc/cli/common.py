@@ -92,6 +92,7 @@ FLAGS = {
     "design_at": "--design-at",
     "within": "--within",
     "report": "--report",
+    "zeta": "--zeta",
 }
 
 

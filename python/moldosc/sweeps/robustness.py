@@ -245,6 +245,22 @@ def _decisive(judge, x: float, v: Verdict | None, direction: float, width: float
     return x, v
 
 
+#: The longest removal time a study takes: each judgement is two runs of it, recorded whole.
+MAX_WITHIN_S = 600.0
+
+
+def _check_within(within: float, plant: PlantConfig, ranges: dict[str, tuple[float, float]]) -> None:
+    """The removal is judged over the last 10 periods of a run of ``within``: it must hold them and one more, at
+    the lowest reference frequency the study reaches."""
+    from moldosc.analysis.settling import SUMMARY_PERIODS
+
+    lowest = ranges.get("operation.reference_frequency", (plant.operation.reference_frequency,))[0]
+    shortest = (SUMMARY_PERIODS + 1) / lowest
+    if not shortest <= within <= MAX_WITHIN_S:
+        raise ConfigError(f"within = {within:g} s: the removal is judged over the last {SUMMARY_PERIODS} periods of "
+                          f"{lowest:g} Hz and one more, so {shortest:.3g} … {MAX_WITHIN_S:g} s", key="within")
+
+
 def _confirm_duration(v: Verdict | None, within_s: float) -> float:
     """Runs over :data:`CONFIRM_TIME_CONSTANTS` of the growth rate where they stand (within ``within_s`` …
     :data:`CONFIRM_MAX_S`)."""
@@ -440,6 +456,11 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
         except ConfigError as exc:
             raise ConfigError(f"--design-at {text}: not a plant to design at: {exc}", key="design_at") from None
     zetas = list(zetas) if zetas else [plant.operation.imc_zeta]
+    twice = sorted({f"{z:g}" for z in zetas if sum(f"{y:g}" == f"{z:g}" for y in zetas) > 1})
+    if twice:
+        raise ConfigError(f"zeta = {', '.join(twice)} is given twice: give each ζ once", key="zeta")
+    if within is not None:
+        _check_within(within, plant, ranges)
     designs = _designs(plant, changes_at, zetas)
     refused = {z: reason for z, reason in designs.items() if isinstance(reason, str)}
     within_s = within if within is not None else default_duration(
