@@ -130,6 +130,36 @@ def test_a_cluster_started_by_hand_equals_the_local_one_and_survives_a_dead_work
     _same_rows(serial, survived.frame())
 
 
+def test_a_cluster_that_loses_every_worker_ends_the_sweep_keeping_its_rows(tmp_path, hand_started_cluster,
+                                                                           monkeypatch):
+    from moldosc.sweeps import cluster
+
+    monkeypatch.setattr(cluster, "WORKERLESS_S", 3.0)
+    address, workers = hand_started_cluster
+    killed = []
+
+    def kill_every_worker(fraction, what):
+        if fraction > 0.2 and not killed:
+            for w in workers:
+                w.send_signal(signal.SIGKILL)
+            killed.append(what)
+
+    with pytest.raises(ConfigError, match="no workers for 3 s.*--resume"):
+        sweep(PLANT, space_of(PLANT, grids=["beam.mold_mass=±20%:40"]), metrics=["poles"], controller="imc",
+              out=tmp_path / "s.parquet", scheduler=address, progress=kill_every_worker)
+    kept = pd.concat([pd.read_parquet(p) for p in (tmp_path / "s.parquet.parts").glob("part-*.parquet")])
+    assert 0 < len(kept) < 40
+
+
+def test_workers_running_other_code_are_refused(hand_started_cluster, monkeypatch):
+    from moldosc.sweeps import cluster
+
+    address, _ = hand_started_cluster
+    monkeypatch.setattr(cluster, "code_fingerprint", lambda: "0123456789abcdef")
+    with pytest.raises(ConfigError, match="runs other moldosc code"):
+        _sweep(scheduler=address)
+
+
 def test_an_interrupted_sweep_resumes_with_only_the_missing_samples(serial, tmp_path):
     parts = _interrupted(tmp_path)
     held = pd.concat([pd.read_parquet(p) for p in parts.glob("part-*.parquet")])
@@ -269,3 +299,43 @@ def test_ctrl_c_at_a_terminal_ends_a_local_sweep_in_two_lines(tmp_path):
         f"moldosc sweep: the finished samples are kept in {tmp_path / 'k.parquet.parts'}; give the same command with "
         "--resume to compute the rest", "moldosc sweep: interrupted"]
     assert list((tmp_path / "k.parquet.parts").glob("part-*.parquet"))
+
+
+def test_resume_refuses_a_tampered_spec_and_conflicting_parts(tmp_path):
+    parts = _interrupted(tmp_path)
+    manifest = parts / "sweep.json"
+    good = manifest.read_text()
+    for text, expected in (("[]", "not a moldosc sweep's specification"), ("42", "not a moldosc sweep's"),
+                           (good.replace('"metrics": [', '"extra": 1, "metrics": ['), "its keys are"),
+                           (good.replace('"metrics": ["poles", "harmonics", "resonance"]', '"metrics": null'),
+                            "not a sweep specification")):
+        manifest.write_text(text)
+        with pytest.raises(ConfigError, match=expected):
+            _sweep(tmp_path, scheduler="serial", resume=True)
+    manifest.write_text(good)
+    part = next(parts.glob("part-*.parquet"))
+    table = pq.read_table(part)
+    mold = table.column("mold_h1_m").to_numpy() * 100
+    import pyarrow as pa
+
+    pq.write_table(table.set_column(table.schema.get_field_index("mold_h1_m"), "mold_h1_m", pa.array(mold)),
+                   parts / "part-000000000-0000aaaa.parquet")
+    with pytest.raises(ConfigError, match="has two different rows"):
+        _sweep(tmp_path, scheduler="serial", resume=True)
+    (parts / "part-000000000-0000aaaa.parquet").unlink()
+    status = table.column("status").to_pylist()
+    pq.write_table(table.set_column(table.schema.get_field_index("status"), "status",
+                                    pa.array(["hacked"] + status[1:])), part)
+    with pytest.raises(ConfigError, match="status 'hacked' is none of"):
+        _sweep(tmp_path, scheduler="serial", resume=True)
+
+
+def test_two_sweeps_never_write_one_folder(tmp_path):
+    from moldosc.sweeps.evaluate import SweepSpec
+    from moldosc.sweeps.store import SweepStore
+
+    spec = SweepSpec.from_json(_sweep(scheduler="serial").spec.to_json())
+    first = SweepStore(tmp_path / "s.parquet", spec, 12)
+    first.open(resume=False)
+    with pytest.raises(ConfigError, match="another sweep is writing"):
+        SweepStore(tmp_path / "s.parquet", spec, 12).open(resume=True)

@@ -12,13 +12,17 @@ the scheduler itself.
 from __future__ import annotations
 
 import contextlib
+import functools
+import hashlib
 import logging
 import math
 import os
 import re
 import socket
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 from moldosc import _core
@@ -37,6 +41,11 @@ CONNECT_TIMEOUT_S = 10.0
 HANDSHAKE_GRACE_S = 5.0
 SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://[A-Za-z0-9._\-\[\]:]+:\d{1,5}")
 
+#: Batches on the cluster at a time per worker; seconds between looks at a cluster that computes nothing; how
+#: long a cluster may have no workers before the sweep gives up on it.
+IN_FLIGHT_PER_WORKER = 4
+WAIT_SLICE_S = 2.0
+WORKERLESS_S = 30.0
 #: Run in each local worker process as it starts (its ``dask_setup``).
 WORKER_SETUP = "moldosc.sweeps.worker"
 
@@ -72,54 +81,115 @@ class Engine:
 
     def map(self, function: BatchFunction, spec_text: str, batches: Sequence[Sequence[tuple[int, Sequence[float]]]],
             failed_rows: Callable[[Sequence[tuple[int, Sequence[float]]], str], Rows]) -> Iterator[Rows]:
-        """The rows of every batch, in the order they finish."""
+        """The rows of every batch, in the order they finish.
+
+        At most :data:`IN_FLIGHT_PER_WORKER` batches per worker are on the cluster at a time (a million samples
+        submitted at once held 1 GB here and took 40 s to cancel); a cluster left without workers for
+        :data:`WORKERLESS_S` ends the map with a :class:`ConfigError` (the rows so far are the caller's).
+        """
         if self.client is None:
             for batch in batches:
                 yield function(spec_text, batch)
             return
-        from distributed import as_completed
+        from distributed import wait
 
-        futures = {}
-        for batch in batches:
-            future = self.client.submit(function, spec_text, batch, pure=False)
-            futures[future.key] = (future, batch)
+        fingerprint = code_fingerprint()
+        waiting = iter(batches)
+        running: dict[Any, Sequence[tuple[int, Sequence[float]]]] = {}
+        workerless_since: float | None = None
         try:
-            for future in as_completed([f for f, _ in futures.values()]):
-                batch = futures[future.key][1]
-                if future.status == "finished":
-                    yield future.result()
-                else:
-                    try:
-                        reason = f"{type(future.exception()).__name__}: {future.exception()}"
-                    except Exception as exc:  # noqa: BLE001 (the reason itself could not be fetched)
-                        reason = f"{type(exc).__name__}: {exc}"
-                    yield failed_rows(batch, f"the cluster could not compute its batch ({reason})")
-                future.release()
+            while True:
+                while len(running) < IN_FLIGHT_PER_WORKER * self.workers:
+                    batch = next(waiting, None)
+                    if batch is None:
+                        break
+                    running[self.client.submit(_same_code, fingerprint, function, spec_text, batch, pure=False)] = batch
+                if not running:
+                    return
+                try:
+                    done, _ = wait(list(running), timeout=WAIT_SLICE_S, return_when="FIRST_COMPLETED")
+                except TimeoutError:  # nothing finished in the slice: time to look at the workers
+                    done = set()
+                for future in done:
+                    batch = running.pop(future)
+                    yield future.result() if future.status == "finished" else failed_rows(batch, _why(future))
+                    future.release()
+                if done or self.client.scheduler_info()["workers"]:
+                    workerless_since = None
+                elif workerless_since is None:
+                    workerless_since = time.monotonic()
+                elif time.monotonic() - workerless_since > WORKERLESS_S:
+                    raise ConfigError(f"scheduler: the cluster has had no workers for {WORKERLESS_S:g} s; "
+                                      f"{len(running)} batches wait; start workers and give the same command with "
+                                      "--resume (the finished samples are kept)", key="scheduler")
         finally:
             # Interrupted: nothing keeps running for nobody.
-            self.client.cancel([f for f, _ in futures.values()])
+            self.client.cancel(list(running))
 
 
-def _worker_version() -> str:
-    return _core.__version__
+def _why(future: Any) -> str:
+    try:
+        error = future.exception()
+        reason = f"{type(error).__name__}: {error}"
+    except Exception as exc:  # noqa: BLE001 (the reason itself could not be fetched)
+        reason = f"{type(exc).__name__}: {exc}"
+    return f"the cluster could not compute its batch ({reason})"
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """A digest of this moldosc: every Python file of the package and the core's extension, byte for byte.
+
+    The core's version alone let a worker with edited Python code through (a tester's resonance 1 % off on
+    every row that worker computed, beside rows of this process's code).
+    """
+    package = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted([*package.rglob("*.py"), *package.glob("_core*.so"), *package.glob("_core*.pyd")]):
+        digest.update(str(path.relative_to(package)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _fingerprint_there() -> str:
+    """:func:`code_fingerprint` as a worker computes it (sent by name: the worker's own module answers)."""
+    return code_fingerprint()
+
+
+class DifferentCode(RuntimeError):
+    """A worker's moldosc is not the client's."""
+
+
+def _same_code(fingerprint: str, function: BatchFunction, spec_text: str, batch) -> Rows:
+    """``function(spec_text, batch)`` on a worker whose moldosc is the client's (else its rows fail, saying so)."""
+    if code_fingerprint() != fingerprint:
+        raise DifferentCode(f"this worker's moldosc ({code_fingerprint()}) is not the client's ({fingerprint})")
+    return function(spec_text, batch)
 
 
 def _check_workers(client: Any, where: str) -> None:
-    """The cluster's workers exist and run this moldosc (a task pickled here names its functions by module)."""
+    """The cluster's workers exist and run this moldosc, the same code byte for byte (a task pickled here names
+    its functions by module; each batch checks it again, for workers that join later)."""
     info = client.scheduler_info()
     if not info.get("workers"):
         raise ConfigError(f"scheduler = {where!r}: the cluster has no workers; start some (dask worker {where})",
                           key="scheduler")
     try:
-        versions = client.run(_worker_version)
+        prints = client.run(_fingerprint_there)
     except Exception as exc:  # noqa: BLE001 (whatever the workers answered)
         raise ConfigError(f"scheduler = {where!r}: its workers cannot run moldosc ({type(exc).__name__}: {exc}); "
                           "install the same moldosc in the workers' environment", key="scheduler") from None
-    other = {w: v for w, v in versions.items() if v != _core.__version__}
+    other = {w: v for w, v in prints.items() if v != code_fingerprint()}
     if other:
-        worker, version = next(iter(other.items()))
-        raise ConfigError(f"scheduler = {where!r}: worker {worker} runs moldosc {version}, this is "
-                          f"{_core.__version__}; a sweep's results must come from one version", key="scheduler")
+        worker, theirs = next(iter(other.items()))
+        raise ConfigError(f"scheduler = {where!r}: worker {worker} runs other moldosc code (fingerprint {theirs}, "
+                          f"this is {code_fingerprint()}, moldosc {_core.__version__}); a sweep's rows must come "
+                          "from one code", key="scheduler")
+
+
+def _dashboard(client: Any) -> str | None:
+    """The dashboard's address where the scheduler runs one."""
+    return client.dashboard_link if "dashboard" in client.scheduler_info().get("services", {}) else None
 
 
 @contextlib.contextmanager
@@ -139,7 +209,7 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
         if workers is not None:
             raise ConfigError("workers with a client of your own: its cluster decides its workers", key="workers")
         _check_workers(scheduler, str(getattr(scheduler, "scheduler", scheduler)))
-        yield Engine(scheduler, f"the client's cluster at {scheduler.scheduler.address}", scheduler.dashboard_link)
+        yield Engine(scheduler, f"the client's cluster at {scheduler.scheduler.address}", _dashboard(scheduler))
         return
     from distributed import Client, LocalCluster
 
@@ -177,7 +247,7 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
     client = _connect(Client, scheduler)
     try:
         _check_workers(client, scheduler)
-        yield Engine(client, f"the cluster at {scheduler}", client.dashboard_link)
+        yield Engine(client, f"the cluster at {scheduler}", _dashboard(client))
     finally:
         with _quiet_dask():
             client.close()

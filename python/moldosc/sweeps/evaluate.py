@@ -54,6 +54,8 @@ METRICS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
               "stability margin), and the P loop's alone"),
     "resonance": ((("resonance_hz", "Hz"),), "the beam's resonance (piston → mold peak) of the sample's plant"),
 }
+#: The keys of a SweepSpec's JSON text.
+SPEC_KEYS = {"format", "preset", "base", "space", "metrics", "controller", "design", "duration_s"}
 #: The metrics that need the nonlinear run.
 SIMULATED = ("harmonics", "thd", "strip")
 #: Columns every row has, whatever the metrics.
@@ -112,11 +114,26 @@ class SweepSpec:
 
     @classmethod
     def from_json(cls, text: str) -> SweepSpec:
-        data = json.loads(text)
-        if data.get("format") != "moldosc-sweep/1":
-            raise ConfigError(f"format = {data.get('format')!r}: not a moldosc sweep (moldosc-sweep/1)", key="format")
-        return cls(data["preset"], data["base"], ParameterSpace.from_dict(data["space"]), tuple(data["metrics"]),
-                   data["controller"], data["design"], float(data["duration_s"]))
+        """The spec of :meth:`to_json`'s text; anything else is a :class:`ConfigError` (``ValueError``)."""
+        try:
+            data = json.loads(text)
+        except ValueError as exc:
+            raise ConfigError(f"not JSON ({exc})", key="format") from None
+        if not isinstance(data, dict) or data.get("format") != "moldosc-sweep/1":
+            raise ConfigError("not a moldosc sweep's specification (format moldosc-sweep/1)", key="format")
+        if set(data) != SPEC_KEYS:
+            raise ConfigError(f"its keys are {', '.join(sorted(data))}, not a sweep specification's "
+                              f"({', '.join(sorted(SPEC_KEYS))})", key="format")
+        try:
+            spec = cls(str(data["preset"]), dict(data["base"]), ParameterSpace.from_dict(data["space"]),
+                       tuple(str(m) for m in data["metrics"]), str(data["controller"]), str(data["design"]),
+                       float(data["duration_s"]))
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:
+            raise ConfigError(f"not a sweep specification ({type(exc).__name__}: {exc})", key="format") from None
+        if spec.to_json() != json.dumps(data, sort_keys=True):
+            raise ConfigError("not a sweep specification as moldosc writes it (its values differ on reading)",
+                              key="format")
+        return spec
 
     @property
     def digest(self) -> str:

@@ -450,8 +450,8 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
         key = key.strip()
         if not sep or not body.strip():
             raise ConfigError(f"--design-at {text!r}: expected KEY=VALUE, e.g. beam.mold_mass=+10%", key="design_at")
-        changes_at[key] = parse_value(key, body, nominal_value(plant, key_info(key)))
         try:
+            changes_at[key] = parse_value(key, body, nominal_value(plant, key_info(key)))
             plant_at(plant, {key: changes_at[key]})
         except ConfigError as exc:
             raise ConfigError(f"--design-at {text}: not a plant to design at: {exc}", key="design_at") from None

@@ -23,11 +23,12 @@ import numpy as np
 
 from moldosc.errors import ConfigError
 from moldosc.io import atomic_paths
-from moldosc.sweeps.evaluate import SweepSpec
+from moldosc.sweeps.evaluate import STATUSES, SweepSpec
 
 __all__ = ["SweepStore", "parts_of", "read_table", "schema_of"]
 
 MANIFEST = "sweep.json"
+LOCK = ".lock"
 
 
 def schema_of(spec: SweepSpec):
@@ -91,13 +92,19 @@ class SweepStore:
             if resume:
                 raise ConfigError(f"resume: there is no interrupted sweep at {str(self.parts)!r} to complete; leave "
                                   "--resume out to run the sweep", key="resume")
-            self.parts.mkdir(parents=True)
+            try:
+                self.parts.mkdir(parents=True)
+            except FileExistsError:
+                raise ConfigError(f"out = {str(self.out)!r}: another sweep started writing it at the same moment",
+                                  key="out") from None
+            self._lock()
             with atomic_paths([manifest]) as [tmp]:
                 tmp.write_text(self.spec.to_json())
             return set()
+        self._lock()
         try:
             earlier = SweepSpec.from_json(manifest.read_text())
-        except (OSError, ValueError, KeyError) as exc:
+        except (OSError, ValueError, UnicodeDecodeError) as exc:
             raise ConfigError(f"resume: {str(manifest)!r} is not a sweep's specification ({exc})",
                               key="resume") from None
         if earlier.to_json() != self.spec.to_json():
@@ -105,6 +112,19 @@ class SweepStore:
                               f"({_difference(earlier, self.spec)}); give the same command, or remove the folder",
                               key="resume")
         return self.done()
+
+    def _lock(self) -> None:
+        """Hold the folder for this process: two sweeps completing one folder would both compute, and the first
+        to finish would remove it under the other."""
+        import fcntl
+
+        self._held = open(self.parts / LOCK, "a")  # noqa: SIM115 (held until the process ends or finish())
+        try:
+            fcntl.flock(self._held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._held.close()
+            raise ConfigError(f"out = {str(self.out)!r}: another sweep is writing {str(self.parts)!r} now; wait for "
+                              "it, or stop it", key="out") from None
 
     def _read(self, part: Path):
         """A part, checked: this sweep's columns, samples of this sweep; else a :class:`ConfigError` naming it."""
@@ -120,6 +140,11 @@ class SweepStore:
             raise refuse(f"not Parquet: {str(exc)[:120]}") from None
         if not table.schema.remove_metadata().equals(self.part_schema):
             raise refuse("its columns differ")
+        if table.column("sample").null_count or table.column("status").null_count:
+            raise refuse("a row without its sample or status")
+        unknown = set(table.column("status").to_pylist()) - set(STATUSES)
+        if unknown:
+            raise refuse(f"status {sorted(unknown)[0]!r} is none of {', '.join(STATUSES)}")
         index = table.column("sample").to_numpy()
         outside = index[(index < 0) | (index >= self.samples)]
         if outside.size:
@@ -149,21 +174,40 @@ class SweepStore:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        parts = [self._read(p) for p in sorted(self.parts.glob("part-*.parquet"))]
+        names = sorted(self.parts.glob("part-*.parquet"))
+        parts = [self._read(p) for p in names]
         table = pa.concat_tables(parts) if parts else self.part_schema.empty_table()
         # In sample order; a batch finished twice (computed again after an interruption caught its part being
-        # written) counts once.
-        _, first = np.unique(table.column("sample").to_numpy(), return_index=True)
+        # written) counts once, if both say the same.
+        index = table.column("sample").to_numpy()
+        _, first = np.unique(index, return_index=True)
+        if len(first) < len(index):
+            self._same_twice(table, index, first, [n for n, p in zip(names, parts) for _ in range(len(p))])
         table = table.take(pa.array(first, pa.int64()))
         missing = self.samples - len(table)
         if missing:
             raise ConfigError(f"out = {str(self.out)!r}: {missing} of {self.samples} samples have no row; run again "
                               "with --resume to compute them", key="out")
-        table = table.replace_schema_metadata(self.schema.metadata)
+        table = table.replace_schema_metadata(self.schema.metadata).cast(self.schema)
         with atomic_paths([self.out]) as [tmp]:
             pq.write_table(table, tmp)
         shutil.rmtree(self.parts, ignore_errors=True)
+        self._held.close()
         return table
+
+    @staticmethod
+    def _same_twice(table, index: np.ndarray, first: np.ndarray, sources: list[Path]) -> None:
+        """A sample held twice must have one row: two different ones are parts that are not this sweep's."""
+        kept = {int(index[i]): int(i) for i in first}
+        for i, sample in enumerate(index):
+            j = kept[int(sample)]
+            if i != j and _row_text(table, i) != _row_text(table, j):
+                raise ConfigError(f"resume: sample {int(sample)} has two different rows, in {str(sources[j])!r} and "
+                                  f"{str(sources[i])!r}; remove the one that is not this sweep's", key="resume")
+
+
+def _row_text(table, i: int) -> str:
+    return json.dumps(table.slice(i, 1).to_pylist()[0], default=str, sort_keys=True)
 
 
 def _difference(a: SweepSpec, b: SweepSpec) -> str:
