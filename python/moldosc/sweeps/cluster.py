@@ -94,7 +94,7 @@ class Engine:
         from distributed import wait
 
         fingerprint = code_fingerprint()
-        waiting = iter(batches)
+        waiting: Iterator[Sequence[tuple[int, Sequence[float]]] | None] = iter(batches)
         running: dict[Any, Sequence[tuple[int, Sequence[float]]]] = {}
         workerless_since: float | None = None
         try:
