@@ -11,6 +11,7 @@ the scheduler itself.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
 import hashlib
@@ -94,15 +95,13 @@ class Engine:
         from distributed import wait
 
         fingerprint = code_fingerprint()
-        waiting: Iterator[Sequence[tuple[int, Sequence[float]]] | None] = iter(batches)
+        waiting = collections.deque(batches)
         running: dict[Any, Sequence[tuple[int, Sequence[float]]]] = {}
         workerless_since: float | None = None
         try:
             while True:
-                while len(running) < IN_FLIGHT_PER_WORKER * self.workers:
-                    batch = next(waiting, None)
-                    if batch is None:
-                        break
+                while waiting and len(running) < IN_FLIGHT_PER_WORKER * self.workers:
+                    batch = waiting.popleft()
                     running[self.client.submit(_same_code, fingerprint, function, spec_text, batch, pure=False)] = batch
                 if not running:
                     return
