@@ -30,8 +30,17 @@ from moldosc.engine import RunResult, RunSpec, build_spec, read_spec
 from moldosc.errors import ConfigError, MoldoscError, ParameterError, SimulationDiverged, TuningError
 from moldosc.prepare import Prepared, prepare
 from moldosc.simulate import SimulationResult, default_duration, simulate, simulate_spec
+from moldosc.sweeps.robustness import RobustnessResult, robustness
+from moldosc.sweeps.space import ParameterSpace, space_of
+from moldosc.sweeps.sweep import SweepResult, sweep
 
 __all__ = [
+    "ParameterSpace",
+    "RobustnessResult",
+    "SweepResult",
+    "robustness",
+    "space_of",
+    "sweep",
     "ConditionCheck",
     "ConditionViolated",
     "Diagnosis",

@@ -10,4 +10,5 @@
 from moldosc.sweeps.space import ParameterSpace, space_of
 from moldosc.sweeps.sweep import SweepResult, sweep
 
+# The study is imported from moldosc.sweeps.robustness (its module's name) or as moldosc.robustness.
 __all__ = ["ParameterSpace", "SweepResult", "space_of", "sweep"]
