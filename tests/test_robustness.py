@@ -116,6 +116,7 @@ def test_bad_variations_are_refused_before_any_work(vary, expected):
     ({"zetas": [0.1, 0.1]}, "given twice"),
     ({"within": 0.5}, "within = 0.5 s: the removal is judged over the last 10 periods"),
     ({"within": 1e5}, "… 600 s"),
+    ({"samples": 6}, "power of 2 .e.g. 4 or 8.$"),
 ])
 def test_bad_study_settings_are_refused_before_any_work(options, expected):
     with pytest.raises(ConfigError, match=expected):

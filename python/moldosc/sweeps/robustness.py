@@ -461,6 +461,10 @@ def robustness(plant: PlantConfig, vary: Sequence[str], *, zetas: Sequence[float
         raise ConfigError(f"zeta = {', '.join(twice)} is given twice: give each ζ once", key="zeta")
     if within is not None:
         _check_within(within, plant, ranges)
+    if samples < 1 or samples & (samples - 1):
+        raise ConfigError(f"samples = {samples}: the joint study draws a scrambled Sobol set, balanced only for a "
+                          f"power of 2 (e.g. {1 << max(0, samples.bit_length() - 1)} or {1 << samples.bit_length()})",
+                          key="samples")
     designs = _designs(plant, changes_at, zetas)
     refused = {z: reason for z, reason in designs.items() if isinstance(reason, str)}
     within_s = within if within is not None else default_duration(
