@@ -120,7 +120,7 @@ def test_bad_variations_are_refused_before_any_work(vary, expected):
 ])
 def test_bad_study_settings_are_refused_before_any_work(options, expected):
     with pytest.raises(ConfigError, match=expected):
-        robustness(CASTER, ["beam.mold_mass=±10%"], samples=2, scheduler="serial", **options)
+        robustness(CASTER, ["beam.mold_mass=±10%"], scheduler="serial", **{"samples": 2, **options})
 
 
 def test_filters_off_the_harmonics_are_refused():
