@@ -100,7 +100,8 @@ class Engine:
         workerless_since: float | None = None
         try:
             while True:
-                while waiting and len(running) < IN_FLIGHT_PER_WORKER * self.workers:
+                window = IN_FLIGHT_PER_WORKER * self.workers
+                while waiting and len(running) < window:
                     batch = waiting.popleft()
                     running[self.client.submit(_same_code, fingerprint, function, spec_text, batch, pure=False)] = batch
                 if not running:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import json
 import math
 import re
@@ -31,7 +30,7 @@ from moldosc.config import PlantConfig, validate_plant
 from moldosc.design import ConditionViolated, design_filters
 from moldosc.engine import build_spec, run
 from moldosc.errors import ConfigError, SimulationDiverged
-from moldosc.sweeps.space import ParameterSpace
+from moldosc.sweeps.space import ParameterSpace, key_info
 from moldosc.tables import CONTROLLER_KINDS
 
 __all__ = ["METRICS", "STATUSES", "LoopPoles", "SweepSpec", "check_values", "evaluate", "evaluate_batch", "loop_poles",
@@ -136,25 +135,15 @@ class SweepSpec:
         return spec
 
     @property
-    def digest(self) -> str:
-        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
-
-    @property
     def columns(self) -> list[tuple[str, str]]:
         """Every column of the table with its unit, in order."""
-        keys = [(k, _unit_of(k)) for k in self.space.keys]
+        keys = [(k, key_info(k).unit) for k in self.space.keys]
         return [*STATUS_COLUMNS[:2], *keys, *STATUS_COLUMNS[2:],
                 *(c for m in METRICS if m in self.metrics for c in METRICS[m][0])]
 
     @functools.cached_property
     def nominal(self) -> PlantConfig:
         return validate_plant(json.loads(json.dumps(self.base)), f"{self.preset} (nominal)")
-
-
-def _unit_of(key: str) -> str:
-    from moldosc.sweeps.space import key_info
-
-    return key_info(key).unit
 
 
 def plant_at(nominal: PlantConfig, changes: dict[str, float]) -> PlantConfig:

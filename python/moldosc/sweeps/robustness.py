@@ -86,13 +86,21 @@ def badness(entry: dict[str, Any]) -> float:
 class Verdict:
     """The fixed design at one varied plant."""
 
+    plant: PlantConfig
     loop: LoopPoles
-    resonance_hz: float
     within_s: float
     #: The mold's harmonic with the filters over under P control after ``within_s`` (None: not simulated, or no
     #: run to measure it in: ``run_error`` says why).
     ratio: float | None = None
     run_error: str | None = None
+
+    @functools.cached_property
+    def resonance_hz(self) -> float:
+        """The varied beam's resonance [Hz], found when asked (a bisection's inner steps never ask: 13 ms each)."""
+        try:
+            return resonance(beam_model(self.plant)).frequency_hz
+        except ConfigError:
+            return math.nan  # no peak in the searched band: the quantity engineers think in does not exist there
 
     @property
     def pole(self) -> complex:
@@ -136,14 +144,7 @@ def verdict(design: PlantConfig, changes: dict[str, float], within_s: float, sim
     ratio = why = None
     if simulate and loop.stable:
         ratio, why, _ = harmonic_ratio(plant, within_s)
-    return Verdict(loop, _resonance(plant), within_s, ratio, why)
-
-
-def _resonance(plant: PlantConfig) -> float:
-    try:
-        return resonance(beam_model(plant)).frequency_hz
-    except ConfigError:
-        return math.nan  # no peak in the searched band: the quantity engineers think in does not exist there
+    return Verdict(plant, loop, within_s, ratio, why)
 
 
 @dataclasses.dataclass(frozen=True)

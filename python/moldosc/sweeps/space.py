@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from moldosc.config import PlantConfig, parse_override
+from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError, plain_number
 from moldosc.fields import Quantity
 from moldosc.units import to_si
@@ -124,25 +124,35 @@ def parse_value(key: str, text: str, nominal: float) -> float:
     return _end(text, nominal, key_info(key), text)
 
 
-def parse_range(key: str, text: str, nominal: float) -> tuple[float, float]:
-    """``LOW:HIGH``, ``±P%`` (``+-P%``) or ``xA:xB`` around ``nominal``: the two ends, low first."""
-    info = key_info(key)
-    t = text.strip()
-    symmetric = re.fullmatch(r"(?:±|\+-|\+/-)\s*(\d+(?:\.\d*)?)\s*%", t)
+#: ``±P%`` (or ``+-P%``, ``+/-P%``): P percent either side of nominal.
+_SYMMETRIC = re.compile(r"\s*(?:±|\+-|\+/-)\s*(\d+(?:\.\d*)?)\s*%\s*")
+
+
+def _ends(info: KeyInfo, text: str, nominal: float) -> tuple[float, float]:
+    """The two ends of a range as written (``±P%``: low first), checked finite and different."""
+    symmetric = _SYMMETRIC.fullmatch(text)
     if symmetric:
         p = float(symmetric.group(1)) / 100.0
-        low, high = nominal * (1 - p), nominal * (1 + p)
+        first, second = nominal * (1 - p), nominal * (1 + p)
     else:
-        parts = t.split(":")
+        parts = text.strip().split(":")
         if len(parts) != 2:
-            raise ConfigError(f"{key}={text}: a range is LOW:HIGH (2000:2400, -20%:+10%, x0.5:x3) or ±P%", key="key")
-        low, high = (_end(p, nominal, info, text) for p in parts)
-    if not (math.isfinite(low) and math.isfinite(high)):
-        raise ConfigError(f"{key}={text}: both ends must be finite numbers ({low:g} and {high:g} given)", key="key")
-    low, high = min(low, high), max(low, high)
-    if low == high:
-        raise ConfigError(f"{key}={text}: the range {low:g} … {high:g} must have two different ends", key="key")
-    return low, high
+            raise ConfigError(f"{info.key}={text}: a range is LOW:HIGH (2000:2400, -20%:+10%, x0.5:x3) or ±P%",
+                              key="key")
+        first, second = (_end(p, nominal, info, text) for p in parts)
+    if not (math.isfinite(first) and math.isfinite(second)):
+        raise ConfigError(f"{info.key}={text}: both ends must be finite numbers ({first:g} and {second:g} given)",
+                          key="key")
+    if first == second:
+        raise ConfigError(f"{info.key}={text}: the range {first:g} … {second:g} must have two different ends",
+                          key="key")
+    return first, second
+
+
+def parse_range(key: str, text: str, nominal: float) -> tuple[float, float]:
+    """``LOW:HIGH``, ``±P%`` (``+-P%``) or ``xA:xB`` around ``nominal``: the two ends, low first."""
+    first, second = _ends(key_info(key), text, nominal)
+    return min(first, second), max(first, second)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,9 +184,7 @@ def parse_grid(text: str, plant: PlantConfig) -> Axis:
     count = int(count_text)
     if not 2 <= count <= MAX_POINTS:
         raise ConfigError(f"--grid {text}: COUNT = {count}: a grid axis has 2 … {MAX_POINTS} values", key="grid")
-    low, high = parse_range(key, head, nominal_value(plant, info))
-    start, stop = (_end(p, nominal_value(plant, info), info, head) for p in head.split(":")) if ":" in head \
-        else (low, high)
+    start, stop = _ends(info, head, nominal_value(plant, info))
     axis = Axis(key, float(start), float(stop), count)
     if info.integer:
         grid = axis.values
@@ -219,13 +227,13 @@ def parse_distribution(text: str, plant: PlantConfig) -> Distribution:
         low, high = parse_range(key, body, nominal)
         return Distribution(key, "uniform", low, high)
     kind, inner = call.groups()
-    args = [a for a in inner.split(",")]
+    args = inner.split(",")
     if kind == "uniform":
         if len(args) != 2:
             raise ConfigError(f"--sample {text}: uniform(LOW,HIGH) takes two ends", key="sample")
         low, high = parse_range(key, f"{args[0]}:{args[1]}", nominal)
         return Distribution(key, "uniform", low, high)
-    relative = re.fullmatch(r"\s*(?:±|\+-|\+/-)\s*(\d+(?:\.\d*)?)\s*%\s*", inner)
+    relative = _SYMMETRIC.fullmatch(inner)
     if relative:
         mean, sd = nominal, abs(nominal) * float(relative.group(1)) / 100.0
     elif len(args) == 2:
@@ -244,7 +252,6 @@ def _split(text: str, flag: str) -> tuple[str, str]:
     key, sep, body = text.partition("=")
     if not sep or not key.strip() or not body.strip():
         raise ConfigError(f"{flag} {text!r}: expected KEY=…, e.g. beam.mold_mass=±10%", key=flag.lstrip("-"))
-    parse_override(f"{key.strip()}=0")  # the key's own syntax, as --set reads it
     return key.strip(), body.strip()
 
 

@@ -25,7 +25,7 @@ from moldosc.errors import ConfigError
 from moldosc.io import atomic_paths
 from moldosc.sweeps.evaluate import STATUSES, SweepSpec
 
-__all__ = ["SweepStore", "parts_of", "read_table", "schema_of"]
+__all__ = ["SweepStore", "parts_of", "schema_of"]
 
 MANIFEST = "sweep.json"
 LOCK = ".lock"
@@ -58,16 +58,6 @@ def parts_of(out: str | os.PathLike) -> Path:
     """The folder of an unfinished sweep's parts beside its table ``out``."""
     out = Path(out)
     return out.with_name(out.name + ".parts")
-
-
-def read_table(path: str | os.PathLike):
-    """A sweep's Parquet file as a pyarrow Table (its :class:`SweepSpec` in ``schema.metadata``)."""
-    import pyarrow.parquet as pq
-
-    try:
-        return pq.read_table(path)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"sweep table {os.fspath(path)!r}: cannot read it as Parquet ({exc})", key="file") from None
 
 
 class SweepStore:

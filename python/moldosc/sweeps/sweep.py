@@ -224,13 +224,10 @@ class _Parts:
             self.flush()
 
 
-#: Bytes a row takes on disk at most, over its JSON text (Parquet's columns are smaller: compressed, typed).
-ROW_BYTES_OVER_JSON = 1.0
-
-
 def _check_room(store: SweepStore, first: dict[str, Any], samples: int) -> None:
     """The table's parts and the finished table (both exist for a moment) fit the disk, estimated from a row."""
-    per_row = ROW_BYTES_OVER_JSON * len(json.dumps(first, default=str))
+    # A row's JSON text: more than Parquet's compressed, typed columns take.
+    per_row = len(json.dumps(first, default=str))
     check_disk(store.out, 2 * samples * per_row, f"the sweep's table of {samples} rows (about {per_row:.0f} bytes "
                "each, twice while its parts become the table)", "free space, write elsewhere, or sweep fewer samples",
                key="out")
