@@ -19,6 +19,7 @@ pub mod reference;
 pub mod servo;
 pub mod simulation;
 pub mod spec;
+pub mod waveform;
 
 pub use error::{Error, Result};
 pub use forces::{ForceElement, ForceKind, Site};

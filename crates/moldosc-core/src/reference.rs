@@ -4,7 +4,10 @@
 
 use std::f64::consts::TAU;
 
+use num_complex::Complex64;
+
 use crate::error::{Error, Result};
+pub use crate::waveform::Waveform;
 
 /// Reference frequency as a function of time: piecewise linear between
 /// breakpoints, constant before the first and after the last.
@@ -124,7 +127,8 @@ pub struct Probe {
     pub phase: f64,
 }
 
-/// The caster's oscillation: `offset + amplitude · sin θ(t)` (+ a probe).
+/// The caster's oscillation: `offset + amplitude · w(θ(t) + phase_shift)` (+ a probe),
+/// `w` the [`Waveform`] (`sin` for the sources' sinusoid).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Oscillation {
     /// Stroke amplitude (half of peak to peak) \[m\].
@@ -133,6 +137,25 @@ pub struct Oscillation {
     pub offset: f64,
     pub frequency: FrequencySchedule,
     pub probe: Option<Probe>,
+    pub waveform: Waveform,
+    /// Added to the scheduled phase \[rad\] (0 but after a change of shape
+    /// at a dead centre, which keeps the position and the velocity continuous).
+    pub phase_shift: f64,
+}
+
+impl Oscillation {
+    /// The waveform's phase `θ(t) + phase_shift` \[rad\].
+    pub fn waveform_phase(&self, t: f64) -> f64 {
+        self.frequency.phase(t) + self.phase_shift
+    }
+
+    /// This oscillation with the shape `waveform`, to be applied at the
+    /// piston's top dead centre: the shift puts the new shape's own top at the
+    /// same time, so position and velocity stay continuous there.
+    pub fn reshaped_at_top(&self, waveform: Waveform) -> Self {
+        let shift = self.phase_shift + waveform.top_phase() - self.waveform.top_phase();
+        Self { waveform, phase_shift: shift, ..self.clone() }
+    }
 }
 
 /// The position reference `r(t)` \[m\].
@@ -151,6 +174,8 @@ impl Reference {
             offset,
             frequency: FrequencySchedule::constant(frequency_hz)?,
             probe: None,
+            waveform: Waveform::Sinusoidal,
+            phase_shift: 0.0,
         }))
     }
 
@@ -160,7 +185,7 @@ impl Reference {
                 let probe = o
                     .probe
                     .map_or(0.0, |p| p.amplitude * (TAU * p.frequency_hz * t + p.phase).cos());
-                o.offset + o.amplitude * o.frequency.phase(t).sin() + probe
+                o.offset + o.amplitude * o.waveform.value(o.waveform_phase(t)) + probe
             }
             Reference::Held(r) => *r,
         }
@@ -174,11 +199,34 @@ impl Reference {
         }
     }
 
+    /// The waveform's phase at `t` \[rad\] (None for a held reference).
+    pub fn waveform_phase(&self, t: f64) -> Option<f64> {
+        match self {
+            Reference::Oscillation(o) => Some(o.waveform_phase(t)),
+            Reference::Held(_) => None,
+        }
+    }
+
+    /// The intended reference as a series in the waveform's phase:
+    /// `r ≈ P_0 + Σ_{k=1}^{orders} Re(P_k e^{ikθ})` \[m\], `P_0` the offset
+    /// (the probe is not part of it). None for a held reference.
+    pub fn harmonics(&self, orders: usize) -> Option<Vec<Complex64>> {
+        match self {
+            Reference::Oscillation(o) => {
+                let mut p: Vec<Complex64> = o.waveform.harmonics_up_to(orders).into_iter().map(|c| c * o.amplitude).collect();
+                p[0] = Complex64::new(o.offset, 0.0);
+                Some(p)
+            }
+            Reference::Held(_) => None,
+        }
+    }
+
     pub(crate) fn validate(&self) -> Result<()> {
         let ok = match self {
             Reference::Oscillation(o) => {
                 o.amplitude.is_finite()
                     && o.amplitude >= 0.0
+                    && o.phase_shift.is_finite()
                     && o.offset.is_finite()
                     && o.probe.is_none_or(|p| {
                         p.amplitude.is_finite() && p.frequency_hz.is_finite() && p.frequency_hz > 0.0 && p.phase.is_finite()

@@ -160,6 +160,7 @@ impl OdeSystem for ClosedLoop<'_> {
             piston: self.plant.piston(x),
             mold: self.uses_mold.then(|| self.plant.outputs(&x[..n], 0.0).mold),
             frequency_scale: frequency_scale(self.reference, self.followed, t),
+            phase: self.reference.waveform_phase(t),
         };
         let u = self.controller.output(&x[n..], &measured).spool;
         self.plant.rhs_at(t, &x[..n], u, &mut out[..n])?;
@@ -340,6 +341,9 @@ impl Simulation {
         if options.filters_follow_reference {
             sim.followed = sim.reference.frequency_hz(0.0);
         }
+        if let Law::Discrete(c) = &mut sim.law {
+            c.set_reference(&sim.reference)?;
+        }
         sim.initialize(options.start)?;
         Ok(sim)
     }
@@ -456,6 +460,9 @@ impl Simulation {
     /// Replaces the reference from the next step on.
     pub fn set_reference(&mut self, reference: Reference) -> Result<()> {
         reference.validate()?;
+        if let Law::Discrete(c) = &mut self.law {
+            c.set_reference(&reference)?;
+        }
         self.reference = reference;
         Ok(())
     }
@@ -535,6 +542,7 @@ impl Simulation {
             piston: self.piston_now(),
             mold: if self.uses_mold { Some(self.outputs()?.mold) } else { None },
             frequency_scale: frequency_scale(&self.reference, self.followed, self.time),
+            phase: self.reference.waveform_phase(self.time),
         };
         let command = match &mut self.law {
             Law::Discrete(c) => {

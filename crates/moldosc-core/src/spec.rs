@@ -25,6 +25,7 @@ use crate::plant::Plant;
 use crate::reference::{FrequencySchedule, Oscillation, Probe, Reference};
 use crate::servo::Servo;
 use crate::simulation::{Control, Options, Simulation, Start};
+use crate::waveform::{HarmonicTerm, Waveform};
 
 /// Version of the text form written by [`SimulationSpec::to_json`].
 pub const SPEC_FORMAT: u32 = 1;
@@ -104,6 +105,23 @@ pub struct ControllerSpec {
     /// Filters stay on their harmonics when the reference frequency changes.
     #[serde(default = "yes")]
     pub follow_reference: bool,
+    /// The mold-referenced tracking law's model (its kind only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<TrackingSpec>,
+}
+
+/// What the mold-tracking law knows of the beam (see [`crate::control::tracking`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingSpec {
+    /// `Ĥ(0)`, mold per piston displacement at rest \[-\].
+    pub lever: f64,
+    /// For each order `k = 1 … K`: `[scale, Re Ĥ, Im Ĥ]` points of the model's
+    /// beam response `x_m/x_p` at `k` times the reference frequency times the scale.
+    pub response: Vec<Vec<(f64, f64, f64)>>,
+    /// `μ` \[1/s\] of the adaptation from the measured mold position (None: model only).
+    #[serde(default)]
+    pub adaptation_rate_per_s: Option<f64>,
 }
 
 fn yes() -> bool {
@@ -136,9 +154,58 @@ pub enum ReferenceSpec {
         frequency_schedule: Vec<(f64, f64)>,
         #[serde(default)]
         probe: Option<ProbeSpec>,
+        /// The shape of a period (left out: the sinusoid, so older specs read and digest the same).
+        #[serde(default, skip_serializing_if = "WaveformSpec::is_sinusoidal")]
+        waveform: WaveformSpec,
     },
     /// A constant value \[m\], changed by the caller between steps.
     Held { value: f64 },
+}
+
+/// The shape of one period of the oscillation (see [`crate::waveform`]).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum WaveformSpec {
+    #[default]
+    Sinusoidal,
+    /// Piecewise sinusoidal; the mold rises for `T(1+α)/2`, falls for `T(1−α)/2`.
+    Skewed { alpha: f64 },
+    /// `Σ a_k sin(kθ + φ_k)`, scaled to the stroke.
+    Harmonics { terms: Vec<HarmonicSpec> },
+    /// One period sampled uniformly in phase (periodic cubic spline), scaled to the stroke.
+    Table { samples: Vec<f64> },
+}
+
+/// One term of a harmonic waveform.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HarmonicSpec {
+    pub order: u32,
+    /// Relative amplitude \[-\].
+    pub amplitude: f64,
+    /// \[deg\]
+    pub phase_deg: f64,
+}
+
+impl WaveformSpec {
+    pub fn is_sinusoidal(&self) -> bool {
+        matches!(self, WaveformSpec::Sinusoidal)
+    }
+
+    /// The waveform; errors name the key under `reference.waveform`.
+    pub fn build(&self) -> Result<Waveform> {
+        match self {
+            WaveformSpec::Sinusoidal => Ok(Waveform::Sinusoidal),
+            WaveformSpec::Skewed { alpha } => Waveform::skewed(*alpha),
+            WaveformSpec::Harmonics { terms } => Waveform::harmonics(
+                terms
+                    .iter()
+                    .map(|t| HarmonicTerm { order: t.order, amplitude: t.amplitude, phase: t.phase_deg.to_radians() })
+                    .collect(),
+            ),
+            WaveformSpec::Table { samples } => Waveform::table(samples.clone()),
+        }
+    }
 }
 
 /// `amplitude · cos(2π f t + phase)` added to the reference.
@@ -208,6 +275,47 @@ fn spec_error(key: &str, message: impl ToString) -> Error {
         key: key.to_string(),
         message: message.to_string(),
     }
+}
+
+/// Control samples the fast half-stroke of a skewed waveform must span at
+/// least (at the highest scheduled frequency): fewer and the sampled
+/// reference no longer has the shape it names.
+const SAMPLES_PER_FAST_STROKE: f64 = 10.0;
+
+/// The sampled reference must carry its shape: every harmonic of a harmonic
+/// waveform below the Nyquist frequency, a skewed waveform's fast half-stroke
+/// over [`SAMPLES_PER_FAST_STROKE`] samples.
+fn check_waveform_sampling(waveform: &WaveformSpec, top_hz: f64, rate_hz: f64) -> Result<()> {
+    let nyquist = 0.5 * rate_hz;
+    match waveform {
+        WaveformSpec::Harmonics { terms } => {
+            for (i, t) in terms.iter().enumerate() {
+                let f = f64::from(t.order) * top_hz;
+                if t.amplitude > 0.0 && f >= nyquist {
+                    return Err(spec_error(
+                        &format!("reference.waveform.terms[{i}].order"),
+                        format!("{}: at the reference's {top_hz} Hz it is {f} Hz, not below the Nyquist frequency {nyquist} Hz \
+                                 of controller.rate_hz", t.order),
+                    ));
+                }
+            }
+        }
+        WaveformSpec::Skewed { alpha } if alpha.abs() < 1.0 => {
+            let fast = (1.0 - alpha.abs()) / (2.0 * top_hz);
+            if fast * rate_hz < SAMPLES_PER_FAST_STROKE {
+                return Err(spec_error(
+                    "reference.waveform.alpha",
+                    format!(
+                        "{alpha}: its fast half-stroke lasts {fast:.4} s at {top_hz} Hz, {:.1} control samples; at least \
+                         {SAMPLES_PER_FAST_STROKE} (a smaller |alpha|, or a higher controller.rate_hz)",
+                        fast * rate_hz
+                    ),
+                ));
+            }
+        }
+        _ => {}
+    }
+    Ok(())
 }
 
 impl SimulationSpec {
@@ -289,6 +397,7 @@ impl SimulationSpec {
                 offset,
                 frequency_schedule,
                 probe,
+                waveform,
             } => Reference::Oscillation(Oscillation {
                 amplitude: *amplitude,
                 offset: *offset,
@@ -298,6 +407,8 @@ impl SimulationSpec {
                     frequency_hz: p.frequency_hz,
                     phase: p.phase_deg.to_radians(),
                 }),
+                waveform: waveform.build()?,
+                phase_shift: 0.0,
             }),
             ReferenceSpec::Held { value } => Reference::Held(*value),
         })
@@ -399,8 +510,10 @@ impl SimulationSpec {
             offset,
             frequency_schedule,
             probe,
+            waveform,
         } = &self.reference
         {
+            let shape = waveform.build()?;
             if !(amplitude.is_finite() && *amplitude >= 0.0) {
                 return Err(spec_error("reference.amplitude", format!("{amplitude} m: must be finite and >= 0")));
             }
@@ -422,6 +535,7 @@ impl SimulationSpec {
                         format!("reaches {top} Hz: must stay below the Nyquist frequency {nyquist} Hz"),
                     ));
                 }
+                check_waveform_sampling(waveform, top, c.rate_hz)?;
                 let scale = if c.follow_reference { top / first } else { 1.0 };
                 for (i, f) in c.filters.iter().enumerate() {
                     if f.frequency_hz * scale >= nyquist {
@@ -442,7 +556,8 @@ impl SimulationSpec {
                 finite("reference.probe.phase_deg", p.phase_deg, "degrees")?;
             }
             let probe = probe.map_or(0.0, |p| p.amplitude.abs());
-            let reach = offset.abs() + amplitude + probe;
+            let (low, high) = shape.extent();
+            let reach = offset.abs() + amplitude * low.abs().max(high) + probe;
             if reach >= half_stroke {
                 return Err(spec_error(
                     "reference.amplitude",
@@ -460,6 +575,9 @@ impl SimulationSpec {
                     format!("{value} m: must be inside the half stroke plant.servo.half_stroke = {half_stroke} m"),
                 ));
             }
+        }
+        if let Some(t) = &c.tracking {
+            self.validate_tracking(t)?;
         }
         if !crate::simulation::INTEGRATOR_NAMES.contains(&self.solver.integrator.as_str()) {
             return Err(spec_error(
@@ -498,6 +616,61 @@ impl SimulationSpec {
                         ),
                     ));
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// The tracking law follows the reference's orders `1 … K`: its filters
+    /// sit there, it follows the reference's frequency, and its beam response
+    /// covers every frequency scale the schedule reaches.
+    fn validate_tracking(&self, t: &TrackingSpec) -> Result<()> {
+        let c = &self.controller;
+        let ReferenceSpec::Oscillation { frequency_schedule, .. } = &self.reference else {
+            return Err(spec_error("reference.kind", "held: the mold-tracking law follows an oscillation's waveform"));
+        };
+        if !c.follow_reference {
+            return Err(spec_error("controller.follow_reference", "false: the mold-tracking law's internal models sit on \
+                                   the reference's harmonics and must follow its frequency"));
+        }
+        let orders = t.response.len();
+        let f0 = frequency_schedule.first().map_or(f64::NAN, |p| p.1);
+        let mut found = vec![false; orders + 1];
+        for (i, f) in c.filters.iter().enumerate() {
+            let k = (f.frequency_hz / f0).round();
+            if !(k >= 1.0 && k <= orders as f64 && (f.frequency_hz - k * f0).abs() <= DISTINCT_FILTERS * f.frequency_hz) {
+                return Err(spec_error(
+                    &format!("controller.filters[{i}].frequency_hz"),
+                    format!("{} Hz: the mold-tracking law's filters sit at the orders 1..{orders} of the reference's \
+                             {f0} Hz", f.frequency_hz),
+                ));
+            }
+            found[k as usize] = true;
+        }
+        if let Some(k) = (1..=orders).find(|&k| !found[k]) {
+            return Err(spec_error("controller.filters", format!("no filter at order {k} ({} Hz): the mold-tracking \
+                                   law needs one at every order it tracks", k as f64 * f0)));
+        }
+        if !(t.lever.is_finite() && t.lever != 0.0) {
+            return Err(spec_error("controller.tracking.lever", format!("{}: must be finite and not 0", t.lever)));
+        }
+        if let Some(mu) = t.adaptation_rate_per_s {
+            if !(mu.is_finite() && mu > 0.0) {
+                return Err(spec_error("controller.tracking.adaptation_rate_per_s", format!("{mu}: must be finite and > 0")));
+            }
+        }
+        let scales: Vec<f64> = frequency_schedule.iter().map(|p| p.1 / f0).collect();
+        let (lo, hi) = scales.iter().fold((1.0f64, 1.0f64), |(a, b), &s| (a.min(s), b.max(s)));
+        for (i, points) in t.response.iter().enumerate() {
+            let key = format!("controller.tracking.response[{i}]");
+            let table = crate::control::ResponseTable::new(
+                points.iter().map(|&(s, re, im)| (s, num_complex::Complex64::new(re, im))).collect(),
+            )
+            .map_err(|e| spec_error(&key, e))?;
+            let (a, b) = table.span();
+            if !(a <= lo * (1.0 + 1e-12) && b >= hi * (1.0 - 1e-12)) {
+                return Err(spec_error(&key, format!("covers frequency scales {a}..{b}: the schedule reaches {lo}..{hi} \
+                                                     of the first frequency")));
             }
         }
         Ok(())

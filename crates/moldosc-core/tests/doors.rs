@@ -41,12 +41,14 @@ fn testbed_spec(kind: &str) -> SimulationSpec {
                 vec![]
             },
             follow_reference: true,
+            tracking: None,
         },
         reference: ReferenceSpec::Oscillation {
             amplitude: 3e-3,
             offset: 0.0,
             frequency_schedule: vec![(0.0, 4.6), (0.3, 4.6), (0.6, 4.65)],
             probe: None,
+            waveform: Default::default(),
         },
         solver: SolverSpec {
             integrator: "modal-etd2".into(),

@@ -9,6 +9,7 @@ mod fmu;
 mod realtime;
 mod simulation;
 mod tables;
+mod waveform;
 
 use pyo3::prelude::*;
 
@@ -21,5 +22,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     fmu::register(m)?;
     realtime::register(m)?;
     tables::register(m)?;
+    waveform::register(m)?;
     Ok(())
 }

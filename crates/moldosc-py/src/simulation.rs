@@ -271,6 +271,21 @@ impl PySimulation {
         Ok((row_major.into_pyarray(py).reshape([n, n])?, b.into_pyarray(py), c.into_pyarray(py)))
     }
 
+    /// `c_m`, the mold position's row of the linearised reduced plant at
+    /// `state` and `command` (`δx_m = c_m · δY`).
+    fn mold_linearization<'py>(
+        &self,
+        py: Python<'py>,
+        state: PyReadonlyArray1<'py, f64>,
+        command: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let reduced = self
+            .inner
+            .reduced_plant()
+            .ok_or_else(|| bad("integrator", self.inner.integrator_name(), "modal-etd2 for the linearised plant"))?;
+        Ok(reduced.mold_row_at(state.as_slice()?, command).map_err(to_py)?.into_pyarray(py))
+    }
+
     /// `C(e^{j2πf/rate})`, the discrete control law's response `u/e` at
     /// frequencies `f` [Hz] (discrete timing only).
     fn controller_response<'py>(&self, py: Python<'py>, f: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<Complex64>>> {

@@ -13,6 +13,7 @@ use nalgebra::DMatrix;
 use num_complex::Complex64;
 
 use crate::error::{Error, Result};
+use crate::reference::Reference;
 
 /// What a law reads at a sample (or at an integration stage, continuous).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,6 +29,10 @@ pub struct Measured {
     pub mold: Option<f64>,
     /// Every filter frequency over its nominal value (frequency scheduling).
     pub frequency_scale: f64,
+    /// The reference waveform's phase `θ` \[rad\] (None for a held reference):
+    /// `r = P_0 + Σ Re(P_k e^{ikθ})` with the phasors a law receives in
+    /// [`DiscreteLaw::set_reference`].
+    pub phase: Option<f64>,
 }
 
 impl Measured {
@@ -88,6 +93,12 @@ pub trait DiscreteLaw: Debug + Send + Sync {
     fn set_state(&mut self, state: &[f64]);
     /// Retunes every frequency the law follows by `scale` (states kept).
     fn set_frequency_scale(&mut self, _scale: f64) -> Result<()> {
+        Ok(())
+    }
+    /// The reference the law will follow from now on: a law that needs the
+    /// reference's harmonics (a waveform tracker) takes them from here.
+    /// Called when the simulation is built and whenever its reference changes.
+    fn set_reference(&mut self, _reference: &Reference) -> Result<()> {
         Ok(())
     }
     /// Changes a named parameter while running (e.g. `imc_zeta`).

@@ -18,6 +18,7 @@
 pub mod imc;
 pub mod law;
 pub mod registry;
+pub mod tracking;
 
 use nalgebra::DMatrix;
 use num_complex::Complex64;
@@ -25,6 +26,7 @@ use num_complex::Complex64;
 pub use imc::{DiscreteResonator, ImcFilter};
 pub use law::{Command, ContinuousLaw, DiscreteLaw, FeedbackLaw, LawStateSpace, Measured};
 pub use registry::{LawKind, EXTERNAL, LAWS};
+pub use tracking::{ResponseTable, TrackingLaw};
 
 use crate::error::{Error, Result};
 

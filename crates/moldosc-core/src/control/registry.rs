@@ -8,7 +8,9 @@
 
 use std::f64::consts::TAU;
 
-use super::{ControlLaw, FeedbackLaw, ImcFilter};
+use num_complex::Complex64;
+
+use super::{ControlLaw, FeedbackLaw, ImcFilter, ResponseTable, TrackingLaw};
 use crate::error::{Error, Result};
 use crate::spec::ControllerSpec;
 
@@ -33,7 +35,7 @@ pub struct LawKind {
 }
 
 /// Every controller kind a run can have.
-pub const LAWS: [LawKind; 3] = [
+pub const LAWS: [LawKind; 4] = [
     LawKind {
         name: EXTERNAL,
         description: "no controller: the spool command is set from outside each step",
@@ -55,7 +57,19 @@ pub const LAWS: [LawKind; 3] = [
         continuous: true,
         build: Some(build_imc),
     },
+    LawKind {
+        name: TRACKING,
+        description: "internal models at the reference's orders 1..K with the piston reference corrected through \
+                      the beam's response so the mold follows the waveform (adapted from the mold position where \
+                      measured)",
+        has_filters: true,
+        continuous: false,
+        build: Some(build_tracking),
+    },
 ];
+
+/// The mold-referenced tracking law's registry name.
+pub const TRACKING: &str = "mold-tracking";
 
 /// The registry entry of `name`.
 pub fn law_kind(name: &str) -> Result<&'static LawKind> {
@@ -84,10 +98,49 @@ fn build_p(spec: &ControllerSpec) -> Result<Box<dyn FeedbackLaw>> {
             message: format!("{} filters given: the p controller has none (use kind \"imc\")", spec.filters.len()),
         });
     }
+    refuse_tracking(spec)?;
     Ok(Box::new(ControlLaw::proportional(gain_of(spec)?)?))
 }
 
+fn refuse_tracking(spec: &ControllerSpec) -> Result<()> {
+    match spec.tracking {
+        Some(_) => Err(Error::Spec {
+            key: "controller.tracking".into(),
+            message: format!("given: the {} controller has none (use kind \"{TRACKING}\")", spec.kind),
+        }),
+        None => Ok(()),
+    }
+}
+
+fn build_tracking(spec: &ControllerSpec) -> Result<Box<dyn FeedbackLaw>> {
+    let Some(t) = &spec.tracking else {
+        return Err(Error::Spec {
+            key: "controller.tracking".into(),
+            message: format!("missing: the {TRACKING} controller needs the beam's response at the orders it tracks"),
+        });
+    };
+    let inner = imc_law(spec)?;
+    let response = t
+        .response
+        .iter()
+        .enumerate()
+        .map(|(i, points)| {
+            ResponseTable::new(points.iter().map(|&(s, re, im)| (s, Complex64::new(re, im))).collect()).map_err(|e| {
+                Error::Spec { key: format!("controller.tracking.response[{i}]"), message: e.to_string() }
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let law = TrackingLaw::new(inner, t.lever, response, t.adaptation_rate_per_s)
+        .map_err(|e| Error::Spec { key: "controller.tracking".into(), message: e.to_string() })?;
+    Ok(Box::new(law))
+}
+
 fn build_imc(spec: &ControllerSpec) -> Result<Box<dyn FeedbackLaw>> {
+    refuse_tracking(spec)?;
+    Ok(Box::new(imc_law(spec)?))
+}
+
+fn imc_law(spec: &ControllerSpec) -> Result<ControlLaw> {
     if spec.filters.is_empty() {
         return Err(Error::Spec {
             key: "controller.filters".into(),
@@ -99,5 +152,5 @@ fn build_imc(spec: &ControllerSpec) -> Result<Box<dyn FeedbackLaw>> {
         .iter()
         .map(|f| ImcFilter::with_phase(TAU * f.frequency_hz, f.zeta, f.phase_deg.to_radians()))
         .collect::<Result<Vec<_>>>()?;
-    Ok(Box::new(ControlLaw::new(gain_of(spec)?, filters)?))
+    ControlLaw::new(gain_of(spec)?, filters)
 }

@@ -589,6 +589,20 @@ impl ReducedPlant {
         Ok((both.rows(0, s).into_owned(), b, both.row(s).iter().copied().collect()))
     }
 
+    /// `c_m` with `δx_m = c_m · δY` at state `y` and command `command`: the
+    /// mold position's row of the linearisation (central differences, as
+    /// [`Self::linearization_at`]), for a loop that measures the mold.
+    pub fn mold_row_at(&self, y: &[f64], command: f64) -> Result<Vec<f64>> {
+        if y.len() != self.state_len() || !command.is_finite() {
+            return Err(Error::argument("linearisation point", format!("{} values, command {command}", y.len()), "the reduced state's length and a finite command"));
+        }
+        let row = central_differences(y, 1, 1e-6, |probe, out| {
+            out[0] = self.outputs_at(0.0, probe, command)?.mold;
+            Ok(())
+        })?;
+        Ok(row.row(0).iter().copied().collect())
+    }
+
     /// Projects a full plant state onto `Y` (mass-weighted, exact for states
     /// in the span of the kept modes).
     pub fn reduce(&self, full: &[f64]) -> Vec<f64> {
