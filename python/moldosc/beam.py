@@ -240,3 +240,32 @@ def beam_model(plant: PlantConfig | BeamConfig, model: str | None = None, n: int
             raise ConfigError("n: a finite-difference model needs the number of cells per half beam")
         n = disc.n
     return FdBeam(beam, n, model)
+
+
+#: Spacing of the frequency scales the mold-tracking law's beam response is tabulated at: near a resonance
+#: of peak gain 40 the response changes by its half-power width over 1/80 of the frequency, which linear
+#: interpolation at this spacing follows to ~5e-5 of it.
+RESPONSE_SCALE_STEP = 2.5e-4
+#: Most points of one order's table (a wide schedule spaces them further apart).
+RESPONSE_MAX_POINTS = 4000
+
+
+def lever_ratio(plant: PlantConfig) -> float:
+    """``H(0)``: the mold's static displacement per piston displacement of the plant's beam model [-]."""
+    return float(beam_model(plant).response(np.array([0j]))[0][0].real)
+
+
+def tracking_response(plant: PlantConfig, orders: int, scales: tuple[float, float]) -> list[list[list[float]]]:
+    """The beam model's ``x_m/x_p`` at ``k f₀ s`` for ``k = 1 … orders`` and frequency scales ``s`` spanning
+    ``scales`` (``f₀`` the reference frequency): ``[[[s, Re H, Im H], ...] per order]``, the mold-tracking
+    law's table."""
+    lo, hi = scales
+    count = 1 if hi <= lo else min(RESPONSE_MAX_POINTS, math.ceil((hi - lo) / RESPONSE_SCALE_STEP) + 1)
+    grid = np.array([lo]) if count == 1 else np.linspace(lo, hi, count)
+    model = beam_model(plant)
+    f0 = plant.operation.reference_frequency
+    out = []
+    for k in range(1, orders + 1):
+        h = model.response(2j * np.pi * k * f0 * grid)[0]
+        out.append([[float(s), float(z.real), float(z.imag)] for s, z in zip(grid, h)])
+    return out

@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import datetime
 import functools
+import json
 import re
 import tomllib
 from importlib import resources
@@ -52,6 +53,8 @@ __all__ = [
     "OperationConfig",
     "ServoConfig",
     "PlantConfig",
+    "TRACKING_CONTROLLER",
+    "WaveformConfig",
     "list_presets",
     "load_plant",
     "field_unit",
@@ -138,6 +141,70 @@ class ServoConfig(Section):
         return _core.ServoParams(**self.model_dump(exclude={"spool_dynamics", "initial_pressure"}))
 
 
+#: The mold-referenced tracking law (the core registry's name).
+TRACKING_CONTROLLER = "mold-tracking"
+
+#: Most orders the mold-tracking law may follow (each brings an internal model the design checks exactly).
+MAX_TRACKED_ORDERS = 50
+
+WAVEFORM_KINDS = ("sinusoidal", "skewed", "harmonics", "table")
+
+
+class WaveformConfig(Section):
+    """The shape of one period of the reference (docs/waveforms.md).
+
+    Every shape is scaled to zero mean and the stroke ``2 × reference_amplitude``
+    peak to peak; the core checks it (one rule, in ``waveform.rs``).
+    """
+
+    kind: Literal["sinusoidal", "skewed", "harmonics", "table"] = Field(
+        default="sinusoidal", description="sinusoidal, skewed (alpha), harmonics (terms) or table (samples)")
+    alpha: float | None = Field(
+        default=None, description="skewed: modification ratio α of the mold's waveform: the mold rises for "
+                                  "T(1+α)/2 and falls for T(1−α)/2 (α > 0 shortens the negative strip)")
+    terms: list[tuple[StrictInt, float, float]] | None = Field(
+        default=None, description="harmonics: [[order, relative amplitude, phase deg], ...] of the piston's "
+                                  "reference, a sin(kθ + φ) each", json_schema_extra={"unit": "[-, -, deg]"})
+    samples: list[float] | None = Field(
+        default=None, description="table: the piston's reference over one period, uniformly in phase "
+                                  "(periodic cubic spline)", json_schema_extra={"unit": "-"})
+
+    @model_validator(mode="after")
+    def _parameters_of_its_kind(self):
+        needs = {"skewed": "alpha", "harmonics": "terms", "table": "samples"}
+        for kind, key in needs.items():
+            given = getattr(self, key) is not None
+            if kind == self.kind and not given:
+                raise ValueError(f"waveform.{key}: missing: the {kind} waveform needs it")
+            if kind != self.kind and given:
+                raise ValueError(f"waveform.{key}: given, but the {self.kind} waveform has no {key} (it belongs to "
+                                 f"kind = \"{kind}\")")
+        try:
+            _core.waveform_extent(json.dumps(self.to_spec()))
+        except _core.ParameterError as exc:
+            # The core's rule, in the configuration's words: `reference.waveform.terms[1].order` → waveform.…
+            text = str(exc).replace("run specification: `reference.", "").replace("`: ", ": ", 1)
+            raise ValueError(text) from None
+        return self
+
+    def to_spec(self) -> dict[str, Any]:
+        """The run specification's ``reference.waveform``."""
+        if self.kind == "skewed":
+            return {"kind": "skewed", "alpha": self.alpha}
+        if self.kind == "harmonics":
+            assert self.terms is not None
+            return {"kind": "harmonics",
+                    "terms": [{"order": k, "amplitude": a, "phase_deg": p} for k, a, p in self.terms]}
+        if self.kind == "table":
+            return {"kind": "table", "samples": list(self.samples or [])}
+        return {"kind": "sinusoidal"}
+
+    def extent(self) -> tuple[float, float]:
+        """``(min, max)`` of the normalised shape (peak to peak 2)."""
+        lo, hi, _ = _core.waveform_extent(json.dumps(self.to_spec()))
+        return lo, hi
+
+
 class OperationConfig(Section):
     """How the plant is run: reference, controller, timing and casting conditions."""
 
@@ -171,6 +238,22 @@ class OperationConfig(Section):
                     "default: designed from T(jω)",
         json_schema_extra={"unit": "deg"},
     )
+    waveform: WaveformConfig = Field(default_factory=WaveformConfig,
+                                     description="shape of one period of the reference")
+    tracking_orders: int = Field(
+        default=6, ge=1, le=MAX_TRACKED_ORDERS,
+        description="mold-tracking: the reference's orders 1..K the mold follows (an internal model each)")
+    tracking_adaptation_rate: Annotated[
+        Annotated[float, Field(gt=0)] | None,
+        BeforeValidator(lambda v: None if v is None or v is False else to_si(v, "1/s")),
+        Field(description="mold-tracking: rate μ at which the correction learns from the measured mold position "
+                          "(false: the mold is not measured, the beam model alone)",
+              json_schema_extra={"unit": "1/s"}),
+    ] = 0.1
+    tracking_estimation_rate: Annotated[
+        float, quantity("1/s", 1e-3, 1e3),
+        Field(description="mold-tracking: rate λ of the beam-response estimate from the measured positions"),
+    ] = 1.0
     imc_follow_reference: bool = Field(
         default=True, description="filters stay on their harmonics when the reference frequency changes"
     )
@@ -246,12 +329,15 @@ class OperationConfig(Section):
             raise ValueError(f"operation.{which} {top:g} Hz: the reference must stay below the Nyquist frequency "
                              f"{nyquist:g} Hz of operation.control_rate = {self.control_rate:g} Hz")
         scale = top / points[0][1] if self.imc_follow_reference else 1.0
-        for f in self.imc_frequencies if CONTROLLER_KINDS[self.controller][0] else ():
+        for f in self.filter_frequencies if CONTROLLER_KINDS[self.controller][0] else ():
             if f * scale >= nyquist:
                 moved = f" (it follows the reference up to {f * scale:g} Hz)" if scale != 1.0 else ""
                 raise ValueError(f"operation.imc_frequencies: {f:g} Hz{moved} is not below the Nyquist frequency "
                                  f"{nyquist:g} Hz of operation.control_rate = {self.control_rate:g} Hz: a filter "
                                  "acts only below it")
+        if self.controller == TRACKING_CONTROLLER and not self.imc_follow_reference:
+            raise ValueError("operation.imc_follow_reference = false: the mold-tracking law's internal models sit on "
+                             "the reference's orders and follow its frequency")
         if self.imc_phases is not None and len(self.imc_phases) != len(self.filter_frequencies):
             raise ValueError(f"imc_phases has {len(self.imc_phases)} values for {len(self.filter_frequencies)} "
                              "filters (imc_frequencies, then the fundamental if imc_fundamental)")
@@ -259,7 +345,11 @@ class OperationConfig(Section):
 
     @property
     def filter_frequencies(self) -> list[float]:
-        """Every filter's frequency [Hz]: the harmonics, then the fundamental if asked."""
+        """Every filter's frequency [Hz]: the harmonics, then the fundamental if asked. The mold-tracking law
+        has its own: the reference's orders 2..K, then the fundamental."""
+        if self.controller == TRACKING_CONTROLLER:
+            f = self.reference_frequency
+            return [k * f for k in range(2, self.tracking_orders + 1)] + [f]
         return list(self.imc_frequencies) + ([self.reference_frequency] if self.imc_fundamental else [])
 
     def scheduled_frequency(self, t: float) -> float:
@@ -423,9 +513,12 @@ class PlantConfig(Section):
     @model_validator(mode="after")
     def _inside_the_stroke(self):
         amplitude, half_stroke = self.operation.reference_amplitude, self.servo.half_stroke
-        if amplitude >= half_stroke:
-            raise ValueError(f"operation.reference_amplitude = {amplitude:g} m: the piston would leave its stroke; "
-                             f"must be below servo.half_stroke = {half_stroke:g} m")
+        lo, hi = self.operation.waveform.extent()
+        reach = amplitude * max(-lo, hi)
+        if reach >= half_stroke:
+            shaped = "" if reach == amplitude else f" (its {self.operation.waveform.kind} waveform reaches {reach:g} m)"
+            raise ValueError(f"operation.reference_amplitude = {amplitude:g} m{shaped}: the piston would leave its "
+                             f"stroke; must stay below servo.half_stroke = {half_stroke:g} m")
         return self
 
     @model_validator(mode="after")

@@ -46,7 +46,7 @@ import math
 import numpy as np
 
 from moldosc.analysis.condition import ConditionCheck, ProbeResponse, describe_loop, linear_loop, probe_response
-from moldosc.config import PlantConfig
+from moldosc.config import TRACKING_CONTROLLER, PlantConfig
 from moldosc.errors import ConfigError
 
 __all__ = ["ConditionViolated", "FilterDesign", "FilterStage", "design_filters"]
@@ -143,6 +143,8 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
     """
     op = plant.operation
     freqs = op.filter_frequencies
+    given = plant
+    plant = _linearised_on(plant)
     p_loop = _with_filters(plant, [], [])
     orbit, rest = linear_loop(p_loop, "orbit"), linear_loop(p_loop, "rest")
     phases: list[float] = []
@@ -190,8 +192,18 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
             f"but the linearised loop with all of them has a growing pole at {worst.real:+.3f} {worst.imag:+.3f}j "
             f"1/s ({abs(worst.imag) / (2 * math.pi):.2f} Hz; the first-order estimate −ζωT misses it because ζω is "
             f"not small against how fast T changes there): {hint}")
-    designed = plant.with_section("operation", imc_phases=phases) if freqs else plant
-    return FilterDesign(designed, op.imc_topology, stages, _schedule_poles(designed))
+    designed = given.with_section("operation", imc_phases=phases) if freqs else given
+    return FilterDesign(designed, op.imc_topology, stages, _schedule_poles(_linearised_on(designed)))
+
+
+def _linearised_on(plant: PlantConfig) -> PlantConfig:
+    """The plant whose orbit the design linearises. The mold-tracking law runs the piston nearly
+    sinusoidally (it asks the piston for the intended harmonics divided by the beam's response, 1/39 of the
+    2nd on the testbed), so it is designed on the sinusoidal orbit of its stroke; P control of the skewed
+    reference itself, whose mold resonates, is another orbit altogether."""
+    if plant.operation.controller != TRACKING_CONTROLLER or plant.operation.waveform.kind == "sinusoidal":
+        return plant
+    return plant.with_section("operation", waveform={"kind": "sinusoidal"})
 
 
 def _schedule_poles(plant: PlantConfig) -> list[tuple[float, complex]]:

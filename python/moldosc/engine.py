@@ -27,7 +27,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from moldosc import _core
-from moldosc.config import PlantConfig, validate_plant
+from moldosc.beam import lever_ratio, tracking_response
+from moldosc.config import TRACKING_CONTROLLER, PlantConfig, validate_plant
 from moldosc.errors import ConfigError, SingularSystemError
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
 from moldosc.limits import announce_long_work, check_disk, check_memory, existing_folder, interruptible
@@ -305,6 +306,7 @@ def build_spec(
             "gain": None if kind == EXTERNAL_CONTROLLER else op.gain,
             "filters": filters,
             "follow_reference": op.imc_follow_reference,
+            **({"tracking": _tracking_spec(plant, schedule)} if kind == TRACKING_CONTROLLER else {}),
         },
         "reference": {
             "kind": "oscillation",
@@ -312,6 +314,7 @@ def build_spec(
             "offset": 0.0,
             "frequency_schedule": schedule,
             "probe": None if probe is None else dict(zip(("amplitude", "frequency_hz", "phase_deg"), probe)),
+            **({} if op.waveform.kind == "sinusoidal" else {"waveform": op.waveform.to_spec()}),
         },
         "solver": {"integrator": integrator or op.integrator, "max_step": max_step,
                    "modal_cutoff_hz": op.modal_cutoff},
@@ -319,6 +322,20 @@ def build_spec(
         "duration_s": duration_s,
     }
     return RunSpec.from_text(json.dumps(spec), json.loads(plant.model_dump_json()))
+
+
+def _tracking_spec(plant: PlantConfig, schedule: list[list[float]]) -> dict[str, Any]:
+    """The mold-tracking law's model: the lever and the beam's response at its orders over the scales the
+    schedule reaches."""
+    op = plant.operation
+    scales = [f_hz / op.reference_frequency for _, f_hz in schedule]
+    measured = op.tracking_adaptation_rate is not None
+    return {
+        "lever": lever_ratio(plant),
+        "response": tracking_response(plant, op.tracking_orders, (min([1.0, *scales]), max([1.0, *scales]))),
+        "adaptation_rate_per_s": op.tracking_adaptation_rate,
+        "estimation_rate_per_s": op.tracking_estimation_rate if measured else None,
+    }
 
 
 def core_simulation(spec: RunSpec) -> _core.Simulation:

@@ -119,9 +119,12 @@ pub struct TrackingSpec {
     /// For each order `k = 1 … K`: `[scale, Re Ĥ, Im Ĥ]` points of the model's
     /// beam response `x_m/x_p` at `k` times the reference frequency times the scale.
     pub response: Vec<Vec<(f64, f64, f64)>>,
-    /// `μ` \[1/s\] of the adaptation from the measured mold position (None: model only).
+    /// `μ` \[1/s\]: rate of the correction learnt from the measured mold position (None: model only).
     #[serde(default)]
     pub adaptation_rate_per_s: Option<f64>,
+    /// `λ` \[1/s\]: rate of the estimate of the beam's response from the measured positions.
+    #[serde(default)]
+    pub estimation_rate_per_s: Option<f64>,
 }
 
 fn yes() -> bool {
@@ -654,9 +657,13 @@ impl SimulationSpec {
         if !(t.lever.is_finite() && t.lever != 0.0) {
             return Err(spec_error("controller.tracking.lever", format!("{}: must be finite and not 0", t.lever)));
         }
-        if let Some(mu) = t.adaptation_rate_per_s {
-            if !(mu.is_finite() && mu > 0.0) {
-                return Err(spec_error("controller.tracking.adaptation_rate_per_s", format!("{mu}: must be finite and > 0")));
+        for (key, rate) in [("adaptation_rate_per_s", t.adaptation_rate_per_s), ("estimation_rate_per_s", t.estimation_rate_per_s)] {
+            if let Some(v) = rate {
+                // Both are rates of slow phasor dynamics: below the sample rate by far, or the step overshoots.
+                if !(v.is_finite() && v > 0.0 && v * 20.0 <= c.rate_hz) {
+                    return Err(spec_error(&format!("controller.tracking.{key}"), format!(
+                        "{v} 1/s: must be finite, > 0 and at most controller.rate_hz / 20 = {} 1/s", c.rate_hz / 20.0)));
+                }
             }
         }
         let scales: Vec<f64> = frequency_schedule.iter().map(|p| p.1 / f0).collect();

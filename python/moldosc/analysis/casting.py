@@ -16,7 +16,7 @@ import numpy as np
 
 from moldosc.errors import ConfigError
 
-__all__ = ["CastingMetrics", "casting_metrics", "sinusoid_negative_strip_time"]
+__all__ = ["CastingMetrics", "casting_metrics", "sinusoid_negative_strip_time", "skewed_negative_strip_time"]
 
 
 def sinusoid_negative_strip_time(stroke_m: float, frequency_hz: float, casting_speed: float) -> float:
@@ -44,6 +44,11 @@ class CastingMetrics:
         distorted velocity split the negative strip.
     negative_strip_intervals : list of (float, float)
         Start and end of every interval found in the analysed cycles [s].
+    negative_strip_distances : ndarray
+        How far the mold moves down past the strand in each cycle,
+        ``∫ (−v_m − v_c) dt`` over its negative strip [m].
+    peak_up_velocities, peak_down_velocities : ndarray
+        The mold's largest upward and downward speed in each cycle [m/s].
     """
 
     casting_speed: float
@@ -51,6 +56,9 @@ class CastingMetrics:
     negative_strip_times: np.ndarray
     intervals_per_cycle: np.ndarray
     negative_strip_intervals: list[tuple[float, float]]
+    negative_strip_distances: np.ndarray
+    peak_up_velocities: np.ndarray
+    peak_down_velocities: np.ndarray
 
     @property
     def period_s(self) -> float:
@@ -72,6 +80,21 @@ class CastingMetrics:
         return self.negative_strip_time * self.frequency_hz
 
     @property
+    def negative_strip_distance(self) -> float:
+        """Mean negative-strip distance over the cycles [m]."""
+        return float(self.negative_strip_distances.mean())
+
+    @property
+    def peak_up_velocity(self) -> float:
+        """Mean over the cycles of the mold's largest upward speed [m/s]."""
+        return float(self.peak_up_velocities.mean())
+
+    @property
+    def peak_down_velocity(self) -> float:
+        """Mean over the cycles of the mold's largest downward speed [m/s] (positive)."""
+        return float(self.peak_down_velocities.mean())
+
+    @property
     def mark_pitch(self) -> float:
         """Oscillation mark pitch ``v_c / f`` [m]."""
         return self.casting_speed / self.frequency_hz
@@ -88,6 +111,9 @@ class CastingMetrics:
             "negative_strip_time_max_s": float(t_n.max()),
             "positive_strip_time_s": self.positive_strip_time,
             "negative_strip_ratio": self.negative_strip_ratio,
+            "negative_strip_distance_m": self.negative_strip_distance,
+            "peak_up_velocity_m_s": self.peak_up_velocity,
+            "peak_down_velocity_m_s": self.peak_down_velocity,
             "mark_pitch_m": self.mark_pitch,
             "max_intervals_per_cycle": int(self.intervals_per_cycle.max()),
             "split_cycles": int((self.intervals_per_cycle > 1).sum()),
@@ -148,4 +174,23 @@ def casting_metrics(
             times[k] += b - a
             counts[k] += 1
             kept.append((a, b))
-    return CastingMetrics(casting_speed, frequency_hz, times, counts, kept)
+    # Per cycle: the distance past the strand (the trapezoid of the part beyond v_c; its error at the
+    # crossings is second order in the step) and the peak speeds.
+    beyond = np.maximum(-v - casting_speed, 0.0)
+    distances, ups, downs = np.zeros(periods), np.zeros(periods), np.zeros(periods)
+    for k in range(periods):
+        inside = (t >= bounds[k]) & (t < bounds[k + 1])
+        tk = t[inside]
+        distances[k] = float(np.trapezoid(beyond[inside], tk)) if tk.size > 1 else 0.0
+        ups[k] = float(v[inside].max())
+        downs[k] = float(-v[inside].min())
+    return CastingMetrics(casting_speed, frequency_hz, times, counts, kept, distances, ups, downs)
+
+
+def skewed_negative_strip_time(stroke_m: float, frequency_hz: float, casting_speed: float, alpha: float) -> float:
+    """``t_N`` [s] of the skewed waveform of modification ratio ``α`` (the mold falls for ``T(1−α)/2``):
+    ``t_N = (1−α)/(π f) · arccos(v_c (1−α)/(π s f))``; ``α = 0`` is the sinusoid's."""
+    peak = math.pi * stroke_m * frequency_hz / (1.0 - alpha)
+    if casting_speed >= peak:
+        return 0.0
+    return (1.0 - alpha) * math.acos(casting_speed / peak) / (math.pi * frequency_hz)

@@ -7,7 +7,7 @@ import math
 
 from moldosc.analysis.modes import lowest_modes
 from moldosc.beam import FdBeam
-from moldosc.config import PlantConfig
+from moldosc.config import TRACKING_CONTROLLER, PlantConfig
 from moldosc.errors import ConfigError
 
 __all__ = ["MAX_ORDER", "SETTLING_TIME_CONSTANTS", "SUMMARY_PERIODS", "default_duration"]
@@ -48,6 +48,10 @@ def default_duration(plant: PlantConfig) -> float:
     if decay <= 0:
         raise ConfigError("duration: the beam model has an undamped or unstable mode; give one", key="duration")
     seconds = SETTLING_TIME_CONSTANTS / decay + 2 * SUMMARY_PERIODS / f_ref
+    op = plant.operation
+    if op.controller == TRACKING_CONTROLLER and op.tracking_adaptation_rate is not None:
+        # The correction learnt from the mold converges at the rate μ: as many of its time constants.
+        seconds += SETTLING_TIME_CONSTANTS / op.tracking_adaptation_rate
     duration = math.ceil(seconds * f_ref - 1e-9) / f_ref
     schedule = plant.operation.frequency_schedule
     if schedule is not None:

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 
 from moldosc.analysis.casting import CastingMetrics, casting_metrics
+from moldosc.analysis.waveform import WaveformError, intended_casting, waveform_error
 from moldosc.analysis.harmonics import (
     DEFAULT_ORDERS,
     NYQUIST_FRACTION,
@@ -15,9 +16,10 @@ from moldosc.analysis.harmonics import (
     harmonic_analysis,
     resolvable_orders,
 )
+from moldosc.beam import lever_ratio
 from moldosc.errors import ConfigError
 
-__all__ = ["OscillationSummary", "SignalSummary", "SETTLED_RTOL", "check_summarizable", "summarize", "summarize_run"]
+__all__ = ["Intent", "OscillationSummary", "SignalSummary", "SETTLED_RTOL", "check_summarizable", "summarize", "summarize_run"]
 
 #: Smallest reference amplitude a run resolves, relative to the half stroke: below, the motion is at the
 #: level of the rounding errors of the positions (~1e-16 of the stroke per step, accumulated over a run).
@@ -82,6 +84,10 @@ class OscillationSummary:
     resolution: float = 0.0
     #: Seconds the piston rested on an end stop over the whole run, and within the window (None: no stops).
     end_stop_s: tuple[float, float] | None = None
+    #: The intended waveform's name, its casting metrics and the mold's error against it (None: no reference).
+    waveform_kind: str | None = None
+    intended: CastingMetrics | None = None
+    waveform_error: WaveformError | None = None
 
     @property
     def following(self) -> float | None:
@@ -158,6 +164,9 @@ class OscillationSummary:
             "settling_change": self.largest_change(),
             "end_stop_s": None if self.end_stop_s is None else {"run": self.end_stop_s[0],
                                                                 "window": self.end_stop_s[1]},
+            "waveform": None if self.intended is None or self.waveform_error is None else {
+                "kind": self.waveform_kind, "intended_casting": self.intended.to_dict(),
+                "mold_error": self.waveform_error.to_dict() if self.oscillating else None},
         }
 
 
@@ -176,6 +185,7 @@ def summarize(
     periods: int = 10,
     reference_amplitude: float | None = None,
     resolution: float = 0.0,
+    intent: Intent | None = None,
 ) -> OscillationSummary:
     """Summarise the last ``periods`` whole periods of a record.
 
@@ -187,7 +197,8 @@ def summarize(
     ``reference_amplitude`` not above ``resolution`` [m] nothing is driven, and a piston whose
     fundamental is not above it, or below :data:`FOLLOWS_AT_LEAST` of the reference, does not follow:
     distortion and ratios, quotients of numerical residue, are then left undefined (``oscillating`` is
-    False, ``stillness`` says why).
+    False, ``stillness`` says why). With an ``intent`` (and ``signals["reference"]``), the intended
+    motion's casting metrics and the mold's waveform error are added.
     """
     t = signals["time"]
     dt = float(np.median(np.diff(t)))
@@ -211,8 +222,23 @@ def summarize(
     }
     casting = casting_metrics(t, signals["mold_velocity"], fundamental_hz, casting_speed, periods=periods)
     above = tuple(k for k in DEFAULT_ORDERS if k not in orders)
+    intended = error = None
+    if intent is not None and reference_amplitude:
+        intended = intended_casting(intent.waveform, reference_amplitude, intent.lever, fundamental_hz, casting_speed,
+                                    periods)
+        error = waveform_error(t, signals["mold"], signals["reference"], fundamental_hz, intent.lever,
+                               2 * reference_amplitude * abs(intent.lever), periods=periods, end=end, orders=orders)
     return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting, above,
-                              reference_amplitude, resolution)
+                              reference_amplitude, resolution, None, intent.waveform.kind if intent else None,
+                              intended, error)
+
+
+@dataclasses.dataclass(frozen=True)
+class Intent:
+    """What the mold is meant to do: the reference's waveform through the beam's lever ``H(0)``."""
+
+    waveform: WaveformConfig
+    lever: float
 
 
 def _unresolvable(fundamental_hz: float, rate_hz: float) -> str:
@@ -246,7 +272,8 @@ def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
     op = result.config.operation
     summary = summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed,
                         periods=periods, reference_amplitude=op.reference_amplitude,
-                        resolution=RESOLVABLE * result.config.servo.half_stroke)
+                        resolution=RESOLVABLE * result.config.servo.half_stroke,
+                        intent=Intent(op.waveform, lever_ratio(result.config)))
     stops = result.spec.data["plant"].get("end_stops")
     if stops is None:
         return summary

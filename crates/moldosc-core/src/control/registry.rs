@@ -130,7 +130,17 @@ fn build_tracking(spec: &ControllerSpec) -> Result<Box<dyn FeedbackLaw>> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let law = TrackingLaw::new(inner, t.lever, response, t.adaptation_rate_per_s)
+    let adaptation = match (t.adaptation_rate_per_s, t.estimation_rate_per_s) {
+        (Some(mu), Some(lambda)) => Some((mu, lambda)),
+        (None, None) => None,
+        _ => {
+            return Err(Error::Spec {
+                key: "controller.tracking".into(),
+                message: "adaptation_rate_per_s and estimation_rate_per_s: give both (the mold is measured) or neither".into(),
+            })
+        }
+    };
+    let law = TrackingLaw::new(inner, t.lever, response, adaptation)
         .map_err(|e| Error::Spec { key: "controller.tracking".into(), message: e.to_string() })?;
     Ok(Box::new(law))
 }

@@ -13,12 +13,23 @@
 //!    intended harmonic: the reference's phasor `P_k` is replaced by
 //!    `ρ_k P_k` with `ρ_k = H(0)/Ĥ(jkω)`, the model's beam response
 //!    (tabulated over the frequency scales a schedule reaches);
-//! 3. where the mold position is measured, adapts a phasor `c_k` per order
-//!    from the mold's error `e_m = H(0)(r − P_0) − (x_m − x_m,rest)` so model
-//!    error leaves no residual: `c_k ← c_k + 2μT (ρ_k/H(0)) e^{−ikθ} e_m`, an
-//!    internal model at `kω` in the mold loop whose residue is rotated by the
-//!    model's phase (it converges where `Re(H/Ĥ) > 0`, at the rate `μ` where
-//!    the model is exact).
+//! 3. where the mold position is measured, learns the beam's actual response
+//!    at each intended order, `H̃_k = M̄_k/X̄_k`, from the piston's and the
+//!    mold's phasors at that order, and moves a correction phasor `c_k`
+//!    towards the piston phasor that response asks for,
+//!    `ċ_k = μ (H(0) P_k / H̃_k − ρ_k P_k − c_k)`, so model error leaves no
+//!    residual. The phasors are what the law asks for less the low-passed
+//!    (rate `λ`) demodulated errors, `X̄_k = ρ_k P_k + c_k − ⟨2e^{−ikθ} e_p⟩`
+//!    and `M̄_k = H(0) P_k − ⟨2e^{−ikθ} e_m⟩` with `e_p` the piston's error
+//!    from its corrected reference and `e_m` the mold's from the intended
+//!    motion: demodulating the small errors, not the positions, keeps the
+//!    3 mm fundamental from leaking into the 10 µm the piston makes at the
+//!    testbed's resonant 2nd harmonic. At the start the errors are taken as 0
+//!    (the estimate is the model), so the start is bumpless; the update
+//!    converges at the rate `μ` whatever the model's phase error (a gradient
+//!    step on the mold error would converge at `μ Re(H/Ĥ)`: 0.05 μ on the
+//!    testbed with its mold 10 % lighter than modelled, the 2nd harmonic
+//!    sitting next to the resonance).
 //!
 //! The corrected piston reference is `r + Σ Re(((ρ_k − 1) P_k + c_k) e^{ikθ})`.
 //! An order the waveform lacks (`P_k = 0`) is thereby removed at the mold, as
@@ -95,24 +106,25 @@ pub struct TrackingLaw {
     pub lever: f64,
     /// `Ĥ(jkω₀s)` for `k = 1 … K`.
     pub response: Vec<ResponseTable>,
-    /// Adaptation rate `μ` \[1/s\] from the measured mold position (None: the model alone).
-    pub adaptation_rate: Option<f64>,
+    /// Rates `(μ, λ)` \[1/s\] of the correction and of the response estimate
+    /// from the measured mold position (None: the model alone).
+    pub adaptation: Option<(f64, f64)>,
 }
 
 impl TrackingLaw {
-    pub fn new(inner: ControlLaw, lever: f64, response: Vec<ResponseTable>, adaptation_rate: Option<f64>) -> Result<Self> {
+    pub fn new(inner: ControlLaw, lever: f64, response: Vec<ResponseTable>, adaptation: Option<(f64, f64)>) -> Result<Self> {
         if !(lever.is_finite() && lever != 0.0) {
             return Err(Error::argument("lever", lever, "finite and not 0"));
         }
         if response.is_empty() {
             return Err(Error::argument("tracked orders", 0, "at least 1"));
         }
-        if let Some(mu) = adaptation_rate {
-            if !(mu.is_finite() && mu > 0.0) {
-                return Err(Error::argument("adaptation rate", mu, "finite and > 0 [1/s]"));
+        if let Some((mu, lambda)) = adaptation {
+            if !(mu.is_finite() && mu > 0.0 && lambda.is_finite() && lambda > 0.0) {
+                return Err(Error::argument("adaptation rates", format!("({mu}, {lambda})"), "finite and > 0 [1/s]"));
             }
         }
-        Ok(Self { inner, lever, response, adaptation_rate })
+        Ok(Self { inner, lever, response, adaptation })
     }
 
     pub fn orders(&self) -> usize {
@@ -125,7 +137,7 @@ impl FeedbackLaw for TrackingLaw {
         "mold-tracking"
     }
     fn uses_mold(&self) -> bool {
-        self.adaptation_rate.is_some()
+        self.adaptation.is_some()
     }
     fn discretize(&self, period: f64) -> Result<Box<dyn DiscreteLaw>> {
         let k = self.orders();
@@ -136,6 +148,9 @@ impl FeedbackLaw for TrackingLaw {
             targets: vec![Complex64::new(0.0, 0.0); k + 1],
             ratios: vec![Complex64::new(1.0, 0.0); k + 1],
             adapted: vec![Complex64::new(0.0, 0.0); k + 1],
+            piston_errors: vec![Complex64::new(0.0, 0.0); k + 1],
+            mold_errors: vec![Complex64::new(0.0, 0.0); k + 1],
+            estimating: vec![false; k + 1],
             mold_rest: None,
             scale: f64::NAN,
         };
@@ -160,6 +175,12 @@ pub struct DiscreteTracking {
     ratios: Vec<Complex64>,
     /// `c_k` \[m\].
     adapted: Vec<Complex64>,
+    /// The low-passed demodulated errors of the piston (from its corrected
+    /// reference) and of the mold (from the intended motion) \[m\].
+    piston_errors: Vec<Complex64>,
+    mold_errors: Vec<Complex64>,
+    /// Whether order `k` is intended (`P_k ≠ 0`) and its response estimated.
+    estimating: Vec<bool>,
     /// The mold position with the piston at the reference's offset, from the first sample.
     mold_rest: Option<f64>,
     scale: f64,
@@ -179,6 +200,25 @@ impl DiscreteTracking {
     }
 }
 
+impl DiscreteTracking {
+    /// Starts the response estimate at the model (errors 0) for every intended
+    /// order not estimated yet.
+    fn start_estimates(&mut self) {
+        let largest = self.targets[1..].iter().fold(0.0f64, |a, p| a.max(p.norm()));
+        for k in 1..self.targets.len() {
+            let intended = self.targets[k].norm() > 1e-9 * largest;
+            if !(intended && self.estimating[k]) {
+                self.piston_errors[k] = Complex64::new(0.0, 0.0);
+                self.mold_errors[k] = Complex64::new(0.0, 0.0);
+            }
+            if !intended {
+                self.adapted[k] = Complex64::new(0.0, 0.0);
+            }
+            self.estimating[k] = intended;
+        }
+    }
+}
+
 impl DiscreteLaw for DiscreteTracking {
     fn update(&mut self, m: &Measured) -> Command {
         let Some(theta) = m.phase else {
@@ -190,15 +230,27 @@ impl DiscreteLaw for DiscreteTracking {
         let correction: f64 = (1..turns.len())
             .map(|k| (((self.ratios[k] - 1.0) * self.targets[k] + self.adapted[k]) * turns[k]).re)
             .sum();
-        let (spool, q) = self.inner.update(m.error() + correction);
-        if let (Some(mu), Some(mold)) = (self.design.adaptation_rate, m.mold) {
+        let piston_error = m.error() + correction;
+        let (spool, q) = self.inner.update(piston_error);
+        if let (Some((mu, lambda)), Some(mold)) = (self.design.adaptation, m.mold) {
             let lever = self.design.lever;
             let rest = *self.mold_rest.get_or_insert(mold - lever * (m.piston - self.targets[0].re));
             let intended: f64 = (1..turns.len()).map(|k| (self.targets[k] * turns[k]).re).sum();
-            let error = lever * intended - (mold - rest);
-            let gain = 2.0 * mu * self.period / lever * error;
-            for k in 1..turns.len() {
-                self.adapted[k] += gain * self.ratios[k] * turns[k].conj();
+            let mold_error = lever * intended - (mold - rest);
+            let (beta, step) = (lambda * self.period, mu * self.period);
+            for k in (1..turns.len()).filter(|&k| self.estimating[k]) {
+                let back = 2.0 * turns[k].conj();
+                let (ep, em) = (self.piston_errors[k], self.mold_errors[k]);
+                self.piston_errors[k] = ep + beta * (piston_error * back - ep);
+                self.mold_errors[k] = em + beta * (mold_error * back - em);
+                let asked = self.ratios[k] * self.targets[k];
+                let piston = asked + self.adapted[k] - self.piston_errors[k];
+                let mold = lever * self.targets[k] - self.mold_errors[k];
+                let goal = lever * self.targets[k] * piston / mold - asked;
+                if goal.re.is_finite() && goal.im.is_finite() {
+                    let c = self.adapted[k];
+                    self.adapted[k] = c + step * (goal - c);
+                }
             }
         }
         Command { spool, filter_output: q + correction }
@@ -206,6 +258,8 @@ impl DiscreteLaw for DiscreteTracking {
     fn settle(&mut self, error: f64) {
         self.inner.settle(error);
         self.adapted.iter_mut().for_each(|c| *c = Complex64::new(0.0, 0.0));
+        self.estimating.iter_mut().for_each(|e| *e = false);
+        self.start_estimates();
         self.mold_rest = None;
     }
     fn dc_gain(&self) -> f64 {
@@ -213,18 +267,24 @@ impl DiscreteLaw for DiscreteTracking {
     }
     fn state(&self) -> Vec<f64> {
         let mut s = self.inner.state();
-        s.extend(self.adapted[1..].iter().flat_map(|c| [c.re, c.im]));
+        for k in 1..self.targets.len() {
+            let (c, x, y) = (self.adapted[k], self.piston_errors[k], self.mold_errors[k]);
+            s.extend([c.re, c.im, x.re, x.im, y.re, y.im, f64::from(u8::from(self.estimating[k]))]);
+        }
         s.push(self.mold_rest.unwrap_or(f64::NAN));
         s
     }
     fn state_len(&self) -> usize {
-        self.inner.state_len() + 2 * self.design.orders() + 1
+        self.inner.state_len() + 7 * self.design.orders() + 1
     }
     fn set_state(&mut self, state: &[f64]) {
         let n = self.inner.state_len();
         self.inner.set_state(&state[..n]);
-        for (c, pair) in self.adapted[1..].iter_mut().zip(state[n..].chunks_exact(2)) {
-            *c = Complex64::new(pair[0], pair[1]);
+        for (k, v) in (1..self.targets.len()).zip(state[n..].chunks_exact(7)) {
+            self.adapted[k] = Complex64::new(v[0], v[1]);
+            self.piston_errors[k] = Complex64::new(v[2], v[3]);
+            self.mold_errors[k] = Complex64::new(v[4], v[5]);
+            self.estimating[k] = v[6] != 0.0;
         }
         let rest = state[state.len() - 1];
         self.mold_rest = rest.is_finite().then_some(rest);
@@ -247,6 +307,7 @@ impl DiscreteLaw for DiscreteTracking {
             what: "a held reference".into(),
             context: "the mold-tracking law (it follows an oscillation's waveform)",
         })?;
+        self.start_estimates();
         Ok(())
     }
     fn set_parameter(&mut self, name: &str, value: f64) -> Result<()> {
