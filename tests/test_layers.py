@@ -19,7 +19,7 @@ LAYERS: list[tuple[int, tuple[str, ...]]] = [
     (20, ("moldosc.engine", "moldosc.beam")),
     (30, ("moldosc.analysis",)),
     (35, ("moldosc.plotting",)),
-    (40, ("moldosc.analysis.condition",)),
+    (40, ("moldosc.analysis.condition", "moldosc.analysis.tracking_loop")),
     (50, ("moldosc.design",)),
     (60, ("moldosc.prepare",)),
     (70, ("moldosc.simulate", "moldosc.checks")),

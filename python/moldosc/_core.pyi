@@ -27,6 +27,9 @@ __all__ = [
     "SPECTRAL_MAX_DEGREE",
     "SECONDS_PER_VALUE",
     "fmu_model_description",
+    "waveform_values",
+    "waveform_harmonics",
+    "waveform_extent",
     "Realtime",
     "channel_table",
     "beam_fields",
@@ -104,6 +107,9 @@ def frequency_schedule(
     points: list[tuple[float, float]], t: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 def fmu_model_description(spec: str) -> tuple[str, str, str, str]: ...
+def waveform_values(spec: str, theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+def waveform_harmonics(spec: str, orders: int) -> NDArray[np.complex128]: ...
+def waveform_extent(spec: str) -> tuple[float, float, float]: ...
 
 @final
 class Simulation:
@@ -144,6 +150,7 @@ class Simulation:
     def linearization(
         self, state: NDArray[np.float64] | None = None, command: float | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
+    def mold_linearization(self, state: NDArray[np.float64], command: float) -> NDArray[np.float64]: ...
     def controller_response(self, f: NDArray[np.float64]) -> NDArray[np.complex128]: ...
     def controller_state_space(
         self,

@@ -249,7 +249,7 @@ class OperationConfig(Section):
         Field(description="mold-tracking: rate μ at which the correction learns from the measured mold position "
                           "(false: the mold is not measured, the beam model alone)",
               json_schema_extra={"unit": "1/s"}),
-    ] = 0.1
+    ] = 0.3
     tracking_estimation_rate: Annotated[
         float, quantity("1/s", 1e-3, 1e3),
         Field(description="mold-tracking: rate λ of the beam-response estimate from the measured positions"),

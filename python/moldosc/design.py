@@ -41,11 +41,15 @@ from __future__ import annotations
 
 import cmath
 import dataclasses
+import json
 import math
 
 import numpy as np
 
+from moldosc import _core
 from moldosc.analysis.condition import ConditionCheck, ProbeResponse, describe_loop, linear_loop, probe_response
+from moldosc.analysis.tracking_loop import LEARNT_SHARE, tracking_poles
+from moldosc.beam import lever_ratio, tracking_response
 from moldosc.config import TRACKING_CONTROLLER, PlantConfig
 from moldosc.errors import ConfigError
 
@@ -104,10 +108,14 @@ class FilterDesign:
     stages: list[FilterStage]
     #: ``(reference frequency [Hz], fastest exact pole [1/s])`` over a frequency schedule's range.
     schedule_poles: list[tuple[float, complex]] = dataclasses.field(default_factory=list)
+    #: The mold-tracking law's loop with its learning: ``(reference frequency [Hz], fastest exact pole [1/s])``
+    #: at the design frequency (and across a schedule); empty for the other laws.
+    tracking_poles: list[tuple[float, complex]] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict:
+        poles = lambda pairs: [{"reference_hz": f, "pole_max": [p.real, p.imag]} for f, p in pairs]  # noqa: E731
         return {"topology": self.topology, "stages": [s.to_dict() for s in self.stages],
-                "schedule_poles": [{"reference_hz": f, "pole_max": [p.real, p.imag]} for f, p in self.schedule_poles]}
+                "schedule_poles": poles(self.schedule_poles), "tracking_poles": poles(self.tracking_poles)}
 
 
 def _with_filters(plant: PlantConfig, freqs: list[float], phases: list[float]) -> PlantConfig:
@@ -193,7 +201,41 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
             f"1/s ({abs(worst.imag) / (2 * math.pi):.2f} Hz; the first-order estimate −ζωT misses it because ζω is "
             f"not small against how fast T changes there): {hint}")
     designed = given.with_section("operation", imc_phases=phases) if freqs else given
-    return FilterDesign(designed, op.imc_topology, stages, _schedule_poles(_linearised_on(designed)))
+    tracking = _tracking_poles(designed) if op.controller == TRACKING_CONTROLLER else []
+    return FilterDesign(designed, op.imc_topology, stages, _schedule_poles(_linearised_on(designed)), tracking)
+
+
+def _tracking_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
+    """The fastest exact pole of the mold-tracking loop, its learning from the mold included, at the design
+    frequency and across a schedule's range; refuses a design with a growing one."""
+    op = plant.operation
+    assert op.imc_phases is not None  # the stages were designed
+    lever = lever_ratio(plant)
+    rates = None if op.tracking_adaptation_rate is None else (op.tracking_adaptation_rate,
+                                                              op.tracking_estimation_rate)
+    harmonics = np.abs(_core.waveform_harmonics(json.dumps(op.waveform.to_spec()), op.tracking_orders))[1:]
+    learnt = list(harmonics >= LEARNT_SHARE * harmonics.max())
+    points = [p[1] for p in op.frequency_schedule] if op.frequency_schedule else [op.reference_frequency]
+    lo, hi = min(points), max(points)
+    out = []
+    for f_ref in [op.reference_frequency] if hi == lo else list(np.linspace(lo, hi, SCHEDULE_POINTS)):
+        scale = f_ref / op.reference_frequency
+        at = _linearised_on(plant.with_section("operation", reference_frequency=f_ref, frequency_schedule=None))
+        loop = linear_loop(_with_filters(at, [], []), "orbit", with_mold=rates is not None)
+        loop = loop.with_law_of(_with_filters(at, [f * scale for f in op.filter_frequencies], list(op.imc_phases)))
+        table = tracking_response(plant, op.tracking_orders, (scale, scale))
+        ratios = [lever / complex(t[0][1], t[0][2]) for t in table]
+        pole = complex(tracking_poles(loop, f_ref, ratios, lever, rates, learnt)[0])
+        out.append((float(f_ref), pole))
+        if pole.real >= 0:
+            learning = ("with the correction learnt from the mold at operation.tracking_adaptation_rate = "
+                        f"{op.tracking_adaptation_rate:g} 1/s " if rates else "")
+            hint = ("a smaller operation.tracking_adaptation_rate, fewer operation.tracking_orders or a smaller "
+                    "operation.imc_zeta" if rates else "fewer operation.tracking_orders or a smaller operation.imc_zeta")
+            raise ConditionViolated(
+                f"the mold-tracking loop {learning}at a reference of {f_ref:.4g} Hz has a growing pole at "
+                f"{pole.real:+.3f} {pole.imag:+.3f}j 1/s ({abs(pole.imag) / (2 * math.pi):.2f} Hz): {hint}")
+    return out
 
 
 def _linearised_on(plant: PlantConfig) -> PlantConfig:

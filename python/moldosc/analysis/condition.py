@@ -88,6 +88,8 @@ class LinearLoop:
     law: tuple[np.ndarray, np.ndarray, np.ndarray, float]
     #: The largest spool travel [m] over the period the Jacobian was averaged on (None: linearised at rest).
     orbit_spool_peak: float | None = None
+    #: ``c_m`` with ``δx_m = c_m · δY``, averaged like the Jacobian (the row a law measuring the mold reads).
+    mold_output: np.ndarray | None = None
 
     @staticmethod
     def sampled(jacobian, b, period) -> tuple[np.ndarray, np.ndarray]:
@@ -140,18 +142,19 @@ class LinearLoop:
         return s[np.argsort(-s.real)]
 
 
-def linear_loop(plant: PlantConfig, where: str = "orbit") -> LinearLoop:
+def linear_loop(plant: PlantConfig, where: str = "orbit", with_mold: bool = False) -> LinearLoop:
     """Linearise the loop of ``plant``: ``where="orbit"`` averages the
     Jacobian over the last period of its steady oscillation, ``"rest"``
-    takes it at the static equilibrium."""
+    takes it at the static equilibrium; ``with_mold`` adds the mold's row."""
     sim = _loop_simulation(plant)
     law = sim.controller_state_space()
     if where == "rest":
         jac, b, c = sim.linearization()
+        mold = sim.mold_linearization(sim.state, float(sim.snapshot()["command"])) if with_mold else None
     elif where == "orbit":
         sim.run(_settle_steps(plant, sim.period))
         per_period = max(1, round(1.0 / (plant.operation.reference_frequency * sim.period)))
-        jac = b = 0.0
+        jac = b = mold = 0.0
         spool = 0.0
         for _ in range(per_period):
             state = sim.state.copy()
@@ -159,10 +162,13 @@ def linear_loop(plant: PlantConfig, where: str = "orbit") -> LinearLoop:
             spool = max(spool, abs(step["spool"]))
             j_k, b_k, c = sim.linearization(state, step["command"])
             jac, b = jac + j_k / per_period, b + b_k / per_period
+            if with_mold:
+                mold = mold + sim.mold_linearization(state, step["command"]) / per_period
     else:
         raise ValueError(f"where = {where!r}: use 'orbit' or 'rest'")
     phi, gamma = LinearLoop.sampled(jac, b, sim.period)
-    return LinearLoop(plant, phi, gamma, c, sim.period, law, spool if where == "orbit" else None)
+    return LinearLoop(plant, phi, gamma, c, sim.period, law, spool if where == "orbit" else None,
+                      np.asarray(mold) if with_mold else None)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -50,8 +50,10 @@ def default_duration(plant: PlantConfig) -> float:
     seconds = SETTLING_TIME_CONSTANTS / decay + 2 * SUMMARY_PERIODS / f_ref
     op = plant.operation
     if op.controller == TRACKING_CONTROLLER and op.tracking_adaptation_rate is not None:
-        # The correction learnt from the mold converges at the rate μ: as many of its time constants.
-        seconds += SETTLING_TIME_CONSTANTS / op.tracking_adaptation_rate
+        # The correction learnt from the mold settles with the loop's slowest pole, which the design reports
+        # (FilterDesign.tracking_poles): about μ/2 on the shipped plants (testbed −0.146 1/s, caster −0.300 1/s
+        # at μ = 0.3 1/s, λ = 1 1/s), so as many time constants of 2/μ.
+        seconds += SETTLING_TIME_CONSTANTS * 2 / op.tracking_adaptation_rate
     duration = math.ceil(seconds * f_ref - 1e-9) / f_ref
     schedule = plant.operation.frequency_schedule
     if schedule is not None:

@@ -13,23 +13,30 @@
 //!    intended harmonic: the reference's phasor `P_k` is replaced by
 //!    `ρ_k P_k` with `ρ_k = H(0)/Ĥ(jkω)`, the model's beam response
 //!    (tabulated over the frequency scales a schedule reaches);
-//! 3. where the mold position is measured, learns the beam's actual response
-//!    at each intended order, `H̃_k = M̄_k/X̄_k`, from the piston's and the
-//!    mold's phasors at that order, and moves a correction phasor `c_k`
-//!    towards the piston phasor that response asks for,
+//! 3. where the mold position is measured, estimates the beam's actual
+//!    response at each intended order, `H̃_k`, from the piston's and the
+//!    mold's phasors at that order, `X̄_k` and `M̄_k`, and moves a correction
+//!    phasor `c_k` towards the piston phasor that response asks for,
 //!    `ċ_k = μ (H(0) P_k / H̃_k − ρ_k P_k − c_k)`, so model error leaves no
 //!    residual. The phasors are what the law asks for less the low-passed
 //!    (rate `λ`) demodulated errors, `X̄_k = ρ_k P_k + c_k − ⟨2e^{−ikθ} e_p⟩`
-//!    and `M̄_k = H(0) P_k − ⟨2e^{−ikθ} e_m⟩` with `e_p` the piston's error
-//!    from its corrected reference and `e_m` the mold's from the intended
-//!    motion: demodulating the small errors, not the positions, keeps the
-//!    3 mm fundamental from leaking into the 10 µm the piston makes at the
-//!    testbed's resonant 2nd harmonic. At the start the errors are taken as 0
-//!    (the estimate is the model), so the start is bumpless; the update
-//!    converges at the rate `μ` whatever the model's phase error (a gradient
-//!    step on the mold error would converge at `μ Re(H/Ĥ)`: 0.05 μ on the
-//!    testbed with its mold 10 % lighter than modelled, the 2nd harmonic
-//!    sitting next to the resonance).
+//!    and `M̄_k = H(0) P_k − ⟨2e^{−ikθ} e_m⟩` (`e_p` the piston's error from
+//!    its corrected reference, `e_m` the mold's from the intended motion):
+//!    demodulating the small errors, not the positions, keeps the 3 mm
+//!    fundamental from leaking into the 10 µm the piston makes at the
+//!    testbed's resonant 2nd harmonic. The estimate is the response relative
+//!    to the model, `κ_k = H̃_k/Ĥ_k`, so under a frequency schedule the
+//!    model's change carries over at once (with the model exact `κ` stays 1
+//!    and the correction 0), updated by a normalised least-mean-squares step,
+//!    `κ += λT (M̄ − κφ) φ* / (|φ|² + ε²)` with the regressor `φ = Ĥ X̄` and
+//!    `ε` a tenth of `|H(0) P_k|`: it starts at the model (bumpless), and
+//!    where the piston's phasor vanishes it stands still instead of dividing
+//!    by it (the plain ratio `M̄/X̄` has a fixed point at `X̄ = M̄ = 0`, where a
+//!    simulation of the testbed with its mold 5 % heavier than modelled
+//!    settled, the 2nd harmonic missing from the mold). With the estimate
+//!    right the update converges at the rate `μ` whatever the model's phase
+//!    error; a gradient step on the mold error would converge at
+//!    `μ Re(H/Ĥ)`, 0.05 μ on the testbed with its mold 10 % lighter.
 //!
 //! The corrected piston reference is `r + Σ Re(((ρ_k − 1) P_k + c_k) e^{ikθ})`.
 //! An order the waveform lacks (`P_k = 0`) is thereby removed at the mold, as
@@ -43,6 +50,20 @@ use super::law::{Command, DiscreteLaw, FeedbackLaw, Measured};
 use super::{ControlLaw, DiscreteController};
 use crate::error::{Error, Result};
 use crate::reference::Reference;
+
+/// Orders whose intended content is below this share of the largest are left
+/// to the model: while the loop settles their demodulated phasors are mostly
+/// the others' leakage (the secant estimate divides by them), and the residual
+/// their model error leaves is this share of the model's relative error.
+pub const LEARNT_SHARE: f64 = 0.01;
+
+/// The estimate's regularisation `ε` as a share of the intended mold phasor
+/// at the order, `|H(0) P_k|`.
+pub const ESTIMATE_FLOOR: f64 = 0.1;
+
+/// Saved state values per tracked order: `c`, the two demodulated errors and
+/// the response estimate (complex each), and whether the order is learnt.
+const STATES_PER_ORDER: usize = 9;
 
 /// The model's beam response `Ĥ(jkω₀s)` of one order over frequency scales `s`.
 #[derive(Debug, Clone, PartialEq)]
@@ -150,6 +171,7 @@ impl FeedbackLaw for TrackingLaw {
             adapted: vec![Complex64::new(0.0, 0.0); k + 1],
             piston_errors: vec![Complex64::new(0.0, 0.0); k + 1],
             mold_errors: vec![Complex64::new(0.0, 0.0); k + 1],
+            responses: vec![Complex64::new(0.0, 0.0); k + 1],
             estimating: vec![false; k + 1],
             mold_rest: None,
             scale: f64::NAN,
@@ -179,6 +201,8 @@ pub struct DiscreteTracking {
     /// reference) and of the mold (from the intended motion) \[m\].
     piston_errors: Vec<Complex64>,
     mold_errors: Vec<Complex64>,
+    /// `κ_k = H̃_k/Ĥ_k`, the estimated beam response over the model's.
+    responses: Vec<Complex64>,
     /// Whether order `k` is intended (`P_k ≠ 0`) and its response estimated.
     estimating: Vec<bool>,
     /// The mold position with the piston at the reference's offset, from the first sample.
@@ -207,14 +231,16 @@ impl DiscreteTracking {
         let largest = self.targets[1..].iter().fold(0.0f64, |a, p| a.max(p.norm()));
         for k in 1..self.targets.len() {
             let intended = self.targets[k].norm() > 1e-9 * largest;
-            if !(intended && self.estimating[k]) {
+            let learnt = self.targets[k].norm() >= LEARNT_SHARE * largest;
+            if !(learnt && self.estimating[k]) {
                 self.piston_errors[k] = Complex64::new(0.0, 0.0);
                 self.mold_errors[k] = Complex64::new(0.0, 0.0);
+                self.responses[k] = Complex64::new(1.0, 0.0);
             }
             if !intended {
                 self.adapted[k] = Complex64::new(0.0, 0.0);
             }
-            self.estimating[k] = intended;
+            self.estimating[k] = learnt;
         }
     }
 }
@@ -246,8 +272,17 @@ impl DiscreteLaw for DiscreteTracking {
                 let asked = self.ratios[k] * self.targets[k];
                 let piston = asked + self.adapted[k] - self.piston_errors[k];
                 let mold = lever * self.targets[k] - self.mold_errors[k];
-                let goal = lever * self.targets[k] * piston / mold - asked;
+                // The estimate is the beam's response over the model's, κ = H/Ĥ, so the model's change with
+                // the frequency carries over at once while κ follows: with the model exact, a schedule
+                // leaves κ = 1 and the correction 0.
+                let regressor = lever / self.ratios[k] * piston;
+                let floor = ESTIMATE_FLOOR * (lever * self.targets[k]).norm();
+                let kappa = self.responses[k];
+                let kappa = kappa
+                    + beta * (mold - kappa * regressor) * regressor.conj() / (regressor.norm_sqr() + floor * floor);
+                let goal = asked / kappa - asked;
                 if goal.re.is_finite() && goal.im.is_finite() {
+                    self.responses[k] = kappa;
                     let c = self.adapted[k];
                     self.adapted[k] = c + step * (goal - c);
                 }
@@ -268,23 +303,24 @@ impl DiscreteLaw for DiscreteTracking {
     fn state(&self) -> Vec<f64> {
         let mut s = self.inner.state();
         for k in 1..self.targets.len() {
-            let (c, x, y) = (self.adapted[k], self.piston_errors[k], self.mold_errors[k]);
-            s.extend([c.re, c.im, x.re, x.im, y.re, y.im, f64::from(u8::from(self.estimating[k]))]);
+            let (c, x, y, h) = (self.adapted[k], self.piston_errors[k], self.mold_errors[k], self.responses[k]);
+            s.extend([c.re, c.im, x.re, x.im, y.re, y.im, h.re, h.im, f64::from(u8::from(self.estimating[k]))]);
         }
         s.push(self.mold_rest.unwrap_or(f64::NAN));
         s
     }
     fn state_len(&self) -> usize {
-        self.inner.state_len() + 7 * self.design.orders() + 1
+        self.inner.state_len() + STATES_PER_ORDER * self.design.orders() + 1
     }
     fn set_state(&mut self, state: &[f64]) {
         let n = self.inner.state_len();
         self.inner.set_state(&state[..n]);
-        for (k, v) in (1..self.targets.len()).zip(state[n..].chunks_exact(7)) {
+        for (k, v) in (1..self.targets.len()).zip(state[n..].chunks_exact(STATES_PER_ORDER)) {
             self.adapted[k] = Complex64::new(v[0], v[1]);
             self.piston_errors[k] = Complex64::new(v[2], v[3]);
             self.mold_errors[k] = Complex64::new(v[4], v[5]);
-            self.estimating[k] = v[6] != 0.0;
+            self.responses[k] = Complex64::new(v[6], v[7]);
+            self.estimating[k] = v[8] != 0.0;
         }
         let rest = state[state.len() - 1];
         self.mold_rest = rest.is_finite().then_some(rest);
