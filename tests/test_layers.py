@@ -23,7 +23,7 @@ LAYERS: list[tuple[int, tuple[str, ...]]] = [
     (50, ("moldosc.design",)),
     (60, ("moldosc.prepare",)),
     (70, ("moldosc.simulate", "moldosc.checks")),
-    (80, ("moldosc.scheduling", "moldosc.case", "moldosc.fmu", "moldosc.serve")),
+    (80, ("moldosc.scheduling", "moldosc.case", "moldosc.waveform_case", "moldosc.fmu", "moldosc.serve")),
     (85, ("moldosc.sweeps",)),
     (90, ("moldosc.reports",)),
     (95, ("moldosc.benchmarks",)),

@@ -25,7 +25,7 @@ from moldosc.analysis.harmonics import DEFAULT_ORDERS, HarmonicAnalysis, _window
 from moldosc.config import WaveformConfig
 from moldosc.errors import ConfigError
 
-__all__ = ["WaveformError", "intended_casting", "intended_mold", "waveform_error"]
+__all__ = ["CycleErrors", "WaveformError", "cycle_errors", "intended_casting", "intended_mold", "waveform_error"]
 
 #: Samples per period of the intended motion: t_N to 1e-6 of a period (the crossings are interpolated).
 INTENDED_SAMPLES = 4000
@@ -88,3 +88,39 @@ def waveform_error(t: np.ndarray, mold: np.ndarray, reference: np.ndarray, frequ
     spectrum = harmonic_analysis(t, signal, frequency_hz, periods=periods, end=end, orders=orders)
     return WaveformError(stroke_m, float(np.sqrt(np.mean(error ** 2)) / stroke_m),
                          float(np.abs(error).max() / stroke_m), spectrum)
+
+
+@dataclasses.dataclass(frozen=True)
+class CycleErrors:
+    """The waveform error cycle by cycle (a frequency schedule changes the period).
+
+    Attributes
+    ----------
+    time : ndarray
+        Middle of each whole cycle of the reference's phase [s].
+    frequency_hz : ndarray
+        Cycles per second over it.
+    rms, peak : ndarray
+        RMS and largest error within the cycle (means of the cycle removed), shares of the stroke.
+    """
+
+    time: np.ndarray
+    frequency_hz: np.ndarray
+    rms: np.ndarray
+    peak: np.ndarray
+
+
+def cycle_errors(t: np.ndarray, mold: np.ndarray, reference: np.ndarray, phase: np.ndarray, lever: float,
+                 stroke_m: float) -> CycleErrors:
+    """:class:`CycleErrors` over every whole cycle of ``phase`` (``θ = 2π∫f``, rad) in the record."""
+    cycle = np.floor(np.asarray(phase) / (2 * math.pi)).astype(np.int64)
+    starts = np.flatnonzero(np.diff(cycle)) + 1
+    mids, freqs, rms, peak = [], [], [], []
+    for a, b in zip(starts, starts[1:]):
+        m, r = mold[a:b], reference[a:b]
+        e = (m - m.mean()) - lever * (r - r.mean())
+        mids.append(0.5 * (t[a] + t[b - 1]))
+        freqs.append((phase[b] - phase[a]) / (2 * math.pi * (t[b] - t[a])))
+        rms.append(math.sqrt(float(np.mean(e ** 2))) / stroke_m)
+        peak.append(float(np.abs(e).max()) / stroke_m)
+    return CycleErrors(np.array(mids), np.array(freqs), np.array(rms), np.array(peak))

@@ -124,7 +124,7 @@ def cmd_bench(args) -> None:
           f"worst {result.worst_step_us:.1f} µs, 99.9 % {result.p999_step_us:.2f} µs")
 
 def cmd_reproduce(args) -> None:
-    from moldosc.reports import case_report
+    from moldosc.reports import case_report, waveform_report
 
     plant = load_plant(args.case, args.config, args.overrides)
     check_matched_overrides(plant, args.overrides)
@@ -138,8 +138,10 @@ def cmd_reproduce(args) -> None:
     if args.out is None:  # the default folder, which check_outputs did not see
         check_folder_output(out, "--out", REPORT_FILES, REPORT_ROOM)
     # Built aside and moved in when complete: a failure leaves no half report.
+    # A non-sinusoidal waveform is the mold-tracking case; the sinusoid the sources' filter case.
+    write = case_report if plant.operation.waveform.kind == "sinusoidal" else waveform_report
     with atomic_dir(out) as work, terminal_progress(f"reproduce {args.case}") as progress:
-        report = case_report(plant, work, progress=progress)
+        report = write(plant, work, progress=progress)
     print(f"report written to {out / report.markdown.name} (figures and summary.json beside it)")
 
 
@@ -163,7 +165,8 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("reproduce", help="reproduce a case of the sources and write its report")
-    p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal"])
+    p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal", "nucor-testbed-nonsinusoidal",
+                                    "nucor-caster-nonsinusoidal"])
     output_argument(p, "--out", "DIR", "output folder (default reports/CASE)", folder=True,
                     files=REPORT_FILES, room=REPORT_ROOM)
     override_arguments(p)

@@ -3,5 +3,6 @@
 from moldosc.reports.beam import REPORT_CELLS, beam_report, beam_sections
 from moldosc.reports.markdown import Report
 from moldosc.reports.oscillation import case_report
+from moldosc.reports.waveform import waveform_report
 
-__all__ = ["REPORT_CELLS", "Report", "beam_report", "beam_sections", "case_report"]
+__all__ = ["REPORT_CELLS", "Report", "beam_report", "beam_sections", "case_report", "waveform_report"]
