@@ -230,8 +230,9 @@ def _tracking_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
         if pole.real >= 0:
             learning = ("with the correction learnt from the mold at operation.tracking_adaptation_rate = "
                         f"{op.tracking_adaptation_rate:g} 1/s " if rates else "")
-            hint = ("a smaller operation.tracking_adaptation_rate, fewer operation.tracking_orders or a smaller "
-                    "operation.imc_zeta" if rates else "fewer operation.tracking_orders or a smaller operation.imc_zeta")
+            hint = "fewer operation.tracking_orders or a smaller operation.imc_zeta"
+            if rates:
+                hint = f"a smaller operation.tracking_adaptation_rate, {hint}"
             raise ConditionViolated(
                 f"the mold-tracking loop {learning}at a reference of {f_ref:.4g} Hz has a growing pole at "
                 f"{pole.real:+.3f} {pole.imag:+.3f}j 1/s ({abs(pole.imag) / (2 * math.pi):.2f} Hz): {hint}")

@@ -163,7 +163,8 @@ def run_waveform_case(plant: PlantConfig, duration: float | None = None) -> Wave
                                                    imc_fundamental=True), "imc")),
         _run("mold-referenced tracking (beam model)", "mold_tracking_model",
              lambda: prepared(model_only, TRACKING_CONTROLLER)),
-        _run("mold-referenced tracking (mold measured)", "mold_tracking", lambda: prepared(matched, TRACKING_CONTROLLER)),
+        _run("mold-referenced tracking (mold measured)", "mold_tracking",
+             lambda: prepared(matched, TRACKING_CONTROLLER)),
     ]
     model_error = []
     for run in runs[3:]:

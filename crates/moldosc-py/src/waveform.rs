@@ -15,6 +15,9 @@ fn parse(spec: &str) -> PyResult<Waveform> {
     parsed.build().map_err(to_py)
 }
 
+/// `(w, dw/dθ)` as NumPy arrays.
+type ValuesAndSlopes<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
 /// `(w(θ), dw/dθ)` of the waveform `spec` (the JSON of the run
 /// specification's `reference.waveform`) at phases `theta` [rad].
 #[pyfunction]
@@ -22,7 +25,7 @@ fn waveform_values<'py>(
     py: Python<'py>,
     spec: &str,
     theta: PyReadonlyArray1<'py, f64>,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+) -> PyResult<ValuesAndSlopes<'py>> {
     let w = parse(spec)?;
     let (v, d): (Vec<f64>, Vec<f64>) = theta.as_slice()?.iter().map(|&t| w.eval(t)).unzip();
     Ok((v.into_pyarray(py), d.into_pyarray(py)))

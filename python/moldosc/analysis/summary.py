@@ -8,7 +8,6 @@ import dataclasses
 import numpy as np
 
 from moldosc.analysis.casting import CastingMetrics, casting_metrics
-from moldosc.analysis.waveform import WaveformError, intended_casting, waveform_error
 from moldosc.analysis.harmonics import (
     DEFAULT_ORDERS,
     NYQUIST_FRACTION,
@@ -16,10 +15,13 @@ from moldosc.analysis.harmonics import (
     harmonic_analysis,
     resolvable_orders,
 )
+from moldosc.analysis.waveform import WaveformError, intended_casting, waveform_error
 from moldosc.beam import lever_ratio
+from moldosc.config import WaveformConfig
 from moldosc.errors import ConfigError
 
-__all__ = ["Intent", "OscillationSummary", "SignalSummary", "SETTLED_RTOL", "check_summarizable", "summarize", "summarize_run"]
+__all__ = ["Intent", "OscillationSummary", "SignalSummary", "SETTLED_RTOL", "check_summarizable", "summarize",
+           "summarize_run"]
 
 #: Smallest reference amplitude a run resolves, relative to the half stroke: below, the motion is at the
 #: level of the rounding errors of the positions (~1e-16 of the stroke per step, accumulated over a run).

@@ -2,18 +2,19 @@
 the mold included (SPEC §5.2's check extended to the law of SPEC §7).
 
 The law (``crates/moldosc-core/src/control/tracking.rs``) is linear but for
-its estimate ``H̃`` of the beam's response. About the converged orbit with
-the model exact (``c = 0``, the demodulated errors ``E`` 0, ``H̃ = H``) each
-order linearises, in the law's update order, to
+its estimate ``κ = H̃/Ĥ`` of the beam's response over the model's. About the
+converged orbit with the model exact (``c = 0``, the demodulated errors ``E``
+0, ``κ = 1``) each order linearises, in the law's update order, to
 
     E_p' = (1 − β) E_p + 2β e^{−ikθ} e_p,     E_m' likewise with e_m
     ζ'   = (1 − β q) ζ + β q ((ρ/H(0)) δM̄ − δX̄),           ζ = ρP δκ
     c'   = (1 − μT) c − μT ζ'
 
 with ``δX̄ = δc − E_p'``, ``δM̄ = −E_m'``, ``β = λT``, ``q = 1/(1 + ε²)``
-(``ε`` relative) and ``δgoal = −ρP δκ`` (``κ = H̃/Ĥ``, 1 at the fixed point). Every state is a phasor in the waveform's rotating
-frame; multiplied by ``e^{ikθ}`` they rotate by ``e^{jkωT}`` per sample, a
-linear time-invariant system, closed here with the orbit-linearised plant
+(``ε`` relative) and ``δgoal = −ρP δκ`` (``κ = H̃/Ĥ``, 1 at the fixed
+point). Every state is a phasor in the waveform's rotating frame;
+multiplied by ``e^{ikθ}`` they rotate by ``e^{jkωT}`` per sample, a linear
+time-invariant system, closed here with the orbit-linearised plant
 (piston and mold rows) and the law's internal models.
 """
 

@@ -123,23 +123,21 @@ def waveform_report(plant: PlantConfig, out_dir: str | Path, case: WaveformCase 
     harmonics = np.abs(_core.waveform_harmonics(json.dumps(op.waveform.to_spec()), 8))[1:]
     md = [f"# moldosc — {plant.name}: non-sinusoidal oscillation, the mold follows the intended waveform", "",
           plant.description, "", "## The case", ""]
-    shape = (f"skewed, modification ratio α = {op.waveform.alpha:g} (the mold rises for T(1+α)/2 = "
-             f"{1e3 * (1 + op.waveform.alpha) / (2 * f0):.1f} ms and falls for T(1−α)/2 = "
-             f"{1e3 * (1 - op.waveform.alpha) / (2 * f0):.1f} ms)" if op.waveform.kind == "skewed"
-             else op.waveform.kind)
+    alpha = op.waveform.alpha if op.waveform.kind == "skewed" else None
+    shape = op.waveform.kind if alpha is None else (
+        f"skewed, modification ratio α = {alpha:g} (the mold rises for T(1+α)/2 = {1e3 * (1 + alpha) / (2 * f0):.1f} "
+        f"ms and falls for T(1−α)/2 = {1e3 * (1 - alpha) / (2 * f0):.1f} ms)")
+    closed = "" if alpha is None else (f" (closed form `(1−α)/(πf)·arccos(v_c(1−α)/(πsf))` = "
+                                       f"{1e3 * skewed_negative_strip_time(stroke, f0, vc, alpha):.3f} ms)")
     md += [
         f"- Reference `r = {1e3 * amp:g} mm · w(2π·{f0:g} Hz·t)`, waveform {shape}; casting speed "
         f"{60 * vc:g} m/min.",
         f"- The intended mold motion is the lever's image of the reference, `H(0)(r − r̄)` with `H(0)` = "
         f"{case.lever:.6f} from the beam model: a mold stroke of {1e3 * stroke:.3f} mm.",
-        "- The waveform's harmonics, |P_k| over |P_1|: "
-        + ", ".join(f"{k}: {h / harmonics[0]:.4f}" for k, h in enumerate(harmonics, start=1)) + ".",
-        f"- Intended negative strip time {1e3 * intended.negative_strip_time:.3f} ms"
-        + (f" (closed form `(1−α)/(πf)·arccos(v_c(1−α)/(πsf))` = "
-           f"{1e3 * skewed_negative_strip_time(stroke, f0, vc, op.waveform.alpha):.3f} ms)"
-           if op.waveform.kind == "skewed" else "")
-        + f"; a sinusoid of the same stroke has "
-        f"{1e3 * intended_casting(sinusoid, amp, case.lever, f0, vc).negative_strip_time:.3f} ms.",
+        "- The waveform's harmonics, |P_k| over the largest: "
+        + ", ".join(f"{k}: {h / harmonics.max():.4f}" for k, h in enumerate(harmonics, start=1)) + ".",
+        f"- Intended negative strip time {1e3 * intended.negative_strip_time:.3f} ms{closed}; a sinusoid of the "
+        f"same stroke has {1e3 * intended_casting(sinusoid, amp, case.lever, f0, vc).negative_strip_time:.3f} ms.",
         f"- Beam `{case.matched.discretization.model}` n = {case.matched.discretization.n}"
         + (f", mold mass matched to {case.matching.value:.4f} kg ({case.matching.achieved:.6f} Hz)."
            if case.matching else "."),
