@@ -25,7 +25,7 @@ def test_derived_presets_scale_only_the_inertia(testbed):
 def test_every_parameter_has_a_unit_and_a_meaning(testbed):
     rows = parameter_table(testbed)
     sections = (testbed.beam, testbed.servo, testbed.discretization, testbed.operation, testbed.end_stops)
-    assert len(rows) == sum(len(type(s).model_fields) for s in sections) == 54
+    assert len(rows) == sum(len(type(s).model_fields) for s in sections) == 58
     assert all(unit and meaning for _, _, unit, meaning in rows)
     units = {key: unit for key, _, unit, _ in rows}
     assert units["servo.orifice_coefficient"] == "m^2/(s*Pa^0.5)" and units["operation.control_rate"] == "Hz"

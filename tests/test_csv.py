@@ -104,7 +104,8 @@ def test_an_unstable_model_still_writes_its_table_and_exits_1(capsys):
 
 
 def test_simulate_csv_is_what_its_json_summarises(capsys, tmp_path):
-    from moldosc.analysis.summary import summarize
+    from moldosc.analysis.summary import Intent, summarize
+    from moldosc.beam import lever_ratio
     from moldosc.config import load_preset
 
     out = tmp_path / "run.csv"
@@ -115,8 +116,10 @@ def test_simulate_csv_is_what_its_json_summarises(capsys, tmp_path):
     cols = _columns(out.read_text())
     signals = {name.split(" [")[0]: np.array(values) for name, values in cols.items()}
     assert signals["time"].size == 5000
-    op = load_preset("nucor-testbed").operation
-    again = summarize(signals, op.reference_frequency, op.casting_speed, reference_amplitude=op.reference_amplitude)
+    plant = load_preset("nucor-testbed").with_section("discretization", n=20)  # as QUICK_SIM runs it
+    op = plant.operation
+    again = summarize(signals, op.reference_frequency, op.casting_speed, reference_amplitude=op.reference_amplitude,
+                      intent=Intent(op.waveform, lever_ratio(plant)))
     # The same signals, every digit: the summary of the CSV is the JSON summary.
     assert json.loads(json.dumps(again.to_dict())) == data
 

@@ -168,7 +168,9 @@ def test_the_core_tables_match_the_configuration_models():
     assert list(CHANNEL_UNITS)[:3] == ["time", "reference", "piston"] and CHANNEL_UNITS["pressure_a"] == "Pa"
     assert list(CHANNEL_UNITS) == list(_core.Simulation.channels())
     assert SCHEMES == {"fd": True, "fd-collocated": False, "spectral": True}
-    assert set(CONTROLLER_KINDS) == {"none", "p", "imc"} and CONTROLLER_KINDS["none"][2]
+    assert set(CONTROLLER_KINDS) == {"none", "p", "imc", "mold-tracking"} and CONTROLLER_KINDS["none"][2]
+    # The tracking law has filters (the design designs them), runs in discrete time only, and is a law.
+    assert CONTROLLER_KINDS["mold-tracking"] == (True, False, False)
 
 
 def test_the_frequency_schedule_is_the_core_s():

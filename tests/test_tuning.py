@@ -29,7 +29,10 @@ def test_presets_meet_their_targets():
     assert resonance(AnalyticBeam(load_preset("nucor-testbed").beam)).gain == pytest.approx(40.0, rel=1e-6)
     assert resonance(AnalyticBeam(load_preset("severstal").beam)).frequency_hz == pytest.approx(5.5, rel=1e-6)
     assert resonance(AnalyticBeam(load_preset("nucor-caster").beam)).frequency_hz == pytest.approx(12.5, rel=1e-6)
-    assert len(list_presets()) == 3
+    assert len(list_presets()) == 5
+    # The non-sinusoidal cases run their base's beam.
+    for name, base in (("nucor-testbed-nonsinusoidal", "nucor-testbed"), ("nucor-caster-nonsinusoidal", "nucor-caster")):
+        assert load_preset(name).beam == load_preset(base).beam
 
 
 def test_mold_mass_round_trip_on_the_fd_model(testbed):

@@ -518,7 +518,7 @@ class PlantConfig(Section):
         if reach >= half_stroke:
             shaped = "" if reach == amplitude else f" (its {self.operation.waveform.kind} waveform reaches {reach:g} m)"
             raise ValueError(f"operation.reference_amplitude = {amplitude:g} m{shaped}: the piston would leave its "
-                             f"stroke; must stay below servo.half_stroke = {half_stroke:g} m")
+                             f"stroke; must be below servo.half_stroke = {half_stroke:g} m")
         return self
 
     @model_validator(mode="after")

@@ -460,6 +460,24 @@ impl Simulation {
     /// Replaces the reference from the next step on.
     pub fn set_reference(&mut self, reference: Reference) -> Result<()> {
         reference.validate()?;
+        if let (Law::Discrete(c), Some(f0), Reference::Oscillation(o)) = (&self.law, self.followed, &reference) {
+            if let Some((lo, hi)) = c.frequency_scales() {
+                let tol = 1e-12 * hi;
+                if let Some(&(_, f)) =
+                    o.frequency.breakpoints().iter().find(|&&(_, f)| !(f / f0 >= lo - tol && f / f0 <= hi + tol))
+                {
+                    return Err(Error::Spec {
+                        key: "reference.frequency_schedule".into(),
+                        message: format!(
+                            "{f} Hz: the control law was designed for {} … {} Hz (its beam response is tabulated \
+                             there); the reference is unchanged",
+                            lo * f0,
+                            hi * f0
+                        ),
+                    });
+                }
+            }
+        }
         if let Law::Discrete(c) = &mut self.law {
             c.set_reference(&reference)?;
         }

@@ -6,7 +6,7 @@
 //! FMU replaces the spec's reference by its input (held over each step) and
 //! always starts at the static equilibrium.
 
-use moldosc_core::control::registry::law_kind;
+use moldosc_core::control::registry::{law_kind, TRACKING};
 use moldosc_core::simulation::Simulation;
 use moldosc_core::spec::{ReferenceSpec, StartSpec, Timing};
 use moldosc_core::SimulationSpec;
@@ -48,6 +48,13 @@ impl FmuConfig {
             (true, false) => ControllerKind::P,
             (true, true) => ControllerKind::Imc,
         };
+        if spec.controller.kind == TRACKING {
+            return Err(FmuError::Config(format!(
+                "controller.kind: {TRACKING} follows the phase of the spec's waveform, which the FMU's input r \
+                 (a free reference signal) does not carry; export the FMU with controller p or imc (r is then the \
+                 waveform sampled by the importer) or none (input u)"
+            )));
+        }
         if spec.controller.timing != Timing::Discrete {
             return Err(FmuError::Config("controller.timing: the FMU runs its controller in discrete time".into()));
         }

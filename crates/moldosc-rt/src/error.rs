@@ -39,6 +39,10 @@ pub enum RealtimeError {
     ReferenceIsExternal,
     #[error("amplitude {amplitude} m, frequency {frequency_hz} Hz: must be finite, >= 0 and > 0")]
     Oscillation { amplitude: f64, frequency_hz: f64 },
+    #[error("waveform alpha {0}: must be finite and within [-{max}, {max}]", max = moldosc_core::waveform::MAX_SKEW)]
+    Alpha(f64),
+    #[error("the served waveform is {0}: alpha belongs to the skewed waveform")]
+    NotSkewed(&'static str),
     #[error("the command is written only with an external controller")]
     CommandIsInternal,
     #[error("command {command} m: must be finite and within ±{limit} m")]

@@ -20,9 +20,12 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use std::f64::consts::TAU;
+
 use moldosc_core::simulation::{
     Oscillation, Reference, Sample, Simulation, Snapshot,
 };
+use moldosc_core::waveform::Waveform;
 
 use crate::error::{RealtimeError, Result};
 use crate::scheduling::{self, Scheduling};
@@ -140,6 +143,8 @@ enum Request {
     /// New stroke amplitude [m] and frequency [Hz] of the internal reference.
     Oscillation(f64, f64),
     FilterZeta(f64),
+    /// New modification ratio of the skewed waveform, applied at the piston's next top dead centre.
+    Alpha(f64),
 }
 
 struct Exchange {
@@ -151,6 +156,7 @@ struct Exchange {
     /// replaces one the loop has not taken yet, so any number of writes costs the loop one change.
     oscillation: Option<(f64, f64)>,
     zeta: Option<f64>,
+    alpha: Option<f64>,
     recording: Vec<[f64; 9]>,
 }
 
@@ -163,6 +169,8 @@ pub struct Runner {
     udp_address: Option<SocketAddr>,
     initial: Snapshot,
     options: RealtimeOptions,
+    /// The served waveform's kind (its α can change only where it is skewed).
+    waveform: &'static str,
 }
 
 fn lock(m: &Mutex<Exchange>) -> std::sync::MutexGuard<'_, Exchange> {
@@ -201,11 +209,16 @@ impl Runner {
             written_command: None,
             oscillation: None,
             zeta: None,
+            alpha: None,
             recording: Vec::new(),
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let (requests, inbox) = mpsc::sync_channel(REQUEST_QUEUE);
         let initial = sim.snapshot();
+        let waveform = match sim.reference() {
+            Reference::Oscillation(o) => o.waveform.kind(),
+            Reference::Held(_) => "held",
+        };
         let worker = Worker {
             sim,
             options: options.clone(),
@@ -221,6 +234,7 @@ impl Runner {
             watchdog_steps: (options.watchdog_s * options.rate_hz).ceil().max(1.0) as u64,
             fresh: false,
             status: Status::default(),
+            reshape: None,
         };
         if options.scheduling.is_some() {
             scheduling::lock_memory()?;
@@ -261,6 +275,7 @@ impl Runner {
             udp_address,
             initial,
             options,
+            waveform,
         })
     }
 
@@ -325,6 +340,23 @@ impl Runner {
         Ok(())
     }
 
+    /// Changes the skewed waveform's modification ratio: the new shape takes
+    /// over at the piston's next top dead centre, where position and velocity
+    /// of both shapes agree (bumpless).
+    pub fn set_waveform_alpha(&self, alpha: f64) -> Result<()> {
+        if self.options.external {
+            return Err(RealtimeError::ReferenceIsExternal);
+        }
+        if self.waveform != "skewed" {
+            return Err(RealtimeError::NotSkewed(self.waveform));
+        }
+        if !(alpha.abs() <= moldosc_core::waveform::MAX_SKEW) {
+            return Err(RealtimeError::Alpha(alpha));
+        }
+        lock(&self.exchange).alpha = Some(alpha);
+        Ok(())
+    }
+
     /// Writes the spool command (external mode; UDP commands write it too).
     pub fn write_command(&self, command: f64) -> Result<()> {
         if !self.options.external {
@@ -385,6 +417,8 @@ struct Worker {
     watchdog_steps: u64,
     fresh: bool,
     status: Status,
+    /// A change of the skewed waveform's α and the waveform phase \[rad\] of the top dead centre it waits for.
+    reshape: Option<(f64, f64)>,
 }
 
 impl Worker {
@@ -400,10 +434,13 @@ impl Worker {
                     k = 0;
                 }
             }
-            let (oscillation, zeta) = {
+            let (oscillation, zeta, alpha) = {
                 let mut x = lock(&self.exchange);
-                (x.oscillation.take(), x.zeta.take())
+                (x.oscillation.take(), x.zeta.take(), x.alpha.take())
             };
+            if let Some(alpha) = alpha {
+                self.handle(Request::Alpha(alpha));
+            }
             if let Some((amplitude, frequency)) = oscillation {
                 self.handle(Request::Oscillation(amplitude, frequency));
             }
@@ -485,6 +522,16 @@ impl Worker {
                 let _ = self.sim.set_filter_zeta(zeta);
                 false
             }
+            Request::Alpha(alpha) => {
+                if let Reference::Oscillation(o) = self.sim.reference() {
+                    // The unwrapped phase of the next top dead centre of the shape now served.
+                    let theta = o.waveform_phase(self.sim.time());
+                    let top = o.waveform.top_phase();
+                    let next = top + TAU * ((theta - top) / TAU).ceil();
+                    self.reshape = Some((alpha, next));
+                }
+                false
+            }
             Request::Oscillation(amplitude, frequency) => {
                 let t = self.sim.time();
                 if let Reference::Oscillation(o) = self.sim.reference() {
@@ -563,6 +610,19 @@ impl Worker {
         self.retired.push_back(session);
     }
 
+    /// A new α waits for the top dead centre it was scheduled at.
+    fn apply_reshape(&mut self) -> Result<()> {
+        let Some((alpha, at)) = self.reshape else { return Ok(()) };
+        if let Reference::Oscillation(o) = self.sim.reference() {
+            if o.waveform_phase(self.sim.time()) >= at {
+                let reshaped = o.reshaped_at_top(Waveform::skewed(alpha)?);
+                self.sim.set_reference(Reference::Oscillation(reshaped))?;
+                self.reshape = None;
+            }
+        }
+        Ok(())
+    }
+
     fn restore(&mut self, snapshot: &Snapshot) {
         if self.sim.restore(snapshot).is_ok() {
             self.status.error = None;
@@ -602,6 +662,7 @@ impl Worker {
                     ?;
             }
         }
+        self.apply_reshape()?;
         let sample = self.sim.step()?;
         self.status.steps += 1;
         self.status.sim_time = self.sim.time();

@@ -101,6 +101,11 @@ pub trait DiscreteLaw: Debug + Send + Sync {
     fn set_reference(&mut self, _reference: &Reference) -> Result<()> {
         Ok(())
     }
+    /// The frequency scales `(lowest, highest)` the law was designed for
+    /// (None: any); a reference outside is refused when it is set.
+    fn frequency_scales(&self) -> Option<(f64, f64)> {
+        None
+    }
     /// Changes a named parameter while running (e.g. `imc_zeta`).
     fn set_parameter(&mut self, name: &str, value: f64) -> Result<()> {
         Err(Error::Unsupported {

@@ -346,6 +346,9 @@ impl DiscreteLaw for DiscreteTracking {
         self.start_estimates();
         Ok(())
     }
+    fn frequency_scales(&self) -> Option<(f64, f64)> {
+        self.design.response.iter().map(ResponseTable::span).reduce(|(a, b), (c, d)| (a.max(c), b.min(d)))
+    }
     fn set_parameter(&mut self, name: &str, value: f64) -> Result<()> {
         match name {
             "imc_zeta" => self.inner.set_zeta(value),
