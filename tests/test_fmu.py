@@ -396,3 +396,31 @@ def test_the_binary_needs_no_glibc_newer_than_2_17(exported, tmp_path):
     versions = {tuple(int(p) for p in v.split(".")) for v in re.findall(r"GLIBC_([0-9.]+)", table)}
     assert versions and max(versions) <= (2, 17), sorted(versions)
     assert "fmi2DoStep" in table
+
+
+def test_a_skewed_waveform_exports_with_r_its_input_and_mold_tracking_is_refused(tmp_path, capsys):
+    """The FMU's input stays r: a P FMU of the non-sinusoidal case, driven by the skewed reference sampled by
+    the importer, runs as `moldosc simulate` runs it with the waveform inside; the mold-tracking law, which
+    follows the spec's waveform phase, is refused at export with the reason."""
+    import json
+
+    from moldosc import _core
+
+    path = tmp_path / "skewed-p.fmu"
+    assert main(["fmu", "export", "nucor-testbed-nonsinusoidal", "--controller", "p", "--out", str(path)]) == 0
+    assert validate_fmu(str(path)) == []
+    plant = load_preset("nucor-testbed-nonsinusoidal").with_section("operation", controller="p")
+    ref = simulate(plant, 1.0).signals
+    t = np.arange(0, 1.0 + DT / 2, DT)
+    op = plant.operation
+    w, _ = _core.waveform_values(json.dumps(op.waveform.to_spec()), 2 * np.pi * op.reference_frequency * t)
+    r = np.array(list(zip(t, op.reference_amplitude * w)), dtype=[("time", float), ("r", float)])
+    res = simulate_fmu(str(path), stop_time=1.0, step_size=DT, output_interval=DT, input=r, output=["x_p", "x_m"])
+    n = len(ref["time"])
+    assert np.max(np.abs(res["x_m"][:n] - ref["mold"])) < 1e-9
+    refused = tmp_path / "tracking.fmu"
+    assert main(["fmu", "export", "nucor-testbed-nonsinusoidal", "--controller", "mold-tracking",
+                 "--out", str(refused)]) == 2
+    err = capsys.readouterr().err
+    assert "follows the phase of the spec's waveform" in err and err.count("\n") == 1
+    assert not refused.exists()

@@ -541,3 +541,45 @@ def test_the_soak_never_counts_a_trip_for_a_watchdog_longer_than_the_longest_sil
     result = SoakResult(10.0, 1000.0, 10000, 0, 0.0, 0.0, 0, 0.007, (0, 0, 3) + (0,) * 13, 0)
     assert result.trips(0.005) == (1, 3) and result.trips(0.004) == (3, 3)
     assert result.trips(0.008) == (0, 0) and result.trips(0.1) == (0, 0)
+
+
+def _rising_share(t, r, start, periods, f):
+    sel = (t >= start) & (t < start + periods / f)
+    return float(np.mean(np.diff(r[sel]) > 0))
+
+
+def test_the_served_waveform_changes_alpha_at_a_top_dead_centre_and_the_mold_tracking_law_follows():
+    """The skewed waveform served with its mold-tracking law: α written while running takes over at the
+    piston's next top dead centre (the piston rises for T(1−α)/2 before and after), the reference stays
+    continuous in position and velocity there, and the loop keeps running."""
+    plant = load_preset("nucor-testbed-nonsinusoidal")
+    session = start_session(plant, "mold-tracking", 1000.0, record=True)
+    try:
+        time.sleep(2.5)
+        session.realtime.set_waveform_alpha(0.35)
+        with pytest.raises(ValueError, match="alpha 2: must be finite and within"):
+            session.realtime.set_waveform_alpha(2.0)
+        time.sleep(2.5)
+    finally:
+        status = session.stop()
+    assert status["error"] is None
+    t, r = session.realtime.take_recording()[:2]
+    f = plant.operation.reference_frequency
+    assert _rising_share(t, r, 0.5, 5, f) == pytest.approx((1 - 0.24) / 2, abs=0.01)
+    assert _rising_share(t, r, t[-1] - 6 / f, 5, f) == pytest.approx((1 - 0.35) / 2, abs=0.01)
+    # No jump of position or velocity anywhere: the largest change of the sampled slope is the one the
+    # waveform has at its dead centres (its acceleration jumps there), not a step.
+    slope = np.diff(r)
+    dt = float(t[1] - t[0])
+    top = 2 * np.pi * f * plant.operation.reference_amplitude / (1 - 0.35)  # the fastest piston stroke, m/s
+    assert np.max(np.abs(slope)) <= 1.01 * top * dt
+    assert np.max(np.abs(np.diff(slope))) <= 1.1 * top * (2 * np.pi * f / (1 - 0.35)) * dt * dt
+
+
+def test_alpha_is_refused_where_the_served_waveform_is_not_skewed():
+    session = start_session(load_preset("nucor-testbed"), "p", 1000.0, running=False)
+    try:
+        with pytest.raises(ValueError, match="the served waveform is sinusoidal"):
+            session.realtime.set_waveform_alpha(0.2)
+    finally:
+        session.stop()

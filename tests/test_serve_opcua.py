@@ -693,3 +693,49 @@ def test_connections_before_login_are_bounded_per_host_and_in_time(tmp_path, mon
             s.close()
         server.stop()
         session.stop()
+
+
+def test_the_skewed_waveforms_alpha_is_an_input_written_within_its_range(tmp_path):
+    session = start_session(load_preset("nucor-testbed-nonsinusoidal"), "mold-tracking", 1000.0)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
+    server.start()
+
+    async def scenario():
+        client = await _connect(endpoint, tmp_path)
+        try:
+            _, node = await _nodes(client)
+            alpha = await node("Inputs", "waveform_alpha")
+            assert await alpha.read_value() == pytest.approx(0.24)
+            await alpha.write_value(0.3)
+            assert await alpha.read_value() == pytest.approx(0.3)
+            for bad in (0.99, float("nan")):
+                with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                    await alpha.write_value(bad)
+            assert await alpha.read_value() == pytest.approx(0.3)
+            with pytest.raises(ua.UaStatusCodeError, match="BadTypeMismatch"):
+                await alpha.write_value(ua.Variant(1, ua.VariantType.Int32))
+        finally:
+            await client.disconnect()
+
+    try:
+        asyncio.run(scenario())
+        assert session.status()["error"] is None
+    finally:
+        server.stop()
+        session.stop()
+
+
+def test_a_sinusoidal_plant_has_no_alpha_input(served):
+    _, _, endpoint, tmp = served
+
+    async def scenario():
+        client = await _connect(endpoint, tmp)
+        try:
+            _, node = await _nodes(client)
+            with pytest.raises(ua.UaStatusCodeError, match="BadNoMatch"):
+                await node("Inputs", "waveform_alpha")
+        finally:
+            await client.disconnect()
+
+    asyncio.run(scenario())

@@ -31,8 +31,9 @@ def test_presets_meet_their_targets():
     assert resonance(AnalyticBeam(load_preset("nucor-caster").beam)).frequency_hz == pytest.approx(12.5, rel=1e-6)
     assert len(list_presets()) == 5
     # The non-sinusoidal cases run their base's beam.
-    for name, base in (("nucor-testbed-nonsinusoidal", "nucor-testbed"), ("nucor-caster-nonsinusoidal", "nucor-caster")):
-        assert load_preset(name).beam == load_preset(base).beam
+    for base in ("nucor-testbed", "nucor-caster"):
+        name = f"{base}-nonsinusoidal"
+        assert load_preset(name).beam == load_preset(base).beam, name
 
 
 def test_mold_mass_round_trip_on_the_fd_model(testbed):

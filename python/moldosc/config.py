@@ -53,6 +53,7 @@ __all__ = [
     "OperationConfig",
     "ServoConfig",
     "PlantConfig",
+    "SERVED_FREQUENCIES_HZ",
     "TRACKING_CONTROLLER",
     "WaveformConfig",
     "list_presets",
@@ -143,6 +144,10 @@ class ServoConfig(Section):
 
 #: The mold-referenced tracking law (the core registry's name).
 TRACKING_CONTROLLER = "mold-tracking"
+
+#: The reference frequencies [Hz] an operator may set on a served plant (its OPC UA input's range); a stepped
+#: run's mold-tracking law has its beam response tabulated over them.
+SERVED_FREQUENCIES_HZ = (0.1, 20.0)
 
 #: Most orders the mold-tracking law may follow (each brings an internal model the design checks exactly).
 MAX_TRACKED_ORDERS = 50

@@ -28,7 +28,7 @@ import numpy as np
 
 from moldosc import _core
 from moldosc.beam import lever_ratio, tracking_response
-from moldosc.config import TRACKING_CONTROLLER, PlantConfig, validate_plant
+from moldosc.config import SERVED_FREQUENCIES_HZ, TRACKING_CONTROLLER, PlantConfig, validate_plant
 from moldosc.errors import ConfigError, SingularSystemError
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
 from moldosc.limits import announce_long_work, check_disk, check_memory, existing_folder, interruptible
@@ -306,7 +306,8 @@ def build_spec(
             "gain": None if kind == EXTERNAL_CONTROLLER else op.gain,
             "filters": filters,
             "follow_reference": op.imc_follow_reference,
-            **({"tracking": _tracking_spec(plant, schedule)} if kind == TRACKING_CONTROLLER else {}),
+            **({"tracking": _tracking_spec(plant, schedule, stepped=duration_s is None)}
+               if kind == TRACKING_CONTROLLER else {}),
         },
         "reference": {
             "kind": "oscillation",
@@ -324,11 +325,12 @@ def build_spec(
     return RunSpec.from_text(json.dumps(spec), json.loads(plant.model_dump_json()))
 
 
-def _tracking_spec(plant: PlantConfig, schedule: list[list[float]]) -> dict[str, Any]:
+def _tracking_spec(plant: PlantConfig, schedule: list[list[float]], stepped: bool) -> dict[str, Any]:
     """The mold-tracking law's model: the lever and the beam's response at its orders over the scales the
-    schedule reaches."""
+    schedule reaches (a stepped run's: the frequencies an operator may set, :data:`SERVED_FREQUENCIES_HZ`)."""
     op = plant.operation
-    scales = [f_hz / op.reference_frequency for _, f_hz in schedule]
+    frequencies = [f_hz for _, f_hz in schedule] + (list(SERVED_FREQUENCIES_HZ) if stepped else [])
+    scales = [f_hz / op.reference_frequency for f_hz in frequencies]
     measured = op.tracking_adaptation_rate is not None
     return {
         "lever": lever_ratio(plant),
@@ -411,6 +413,11 @@ class RunResult:
         op = self.config.operation
         if op.controller == "p":
             return f"P (K = {op.gain:g})"
+        if op.controller == TRACKING_CONTROLLER:
+            learnt = ("beam model alone" if op.tracking_adaptation_rate is None
+                      else f"learnt from the mold at μ = {op.tracking_adaptation_rate:g} 1/s")
+            return (f"mold-referenced tracking of orders 1–{op.tracking_orders} (K = {op.gain:g}, ζ = {op.imc_zeta:g}, "
+                    f"{learnt})")
         freqs = ", ".join(f"{f:g}" for f in op.filter_frequencies)
         kind = "modified-topology filters" if op.imc_topology == "modified" else "IMC filter"
         return f"P + {kind} (K = {op.gain:g}, ζ = {op.imc_zeta:g}, ω = 2π·{freqs} Hz)"

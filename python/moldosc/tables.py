@@ -6,7 +6,8 @@ from __future__ import annotations
 from moldosc import _core
 
 __all__ = ["CHANNEL_UNITS", "CONTROLLER_KINDS", "EXTERNAL_CONTROLLER", "INTEGRATORS", "MODAL_INTEGRATOR",
-           "MODAL_MAX_CELLS", "MODAL_SCHEMES", "SECONDS_PER_VALUE", "SCHEMES", "SCHEDULE", "SPECTRAL_MAX_DEGREE"]
+           "MAX_SKEW", "MODAL_MAX_CELLS", "MODAL_SCHEMES", "SECONDS_PER_VALUE", "SCHEMES", "SCHEDULE",
+           "SPECTRAL_MAX_DEGREE"]
 
 #: Recorded channel → unit, in recording order.
 CHANNEL_UNITS: dict[str, str] = {name: unit for name, unit, _ in _core.channel_table()}
@@ -35,6 +36,9 @@ SPECTRAL_MAX_DEGREE: int = _core.SPECTRAL_MAX_DEGREE
 #: Cost of advancing one state value by one substep [s], the core's work estimate (measured: rk4 on fd
 #: n = 600, 4800 values, 64 µs a substep).
 SECONDS_PER_VALUE: float = _core.SECONDS_PER_VALUE
+
+#: Largest |α| of a skewed waveform (the core refuses more: one half-stroke would be instantaneous).
+MAX_SKEW: float = _core.MAX_SKEW
 
 #: Vectorised piecewise-linear frequency schedule: ``SCHEDULE(points, t) -> (f [Hz], phase [rad])``.
 SCHEDULE = _core.frequency_schedule

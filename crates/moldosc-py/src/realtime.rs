@@ -157,6 +157,11 @@ impl PyRealtime {
         self.runner.set_oscillation(amplitude, frequency_hz).map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
+    /// Internal controller, skewed waveform: its modification ratio α, from the piston's next top dead centre.
+    fn set_waveform_alpha(&self, alpha: f64) -> PyResult<()> {
+        self.runner.set_waveform_alpha(alpha).map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
     /// Internal P + filters: the filters' width ζ from the next step.
     fn set_filter_zeta(&self, zeta: f64) -> PyResult<()> {
         self.runner.set_filter_zeta(zeta).map_err(|e| PyValueError::new_err(e.to_string()))

@@ -52,5 +52,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(waveform_values, m)?)?;
     m.add_function(wrap_pyfunction!(waveform_harmonics, m)?)?;
     m.add_function(wrap_pyfunction!(waveform_extent, m)?)?;
+    m.add("MAX_SKEW", moldosc_core::waveform::MAX_SKEW)?;
     Ok(())
 }

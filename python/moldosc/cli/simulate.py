@@ -75,7 +75,7 @@ def _print_summary(result, summary) -> None:
     plant, op = result.config, result.config.operation
     print(f"{plant.name}: {result.label}, {plant.discretization.model} n={plant.discretization.n}, "
           f"reference {op.reference_amplitude * 1e3:g} mm at {op.reference_frequency:g} Hz, "
-          f"{op.timing} control at {op.control_rate:g} Hz")
+          f"{_waveform_words(op.waveform)}, {op.timing} control at {op.control_rate:g} Hz")
     if result.matching is not None:
         print(f"  mold mass matched to {result.matching.value:.6g} kg for a {result.matching.target:g} Hz resonance")
     print(f"  simulated {result.duration_s:.4g} s in {result.wall_s:.3g} s wall "
@@ -126,6 +126,22 @@ def _print_summary(result, summary) -> None:
           f"(spread {c['negative_strip_time_spread_s'] * 1e3:.3f} ms over {c['cycles']} cycles), "
           f"t_P {c['positive_strip_time_s'] * 1e3:.2f} ms, NSR (t_N·f) {c['negative_strip_ratio']:.3f}, "
           f"mark pitch {c['mark_pitch_m'] * 1e3:.3f} mm, split cycles {c['split_cycles']}")
+    print(f"  negative-strip distance {c['negative_strip_distance_m'] * 1e3:.3f} mm, peak mold speed up "
+          f"{c['peak_up_velocity_m_s'] * 1e3:.1f} mm/s, down {c['peak_down_velocity_m_s'] * 1e3:.1f} mm/s")
+    error, intended = summary.waveform_error, summary.intended
+    if error is not None and intended is not None and summary.oscillating:
+        tn, tn0 = summary.casting.negative_strip_time, intended.negative_strip_time
+        print(f"  mold against the intended H(0)(r − r̄): waveform error RMS {100 * error.rms:.3f} %, max "
+              f"{100 * error.peak:.3f} % of the {1e3 * error.stroke_m:.3g} mm stroke; intended t_N {1e3 * tn0:.2f} "
+              f"ms (actual {100 * (tn / tn0 - 1):+.2f} %), t_P {1e3 * intended.positive_strip_time:.2f} ms, "
+              f"negative-strip distance {1e3 * intended.negative_strip_distance:.3f} mm, peak up/down "
+              f"{1e3 * intended.peak_up_velocity:.1f}/{1e3 * intended.peak_down_velocity:.1f} mm/s")
+
+
+def _waveform_words(waveform) -> str:
+    if waveform.kind == "skewed":
+        return f"skewed waveform α = {waveform.alpha:g}"
+    return f"{waveform.kind} waveform"
 
 def write_results(result, summary: dict, h5: str | None, table: str | None,
                   before_stdout: Callable[[], object] | None = None) -> None:

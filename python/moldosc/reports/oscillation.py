@@ -60,6 +60,15 @@ def _metric_rows(p: OscillationSummary, f: OscillationSummary) -> list[list[str]
     rows.append(["mark pitch v_c/f [mm]", f"{1e3 * a['mark_pitch_m']:.4f}", f"{1e3 * b['mark_pitch_m']:.4f}"])
     rows.append(["cycles with a split negative strip", f"{a['split_cycles']} of {a['cycles']}",
                  f"{b['split_cycles']} of {b['cycles']}"])
+    rows.append(["negative-strip distance [mm]", f"{1e3 * a['negative_strip_distance_m']:.3f}",
+                 f"{1e3 * b['negative_strip_distance_m']:.3f}"])
+    rows.append(["peak mold speed up / down [mm/s]",
+                 f"{1e3 * a['peak_up_velocity_m_s']:.1f} / {1e3 * a['peak_down_velocity_m_s']:.1f}",
+                 f"{1e3 * b['peak_up_velocity_m_s']:.1f} / {1e3 * b['peak_down_velocity_m_s']:.1f}"])
+    if p.waveform_error is not None and f.waveform_error is not None:
+        rows.append(["mold waveform error against H(0)(r − r̄), RMS / max [% of stroke]",
+                     f"{100 * p.waveform_error.rms:.3f} / {100 * p.waveform_error.peak:.3f}",
+                     f"{100 * f.waveform_error.rms:.3f} / {100 * f.waveform_error.peak:.3f}"])
     for name, s in (("THD of mold position [%]", "thd_position"), ("THD of mold velocity [%]", "thd_velocity")):
         rows.append([name, f"{100 * (p.mold.position if s == 'thd_position' else p.mold.velocity).thd:.3f}",
                      f"{100 * (f.mold.position if s == 'thd_position' else f.mold.velocity).thd:.3f}"])

@@ -19,11 +19,13 @@ import threading
 import time
 from pathlib import Path
 
+from moldosc.config import SERVED_FREQUENCIES_HZ
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginGuard
 from moldosc.serve.pki import CertificateRefused, PkiFolder
 from moldosc.serve.users import USERS_ENV, Account, unknown_account
+from moldosc.tables import MAX_SKEW
 
 __all__ = ["OpcUaOptions", "OpcUaServer"]
 
@@ -337,9 +339,15 @@ class OpcUaServer:
             node = await variable(inputs, "reference_amplitude", op.reference_amplitude, "m",
                                   f"stroke amplitude, within [0, {stroke / 2} m]")
             self._inputs[node.nodeid] = ("amplitude", 0.0, stroke / 2)
+            low, high = SERVED_FREQUENCIES_HZ
             node = await variable(inputs, "reference_frequency", op.reference_frequency, "Hz",
-                                  "oscillation frequency, within [0.1, 20] Hz")
-            self._inputs[node.nodeid] = ("frequency", 0.1, 20.0)
+                                  f"oscillation frequency, within [{low:g}, {high:g}] Hz")
+            self._inputs[node.nodeid] = ("frequency", low, high)
+            if op.waveform.kind == "skewed":
+                node = await variable(inputs, "waveform_alpha", op.waveform.alpha, "1",
+                                      "modification ratio of the skewed waveform (the mold rises for T(1+α)/2), "
+                                      f"within [-{MAX_SKEW:g}, {MAX_SKEW:g}]; from the piston's next top dead centre")
+                self._inputs[node.nodeid] = ("alpha", -MAX_SKEW, MAX_SKEW)
             if self.session.controller == "imc":
                 node = await variable(inputs, "imc_zeta", op.imc_zeta, "1",
                                       "filter width zeta, within (0, 1]; refused where the design's stability "
@@ -434,6 +442,8 @@ class OpcUaServer:
                         realtime.set_filter_zeta(float(value))
                     elif what == "u":
                         realtime.write_command(float(value))
+                    elif what == "alpha":
+                        realtime.set_waveform_alpha(float(value))
                     else:
                         amplitude, frequency = self._reference
                         amplitude = float(value) if what == "amplitude" else amplitude

@@ -22,7 +22,7 @@ from moldosc.io import write_hdf5
 from moldosc.limits import check_disk
 from moldosc.prepare import prepare
 from moldosc.serve.endpoints import check_bindable, check_endpoints
-from moldosc.tables import CHANNEL_UNITS, EXTERNAL_CONTROLLER
+from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
 __all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RECORD_LIMIT", "RealtimeSession", "check_timing",
            "start_session"]
@@ -33,7 +33,7 @@ MEASUREMENT_FORMAT = struct.Struct("<4sBBHII8d")
 #: Channels of the recording and their units.
 RECORD_CHANNELS = {name: CHANNEL_UNITS[name] for name in _core.Realtime.recorded_channels()}
 
-CONTROLLERS = ("external", "p", "imc")
+CONTROLLERS = ("external", *(k for k, (_, _, external) in CONTROLLER_KINDS.items() if not external))
 
 
 #: Lowest step rate. The native loop serves pause, stop, status and OPC UA
@@ -121,6 +121,7 @@ def _step_cost_on_a_stop(spec: RunSpec) -> float | None:
     if stops is None:
         return None
     data["controller"] |= {"kind": EXTERNAL_CONTROLLER, "gain": None, "filters": []}
+    data["controller"].pop("tracking", None)
     probe = core_simulation(RunSpec.from_text(json.dumps(data)))
     probe.set_command(data["plant"]["servo"]["spool_limit"])
     for _ in range(int(2.0 * data["controller"]["rate_hz"])):
