@@ -363,3 +363,43 @@ fn away_from_its_stops_the_plant_runs_bit_for_bit_as_without_them() {
     let hit = record(spec.build().unwrap(), 2000);
     assert!(hit.iter().map(|s| s.plant.piston).fold(0.0, f64::max) < 2.2e-3);
 }
+
+#[test]
+fn a_waveform_rides_in_the_spec_and_the_sinusoid_leaves_no_trace() {
+    use moldosc_core::spec::{HarmonicSpec, WaveformSpec};
+
+    let plain = testbed_spec("p");
+    assert!(!plain.to_json().contains("waveform"), "the sinusoid is written as before");
+    let mut skewed = plain.clone();
+    if let ReferenceSpec::Oscillation { waveform, .. } = &mut skewed.reference {
+        *waveform = WaveformSpec::Skewed { alpha: 0.24 };
+    }
+    let back = SimulationSpec::from_json(&skewed.to_json()).unwrap();
+    assert_eq!(back, skewed);
+    assert_ne!(back.digest(), plain.digest());
+    // The skewed reference at the quarter periods: the piston rises for T(1−α)/2, so at T/4 it has passed its
+    // top (at T(1−α)/4) and is falling.
+    let sim = skewed.build().unwrap();
+    let f = 4.6;
+    let r = |t: f64| sim.reference().value(t);
+    let top = (1.0 - 0.24) / (4.0 * f);
+    assert!((r(top) - 3e-3).abs() < 1e-15, "{}", r(top));
+    assert!(r(0.25 / f) < r(top) && r(0.25 / f) > 0.0);
+    // A harmonic above the Nyquist frequency of the 2 kHz control is refused by its key.
+    let mut high = plain.clone();
+    if let ReferenceSpec::Oscillation { waveform, .. } = &mut high.reference {
+        *waveform = WaveformSpec::Harmonics {
+            terms: vec![
+                HarmonicSpec { order: 1, amplitude: 1.0, phase_deg: 0.0 },
+                HarmonicSpec { order: 250, amplitude: 0.01, phase_deg: 0.0 },
+            ],
+        };
+    }
+    match high.build().err() {
+        Some(Error::Spec { key, message }) => {
+            assert_eq!(key, "reference.waveform.terms[1].order");
+            assert!(message.contains("Nyquist"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+}

@@ -32,10 +32,10 @@ def mold_period_plot(runs: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, n
         ms = 1e3 * (t - t[0])
         pos, vel = axes[row, 0], axes[row, 1]
         pos.plot(ms, 1e3 * x_int, color="k", ls="--", lw=1.2, label="intended H(0)(r − r̄)")
-        pos.plot(ms, 1e3 * (mold - mold.mean()), color="C1", label="mold x_m − mean (up +)")
+        pos.plot(ms, 1e3 * (mold - mold.mean()), color="C1", label="mold (up +; position: mean removed)")
         pos.set_ylabel("position [mm]")
-        vel.plot(ms, 1e3 * v_int, color="k", ls="--", lw=1.2, label="intended")
-        vel.plot(ms, 1e3 * velocity, color="C1", label="mold v_m (up +)")
+        vel.plot(ms, 1e3 * v_int, color="k", ls="--", lw=1.2, label="intended H(0)(r − r̄)")
+        vel.plot(ms, 1e3 * velocity, color="C1", label="mold (up +; position: mean removed)")
         vel.axhline(-1e3 * casting_speed, color="0.3", lw=0.8, ls=":", label=f"−v_c ({60 * casting_speed:g} m/min)")
         _shade_strip(vel, ms, velocity, casting_speed, "C1", "negative strip")
         vel.fill_between(ms, 1e3 * v_int, -1e3 * casting_speed, where=-v_int > casting_speed,
@@ -45,8 +45,14 @@ def mold_period_plot(runs: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, n
         vel.set_title(f"t_N = {1e3 * metrics.negative_strip_time:.2f} ms", fontsize=10, loc="right")
         for ax in (pos, vel):
             ax.grid(True, alpha=0.3)
+    # One legend under the panels: inside, it hides the data of some run.
+    handles, labels = [], []
     for ax in axes[0]:
-        ax.legend(fontsize=7, loc="lower left", ncols=2, framealpha=0.9)
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            if label not in labels:
+                handles.append(h)
+                labels.append(label)
+    fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("time within the period [ms]")
     return fig

@@ -13,7 +13,7 @@ import numpy as np
 
 from moldosc import _core
 from moldosc.analysis.casting import CastingMetrics, skewed_negative_strip_time
-from moldosc.analysis.harmonics import whole_period_window
+from moldosc.analysis.harmonics import spectrum, whole_period_window
 from moldosc.analysis.waveform import intended_casting, intended_mold
 from moldosc.config import PlantConfig, WaveformConfig
 from moldosc.io import write_json, write_text
@@ -22,6 +22,7 @@ from moldosc.plotting import (
     error_harmonics_plot,
     mold_period_plot,
     save_figure,
+    spectra_plot,
     waveform_shapes_plot,
 )
 from moldosc.progress import ProgressReport, silent
@@ -29,6 +30,9 @@ from moldosc.reports.markdown import Report, table
 from moldosc.waveform_case import MODEL_ERROR, WaveformCase, WaveformRun, largest_cycle_error, run_waveform_case
 
 __all__ = ["waveform_report"]
+
+#: Whole periods of the spectra in the figures.
+SPECTRUM_PERIODS = 20
 
 #: The targets of SPEC §7's issue for the mold-referenced law.
 TARGET_RMS = 0.005
@@ -109,6 +113,19 @@ def waveform_report(plant: PlantConfig, out_dir: str | Path, case: WaveformCase 
     errors = [(r.label, r.summary.waveform_error) for r in case.runs + case.model_error
               if r.summary is not None and r.summary.waveform_error is not None]
     save_figure(error_harmonics_plot(errors), out / "error_harmonics.png")
+    panels = []
+    for sig in ("piston", "mold"):
+        lines = []
+        for r in shown:
+            assert r.result is not None
+            t = r.result.signals["time"]
+            lines.append((r.label, spectrum(t, r.result.signals[sig], f0, periods=SPECTRUM_PERIODS,
+                                            fmax_hz=8.5 * f0, points_per_bin=1)))
+        panels.append((f"{sig} position", lines))
+    marks = tuple(k * f0 for k in range(1, op.tracking_orders + 1))
+    save_figure(spectra_plot(panels, f"Amplitude spectra, last {SPECTRUM_PERIODS} periods (Hann window); dotted: "
+                             f"the orders 1–{op.tracking_orders} the law tracks", marks_hz=marks),
+                out / "spectra.png")
     period = np.arange(2000) / (2000 * f0)
     shapes = []
     sinusoid = WaveformConfig()
@@ -154,6 +171,7 @@ def waveform_report(plant: PlantConfig, out_dir: str | Path, case: WaveformCase 
     ]
     md += _verdict(case, intended)
     md += ["", "![mold over a period](mold_period.png)", "", "![error harmonics](error_harmonics.png)", "",
+           "![spectra](spectra.png)", "",
            "## The mold-tracking law's model put wrong", "",
            f"Both mold-referenced laws designed on the model, run on the plant with its mold mass × {MODEL_ERROR:g}:",
            "",
