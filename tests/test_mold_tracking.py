@@ -154,3 +154,13 @@ def test_the_laws_state_restores_bit_for_bit():
     first = sim.run(1000)
     sim.restore(snap)
     assert np.array_equal(sim.run(1000), first)
+
+
+def test_a_sweep_of_the_tracking_law_takes_every_metric_but_poles():
+    from moldosc.cli import main
+    from moldosc.sweeps.evaluate import METRICS, metrics_for
+
+    assert metrics_for("mold-tracking") == [m for m in METRICS if m != "poles"]
+    assert metrics_for("imc") == list(METRICS)
+    assert main(["sweep", CASE, "--grid", "beam.mold_mass=-5%:+5%:2", "--metric", "poles", "--scheduler", "serial",
+                 "--out", "unused.parquet"]) == 2

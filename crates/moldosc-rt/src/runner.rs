@@ -350,7 +350,7 @@ impl Runner {
         if self.waveform != "skewed" {
             return Err(RealtimeError::NotSkewed(self.waveform));
         }
-        if !(alpha.abs() <= moldosc_core::waveform::MAX_SKEW) {
+        if alpha.is_nan() || alpha.abs() > moldosc_core::waveform::MAX_SKEW {
             return Err(RealtimeError::Alpha(alpha));
         }
         lock(&self.exchange).alpha = Some(alpha);

@@ -60,14 +60,15 @@ def _engine_arguments(p: argparse.ArgumentParser) -> None:
 
 def cmd_sweep(args) -> int:
     from moldosc.sweeps import space_of, sweep
-    from moldosc.sweeps.evaluate import METRICS
+    from moldosc.sweeps.evaluate import metrics_for
     from moldosc.sweeps.store import parts_of
 
     if args.report and resolved(args.report) == resolved(parts_of(args.out)):
         raise ConfigError(f"--report {args.report}: that is where the sweep keeps --out's unfinished rows; give the "
                           "report a folder of its own", key="report")
     plant = plant_of(args)
-    metrics = [m for text in args.metric for m in _metrics(text)] or list(METRICS)
+    metrics = [m for text in args.metric for m in _metrics(text)] or metrics_for(
+        args.controller or plant.operation.controller)
     space = space_of(plant, args.grid, args.sample, args.samples or 0, args.method, args.seed)
     try:
         with terminal_progress("sweep", quiet=args.json) as progress:
@@ -139,7 +140,8 @@ def register(sub) -> None:
                    help="how samples are drawn: scrambled Sobol (N a power of 2), Latin hypercube, pseudo-random")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the draws (default 0)")
     p.add_argument("--metric", action="append", default=[], metavar="NAME[,NAME…]",
-                   help=f"what to measure per sample: {', '.join(METRICS)} (default: all)")
+                   help=f"what to measure per sample: {', '.join(METRICS)} (default: all the controller has; the "
+                        "mold-tracking law has no poles)")
     p.add_argument("--controller", choices=LAW_KINDS, help="control law (default operation.controller)")
     p.add_argument("--design", choices=["nominal", "each"], default="nominal",
                    help="filters designed at nominal and held fixed (default), or designed again per sample")

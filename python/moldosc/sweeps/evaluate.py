@@ -26,7 +26,7 @@ from moldosc.analysis.freqresp import resonance
 from moldosc.analysis.harmonics import DEFAULT_ORDERS
 from moldosc.analysis.summary import summarize_run
 from moldosc.beam import beam_model
-from moldosc.config import PlantConfig, validate_plant
+from moldosc.config import TRACKING_CONTROLLER, PlantConfig, validate_plant
 from moldosc.design import ConditionViolated, design_filters
 from moldosc.engine import build_spec, run
 from moldosc.errors import ConfigError, SimulationDiverged
@@ -34,7 +34,7 @@ from moldosc.sweeps.space import ParameterSpace, key_info
 from moldosc.tables import CONTROLLER_KINDS
 
 __all__ = ["METRICS", "STATUSES", "LoopPoles", "SweepSpec", "check_values", "evaluate", "evaluate_batch", "loop_poles",
-           "p_loop_of", "plant_at"]
+           "metrics_for", "p_loop_of", "plant_at"]
 
 #: What a sample's ``status`` may be.
 STATUSES = ("ok", "diverged", "refused", "invalid", "failed")
@@ -55,6 +55,11 @@ METRICS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
 }
 #: The keys of a SweepSpec's JSON text.
 SPEC_KEYS = {"format", "preset", "base", "space", "metrics", "controller", "design", "duration_s"}
+def metrics_for(controller: str) -> list[str]:
+    """Every metric a sweep of ``controller`` can take (the default)."""
+    return [m for m in METRICS if not (m == "poles" and controller == TRACKING_CONTROLLER)]
+
+
 #: The metrics that need the nonlinear run.
 SIMULATED = ("harmonics", "thd", "strip")
 #: Columns every row has, whatever the metrics.
@@ -99,6 +104,11 @@ class SweepSpec:
         if unknown or not self.metrics:
             raise ConfigError(f"metric = {', '.join(unknown) or '(none)'}: choose from {', '.join(METRICS)}",
                               key="metric")
+        if self.controller == TRACKING_CONTROLLER and "poles" in self.metrics:
+            raise ConfigError("metric = poles with controller = 'mold-tracking': that law is not linear in the error "
+                              "alone (it learns the beam's response), so the sample's loop has no state space to "
+                              "take poles of; its design reports the loop's exact poles (moldosc simulate); leave "
+                              "poles out", key="metric")
         if self.design not in ("nominal", "each"):
             raise ConfigError(f"design = {self.design!r}: nominal or each", key="design")
         if self.design == "each" and not CONTROLLER_KINDS[self.controller][0]:
