@@ -164,3 +164,34 @@ def test_a_sweep_of_the_tracking_law_takes_every_metric_but_poles():
     assert metrics_for("imc") == list(METRICS)
     assert main(["sweep", CASE, "--grid", "beam.mold_mass=-5%:+5%:2", "--metric", "poles", "--scheduler", "serial",
                  "--out", "unused.parquet"]) == 2
+
+
+def test_a_wide_schedule_writes_a_spec_that_reads_back(tmp_path):
+    """The beam's response is tabulated where it turns (a few hundred points over 4.6 … 30 Hz, not a uniform grid
+    of megabytes), so --write-spec stays readable by --spec; the design is checked every 2 % of the schedule and
+    refuses the band where a pole grows, which nine points spread over it jumped over."""
+    from moldosc.cli import main
+
+    wide = [[0.0, 4.6], [5.0, 4.6], [25.0, 30.0]]
+    with pytest.raises(ConditionViolated, match="growing pole"):
+        prepare(load_preset(CASE).with_section("operation", frequency_schedule=wide), duration=30.0)
+    path = tmp_path / "spec.json"
+    mild = '[[0,4.6],[5,4.6],[15,4.7]]'
+    assert main(["simulate", CASE, "--set", f"operation.frequency_schedule={mild}", "--write-spec", str(path)]) == 0
+    assert path.stat().st_size < 200_000
+    assert main(["simulate", "--spec", str(path), "--duration", "20", "--json"]) == 0
+
+
+def test_the_default_duration_waits_for_the_designs_slowest_pole():
+    slow = prepare(load_preset(CASE).with_section("operation", tracking_adaptation_rate=10.0))
+    decay = -max(p.real for _, p in slow.design.tracking_poles)
+    assert slow.spec.duration_s >= 6.0 / decay
+
+
+def test_the_case_without_a_mold_measurement_says_so_and_a_refused_law_fails_the_case():
+    case = run_waveform_case(load_preset(CASE).with_section("operation", tracking_adaptation_rate=False))
+    measured = {r.key: r for r in case.runs}["mold_tracking"]
+    assert measured.result is None and "not measured" in measured.stopped
+    assert case.tracking.key == "mold_tracking_model" and case.tracking.summary.waveform_error.rms <= 0.005
+    with pytest.raises(ConditionViolated):
+        run_waveform_case(load_preset(CASE).with_section("operation", imc_zeta=0.1))

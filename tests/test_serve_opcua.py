@@ -739,3 +739,34 @@ def test_a_sinusoidal_plant_has_no_alpha_input(served):
             await client.disconnect()
 
     asyncio.run(scenario())
+
+
+def test_a_served_design_keeps_its_frequency_band_and_alpha_its_sampling(tmp_path):
+    """Frequencies beyond the band the design was checked over (±5 %) and an α whose fast half-stroke the 1 kHz
+    loop would sample fewer than 10 times are refused at the write, before the loop sees them."""
+    session = start_session(load_preset("nucor-testbed-nonsinusoidal"), "mold-tracking", 1000.0)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
+    server.start()
+
+    async def scenario():
+        client = await _connect(endpoint, tmp_path)
+        try:
+            _, node = await _nodes(client)
+            frequency, alpha = await node("Inputs", "reference_frequency"), await node("Inputs", "waveform_alpha")
+            await frequency.write_value(4.8)
+            for bad in (20.0, 5.0, 4.3):
+                with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                    await frequency.write_value(bad)
+            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                await alpha.write_value(0.95)  # 5.2 samples at 4.8 Hz and 1 kHz
+            await alpha.write_value(0.5)
+        finally:
+            await client.disconnect()
+
+    try:
+        asyncio.run(scenario())
+        assert session.status()["error"] is None
+    finally:
+        server.stop()
+        session.stop()

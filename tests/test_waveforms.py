@@ -177,3 +177,26 @@ def test_a_waveform_reaching_past_the_stroke_is_refused():
     spike = {"kind": "table", "samples": [0.0] * 15 + [1.0]}
     with pytest.raises(ConfigError, match="waveform reaches"):
         load_preset("nucor-testbed").with_section("operation", reference_amplitude=10e-3, waveform=spike)
+
+
+@pytest.mark.parametrize(("waveform", "words"), [
+    ({"kind": "skewed", "alpha": "0.2"}, "alpha"),
+    ({"kind": "skewed", "alpha": True}, "alpha"),
+    ({"kind": "table", "samples": [True, False, True, False]}, "samples"),
+    ({"kind": "harmonics", "terms": [[-2, 1.0, 0.0]]}, "terms[0].order: -2: must be a whole number in 1..=1000"),
+    ({"kind": "harmonics", "terms": [[2, 1.0, 0.0]]}, "fundamental is 0.000 of its largest harmonic (order 2)"),
+    ({"kind": "table", "samples": [0.0, 1.0, 0.0, -1.0] * 2}, "fundamental"),
+])
+def test_types_and_shapes_without_a_fundamental_are_refused(waveform, words):
+    """No string or boolean read as a number, and a shape of period T/k is an oscillation at k f, not at f."""
+    with pytest.raises(ConfigError) as err:
+        load_preset("nucor-testbed").with_section("operation", waveform=waveform)
+    assert words in str(err.value)
+
+
+def test_a_table_at_the_edge_of_the_floating_point_range_keeps_its_shape():
+    big = [0.0, 1.7e308, 0.0, -1.7e308]
+    plant = load_preset("nucor-testbed").with_section("operation", waveform={"kind": "table", "samples": big})
+    assert plant.operation.waveform.extent() == pytest.approx((-1.0, 1.0), abs=1e-6)
+    with pytest.raises(ConfigError, match="tracking_orders"):
+        load_preset("nucor-testbed").with_section("operation", tracking_orders=True)

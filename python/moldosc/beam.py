@@ -242,12 +242,13 @@ def beam_model(plant: PlantConfig | BeamConfig, model: str | None = None, n: int
     return FdBeam(beam, n, model)
 
 
-#: Spacing of the frequency scales the mold-tracking law's beam response is tabulated at: near a resonance
-#: of peak gain 40 the response changes by its half-power width over 1/80 of the frequency, which linear
-#: interpolation at this spacing follows to ~5e-5 of it.
-RESPONSE_SCALE_STEP = 2.5e-4
-#: Most points of one order's table (a wide schedule spaces them further apart).
-RESPONSE_MAX_POINTS = 4000
+#: The mold-tracking law interpolates the beam's response linearly between tabulated frequency scales; the table
+#: is refined until the interpolation errs by less than this share of the response anywhere (checked at the
+#: midpoints): dense where a resonance turns the response, sparse elsewhere.
+RESPONSE_TOLERANCE = 1e-4
+#: Points a table starts from, and the most one order's table may hold (a spec file stays well under 1 MiB).
+RESPONSE_START_POINTS = 33
+RESPONSE_MAX_POINTS = 2000
 
 
 def lever_ratio(plant: PlantConfig) -> float:
@@ -258,14 +259,37 @@ def lever_ratio(plant: PlantConfig) -> float:
 def tracking_response(plant: PlantConfig, orders: int, scales: tuple[float, float]) -> list[list[list[float]]]:
     """The beam model's ``x_m/x_p`` at ``k f₀ s`` for ``k = 1 … orders`` and frequency scales ``s`` spanning
     ``scales`` (``f₀`` the reference frequency): ``[[[s, Re H, Im H], ...] per order]``, the mold-tracking
-    law's table."""
+    law's table, refined where linear interpolation misses the response by more than
+    :data:`RESPONSE_TOLERANCE` of its size."""
     lo, hi = scales
-    count = 1 if hi <= lo else min(RESPONSE_MAX_POINTS, math.ceil((hi - lo) / RESPONSE_SCALE_STEP) + 1)
-    grid = np.array([lo]) if count == 1 else np.linspace(lo, hi, count)
     model = beam_model(plant)
     f0 = plant.operation.reference_frequency
     out = []
     for k in range(1, orders + 1):
-        h = model.response(2j * np.pi * k * f0 * grid)[0]
+        def response(s: np.ndarray, k: int = k) -> np.ndarray:
+            return model.response(2j * np.pi * k * f0 * np.asarray(s))[0]
+
+        if hi <= lo:
+            grid, h = np.array([lo]), response(np.array([lo]))
+        else:
+            grid = np.linspace(lo, hi, RESPONSE_START_POINTS)
+            h = response(grid)
+            size = float(np.max(np.abs(h)))
+            while True:
+                mids = 0.5 * (grid[1:] + grid[:-1])
+                at_mids = response(mids)
+                # Relative to the response there (where it is 1/1000 of its largest, to that).
+                off = np.abs(at_mids - 0.5 * (h[1:] + h[:-1])) > RESPONSE_TOLERANCE * np.maximum(np.abs(at_mids),
+                                                                                             1e-3 * size)
+                if not off.any():
+                    break
+                if grid.size + int(off.sum()) > RESPONSE_MAX_POINTS:
+                    raise ConfigError(f"the beam's response at order {k} over the frequency scales {lo:g} … {hi:g} "
+                                      f"needs more than {RESPONSE_MAX_POINTS} points to be interpolated to "
+                                      f"{RESPONSE_TOLERANCE:g}: narrow the frequency schedule",
+                                      key="frequency_schedule")
+                order = np.argsort(np.concatenate([grid, mids[off]]))
+                grid = np.concatenate([grid, mids[off]])[order]
+                h = np.concatenate([h, at_mids[off]])[order]
         out.append([[float(s), float(z.real), float(z.imag)] for s, z in zip(grid, h)])
     return out

@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import (
     BeforeValidator,
     Field,
+    StrictFloat,
     StrictInt,
     ValidationError,
     field_validator,
@@ -53,6 +54,7 @@ __all__ = [
     "OperationConfig",
     "ServoConfig",
     "PlantConfig",
+    "SERVED_BAND",
     "SERVED_FREQUENCIES_HZ",
     "TRACKING_CONTROLLER",
     "WaveformConfig",
@@ -149,6 +151,10 @@ TRACKING_CONTROLLER = "mold-tracking"
 #: run's mold-tracking law has its beam response tabulated over them.
 SERVED_FREQUENCIES_HZ = (0.1, 20.0)
 
+#: Share of its reference frequency a served plant with designed filters may be moved by (its OPC UA input's
+#: range): the designs hold near the frequency they were made at, and `serve` checks them over this band.
+SERVED_BAND = 0.05
+
 #: Most orders the mold-tracking law may follow (each brings an internal model the design checks exactly).
 MAX_TRACKED_ORDERS = 50
 
@@ -164,13 +170,13 @@ class WaveformConfig(Section):
 
     kind: Literal["sinusoidal", "skewed", "harmonics", "table"] = Field(
         default="sinusoidal", description="sinusoidal, skewed (alpha), harmonics (terms) or table (samples)")
-    alpha: float | None = Field(
+    alpha: StrictFloat | None = Field(
         default=None, description="skewed: modification ratio α of the mold's waveform: the mold rises for "
                                   "T(1+α)/2 and falls for T(1−α)/2 (α > 0 shortens the negative strip)")
-    terms: list[tuple[StrictInt, float, float]] | None = Field(
+    terms: list[tuple[StrictInt, StrictFloat, StrictFloat]] | None = Field(
         default=None, description="harmonics: [[order, relative amplitude, phase deg], ...] of the piston's "
                                   "reference, a sin(kθ + φ) each", json_schema_extra={"unit": "[-, -, deg]"})
-    samples: list[float] | None = Field(
+    samples: list[StrictFloat] | None = Field(
         default=None, description="table: the piston's reference over one period, uniformly in phase "
                                   "(periodic cubic spline)", json_schema_extra={"unit": "-"})
 
@@ -183,7 +189,8 @@ class WaveformConfig(Section):
                 raise ValueError(f"waveform.{key}: missing: the {kind} waveform needs it")
             if kind != self.kind and given:
                 raise ValueError(f"waveform.{key}: given, but the {self.kind} waveform has no {key} (it belongs to "
-                                 f"kind = \"{kind}\")")
+                                 f"kind = \"{kind}\"; to change the kind with --set give the whole table, e.g. "
+                                 f"--set 'operation.waveform={{kind=\"{self.kind}\"}}')")
         try:
             _core.waveform_extent(json.dumps(self.to_spec()))
         except _core.ParameterError as exc:
@@ -245,7 +252,7 @@ class OperationConfig(Section):
     )
     waveform: WaveformConfig = Field(default_factory=WaveformConfig,
                                      description="shape of one period of the reference")
-    tracking_orders: int = Field(
+    tracking_orders: StrictInt = Field(
         default=6, ge=1, le=MAX_TRACKED_ORDERS,
         description="mold-tracking: the reference's orders 1..K the mold follows (an internal model each)")
     tracking_adaptation_rate: Annotated[
@@ -356,6 +363,16 @@ class OperationConfig(Section):
             f = self.reference_frequency
             return [k * f for k in range(2, self.tracking_orders + 1)] + [f]
         return list(self.imc_frequencies) + ([self.reference_frequency] if self.imc_fundamental else [])
+
+    def served_frequencies(self) -> tuple[float, float]:
+        """The reference frequencies [Hz] an operator may set while the plant is served: any in
+        :data:`SERVED_FREQUENCIES_HZ` under P control; with designed filters the band of :data:`SERVED_BAND`
+        around the design's frequency (``serve`` checks the design over it)."""
+        lo, hi = SERVED_FREQUENCIES_HZ
+        if not CONTROLLER_KINDS[self.controller][0]:
+            return lo, hi
+        f = self.reference_frequency
+        return max(lo, f * (1 - SERVED_BAND)), min(hi, f * (1 + SERVED_BAND))
 
     def scheduled_frequency(self, t: float) -> float:
         """Reference frequency [Hz] at time ``t`` (the core's piecewise-linear schedule)."""

@@ -56,8 +56,25 @@ from moldosc.errors import ConfigError
 __all__ = ["ConditionViolated", "FilterDesign", "FilterStage", "design_filters"]
 
 
-#: Reference frequencies at which a scheduled design is checked.
+#: Fewest reference frequencies at which a scheduled design is checked.
 SCHEDULE_POINTS = 9
+#: Largest ratio between neighbouring frequencies checked: a loop pole crossing into the right half plane does so
+#: over a band of a few per cent (the testbed's mold-tracking loop: stable to 5.2 Hz, unstable from 5.3 Hz), which
+#: nine points across 4.6 … 30 Hz jumped over.
+SCHEDULE_STEP = 1.02
+#: Most frequencies checked (a schedule over ×50 in frequency).
+SCHEDULE_MOST_POINTS = 200
+
+
+def schedule_frequencies(lo: float, hi: float) -> list[float]:
+    """The reference frequencies [Hz] a design is checked at across ``lo … hi``: at least
+    :data:`SCHEDULE_POINTS`, none further apart than :data:`SCHEDULE_STEP`."""
+    count = max(SCHEDULE_POINTS, math.ceil(math.log(hi / lo) / math.log(SCHEDULE_STEP)) + 1)
+    if count > SCHEDULE_MOST_POINTS:
+        raise ConditionViolated(f"a frequency schedule over {lo:g} … {hi:g} Hz (×{hi / lo:.3g}): the design is checked "
+                                f"every {100 * (SCHEDULE_STEP - 1):g} %, at most {SCHEDULE_MOST_POINTS} frequencies, "
+                                "and one design does not hold over so wide a range; narrow the schedule")
+    return [float(f) for f in np.geomspace(lo, hi, count)]
 
 
 class ConditionViolated(ConfigError):
@@ -202,7 +219,7 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
             f"not small against how fast T changes there): {hint}")
     designed = given.with_section("operation", imc_phases=phases) if freqs else given
     tracking = _tracking_poles(designed) if op.controller == TRACKING_CONTROLLER else []
-    return FilterDesign(designed, op.imc_topology, stages, _schedule_poles(_linearised_on(designed)), tracking)
+    return FilterDesign(designed, op.imc_topology, stages, _schedule_poles(designed), tracking)
 
 
 def _tracking_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
@@ -218,7 +235,7 @@ def _tracking_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
     points = [p[1] for p in op.frequency_schedule] if op.frequency_schedule else [op.reference_frequency]
     lo, hi = min(points), max(points)
     out = []
-    for f_ref in [op.reference_frequency] if hi == lo else list(np.linspace(lo, hi, SCHEDULE_POINTS)):
+    for f_ref in [op.reference_frequency] if hi == lo else schedule_frequencies(lo, hi):
         scale = f_ref / op.reference_frequency
         at = _linearised_on(plant.with_section("operation", reference_frequency=f_ref, frequency_schedule=None))
         loop = linear_loop(_with_filters(at, [], []), "orbit", with_mold=rates is not None)
@@ -240,15 +257,18 @@ def _tracking_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
 
 
 def _linearised_on(plant: PlantConfig) -> PlantConfig:
-    """The plant whose orbit the design linearises. The mold-tracking law runs the piston nearly
-    sinusoidally (it asks the piston for the intended harmonics divided by the beam's response, 1/39 of the
+    """The plant whose orbit the design linearises: at the schedule's first frequency (the phases are designed
+    there; a schedule's later frequencies are checked on their own orbits). The mold-tracking law runs the piston
+    nearly sinusoidally (it asks the piston for the intended harmonics divided by the beam's response, 1/39 of the
     2nd on the testbed), so it is designed on the sinusoidal orbit of its stroke; P control of the skewed
     reference itself, whose mold resonates, is another orbit altogether."""
-    if plant.operation.controller != TRACKING_CONTROLLER or plant.operation.waveform.kind == "sinusoidal":
-        return plant
-    return plant.with_section("operation", waveform={"kind": "sinusoidal"})
-
-
+    op = plant.operation
+    changes: dict = {}
+    if op.frequency_schedule is not None:
+        changes["frequency_schedule"] = None
+    if op.controller == TRACKING_CONTROLLER and op.waveform.kind != "sinusoidal":
+        changes["waveform"] = {"kind": "sinusoidal"}
+    return plant.with_section("operation", **changes) if changes else plant
 def _schedule_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
     """The fastest exact pole at reference frequencies across the schedule,
     filters moved with the reference; refuses a design unstable anywhere."""
@@ -260,9 +280,9 @@ def _schedule_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
     if hi == lo:
         return []
     out = []
-    for f_ref in np.linspace(lo, hi, SCHEDULE_POINTS):
+    for f_ref in schedule_frequencies(lo, hi):
         scale = f_ref / op.reference_frequency
-        at = plant.with_section("operation", reference_frequency=f_ref, frequency_schedule=None)
+        at = _linearised_on(plant.with_section("operation", reference_frequency=f_ref, frequency_schedule=None))
         p_loop = _with_filters(at, [], [])
         scaled = _with_filters(at, [f * scale for f in op.filter_frequencies], list(op.imc_phases))
         pole = complex(linear_loop(p_loop).with_law_of(scaled).poles()[0])

@@ -28,7 +28,7 @@ import numpy as np
 
 from moldosc import _core
 from moldosc.beam import lever_ratio, tracking_response
-from moldosc.config import SERVED_FREQUENCIES_HZ, TRACKING_CONTROLLER, PlantConfig, validate_plant
+from moldosc.config import TRACKING_CONTROLLER, PlantConfig, validate_plant
 from moldosc.errors import ConfigError, SingularSystemError
 from moldosc.io import TEXT_INPUT_BYTES, check_input_file, write_csv, write_hdf5, write_text
 from moldosc.limits import announce_long_work, check_disk, check_memory, existing_folder, interruptible
@@ -327,9 +327,9 @@ def build_spec(
 
 def _tracking_spec(plant: PlantConfig, schedule: list[list[float]], stepped: bool) -> dict[str, Any]:
     """The mold-tracking law's model: the lever and the beam's response at its orders over the scales the
-    schedule reaches (a stepped run's: the frequencies an operator may set, :data:`SERVED_FREQUENCIES_HZ`)."""
+    schedule reaches (a stepped run's: the frequencies an operator may set, ``served_frequencies``)."""
     op = plant.operation
-    frequencies = [f_hz for _, f_hz in schedule] + (list(SERVED_FREQUENCIES_HZ) if stepped else [])
+    frequencies = [f_hz for _, f_hz in schedule] + (list(op.served_frequencies()) if stepped else [])
     scales = [f_hz / op.reference_frequency for f_hz in frequencies]
     measured = op.tracking_adaptation_rate is not None
     return {

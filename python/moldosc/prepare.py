@@ -147,7 +147,8 @@ def prepare(
         plant = plant.with_section("operation", controller=kind)
     duration_s = None
     if batch:
-        duration_s = default_duration(plant) if duration is None else duration
+        decay = -max(p.real for _, p in design.tracking_poles) if design and design.tracking_poles else None
+        duration_s = default_duration(plant, decay) if duration is None else duration
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ConfigError(f"duration = {duration_s}: must be a finite number of seconds > 0", key="duration")
     if not batch and plant.end_stops is not None and plant.end_stops.model == "auto":

@@ -106,17 +106,24 @@ class WaveformCase:
 
     @property
     def tracking(self) -> WaveformRun:
-        """The mold-referenced run with the mold measured (the plant as configured)."""
-        return self.runs[-1]
+        """The plant's own law as configured: mold-referenced with the mold measured, or from the beam model
+        alone where ``operation.tracking_adaptation_rate`` is false."""
+        return self.runs[4] if self.matched.operation.tracking_adaptation_rate is not None else self.runs[3]
 
 
-def _run(label: str, key: str, make) -> WaveformRun:
-    """A run, or its refusal/stop as data (a controller that cannot do the job is a finding here)."""
+def _run(label: str, key: str, make, own: bool = False) -> WaveformRun:
+    """A run, or its refusal/stop as data (a controller that cannot do the job is a finding here). The plant's
+    own law (``own``) refused by its design is the case's failure: that refusal is raised."""
     try:
         prepared: Prepared = make()
+    except ConfigError as exc:
+        if own:
+            raise
+        return WaveformRun(label, key, None, None, str(exc))
+    try:
         result = simulate_prepared(prepared)
     except (ConfigError, *CORE_ERRORS) as exc:
-        return WaveformRun(label, key, None, None, str(exc))
+        return WaveformRun(label, key, None, None, str(exc), prepared.design)
     return WaveformRun(label, key, result, summarize_run(result), None, prepared.design)
 
 
@@ -150,6 +157,7 @@ def run_waveform_case(plant: PlantConfig, duration: float | None = None) -> Wave
     f0 = op.reference_frequency
     orders = [k * f0 for k in range(2, op.tracking_orders + 1)]
     model_only = matched.with_section("operation", tracking_adaptation_rate=None)
+    measured = op.tracking_adaptation_rate is not None
 
     def prepared(p: PlantConfig, kind: str) -> Prepared:
         return prepare(p, controller=kind, matched=True, duration=duration)
@@ -162,9 +170,11 @@ def run_waveform_case(plant: PlantConfig, duration: float | None = None) -> Wave
              lambda: prepared(matched.with_section("operation", controller="imc", imc_frequencies=orders,
                                                    imc_fundamental=True), "imc")),
         _run("mold-referenced tracking (beam model)", "mold_tracking_model",
-             lambda: prepared(model_only, TRACKING_CONTROLLER)),
+             lambda: prepared(model_only, TRACKING_CONTROLLER), own=not measured),
         _run("mold-referenced tracking (mold measured)", "mold_tracking",
-             lambda: prepared(matched, TRACKING_CONTROLLER)),
+             lambda: prepared(matched, TRACKING_CONTROLLER), own=True) if measured else
+        WaveformRun("mold-referenced tracking (mold measured)", "mold_tracking", None, None,
+                    "not run: the mold is not measured (operation.tracking_adaptation_rate = false)"),
     ]
     model_error = []
     for run in runs[3:]:
@@ -172,7 +182,8 @@ def run_waveform_case(plant: PlantConfig, duration: float | None = None) -> Wave
         model_error.append(_with_plant_mass(run, MODEL_ERROR, label) if run.result is not None
                            else dataclasses.replace(run, label=label, key=f"{run.key}_lighter"))
     # Held as long as the unscheduled run lasts, so the ramp starts from the converged loop.
-    hold = runs[4].result.duration_s if runs[4].result is not None else default_duration(matched)
+    own = runs[4] if measured else runs[3]
+    hold = own.result.duration_s if own.result is not None else default_duration(matched)
     schedule = [(0.0, f0), (hold, f0), (hold + RAMP_S, f0 * SCHEDULE_STEP)]
     end = hold + RAMP_S + hold
     scheduled_plant = matched.with_section("operation", frequency_schedule=[list(p) for p in schedule])

@@ -25,7 +25,7 @@ use crate::plant::Plant;
 use crate::reference::{FrequencySchedule, Oscillation, Probe, Reference};
 use crate::servo::Servo;
 use crate::simulation::{Control, Options, Simulation, Start};
-use crate::waveform::{HarmonicTerm, Waveform};
+use crate::waveform::{HarmonicTerm, Waveform, MAX_HARMONIC_ORDER};
 
 /// Version of the text form written by [`SimulationSpec::to_json`].
 pub const SPEC_FORMAT: u32 = 1;
@@ -183,7 +183,8 @@ pub enum WaveformSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HarmonicSpec {
-    pub order: u32,
+    /// Read as any whole number so that a wrong one is refused by its key, not by the reader.
+    pub order: i64,
     /// Relative amplitude \[-\].
     pub amplitude: f64,
     /// \[deg\]
@@ -203,8 +204,16 @@ impl WaveformSpec {
             WaveformSpec::Harmonics { terms } => Waveform::harmonics(
                 terms
                     .iter()
-                    .map(|t| HarmonicTerm { order: t.order, amplitude: t.amplitude, phase: t.phase_deg.to_radians() })
-                    .collect(),
+                    .enumerate()
+                    .map(|(i, t)| {
+                        let order = u32::try_from(t.order)
+                            .ok()
+                            .filter(|k| (1..=MAX_HARMONIC_ORDER).contains(k))
+                            .ok_or_else(|| spec_error(&format!("reference.waveform.terms[{i}].order"),
+                                format!("{}: must be a whole number in 1..={MAX_HARMONIC_ORDER}", t.order)))?;
+                        Ok(HarmonicTerm { order, amplitude: t.amplitude, phase: t.phase_deg.to_radians() })
+                    })
+                    .collect::<Result<Vec<_>>>()?,
             ),
             WaveformSpec::Table { samples } => Waveform::table(samples.clone()),
         }
@@ -280,45 +289,9 @@ fn spec_error(key: &str, message: impl ToString) -> Error {
     }
 }
 
-/// Control samples the fast half-stroke of a skewed waveform must span at
-/// least (at the highest scheduled frequency): fewer and the sampled
-/// reference no longer has the shape it names.
-const SAMPLES_PER_FAST_STROKE: f64 = 10.0;
-
-/// The sampled reference must carry its shape: every harmonic of a harmonic
-/// waveform below the Nyquist frequency, a skewed waveform's fast half-stroke
-/// over [`SAMPLES_PER_FAST_STROKE`] samples.
-fn check_waveform_sampling(waveform: &WaveformSpec, top_hz: f64, rate_hz: f64) -> Result<()> {
-    let nyquist = 0.5 * rate_hz;
-    match waveform {
-        WaveformSpec::Harmonics { terms } => {
-            for (i, t) in terms.iter().enumerate() {
-                let f = f64::from(t.order) * top_hz;
-                if t.amplitude > 0.0 && f >= nyquist {
-                    return Err(spec_error(
-                        &format!("reference.waveform.terms[{i}].order"),
-                        format!("{}: at the reference's {top_hz} Hz it is {f} Hz, not below the Nyquist frequency {nyquist} Hz \
-                                 of controller.rate_hz", t.order),
-                    ));
-                }
-            }
-        }
-        WaveformSpec::Skewed { alpha } if alpha.abs() < 1.0 => {
-            let fast = (1.0 - alpha.abs()) / (2.0 * top_hz);
-            if fast * rate_hz < SAMPLES_PER_FAST_STROKE {
-                return Err(spec_error(
-                    "reference.waveform.alpha",
-                    format!(
-                        "{alpha}: its fast half-stroke lasts {fast:.4} s at {top_hz} Hz, {:.1} control samples; at least \
-                         {SAMPLES_PER_FAST_STROKE} (a smaller |alpha|, or a higher controller.rate_hz)",
-                        fast * rate_hz
-                    ),
-                ));
-            }
-        }
-        _ => {}
-    }
-    Ok(())
+/// The sampled reference must carry its shape (see [`Waveform::check_sampling`]).
+pub fn check_waveform_sampling(waveform: &WaveformSpec, top_hz: f64, rate_hz: f64) -> Result<()> {
+    waveform.build()?.check_sampling(top_hz, rate_hz)
 }
 
 impl SimulationSpec {

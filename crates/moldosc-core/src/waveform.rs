@@ -19,15 +19,26 @@ use num_complex::Complex64;
 
 use crate::error::{Error, Result};
 
-/// Most samples a table waveform may have (one period).
-pub const MAX_TABLE_SAMPLES: usize = 100_000;
+/// Most samples a table waveform may have (one period): what a 1 MiB
+/// configuration file holds at full precision.
+pub const MAX_TABLE_SAMPLES: usize = 20_000;
 /// Highest order a harmonic waveform may name.
 pub const MAX_HARMONIC_ORDER: u32 = 1000;
 /// Samples per period of the discrete Fourier transform that gives the
-/// harmonics of the skewed and table shapes: their coefficients fall as
-/// `k⁻³` (a jump of acceleration) and `k⁻⁴` (a cubic spline), so the aliasing
-/// error at this size is below 1e-11 of the stroke.
-const FOURIER_SAMPLES: usize = 16_384;
+/// harmonics of a table shape: a cubic spline's coefficients fall as `k⁻⁴`,
+/// so the aliasing error at this size is below 1e-12 of the stroke.
+const FOURIER_SAMPLES: usize = 4096;
+/// Harmonics of a table shape computed once, when it is made (a reference
+/// changed while running asks for them again: the cache keeps that cheap).
+const CACHED_ORDERS: usize = 64;
+/// The fundamental must carry at least this share of the largest harmonic:
+/// a shape of period `T/k` is an oscillation at `k f`, not at `f`.
+pub const MIN_FUNDAMENTAL_SHARE: f64 = 0.1;
+/// Control samples the fast half-stroke of a skewed waveform must span at
+/// least (at the highest scheduled frequency): fewer and the sampled
+/// reference no longer has the shape it names.
+pub const SAMPLES_PER_FAST_STROKE: f64 = 10.0;
+
 /// Largest |α| of a skewed waveform: the fast half-stroke lasts `T(1−|α|)/2`.
 pub const MAX_SKEW: f64 = 0.95;
 
@@ -138,8 +149,8 @@ pub enum Waveform {
     Skewed { alpha: f64 },
     /// `scale · Σ a_k sin(kθ + φ_k)`.
     Harmonics { terms: Vec<HarmonicTerm>, scale: f64 },
-    /// `scale · (s(θ) − mean)` of a periodic spline `s`.
-    Table { spline: PeriodicSpline, mean: f64, scale: f64 },
+    /// `scale · (s(θ) − mean)` of a periodic spline `s` (and its harmonics up to [`CACHED_ORDERS`]).
+    Table { spline: PeriodicSpline, mean: f64, scale: f64, harmonics: Vec<Complex64> },
 }
 
 /// A shape's parameter out of its range, named by its key in the run specification.
@@ -184,25 +195,93 @@ impl Waveform {
             return Err(refuse("terms", "all amplitudes 0", "at least one amplitude > 0"));
         }
         let Waveform::Harmonics { terms, .. } = raw else { unreachable!() };
-        Ok(Waveform::Harmonics { terms, scale: 2.0 / span })
+        let shape = Waveform::Harmonics { terms, scale: 2.0 / span };
+        shape.check_fundamental()?;
+        Ok(shape)
     }
 
     pub fn table(samples: Vec<f64>) -> Result<Self> {
         if !(4..=MAX_TABLE_SAMPLES).contains(&samples.len()) {
-            return Err(refuse("samples", format!("{} values", samples.len()), "4 to 100000 values over one period"));
+            return Err(refuse("samples", format!("{} values", samples.len()), "4 to 20000 values over one period"));
         }
         if let Some(i) = samples.iter().position(|v| !v.is_finite()) {
             return Err(refuse(&format!("samples[{i}]"), samples[i], "finite"));
         }
-        let spline = PeriodicSpline::new(samples);
+        // Scaled to at most 1 first: the spline's arithmetic stays far from overflow whatever the units.
+        let size = samples.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if size == 0.0 {
+            return Err(refuse("samples", "a constant", "values that vary over the period"));
+        }
+        let spline = PeriodicSpline::new(samples.iter().map(|v| v / size).collect());
         let (lo, hi) = spline.extent();
-        let size = spline.values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        if !(hi - lo > 1e-9 * size) || hi - lo == 0.0 {
+        if !(hi - lo > 1e-9) {
             return Err(refuse("samples", "a constant", "values that vary over the period"));
         }
         // The mean of a periodic cubic spline on a uniform grid is the samples' mean (its curvatures sum to 0).
         let mean = spline.values.iter().sum::<f64>() / spline.values.len() as f64;
-        Ok(Waveform::Table { spline, mean, scale: 2.0 / (hi - lo) })
+        let mut table = Waveform::Table { spline, mean, scale: 2.0 / (hi - lo), harmonics: Vec::new() };
+        let harmonics = table.dft(CACHED_ORDERS);
+        if let Waveform::Table { harmonics: cache, .. } = &mut table {
+            *cache = harmonics;
+        }
+        table.check_fundamental()?;
+        Ok(table)
+    }
+
+    /// Refuses a shape whose fundamental is below [`MIN_FUNDAMENTAL_SHARE`] of its largest harmonic.
+    fn check_fundamental(&self) -> Result<()> {
+        let p = self.harmonics_up_to(CACHED_ORDERS);
+        let largest = p[1..].iter().fold(0.0f64, |a, z| a.max(z.norm()));
+        let (k, _) = p.iter().enumerate().skip(1).fold((1, 0.0), |best, (k, z)| if z.norm() > best.1 { (k, z.norm()) } else { best });
+        if p[1].norm() < MIN_FUNDAMENTAL_SHARE * largest {
+            let what = if matches!(self, Waveform::Table { .. }) { "samples" } else { "terms" };
+            return Err(refuse(
+                what,
+                format!("a shape whose fundamental is {:.3} of its largest harmonic (order {k})", p[1].norm() / largest),
+                "a fundamental of at least 0.1 of it: a shape of period T/k is an oscillation at k times the \
+                 frequency; give that frequency",
+            ));
+        }
+        Ok(())
+    }
+    /// The sampled reference must carry its shape at `top_hz`, sampled at
+    /// `rate_hz`: every harmonic of a harmonic shape below the Nyquist
+    /// frequency, a skewed shape's fast half-stroke over
+    /// [`SAMPLES_PER_FAST_STROKE`] samples.
+    pub fn check_sampling(&self, top_hz: f64, rate_hz: f64) -> Result<()> {
+        let nyquist = 0.5 * rate_hz;
+        match self {
+            Waveform::Harmonics { terms, .. } => {
+                for (i, t) in terms.iter().enumerate() {
+                    let f = f64::from(t.order) * top_hz;
+                    if t.amplitude > 0.0 && f >= nyquist {
+                        return Err(refuse(
+                            &format!("terms[{i}].order"),
+                            t.order,
+                            &format!("an order whose frequency at the reference's {top_hz} Hz ({f} Hz) is below the \
+                                      Nyquist frequency {nyquist} Hz of controller.rate_hz"),
+                        ));
+                    }
+                }
+            }
+            Waveform::Skewed { alpha } => {
+                let fast = (1.0 - alpha.abs()) / (2.0 * top_hz);
+                if fast * rate_hz < SAMPLES_PER_FAST_STROKE {
+                    return Err(refuse(
+                        "alpha",
+                        alpha,
+                        &format!(
+                            "such that the fast half-stroke spans at least {SAMPLES_PER_FAST_STROKE} control samples \
+                             (it lasts {fast:.4} s at {top_hz} Hz, {:.1} samples; a smaller |alpha|, a lower frequency \
+                             or a higher controller.rate_hz)",
+                            fast * rate_hz
+                        ),
+                    ));
+                }
+            }
+            _ => {}
+        }
+        Ok(())
     }
 
     /// The registry name of the shape.
@@ -241,7 +320,7 @@ impl Waveform {
                 }
                 (scale * v, scale * d)
             }
-            Waveform::Table { spline, mean, scale } => {
+            Waveform::Table { spline, mean, scale, .. } => {
                 let (v, d) = spline.eval(theta);
                 (scale * (v - mean), scale * d)
             }
@@ -279,7 +358,7 @@ impl Waveform {
                 let top = terms.iter().map(|t| t.order).max().unwrap_or(1);
                 extremes(self, (32 * top as usize).max(1024))
             }
-            Waveform::Table { spline, mean, scale } => {
+            Waveform::Table { spline, mean, scale, .. } => {
                 let (lo, hi) = spline.extent();
                 (scale * (lo - mean), scale * (hi - mean))
             }
@@ -304,8 +383,25 @@ impl Waveform {
         }
     }
 
+    /// `P_0 … P_orders` by a discrete Fourier transform of [`FOURIER_SAMPLES`] values.
+    fn dft(&self, orders: usize) -> Vec<Complex64> {
+        let n = FOURIER_SAMPLES;
+        let values: Vec<f64> = (0..n).map(|i| self.value(TAU * i as f64 / n as f64)).collect();
+        let mut out = vec![Complex64::new(0.0, 0.0); orders + 1];
+        for (k, p) in out.iter_mut().enumerate().skip(1) {
+            let sum: Complex64 = values
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v * Complex64::from_polar(1.0, -TAU * ((k * i) % n) as f64 / n as f64))
+                .sum();
+            *p = sum * (2.0 / n as f64);
+        }
+        out
+    }
+
     /// Phasors `P_k`, `k = 0 … orders`, with `w(θ) ≈ Σ Re(P_k e^{ikθ})`
-    /// (`P_0 = 0`: zero mean). Exact for the sinusoidal and harmonic shapes.
+    /// (`P_0 = 0`: zero mean). Exact for the sinusoidal, skewed and harmonic
+    /// shapes (closed forms), a DFT for a table.
     pub fn harmonics_up_to(&self, orders: usize) -> Vec<Complex64> {
         let mut out = vec![Complex64::new(0.0, 0.0); orders + 1];
         match self {
@@ -320,27 +416,28 @@ impl Waveform {
                     out[t.order as usize] += Complex64::from_polar(scale * t.amplitude, t.phase - FRAC_PI_2);
                 }
             }
-            _ => {
-                let n = FOURIER_SAMPLES;
-                let values: Vec<f64> = (0..n).map(|i| self.value(TAU * i as f64 / n as f64)).collect();
+            Waveform::Skewed { alpha } => {
                 for (k, p) in out.iter_mut().enumerate().skip(1) {
-                    let step = Complex64::from_polar(1.0, -TAU * k as f64 / n as f64);
-                    let mut turn = Complex64::new(1.0, 0.0);
-                    let mut sum = Complex64::new(0.0, 0.0);
-                    for (i, v) in values.iter().enumerate() {
-                        if i % 1024 == 0 {
-                            // re-anchor the rotation so rounding does not accumulate over 16 k products
-                            turn = Complex64::from_polar(1.0, -TAU * (k * i) as f64 / n as f64);
-                        }
-                        sum += v * turn;
-                        turn *= step;
-                    }
-                    *p = sum * (2.0 / n as f64);
+                    *p = Complex64::new(0.0, -skewed_sine_coefficient(*alpha, k as f64));
                 }
             }
+            Waveform::Table { harmonics, .. } if orders < harmonics.len() => out.copy_from_slice(&harmonics[..=orders]),
+            Waveform::Table { .. } => out = self.dft(orders),
         }
         out
     }
+}
+
+/// `b_k` of the skewed piston shape, `w = Σ b_k sin kθ` (it is odd): with
+/// `a = 1/(1−α)`, `c = 1/(1+α)` (the rising and falling halves' phase rates),
+/// `b_k = k sinc(π(a−k)/2a) / (a(a+k)) − (−1)^k k sinc(π(k−c)/2c) / (c(k+c))`,
+/// the two halves integrated in closed form (docs/waveforms.md); `α = 0` gives
+/// `b_1 = 1` and nothing else.
+fn skewed_sine_coefficient(alpha: f64, k: f64) -> f64 {
+    let sinc = |x: f64| if x.abs() < 1e-8 { 1.0 - x * x / 6.0 } else { x.sin() / x };
+    let (a, c) = (1.0 / (1.0 - alpha), 1.0 / (1.0 + alpha));
+    let sign = if (k as i64) % 2 == 0 { 1.0 } else { -1.0 };
+    k * sinc(PI * (a - k) / (2.0 * a)) / (a * (a + k)) - sign * k * sinc(PI * (k - c) / (2.0 * c)) / (c * (k + c))
 }
 
 /// `(min, max)` of a trigonometric polynomial: a grid, then Newton on the slope at the best points.

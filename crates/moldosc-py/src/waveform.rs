@@ -40,6 +40,16 @@ fn waveform_harmonics<'py>(py: Python<'py>, spec: &str, orders: usize) -> PyResu
     Ok(parse(spec)?.harmonics_up_to(orders).into_pyarray(py))
 }
 
+/// Refuses (ParameterError) a waveform the control samples at `rate_hz`
+/// cannot carry at `frequency_hz` (the run specification's own rule).
+#[pyfunction]
+fn check_waveform_sampling(spec: &str, frequency_hz: f64, rate_hz: f64) -> PyResult<()> {
+    let parsed: WaveformSpec = serde_json::from_str(spec).map_err(|e| {
+        to_py(moldosc_core::Error::Spec { key: "reference.waveform".into(), message: e.to_string() })
+    })?;
+    moldosc_core::spec::check_waveform_sampling(&parsed, frequency_hz, rate_hz).map_err(to_py)
+}
+
 /// `(min w, max w, top dead centre phase [rad])` of the waveform.
 #[pyfunction]
 fn waveform_extent(spec: &str) -> PyResult<(f64, f64, f64)> {
@@ -52,6 +62,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(waveform_values, m)?)?;
     m.add_function(wrap_pyfunction!(waveform_harmonics, m)?)?;
     m.add_function(wrap_pyfunction!(waveform_extent, m)?)?;
+    m.add_function(wrap_pyfunction!(check_waveform_sampling, m)?)?;
     m.add("MAX_SKEW", moldosc_core::waveform::MAX_SKEW)?;
     Ok(())
 }

@@ -524,6 +524,11 @@ impl Worker {
             }
             Request::Alpha(alpha) => {
                 if let Reference::Oscillation(o) = self.sim.reference() {
+                    let fits = Waveform::skewed(alpha)
+                        .and_then(|w| w.check_sampling(o.frequency.frequency_hz(self.sim.time()), self.options.rate_hz));
+                    if fits.is_err() {
+                        return false;
+                    }
                     // The unwrapped phase of the next top dead centre of the shape now served.
                     let theta = o.waveform_phase(self.sim.time());
                     let top = o.waveform.top_phase();
@@ -535,6 +540,10 @@ impl Worker {
             Request::Oscillation(amplitude, frequency) => {
                 let t = self.sim.time();
                 if let Reference::Oscillation(o) = self.sim.reference() {
+                    // A shape the samples cannot carry at the new frequency is not served (the client was told).
+                    if o.waveform.check_sampling(frequency, self.options.rate_hz).is_err() {
+                        return false;
+                    }
                     // One point from now on, whatever was set before: O(1) per step however many writes.
                     if let Ok(schedule) = o.frequency.stepped_at(t, frequency) {
                         let changed = Oscillation { amplitude, frequency: schedule, ..o.clone() };

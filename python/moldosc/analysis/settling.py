@@ -22,7 +22,7 @@ SETTLING_TIME_CONSTANTS = 6.0
 MAX_ORDER = 6
 
 
-def default_duration(plant: PlantConfig) -> float:
+def default_duration(plant: PlantConfig, law_decay: float | None = None) -> float:
     """Long enough for the beam to settle, then two summary windows.
 
     The settling part is :data:`SETTLING_TIME_CONSTANTS` time constants
@@ -30,7 +30,9 @@ def default_duration(plant: PlantConfig) -> float:
     :data:`MAX_ORDER`-th harmonic of the reference (or the first mode, if
     higher): the modes the reference and its harmonics excite. Then
     ``2 × SUMMARY_PERIODS`` periods follow, and the total is rounded up to
-    whole periods. The fast-decaying upper modes are not waited for.
+    whole periods. The fast-decaying upper modes are not waited for. With
+    ``law_decay`` [1/s] (the control law's slowest pole, from its design) as
+    many of its time constants are added.
     """
     d = plant.discretization
     beam = FdBeam(plant.beam, min(d.n, 50), d.model)
@@ -49,10 +51,12 @@ def default_duration(plant: PlantConfig) -> float:
         raise ConfigError("duration: the beam model has an undamped or unstable mode; give one", key="duration")
     seconds = SETTLING_TIME_CONSTANTS / decay + 2 * SUMMARY_PERIODS / f_ref
     op = plant.operation
-    if op.controller == TRACKING_CONTROLLER and op.tracking_adaptation_rate is not None:
-        # The correction learnt from the mold settles with the loop's slowest pole, which the design reports
-        # (FilterDesign.tracking_poles): about μ/2 on the shipped plants (testbed −0.146 1/s, caster −0.300 1/s
-        # at μ = 0.3 1/s, λ = 1 1/s), so as many time constants of 2/μ.
+    if law_decay is not None:
+        # The control law's own slowest pole (the design's): as many of its time constants.
+        seconds += SETTLING_TIME_CONSTANTS / law_decay
+    elif op.controller == TRACKING_CONTROLLER and op.tracking_adaptation_rate is not None:
+        # Before the design: the learning's slowest pole is about μ/2 on the shipped plants at μ = 0.3 1/s
+        # (testbed −0.146, caster −0.300 1/s); prepare() sizes the run from the design's own pole.
         seconds += SETTLING_TIME_CONSTANTS * 2 / op.tracking_adaptation_rate
     duration = math.ceil(seconds * f_ref - 1e-9) / f_ref
     schedule = plant.operation.frequency_schedule

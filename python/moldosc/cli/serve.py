@@ -228,7 +228,9 @@ def register(sub) -> None:
     e = fmu_sub.add_parser("export", help="write PRESET as FILE.fmu")
     plant_arguments(e)
     e.add_argument("--controller", choices=list(CONTROLLER_KINDS), default=EXTERNAL_CONTROLLER,
-                   help="none: input u drives the valve (default); p / imc: input r, internal controller")
+                   help="none: input u drives the valve (default); p / imc: input r, internal controller; "
+                        "mold-tracking is refused (it follows the phase of the spec's waveform, which r does not "
+                        "carry)")
     e.add_argument("--n", type=cells, help=CELLS_HELP)
     # An FMU is its ~1.1 MB library and a few kB of description: 4 MB of room.
     output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True, room=4 << 20)

@@ -52,20 +52,21 @@ def _metric_cells(c: CastingMetrics, intended: CastingMetrics) -> list[str]:
 
 
 def _rows(runs: list[WaveformRun], intended: CastingMetrics) -> list[list[str]]:
-    rows = [["intended", "0", "0", *_metric_cells(intended, intended), "—"]]
+    rows = [["intended", "0", "0", *_metric_cells(intended, intended), "—", "—"]]
     for r in runs:
         if r.summary is None or r.summary.waveform_error is None:
-            rows.append([r.label, "—", "—", *["—"] * 7, f"no result: {r.stopped}"])
+            rows.append([r.label, "—", "—", *["—"] * 7, f"no result: {r.stopped}", "—"])
             continue
         s, w = r.summary, r.summary.waveform_error
         mold2 = s.mold.position.amplitude(2) if len(s.mold.position.harmonics) > 1 else math.nan
-        rows.append([r.label, _pct(w.rms), _pct(w.peak), *_metric_cells(s.casting, intended), f"{1e3 * mold2:.3f}"])
+        rows.append([r.label, _pct(w.rms), _pct(w.peak), *_metric_cells(s.casting, intended), f"{1e3 * mold2:.3f}",
+                     "yes" if s.settled else "NO"])
     return rows
 
 
 HEADER = ["controller", "mold waveform error RMS [% of stroke]", "max [% of stroke]", "t_N [ms] (vs intended)",
           "t_P [ms]", "negative strip ratio", "negative-strip distance [mm]", "peak up [mm/s]", "peak down [mm/s]",
-          "strip intervals per cycle", "mold 2nd harmonic [mm]"]
+          "strip intervals per cycle", "mold 2nd harmonic [mm]", "settled"]
 
 
 def _period(run: WaveformRun, case: WaveformCase) -> tuple:
@@ -160,11 +161,13 @@ def waveform_report(plant: PlantConfig, out_dir: str | Path, case: WaveformCase 
            if case.matching else "."),
         f"- Mold-referenced tracking: internal models at the orders 1 … {op.tracking_orders} (ζ = {op.imc_zeta:g}, "
         f"{op.imc_topology} topology), the piston reference corrected through the beam model's response at each "
-        "order, and, with the mold measured, the correction learnt at "
-        f"μ = {op.tracking_adaptation_rate} 1/s from a response estimate at λ = {op.tracking_estimation_rate:g} 1/s "
-        "(docs/waveforms.md).",
-        f"- Each run: {tracking.result.duration_s if tracking.result else float('nan'):.2f} s simulated from the "
-        "static equilibrium; metrics over the last 10 whole periods.",
+        "order, and, with the mold measured, the correction learnt "
+        + (f"at μ = {op.tracking_adaptation_rate:g} 1/s from a response estimate at λ = "
+           f"{op.tracking_estimation_rate:g} 1/s" if op.tracking_adaptation_rate is not None
+           else "(not here: operation.tracking_adaptation_rate = false, the mold is not measured)")
+        + " (docs/waveforms.md).",
+        f"- Each run: {_simulated(case):.2f} s simulated from the static equilibrium; metrics over the last 10 "
+        "whole periods; `settled`: the harmonics changed by less than 1 % between the last two 10-period windows.",
         "",
         "## The controllers side by side", "",
         table(HEADER, _rows(case.runs, intended)), "",
@@ -179,11 +182,12 @@ def waveform_report(plant: PlantConfig, out_dir: str | Path, case: WaveformCase 
     md += _scheduling_section(case)
     md += ["## Design of the mold-tracking law", ""]
     if tracking.design is not None:
-        md += [table(["filter [Hz]", "T of its loop", "phase φ [°]", "fastest exact pole [1/s]"],
+        md += [table(["filter [Hz]", "T of its loop", "phase φ [°]",
+                      "least damped exact pole with the filters so far (largest Re) [1/s]"],
                      _design_rows(tracking)), ""]
         md += ["Exact closed-loop poles of the whole loop, the learning from the mold included "
                "(linearised about the converged orbit): "
-               + "; ".join(f"{f:g} Hz: fastest {p.real:+.3f} {p.imag:+.2f}j 1/s" for f, p in
+               + "; ".join(f"{f:.4g} Hz: least damped {p.real:+.3f} {p.imag:+.2f}j 1/s" for f, p in
                            tracking.design.tracking_poles) + ".", ""]
     md += ["## The waveforms", "", "![waveforms](waveforms.png)", "", "## Runs", ""]
     for r in case.runs + [case.scheduled]:
@@ -207,14 +211,21 @@ def waveform_report(plant: PlantConfig, out_dir: str | Path, case: WaveformCase 
     return Report(out, write_text(out / "report.md", "\n".join(md) + "\n"), summary)
 
 
+def _simulated(case: WaveformCase) -> float:
+    """Seconds each run simulated (the runs that ran share the duration)."""
+    return next((r.result.duration_s for r in case.runs if r.result is not None), math.nan)
+
+
 def _verdict(case: WaveformCase, intended: CastingMetrics) -> list[str]:
     by_key = {r.key: r for r in case.runs}
     lines = []
-    track, p = by_key["mold_tracking"], by_key["p"]
-    if track.summary is not None and track.summary.waveform_error is not None:
+    track, p = case.tracking, by_key["p"]
+    if track.summary is None or track.summary.waveform_error is None:
+        lines.append(f"- {track.label}: the targets are not assessed: {track.stopped}")
+    else:
         w, t_n = track.summary.waveform_error, track.summary.casting.negative_strip_time
         off = t_n / intended.negative_strip_time - 1
-        lines.append(f"- Mold-referenced tracking (mold measured): waveform error {_pct(w.rms)} % of the stroke RMS "
+        lines.append(f"- {track.label}: waveform error {_pct(w.rms)} % of the stroke RMS "
                      f"(target ≤ {100 * TARGET_RMS:g} %: {'met' if w.rms <= TARGET_RMS else 'missed'}), t_N "
                      f"{100 * off:+.2f} % from intended (target within {100 * TARGET_T_N:g} %: "
                      f"{'met' if abs(off) <= TARGET_T_N else 'missed'}).")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import json
 import logging
 import math
 import os
@@ -19,7 +20,7 @@ import threading
 import time
 from pathlib import Path
 
-from moldosc.config import SERVED_FREQUENCIES_HZ
+from moldosc import _core
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginGuard
@@ -339,9 +340,9 @@ class OpcUaServer:
             node = await variable(inputs, "reference_amplitude", op.reference_amplitude, "m",
                                   f"stroke amplitude, within [0, {stroke / 2} m]")
             self._inputs[node.nodeid] = ("amplitude", 0.0, stroke / 2)
-            low, high = SERVED_FREQUENCIES_HZ
+            low, high = op.served_frequencies()
             node = await variable(inputs, "reference_frequency", op.reference_frequency, "Hz",
-                                  f"oscillation frequency, within [{low:g}, {high:g}] Hz")
+                                  f"oscillation frequency, within [{low:.6g}, {high:.6g}] Hz")
             self._inputs[node.nodeid] = ("frequency", low, high)
             if op.waveform.kind == "skewed":
                 node = await variable(inputs, "waveform_alpha", op.waveform.alpha, "1",
@@ -443,14 +444,18 @@ class OpcUaServer:
                     elif what == "u":
                         realtime.write_command(float(value))
                     elif what == "alpha":
+                        # The samples must carry the shape at the frequency served (the spec's own rule).
+                        self._check_shape(float(value), self._reference[1])
                         realtime.set_waveform_alpha(float(value))
+                        self._alpha = float(value)
                     else:
                         amplitude, frequency = self._reference
                         amplitude = float(value) if what == "amplitude" else amplitude
                         frequency = float(value) if what == "frequency" else frequency
+                        self._check_shape(self._alpha, frequency)
                         realtime.set_oscillation(amplitude, frequency)
                         self._reference = (amplitude, frequency)
-                except ValueError as exc:
+                except (ValueError, _core.ParameterError) as exc:
                     log.warning("OPC UA: write to %s refused: %s", what, exc)
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
                     continue
@@ -461,7 +466,15 @@ class OpcUaServer:
 
         op = self.session.plant.operation
         self._reference = (op.reference_amplitude, op.reference_frequency)
+        self._alpha = op.waveform.alpha
         service.write = write
+
+    def _check_shape(self, alpha: float | None, frequency: float) -> None:
+        """Refuses (ParameterError) a skewed shape the control samples cannot carry at ``frequency``."""
+        if alpha is None:
+            return
+        rate = self.session.plant.operation.control_rate
+        _core.check_waveform_sampling(json.dumps({"kind": "skewed", "alpha": alpha}), frequency, rate)
 
     async def _zeta_is_stable(self, zeta: float) -> bool:
         """The design's checks (technical condition, exact poles) with the new

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from moldosc import _core
-from moldosc.config import PlantConfig
+from moldosc.config import SERVED_BAND, PlantConfig
+from moldosc.design import ConditionViolated, design_filters
 from moldosc.engine import RunSpec, core_simulation
 from moldosc.errors import ConfigError
 from moldosc.io import write_hdf5
@@ -111,6 +112,21 @@ def _check_rate(prepared_spec: RunSpec, rate_hz: float, controller: str, udp: bo
                           f"keeps time up to about {highest:.0f} Hz (a step may use {STEP_SHARE:.0%} of its period): "
                           "choose a lower rate" + (", or a softer or less damped stop (end_stops.stiffness, "
                                                    "end_stops.damping)" if where else ""), key="rate_hz")
+
+
+def _check_served_band(plant: PlantConfig) -> None:
+    """A design holds near its frequency: the served band (``served_frequencies``, the OPC UA input's range) is
+    checked as a schedule is, its exact poles at reference frequencies across it."""
+    op = plant.operation
+    if not CONTROLLER_KINDS[op.controller][0]:
+        return
+    lo, hi = op.served_frequencies()
+    band = plant.with_section("operation", frequency_schedule=[[0.0, op.reference_frequency], [1.0, lo], [2.0, hi]])
+    try:
+        design_filters(band)
+    except ConditionViolated as exc:
+        raise ConfigError(f"the {op.controller} design does not hold over the frequencies an operator may serve, "
+                          f"{lo:.4g} … {hi:.4g} Hz (±{100 * SERVED_BAND:g} %): {exc}", key="controller") from None
 
 
 def _step_cost_on_a_stop(spec: RunSpec) -> float | None:
@@ -306,6 +322,7 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     except _core.SimulationDiverged as exc:
         raise _unstable(rate_hz, controller, exc) from None
     _check_rate(prepared.spec, rate_hz, controller, udp=endpoint is not None)
+    _check_served_band(prepared.plant)
     sim = core_simulation(prepared.spec)
     address = None if endpoint is None else endpoint.socket_address
     try:
