@@ -156,14 +156,15 @@ def test_the_laws_state_restores_bit_for_bit():
     assert np.array_equal(sim.run(1000), first)
 
 
-def test_a_sweep_of_the_tracking_law_takes_every_metric_but_poles():
+def test_a_sweep_of_the_tracking_law_takes_every_metric_but_poles(tmp_path):
     from moldosc.cli import main
     from moldosc.sweeps.evaluate import METRICS, metrics_for
 
     assert metrics_for("mold-tracking") == [m for m in METRICS if m != "poles"]
     assert metrics_for("imc") == list(METRICS)
     assert main(["sweep", CASE, "--grid", "beam.mold_mass=-5%:+5%:2", "--metric", "poles", "--scheduler", "serial",
-                 "--out", "unused.parquet"]) == 2
+                 "--out", str(tmp_path / "unused.parquet")]) == 2
+    assert not list(tmp_path.iterdir())
 
 
 def test_a_wide_schedule_writes_a_spec_that_reads_back(tmp_path):
