@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "moldosc"
 LAYERS: list[tuple[int, tuple[str, ...]]] = [
     (0, ("moldosc._core", "moldosc.errors", "moldosc.units", "moldosc.io", "moldosc.tables",
          "moldosc.limits", "moldosc.stopping", "moldosc.fields", "moldosc.progress")),
-    (10, ("moldosc.config", "moldosc.recordings")),
+    (10, ("moldosc.config", "moldosc.recordings", "moldosc.waveforms")),
     (20, ("moldosc.engine", "moldosc.beam")),
     (30, ("moldosc.analysis",)),
     (35, ("moldosc.plotting",)),

@@ -284,38 +284,48 @@ def test_node_opcua_client_closes_the_loop(served, gain, amplitude, f):
     assert session.status()["error"] is None
 
 
-def test_filter_width_is_writable_and_checked(tmp_path):
-    # The caster's two filters: ζ = 0.5 passes the range but fails the exact stability check.
-    session = start_session(load_preset("nucor-caster"), "imc", 1000.0)
+def _served_run(tmp_path, plant, controller, scenario):
+    """Serve ``plant`` under ``controller`` over OPC UA, run ``scenario(node)`` as the operator, stop; the
+    session and its loop's status just before the stop."""
+    session = start_session(plant, controller, 1000.0)
     endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
     server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
     server.start()
 
-    async def scenario():
+    async def run():
         client = await _connect(endpoint, tmp_path)
         try:
             _, node = await _nodes(client)
-            zeta = await node("Inputs", "imc_zeta")
-            await zeta.write_value(0.05)
-            assert await zeta.read_value() == pytest.approx(0.05)
-            for bad in (2.0, 0.5):
-                with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
-                    await zeta.write_value(bad)
-            assert await zeta.read_value() == pytest.approx(0.05)
-            amplitude = await node("Inputs", "reference_amplitude")
-            await amplitude.write_value(2e-3)
-            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
-                await amplitude.write_value(float("nan"))
+            await scenario(node)
         finally:
             await client.disconnect()
 
     try:
-        asyncio.run(scenario())
-        assert session.plant.operation.imc_zeta == pytest.approx(0.05)
-        assert session.status()["error"] is None
+        asyncio.run(run())
+        return session, session.status()
     finally:
         server.stop()
         session.stop()
+
+
+def test_filter_width_is_writable_and_checked(tmp_path):
+    # The caster's two filters: ζ = 0.5 passes the range but fails the exact stability check.
+    async def scenario(node):
+        zeta = await node("Inputs", "imc_zeta")
+        await zeta.write_value(0.05)
+        assert await zeta.read_value() == pytest.approx(0.05)
+        for bad in (2.0, 0.5):
+            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                await zeta.write_value(bad)
+        assert await zeta.read_value() == pytest.approx(0.05)
+        amplitude = await node("Inputs", "reference_amplitude")
+        await amplitude.write_value(2e-3)
+        with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+            await amplitude.write_value(float("nan"))
+
+    session, status = _served_run(tmp_path, load_preset("nucor-caster"), "imc", scenario)
+    assert session.plant.operation.imc_zeta == pytest.approx(0.05)
+    assert status["error"] is None
 
 
 def test_users_come_from_a_file_or_the_environment_and_none_means_refusal(tmp_path, monkeypatch):
@@ -695,37 +705,6 @@ def test_connections_before_login_are_bounded_per_host_and_in_time(tmp_path, mon
         session.stop()
 
 
-def test_the_skewed_waveforms_alpha_is_an_input_written_within_its_range(tmp_path):
-    session = start_session(load_preset("nucor-testbed-nonsinusoidal"), "mold-tracking", 1000.0)
-    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
-    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
-    server.start()
-
-    async def scenario():
-        client = await _connect(endpoint, tmp_path)
-        try:
-            _, node = await _nodes(client)
-            alpha = await node("Inputs", "waveform_alpha")
-            assert await alpha.read_value() == pytest.approx(0.24)
-            await alpha.write_value(0.3)
-            assert await alpha.read_value() == pytest.approx(0.3)
-            for bad in (0.99, float("nan")):
-                with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
-                    await alpha.write_value(bad)
-            assert await alpha.read_value() == pytest.approx(0.3)
-            with pytest.raises(ua.UaStatusCodeError, match="BadTypeMismatch"):
-                await alpha.write_value(ua.Variant(1, ua.VariantType.Int32))
-        finally:
-            await client.disconnect()
-
-    try:
-        asyncio.run(scenario())
-        assert session.status()["error"] is None
-    finally:
-        server.stop()
-        session.stop()
-
-
 def test_a_sinusoidal_plant_has_no_alpha_input(served):
     _, _, endpoint, tmp = served
 
@@ -741,32 +720,28 @@ def test_a_sinusoidal_plant_has_no_alpha_input(served):
     asyncio.run(scenario())
 
 
-def test_a_served_design_keeps_its_frequency_band_and_alpha_its_sampling(tmp_path):
-    """Frequencies beyond the band the design was checked over (±5 %) and an α whose fast half-stroke the 1 kHz
-    loop would sample fewer than 10 times are refused at the write, before the loop sees them."""
-    session = start_session(load_preset("nucor-testbed-nonsinusoidal"), "mold-tracking", 1000.0)
-    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
-    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
-    server.start()
+def test_the_skewed_waveforms_alpha_and_the_frequency_are_inputs_within_what_the_design_holds(tmp_path):
+    """α is an input of a skewed plant; frequencies beyond the band the design was checked over (±5 %) and an α
+    whose fast half-stroke the 1 kHz loop would sample fewer than 10 times are refused at the write."""
 
-    async def scenario():
-        client = await _connect(endpoint, tmp_path)
-        try:
-            _, node = await _nodes(client)
-            frequency, alpha = await node("Inputs", "reference_frequency"), await node("Inputs", "waveform_alpha")
-            await frequency.write_value(4.8)
-            for bad in (20.0, 5.0, 4.3):
-                with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
-                    await frequency.write_value(bad)
+    async def scenario(node):
+        alpha, frequency = await node("Inputs", "waveform_alpha"), await node("Inputs", "reference_frequency")
+        assert await alpha.read_value() == pytest.approx(0.24)
+        await alpha.write_value(0.3)
+        assert await alpha.read_value() == pytest.approx(0.3)
+        for bad in (0.99, float("nan")):
             with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
-                await alpha.write_value(0.95)  # 5.2 samples at 4.8 Hz and 1 kHz
-            await alpha.write_value(0.5)
-        finally:
-            await client.disconnect()
+                await alpha.write_value(bad)
+        with pytest.raises(ua.UaStatusCodeError, match="BadTypeMismatch"):
+            await alpha.write_value(ua.Variant(1, ua.VariantType.Int32))
+        await frequency.write_value(4.8)
+        for bad in (20.0, 5.0, 4.3):
+            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                await frequency.write_value(bad)
+        with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+            await alpha.write_value(0.95)  # 5.2 samples at 4.8 Hz and 1 kHz
+        await alpha.write_value(0.5)
+        assert await alpha.read_value() == pytest.approx(0.5)
 
-    try:
-        asyncio.run(scenario())
-        assert session.status()["error"] is None
-    finally:
-        server.stop()
-        session.stop()
+    _, status = _served_run(tmp_path, load_preset("nucor-testbed-nonsinusoidal"), "mold-tracking", scenario)
+    assert status["error"] is None
