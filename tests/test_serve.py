@@ -2,6 +2,7 @@
 a P controller in another process-like client closing a 1 kHz loop, fuzzed
 packets, the watchdog, the recording."""
 
+import json
 import os
 import random
 import socket
@@ -583,3 +584,17 @@ def test_alpha_is_refused_where_the_served_waveform_is_not_skewed():
             session.realtime.set_waveform_alpha(0.2)
     finally:
         session.stop()
+
+
+def test_serve_json_prints_the_status_alone_and_a_skewed_alpha_beyond_the_served_band_is_refused(capsys):
+    from moldosc.cli import main
+
+    assert main(["serve", "nucor-testbed", "--controller", "p", "--duration", "1.5", "--json"]) == 0
+    captured = capsys.readouterr()
+    status = json.loads(captured.out)
+    assert status["steps"] > 0 and "serving nucor-testbed" in captured.err
+    # α = 0.7 ± 0.1 is what an operator could set: at 0.8 the mold-tracking loop leaves its stroke offline.
+    assert main(["serve", "nucor-testbed-nonsinusoidal", "--controller", "mold-tracking", "--duration", "1",
+                 "--set", "operation.waveform.alpha=0.7"]) == 2
+    err = capsys.readouterr().err
+    assert "may be set to α = 0.8" in err and "end of its stroke" in err and err.count("\n") == 1

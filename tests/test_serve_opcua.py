@@ -721,8 +721,8 @@ def test_a_sinusoidal_plant_has_no_alpha_input(served):
 
 
 def test_the_skewed_waveforms_alpha_and_the_frequency_are_inputs_within_what_the_design_holds(tmp_path):
-    """α is an input of a skewed plant; frequencies beyond the band the design was checked over (±5 %) and an α
-    whose fast half-stroke the 1 kHz loop would sample fewer than 10 times are refused at the write."""
+    """α is an input of a skewed plant within ±0.1 of the configured one, the frequency within ±5 % of the
+    design's: the corners the session ran offline before it started; anything else is refused at the write."""
 
     async def scenario(node):
         alpha, frequency = await node("Inputs", "waveform_alpha"), await node("Inputs", "reference_frequency")
@@ -738,10 +738,11 @@ def test_the_skewed_waveforms_alpha_and_the_frequency_are_inputs_within_what_the
         for bad in (20.0, 5.0, 4.3):
             with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
                 await frequency.write_value(bad)
-        with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
-            await alpha.write_value(0.95)  # 5.2 samples at 4.8 Hz and 1 kHz
-        await alpha.write_value(0.5)
-        assert await alpha.read_value() == pytest.approx(0.5)
+        for bad in (0.5, 0.95, 0.1):
+            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                await alpha.write_value(bad)
+        await alpha.write_value(0.15)
+        assert await alpha.read_value() == pytest.approx(0.15)
 
     _, status = _served_run(tmp_path, load_preset("nucor-testbed-nonsinusoidal"), "mold-tracking", scenario)
     assert status["error"] is None

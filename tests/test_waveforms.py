@@ -200,3 +200,11 @@ def test_a_table_at_the_edge_of_the_floating_point_range_keeps_its_shape():
     assert plant.operation.waveform.extent() == pytest.approx((-1.0, 1.0), abs=1e-6)
     with pytest.raises(ConfigError, match="tracking_orders"):
         load_preset("nucor-testbed").with_section("operation", tracking_orders=True)
+
+
+def test_harmonic_amplitudes_at_the_ends_of_the_floating_point_range_keep_their_shape():
+    """Only the ratios of the amplitudes matter: 1e308 and 1e-308 give the shape 1 and 0.5 give."""
+    shapes = [[[1, a, 0.0], [2, 0.5 * a, 30.0]] for a in (1.0, 1e308, 1e-308)]
+    extents = [load_preset("nucor-testbed").with_section(
+        "operation", waveform={"kind": "harmonics", "terms": terms}).operation.waveform.extent() for terms in shapes]
+    assert extents[1] == pytest.approx(extents[0], rel=1e-12) and extents[2] == pytest.approx(extents[0], rel=1e-12)

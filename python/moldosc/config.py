@@ -36,6 +36,7 @@ from moldosc.io import TEXT_INPUT_BYTES, check_input_file
 from moldosc.tables import (
     CONTROLLER_KINDS,
     INTEGRATORS,
+    MAX_SKEW,
     MODAL_INTEGRATOR,
     MODAL_MAX_CELLS,
     SCHEDULE,
@@ -53,6 +54,7 @@ __all__ = [
     "OperationConfig",
     "ServoConfig",
     "PlantConfig",
+    "SERVED_ALPHA_BAND",
     "SERVED_BAND",
     "SERVED_FREQUENCIES_HZ",
     "TRACKING_CONTROLLER",
@@ -153,6 +155,11 @@ SERVED_FREQUENCIES_HZ = (0.1, 20.0)
 #: Share of its reference frequency a served plant with designed filters may be moved by (its OPC UA input's
 #: range): the designs hold near the frequency they were made at, and `serve` checks them over this band.
 SERVED_BAND = 0.05
+
+#: How far an operator may move a served skewed waveform's α from the configured one (its OPC UA input's range):
+#: `serve` runs the corners of α and frequency offline before it starts (α = 0.8 on the testbed, accepted as any α
+#: the samples carry, drove the served mold-tracking loop onto its end stops).
+SERVED_ALPHA_BAND = 0.1
 
 #: Most orders the mold-tracking law may follow (each brings an internal model the design checks exactly).
 MAX_TRACKED_ORDERS = 50
@@ -313,6 +320,13 @@ class OperationConfig(Section):
             return lo, hi
         f = self.reference_frequency
         return max(lo, f * (1 - SERVED_BAND)), min(hi, f * (1 + SERVED_BAND))
+
+    def served_alphas(self) -> tuple[float, float] | None:
+        """The α an operator may set on a served skewed waveform (None for another shape)."""
+        if self.waveform.kind != "skewed" or self.waveform.alpha is None:
+            return None
+        a = self.waveform.alpha
+        return max(-MAX_SKEW, a - SERVED_ALPHA_BAND), min(MAX_SKEW, a + SERVED_ALPHA_BAND)
 
     def scheduled_frequency(self, t: float) -> float:
         """Reference frequency [Hz] at time ``t`` (the core's piecewise-linear schedule)."""

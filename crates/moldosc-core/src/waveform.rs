@@ -184,6 +184,13 @@ impl Waveform {
                 return Err(refuse(&format!("terms[{i}].order"), t.order, &format!("not the order of terms[{j}] again")));
             }
         }
+        // Amplitudes relative to the largest first: a sum near the float limit (or below its smallest normal)
+        // keeps its shape.
+        let largest = terms.iter().fold(0.0f64, |a, t| a.max(t.amplitude));
+        if largest == 0.0 {
+            return Err(refuse("terms", "all amplitudes 0", "at least one amplitude > 0"));
+        }
+        let terms = terms.into_iter().map(|t| HarmonicTerm { amplitude: t.amplitude / largest, ..t }).collect();
         let raw = Waveform::Harmonics { terms, scale: 1.0 };
         let top = raw.highest_order();
         // Extremes of a trigonometric polynomial of degree `top`: on a grid 32 points per shortest period,

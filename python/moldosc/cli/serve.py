@@ -190,17 +190,19 @@ def cmd_serve(args) -> int:
             raise
     # Ctrl-C, SIGTERM and SIGHUP (raised here as KeyboardInterrupt, see moldosc.cli.main) end the session
     # the same way as --duration: the loop stops and the recording is written.
+    # With --json, standard output is the final status alone: the running lines go to standard error.
+    lines = sys.stderr if args.json else sys.stdout
     try:
         udp = session.realtime.udp_address
         scheduling = session.status()["scheduling"] + (f" on CPU {args.cpu}" if args.cpu is not None else "")
         print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz, {scheduling}"
               + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if options else "")
-              + "; Ctrl-C stops", flush=True)
+              + "; Ctrl-C stops", flush=True, file=lines)
         stop_at = None if args.duration is None else _time.monotonic() + args.duration
         while stop_at is None or _time.monotonic() < stop_at:
             _time.sleep(min(1.0, max(0.0, stop_at - _time.monotonic())) if stop_at else 1.0)
             status = session.status()
-            print("  " + status_line(status), flush=True)
+            print("  " + status_line(status), flush=True, file=lines)
             if status["error"]:
                 break
     except KeyboardInterrupt:
@@ -209,9 +211,10 @@ def cmd_serve(args) -> int:
         stopping.clear()
     status = testbed.stop()
     if args.record is not None:
-        print("  completing the recording (a second Ctrl-C leaves it as the .part.h5 file beside it)", flush=True)
+        print("  completing the recording (a second Ctrl-C leaves it as the .part.h5 file beside it)", flush=True,
+              file=lines)
         session.write_recording(args.record, status)
-        print(f"  recording written to {args.record} ({status['steps']} steps)")
+        print(f"  recording written to {args.record} ({status['steps']} steps)", file=lines)
     if args.json:
         print_json(status)
     if status["error"]:

@@ -26,7 +26,6 @@ from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginGuard
 from moldosc.serve.pki import CertificateRefused, PkiFolder
 from moldosc.serve.users import USERS_ENV, Account, unknown_account
-from moldosc.tables import MAX_SKEW
 
 __all__ = ["OpcUaOptions", "OpcUaServer"]
 
@@ -344,11 +343,13 @@ class OpcUaServer:
             node = await variable(inputs, "reference_frequency", op.reference_frequency, "Hz",
                                   f"oscillation frequency, within [{low:.6g}, {high:.6g}] Hz")
             self._inputs[node.nodeid] = ("frequency", low, high)
-            if op.waveform.kind == "skewed":
+            alphas = op.served_alphas()
+            if alphas is not None:
                 node = await variable(inputs, "waveform_alpha", op.waveform.alpha, "1",
                                       "modification ratio of the skewed waveform (the mold rises for T(1+α)/2), "
-                                      f"within [-{MAX_SKEW:g}, {MAX_SKEW:g}]; from the piston's next top dead centre")
-                self._inputs[node.nodeid] = ("alpha", -MAX_SKEW, MAX_SKEW)
+                                      f"within [{alphas[0]:.4g}, {alphas[1]:.4g}] (checked offline at the start); "
+                                      "from the piston's next top dead centre")
+                self._inputs[node.nodeid] = ("alpha", *alphas)
             if self.session.controller == "imc":
                 node = await variable(inputs, "imc_zeta", op.imc_zeta, "1",
                                       "filter width zeta, within (0, 1]; refused where the design's stability "

@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from moldosc import _core
-from moldosc.config import SERVED_BAND, PlantConfig
+from moldosc.analysis.settling import default_duration
+from moldosc.config import SERVED_ALPHA_BAND, SERVED_BAND, PlantConfig
 from moldosc.design import ConditionViolated, design_filters
-from moldosc.engine import RunSpec, core_simulation
+from moldosc.engine import RunSpec, core_simulation, run
 from moldosc.errors import ConfigError
 from moldosc.io import write_hdf5
 from moldosc.limits import check_disk
@@ -127,6 +128,32 @@ def _check_served_band(plant: PlantConfig) -> None:
     except ConditionViolated as exc:
         raise ConfigError(f"the {op.controller} design does not hold over the frequencies an operator may serve, "
                           f"{lo:.4g} … {hi:.4g} Hz (±{100 * SERVED_BAND:g} %): {exc}", key="controller") from None
+
+
+def _check_served_shapes(spec: RunSpec, plant: PlantConfig) -> None:
+    """A skewed waveform served with the plant's own law: every corner of what an operator may set (the
+    frequency band × the α band) run offline from rest, without the end stops, as long as the law takes to
+    settle; the loop must stay inside its stroke at each."""
+    op = plant.operation
+    alphas = op.served_alphas()
+    if alphas is None or spec.data["controller"]["kind"] == EXTERNAL_CONTROLLER:
+        return
+    base = spec.without_end_stops().data
+    duration = spec.data.get("duration_s") or default_duration(plant)
+    for alpha in alphas:
+        for f in op.served_frequencies():
+            data = json.loads(json.dumps(base))
+            data["reference"]["waveform"] = {"kind": "skewed", "alpha": alpha}
+            data["reference"]["frequency_schedule"] = [[0.0, op.reference_frequency], [1.0, f]]
+            data["duration_s"] = duration
+            try:
+                run(RunSpec.from_text(json.dumps(data)), plant)
+            except (ConfigError, _core.ParameterError, _core.SimulationDiverged) as exc:
+                lo, hi = alphas
+                raise ConfigError(f"the served waveform may be set to α = {alpha:g} at {f:.4g} Hz (α within "
+                                  f"{lo:.3g} … {hi:.3g}, ±{SERVED_ALPHA_BAND:g} of operation.waveform.alpha, at "
+                                  f"the served frequencies), where the {op.controller} loop fails offline: {exc}",
+                                  key="waveform") from None
 
 
 def _step_cost_on_a_stop(spec: RunSpec) -> float | None:
@@ -323,6 +350,7 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
         raise _unstable(rate_hz, controller, exc) from None
     _check_rate(prepared.spec, rate_hz, controller, udp=endpoint is not None)
     _check_served_band(prepared.plant)
+    _check_served_shapes(prepared.spec, prepared.plant)
     sim = core_simulation(prepared.spec)
     address = None if endpoint is None else endpoint.socket_address
     try:
