@@ -200,7 +200,8 @@ def test_schedule_and_phases_are_validated(matched):
 def test_a_schedule_beyond_the_designs_range_is_refused_and_would_diverge(caster):
     # The caster's filters, phased at 4.35 Hz, destabilise the 12.4 Hz resonance pole below ≈ 3.9 Hz.
     schedule = [[0, 4.35], [12, 4.35], [42, 3.5]]
-    with pytest.raises(ConditionViolated, match=r"cannot follow the reference over its frequencies: at a reference of 3\.\d+ Hz"):
+    with pytest.raises(ConditionViolated,
+                       match=r"cannot follow the reference over its frequencies: at a reference of 3\.\d+ Hz"):
         simulate(caster.with_section("operation", controller="imc", frequency_schedule=schedule), 45.0,
                  matched=True)
     inside = design_filters(caster.with_section("operation", controller="imc",

@@ -290,8 +290,9 @@ def _schedule_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
         if pole.real >= 0:
             raise ConditionViolated(
                 f"the filters at {', '.join(f'{f:g}' for f in op.filter_frequencies)} Hz (phases designed at "
-                f"{op.reference_frequency:g} Hz) cannot follow the reference over its frequencies: at a reference of {f_ref:.3g} Hz the "
-                f"linearised loop has a growing pole at {pole.real:+.3f} {pole.imag:+.3f}j 1/s; narrow the "
+                f"{op.reference_frequency:g} Hz) cannot follow the reference over its frequencies: at a reference "
+                f"of {f_ref:.3g} Hz the linearised loop has a growing pole at {pole.real:+.3f} {pole.imag:+.3f}j 1/s; "
+                "narrow the "
                 "range of frequencies (the schedule's, or serve's band), design where it holds, or use a smaller "
                 "operation.imc_zeta")
     return out
