@@ -125,7 +125,7 @@ def test_a_udp_controller_in_another_process_reproduces_the_testbed_case(tmp_pat
     finally:
         server.kill()
     assert server.returncode == 0, err[-2000:]
-    status = json.loads(out[out.index("{"):])
+    status = json.loads(out)
     import h5py
 
     with h5py.File(record) as f:
@@ -279,7 +279,8 @@ def test_a_stalled_server_resumes_without_applying_a_stale_command_for_long():
 
     try:
         ready = time.monotonic() + 60
-        while time.monotonic() < ready and "UDP fast path" not in (line := proc.stdout.readline()) and line:
+        # With --json the running lines go to standard error, standard output holding the final status alone.
+        while time.monotonic() < ready and "UDP fast path" not in (line := proc.stderr.readline()) and line:
             pass
         control(1.0)
         proc.send_signal(signal.SIGSTOP)
@@ -292,7 +293,7 @@ def test_a_stalled_server_resumes_without_applying_a_stale_command_for_long():
         proc.kill()
         s.close()
     assert proc.returncode == 0, err
-    status = json.loads(out[out.index("{"):])
+    status = json.loads(out)
     assert status["error"] is None, status["error"]
     assert status["stalls"] >= 1 and 1.5 < status["stalled_s"] < 3.0, status
 

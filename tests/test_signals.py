@@ -26,26 +26,27 @@ def _serve_until_signalled(tmp_path, signum):
     try:
         lines = []
         deadline = time.monotonic() + 60
-        # Two status lines: the loop has run for over a second.
+        # Two status lines (on standard error: with --json standard output is the final status alone): the
+        # loop has run for over a second.
         while sum(line.startswith("  t =") for line in lines) < 2 and time.monotonic() < deadline:
-            line = proc.stdout.readline()
+            line = proc.stderr.readline()
             if not line:
                 break
             lines.append(line)
-        assert sum(line.startswith("  t =") for line in lines) == 2, (lines, proc.stderr.read())
+        assert sum(line.startswith("  t =") for line in lines) == 2, (lines, proc.stdout.read())
         proc.send_signal(signum)
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    return proc.returncode, "".join(lines) + out, err, record
+    return proc.returncode, out, "".join(lines) + err, record
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT], ids=lambda s: s.name)
 def test_a_stop_signal_ends_serve_with_its_recording_written_whole(tmp_path, signum):
     code, out, err, record = _serve_until_signalled(tmp_path, signum)
     assert code == 0 and "Traceback" not in err, err
-    assert f"recording written to {record}" in out
-    status = json.loads(out[out.index("{"):])
+    assert f"recording written to {record}" in err
+    status = json.loads(out)
     with h5py.File(record) as f:
         t = f["signals/time"][()]
         assert json.loads(f.attrs["status"])["steps"] == status["steps"] == t.size > 1000

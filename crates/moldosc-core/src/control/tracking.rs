@@ -53,8 +53,9 @@ use crate::reference::Reference;
 
 /// Orders whose intended content is below this share of the largest are left
 /// to the model: while the loop settles their demodulated phasors are mostly
-/// the others' leakage (the secant estimate divides by them), and the residual
-/// their model error leaves is this share of the model's relative error.
+/// the others' leakage (the estimate's regressor would be noise), and the
+/// residual their model error leaves is this share of the model's relative
+/// error.
 pub const LEARNT_SHARE: f64 = 0.01;
 
 /// The estimate's regularisation `ε` as a share of the intended mold phasor
