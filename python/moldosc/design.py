@@ -125,8 +125,8 @@ class FilterDesign:
     stages: list[FilterStage]
     #: ``(reference frequency [Hz], fastest exact pole [1/s])`` over a frequency schedule's range.
     schedule_poles: list[tuple[float, complex]] = dataclasses.field(default_factory=list)
-    #: The mold-tracking law's loop with its learning: ``(reference frequency [Hz], fastest exact pole [1/s])``
-    #: at the design frequency (and across a schedule); empty for the other laws.
+    #: The mold-tracking law's loop with its learning: ``(reference frequency [Hz], least damped exact pole
+    #: [1/s])`` at the design frequency (and across a schedule); empty for the other laws.
     tracking_poles: list[tuple[float, complex]] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -223,8 +223,9 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
 
 
 def _tracking_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
-    """The fastest exact pole of the mold-tracking loop, its learning from the mold included, at the design
-    frequency and across a schedule's range; refuses a design with a growing one."""
+    """The least damped exact pole of the mold-tracking loop, its learning from the mold included, at the design
+    frequency and across a schedule's range; refuses a design with a growing one
+    (:mod:`moldosc.analysis.tracking_loop`)."""
     op = plant.operation
     assert op.imc_phases is not None  # the stages were designed
     lever = lever_ratio(plant)
@@ -269,6 +270,8 @@ def _linearised_on(plant: PlantConfig) -> PlantConfig:
     if op.controller == TRACKING_CONTROLLER and op.waveform.kind != "sinusoidal":
         changes["waveform"] = {"kind": "sinusoidal"}
     return plant.with_section("operation", **changes) if changes else plant
+
+
 def _schedule_poles(plant: PlantConfig) -> list[tuple[float, complex]]:
     """The fastest exact pole at reference frequencies across the schedule,
     filters moved with the reference; refuses a design unstable anywhere."""
