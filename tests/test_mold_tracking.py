@@ -196,3 +196,18 @@ def test_the_case_without_a_mold_measurement_says_so_and_a_refused_law_fails_the
     assert case.tracking.key == "mold_tracking_model" and case.tracking.summary.waveform_error.rms <= 0.005
     with pytest.raises(ConditionViolated):
         run_waveform_case(load_preset(CASE).with_section("operation", imc_zeta=0.1))
+
+
+def test_a_sweep_holds_the_tracking_laws_model_at_nominal_and_measures_the_targets(tmp_path):
+    """With the design at nominal the law keeps the nominal beam model while the sample's mold mass moves: the
+    −10 % sample is the case's model-error run (same error), and every sample meets the targets."""
+    from moldosc.sweeps import space_of, sweep
+
+    plant = load_preset(CASE)
+    result = sweep(plant, space_of(plant, grids=["beam.mold_mass=-10%:+10%:3"]), metrics=["waveform"],
+                   scheduler="serial", out=tmp_path / "t.parquet")
+    rows = result.frame().sort_values("beam.mold_mass")
+    assert list(rows["status"]) == ["ok"] * 3
+    assert (rows["waveform_rms"] <= 0.005).all() and (rows["negative_strip_error"].abs() <= 0.01).all()
+    lighter = run_waveform_case(plant).model_error[1].summary.waveform_error.rms
+    assert rows["waveform_rms"].iloc[0] == pytest.approx(lighter, rel=0.02)

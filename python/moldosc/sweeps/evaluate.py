@@ -28,7 +28,7 @@ from moldosc.analysis.summary import summarize_run
 from moldosc.beam import beam_model
 from moldosc.config import TRACKING_CONTROLLER, PlantConfig, validate_plant
 from moldosc.design import ConditionViolated, design_filters
-from moldosc.engine import build_spec, run
+from moldosc.engine import RunSpec, build_spec, run
 from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.sweeps.space import ParameterSpace, key_info
 from moldosc.tables import CONTROLLER_KINDS
@@ -52,6 +52,10 @@ METRICS: dict[str, tuple[tuple[tuple[str, str], ...], str]] = {
               "the exact closed-loop poles of the loop linearised on its orbit (the largest real part is the "
               "stability margin), and the P loop's alone"),
     "resonance": ((("resonance_hz", "Hz"),), "the beam's resonance (piston → mold peak) of the sample's plant"),
+    "waveform": ((("waveform_rms", "1"), ("waveform_max", "1"), ("intended_negative_strip_s", "s"),
+                  ("negative_strip_error", "1")),
+                 "the mold's error against the intended motion H(0)(r − r̄), RMS and largest as shares of the "
+                 "stroke, the intended t_N and the actual one's relative error"),
 }
 #: The keys of a SweepSpec's JSON text.
 SPEC_KEYS = {"format", "preset", "base", "space", "metrics", "controller", "design", "duration_s"}
@@ -61,7 +65,7 @@ def metrics_for(controller: str) -> list[str]:
 
 
 #: The metrics that need the nonlinear run.
-SIMULATED = ("harmonics", "thd", "strip")
+SIMULATED = ("harmonics", "thd", "strip", "waveform")
 #: Columns every row has, whatever the metrics.
 STATUS_COLUMNS = (("sample", "1"), ("seed", "1"), ("status", ""), ("error", ""), ("diverged_at_s", "s"))
 
@@ -288,7 +292,13 @@ def _measure(spec: SweepSpec, changes: dict[str, float], row: dict[str, Any]) ->
                    poles_real=[float(p.real) for p in found.poles], poles_imag=[float(p.imag) for p in found.poles])
     if not any(m in metrics for m in SIMULATED):
         return
-    result = run(build_spec(plant, controller=spec.controller, duration_s=spec.duration_s), plant)
+    run_spec = build_spec(plant, controller=spec.controller, duration_s=spec.duration_s)
+    if spec.controller == TRACKING_CONTROLLER and spec.design == "nominal":
+        # Held at nominal like the filters' phases: the law's beam model is the nominal plant's, not the sample's.
+        data = run_spec.data
+        data["controller"]["tracking"] = _nominal_tracking(spec.to_json())
+        run_spec = RunSpec.from_text(json.dumps(data), run_spec.origin)
+    result = run(run_spec, plant)
     summary = summarize_run(result)
     if "harmonics" in metrics:
         for body, signal in (("piston", summary.piston), ("mold", summary.mold)):
@@ -299,6 +309,19 @@ def _measure(spec: SweepSpec, changes: dict[str, float], row: dict[str, Any]) ->
     if "strip" in metrics:
         t_n = summary.casting.negative_strip_time
         row.update(negative_strip_s=t_n, negative_strip_ratio=t_n * summary.fundamental_hz)
+    if "waveform" in metrics and summary.waveform_error is not None and summary.intended is not None:
+        intended = summary.intended.negative_strip_time
+        row.update(waveform_rms=summary.waveform_error.rms, waveform_max=summary.waveform_error.peak,
+                   intended_negative_strip_s=intended,
+                   negative_strip_error=summary.casting.negative_strip_time / intended - 1 if intended > 0 else None)
+
+
+@functools.lru_cache(maxsize=4)
+def _nominal_tracking(spec_text: str) -> dict[str, Any]:
+    """The mold-tracking law's model (lever, beam response) of a sweep's nominal plant, made once per sweep."""
+    spec = _parsed(spec_text)
+    nominal = build_spec(spec.nominal, controller=spec.controller, duration_s=spec.duration_s)
+    return nominal.data["controller"]["tracking"]
 
 
 def evaluate_batch(spec_text: str, batch: Sequence[tuple[int, Sequence[float]]]) -> list[dict[str, Any]]:
