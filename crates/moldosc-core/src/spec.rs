@@ -511,7 +511,7 @@ impl SimulationSpec {
                         format!("reaches {top} Hz: must stay below the Nyquist frequency {nyquist} Hz"),
                     ));
                 }
-                check_waveform_sampling(waveform, top, c.rate_hz)?;
+                shape.check_sampling(top, c.rate_hz)?;
                 let scale = if c.follow_reference { top / first } else { 1.0 };
                 for (i, f) in c.filters.iter().enumerate() {
                     if f.frequency_hz * scale >= nyquist {

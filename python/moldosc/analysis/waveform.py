@@ -21,7 +21,7 @@ import numpy as np
 
 from moldosc import _core
 from moldosc.analysis.casting import CastingMetrics, casting_metrics
-from moldosc.analysis.harmonics import DEFAULT_ORDERS, HarmonicAnalysis, _windowed, harmonic_analysis
+from moldosc.analysis.harmonics import DEFAULT_ORDERS, HarmonicAnalysis, harmonic_analysis, whole_period_window
 from moldosc.config import WaveformConfig
 from moldosc.errors import ConfigError
 
@@ -78,13 +78,14 @@ def waveform_error(t: np.ndarray, mold: np.ndarray, reference: np.ndarray, frequ
     if not stroke_m > 0:
         raise ConfigError(f"stroke {stroke_m} m: the waveform error is relative to the intended stroke, which must "
                           "be > 0")
-    tw, mw = _windowed(t, mold, frequency_hz, periods, end)
-    _, rw = _windowed(t, reference, frequency_hz, periods, end)
-    if tw.size < 8:
-        raise ConfigError(f"only {tw.size} usable samples in the waveform error's window")
+    # One mask for both signals: a gap in either leaves the sample out of both (apart, they would misalign).
+    inside = whole_period_window(t, frequency_hz, periods, end) & np.isfinite(mold) & np.isfinite(reference)
+    if np.count_nonzero(inside) < 8:
+        raise ConfigError(f"only {np.count_nonzero(inside)} usable samples in the waveform error's window")
+    mw, rw = mold[inside], reference[inside]
     error = (mw - mw.mean()) - lever * (rw - rw.mean())
     signal = np.full_like(t, np.nan, dtype=float)
-    signal[np.isin(t, tw)] = error
+    signal[inside] = error
     spectrum = harmonic_analysis(t, signal, frequency_hz, periods=periods, end=end, orders=orders)
     return WaveformError(stroke_m, float(np.sqrt(np.mean(error ** 2)) / stroke_m),
                          float(np.abs(error).max() / stroke_m), spectrum)

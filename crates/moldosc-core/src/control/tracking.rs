@@ -174,6 +174,7 @@ impl FeedbackLaw for TrackingLaw {
             mold_errors: vec![Complex64::new(0.0, 0.0); k + 1],
             responses: vec![Complex64::new(0.0, 0.0); k + 1],
             estimating: vec![false; k + 1],
+            turns: vec![Complex64::new(1.0, 0.0); k + 1],
             mold_rest: None,
             scale: f64::NAN,
         };
@@ -206,22 +207,22 @@ pub struct DiscreteTracking {
     responses: Vec<Complex64>,
     /// Whether order `k` is intended (`P_k ≠ 0`) and its response estimated.
     estimating: Vec<bool>,
+    /// `e^{ikθ}` of the current sample.
+    turns: Vec<Complex64>,
     /// The mold position with the piston at the reference's offset, from the first sample.
     mold_rest: Option<f64>,
     scale: f64,
 }
 
 impl DiscreteTracking {
-    /// `e^{ikθ}` for `k = 0 … K`.
-    fn turns(&self, theta: f64) -> Vec<Complex64> {
+    /// Fills [`Self::turns`] with `e^{ikθ}` for `k = 0 … K` (a buffer kept: this runs every control step).
+    fn turn_to(&mut self, theta: f64) {
         let one = Complex64::from_polar(1.0, theta);
-        let mut out = Vec::with_capacity(self.targets.len());
         let mut z = Complex64::new(1.0, 0.0);
-        for _ in 0..self.targets.len() {
-            out.push(z);
+        for turn in &mut self.turns {
+            *turn = z;
             z *= one;
         }
-        out
     }
 }
 
@@ -253,7 +254,8 @@ impl DiscreteLaw for DiscreteTracking {
             let (spool, q) = self.inner.update(m.error());
             return Command { spool, filter_output: q };
         };
-        let turns = self.turns(theta);
+        self.turn_to(theta);
+        let turns = std::mem::take(&mut self.turns);
         let correction: f64 = (1..turns.len())
             .map(|k| (((self.ratios[k] - 1.0) * self.targets[k] + self.adapted[k]) * turns[k]).re)
             .sum();
@@ -289,6 +291,7 @@ impl DiscreteLaw for DiscreteTracking {
                 }
             }
         }
+        self.turns = turns;
         Command { spool, filter_output: q + correction }
     }
     fn settle(&mut self, error: f64) {
