@@ -73,7 +73,7 @@ impl PyRealtime {
     /// addresses read (empty: any).
     #[new]
     /// `realtime_priority`: SCHED_FIFO at that priority for the loop's thread, `cpu` its CPU, the memory locked.
-    #[pyo3(signature = (simulation, *, external, watchdog_s, udp=None, record=false, record_limit=50_000_000, key=None, allow=Vec::new(), realtime_priority=None, cpu=None))]
+    #[pyo3(signature = (simulation, *, external, watchdog_s, udp=None, record=false, record_limit=50_000_000, live=0, key=None, allow=Vec::new(), realtime_priority=None, cpu=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         simulation: &PySimulation,
@@ -82,6 +82,7 @@ impl PyRealtime {
         udp: Option<String>,
         record: bool,
         record_limit: usize,
+        live: usize,
         key: Option<Vec<u8>>,
         allow: Vec<String>,
         realtime_priority: Option<i32>,
@@ -114,6 +115,7 @@ impl PyRealtime {
             scheduling: realtime_priority.map(|priority| moldosc_rt::scheduling::Scheduling { priority, cpu }),
             record,
             record_limit,
+            live,
             end_stops: simulation.spec.plant.end_stops.map(|s| s.position_m),
         };
         Ok(Self {
@@ -205,13 +207,23 @@ impl PyRealtime {
         self.runner.restore(snapshot_from_dict(snapshot)?).map_err(err)
     }
 
-    /// Recorded samples as a (9, n) array: t, r, x_p, x_m, v_m, P_A, P_B, x_s, u (emptied).
+    /// Recorded samples as a (channels, n) array in `recorded_channels()` order (emptied).
     fn take_recording<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let rows = self.runner.take_recording();
-        let n = rows.len();
-        let flat: Vec<f64> = rows.into_iter().flatten().collect();
-        flat.into_pyarray(py).reshape([n, moldosc_rt::runner::RECORDED_CHANNELS.len()])?.call_method0("transpose")
+        rows_array(py, self.runner.take_recording())
     }
+
+    /// The live tap's samples since the last take as a (channels, n) array, and how many it dropped since
+    /// (the reader fell more than `live` samples behind).
+    fn take_live<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, u64)> {
+        let (rows, dropped) = self.runner.take_live();
+        Ok((rows_array(py, rows)?, dropped))
+    }
+}
+
+fn rows_array(py: Python<'_>, rows: Vec<moldosc_rt::runner::Row>) -> PyResult<Bound<'_, PyAny>> {
+    let n = rows.len();
+    let flat: Vec<f64> = rows.into_iter().flatten().collect();
+    flat.into_pyarray(py).reshape([n, moldosc_rt::runner::RECORDED_CHANNELS.len()])?.call_method0("transpose")
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

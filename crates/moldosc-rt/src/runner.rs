@@ -78,6 +78,9 @@ pub struct RealtimeOptions {
     /// Keep every sample (up to `record_limit`).
     pub record: bool,
     pub record_limit: usize,
+    /// Samples the live tap keeps for a reader (a web view) between two takes; when full the oldest go,
+    /// so a reader that stops reading never holds the loop up nor fills the memory (0: no tap).
+    pub live: usize,
     /// Where the piston meets its end stops, `±` \[m\] (None: the plant has none).
     pub end_stops: Option<f64>,
 }
@@ -158,7 +161,29 @@ struct Exchange {
     oscillation: Option<(f64, f64)>,
     zeta: Option<f64>,
     alpha: Option<f64>,
-    recording: Vec<[f64; RECORDED_CHANNELS.len()]>,
+    recording: Vec<Row>,
+    live: VecDeque<Row>,
+    /// Samples the live tap dropped since its last take (its reader fell behind).
+    live_dropped: u64,
+}
+
+/// One sample in [`RECORDED_CHANNELS`] order.
+pub type Row = [f64; RECORDED_CHANNELS.len()];
+
+fn row(sample: &Sample) -> Row {
+    let p = &sample.plant;
+    [
+        sample.time,
+        sample.reference,
+        p.piston,
+        p.mold,
+        p.mold_velocity,
+        p.pressure_a,
+        p.pressure_b,
+        p.spool,
+        sample.command,
+        p.mold_force,
+    ]
 }
 
 /// Handle to the real-time loop.
@@ -212,6 +237,8 @@ impl Runner {
             zeta: None,
             alpha: None,
             recording: Vec::new(),
+            live: VecDeque::with_capacity(options.live),
+            live_dropped: 0,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let (requests, inbox) = mpsc::sync_channel(REQUEST_QUEUE);
@@ -382,8 +409,18 @@ impl Runner {
     }
 
     /// The recorded samples, in [`RECORDED_CHANNELS`] order, emptied.
-    pub fn take_recording(&self) -> Vec<[f64; RECORDED_CHANNELS.len()]> {
+    pub fn take_recording(&self) -> Vec<Row> {
         std::mem::take(&mut lock(&self.exchange).recording)
+    }
+
+    /// The live tap's samples since the last take, oldest first, and how many it dropped in between
+    /// (at most `live` are kept). The buffer is swapped out under the lock, so the loop waits for a
+    /// pointer swap at most, however slow the reader.
+    pub fn take_live(&self) -> (Vec<Row>, u64) {
+        let fresh = VecDeque::with_capacity(self.options.live);
+        let mut ex = lock(&self.exchange);
+        let rows = std::mem::replace(&mut ex.live, fresh);
+        (rows.into(), std::mem::take(&mut ex.live_dropped))
     }
 
     /// Stops the loop and waits for its thread.
@@ -676,22 +713,17 @@ impl Worker {
         let sample = self.sim.step()?;
         self.status.steps += 1;
         self.status.sim_time = self.sim.time();
-        if self.options.record {
+        if self.options.record || self.options.live > 0 {
             let mut ex = lock(&self.exchange);
-            if ex.recording.len() < self.options.record_limit {
-                let p = &sample.plant;
-                ex.recording.push([
-                    sample.time,
-                    sample.reference,
-                    p.piston,
-                    p.mold,
-                    p.mold_velocity,
-                    p.pressure_a,
-                    p.pressure_b,
-                    p.spool,
-                    sample.command,
-                    p.mold_force,
-                ]);
+            if self.options.record && ex.recording.len() < self.options.record_limit {
+                ex.recording.push(row(&sample));
+            }
+            if self.options.live > 0 {
+                if ex.live.len() == self.options.live {
+                    ex.live.pop_front();
+                    ex.live_dropped += 1;
+                }
+                ex.live.push_back(row(&sample));
             }
         }
         let after = self.sim.outputs()?;

@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import json
 import logging
-import math
 import os
 import stat
 import threading
 import time
 from pathlib import Path
 
-from moldosc import _core
 from moldosc.errors import ConfigError, MoldoscError
+from moldosc.serve.controls import ControlRefused, Controls
 from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginGuard
 from moldosc.serve.pki import CertificateRefused, PkiFolder
@@ -162,10 +160,7 @@ def _unit(ua, unit: str):
 class OpcUaServer:
     """An OPC UA server over a :class:`~moldosc.serve.server.RealtimeSession`."""
 
-    #: The reference (amplitude m, frequency Hz) as last written over OPC UA.
-    _reference: tuple[float, float]
-
-    def __init__(self, session, options: OpcUaOptions):
+    def __init__(self, session, options: OpcUaOptions, controls: Controls | None = None):
         self.endpoint = parse_opcua(options.endpoint, allow_remote=options.allow_remote)
         if not options.users and not options.allow_anonymous:
             raise ConfigError("no OPC UA users: give a users file (`moldosc opcua adduser FILE NAME`) or set "
@@ -176,6 +171,8 @@ class OpcUaServer:
                         "--replace` keeps it as an scrypt key instead", len(clear), ", ".join(clear[:5]))
         self.session = session
         self.options = options
+        #: The inputs' checks, shared with the session's other doors.
+        self.controls = controls if controls is not None else Controls(session)
         self.refused_logins = 0
         self.logins = LoginGuard()
         #: Security events, in ``--cert-dir``/:data:`AUDIT_LOG` once the server runs.
@@ -185,7 +182,6 @@ class OpcUaServer:
         self._ready = threading.Event()
         self._stop: asyncio.Event | None = None
         self._error: BaseException | None = None
-        self._saved = None
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self, timeout: float = 30.0) -> None:
@@ -331,33 +327,11 @@ class OpcUaServer:
         published = MEASUREMENTS + ([FRICTION_MEASUREMENT] if self.session.plant.friction is not None else [])
         self._measurements = {key: await variable(measurements, name, 0.0, unit, desc)
                               for name, key, unit, desc in published}
-        limit = self.session.plant.servo.spool_limit
         self._inputs = {}
-        if self.session.controller == "external":
-            node = await variable(inputs, "u", 0.0, "m", f"valve command, within ±{limit} m")
-            self._inputs[node.nodeid] = ("u", -limit, limit)
-        else:
-            op = self.session.plant.operation
-            stroke = self.session.plant.servo.half_stroke
-            node = await variable(inputs, "reference_amplitude", op.reference_amplitude, "m",
-                                  f"stroke amplitude, within [0, {stroke / 2} m]")
-            self._inputs[node.nodeid] = ("amplitude", 0.0, stroke / 2)
-            low, high = op.served_frequencies()
-            node = await variable(inputs, "reference_frequency", op.reference_frequency, "Hz",
-                                  f"oscillation frequency, within [{low:.6g}, {high:.6g}] Hz")
-            self._inputs[node.nodeid] = ("frequency", low, high)
-            alphas = op.served_alphas()
-            if alphas is not None:
-                node = await variable(inputs, "waveform_alpha", op.waveform.alpha, "1",
-                                      "modification ratio of the skewed waveform (the mold rises for T(1+α)/2), "
-                                      f"within [{alphas[0]:.4g}, {alphas[1]:.4g}] (checked offline at the start); "
-                                      "from the piston's next top dead centre")
-                self._inputs[node.nodeid] = ("alpha", *alphas)
-            if self.session.controller == "imc":
-                node = await variable(inputs, "imc_zeta", op.imc_zeta, "1",
-                                      "filter width zeta, within (0, 1]; refused where the design's stability "
-                                      "check fails")
-                self._inputs[node.nodeid] = ("zeta", 1e-3, 1.0)
+        for spec in self.controls.inputs.values():
+            start = self.controls.values()[spec.key]
+            node = await variable(inputs, spec.name, 0.0 if start is None else start, spec.unit, spec.description)
+            self._inputs[node.nodeid] = spec.key
         for nodeid in self._inputs:
             await server.get_node(nodeid).set_writable()
         st = ua.VariantType
@@ -408,59 +382,39 @@ class OpcUaServer:
         :data:`MAX_INPUT_WRITES` get BadTooManyOperations."""
         service = server.iserver.attribute_service
         original = service.write
-        realtime = self.session.realtime
+        controls = self.controls
 
         async def write(params, user=None):
             verdicts: list[object] = []  # None: passed on to the server; else the refusal's status
             inputs = 0
             for wv in params.NodesToWrite:
-                spec = self._inputs.get(wv.NodeId)
-                if spec is None or wv.AttributeId != ua.AttributeIds.Value:
+                key = self._inputs.get(wv.NodeId)
+                if key is None or wv.AttributeId != ua.AttributeIds.Value:
                     verdicts.append(None)
                     continue
                 inputs += 1
                 if inputs > MAX_INPUT_WRITES:
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadTooManyOperations))
                     continue
-                what, lo, hi = spec
                 variant = wv.Value.Value if wv.Value else None
                 if variant is None or variant.VariantType != ua.VariantType.Double or variant.is_array:
-                    log.warning("OPC UA: write to %s refused: %s, not a Double", what,
+                    log.warning("OPC UA: write to %s refused: %s, not a Double", key,
                                 "no value" if variant is None else variant.VariantType.name)
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadTypeMismatch))
                     continue
                 status = wv.Value.StatusCode
                 if status is not None and not status.is_good():
-                    log.warning("OPC UA: write to %s refused: its status is %s", what, status.name)
+                    log.warning("OPC UA: write to %s refused: its status is %s", key, status.name)
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadWriteNotSupported))
                     continue
-                value = variant.Value
-                if not isinstance(value, (int, float)) or not math.isfinite(value) or not lo <= value <= hi:
-                    log.warning("OPC UA: write of %r to %s refused (allowed [%g, %g])", value, what, lo, hi)
-                    verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
-                    continue
                 try:
-                    if what == "zeta":
-                        if not await self._zeta_is_stable(float(value)):
-                            verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
-                            continue
-                        realtime.set_filter_zeta(float(value))
-                    elif what == "u":
-                        realtime.write_command(float(value))
-                    elif what == "alpha":
-                        # The samples must carry the shape at the frequency served (the spec's own rule).
-                        self._check_shape(float(value), self._reference[1])
-                        realtime.set_waveform_alpha(float(value))
-                        self._alpha = float(value)
+                    # A filter width runs the design's checks: off the event loop.
+                    if key == "zeta":
+                        await asyncio.to_thread(controls.set, key, variant.Value)
                     else:
-                        amplitude, frequency = self._reference
-                        amplitude = float(value) if what == "amplitude" else amplitude
-                        frequency = float(value) if what == "frequency" else frequency
-                        self._check_shape(self._alpha, frequency)
-                        realtime.set_oscillation(amplitude, frequency)
-                        self._reference = (amplitude, frequency)
-                except (ValueError, _core.ParameterError) as exc:
-                    log.warning("OPC UA: write to %s refused: %s", what, exc)
+                        controls.set(key, variant.Value)
+                except ControlRefused as exc:
+                    log.warning("OPC UA: write refused: %s", exc)
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
                     continue
                 verdicts.append(None)
@@ -468,58 +422,24 @@ class OpcUaServer:
             results = iter(await original(ua.WriteParameters(NodesToWrite=passed), user=user) if passed else [])
             return [v if v is not None else next(results) for v in verdicts]
 
-        op = self.session.plant.operation
-        self._reference = (op.reference_amplitude, op.reference_frequency)
-        self._alpha = op.waveform.alpha
         service.write = write
 
-    def _check_shape(self, alpha: float | None, frequency: float) -> None:
-        """Refuses (ParameterError) a skewed shape the control samples cannot carry at ``frequency``."""
-        if alpha is None:
-            return
-        rate = self.session.plant.operation.control_rate
-        _core.check_waveform_sampling(json.dumps({"kind": "skewed", "alpha": alpha}), frequency, rate)
-
-    async def _zeta_is_stable(self, zeta: float) -> bool:
-        """The design's checks (technical condition, exact poles) with the new
-        width, off the event loop; a width that fails them is refused."""
-        from moldosc.design import ConditionViolated, design_filters
-
-        plant = self.session.plant.with_section("operation", imc_zeta=zeta)
-        try:
-            await asyncio.to_thread(design_filters, plant)
-        except ConditionViolated as exc:
-            log.warning("OPC UA: imc_zeta = %g refused: %s", zeta, exc)
-            return False
-        self.session.plant = plant
-        return True
-
     async def _add_methods(self, testbed, ns, ua) -> None:
-        realtime = self.session.realtime
-
         def method(action):
             # A refusal is the call's status code: asyncua logs anything raised with a traceback and answers
             # BadUnexpectedError, which tells the client nothing.
             async def call(parent, *arguments):
                 if arguments:
                     return ua.StatusCode(ua.StatusCodes.BadTooManyArguments)
-                refused = action()
-                if refused is not None:
-                    return ua.StatusCode(refused)
+                try:
+                    self.controls.act(action)
+                except ControlRefused:
+                    return ua.StatusCode(ua.StatusCodes.BadInvalidState)  # a restore with nothing saved
                 return [ua.Variant(True, ua.VariantType.Boolean)]
             return call
 
-        def save():
-            self._saved = realtime.save()
-
-        def restore():
-            if self._saved is None:
-                return ua.StatusCodes.BadInvalidState  # nothing saved yet
-            realtime.restore(self._saved)
-            return None
-
-        for name, action in (("Start", realtime.start), ("Stop", realtime.pause), ("Reset", realtime.reset),
-                             ("SaveState", save), ("RestoreState", restore)):
+        for name, action in (("Start", "start"), ("Stop", "stop"), ("Reset", "reset"), ("SaveState", "save"),
+                             ("RestoreState", "restore")):
             await testbed.add_method(ns, name, method(action), [], [ua.VariantType.Boolean])
 
     async def _update(self, server, ua) -> None:
