@@ -24,5 +24,15 @@ fi
 "${stubtest[@]}"
 echo "== cargo test (moldosc-core, moldosc-rt, moldosc-fmu)"
 cargo test --release --quiet -p moldosc-core -p moldosc-rt -p moldosc-fmu
+# The web view's tests drive a real browser: Debian's Chromium, installed here where this user may (root with
+# apt-get); elsewhere they are skipped with a message saying so.
+if ! command -v chromium >/dev/null 2>&1 && [ -z "${MOLDOSC_CHROMIUM:-}" ] && [ "$(id -u)" = 0 ] \
+        && command -v apt-get >/dev/null 2>&1; then
+    echo "== apt-get install chromium (for tests/test_web_browser.py)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1 \
+        || { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1; } \
+        || echo "   (could not install chromium: the browser tests will be skipped)"
+fi
 echo "== pytest"
 .venv/bin/python -m pytest -q "${marker[@]}" "$@"

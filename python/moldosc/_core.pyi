@@ -172,8 +172,8 @@ class Simulation:
 class Realtime:
     def __new__(
         cls, simulation: Simulation, *, external: bool, watchdog_s: float, udp: str | None = None,
-        record: bool = False, record_limit: int = 50_000_000, live: int = 0, key: bytes | None = None, allow: list[str] = ...,
-        realtime_priority: int | None = None, cpu: int | None = None,
+        record: bool = False, record_limit: int = 50_000_000, live: int = 0, key: bytes | None = None,
+        allow: list[str] = ..., realtime_priority: int | None = None, cpu: int | None = None,
     ) -> Realtime: ...
     @staticmethod
     def recorded_channels() -> list[str]: ...

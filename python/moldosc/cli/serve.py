@@ -113,9 +113,13 @@ REALTIME_PRIORITY = 50
 def _refuse_ignored(args) -> None:
     """Options that would do nothing in this session are refused, not ignored."""
     for flag, given in (("--users", args.users is not None), ("--cert-dir", args.cert_dir is not None),
-                        ("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
-        if given and args.opcua is None:
-            raise ConfigError(f"{flag} applies to the OPC UA server: give --opcua ENDPOINT with it, or leave it out")
+                        ("--allow-anonymous", args.allow_anonymous)):
+        if given and args.opcua is None and args.web is None:
+            raise ConfigError(f"{flag} applies to the OPC UA server and the web view: give --opcua ENDPOINT or "
+                              "--web HOST:PORT with it, or leave it out")
+    if args.allow_insecure and args.opcua is None:
+        raise ConfigError("--allow-insecure applies to the OPC UA server: give --opcua ENDPOINT with it, or leave it "
+                          "out")
     if args.cpu is not None and not args.realtime:
         raise ConfigError("--cpu applies with --realtime: give both, or leave --cpu out")
     for flag, given in (("--udp-key", args.udp_key is not None), ("--udp-allow", bool(args.udp_allow))):
@@ -125,8 +129,8 @@ def _refuse_ignored(args) -> None:
         raise ConfigError("--set operation.control_rate: serve steps the plant at --rate, which sets the control "
                           "rate; give --rate instead")
     interfaces = args.udp is not None or args.opcua is not None
-    if args.allow_remote and not interfaces:
-        raise ConfigError("--allow-remote applies to --udp / --opcua: give one of them, or leave it out")
+    if args.allow_remote and not interfaces and args.web is None:
+        raise ConfigError("--allow-remote applies to --udp / --opcua / --web: give one of them, or leave it out")
     if args.controller == "external":
         if not interfaces:
             raise ConfigError("--controller external (the default) takes the valve command from a controller over "
@@ -134,6 +138,48 @@ def _refuse_ignored(args) -> None:
     elif args.watchdog is not None:
         raise ConfigError(f"--watchdog applies to --controller external: the {args.controller} controller is "
                           "inside the loop and never falls silent")
+
+
+def _web_options(args, users, cert_dir: Path):
+    from moldosc.serve.web.server import WebOptions
+
+    return WebOptions(endpoint=args.web, users=users, cert_dir=cert_dir, allow_anonymous=args.allow_anonymous,
+                      allow_remote=args.allow_remote)
+
+
+def cmd_view(args) -> int:
+    """Replay a recording in the web view until Ctrl-C (or --duration)."""
+    import time as _time
+
+    from moldosc.serve.endpoints import parse_web
+    from moldosc.serve.opcua import check_cert_dir
+    from moldosc.serve.users import load_users
+    from moldosc.serve.web.server import WebServer
+    from moldosc.serve.web.sources import Recording
+
+    parse_web(args.web, allow_remote=args.allow_remote)
+    cert_dir = Path(args.cert_dir or ".moldosc-opcua")
+    check_cert_dir(cert_dir)
+    options = _web_options(args, load_users(args.users), cert_dir)
+    recording = Recording.read(args.recording)
+    server = WebServer(recording, options)
+    if args.allow_anonymous:
+        print("WARNING: --allow-anonymous: the web view accepts anonymous viewers", file=sys.stderr)
+    server.start()
+    start, end = recording.span
+    try:
+        print(f"replaying {args.recording} ({recording.plant.name}, {start:g} … {end:g} s) on {server.url}; Ctrl-C "
+              "stops", flush=True)
+        if server.fingerprint:
+            print(f"  web view certificate SHA-256 {server.fingerprint}", flush=True)
+        stop_at = None if args.duration is None else _time.monotonic() + args.duration
+        while stop_at is None or _time.monotonic() < stop_at:
+            _time.sleep(0.2)
+    except KeyboardInterrupt:
+        stopping.clear()
+    finally:
+        server.stop()
+    return 0
 
 
 def cmd_serve(args) -> int:
@@ -159,28 +205,33 @@ def cmd_serve(args) -> int:
         from moldosc.serve.packets import load_key
 
         udp_key = load_key(args.udp_key)
-    options = None
-    if args.opcua is not None:
+    options = web = None
+    if args.opcua is not None or args.web is not None:
         from moldosc.serve.opcua import OpcUaOptions, check_cert_dir
         from moldosc.serve.users import load_users
 
         cert_dir = Path(args.cert_dir or ".moldosc-opcua")
         check_cert_dir(cert_dir)
-        options = OpcUaOptions(endpoint=args.opcua, users=load_users(args.users), cert_dir=cert_dir,
-                               allow_anonymous=args.allow_anonymous, allow_insecure=args.allow_insecure,
-                               allow_remote=args.allow_remote)
+        users = load_users(args.users)
+        if args.opcua is not None:
+            options = OpcUaOptions(endpoint=args.opcua, users=users, cert_dir=cert_dir,
+                                   allow_anonymous=args.allow_anonymous, allow_insecure=args.allow_insecure,
+                                   allow_remote=args.allow_remote)
+        if args.web is not None:
+            web = _web_options(args, users, cert_dir)
     plant = plant_of(args)
     check_matched_overrides(plant, args.overrides)
-    if options is not None:
-        for flag, on in (("--allow-anonymous", args.allow_anonymous), ("--allow-insecure", args.allow_insecure)):
-            if on:
-                print(f"WARNING: {flag}: the OPC UA server accepts "
-                      + ("anonymous clients" if flag == "--allow-anonymous" else "unencrypted, unsigned connections"),
-                      file=sys.stderr)
+    if args.allow_anonymous:
+        doors = " and ".join(d for d, on in (("the OPC UA server", options), ("the web view", web)) if on)
+        print(f"WARNING: --allow-anonymous: {doors} accept{'s' if ' and ' not in doors else ''} anonymous viewers",
+              file=sys.stderr)
+    if args.allow_insecure:
+        print("WARNING: --allow-insecure: the OPC UA server accepts unencrypted, unsigned connections",
+              file=sys.stderr)
     testbed = open_testbed(plant, args.controller, args.rate, args.udp, watchdog, record=args.record is not None,
                            allow_remote=args.allow_remote, opcua=options, udp_key=udp_key,
                            udp_allow=tuple(args.udp_allow or ()),
-                           realtime_priority=REALTIME_PRIORITY if args.realtime else None, cpu=args.cpu)
+                           realtime_priority=REALTIME_PRIORITY if args.realtime else None, cpu=args.cpu, web=web)
     session = testbed.session
     if args.record is not None:
         try:
@@ -197,7 +248,9 @@ def cmd_serve(args) -> int:
         scheduling = session.status()["scheduling"] + (f" on CPU {args.cpu}" if args.cpu is not None else "")
         print(f"serving {plant.name} ({args.controller} controller) at {args.rate:g} Hz, {scheduling}"
               + (f"; UDP fast path on {udp}" if udp else "") + (f"; OPC UA on {args.opcua}" if options else "")
-              + "; Ctrl-C stops", flush=True, file=lines)
+              + (f"; web view on {testbed.web.url}" if testbed.web else "") + "; Ctrl-C stops", flush=True, file=lines)
+        if testbed.web is not None and testbed.web.fingerprint:
+            print(f"  web view certificate SHA-256 {testbed.web.fingerprint}", flush=True, file=lines)
         stop_at = None if args.duration is None else _time.monotonic() + args.duration
         while stop_at is None or _time.monotonic() < stop_at:
             _time.sleep(min(1.0, max(0.0, stop_at - _time.monotonic())) if stop_at else 1.0)
@@ -283,7 +336,9 @@ def register(sub) -> None:
             ".moldosc-opcua)", folder=True)
     p.add_argument("--allow-anonymous", action="store_true", help="OPC UA: accept anonymous clients (warns)")
     p.add_argument("--allow-insecure", action="store_true", help="OPC UA: offer the None security policy (warns)")
-    p.add_argument("--allow-remote", action="store_true", help="allow non-loopback --udp / --opcua addresses")
+    p.add_argument("--web", metavar="HOST:PORT", help="serve the live view in a browser, e.g. 127.0.0.1:8080 (loopback "
+                   "unless --allow-remote, then HTTPS with the certificate in --cert-dir); the same users as OPC UA")
+    p.add_argument("--allow-remote", action="store_true", help="allow non-loopback --udp / --opcua / --web addresses")
     p.add_argument("--realtime", action="store_true",
                    help=f"run the loop's thread under SCHED_FIFO (priority {REALTIME_PRIORITY}) with the memory "
                         "locked; needs CAP_SYS_NICE / an rtprio limit, said if missing")
@@ -299,3 +354,15 @@ def register(sub) -> None:
                     suffixes=(".h5", ".hdf5"))
     p.add_argument("--json", action="store_true", help="print the final status as JSON")
     p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("view", help="replay a recording (simulate --out, serve --record) in the web view")
+    p.add_argument("recording", metavar="FILE.h5", help="the recording to replay")
+    p.add_argument("--web", metavar="HOST:PORT", default="127.0.0.1:8080",
+                   help="where to serve the view (default 127.0.0.1:8080; HTTPS beyond loopback)")
+    p.add_argument("--users", metavar="FILE", help="the accounts (`moldosc opcua adduser`; else $MOLDOSC_OPCUA_USERS)")
+    output_argument(p, "--cert-dir", "DIR", "the audit log and, beyond loopback, the HTTPS certificate (default "
+                    ".moldosc-opcua)", folder=True)
+    p.add_argument("--allow-anonymous", action="store_true", help="let visitors view without logging in (warns)")
+    p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --web address (HTTPS)")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds of wall time")
+    p.set_defaults(func=cmd_view)

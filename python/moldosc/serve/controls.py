@@ -69,7 +69,7 @@ class Controls:
                                 f"oscillation frequency, within [{low:.6g}, {high:.6g}] Hz"))
             alphas = op.served_alphas()
             if alphas is not None:
-                inputs.append(Input("alpha", "waveform_alpha", "1", *alphas,
+                inputs.append(Input("alpha", "waveform_alpha", "1", alphas[0], alphas[1],
                                     "modification ratio of the skewed waveform (the mold rises for T(1+α)/2), "
                                     f"within [{alphas[0]:.4g}, {alphas[1]:.4g}] (checked offline at the start); "
                                     "from the piston's next top dead centre"))
@@ -79,7 +79,7 @@ class Controls:
                                     "check fails"))
         self.inputs = {i.key: i for i in inputs}
 
-    def values(self) -> dict[str, float]:
+    def values(self) -> dict[str, float | None]:
         """Each input's value as last set (the valve command: None, it is the controller's)."""
         with self._lock:
             known = {"amplitude": self._reference[0], "frequency": self._reference[1], "alpha": self._alpha,

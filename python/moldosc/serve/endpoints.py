@@ -1,5 +1,5 @@
-"""Where ``moldosc serve`` listens: the one parser of its two endpoints
-(``--udp HOST:PORT``, ``--opcua opc.tcp://HOST:PORT/PATH``) and the one check
+"""Where ``moldosc serve`` listens: the one parser of its endpoints
+(``--udp HOST:PORT``, ``--opcua opc.tcp://HOST:PORT/PATH``, ``--web HOST:PORT``) and the one check
 that they can be listened on, both before anything is built or started.
 
 A HOST is an IP address (IPv6 in brackets, ``[::1]``) or ``localhost``; an
@@ -21,13 +21,14 @@ import socket
 
 from moldosc.errors import ConfigError, quoted
 
-__all__ = ["Endpoint", "bind_error", "check_bindable", "check_endpoints", "parse_opcua", "parse_udp"]
+__all__ = ["Endpoint", "bind_error", "check_bindable", "check_endpoints", "parse_opcua", "parse_udp", "parse_web"]
 
 #: An RFC 1123 host name label.
 _LABEL = re.compile(r"(?!-)[A-Za-z0-9-]{1,63}(?<!-)")
 
 _UDP_EXAMPLE = "e.g. 127.0.0.1:5005 or [::1]:5005"
 _OPCUA_EXAMPLE = "e.g. opc.tcp://127.0.0.1:4840/moldosc/"
+_WEB_EXAMPLE = "e.g. 127.0.0.1:8080 or [::1]:8080"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,24 +163,33 @@ def parse_udp(text: str, *, allow_remote: bool = False, any_port: bool = False) 
     ConfigError
         Naming ``udp`` (or ``allow_remote``), the value and what is allowed.
     """
+    return _host_port("udp", text, allow_remote, any_port, _UDP_EXAMPLE)
+
+
+def parse_web(text: str, *, allow_remote: bool = False, any_port: bool = False) -> Endpoint:
+    """``--web HOST:PORT``: as :func:`parse_udp` (a TCP port), naming ``web``."""
+    return _host_port("web", text, allow_remote, any_port, _WEB_EXAMPLE)
+
+
+def _host_port(key: str, text: str, allow_remote: bool, any_port: bool, example: str) -> Endpoint:
     if not isinstance(text, str):
-        raise ConfigError(f"udp = {quoted(repr(text))}: expected a string HOST:PORT ({_UDP_EXAMPLE})", key="udp")
+        raise ConfigError(f"{key} = {quoted(repr(text))}: expected a string HOST:PORT ({example})", key=key)
     if not text.strip():
-        raise _refuse("udp", text, f"give HOST:PORT ({_UDP_EXAMPLE})")
+        raise _refuse(key, text, f"give HOST:PORT ({example})")
     if text != text.strip() or any(c.isspace() for c in text):
-        raise _refuse("udp", text, f"spaces are not part of HOST:PORT ({_UDP_EXAMPLE})")
+        raise _refuse(key, text, f"spaces are not part of HOST:PORT ({example})")
     if text.endswith("]") or ":" not in text:
-        raise _refuse("udp", text, f"expected HOST:PORT ({_UDP_EXAMPLE})")
+        raise _refuse(key, text, f"expected HOST:PORT ({example})")
     if "://" in text:
-        raise _refuse("udp", text, f"HOST:PORT takes no scheme ({_UDP_EXAMPLE})")
+        raise _refuse(key, text, f"HOST:PORT takes no scheme ({example})")
     host, _, port = text.rpartition(":")
     if _bare_ipv6(host):  # the port cannot be told from the address
-        raise _refuse("udp", text, "an IPv6 address is written in brackets, e.g. [::1]:5005")
-    name, loopback = _host("udp", text, host, names=False, example=_UDP_EXAMPLE)
-    number = _port("udp", text, port, any_port, _UDP_EXAMPLE)
-    # The loop binds an IP address: localhost is its IPv4 loopback.
+        raise _refuse(key, text, f"an IPv6 address is written in brackets, e.g. {example.split(' or ')[-1]}")
+    name, loopback = _host(key, text, host, names=False, example=example)
+    number = _port(key, text, port, any_port, example)
+    # The listener binds an IP address: localhost is its IPv4 loopback.
     name = "127.0.0.1" if name == "localhost" else name
-    return _remote_check(Endpoint("udp", text, name, number, loopback=loopback), allow_remote)
+    return _remote_check(Endpoint(key, text, name, number, loopback=loopback), allow_remote)
 
 
 def parse_opcua(text: str, *, allow_remote: bool = False) -> Endpoint:
@@ -251,7 +261,7 @@ def bind_error(endpoint: Endpoint, exc: OSError) -> ConfigError:
 
 def _addresses(endpoint: Endpoint, kind: int) -> list[tuple[int, tuple]]:
     """The socket addresses binding ``endpoint`` means (a host name may give several)."""
-    flags = socket.AI_PASSIVE | (socket.AI_NUMERICHOST if endpoint.key == "udp" else 0)
+    flags = socket.AI_PASSIVE | (socket.AI_NUMERICHOST if endpoint.key in ("udp", "web") else 0)
     infos = socket.getaddrinfo(endpoint.host, endpoint.port, type=kind, flags=flags)
     return list(dict.fromkeys((family, address) for family, _, _, _, address in infos))
 

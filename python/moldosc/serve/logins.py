@@ -1,7 +1,7 @@
 """Who may try to log in, and the record of who did (OPC UA Part 2 §4.3, §4.4).
 
-:class:`LoginGuard` locks a user name, and separately a peer address, out
-after :data:`ATTEMPTS` refused logins within :data:`WINDOW_S`: for
+:class:`LoginGuard` locks a user name, and separately a peer address
+(its host, whatever the port), out after :data:`ATTEMPTS` refused logins within :data:`WINDOW_S`: for
 :data:`LOCKOUT_S`, doubled with each further refusal up to
 :data:`LOCKOUT_MAX_S`. While locked, even the right password is refused
 (else guessing goes on at full speed and only the hit is slowed). A login
@@ -38,6 +38,12 @@ class _Record:
     lockout_s: float = 0.0
 
 
+def _host(peer: str) -> str:
+    """The host of ``host:port`` (IPv6 with or without brackets: the port is what follows the last colon)."""
+    host, colon, port = peer.rpartition(":")
+    return host.strip("[]") if colon and port.isdigit() else peer
+
+
 class LoginGuard:
     """Counts refusals per user name and per peer; say whether either is locked now."""
 
@@ -65,7 +71,9 @@ class LoginGuard:
 
     @staticmethod
     def _keys(user: str | None, peer: str | None) -> list[tuple[str, str]]:
-        return [(kind, name) for kind, name in (("user", user), ("peer", peer)) if name is not None]
+        # A peer is its host: a client that opens a new connection for each guess comes from a new port.
+        host = _host(peer) if peer is not None else None
+        return [(kind, name) for kind, name in (("user", user), ("peer", host)) if name is not None]
 
     def _of(self, user: str | None, peer: str | None) -> list[_Record]:
         return [self._records.setdefault(key, _Record()) for key in self._keys(user, peer)]

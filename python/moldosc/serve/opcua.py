@@ -328,10 +328,13 @@ class OpcUaServer:
         self._measurements = {key: await variable(measurements, name, 0.0, unit, desc)
                               for name, key, unit, desc in published}
         self._inputs = {}
+        #: Each input's node and the value it shows (another door may change the input).
+        self._shown: dict[str, tuple] = {}
         for spec in self.controls.inputs.values():
             start = self.controls.values()[spec.key]
             node = await variable(inputs, spec.name, 0.0 if start is None else start, spec.unit, spec.description)
             self._inputs[node.nodeid] = spec.key
+            self._shown[spec.key] = (node, start)
         for nodeid in self._inputs:
             await server.get_node(nodeid).set_writable()
         st = ua.VariantType
@@ -448,6 +451,11 @@ class OpcUaServer:
             for key, node in self._measurements.items():
                 value = ua.DataValue(ua.Variant(out[key], ua.VariantType.Double))
                 await server.write_attribute_value(node.nodeid, value)
+        for key, value in self.controls.values().items():
+            node, shown = self._shown[key]
+            if value is not None and value != shown:
+                await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(value, ua.VariantType.Double)))
+                self._shown[key] = (node, value)
         status = self.session.realtime.status()
         for key, (node, vtype) in self._status.items():
             await server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(status[key], vtype)))

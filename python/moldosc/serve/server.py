@@ -26,6 +26,10 @@ from moldosc.prepare import prepare
 from moldosc.serve.endpoints import check_bindable, check_endpoints
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
+#: Seconds of samples the loop's live tap holds for a web view between two drains (it drains every 20 ms; a
+#: view stalled longer loses the oldest, counted, and the loop never waits).
+LIVE_TAP_S = 2.0
+
 __all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RECORD_LIMIT", "RealtimeSession", "check_timing",
            "start_session"]
 
@@ -300,7 +304,7 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
                   udp: str | None = None, watchdog_s: float = DEFAULT_WATCHDOG_S, record: bool = False,
                   allow_remote: bool = False, running: bool = True, udp_key: bytes | None = None,
                   udp_allow: tuple[str, ...] = (), realtime_priority: int | None = None,
-                  cpu: int | None = None) -> RealtimeSession:
+                  cpu: int | None = None, live: bool = False) -> RealtimeSession:
     """Build the plant (mold mass matched, filters designed) and start its loop.
 
     ``controller="external"``: the valve command comes from clients; after
@@ -314,7 +318,8 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     needs one. ``udp_allow``: the only source addresses whose packets are read.
     ``realtime_priority``: the loop's thread under SCHED_FIFO at that priority
     (on ``cpu`` if given) and the memory locked; refused, with what it needs,
-    where the system does not allow it.
+    where the system does not allow it. ``live``: keep the newest
+    :data:`LIVE_TAP_S` of samples for a web view (``realtime.take_live()``).
 
     Raises
     ------
@@ -356,6 +361,7 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     try:
         realtime = _core.Realtime(sim, external=external, watchdog_s=watchdog_s, udp=address, record=record,
                                   record_limit=RECORD_LIMIT, key=udp_key, allow=allowed,
+                                  live=int(LIVE_TAP_S * rate_hz) if live else 0,
                                   realtime_priority=realtime_priority, cpu=cpu)
     except RuntimeError:
         # The port was free when checked; if it was taken since, say so as that check does.

@@ -1,0 +1,157 @@
+"""The web view's HTTP side (Starlette): the login form, the page, its static files and the WebSocket.
+
+Every response carries a Content-Security-Policy that allows this server's own scripts, styles and
+WebSocket only (no inline script, no other origin, no framing), ``nosniff``, no referrer, and pages are
+not cached. The login form carries a token of its own, matched against a cookie (a page of another site
+cannot post a login into this one). A WebSocket opened from a page of another origin is refused before
+it is accepted; one without a live session is closed with :data:`~moldosc.serve.web.clients.CLOSE_LOGIN`.
+"""
+
+from __future__ import annotations
+
+import html
+import secrets
+import urllib.parse
+from importlib import resources
+
+from moldosc.serve.web.auth import LoginRefused, WebSessions
+from moldosc.serve.web.clients import CLOSE_BUSY, CLOSE_LOGIN, CLOSE_POLICY, MAX_CLIENTS, ViewHub
+
+__all__ = ["SECURITY_HEADERS", "build_app"]
+
+#: The most a login form's body may hold [bytes].
+MAX_FORM_BYTES = 4096
+
+SECURITY_HEADERS = {
+    "content-security-policy": "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+                               "connect-src 'self'; form-action 'self'; frame-ancestors 'none'; base-uri 'none'",
+    "x-content-type-options": "nosniff",
+    "referrer-policy": "no-referrer",
+    "x-frame-options": "DENY",
+    "cross-origin-opener-policy": "same-origin",
+    "cross-origin-resource-policy": "same-origin",
+}
+
+
+def _template(name: str) -> str:
+    return resources.files("moldosc.serve.web").joinpath("templates", name).read_text(encoding="utf-8")
+
+
+def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
+    """The ASGI application of one web view."""
+    from starlette.applications import Starlette
+    from starlette.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
+    from starlette.routing import Mount, Route, WebSocketRoute
+    from starlette.staticfiles import StaticFiles
+
+    # Over HTTPS the cookies are Secure, with the __Host- prefix (only this host, path /, never plain HTTP).
+    prefix = "__Host-" if https else ""
+    session_cookie, login_cookie = f"{prefix}moldosc_session", f"{prefix}moldosc_login"
+    index_page, login_page = _template("index.html"), _template("login.html")
+
+    def cookie(response: Response, name: str, value: str, max_age: int | None = None) -> None:
+        response.set_cookie(name, value, max_age=max_age, path="/", httponly=True, samesite="strict", secure=https)
+
+    def page(text: str, status: int = 200) -> HTMLResponse:
+        return HTMLResponse(text, status, headers={"cache-control": "no-store"})
+
+    def peer(request) -> str | None:
+        return None if request.client is None else f"{request.client.host}:{request.client.port}"
+
+    def login_form(message: str = "", status: int = 200) -> HTMLResponse:
+        token = secrets.token_urlsafe(24)
+        response = page(login_page.replace("{{token}}", token).replace(
+            "{{message}}", html.escape(message)).replace("{{anonymous}}", "" if sessions.allow_anonymous else
+                                                        "hidden"), status)
+        cookie(response, login_cookie, token, max_age=600)
+        return response
+
+    async def index(request):
+        login = sessions.session(request.cookies.get(session_cookie))
+        if login is None:
+            return RedirectResponse("/login", 303)
+        text = (index_page.replace("{{csrf}}", login.csrf).replace("{{role}}", login.role)
+                .replace("{{user}}", html.escape(login.user or "anonymous")))
+        return page(text)
+
+    async def login(request):
+        if request.method == "GET":
+            return login_form()
+        length = request.headers.get("content-length")
+        if length is None or not length.isdigit() or int(length) > MAX_FORM_BYTES:
+            return PlainTextResponse(f"a login form of at most {MAX_FORM_BYTES} bytes, with its length", 413)
+        body = b""
+        async for chunk in request.stream():
+            body += chunk
+            if len(body) > MAX_FORM_BYTES:
+                return PlainTextResponse(f"a login form of at most {MAX_FORM_BYTES} bytes", 413)
+        try:
+            form = urllib.parse.parse_qs(body.decode("utf-8"), keep_blank_values=True, max_num_fields=8)
+        except (UnicodeDecodeError, ValueError):
+            return login_form("the form could not be read: try again", 400)
+        field = {k: v[0] for k, v in form.items() if len(v) == 1}
+        expected = request.cookies.get(login_cookie)
+        if not expected or not secrets.compare_digest(field.get("token", "").encode(), expected.encode()):
+            sessions.record("login", "refused", peer=peer(request), detail="the form's token is missing or wrong")
+            return login_form("the login form expired or came from elsewhere: log in again", 400)
+        try:
+            if field.get("anonymous") == "1":
+                token, _ = sessions.anonymous(peer(request))
+            else:
+                token, _ = sessions.login(field.get("user", ""), field.get("password", ""), peer(request))
+        except LoginRefused as refusal:
+            return login_form(refusal.reason, 429 if refusal.locked_s else 401)
+        response = RedirectResponse("/", 303)
+        cookie(response, session_cookie, token)
+        response.delete_cookie(login_cookie, path="/", httponly=True, samesite="strict", secure=https)
+        return response
+
+    async def logout(request):
+        token = request.cookies.get(session_cookie)
+        login = sessions.session(token)
+        form = urllib.parse.parse_qs((await request.body())[:MAX_FORM_BYTES].decode("utf-8", "replace"))
+        if login is not None and login.checks((form.get("csrf") or [""])[0]):
+            sessions.logout(token)
+        response = RedirectResponse("/login", 303)
+        response.delete_cookie(session_cookie, path="/", httponly=True, samesite="strict", secure=https)
+        return response
+
+    async def websocket(ws):
+        origin = ws.headers.get("origin")
+        host = ws.headers.get("host")
+        if origin is not None and urllib.parse.urlsplit(origin).netloc != host:
+            sessions.record("websocket", "refused", peer=f"{ws.client.host}:{ws.client.port}" if ws.client else None,
+                            detail=f"from another origin ({origin[:80]})")
+            await ws.close(code=CLOSE_POLICY)
+            return
+        token = ws.cookies.get(session_cookie)
+        login = sessions.session(token)
+        await ws.accept()
+        if login is None or token is None:
+            await ws.close(code=CLOSE_LOGIN, reason="log in first")
+            return
+        if hub.clients >= MAX_CLIENTS:
+            await ws.close(code=CLOSE_BUSY, reason=f"{MAX_CLIENTS} pages are connected already: try later")
+            return
+        await hub.serve(ws, token, login, f"{ws.client.host}:{ws.client.port}" if ws.client else None)
+
+    static = StaticFiles(directory=str(resources.files("moldosc.serve.web").joinpath("static")))
+    app = Starlette(routes=[
+        Route("/", index), Route("/login", login, methods=["GET", "POST"]), Route("/logout", logout, methods=["POST"]),
+        WebSocketRoute("/ws", websocket), Mount("/static", static),
+        # Browsers ask for an icon unprompted: answered, so that a 404 in the log means something.
+        Route("/favicon.ico", lambda request: Response(status_code=204)),
+    ])
+
+    async def secured(scope, receive, send):
+        async def with_headers(message):
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", []))
+                headers += [(k.encode(), v.encode()) for k, v in SECURITY_HEADERS.items()]
+                if https:
+                    headers.append((b"strict-transport-security", b"max-age=31536000"))
+                message = message | {"headers": headers}
+            await send(message)
+        await app(scope, receive, with_headers)
+
+    return secured
