@@ -42,6 +42,20 @@ def browser_type_launch_args(browser_type_launch_args):
     return {**browser_type_launch_args, "executable_path": CHROMIUM, "args": ["--no-sandbox"]}
 
 
+@pytest.fixture(scope="module")
+def browser(browser_type_launch_args):
+    """Chromium for this module only: Playwright's sync API runs an event loop on this thread while it is
+    started, and pytest-playwright's session-wide browser would leave it running under every later test
+    (asyncio.run, as the OPC UA tests use, refuses to start inside it). Its launch options are the plugin's
+    (``--headed``, ``--slowmo``)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(**browser_type_launch_args)
+        yield chromium
+        chromium.close()
+
+
 def _shot(page, name: str) -> bytes:
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     return page.screenshot(path=str(ARTIFACTS / f"{name}.png"))
@@ -240,11 +254,11 @@ def test_the_mold_trace_on_the_page_is_the_recorded_signal(browser, testbed):
     with h5py.File(tmp / "session.h5", "r") as f:
         t, mold = f["signals/time"][:], f["signals/mold"][:]
     ext = column_extremes(t, mold, frame["start"], frame["end"], frame["columns"])
-    low = np.array([np.nan if v is None else v for v in frame["traces"]["mold"]["low"]])
-    high = np.array([np.nan if v is None else v for v in frame["traces"]["mold"]["high"]])
+    low = np.array([np.nan if v is None else v for v in frame["traces"]["mold"]["low"]]) * frame["unit"]
+    high = np.array([np.nan if v is None else v for v in frame["traces"]["mold"]["high"]]) * frame["unit"]
     both = np.isfinite(ext.low) & np.isfinite(low)
     assert both.sum() > 0.9 * frame["columns"]
-    # Sent rounded to 1 nm: equal to that, column by column.
+    # Sent in whole nanometres: equal to that, column by column.
     np.testing.assert_allclose(low[both], ext.low[both], atol=5e-10, rtol=0)
     np.testing.assert_allclose(high[both], ext.high[both], atol=5e-10, rtol=0)
     assert np.nanmax(high) - np.nanmin(low) > 1e-3  # the mold's stroke, not a flat line

@@ -53,9 +53,9 @@ def test_a_window_keeps_every_peak_of_its_columns():
     edges = start + np.arange(view.columns + 1) * view.window_s / view.columns
     for k in range(view.columns):
         inside = (s["time"] >= edges[k]) & (s["time"] < edges[k + 1])
-        assert frame["traces"]["mold"]["high"][k] == pytest.approx(s["mold"][inside].max(), abs=1e-9)
-        assert frame["traces"]["mold"]["low"][k] == pytest.approx(s["mold"][inside].min(), abs=1e-9)
-    assert max(frame["traces"]["mold"]["high"]) == pytest.approx(0.05)
+        assert frame["traces"]["mold"]["high"][k] * frame["unit"] == pytest.approx(s["mold"][inside].max(), abs=1e-9)
+        assert frame["traces"]["mold"]["low"][k] * frame["unit"] == pytest.approx(s["mold"][inside].min(), abs=1e-9)
+    assert max(frame["traces"]["mold"]["high"]) * frame["unit"] == pytest.approx(0.05)
     json.dumps(frame, allow_nan=False)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from moldosc.cli.common import (
@@ -76,6 +77,18 @@ def cmd_bench(args) -> None:
         with terminal_progress("bench --analyses", quiet=args.json) as progress:
             rows = run_analyses(quick=args.quick, progress=progress)
         print_json([r.to_dict() for r in rows]) if args.json else print(analysis_table(rows))
+        return
+    if args.web is not None:
+        from moldosc.benchmarks.web import run_web_bench, web_table
+
+        _refuse_others(args, "--web", ("--quick", "--repeat", "--fmu", "--soak"),
+                       "the web table is one served session of that length with a browser; those options set the "
+                       "other tables")
+        samples, baseline = run_web_bench(args.web, interval_s=min(60.0, args.web / 2))
+        if args.json:
+            print_json({"baseline": baseline, "samples": [dataclasses.asdict(s) for s in samples]})
+        else:
+            print(web_table(samples, baseline))
         return
     if args.soak is not None:
         from moldosc.benchmarks.soak import run_soak, soak_table
@@ -165,6 +178,10 @@ def register(sub) -> None:
     p.add_argument("--soak", type=_soak_seconds, metavar="SECONDS",
                    help=f"instead: serve the testbed at 1 kHz under a UDP P controller for SECONDS ({MIN_SOAK_S:g} … "
                         f"{MAX_SOAK_S:g}) and count its silences per watchdog time")
+    p.add_argument("--web", type=_soak_seconds, metavar="SECONDS",
+                   help="instead: serve the testbed with its web view, open it in headless Chromium (10 s window) "
+                        "for SECONDS and print the page's frame rate, frame timing and memory, and the loop's "
+                        "lateness")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -74,22 +74,29 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
                 .replace("{{user}}", html.escape(login.user or "anonymous")))
         return page(text)
 
-    async def login(request):
-        if request.method == "GET":
-            return login_form()
+    async def form_of(request) -> dict[str, str] | Response:
+        """The fields of a posted form (each given once), or the response refusing it: a body of at most
+        MAX_FORM_BYTES, its length declared, read no further than that."""
         length = request.headers.get("content-length")
         if length is None or not length.isdigit() or int(length) > MAX_FORM_BYTES:
-            return PlainTextResponse(f"a login form of at most {MAX_FORM_BYTES} bytes, with its length", 413)
+            return PlainTextResponse(f"a form of at most {MAX_FORM_BYTES} bytes, with its length", 413)
         body = b""
         async for chunk in request.stream():
             body += chunk
             if len(body) > MAX_FORM_BYTES:
-                return PlainTextResponse(f"a login form of at most {MAX_FORM_BYTES} bytes", 413)
+                return PlainTextResponse(f"a form of at most {MAX_FORM_BYTES} bytes", 413)
         try:
             form = urllib.parse.parse_qs(body.decode("utf-8"), keep_blank_values=True, max_num_fields=8)
         except (UnicodeDecodeError, ValueError):
             return login_form("the form could not be read: try again", 400)
-        field = {k: v[0] for k, v in form.items() if len(v) == 1}
+        return {k: v[0] for k, v in form.items() if len(v) == 1}
+
+    async def login(request):
+        if request.method == "GET":
+            return login_form()
+        field = await form_of(request)
+        if isinstance(field, Response):
+            return field
         expected = request.cookies.get(login_cookie)
         if not expected or not secrets.compare_digest(field.get("token", "").encode(), expected.encode()):
             sessions.record("login", "refused", peer=peer(request), detail="the form's token is missing or wrong")
@@ -109,8 +116,10 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
     async def logout(request):
         token = request.cookies.get(session_cookie)
         login = sessions.session(token)
-        form = urllib.parse.parse_qs((await request.body())[:MAX_FORM_BYTES].decode("utf-8", "replace"))
-        if login is not None and login.checks((form.get("csrf") or [""])[0]):
+        field = await form_of(request)
+        if isinstance(field, Response):
+            return field
+        if login is not None and login.checks(field.get("csrf")):
             sessions.logout(token)
         response = RedirectResponse("/login", 303)
         response.delete_cookie(session_cookie, path="/", httponly=True, samesite="strict", secure=https)
@@ -119,7 +128,7 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
     async def websocket(ws):
         origin = ws.headers.get("origin")
         host = ws.headers.get("host")
-        if origin is not None and urllib.parse.urlsplit(origin).netloc != host:
+        if origin is not None and urllib.parse.urlsplit(origin).netloc.lower() != (host or "").lower():
             sessions.record("websocket", "refused", peer=f"{ws.client.host}:{ws.client.port}" if ws.client else None,
                             detail=f"from another origin ({origin[:80]})")
             await ws.close(code=CLOSE_POLICY)

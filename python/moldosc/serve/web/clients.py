@@ -294,6 +294,9 @@ class _Page:
                                      detail=f"{shown}: CSRF token missing or wrong")
             raise ConfigError("the request's CSRF token is missing or wrong: reload the page", key="csrf")
         controls = self.hub.source.controls
+        if name == "u":
+            raise ConfigError("u: the valve command is the external controller's (over UDP or OPC UA), not the web "
+                              "view's", key="input")
         try:
             if kind == "action":
                 if not isinstance(name, str):

@@ -29,7 +29,11 @@ ORDERS = tuple(range(1, 11))
 MIN_WINDOW_S, MAX_WINDOW_S = 0.05, 60.0
 #: Fewest pixel columns a page may ask for (a plot narrower than this shows nothing readable).
 MIN_COLUMNS = 16
-#: Decimals sent (SI): 1 nm, 1 nm/s, 1 ns; finer than any sensor of the plant, and a third of the bytes.
+#: The traces are sent as whole multiples of this [m, m/s]: 1 nm, finer than any sensor of the plant. Whole
+#: numbers are half the bytes of full floats, and a browser parses them faster (a 10 s window of 1 kHz data
+#: dropped paints when sent as floats).
+TRACE_UNIT = 1e-9
+#: Decimals of the negative strip's times [s].
 DECIMALS = 9
 
 #: The channels a view uses (of ``_core.Realtime.recorded_channels()``).
@@ -118,10 +122,13 @@ class Plot:
     filters_follow: bool
 
 
-def _rounded(values: np.ndarray) -> list:
-    """JSON-ready: rounded to :data:`DECIMALS`, NaN as None (uPlot draws a gap)."""
-    rounded = np.round(values, DECIMALS)
-    return [None if v != v else v for v in rounded.tolist()]
+def _whole(values: np.ndarray) -> list:
+    """JSON-ready: in :data:`TRACE_UNIT` as whole numbers, NaN as None (uPlot draws a gap)."""
+    finite = np.isfinite(values)
+    whole = np.rint(np.where(finite, values, 0.0) / TRACE_UNIT).astype(np.int64).tolist()
+    if finite.all():
+        return whole
+    return [v if ok else None for v, ok in zip(whole, finite.tolist())]
 
 
 def _strips(t: np.ndarray, v: np.ndarray, casting_speed: float) -> list[list[float]]:
@@ -143,7 +150,8 @@ def _strips(t: np.ndarray, v: np.ndarray, casting_speed: float) -> list[list[flo
 
 def traces_of(signals: dict[str, np.ndarray], end: float, view: ViewRequest, plot: Plot) -> dict:
     """The window ``[end − window_s, end)`` of ``signals`` for a page ``view.columns`` wide: per trace the least
-    and largest sample in each column (so every peak survives), and the negative strip's intervals."""
+    and largest sample in each column (so every peak survives; in ``unit``, whole numbers), and the negative
+    strip's intervals [s]."""
     start = end - view.window_s
     t = signals["time"]
     lo, hi = np.searchsorted(t, [start, end])
@@ -155,8 +163,8 @@ def traces_of(signals: dict[str, np.ndarray], end: float, view: ViewRequest, plo
         names.append(("intended", plot.lever * window["reference"]))
     for name, values in names:
         ext = column_extremes(t, values, start, end, view.columns)
-        traces[name] = {"low": _rounded(ext.low), "high": _rounded(ext.high)}
-    return {"start": start, "end": end, "columns": view.columns, "traces": traces,
+        traces[name] = {"low": _whole(ext.low), "high": _whole(ext.high)}
+    return {"start": start, "end": end, "columns": view.columns, "unit": TRACE_UNIT, "traces": traces,
             "strips": _strips(t, window["mold_velocity"], plot.casting_speed) if t.size > 1 else []}
 
 

@@ -29,7 +29,7 @@ from moldosc.serve.web.app import build_app
 from moldosc.serve.web.auth import WebSessions
 from moldosc.serve.web.clients import MAX_MESSAGE_BYTES, ViewHub
 
-__all__ = ["AUDIT_LOG", "WEB_CERT", "WEB_KEY", "WebOptions", "WebServer", "check_web_cert_dir"]
+__all__ = ["AUDIT_LOG", "WEB_CERT", "WEB_KEY", "WebOptions", "WebServer", "check_web_cert_dir", "check_web_options"]
 
 log = logging.getLogger("moldosc.web")
 
@@ -87,6 +87,16 @@ def check_web_cert_dir(cert_dir: Path, https: bool) -> None:
             raise refuse(f"{WEB_CERT} and {WEB_KEY} do not belong together (the certificate is of another key)")
 
 
+def check_web_options(options: WebOptions):
+    """The endpoint (:func:`~moldosc.serve.endpoints.parse_web`) and that someone may log in; the parsed
+    endpoint, or ConfigError, before anything is read or built."""
+    endpoint = parse_web(options.endpoint, allow_remote=options.allow_remote, any_port=options.any_port)
+    if not options.users and not options.allow_anonymous:
+        raise ConfigError("no web view users: give a users file (`moldosc opcua adduser FILE NAME`; the web view "
+                          f"and OPC UA share them) or set {USERS_ENV}; there is no built-in default")
+    return endpoint
+
+
 def _self_signed(cert_dir: Path, host: str) -> None:
     """A new RSA-3072 key and a self-signed certificate for ``host`` and localhost, the key born 0600."""
     from cryptography import x509
@@ -130,10 +140,7 @@ class WebServer:
     """A web view of ``source`` (:class:`~moldosc.serve.web.sources.LiveSource` or ``Recording``)."""
 
     def __init__(self, source, options: WebOptions):
-        self.endpoint = parse_web(options.endpoint, allow_remote=options.allow_remote, any_port=options.any_port)
-        if not options.users and not options.allow_anonymous:
-            raise ConfigError("no web view users: give a users file (`moldosc opcua adduser FILE NAME`; the web view "
-                              f"and OPC UA share them) or set {USERS_ENV}; there is no built-in default")
+        self.endpoint = check_web_options(options)
         # Beyond loopback only over HTTPS; allow_remote is what opens the door, whatever the address given.
         self.https = options.allow_remote
         self.options = options

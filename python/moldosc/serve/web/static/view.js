@@ -197,16 +197,25 @@
     }
   }
 
+  // The status is redrawn a few times a second, its cells changed in place (a page laid out anew at every
+  // frame would spend the paint budget on layout).
+  let statusAt = 0;
   function drawStatus(s) {
+    const now = performance.now();
+    if (now - statusAt < 250) return;
+    statusAt = now;
     showInputs(s.inputs);
-    const dl = $("status");
-    dl.replaceChildren();
-    for (const [name, value, bad] of statusRows(s)) {
-      const dt = document.createElement("dt"), dd = document.createElement("dd");
-      dt.textContent = name; dd.textContent = value == null ? "–" : String(value);
-      if (bad) dd.className = "bad";
-      dl.append(dt, dd);
+    const dl = $("status"), rows = statusRows(s);
+    if (dl.children.length !== 2 * rows.length) {
+      dl.replaceChildren(...rows.flatMap(() => [document.createElement("dt"), document.createElement("dd")]));
     }
+    rows.forEach(([name, value, bad], i) => {
+      const dt = dl.children[2 * i], dd = dl.children[2 * i + 1], text = value == null ? "–" : String(value);
+      if (dt.textContent !== name) dt.textContent = name;
+      if (dd.textContent !== text) dd.textContent = text;
+      const cls = bad ? "bad" : "";
+      if (dd.className !== cls) dd.className = cls;
+    });
     if (s.replay && document.activeElement !== $("slider")) {
       $("slider").value = s.replay.head_s;
       $("head").textContent = `${fmt(s.replay.head_s, 2)} s`;
@@ -237,11 +246,12 @@
     const started = performance.now();
     stats.lastFrame = frame;
     const traces = frame.traces;
-    const [x, piston] = interleave(frame, traces.piston, 1e3);
-    const data = [x, piston, interleave(frame, traces.mold, 1e3)[1], interleave(frame, traces.reference, 1e3)[1]];
-    if (hello.intended) data.push(interleave(frame, traces.intended, 1e3)[1]);
+    const mm = frame.unit * 1e3;  // the traces come as whole multiples of frame.unit (m, m/s)
+    const [x, piston] = interleave(frame, traces.piston, mm);
+    const data = [x, piston, interleave(frame, traces.mold, mm)[1], interleave(frame, traces.reference, mm)[1]];
+    if (hello.intended) data.push(interleave(frame, traces.intended, mm)[1]);
     charts.positions.setData(data);
-    const [xv, v] = interleave(frame, traces.mold_velocity, 1e3);
+    const [xv, v] = interleave(frame, traces.mold_velocity, mm);
     charts.velocity.setData([xv, v, xv.map(() => -hello.casting_speed * 1e3)]);
     if (frame.status) drawStatus(frame.status);
     keep(stats.renderMs, performance.now() - started, 2000);
