@@ -59,8 +59,10 @@ _READ = """() => {
 }"""
 
 
-def run_web_bench(seconds: float, interval_s: float = 60.0, progress=None) -> tuple[list[WebSample], dict]:
-    """Serve, open the page, measure every ``interval_s`` for ``seconds``; the samples and the baseline."""
+def run_web_bench(seconds: float, interval_s: float = 60.0, realtime: bool = False,
+                  progress=None) -> tuple[list[WebSample], dict]:
+    """Serve (with ``realtime``: the loop under SCHED_FIFO, as ``serve --realtime``), open the page, measure
+    every ``interval_s`` for ``seconds``; the samples and the baseline."""
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
@@ -68,6 +70,7 @@ def run_web_bench(seconds: float, interval_s: float = 60.0, progress=None) -> tu
     chromium = os.environ.get("MOLDOSC_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         raise ConfigError("bench --web needs Chromium: apt-get install chromium, or set MOLDOSC_CHROMIUM")
+    from moldosc.serve.server import REALTIME_PRIORITY
     from moldosc.serve.testbed import open_testbed
     from moldosc.serve.users import Account
     from moldosc.serve.web.server import WebOptions
@@ -75,13 +78,14 @@ def run_web_bench(seconds: float, interval_s: float = 60.0, progress=None) -> tu
     with tempfile.TemporaryDirectory() as tmp:
         web = WebOptions(endpoint="127.0.0.1:0", users={"op": Account("operator", PASSWORD, hashed=False)},
                          cert_dir=Path(tmp) / "certs", any_port=True)
-        bed = open_testbed(load_preset("nucor-testbed"), "imc", 1000.0, web=web)
+        bed = open_testbed(load_preset("nucor-testbed"), "imc", 1000.0, web=web,
+                           realtime_priority=REALTIME_PRIORITY if realtime else None)
         try:
             time.sleep(2.0)
             quiet = min(30.0, interval_s)
             before = bed.session.status()
             time.sleep(quiet)
-            baseline = _difference(before, bed.session.status())
+            baseline = _difference(before, bed.session.status()) | {"scheduling": before["scheduling"]}
             before = bed.session.status()
             assert bed.web is not None
             url = bed.web.url
@@ -173,7 +177,8 @@ def _measure(page, bed, seconds: float, interval_s: float, progress) -> list[Web
 
 def web_table(samples: list[WebSample], baseline: dict) -> str:
     plain = baseline["plain_client"]
-    lines = [f"no page: {baseline['steps']} steps, {baseline['late_steps']} late "
+    lines = [f"the loop: {baseline['scheduling']}",
+             f"no page: {baseline['steps']} steps, {baseline['late_steps']} late "
              f"({100 * baseline['late_steps'] / max(baseline['steps'], 1):.2f} %)",
              f"a plain WebSocket client (no drawing): {plain['frames_per_s']:.1f} frames/s of "
              f"{plain['kb_per_frame']:.0f} kB; {plain['steps']} steps, {plain['late_steps']} late "

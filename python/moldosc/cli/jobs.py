@@ -78,13 +78,16 @@ def cmd_bench(args) -> None:
             rows = run_analyses(quick=args.quick, progress=progress)
         print_json([r.to_dict() for r in rows]) if args.json else print(analysis_table(rows))
         return
+    if args.realtime and args.web is None:
+        raise ConfigError("--realtime applies to --web (the served session's loop): give --web SECONDS, or leave "
+                          "it out")
     if args.web is not None:
         from moldosc.benchmarks.web import run_web_bench, web_table
 
         _refuse_others(args, "--web", ("--quick", "--repeat", "--fmu", "--soak"),
                        "the web table is one served session of that length with a browser; those options set the "
                        "other tables")
-        samples, baseline = run_web_bench(args.web, interval_s=min(60.0, args.web / 2))
+        samples, baseline = run_web_bench(args.web, interval_s=min(60.0, args.web / 2), realtime=args.realtime)
         if args.json:
             print_json({"baseline": baseline, "samples": [dataclasses.asdict(s) for s in samples]})
         else:
@@ -182,6 +185,8 @@ def register(sub) -> None:
                    help="instead: serve the testbed with its web view, open it in headless Chromium (10 s window) "
                         "for SECONDS and print the page's frame rate, frame timing and memory, and the loop's "
                         "lateness")
+    p.add_argument("--realtime", action="store_true",
+                   help="with --web: the loop under SCHED_FIFO, as `serve --realtime` (needs CAP_SYS_NICE)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -24,7 +24,7 @@ from moldosc.cli.common import (
 from moldosc.config import load_plant
 from moldosc.errors import ConfigError
 from moldosc.prepare import check_matched_overrides
-from moldosc.serve.server import DEFAULT_WATCHDOG_S
+from moldosc.serve.server import DEFAULT_WATCHDOG_S, REALTIME_PRIORITY
 from moldosc.serve.users import ROLES
 from moldosc.tables import CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
@@ -105,9 +105,6 @@ def cmd_opcua_certs(args) -> None:
               f"{s.uri or '-'}")
 
 
-#: The SCHED_FIFO priority of --realtime: that of the kernel's threaded interrupt handlers (50), which a higher
-#: one could starve (the network's among them), and the one `chrt -f 50` was measured at.
-REALTIME_PRIORITY = 50
 
 
 def _refuse_ignored(args) -> None:

@@ -26,11 +26,16 @@ from moldosc.prepare import prepare
 from moldosc.serve.endpoints import check_bindable, check_endpoints
 from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER
 
+#: The SCHED_FIFO priority of --realtime: that of the kernel's threaded interrupt handlers (50), which a higher
+#: one could starve (the network's among them), and the one `chrt -f 50` was measured at.
+REALTIME_PRIORITY = 50
+
 #: Seconds of samples the loop's live tap holds for a web view between two drains (it drains every 20 ms; a
 #: view stalled longer loses the oldest, counted, and the loop never waits).
 LIVE_TAP_S = 2.0
 
-__all__ = ["COMMAND_FORMAT", "MEASUREMENT_FORMAT", "RECORD_CHANNELS", "RECORD_LIMIT", "RealtimeSession", "check_timing",
+__all__ = ["COMMAND_FORMAT", "LIVE_TAP_S", "MEASUREMENT_FORMAT", "REALTIME_PRIORITY", "RECORD_CHANNELS",
+           "RECORD_LIMIT", "RealtimeSession", "check_timing",
            "start_session"]
 
 COMMAND_FORMAT = struct.Struct("<4sBBHIId")

@@ -74,8 +74,8 @@
     const axes = (ylabel) => [{ stroke: "#8c99a6", grid: { stroke: "#26313c" } },
                               { stroke: "#8c99a6", grid: { stroke: "#26313c" }, label: ylabel, size: 60 }];
     const series = [{ label: "t [s]", value: (u, v) => v == null ? "" : v.toFixed(3) },
-                    { label: "piston", stroke: COLORS.piston, width: 1.2 },
-                    { label: "mold", stroke: COLORS.mold, width: 1.2 },
+                    { label: "piston", stroke: COLORS.piston, width: 1 },
+                    { label: "mold", stroke: COLORS.mold, width: 1 },
                     { label: "reference", stroke: COLORS.reference, width: 1, dash: [6, 4] }];
     if (hello.intended) series.push({ label: "intended mold (H(0)·r)", stroke: COLORS.intended, width: 1, dash: [2, 3] });
     charts.positions = new uPlot({ ...size($("positions"), 260), series, axes: axes("mm"),
@@ -83,7 +83,7 @@
       series.map(() => []), $("positions"));
     charts.velocity = new uPlot({ ...size($("velocity"), 220),
       series: [{ label: "t [s]", value: (u, v) => v == null ? "" : v.toFixed(3) },
-               { label: "mold velocity", stroke: COLORS.velocity, width: 1.2 },
+               { label: "mold velocity", stroke: COLORS.velocity, width: 1 },
                { label: "−v_c (casting speed)", stroke: COLORS.casting, width: 1, dash: [6, 4] }],
       axes: axes("mm/s"), scales: { x: { time: false } }, hooks: { drawClear: [stripHook] },
       cursor: { drag: { x: false, y: false } } }, [[], [], []], $("velocity"));
