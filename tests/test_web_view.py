@@ -59,6 +59,21 @@ def test_a_window_keeps_every_peak_of_its_columns():
     json.dumps(frame, allow_nan=False)
 
 
+def test_the_intended_mold_motion_is_the_reference_through_the_lever_about_the_molds_mean():
+    import dataclasses
+
+    s = _signals()
+    s["mold"] = s["mold"] - 3e-3  # the static sag
+    frame = traces_of(s, 3.0, ViewRequest(window_s=2.0, columns=50), dataclasses.replace(PLOT, intended=True))
+    inside = (s["time"] >= 1.0) & (s["time"] < 3.0)
+    expected = -1.3 * (s["reference"][inside] - s["reference"][inside].mean()) + s["mold"][inside].mean()
+    high = np.array(frame["traces"]["intended"]["high"]) * frame["unit"]
+    assert high.max() == pytest.approx(expected.max(), abs=2e-9)
+    low = np.array(frame["traces"]["intended"]["low"]) * frame["unit"]
+    assert np.mean((high + low) / 2) == pytest.approx(-3e-3, abs=1e-4)
+    assert "intended" not in traces_of(s, 3.0, ViewRequest(window_s=2.0, columns=50), PLOT)["traces"]
+
+
 def test_the_negative_strip_is_where_the_mold_moves_down_faster_than_the_strand():
     s = _signals()
     frame = traces_of(s, 4.0, ViewRequest(window_s=3.0, columns=300), PLOT)

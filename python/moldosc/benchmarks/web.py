@@ -192,5 +192,5 @@ def web_table(samples: list[WebSample], baseline: dict) -> str:
                      f"{s.paints:7d} {s.render_median_ms:8.2f} / {s.render_p99_ms:6.2f} {s.long_tasks:11d} "
                      f"{heap:>13s} {s.late_steps:6d} ({100 * s.late_steps / max(s.steps, 1):.1f} %)")
     lines.append(f"window {WINDOW_S:g} s of 1 kHz data (10 000 samples a trace), 1400 px wide; paints counted from "
-                 "the last 2000 of each interval; long tasks cumulative")
+                 "the last 4000 of each interval (66 s at 60 Hz); long tasks cumulative")
     return "\n".join(lines)

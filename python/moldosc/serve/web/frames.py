@@ -112,7 +112,8 @@ class Plot:
 
     #: ``v_c`` [m/s]: below ``−v_c`` the mold moves down faster than the strand (negative strip).
     casting_speed: float
-    #: ``H(0)``: the intended mold motion is ``H(0) · r`` (drawn when the waveform is not a sinusoid).
+    #: ``H(0)``: the intended mold motion is ``H(0) · r`` about the mold's mean (drawn when the waveform is not a
+    #: sinusoid).
     lever: float
     #: Whether the intended mold motion is drawn (a non-sinusoidal reference).
     intended: bool
@@ -159,8 +160,10 @@ def traces_of(signals: dict[str, np.ndarray], end: float, view: ViewRequest, plo
     traces = {}
     names = [("piston", window["piston"]), ("mold", window["mold"]), ("reference", window["reference"]),
              ("mold_velocity", window["mold_velocity"])]
-    if plot.intended:
-        names.append(("intended", plot.lever * window["reference"]))
+    if plot.intended and t.size:
+        # About the mold's mean, as the waveform error compares them (the static sag is not the waveform's).
+        ref, mold = window["reference"], window["mold"]
+        names.append(("intended", plot.lever * (ref - np.nanmean(ref)) + np.nanmean(mold)))
     for name, values in names:
         ext = column_extremes(t, values, start, end, view.columns)
         traces[name] = {"low": _whole(ext.low), "high": _whole(ext.high)}

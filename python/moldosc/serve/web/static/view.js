@@ -77,7 +77,7 @@
                     { label: "piston", stroke: COLORS.piston, width: 1 },
                     { label: "mold", stroke: COLORS.mold, width: 1 },
                     { label: "reference", stroke: COLORS.reference, width: 1, dash: [6, 4] }];
-    if (hello.intended) series.push({ label: "intended mold (H(0)·r)", stroke: COLORS.intended, width: 1, dash: [2, 3] });
+    if (hello.intended) series.push({ label: "intended mold (H(0)·r about its mean)", stroke: COLORS.intended, width: 1, dash: [2, 3] });
     charts.positions = new uPlot({ ...size($("positions"), 260), series, axes: axes("mm"),
       scales: { x: { time: false } }, cursor: { drag: { x: false, y: false } } },
       series.map(() => []), $("positions"));
@@ -258,7 +258,7 @@
   }
 
   function paint(now) {
-    keep(stats.paints, now, 2000);
+    keep(stats.paints, now, 4000);
     if (pending) {
       if (analysisPending !== undefined) { drawAnalysis(analysisPending); analysisPending = undefined; }
       draw(pending);
