@@ -148,16 +148,14 @@ def cmd_view(args) -> int:
     """Replay a recording in the web view until Ctrl-C (or --duration)."""
     import time as _time
 
-    from moldosc.serve.opcua import check_cert_dir
     from moldosc.serve.users import load_users
     from moldosc.serve.web.server import WebServer, check_web_cert_dir, check_web_options
     from moldosc.serve.web.sources import Recording
 
     cert_dir = Path(args.cert_dir or ".moldosc-opcua")
-    check_cert_dir(cert_dir)
+    check_web_cert_dir(cert_dir, https=args.allow_remote)
     options = _web_options(args, load_users(args.users), cert_dir)
     check_web_options(options)
-    check_web_cert_dir(cert_dir, https=args.allow_remote)
     recording = Recording.read(args.recording)
     server = WebServer(recording, options)
     if args.allow_anonymous:

@@ -51,19 +51,16 @@ class WebOptions:
 
 
 def check_web_cert_dir(cert_dir: Path, https: bool) -> None:
-    """Refuse a folder others may write, and, over HTTPS, a key pair of one file or a key others may read."""
+    """Refuse the folder as the OPC UA server does (:func:`~moldosc.serve.opcua.check_cert_dir`: others may
+    write it, its OPC UA key pair is broken), and, over HTTPS, a web key pair of one file, a key others may
+    read, or a pair that does not belong together."""
+    from moldosc.serve.opcua import check_cert_dir
+
     def refuse(what: str) -> ConfigError:
         return ConfigError(f"cert_dir = {str(cert_dir)!r}: {what}", key="cert_dir")
 
-    if not cert_dir.exists():
-        return
-    if not cert_dir.is_dir():
-        raise refuse("not a directory")
-    mode = stat.S_IMODE(cert_dir.stat().st_mode)
-    if mode & 0o022:
-        raise refuse(f"others can write it (mode {mode:o}): they could replace the web view's certificate or "
-                     "its audit log; chmod 700 it")
-    if not https:
+    check_cert_dir(cert_dir)
+    if not https or not cert_dir.exists():
         return
     key, cert = cert_dir / WEB_KEY, cert_dir / WEB_CERT
     if key.exists() != cert.exists():
