@@ -144,6 +144,11 @@ def test_an_operators_frequency_reaches_the_plant_and_a_bad_value_shows_its_reas
     reason = page.text_content("#control-message")
     assert "reference_frequency = 99: allowed" in reason and "Hz" in reason
     _shot(page, "bad-value")
+    amplitude = page.locator("#inputs input[name=amplitude]")
+    amplitude.fill("")  # an empty field is no number: refused, never read as 0
+    page.click("#inputs button[data-input=amplitude]")
+    _wait(page, "document.getElementById('control-message').textContent.includes('finite number')")
+    assert bed.controls.values()["amplitude"] == pytest.approx(3e-3)
     field.fill("4.8")
     page.click("#inputs button[data-input=frequency]")
     _wait(page, "document.getElementById('control-message').textContent === 'applied'")
@@ -257,7 +262,9 @@ def test_the_mold_trace_on_the_page_is_the_recorded_signal(browser, testbed):
     low = np.array([np.nan if v is None else v for v in frame["traces"]["mold"]["low"]]) * frame["unit"]
     high = np.array([np.nan if v is None else v for v in frame["traces"]["mold"]["high"]]) * frame["unit"]
     both = np.isfinite(ext.low) & np.isfinite(low)
-    assert both.sum() > 0.9 * frame["columns"]
+    # The same columns hold samples (a window that begins before the session's first step has empty ones).
+    np.testing.assert_array_equal(np.isfinite(low), np.isfinite(ext.low))
+    assert both.sum() > 0.3 * frame["columns"]
     # Sent in whole nanometres: equal to that, column by column.
     np.testing.assert_allclose(low[both], ext.low[both], atol=5e-10, rtol=0)
     np.testing.assert_allclose(high[both], ext.high[both], atol=5e-10, rtol=0)

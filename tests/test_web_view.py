@@ -2,6 +2,7 @@
 log in (sessions, lockout, CSRF), and its HTTP and WebSocket doors tried by a plain client (websockets,
 urllib) as a careless or hostile one would. The page itself is tried in Chromium (test_web_browser.py)."""
 
+import contextlib
 import http.client
 import json
 import math
@@ -371,3 +372,126 @@ def test_no_users_no_web_view():
         WebServer(None, WebOptions(endpoint="127.0.0.1:0", any_port=True))
     with pytest.raises(ConfigError, match="allow_remote"):
         WebServer(None, WebOptions(endpoint="0.0.0.0:0", users=USERS, any_port=True))
+
+
+# -- what a hostile client tried (the independent tester's findings) --------------------------------
+
+def test_a_request_naming_another_host_is_refused_dns_rebinding(served):
+    testbed, _ = served
+    url = testbed.web.url
+    response, _ = _http(url, path="/login", headers={"host": "evil.example:80"})
+    assert response.status == 421
+    assert _http(url, path="/login", headers={"host": "localhost:1"})[0].status == 200
+    with pytest.raises((websockets.exceptions.InvalidStatus, websockets.exceptions.InvalidMessage,
+                        websockets.exceptions.ConnectionClosed)):
+        with connect(url.replace("http", "ws") + "ws", additional_headers={"Host": "evil.example"},
+                     origin="http://evil.example", open_timeout=5) as ws:
+            ws.recv(timeout=5)
+
+
+def test_malformed_messages_get_a_reason_or_a_close_code_never_a_crash(served):
+    testbed, tmp = served
+    url = testbed.web.url
+    cookie = _session_cookie(url)
+    with _ws(url, cookie) as ws:
+        _until(ws, "hello")
+        ws.send("[" * 2000 + "]" * 2000)  # nested deeper than the parser goes, within 4 kB
+        assert "JSON object" in _until(ws, "result")["reason"]
+        ws.send(json.dumps({"type": "view", "window_s": 10 ** 400, "columns": 600}))
+        assert "window_s" in _until(ws, "result", "view")["reason"]
+        ws.send('{"type": "control", "name": "frequency", "value": "\\ud800", "csrf": "bad"}')
+        assert "CSRF" in _until(ws, "result", "control")["reason"]
+        ws.send(b"\x00binary")
+        with pytest.raises(websockets.exceptions.ConnectionClosed) as closed:
+            while True:
+                ws.recv(timeout=5)
+    assert closed.value.rcvd.code == 1003
+    audit = (tmp / "certs" / "audit.jsonl").read_text(encoding="utf-8")
+    assert "\\\\ud800" in audit or "\\ud800" in audit
+
+
+def test_a_viewer_cannot_take_every_page_nor_end_the_operators_session(served):
+    from moldosc.serve.web.clients import MAX_CLIENTS_PER_USER
+
+    testbed, _ = served
+    url = testbed.web.url
+    viewer = _session_cookie(url, "eve")
+    with contextlib.ExitStack() as stack:
+        for _ in range(MAX_CLIENTS_PER_USER):
+            _until(stack.enter_context(_ws(url, viewer)), "hello")
+        with _ws(url, viewer) as extra:
+            with pytest.raises(websockets.exceptions.ConnectionClosed) as closed:
+                extra.recv(timeout=5)
+        assert closed.value.rcvd.code == 1013 and "this account" in closed.value.rcvd.reason
+        with _ws(url, _session_cookie(url)) as ws:
+            assert _until(ws, "hello")["role"] == "operator"
+
+
+def test_sessions_of_one_owner_never_end_anothers():
+    from moldosc.serve.web.auth import SESSIONS_PER_USER
+
+    web = WebSessions(dict(USERS), None, allow_anonymous=True)
+    token, _ = web.login("op", PASSWORD, "10.0.0.1:1")
+    anonymous = [web.anonymous(f"10.0.0.9:{port}")[0] for port in range(300)]
+    assert web.session(token) is not None
+    assert sum(web.session(t) is not None for t in anonymous) == SESSIONS_PER_USER
+
+
+def test_another_sites_logout_form_logs_nobody_out(served):
+    testbed, _ = served
+    url = testbed.web.url
+    cookie = _session_cookie(url)
+    body = urllib.parse.urlencode({"csrf": "forged"})
+    response, _ = _http(url, "POST", "/logout", body, {"content-type": "application/x-www-form-urlencoded",
+                                                        "cookie": cookie})
+    assert response.status == 303 and response.getheader("set-cookie") is None
+    assert _http(url, headers={"cookie": cookie})[0].status == 200
+
+
+def test_idle_connections_are_closed_before_they_can_take_every_place(served, monkeypatch):
+    import socket
+
+    import moldosc.serve.web.server as web_server
+
+    monkeypatch.setattr(web_server, "HEADER_TIMEOUT_S", 0.5)
+    testbed, _ = served
+    parts = urllib.parse.urlsplit(testbed.web.url)
+    idle = []
+    for _ in range(5):
+        s = socket.create_connection((parts.hostname, parts.port), timeout=5)
+        s.sendall(b"GET /login HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # and never the end of the headers
+        idle.append(s)
+    time.sleep(1.5)
+    for s in idle:
+        assert s.recv(100) == b""  # closed by the server
+        s.close()
+
+
+def test_a_recording_with_a_reset_replays_its_last_run_and_a_foreign_summary_is_refused(tmp_path):
+    import h5py
+
+    from moldosc.cli import main
+    from moldosc.serve.web.sources import Recording
+
+    out = tmp_path / "run.h5"
+    assert main(["simulate", "nucor-testbed", "--duration", "3", "--out", str(out)]) in (0, None)
+    with h5py.File(out, "r+") as f:
+        t = f["signals/time"][:]
+        t[len(t) // 2:] -= t[len(t) // 2]  # the session reset half-way
+        f["signals/time"][...] = t
+    recording = Recording.read(out)
+    assert recording.first_sample == len(t) // 2 and recording.span[0] == 0.0
+    with h5py.File(out, "r+") as f:
+        f.attrs["summary"] = json.dumps({"casting": [1, 2]})
+    with pytest.raises(ConfigError, match="casting.negative_strip_time_s"):
+        Recording.read(out)
+
+
+def test_the_controls_reasons_read_once_and_name_no_unit_for_a_ratio(served):
+    testbed, _ = served
+    with pytest.raises(ControlRefused) as refused:
+        testbed.controls.set("zeta", 2.0)
+    assert str(refused.value) == "imc_zeta = 2: allowed 0.001 … 1"  # a ratio: no unit "1" after the range
+    with pytest.raises(ControlRefused) as refused:
+        testbed.controls.set("zeta", 1.0)  # in its range, but the design's stability check fails
+    assert str(refused.value).startswith("imc_zeta = 1: the design's stability check fails")

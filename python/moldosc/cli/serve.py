@@ -165,6 +165,9 @@ def cmd_view(args) -> int:
     try:
         print(f"replaying {args.recording} ({recording.plant.name}, {start:g} … {end:g} s) on {server.url}; Ctrl-C "
               "stops", flush=True)
+        if recording.first_sample:
+            print(f"  the session was reset or restored while recording: replaying the run after the last time, "
+                  f"from sample {recording.first_sample}", flush=True)
         if server.fingerprint:
             print(f"  web view certificate SHA-256 {server.fingerprint}", flush=True)
         stop_at = None if args.duration is None else _time.monotonic() + args.duration
@@ -194,7 +197,13 @@ def cmd_serve(args) -> int:
     check_timing(args.rate, watchdog, external, args.duration, record=args.record is not None)
     if args.record is not None:
         check_recording(args.record, args.rate, args.duration)
-    check_endpoints(args.udp, args.opcua, args.allow_remote)
+    _, opcua_endpoint = check_endpoints(args.udp, args.opcua, args.allow_remote)
+    if args.web is not None and opcua_endpoint is not None:
+        from moldosc.serve.endpoints import parse_web
+
+        if parse_web(args.web, allow_remote=args.allow_remote).port == opcua_endpoint.port:
+            raise ConfigError(f"--web {args.web} and --opcua {args.opcua}: both on port {opcua_endpoint.port}; give "
+                              "each its own port")
     udp_key = None
     if args.udp_key is not None:
         from moldosc.serve.packets import load_key

@@ -18,10 +18,22 @@ import threading
 from moldosc import _core
 from moldosc.errors import ConfigError
 
-__all__ = ["ACTIONS", "ControlRefused", "Controls", "Input"]
+__all__ = ["ACTIONS", "ControlRefused", "Controls", "Input", "finite_number"]
 
 #: The session's actions: each a call on the loop; "restore" needs a "save" before it.
 ACTIONS = ("start", "stop", "reset", "save", "restore")
+
+
+def finite_number(value: object) -> float | None:
+    """``value`` as a float if it is a finite JSON/OPC UA number (not a bool, not an integer too large for a
+    double), else None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
 
 
 class ControlRefused(ConfigError):
@@ -99,12 +111,14 @@ class Controls:
         if spec is None:
             raise ControlRefused(f"{key!r}: not an input of this session (its inputs: {', '.join(self.inputs)})",
                                  key="input")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ControlRefused(f"{spec.name} = {value!r}: must be a finite number", key=spec.name)
-        value = float(value)
+        number = finite_number(value)
+        if number is None:
+            raise ControlRefused(f"{spec.name} = {str(value)[:40]!r}: must be a finite number", key=spec.name)
+        value = number
         if not spec.low <= value <= spec.high:
-            raise ControlRefused(f"{spec.name} = {value:.10g}: allowed {spec.low:.6g} … {spec.high:.6g} "
-                                 f"{spec.unit}", key=spec.name)
+            unit = "" if spec.unit == "1" else f" {spec.unit}"
+            raise ControlRefused(f"{spec.name} = {value:.10g}: allowed {spec.low:.6g} … {spec.high:.6g}{unit}",
+                                 key=spec.name)
         realtime = self.session.realtime
         try:
             if key == "u":
@@ -124,6 +138,8 @@ class Controls:
                         self._check_shape(self._alpha, frequency)
                         realtime.set_oscillation(amplitude, frequency)
                         self._reference = (amplitude, frequency)
+        except ControlRefused:
+            raise
         except (ValueError, _core.ParameterError) as exc:
             raise ControlRefused(f"{spec.name} = {value:.10g}: {' '.join(str(exc).split())}",
                                  key=spec.name) from None

@@ -86,7 +86,8 @@ class AuditLog:
         self.path = Path(path)
         self._lock = threading.Lock()
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_CLOEXEC, 0o600)
-        self._file = os.fdopen(fd, "a", encoding="utf-8")
+        # A client's text may hold lone surrogates (JSON allows "\ud800"): kept as escapes, never an error.
+        self._file = os.fdopen(fd, "a", encoding="utf-8", errors="backslashreplace")
 
     def record(self, event: str, result: str, *, user: str | None = None, peer: str | None = None,
                detail: str | None = None) -> None:

@@ -15,7 +15,7 @@ import urllib.parse
 from importlib import resources
 
 from moldosc.serve.web.auth import LoginRefused, WebSessions
-from moldosc.serve.web.clients import CLOSE_BUSY, CLOSE_LOGIN, CLOSE_POLICY, MAX_CLIENTS, ViewHub
+from moldosc.serve.web.clients import CLOSE_BUSY, CLOSE_LOGIN, CLOSE_POLICY, ViewHub
 
 __all__ = ["SECURITY_HEADERS", "build_app"]
 
@@ -37,8 +37,22 @@ def _template(name: str) -> str:
     return resources.files("moldosc.serve.web").joinpath("templates", name).read_text(encoding="utf-8")
 
 
-def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
-    """The ASGI application of one web view."""
+#: The names a loopback server answers to: a request that names another host reached it through a name
+#: that resolves to this machine without being it (DNS rebinding: another site's page talking to the view).
+LOOPBACK_HOSTS = frozenset({"localhost", "127.0.0.1", "::1"})
+
+
+def host_of(header: str) -> str:
+    """The host of a ``Host`` header (``name``, ``name:port``, ``[v6]:port``), lower case, brackets dropped."""
+    header = header.strip().lower()
+    if header.startswith("["):
+        return header[1:].partition("]")[0]
+    name, colon, port = header.rpartition(":")
+    return name if colon and port.isdigit() else header
+
+
+def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset[str] | None = None):
+    """The ASGI application of one web view; with ``hosts``, a request naming another host is refused."""
     from starlette.applications import Starlette
     from starlette.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
     from starlette.routing import Mount, Route, WebSocketRoute
@@ -119,8 +133,10 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
         field = await form_of(request)
         if isinstance(field, Response):
             return field
-        if login is not None and login.checks(field.get("csrf")):
-            sessions.logout(token)
+        if login is None or not login.checks(field.get("csrf")):
+            # Another site's form (or a stale page) logs nobody out.
+            return RedirectResponse("/", 303)
+        sessions.logout(token)
         response = RedirectResponse("/login", 303)
         response.delete_cookie(session_cookie, path="/", httponly=True, samesite="strict", secure=https)
         return response
@@ -139,10 +155,12 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
         if login is None or token is None:
             await ws.close(code=CLOSE_LOGIN, reason="log in first")
             return
-        if hub.clients >= MAX_CLIENTS:
-            await ws.close(code=CLOSE_BUSY, reason=f"{MAX_CLIENTS} pages are connected already: try later")
+        where = f"{ws.client.host}:{ws.client.port}" if ws.client else None
+        busy = hub.refusal(login)
+        if busy is not None:
+            await ws.close(code=CLOSE_BUSY, reason=busy)
             return
-        await hub.serve(ws, token, login, f"{ws.client.host}:{ws.client.port}" if ws.client else None)
+        await hub.serve(ws, token, login, where)
 
     static = StaticFiles(directory=str(resources.files("moldosc.serve.web").joinpath("static")))
     app = Starlette(routes=[
@@ -153,6 +171,18 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool):
     ])
 
     async def secured(scope, receive, send):
+        if hosts is not None and scope["type"] in ("http", "websocket"):
+            named = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
+            if host_of(named) not in hosts:
+                sessions.record("request", "refused", peer=":".join(map(str, scope.get("client") or ())) or None,
+                                detail=f"Host {named[:80]!r} is not this server's")
+                if scope["type"] == "websocket":
+                    await send({"type": "websocket.close", "code": CLOSE_POLICY})
+                else:
+                    await PlainTextResponse("this server answers to its own address only (127.0.0.1, localhost, "
+                                            "[::1])", 421)(scope, receive, send)
+                return
+
         async def with_headers(message):
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))

@@ -6,7 +6,8 @@ and every login, refusal and control goes to the same audit log. A login gives a
 in a cookie the page's scripts cannot read (HttpOnly, SameSite=Strict, Secure over HTTPS), and a second
 random token, the CSRF token, that the page sends with every control; a request from another site carries
 the cookie at most, never the CSRF token. Sessions end after :data:`IDLE_S` without use or
-:data:`LIFETIME_S` after the login, and at most :data:`MAX_SESSIONS` are kept (the oldest goes).
+:data:`LIFETIME_S` after the login; an account keeps at most :data:`SESSIONS_PER_USER` (its oldest goes),
+the server :data:`MAX_SESSIONS` (a login beyond is refused).
 """
 
 from __future__ import annotations
@@ -20,14 +21,15 @@ import time
 from moldosc.serve.logins import AuditLog, LoginGuard
 from moldosc.serve.users import Account, unknown_account
 
-__all__ = ["IDLE_S", "LIFETIME_S", "MAX_SESSIONS", "LoginRefused", "WebLogin", "WebSessions"]
+__all__ = ["IDLE_S", "LIFETIME_S", "MAX_SESSIONS", "SESSIONS_PER_USER", "LoginRefused", "WebLogin", "WebSessions"]
 
 #: A session unused this long ends [s] (a control room's screen keeps it alive: the page talks every second).
 IDLE_S = 30 * 60.0
 #: A session ends this long after its login, used or not [s].
 LIFETIME_S = 12 * 3600.0
-#: Sessions kept at once; a login beyond ends the oldest.
-MAX_SESSIONS = 256
+#: Sessions kept at once (a login beyond is refused), and per account or anonymous host (a login beyond ends
+#: that account's oldest): nobody's logins can end another's session.
+MAX_SESSIONS, SESSIONS_PER_USER = 256, 16
 #: Longest user name and password read from the form (a longer one is refused before any key derivation).
 MAX_FIELD = 256
 
@@ -48,6 +50,8 @@ class WebLogin:
     csrf: str
     created: float
     used: float
+    #: Whose session it is: the account, or an anonymous viewer's host.
+    owner: str = ""
 
     def checks(self, token: object) -> bool:
         """Whether ``token`` is this session's CSRF token (compared in constant time)."""
@@ -91,14 +95,14 @@ class WebSessions:
         assert account is not None
         self.guard.succeeded(user, peer)
         self.record("login", "accepted", user=user, peer=peer, detail=account.role)
-        return self._open(user, account.role, now)
+        return self._open(user, account.role, now, f"user {user}")
 
     def anonymous(self, peer: str | None) -> tuple[str, WebLogin]:
         """A viewer's session without a login (only with ``allow_anonymous``)."""
         if not self.allow_anonymous:
             raise LoginRefused("log in: anonymous viewers are not allowed")
         self.record("login", "accepted", peer=peer, detail="anonymous, viewer")
-        return self._open(None, "viewer", self._clock())
+        return self._open(None, "viewer", self._clock(), f"host {(peer or '').rpartition(':')[0]}")
 
     def _refuse(self, user: str | None, peer: str | None, now: float, why: str) -> None:
         self.record("login", "refused", user=user, peer=peer, detail=why)
@@ -106,13 +110,16 @@ class WebSessions:
         self.guard.refused(user, peer, now)
         raise LoginRefused("wrong user name or password")
 
-    def _open(self, user: str | None, role: str, now: float) -> tuple[str, WebLogin]:
+    def _open(self, user: str | None, role: str, now: float, owner: str) -> tuple[str, WebLogin]:
         token = secrets.token_urlsafe(32)
-        login = WebLogin(user, role, secrets.token_urlsafe(32), now, now)
+        login = WebLogin(user, role, secrets.token_urlsafe(32), now, now, owner)
         with self._lock:
             self._expire(now)
-            while len(self._sessions) >= MAX_SESSIONS:
-                self._sessions.pop(next(iter(self._sessions)))
+            own = [t for t, s in self._sessions.items() if s.owner == owner]
+            for old in own[:max(0, len(own) - SESSIONS_PER_USER + 1)]:
+                del self._sessions[old]
+            if len(self._sessions) >= MAX_SESSIONS:
+                raise LoginRefused(f"{MAX_SESSIONS} sessions are open on this server: try later")
             self._sessions[token] = login
         return token, login
 

@@ -27,7 +27,7 @@ from moldosc.serve.web.auth import WebLogin, WebSessions
 from moldosc.serve.web.frames import ViewRequest, analysis_of, check_view, traces_of
 from moldosc.serve.web.sources import LiveSource, Playback, Recording
 
-__all__ = ["FRAME_HZ", "MAX_CLIENTS", "MAX_MESSAGE_BYTES", "ViewHub"]
+__all__ = ["FRAME_HZ", "MAX_CLIENTS", "MAX_CLIENTS_PER_USER", "MAX_MESSAGE_BYTES", "ViewHub"]
 
 log = logging.getLogger("moldosc.web")
 
@@ -39,7 +39,7 @@ POLL_S, STATUS_S = 0.02, 0.1
 #: Spectra, harmonics and t_N are recomputed this often [s].
 ANALYSIS_S = 1.0
 #: Pages connected at once (each costs the server a decimation per frame).
-MAX_CLIENTS = 8
+MAX_CLIENTS = 12
 #: Frames waiting for a page that reads slowly; more and the oldest goes.
 QUEUE_FRAMES = 2
 #: A page that has not taken a frame for this long is disconnected [s].
@@ -48,7 +48,9 @@ SEND_TIMEOUT_S = 10.0
 MAX_MESSAGE_BYTES = 4096
 MESSAGES_PER_S = 20.0
 #: WebSocket close codes: policy (4401: log in again; 1008 a violation; 1013 try later).
-CLOSE_LOGIN, CLOSE_POLICY, CLOSE_BUSY = 4401, 1008, 1013
+CLOSE_LOGIN, CLOSE_POLICY, CLOSE_BUSY, CLOSE_UNSUPPORTED = 4401, 1008, 1013, 1003
+#: Pages one account (or one anonymous host) may have at once, so that a viewer cannot take every place.
+MAX_CLIENTS_PER_USER = 4
 
 
 class ViewHub:
@@ -58,6 +60,8 @@ class ViewHub:
         self.source = source
         self.sessions = sessions
         self.clients = 0
+        #: Pages per session owner (an account, or an anonymous viewer's host).
+        self.pages: collections.Counter[str] = collections.Counter()
         self.analysis: dict | None = None
         self.analysis_seq = 0
         self.status: dict = {}
@@ -115,10 +119,20 @@ class ViewHub:
         """One page, from its accepted WebSocket to its end."""
         page = _Page(self, websocket, token, login, peer)
         self.clients += 1
+        self.pages[login.owner] += 1
         try:
             await page.run()
         finally:
             self.clients -= 1
+            self.pages[login.owner] -= 1
+
+    def refusal(self, login: WebLogin) -> str | None:
+        """Why one more page of ``login`` is not served now, or None."""
+        if self.clients >= MAX_CLIENTS:
+            return f"{MAX_CLIENTS} pages are connected already: try later"
+        if self.pages[login.owner] >= MAX_CLIENTS_PER_USER:
+            return f"this account has {MAX_CLIENTS_PER_USER} pages open already: close one"
+        return None
 
 
 class _Page:
@@ -222,16 +236,21 @@ class _Page:
 
         while True:
             try:
-                text = await self.ws.receive_text()
-            except (WebSocketDisconnect, KeyError, RuntimeError):
-                raise _Closed() from None  # gone, or a binary message (receive_text has no text)
+                received = await self.ws.receive()
+            except (WebSocketDisconnect, RuntimeError):
+                raise _Closed() from None
+            if received["type"] == "websocket.disconnect":
+                raise _Closed()
+            text = received.get("text")
+            if text is None:
+                await self._close(CLOSE_UNSUPPORTED, "messages are JSON text")
             if not self._within_budget():
                 await self._close(CLOSE_POLICY, f"more than {MESSAGES_PER_S:g} messages a second")
             if len(text.encode()) > MAX_MESSAGE_BYTES:
                 await self._close(CLOSE_POLICY, f"a message longer than {MAX_MESSAGE_BYTES} bytes")
             try:
                 message = json.loads(text)
-            except ValueError:
+            except (ValueError, RecursionError):
                 message = None
             if not isinstance(message, dict):
                 self._reply({"type": "result", "ok": False, "reason": "a message is a JSON object"})
@@ -294,9 +313,11 @@ class _Page:
                                      detail=f"{shown}: CSRF token missing or wrong")
             raise ConfigError("the request's CSRF token is missing or wrong: reload the page", key="csrf")
         controls = self.hub.source.controls
-        if name == "u":
-            raise ConfigError("u: the valve command is the external controller's (over UDP or OPC UA), not the web "
-                              "view's", key="input")
+        if kind == "control" and (name == "u" or name not in controls.inputs):
+            offered = [k for k in controls.inputs if k != "u"]
+            raise ConfigError(f"input {str(name)[:40]!r}: the web view's inputs are " + (
+                ", ".join(offered) if offered else "none (the external controller commands the valve over UDP or "
+                "OPC UA)"), key="input")
         try:
             if kind == "action":
                 if not isinstance(name, str):

@@ -16,7 +16,8 @@ import numpy as np
 from moldosc.analysis.casting import casting_metrics
 from moldosc.analysis.harmonics import harmonic_analysis, resolvable_orders, spectrum
 from moldosc.errors import ConfigError
-from moldosc.serve.decimate import MAX_COLUMNS, column_extremes
+from moldosc.serve.controls import finite_number
+from moldosc.serve.decimate import column_extremes
 
 __all__ = ["ANALYSIS_PERIODS", "MAX_WINDOW_S", "MIN_COLUMNS", "MIN_WINDOW_S", "History", "Plot", "ViewRequest",
            "analysis_of", "check_view", "traces_of"]
@@ -27,8 +28,9 @@ ANALYSIS_PERIODS = 10
 ORDERS = tuple(range(1, 11))
 #: The window a page may ask for [s]: from a few cycles' detail to what the history holds.
 MIN_WINDOW_S, MAX_WINDOW_S = 0.05, 60.0
-#: Fewest pixel columns a page may ask for (a plot narrower than this shows nothing readable).
-MIN_COLUMNS = 16
+#: Fewest and most pixel columns a page may ask for: a plot narrower than 16 shows nothing readable; 4096 is a
+#: 4K screen's width (each column costs the server a decimation per frame).
+MIN_COLUMNS, MAX_PAGE_COLUMNS = 16, 4096
 #: The traces are sent as whole multiples of this [m, m/s]: 1 nm, finer than any sensor of the plant. Whole
 #: numbers are half the bytes of full floats, and a browser parses them faster (a 10 s window of 1 kHz data
 #: dropped paints when sent as floats).
@@ -50,14 +52,14 @@ class ViewRequest:
 
 def check_view(window_s: object, columns: object) -> ViewRequest:
     """A page's request, checked: ConfigError naming the field, its value and what is allowed."""
-    if isinstance(window_s, bool) or not isinstance(window_s, (int, float)) or not (
-            math.isfinite(window_s) and MIN_WINDOW_S <= window_s <= MAX_WINDOW_S):
-        raise ConfigError(f"window_s = {window_s!r}: allowed {MIN_WINDOW_S:g} … {MAX_WINDOW_S:g} s (the history "
-                          "the view keeps)", key="window_s")
-    if isinstance(columns, bool) or not isinstance(columns, int) or not MIN_COLUMNS <= columns <= MAX_COLUMNS:
-        raise ConfigError(f"columns = {columns!r}: a whole number of pixel columns, {MIN_COLUMNS} … {MAX_COLUMNS}",
-                          key="columns")
-    return ViewRequest(float(window_s), columns)
+    window = finite_number(window_s)
+    if window is None or not MIN_WINDOW_S <= window <= MAX_WINDOW_S:
+        raise ConfigError(f"window_s = {str(window_s)[:40]!r}: allowed {MIN_WINDOW_S:g} … {MAX_WINDOW_S:g} s (the "
+                          "history the view keeps)", key="window_s")
+    if isinstance(columns, bool) or not isinstance(columns, int) or not MIN_COLUMNS <= columns <= MAX_PAGE_COLUMNS:
+        raise ConfigError(f"columns = {str(columns)[:40]!r}: a whole number of pixel columns, {MIN_COLUMNS} … "
+                          f"{MAX_PAGE_COLUMNS}", key="columns")
+    return ViewRequest(window, columns)
 
 
 class History:

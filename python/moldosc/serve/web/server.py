@@ -25,7 +25,7 @@ from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.endpoints import bind_error, check_bindable, parse_web
 from moldosc.serve.logins import AuditLog
 from moldosc.serve.users import USERS_ENV, Account
-from moldosc.serve.web.app import build_app
+from moldosc.serve.web.app import LOOPBACK_HOSTS, build_app
 from moldosc.serve.web.auth import WebSessions
 from moldosc.serve.web.clients import MAX_MESSAGE_BYTES, ViewHub
 
@@ -124,6 +124,37 @@ def _self_signed(cert_dir: Path, host: str) -> None:
     (cert_dir / WEB_CERT).write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
 
 
+#: A connection must have sent a request's headers this long after it opened [s]; a client may hold at most
+#: this many connections at once (per host): without them a few idle sockets would take every place
+#: (``limit_concurrency``) from everyone.
+HEADER_TIMEOUT_S, CONNECTIONS_PER_HOST = 10.0, 16
+
+
+def _guarded_h11():
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class Guarded(H11Protocol):
+        """uvicorn's HTTP/1.1 protocol with a deadline for the first request's headers and a cap per host."""
+
+        def connection_made(self, transport) -> None:
+            super().connection_made(transport)
+            host = self.client[0] if self.client else None
+            same = sum(1 for c in self.connections if (getattr(c, "client", None) or (None,))[0] == host)
+            if host is not None and same > CONNECTIONS_PER_HOST:
+                transport.close()
+                return
+            self.loop.call_later(HEADER_TIMEOUT_S, self._headers_due)
+
+        def _headers_due(self) -> None:
+            import h11
+
+            # Still waiting for the first request's headers (an upgraded WebSocket or a served request is past).
+            if self.cycle is None and self.conn.their_state is h11.IDLE and not self.transport.is_closing():
+                self.transport.close()
+
+    return Guarded
+
+
 def fingerprint(cert: Path) -> str:
     """SHA-256 of the certificate's DER bytes, as browsers show it (hex pairs)."""
     from cryptography import x509
@@ -187,8 +218,10 @@ class WebServer:
         self._audit = AuditLog(cert_dir / AUDIT_LOG)
         self.sessions = WebSessions(self.options.users, self._audit, self.options.allow_anonymous)
         self._hub = ViewHub(self.source, self.sessions)
+        hosts = None if self.options.allow_remote else LOOPBACK_HOSTS | {self.endpoint.host.lower()}
         config = uvicorn.Config(
-            build_app(self._hub, self.sessions, self.https), host=self.endpoint.host, port=self.endpoint.port,
+            build_app(self._hub, self.sessions, self.https, hosts), host=self.endpoint.host, port=self.endpoint.port,
+            http=_guarded_h11(),
             ws="websockets-sansio",
             ws_max_size=MAX_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=10.0, ws_per_message_deflate=False,
             lifespan="off", log_level="warning", access_log=False, server_header=False, limit_concurrency=64,

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from moldosc.beam import lever_ratio
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.recordings import read_recording
+from moldosc.serve.controls import finite_number
 from moldosc.serve.web.frames import CHANNELS, MAX_WINDOW_S, History, Plot
 from moldosc.tables import CONTROLLER_KINDS
 
@@ -110,6 +110,8 @@ class Recording:
     plot: Plot
     status: dict | None
     summary: dict | None
+    #: The first sample replayed: after the last reset (or restore) of the session recorded, 0 without one.
+    first_sample: int = 0
 
     @property
     def span(self) -> tuple[float, float]:
@@ -144,15 +146,23 @@ class Recording:
         kinds = {"time": "time", "reference": "position", "piston": "position", "mold": "position"}
         # Each column's memory is checked as it is read (the recordings' rule); the replay keeps them.
         signals = dict(zip(CHANNELS, recording.select([(name, name, kinds.get(name)) for name in CHANNELS])))
-        uniform_sampling(signals["time"])
-        ok = np.isfinite(signals["time"])
-        signals = {k: np.ascontiguousarray(v[ok], dtype=float) for k, v in signals.items()}
+        t = signals["time"]
+        # A session reset or restored while recording starts its time again: the part after the last such
+        # jump is one run, and is what is replayed (said at the start).
+        back = np.flatnonzero(np.diff(t) <= 0) + 1 if np.isfinite(t).all() else np.array([], int)
+        first = int(back[-1]) if back.size else 0
+        signals = {k: np.ascontiguousarray(v[first:], dtype=float) for k, v in signals.items()}
+        uniform_sampling(signals["time"], label=f"recording {str(path)!r}: time")
         controller = str(attrs.get("controller", plant.operation.controller))
         if controller not in CONTROLLER_KINDS and controller != "external":
             controller = plant.operation.controller
+        summary = _json(attrs.get("summary"), path, "summary") or None
+        t_n = ((summary or {}).get("casting") or {}) if isinstance((summary or {}).get("casting"), dict) else None
+        if summary is not None and (t_n is None or finite_number(t_n.get("negative_strip_time_s")) is None):
+            raise ConfigError(f"recording {str(path)!r}: its summary attribute has no casting.negative_strip_time_s "
+                              "number (not a summary `simulate --out` writes)", key="recording")
         return cls(path, signals, plant, controller, plot_of(plant, controller),
-                   _json(attrs.get("status"), path, "status") or None,
-                   _json(attrs.get("summary"), path, "summary") or None)
+                   _json(attrs.get("status"), path, "status") or None, summary, first)
 
 
 def _json(value, path: Path, name: str) -> dict:
@@ -194,19 +204,20 @@ class Playback:
 
     def seek(self, time_s: object) -> None:
         start, end = self.recording.span
-        if isinstance(time_s, bool) or not isinstance(time_s, (int, float)) or not (
-                math.isfinite(time_s) and start <= time_s <= end):
-            raise ConfigError(f"time = {time_s!r}: allowed {start:.6g} … {end:.6g} s (the recording)", key="time")
-        self.head = float(time_s)
+        number = finite_number(time_s)
+        if number is None or not start <= number <= end:
+            raise ConfigError(f"time = {str(time_s)[:40]!r}: allowed {start:.6g} … {end:.6g} s (the recording)",
+                              key="time")
+        self.head = number
         self._wall = self._clock()
 
     def set_speed(self, speed: object) -> None:
         lo, hi = SPEEDS
-        if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not (
-                math.isfinite(speed) and lo <= speed <= hi):
-            raise ConfigError(f"speed = {speed!r}: allowed {lo:g} … {hi:g} × real time", key="speed")
+        number = finite_number(speed)
+        if number is None or not lo <= number <= hi:
+            raise ConfigError(f"speed = {str(speed)[:40]!r}: allowed {lo:g} … {hi:g} × real time", key="speed")
         self.advance()
-        self.speed = float(speed)
+        self.speed = number
 
     def play(self, playing: bool) -> None:
         self.advance()

@@ -91,7 +91,7 @@
       series: [{ label: "f [Hz]", value: (u, v) => v == null ? "" : v.toFixed(2) },
                { label: "piston", stroke: COLORS.piston, width: 1 }, { label: "mold", stroke: COLORS.mold, width: 1 }],
       axes: [{ stroke: "#8c99a6", grid: { stroke: "#26313c" }, label: "Hz" },
-             { stroke: "#8c99a6", grid: { stroke: "#26313c" }, size: 60,
+             { stroke: "#8c99a6", grid: { stroke: "#26313c" }, size: 60, label: "m",
                values: (u, ticks) => ticks.map((v) => v == null ? "" : v.toExponential(0)) }],
       scales: { x: { time: false }, y: { distr: 3 } }, hooks: { draw: [filterHook] } }, [[], [], []], $("spectra"));
     charts.strip = new uPlot({ ...size($("strip"), 220),
@@ -141,7 +141,12 @@
       field.name = input.key;
       const set = document.createElement("button");
       set.type = "button"; set.textContent = "Set"; set.disabled = !operator; set.dataset.input = input.key;
-      set.addEventListener("click", () => control({ type: "control", name: input.key, value: Number(field.value) }));
+      // A field that holds no number (empty, or text a number field cannot hold) is sent as its text: the
+      // server refuses it with the reason; it is never read as 0.
+      set.addEventListener("click", () => {
+        const text = field.value.trim(), number = Number(text);
+        control({ type: "control", name: input.key, value: text !== "" && Number.isFinite(number) ? number : text });
+      });
       row.append(label, field, set);
       $("inputs").appendChild(row);
     }
@@ -153,7 +158,15 @@
     const [start, end] = hello.span;
     const slider = $("slider");
     slider.min = start; slider.max = end; slider.step = (end - start) / 1000;
-    slider.addEventListener("input", () => send({ type: "seek", time: Number(slider.value), id: ++requestId }));
+    // A drag moves the slider many times a frame: the position is sent at most every 100 ms (the last one wins).
+    let seekTimer = null;
+    slider.addEventListener("input", () => {
+      if (seekTimer !== null) return;
+      seekTimer = setTimeout(() => {
+        seekTimer = null;
+        send({ type: "seek", time: Number(slider.value), id: ++requestId });
+      }, 100);
+    });
     $("speed").addEventListener("change", () => send({ type: "speed", value: Number($("speed").value), id: ++requestId }));
     $("play").addEventListener("click", () => {
       const playing = $("play").textContent === "Pause";
@@ -272,10 +285,13 @@
     if (message.request === "view") {
       $("view-message").textContent = message.ok ? "" : message.reason;
       acceptView(message);
+      if (!message.ok) $("window").value = windowS;  // the field shows the window drawn
     } else if (message.request === "control" || message.request === "action") {
       const el = $("control-message");
       el.textContent = message.ok ? "applied" : message.reason;
       el.className = message.ok ? "message ok" : "message";
+      // The fields show the plant's values again at the next status (a refused value is not the plant's).
+      if (!message.ok) for (const field of document.querySelectorAll("#inputs input")) field.dataset.shown = "";
     }
   }
 
@@ -298,6 +314,12 @@
         $("title").textContent = `moldosc — ${message.plant} (${message.mode === "live" ? "live" : "replay of " + message.file})`;
         if (first) { makeCharts(); buildControls(); buildReplay(); requestAnimationFrame(paint); }
         sendView();
+        if (!first && message.mode === "replay") {
+          // A new connection is a new replay: it continues where this page was, at its speed.
+          send({ type: "seek", time: Number($("slider").value), id: ++requestId });
+          send({ type: "speed", value: Number($("speed").value), id: ++requestId });
+          if ($("play").textContent === "Play") send({ type: "pause", id: ++requestId });
+        }
       } else if (message.type === "frame") {
         stats.frames++;
         keep(stats.arrivals, performance.now(), 2000);
