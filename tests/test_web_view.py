@@ -401,6 +401,8 @@ def test_malformed_messages_get_a_reason_or_a_close_code_never_a_crash(served):
         assert "window_s" in _until(ws, "result", "view")["reason"]
         ws.send('{"type": "control", "name": "frequency", "value": "\\ud800", "csrf": "bad"}')
         assert "CSRF" in _until(ws, "result", "control")["reason"]
+        ws.send('{"type": "control", "name": "frequency", "value": 4.7, "csrf": "\\ud800"}')
+        assert "CSRF" in _until(ws, "result", "control")["reason"]
         ws.send(b"\x00binary")
         with pytest.raises(websockets.exceptions.ConnectionClosed) as closed:
             while True:
@@ -428,13 +430,17 @@ def test_a_viewer_cannot_take_every_page_nor_end_the_operators_session(served):
 
 
 def test_sessions_of_one_owner_never_end_anothers():
-    from moldosc.serve.web.auth import SESSIONS_PER_USER
+    from moldosc.serve.web.auth import MAX_ANONYMOUS_SESSIONS, SESSIONS_PER_USER
 
     web = WebSessions(dict(USERS), None, allow_anonymous=True)
     token, _ = web.login("op", PASSWORD, "10.0.0.1:1")
     anonymous = [web.anonymous(f"10.0.0.9:{port}")[0] for port in range(300)]
     assert web.session(token) is not None
     assert sum(web.session(t) is not None for t in anonymous) == SESSIONS_PER_USER
+    # From many addresses: the anonymous sessions have their own bound; an account still logs in.
+    many = [web.anonymous(f"10.1.{k // 250}.{k % 250}:1")[0] for k in range(600)]
+    assert sum(web.session(t) is not None for t in many) == MAX_ANONYMOUS_SESSIONS
+    assert web.login("eve", PASSWORD, "10.0.0.2:1")[1].role == "viewer" and web.session(token) is not None
 
 
 def test_another_sites_logout_form_logs_nobody_out(served):
@@ -457,8 +463,11 @@ def test_idle_connections_are_closed_before_they_can_take_every_place(served, mo
     testbed, _ = served
     parts = urllib.parse.urlsplit(testbed.web.url)
     idle = []
-    for _ in range(5):
+    for kept_alive in (False, True) * 3:
         s = socket.create_connection((parts.hostname, parts.port), timeout=5)
+        if kept_alive:  # one whole request first: the deadline starts again after each response
+            s.sendall(b"GET /favicon.ico HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+            assert s.recv(4096).startswith(b"HTTP/1.1 204")
         s.sendall(b"GET /login HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # and never the end of the headers
         idle.append(s)
     time.sleep(1.5)

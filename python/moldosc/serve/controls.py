@@ -18,10 +18,16 @@ import threading
 from moldosc import _core
 from moldosc.errors import ConfigError
 
-__all__ = ["ACTIONS", "ControlRefused", "Controls", "Input", "finite_number"]
+__all__ = ["ACTIONS", "ControlRefused", "Controls", "Input", "finite_number", "shown"]
 
 #: The session's actions: each a call on the loop; "restore" needs a "save" before it.
 ACTIONS = ("start", "stop", "reset", "save", "restore")
+
+
+def shown(value: object) -> str:
+    """A value a client sent, for a message: a number as written, a text quoted, either cut to 40 characters."""
+    text = repr(value) if isinstance(value, str) else str(value)
+    return text if len(text) <= 40 else text[:40] + "…"
 
 
 def finite_number(value: object) -> float | None:
@@ -113,7 +119,7 @@ class Controls:
                                  key="input")
         number = finite_number(value)
         if number is None:
-            raise ControlRefused(f"{spec.name} = {str(value)[:40]!r}: must be a finite number", key=spec.name)
+            raise ControlRefused(f"{spec.name} = {shown(value)}: must be a finite number", key=spec.name)
         value = number
         if not spec.low <= value <= spec.high:
             unit = "" if spec.unit == "1" else f" {spec.unit}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import html
 import secrets
+import time
 import urllib.parse
 from importlib import resources
 
@@ -170,12 +171,16 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
         Route("/favicon.ico", lambda request: Response(status_code=204)),
     ])
 
+    audited = [0.0]  # when a refused Host was last audited (a page of another site may send thousands)
+
     async def secured(scope, receive, send):
         if hosts is not None and scope["type"] in ("http", "websocket"):
             named = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
-            if host_of(named) not in hosts:
+            if host_of(named) not in hosts and time.monotonic() - audited[0] >= 1.0:
+                audited[0] = time.monotonic()
                 sessions.record("request", "refused", peer=":".join(map(str, scope.get("client") or ())) or None,
-                                detail=f"Host {named[:80]!r} is not this server's")
+                                detail=f"Host {named[:80]!r} is not this server's (audited once a second at most)")
+            if host_of(named) not in hosts:
                 if scope["type"] == "websocket":
                     await send({"type": "websocket.close", "code": CLOSE_POLICY})
                 else:

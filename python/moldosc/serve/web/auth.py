@@ -30,6 +30,9 @@ LIFETIME_S = 12 * 3600.0
 #: Sessions kept at once (a login beyond is refused), and per account or anonymous host (a login beyond ends
 #: that account's oldest): nobody's logins can end another's session.
 MAX_SESSIONS, SESSIONS_PER_USER = 256, 16
+#: Anonymous sessions kept at once, apart from the accounts' (the oldest goes): however many addresses
+#: anonymous visitors come from, an account's login is never refused for them.
+MAX_ANONYMOUS_SESSIONS = 64
 #: Longest user name and password read from the form (a longer one is refused before any key derivation).
 MAX_FIELD = 256
 
@@ -55,7 +58,7 @@ class WebLogin:
 
     def checks(self, token: object) -> bool:
         """Whether ``token`` is this session's CSRF token (compared in constant time)."""
-        return isinstance(token, str) and hmac.compare_digest(token.encode(), self.csrf.encode())
+        return isinstance(token, str) and token.isascii() and hmac.compare_digest(token, self.csrf)
 
 
 class WebSessions:
@@ -118,7 +121,11 @@ class WebSessions:
             own = [t for t, s in self._sessions.items() if s.owner == owner]
             for old in own[:max(0, len(own) - SESSIONS_PER_USER + 1)]:
                 del self._sessions[old]
-            if len(self._sessions) >= MAX_SESSIONS:
+            anonymous = [t for t, s in self._sessions.items() if s.user is None]
+            if user is None:
+                for old in anonymous[:max(0, len(anonymous) - MAX_ANONYMOUS_SESSIONS + 1)]:
+                    del self._sessions[old]
+            elif len(self._sessions) - len(anonymous) >= MAX_SESSIONS:
                 raise LoginRefused(f"{MAX_SESSIONS} sessions are open on this server: try later")
             self._sessions[token] = login
         return token, login

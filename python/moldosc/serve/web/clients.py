@@ -22,6 +22,7 @@ import numpy as np
 
 from moldosc.errors import ConfigError
 from moldosc.serve.controls import ACTIONS, ControlRefused
+from moldosc.serve.controls import shown as shown_value
 from moldosc.serve.decimate import DroppingQueue
 from moldosc.serve.web.auth import WebLogin, WebSessions
 from moldosc.serve.web.frames import ViewRequest, analysis_of, check_view, traces_of
@@ -51,6 +52,8 @@ MESSAGES_PER_S = 20.0
 CLOSE_LOGIN, CLOSE_POLICY, CLOSE_BUSY, CLOSE_UNSUPPORTED = 4401, 1008, 1013, 1003
 #: Pages one account (or one anonymous host) may have at once, so that a viewer cannot take every place.
 MAX_CLIENTS_PER_USER = 4
+#: Pages anonymous viewers may have at once, all hosts together (an account's page always finds a place).
+MAX_ANONYMOUS_CLIENTS = 4
 
 
 class ViewHub:
@@ -130,6 +133,9 @@ class ViewHub:
         """Why one more page of ``login`` is not served now, or None."""
         if self.clients >= MAX_CLIENTS:
             return f"{MAX_CLIENTS} pages are connected already: try later"
+        if login.user is None and sum(n for owner, n in self.pages.items() if owner.startswith("host ")) \
+                >= MAX_ANONYMOUS_CLIENTS:
+            return f"anonymous viewers have {MAX_ANONYMOUS_CLIENTS} pages open already: log in, or try later"
         if self.pages[login.owner] >= MAX_CLIENTS_PER_USER:
             return f"this account has {MAX_CLIENTS_PER_USER} pages open already: close one"
         return None
@@ -195,7 +201,8 @@ class _Page:
             assert isinstance(source, LiveSource)
             signals = source.history.signals()
             t = signals["time"]
-            end = float(t[-1]) + 1.0 / source.rate_hz if t.size else self.view.window_s
+            # Half a step past the newest sample: the next one lies outside the window, whatever the rounding.
+            end = float(t[-1]) + 0.5 / source.rate_hz if t.size else self.view.window_s
             frame["status"] = self.hub.status
             if self.sent_analysis != self.hub.analysis_seq:
                 frame["analysis"] = self.hub.analysis
@@ -299,7 +306,7 @@ class _Page:
 
     async def _control(self, kind: str, message: dict) -> None:
         name, value = message.get("name"), message.get("value")
-        shown = f"{str(name)[:40]}" + ("" if kind == "action" else f" = {str(value)[:40]}")
+        shown = f"{str(name)[:40]}" + ("" if kind == "action" else f" = {shown_value(value)}")
         user = self.login.user
         if not isinstance(self.hub.source, LiveSource):
             raise ConfigError(f"{kind} {shown}: a replay has no plant to change", key="type")
@@ -315,6 +322,7 @@ class _Page:
         controls = self.hub.source.controls
         if kind == "control" and (name == "u" or name not in controls.inputs):
             offered = [k for k in controls.inputs if k != "u"]
+            self.hub.sessions.record("control", "refused", user=user, peer=self.peer, detail=f"{shown}: no such input")
             raise ConfigError(f"input {str(name)[:40]!r}: the web view's inputs are " + (
                 ", ".join(offered) if offered else "none (the external controller commands the valve over UDP or "
                 "OPC UA)"), key="input")

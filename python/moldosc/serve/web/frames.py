@@ -16,7 +16,7 @@ import numpy as np
 from moldosc.analysis.casting import casting_metrics
 from moldosc.analysis.harmonics import harmonic_analysis, resolvable_orders, spectrum
 from moldosc.errors import ConfigError
-from moldosc.serve.controls import finite_number
+from moldosc.serve.controls import finite_number, shown
 from moldosc.serve.decimate import column_extremes
 
 __all__ = ["ANALYSIS_PERIODS", "MAX_WINDOW_S", "MIN_COLUMNS", "MIN_WINDOW_S", "History", "Plot", "ViewRequest",
@@ -54,10 +54,10 @@ def check_view(window_s: object, columns: object) -> ViewRequest:
     """A page's request, checked: ConfigError naming the field, its value and what is allowed."""
     window = finite_number(window_s)
     if window is None or not MIN_WINDOW_S <= window <= MAX_WINDOW_S:
-        raise ConfigError(f"window_s = {str(window_s)[:40]!r}: allowed {MIN_WINDOW_S:g} … {MAX_WINDOW_S:g} s (the "
+        raise ConfigError(f"window_s = {shown(window_s)}: allowed {MIN_WINDOW_S:g} … {MAX_WINDOW_S:g} s (the "
                           "history the view keeps)", key="window_s")
     if isinstance(columns, bool) or not isinstance(columns, int) or not MIN_COLUMNS <= columns <= MAX_PAGE_COLUMNS:
-        raise ConfigError(f"columns = {str(columns)[:40]!r}: a whole number of pixel columns, {MIN_COLUMNS} … "
+        raise ConfigError(f"columns = {shown(columns)}: a whole number of pixel columns, {MIN_COLUMNS} … "
                           f"{MAX_PAGE_COLUMNS}", key="columns")
     return ViewRequest(window, columns)
 

@@ -124,10 +124,17 @@ def _self_signed(cert_dir: Path, host: str) -> None:
     (cert_dir / WEB_CERT).write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
 
 
-#: A connection must have sent a request's headers this long after it opened [s]; a client may hold at most
-#: this many connections at once (per host): without them a few idle sockets would take every place
-#: (``limit_concurrency``) from everyone.
+#: A connection must have sent a request's headers this long after it opened or after its last response [s];
+#: a remote host may hold at most this many connections at once: without them a few idle sockets would take
+#: every place (``limit_concurrency``) from everyone. (Loopback peers are all this machine: not capped.)
 HEADER_TIMEOUT_S, CONNECTIONS_PER_HOST = 10.0, 16
+
+
+def _loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _guarded_h11():
@@ -136,20 +143,29 @@ def _guarded_h11():
     class Guarded(H11Protocol):
         """uvicorn's HTTP/1.1 protocol with a deadline for the first request's headers and a cap per host."""
 
+        served = 0
+
         def connection_made(self, transport) -> None:
             super().connection_made(transport)
             host = self.client[0] if self.client else None
             same = sum(1 for c in self.connections if (getattr(c, "client", None) or (None,))[0] == host)
-            if host is not None and same > CONNECTIONS_PER_HOST:
+            if host is not None and not _loopback(host) and same > CONNECTIONS_PER_HOST:
                 transport.close()
                 return
-            self.loop.call_later(HEADER_TIMEOUT_S, self._headers_due)
+            self.loop.call_later(HEADER_TIMEOUT_S, self._headers_due, 0)
 
-        def _headers_due(self) -> None:
+        def on_response_complete(self) -> None:
+            super().on_response_complete()
+            self.served += 1
+            self.loop.call_later(HEADER_TIMEOUT_S, self._headers_due, self.served)
+
+        def _headers_due(self, served: int) -> None:
             import h11
 
-            # Still waiting for the first request's headers (an upgraded WebSocket or a served request is past).
-            if self.cycle is None and self.conn.their_state is h11.IDLE and not self.transport.is_closing():
+            # No request's headers since (an upgraded WebSocket is past IDLE; a request served moved the count).
+            waiting = self.cycle is None or self.cycle.response_complete
+            if self.served == served and waiting and self.conn.their_state is h11.IDLE \
+                    and not self.transport.is_closing():
                 self.transport.close()
 
     return Guarded

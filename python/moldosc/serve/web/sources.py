@@ -19,7 +19,7 @@ from moldosc.beam import lever_ratio
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.recordings import read_recording
-from moldosc.serve.controls import finite_number
+from moldosc.serve.controls import finite_number, shown
 from moldosc.serve.web.frames import CHANNELS, MAX_WINDOW_S, History, Plot
 from moldosc.tables import CONTROLLER_KINDS
 
@@ -149,7 +149,8 @@ class Recording:
         t = signals["time"]
         # A session reset or restored while recording starts its time again: the part after the last such
         # jump is one run, and is what is replayed (said at the start).
-        back = np.flatnonzero(np.diff(t) <= 0) + 1 if np.isfinite(t).all() else np.array([], int)
+        # (A time repeated is no reset: the sampling's own check refuses it.)
+        back = np.flatnonzero(np.diff(t) < 0) + 1 if np.isfinite(t).all() else np.array([], int)
         first = int(back[-1]) if back.size else 0
         signals = {k: np.ascontiguousarray(v[first:], dtype=float) for k, v in signals.items()}
         uniform_sampling(signals["time"], label=f"recording {str(path)!r}: time")
@@ -170,7 +171,7 @@ def _json(value, path: Path, name: str) -> dict:
         return {}
     try:
         data = json.loads(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, RecursionError):
         raise ConfigError(f"recording {str(path)!r}: its {name} attribute is not JSON", key="recording") from None
     if not isinstance(data, dict):
         raise ConfigError(f"recording {str(path)!r}: its {name} attribute is not a JSON object", key="recording")
@@ -206,7 +207,7 @@ class Playback:
         start, end = self.recording.span
         number = finite_number(time_s)
         if number is None or not start <= number <= end:
-            raise ConfigError(f"time = {str(time_s)[:40]!r}: allowed {start:.6g} … {end:.6g} s (the recording)",
+            raise ConfigError(f"time = {shown(time_s)}: allowed {start:.6g} … {end:.6g} s (the recording)",
                               key="time")
         self.head = number
         self._wall = self._clock()
@@ -215,7 +216,7 @@ class Playback:
         lo, hi = SPEEDS
         number = finite_number(speed)
         if number is None or not lo <= number <= hi:
-            raise ConfigError(f"speed = {str(speed)[:40]!r}: allowed {lo:g} … {hi:g} × real time", key="speed")
+            raise ConfigError(f"speed = {shown(speed)}: allowed {lo:g} … {hi:g} × real time", key="speed")
         self.advance()
         self.speed = number
 
