@@ -403,6 +403,10 @@ def test_malformed_messages_get_a_reason_or_a_close_code_never_a_crash(served):
         assert "CSRF" in _until(ws, "result", "control")["reason"]
         ws.send('{"type": "control", "name": "frequency", "value": 4.7, "csrf": "\\ud800"}')
         assert "CSRF" in _until(ws, "result", "control")["reason"]
+        csrf = _http(url, headers={"cookie": cookie})[1].split('name="csrf" content="')[1].split('"')[0]
+        for name in ([1], {"a": 1}, None, "u", "nope"):  # unhashable, missing, the valve's, unknown
+            ws.send(json.dumps({"type": "control", "name": name, "value": 1.0, "csrf": csrf}))
+            assert "the web view's inputs are amplitude, frequency, zeta" in _until(ws, "result", "control")["reason"]
         ws.send(b"\x00binary")
         with pytest.raises(websockets.exceptions.ConnectionClosed) as closed:
             while True:

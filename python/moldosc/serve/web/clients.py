@@ -320,7 +320,7 @@ class _Page:
                                      detail=f"{shown}: CSRF token missing or wrong")
             raise ConfigError("the request's CSRF token is missing or wrong: reload the page", key="csrf")
         controls = self.hub.source.controls
-        if kind == "control" and (name == "u" or name not in controls.inputs):
+        if kind == "control" and (not isinstance(name, str) or name == "u" or name not in controls.inputs):
             offered = [k for k in controls.inputs if k != "u"]
             self.hub.sessions.record("control", "refused", user=user, peer=self.peer, detail=f"{shown}: no such input")
             raise ConfigError(f"input {str(name)[:40]!r}: the web view's inputs are " + (
@@ -332,8 +332,6 @@ class _Page:
                     raise ControlRefused(f"action {name!r}: one of {', '.join(ACTIONS)}", key="action")
                 await asyncio.to_thread(controls.act, name)
             else:
-                if not isinstance(name, str):
-                    raise ControlRefused(f"input {name!r}: a name", key="input")
                 await asyncio.to_thread(controls.set, name, value)
         except ControlRefused as exc:
             self.hub.sessions.record("control", "refused", user=user, peer=self.peer, detail=str(exc))
