@@ -16,7 +16,8 @@ import numpy as np
 
 from moldosc.errors import ConfigError
 
-__all__ = ["CastingMetrics", "casting_metrics", "sinusoid_negative_strip_time", "skewed_negative_strip_time"]
+__all__ = ["CastingMetrics", "casting_metrics", "positive_intervals", "sinusoid_negative_strip_time",
+           "skewed_negative_strip_time"]
 
 
 def sinusoid_negative_strip_time(stroke_m: float, frequency_hz: float, casting_speed: float) -> float:
@@ -120,8 +121,9 @@ class CastingMetrics:
         }
 
 
-def _crossings(t: np.ndarray, f: np.ndarray) -> list[tuple[float, float]]:
-    """Intervals where ``f > 0``, ends interpolated linearly between samples."""
+def positive_intervals(t: np.ndarray, f: np.ndarray) -> list[tuple[float, float]]:
+    """Intervals where ``f > 0``, ends interpolated linearly between samples (``±inf`` where one is still
+    open at the record's start or end)."""
     inside = f > 0
     edges = np.flatnonzero(np.diff(inside.astype(np.int8)))
     times = [t[i] - f[i] * (t[i + 1] - t[i]) / (f[i + 1] - f[i]) for i in edges]
@@ -162,9 +164,8 @@ def casting_metrics(
     t_up = -math.atan2(phasor.imag, phasor.real) / w  # v ∝ cos(w (t − t_up))
     last = t_up + math.floor((span_end - t_up) / period) * period
     bounds = last - period * np.arange(periods, -1, -1)
-    intervals = [
-        (a, b) for a, b in _crossings(t, -v - casting_speed) if math.isfinite(a) and math.isfinite(b) and a >= bounds[0]
-    ]
+    intervals = [(a, b) for a, b in positive_intervals(t, -v - casting_speed)
+                 if math.isfinite(a) and math.isfinite(b) and a >= bounds[0]]
     times = np.zeros(periods)
     counts = np.zeros(periods, dtype=int)
     kept = []

@@ -105,8 +105,6 @@ def cmd_opcua_certs(args) -> None:
               f"{s.uri or '-'}")
 
 
-
-
 def _refuse_ignored(args) -> None:
     """Options that would do nothing in this session are refused, not ignored."""
     for flag, given in (("--users", args.users is not None), ("--cert-dir", args.cert_dir is not None),
@@ -148,6 +146,7 @@ def cmd_view(args) -> int:
     """Replay a recording in the web view until Ctrl-C (or --duration)."""
     import time as _time
 
+    from moldosc.serve.endpoints import check_endpoints
     from moldosc.serve.users import load_users
     from moldosc.serve.web.server import WebServer, check_web_cert_dir, check_web_options
     from moldosc.serve.web.sources import Recording
@@ -155,7 +154,7 @@ def cmd_view(args) -> int:
     cert_dir = Path(args.cert_dir or ".moldosc-opcua")
     check_web_cert_dir(cert_dir, https=args.allow_remote)
     options = _web_options(args, load_users(args.users), cert_dir)
-    check_web_options(options)
+    check_endpoints(None, None, web=check_web_options(options))
     recording = Recording.read(args.recording)
     server = WebServer(recording, options)
     if args.allow_anonymous:
@@ -183,7 +182,7 @@ def cmd_view(args) -> int:
 def cmd_serve(args) -> int:
     import time as _time
 
-    from moldosc.serve.endpoints import check_endpoints
+    from moldosc.serve.endpoints import check_endpoints, parse_web
     from moldosc.serve.server import check_recording, check_timing, status_line
     from moldosc.serve.testbed import open_testbed
 
@@ -197,13 +196,8 @@ def cmd_serve(args) -> int:
     check_timing(args.rate, watchdog, external, args.duration, record=args.record is not None)
     if args.record is not None:
         check_recording(args.record, args.rate, args.duration)
-    _, opcua_endpoint = check_endpoints(args.udp, args.opcua, args.allow_remote)
-    if args.web is not None and opcua_endpoint is not None:
-        from moldosc.serve.endpoints import parse_web
-
-        if parse_web(args.web, allow_remote=args.allow_remote).port == opcua_endpoint.port:
-            raise ConfigError(f"--web {args.web} and --opcua {args.opcua}: both on port {opcua_endpoint.port}; give "
-                              "each its own port")
+    web_endpoint = None if args.web is None else parse_web(args.web, allow_remote=args.allow_remote)
+    check_endpoints(args.udp, args.opcua, args.allow_remote, web=web_endpoint)
     udp_key = None
     if args.udp_key is not None:
         from moldosc.serve.packets import load_key

@@ -292,8 +292,9 @@ def check_bindable(endpoint: Endpoint) -> None:
 
 
 def check_endpoints(udp: str | None, opcua: str | None, allow_remote: bool = False,
-                    any_port: bool = False) -> tuple[Endpoint | None, Endpoint | None]:
-    """Parse both endpoints and check that they can be listened on.
+                    any_port: bool = False, web: Endpoint | None = None) -> tuple[Endpoint | None, Endpoint | None]:
+    """Parse the UDP and OPC UA endpoints and check that they, and the web view's (``web``, parsed by
+    :func:`parse_web` with its own options), can be listened on; the two TCP ones on different ports.
 
     Returns
     -------
@@ -302,7 +303,10 @@ def check_endpoints(udp: str | None, opcua: str | None, allow_remote: bool = Fal
     """
     udp_endpoint = None if udp is None else parse_udp(udp, allow_remote=allow_remote, any_port=any_port)
     opcua_endpoint = None if opcua is None else parse_opcua(opcua, allow_remote=allow_remote)
-    for endpoint in (udp_endpoint, opcua_endpoint):
+    if web is not None and opcua_endpoint is not None and web.port == opcua_endpoint.port:
+        raise ConfigError(f"web = {quoted(web.text)} and endpoint = {quoted(opcua_endpoint.text)}: both on port "
+                          f"{web.port}; give each its own port", key="web")
+    for endpoint in (udp_endpoint, opcua_endpoint, web):
         if endpoint is not None and endpoint.port:
             check_bindable(endpoint)
     return udp_endpoint, opcua_endpoint

@@ -21,7 +21,7 @@ import os
 import threading
 from pathlib import Path
 
-__all__ = ["ATTEMPTS", "LOCKOUT_MAX_S", "LOCKOUT_S", "WINDOW_S", "AuditLog", "LoginGuard"]
+__all__ = ["ATTEMPTS", "LOCKOUT_MAX_S", "LOCKOUT_S", "WINDOW_S", "AuditLog", "LoginGuard", "peer_host"]
 
 #: Refused logins within the window that lock a user or a peer out.
 ATTEMPTS = 5
@@ -38,7 +38,7 @@ class _Record:
     lockout_s: float = 0.0
 
 
-def _host(peer: str) -> str:
+def peer_host(peer: str) -> str:
     """The host of ``host:port`` (IPv6 with or without brackets: the port is what follows the last colon)."""
     host, colon, port = peer.rpartition(":")
     return host.strip("[]") if colon and port.isdigit() else peer
@@ -72,7 +72,7 @@ class LoginGuard:
     @staticmethod
     def _keys(user: str | None, peer: str | None) -> list[tuple[str, str]]:
         # A peer is its host: a client that opens a new connection for each guess comes from a new port.
-        host = _host(peer) if peer is not None else None
+        host = peer_host(peer) if peer is not None else None
         return [(kind, name) for kind, name in (("user", user), ("peer", host)) if name is not None]
 
     def _of(self, user: str | None, peer: str | None) -> list[_Record]:

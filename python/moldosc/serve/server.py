@@ -407,10 +407,18 @@ def kernel_drops(address: str | None) -> int | None:
     return found
 
 
+#: The packet counters of the loop's status that count a packet not applied.
+REJECTED_PACKETS = ("truncated", "malformed", "out_of_range", "duplicate", "stale", "unauthenticated", "not_allowed")
+
+
+def rejected_packets(packets: dict) -> int:
+    """Packets the loop received and did not apply, all reasons together."""
+    return sum(packets[k] for k in REJECTED_PACKETS)
+
+
 def status_line(status: dict) -> str:
     p = status["packets"]
-    rejected = (p["truncated"] + p["malformed"] + p["out_of_range"] + p["duplicate"] + p["stale"]
-                + p["unauthenticated"] + p["not_allowed"])
+    rejected = rejected_packets(p)
     stalls = f"stalls {status['stalls']} ({status['stalled_s']:.3f} s lost)  " if status["stalls"] else ""
     return (f"t = {status['sim_time_s']:9.3f} s  steps {status['steps']}  late {status['late_steps']}  "
             f"lateness p99.9 {1e6 * status['lateness_p999_s']:.0f} µs, "

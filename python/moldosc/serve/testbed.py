@@ -9,10 +9,10 @@ import dataclasses
 
 from moldosc.config import PlantConfig
 from moldosc.serve.controls import Controls
-from moldosc.serve.endpoints import check_endpoints, parse_web
+from moldosc.serve.endpoints import check_endpoints
 from moldosc.serve.opcua import OpcUaOptions, OpcUaServer
 from moldosc.serve.server import DEFAULT_WATCHDOG_S, RealtimeSession, start_session
-from moldosc.serve.web.server import WebOptions, WebServer
+from moldosc.serve.web.server import WebOptions, WebServer, check_web_options
 from moldosc.serve.web.sources import LiveSource
 
 __all__ = ["Testbed", "open_testbed"]
@@ -44,9 +44,8 @@ def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: floa
     The endpoints are parsed and checked to be free before the plant is built
     (:func:`~moldosc.serve.endpoints.check_endpoints`).
     """
-    check_endpoints(udp, None if opcua is None else opcua.endpoint, allow_remote)
-    if web is not None:
-        parse_web(web.endpoint, allow_remote=web.allow_remote, any_port=web.any_port)
+    check_endpoints(udp, None if opcua is None else opcua.endpoint, allow_remote,
+                    web=None if web is None else check_web_options(web))
     # With a door the loop starts once it is up (OPC UA's first start makes a certificate).
     session = start_session(plant, controller, rate_hz, udp, watchdog_s, record=record, allow_remote=allow_remote,
                             running=opcua is None and web is None, udp_key=udp_key, udp_allow=udp_allow,

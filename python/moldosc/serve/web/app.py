@@ -70,8 +70,9 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
     def page(text: str, status: int = 200) -> HTMLResponse:
         return HTMLResponse(text, status, headers={"cache-control": "no-store"})
 
-    def peer(request) -> str | None:
-        return None if request.client is None else f"{request.client.host}:{request.client.port}"
+    def peer(client) -> str | None:
+        """``host:port`` of a request's or a socket's client (Starlette's address, or the scope's pair)."""
+        return None if not client else f"{client[0]}:{client[1]}"
 
     def login_form(message: str = "", status: int = 200) -> HTMLResponse:
         token = secrets.token_urlsafe(24)
@@ -112,15 +113,15 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
         field = await form_of(request)
         if isinstance(field, Response):
             return field
-        expected = request.cookies.get(login_cookie)
+        expected, who = request.cookies.get(login_cookie), peer(request.client)
         if not expected or not secrets.compare_digest(field.get("token", "").encode(), expected.encode()):
-            sessions.record("login", "refused", peer=peer(request), detail="the form's token is missing or wrong")
+            sessions.record("login", "refused", peer=who, detail="the form's token is missing or wrong")
             return login_form("the login form expired or came from elsewhere: log in again", 400)
         try:
             if field.get("anonymous") == "1":
-                token, _ = sessions.anonymous(peer(request))
+                token, _ = sessions.anonymous(who)
             else:
-                token, _ = sessions.login(field.get("user", ""), field.get("password", ""), peer(request))
+                token, _ = sessions.login(field.get("user", ""), field.get("password", ""), who)
         except LoginRefused as refusal:
             return login_form(refusal.reason, 429 if refusal.locked_s else 401)
         response = RedirectResponse("/", 303)
@@ -146,7 +147,7 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
         origin = ws.headers.get("origin")
         host = ws.headers.get("host")
         if origin is not None and urllib.parse.urlsplit(origin).netloc.lower() != (host or "").lower():
-            sessions.record("websocket", "refused", peer=f"{ws.client.host}:{ws.client.port}" if ws.client else None,
+            sessions.record("websocket", "refused", peer=peer(ws.client),
                             detail=f"from another origin ({origin[:80]})")
             await ws.close(code=CLOSE_POLICY)
             return
@@ -156,12 +157,11 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
         if login is None or token is None:
             await ws.close(code=CLOSE_LOGIN, reason="log in first")
             return
-        where = f"{ws.client.host}:{ws.client.port}" if ws.client else None
         busy = hub.refusal(login)
         if busy is not None:
             await ws.close(code=CLOSE_BUSY, reason=busy)
             return
-        await hub.serve(ws, token, login, where)
+        await hub.serve(ws, token, login, peer(ws.client))
 
     static = StaticFiles(directory=str(resources.files("moldosc.serve.web").joinpath("static")))
     app = Starlette(routes=[
@@ -178,7 +178,7 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
             named = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
             if host_of(named) not in hosts and time.monotonic() - audited[0] >= 1.0:
                 audited[0] = time.monotonic()
-                sessions.record("request", "refused", peer=":".join(map(str, scope.get("client") or ())) or None,
+                sessions.record("request", "refused", peer=peer(scope.get("client")),
                                 detail=f"Host {named[:80]!r} is not this server's (audited once a second at most)")
             if host_of(named) not in hosts:
                 if scope["type"] == "websocket":

@@ -18,7 +18,7 @@ import secrets
 import threading
 import time
 
-from moldosc.serve.logins import AuditLog, LoginGuard
+from moldosc.serve.logins import AuditLog, LoginGuard, peer_host
 from moldosc.serve.users import Account, unknown_account
 
 __all__ = ["IDLE_S", "LIFETIME_S", "MAX_SESSIONS", "SESSIONS_PER_USER", "LoginRefused", "WebLogin", "WebSessions"]
@@ -105,7 +105,7 @@ class WebSessions:
         if not self.allow_anonymous:
             raise LoginRefused("log in: anonymous viewers are not allowed")
         self.record("login", "accepted", peer=peer, detail="anonymous, viewer")
-        return self._open(None, "viewer", self._clock(), f"host {(peer or '').rpartition(':')[0]}")
+        return self._open(None, "viewer", self._clock(), f"host {peer_host(peer or '')}")
 
     def _refuse(self, user: str | None, peer: str | None, now: float, why: str) -> None:
         self.record("login", "refused", user=user, peer=peer, detail=why)

@@ -115,7 +115,7 @@ class ViewHub:
             hello["span"] = list(self.source.span)
             hello["plant"] = self.source.plant.name
             hello["file"] = self.source.path.name
-            hello["summary_t_n_s"] = ((self.source.summary or {}).get("casting") or {}).get("negative_strip_time_s")
+            hello["summary_t_n_s"] = self.source.summary_t_n_s
         return hello
 
     async def serve(self, websocket, token: str, login: WebLogin, peer: str | None) -> None:
@@ -150,7 +150,6 @@ class _Page:
         self.ready = asyncio.Event()
         self.playback = Playback(hub.source) if isinstance(hub.source, Recording) else None
         self.sent_analysis = -1
-        self.analysis: dict | None = None
         self.next_analysis = 0.0
         self.seq = 0
         self.budget, self.budget_at = 2 * MESSAGES_PER_S, time.monotonic()
@@ -193,9 +192,8 @@ class _Page:
             frame["status"] = finite(self.playback.status())
             if time.monotonic() >= self.next_analysis:
                 f = self.playback.frequency_hz(signals)
-                self.analysis = finite(analysis_of(signals, f or math.nan, self.playback.plot))
+                frame["analysis"] = finite(analysis_of(signals, f or math.nan, self.playback.plot))
                 self.next_analysis = time.monotonic() + ANALYSIS_S
-                frame["analysis"] = self.analysis
         else:
             source = self.hub.source
             assert isinstance(source, LiveSource)

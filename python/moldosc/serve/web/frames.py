@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from moldosc.analysis.casting import casting_metrics
+from moldosc.analysis.casting import casting_metrics, positive_intervals
 from moldosc.analysis.harmonics import harmonic_analysis, resolvable_orders, spectrum
 from moldosc.errors import ConfigError
 from moldosc.serve.controls import finite_number, shown
@@ -103,10 +103,6 @@ class History:
         """Each channel's samples (views: read them before the next append)."""
         return {name: self._data[i, self._start:self._end] for i, name in enumerate(CHANNELS)}
 
-    @property
-    def newest_time(self) -> float | None:
-        return float(self._data[0, self._end - 1]) if len(self) else None
-
 
 @dataclasses.dataclass(frozen=True)
 class Plot:
@@ -135,20 +131,11 @@ def _whole(values: np.ndarray) -> list:
 
 
 def _strips(t: np.ndarray, v: np.ndarray, casting_speed: float) -> list[list[float]]:
-    """Intervals where the mold moves down faster than the strand (``v < −v_c``), ends interpolated."""
-    inside = v < -casting_speed
-    if not inside.any():
-        return []
-    f = -v - casting_speed
-    edges = np.flatnonzero(np.diff(inside.astype(np.int8)))
-    cross = t[edges] - f[edges] * (t[edges + 1] - t[edges]) / (f[edges + 1] - f[edges])
-    starts: list[float] = [float(t[0])] if inside[0] else []
-    ends: list[float] = []
-    for c, i in zip(cross.tolist(), edges.tolist()):
-        (ends if inside[i] else starts).append(c)
-    if inside[-1]:
-        ends.append(float(t[-1]))
-    return [[round(a, DECIMALS), round(b, DECIMALS)] for a, b in zip(starts, ends)]
+    """Intervals where the mold moves down faster than the strand (``v < −v_c``), ends interpolated (the
+    casting metrics' own rule); one still open at an end of the window is cut there."""
+    first, last = float(t[0]), float(t[-1])
+    return [[round(max(a, first), DECIMALS), round(min(b, last), DECIMALS)]
+            for a, b in positive_intervals(t, -v - casting_speed)]
 
 
 def traces_of(signals: dict[str, np.ndarray], end: float, view: ViewRequest, plot: Plot) -> dict:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from moldosc.errors import ConfigError, MoldoscError
-from moldosc.serve.endpoints import bind_error, check_bindable, parse_web
+from moldosc.serve.endpoints import bind_error, parse_web
 from moldosc.serve.logins import AuditLog
 from moldosc.serve.users import USERS_ENV, Account
 from moldosc.serve.web.app import LOOPBACK_HOSTS, build_app
@@ -181,7 +181,9 @@ def fingerprint(cert: Path) -> str:
 
 
 class WebServer:
-    """A web view of ``source`` (:class:`~moldosc.serve.web.sources.LiveSource` or ``Recording``)."""
+    """A web view of ``source`` (:class:`~moldosc.serve.web.sources.LiveSource` or ``Recording``); its endpoint
+    is checked free by the caller (:func:`~moldosc.serve.endpoints.check_endpoints`), before the work of
+    building what it serves."""
 
     def __init__(self, source, options: WebOptions):
         self.endpoint = check_web_options(options)
@@ -191,8 +193,6 @@ class WebServer:
         self.source = source
         cert_dir = Path(options.cert_dir)
         check_web_cert_dir(cert_dir, self.https)
-        if self.endpoint.port:
-            check_bindable(self.endpoint)
         self.fingerprint: str | None = None
         self.sessions: WebSessions | None = None
         self._server: Any = None

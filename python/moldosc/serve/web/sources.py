@@ -20,6 +20,7 @@ from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.recordings import read_recording
 from moldosc.serve.controls import finite_number, shown
+from moldosc.serve.server import rejected_packets
 from moldosc.serve.web.frames import CHANNELS, MAX_WINDOW_S, History, Plot
 from moldosc.tables import CONTROLLER_KINDS
 
@@ -56,8 +57,6 @@ def estimate_frequency(t: np.ndarray, x: np.ndarray, periods: int = 11) -> float
 class LiveSource:
     """The running session's samples, status and controls."""
 
-    mode = "live"
-
     def __init__(self, session, controls) -> None:
         self.session = session
         self.controls = controls
@@ -86,8 +85,7 @@ class LiveSource:
     def status(self) -> dict:
         s = self.session.status()
         p = s["packets"]
-        rejected = sum(p[k] for k in ("truncated", "malformed", "out_of_range", "duplicate", "stale",
-                                      "unauthenticated", "not_allowed"))
+        rejected = rejected_packets(p)
         return {"running": s["running"], "sim_time_s": s["sim_time_s"], "steps": s["steps"],
                 "late_steps": s["late_steps"], "lateness_p999_s": s["lateness_p999_s"],
                 "lateness_worst_s": s["lateness_worst_s"], "watchdog_tripped": s["watchdog_tripped"],
@@ -112,6 +110,11 @@ class Recording:
     summary: dict | None
     #: The first sample replayed: after the last reset (or restore) of the session recorded, 0 without one.
     first_sample: int = 0
+
+    @property
+    def summary_t_n_s(self) -> float | None:
+        """``simulate``'s mean t_N of the run [s] (None for a ``serve --record`` file)."""
+        return None if self.summary is None else _summary_t_n(self.summary)
 
     @property
     def span(self) -> tuple[float, float]:
@@ -158,12 +161,17 @@ class Recording:
         if controller not in CONTROLLER_KINDS and controller != "external":
             controller = plant.operation.controller
         summary = _json(attrs.get("summary"), path, "summary") or None
-        t_n = ((summary or {}).get("casting") or {}) if isinstance((summary or {}).get("casting"), dict) else None
-        if summary is not None and (t_n is None or finite_number(t_n.get("negative_strip_time_s")) is None):
+        if summary is not None and _summary_t_n(summary) is None:
             raise ConfigError(f"recording {str(path)!r}: its summary attribute has no casting.negative_strip_time_s "
                               "number (not a summary `simulate --out` writes)", key="recording")
         return cls(path, signals, plant, controller, plot_of(plant, controller),
                    _json(attrs.get("status"), path, "status") or None, summary, first)
+
+
+def _summary_t_n(summary: dict) -> float | None:
+    """The summary's ``casting.negative_strip_time_s`` if it is a finite number."""
+    casting = summary.get("casting")
+    return finite_number(casting.get("negative_strip_time_s")) if isinstance(casting, dict) else None
 
 
 def _json(value, path: Path, name: str) -> dict:
@@ -180,8 +188,6 @@ def _json(value, path: Path, name: str) -> dict:
 
 class Playback:
     """One page's replay of a :class:`Recording`: where it is, how fast it goes, whether it plays."""
-
-    mode = "replay"
 
     def __init__(self, recording: Recording, clock=time.monotonic):
         self.recording = recording
