@@ -11,9 +11,9 @@ from moldosc.cli import main
 from moldosc.config import load_preset
 from moldosc.engine import build_spec, run
 from moldosc.errors import ConfigError
-from moldosc.sweeps.confirm import growth_rate, harmonic_ratio, steady_lag
+from moldosc.sweeps.confirm import confirmation, growth_rate, harmonic_ratio, steady_lag
 from moldosc.sweeps.evaluate import loop_poles, plant_at
-from moldosc.sweeps.robustness import robustness
+from moldosc.sweeps.robustness import _designs, robustness, verdict
 
 CASTER = load_preset("nucor-caster")
 
@@ -37,8 +37,9 @@ def test_a_stability_bound_is_where_direct_simulations_change_from_decaying_to_g
     low = bound["stable_low"]
     nominal = caster_mass.nominal["beam.mold_mass"]
     assert 0.8 * nominal < low < 0.9 * nominal
-    assert "crosses into the right half plane" in bound["stable_low_limited_by"]
-    assert "resonance" in bound["stable_low_limited_by"]
+    assert bound["stable_low_limited_by"] == "unstable pole"
+    assert "crosses into the right half plane" in bound["stable_low_limit"]
+    assert "resonance" in bound["stable_low_limit"]
     design = _fixed_design(caster_mass)
     width = 0.2 * nominal
     rates = {}
@@ -60,6 +61,9 @@ def test_a_stability_bound_is_where_direct_simulations_change_from_decaying_to_g
     # The study's own confirming runs agree.
     [confirmation] = caster_mass.by_zeta[0]["confirmations"]
     assert confirmation["confirmed"]
+    assert (confirmation["inside_measured"], confirmation["outside_measured"]) in {("decays", "grows"),
+                                                                                    ("decays", "stops")}
+    assert confirmation["inside_rate"] < 0 and confirmation["rule"]
 
 
 def test_the_removal_bound_is_the_runs_verdict(caster_mass):
@@ -72,7 +76,8 @@ def test_the_removal_bound_is_the_runs_verdict(caster_mass):
     inside, _, _ = harmonic_ratio(plant_at(design, {"beam.mold_mass": low + 0.01 * nominal}), within)
     outside, _, _ = harmonic_ratio(plant_at(design, {"beam.mold_mass": low - 0.01 * nominal}), within)
     assert inside <= 0.1 < outside
-    assert "below P control" in bound["low_limited_by"]
+    assert bound["low_limited_by"] == "harmonic not removed"
+    assert "below P control" in bound["low_limit"]
 
 
 def test_the_steady_lag_is_whole_periods_and_whole_steps():
@@ -127,3 +132,55 @@ def test_filters_off_the_harmonics_are_refused():
     plant = CASTER.with_section("operation", imc_frequencies=[9.0])
     with pytest.raises(ConfigError, match="not a harmonic"):
         robustness(plant, ["beam.mold_mass=±10%"], samples=2, scheduler="serial")
+
+
+@pytest.fixture(scope="module")
+def testbed_design():
+    """The testbed's filter at ζ = 0.1 designed at nominal (the mold mass matched to 9.2 Hz), as a study holds it."""
+    from moldosc.analysis.settling import default_duration
+    from moldosc.config import validate_plant
+    from moldosc.prepare import match_resonance
+
+    plant = match_resonance(load_preset("nucor-testbed"))[0]
+    plant = plant.with_section("operation", match_resonance=None, controller="imc", imc_phases=None)
+    design = validate_plant(_designs(plant, {}, [0.1])["0.1"], "design")
+    return design, default_duration(design)
+
+
+@pytest.mark.parametrize("mass", [5500.0, 7000.0])
+def test_a_saturating_orbit_that_repeats_is_saturated_and_removed_not_unstable(testbed_design, mass):
+    # The spool reaches its limit every period of these heavy molds' orbits: the averaged Jacobian's pole is
+    # positive and meaningless there; the nonlinear run settles to a periodic motion and removes the harmonic.
+    design, within = testbed_design
+    v = verdict(design, {"beam.mold_mass": mass}, within)
+    assert v.saturated and v.loop.orbit == "saturated"
+    assert v.departure is not None and v.departure.rate is not None and v.departure.rate < -0.5
+    assert v.stable and v.removed and v.cause is None
+    assert v.ratio < 1e-2  # the harmonic ≥ 100× below P control's
+    entry = v.to_dict()
+    assert entry["saturated"] and entry["stable"] and entry["removed"] and entry["departure_rate"] < 0
+    # The run itself, read directly: the piston's departure from its periodic motion falls over the run.
+    result = run(build_spec(v.plant, controller="imc", duration_s=within), v.plant)
+    t, x = result.signals["time"], result.signals["piston"]
+    assert growth_rate(t, x, 4.6) == pytest.approx(v.departure.rate, rel=1e-9)
+    assert np.abs(result.signals["spool"][t > 0.8 * within]).max() >= 0.999 * v.plant.servo.spool_limit
+
+
+@pytest.mark.parametrize("inside, outside, measured, verdict_", [
+    # The two cases the issue found: a "bound" with the runs decaying on both sides, and growing on both.
+    ({"measured_rate": -0.91, "measured": True}, {"measured_rate": -0.019, "measured": True}, ("decays", "decays"),
+     False),
+    ({"measured_rate": 0.015, "measured": True}, {"measured_rate": 0.033, "measured": True}, ("grows", "grows"),
+     False),
+    ({"measured_rate": -0.4, "measured": True}, {"measured_rate": 0.2, "measured": True}, ("decays", "grows"), True),
+    ({"measured_rate": None, "measured": True}, {"diverged": "simulation stopped at t = 3 s"}, ("decays", "stops"),
+     True),
+    ({"measured_rate": None, "measured": False}, {"measured_rate": 0.2, "measured": True}, ("unmeasured", "grows"),
+     False),
+    (None, {"measured_rate": 0.2, "measured": True}, ("unmeasured", "grows"), False),
+])
+def test_a_bound_is_confirmed_only_by_the_signs_the_bound_predicts(inside, outside, measured, verdict_):
+    found = confirmation(inside, outside)
+    assert (found["inside_measured"], found["outside_measured"]) == measured
+    assert found["confirmed"] is verdict_
+    assert "decays inside" in found["rule"] and "grows outside" in found["rule"]

@@ -255,3 +255,55 @@ def test_a_spec_file_with_a_byte_order_mark_reads_as_one_without(tmp_path):
     marked = tmp_path / "marked.json"
     marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
     assert read_spec(marked).digest == read_spec(plain).digest
+
+
+def test_a_written_design_runs_on_a_changed_plant_with_its_filters_as_written(tmp_path, capsys):
+    # The filter designed at the testbed's nominal mold, run on a mold of 5500 kg (a design there is refused by
+    # simulate: the averaged Jacobian of the saturating orbit has a growing pole): the run removes the harmonic.
+    spec_file, result_file = tmp_path / "run.json", tmp_path / "varied.h5"
+    assert main(["simulate", "nucor-testbed", "--controller", "imc", "--write-spec", str(spec_file)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", "--spec", str(spec_file), "--set", "beam.mold_mass=5500", "--duration", "12",
+                 "--out", str(result_file), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    written, varied = read_spec(spec_file), read_spec(result_file)
+    assert varied.data["plant"]["beam"]["mold_mass"] == 5500.0
+    assert written.data["plant"]["beam"]["mold_mass"] == pytest.approx(2163.0, abs=0.5)
+    assert varied.data["controller"] == written.data["controller"]  # the filters kept as written
+    assert {k: v for k, v in varied.data.items() if k not in ("plant", "duration_s")} == \
+        {k: v for k, v in written.data.items() if k not in ("plant", "duration_s")}
+    order_2 = next(h for h in summary["mold"]["harmonics"] if h["order"] == 2)
+    assert order_2["amplitude_m"] < 1e-6  # against 0.74 mm under P control at this mass
+    # The same change of the plant from the configuration gives the same plant section: one rule.
+    config = written.config().model_dump(mode="json")
+    config["beam"]["mold_mass"] = 5500.0
+    from moldosc.config import validate_plant
+
+    assert build_spec(validate_plant(config, "test")).data["plant"] == varied.data["plant"]
+
+
+@pytest.mark.parametrize("flags, expected", [
+    (["--set", "operation.imc_zeta=0.3"], "only the plant may change"),
+    (["--set", "operation.reference_frequency=5"], "only the plant may change"),
+    (["--set", "beam.mold_mass=-3"], "beam.mold_mass = -3"),
+    (["--set", "beam.mold_mass=5500", "--set", "beam.mold_mass=6000"], "set twice"),
+    (["--gain", "2"], "give no preset"),
+])
+def test_a_written_spec_refuses_changes_of_its_design(tmp_path, capsys, flags, expected):
+    spec_file = tmp_path / "run.json"
+    assert main(["simulate", "nucor-testbed", "--controller", "imc", "--n", "20", "--write-spec",
+                 str(spec_file)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", "--spec", str(spec_file), *flags]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_plant_change_that_changes_the_law_as_written_is_refused(tmp_path, capsys):
+    # The mold-tracking law holds a model of the beam's response: a changed mold changes the law the spec writes.
+    spec_file = tmp_path / "run.json"
+    assert main(["simulate", "nucor-testbed-nonsinusoidal", "--n", "20", "--write-spec", str(spec_file)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", "--spec", str(spec_file), "--set", "beam.mold_mass=2500"]) == 2
+    err = capsys.readouterr().err
+    assert "would change controller" in err and "beam.mold_mass" in err

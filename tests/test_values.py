@@ -603,9 +603,16 @@ def test_a_modal_cutoff_below_the_analysed_frequencies_is_refused(capsys):
     from moldosc.analysis.harmonics import DEFAULT_ORDERS
 
     assert config.ANALYSED_ORDERS == max(DEFAULT_ORDERS)  # the configuration's copy of the summary's orders
-    assert "operation.modal_cutoff = 1 Hz: the modal step must keep the modes up to 2 × the highest frequency" in (
+    assert "keeps the modes up to operation.modal_cutoff = 1 Hz, which must be at least 2 × that (55.2 Hz)" in (
         _error(capsys, ["show", "nucor-testbed", "--set", "operation.modal_cutoff=1"]))
     assert main(["show", "nucor-testbed", "--set", "operation.modal_cutoff=60"]) == 0
+    # A reference that needs more than the cut-off keeps is named as what set the need, with what is allowed.
+    error = _error(capsys, ["show", "nucor-testbed", "--set", "operation.reference_frequency=999"])
+    assert error.startswith("moldosc show: error: preset nucor-testbed: operation.reference_frequency reaches 999 Hz")
+    assert "at most 166.7 Hz with this cut-off" in error
+    error = _error(capsys, ["show", "nucor-testbed", "--set", "operation.controller=imc",
+                            "--set", "operation.imc_frequencies=[900]", "--set", "operation.modal_cutoff=1000"])
+    assert "operation.imc_frequencies has a filter at 900 Hz" in error and "filters at most 500 Hz" in error
 
 
 def test_the_memory_a_run_needs_counts_its_summary(capsys, monkeypatch):

@@ -15,6 +15,7 @@ import datetime
 import functools
 import re
 import tomllib
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -60,6 +61,7 @@ __all__ = [
     "SERVED_FREQUENCIES_HZ",
     "TRACKING_CONTROLLER",
     "WaveformConfig",
+    "apply_overrides",
     "list_presets",
     "load_plant",
     "field_unit",
@@ -482,13 +484,25 @@ class PlantConfig(Section):
         # a frequency the run excites and analyses changes the response there (a tester's 1 Hz cut-off, below the
         # testbed's first mode at 9 Hz, moved the 2nd harmonic by 11 % without a word).
         points = op.frequency_schedule or [(0.0, op.reference_frequency)]
-        top = max([f for _, f in points]) * ANALYSED_ORDERS
-        highest = max([top, *op.filter_frequencies]) if CONTROLLER_KINDS[op.controller][0] else top
+        fastest = max(f for _, f in points)
+        top = fastest * ANALYSED_ORDERS
+        filters = op.filter_frequencies if CONTROLLER_KINDS[op.controller][0] else []
+        highest = max([top, *filters])
         if op.modal_cutoff < MODAL_CUTOFF_MARGIN * highest:
-            raise ValueError(f"operation.modal_cutoff = {op.modal_cutoff:g} Hz: the modal step must keep the modes "
-                             f"up to {MODAL_CUTOFF_MARGIN:g} × the highest frequency the run analyses ({highest:g} "
-                             f"Hz: harmonic {ANALYSED_ORDERS} of the reference, or a filter), at least "
-                             f"{MODAL_CUTOFF_MARGIN * highest:g} Hz")
+            # Named by what the user most likely changed: the frequency that set the need, not the cut-off.
+            if highest == top:
+                key = "operation.frequency_schedule" if op.frequency_schedule else "operation.reference_frequency"
+                what = (f"{key} reaches {fastest:g} Hz: the run analyses its harmonics up to {ANALYSED_ORDERS} "
+                        f"({top:g} Hz)")
+                allowed = f"at most {op.modal_cutoff / (MODAL_CUTOFF_MARGIN * ANALYSED_ORDERS):.4g} Hz"
+            else:
+                key = "operation.imc_frequencies"
+                what = f"{key} has a filter at {highest:g} Hz"
+                allowed = f"filters at most {op.modal_cutoff / MODAL_CUTOFF_MARGIN:.4g} Hz"
+            raise ValueError(f"{what}, and the modal step keeps the modes up to operation.modal_cutoff = "
+                             f"{op.modal_cutoff:g} Hz, which must be at least {MODAL_CUTOFF_MARGIN:g} × that "
+                             f"({MODAL_CUTOFF_MARGIN * highest:g} Hz): {allowed} with this cut-off, or raise "
+                             "operation.modal_cutoff")
         return self
 
     @model_validator(mode="after")
@@ -791,6 +805,31 @@ def load_preset(name: str) -> PlantConfig:
     return validate_plant(copy.deepcopy(_preset_data(name)), f"preset {name}")
 
 
+def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """``data`` (a configuration's tables, changed in place and returned) with each ``section.key=value`` of
+    ``overrides`` set; a key set twice is refused."""
+    given: dict[str, str] = {}
+    for text in overrides:
+        path_keys, value = parse_override(text)
+        dotted = ".".join(path_keys)
+        if dotted in given:
+            # The later would silently win; an option and a --set of one key are the usual way to get here.
+            raise ConfigError(f"{dotted} is set twice ({given[dotted]!r} and {text!r}; an option such as --n or "
+                              "--rate sets it too): give it once", key="override")
+        given[dotted] = text
+        node = data
+        for k in path_keys[:-1]:
+            child = node.setdefault(k, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {text!r}: {k!r} is not a section", key="override")
+            node = child
+        node[path_keys[-1]] = value
+        if path_keys[0] == "beam":
+            # Changing the beam invalidates the record of how it was tuned.
+            data.pop("calibration", None)
+    return data
+
+
 def load_plant(
     preset: str | None = None,
     config_file: str | Path | None = None,
@@ -831,25 +870,7 @@ def load_plant(
         user = _resolve_base(raw, str(path))
         data = _deep_merge(data, user)
         source = f"{source} + {path}" if source else str(path)
-    given: dict[str, str] = {}
-    for text in overrides:
-        path_keys, value = parse_override(text)
-        dotted = ".".join(path_keys)
-        if dotted in given:
-            # The later would silently win; an option and a --set of one key are the usual way to get here.
-            raise ConfigError(f"{dotted} is set twice ({given[dotted]!r} and {text!r}; an option such as --n or "
-                              "--rate sets it too): give it once", key="override")
-        given[dotted] = text
-        node = data
-        for k in path_keys[:-1]:
-            child = node.setdefault(k, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"override {text!r}: {k!r} is not a section", key="override")
-            node = child
-        node[path_keys[-1]] = value
-        if path_keys[0] == "beam":
-            # Changing the beam invalidates the record of how it was tuned.
-            data.pop("calibration", None)
+    data = apply_overrides(data, overrides)
     # The source names the preset and the file; an override's error names its key, which the user typed (or a
     # flag that sets it, which the CLI shows), so listing the overrides would only repeat them, flags as keys.
     return validate_plant(data, source)

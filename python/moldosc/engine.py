@@ -20,7 +20,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -36,6 +36,9 @@ from moldosc.tables import CHANNEL_UNITS, CONTROLLER_KINDS, EXTERNAL_CONTROLLER,
 
 __all__ = ["SIGNAL_UNITS", "RunResult", "RunSpec", "build_spec", "core_simulation", "read_spec", "run", "runnable",
            "simulation_of"]
+
+#: Sections of a configuration that describe the plant (what ``RunSpec.with_plant_changes`` may change).
+PLANT_SECTIONS = ("beam", "servo", "discretization", "end_stops", "friction")
 
 #: Recorded signals and their units (the core's channel table).
 SIGNAL_UNITS: dict[str, str] = CHANNEL_UNITS
@@ -87,6 +90,42 @@ class RunSpec:
         """The same run for another number of simulated seconds."""
         return RunSpec.from_text(json.dumps(self.data | {"duration_s": duration_s}), self.origin)
 
+    def with_plant_changes(self, overrides: Sequence[str]) -> RunSpec:
+        """This run on its plant changed by ``overrides`` (``section.key=value`` of :data:`PLANT_SECTIONS`), with
+        its controller, filters, reference, solver and duration kept exactly as written: a design checked on
+        another plant than the one it was made for (a sweep's row, a drifted caster).
+
+        Keys of the run and its design (``operation.*``), a spec without its configuration, and a plant change
+        that would change the controller as the spec writes it (the mold-tracking law's model is the plant's) are
+        refused, naming the key."""
+        from moldosc.config import apply_overrides, parse_override
+
+        for text in overrides:
+            key = ".".join(parse_override(text)[0])
+            if key.split(".")[0] not in PLANT_SECTIONS:
+                raise ConfigError(f"--set {key}: with --spec only the plant may change ({', '.join(PLANT_SECTIONS)}"
+                                  "); the operation (reference, controller, filters, rate) is the run and the design "
+                                  "the spec holds as written: prepare a new spec for it (simulate PRESET --set … "
+                                  "--write-spec)", key="override")
+        config = self.config()
+        if config is None:
+            raise ConfigError("--set with --spec changes the plant of the configuration stored with the spec; this "
+                              "spec has none (origin null): write it with `moldosc simulate … --write-spec`",
+                              key="override")
+        changed = validate_plant(apply_overrides(config.model_dump(mode="json"), overrides),
+                                 "the spec's configuration with --set")
+        data = self.data
+        rebuilt = _rebuilt(changed, data, data["controller"]["kind"]).data
+        moved = _first_difference({k: v for k, v in rebuilt.items() if k != "plant"},
+                                  {k: v for k, v in data.items() if k != "plant"})
+        if moved is not None:
+            keys = ", ".join(".".join(parse_override(t)[0]) for t in overrides)
+            raise ConfigError(f"--set {keys} with --spec would change {moved} of the run as written (the design "
+                              "depends on the plant there); prepare a new spec for the changed plant instead",
+                              key="override")
+        data["plant"] = rebuilt["plant"]
+        return RunSpec.from_text(json.dumps(data), changed.model_dump(mode="json"))
+
     def config(self) -> PlantConfig | None:
         """The configuration of :attr:`origin`, validated (None without one)."""
         return None if self.origin is None else validate_plant(self.origin, "the spec's origin")
@@ -99,16 +138,12 @@ class RunSpec:
         if config is None:
             return
         data = self.data
-        probe = data["reference"].get("probe")
         kind = data["controller"]["kind"]
         if kind != EXTERNAL_CONTROLLER and kind != config.operation.controller:
             raise ConfigError(f"origin: operation.controller = {config.operation.controller!r} but the spec's "
                               f"controller.kind is {kind!r}: the analyses would describe another run")
         # The external kind runs no law of the configuration's: the rest of the spec must still agree.
-        rebuilt = build_spec(config, controller=kind, max_step=data["solver"]["max_step"],
-                             probe=None if probe is None else (probe["amplitude"], probe["frequency_hz"],
-                                                               probe["phase_deg"]),
-                             duration_s=data["duration_s"])
+        rebuilt = _rebuilt(config, data, kind)
         if rebuilt.text != self.text:
             key = _first_difference(rebuilt.data, data) or "(top level)"
             raise ConfigError(f"origin: the configuration stored with the spec disagrees with it at {key}; "
@@ -121,6 +156,14 @@ class RunSpec:
     def write(self, path: str | Path) -> Path:
         """The file form to ``path``, atomically."""
         return write_text(path, self.to_json())
+
+
+def _rebuilt(config: PlantConfig, data: dict[str, Any], controller: str) -> RunSpec:
+    """The spec ``config`` gives under ``controller`` with the solver, probe and duration of the spec ``data``."""
+    probe = data["reference"].get("probe")
+    return build_spec(config, controller=controller, max_step=data["solver"]["max_step"],
+                      probe=None if probe is None else (probe["amplitude"], probe["frequency_hz"], probe["phase_deg"]),
+                      duration_s=data["duration_s"])
 
 
 def _first_difference(a: Any, b: Any, key: str = "") -> str | None:

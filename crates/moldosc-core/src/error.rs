@@ -43,10 +43,10 @@ pub enum Error {
     Diverged { time: f64, cause: String },
 
     /// A simulation stopped because the piston reached the end of its stroke
-    /// (`position` is the last piston position \[m\], `time` when \[s\]).
+    /// (`position` is the piston position the failing step reached \[m\], `time` when \[s\]).
     #[error(
         "simulation stopped at t = {time:.6} s: the piston reached the end of its stroke \
-         (half stroke {half_stroke} m, last x_p = {position:.6} m); \
+         (half stroke {half_stroke} m; the step reached x_p = {position:.6} m); \
          the loop is unstable or the reference leaves the stroke"
     )]
     OutOfStroke { time: f64, position: f64, half_stroke: f64 },

@@ -690,8 +690,11 @@ impl Simulation {
 
     fn diverged(&self, cause: Error) -> Error {
         let half_stroke = self.plant.servo().params().half_stroke;
-        let position = self.piston_now();
-        let at_stroke = matches!(&cause, Error::PistonOutsideStroke { .. });
+        // The state is the one before the failing step; the position the step reached is the plant's refusal's.
+        let (at_stroke, position) = match &cause {
+            Error::PistonOutsideStroke { position, .. } => (true, *position),
+            _ => (false, self.piston_now()),
+        };
         if at_stroke || !(position.abs() < half_stroke) {
             Error::OutOfStroke {
                 time: self.time,

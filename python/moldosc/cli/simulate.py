@@ -159,10 +159,13 @@ def cmd_simulate(args) -> None:
         from moldosc.engine import check_recording_files, read_spec, runnable
         from moldosc.simulate import simulate_spec
 
-        if args.preset or args.config or args.overrides or _simulate_overrides(args):
-            raise ConfigError("--spec runs the file as written: give no preset, --config, --set or simulate flags "
-                              "with it (only --duration, which replaces the spec's duration)")
+        if args.preset or args.config or _simulate_overrides(args):
+            raise ConfigError("--spec runs the file as written: give no preset, --config or simulate flags with it "
+                              "(only --duration, which replaces the spec's duration, and --set of the plant's keys, "
+                              "which change the plant and keep the controller and filters as written)")
         spec = read_spec(args.spec)
+        if args.overrides:
+            spec = spec.with_plant_changes(args.overrides)
         if args.duration is not None:
             spec = spec.with_duration(args.duration)
         config = spec.config()
@@ -278,7 +281,9 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--spec", metavar="FILE", help="run a run specification as written (a --write-spec JSON file, "
                                                   "or a simulate --out / serve --record HDF5 file); --duration "
-                                                  "replaces its duration")
+                                                  "replaces its duration, --set KEY=VALUE of the plant's keys "
+                                                  "(beam, servo, discretization, end_stops, friction) changes the "
+                                                  "plant and keeps the controller and filters as written")
     output_argument(p, "--write-spec", "FILE.json",
             "write the prepared run specification (mold mass matched, filters designed) and stop "
             "(no other output)", suffixes=(".json",))

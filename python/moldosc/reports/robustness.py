@@ -39,8 +39,22 @@ def robustness_rows(result: RobustnessResult) -> list[list[str]]:
             n = result.nominal[key]
             rows.append([f"{entry['zeta']:g}", key, f"{n:.4g}", _relative(b["low"], n), _relative(b["high"], n),
                          _hz(b["resonance_hz_low"]), _hz(b["resonance_hz_high"]), _relative(b["stable_low"], n),
-                         _relative(b["stable_high"], n), b["limited_by"]])
+                         _relative(b["stable_high"], n), _limits(b)])
     return rows
+
+
+def _limits(bound: dict[str, Any]) -> str:
+    """Each side's cause with what was found there ("saturates" where the spool saturates at the bound)."""
+    parts = []
+    for side in ("low", "high"):
+        cause = bound.get(f"{side}_limited_by")
+        saturates = " (saturates at the bound, periodic)" if bound.get(f"{side}_saturated") else ""
+        if cause == "range":
+            if saturates:
+                parts.append(f"{side}: range{saturates}")
+            continue
+        parts.append(f"{side}: {cause}{saturates}: {bound.get(f'{side}_limit')}")
+    return "; ".join(parts) or "range"
 
 
 def _zeta_rows(result: RobustnessResult) -> list[list[str]]:
@@ -51,7 +65,8 @@ def _zeta_rows(result: RobustnessResult) -> list[list[str]]:
         w = entry["worst_case"] or {}
         t10 = entry["nominal"]["t10_s"]
         rows.append([f"{entry['zeta']:g}", f"{entry['nominal']['pole_real']:+.3f}", f"{t10:.3g}" if t10 else "-",
-                     f"{100 * entry['fraction_unstable']:.1f} %", f"{100 * entry['fraction_not_removed']:.1f} %",
+                     f"{100 * entry['fraction_unstable']:.1f} %", f"{100 * entry['fraction_saturated']:.1f} %",
+                     f"{100 * entry['fraction_not_removed']:.1f} %",
                      f"{_growth(w)} at {_changes(w.get('changes', {}), result)}"
                      f" (f_res {_hz(w.get('resonance_hz'))} Hz)"])
     return rows
@@ -73,14 +88,17 @@ def _confirmation_rows(result: RobustnessResult) -> list[list[str]]:
             for where in ("inside", "outside"):
                 r: dict[str, Any] = c[where] or {}
                 value = r.get("changes", {}).get(c["key"])
-                measured = "diverged" if r.get("diverged") else (
-                    f"{r['measured_rate']:+.3f}" if r.get("measured_rate") is not None else "at rounding")
+                rate = r.get("measured_rate")
+                measured = {"stops": "the run stops", "unmeasured": "not measured",
+                            "decays": f"decays ({rate:+.3f})" if rate is not None else "decays (at rounding)",
+                            "grows": f"grows ({rate:+.3f})" if rate is not None else "grows"}[c[f"{where}_measured"]]
                 if r.get("saturated"):
                     measured += ", spool saturated"
                 ratio = r.get("harmonic_ratio")
-                rows.append([f"{entry['zeta']:g}", c["key"], c["side"], where,
-                             f"{value:.5g}" if value is not None else "-", _growth(r),
-                             measured, f"{ratio:.3g}" if ratio is not None else "-",
+                expected = "decays" if where == "inside" else "grows or stops"
+                rows.append([f"{entry['zeta']:g}", c["key"], c["side"], str(c.get("mechanism")), where,
+                             f"{value:.5g}" if value is not None else "-", _growth(r), expected, measured,
+                             f"{ratio:.3g}" if ratio is not None else "-",
                              "yes" if c["confirmed"] else "NO"])
     return rows
 
@@ -90,15 +108,20 @@ def robustness_table(result: RobustnessResult) -> str:
     lines = [f"robustness of the filter design of {result.preset}: removed = stable and 10x down within "
              f"{result.within_s:.3g} s ({result.samples} joint samples, {result.wall_s:.1f} s on {result.engine})",
              "", table(HEADER, robustness_rows(result)), "",
-             table(["ζ", "Re p nominal [1/s]", "t10 nominal [s]", "unstable", "not removed", "worst growth [1/s]"],
-                   _zeta_rows(result))]
+             table(["ζ", "Re p nominal [1/s]", "t10 nominal [s]", "unstable", "saturates (periodic)", "not removed",
+                    "worst growth [1/s]"], _zeta_rows(result)),
+             "", "unstable: the motion does not settle (an unstable pole, a saturated run that does not repeat, or the "
+                 "stroke left); saturates: the spool reaches its limit every period, judged by the nonlinear run "
+                 "(it repeats: not unstable)."]
     confirmations = _confirmation_rows(result)
     if confirmations:
+        from moldosc.sweeps.confirm import CONFIRMATION_RULE
+
         lines += ["", "nonlinear runs just inside and outside each stability bound (Re p: the linearised growth rate; "
                       "measured: the growth rate of the piston's departure from periodic motion, 1/s; ratio: mold "
-                      "harmonic with filters / under P at the end):",
-                  table(["ζ", "quantity", "side", "where", "value", "Re p [1/s]", "measured", "ratio",
-                         "confirmed"], confirmations)]
+                      f"harmonic with filters / under P at the end). A bound is {CONFIRMATION_RULE}:",
+                  table(["ζ", "quantity", "side", "limited by", "where", "value", "Re p [1/s]", "expected",
+                         "measured", "ratio", "confirmed"], confirmations)]
     return "\n".join(lines)
 
 

@@ -18,6 +18,7 @@ P control alone, and two things are measured:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -29,7 +30,8 @@ from moldosc.engine import build_spec, run
 from moldosc.errors import ConfigError, SimulationDiverged
 from moldosc.sweeps.evaluate import SATURATED, loop_poles, plant_at
 
-__all__ = ["check_harmonic_filters", "confirm", "confirmed", "growth_rate", "harmonic_ratio", "steady_lag"]
+__all__ = ["CONFIRMATION_RULE", "Departure", "check_harmonic_filters", "confirm", "confirmation", "departure",
+           "growth_rate", "harmonic_ratio", "steady_lag"]
 
 #: The harmonic counts as removed at this many times below P control's (moldosc.sweeps.robustness's rule).
 REMOVAL_FACTOR = 10.0
@@ -59,9 +61,35 @@ def steady_lag(fundamental_hz: float, step_s: float) -> float:
     return k / fundamental_hz
 
 
-def growth_rate(t: np.ndarray, x: np.ndarray, fundamental_hz: float) -> float:
-    """Slope [1/s] of ``ln rms(x(t) − x(t − lag))`` per period of the reference over the later part of the
-    record, ``lag`` the :func:`steady_lag` (NaN where fewer than 3 periods rise above :data:`FLOOR_M`)."""
+@dataclasses.dataclass(frozen=True)
+class Departure:
+    """How a run's piston departs from periodic motion over the later part of the run.
+
+    ``rate`` [1/s] is the slope of ``ln rms d`` (see the module), None where fewer than 3 periods rise above the
+    rounding floor :data:`FLOOR_M` (the motion repeats to rounding), NaN where the run holds fewer than 3 periods
+    after the lag (nothing measured); ``final_m`` is the RMS of ``d`` over the last period [m].
+    """
+
+    rate: float | None
+    final_m: float
+
+    @property
+    def decays(self) -> bool:
+        """The run settles to a periodic motion: its departure falls (or is at rounding already); not where nothing
+        was measured."""
+        return self.rate is None or self.rate < 0
+
+    def to_dict(self) -> dict[str, Any]:
+        def number(x: float | None) -> float | None:
+            return None if x is None or not math.isfinite(x) else x
+
+        return {"departure_rate": number(self.rate), "departure_final_m": number(self.final_m),
+                "departure_measured": not (self.rate is not None and math.isnan(self.rate))}
+
+
+def departure(t: np.ndarray, x: np.ndarray, fundamental_hz: float) -> Departure:
+    """The :class:`Departure` of ``x`` from periodic motion: ``x(t) − x(t − lag)``, ``lag`` the
+    :func:`steady_lag`, per period of the reference over the later part of the record."""
     from scipy.interpolate import CubicSpline
 
     dt = float(t[1] - t[0])
@@ -73,13 +101,18 @@ def growth_rate(t: np.ndarray, x: np.ndarray, fundamental_hz: float) -> float:
     per = max(1, int(round(1.0 / (fundamental_hz * dt))))
     count = d.size // per
     if count < 3:
-        return math.nan
+        return Departure(math.nan, math.nan)  # too short to tell: neither decaying nor at rounding
     rms = np.sqrt(np.mean(d[: count * per].reshape(count, per) ** 2, axis=1))
     centres = tl[: count * per].reshape(count, per).mean(axis=1)
     keep = rms > FLOOR_M
-    if keep.sum() < 3:
-        return math.nan
-    return float(np.polyfit(centres[keep], np.log(rms[keep]), 1)[0])
+    rate = float(np.polyfit(centres[keep], np.log(rms[keep]), 1)[0]) if keep.sum() >= 3 else None
+    return Departure(rate, float(rms[-1]))
+
+
+def growth_rate(t: np.ndarray, x: np.ndarray, fundamental_hz: float) -> float:
+    """The :func:`departure`'s rate [1/s] (NaN where the motion repeats to rounding)."""
+    rate = departure(t, x, fundamental_hz).rate
+    return math.nan if rate is None else rate
 
 
 def _mold_harmonics(plant: PlantConfig, controller: str, duration_s: float) -> dict[str, Any]:
@@ -130,30 +163,41 @@ def confirm(design: PlantConfig, changes: dict[str, float], duration_s: float) -
                            "growth_real": None if found.orbit != "steady" else float(pole.real)}
     ratio, why, signals = harmonic_ratio(plant, duration_s)
     if signals is None:
-        out.update(diverged=why, measured_rate=None, saturated=None, harmonic_ratio=None)
+        out.update(diverged=why, measured_rate=None, measured=False, saturated=None, harmonic_ratio=None)
         return out
     late = signals["time"] >= (1 - SATURATION_PART) * duration_s
-    rate = growth_rate(signals["time"], signals["piston"], plant.operation.reference_frequency)
-    out.update(diverged=None, measured_rate=rate if math.isfinite(rate) else None,
+    found_departure = departure(signals["time"], signals["piston"], plant.operation.reference_frequency)
+    rate = found_departure.rate
+    out.update(diverged=None, measured_rate=None if rate is None or math.isnan(rate) else rate,
+               measured=found_departure.to_dict()["departure_measured"],
                saturated=bool(np.abs(signals["spool"][late]).max() >= SATURATED * plant.servo.spool_limit),
                harmonic_ratio=ratio)
     return out
 
 
-def confirmed(mechanism: str, inside: dict[str, Any] | None, outside: dict[str, Any] | None) -> bool:
-    """Whether the runs at both sides of a bound show what the linearisation said limits it: the harmonic 10×
-    below P control inside and not outside (a removal bound), the spool saturating outside and not inside, or
-    (a pole crossing, or the loop leaving the stroke) the departure from periodic motion decaying inside and
-    growing outside."""
-    if not inside or not outside or inside.get("diverged"):
-        return False
-    if mechanism == "removed":
-        removed = inside["harmonic_ratio"] is not None and inside["harmonic_ratio"] <= 1 / REMOVAL_FACTOR
-        kept = bool(outside.get("diverged") or outside.get("saturated")) or (
-            outside["harmonic_ratio"] is not None and outside["harmonic_ratio"] > 1 / REMOVAL_FACTOR)
-        return removed and kept
-    if mechanism == "saturated":
-        return not inside["saturated"] and bool(outside.get("diverged") or outside["saturated"])
-    decays = inside["measured_rate"] is None or inside["measured_rate"] < 0  # None: no departure above rounding
-    grows = bool(outside.get("diverged")) or (outside["measured_rate"] is not None and outside["measured_rate"] > 0)
-    return decays and grows
+#: How a stability bound's confirming runs are judged (the JSON and the report carry this text).
+CONFIRMATION_RULE = ("confirmed when the piston's departure from periodic motion, measured in the nonlinear run with "
+                     "the filters, decays inside the bound (rate < 0, or at rounding) and grows outside it (rate > 0, "
+                     "or the run stops), as the bound says; a rate not measured confirms nothing")
+
+
+def _side_sign(run: dict[str, Any] | None) -> str:
+    """What a confirming run measured: ``decays``, ``grows``, ``stops`` or ``unmeasured``."""
+    if not run:
+        return "unmeasured"
+    if run.get("diverged"):
+        return "stops"
+    if not run.get("measured", True):
+        return "unmeasured"
+    rate = run.get("measured_rate")
+    return "decays" if rate is None or rate < 0 else "grows" if rate > 0 else "unmeasured"
+
+
+def confirmation(inside: dict[str, Any] | None, outside: dict[str, Any] | None) -> dict[str, Any]:
+    """The verdict on a stability bound from its two confirming runs (:data:`CONFIRMATION_RULE`), with both
+    measurements: ``{"inside_measured", "outside_measured", "inside_rate", "outside_rate", "rule", "confirmed"}``."""
+    seen_in, seen_out = _side_sign(inside), _side_sign(outside)
+    return {"inside_measured": seen_in, "outside_measured": seen_out,
+            "inside_rate": (inside or {}).get("measured_rate"), "outside_rate": (outside or {}).get("measured_rate"),
+            "rule": CONFIRMATION_RULE,
+            "confirmed": seen_in == "decays" and seen_out in ("grows", "stops")}

@@ -7,8 +7,12 @@ judged twice:
 
 * **stable**: by its exact closed-loop poles, the loop linearised on the orbit
   of the loop that runs (with its filters): every pole in the left half plane,
-  and a steady oscillation to linearise on (not one that leaves the stroke or
-  saturates the spool every period);
+  and a steady oscillation to linearise on (not one that leaves the stroke).
+  Where the spool reaches its limit every period no linearisation describes
+  the loop (its Jacobian averaged across the limit's kink), so that loop is
+  judged by its nonlinear run: **saturated**, and stable when the piston's
+  departure from periodic motion decays (a class of its own in the answer,
+  never counted as unstable for saturating alone);
 * **removed**: stable, and, by two nonlinear runs of ``within`` seconds (the
   time a caster gives it: by default the length ``simulate`` runs the nominal
   plant), the mold's harmonic at each filter frequency over the last 10
@@ -20,7 +24,8 @@ judged twice:
 
 For each varied quantity alone, the band around nominal where both hold is
 found by a scan and bisection to 0.1 % of its range, with what limits it
-(which pole crosses, near what; or what the runs found); jointly, over samples
+(one of :data:`CAUSES`, and in words which pole crosses, near what, or what
+the runs found); jointly, over samples
 of the whole box, the fraction that fails and the worst case (a bounded search
 from the worst samples); and all of it for each ζ asked. Each stability bound
 is confirmed by nonlinear runs on both sides of it (:mod:`moldosc.sweeps.confirm`);
@@ -48,7 +53,15 @@ from moldosc.errors import ConfigError
 from moldosc.prepare import match_resonance
 from moldosc.progress import ProgressReport, silent
 from moldosc.sweeps.cluster import open_engine
-from moldosc.sweeps.confirm import REMOVAL_FACTOR, check_harmonic_filters, confirm, confirmed, harmonic_ratio
+from moldosc.sweeps.confirm import (
+    REMOVAL_FACTOR,
+    Departure,
+    check_harmonic_filters,
+    confirm,
+    confirmation,
+    departure,
+    harmonic_ratio,
+)
 from moldosc.sweeps.evaluate import LoopPoles, check_values, loop_poles, one_blas_thread, plant_at
 from moldosc.sweeps.space import Distribution, ParameterSpace, key_info, nominal_value, parse_range, parse_value
 
@@ -76,15 +89,29 @@ WORST_EVALUATIONS = 80
 OFF_ORBIT = 1e3
 
 
+#: Why a varied plant fails, as each bound's ``limited_by`` names it (``range``: the bound is the range's end;
+#: ``not a plant``: the configuration's rules refuse the value).
+CAUSES = ("unstable pole", "saturated and not periodic", "leaves the stroke", "harmonic not removed", "range",
+          "not a plant")
+
+
 def badness(entry: dict[str, Any]) -> float:
-    """How unstable a verdict's entry is, for ordering: its growth rate, inf off the orbit or where it failed."""
+    """How unstable a verdict's entry is, for ordering: its growth rate; where none is measured, inf for a loop
+    that fails (off the orbit, or it failed) and −inf for one that settles to rounding."""
     growth = entry.get("growth_real")
-    return math.inf if growth is None else float(growth)
+    if growth is None:
+        return -math.inf if entry.get("stable") else math.inf
+    return float(growth)
 
 
 @dataclasses.dataclass(frozen=True)
 class Verdict:
-    """The fixed design at one varied plant."""
+    """The fixed design at one varied plant.
+
+    Where the spool saturates every period on the orbit, no linearisation describes the loop (its poles are
+    averaged across the limit's kink): the loop is judged by its nonlinear run instead, stable when the piston's
+    departure from periodic motion decays (``departure``), and its removal by the harmonic ratio as everywhere.
+    """
 
     plant: PlantConfig
     loop: LoopPoles
@@ -93,6 +120,9 @@ class Verdict:
     #: run to measure it in: ``run_error`` says why).
     ratio: float | None = None
     run_error: str | None = None
+    #: The filtered run's departure from periodic motion (measured where the orbit saturates; None elsewhere, or
+    #: where that run stopped).
+    departure: Departure | None = None
 
     @functools.cached_property
     def resonance_hz(self) -> float:
@@ -108,13 +138,34 @@ class Verdict:
         return complex(self.loop.poles[0])
 
     @property
+    def saturated(self) -> bool:
+        """The spool reaches its limit every period of the orbit."""
+        return self.loop.orbit == "saturated"
+
+    @property
     def stable(self) -> bool:
+        """The loop settles to a periodic motion: by its poles on a smooth orbit, by the nonlinear run where the
+        orbit saturates."""
+        if self.saturated:
+            return self.departure is not None and self.departure.decays
         return self.loop.stable
 
     @property
+    def growth(self) -> float:
+        """How fast the slowest motion grows [1/s]: the fastest pole's real part, the measured departure's rate
+        where the orbit saturates (−inf at rounding), inf where the loop leaves the stroke or its run stops."""
+        if self.saturated:
+            if self.departure is None or (self.departure.rate is not None and math.isnan(self.departure.rate)):
+                return math.inf
+            return -math.inf if self.departure.rate is None else self.departure.rate
+        return math.inf if self.loop.orbit != "steady" else self.pole.real
+
+    @property
     def t10_s(self) -> float:
-        """Time for the slowest pole to fall by :data:`REMOVAL_FACTOR` [s] (inf where it does not fall)."""
-        return math.log(REMOVAL_FACTOR) / -self.pole.real if self.stable else math.inf
+        """Time for the slowest motion to fall by :data:`REMOVAL_FACTOR` [s] (inf where it does not fall)."""
+        if not self.stable:
+            return math.inf
+        return 0.0 if self.growth == -math.inf else math.log(REMOVAL_FACTOR) / -self.growth
 
     @property
     def removed(self) -> bool:
@@ -122,29 +173,44 @@ class Verdict:
         return self.stable and self.ratio is not None and self.ratio <= 1 / REMOVAL_FACTOR
 
     @property
-    def growth(self) -> float:
-        """How fast the fastest pole grows [1/s] (inf where the P loop leaves its orbit: no linearisation)."""
-        return math.inf if self.loop.orbit != "steady" else self.pole.real
+    def cause(self) -> str | None:
+        """Which of :data:`CAUSES` the plant fails by (None where the harmonic is removed, or not judged)."""
+        if self.loop.orbit == "diverged":
+            return "leaves the stroke"
+        if not self.stable:
+            return "saturated and not periodic" if self.saturated else "unstable pole"
+        if self.ratio is not None and not self.removed:
+            return "harmonic not removed"
+        if self.ratio is None and self.run_error is not None:
+            return "harmonic not removed"
+        return None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"pole_real": self.pole.real, "pole_hz": abs(self.pole.imag) / (2 * math.pi),
-                "p_pole_real": float(self.loop.p_poles[0].real), "orbit": self.loop.orbit,
-                "orbit_error": self.loop.orbit_error,
-                "stable": self.stable, "t10_s": self.t10_s if math.isfinite(self.t10_s) else None,
-                "removed": self.removed, "harmonic_ratio": self.ratio, "run_error": self.run_error,
-                "resonance_hz": self.resonance_hz,
-                "growth_real": self.growth if math.isfinite(self.growth) else None}
+        finite = (lambda x: x if math.isfinite(x) else None)
+        out = {"pole_real": self.pole.real, "pole_hz": abs(self.pole.imag) / (2 * math.pi),
+               "p_pole_real": float(self.loop.p_poles[0].real), "orbit": self.loop.orbit,
+               "orbit_error": self.loop.orbit_error, "saturated": self.saturated,
+               "stable": self.stable, "t10_s": finite(self.t10_s),
+               "removed": self.removed, "cause": self.cause, "harmonic_ratio": self.ratio,
+               "run_error": self.run_error, "resonance_hz": self.resonance_hz, "growth_real": finite(self.growth)}
+        out.update(self.departure.to_dict() if self.departure is not None else
+                   {"departure_rate": None, "departure_final_m": None, "departure_measured": False})
+        return out
 
 
 def verdict(design: PlantConfig, changes: dict[str, float], within_s: float, simulate: bool = True) -> Verdict:
     """The design's filters (held fixed) on ``design``'s plant with ``changes``: the linearised loop, and with
-    ``simulate`` the harmonic's removal by nonlinear runs (with the filters and under P control)."""
+    ``simulate`` the harmonic's removal by nonlinear runs (with the filters and under P control). A loop whose
+    orbit saturates is run whatever ``simulate`` says: the run is the only judge of its stability."""
     plant = plant_at(design, changes)
     loop = loop_poles(plant, "imc")
-    ratio = why = None
-    if simulate and loop.stable:
-        ratio, why, _ = harmonic_ratio(plant, within_s)
-    return Verdict(plant, loop, within_s, ratio, why)
+    ratio = why = found = None
+    saturated = loop.orbit == "saturated"
+    if saturated or (simulate and loop.stable):
+        ratio, why, signals = harmonic_ratio(plant, within_s)
+        if saturated and signals is not None:  # None: the filtered run itself stopped
+            found = departure(signals["time"], signals["piston"], plant.operation.reference_frequency)
+    return Verdict(plant, loop, within_s, ratio, why, found)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,8 +259,8 @@ def _side(study: Study, zeta: str, key: str, side: str, criterion: str) -> dict[
 
     good, good_v = nominal, judge(nominal)
     if not ok(good_v):
-        return {"bound": None, "limited_by": f"fails at nominal ({_mechanism(good_v, design, criterion)})",
-                "evaluations": 1}
+        return {"bound": None, "limited_by": _cause(good_v),
+                "limit": f"fails at nominal ({_mechanism(good_v, design, criterion)})", "evaluations": 1}
     bad = bad_v = None
     evaluations = 1
     for x in np.linspace(nominal, end, SCAN_POINTS + 1)[1:]:
@@ -206,7 +272,8 @@ def _side(study: Study, zeta: str, key: str, side: str, criterion: str) -> dict[
         good, good_v = float(x), v
     assert good_v is not None  # nominal passed, and only passing verdicts replace it
     if bad is None:
-        return {"bound": end, "limited_by": "range", "evaluations": evaluations, "at_bound": good_v.to_dict()}
+        return {"bound": end, "limited_by": "range", "limit": "holds up to the end of the range",
+                "evaluations": evaluations, "at_bound": good_v.to_dict()}
     while abs(bad - good) > TOLERANCE * width:
         mid = 0.5 * (good + bad)
         v = judge(mid)
@@ -216,7 +283,7 @@ def _side(study: Study, zeta: str, key: str, side: str, criterion: str) -> dict[
         else:
             bad, bad_v = mid, v
     assert good_v is not None
-    out = {"bound": good, "outside": bad, "limited_by": _mechanism(bad_v, design, criterion),
+    out = {"bound": good, "outside": bad, "limited_by": _cause(bad_v), "limit": _mechanism(bad_v, design, criterion),
            "evaluations": evaluations, "at_bound": good_v.to_dict(),
            "beyond": bad_v.to_dict() if bad_v is not None else None}
     direction = 1.0 if end > nominal else -1.0
@@ -237,7 +304,7 @@ def _decisive(judge, x: float, v: Verdict | None, direction: float, width: float
     :data:`CONFIRM_STEPS`, never past ``limit``) until the verdict there is decisive (``enough``): a bound's own
     neighbours grow or decay at ±0.001 1/s, which no run of minutes tells apart from zero."""
     for _ in range(CONFIRM_STEPS):
-        if v is None or v.loop.orbit != "steady" or enough(v):
+        if v is None or not math.isfinite(v.growth) or enough(v):
             return x, v
         step = x + direction * CONFIRM_STEP * width
         if (step - limit) * direction > 0:
@@ -270,19 +337,38 @@ def _confirm_duration(v: Verdict | None, within_s: float) -> float:
     return float(min(max(within_s, CONFIRM_TIME_CONSTANTS / abs(v.growth)), CONFIRM_MAX_S))
 
 
+def _cause(v: Verdict | None) -> str:
+    """The one of :data:`CAUSES` a failing verdict names."""
+    if v is None:
+        return "not a plant"
+    return v.cause or "harmonic not removed"
+
+
 def _mechanism(v: Verdict | None, design: PlantConfig, criterion: str) -> str:
-    """What fails: the pole that crosses (and what it sits near) or the plant that is not one."""
+    """What fails, in words: the pole that crosses (and what it sits near), the saturated run that does not
+    repeat, the loop that leaves the stroke, the harmonic not removed, or the plant that is not one."""
     if v is None:
         return "the configuration's rules (not a plant there)"
-    if v.loop.orbit_error is not None:
+    if v.loop.orbit == "diverged":
         return f"no steady oscillation to linearise on: {v.loop.orbit_error}"
     pole = v.pole
     f = abs(pole.imag) / (2 * math.pi)
     near = _nearest_feature(f, design, v.resonance_hz)
+    saturates = "the spool saturates every period"
+    if v.saturated and not v.stable:
+        if v.departure is None:
+            return f"{saturates} and the run with the filters stops ({v.run_error})"
+        rate = v.departure.rate
+        measured = "not measured (too short a run)" if rate is not None and math.isnan(rate) else \
+            f"grows at {rate:+.3g} 1/s"
+        return f"{saturates} and the motion does not repeat: the piston's departure from periodic motion {measured}"
     if not v.stable:
         return f"the pole at {f:.3g} Hz{near} crosses into the right half plane (Re p = {pole.real:+.3g} 1/s)"
     if v.ratio is None:
         return f"no run to judge the removal by ({v.run_error})"
+    if v.saturated:
+        return (f"{saturates}, the motion repeats (departure decaying at {v.growth:+.3g} 1/s), but the harmonic is "
+                f"only {1 / v.ratio:.4g}× below P control (not 10×) after {v.within_s:.3g} s")
     return (f"the harmonic is only {1 / v.ratio:.4g}× below P control (not 10×) after {v.within_s:.3g} s: the "
             f"slowest pole, at {f:.3g} Hz{near}, decays at {pole.real:+.3g} 1/s (t10 = {v.t10_s:.3g} s)")
 
@@ -308,7 +394,7 @@ def _joint(study: Study, zeta: str, unit_points: Sequence[Sequence[float]]) -> l
             out.append({"changes": changes, **v.to_dict()})
         except ConfigError as exc:
             out.append({"changes": changes, "error": str(exc), "stable": False, "removed": False,
-                        "growth_real": None})
+                        "saturated": False, "cause": "not a plant", "growth_real": None})
     return out
 
 
@@ -378,6 +464,7 @@ class RobustnessResult:
         return {"preset": self.preset, "ranges": {k: list(v) for k, v in self.ranges.items()},
                 "nominal": self.nominal, "within_s": self.within_s, "samples": self.samples,
                 "bounds": first.get("bounds"), "fraction_unstable": first.get("fraction_unstable"),
+                "fraction_saturated": first.get("fraction_saturated"),
                 "fraction_not_removed": first.get("fraction_not_removed"), "worst_case": first.get("worst_case"),
                 "by_zeta": self.by_zeta, "engine": self.engine, "wall_s": self.wall_s}
 
@@ -511,8 +598,8 @@ def _run_jobs(engine, text: str, jobs: list[tuple], progress: ProgressReport, st
               stop: float) -> dict[tuple, Any]:
     def failed(job: tuple, reason: str) -> tuple[tuple, Any]:
         if job[0] == "joint":
-            return job, [{"error": reason, "stable": False, "removed": False, "growth_real": None}
-                         for _ in job[2]]
+            return job, [{"error": reason, "stable": False, "removed": False, "saturated": False, "cause": None,
+                          "growth_real": None} for _ in job[2]]
         return job, {"error": reason}
 
     results: dict[tuple, Any] = {}
@@ -534,17 +621,19 @@ def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) ->
             removed = results[("side", zeta, key, side, "removed")]
             stable = results[("side", zeta, key, side, "stable")]
             entry[side] = removed.get("bound")
-            entry[f"{side}_limited_by"] = removed.get("limited_by", removed.get("error"))
+            entry[f"{side}_limited_by"] = removed.get("limited_by", "not a plant" if "error" in removed else None)
+            entry[f"{side}_limit"] = removed.get("limit", removed.get("error"))
             entry[f"stable_{side}"] = stable.get("bound")
-            entry[f"stable_{side}_limited_by"] = stable.get("limited_by", stable.get("error"))
+            entry[f"stable_{side}_limited_by"] = stable.get("limited_by", "not a plant" if "error" in stable else None)
+            entry[f"stable_{side}_limit"] = stable.get("limit", stable.get("error"))
             at = removed.get("at_bound") or {}
             entry[f"resonance_hz_{side}"] = at.get("resonance_hz")
+            entry[f"{side}_saturated"] = bool(at.get("saturated"))
             if stable.get("confirm_at"):
                 inside, outside = (results.get(("confirm", zeta, key, float(x), float(d)))
                                    for x, d in stable["confirm_at"])
-                mechanism = (stable.get("beyond") or {}).get("orbit", "steady")
-                confirmations.append({"key": key, "side": side, "mechanism": mechanism, "inside": inside,
-                                      "outside": outside, "confirmed": confirmed(mechanism, inside, outside)})
+                confirmations.append({"key": key, "side": side, "mechanism": stable.get("limited_by"),
+                                      "inside": inside, "outside": outside, **confirmation(inside, outside)})
         limits = [entry["low_limited_by"], entry["high_limited_by"]]
         entry["limited_by"] = "; ".join(f"{s}: {m}" for s, m in zip(("low", "high"), limits) if m != "range") \
             or "range"
@@ -555,5 +644,8 @@ def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) ->
     return {"zeta": float(zeta), "phases_deg": list(design.operation.imc_phases or []), "nominal": nominal.to_dict(),
             "bounds": bounds, "samples": len(joint),
             "fraction_unstable": sum(not r["stable"] for r in joint) / max(1, len(joint)),
+            "fraction_saturated": sum(bool(r.get("saturated")) and r["stable"] for r in joint) / max(1, len(joint)),
+            "causes": {cause: sum(r.get("cause") == cause for r in joint) for cause in CAUSES
+                       if any(r.get("cause") == cause for r in joint)},
             "fraction_not_removed": sum(not r["removed"] for r in joint) / max(1, len(joint)),
             "worst_case": worst_case, "confirmations": confirmations}
