@@ -151,6 +151,10 @@ def test_a_sinusoidal_spec_is_written_as_before():
     ({"kind": "harmonics", "terms": [[2, 0.0, 0.0]]}, "all amplitudes 0"),
     ({"kind": "table", "samples": [1.0, 1.0, 1.0, 1.0]}, "samples: a constant"),
     ({"kind": "table", "samples": [1.0, 2.0]}, "samples: 2 values"),
+    # A table of 1.5 periods: a jump where it wraps (cos), or a kink (sin: the value meets, the slope does not).
+    ({"kind": "table", "samples": list(np.cos(3 * np.pi * np.arange(100) / 100))},
+     "samples: a table that jumps by 1.9956 where it wraps (last -0.9956 to first 1.0000"),
+    ({"kind": "table", "samples": list(np.sin(3 * np.pi * np.arange(20) / 20))}, "a table that kinks where it wraps"),
     ({"kind": "square"}, "kind"),
 ])
 def test_bad_waveforms_are_refused_by_key(waveform, words):

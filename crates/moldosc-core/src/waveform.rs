@@ -39,6 +39,10 @@ pub const MIN_FUNDAMENTAL_SHARE: f64 = 0.1;
 /// reference no longer has the shape it names.
 pub const SAMPLES_PER_FAST_STROKE: f64 = 10.0;
 
+/// A table's wrap (its last sample back to its first) may step, and bend, at most this many times the most
+/// its interior does: a table of 1.5 periods jumps (or kinks) there, one period of a smooth shape does not.
+pub const WRAP_FACTOR: f64 = 3.0;
+
 /// Largest |α| of a skewed waveform: the fast half-stroke lasts `T(1−|α|)/2`.
 pub const MAX_SKEW: f64 = 0.95;
 
@@ -154,6 +158,45 @@ pub enum Waveform {
 }
 
 /// A shape's parameter out of its range, named by its key in the run specification.
+/// Refuses a table that is not one period: the step or the bend where it wraps (last sample → first) more than
+/// [`WRAP_FACTOR`] times the largest inside it.
+fn check_wrap(samples: &[f64]) -> Result<()> {
+    let n = samples.len();
+    let at = |i: usize| samples[i % n];
+    let step = |i: usize| at(i + 1) - at(i);
+    let bend = |i: usize| at(i + 1) - 2.0 * at(i) + at(i + n - 1);
+    let inner_step = (0..n - 1).fold(0.0f64, |a, i| a.max(step(i).abs()));
+    let inner_bend = (1..n - 1).fold(0.0f64, |a, i| a.max(bend(i).abs()));
+    let (wrap_step, wrap_bend) = (step(n - 1), bend(0).abs().max(bend(n - 1).abs()));
+    let one_period = "one period (the last sample one step before the first again): a step or bend where it wraps at \
+                      most 3 × the largest between neighbours inside";
+    if wrap_step.abs() > WRAP_FACTOR * inner_step {
+        return Err(refuse(
+            "samples",
+            format!(
+                "a table that jumps by {:.4} where it wraps (last {:.4} to first {:.4}; at most {:.4} between \
+                 neighbours inside)",
+                wrap_step.abs(),
+                at(n - 1),
+                at(0),
+                inner_step
+            ),
+            one_period,
+        ));
+    }
+    if wrap_bend > WRAP_FACTOR * inner_bend {
+        return Err(refuse(
+            "samples",
+            format!(
+                "a table that kinks where it wraps (second difference {wrap_bend:.4} there, at most {inner_bend:.4} \
+                 inside: its slope at the end is not its slope at the start)"
+            ),
+            one_period,
+        ));
+    }
+    Ok(())
+}
+
 fn refuse(what: &str, value: impl std::fmt::Display, allowed: &str) -> Error {
     Error::Spec { key: format!("reference.waveform.{what}"), message: format!("{value}: must be {allowed}") }
 }
@@ -219,6 +262,7 @@ impl Waveform {
         if size == 0.0 {
             return Err(refuse("samples", "a constant", "values that vary over the period"));
         }
+        check_wrap(&samples)?;
         let spline = PeriodicSpline::new(samples.iter().map(|v| v / size).collect());
         let (lo, hi) = spline.extent();
         if !(hi - lo > 1e-9) {

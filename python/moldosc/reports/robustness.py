@@ -48,7 +48,8 @@ def _limits(bound: dict[str, Any]) -> str:
     parts = []
     for side in ("low", "high"):
         cause = bound.get(f"{side}_limited_by")
-        saturates = " (saturates at the bound, periodic)" if bound.get(f"{side}_saturated") else ""
+        saturates = " (the spool saturates at the bound; the motion repeats)" if (
+            bound.get(f"{side}_saturated") and cause != "saturated and not periodic") else ""
         if cause == "range":
             if saturates:
                 parts.append(f"{side}: range{saturates}")
@@ -74,7 +75,9 @@ def _zeta_rows(result: RobustnessResult) -> list[list[str]]:
 
 def _growth(entry: dict[str, Any]) -> str:
     growth = entry.get("growth_real")
-    return "off orbit" if growth is None else f"{growth:+.3f}"
+    if entry.get("orbit") == "saturated" and (entry.get("saturated") is None or growth is None):
+        return "saturated"  # a confirming run's entry: no linearisation describes a saturating loop
+    return "off orbit" if growth is None else f"{growth:+.3g}"
 
 
 def _changes(changes: dict[str, float], result: RobustnessResult) -> str:
@@ -90,8 +93,8 @@ def _confirmation_rows(result: RobustnessResult) -> list[list[str]]:
                 value = r.get("changes", {}).get(c["key"])
                 rate = r.get("measured_rate")
                 measured = {"stops": "the run stops", "unmeasured": "not measured",
-                            "decays": f"decays ({rate:+.3f})" if rate is not None else "decays (at rounding)",
-                            "grows": f"grows ({rate:+.3f})" if rate is not None else "grows"}[c[f"{where}_measured"]]
+                            "decays": f"decays ({rate:+.3g})" if rate is not None else "decays (at rounding)",
+                            "grows": f"grows ({rate:+.3g})" if rate is not None else "grows"}[c[f"{where}_measured"]]
                 if r.get("saturated"):
                     measured += ", spool saturated"
                 ratio = r.get("harmonic_ratio")
