@@ -315,3 +315,22 @@ def test_the_observer_says_when_it_cannot_be_trusted(plant, model_spec, stepped)
         # ... and its error is what the smoother says its uncertainty is.
         error = np.sqrt(np.mean(quiet.estimate.smoothed[bare_signals["time"] > WARM_UP] ** 2))
         assert 0.3 * quiet.estimate.standard_deviation < error < 1.5 * quiet.estimate.standard_deviation, error
+
+
+@pytest.mark.parametrize("command", [
+    ["simulate", PRESET, "--duration", "12"],  # the preset's step at 20 s
+    ["simulate", PRESET, "--duration", "3", "--set", "friction.events=[{kind=\"step\", time=1e8, change=0.3}]"],
+    ["simulate", PRESET, "--duration", "3", "--set",
+     "friction.events=[{kind=\"sticking\", start=3, end=4, change=0.5}]"],
+    ["serve", PRESET, "--controller", "p", "--duration", "2"],
+])
+def test_a_friction_event_the_run_never_reaches_is_refused(command, capsys):
+    assert main(command) == 2
+    err = capsys.readouterr().err
+    assert "at or after the end of the run" in err and "never happens" in err and "events[0]." in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_an_event_inside_the_run_is_kept(capsys):
+    assert main(["simulate", PRESET, "--duration", "3", "--set",
+                 "friction.events=[{kind=\"step\", time=2.9, change=0.3}]", "--json"]) == 0

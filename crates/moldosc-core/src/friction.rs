@@ -120,6 +120,14 @@ impl FrictionEvent {
         }
     }
 
+    /// When the event begins \[s\], with the name of that field.
+    pub fn start(&self) -> (&'static str, f64) {
+        match *self {
+            FrictionEvent::Step { time_s, .. } => ("time_s", time_s),
+            FrictionEvent::Ramp { start_s, .. } | FrictionEvent::Sticking { start_s, .. } => ("start_s", start_s),
+        }
+    }
+
     /// Times where the scale can change slope or jump.
     fn breakpoints(&self) -> [f64; 2] {
         match *self {

@@ -480,6 +480,17 @@ impl SimulationSpec {
         if let Some(friction) = &self.plant.friction {
             friction.validate("plant.friction")?;
             self.check_friction_slope(friction)?;
+            if let Some(end) = self.duration_s {
+                // An event the run never reaches would be dropped without a word (a preset's step at 20 s in a
+                // 12 s run): the user asked for it, so the run must hold it.
+                if let Some((i, (field, t))) =
+                    friction.events.iter().map(|e| e.start()).enumerate().find(|(_, (_, t))| *t >= end)
+                {
+                    return Err(spec_error(&format!("plant.friction.events[{i}].{field}"), format!(
+                        "{t} s: at or after the end of the run (duration {end} s), so the event never happens; run \
+                         longer than {t} s, or move the event inside the run")));
+                }
+            }
         }
         if let Some(force) = self.plant.external_force {
             finite("plant.external_force", force, "N")?;

@@ -219,6 +219,10 @@ def cmd_serve(args) -> int:
             web = _web_options(args, users, cert_dir)
     plant = plant_of(args)
     check_matched_overrides(plant, args.overrides)
+    if args.duration is not None and plant.friction is not None:
+        from moldosc.engine import build_spec
+
+        build_spec(plant, duration_s=args.duration)  # the core's rule: a friction event the session never reaches
     if args.allow_anonymous:
         doors = " and ".join(d for d, on in (("the OPC UA server", options), ("the web view", web)) if on)
         print(f"WARNING: --allow-anonymous: {doors} accept{'s' if ' and ' not in doors else ''} anonymous viewers",
