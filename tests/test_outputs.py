@@ -293,3 +293,35 @@ def test_an_output_the_disk_cannot_hold_is_refused_before_the_work(tmp_path, cap
     err = capsys.readouterr().err
     assert "more than the 0.041 MB free" in err and err.count("\n") == 1, err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("argv, name", [
+    (["simulate", "nucor-testbed", "--n", "20", "--write-spec"], "run.json"),
+    (["sweep", "nucor-testbed", "--grid", "beam.mold_mass=2100:2200:2", "--metric", "resonance", "--scheduler",
+      "serial", "--out"], "table.parquet"),
+    (["freqresp", "nucor-testbed", "--points", "50", "--csv"], "h.csv"),
+])
+def test_an_output_that_replaces_a_file_says_so(tmp_path, capsys, argv, name):
+    target = tmp_path / name
+    target.write_text("a user's own file, not a moldosc output\n")  # not Parquet, not JSON: replaced, with a word
+    assert main([*argv, str(target)]) == 0
+    assert f"moldosc: replaced {target}\n" in capsys.readouterr().err
+    assert target.read_bytes() != b"a user's own file, not a moldosc output\n"
+    fresh = tmp_path / f"new-{name}"
+    assert main([*argv, str(fresh)]) == 0
+    assert "replaced" not in capsys.readouterr().err  # a new file is no replacement
+
+
+def test_a_folder_output_names_the_files_it_replaced(tmp_path, capsys):
+    out = tmp_path / "fr"
+    assert main(["freqresp", "nucor-testbed", "--points", "50", "--plot", str(out / "h.png")]) == 0
+    capsys.readouterr()
+    from moldosc.io import atomic_dir
+
+    (out / "keep.txt").write_text("kept\n")
+    with atomic_dir(out) as work:
+        (work / "h.png").write_bytes(b"x")
+        (work / "new.txt").write_text("new\n")
+    err = capsys.readouterr().err
+    assert err == f"moldosc: replaced {out / 'h.png'}\n"
+    assert (out / "keep.txt").read_text() == "kept\n"

@@ -16,6 +16,8 @@ input or output path may be and how a file gets there.
   the private ``0600`` of a temporary file.
 * :func:`atomic_paths` does the same for several outputs of one command at
   once: either all of them appear or none.
+* Every file an output replaces is named on standard error
+  (:func:`announce_replaced`): ``moldosc: replaced FILE``.
 * :data:`STDOUT` (``-``) names standard output for an output that allows it
   (``check_output_path(..., stdout=True)``); :func:`write_csv` writes a table
   to a path (atomically) or to an open stream such as standard output.
@@ -29,6 +31,7 @@ import json
 import os
 import shutil
 import stat
+import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from io import BytesIO
@@ -207,6 +210,18 @@ def _renamed(text: str, names: dict[str, str]) -> str:
     return text
 
 
+def announce_replaced(paths: Sequence[Path]) -> None:
+    """Say on standard error which existing files an output has just replaced (every output's one rule: a
+    result is never replaced without a word)."""
+    if len(paths) == 1:
+        print(f"moldosc: replaced {paths[0]}", file=sys.stderr)
+    elif paths:
+        folders = sorted({str(p.parent) for p in paths})
+        where = folders[0] if len(folders) == 1 else ", ".join(folders)
+        print(f"moldosc: replaced {len(paths)} files in {where} ({', '.join(p.name for p in paths[:6])}"
+              f"{', …' if len(paths) > 6 else ''})", file=sys.stderr)
+
+
 @contextlib.contextmanager
 def atomic_paths(paths: Sequence[str | os.PathLike]) -> Iterator[list[Path]]:
     """Yield one temporary path beside each of ``paths``; rename them all onto
@@ -229,8 +244,10 @@ def atomic_paths(paths: Sequence[str | os.PathLike]) -> Iterator[list[Path]]:
         mode = file_mode()
         for tmp in temporaries:
             os.chmod(tmp, mode)
+        existed = [target for target in targets if target.is_file()]
         for tmp, target in zip(temporaries, targets):
             os.replace(tmp, target)
+        announce_replaced(existed)
     except OutputError as exc:
         # A writer that itself writes atomically failed: its message names our temporaries.
         raise OutputError(_renamed(str(exc), {str(t): str(g) for t, g in zip(temporaries, targets)})) from None
@@ -308,6 +325,7 @@ def _move_all_or_none(work: Path, target: Path, names: list[str]) -> None:
     named in the error, so an old result is never lost.
     """
     aside = Path(tempfile.mkdtemp(dir=target, prefix=".moldosc-replaced-"))
+    existed = [target / name for name in names if os.path.lexists(target / name)]
     moved: list[str] = []
     try:
         for name in names:
@@ -327,6 +345,7 @@ def _move_all_or_none(work: Path, target: Path, names: list[str]) -> None:
         aside.rmdir()
         raise
     shutil.rmtree(aside, ignore_errors=True)
+    announce_replaced(existed)
 
 
 @contextlib.contextmanager
