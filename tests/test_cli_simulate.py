@@ -124,3 +124,27 @@ def test_an_offline_run_with_its_end_stops_says_how_long_the_piston_rested_on_th
     assert json.loads(capsys.readouterr().out)["end_stop_s"] == {"run": 0.0, "window": 0.0}
     assert main(["simulate", "nucor-testbed", "--duration", "3", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["end_stop_s"] is None
+
+
+def test_a_reference_the_valve_cannot_follow_says_the_valve_limits_the_stroke(capsys):
+    """14.9 mm at 4.6 Hz asks 0.43 m/s of the piston, more than the 1 mm spool passes: the piston made 8.88 mm
+    with exit 0 and no word (a tester took it for the end stops, which it never reached)."""
+    argv = ["simulate", "nucor-testbed", "--set", "end_stops.model=contact",
+            "--set", "operation.reference_amplitude=0.0149"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if "the spool was at its travel limit" in x)
+    assert "the valve limits the piston's speed; the piston's fundamental is 8.8" in line
+    assert "of the 14.9 mm asked" in line and "on an end stop" not in out
+    assert main([*argv, "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    window = data["piston"]["position"]["window_s"] if "position" in data["piston"] else None
+    assert data["spool_limit_s"]["window"] > 0.5 * (10 / 4.6), window
+    assert data["end_stop_s"] == {"run": 0.0, "window": 0.0}
+    # The stops reached at 1 Hz, where the valve keeps up: the stops are named, with the time on them.
+    assert main([*argv, "--set", "operation.reference_frequency=1"]) == 0
+    out = capsys.readouterr().out
+    assert "the stops limit the stroke" in out and "the spool was at its travel limit" not in out
+    # The nominal case touches neither.
+    assert main(["simulate", "nucor-testbed", "--duration", "3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["spool_limit_s"] == {"run": 0.0, "window": 0.0}

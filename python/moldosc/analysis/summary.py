@@ -34,6 +34,8 @@ FOLLOWS_AT_LEAST = 1e-3
 
 #: Below this share of the reference, the summary says the piston does not follow it (saturation, a slow loop).
 FOLLOWS_WELL = 0.5
+#: A spool at this share of its travel limit is at the limit (the valve saturates).
+SPOOL_AT_LIMIT = 0.999
 
 #: `settled` means every harmonic amplitude of piston and mold changed by less
 #: than this fraction of the signal's fundamental between the last two windows.
@@ -86,6 +88,8 @@ class OscillationSummary:
     resolution: float = 0.0
     #: Seconds the piston rested on an end stop over the whole run, and within the window (None: no stops).
     end_stop_s: tuple[float, float] | None = None
+    #: Seconds the spool sat at its travel limit over the whole run, and within the window (None: not known).
+    spool_limit_s: tuple[float, float] | None = None
     #: The intended waveform's name, its casting metrics and the mold's error against it (None: no reference).
     waveform_kind: str | None = None
     intended: CastingMetrics | None = None
@@ -166,6 +170,8 @@ class OscillationSummary:
             "settling_change": self.largest_change(),
             "end_stop_s": None if self.end_stop_s is None else {"run": self.end_stop_s[0],
                                                                 "window": self.end_stop_s[1]},
+            "spool_limit_s": None if self.spool_limit_s is None else {"run": self.spool_limit_s[0],
+                                                                      "window": self.spool_limit_s[1]},
             "waveform": None if self.intended is None or self.waveform_error is None else {
                 "kind": self.waveform_kind, "intended_casting": self.intended.to_dict(),
                 "mold_error": self.waveform_error.to_dict() if self.oscillating else None},
@@ -276,11 +282,20 @@ def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
                         periods=periods, reference_amplitude=op.reference_amplitude,
                         resolution=RESOLVABLE * result.config.servo.half_stroke,
                         intent=Intent(op.waveform, lever_ratio(result.config)))
-    stops = result.spec.data["plant"].get("end_stops")
-    if stops is None:
-        return summary
-    t, on = result.signals["time"], np.abs(result.signals["piston"]) >= stops["position_m"]
+    t = result.signals["time"]
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     w0, w1 = summary.piston.position.window_s
     window = (t >= w0) & (t <= w1)
-    return dataclasses.replace(summary, end_stop_s=(dt * int(on.sum()), dt * int((on & window).sum())))
+
+    def seconds(on: np.ndarray) -> tuple[float, float]:
+        return dt * int(on.sum()), dt * int((on & window).sum())
+
+    # What limits the stroke the piston makes, where it does not make the one asked: the valve's travel (the
+    # piston's speed), or the end stops (its position).
+    limit = result.spec.data["plant"]["servo"]["spool_limit"]
+    summary = dataclasses.replace(summary, spool_limit_s=seconds(np.abs(result.signals["spool"]) >= SPOOL_AT_LIMIT
+                                                                 * limit))
+    stops = result.spec.data["plant"].get("end_stops")
+    if stops is None:
+        return summary
+    return dataclasses.replace(summary, end_stop_s=seconds(np.abs(result.signals["piston"]) >= stops["position_m"]))

@@ -92,13 +92,23 @@ def _print_summary(result, summary) -> None:
         print(f"  no oscillation: {summary.stillness}; distortion and mold/piston ratios are not defined")
     elif summary.following is not None and summary.following < FOLLOWS_WELL:
         why = ("the piston rests on its end stops" if summary.end_stop_s and summary.end_stop_s[1] > 0
-               else "saturation or a slow loop")
+               else "the valve saturates" if summary.spool_limit_s and summary.spool_limit_s[1] > 0
+               else "a slow loop")
         print(f"  the piston's fundamental is {summary.following:.3g} of the reference amplitude: the loop does not "
               f"follow the reference ({why}); the figures describe the motion it makes")
+    reach = "" if summary.following is None or summary.reference_amplitude is None else (
+        f"; the piston's fundamental is {1e3 * summary.following * summary.reference_amplitude:.4g} mm of the "
+        f"{1e3 * summary.reference_amplitude:.4g} mm asked")
     if summary.end_stop_s and summary.end_stop_s[0] > 0:
         run, window = summary.end_stop_s
         print(f"  the piston was on an end stop for {run:.4g} s of the run ({window:.4g} s of the last "
-              f"{summary.periods} periods)")
+              f"{summary.periods} periods): the stops limit the stroke{reach}")
+    if summary.spool_limit_s and summary.spool_limit_s[0] > 0:
+        run, window = summary.spool_limit_s
+        share = window / (w1 - w0) if w1 > w0 else 0.0
+        print(f"  the spool was at its travel limit servo.spool_limit = {1e3 * result.config.servo.spool_limit:g} mm "
+              f"for {run:.4g} s of the run ({window:.4g} s, {100 * share:.3g} % of the last {summary.periods} "
+              f"periods): the valve limits the piston's speed{reach}")
     if summary.above_nyquist:
         from moldosc.analysis.harmonics import NYQUIST_FRACTION
 
