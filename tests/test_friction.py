@@ -334,3 +334,48 @@ def test_a_friction_event_the_run_never_reaches_is_refused(command, capsys):
 def test_an_event_inside_the_run_is_kept(capsys):
     assert main(["simulate", PRESET, "--duration", "3", "--set",
                  "friction.events=[{kind=\"step\", time=2.9, change=0.3}]", "--json"]) == 0
+
+
+@pytest.fixture(scope="module")
+def recording_csv(tmp_path_factory):
+    """8 s of the friction case at 2 kHz as a CSV, its rows as text (header first)."""
+    table = tmp_path_factory.mktemp("rec") / "run.csv"
+    assert main(["simulate", PRESET, "--duration", "8", "--set", "friction.events=[]", "--csv", str(table)]) == 0
+    return table.read_text().splitlines()
+
+
+def test_a_time_column_in_another_unit_than_its_header_is_refused_by_diagnose_and_friction_alike(
+        tmp_path, capsys, recording_csv):
+    # Milliseconds under `time [s]`: the 4.6 Hz oscillation would read as 0.0046 Hz (19.2 kN of friction against a
+    # true 6.2 kN, exit 0, before). One rule for both commands.
+    header, body = recording_csv[0], recording_csv[1:]
+    rows = [",".join([repr(1000 * float(line.split(",", 1)[0])), line.split(",", 1)[1]]) for line in body]
+    table = tmp_path / "ms.csv"
+    table.write_text("\n".join([header, *rows]) + "\n")
+    for argv in (["diagnose", str(table)], ["friction", str(table), "--preset", PRESET]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "its oscillation is at 0.004" in err and "Hz with samples 0.5 s apart, outside the 0.05 to 100 Hz" in err
+        assert "`time [ms]`" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_recording_the_model_cannot_explain_prints_no_per_cycle_friction(tmp_path, capsys, recording_csv):
+    # At 100 Hz the observer's model misses the servo's fast dynamics: consistency ≈ 17 (1.2 at 1 kHz, measured),
+    # where the per-cycle friction came out 9.9–20 % off with exit 0; and the harmonics were cut without a word.
+    table = tmp_path / "slow.csv"
+    table.write_text("\n".join([recording_csv[0], *recording_csv[1::20]]) + "\n")
+    assert main(["friction", str(table), "--preset", PRESET]) == 1
+    captured = capsys.readouterr()
+    assert "no friction estimate: the filter's consistency is" in captured.out
+    assert "peak-peak" not in captured.out and "cycle at" not in captured.out
+    assert "10 harmonics of 4." in captured.err and "not the 20 it takes by default" in captured.err
+    assert main(["friction", str(table), "--preset", PRESET, "--json", "--out", str(tmp_path / "fr")]) == 1
+    data = json.loads(capsys.readouterr().out)
+    assert data["trusted"] is False and data["consistency"] > 10
+    assert "starts" not in data and "accuracy" not in data and "peak_to_peak_n" not in data
+    assert not (tmp_path / "fr").exists()
+    # At 1 kHz the same recording is explained, and said to be.
+    table.write_text("\n".join([recording_csv[0], *recording_csv[1::2]]) + "\n")
+    assert main(["friction", str(table), "--preset", PRESET, "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["trusted"] is True and data["consistency"] < 2

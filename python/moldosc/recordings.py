@@ -444,6 +444,23 @@ MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 1e7
 UNITLESS_MIN_RATE_HZ = 20.0
 
 
+#: The fundamentals a recording of a mold oscillator may show [Hz]: casters and mock-ups oscillate at 0.5 to
+#: 10 Hz; this band leaves a decade of margin below and above. A line outside it is the time axis in another
+#: unit than its header says (milliseconds under `time [s]` put a 4.6 Hz oscillation at 0.0046 Hz).
+OSCILLATION_BAND_HZ = (0.05, 100.0)
+
+
+def check_oscillation(frequency_hz: float, step_s: float, label: str) -> None:
+    """Refuse a fundamental the recording shows outside :data:`OSCILLATION_BAND_HZ` (the time unit is wrong):
+    the one rule of every command that reads a recording's oscillation (``diagnose``, ``friction``)."""
+    lo, hi = OSCILLATION_BAND_HZ
+    if not lo <= frequency_hz <= hi:
+        raise ConfigError(f"{label}: its oscillation is at {frequency_hz:.4g} Hz with samples {step_s:.6g} s apart, "
+                          f"outside the {lo:g} to {hi:g} Hz a mold oscillates at: is the time column in the unit "
+                          "its header says? (milliseconds under `time [s]` read 4.6 Hz as 0.0046 Hz; name the unit, "
+                          "e.g. `time [ms]`)", key="time")
+
+
 def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np.ndarray:
     """The recording's time column (checked to be a uniform time axis), or ``k / rate_hz``."""
     key = recording.time_key()

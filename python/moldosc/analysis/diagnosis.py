@@ -54,7 +54,7 @@ from moldosc.analysis.harmonics import (
 from moldosc.analysis.steady import WINDOW_PERIODS, Settling, settling
 from moldosc.errors import ConfigError
 from moldosc.limits import announce_long_work, check_memory
-from moldosc.recordings import MAX_MISSING, check_signal, uniform_sampling
+from moldosc.recordings import MAX_MISSING, check_oscillation, check_signal, uniform_sampling
 
 __all__ = ["Diagnosis", "FreeLine", "diagnose_signals"]
 
@@ -457,6 +457,8 @@ def diagnose_signals(t: np.ndarray, piston: np.ndarray, mold: np.ndarray, *, mol
     # (the strongest line of noise can lie anywhere, up to the Nyquist frequency).
     probe = harmonic_analysis(tg, p, f0, periods=periods, end=hi, orders=(1,))
     oscillates = _snr(noise_floor(tg, p, probe), probe)[0] >= SNR_THRESHOLD
+    if oscillates:
+        check_oscillation(f0, dt, label("piston"))
     if oscillates and f0 > limit:
         raise ConfigError(f"{label('piston')}: its strongest line, {f0:.4g} Hz, lies above "
                           f"{100 * NYQUIST_FRACTION:g} % of the Nyquist frequency ({nyquist:.4g} Hz) of the "

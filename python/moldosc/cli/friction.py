@@ -25,9 +25,14 @@ from moldosc.io import atomic_dir
 #: bounds them further).
 MAX_HARMONICS = 200
 
+#: What the command's JSON keeps of an estimate it does not trust (no per-cycle figures, no accuracy).
+UNTRUSTED_KEYS = ("source", "model", "mold_sensor", "frequency_hz", "harmonics", "analysed_from_s",
+                  "casting_speed_m_s", "consistency", "missing_samples", "warnings")
+
+
 def cmd_friction(args) -> int:
     from moldosc.engine import read_spec
-    from moldosc.friction.observer import Measurements
+    from moldosc.friction.observer import INCONSISTENT, Measurements
     from moldosc.friction_case import accuracy, analyse, model_differences, observer_spec
     from moldosc.recordings import read_recording, sample_times, uniform_sampling
 
@@ -92,6 +97,19 @@ def cmd_friction(args) -> int:
         **({"accuracy": accuracy(estimate, truth, start)} if truth is not None else {}),
         **cycles.to_dict(),
     }
+    if not estimate.consistent:
+        # An estimate its own model does not explain (×10 the innovations its noise predicts): no per-cycle
+        # figures, no report, a negative answer; the reasons as they are.
+        for warning in warnings:
+            print(f"warning: {warning}", file=sys.stderr)
+        if args.json:
+            print_json({k: v for k, v in result.items() if k in UNTRUSTED_KEYS} | {"trusted": False})
+        else:
+            print(f"{args.file}: no friction estimate: the filter's consistency is {estimate.consistency:.3g}, more "
+                  f"than {INCONSISTENT:g} (about 1 where the model {plant.name} and the sensors' noise describe the "
+                  "recording): per-cycle figures would describe the misfit, not the friction; see the warnings")
+        return 1
+    result["trusted"] = True
     if args.out:
         from moldosc.reports.friction import write_friction
 

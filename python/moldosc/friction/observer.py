@@ -33,7 +33,7 @@ from moldosc import _core
 from moldosc.errors import ConfigError
 from moldosc.friction_model import SensorConfig
 from moldosc.limits import check_memory
-from moldosc.recordings import uniform_sampling
+from moldosc.recordings import check_oscillation, uniform_sampling
 
 __all__ = ["MOLD_SENSORS", "FrictionEstimate", "Measurements", "ObserverModel", "estimate_friction"]
 
@@ -382,6 +382,7 @@ def checked_frequency(data: Measurements, frequency_hz: float | None) -> float:
     recording can hold (below its Nyquist frequency, at least :data:`MIN_PERIODS` periods) and against that line
     (within :data:`FREQUENCY_AGREEMENT` of it)."""
     line = oscillation_frequency(data.time, data.piston, data.step)
+    check_oscillation(line, data.step, "piston")
     if frequency_hz is None:
         return line
     nyquist, span = 0.5 / data.step, data.step * len(data.time)
@@ -420,9 +421,16 @@ def estimate_friction(spec_json: str, data: Measurements, sensors: SensorConfig,
     if mold_sensor != "none" and signal is None:
         raise ConfigError(f"mold sensor {mold_sensor}: the recording has no such signal")
     frequency = checked_frequency(data, frequency_hz)
+    cut: list[str] = []
     if harmonics is None:
-        # The default, within what the sampling resolves (a harmonic given is checked, not cut).
-        harmonics = min(DEFAULT_HARMONICS[mold_sensor], most_harmonics(data.step, frequency))
+        # The default, within what the sampling resolves (a harmonic given is checked, not cut), and said where
+        # the sampling cuts it.
+        default, held = DEFAULT_HARMONICS[mold_sensor], most_harmonics(data.step, frequency)
+        harmonics = min(default, held)
+        if held < default:
+            cut.append(f"{harmonics} harmonics of {frequency:.4g} Hz in the friction model, not the {default} it "
+                       f"takes by default: the {1 / data.step:.4g} Hz sampling's Nyquist frequency "
+                       f"{0.5 / data.step:.4g} Hz holds no more; friction content above it is not estimated")
     force = _piston_area(spec_json) * (data.pressure_a - data.pressure_b)
     spread = float(np.nanstd(force))
     scale = max(spread, 1.0)
@@ -447,7 +455,7 @@ def estimate_friction(spec_json: str, data: Measurements, sensors: SensorConfig,
         standard_deviation=math.sqrt(max(float(model.friction_row @ variance @ model.friction_row), 0.0)),
         mold_sensor=mold_sensor, frequency_hz=frequency, harmonics=harmonics,
         mold_velocity=smoothed @ model.velocity_row, settling_s=settling, consistency=consistency,
-        warnings=tuple(warnings) + _consistency_warning(consistency, model.outputs))
+        warnings=tuple(cut) + tuple(warnings) + _consistency_warning(consistency, model.outputs))
 
 
 def _consistency_warning(consistency: float, outputs: tuple[str, ...]) -> tuple[str, ...]:
