@@ -472,13 +472,12 @@ def test_friction_rides_in_the_fmu_with_its_parameters_and_an_external_force_inp
     slave.freeFMUstate(saved)
     slave.terminate()
     slave.freeInstance()
-    # A friction parameter the plant cannot have is refused at initialization, with its key.
+    # A friction parameter outside the configuration's range is refused where it is set, with its key.
     log = []
     slave, vr, _ = _slave(path, tmp_path, log)
     slave.setupExperiment(startTime=0.0)
     slave.enterInitializationMode()
-    slave.setReal([vr["friction.film_thickness"]], [0.0])
     with pytest.raises(FMICallException):
-        slave.exitInitializationMode()
-    assert any("plant.friction.params.film_thickness" in msg for _, msg in log), log
+        slave.setReal([vr["friction.film_thickness"]], [0.0])
+    assert any("friction.film_thickness = 0 m rejected" in msg for _, msg in log), log
     slave.freeInstance()

@@ -7,7 +7,10 @@ its run specification as ``resources/moldosc-spec.json`` (the core's JSON
 text form) and ``modelDescription.xml``, which the crate's own variable table
 generates from that spec (``_core.fmu_model_description``), so the
 description and the binary always agree (the GUID is the spec's digest and
-the binary checks it).
+the binary checks it). The parameters' ranges are the configuration's own rules
+(:func:`parameter_ranges`), packed as ``resources/moldosc-ranges.json``: the
+description's ``min``/``max`` and the binary's ``fmi2SetReal`` check both read
+that one file, so a value the configuration refuses is refused by the FMU too.
 """
 
 from __future__ import annotations
@@ -16,17 +19,24 @@ import dataclasses
 import json
 import os
 import zipfile
+from collections.abc import Iterable
 from importlib import resources
 from pathlib import Path
+from typing import Any
+
+from annotated_types import Ge, Gt, Le, Lt
+from pydantic import BaseModel
 
 from moldosc import _core
-from moldosc.config import PlantConfig
+from moldosc.config import BeamConfig, OperationConfig, PlantConfig, ServoConfig
 from moldosc.errors import ConfigError
+from moldosc.fields import Quantity
+from moldosc.friction_model import FrictionConfig
 from moldosc.io import atomic_path
 from moldosc.prepare import prepare
 from moldosc.tables import CONTROLLER_KINDS, MODAL_INTEGRATOR, SCHEMES
 
-__all__ = ["CONTROLLERS", "FmuExport", "export_fmu"]
+__all__ = ["CONTROLLERS", "FmuExport", "export_fmu", "parameter_ranges"]
 
 #: What the FMU's input drives: the valve directly (the external kind), or an internal law.
 CONTROLLERS = tuple(CONTROLLER_KINDS)
@@ -61,6 +71,51 @@ def _library(platform: str) -> Path:
     return path
 
 
+#: The configuration section whose rule each FMU parameter follows, by the name's prefix.
+_SECTIONS: dict[str, type[BaseModel]] = {"beam": BeamConfig, "servo": ServoConfig, "friction": FrictionConfig,
+                                         "controller": OperationConfig}
+#: FMU parameters named apart from their key: the friction's casting speed is `operation.casting_speed`.
+_KEYS: dict[str, tuple[type[BaseModel], str]] = {"friction.casting_speed": (OperationConfig, "casting_speed")}
+#: FMU parameters without a fixed range of their own (the core checks them when the plant is built).
+_UNRANGED = {"initial_piston_position"}  # inside the stroke, which is itself a parameter
+
+
+def _range(metadata: Iterable[Any]) -> dict[str, Any] | None:
+    """The bounds of a field's metadata: a :class:`Quantity` (inclusive) or pydantic's ``gt``/``ge``/``lt``/``le``."""
+    out: dict[str, Any] = {}
+    for rule in metadata:
+        if isinstance(rule, Quantity):
+            out.update(min=rule.lo, max=rule.hi)
+        elif isinstance(rule, Gt):
+            out.update(min=float(rule.gt), min_exclusive=True)  # type: ignore[arg-type]  # a number here
+        elif isinstance(rule, Ge):
+            out.update(min=float(rule.ge))  # type: ignore[arg-type]
+        elif isinstance(rule, Lt):
+            out.update(max=float(rule.lt), max_exclusive=True)  # type: ignore[arg-type]
+        elif isinstance(rule, Le):
+            out.update(max=float(rule.le))  # type: ignore[arg-type]
+    return out if "min" in out and "max" in out else None
+
+
+def parameter_ranges(names: Iterable[str]) -> dict[str, dict[str, Any]]:
+    """The range of each FMU parameter in ``names`` (``beam.area``, ``controller.gain``, …), read from the
+    configuration model's field for the same key: the one rule `--set` and a TOML file are checked by, so the
+    FMU cannot accept a plant the configuration refuses (a contact area of 1000 m²)."""
+    out = {}
+    for name in names:
+        if name in _UNRANGED:
+            continue
+        section, _, key = name.partition(".")
+        model, key = _KEYS[name] if name in _KEYS else (_SECTIONS.get(section), key)
+        field = model.model_fields.get(key) if model is not None else None
+        rule = _range(field.metadata) if field is not None else None
+        if rule is None:
+            # A parameter added to the FMU's table without a rule in the configuration: say so at export.
+            raise ConfigError(f"FMU parameter {name}: no range in the configuration's rules (moldosc.config)")
+        out[name] = rule
+    return out
+
+
 def export_fmu(plant: PlantConfig, controller: str, out: str | Path, *, external_force: bool = False) -> FmuExport:
     """Write the FMU of ``plant`` to ``out``, atomically.
 
@@ -86,7 +141,8 @@ def export_fmu(plant: PlantConfig, controller: str, out: str | Path, *, external
         spec = json.loads(text)
         spec["plant"]["external_force"] = 0.0
         text = _core.normalize_spec(json.dumps(spec))
-    xml, guid, identifier, resource = _core.fmu_model_description(text)
+    ranges = json.dumps(parameter_ranges(_core.fmu_parameters(text)), indent=1, sort_keys=True)
+    xml, guid, identifier, resource, ranges_resource = _core.fmu_model_description(text, ranges)
     libraries = {platform: _library(platform) for platform in BINARIES}
     with atomic_path(out) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
@@ -94,6 +150,7 @@ def export_fmu(plant: PlantConfig, controller: str, out: str | Path, *, external
             for platform, library in libraries.items():
                 z.write(library, f"binaries/{platform}/{identifier}{BINARIES[platform][1]}")
             z.writestr(f"resources/{resource}", text)
+            z.writestr(f"resources/{ranges_resource}", ranges)
             z.writestr("documentation/index.html", _documentation(plant, controller, guid, external_force))
     return FmuExport(out, guid, identifier, controller, text, tuple(libraries))
 

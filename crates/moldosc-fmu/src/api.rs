@@ -7,10 +7,11 @@
 use std::ffi::{c_char, c_int, c_uint, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use crate::config::{FmuConfig, SPEC_RESOURCE};
+use crate::config::{FmuConfig, RANGES_RESOURCE, SPEC_RESOURCE};
 use crate::error::FmuError;
 use crate::refused;
 use crate::instance::{Instance, Phase, SavedState};
+use crate::registry;
 
 pub type Fmi2Status = c_int;
 pub const OK: Fmi2Status = 0;
@@ -67,9 +68,10 @@ impl Component {
     }
 }
 
-/// Runs `body` on the component, turning a null pointer or a panic into an error status.
+/// Runs `body` on the component, turning a pointer that is no live instance (null, freed, never one) or a
+/// panic into an error status. Such a pointer is not dereferenced: there is no logger to tell.
 unsafe fn with(c: *mut c_void, body: impl FnOnce(&mut Component) -> Fmi2Status) -> Fmi2Status {
-    if c.is_null() {
+    if c.is_null() || !registry::is_instance(c as usize) {
         return ERROR;
     }
     let ptr = c as *mut Component;
@@ -82,6 +84,24 @@ unsafe fn with(c: *mut c_void, body: impl FnOnce(&mut Component) -> Fmi2Status) 
             FATAL
         }
     }
+}
+
+/// The saved state behind `state`, if it is one this library made and has not freed.
+unsafe fn live_state<'a>(state: *mut c_void, call: &str) -> Result<&'a SavedState, FmuError> {
+    if state.is_null() {
+        return Err(refused!("{call}: null state"));
+    }
+    if !registry::is_state(state as usize) {
+        return Err(refused!("{call}: {state:p} is not a live FMU state of this FMU (freed, or never one)"));
+    }
+    Ok(&*(state as *const SavedState))
+}
+
+/// Hands `saved` to the importer as a state of instance `owner`.
+fn new_state(saved: SavedState, owner: *mut c_void) -> *mut c_void {
+    let state = Box::into_raw(Box::new(saved)) as *mut c_void;
+    registry::add_state(state as usize, owner as usize);
+    state
 }
 
 unsafe fn slice<'a, T>(ptr: *const T, n: usize) -> Option<&'a [T]> {
@@ -173,22 +193,29 @@ pub unsafe extern "C" fn fmi2Instantiate(
         let Some(location) = text(resource_location) else {
             return fail("fmuResourceLocation is null: the FMU needs its resources folder".into());
         };
-        let config_path = match uri_to_path(&location) {
-            Ok(p) => p.join(SPEC_RESOURCE),
+        let folder = match uri_to_path(&location) {
+            Ok(p) => p,
             Err(e) => return fail(e),
         };
-        let config = match std::fs::read_to_string(&config_path) {
-            Ok(t) => match FmuConfig::parse(&t) {
-                Ok(c) => c,
-                Err(e) => return fail(format!("{}: {e}", config_path.display())),
-            },
-            Err(e) => return fail(format!("cannot read {}: {e}", config_path.display())),
+        let read = |name: &str| {
+            let path = folder.join(name);
+            std::fs::read_to_string(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))
+        };
+        let config = match read(SPEC_RESOURCE).and_then(|spec| {
+            let ranges = read(RANGES_RESOURCE)?;
+            let parsed = FmuConfig::parse(&spec).and_then(|c| c.with_ranges(&ranges));
+            parsed.map_err(|e| format!("{}: {e}", folder.display()))
+        }) {
+            Ok(c) => c,
+            Err(e) => return fail(e),
         };
         let expected = config.guid();
-        if let Some(given) = text(guid) {
-            if given != expected {
-                return fail(format!("GUID {given} does not match this FMU's {expected}"));
-            }
+        // Without a GUID the importer could have loaded any description against this binary.
+        let Some(given) = text(guid) else {
+            return fail(format!("fmuGUID is null: it must be this FMU's {expected} (modelDescription.xml)"));
+        };
+        if given != expected {
+            return fail(format!("GUID {given} does not match this FMU's {expected}"));
         }
         let component = Box::new(Component {
             name: CString::new(name).unwrap_or_default(),
@@ -197,15 +224,22 @@ pub unsafe extern "C" fn fmi2Instantiate(
             logging_on: logging_on != 0,
             instance: Instance::new(config),
         });
-        Box::into_raw(component) as *mut c_void
+        let c = Box::into_raw(component) as *mut c_void;
+        registry::add_instance(c as usize);
+        c
     });
     outcome.unwrap_or(std::ptr::null_mut())
 }
 
 #[no_mangle]
 pub unsafe extern "C" fn fmi2FreeInstance(c: *mut c_void) {
-    if !c.is_null() {
-        let _ = catch_unwind(|| drop(Box::from_raw(c as *mut Component)));
+    // Only a live instance is freed (a second free, or a pointer never returned, is ignored: the call
+    // has no status to answer with), and with it the states the importer did not free.
+    if let Some(states) = registry::remove_instance(c as usize) {
+        let _ = catch_unwind(|| {
+            states.into_iter().for_each(|s| drop(Box::from_raw(s as *mut SavedState)));
+            drop(Box::from_raw(c as *mut Component))
+        });
     }
 }
 
@@ -338,13 +372,18 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: *mut c_void, state: *mut *mut c_void
         if state.is_null() {
             return comp.report(Err("fmi2GetFMUstate: null pointer".into()));
         }
+        // A non-null *state must be one this FMU returned before (FMI 2.0 §2.1.8): it is overwritten.
+        if !(*state).is_null() {
+            if let Err(e) = live_state(*state, "fmi2GetFMUstate") {
+                return comp.report(Err(e));
+            }
+        }
         match comp.instance.save() {
             Ok(saved) => {
-                if !(*state).is_null() {
-                    // Overwrite a state the importer got before, as FMI allows.
+                if !(*state).is_null() && registry::remove_state(*state as usize) {
                     drop(Box::from_raw(*state as *mut SavedState));
                 }
-                *state = Box::into_raw(Box::new(saved)) as *mut c_void;
+                *state = new_state(saved, c);
                 OK
             }
             Err(e) => comp.report(Err(refused!("fmi2GetFMUstate: {e}"))),
@@ -355,21 +394,23 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: *mut c_void, state: *mut *mut c_void
 #[no_mangle]
 pub unsafe extern "C" fn fmi2SetFMUstate(c: *mut c_void, state: *mut c_void) -> Fmi2Status {
     with(c, |comp| {
-        if state.is_null() {
-            return comp.report(Err("fmi2SetFMUstate: null state".into()));
-        }
-        let r = comp.instance.restore(&*(state as *const SavedState));
+        let r = live_state(state, "fmi2SetFMUstate").and_then(|saved| comp.instance.restore(saved));
         comp.report(r)
     })
 }
 
 #[no_mangle]
 pub unsafe extern "C" fn fmi2FreeFMUstate(c: *mut c_void, state: *mut *mut c_void) -> Fmi2Status {
-    with(c, |_| {
-        if !state.is_null() && !(*state).is_null() {
-            drop(Box::from_raw(*state as *mut SavedState));
-            *state = std::ptr::null_mut();
+    with(c, |comp| {
+        if state.is_null() || (*state).is_null() {
+            return OK; // nothing to free (FMI 2.0: a null state is ignored)
         }
+        if !registry::remove_state(*state as usize) {
+            return comp.report(Err(refused!("fmi2FreeFMUstate: {:p} is not a live FMU state of this FMU (freed, or \
+                                             never one)", *state)));
+        }
+        drop(Box::from_raw(*state as *mut SavedState));
+        *state = std::ptr::null_mut();
         OK
     })
 }
@@ -377,21 +418,29 @@ pub unsafe extern "C" fn fmi2FreeFMUstate(c: *mut c_void, state: *mut *mut c_voi
 #[no_mangle]
 pub unsafe extern "C" fn fmi2SerializedFMUstateSize(c: *mut c_void, state: *mut c_void, size: *mut usize) -> Fmi2Status {
     with(c, |comp| {
-        if state.is_null() || size.is_null() {
+        if size.is_null() {
             return comp.report(Err("fmi2SerializedFMUstateSize: null pointer".into()));
         }
-        *size = (*(state as *const SavedState)).to_bytes().len();
-        OK
+        match live_state(state, "fmi2SerializedFMUstateSize") {
+            Ok(saved) => {
+                *size = saved.to_bytes().len();
+                OK
+            }
+            Err(e) => comp.report(Err(e)),
+        }
     })
 }
 
 #[no_mangle]
 pub unsafe extern "C" fn fmi2SerializeFMUstate(c: *mut c_void, state: *mut c_void, bytes: *mut c_char, size: usize) -> Fmi2Status {
     with(c, |comp| {
-        if state.is_null() || bytes.is_null() {
+        if bytes.is_null() {
             return comp.report(Err("fmi2SerializeFMUstate: null pointer".into()));
         }
-        let data = (*(state as *const SavedState)).to_bytes();
+        let data = match live_state(state, "fmi2SerializeFMUstate") {
+            Ok(saved) => saved.to_bytes(),
+            Err(e) => return comp.report(Err(e)),
+        };
         if data.len() != size {
             return comp.report(Err(refused!("fmi2SerializeFMUstate: buffer of {size} bytes, state needs {}", data.len())));
         }
@@ -408,7 +457,7 @@ pub unsafe extern "C" fn fmi2DeSerializeFMUstate(c: *mut c_void, bytes: *const c
         };
         match SavedState::from_bytes(data) {
             Ok(saved) => {
-                *state = Box::into_raw(Box::new(saved)) as *mut c_void;
+                *state = new_state(saved, c);
                 OK
             }
             Err(e) => comp.report(Err(refused!("fmi2DeSerializeFMUstate: {e}"))),

@@ -6,6 +6,8 @@
 //! FMU replaces the spec's reference by its input (held over each step) and
 //! always starts at the static equilibrium.
 
+use std::collections::BTreeMap;
+
 use moldosc_core::control::registry::{law_kind, TRACKING};
 use moldosc_core::simulation::Simulation;
 use moldosc_core::spec::{ReferenceSpec, StartSpec, Timing};
@@ -15,6 +17,52 @@ use crate::error::FmuError;
 
 /// The file in `resources/` that holds the spec.
 pub const SPEC_RESOURCE: &str = "moldosc-spec.json";
+
+/// The file in `resources/` that holds the parameters' ranges ([`FmuConfig::with_ranges`]).
+pub const RANGES_RESOURCE: &str = "moldosc-ranges.json";
+
+/// The values a parameter may be set to: the configuration's rule for the same key (its physical range in
+/// the Python configuration models), passed in by `moldosc fmu export` so that there is one rule, not a copy
+/// here that could drift from it.
+/// FMI's `min`/`max` are inclusive; an exclusive end (`imc_zeta > 0`) is written as the bound and enforced.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Range {
+    pub min: f64,
+    pub max: f64,
+    #[serde(default)]
+    pub min_exclusive: bool,
+    #[serde(default)]
+    pub max_exclusive: bool,
+}
+
+impl Range {
+    pub fn contains(&self, value: f64) -> bool {
+        let above = if self.min_exclusive { value > self.min } else { value >= self.min };
+        let below = if self.max_exclusive { value < self.max } else { value <= self.max };
+        above && below
+    }
+
+    /// `"1e-8 … 10"`, `"> 0 and <= 1"` for an exclusive end.
+    pub fn allowed(&self) -> String {
+        let (min, max) = (number(self.min), number(self.max));
+        if self.min_exclusive || self.max_exclusive {
+            let (lo, hi) = (if self.min_exclusive { ">" } else { ">=" }, if self.max_exclusive { "<" } else { "<=" });
+            format!("{lo} {min} and {hi} {max}")
+        } else {
+            format!("{min} … {max}")
+        }
+    }
+}
+
+/// A bound as a person reads it: plain digits in the middle decades, an exponent outside (1e18, not 19 digits).
+fn number(v: f64) -> String {
+    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
 
 /// Where the spool command comes from (which input the FMU has).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,6 +80,8 @@ pub enum ControllerKind {
 pub struct FmuConfig {
     pub spec: SimulationSpec,
     pub controller: ControllerKind,
+    /// Parameter name → its range (none: the core's own checks only, at fmi2ExitInitializationMode).
+    pub ranges: BTreeMap<String, Range>,
 }
 
 impl FmuConfig {
@@ -61,7 +111,33 @@ impl FmuConfig {
         if controller != ControllerKind::None && spec.controller.gain.is_none() {
             return Err(FmuError::Config("controller.gain: missing".into()));
         }
-        Ok(Self { spec, controller })
+        Ok(Self { spec, controller, ranges: BTreeMap::new() })
+    }
+
+    /// The config with the parameters' ranges of the JSON object `text` (`{"beam.area": {"min": 1e-8,
+    /// "max": 10.0}, …}`): each must name a parameter of this FMU and hold its start value.
+    pub fn with_ranges(mut self, text: &str) -> Result<Self, FmuError> {
+        let ranges: BTreeMap<String, Range> =
+            serde_json::from_str(text).map_err(|e| FmuError::Config(format!("{RANGES_RESOURCE}: {e}")))?;
+        let variables = crate::variables::variables(&self);
+        for (name, range) in &ranges {
+            let Some(v) = variables.iter().find(|v| &v.name == name && v.causality == crate::variables::Causality::Parameter)
+            else {
+                return Err(FmuError::Config(format!("{RANGES_RESOURCE}: {name:?} is not a parameter of this FMU")));
+            };
+            if !(range.min.is_finite() && range.max.is_finite() && range.min <= range.max) {
+                return Err(FmuError::Config(format!(
+                    "{RANGES_RESOURCE}: {name}: min {} and max {} must be finite, min <= max", range.min, range.max
+                )));
+            }
+            if let Some(start) = v.start.filter(|s| !range.contains(*s)) {
+                return Err(FmuError::Config(format!(
+                    "{RANGES_RESOURCE}: {name}: the start value {start} is outside the range {}", range.allowed()
+                )));
+            }
+        }
+        self.ranges = ranges;
+        Ok(self)
     }
 
     /// The text [`Self::parse`] reads back.

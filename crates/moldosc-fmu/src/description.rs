@@ -1,6 +1,7 @@
 //! `modelDescription.xml`, generated from the variable table.
 
 use crate::config::FmuConfig;
+use crate::instance::MAX_STEP_S;
 use crate::variables::{variables, Causality};
 
 /// The FMU's model identifier: the shared library is `binaries/<platform>/moldosc_plant.so`.
@@ -61,7 +62,8 @@ pub fn model_description(config: &FmuConfig) -> String {
         escape(&config.spec.name),
         config.guid(),
         escape(&format!(
-            "Mold oscillator: nonlinear hydraulic servo, pivoted Timoshenko beam ({} n = {}), mold; {}; {} integrator",
+            "Mold oscillator: nonlinear hydraulic servo, pivoted Timoshenko beam ({} n = {}), mold; {}; {} integrator; \
+             one fmi2DoStep spans at most {MAX_STEP_S} s (fmi2Error beyond: split the step)",
             config.spec.plant.scheme, config.spec.plant.n, controller, config.spec.solver.integrator
         )),
         env!("CARGO_PKG_VERSION"),
@@ -94,6 +96,11 @@ pub fn model_description(config: &FmuConfig) -> String {
         "  <DefaultExperiment startTime=\"0\" stopTime=\"10\" stepSize=\"{:?}\"/>\n",
         1.0 / config.rate_hz()
     );
+    // The bound on one step, for a tool that reads it (FMI 2.0 has no attribute for it).
+    x += &format!(
+        "  <VendorAnnotations>\n    <Tool name=\"moldosc\">\n      <Limits maxCommunicationStepSize=\"{MAX_STEP_S:?}\" \
+         unit=\"s\"/>\n    </Tool>\n  </VendorAnnotations>\n"
+    );
     x += "  <ModelVariables>\n";
     for v in &vars {
         let (causality, variability, initial) = match v.causality {
@@ -111,7 +118,8 @@ pub fn model_description(config: &FmuConfig) -> String {
             initial.map(|i| format!(" initial=\"{i}\"")).unwrap_or_default(),
         );
         let start = v.start.map(|s| format!(" start=\"{s:?}\"")).unwrap_or_default();
-        x += &format!("      <Real unit=\"{}\"{start}/>\n    </ScalarVariable>\n", escape(v.unit));
+        let range = v.range.map(|r| format!(" min=\"{:?}\" max=\"{:?}\"", r.min, r.max)).unwrap_or_default();
+        x += &format!("      <Real unit=\"{}\"{range}{start}/>\n    </ScalarVariable>\n", escape(v.unit));
     }
     x += "  </ModelVariables>\n  <ModelStructure>\n    <Outputs>\n";
     let outputs: Vec<usize> =

@@ -8,6 +8,13 @@ use crate::error::FmuError;
 use crate::refused;
 use crate::variables::{variables, Causality, Role, Variable, OUTPUTS};
 
+/// The longest communication step one `fmi2DoStep` takes \[s of simulated time\]. A master's call must come
+/// back: the plant costs about 2 ms of computation per simulated second on the testbed (more for a finer
+/// beam), so `fmi2DoStep(0, 1e9)` would run for weeks. One hour of plant time is far beyond any control
+/// period, and ~7 s of work on the testbed; a longer span is refused: split it into steps. Stated in
+/// modelDescription.xml (the description and a vendor annotation) and the README.
+pub const MAX_STEP_S: f64 = 3600.0;
+
 /// The FMI 2.0 co-simulation states an instance moves through.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Phase {
@@ -41,6 +48,8 @@ pub struct Instance {
     variables: Vec<Variable>,
     pub phase: Phase,
     start_time: f64,
+    /// The stop time of fmi2SetupExperiment, if defined: no step may go beyond it (FMI 2.0 §4.2.2).
+    stop_time: Option<f64>,
     input: f64,
     /// Whether the importer set the input (without a controller, an input never set is the
     /// holding command of the parameters as they are at fmi2ExitInitializationMode).
@@ -67,6 +76,7 @@ impl Instance {
             variables,
             phase: Phase::Instantiated,
             start_time: 0.0,
+            stop_time: None,
             input,
             input_set: false,
             external_force,
@@ -102,6 +112,7 @@ impl Instance {
             }
         }
         self.start_time = start_time;
+        self.stop_time = stop_time;
         Ok(())
     }
 
@@ -183,6 +194,12 @@ impl Instance {
                         v.name, self.phase
                     ));
                 }
+                if let Some(range) = v.range.filter(|r| !r.contains(value)) {
+                    return Err(refused!(
+                        "{} = {value} {} rejected: must be within {} {} (the configuration's range); it keeps {}",
+                        v.name, v.unit, range.allowed(), v.unit, self.get_real(vr)?
+                    ));
+                }
                 let spec = &mut self.config.spec;
                 match v.role {
                     Role::Beam(i) => *spec.plant.beam.field_mut(i).ok_or("beam parameter")? = value,
@@ -256,9 +273,27 @@ impl Instance {
         if !(h.is_finite() && h > 0.0) {
             return Err(refused!("communication step {h} s: must be finite and > 0"));
         }
+        if h > MAX_STEP_S {
+            return Err(refused!(
+                "communication step {h:e} s: one fmi2DoStep spans at most {MAX_STEP_S} s of simulated time (so that \
+                 the call returns: ~2 ms of computation per simulated second); split it into several steps"
+            ));
+        }
         let now = self.time();
         if !(t.is_finite() && (t - now).abs() <= 1e-9 * now.abs().max(1.0)) {
             return Err(refused!("fmi2DoStep at t = {t} s but the FMU is at {now} s"));
+        }
+        if let Some(stop) = self.stop_time {
+            // A master's `t += h` may overshoot its stop time by rounding: a millionth of the step (and a few
+            // units in the last place of the stop time) is that, not a step past it.
+            let slack = (1e-6 * h).max(4.0 * f64::EPSILON * stop.abs());
+            if t + h > stop + slack {
+                return Err(refused!(
+                    "fmi2DoStep from t = {t} s by {h} s ends at {} s, past the stop time {stop} s set by \
+                     fmi2SetupExperiment (stopTimeDefined): FMI 2.0 allows no step beyond it",
+                    t + h
+                ));
+            }
         }
         let controller = self.config.controller;
         let input = self.input;
@@ -308,9 +343,20 @@ impl Instance {
         if self.phase == Phase::Terminated {
             return Err(refused!("fmi2SetFMUstate is not allowed in state {:?}", self.phase));
         }
-        let config = FmuConfig::new(saved.spec.clone())?;
+        let mut config = FmuConfig::new(saved.spec.clone())?;
         if config.controller != self.config.controller {
             return Err("fmi2SetFMUstate: the state belongs to an FMU with another controller".into());
+        }
+        // The ranges are this FMU's (a state carries values, not rules), and hold for a state's values too: a
+        // serialized state is bytes from anywhere.
+        config.ranges = self.config.ranges.clone();
+        for v in variables(&config) {
+            if let (Some(range), Some(value)) = (v.range, v.start) {
+                if !range.contains(value) {
+                    return Err(refused!("fmi2SetFMUstate: the state's {} = {value} {} is outside {} {}",
+                                        v.name, v.unit, range.allowed(), v.unit));
+                }
+            }
         }
         // A running simulation is kept only for a state of the same parameters (another instance's state
         // may carry others): else it is built from the state's.

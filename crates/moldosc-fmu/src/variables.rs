@@ -5,7 +5,7 @@
 use moldosc_core::friction::FrictionParams;
 use moldosc_core::{BeamParams, ServoParams};
 
-use crate::config::{ControllerKind, FmuConfig};
+use crate::config::{ControllerKind, FmuConfig, Range};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Causality {
@@ -44,6 +44,8 @@ pub struct Variable {
     pub unit: &'static str,
     pub description: String,
     pub start: Option<f64>,
+    /// What a parameter may be set to (`min`/`max` in the description, checked by fmi2SetReal).
+    pub range: Option<Range>,
     pub role: Role,
 }
 
@@ -73,6 +75,7 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
         unit: "s",
         description: "simulation time".into(),
         start: None,
+        range: None,
         role: Role::Time,
     }];
     let (name, description) = match config.controller {
@@ -86,6 +89,7 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
         unit: "m",
         description: description.into(),
         start: Some(config.input_start()),
+        range: None,
         role: Role::Input,
     });
     if let Some(start) = config.spec.plant.external_force {
@@ -96,6 +100,7 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
             unit: "N",
             description: "external force on the mold (up positive), held over each communication step".into(),
             start: Some(start),
+            range: None,
             role: Role::ExternalForce,
         });
     }
@@ -107,6 +112,7 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
             unit,
             description: (*description).into(),
             start: None,
+            range: None,
             role: Role::Output(k),
         });
     }
@@ -119,6 +125,7 @@ pub fn variables(config: &FmuConfig) -> Vec<Variable> {
             unit,
             description: description.into(),
             start: Some(start),
+            range: config.ranges.get(name).copied(),
             role,
         });
         vr += 1;

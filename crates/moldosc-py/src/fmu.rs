@@ -2,20 +2,40 @@
 
 use pyo3::prelude::*;
 
-/// `(modelDescription.xml, guid, model identifier, resource file name)` of
-/// an FMU whose `resources/` spec is the JSON text `spec`.
+fn config(spec: &str) -> PyResult<moldosc_plant::FmuConfig> {
+    moldosc_plant::FmuConfig::parse(spec).map_err(|e| crate::errors::ParameterError::new_err(e.to_string()))
+}
+
+/// The names of the parameters of an FMU whose `resources/` spec is the JSON text `spec`, in
+/// model-description order (what `ranges` of [`fmu_model_description`] may name).
 #[pyfunction]
-fn fmu_model_description(spec: &str) -> PyResult<(String, String, &'static str, &'static str)> {
-    let config = moldosc_plant::FmuConfig::parse(spec)
+fn fmu_parameters(spec: &str) -> PyResult<Vec<String>> {
+    let config = config(spec)?;
+    Ok(moldosc_plant::variables::variables(&config)
+        .into_iter()
+        .filter(|v| v.causality == moldosc_plant::variables::Causality::Parameter)
+        .map(|v| v.name)
+        .collect())
+}
+
+/// `(modelDescription.xml, guid, model identifier, spec resource name, ranges resource name)` of an FMU
+/// whose `resources/` spec is the JSON text `spec` and whose parameters' ranges are the JSON object
+/// `ranges` (`{"beam.area": {"min": …, "max": …}, …}`, the configuration's rules: see `moldosc.fmu`).
+#[pyfunction]
+fn fmu_model_description(spec: &str, ranges: &str) -> PyResult<(String, String, &'static str, &'static str, &'static str)> {
+    let config = config(spec)?
+        .with_ranges(ranges)
         .map_err(|e| crate::errors::ParameterError::new_err(e.to_string()))?;
     Ok((
         moldosc_plant::model_description(&config),
         config.guid(),
         moldosc_plant::MODEL_IDENTIFIER,
         moldosc_plant::SPEC_RESOURCE,
+        moldosc_plant::RANGES_RESOURCE,
     ))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(fmu_parameters, m)?)?;
     m.add_function(wrap_pyfunction!(fmu_model_description, m)?)
 }
