@@ -160,6 +160,15 @@ def test_parameters_carry_the_configurations_ranges_and_the_fmu_keeps_them(tmp_p
     assert "controller.imc_zeta = 0 1 rejected: must be within > 0 and <= 1" in messages
     assert "friction.casting_speed = 2 m/s rejected: must be within 1e-5 … 1 m/s" in messages
     slave.setReal([vr["friction.contact_area"]], [100.0])  # the bound itself is allowed
+    # Every parameter: just beyond either end refused, each end itself taken (the same rule as the configuration).
+    for v in parameters:
+        lo, hi = float(v.min), float(v.max)
+        for beyond in (lo - max(abs(lo), 1.0), hi + max(abs(hi), 1.0)):
+            with pytest.raises(FMICallException):
+                slave.setReal([vr[v.name]], [beyond])
+        if v.name != "controller.imc_zeta":  # ζ > 0: its lower end is open
+            slave.setReal([vr[v.name]], [lo])
+        slave.setReal([vr[v.name]], [hi])
     slave.freeInstance()
 
 
@@ -181,7 +190,9 @@ def test_the_readmes_fmpy_example_agrees_with_simulate(testbed, tmp_path, monkey
     result = scope["result"]
     ref = simulate(load_preset("nucor-testbed").with_section("operation", controller="p"), 10.0).signals
     n = len(ref["time"])
-    assert n > 19000 and np.allclose(result["time"][:n], ref["time"], rtol=0, atol=1e-9)
+    steps = np.diff(result["time"])
+    assert len(result) >= n > 19000, f"{len(result)} samples: FMPy stepped at {steps[0]} s, not the 5e-4 s of simulate"
+    assert np.allclose(result["time"][:n], ref["time"], rtol=0, atol=1e-9)
     for fmu_name, name in (("x_p", "piston"), ("x_m", "mold")):
         worst = np.max(np.abs(result[fmu_name][:n] - ref[name]))
         assert worst < 1e-12 and math.isfinite(worst), (fmu_name, worst)
