@@ -24,19 +24,17 @@ fn vr(config: &FmuConfig, name: &str) -> u32 {
     variables(config).iter().find(|v| v.name == name).expect(name).value_reference
 }
 
-/// A resources folder of the fixture and its `file:` URI.
-fn resources(test: &str) -> CString {
+/// Instantiates from a resources folder of the fixture, removed again (the FMU reads it at instantiation only).
+unsafe fn instantiate(test: &str, guid: Option<&str>) -> *mut c_void {
     let dir = std::env::temp_dir().join(format!("moldosc-fmu-hostile-{}-{test}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join(SPEC_RESOURCE), SPEC).unwrap();
     std::fs::write(dir.join(RANGES_RESOURCE), RANGES).unwrap();
-    CString::new(format!("file://{}", dir.display())).unwrap()
-}
-
-unsafe fn instantiate(test: &str, guid: Option<&str>) -> *mut c_void {
-    let (name, location) = (CString::new(test).unwrap(), resources(test));
+    let (name, location) = (CString::new(test).unwrap(), CString::new(format!("file://{}", dir.display())).unwrap());
     let guid = guid.map(|g| CString::new(g).unwrap());
-    fmi2Instantiate(name.as_ptr(), 1, guid.as_ref().map_or(null(), |g| g.as_ptr()), location.as_ptr(), null(), 0, 0)
+    let c = fmi2Instantiate(name.as_ptr(), 1, guid.as_ref().map_or(null(), |g| g.as_ptr()), location.as_ptr(), null(), 0, 0);
+    std::fs::remove_dir_all(&dir).unwrap();
+    c
 }
 
 /// An instance in step mode at t = 0, its experiment ending at `stop` if given.
