@@ -18,7 +18,7 @@ from moldosc.cli import main
 from moldosc.config import load_preset
 from moldosc.errors import ConfigError
 from moldosc.sweeps import space_of, sweep
-from moldosc.sweeps.cluster import batch_size
+from moldosc.sweeps.cluster import RemoteCluster, batch_size
 
 PLANT = load_preset("nucor-testbed")
 #: A short run (10 summary periods and one more of 4.6 Hz need 2.4 s) keeps each sample near 50 ms.
@@ -113,7 +113,7 @@ def hand_started_cluster(tmp_path):
 def test_a_cluster_started_by_hand_equals_the_local_one_and_survives_a_dead_worker(serial, tmp_path,
                                                                                    hand_started_cluster):
     address, workers = hand_started_cluster
-    remote = _sweep(tmp_path, "remote.parquet", scheduler=address)
+    remote = _sweep(tmp_path, "remote.parquet", scheduler=RemoteCluster(address, trusted=True))
     assert remote.engine == f"the cluster at {address}"
     _same_rows(serial, remote.frame())
 
@@ -124,7 +124,8 @@ def test_a_cluster_started_by_hand_equals_the_local_one_and_survives_a_dead_work
             workers[0].send_signal(signal.SIGKILL)
             killed.append(what)
 
-    survived = _sweep(tmp_path, "killed.parquet", scheduler=address, progress=kill_one_worker)
+    survived = _sweep(tmp_path, "killed.parquet", scheduler=RemoteCluster(address, trusted=True),
+                      progress=kill_one_worker)
     assert killed, "the sweep ended before a worker could be killed"
     assert workers[0].wait(timeout=10) == -signal.SIGKILL
     _same_rows(serial, survived.frame())
@@ -146,7 +147,7 @@ def test_a_cluster_that_loses_every_worker_ends_the_sweep_keeping_its_rows(tmp_p
 
     with pytest.raises(ConfigError, match="no workers for 3 s.*--resume"):
         sweep(PLANT, space_of(PLANT, grids=["beam.mold_mass=±20%:40"]), metrics=["poles"], controller="imc",
-              out=tmp_path / "s.parquet", scheduler=address, progress=kill_every_worker)
+              out=tmp_path / "s.parquet", scheduler=RemoteCluster(address, trusted=True), progress=kill_every_worker)
     kept = pd.concat([pd.read_parquet(p) for p in (tmp_path / "s.parquet.parts").glob("part-*.parquet")])
     assert 0 < len(kept) < 40
 
@@ -157,7 +158,7 @@ def test_workers_running_other_code_are_refused(hand_started_cluster, monkeypatc
     address, _ = hand_started_cluster
     monkeypatch.setattr(cluster, "code_fingerprint", lambda: "0123456789abcdef")
     with pytest.raises(ConfigError, match="runs other moldosc code"):
-        _sweep(scheduler=address)
+        _sweep(scheduler=RemoteCluster(address, trusted=True))
 
 
 def test_an_interrupted_sweep_resumes_with_only_the_missing_samples(serial, tmp_path):
@@ -196,7 +197,7 @@ def test_bad_spaces_are_refused_before_any_work(tmp_path, grid, expected):
 def test_an_unreachable_scheduler_is_refused_before_any_work(tmp_path):
     address = f"tcp://127.0.0.1:{_free_port()}"
     with pytest.raises(ConfigError, match="cannot reach it"):
-        _sweep(tmp_path, scheduler=address)
+        _sweep(tmp_path, scheduler=RemoteCluster(address, trusted=True))
     with pytest.raises(ConfigError, match="local, serial or a scheduler's address"):
         _sweep(tmp_path, "b.parquet", scheduler="http://127.0.0.1:8786")
 

@@ -86,6 +86,8 @@ FLAGS = {
     "metric": "--metric",
     "design": "--design",
     "scheduler": "--scheduler",
+    "tls_dir": "--tls-dir",
+    "trusted_cluster": "--trusted-cluster",
     "workers": "--workers",
     "resume": "--resume",
     "vary": "--vary",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from moldosc.cli.common import (
     LAW_KINDS,
@@ -18,6 +19,9 @@ from moldosc.cli.common import (
 )
 from moldosc.errors import ConfigError
 from moldosc.progress import terminal_progress
+
+if TYPE_CHECKING:
+    from moldosc.sweeps.cluster import RemoteCluster
 
 #: Every file a sweep's or a study's report may write.
 SWEEP_REPORT_FILES = ("report.md", "summary.json", "curves.png", "heatmap.png", "histograms.png")
@@ -51,11 +55,29 @@ def _samples(text: str) -> int:
 
 
 def _engine_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scheduler", default="local", metavar="local|serial|tcp://HOST:PORT",
+    p.add_argument("--scheduler", default="local", metavar="local|serial|tls://HOST:PORT",
                    help="where the runs go: an embedded Dask cluster (default), this process, or an existing "
-                        "cluster's scheduler")
+                        "cluster's scheduler (over TLS with --tls-dir; tcp:// only with --trusted-cluster)")
     p.add_argument("--workers", type=_workers, metavar="K", help="worker processes of the local cluster "
                    "(default: one per core)")
+    p.add_argument("--tls-dir", metavar="DIR", help="the TLS certificates for a tls:// scheduler: ca.pem (the "
+                   "cluster's authority), cert.pem and key.pem (this client's)")
+    p.add_argument("--trusted-cluster", action="store_true",
+                   help="reach a tcp:// scheduler unencrypted and unauthenticated, stating that every machine of "
+                        "that cluster is trusted (its workers' results are unpickled in this process)")
+
+
+def engine_of(args) -> str | RemoteCluster:
+    """The ``scheduler`` argument of a sweep from the command line's engine options."""
+    if args.scheduler in ("local", "serial"):
+        for flag, given in (("--tls-dir", args.tls_dir is not None), ("--trusted-cluster", args.trusted_cluster)):
+            if given:
+                raise ConfigError(f"{flag} applies to a scheduler given by address; --scheduler {args.scheduler} "
+                                  "runs on this machine: leave it out")
+        return args.scheduler
+    from moldosc.sweeps.cluster import RemoteCluster
+
+    return RemoteCluster(args.scheduler, args.tls_dir, args.trusted_cluster)
 
 
 def cmd_sweep(args) -> int:
@@ -73,7 +95,7 @@ def cmd_sweep(args) -> int:
     try:
         with terminal_progress("sweep", quiet=args.json) as progress:
             result = sweep(plant, space, metrics=metrics, controller=args.controller, design=args.design,
-                           duration=args.duration, out=args.out, resume=args.resume, scheduler=args.scheduler,
+                           duration=args.duration, out=args.out, resume=args.resume, scheduler=engine_of(args),
                            workers=args.workers, progress=progress)
     except KeyboardInterrupt:
         parts = parts_of(args.out)
@@ -103,7 +125,7 @@ def cmd_robustness(args) -> int:
     plant = plant_of(args)
     with terminal_progress("robustness", quiet=args.json) as progress:
         result = robustness(plant, args.vary, zetas=args.zeta, design_at=args.design_at, samples=args.samples,
-                            seed=args.seed, within=args.within, scheduler=args.scheduler, workers=args.workers,
+                            seed=args.seed, within=args.within, scheduler=engine_of(args), workers=args.workers,
                             progress=progress)
     if args.report:
         from moldosc.io import atomic_dir

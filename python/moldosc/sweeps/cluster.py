@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import functools
 import hashlib
 import logging
@@ -30,7 +31,7 @@ from moldosc import _core
 from moldosc.errors import ConfigError
 from moldosc.limits import work_log
 
-__all__ = ["Engine", "batch_size", "open_engine"]
+__all__ = ["TLS_FILES", "Engine", "RemoteCluster", "batch_size", "open_engine"]
 
 #: Wall time one batch should take: long against Dask's few milliseconds per task (under 1 % of it), short
 #: enough that an interrupted sweep loses little and the progress bar moves.
@@ -192,11 +193,80 @@ def _dashboard(client: Any) -> str | None:
     return client.dashboard_link if "dashboard" in client.scheduler_info().get("services", {}) else None
 
 
+#: The files of a ``--tls-dir``: the cluster's certificate authority, and this client's certificate and key.
+TLS_FILES = {"ca": "ca.pem", "cert": "cert.pem", "key": "key.pem"}
+
+
+@dataclasses.dataclass(frozen=True)
+class RemoteCluster:
+    """A cluster's scheduler by address, and how this process may trust it.
+
+    A sweep unpickles what the cluster's workers send back, and whoever runs a worker there runs code the
+    scheduler hands it: a cluster is part of this process's trust. So a scheduler is reached over TLS
+    (``tls://HOST:PORT``) with the certificates of ``tls_dir`` (:data:`TLS_FILES`: the cluster's authority, which
+    signs every scheduler and worker, and this client's certificate and key), both sides authenticated; plain
+    ``tcp://`` only where ``trusted`` states that every machine of that cluster is (docs/sweeps.md).
+    """
+
+    address: str
+    tls_dir: str | os.PathLike | None = None
+    trusted: bool = False
+
+
+def _security(cluster: RemoteCluster) -> Any:
+    """Dask's security object for ``cluster`` (None for a trusted plain one), its files checked first."""
+    scheme = cluster.address.split("://", 1)[0]
+    if scheme == "tcp":
+        if cluster.tls_dir is not None:
+            raise ConfigError(f"tls_dir with scheduler = {cluster.address!r}: TLS is the tls:// scheme; give "
+                              f"tls://{cluster.address.split('://', 1)[1]}", key="tls_dir")
+        if not cluster.trusted:
+            raise ConfigError(f"scheduler = {cluster.address!r}: a plain tcp:// connection authenticates nobody, "
+                              "and the sweep unpickles what that cluster's workers send (a worker there runs code "
+                              "in this process); use tls://HOST:PORT with --tls-dir DIR (the cluster's CA, this "
+                              "client's certificate and key), or --trusted-cluster to state that every machine of "
+                              "that cluster is trusted", key="scheduler")
+        return None
+    if cluster.trusted:
+        raise ConfigError("trusted_cluster applies to a plain tcp:// scheduler; a tls:// one is authenticated by "
+                          "its certificates: leave it out", key="trusted_cluster")
+    if cluster.tls_dir is None:
+        raise ConfigError(f"scheduler = {cluster.address!r}: a TLS scheduler needs the certificates: give --tls-dir "
+                          f"DIR holding {', '.join(TLS_FILES.values())}", key="tls_dir")
+    folder = Path(cluster.tls_dir)
+    if not folder.is_dir():
+        raise ConfigError(f"tls_dir = {str(folder)!r}: not a folder (it must hold {', '.join(TLS_FILES.values())})",
+                          key="tls_dir")
+    paths = {role: folder / name for role, name in TLS_FILES.items()}
+    for role, path in paths.items():
+        if not path.is_file():
+            raise ConfigError(f"tls_dir = {str(folder)!r}: no {path.name} (the {_TLS_ROLES[role]})", key="tls_dir")
+    mode = paths["key"].stat().st_mode
+    if mode & 0o077:
+        raise ConfigError(f"tls_dir = {str(folder)!r}: key.pem is readable by others (mode {mode & 0o777:o}); a "
+                          "private key is its owner's alone: chmod 600 it", key="tls_dir")
+    from distributed.security import Security
+
+    security = Security(tls_ca_file=str(paths["ca"]), tls_client_cert=str(paths["cert"]),
+                        tls_client_key=str(paths["key"]), require_encryption=True)
+    try:
+        security.get_connection_args("client")  # loads and matches the files now, not inside the handshake
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"tls_dir = {str(folder)!r}: its certificates do not load ({exc}); they must be PEM, "
+                          "key.pem the key of cert.pem", key="tls_dir") from None
+    return security
+
+
+_TLS_ROLES = {"ca": "certificate authority that signs the cluster's scheduler and workers",
+              "cert": "certificate of this client, signed by that authority", "key": "private key of cert.pem"}
+
+
 @contextlib.contextmanager
-def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> Iterator[Engine]:
+def open_engine(scheduler: str | RemoteCluster | Any = "local", workers: int | None = None) -> Iterator[Engine]:
     """The engine of ``scheduler``: ``"local"`` (an embedded ``LocalCluster`` of ``workers`` processes, one per core
-    by default, closed afterwards), ``"serial"`` (this process), a scheduler address ``tcp://HOST:PORT`` (its
-    cluster's workers; ``workers`` must be left out) or a ``distributed.Client`` (used as it is, left open)."""
+    by default, closed afterwards), ``"serial"`` (this process), a :class:`RemoteCluster` or its address alone
+    (``tls://HOST:PORT`` with certificates, ``tcp://`` only as trusted: see there; its cluster's workers,
+    ``workers`` must be left out) or a ``distributed.Client`` (used as it is, left open: yours to trust)."""
     if workers is not None and not 1 <= workers <= 1024:
         raise ConfigError(f"workers = {workers}: 1 … 1024", key="workers")
     if scheduler == "serial":
@@ -205,7 +275,9 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
                               key="workers")
         yield Engine(None, "this process, serially", None)
         return
-    if not isinstance(scheduler, str):
+    if isinstance(scheduler, str) and scheduler != "local":
+        scheduler = RemoteCluster(scheduler)
+    if not isinstance(scheduler, (str, RemoteCluster)):
         if workers is not None:
             raise ConfigError("workers with a client of your own: its cluster decides its workers", key="workers")
         _check_workers(scheduler, str(getattr(scheduler, "scheduler", scheduler)))
@@ -229,9 +301,11 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
                 client.close()
                 cluster.close()
         return
+    cluster, scheduler = scheduler, scheduler.address
     if not SCHEDULER_ADDRESS.fullmatch(scheduler):
-        raise ConfigError(f"scheduler = {scheduler!r}: local, serial or a scheduler's address tcp://HOST:PORT "
-                          "(tls://HOST:PORT with a TLS configuration of Dask's)", key="scheduler")
+        raise ConfigError(f"scheduler = {scheduler!r}: local, serial or a scheduler's address tls://HOST:PORT "
+                          "(tcp://HOST:PORT for a trusted cluster)", key="scheduler")
+    security = _security(cluster)
     if workers is not None:
         raise ConfigError(f"workers = {workers} with scheduler = {scheduler!r}: that cluster's workers are its own; "
                           "start more with dask worker", key="workers")
@@ -244,7 +318,7 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
     except OSError as exc:
         raise ConfigError(f"scheduler = {scheduler!r}: cannot reach it ({exc}); start one with `dask scheduler` or "
                           "leave --scheduler out for a local cluster", key="scheduler") from None
-    client = _connect(Client, scheduler)
+    client = _connect(Client, scheduler, security)
     try:
         _check_workers(client, scheduler)
         yield Engine(client, f"the cluster at {scheduler}", _dashboard(client))
@@ -253,7 +327,7 @@ def open_engine(scheduler: str | Any = "local", workers: int | None = None) -> I
             client.close()
 
 
-def _connect(client_class: Any, address: str) -> Any:
+def _connect(client_class: Any, address: str, security: Any = None) -> Any:
     """A client of the scheduler at ``address``, or a :class:`ConfigError` within :data:`CONNECT_TIMEOUT_S`.
 
     Something else listening there (a web server, anything that accepts and never answers as Dask does) held
@@ -265,7 +339,7 @@ def _connect(client_class: Any, address: str) -> Any:
     def connect() -> None:
         try:
             with _quiet_dask():
-                outcome["client"] = client_class(address, timeout=CONNECT_TIMEOUT_S)
+                outcome["client"] = client_class(address, timeout=CONNECT_TIMEOUT_S, security=security)
         except BaseException as exc:  # noqa: BLE001 (reported below, in the caller's thread)
             outcome["error"] = exc
 
@@ -276,8 +350,10 @@ def _connect(client_class: Any, address: str) -> Any:
         error = outcome.get("error")
         why = (f"{type(error).__name__}: {error}" if error is not None
                else f"no answer within {CONNECT_TIMEOUT_S + HANDSHAKE_GRACE_S:g} s")
+        tls = ("; over TLS, a scheduler whose certificate the authority of --tls-dir did not sign, or that refuses "
+               "this client's, answers so too") if security is not None else ""
         raise ConfigError(f"scheduler = {address!r}: something listens there, but not a Dask scheduler that answers "
-                          f"({why[:200]}); give the address `dask scheduler` printed", key="scheduler")
+                          f"({why[:200]}); give the address `dask scheduler` printed{tls}", key="scheduler")
     return outcome["client"]
 
 

@@ -126,7 +126,9 @@ def sweep(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence[str] =
     resume
         Complete the interrupted sweep at ``out`` (the same sweep), computing only its missing samples.
     scheduler
-        ``"local"`` (an embedded LocalCluster), ``"serial"``, ``"tcp://HOST:PORT"`` or a ``distributed.Client``.
+        ``"local"`` (an embedded LocalCluster), ``"serial"``, a scheduler's
+        :class:`~moldosc.sweeps.cluster.RemoteCluster` (``tls://HOST:PORT`` with certificates, or a trusted
+        ``tcp://``) or a ``distributed.Client``.
     workers
         Worker processes of the local cluster (default: one per core).
     progress
