@@ -481,3 +481,22 @@ def test_friction_rides_in_the_fmu_with_its_parameters_and_an_external_force_inp
         slave.setReal([vr["friction.film_thickness"]], [0.0])
     assert any("friction.film_thickness = 0 m rejected" in msg for _, msg in log), log
     slave.freeInstance()
+
+
+def test_an_experiment_that_ends_before_a_friction_event_is_refused_as_simulate_refuses_it(tmp_path):
+    # The preset's step of the solid friction at 20 s: a 12 s experiment never reaches it (dropped without a word
+    # before); the core's rule for a run of known length, the one `simulate --duration 12` applies.
+    path = tmp_path / "friction.fmu"
+    assert main(["fmu", "export", "nucor-testbed-friction", "--controller", "p", "--out", str(path)]) == 0
+    log = []
+    slave, _, _ = _slave(path, tmp_path, log)
+    with pytest.raises(FMICallException):
+        slave.setupExperiment(startTime=0.0, stopTime=12.0)
+    assert any("events[0].time_s" in msg and "never happens" in msg for _, msg in log), log
+    slave.freeInstance()
+    slave, _, _ = _slave(path, tmp_path / "again", [])
+    slave.setupExperiment(startTime=0.0, stopTime=25.0)  # it reaches the step: accepted
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    slave.terminate()
+    slave.freeInstance()

@@ -427,6 +427,14 @@ def test_a_recording_streams_to_disk_and_a_killed_server_keeps_all_but_its_last_
 
     t = read_recording(part).get("time", "time")
     assert t.size >= 2000 and np.all(np.diff(t) > 0), t.size  # at least 2 s of the 3.5 kept at 1 kHz
+    # The web view's replay and a rerun of its run specification read it too (h5py's "already open for write"
+    # ended `view` before).
+    from moldosc.engine import read_spec
+    from moldosc.serve.web.sources import Recording
+
+    replay = Recording.read(part)
+    assert replay.plant.name == "nucor-testbed"
+    assert read_spec(part).data["controller"]["kind"] == "p"
 
 
 def test_a_recording_that_meets_a_full_disk_says_where_what_it_kept_is(tmp_path, monkeypatch):

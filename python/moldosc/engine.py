@@ -189,13 +189,13 @@ def read_spec(path: str | Path) -> RunSpec:
     hdf5 = Path(path).suffix.lower() in (".h5", ".hdf5")
     path = check_input_file(path, "spec", None if hdf5 else TEXT_INPUT_BYTES)
     if hdf5:
-        import h5py
+        from moldosc.recordings import open_hdf5
 
         too_large = (f"spec file {path}: its spec attribute holds {{}} bytes; a run specification is read whole as "
                      f"text and may have at most {TEXT_INPUT_BYTES} ({TEXT_INPUT_BYTES // 2**20} MiB), as a spec "
                      "JSON file")
         try:
-            with h5py.File(path, "r") as f:
+            with open_hdf5(path) as f:  # a killed `serve --record`'s .part.h5 as well
                 if "spec" not in f.attrs:
                     raise ConfigError(f"spec file {path}: this result file stores no run specification")
                 attribute = f.attrs.get_id("spec")

@@ -723,7 +723,7 @@ def _read_mat(path: Path) -> Recording:
     return Recording(str(path), _Stored(str(path), sizes, load), dict.fromkeys(sizes), skipped)
 
 
-def _open_hdf5(path: Path):
+def open_hdf5(path: str | Path):
     """``h5py.File(path, "r")``; a file a writer left open (a streamed recording whose server was killed:
     ``NAME.*.part``) is opened as a SWMR reader, which reads it up to the writer's last flush."""
     import h5py
@@ -752,7 +752,7 @@ def _read_hdf5(path: Path) -> Recording:
     # empty variable (MATLAB_empty) is stored as its dimensions: not two samples.
     classed: dict[str, str] = {}
     datasets: list[tuple[str, str | bytes, int, int, str | None, str | None]] = []
-    with _open_hdf5(path) as f:
+    with open_hdf5(path) as f:
         def visit(raw_name, obj):
             # h5py gives a name that is not UTF-8 as bytes
             name = raw_name.decode("utf-8", errors="replace") if isinstance(raw_name, bytes) else raw_name
@@ -807,7 +807,7 @@ def _read_hdf5(path: Path) -> Recording:
     skipped.update(classed)
 
     def load(name: str) -> np.ndarray:
-        with _reading(path, "HDF5"), _open_hdf5(path) as f:
+        with _reading(path, "HDF5"), open_hdf5(path) as f:
             return np.asarray(f[stored[name]][()], dtype=float).ravel()
 
     return Recording(str(path), _Stored(str(path), sizes, load, chunk_counts), units, skipped)

@@ -110,6 +110,13 @@ impl Instance {
             if !(stop.is_finite() && stop >= start_time) {
                 return Err(refused!("stop time {stop} s: must be finite and not before the start time {start_time} s"));
             }
+            if stop > start_time && self.config.spec.plant.friction.is_some() {
+                // The core's rule for a run of known length, as `simulate` applies it: a friction event the
+                // experiment never reaches is refused, not dropped without a word.
+                let mut run = self.config.spec.clone();
+                run.duration_s = Some(stop - start_time);
+                run.validate().map_err(|e| refused!("stop time {stop} s (a run of {} s): {e}", stop - start_time))?;
+            }
         }
         self.start_time = start_time;
         self.stop_time = stop_time;

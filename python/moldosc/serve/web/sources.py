@@ -124,9 +124,7 @@ class Recording:
     @classmethod
     def read(cls, path: str | Path) -> Recording:
         """Read ``path``; ConfigError naming it for a file that is not a moldosc recording."""
-        import h5py
-
-        from moldosc.recordings import uniform_sampling
+        from moldosc.recordings import open_hdf5, uniform_sampling
 
         path = Path(path)
         if path.suffix.lower() not in (".h5", ".hdf5"):
@@ -134,7 +132,7 @@ class Recording:
                               "`serve --record` (.h5)", key="recording")
         recording = read_recording(path)
         try:
-            with h5py.File(path, "r") as f:
+            with open_hdf5(path) as f:  # a killed `serve --record`'s .part.h5 as well, up to its last flush
                 attrs = {k: f.attrs[k] for k in ("config", "metadata", "controller", "status", "summary")
                          if k in f.attrs}
         except OSError as exc:
