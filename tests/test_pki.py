@@ -154,3 +154,18 @@ def test_trust_refuses_what_is_not_a_certificate(pki, tmp_path):
     pem.write_bytes(cert.public_bytes(Encoding.PEM))
     pki.trust(str(pem))
     pki.check(der(cert), URI, NOW)
+
+
+def test_the_trust_commands_refuse_a_missing_store_and_an_empty_certificate(tmp_path, capsys):
+    # A mistyped --cert-dir was listed as an empty trust store (exit 0); `trust ''` read as the folder '.'.
+    missing = str(tmp_path / "nope")
+    for argv, words in ((["opcua", "certs", "--cert-dir", missing], "no such folder"),
+                        (["opcua", "trust", "00ff", "--cert-dir", missing], "no such folder"),
+                        (["opcua", "trust", "", "--cert-dir", str(tmp_path)], "certificate = '': empty"),
+                        (["opcua", "trust", str(tmp_path), "--cert-dir", str(tmp_path)], "a folder, not a certificate")):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert words in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "nope").exists() and not (tmp_path / "pki").exists()
+    assert main(["opcua", "certs", "--cert-dir", str(tmp_path)]) == 0  # an existing folder without certificates
+    assert "no certificates in" in capsys.readouterr().out

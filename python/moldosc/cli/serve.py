@@ -84,7 +84,7 @@ def cmd_udpkey(args) -> None:
 def cmd_opcua_trust(args) -> None:
     from moldosc.serve.pki import PkiFolder
 
-    summary = PkiFolder(args.cert_dir).trust(args.certificate)
+    summary = PkiFolder.of_server(args.cert_dir).trust(args.certificate)
     print(f"trusted {summary.subject} ({summary.uri or 'no URI'}), thumbprint {summary.thumbprint}, valid "
           f"{summary.not_before:%Y-%m-%d} to {summary.not_after:%Y-%m-%d}: its client is accepted at its next "
           "session")
@@ -93,7 +93,7 @@ def cmd_opcua_trust(args) -> None:
 def cmd_opcua_certs(args) -> None:
     from moldosc.serve.pki import PkiFolder
 
-    summaries = PkiFolder(args.cert_dir).summaries()
+    summaries = PkiFolder.of_server(args.cert_dir).summaries()
     if args.json:
         print_json([dataclasses.asdict(s) | {"file": str(s.file), "not_before": s.not_before.isoformat(),
                                              "not_after": s.not_after.isoformat()} for s in summaries])

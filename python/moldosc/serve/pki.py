@@ -117,6 +117,17 @@ class PkiFolder:
     def __init__(self, cert_dir: str | os.PathLike):
         self.root = Path(cert_dir) / "pki"
 
+    @classmethod
+    def of_server(cls, cert_dir: str | os.PathLike) -> PkiFolder:
+        """The trust store of a server's ``--cert-dir``, which must exist: a mistyped folder is refused, never
+        listed as an empty store nor given a trust the server never reads."""
+        folder = Path(cert_dir)
+        if not folder.is_dir():
+            what = "not a folder" if folder.exists() else "no such folder"
+            raise ConfigError(f"cert_dir = {str(folder)!r}: {what}; give the server's --cert-dir (it is made at the "
+                              "server's first start, default .moldosc-opcua)", key="cert_dir")
+        return cls(folder)
+
     def create(self) -> None:
         """Make the folders (owner only) if missing."""
         for sub in _SUBFOLDERS:
@@ -237,7 +248,13 @@ class PkiFolder:
         """
         from cryptography.hazmat.primitives.serialization import Encoding
 
+        if not source.strip():
+            raise ConfigError(f"certificate = {source!r}: empty; give a DER or PEM file, or the start of a rejected "
+                              "certificate's thumbprint (`moldosc opcua certs` lists them)", key="certificate")
         path = Path(source)
+        if path.is_dir():
+            raise ConfigError(f"certificate = {source!r}: a folder, not a certificate file (DER or PEM)",
+                              key="certificate")
         if not path.exists():
             rejected = [p for p in (self.root / "rejected/certs").glob("*.der") if p.stem.startswith(source.lower())]
             if len(rejected) != 1:
