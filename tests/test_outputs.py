@@ -325,3 +325,37 @@ def test_a_folder_output_names_the_files_it_replaced(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err == f"moldosc: replaced {out / 'h.png'}\n"
     assert (out / "keep.txt").read_text() == "kept\n"
+
+
+def test_the_free_space_an_output_needs_is_within_1_5_of_what_it_writes(tmp_path, capsys, monkeypatch):
+    """An FMU was refused at an estimated 4.19 MB where it needed 1.6 MB, a run's HDF5 at 8 bytes a value where
+    gzip writes 5.3: an output that fits must not be refused by its estimate."""
+    from moldosc import limits
+
+    argv = {"fmu": ["fmu", "export", "nucor-testbed", "--out", str(tmp_path / "a.fmu")],
+            "h5": ["simulate", "nucor-testbed", "--duration", "3", "--out", str(tmp_path / "a.h5")]}
+    sizes = {}
+    for name, command in argv.items():
+        assert main(command) == 0
+        sizes[name] = (tmp_path / f"a.{name}").stat().st_size
+    capsys.readouterr()
+    free = {"bytes": 0}
+
+    class Room:
+        f_frsize = 1
+
+        @property
+        def f_bavail(self):
+            return free["bytes"]
+
+    monkeypatch.setattr(limits.os, "statvfs", lambda folder: Room())
+    for name, command in argv.items():
+        command = [c.replace("a.", "b.") for c in command]
+        free["bytes"] = int(1.5 * sizes[name])  # room for it, with half of it again
+        assert main(command) == 0, name
+        assert (tmp_path / f"b.{name}").stat().st_size == sizes[name]
+        (tmp_path / f"b.{name}").unlink()
+        free["bytes"] = sizes[name] - 1  # one byte short: refused, nothing written
+        assert main(command) == 2, name
+        assert "more than the" in capsys.readouterr().err
+        assert not (tmp_path / f"b.{name}").exists()

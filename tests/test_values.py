@@ -299,13 +299,13 @@ def test_simulate_result_files_the_disk_cannot_hold_are_refused_before_the_run(c
 
     monkeypatch.setattr(limits.os, "statvfs", statvfs)
     argv = ["simulate", "nucor-testbed", "--no-match-resonance", "--duration", "3"]
-    # 3 s at 2 kHz, 15 signals: 0.72 MB of HDF5 at most and 2.25 MB of CSV.
+    # 3 s at 2 kHz, 15 signals: 0.63 MB of HDF5 (7 bytes a value) and 2.25 MB of CSV.
     Room.f_bavail = 250  # 1.02 MB free
     assert main([*argv, "--out", str(tmp_path / "r.h5")]) == 0
     (tmp_path / "r.h5").unlink()
     monkeypatch.setattr(simulate, "simulate_prepared", lambda *a: pytest.fail("the run started"))
     message = _error(capsys, [*argv, "--out", str(tmp_path / "r.h5"), "--csv", str(tmp_path / "r.csv")])
-    assert "--out: --out and --csv of 3 s at 2000 Hz needs up to 2.97 MB, more than the 1.02 MB free" in message
+    assert "--out: --out and --csv of 3 s at 2000 Hz needs up to 2.88 MB, more than the 1.02 MB free" in message
     assert not list(tmp_path.iterdir())
 
 

@@ -544,9 +544,10 @@ def _check_recording_fits(spec: RunSpec, duration_s: float, rate_hz: float) -> N
                  key="duration")
 
 
-#: Bytes a sample of one signal takes at most: in the HDF5 file (uncompressed; gzip usually halves it) and in
-#: the CSV (``repr`` of a double is at most 24 characters, then a separator).
-FILE_BYTES_PER_CELL = {"hdf5": 8, "csv": 25}
+#: Bytes a sample of one signal takes: in the HDF5 file 7 (gzip with shuffle took 5.33 on the testbed's run,
+#: 8 uncompressed), in the CSV 25 (``repr`` of a double is at most 24 characters, then a separator; 18.1 on the
+#: same run): within 1.4× of what is written.
+FILE_BYTES_PER_CELL = {"hdf5": 7, "csv": 25}
 
 
 def check_recording_files(spec: RunSpec, hdf5: str | None, table: str | None) -> None:

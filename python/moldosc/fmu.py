@@ -16,6 +16,7 @@ that one file, so a value the configuration refuses is refused by the FMU too.
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import zipfile
@@ -33,6 +34,7 @@ from moldosc.errors import ConfigError
 from moldosc.fields import Quantity
 from moldosc.friction_model import FrictionConfig
 from moldosc.io import atomic_path
+from moldosc.limits import check_disk
 from moldosc.prepare import prepare
 from moldosc.tables import CONTROLLER_KINDS, MODAL_INTEGRATOR, SCHEMES
 
@@ -144,14 +146,18 @@ def export_fmu(plant: PlantConfig, controller: str, out: str | Path, *, external
     ranges = json.dumps(parameter_ranges(_core.fmu_parameters(text)), indent=1, sort_keys=True)
     xml, guid, identifier, resource, ranges_resource = _core.fmu_model_description(text, ranges)
     libraries = {platform: _library(platform) for platform in BINARIES}
+    # Packed in memory first (a few MB): the free space it needs is then its exact size, not a guess.
+    archive = io.BytesIO()
+    with zipfile.ZipFile(archive, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", xml)
+        for platform, library in libraries.items():
+            z.write(library, f"binaries/{platform}/{identifier}{BINARIES[platform][1]}")
+        z.writestr(f"resources/{resource}", text)
+        z.writestr(f"resources/{ranges_resource}", ranges)
+        z.writestr("documentation/index.html", _documentation(plant, controller, guid, external_force))
+    check_disk(out, archive.tell(), f"out {out}", "free space or write elsewhere", key="out")
     with atomic_path(out) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", xml)
-            for platform, library in libraries.items():
-                z.write(library, f"binaries/{platform}/{identifier}{BINARIES[platform][1]}")
-            z.writestr(f"resources/{resource}", text)
-            z.writestr(f"resources/{ranges_resource}", ranges)
-            z.writestr("documentation/index.html", _documentation(plant, controller, guid, external_force))
+        tmp.write_bytes(archive.getbuffer())
     return FmuExport(out, guid, identifier, controller, text, tuple(libraries))
 
 

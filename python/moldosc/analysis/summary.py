@@ -237,8 +237,8 @@ def summarize(
         error = waveform_error(t, signals["mold"], signals["reference"], fundamental_hz, intent.lever,
                                2 * reference_amplitude * abs(intent.lever), periods=periods, end=end, orders=orders)
     return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting, above,
-                              reference_amplitude, resolution, None, intent.waveform.kind if intent else None,
-                              intended, error)
+                              reference_amplitude, resolution, waveform_kind=intent.waveform.kind if intent else None,
+                              intended=intended, waveform_error=error)
 
 
 @dataclasses.dataclass(frozen=True)

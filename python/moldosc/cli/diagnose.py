@@ -183,6 +183,6 @@ def register(sub) -> None:
     p.add_argument("--preset", help="check the technical condition with this model at the recording's frequency")
     override_arguments(p)
     output_argument(p, "--out", "DIR", "write spectra.png, diagnosis.png and diagnosis.json", folder=True,
-                    files=DIAGNOSIS_FILES, room=1 << 20)
+                    files=DIAGNOSIS_FILES, room=350_000)  # 1.3 × the 264 kB of the testbed's (du -sb)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_diagnose)

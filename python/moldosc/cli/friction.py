@@ -185,6 +185,6 @@ def register(sub) -> None:
                         "of its slowest pole)")
     override_arguments(p)
     output_argument(p, "--out", "DIR", "write " + ", ".join(FRICTION_FILES), folder=True, files=FRICTION_FILES,
-                    room=1 << 21)
+                    room=650_000)  # 1.3 × the 499 kB of the friction case's recording (du -sb)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_friction)

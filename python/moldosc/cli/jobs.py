@@ -20,8 +20,12 @@ from moldosc.io import atomic_dir
 from moldosc.prepare import check_matched_overrides
 from moldosc.progress import terminal_progress
 
-#: Free space a report needs at most: 4 × the 0.96 MB the testbed's takes (`du -sb reports/nucor-testbed`).
-REPORT_ROOM = 4 << 20
+#: Free space each case's report needs: 1.25 × what it took (`du -sb` of `moldosc reproduce CASE --out DIR`,
+#: measured 2026-12-25), so that the check refuses no report that fits by more than that margin.
+REPORT_ROOM = {case: round(1.25 * size) for case, size in {
+    "nucor-testbed": 971_324, "nucor-caster": 1_008_284, "severstal": 974_237,
+    "nucor-testbed-nonsinusoidal": 826_353, "nucor-caster-nonsinusoidal": 768_788,
+    "nucor-testbed-friction": 714_259}.items()}
 
 #: Every file a case report may write (:func:`moldosc.reports.case_report`; a test holds it to this list).
 REPORT_FILES = ("report.md", "summary.json", "positions.png", "mold_velocity.png", "spectra.png", "spectra_zoom.png",
@@ -152,8 +156,8 @@ def cmd_reproduce(args) -> None:
                                                         f"{args.case}: {'; '.join(changes)}."})
         print(f"reproducing {args.case} modified: {'; '.join(changes)}")
     out = Path(args.out or f"reports/{args.case}")
-    if args.out is None:  # the default folder, which check_outputs did not see
-        check_folder_output(out, "--out", REPORT_FILES, REPORT_ROOM)
+    # The default folder, which check_outputs did not see, and the case's own room for either.
+    check_folder_output(out, "--out", REPORT_FILES, REPORT_ROOM[args.case])
     # Built aside and moved in when complete: a failure leaves no half report.
     # A non-sinusoidal waveform is the mold-tracking case; the sinusoid the sources' filter case.
     # A plant with friction is the friction case.
@@ -194,6 +198,6 @@ def register(sub) -> None:
     p.add_argument("case", choices=["nucor-testbed", "nucor-caster", "severstal", "nucor-testbed-nonsinusoidal",
                                     "nucor-caster-nonsinusoidal", "nucor-testbed-friction"])
     output_argument(p, "--out", "DIR", "output folder (default reports/CASE)", folder=True,
-                    files=REPORT_FILES, room=REPORT_ROOM)
+                    files=REPORT_FILES)
     override_arguments(p)
     p.set_defaults(func=cmd_reproduce)

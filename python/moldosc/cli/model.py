@@ -203,6 +203,10 @@ DENSE_HELP = ("every eigenvalue by dense LAPACK on the 8n × 8n state matrix (O(
               "of it and the sliced second-order analysis, O(n²))")
 
 
+#: Free space one figure needs: 1.3 × the 61 kB of the largest measured (`freqresp --plot`, 1400 px wide).
+FIGURE_ROOM = 80_000
+
+
 def register(sub) -> None:
     """Add this module's commands to the ``moldosc`` parser."""
     p = sub.add_parser("presets", help="list the shipped plants")
@@ -223,7 +227,7 @@ def register(sub) -> None:
                    help=f"log-spaced points, {MIN_POINTS} to {MAX_POINTS} (default 2000)")
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES,
-                    room=1 << 20)
+                    room=FIGURE_ROOM)
     output_argument(p, "--csv", "FILE.csv", "write frequency_hz,magnitude,phase_deg per point", suffixes=(".csv",),
                     stdout=True)
     p.set_defaults(func=cmd_freqresp)
@@ -248,7 +252,7 @@ def register(sub) -> None:
     p.add_argument("--dense", action="store_true", help=DENSE_HELP)
     p.add_argument("--json", action="store_true")
     output_argument(p, "--plot", "FILE.png", "write the figure (.png, .pdf, .svg)", suffixes=FIGURE_SUFFIXES,
-                    room=1 << 20)
+                    room=FIGURE_ROOM)
     output_argument(p, "--csv", "FILE.csv", "write the table, one row per n", suffixes=(".csv",), stdout=True)
     p.set_defaults(func=cmd_discretization)
 

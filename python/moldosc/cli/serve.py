@@ -290,8 +290,8 @@ def register(sub) -> None:
                         "mold-tracking is refused (it follows the phase of the spec's waveform, which r does not "
                         "carry)")
     e.add_argument("--n", type=cells, help=CELLS_HELP)
-    # An FMU is its ~1.1 MB library and a few kB of description: 4 MB of room.
-    output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True, room=4 << 20)
+    # The free space an FMU needs is checked at its exact size once it is packed (moldosc.fmu.export_fmu).
+    output_argument(e, "--out", "FILE.fmu", "the FMU to write", suffixes=(".fmu",), required=True)
     e.add_argument("--external-force", action="store_true",
                    help="add the input F_ext [N]: a force on the mold (up positive) beside the plant's friction")
     e.set_defaults(func=cmd_fmu_export)
