@@ -12,17 +12,19 @@ the loop's late steps and lateness, before the page (the baseline) and with it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from moldosc.config import load_preset
-from moldosc.errors import ConfigError
+from moldosc.errors import ConfigError, MoldoscError
 
 __all__ = ["WebSample", "run_web_bench", "web_table"]
 
@@ -59,6 +61,24 @@ _READ = """() => {
 }"""
 
 
+#: How long the page may take to draw its first frames [s].
+FIRST_FRAMES_S = 60.0
+
+
+@contextlib.contextmanager
+def _browser_failures(chromium: str) -> Iterator[None]:
+    """A browser that cannot start or dies (out of memory under a limit, a crashed renderer, a page that never
+    draws) ends the bench in one line naming the browser and its first words, never Playwright's traceback."""
+    from playwright.sync_api import Error as PlaywrightError
+
+    try:
+        yield
+    except PlaywrightError as exc:
+        first = next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
+        raise MoldoscError(f"bench --web: the browser {chromium} failed: {first[:300]} (memory short? "
+                           "`free -m`; a crashed renderer or a page that never drew shows the same)") from None
+
+
 def run_web_bench(seconds: float, interval_s: float = 60.0, realtime: bool = False,
                   progress=None) -> tuple[list[WebSample], dict]:
     """Serve (with ``realtime``: the loop under SCHED_FIFO, as ``serve --realtime``), open the page, measure
@@ -90,7 +110,7 @@ def run_web_bench(seconds: float, interval_s: float = 60.0, realtime: bool = Fal
             assert bed.web is not None
             url = bed.web.url
             baseline["plain_client"] = _plain_client(url, quiet) | _difference(before, bed.session.status())
-            with sync_playwright() as playwright:
+            with _browser_failures(chromium), sync_playwright() as playwright:
                 browser = playwright.chromium.launch(executable_path=chromium, args=[
                     "--no-sandbox", "--enable-precise-memory-info", "--js-flags=--expose-gc"])
                 page = browser.new_page(viewport={"width": 1400, "height": 950})
@@ -99,8 +119,8 @@ def run_web_bench(seconds: float, interval_s: float = 60.0, realtime: bool = Fal
                 page.fill("input[name=password]", PASSWORD)
                 page.click("#login button[type=submit]")
                 page.wait_for_url(url)
-                while not page.evaluate("() => Boolean(window.moldoscView && window.moldoscView.frames > 5)"):
-                    time.sleep(0.1)
+                page.wait_for_function("() => Boolean(window.moldoscView && window.moldoscView.frames > 5)",
+                                       timeout=FIRST_FRAMES_S * 1e3)
                 page.fill("#window", str(WINDOW_S))
                 page.dispatch_event("#window", "change")
                 samples = _measure(page, bed, seconds, interval_s, progress)
