@@ -119,7 +119,7 @@ def test_simulate_csv_is_what_its_json_summarises(capsys, tmp_path):
     plant = load_preset("nucor-testbed").with_section("discretization", n=20)  # as QUICK_SIM runs it
     op = plant.operation
     again = summarize(signals, op.reference_frequency, op.casting_speed, reference_amplitude=op.reference_amplitude,
-                      intent=Intent(op.waveform, lever_ratio(plant)))
+                      intent=Intent(op.waveform, lever_ratio(plant)), spool_limit=plant.servo.spool_limit)
     # The same signals, every digit: the summary of the CSV is the JSON summary.
     assert json.loads(json.dumps(again.to_dict())) == data
 

@@ -194,6 +194,7 @@ def summarize(
     reference_amplitude: float | None = None,
     resolution: float = 0.0,
     intent: Intent | None = None,
+    spool_limit: float | None = None,
 ) -> OscillationSummary:
     """Summarise the last ``periods`` whole periods of a record.
 
@@ -206,7 +207,8 @@ def summarize(
     fundamental is not above it, or below :data:`FOLLOWS_AT_LEAST` of the reference, does not follow:
     distortion and ratios, quotients of numerical residue, are then left undefined (``oscillating`` is
     False, ``stillness`` says why). With an ``intent`` (and ``signals["reference"]``), the intended
-    motion's casting metrics and the mold's waveform error are added.
+    motion's casting metrics and the mold's waveform error are added. With a ``spool_limit`` [m] (and
+    ``signals["spool"]``), the seconds the spool sat at it (``spool_limit_s``).
     """
     t = signals["time"]
     dt = float(np.median(np.diff(t)))
@@ -236,9 +238,21 @@ def summarize(
                                     periods)
         error = waveform_error(t, signals["mold"], signals["reference"], fundamental_hz, intent.lever,
                                2 * reference_amplitude * abs(intent.lever), periods=periods, end=end, orders=orders)
+    at_limit = None
+    if spool_limit is not None and "spool" in signals:
+        # What limits the stroke the piston makes, where it does not make the one asked: the valve's travel.
+        at_limit = _seconds_on(t, np.abs(signals["spool"]) >= SPOOL_AT_LIMIT * spool_limit, piston.position.window_s)
     return OscillationSummary(fundamental_hz, periods, piston, mold, prev_p, prev_m, pressures, casting, above,
-                              reference_amplitude, resolution, waveform_kind=intent.waveform.kind if intent else None,
-                              intended=intended, waveform_error=error)
+                              reference_amplitude, resolution, spool_limit_s=at_limit,
+                              waveform_kind=intent.waveform.kind if intent else None, intended=intended,
+                              waveform_error=error)
+
+
+def _seconds_on(t: np.ndarray, on: np.ndarray, window_s: tuple[float, float]) -> tuple[float, float]:
+    """Seconds ``on`` holds over the whole record and within ``window_s``."""
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    window = (t >= window_s[0]) & (t <= window_s[1])
+    return dt * int(on.sum()), dt * int((on & window).sum())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -281,21 +295,11 @@ def summarize_run(result, *, periods: int = 10) -> OscillationSummary:
     summary = summarize(result.signals, op.scheduled_frequency(result.duration_s), op.casting_speed,
                         periods=periods, reference_amplitude=op.reference_amplitude,
                         resolution=RESOLVABLE * result.config.servo.half_stroke,
-                        intent=Intent(op.waveform, lever_ratio(result.config)))
-    t = result.signals["time"]
-    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
-    w0, w1 = summary.piston.position.window_s
-    window = (t >= w0) & (t <= w1)
-
-    def seconds(on: np.ndarray) -> tuple[float, float]:
-        return dt * int(on.sum()), dt * int((on & window).sum())
-
-    # What limits the stroke the piston makes, where it does not make the one asked: the valve's travel (the
-    # piston's speed), or the end stops (its position).
-    limit = result.spec.data["plant"]["servo"]["spool_limit"]
-    summary = dataclasses.replace(summary, spool_limit_s=seconds(np.abs(result.signals["spool"]) >= SPOOL_AT_LIMIT
-                                                                 * limit))
+                        intent=Intent(op.waveform, lever_ratio(result.config)),
+                        spool_limit=result.spec.data["plant"]["servo"]["spool_limit"])
     stops = result.spec.data["plant"].get("end_stops")
     if stops is None:
         return summary
-    return dataclasses.replace(summary, end_stop_s=seconds(np.abs(result.signals["piston"]) >= stops["position_m"]))
+    on = np.abs(result.signals["piston"]) >= stops["position_m"]
+    return dataclasses.replace(summary, end_stop_s=_seconds_on(result.signals["time"], on,
+                                                               summary.piston.position.window_s))
