@@ -162,7 +162,8 @@ def test_the_trust_commands_refuse_a_missing_store_and_an_empty_certificate(tmp_
     for argv, words in ((["opcua", "certs", "--cert-dir", missing], "no such folder"),
                         (["opcua", "trust", "00ff", "--cert-dir", missing], "no such folder"),
                         (["opcua", "trust", "", "--cert-dir", str(tmp_path)], "certificate = '': empty"),
-                        (["opcua", "trust", str(tmp_path), "--cert-dir", str(tmp_path)], "a folder, not a certificate")):
+                        (["opcua", "trust", str(tmp_path), "--cert-dir", str(tmp_path)],
+                         "a folder, not a certificate")):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert words in err and len(err.strip().splitlines()) == 1, err

@@ -301,11 +301,12 @@ def open_engine(scheduler: str | RemoteCluster | Any = "local", workers: int | N
                 client.close()
                 cluster.close()
         return
-    cluster, scheduler = scheduler, scheduler.address
+    assert isinstance(scheduler, RemoteCluster)  # the local and serial engines returned above
+    remote, scheduler = scheduler, scheduler.address
     if not SCHEDULER_ADDRESS.fullmatch(scheduler):
         raise ConfigError(f"scheduler = {scheduler!r}: local, serial or a scheduler's address tls://HOST:PORT "
                           "(tcp://HOST:PORT for a trusted cluster)", key="scheduler")
-    security = _security(cluster)
+    security = _security(remote)
     if workers is not None:
         raise ConfigError(f"workers = {workers} with scheduler = {scheduler!r}: that cluster's workers are its own; "
                           "start more with dask worker", key="workers")
