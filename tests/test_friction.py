@@ -146,7 +146,9 @@ def test_the_energy_friction_takes_per_cycle_is_its_work_along_the_recorded_moti
 
 
 def test_the_modal_integrator_and_rk4_agree_with_friction(plant):
-    specs = {name: prepare(plant.with_section("operation", integrator=name), duration=1.0).spec
+    # The preset's step at 20 s is beyond this 1 s run (refused as such): the friction without it.
+    steady = plant.with_section("friction", events=[])
+    specs = {name: prepare(steady.with_section("operation", integrator=name), duration=1.0).spec
              for name in ("modal-etd2", "rk4")}
     a, b = (run(s).signals for s in specs.values())
     late = a["time"] > 0.5
@@ -301,7 +303,7 @@ def test_the_observer_says_when_it_cannot_be_trusted(plant, model_spec, stepped)
         analyse(plant, model_spec, swapped, "none")
     # 3 mm at 8 Hz, near the 9.2 Hz resonance, needs more than the servo has: its chambers reach the supply and
     # tank pressures, the valve saturates, and the filter's innovations say its model no longer holds.
-    hard = plant.with_section("operation", reference_frequency=8.0)
+    hard = plant.with_section("operation", reference_frequency=8.0).with_section("friction", events=[])
     hard_signals = run(prepare(hard, duration=10.0).spec).signals
     result = analyse(hard, model_spec, _noisy(hard_signals, plant.sensors, seed=6), "position", warm_up_s=WARM_UP)
     assert any("the valve saturates" in w for w in result.warnings), result.warnings

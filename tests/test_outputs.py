@@ -300,6 +300,8 @@ def test_an_output_the_disk_cannot_hold_is_refused_before_the_work(tmp_path, cap
     (["sweep", "nucor-testbed", "--grid", "beam.mold_mass=2100:2200:2", "--metric", "resonance", "--scheduler",
       "serial", "--out"], "table.parquet"),
     (["freqresp", "nucor-testbed", "--points", "50", "--csv"], "h.csv"),
+    # Written through its own atomic writer inside the command's: the inner one replaces no user's file.
+    (["simulate", "nucor-testbed", "--n", "20", "--duration", "3", "--out"], "run.h5"),
 ])
 def test_an_output_that_replaces_a_file_says_so(tmp_path, capsys, argv, name):
     target = tmp_path / name

@@ -210,6 +210,10 @@ def _renamed(text: str, names: dict[str, str]) -> str:
     return text
 
 
+#: The temporaries :func:`atomic_paths` holds now (a writer nested in another writes onto the outer one's).
+_TEMPORARIES: set[str] = set()
+
+
 def announce_replaced(paths: Sequence[Path]) -> None:
     """Say on standard error which existing files an output has just replaced (every output's one rule: a
     result is never replaced without a word)."""
@@ -239,12 +243,14 @@ def atomic_paths(paths: Sequence[str | os.PathLike]) -> Iterator[list[Path]]:
             fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}-", suffix=target.suffix)
             os.close(fd)
             temporaries.append(Path(name))
+            _TEMPORARIES.add(name)
         yield temporaries
         checkpoint()  # a stop that came while writing: nothing is committed
         mode = file_mode()
         for tmp in temporaries:
             os.chmod(tmp, mode)
-        existed = [target for target in targets if target.is_file()]
+        # A writer that writes atomically itself replaces our own temporary: that is no user's file.
+        existed = [target for target in targets if target.is_file() and str(target) not in _TEMPORARIES]
         for tmp, target in zip(temporaries, targets):
             os.replace(tmp, target)
         announce_replaced(existed)
@@ -257,6 +263,7 @@ def atomic_paths(paths: Sequence[str | os.PathLike]) -> Iterator[list[Path]]:
         raise OutputError(f"cannot write {where}: {exc.strerror or exc}") from None
     finally:
         for tmp in temporaries:
+            _TEMPORARIES.discard(str(tmp))
             if tmp.exists():
                 tmp.unlink()
 
