@@ -283,8 +283,8 @@ def test_a_written_design_runs_on_a_changed_plant_with_its_filters_as_written(tm
 
 
 @pytest.mark.parametrize("flags, expected", [
-    (["--set", "operation.imc_zeta=0.3"], "only the plant may change"),
-    (["--set", "operation.reference_frequency=5"], "only the plant may change"),
+    (["--set", "operation.imc_zeta=0.3"], "only the plant's sections may change"),
+    (["--set", "operation.reference_frequency=5"], "only the plant's sections may change"),
     (["--set", "beam.mold_mass=-3"], "beam.mold_mass = -3"),
     (["--set", "beam.mold_mass=5500", "--set", "beam.mold_mass=6000"], "set twice"),
     (["--gain", "2"], "give no preset"),

@@ -103,17 +103,19 @@ class RunSpec:
         for text in overrides:
             key = ".".join(parse_override(text)[0])
             if key.split(".")[0] not in PLANT_SECTIONS:
-                raise ConfigError(f"--set {key}: with --spec only the plant may change ({', '.join(PLANT_SECTIONS)}"
-                                  "); the operation (reference, controller, filters, rate) is the run and the design "
-                                  "the spec holds as written: prepare a new spec for it (simulate PRESET --set … "
-                                  "--write-spec)", key="override")
+                sections = ", ".join(PLANT_SECTIONS)
+                raise ConfigError(f"{key}: with --spec only the plant's sections may change ({sections}); the "
+                                  "rest, the operation above all (reference, controller, filters, rate), is the run "
+                                  "and the design the spec holds as written: prepare a new spec for it (simulate "
+                                  "PRESET --set … --write-spec)", key="override")
         config = self.config()
         if config is None:
             raise ConfigError("--set with --spec changes the plant of the configuration stored with the spec; this "
                               "spec has none (origin null): write it with `moldosc simulate … --write-spec`",
                               key="override")
-        changed = validate_plant(apply_overrides(config.model_dump(mode="json"), overrides),
-                                 "the spec's configuration with --set")
+        # A section the plant has not (friction: None) is one a --set starts, as in a configuration file.
+        tables = {k: v for k, v in config.model_dump(mode="json").items() if v is not None}
+        changed = validate_plant(apply_overrides(tables, overrides), "the spec's configuration with --set")
         data = self.data
         rebuilt = _rebuilt(changed, data, data["controller"]["kind"]).data
         moved = _first_difference({k: v for k, v in rebuilt.items() if k != "plant"},
