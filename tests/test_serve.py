@@ -31,22 +31,25 @@ def _client(session):
 
 
 def _p_loop(seconds, rate=1000.0):
-    """A P controller over UDP: answer each measurement with u = K (r(t) − x_p)."""
-    session = start_session(TESTBED, "external", rate, udp="127.0.0.1:0", record=True)
+    """A P controller over UDP (the authenticated protocol, version 3): answer each measurement with
+    u = K (r(t) − x_p)."""
+    import secrets
+
+    from moldosc.serve.packets import Controller
+
+    key = secrets.token_bytes(32)
+    session = start_session(TESTBED, "external", rate, udp="127.0.0.1:0", record=True, udp_key=key)
     s, addr = _client(session)
-    seq, lost_replies = 1, 0
-    s.sendto(_command(seq, 0.0), addr)
+    controller, lost_replies = Controller(s, addr, key), 0
+    controller.send(0.0)
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         try:
-            data, _ = s.recvfrom(256)
+            m = controller.receive()
         except TimeoutError:
             lost_replies += 1
             continue
-        magic, version, kind, flags, step, ack, t, x_p, *_ = MEASUREMENT_FORMAT.unpack(data)
-        assert (magic, version, kind) == (b"MOSC", 1, 2)
-        seq += 1
-        s.sendto(_command(seq, 0.6 * (3e-3 * np.sin(2 * np.pi * 4.6 * t) - x_p)), addr)
+        controller.send(0.6 * (3e-3 * np.sin(2 * np.pi * 4.6 * m["t"]) - m["x_p"]))
     status = session.stop()
     return session, status, lost_replies
 
@@ -103,7 +106,8 @@ def test_a_udp_controller_in_another_process_reproduces_the_testbed_case(tmp_pat
         port = probe.getsockname()[1]
     record = tmp_path / "served.h5"
     server = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "serve", "nucor-testbed", "--udp",
-                               f"127.0.0.1:{port}", "--duration", "14", "--record", str(record), "--json"],
+                               f"127.0.0.1:{port}", "--udp-insecure-no-auth", "--duration", "14", "--record",
+                               str(record), "--json"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -149,7 +153,7 @@ def test_a_udp_controller_in_another_process_reproduces_the_testbed_case(tmp_pat
 
 
 def test_fuzzed_packets_are_counted_and_ignored():
-    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0")
+    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_insecure=True)
     s, addr = _client(session)
     rng = random.Random(3)
     s.sendto(_command(10, 1e-5), addr)
@@ -194,7 +198,7 @@ def test_fuzzed_packets_are_counted_and_ignored():
 
 
 def test_watchdog_fires_on_silence_and_releases_on_commands():
-    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", watchdog_s=0.02)
+    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", watchdog_s=0.02, udp_insecure=True)
     s, addr = _client(session)
     seq = 0
 
@@ -258,7 +262,8 @@ def test_a_stalled_server_resumes_without_applying_a_stale_command_for_long():
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     proc = subprocess.Popen([sys.executable, "-m", "moldosc.cli", "serve", "nucor-testbed", "--controller",
-                             "external", "--udp", f"127.0.0.1:{port}", "--watchdog", "0.05", "--json"],
+                             "external", "--udp", f"127.0.0.1:{port}", "--udp-insecure-no-auth", "--watchdog", "0.05",
+                             "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -299,7 +304,7 @@ def test_a_stalled_server_resumes_without_applying_a_stale_command_for_long():
 
 
 def test_reset_forgets_the_sequence_so_a_restarted_controller_is_heard():
-    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0")
+    session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_insecure=True)
     s, addr = _client(session)
 
     def applied_after(packet):
@@ -320,59 +325,152 @@ def test_reset_forgets_the_sequence_so_a_restarted_controller_is_heard():
         session.stop()
 
 
+def _applied(session, before, count=1):
+    """Wait until the loop has read ``count`` more packets than ``before``; the packet counts then."""
+    deadline = time.monotonic() + 10
+    while session.status()["packets"]["received"] < before + count and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return session.status()["packets"]
+
+
 def test_with_a_key_only_the_controller_that_holds_it_commands_the_valve(tmp_path):
-    """Before, a second local process guessed the sequence, took the measurements, jumped the sequence ahead
-    so the real controller's packets counted as stale, and held the piston where it wanted. With a key
-    (packets version 2, HMAC-SHA256): unsigned or wrongly signed packets are counted and ignored (and get no
-    measurement back: no reflector); a restarted controller's new session is accepted at once; a replay of
-    a replaced session is stale; an allow-list drops other senders."""
+    """Before, a second local process sent packets with sequence 2³⁰: the real controller's next 2420 packets
+    were stale and the piston went onto its end stop. With a key (version 3, HMAC-SHA256 over the plant's
+    nonce): unsigned or wrongly signed packets are counted and ignored (and get no answer: no reflector);
+    a restarted controller's hello is welcomed with the nonce and the sequence to go on from; an allow-list
+    drops other senders."""
     import secrets
 
-    from moldosc.serve.packets import decode_measurement, encode_command
+    from moldosc.serve.packets import Controller, decode_measurement, encode_command, encode_hello
 
     key = secrets.token_bytes(32)
     session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_key=key, watchdog_s=1.0)
     try:
-        controller, addr = _client(session)
-        intruder, _ = _client(session)
-        first = [encode_command(seq, 1e-5, key, session=0xA11CE) for seq in range(1, 4)]
-        for packet in first:
-            controller.sendto(packet, addr)
-        reply = decode_measurement(controller.recvfrom(256)[0], key)
-        assert reply["session"] == 0xA11CE and reply["acknowledged"] >= 1
+        sock, addr = _client(session)
+        controller = Controller(sock, addr, key)
+        nonce = controller.hello()
+        for _ in range(3):
+            controller.send(1e-5)
+        reply = controller.receive()
+        assert reply["nonce"] == nonce and reply["acknowledged"] >= 1
         with pytest.raises(ValueError):
-            decode_measurement(controller.recvfrom(256)[0], secrets.token_bytes(32))
-        # The intruder: version 1, a guessed key, a sequence far ahead; nothing of it is applied.
-        intruder.sendto(_command(2**31 - 1, -1e-4), addr)
-        intruder.sendto(encode_command(2**31 - 1, -1e-4, secrets.token_bytes(32), session=0xA11CE), addr)
-        time.sleep(0.05)
-        counts = session.status()["packets"]
-        assert counts["unauthenticated"] == 2 and counts["applied"] == 3
+            decode_measurement(sock.recvfrom(256)[0], secrets.token_bytes(32))
+        # The intruder: version 1 with a sequence far ahead, a guessed key, an unsigned hello; nothing of it is
+        # applied or answered.
+        intruder, _ = _client(session)
+        before = session.status()["packets"]["received"]
+        intruder.sendto(_command(2**30, -1e-4), addr)
+        intruder.sendto(encode_command(2**30, -1e-4, secrets.token_bytes(32), nonce), addr)
+        intruder.sendto(encode_hello(secrets.token_bytes(32), 5), addr)
+        counts = _applied(session, before, 3)
+        assert counts["unauthenticated"] == 3 and counts["applied"] == 3
         intruder.settimeout(0.2)
         with pytest.raises(TimeoutError):
             intruder.recvfrom(256)  # it is sent no measurements
-        # The controller restarts: a new session from sequence 1, accepted at once; the old one's packets,
-        # replayed, are stale.
-        controller.sendto(encode_command(1, 2e-5, key, session=0xB0B), addr)
-        time.sleep(0.05)
-        for packet in first:
-            controller.sendto(packet, addr)
-        time.sleep(0.05)
-        status = session.status()
-        assert status["packets"]["applied"] == 4 and status["packets"]["stale"] == 3
-        assert status["packets"]["kernel_drops"] == 0  # the kernel's count for the socket (/proc/net/udp)
+        # The controller goes on at once (nothing it sends is stale), and the command is its own.
+        for _ in range(5):
+            controller.send(2e-5)
+        counts = _applied(session, before + 3, 5)
+        assert counts["applied"] == 8 and counts["stale"] == 0
         assert session.realtime.outputs()["command"] == pytest.approx(2e-5)
+        # The controller restarts: its hello is welcomed with the nonce and the last sequence applied, and it
+        # goes on from there.
+        restarted = Controller(sock, addr, key)
+        assert restarted.hello() == nonce and restarted.sequence == controller.sequence
+        restarted.send(3e-5)
+        counts = _applied(session, before + 8, 2)
+        assert counts["applied"] == 9 and counts["stale"] == 0 and counts["hellos"] == 2
+        assert counts["kernel_drops"] == 0  # the kernel's count for the socket (/proc/net/udp)
+        assert session.realtime.outputs()["command"] == pytest.approx(3e-5)
     finally:
         session.stop()
-    fenced = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_allow=("127.0.0.2",))
+    fenced = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_allow=("127.0.0.2",), udp_insecure=True)
     try:
         s, addr = _client(fenced)
         s.sendto(_command(1, 1e-5), addr)
-        time.sleep(0.05)
-        counts = fenced.status()["packets"]
+        counts = _applied(fenced, 0)
         assert counts["not_allowed"] == 1 and counts["applied"] == 0
     finally:
         fenced.stop()
+
+
+def test_packets_recorded_in_an_earlier_run_are_refused_after_a_restart_or_a_reset():
+    """Before, the plant remembered replaced sessions only while it ran: the packets of an earlier run,
+    replayed after a restart, were applied (1152 of them) and locked the real controller out. Each run and
+    each reset draws a nonce that every packet's MAC covers: another run's packets are stale."""
+    import secrets
+
+    from moldosc.serve.packets import Controller
+
+    key = secrets.token_bytes(32)
+
+    def run(replay=()):
+        session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_key=key, watchdog_s=1.0)
+        try:
+            sock, addr = _client(session)
+            before = session.status()["packets"]["received"]
+            for packet in replay:
+                sock.sendto(packet, addr)
+            replayed = _applied(session, before, len(replay))
+            commands = sum(p[5] == 1 for p in replay)  # the hellos among them are answered, harmlessly
+            sent: list[bytes] = []
+
+            class Recorded:  # the socket, every datagram it sends kept (a capture on the wire)
+                def sendto(self, data, to):
+                    sent.append(bytes(data))
+                    return sock.sendto(data, to)
+
+                def recvfrom(self, size):
+                    return sock.recvfrom(size)
+
+            controller = Controller(Recorded(), addr, key)  # type: ignore[arg-type]
+            controller.hello()
+            for _ in range(20):
+                controller.send(1e-5)
+            counts = _applied(session, before + len(replay) + 1, 20)
+            assert counts["applied"] == 20 and counts["stale"] == commands, counts
+            # A reset draws a new nonce: what was sent before it is stale, the controller follows the nonce.
+            session.realtime.reset()
+            time.sleep(0.05)
+            for packet in sent[1:6]:
+                sock.sendto(packet, addr)
+            after = _applied(session, before + len(replay) + 21, 5)
+            assert after["stale"] == commands + 5 and after["applied"] == 20
+            old, deadline = controller.nonce, time.monotonic() + 10
+            while controller.receive()["nonce"] == old and time.monotonic() < deadline:
+                pass
+            assert controller.nonce != old
+            controller.send(2e-5)
+            assert _applied(session, before + len(replay) + 26)["applied"] == 21
+            return replayed, sent
+        finally:
+            session.stop()
+
+    _, recorded = run()
+    replayed, _ = run(recorded)
+    assert replayed["applied"] == 0 and replayed["stale"] == len(recorded) - 1 == 21
+
+
+def test_the_fast_path_is_authenticated_unless_an_insecure_flag_says_otherwise_on_loopback(capsys):
+    """Before, `--udp 127.0.0.1:PORT` without a key took unauthenticated packets from any local process."""
+    from moldosc.cli import main
+
+    with pytest.raises(ConfigError, match="needs authenticated packets: give --udp-key FILE .* "
+                                          "--udp-insecure-no-auth"):
+        start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", running=False)
+    with pytest.raises(ConfigError, match="beyond loopback needs authenticated packets"):
+        start_session(TESTBED, "external", 1000.0, udp="0.0.0.0:0", allow_remote=True, udp_insecure=True,
+                      running=False)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    argv = ["serve", "nucor-testbed", "--udp", f"127.0.0.1:{port}", "--duration", "0.05"]
+    assert main(argv) == 2
+    assert "needs authenticated packets" in capsys.readouterr().err
+    assert main([*argv, "--udp-insecure-no-auth", "--json"]) == 0
+    assert "WARNING: --udp-insecure-no-auth" in capsys.readouterr().err
+    assert main(["serve", "nucor-testbed", "--controller", "p", "--udp-insecure-no-auth", "--duration", "1"]) == 2
+    assert "--udp-insecure-no-auth applies to the UDP fast path" in capsys.readouterr().err
 
 
 def test_a_key_file_is_made_private_and_a_remote_fast_path_needs_one(tmp_path, capsys):
@@ -528,7 +626,7 @@ def test_a_stop_too_damped_for_the_rate_is_refused_by_its_cost_on_the_stop():
     damped contact made each 1 kHz step take 4 ms there (the loop fell seconds behind)."""
     damped = TESTBED.with_section("end_stops", damping=1e8)
     with pytest.raises(ConfigError, match="with the piston on an end stop .* end_stops.damping"):
-        start_session(damped, "external", 1000.0, udp="127.0.0.1:0", running=False)
+        start_session(damped, "external", 1000.0, udp="127.0.0.1:0", running=False, udp_insecure=True)
 
 
 def test_a_session_shorter_than_the_default_watchdog_takes_the_session_as_its_watchdog(capsys):
@@ -537,7 +635,7 @@ def test_a_session_shorter_than_the_default_watchdog_takes_the_session_as_its_wa
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    argv = ["serve", "nucor-testbed", "--udp", f"127.0.0.1:{port}", "--duration", "0.05"]
+    argv = ["serve", "nucor-testbed", "--udp", f"127.0.0.1:{port}", "--udp-insecure-no-auth", "--duration", "0.05"]
     assert main([*argv, "--json"]) == 0
     capsys.readouterr()
     assert main([*argv, "--watchdog", "0.2"]) == 2

@@ -151,7 +151,7 @@ def test_a_port_taken_after_the_check_is_still_one_error(monkeypatch, testbed):
         taken.bind(("127.0.0.1", 0))
         port = taken.getsockname()[1]
         with pytest.raises(ConfigError, match="already in use") as refused:
-            server.start_session(testbed, "external", 1000.0, udp=f"127.0.0.1:{port}")
+            server.start_session(testbed, "external", 1000.0, udp=f"127.0.0.1:{port}", udp_insecure=True)
     assert refused.value.key == "udp"
 
 
@@ -193,7 +193,7 @@ def test_a_rate_beyond_what_a_step_costs_names_the_measured_limit(capsys):
                     "µs for the plant", "keeps time up to about")
     assert "UDP" not in line
     # With the fast path its packets count too.
-    _refusal(capsys, ["--udp", "127.0.0.1:5005", "--rate", "5e6"], "µs for its UDP packets")
+    _refusal(capsys, ["--udp", "127.0.0.1:5005", "--udp-insecure-no-auth", "--rate", "5e6"], "µs for its UDP packets")
 
 
 def test_a_rate_at_which_the_internal_loop_fails_is_refused_before_it_starts(capsys):

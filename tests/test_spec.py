@@ -136,7 +136,7 @@ def test_a_served_run_re_runs_offline_from_its_recording(tmp_path, capsys):
         probe.bind(("127.0.0.1", 0))
         udp = f"127.0.0.1:{probe.getsockname()[1]}"
     assert main(["serve", "nucor-testbed", "--duration", "0.2", "--set", "discretization.n=20", "--udp", udp,
-                 "--record", str(record)]) == 0
+                 "--udp-insecure-no-auth", "--record", str(record)]) == 0
     capsys.readouterr()
     assert main(["simulate", "--spec", str(record), "--duration", "3"]) == 2
     assert "comes from outside" in capsys.readouterr().err

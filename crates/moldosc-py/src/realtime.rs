@@ -55,6 +55,8 @@ fn status_dict<'py>(py: Python<'py>, s: &Status) -> PyResult<Bound<'py, PyDict>>
         ("stale", p.stale),
         ("unauthenticated", p.unauthenticated),
         ("not_allowed", p.not_allowed),
+        ("hellos", p.hellos),
+        ("hellos_dropped", p.hellos_dropped),
         ("sent", p.sent),
         ("send_errors", p.send_errors),
     ] {
@@ -69,7 +71,8 @@ impl PyRealtime {
     /// Steps a copy of `simulation` at its own control rate. `external`: the
     /// command comes from clients (UDP packets, `write_command`), and after
     /// `watchdog_s` of silence the valve goes to the holding command.
-    /// `key`: 32 bytes; then only authenticated (version 2) packets are commands. `allow`: the only source
+    /// `key`: 32 bytes; then only authenticated (version 3, bound to the run's nonce) packets are read; without
+    /// one, version 1 (unauthenticated: the Python layer allows that on loopback behind an insecure flag only). `allow`: the only source
     /// addresses read (empty: any).
     #[new]
     /// `realtime_priority`: SCHED_FIFO at that priority for the loop's thread, `cpu` its CPU, the memory locked.

@@ -19,6 +19,9 @@ pub enum RealtimeError {
     /// The UDP socket could not be set up further (non-blocking mode).
     #[error("{0}")]
     Socket(#[source] std::io::Error),
+    /// The nonces' seed could not be drawn.
+    #[error("cannot read the system's random source /dev/urandom: {0}")]
+    Random(#[source] std::io::Error),
     #[error("cannot start the real-time thread: {0}")]
     Thread(#[source] std::io::Error),
     /// Real-time scheduling asked for and refused by the system (the message says what it needs).

@@ -30,8 +30,8 @@ use moldosc_core::waveform::Waveform;
 use crate::error::{RealtimeError, Result};
 use crate::scheduling::{self, Scheduling};
 use crate::packet::{
-    decode_command, encode_measurement, encode_measurement_v2, is_newer, Command, Key, Measurement, Rejection,
-    FLAG_WATCHDOG, RETIRED_SESSIONS,
+    decode_packet, encode_measurement, encode_measurement_v3, encode_welcome, is_newer, nonce, Command, Key,
+    Measurement, Packet, Rejection, FLAG_WATCHDOG,
 };
 use crate::stats::LatenessHistogram;
 
@@ -51,6 +51,9 @@ pub const MAX_CATCH_UP_S: f64 = 0.1;
 /// Below this the loop spins instead of sleeping (sleep overshoots by ~60 µs).
 const SPIN: Duration = Duration::from_micros(150);
 
+/// Most hellos answered per step: a flood of replayed ones costs the loop a few sends a step at most.
+const WELCOMES_PER_STEP: usize = 4;
+
 /// Most run/reset/save/restore requests waiting for the loop; one more is refused as busy (the loop
 /// takes them all at its next step, so only a flood fills it).
 const REQUEST_QUEUE: usize = 16;
@@ -69,7 +72,8 @@ pub struct RealtimeOptions {
     pub command_limit: f64,
     /// Where to listen for command packets (measurements go back to the sender).
     pub udp: Option<SocketAddr>,
-    /// With a key, only authenticated (version 2) command packets are applied and measurements are signed.
+    /// With a key, only authenticated (version 3) packets are read, bound to the run's nonce, and
+    /// measurements are signed; without one, version 1 (unauthenticated: the caller allows it on loopback only).
     pub key: Option<Key>,
     /// The only source addresses whose packets are read (empty: any).
     pub allow: Vec<IpAddr>,
@@ -99,6 +103,9 @@ pub struct PacketCounts {
     pub unauthenticated: u64,
     /// From a source address not in the allow-list.
     pub not_allowed: u64,
+    /// Authenticated hellos answered with the nonce, and those left unanswered (more than a step takes).
+    pub hellos: u64,
+    pub hellos_dropped: u64,
     pub sent: u64,
     pub send_errors: u64,
 }
@@ -247,6 +254,7 @@ impl Runner {
             Reference::Oscillation(o) => o.waveform.kind(),
             Reference::Held(_) => "held",
         };
+        let seed = random_seed()?;
         let worker = Worker {
             sim,
             options: options.clone(),
@@ -256,8 +264,10 @@ impl Runner {
             socket,
             peer: None,
             last_sequence: None,
-            session: None,
-            retired: VecDeque::new(),
+            seed,
+            nonces: 0,
+            nonce: options.key.as_ref().map_or(0, |key| nonce(key, &seed, 0)),
+            welcomes: 0,
             silent_steps: u64::MAX,
             watchdog_steps: (options.watchdog_s * options.rate_hz).ceil().max(1.0) as u64,
             fresh: false,
@@ -447,9 +457,14 @@ struct Worker {
     socket: Option<UdpSocket>,
     peer: Option<SocketAddr>,
     last_sequence: Option<u32>,
-    /// The controller's session (authenticated packets), and the sessions it replaced, newest last.
-    session: Option<u32>,
-    retired: VecDeque<u32>,
+    /// The run's random seed and how many nonces were drawn from it: the current nonce is the
+    /// `nonces`-th; commands under any other (another run's, or from before a reset) are stale.
+    seed: [u8; 16],
+    nonces: u64,
+    /// The current nonce (0 without a key: version 1 has none).
+    nonce: u64,
+    /// Welcomes sent in the current step.
+    welcomes: usize,
     /// Steps since the last fresh command (external mode): the watchdog's measure.
     silent_steps: u64,
     watchdog_steps: u64,
@@ -539,11 +554,12 @@ impl Worker {
                 restart
             }
             Request::Reset(s) => {
-                // A controller restarted with the plant counts its packets from the start again; the sessions
-                // it replaced stay refused.
+                // A new nonce: the controller learns it from the next measurement (or a hello) and counts its
+                // packets from the start again; every packet sent before the reset is stale from now on.
                 self.last_sequence = None;
-                if let Some(old) = self.session.take() {
-                    self.retire(old);
+                self.nonces += 1;
+                if let Some(key) = &self.options.key {
+                    self.nonce = nonce(key, &self.seed, self.nonces);
                 }
                 self.restore(&s);
                 false
@@ -594,8 +610,9 @@ impl Worker {
     }
 
     fn receive(&mut self) {
-        // Out of `self` while the packets are judged (which changes the session state); put back below.
+        // Out of `self` while the packets are judged (which changes the sequence state); put back below.
         let Some(socket) = self.socket.take() else { return };
+        self.welcomes = 0;
         // Longer datagrams are cut to the buffer and counted as truncated.
         let mut buf = [0u8; 512];
         while let Ok((len, from)) = socket.recv_from(&mut buf) {
@@ -604,9 +621,17 @@ impl Worker {
                 self.status.packets.not_allowed += 1;
                 continue;
             }
-            let decoded = decode_command(&buf[..len.min(buf.len())], self.options.command_limit,
-                                         self.options.key.as_ref());
-            match decoded.and_then(|c| self.accept(c)) {
+            let decoded = decode_packet(&buf[..len.min(buf.len())], self.options.command_limit,
+                                        self.options.key.as_ref());
+            let accepted = match decoded {
+                Ok(Packet::Hello(challenge)) => {
+                    self.welcome(&socket, from, challenge);
+                    continue;
+                }
+                Ok(Packet::Command(c)) => self.accept(c),
+                Err(rejection) => Err(rejection),
+            };
+            match accepted {
                 Ok(c) => {
                     self.status.packets.applied += 1;
                     self.peer = Some(from);
@@ -631,30 +656,34 @@ impl Worker {
         self.socket = Some(socket);
     }
 
-    /// A well-formed command's place in its session: applied if it follows the session's last one, or if it
-    /// opens a new session (a restarted controller, accepted at once) that was never replaced.
+    /// Answers an authenticated hello, to its sender only, with the nonce and the last sequence applied under
+    /// it (a restarted controller goes on from there). The peer the measurements go to is not changed: only
+    /// an applied command does that.
+    fn welcome(&mut self, socket: &UdpSocket, to: SocketAddr, challenge: u64) {
+        let Some(key) = self.options.key else { return };
+        if self.welcomes >= WELCOMES_PER_STEP {
+            self.status.packets.hellos_dropped += 1;
+            return;
+        }
+        self.welcomes += 1;
+        self.status.packets.hellos += 1;
+        match socket.send_to(&encode_welcome(&key, self.nonce, challenge, self.last_sequence), to) {
+            Ok(_) => self.status.packets.sent += 1,
+            Err(_) => self.status.packets.send_errors += 1,
+        }
+    }
+
+    /// A well-formed command is applied if it is under the current nonce (with a key) and follows the last
+    /// one applied under it.
     fn accept(&mut self, c: Command) -> std::result::Result<Command, Rejection> {
-        if self.options.key.is_some() && self.session != Some(c.session) {
-            if self.retired.contains(&c.session) {
-                return Err(Rejection::Stale);
-            }
-            if let Some(old) = self.session.replace(c.session) {
-                self.retire(old);
-            }
-            self.last_sequence = None;
+        if self.options.key.is_some() && c.nonce != self.nonce {
+            return Err(Rejection::Stale);
         }
         if let Some(last) = self.last_sequence {
             is_newer(c.sequence, last)?;
         }
         self.last_sequence = Some(c.sequence);
         Ok(c)
-    }
-
-    fn retire(&mut self, session: u32) {
-        if self.retired.len() == RETIRED_SESSIONS {
-            self.retired.pop_front();
-        }
-        self.retired.push_back(session);
     }
 
     /// A new α waits for the top dead centre it was scheduled at.
@@ -779,7 +808,7 @@ impl Worker {
             ],
         };
         let sent = match &self.options.key {
-            Some(key) => socket.send_to(&encode_measurement_v2(key, self.session.unwrap_or(0), &m), peer),
+            Some(key) => socket.send_to(&encode_measurement_v3(key, self.nonce, &m), peer),
             None => socket.send_to(&encode_measurement(&m), peer),
         };
         match sent {
@@ -791,4 +820,14 @@ impl Worker {
     fn publish(&self) {
         lock(&self.exchange).status = self.status.clone();
     }
+}
+
+/// 16 bytes from the system's random source, the seed of a run's nonces.
+fn random_seed() -> Result<[u8; 16]> {
+    use std::io::Read;
+    let mut seed = [0u8; 16];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut seed))
+        .map_err(RealtimeError::Random)?;
+    Ok(seed)
 }

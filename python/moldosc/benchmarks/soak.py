@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import multiprocessing
+import secrets
 import socket
 import time
 
@@ -62,26 +63,26 @@ class SoakResult:
         return dataclasses.asdict(self) | {"trips": {f"{w:g}": self.trips(w) for w in CANDIDATES_S}}
 
 
-def _controller(port: int, seconds: float, lost, ready) -> None:
-    """The P controller (another process): answer each measurement until ``seconds`` have passed."""
-    from moldosc.serve.server import COMMAND_FORMAT, MEASUREMENT_FORMAT
+def _controller(port: int, seconds: float, lost, ready, key: bytes) -> None:
+    """The P controller (another process): answer each measurement until ``seconds`` have passed, with the
+    authenticated packets (version 3) a production controller sends."""
+    from moldosc.serve.packets import Controller
 
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.settimeout(0.5)
-    addr, seq = ("127.0.0.1", port), 1
-    s.sendto(COMMAND_FORMAT.pack(b"MOSC", 1, 1, 0, seq, 0, 0.0), addr)
+    controller = Controller(s, ("127.0.0.1", port), key)
     ready.set()
+    controller.hello()  # answered once the loop runs, which it does once this process is ready
+    controller.send(0.0)
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         try:
-            data, _ = s.recvfrom(256)
+            m = controller.receive()
         except TimeoutError:
             lost.value += 1
             continue
-        t, x_p = MEASUREMENT_FORMAT.unpack(data)[6:8]
-        seq += 1
-        u = GAIN * (3e-3 * np.sin(2 * np.pi * 4.6 * t) - x_p)
-        s.sendto(COMMAND_FORMAT.pack(b"MOSC", 1, 1, 0, seq, 0, float(np.clip(u, -1e-3, 1e-3))), addr)
+        u = GAIN * (3e-3 * np.sin(2 * np.pi * 4.6 * m["t"]) - m["x_p"])
+        controller.send(float(np.clip(u, -1e-3, 1e-3)))
     s.close()
 
 
@@ -89,12 +90,13 @@ def run_soak(seconds: float, rate_hz: float = RATE_HZ) -> SoakResult:
     """Serve the testbed for ``seconds`` under the UDP P controller; see the module docs."""
     from moldosc.serve.server import start_session
 
+    key = secrets.token_bytes(32)
     session = start_session(load_preset("nucor-testbed"), "external", rate_hz, udp="127.0.0.1:0", watchdog_s=5.0,
-                            running=False)
+                            running=False, udp_key=key)
     port = int(str(session.realtime.udp_address).rsplit(":", 1)[1])
     context = multiprocessing.get_context("spawn")
     lost, ready = context.Value("q", 0), context.Event()
-    client = context.Process(target=_controller, args=(port, seconds, lost, ready))
+    client = context.Process(target=_controller, args=(port, seconds, lost, ready, key))
     client.start()
     # The loop starts once the controller is there: its start-up is no silence of a running controller.
     if not ready.wait(120):

@@ -117,7 +117,8 @@ def _refuse_ignored(args) -> None:
                           "out")
     if args.cpu is not None and not args.realtime:
         raise ConfigError("--cpu applies with --realtime: give both, or leave --cpu out")
-    for flag, given in (("--udp-key", args.udp_key is not None), ("--udp-allow", bool(args.udp_allow))):
+    for flag, given in (("--udp-key", args.udp_key is not None), ("--udp-allow", bool(args.udp_allow)),
+                        ("--udp-insecure-no-auth", args.udp_insecure_no_auth)):
         if given and args.udp is None:
             raise ConfigError(f"{flag} applies to the UDP fast path: give --udp HOST:PORT with it, or leave it out")
     if any(o.partition("=")[0].strip().replace(" ", "") == "operation.control_rate" for o in args.overrides):
@@ -232,8 +233,12 @@ def cmd_serve(args) -> int:
               file=sys.stderr)
     testbed = open_testbed(plant, args.controller, args.rate, args.udp, watchdog, record=args.record is not None,
                            allow_remote=args.allow_remote, opcua=options, udp_key=udp_key,
+                           udp_insecure=args.udp_insecure_no_auth,
                            udp_allow=tuple(args.udp_allow or ()),
                            realtime_priority=REALTIME_PRIORITY if args.realtime else None, cpu=args.cpu, web=web)
+    if args.udp_insecure_no_auth:  # once it serves: a refused session says only why
+        print("WARNING: --udp-insecure-no-auth: the UDP fast path takes unauthenticated packets: any local process "
+              "can command the valve", file=sys.stderr)
     session = testbed.session
     if args.record is not None:
         try:
@@ -327,8 +332,11 @@ def register(sub) -> None:
     p.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
                    help="step rate, at least 10, at most what one step's measured cost allows (default 1000)")
     p.add_argument("--udp", metavar="HOST:PORT", help="listen for command packets (loopback unless --allow-remote)")
-    p.add_argument("--udp-key", metavar="FILE", help="authenticate the UDP packets (version 2, HMAC-SHA256) with "
-                   "this key (`moldosc udpkey FILE`); needed beyond loopback")
+    p.add_argument("--udp-key", metavar="FILE", help="authenticate the UDP packets (version 3, HMAC-SHA256 bound "
+                   "to the run's nonce) with this key (`moldosc udpkey FILE`); needed unless --udp-insecure-no-auth")
+    p.add_argument("--udp-insecure-no-auth", action="store_true",
+                   help="INSECURE: without --udp-key, take unauthenticated version 1 packets on a loopback --udp "
+                   "(any local process can command the valve; warns)")
     p.add_argument("--udp-allow", type=_addresses, metavar="ADDR,...",
                    help="read UDP packets only from these source addresses")
     p.add_argument("--opcua", metavar="ENDPOINT", help="serve OPC UA, e.g. opc.tcp://127.0.0.1:4840/moldosc/")

@@ -309,7 +309,7 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
                   udp: str | None = None, watchdog_s: float = DEFAULT_WATCHDOG_S, record: bool = False,
                   allow_remote: bool = False, running: bool = True, udp_key: bytes | None = None,
                   udp_allow: tuple[str, ...] = (), realtime_priority: int | None = None,
-                  cpu: int | None = None, live: bool = False) -> RealtimeSession:
+                  cpu: int | None = None, live: bool = False, udp_insecure: bool = False) -> RealtimeSession:
     """Build the plant (mold mass matched, filters designed) and start its loop.
 
     ``controller="external"``: the valve command comes from clients; after
@@ -318,9 +318,10 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     (``session.realtime.start()`` starts it). ``udp`` is ``HOST:PORT``
     (:func:`~moldosc.serve.endpoints.parse_udp`; port 0 picks a free one,
     read back from ``session.realtime.udp_address``). ``udp_key`` (32 bytes,
-    :func:`~moldosc.serve.packets.load_key`): only authenticated packets are
-    commands, and measurements are signed; a UDP address other than loopback
-    needs one. ``udp_allow``: the only source addresses whose packets are read.
+    :func:`~moldosc.serve.packets.load_key`): only authenticated packets (version
+    3, bound to the run's nonce) are read, and measurements are signed;
+    ``udp`` needs one unless ``udp_insecure`` (loopback only: any local
+    process can then command the valve). ``udp_allow``: the only source addresses whose packets are read.
     ``realtime_priority``: the loop's thread under SCHED_FIFO at that priority
     (on ``cpu`` if given) and the memory locked; refused, with what it needs,
     where the system does not allow it. ``live``: keep the newest
@@ -347,11 +348,20 @@ def start_session(plant: PlantConfig, controller: str = "external", rate_hz: flo
     check_timing(rate_hz, watchdog_s, external)
     # Port 0 (any free port) is for callers that read the address back, as tests do.
     endpoint, _ = check_endpoints(udp, None, allow_remote, any_port=True)
-    if endpoint is not None and not endpoint.loopback and udp_key is None:
-        # Unauthenticated, anyone who can send a datagram there takes the valve (and one spoofed packet makes
-        # the plant send measurements wherever it says, every step).
-        raise ConfigError(f"udp = {udp!r}: a UDP fast path beyond loopback needs authenticated packets: give "
-                          "--udp-key FILE (`moldosc udpkey FILE` makes one)", key="udp")
+    if udp_insecure and (endpoint is None or udp_key is not None):
+        raise ConfigError("--udp-insecure-no-auth applies to a UDP fast path without a key: give --udp without "
+                          "--udp-key with it, or leave it out", key="udp")
+    if endpoint is not None and udp_key is None:
+        # Unauthenticated, anyone who can send a datagram there takes the valve (on loopback: any local process;
+        # a sequence far ahead locked the real controller out) and one spoofed packet makes the plant send
+        # measurements wherever it says, every step.
+        if not endpoint.loopback:
+            raise ConfigError(f"udp = {udp!r}: a UDP fast path beyond loopback needs authenticated packets: give "
+                              "--udp-key FILE (`moldosc udpkey FILE` makes one)", key="udp")
+        if not udp_insecure:
+            raise ConfigError(f"udp = {udp!r}: the UDP fast path needs authenticated packets: give --udp-key FILE "
+                              "(`moldosc udpkey FILE` makes one), or --udp-insecure-no-auth on loopback to let any "
+                              "local process command the valve", key="udp")
     allowed = [allowed_address(a) for a in udp_allow]
     plant = plant.with_section("operation", control_rate=rate_hz, timing="discrete")
     try:

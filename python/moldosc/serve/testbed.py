@@ -38,7 +38,7 @@ def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: floa
                  watchdog_s: float = DEFAULT_WATCHDOG_S, record: bool = False, allow_remote: bool = False,
                  opcua: OpcUaOptions | None = None, udp_key: bytes | None = None,
                  udp_allow: tuple[str, ...] = (), realtime_priority: int | None = None,
-                 cpu: int | None = None, web: WebOptions | None = None) -> Testbed:
+                 cpu: int | None = None, web: WebOptions | None = None, udp_insecure: bool = False) -> Testbed:
     """Start the loop and its interfaces (see :func:`~moldosc.serve.server.start_session`).
 
     The endpoints are parsed and checked to be free before the plant is built
@@ -49,7 +49,8 @@ def open_testbed(plant: PlantConfig, controller: str = "external", rate_hz: floa
     # With a door the loop starts once it is up (OPC UA's first start makes a certificate).
     session = start_session(plant, controller, rate_hz, udp, watchdog_s, record=record, allow_remote=allow_remote,
                             running=opcua is None and web is None, udp_key=udp_key, udp_allow=udp_allow,
-                            realtime_priority=realtime_priority, cpu=cpu, live=web is not None)
+                            realtime_priority=realtime_priority, cpu=cpu, live=web is not None,
+                            udp_insecure=udp_insecure)
     testbed = Testbed(session, None, Controls(session))
     if opcua is None and web is None:
         return testbed
