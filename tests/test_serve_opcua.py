@@ -771,3 +771,93 @@ def test_a_plant_with_friction_publishes_the_force_on_its_mold(tmp_path):
     # update of the published values: most readings, not every one, must agree in sign.
     agree = [np.sign(f) == -np.sign(v + vc) for f, v in seen if abs(v + vc) > 0.02]
     assert len(agree) > 10 and np.mean(agree) > 0.8, seen
+
+
+def test_logins_are_checked_off_the_loop_and_one_accounts_lockout_leaves_another_in(tmp_path):
+    """Before, the scrypt key derivation ran on the server's event loop: 18 logins raised a viewer's read
+    latency from 4 ms to 234 ms median; and on loopback 5 wrong passwords for `vw` locked `op` out. Now the
+    derivation runs on a bounded pool and the host locks only after HOST_ATTEMPTS refusals."""
+    import subprocess
+    import sys
+    import threading
+    import time
+    from pathlib import Path
+
+    from moldosc.serve.logins import ATTEMPTS
+
+    users = {"op": Account("operator", PASSWORD, hashed=False), "vw": Account("viewer", PASSWORD, hashed=False)}
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=users, cert_dir=tmp_path / "server"))
+    server.start()
+    latencies: list[float] = []
+    spraying = threading.Event()
+    done = threading.Event()
+
+    async def lock_vw_then_read_as_op():
+        for _ in range(ATTEMPTS):
+            with pytest.raises(ua.UaStatusCodeError):
+                await (await _connect(endpoint, tmp_path, "vw", "wrong")).disconnect()
+        op = await _connect(endpoint, tmp_path, "op", PASSWORD)  # before: BadUserAccessDenied
+        try:
+            _, node = await _nodes(op)
+            x_p = await node("Measurements", "x_p")
+            spraying.set()
+            while not done.is_set():
+                start = time.perf_counter()
+                await x_p.read_value()
+                latencies.append(time.perf_counter() - start)
+                await asyncio.sleep(0.005)
+        finally:
+            await op.disconnect()
+
+    # The logins come from another process, so that their clients' own crypto does not hold this process's
+    # reader up.
+    spray = f"""
+import asyncio, pathlib, sys
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from test_serve_opcua import _connect
+from asyncua import ua
+
+async def fresh(k):
+    folder = pathlib.Path({str(tmp_path)!r}) / f"c{{k}}"
+    folder.mkdir()
+    (folder / "server").symlink_to(folder.parent / "server")  # its certificate trusted by the server
+    for j in range(3):
+        try:
+            await (await _connect({endpoint!r}, folder, f"fresh{{k}}-{{j}}", "wrong")).disconnect()
+        except ua.UaStatusCodeError:
+            pass
+        else:
+            sys.exit("a fresh name logged in")
+
+async def main():
+    await asyncio.gather(*(fresh(k) for k in range(6)))
+
+asyncio.run(main())
+"""
+
+    reader = threading.Thread(target=lambda: asyncio.run(lock_vw_then_read_as_op()))
+    try:
+        reader.start()
+        assert spraying.wait(60), "op could not log in"
+        quiet = len(latencies)
+        time.sleep(0.3)
+        quiet = latencies[quiet:]
+        mark = len(latencies)
+        sprayed = subprocess.run([sys.executable, "-c", spray], capture_output=True, text=True, timeout=120)
+        assert sprayed.returncode == 0, sprayed.stderr[-2000:]
+        during = sorted(latencies[mark:])
+    finally:
+        done.set()
+        reader.join(30)
+        server.stop()
+        session.stop()
+    median, p90 = during[len(during) // 2], during[9 * len(during) // 10]
+    slow = [t for t in during if t > 0.05]
+    print(f"\nOPC UA read latency: quiet median {1e3 * sorted(quiet)[len(quiet) // 2]:.1f} ms; during 18 fresh-name "
+          f"logins median {1e3 * median:.1f} ms, p90 {1e3 * p90:.1f} ms, worst {1e3 * during[-1]:.1f} ms over "
+          f"{len(during)} reads, {len(slow)} over 50 ms ({sum(slow):.2f} s)")
+    # Orders of magnitude only (a shared 2-core machine): a login's 0.1 s derivation no longer holds reads up.
+    # Before: 1.5 s of reads over 50 ms, the worst 0.61 s.
+    assert median < 0.1 and sum(slow) < 0.5

@@ -148,13 +148,15 @@ def test_logins_sessions_lockout_and_csrf():
     for user in ("op", "nobody"):
         with pytest.raises(LoginRefused, match="wrong user name or password"):
             web.login(user, "wrong", "10.0.0.2:5")
-    for port in range(3):  # a new connection (port) for each guess is the same peer
+    for port in range(5):  # from anywhere
         with pytest.raises(LoginRefused):
-            web.login("eve", "wrong", f"10.0.0.2:{6 + port}")
-    # The fifth refusal from that peer within the minute locks it out: even the right password is refused.
+            web.login("eve", "wrong", f"10.0.0.{2 + port}:{6 + port}")
+    # The fifth refusal of that account within the minute locks it out: even the right password is refused;
+    # another account from the same hosts is not (the host locks only after HOST_ATTEMPTS).
     with pytest.raises(LoginRefused, match="try again in"):
         web.login("eve", PASSWORD, "10.0.0.2:5")
-    assert web.refused_logins == 6
+    assert web.refused_logins == 8
+    web.login("op", PASSWORD, "10.0.0.2:9")
     clock.now += IDLE_S + 1
     assert web.session(token) is None
     with pytest.raises(LoginRefused, match="anonymous"):
@@ -508,3 +510,67 @@ def test_the_controls_reasons_read_once_and_name_no_unit_for_a_ratio(served):
     with pytest.raises(ControlRefused) as refused:
         testbed.controls.set("zeta", 1.0)  # in its range, but the design's stability check fails
     assert str(refused.value).startswith("imc_zeta = 1: the design's stability check fails")
+
+
+def _own_view(tmp_path, users=None):
+    web = WebOptions(endpoint="127.0.0.1:0", users=users or USERS, cert_dir=tmp_path / "certs", any_port=True)
+    return open_testbed(load_preset("nucor-testbed"), "imc", 1000.0, web=web)
+
+
+def test_one_accounts_wrong_passwords_do_not_lock_another_account_out_on_loopback(tmp_path):
+    """Before, on loopback (one host for every local user) 5 wrong passwords for `vw` locked `op` out for
+    120 s. The account is locked; the host only after HOST_ATTEMPTS refusals (a spray of names)."""
+    from moldosc.serve.logins import ATTEMPTS, HOST_ATTEMPTS
+
+    testbed = _own_view(tmp_path, {**USERS, "vw": Account("viewer", PASSWORD, hashed=False)})
+    try:
+        url = testbed.web.url
+        for _ in range(ATTEMPTS):
+            assert _login(url, "vw", "wrong").status == 401
+        assert _login(url, "vw", PASSWORD).status == 429  # vw is locked, even with its password
+        for _ in range(3):
+            assert _login(url, "vw", PASSWORD).status == 429  # tries while locked do not count against the host
+        assert _login(url, "op", PASSWORD).status == 303, "op was locked out by vw's wrong passwords"
+        for k in range(HOST_ATTEMPTS):  # op's login cleared the host's count
+            _login(url, f"sprayed{k}", "wrong")
+        assert _login(url, "eve", PASSWORD).status == 429  # a host spraying names is locked out
+    finally:
+        testbed.stop()
+
+
+def test_password_checks_run_off_the_event_loop_so_pages_keep_being_served(tmp_path):
+    """Before, the scrypt key derivation ran on the server's event loop: 23 logins with fresh names in 8 s
+    cut a logged-in page's frames from 201 to 18 (longest gap 1.29 s). Now it runs on a bounded pool; a
+    login beyond the pool's fill is refused at once (busy, 429)."""
+    import threading
+
+    from moldosc.serve.logins import KDF_PENDING
+
+    testbed = _own_view(tmp_path)
+    try:
+        url = testbed.web.url
+        statuses: list[int] = []
+
+        def spray(k):
+            for j in range(3):
+                statuses.append(_login(url, f"fresh{k}-{j}", "wrong").status)
+
+        threads = [threading.Thread(target=spray, args=(k,)) for k in range(KDF_PENDING + 2)]
+        for t in threads:
+            t.start()
+        latencies = []
+        while any(t.is_alive() for t in threads):
+            start = time.monotonic()
+            assert _http(url, path="/login")[0].status == 200
+            latencies.append(time.monotonic() - start)
+            time.sleep(0.01)
+        for t in threads:
+            t.join()
+        latencies.sort()
+        median = latencies[len(latencies) // 2]
+        print(f"\nGET /login during {len(statuses)} fresh-name logins: median {1e3 * median:.1f} ms, worst {1e3 * latencies[-1]:.1f} ms "
+              f"over {len(latencies)}; statuses {sorted(set(statuses))}")
+        assert set(statuses) <= {401, 429} and 401 in statuses
+        assert latencies[len(latencies) // 2] < 0.1 and latencies[-1] < 0.5
+    finally:
+        testbed.stop()

@@ -1,11 +1,18 @@
 """Who may try to log in, and the record of who did (OPC UA Part 2 §4.3, §4.4).
 
-:class:`LoginGuard` locks a user name, and separately a peer address
-(its host, whatever the port), out after :data:`ATTEMPTS` refused logins within :data:`WINDOW_S`: for
-:data:`LOCKOUT_S`, doubled with each further refusal up to
-:data:`LOCKOUT_MAX_S`. While locked, even the right password is refused
-(else guessing goes on at full speed and only the hit is slowed). A login
-that succeeds clears its user's and peer's count.
+:class:`LoginGuard` locks a user name out after :data:`ATTEMPTS` refused logins within :data:`WINDOW_S`,
+and separately a peer address (its host, whatever the port) after :data:`HOST_ATTEMPTS`: for
+:data:`LOCKOUT_S`, doubled with each further refusal up to :data:`LOCKOUT_MAX_S`. While locked, even the
+right password is refused (else guessing goes on at full speed and only the hit is slowed). The host's
+threshold is higher than the account's, and a try refused because its account is locked does not count
+against the host: on loopback every local user is one host, and one user's wrong passwords must not lock
+out another account (5 for ``vw`` locked ``op`` out for 120 s); a host that sprays many names is still
+locked out. A login that succeeds clears its user's and peer's count.
+
+:class:`KeyDerivations` runs the password checks (scrypt, ~0.1 s and 32 MiB each) on a small pool of
+threads, awaited by the server's event loop, which goes on serving meanwhile (23 logins with fresh names
+in 8 s cut a page's frames from 201 to 18); beyond :data:`KDF_PENDING` checks waiting a login is refused
+at once as busy, so a flood costs a bounded share of the CPU and memory.
 
 :class:`AuditLog` appends one JSON line per security event (time in UTC,
 peer, user, event, result) to a file, flushed at once, so that an operator
@@ -14,17 +21,22 @@ can see who tried what and when.
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import dataclasses
 import datetime
 import json
 import os
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["ATTEMPTS", "LOCKOUT_MAX_S", "LOCKOUT_S", "WINDOW_S", "AuditLog", "LoginGuard", "peer_host"]
+__all__ = ["ATTEMPTS", "HOST_ATTEMPTS", "KDF_PENDING", "KDF_WORKERS", "LOCKOUT_MAX_S", "LOCKOUT_S", "WINDOW_S",
+           "AuditLog", "KeyDerivations", "LoginBusy", "LoginGuard", "key_derivations", "peer_host"]
 
-#: Refused logins within the window that lock a user or a peer out.
+#: Refused logins within the window that lock a user out, and a peer's host (all its accounts).
 ATTEMPTS = 5
+HOST_ATTEMPTS = 4 * ATTEMPTS
 #: Seconds over which refusals are counted.
 WINDOW_S = 60.0
 #: First lockout, doubled with each refusal after it, up to the largest.
@@ -56,11 +68,16 @@ class LoginGuard:
         with self._lock:
             return max([0.0] + [r.locked_until - now for r in self._of(user, peer)])
 
-    def refused(self, user: str | None, peer: str | None, now: float) -> None:
+    def refused(self, user: str | None, peer: str | None, now: float, *, while_locked: bool = False) -> None:
+        """A refused login; ``while_locked``: refused for a lockout (no password checked), which counts only
+        against what is locked (a locked account's tries must not lock its host out)."""
         with self._lock:
-            for record in self._of(user, peer):
+            for (kind, _), record in zip(self._keys(user, peer), self._of(user, peer)):
+                if while_locked and record.locked_until <= now:
+                    continue
                 record.refusals = [t for t in record.refusals if now - t < WINDOW_S] + [now]
-                if record.locked_until > now or len(record.refusals) >= ATTEMPTS:
+                limit = ATTEMPTS if kind == "user" else HOST_ATTEMPTS
+                if record.locked_until > now or len(record.refusals) >= limit:
                     record.lockout_s = min(LOCKOUT_MAX_S, 2 * record.lockout_s if record.lockout_s else LOCKOUT_S)
                     record.locked_until = now + record.lockout_s
 
@@ -77,6 +94,54 @@ class LoginGuard:
 
     def _of(self, user: str | None, peer: str | None) -> list[_Record]:
         return [self._records.setdefault(key, _Record()) for key in self._keys(user, peer)]
+
+
+class LoginBusy(Exception):
+    """More password checks are waiting than :data:`KDF_PENDING`: the login is refused without one."""
+
+
+#: Password checks run at once (threads: scrypt releases the GIL), and the most waiting or running.
+KDF_WORKERS, KDF_PENDING = 2, 8
+
+
+class KeyDerivations:
+    """A bounded pool for the password checks, awaited from an event loop."""
+
+    def __init__(self, workers: int = KDF_WORKERS, pending: int = KDF_PENDING) -> None:
+        self._pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="moldosc-kdf")
+        self.pending_limit = pending
+        self._pending = 0
+        self._lock = threading.Lock()
+
+    async def run(self, check: Callable[[], bool]) -> bool:
+        """``check()`` on the pool; :class:`LoginBusy` at once when the pool has its fill."""
+        with self._lock:
+            if self._pending >= self.pending_limit:
+                raise LoginBusy(f"{self._pending} logins are being checked")
+            self._pending += 1
+        job = self._pool.submit(check)
+        # Counted down when the check ends, or when it is dropped before it started (the client went away):
+        # a check already running runs to its end and counts until then.
+        job.add_done_callback(self._done)
+        return await asyncio.wrap_future(job)
+
+    def _done(self, _job) -> None:
+        with self._lock:
+            self._pending -= 1
+
+
+_shared: KeyDerivations | None = None
+_shared_lock = threading.Lock()
+
+
+def key_derivations() -> KeyDerivations:
+    """The process's pool, shared by the OPC UA server and the web view: together they use at most
+    :data:`KDF_WORKERS` CPUs for logins."""
+    global _shared
+    with _shared_lock:
+        if _shared is None:
+            _shared = KeyDerivations()
+        return _shared
 
 
 class AuditLog:

@@ -21,7 +21,7 @@ from pathlib import Path
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.controls import ControlRefused, Controls
 from moldosc.serve.endpoints import bind_error, parse_opcua
-from moldosc.serve.logins import AuditLog, LoginGuard
+from moldosc.serve.logins import AuditLog, LoginBusy, LoginGuard, key_derivations
 from moldosc.serve.pki import CertificateRefused, PkiFolder
 from moldosc.serve.users import USERS_ENV, Account, unknown_account
 
@@ -231,7 +231,13 @@ class OpcUaServer:
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
         from moldosc.serve.roles import role_ruleset
-        from moldosc.serve.secure_channels import current_peer, install, require_encrypted_sessions
+        from moldosc.serve.secure_channels import (
+            check_logins_with,
+            current_peer,
+            install,
+            login_verdict,
+            require_encrypted_sessions,
+        )
 
         outer = self
 
@@ -247,16 +253,37 @@ class OpcUaServer:
                 wait = outer.logins.locked_for(username, peer, now)
                 if wait > 0:
                     outer._record("login", "locked out", user=username, peer=peer, detail=f"{wait:.0f} s more")
-                    outer.logins.refused(username, peer, now)
+                    outer.logins.refused(username, peer, now, while_locked=True)
                     return None
                 account = outer.options.users.get(username)
-                if (account or unknown_account()).verifies(password or "") and account is not None:
+                verdict = login_verdict(username, password)
+                if verdict == "busy":
+                    outer._record("login", "refused", user=username, peer=peer, detail="busy: the password checks "
+                                  "are full")
+                    return None
+                if verdict is None:
+                    # Not checked off the loop (no user name token asyncua decrypts): checking it here would stall
+                    # every session, so it is refused.
+                    outer._record("login", "refused", user=username, peer=peer, detail="credentials not checked")
+                    return None
+                if verdict is True and account is not None:
                     outer.logins.succeeded(username, peer)
                     outer._record("login", "accepted", user=username, peer=peer, detail=account.role)
                     return User(role=UserRole.User, name=username)
                 outer._record("login", "refused", user=username, peer=peer, detail="wrong user name or password")
                 outer.logins.refused(username, peer, now)
                 return None
+
+        async def check_login(username: str, password: str) -> object:
+            # Locked: no key derivation (asyncua's call then refuses it); else on the bounded pool.
+            if outer.logins.locked_for(username, current_peer(), time.monotonic()) > 0:
+                return "locked"
+            account = outer.options.users.get(username)
+            try:
+                return await key_derivations().run(
+                    lambda: (account or unknown_account()).verifies(password) and account is not None)
+            except LoginBusy:
+                return "busy"
 
         server = Server(user_manager=Users())
         await server.init()
@@ -273,6 +300,7 @@ class OpcUaServer:
             lambda user, request, needed: outer._record("request", "refused", user=user, peer=current_peer(),
                                                         detail=f"{request} needs the {needed} role")))
         install()
+        check_logins_with(server.iserver, check_login)
         if not self.options.allow_insecure:
             require_encrypted_sessions(server.iserver, lambda peer, why: outer._record(
                 "session", "refused", peer=peer, detail=why))

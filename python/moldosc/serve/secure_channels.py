@@ -12,6 +12,13 @@ While a request is handled, :func:`current_peer` names the
 client's address, so that the login check can count refusals per peer and
 the audit log can say who it was.
 
+asyncua checks a user name and password in a synchronous call on its event
+loop, where an scrypt key derivation (~0.1 s) stalls every other session (18
+logins raised a viewer's read latency from 4 ms to 234 ms). On a server
+given a check by :func:`check_logins_with`, an ActivateSession's password
+is checked first, awaited off the loop, and asyncua's call finds the
+verdict in :func:`login_verdict`.
+
 asyncua has no hook for this: the binary server builds one
 ``UaProcessor`` per connection, and this module makes it build the subclass
 below instead (for every server of the process; the refusal applies only to
@@ -30,7 +37,7 @@ from asyncua.server import binary_server_asyncio
 from asyncua.server.uaprocessor import UaProcessor
 from asyncua.ua.ua_binary import struct_from_binary
 
-__all__ = ["current_peer", "install", "require_encrypted_sessions"]
+__all__ = ["check_logins_with", "current_peer", "install", "login_verdict", "require_encrypted_sessions"]
 
 log = logging.getLogger("moldosc.serve")
 
@@ -40,6 +47,13 @@ _SESSION_REQUESTS = {ua.NodeId(ua.Int32(ua.ObjectIds.CreateSessionRequest_Encodi
                      ua.NodeId(ua.Int32(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary))}
 #: Attribute of an asyncua InternalServer holding the refusal callback of a marked server.
 _MARK = "_moldosc_refuse_plain_session"
+#: Attribute of an InternalServer holding the asynchronous login check, and the ActivateSession request.
+_LOGIN_CHECK = "_moldosc_login_check"
+_ACTIVATE_SESSION = ua.NodeId(ua.Int32(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary))
+
+#: (user name, password, verdict) of the ActivateSession being handled.
+_verdict: contextvars.ContextVar[tuple[str, str, object] | None] = contextvars.ContextVar(
+    "moldosc_opcua_login_verdict", default=None)
 
 _peer: contextvars.ContextVar[str | None] = contextvars.ContextVar("moldosc_opcua_peer", default=None)
 
@@ -47,6 +61,15 @@ _peer: contextvars.ContextVar[str | None] = contextvars.ContextVar("moldosc_opcu
 def current_peer() -> str | None:
     """``host:port`` of the client whose request is being handled (None elsewhere)."""
     return _peer.get()
+
+
+def login_verdict(username: str | None, password: str | None) -> object:
+    """What the asynchronous check said of these credentials in the ActivateSession being handled (None: they
+    were not checked)."""
+    verdict = _verdict.get()
+    if verdict is None or username is None or (verdict[0], verdict[1]) != (username, password or ""):
+        return None
+    return verdict[2]
 
 
 class _SessionsOnEncryptedChannels(UaProcessor):
@@ -70,9 +93,33 @@ class _SessionsOnEncryptedChannels(UaProcessor):
         # Every request knows its peer: a login, and a request its role does not allow, are recorded with it.
         token = _peer.set(peer)
         try:
-            return await super()._process_message(typeid, requesthdr, seqhdr, body)
+            check = getattr(self.iserver, _LOGIN_CHECK, None)
+            verdict = None
+            if typeid == _ACTIVATE_SESSION and check is not None:
+                verdict = await self._checked_login(check, requesthdr, body)
+            checked = _verdict.set(verdict)
+            try:
+                return await super()._process_message(typeid, requesthdr, seqhdr, body)
+            finally:
+                _verdict.reset(checked)
         finally:
             _peer.reset(token)
+
+    async def _checked_login(self, check, requesthdr, body) -> tuple[str, str, object] | None:
+        """The user name token's credentials and the check's verdict on them (None: no such token, or one
+        asyncua will refuse by itself)."""
+        params = struct_from_binary(ua.ActivateSessionParameters, body.copy())
+        token = params.UserIdentityToken
+        session = self.session or self.iserver.lookup_external_session(requesthdr.AuthenticationToken)
+        if not isinstance(token, ua.UserNameIdentityToken) or session is None:
+            return None
+        try:
+            username, password = self.iserver.decrypt_user_token(session, token)
+        except Exception:  # noqa: BLE001 - asyncua's own decryption answers it (BadIdentityTokenInvalid)
+            return None
+        if not isinstance(username, str) or not isinstance(password, str):
+            return None
+        return username, password, await check(username, password)
 
 
 #: Connections one client host may hold at once: a controller needs one or two; a flood of idle ones from
@@ -113,6 +160,14 @@ def install() -> None:
     """Make asyncua's binary servers use the processor and connections above (idempotent)."""
     binary_server_asyncio.UaProcessor = _SessionsOnEncryptedChannels  # type: ignore[misc]
     binary_server_asyncio.OPCUAProtocol = _BoundedConnections  # type: ignore[misc]
+
+
+def check_logins_with(iserver, check) -> None:
+    """Check the passwords of ActivateSession on the server whose InternalServer is ``iserver`` with
+    ``await check(username, password)`` before asyncua's synchronous user manager runs (it reads the verdict
+    with :func:`login_verdict`)."""
+    setattr(iserver, _LOGIN_CHECK, check)
+    install()
 
 
 def require_encrypted_sessions(iserver, on_refusal: Callable[[str, str], None]) -> None:

@@ -121,7 +121,7 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
             if field.get("anonymous") == "1":
                 token, _ = sessions.anonymous(who)
             else:
-                token, _ = sessions.login(field.get("user", ""), field.get("password", ""), who)
+                token, _ = await sessions.login_async(field.get("user", ""), field.get("password", ""), who)
         except LoginRefused as refusal:
             return login_form(refusal.reason, 429 if refusal.locked_s else 401)
         response = RedirectResponse("/", 303)

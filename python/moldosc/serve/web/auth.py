@@ -18,7 +18,7 @@ import secrets
 import threading
 import time
 
-from moldosc.serve.logins import AuditLog, LoginGuard, peer_host
+from moldosc.serve.logins import AuditLog, LoginBusy, LoginGuard, key_derivations, peer_host
 from moldosc.serve.users import Account, unknown_account
 
 __all__ = ["IDLE_S", "LIFETIME_S", "MAX_SESSIONS", "SESSIONS_PER_USER", "LoginRefused", "WebLogin", "WebSessions"]
@@ -81,21 +81,44 @@ class WebSessions:
             self.audit.record(f"web {event}", result, user=user, peer=peer, detail=detail)
 
     def login(self, user: str, password: str, peer: str | None) -> tuple[str, WebLogin]:
-        """A new session for ``user``, or :class:`LoginRefused`; either way recorded."""
+        """A new session for ``user``, or :class:`LoginRefused`; either way recorded. The password is checked
+        on the calling thread: the server awaits :meth:`login_async` instead."""
         now = self._clock()
+        self._may_try(user, password, peer, now)
+        return self._concluded(user, peer, now, self._check(user, password)())
+
+    async def login_async(self, user: str, password: str, peer: str | None) -> tuple[str, WebLogin]:
+        """:meth:`login` with the password checked on the bounded pool (:func:`~moldosc.serve.logins.
+        key_derivations`): the event loop serves the pages meanwhile; a full pool refuses at once."""
+        now = self._clock()
+        self._may_try(user, password, peer, now)
+        try:
+            verified = await key_derivations().run(self._check(user, password))
+        except LoginBusy as busy:
+            self.record("login", "refused", user=user, peer=peer, detail=f"busy: {busy}")
+            self.refused_logins += 1
+            raise LoginRefused("the server is busy checking other logins: try again in a few seconds", 5.0) from None
+        return self._concluded(user, peer, self._clock(), verified)
+
+    def _check(self, user: str, password: str):
+        account = self.users.get(user)
+        # The same key derivation for an unknown name: its answer takes as long as a wrong password's.
+        return lambda: (account or unknown_account()).verifies(password) and account is not None
+
+    def _may_try(self, user: str, password: str, peer: str | None, now: float) -> None:
         if not user or len(user) > MAX_FIELD or len(password) > MAX_FIELD:
             self._refuse(user[:MAX_FIELD] or None, peer, now, "malformed user name or password")
         wait = self.guard.locked_for(user, peer, now)
         if wait > 0:
             self.record("login", "locked out", user=user, peer=peer, detail=f"{wait:.0f} s more")
             self.refused_logins += 1
-            self.guard.refused(user, peer, now)
+            self.guard.refused(user, peer, now, while_locked=True)
             raise LoginRefused(f"too many refused logins: try again in {wait:.0f} s", wait)
-        account = self.users.get(user)
-        # The same key derivation for an unknown name: its answer takes as long as a wrong password's.
-        if not ((account or unknown_account()).verifies(password) and account is not None):
+
+    def _concluded(self, user: str, peer: str | None, now: float, verified: bool) -> tuple[str, WebLogin]:
+        if not verified:
             self._refuse(user, peer, now, "wrong user name or password")
-        assert account is not None
+        account = self.users[user]
         self.guard.succeeded(user, peer)
         self.record("login", "accepted", user=user, peer=peer, detail=account.role)
         return self._open(user, account.role, now, f"user {user}")
