@@ -568,8 +568,8 @@ def test_password_checks_run_off_the_event_loop_so_pages_keep_being_served(tmp_p
             t.join()
         latencies.sort()
         median = latencies[len(latencies) // 2]
-        print(f"\nGET /login during {len(statuses)} fresh-name logins: median {1e3 * median:.1f} ms, worst {1e3 * latencies[-1]:.1f} ms "
-              f"over {len(latencies)}; statuses {sorted(set(statuses))}")
+        print(f"\nGET /login during {len(statuses)} fresh-name logins: median {1e3 * median:.1f} ms, "
+              f"worst {1e3 * latencies[-1]:.1f} ms over {len(latencies)}; statuses {sorted(set(statuses))}")
         assert set(statuses) <= {401, 429} and 401 in statuses
         assert latencies[len(latencies) // 2] < 0.1 and latencies[-1] < 0.5
     finally:
