@@ -574,3 +574,42 @@ def test_password_checks_run_off_the_event_loop_so_pages_keep_being_served(tmp_p
         assert latencies[len(latencies) // 2] < 0.1 and latencies[-1] < 0.5
     finally:
         testbed.stop()
+
+
+def test_a_trickled_body_is_cut_at_its_deadline_and_a_disconnect_logs_no_traceback(tmp_path, caplog, capfd):
+    """Before, a POST declaring 4000 bytes and sending 9 stayed open for more than 60 s, and each client that
+    went away mid-body left a traceback in the log. The body has a deadline (BODY_TIMEOUT_S); a disconnect
+    is no error."""
+    import logging
+    import socket
+
+    from moldosc.serve.web.app import BODY_TIMEOUT_S
+
+    testbed = _own_view(tmp_path)
+    caplog.set_level(logging.INFO)
+    try:
+        parts = urllib.parse.urlsplit(testbed.web.url)
+        head = (f"POST /login HTTP/1.1\r\nHost: 127.0.0.1:{parts.port}\r\nContent-Type: "
+                "application/x-www-form-urlencoded\r\nContent-Length: 4000\r\n\r\ntoken=abc").encode()
+        with socket.create_connection((parts.hostname, parts.port), timeout=BODY_TIMEOUT_S + 30) as s:
+            s.sendall(head)
+            start = time.monotonic()
+            answer = b""
+            while chunk := s.recv(4096):
+                answer += chunk
+            held = time.monotonic() - start
+        print(f"\ntrickled body: answered and closed after {held:.1f} s")
+        assert held < BODY_TIMEOUT_S + 5, f"held {held:.1f} s"
+        assert answer.startswith(b"HTTP/1.1 408"), answer[:80]
+        for _ in range(3):  # clients that go away mid-body
+            with socket.create_connection((parts.hostname, parts.port), timeout=5) as s:
+                s.sendall(head)
+                time.sleep(0.2)
+        time.sleep(0.5)
+    finally:
+        testbed.stop()
+    # uvicorn's own loggers write to standard error without reaching the root logger: both are looked at.
+    tracebacks = [r for r in caplog.records if r.exc_info or "Traceback" in r.getMessage()]
+    assert not tracebacks, [r.getMessage() for r in tracebacks]
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "Exception in ASGI" not in err, err[-3000:]

@@ -9,6 +9,7 @@ it is accepted; one without a live session is closed with :data:`~moldosc.serve.
 
 from __future__ import annotations
 
+import asyncio
 import html
 import secrets
 import time
@@ -22,6 +23,9 @@ __all__ = ["SECURITY_HEADERS", "build_app"]
 
 #: The most a login form's body may hold [bytes].
 MAX_FORM_BYTES = 4096
+#: Seconds a form's body may take to arrive once its headers are in: a body that trickles (4000 bytes
+#: declared, 9 sent) held its connection open for minutes.
+BODY_TIMEOUT_S = 10.0
 
 SECURITY_HEADERS = {
     "content-security-policy": "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
@@ -96,11 +100,28 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
         length = request.headers.get("content-length")
         if length is None or not length.isdigit() or int(length) > MAX_FORM_BYTES:
             return PlainTextResponse(f"a form of at most {MAX_FORM_BYTES} bytes, with its length", 413)
-        body = b""
-        async for chunk in request.stream():
-            body += chunk
-            if len(body) > MAX_FORM_BYTES:
-                return PlainTextResponse(f"a form of at most {MAX_FORM_BYTES} bytes", 413)
+        from starlette.requests import ClientDisconnect
+
+        async def read() -> bytes | None:
+            body = b""
+            async for chunk in request.stream():
+                body += chunk
+                if len(body) > MAX_FORM_BYTES:
+                    return None
+            return body
+
+        try:
+            body = await asyncio.wait_for(read(), BODY_TIMEOUT_S)
+        except TimeoutError:
+            sessions.record("request", "refused", peer=peer(request.client),
+                            detail=f"{request.url.path}: the body did not arrive within {BODY_TIMEOUT_S:g} s")
+            return PlainTextResponse(f"the form did not arrive within {BODY_TIMEOUT_S:g} s", 408,
+                                     headers={"connection": "close"})
+        except ClientDisconnect:
+            # The client went away mid-body: nobody to answer, and nothing wrong here (no traceback).
+            return Response(status_code=400)
+        if body is None:
+            return PlainTextResponse(f"a form of at most {MAX_FORM_BYTES} bytes", 413)
         try:
             form = urllib.parse.parse_qs(body.decode("utf-8"), keep_blank_values=True, max_num_fields=8)
         except (UnicodeDecodeError, ValueError):
