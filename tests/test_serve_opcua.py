@@ -439,10 +439,10 @@ def test_a_write_of_the_wrong_type_or_a_bad_status_is_refused_before_it_is_appli
 
 def test_a_request_of_20000_writes_is_capped_and_the_loop_keeps_its_pace(served):
     """One WriteRequest with 20 000 writes of an input froze the loop 5.8 s: now the first MAX_INPUT_WRITES are
-    taken (the last of them wins), the rest answered BadTooManyOperations, and the loop steps on. (2 000 here:
-    client and server share this process's interpreter, and asyncua coding 20 000 writes on both sides of a
-    busy machine outlasted the client's keep-alive; the cap does not depend on the count.)"""
+    taken (the last of them wins), the rest answered BadTooManyOperations, and the loop steps on. A request of
+    more than MaxNodesPerWrite writes is refused whole (BadTooManyOperations), its writes never decoded."""
     from moldosc.serve.opcua import MAX_INPUT_WRITES
+    from moldosc.serve.operation_limits import OPERATION_LIMITS
 
     session, server, endpoint, tmp = served
     session.realtime.reset()  # the loop tests before this one end with Stop
@@ -454,7 +454,10 @@ def test_a_request_of_20000_writes_is_capped_and_the_loop_keeps_its_pace(served)
         try:
             _, node = await _nodes(client)
             u, applied = await node("Inputs", "u"), await node("Measurements", "u_applied")
-            values = [1e-6 * (k % 20) for k in range(2_000)]
+            with pytest.raises(ua.UaStatusCodeError, match="BadTooManyOperations"):
+                await client.uaclient.write_attributes([u.nodeid] * 2_000,
+                                                       [ua.DataValue(ua.Variant(0.0, ua.VariantType.Double))] * 2_000)
+            values = [1e-6 * (k % 20) for k in range(OPERATION_LIMITS["MaxNodesPerWrite"])]
             steps0 = session.status()["steps"]
             results = await client.uaclient.write_attributes(
                 [u.nodeid] * len(values), [ua.DataValue(ua.Variant(v, ua.VariantType.Double)) for v in values])
@@ -861,3 +864,82 @@ asyncio.run(main())
     # Orders of magnitude only (a shared 2-core machine): a login's 0.1 s derivation no longer holds reads up.
     # Before: 1.5 s of reads over 50 ms, the worst 0.61 s.
     assert median < 0.1 and sum(slow) < 0.5
+
+
+def test_a_huge_request_is_refused_and_a_large_one_is_served_in_slices_that_let_other_sessions_through(served):
+    """Before, a viewer's Read of 40 000 nodes took 7.9 s, during which an operator's reads waited up to 7.85 s
+    and asyncua clients dropped their connection; 20 000 writes to a non-input took 1.64 s. Now the server
+    publishes its OperationLimits and enforces them (BadTooManyOperations), and serves a request within
+    them in slices that yield, so another session's reads stay fast (orders of magnitude asserted only)."""
+    import threading
+    import time
+
+    from moldosc.serve.operation_limits import OPERATION_LIMITS
+
+    session, server, endpoint, tmp = served
+    latencies: list[float] = []
+    reading, done = threading.Event(), threading.Event()
+
+    async def operator_reads():
+        client = await _connect(endpoint, tmp / "reader")
+        try:
+            _, node = await _nodes(client)
+            x_p = await node("Measurements", "x_p")
+            reading.set()
+            while not done.is_set():
+                start = time.perf_counter()
+                await x_p.read_value()
+                latencies.append(time.perf_counter() - start)
+                await asyncio.sleep(0.005)
+        finally:
+            await client.disconnect()
+
+    (tmp / "reader").mkdir(exist_ok=True)
+    (tmp / "reader" / "server").symlink_to(tmp / "server")
+    reader = threading.Thread(target=lambda: asyncio.run(operator_reads()))
+    reader.start()
+
+    async def scenario():
+        client = await _connect(endpoint, tmp)
+        try:
+            limits = client.get_node(ua.NodeId(ua.ObjectIds.Server_ServerCapabilities_OperationLimits_MaxNodesPerRead))
+            most = await limits.read_value()
+            assert most == OPERATION_LIMITS["MaxNodesPerRead"] < 40_000
+            x_p = (await (await _nodes(client))[1]("Measurements", "x_p")).nodeid
+            assert reading.wait(30)
+            timings = {}
+            for count in (40_000, most):
+                params = ua.ReadParameters()
+                params.NodesToRead = [ua.ReadValueId(NodeId=x_p, AttributeId=ua.AttributeIds.Value)] * count
+                mark, start = len(latencies), time.perf_counter()
+                try:
+                    results = await client.uaclient.read(params)
+                except ua.UaStatusCodeError as exc:
+                    results = exc
+                timings[count] = (time.perf_counter() - start, max(latencies[mark:], default=0.0),
+                                  len(latencies) - mark)
+                if count == 40_000:
+                    assert isinstance(results, ua.UaStatusCodeError) and "BadTooManyOperations" in str(results)
+                else:
+                    assert len(results) == most and all(r.StatusCode.is_good() for r in results)
+                await asyncio.sleep(0.2)
+            params = ua.WriteParameters()
+            status = client.get_node(ua.NodeId(ua.ObjectIds.Server_ServerStatus_State)).nodeid
+            params.NodesToWrite = [ua.WriteValue(NodeId=status, AttributeId=ua.AttributeIds.Value,
+                                                 Value=ua.DataValue(ua.Variant(0, ua.VariantType.Int32)))] * 20_000
+            with pytest.raises(ua.UaStatusCodeError, match="BadTooManyOperations"):
+                await client.uaclient.write(params)
+            return timings
+        finally:
+            await client.disconnect()
+
+    try:
+        timings = asyncio.run(scenario())
+    finally:
+        done.set()
+        reader.join(30)
+    for count, (took, worst, reads) in timings.items():
+        print(f"\nRead of {count} nodes: answered in {1e3 * took:.0f} ms; the other session's worst read meanwhile "
+              f"{1e3 * worst:.1f} ms over {reads} reads")
+    assert timings[40_000][0] < 0.5  # refused at once (before: 7.9 s)
+    assert max(worst for _, worst, _ in timings.values()) < 0.5  # before: 7.85 s

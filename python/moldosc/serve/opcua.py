@@ -230,8 +230,10 @@ class OpcUaServer:
         from asyncua.server.user_managers import UserManager
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
+        from moldosc.serve.operation_limits import publish_limits
         from moldosc.serve.roles import role_ruleset
         from moldosc.serve.secure_channels import (
+            audit_with,
             check_logins_with,
             current_peer,
             install,
@@ -301,6 +303,7 @@ class OpcUaServer:
                                                         detail=f"{request} needs the {needed} role")))
         install()
         check_logins_with(server.iserver, check_login)
+        audit_with(server.iserver, outer._record)
         if not self.options.allow_insecure:
             require_encrypted_sessions(server.iserver, lambda peer, why: outer._record(
                 "session", "refused", peer=peer, detail=why))
@@ -337,6 +340,7 @@ class OpcUaServer:
 
         server.set_certificate_validator(validate)
 
+        await publish_limits(server)
         ns = await server.register_namespace(NAMESPACE)
         testbed = await server.nodes.objects.add_object(ns, "Testbed")
         measurements = await testbed.add_folder(ns, "Measurements")

@@ -37,7 +37,10 @@ from asyncua.server import binary_server_asyncio
 from asyncua.server.uaprocessor import UaProcessor
 from asyncua.ua.ua_binary import struct_from_binary
 
-__all__ = ["check_logins_with", "current_peer", "install", "login_verdict", "require_encrypted_sessions"]
+from moldosc.serve.operation_limits import OPERATION_LIMITS, check_operations, slice_session
+
+__all__ = ["audit_with", "check_logins_with", "current_peer", "install", "login_verdict",
+           "require_encrypted_sessions"]
 
 log = logging.getLogger("moldosc.serve")
 
@@ -49,6 +52,8 @@ _SESSION_REQUESTS = {ua.NodeId(ua.Int32(ua.ObjectIds.CreateSessionRequest_Encodi
 _MARK = "_moldosc_refuse_plain_session"
 #: Attribute of an InternalServer holding the asynchronous login check, and the ActivateSession request.
 _LOGIN_CHECK = "_moldosc_login_check"
+#: Attribute of an InternalServer holding its audit callback ``(event, result, *, user, peer, detail)``.
+_AUDIT = "_moldosc_audit"
 _ACTIVATE_SESSION = ua.NodeId(ua.Int32(ua.ObjectIds.ActivateSessionRequest_Encoding_DefaultBinary))
 
 #: (user name, password, verdict) of the ActivateSession being handled.
@@ -90,6 +95,18 @@ class _SessionsOnEncryptedChannels(UaProcessor):
                 else:
                     log.warning("OPC UA: session refused (peer %s): its certificate is not the channel's", peer)
                 raise ServiceError(ua.StatusCodes.BadCertificateInvalid)
+        over = check_operations(typeid, body)
+        if over is not None:
+            name, count = over
+            audit = getattr(self.iserver, _AUDIT, None)
+            detail = f"{count} operations, more than {name} = {OPERATION_LIMITS[name]}"
+            if audit is not None:
+                audit("request", "refused", user=getattr(getattr(self.session, "user", None), "name", None),
+                      peer=peer, detail=detail)
+            else:
+                log.warning("OPC UA: request refused (peer %s): %s", peer, detail)
+            raise ServiceError(ua.StatusCodes.BadTooManyOperations)
+        slice_session(self.session)
         # Every request knows its peer: a login, and a request its role does not allow, are recorded with it.
         token = _peer.set(peer)
         try:
@@ -160,6 +177,13 @@ def install() -> None:
     """Make asyncua's binary servers use the processor and connections above (idempotent)."""
     binary_server_asyncio.UaProcessor = _SessionsOnEncryptedChannels  # type: ignore[misc]
     binary_server_asyncio.OPCUAProtocol = _BoundedConnections  # type: ignore[misc]
+
+
+def audit_with(iserver, record) -> None:
+    """Record what this module refuses on the server whose InternalServer is ``iserver`` with
+    ``record(event, result, *, user, peer, detail)`` (else it is logged as a warning)."""
+    setattr(iserver, _AUDIT, record)
+    install()
 
 
 def check_logins_with(iserver, check) -> None:

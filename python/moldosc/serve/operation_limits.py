@@ -1,0 +1,141 @@
+"""The OPC UA server's OperationLimits (Part 5 §6.3.11), published and enforced, and requests served in slices.
+
+asyncua publishes 10 000 for every limit and enforces none: a Read of 40 000 nodes took 7.9 s on the
+server's one event loop, during which every other session waited (an operator's reads up to 7.85 s,
+asyncua clients dropping their connection), and 20 000 writes took 1.64 s. Here the limits of
+:data:`OPERATION_LIMITS` are written into ``Server.ServerCapabilities.OperationLimits`` (standard clients
+split their requests by them), a request beyond one is answered ``BadTooManyOperations`` after its
+operation count alone is read (not the whole request), and a Read, Browse or Call within them is served in
+slices of :data:`SLICE` operations with a yield to the event loop between two, so that no request holds another
+session up for more than one slice (~20 ms for reads on the development VM).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+from collections.abc import Callable
+
+from asyncua import ua
+from asyncua.common.utils import Buffer
+from asyncua.ua.ua_binary import Primitives, struct_from_binary
+
+__all__ = ["OPERATION_LIMITS", "SLICE", "check_operations", "publish_limits", "slice_session"]
+
+#: The published and enforced limits (0: the service is not offered, as the standard reads it).
+OPERATION_LIMITS = {
+    "MaxNodesPerRead": 1000,
+    "MaxNodesPerHistoryReadData": 100,
+    "MaxNodesPerHistoryReadEvents": 100,
+    # Not sliced (a request's writes to the inputs are counted as one, MAX_INPUT_WRITES): small enough that
+    # the whole of one costs ~40 ms.
+    "MaxNodesPerWrite": 500,
+    "MaxNodesPerHistoryUpdateData": 100,
+    "MaxNodesPerHistoryUpdateEvents": 100,
+    "MaxNodesPerMethodCall": 100,
+    "MaxNodesPerBrowse": 1000,
+    "MaxNodesPerRegisterNodes": 1000,
+    "MaxNodesPerTranslateBrowsePathsToNodeIds": 1000,
+    "MaxNodesPerNodeManagement": 100,
+    "MaxMonitoredItemsPerCall": 1000,
+}
+#: Operations served between two yields to the event loop (a read of one node costs ~0.17 ms).
+SLICE = 100
+
+
+def _at(offset: int) -> Callable[[Buffer], int]:
+    """The count of an array at a fixed byte offset of the request's parameters."""
+    def count(body: Buffer) -> int:
+        b = body.copy()
+        b.skip(offset)
+        return Primitives.Int32.unpack(b)
+    return count
+
+
+def _after_view(body: Buffer) -> int:
+    # BrowseParameters: a ViewDescription (its NodeId has a variable length), RequestedMaxReferencesPerNode.
+    b = body.copy()
+    struct_from_binary(ua.ViewDescription, b)
+    b.skip(4)
+    return Primitives.Int32.unpack(b)
+
+
+def _history_read(body: Buffer) -> int:
+    return len(struct_from_binary(ua.HistoryReadParameters, body.copy()).NodesToRead)
+
+
+def _request(name: str) -> ua.NodeId:
+    return ua.NodeId(ua.Int32(getattr(ua.ObjectIds, f"{name}Request_Encoding_DefaultBinary")))
+
+
+#: Request → (its limit, how its operations are counted from the encoded parameters).
+_COUNTED = {
+    _request("Read"): ("MaxNodesPerRead", _at(12)),  # MaxAge (Double), TimestampsToReturn, NodesToRead
+    _request("Write"): ("MaxNodesPerWrite", _at(0)),
+    _request("Browse"): ("MaxNodesPerBrowse", _after_view),
+    _request("Call"): ("MaxNodesPerMethodCall", _at(0)),
+    _request("TranslateBrowsePathsToNodeIds"): ("MaxNodesPerTranslateBrowsePathsToNodeIds", _at(0)),
+    _request("RegisterNodes"): ("MaxNodesPerRegisterNodes", _at(0)),
+    _request("UnregisterNodes"): ("MaxNodesPerRegisterNodes", _at(0)),
+    _request("CreateMonitoredItems"): ("MaxMonitoredItemsPerCall", _at(8)),
+    _request("ModifyMonitoredItems"): ("MaxMonitoredItemsPerCall", _at(8)),
+    _request("SetMonitoringMode"): ("MaxMonitoredItemsPerCall", _at(8)),
+    _request("DeleteMonitoredItems"): ("MaxMonitoredItemsPerCall", _at(4)),
+    _request("HistoryRead"): ("MaxNodesPerHistoryReadData", _history_read),
+    _request("AddNodes"): ("MaxNodesPerNodeManagement", _at(0)),
+    _request("DeleteNodes"): ("MaxNodesPerNodeManagement", _at(0)),
+    _request("AddReferences"): ("MaxNodesPerNodeManagement", _at(0)),
+    _request("DeleteReferences"): ("MaxNodesPerNodeManagement", _at(0)),
+}
+
+
+def check_operations(typeid: ua.NodeId, body: Buffer) -> tuple[str, int] | None:
+    """``(limit name, count)`` of a request beyond its limit (to be answered BadTooManyOperations), else None.
+    A body too short to hold its count is left to asyncua (which answers it as malformed)."""
+    counted = _COUNTED.get(typeid)
+    if counted is None:
+        return None
+    name, count = counted
+    try:
+        n = count(body)
+    except Exception:  # noqa: BLE001 - a truncated or malformed request: asyncua's decoding refuses it
+        return None
+    return (name, n) if n > OPERATION_LIMITS[name] else None
+
+
+async def publish_limits(server) -> None:
+    """Write :data:`OPERATION_LIMITS` over asyncua's defaults in the server's address space."""
+    for name, value in OPERATION_LIMITS.items():
+        node = server.get_node(ua.NodeId(getattr(ua.ObjectIds, f"Server_ServerCapabilities_OperationLimits_{name}")))
+        await node.write_value(ua.Variant(value, ua.VariantType.UInt32))
+
+
+def _sliced(original, items: Callable, rebuild: Callable):
+    async def serve(params, *args, **kwargs):
+        every = items(params)
+        if len(every) <= SLICE:
+            return await original(params, *args, **kwargs)
+        results: list = []
+        for start in range(0, len(every), SLICE):
+            results += await original(rebuild(params, every[start:start + SLICE]), *args, **kwargs)
+            await asyncio.sleep(0)  # the other sessions' requests between two slices
+        return results
+    return serve
+
+
+def _with(params, field: str, part):
+    return dataclasses.replace(params, **{field: part})
+
+
+_MARK = "_moldosc_sliced"
+
+
+def slice_session(session) -> None:
+    """Serve this asyncua InternalSession's Read, Browse and Call in slices (idempotent)."""
+    if session is None or getattr(session, _MARK, False):
+        return
+    session.read = _sliced(session.read, lambda p: p.NodesToRead, lambda p, part: _with(p, "NodesToRead", part))
+    session.browse = _sliced(session.browse, lambda p: p.NodesToBrowse,
+                             lambda p, part: _with(p, "NodesToBrowse", part))
+    session.call = _sliced(session.call, lambda methods: methods, lambda _, part: part)
+    setattr(session, _MARK, True)
