@@ -347,13 +347,24 @@ class OpcUaServer:
         inputs = await testbed.add_folder(ns, "Inputs")
         status_folder = await testbed.add_folder(ns, "Status")
 
-        async def variable(parent, name, value, unit, description, vtype=ua.VariantType.Double):
+        async def variable(parent, name, value, unit, description, vtype=ua.VariantType.Double, limits=None):
             node = await parent.add_variable(ns, name, ua.Variant(value, vtype))
             text = ua.Variant(ua.LocalizedText(description))
             await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(text))
             if unit is not None:
-                prop = await node.add_property(ns, "EngineeringUnits", _unit(ua, unit))
-                await prop.set_read_only()
+                # The standard properties (Part 8 §5.6: browse names in namespace 0, EUInformation with the
+                # UNECE code, Range) are what UaExpert, Ignition and Kepware show. (asyncua takes a browse name
+                # for a duplicate whatever its namespace: the project's own EngineeringUnits, in its namespace
+                # with the same content, is this one now.)
+                props = [(0, "EngineeringUnits", _unit(ua, unit), ua.ObjectIds.EUInformation)]
+                if limits is not None:
+                    props.append((0, "EURange", ua.Range(Low=limits[0], High=limits[1]), ua.ObjectIds.Range))
+                for browse_ns, browse_name, content, datatype in props:
+                    # The node in this server's namespace (a new id), its browse name in the standard's.
+                    prop = await node.add_property(ua.NodeId(0, ns), ua.QualifiedName(browse_name, browse_ns),
+                                                   ua.Variant(content, ua.VariantType.ExtensionObject),
+                                                   datatype=ua.NodeId(datatype))
+                    await prop.set_read_only()
             return node
 
         published = MEASUREMENTS + ([FRICTION_MEASUREMENT] if self.session.plant.friction is not None else [])
@@ -364,7 +375,8 @@ class OpcUaServer:
         self._shown: dict[str, tuple] = {}
         for spec in self.controls.inputs.values():
             start = self.controls.values()[spec.key]
-            node = await variable(inputs, spec.name, 0.0 if start is None else start, spec.unit, spec.description)
+            node = await variable(inputs, spec.name, 0.0 if start is None else start, spec.unit, spec.description,
+                                  limits=(spec.low, spec.high))
             self._inputs[node.nodeid] = spec.key
             self._shown[spec.key] = (node, start)
         for nodeid in self._inputs:
