@@ -361,9 +361,10 @@ class OpcUaServer:
                     props.append((0, "EURange", ua.Range(Low=limits[0], High=limits[1]), ua.ObjectIds.Range))
                 for browse_ns, browse_name, content, datatype in props:
                     # The node in this server's namespace (a new id), its browse name in the standard's.
-                    prop = await node.add_property(ua.NodeId(0, ns), ua.QualifiedName(browse_name, browse_ns),
+                    prop = await node.add_property(ua.NodeId(ua.Int32(0), ua.Int16(ns)),
+                                                   ua.QualifiedName(browse_name, browse_ns),
                                                    ua.Variant(content, ua.VariantType.ExtensionObject),
-                                                   datatype=ua.NodeId(datatype))
+                                                   datatype=ua.NodeId(ua.Int32(datatype)))
                     await prop.set_read_only()
             return node
 
