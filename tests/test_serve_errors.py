@@ -423,3 +423,26 @@ def test_realtime_scheduling_is_applied_or_refused_with_what_it_needs(capsys, tm
     (line,) = run.stderr.strip().splitlines()
     assert line.startswith("moldosc serve: error: --realtime: cannot lock the memory") or "SCHED_FIFO" in line, line
     assert "leave --realtime out" in line
+
+
+def test_accepted_writes_are_audited_once_a_second_per_user_and_input_refusals_every_time():
+    """A controller writing its command over OPC UA at 100 Hz must not fill the disk with one audit line a
+    write; a refusal is always a line of its own."""
+    from moldosc.serve.logins import ACCEPTED_WRITES_EVERY_S, WriteAudit
+
+    lines, now = [], [0.0]
+    audit = WriteAudit(lambda event, result, **kw: lines.append((event, result, kw["user"], kw["detail"])),
+                       clock=lambda: now[0])
+    for k in range(100):
+        now[0] = k * 0.01
+        audit.accepted("127.0.0.1:1", "op", "u", 1e-5 * k)
+    audit.accepted("127.0.0.1:1", "vw", "u", 0.0)  # another user has lines of its own
+    now[0] = ACCEPTED_WRITES_EVERY_S + 0.01
+    audit.accepted("127.0.0.1:1", "op", "u", 2e-5)
+    audit.refused("127.0.0.1:1", "op", "u", 0.5, "u = 0.5: allowed -0.001 … 0.001 m")
+    audit.refused("127.0.0.1:1", "op", "u", "x", "String, not a Double")
+    audit.accepted(None, "op", "u", 3e-5)  # the server's own write: not a client's
+    assert lines == [("write", "accepted", "op", "u = 0.0"), ("write", "accepted", "vw", "u = 0.0"),
+                     ("write", "accepted", "op", "u = 2e-05 (99 more accepted since the last line)"),
+                     ("write", "refused", "op", "u = 0.5: allowed -0.001 … 0.001 m"),
+                     ("write", "refused", "op", "u = 'x': String, not a Double")]

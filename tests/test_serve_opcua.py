@@ -973,3 +973,47 @@ def test_units_and_ranges_are_the_standard_properties_that_standard_clients_show
             await client.disconnect()
 
     asyncio.run(scenario())
+
+
+def test_every_operator_write_and_call_and_every_refused_write_is_audited(tmp_path):
+    """Before, the audit log had logins only: an operator's writes and method calls (accepted or refused, with
+    value and reason) and refused writes to read-only nodes left no trace."""
+    session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/moldosc/"
+    server = OpcUaServer(session, OpcUaOptions(endpoint=endpoint, users=USERS, cert_dir=tmp_path / "server"))
+    server.start()
+
+    async def scenario():
+        client = await _connect(endpoint, tmp_path)
+        try:
+            ns, node = await _nodes(client)
+            u = await node("Inputs", "u")
+            await u.write_value(1.25e-5)
+            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                await u.write_value(0.5)
+            with pytest.raises(ua.UaStatusCodeError):
+                await (await node("Measurements", "x_p")).write_value(1.0)
+            testbed = await node()
+            await testbed.call_method(f"{ns}:SaveState")
+            with pytest.raises(ua.UaStatusCodeError, match="BadTooManyArguments"):
+                await testbed.call_method(f"{ns}:Start", ua.Variant(1.0, ua.VariantType.Double))
+        finally:
+            await client.disconnect()
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        server.stop()
+        session.stop()
+    events = [json.loads(line) for line in (tmp_path / "server" / "audit.jsonl").read_text().splitlines()]
+
+    def has(event, result, *words):
+        return any(e["event"] == event and e["result"] == result and e["user"] == "operator"
+                   and e["peer"].startswith("127.0.0.1:") and all(w in (e.get("detail") or "") for w in words)
+                   for e in events)
+
+    assert has("write", "accepted", "u = 1.25e-05"), events
+    assert has("write", "refused", "u = 0.5", "allowed")
+    assert has("write", "refused", "Measurements/x_p: Bad")
+    assert has("call", "accepted", "SaveState")
+    assert has("call", "refused", "Start", "BadTooManyArguments")

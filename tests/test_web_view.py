@@ -613,3 +613,56 @@ def test_a_trickled_body_is_cut_at_its_deadline_and_a_disconnect_logs_no_traceba
     assert not tracebacks, [r.getMessage() for r in tracebacks]
     err = capfd.readouterr().err
     assert "Traceback" not in err and "Exception in ASGI" not in err, err[-3000:]
+
+
+def test_refused_websockets_closures_page_limits_and_forged_logouts_are_audited(tmp_path):
+    """Before, the audit log had none of these: WebSockets refused for no or a bogus session, pages closed for
+    their rate, size or a binary message, a page beyond the account's limit, a forged logout."""
+    from moldosc.serve.web.clients import MAX_CLIENTS_PER_USER, MAX_MESSAGE_BYTES, MESSAGES_PER_S
+
+    testbed = _own_view(tmp_path)
+    try:
+        url = testbed.web.url
+
+        def closed(ws, send):
+            send(ws)
+            with pytest.raises(websockets.exceptions.ConnectionClosed):
+                while True:
+                    ws.recv(timeout=5)
+
+        for cookie in (None, "moldosc_session=bogus"):
+            with _ws(url, cookie) as ws:
+                closed(ws, lambda ws: None)
+        cookie = _session_cookie(url)
+        with _ws(url, cookie) as ws:
+            _until(ws, "hello")
+            closed(ws, lambda ws: ws.send(b"\x00binary"))
+        with _ws(url, cookie) as ws:
+            _until(ws, "hello")
+            closed(ws, lambda ws: [ws.send("{}") for _ in range(int(3 * MESSAGES_PER_S))])
+        with _ws(url, cookie) as ws:
+            _until(ws, "hello")
+            closed(ws, lambda ws: ws.send(" " * (MAX_MESSAGE_BYTES - 10) + "{}" + " " * 20))
+        with contextlib.ExitStack() as stack:
+            for _ in range(MAX_CLIENTS_PER_USER):
+                _until(stack.enter_context(_ws(url, cookie)), "hello")
+            with _ws(url, cookie) as extra:
+                closed(extra, lambda ws: None)
+        body = urllib.parse.urlencode({"csrf": "forged"})
+        _http(url, "POST", "/logout", body, {"content-type": "application/x-www-form-urlencoded", "cookie": cookie})
+        time.sleep(0.3)
+    finally:
+        testbed.stop()
+    audit = [json.loads(line) for line in (tmp_path / "certs" / "audit.jsonl").read_text().splitlines()]
+
+    def has(event, result, words):
+        return any(e["event"] == event and e["result"] == result and words in (e.get("detail") or "")
+                   for e in audit)
+
+    assert has("web websocket", "refused", "no session"), audit
+    assert has("web websocket", "refused", "no live session")
+    assert has("web websocket", "closed", "messages are JSON text")
+    assert has("web websocket", "closed", "messages a second")
+    assert has("web websocket", "closed", "a message longer than")
+    assert has("web websocket", "refused", "pages open already")
+    assert has("web logout", "refused", "CSRF")

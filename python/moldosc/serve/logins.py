@@ -32,7 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 __all__ = ["ATTEMPTS", "HOST_ATTEMPTS", "KDF_PENDING", "KDF_WORKERS", "LOCKOUT_MAX_S", "LOCKOUT_S", "WINDOW_S",
-           "AuditLog", "KeyDerivations", "LoginBusy", "LoginGuard", "key_derivations", "peer_host"]
+           "AuditLog", "KeyDerivations", "LoginBusy", "LoginGuard", "WriteAudit", "key_derivations", "peer_host"]
 
 #: Refused logins within the window that lock a user out, and a peer's host (all its accounts).
 ATTEMPTS = 5
@@ -167,3 +167,41 @@ class AuditLog:
     def close(self) -> None:
         with self._lock:
             self._file.close()
+
+
+#: Seconds between two audit lines of one user's accepted writes to one input (a controller writing its
+#: command over OPC UA at 100 Hz would fill the disk with one line a write): the line says how many.
+ACCEPTED_WRITES_EVERY_S = 1.0
+
+
+class WriteAudit:
+    """The audit lines of writes to the inputs: every refusal, with its value and reason; accepted writes
+    one line per user and input every :data:`ACCEPTED_WRITES_EVERY_S` at most, with the value and how many
+    were accepted since the last line. ``record(event, result, *, user, peer, detail)``; writes without a
+    peer (the server's own) are not recorded."""
+
+    def __init__(self, record: Callable[..., None], clock: Callable[[], float] | None = None) -> None:
+        import time
+
+        self._record = record
+        self._clock = clock or time.monotonic
+        self._last: dict[tuple[str | None, str], tuple[float, int]] = {}
+
+    def refused(self, peer: str | None, user: str | None, name: str, value: object, why: str) -> None:
+        if peer is not None:
+            shown = f"{name} = {getattr(value, 'Value', value)!r}"
+            # A check's own reason already names the input and value (`u = 0.5: allowed …`).
+            self._record("write", "refused", user=user, peer=peer,
+                         detail=why if why.startswith(f"{name} = ") else f"{shown}: {why}")
+
+    def accepted(self, peer: str | None, user: str | None, name: str, value: float) -> None:
+        if peer is None:
+            return
+        now = self._clock()
+        last, since = self._last.get((user, name), (-float("inf"), 0))
+        if now - last < ACCEPTED_WRITES_EVERY_S:
+            self._last[(user, name)] = (last, since + 1)
+            return
+        more = f" ({since} more accepted since the last line)" if since else ""
+        self._record("write", "accepted", user=user, peer=peer, detail=f"{name} = {value!r}{more}")
+        self._last[(user, name)] = (now, 0)

@@ -21,7 +21,7 @@ from pathlib import Path
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.controls import ControlRefused, Controls
 from moldosc.serve.endpoints import bind_error, parse_opcua
-from moldosc.serve.logins import AuditLog, LoginBusy, LoginGuard, key_derivations
+from moldosc.serve.logins import AuditLog, LoginBusy, LoginGuard, WriteAudit, key_derivations
 from moldosc.serve.pki import CertificateRefused, PkiFolder
 from moldosc.serve.users import USERS_ENV, Account, unknown_account
 
@@ -219,7 +219,7 @@ class OpcUaServer:
         if result != "accepted":
             log.warning("OPC UA: %s %s (user %r, peer %s)%s", event, result, user, peer,
                         f": {detail}" if detail else "")
-            if event != "request":
+            if event in ("login", "session", "certificate"):
                 self.refused_logins += 1
 
     # -- the server -----------------------------------------------------------------------------
@@ -371,6 +371,7 @@ class OpcUaServer:
         published = MEASUREMENTS + ([FRICTION_MEASUREMENT] if self.session.plant.friction is not None else [])
         self._measurements = {key: await variable(measurements, name, 0.0, unit, desc)
                               for name, key, unit, desc in published}
+        self._node_names = {self._measurements[key].nodeid: f"Measurements/{name}" for name, key, _, _ in published}
         self._inputs = {}
         #: Each input's node and the value it shows (another door may change the input).
         self._shown: dict[str, tuple] = {}
@@ -428,11 +429,16 @@ class OpcUaServer:
         other than Good BadWriteNotSupported, NaN or a value outside its
         physical range BadOutOfRange; the inputs of one request beyond
         :data:`MAX_INPUT_WRITES` get BadTooManyOperations."""
+        from moldosc.serve.secure_channels import current_peer, current_user
+
         service = server.iserver.attribute_service
         original = service.write
         controls = self.controls
+        audit = WriteAudit(self._record)
 
         async def write(params, user=None):
+            # A client's request (the server's own writes to its nodes have no peer, and are not audited).
+            peer = current_peer()
             verdicts: list[object] = []  # None: passed on to the server; else the refusal's status
             inputs = 0
             for wv in params.NodesToWrite:
@@ -440,19 +446,21 @@ class OpcUaServer:
                 if key is None or wv.AttributeId != ua.AttributeIds.Value:
                     verdicts.append(None)
                     continue
+                name = controls.inputs[key].name
+                variant = wv.Value.Value if wv.Value else None
                 inputs += 1
                 if inputs > MAX_INPUT_WRITES:
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadTooManyOperations))
+                    audit.refused(peer, current_user(), name, variant, f"more than {MAX_INPUT_WRITES} in one request")
                     continue
-                variant = wv.Value.Value if wv.Value else None
                 if variant is None or variant.VariantType != ua.VariantType.Double or variant.is_array:
-                    log.warning("OPC UA: write to %s refused: %s, not a Double", key,
-                                "no value" if variant is None else variant.VariantType.name)
+                    why = f"{'no value' if variant is None else variant.VariantType.name}, not a Double"
+                    audit.refused(peer, current_user(), name, variant, why)
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadTypeMismatch))
                     continue
                 status = wv.Value.StatusCode
                 if status is not None and not status.is_good():
-                    log.warning("OPC UA: write to %s refused: its status is %s", key, status.name)
+                    audit.refused(peer, current_user(), name, variant, f"its status is {status.name}")
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadWriteNotSupported))
                     continue
                 try:
@@ -462,33 +470,57 @@ class OpcUaServer:
                     else:
                         controls.set(key, variant.Value)
                 except ControlRefused as exc:
-                    log.warning("OPC UA: write refused: %s", exc)
+                    audit.refused(peer, current_user(), name, variant, str(exc))
                     verdicts.append(ua.StatusCode(ua.StatusCodes.BadOutOfRange))
                     continue
+                audit.accepted(peer, current_user(), name, variant.Value)
                 verdicts.append(None)
             passed = [wv for wv, v in zip(params.NodesToWrite, verdicts) if v is None]
-            results = iter(await original(ua.WriteParameters(NodesToWrite=passed), user=user) if passed else [])
-            return [v if v is not None else next(results) for v in verdicts]
+            results = list(await original(ua.WriteParameters(NodesToWrite=passed), user=user) if passed else [])
+            # Writes to other nodes (read-only measurements, the server's own): the refused ones, one line a request.
+            others = [(wv.NodeId, r) for wv, r in zip(passed, results)
+                      if wv.NodeId not in self._inputs and not r.is_good()]
+            if others and peer is not None:
+                first, status = others[0]
+                self._record("write", "refused", user=current_user(), peer=peer,
+                             detail=f"{self._node_name(first)}: {status.name}"
+                                    + (f" (and {len(others) - 1} more in the request)" if len(others) > 1 else ""))
+            it = iter(results)
+            return [v if v is not None else next(it) for v in verdicts]
 
         service.write = write
 
     async def _add_methods(self, testbed, ns, ua) -> None:
+        from moldosc.serve.secure_channels import current_peer, current_user
+
         def method(action):
             # A refusal is the call's status code: asyncua logs anything raised with a traceback and answers
             # BadUnexpectedError, which tells the client nothing.
             async def call(parent, *arguments):
+                def audited(result: str, why: str | None = None):
+                    self._record("call", result, user=current_user(), peer=current_peer(),
+                                 detail=names[action] + (f": {why}" if why else ""))
+
                 if arguments:
+                    audited("refused", f"BadTooManyArguments ({len(arguments)} given, none taken)")
                     return ua.StatusCode(ua.StatusCodes.BadTooManyArguments)
                 try:
                     self.controls.act(action)
-                except ControlRefused:
+                except ControlRefused as exc:
+                    audited("refused", f"BadInvalidState ({exc})")
                     return ua.StatusCode(ua.StatusCodes.BadInvalidState)  # a restore with nothing saved
+                audited("accepted")
                 return [ua.Variant(True, ua.VariantType.Boolean)]
             return call
 
+        names = {"start": "Start", "stop": "Stop", "reset": "Reset", "save": "SaveState", "restore": "RestoreState"}
         for name, action in (("Start", "start"), ("Stop", "stop"), ("Reset", "reset"), ("SaveState", "save"),
                              ("RestoreState", "restore")):
             await testbed.add_method(ns, name, method(action), [], [ua.VariantType.Boolean])
+
+    def _node_name(self, nodeid) -> str:
+        """A node's name for the audit log: the measurement or status it shows, else its id."""
+        return self._node_names.get(nodeid) or nodeid.to_string()
 
     async def _update(self, server, ua) -> None:
         out = self.session.realtime.outputs()

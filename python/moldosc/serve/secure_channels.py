@@ -39,7 +39,7 @@ from asyncua.ua.ua_binary import struct_from_binary
 
 from moldosc.serve.operation_limits import OPERATION_LIMITS, check_operations, slice_session
 
-__all__ = ["audit_with", "check_logins_with", "current_peer", "install", "login_verdict",
+__all__ = ["audit_with", "check_logins_with", "current_peer", "current_user", "install", "login_verdict",
            "require_encrypted_sessions"]
 
 log = logging.getLogger("moldosc.serve")
@@ -61,11 +61,17 @@ _verdict: contextvars.ContextVar[tuple[str, str, object] | None] = contextvars.C
     "moldosc_opcua_login_verdict", default=None)
 
 _peer: contextvars.ContextVar[str | None] = contextvars.ContextVar("moldosc_opcua_peer", default=None)
+_user: contextvars.ContextVar[str | None] = contextvars.ContextVar("moldosc_opcua_user", default=None)
 
 
 def current_peer() -> str | None:
     """``host:port`` of the client whose request is being handled (None elsewhere)."""
     return _peer.get()
+
+
+def current_user() -> str | None:
+    """The user name of the session whose request is being handled (None: anonymous, or no session)."""
+    return _user.get()
 
 
 def login_verdict(username: str | None, password: str | None) -> object:
@@ -109,6 +115,7 @@ class _SessionsOnEncryptedChannels(UaProcessor):
         slice_session(self.session)
         # Every request knows its peer: a login, and a request its role does not allow, are recorded with it.
         token = _peer.set(peer)
+        named = _user.set(getattr(getattr(self.session, "user", None), "name", None))
         try:
             check = getattr(self.iserver, _LOGIN_CHECK, None)
             verdict = None
@@ -120,6 +127,7 @@ class _SessionsOnEncryptedChannels(UaProcessor):
             finally:
                 _verdict.reset(checked)
         finally:
+            _user.reset(named)
             _peer.reset(token)
 
     async def _checked_login(self, check, requesthdr, body) -> tuple[str, str, object] | None:

@@ -229,6 +229,9 @@ class _Page:
         self.ready.set()
 
     async def _close(self, code: int, reason: str) -> None:
+        # Every closure the server decides is audited: who was cut off, and why.
+        self.hub.sessions.record("websocket", "closed", user=self.login.user, peer=self.peer,
+                                 detail=f"{code}: {reason}")
         try:
             await self.ws.close(code=code, reason=reason[:120])
         except RuntimeError:
@@ -245,6 +248,9 @@ class _Page:
             except (WebSocketDisconnect, RuntimeError):
                 raise _Closed() from None
             if received["type"] == "websocket.disconnect":
+                if received.get("code") == 1009:  # the server's WebSocket layer cut a message too long
+                    self.hub.sessions.record("websocket", "closed", user=self.login.user, peer=self.peer,
+                                             detail=f"1009: a message longer than {MAX_MESSAGE_BYTES} bytes")
                 raise _Closed()
             text = received.get("text")
             if text is None:
