@@ -340,8 +340,10 @@ def test_with_a_key_only_the_controller_that_holds_it_commands_the_valve(tmp_pat
     a restarted controller's hello is welcomed with the nonce and the sequence to go on from; an allow-list
     drops other senders."""
     import secrets
+    import subprocess
+    import sys
 
-    from moldosc.serve.packets import Controller, decode_measurement, encode_command, encode_hello
+    from moldosc.serve.packets import Controller, decode_measurement
 
     key = secrets.token_bytes(32)
     session = start_session(TESTBED, "external", 1000.0, udp="127.0.0.1:0", udp_key=key, watchdog_s=1.0)
@@ -355,24 +357,33 @@ def test_with_a_key_only_the_controller_that_holds_it_commands_the_valve(tmp_pat
         assert reply["nonce"] == nonce and reply["acknowledged"] >= 1
         with pytest.raises(ValueError):
             decode_measurement(sock.recvfrom(256)[0], secrets.token_bytes(32))
-        # The intruder: version 1 with a sequence far ahead, a guessed key, an unsigned hello; nothing of it is
-        # applied or answered.
-        intruder, _ = _client(session)
+        # The intruder, another local process: version 1 with a sequence far ahead, a guessed key, an unsigned
+        # hello; nothing of it is applied or answered.
         before = session.status()["packets"]["received"]
-        intruder.sendto(_command(2**30, -1e-4), addr)
-        intruder.sendto(encode_command(2**30, -1e-4, secrets.token_bytes(32), nonce), addr)
-        intruder.sendto(encode_hello(secrets.token_bytes(32), 5), addr)
+        intrusion = subprocess.run([sys.executable, "-c", f"""
+import secrets, socket
+from moldosc.serve.packets import encode_command, encode_hello
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.settimeout(0.3)
+addr = {addr!r}
+s.sendto(encode_command(2**30, -1e-3), addr)
+s.sendto(encode_command(2**30, -1e-3, secrets.token_bytes(32), {nonce}), addr)
+s.sendto(encode_hello(secrets.token_bytes(32), 5), addr)
+try:
+    s.recvfrom(512)
+except TimeoutError:
+    print("no answer")
+"""], capture_output=True, text=True, timeout=60)
+        assert intrusion.stdout.strip() == "no answer", intrusion.stderr  # it is sent nothing back
         counts = _applied(session, before, 3)
         assert counts["unauthenticated"] == 3 and counts["applied"] == 3
-        intruder.settimeout(0.2)
-        with pytest.raises(TimeoutError):
-            intruder.recvfrom(256)  # it is sent no measurements
         # The controller goes on at once (nothing it sends is stale), and the command is its own.
         for _ in range(5):
             controller.send(2e-5)
         counts = _applied(session, before + 3, 5)
         assert counts["applied"] == 8 and counts["stale"] == 0
         assert session.realtime.outputs()["command"] == pytest.approx(2e-5)
+        assert session.status()["end_stop_steps"] == 0  # before, the intruder drove the piston onto its stop
         # The controller restarts: its hello is welcomed with the nonce and the last sequence applied, and it
         # goes on from there.
         restarted = Controller(sock, addr, key)
