@@ -116,9 +116,10 @@ class WebSessions:
             raise LoginRefused(f"too many refused logins: try again in {wait:.0f} s", wait)
 
     def _concluded(self, user: str, peer: str | None, now: float, verified: bool) -> tuple[str, WebLogin]:
-        if not verified:
+        account = self.users.get(user)
+        if not verified or account is None:  # (an account removed while its password was checked: refused)
             self._refuse(user, peer, now, "wrong user name or password")
-        account = self.users[user]
+        assert account is not None
         self.guard.succeeded(user, peer)
         self.record("login", "accepted", user=user, peer=peer, detail=account.role)
         return self._open(user, account.role, now, f"user {user}")
