@@ -446,3 +446,30 @@ def test_accepted_writes_are_audited_once_a_second_per_user_and_input_refusals_e
                      ("write", "accepted", "op", "u = 2e-05 (99 more accepted since the last line)"),
                      ("write", "refused", "op", "u = 0.5: allowed -0.001 … 0.001 m"),
                      ("write", "refused", "op", "u = 'x': String, not a Double")]
+
+
+def test_events_anyone_can_cause_are_audited_once_a_second_per_host_with_a_count(tmp_path, monkeypatch):
+    """A page opening WebSockets without a session, or a client repeating a request beyond a limit, must not
+    fill the disk: one line per kind and host a second, the next saying how many were left out; other hosts
+    and other kinds have lines of their own, and unthrottled events (logins) every one."""
+    import json
+    import time
+
+    from moldosc.serve import logins
+
+    monkeypatch.setattr(logins, "THROTTLE_S", 0.3)
+    audit = logins.AuditLog(tmp_path / "audit.jsonl")
+    for port in range(200):
+        audit.record("web websocket", "refused", peer=f"10.0.0.1:{port}", detail="no session", throttle="no session")
+    audit.record("web websocket", "refused", peer="10.0.0.2:1", detail="no session", throttle="no session")
+    audit.record("web websocket", "refused", peer="10.0.0.1:1", detail="busy", throttle="busy")
+    for _ in range(3):
+        audit.record("login", "refused", peer="10.0.0.1:1", user="op")
+    time.sleep(0.35)
+    audit.record("web websocket", "refused", peer="10.0.0.1:7", detail="no session", throttle="no session")
+    audit.close()
+    lines = [json.loads(line) for line in (tmp_path / "audit.jsonl").read_text().splitlines()]
+    assert [(e["peer"], e["event"], e.get("detail")) for e in lines] == [
+        ("10.0.0.1:0", "web websocket", "no session"), ("10.0.0.2:1", "web websocket", "no session"),
+        ("10.0.0.1:1", "web websocket", "busy")] + [("10.0.0.1:1", "login", None)] * 3 + [
+        ("10.0.0.1:7", "web websocket", "no session (199 more like it left out)")]

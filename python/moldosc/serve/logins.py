@@ -26,14 +26,18 @@ import concurrent.futures
 import dataclasses
 import datetime
 import json
+import math
 import os
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 __all__ = ["ATTEMPTS", "HOST_ATTEMPTS", "KDF_PENDING", "KDF_WORKERS", "LOCKOUT_MAX_S", "LOCKOUT_S", "WINDOW_S",
            "AuditLog", "KeyDerivations", "LoginBusy", "LoginGuard", "WriteAudit", "key_derivations", "peer_host"]
 
+#: Seconds between two audit lines of one kind of event from one host that anyone can cause at will.
+THROTTLE_S = 1.0
 #: Refused logins within the window that lock a user out, and a peer's host (all its accounts).
 ATTEMPTS = 5
 HOST_ATTEMPTS = 4 * ATTEMPTS
@@ -153,14 +157,30 @@ class AuditLog:
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_CLOEXEC, 0o600)
         # A client's text may hold lone surrogates (JSON allows "\ud800"): kept as escapes, never an error.
         self._file = os.fdopen(fd, "a", encoding="utf-8", errors="backslashreplace")
+        self._throttled: dict[tuple, tuple[float, int]] = {}
 
     def record(self, event: str, result: str, *, user: str | None = None, peer: str | None = None,
-               detail: str | None = None) -> None:
+               detail: str | None = None, throttle: str | None = None) -> None:
+        """One line; with ``throttle`` (the kind of event, e.g. its reason), at most one line per kind and
+        peer host every :data:`THROTTLE_S`, the next saying how many were left out: events anyone can cause
+        at will (a WebSocket without a session, a request beyond a limit) cannot fill the disk."""
         line = {"time": datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds"), "peer": peer,
                 "user": user, "event": event, "result": result}
         if detail:
             line["detail"] = detail
         with self._lock:
+            if throttle is not None:
+                key = (event, result, throttle, peer_host(peer) if peer else None)
+                now = time.monotonic()
+                last, left_out = self._throttled.get(key, (-math.inf, 0))
+                if now - last < THROTTLE_S:
+                    self._throttled[key] = (last, left_out + 1)
+                    return
+                if len(self._throttled) > 4096:  # many hosts: forget the oldest kinds
+                    self._throttled.clear()
+                self._throttled[key] = (now, 0)
+                if left_out:
+                    line["detail"] = f"{detail or ''} ({left_out} more like it left out)".strip()
             self._file.write(json.dumps(line, ensure_ascii=False) + "\n")
             self._file.flush()
 

@@ -212,10 +212,11 @@ class OpcUaServer:
             self._loop.close()
 
     def _record(self, event: str, result: str, *, user: str | None = None, peer: str | None = None,
-                detail: str | None = None) -> None:
-        """A security event: in the audit log, and, unless accepted, as a warning and a refused login."""
+                detail: str | None = None, throttle: str | None = None) -> None:
+        """A security event: in the audit log (see AuditLog.record for ``throttle``), and, unless accepted, as a
+        warning and a refused login."""
         if self.audit is not None:
-            self.audit.record(event, result, user=user, peer=peer, detail=detail)
+            self.audit.record(event, result, user=user, peer=peer, detail=detail, throttle=throttle)
         if result != "accepted":
             log.warning("OPC UA: %s %s (user %r, peer %s)%s", event, result, user, peer,
                         f": {detail}" if detail else "")
@@ -484,7 +485,8 @@ class OpcUaServer:
                 first, status = others[0]
                 self._record("write", "refused", user=current_user(), peer=peer,
                              detail=f"{self._node_name(first)}: {status.name}"
-                                    + (f" (and {len(others) - 1} more in the request)" if len(others) > 1 else ""))
+                                    + (f" (and {len(others) - 1} more in the request)" if len(others) > 1 else ""),
+                             throttle="not an input")
             it = iter(results)
             return [v if v is not None else next(it) for v in verdicts]
 

@@ -108,7 +108,7 @@ class _SessionsOnEncryptedChannels(UaProcessor):
             detail = f"{count} operations, more than {name} = {OPERATION_LIMITS[name]}"
             if audit is not None:
                 audit("request", "refused", user=getattr(getattr(self.session, "user", None), "name", None),
-                      peer=peer, detail=detail)
+                      peer=peer, detail=detail, throttle=name)
             else:
                 log.warning("OPC UA: request refused (peer %s): %s", peer, detail)
             raise ServiceError(ua.StatusCodes.BadTooManyOperations)

@@ -158,8 +158,9 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
             return field
         if login is None or not login.checks(field.get("csrf")):
             # Another site's form (or a stale page) logs nobody out.
-            sessions.record("logout", "refused", user=None if login is None else login.user, peer=peer(request.client),
-                            detail="no live session" if login is None else "the CSRF token is missing or wrong")
+            why = "no live session" if login is None else "the CSRF token is missing or wrong"
+            sessions.record("logout", "refused", user=None if login is None else login.user,
+                            peer=peer(request.client), detail=why, throttle=why)
             return RedirectResponse("/", 303)
         sessions.record("logout", "accepted", user=login.user, peer=peer(request.client))
         sessions.logout(token)
@@ -179,13 +180,14 @@ def build_app(hub: ViewHub, sessions: WebSessions, https: bool, hosts: frozenset
         login = sessions.session(token)
         await ws.accept()
         if login is None or token is None:
-            sessions.record("websocket", "refused", peer=peer(ws.client),
-                            detail="no session" if token is None else "no live session for its cookie")
+            why = "no session" if token is None else "no live session for its cookie"
+            sessions.record("websocket", "refused", peer=peer(ws.client), detail=why, throttle=why)
             await ws.close(code=CLOSE_LOGIN, reason="log in first")
             return
         busy = hub.refusal(login)
         if busy is not None:
-            sessions.record("websocket", "refused", user=login.user, peer=peer(ws.client), detail=busy)
+            sessions.record("websocket", "refused", user=login.user, peer=peer(ws.client), detail=busy,
+                            throttle="busy")
             await ws.close(code=CLOSE_BUSY, reason=busy)
             return
         await hub.serve(ws, token, login, peer(ws.client))

@@ -76,9 +76,9 @@ class WebSessions:
         self._lock = threading.Lock()
 
     def record(self, event: str, result: str, *, user: str | None = None, peer: str | None = None,
-               detail: str | None = None) -> None:
+               detail: str | None = None, throttle: str | None = None) -> None:
         if self.audit is not None:
-            self.audit.record(f"web {event}", result, user=user, peer=peer, detail=detail)
+            self.audit.record(f"web {event}", result, user=user, peer=peer, detail=detail, throttle=throttle)
 
     def login(self, user: str, password: str, peer: str | None) -> tuple[str, WebLogin]:
         """A new session for ``user``, or :class:`LoginRefused`; either way recorded. The password is checked

@@ -231,7 +231,7 @@ class _Page:
     async def _close(self, code: int, reason: str) -> None:
         # Every closure the server decides is audited: who was cut off, and why.
         self.hub.sessions.record("websocket", "closed", user=self.login.user, peer=self.peer,
-                                 detail=f"{code}: {reason}")
+                                 detail=f"{code}: {reason}", throttle=reason)
         try:
             await self.ws.close(code=code, reason=reason[:120])
         except RuntimeError:
