@@ -924,6 +924,16 @@ def test_a_huge_request_is_refused_and_a_large_one_is_served_in_slices_that_let_
                 else:
                     assert len(results) == most and all(r.StatusCode.is_good() for r in results)
                 await asyncio.sleep(0.2)
+            # A Browse and a Call within their limits, served in slices, answer every operation in order.
+            browse = ua.BrowseParameters()
+            objects = ua.NodeId(ua.ObjectIds.ObjectsFolder)
+            browse.NodesToBrowse = [ua.BrowseDescription(NodeId=objects if k % 2 else x_p,
+                                                         BrowseDirection=ua.BrowseDirection.Forward,
+                                                         ResultMask=ua.BrowseResultMask.All) for k in range(300)]
+            browsed = await client.uaclient.browse(browse)
+            assert len(browsed) == 300 and all(r.StatusCode.is_good() for r in browsed)
+            testbed_in = [any(ref.BrowseName.Name == "Testbed" for ref in r.References) for r in browsed]
+            assert testbed_in == [k % 2 == 1 for k in range(300)]  # each answer is its own node's
             params = ua.WriteParameters()
             status = client.get_node(ua.NodeId(ua.ObjectIds.Server_ServerStatus_State)).nodeid
             params.NodesToWrite = [ua.WriteValue(NodeId=status, AttributeId=ua.AttributeIds.Value,
