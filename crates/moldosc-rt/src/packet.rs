@@ -66,6 +66,8 @@ pub const MEASUREMENT_V3_LEN: usize = 120;
 pub const KEY_LEN: usize = 32;
 pub const TAG_LEN: usize = 32;
 pub const FLAG_WATCHDOG: u16 = 1;
+/// Most hellos answered per step: a flood of replayed ones costs the loop a few sends a step at most.
+pub const WELCOMES_PER_STEP: usize = 4;
 /// Welcome flag: a command was applied under the nonce (the sequence field is its sequence).
 pub const FLAG_SEQUENCE: u16 = 2;
 
@@ -288,6 +290,37 @@ pub fn nonce(key: &Key, seed: &[u8; 16], k: u64) -> u64 {
     mac.update(&k.to_le_bytes());
     let t: [u8; TAG_LEN] = mac.finalize().into_bytes().into();
     u64::from_le_bytes(t[..8].try_into().expect("8 bytes"))
+}
+
+/// Counters of the UDP fast path.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PacketCounts {
+    pub received: u64,
+    pub applied: u64,
+    pub truncated: u64,
+    pub malformed: u64,
+    pub out_of_range: u64,
+    pub duplicate: u64,
+    pub stale: u64,
+    /// With a key: version 1 packets and packets whose HMAC is not the key's.
+    pub unauthenticated: u64,
+    /// From a source address not in the allow-list.
+    pub not_allowed: u64,
+    /// Authenticated hellos answered with the nonce, and those left unanswered (more than a step takes).
+    pub hellos: u64,
+    pub hellos_dropped: u64,
+    pub sent: u64,
+    pub send_errors: u64,
+}
+
+/// 16 bytes from the system's random source, the seed of a run's nonces.
+pub fn random_seed() -> crate::error::Result<[u8; 16]> {
+    use std::io::Read;
+    let mut seed = [0u8; 16];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut seed))
+        .map_err(crate::error::RealtimeError::Random)?;
+    Ok(seed)
 }
 
 #[cfg(test)]

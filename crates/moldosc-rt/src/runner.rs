@@ -29,12 +29,12 @@ use moldosc_core::waveform::Waveform;
 
 use crate::error::{RealtimeError, Result};
 use crate::scheduling::{self, Scheduling};
+pub use crate::packet::PacketCounts;
 use crate::packet::{
-    decode_packet, encode_measurement, encode_measurement_v3, encode_welcome, is_newer, nonce, Command, Key,
-    Measurement, Packet, Rejection, FLAG_WATCHDOG,
+    decode_packet, encode_measurement, encode_measurement_v3, encode_welcome, is_newer, nonce, random_seed,
+    Command, Key, Measurement, Packet, Rejection, FLAG_WATCHDOG, WELCOMES_PER_STEP,
 };
 use crate::stats::LatenessHistogram;
-
 
 /// What a recorded sample holds, by the core's channel names (`moldosc_core::channels::CHANNELS`).
 pub const RECORDED_CHANNELS: [&str; 10] = [
@@ -50,9 +50,6 @@ pub const MAX_CATCH_UP_S: f64 = 0.1;
 
 /// Below this the loop spins instead of sleeping (sleep overshoots by ~60 µs).
 const SPIN: Duration = Duration::from_micros(150);
-
-/// Most hellos answered per step: a flood of replayed ones costs the loop a few sends a step at most.
-const WELCOMES_PER_STEP: usize = 4;
 
 /// Most run/reset/save/restore requests waiting for the loop; one more is refused as busy (the loop
 /// takes them all at its next step, so only a flood fills it).
@@ -87,27 +84,6 @@ pub struct RealtimeOptions {
     pub live: usize,
     /// Where the piston meets its end stops, `±` \[m\] (None: the plant has none).
     pub end_stops: Option<f64>,
-}
-
-/// Counters of the UDP fast path.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct PacketCounts {
-    pub received: u64,
-    pub applied: u64,
-    pub truncated: u64,
-    pub malformed: u64,
-    pub out_of_range: u64,
-    pub duplicate: u64,
-    pub stale: u64,
-    /// With a key: version 1 packets and packets whose HMAC is not the key's.
-    pub unauthenticated: u64,
-    /// From a source address not in the allow-list.
-    pub not_allowed: u64,
-    /// Authenticated hellos answered with the nonce, and those left unanswered (more than a step takes).
-    pub hellos: u64,
-    pub hellos_dropped: u64,
-    pub sent: u64,
-    pub send_errors: u64,
 }
 
 /// How far off a stop's surface the piston must be for the status to say it left the stop \[m\].
@@ -820,14 +796,4 @@ impl Worker {
     fn publish(&self) {
         lock(&self.exchange).status = self.status.clone();
     }
-}
-
-/// 16 bytes from the system's random source, the seed of a run's nonces.
-fn random_seed() -> Result<[u8; 16]> {
-    use std::io::Read;
-    let mut seed = [0u8; 16];
-    std::fs::File::open("/dev/urandom")
-        .and_then(|mut f| f.read_exact(&mut seed))
-        .map_err(RealtimeError::Random)?;
-    Ok(seed)
 }
