@@ -434,6 +434,9 @@ def test_packets_recorded_in_an_earlier_run_are_refused_after_a_restart_or_a_res
                 def recvfrom(self, size):
                     return sock.recvfrom(size)
 
+                def gettimeout(self):
+                    return sock.gettimeout()
+
             controller = Controller(Recorded(), addr, key)  # type: ignore[arg-type]
             controller.hello()
             for _ in range(20):

@@ -34,6 +34,7 @@ import socket
 import stat
 import struct
 import tempfile
+import time
 from pathlib import Path
 
 from moldosc.errors import ConfigError, quoted
@@ -113,11 +114,15 @@ class Controller:
 
     def hello(self, tries: int = 20) -> int:
         """Learn the nonce (and the sequence to go on from); the socket's timeout bounds each try."""
+        wait = self.sock.gettimeout() or 1.0
         for _ in range(tries):
             challenge = secrets.randbits(64)
             self.sock.sendto(encode_hello(self.key, challenge), self.address)
+            # Measurements keep arriving while the welcome is awaited: each try ends at its deadline, not at
+            # the first quiet moment (which a running plant never leaves).
+            deadline = time.monotonic() + wait
             try:
-                while True:
+                while time.monotonic() < deadline:
                     data = self.sock.recvfrom(512)[0]
                     try:
                         welcome = decode_welcome(data, self.key, challenge)
