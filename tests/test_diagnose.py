@@ -109,3 +109,31 @@ def test_bad_recordings_get_clear_errors(tmp_path, capsys, columns, args, messag
     assert main(["diagnose", str(path), *args]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_a_recording_whose_session_was_reset_is_analysed_over_its_last_run(tmp_path, capsys):
+    """A `serve --record` whose session was reset starts its time again at 0: diagnose refused the whole file
+    (times must increase), where `view` replays its last run; one rule (recordings.last_run) for both."""
+    import h5py
+
+    from moldosc.cli import main
+
+    whole, reset = tmp_path / "run.h5", tmp_path / "reset.h5"
+    assert main(["simulate", "nucor-testbed", "--controller", "p", "--out", str(whole)]) == 0
+    with h5py.File(whole) as f, h5py.File(reset, "w") as g:
+        for k, v in f.attrs.items():
+            g.attrs[k] = v
+        for name in f["signals"]:
+            x = f[f"signals/{name}"][()]
+            g.create_dataset(f"signals/{name}", data=np.concatenate([x[:8000], x]))  # 4 s, then the run again
+            for k, v in f[f"signals/{name}"].attrs.items():
+                g[f"signals/{name}"].attrs[k] = v
+    capsys.readouterr()
+    assert main(["diagnose", str(whole), "--json"]) == 0
+    alone = json.loads(capsys.readouterr().out)
+    assert main(["diagnose", str(reset), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "the session was reset or restored while recording (at sample 8000" in captured.err
+    again = json.loads(captured.out)
+    assert again["fundamental_hz"] == alone["fundamental_hz"]
+    assert [h["amplitude_m"] for h in again["mold"]] == [h["amplitude_m"] for h in alone["mold"]]

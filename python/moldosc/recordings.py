@@ -461,8 +461,18 @@ def check_oscillation(frequency_hz: float, step_s: float, label: str) -> None:
                           "e.g. `time [ms]`)", key="time")
 
 
+def last_run(t: np.ndarray) -> int:
+    """The first sample of a recording's last run: a session reset or restored while it was recorded (``serve
+    --record``) starts its time again, and what follows the last such jump back is one run (0 without one).
+    A time repeated is no reset: the sampling's own check refuses it."""
+    t = np.asarray(t, float)
+    back = np.flatnonzero(np.diff(t) < 0) + 1 if np.isfinite(t).all() else np.array([], int)
+    return int(back[-1]) if back.size else 0
+
+
 def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np.ndarray:
-    """The recording's time column (checked to be a uniform time axis), or ``k / rate_hz``."""
+    """The recording's time column (checked to be a uniform time axis), or ``k / rate_hz``; of a recording
+    whose session was reset, see :func:`last_run` (the caller keeps the signals from there)."""
     key = recording.time_key()
     if key is None:
         if rate_hz is None:
@@ -484,7 +494,8 @@ def sample_times(recording: Recording, rate_hz: float | None, length: int) -> np
         raise ConfigError(f"{recording.source}: the time column {key!r} has {t.size} samples but the signals have "
                           f"{length}: signals recorded together have one sample each per time step")
     label = f"{recording.source}: column {key!r}"
-    dt = uniform_sampling(t, label, recording.where).dt
+    first = last_run(t)
+    dt = uniform_sampling(t[first:], label, lambda i: recording.where(i + first)).dt
     unit = recording.unit(key)
     ask = ("give its unit (a CSV header such as `time [ms]` or `time [us]`, an HDF5 `unit` attribute) or write it "
            "in seconds")

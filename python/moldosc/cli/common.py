@@ -285,6 +285,13 @@ def stdout_taken(args) -> bool:
     return bool(_stdout_outputs(args))
 
 
+def say_last_run(args, t, first: int) -> None:
+    """Say (on stderr) that a recording's session was reset and only its last run is analysed."""
+    print(f"{args.file}: the session was reset or restored while recording (at sample {first}, time "
+          f"{float(t[first - 1]):.6g} s → {float(t[first]):.6g} s): analysing its last run, samples {first} … "
+          f"{len(t) - 1}", file=sys.stderr)
+
+
 def say(args, text: str) -> None:
     """A message for the user: on standard output, or on stderr where an output holds standard output."""
     print(text, file=sys.stderr if stdout_taken(args) else sys.stdout)

@@ -124,7 +124,7 @@ class Recording:
     @classmethod
     def read(cls, path: str | Path) -> Recording:
         """Read ``path``; ConfigError naming it for a file that is not a moldosc recording."""
-        from moldosc.recordings import open_hdf5, uniform_sampling
+        from moldosc.recordings import last_run, open_hdf5, uniform_sampling
 
         path = Path(path)
         if path.suffix.lower() not in (".h5", ".hdf5"):
@@ -148,11 +148,8 @@ class Recording:
         # Each column's memory is checked as it is read (the recordings' rule); the replay keeps them.
         signals = dict(zip(CHANNELS, recording.select([(name, name, kinds.get(name)) for name in CHANNELS])))
         t = signals["time"]
-        # A session reset or restored while recording starts its time again: the part after the last such
-        # jump is one run, and is what is replayed (said at the start).
-        # (A time repeated is no reset: the sampling's own check refuses it.)
-        back = np.flatnonzero(np.diff(t) < 0) + 1 if np.isfinite(t).all() else np.array([], int)
-        first = int(back[-1]) if back.size else 0
+        # A session reset or restored while recording: its last run is what is replayed (said at the start).
+        first = last_run(t)
         signals = {k: np.ascontiguousarray(v[first:], dtype=float) for k, v in signals.items()}
         uniform_sampling(signals["time"], label=f"recording {str(path)!r}: time")
         controller = str(attrs.get("controller", plant.operation.controller))
