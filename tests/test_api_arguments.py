@@ -96,6 +96,8 @@ CASES = [
     ("beam_model(n=35.0)", lambda p, t, x: moldosc.beam_model(p, "fd", n=35.0), "n", ["integer"]),
     ("beam_model('nucor-testbed')", lambda p, t, x: moldosc.beam_model("nucor-testbed"), "plant", ["PlantConfig"]),
     ("static_sag(nan)", lambda p, t, x: moldosc.beam_model(p, "fd", 35).static_sag(NAN), "x_p", ["nan", "finite"]),
+    # Found by the random test below: far outside the beam, the linear solution overflowed into a NaN force.
+    ("static_sag(1e289)", lambda p, t, x: moldosc.beam_model(p, "fd", 35).static_sag(1e289), "x_p", ["half length"]),
     ("static_deflection(inf)", lambda p, t, x: moldosc.beam_model(p, "fd", 35).static_deflection(INF), "x_p",
      ["inf"]),
     ("FdBeam(n='35')", lambda p, t, x: moldosc.FdBeam(p.beam, "35"), "n", ["integer"]),

@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "moldosc"
 #: Layer of each module (a prefix names a package); a module may import its own layer and below.
 LAYERS: list[tuple[int, tuple[str, ...]]] = [
     (0, ("moldosc._core", "moldosc.errors", "moldosc.units", "moldosc.io", "moldosc.tables",
-         "moldosc.limits", "moldosc.stopping", "moldosc.fields", "moldosc.progress")),
+         "moldosc.limits", "moldosc.stopping", "moldosc.fields", "moldosc.progress", "moldosc.arguments")),
     (10, ("moldosc.config", "moldosc.recordings", "moldosc.waveforms", "moldosc.friction_model")),
     (20, ("moldosc.engine", "moldosc.beam")),
     (30, ("moldosc.analysis", "moldosc.friction.metrics")),

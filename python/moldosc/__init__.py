@@ -4,6 +4,10 @@ The physics runs in the Rust core (``moldosc._core``); this package holds the
 configuration, the analyses (which return data objects), plots and reports.
 """
 
+from collections.abc import Callable as _Callable
+from typing import ParamSpec as _ParamSpec
+from typing import TypeVar as _TypeVar
+
 from moldosc._core import __version__
 from moldosc.analysis import (
     DiscretizationStudy,
@@ -22,6 +26,13 @@ from moldosc.analysis.condition import ConditionCheck, check_condition
 from moldosc.analysis.diagnosis import Diagnosis, diagnose_signals
 from moldosc.analysis.harmonics import HarmonicAnalysis, Spectrum, harmonic_analysis, spectrum
 from moldosc.analysis.summary import OscillationSummary, summarize
+from moldosc.arguments import Rule as _Rule
+from moldosc.arguments import above as _above
+from moldosc.arguments import at_least as _at_least
+from moldosc.arguments import between as _between
+from moldosc.arguments import checked as _arguments_checked
+from moldosc.arguments import one_of as _one_of
+from moldosc.beam import CELLS as _CELLS
 from moldosc.beam import AnalyticBeam, FdBeam, StateSpaceModel, beam_model
 from moldosc.case import FilterCase, run_filter_case
 from moldosc.config import PlantConfig, list_presets, load_plant, load_preset
@@ -33,6 +44,53 @@ from moldosc.simulate import SimulationResult, default_duration, simulate, simul
 from moldosc.sweeps.robustness import RobustnessResult, robustness
 from moldosc.sweeps.space import ParameterSpace, space_of
 from moldosc.sweeps.sweep import SweepResult, sweep
+
+# Every function the façade exports checks its call against its own signature first (moldosc.arguments): a
+# wrong type, a misspelt keyword or NaN is one line of ConfigError naming the argument, not a TypeError from
+# deep inside. The rules are the limits a type does not say; what a function checks itself is left to it.
+# The modules' own functions stay unwrapped: the library's internal calls pay nothing.
+
+_P = _ParamSpec("_P")
+_R = _TypeVar("_R")
+_preset = _one_of(list_presets, "a shipped preset")
+_positive, _count = _above(0), _at_least(1)
+
+
+def _checked(func: _Callable[_P, _R], /, **rules: _Rule) -> _Callable[_P, _R]:
+    """``func`` checked (:func:`moldosc.arguments.checked`), found by pickle under ``moldosc``."""
+    wrapped = _arguments_checked(func, **rules)
+    wrapped.__module__ = __name__
+    return wrapped
+
+
+analytic_modes = _checked(analytic_modes, fmax_hz=_positive, seed_cells=_between(*_CELLS))
+beam_model = _checked(beam_model, n=_between(*_CELLS))
+build_spec = _checked(build_spec)
+casting_metrics = _checked(casting_metrics, frequency_hz=_positive, casting_speed=_positive, periods=_count)
+check_condition = _checked(check_condition, probe_amplitude=_positive)
+default_duration = _checked(default_duration)
+design_filters = _checked(design_filters)
+diagnose_signals = _checked(diagnose_signals, orders=_count)
+discretization_study = _checked(discretization_study, ns=_between(*_CELLS))
+frequency_response = _checked(frequency_response)
+harmonic_analysis = _checked(harmonic_analysis, fundamental_hz=_positive, periods=_count, orders=_count)
+list_presets = _checked(list_presets)
+load_plant = _checked(load_plant, preset=_preset)
+load_preset = _checked(load_preset, name=_preset)
+modes = _checked(modes)
+prepare = _checked(prepare)
+read_spec = _checked(read_spec)
+resonance = _checked(resonance)
+robustness = _checked(robustness, samples=_count, workers=_count)
+run_filter_case = _checked(run_filter_case)
+simulate = _checked(simulate)
+simulate_spec = _checked(simulate_spec)
+space_of = _checked(space_of, samples=_at_least(0), seed=_at_least(0))
+spectrum = _checked(spectrum, fundamental_hz=_positive, periods=_count, fmax_hz=_positive, points_per_bin=_count)
+summarize = _checked(summarize, fundamental_hz=_positive, casting_speed=_positive, periods=_count,
+                     reference_amplitude=_at_least(0), resolution=_at_least(0))
+sweep = _checked(sweep, workers=_count)
+tune = _checked(tune, rtol=_positive)
 
 __all__ = [
     "ParameterSpace",

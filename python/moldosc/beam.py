@@ -15,7 +15,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from moldosc import _core
-from moldosc.config import BeamConfig, PlantConfig
+from moldosc.arguments import between, checked
+from moldosc.config import BeamConfig, DiscretizationConfig, PlantConfig
 from moldosc.errors import ConfigError
 
 __all__ = [
@@ -25,12 +26,24 @@ __all__ = [
     "MODEL_NAMES",
     "StateSpaceModel",
     "StaticSag",
+    "CELLS",
     "beam_model",
     "shear_cutoff_hz",
 ]
 
 #: Names accepted by :func:`beam_model`.
 MODEL_NAMES = ("analytic", *_core.fd_schemes())
+
+
+def _cells_range() -> tuple[int, int]:
+    """The cells per half beam a discretized model may have: the configuration's own limits of
+    ``discretization.n`` (one place; the core refuses the same)."""
+    meta = DiscretizationConfig.model_fields["n"].metadata
+    return (next(int(m.ge) for m in meta if hasattr(m, "ge")), next(int(m.le) for m in meta if hasattr(m, "le")))
+
+
+#: Lowest and highest ``n`` of a finite-difference or spectral model.
+CELLS: tuple[int, int] = _cells_range()
 
 
 class BeamModel(Protocol):
@@ -78,6 +91,7 @@ class AnalyticBeam:
     #: One frequency: an 8 × 8 solve (measured 1.6 µs).
     seconds_per_point = 1.6e-6
 
+    @checked
     def __init__(self, config: BeamConfig):
         self.config = config
         self._params = config.to_core()
@@ -141,6 +155,9 @@ class FdBeam:
         self.n = n
         self._core = _core.FdBeam(config.to_core(), n, scheme)
 
+    # The core's own refusal of n names it in Rust's words, and is no MoldoscError: the range is checked first.
+    __init__ = checked(__init__, n=between(*CELLS))
+
     @property
     def label(self) -> str:
         return f"{self.name} n={self.n}"
@@ -190,15 +207,25 @@ class FdBeam:
             "load_gravity": m["load_gravity"],
         }
 
+    @checked
     def static_sag(self, x_p: float = 0.0) -> StaticSag:
         """Static deflection under the preset's gravity with the piston held at ``x_p`` [m]."""
-        _, mold, force = self._core.static_response(x_p, self.config.gravity)
+        _, mold, force = self._static(x_p, "static_sag")
         return StaticSag(mold, force)
 
+    @checked
     def static_deflection(self, x_p: float = 0.0) -> np.ndarray:
         """All unknowns of the static solution (see :attr:`dof_positions`)."""
-        q, _, _ = self._core.static_response(x_p, self.config.gravity)
+        q, _, _ = self._static(x_p, "static_deflection")
         return q
+
+    def _static(self, x_p: float, method: str) -> tuple[np.ndarray, float, float]:
+        # A linear beam's piston end moves by a small part of its length; far beyond (1e289 m) the solution
+        # overflows into NaN, which would be returned as a sag.
+        if abs(x_p) > self.config.half_length:
+            raise ConfigError(f"FdBeam.{method}(): x_p = {x_p!r}: must be within ±{self.config.half_length:g} m "
+                              "(the beam's half length; the linear beam holds for small displacements)", key="x_p")
+        return self._core.static_response(x_p, self.config.gravity)
 
 
 def shear_cutoff_hz(beam: BeamConfig) -> float:

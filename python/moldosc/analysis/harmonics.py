@@ -158,6 +158,15 @@ def _window_start(t, fundamental_hz, periods, end) -> float:
     return float(t[inside[0]]) if inside.size else math.nan
 
 
+def _enough(usable: int, needed: int, fundamental_hz: float, periods: int) -> None:
+    """Refuse a window with fewer than ``needed`` usable samples, naming the arguments that make it (a
+    fundamental far above the sampling leaves no sample in its periods; an empty window gave an IndexError)."""
+    if usable < needed:
+        raise ConfigError(f"only {usable} usable samples in the analysis window of periods = {periods} of "
+                          f"fundamental_hz = {fundamental_hz:g} Hz; at least {needed} are needed: a longer "
+                          "window or a record with fewer gaps", key="fundamental_hz")
+
+
 def harmonic_analysis(
     t: np.ndarray,
     x: np.ndarray,
@@ -178,8 +187,7 @@ def harmonic_analysis(
                           f"above the record's Nyquist frequency {nyquist:g} Hz: it cannot be measured; analyse "
                           f"orders below {nyquist / fundamental_hz:.3g} or record faster", key="orders")
     tw, xw = _windowed(t, x, fundamental_hz, periods, end)
-    if tw.size < 2 * len(orders) + 2:
-        raise ConfigError(f"only {tw.size} usable samples in the analysis window")
+    _enough(tw.size, 2 * len(orders) + 2, fundamental_hz, periods)
     t0 = _window_start(t, fundamental_hz, periods, end)
     w = 2 * math.pi * fundamental_hz * tw
     columns = [np.ones_like(tw)]
@@ -238,6 +246,7 @@ def spectrum(
     pass ``frequency_hz`` for a zoomed view on any grid.
     """
     tw, xw = _windowed(t, x, fundamental_hz, periods, end)
+    _enough(tw.size, 2, fundamental_hz, periods)
     xw = xw - xw.mean()
     window = np.hanning(tw.size + 2)[1:-1]
     span = periods / fundamental_hz

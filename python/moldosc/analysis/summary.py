@@ -185,6 +185,10 @@ def _signal(t, x, v, f0, periods, end, orders) -> SignalSummary:
     )
 
 
+#: The signals :func:`summarize` needs (a run's result holds them all).
+SUMMARY_SIGNALS = ("time", "piston", "piston_velocity", "mold", "mold_velocity")
+
+
 def summarize(
     signals: dict[str, np.ndarray],
     fundamental_hz: float,
@@ -210,7 +214,16 @@ def summarize(
     motion's casting metrics and the mold's waveform error are added. With a ``spool_limit`` [m] (and
     ``signals["spool"]``), the seconds the spool sat at it (``spool_limit_s``).
     """
+    missing = [name for name in SUMMARY_SIGNALS if name not in signals]
+    if missing:
+        raise ConfigError(f"signals has no {', '.join(missing)}: a summary needs {', '.join(SUMMARY_SIGNALS)}",
+                          key="signals")
     t = signals["time"]
+    uneven = [name for name in (*SUMMARY_SIGNALS, "pressure_a", "pressure_b", "reference")
+              if name in signals and np.shape(signals[name]) != np.shape(t)]
+    if uneven:
+        raise ConfigError(f"signals: {uneven[0]} has shape {np.shape(signals[uneven[0]])}, time {np.shape(t)}: "
+                          "every signal has a value at each time", key="signals")
     dt = float(np.median(np.diff(t)))
     end = float(t[-1]) + dt
     orders = resolvable_orders(t, fundamental_hz)
