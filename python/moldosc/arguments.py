@@ -54,6 +54,16 @@ __all__ = ["Check", "Rule", "above", "at_least", "between", "checked", "one_of",
 P = ParamSpec("P")
 R = TypeVar("R")
 
+def _a(name: str) -> str:
+    """``name`` with its article, as said (an FdBeam, a PlantConfig)."""
+    return ("an " if name[0] in "AEIOU" or name[:2] == "Fd" else "a ") + name
+
+
+def _either(texts: list[str]) -> str:
+    """``a, b or c``."""
+    return texts[0] if len(texts) == 1 else ", ".join(texts[:-1]) + " or " + texts[-1]
+
+
 #: Where a user gets an object of a class an argument wants (said after "must be a …").
 HOW_TO_GET = {
     "PlantConfig": "moldosc.load_plant(...) or moldosc.load_preset(name)",
@@ -131,7 +141,7 @@ class _Instance(Check):
     def __init__(self, cls: type, allowed: str | None = None, many: str | None = None):
         self.cls = cls
         name = cls.__name__
-        self.allowed = allowed or f"a {name}" + (f" ({HOW_TO_GET[name]})" if name in HOW_TO_GET else "")
+        self.allowed = allowed or _a(name) + (f" ({HOW_TO_GET[name]})" if name in HOW_TO_GET else "")
         self.many = many or f"{name} objects"
 
     def fits(self, value: object) -> bool:
@@ -231,7 +241,7 @@ class _Union(Check):
         # list[str] | tuple[str, ...] read alike: each allowed text once.
         self.alike = len({o.allowed for o in options if not isinstance(o, _None)}) == 1
         rest = list(dict.fromkeys(o.allowed for o in options if not isinstance(o, _None)))
-        self.allowed = " or ".join(rest) + (" or None" if self.nullable else "")
+        self.allowed = _either(rest + (["None"] if self.nullable else []))
         self.many = self.allowed
 
     def problem(self, value: object) -> str | None:

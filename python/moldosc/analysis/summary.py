@@ -216,14 +216,14 @@ def summarize(
     """
     missing = [name for name in SUMMARY_SIGNALS if name not in signals]
     if missing:
-        raise ConfigError(f"signals has no {', '.join(missing)}: a summary needs {', '.join(SUMMARY_SIGNALS)}",
-                          key="signals")
+        raise ConfigError(f"summarize(): signals has no {', '.join(missing)}: a summary needs "
+                          f"{', '.join(SUMMARY_SIGNALS)}", key="signals")
     t = signals["time"]
     uneven = [name for name in (*SUMMARY_SIGNALS, "pressure_a", "pressure_b", "reference")
               if name in signals and np.shape(signals[name]) != np.shape(t)]
     if uneven:
-        raise ConfigError(f"signals: {uneven[0]} has shape {np.shape(signals[uneven[0]])}, time {np.shape(t)}: "
-                          "every signal has a value at each time", key="signals")
+        raise ConfigError(f"summarize(): signals: {uneven[0]} has shape {np.shape(signals[uneven[0]])}, time "
+                          f"{np.shape(t)}: every signal has a value at each time", key="signals")
     dt = float(np.median(np.diff(t)))
     end = float(t[-1]) + dt
     orders = resolvable_orders(t, fundamental_hz)
