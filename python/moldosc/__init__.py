@@ -5,6 +5,7 @@ configuration, the analyses (which return data objects), plots and reports.
 """
 
 from collections.abc import Callable as _Callable
+from sys import float_info as _float_info
 from typing import ParamSpec as _ParamSpec
 from typing import TypeVar as _TypeVar
 
@@ -44,6 +45,8 @@ from moldosc.simulate import SimulationResult, default_duration, simulate, simul
 from moldosc.sweeps.robustness import RobustnessResult, robustness
 from moldosc.sweeps.space import ParameterSpace, space_of
 from moldosc.sweeps.sweep import SweepResult, sweep
+from moldosc.tables import INTEGRATORS as _INTEGRATORS
+from moldosc.tables import SCHEMES as _SCHEMES
 
 # Every function the façade exports checks its call against its own signature first (moldosc.arguments): a
 # wrong type, a misspelt keyword or NaN is one line of ConfigError naming the argument, not a TypeError from
@@ -52,6 +55,7 @@ from moldosc.sweeps.sweep import SweepResult, sweep
 
 _P = _ParamSpec("_P")
 _R = _TypeVar("_R")
+_EPS = _float_info.epsilon
 _preset = _one_of(list_presets, "a shipped preset")
 _positive, _count = _above(0), _at_least(1)
 
@@ -65,13 +69,15 @@ def _checked(func: _Callable[_P, _R], /, **rules: _Rule) -> _Callable[_P, _R]:
 
 analytic_modes = _checked(analytic_modes, fmax_hz=_positive, seed_cells=_between(*_CELLS))
 beam_model = _checked(beam_model, n=_between(*_CELLS))
-build_spec = _checked(build_spec)
+build_spec = _checked(build_spec, integrator=_one_of(lambda: list(_INTEGRATORS), "an integrator"),
+                      max_step=_positive, duration_s=_positive)
 casting_metrics = _checked(casting_metrics, frequency_hz=_positive, casting_speed=_positive, periods=_count)
 check_condition = _checked(check_condition, probe_amplitude=_positive)
-default_duration = _checked(default_duration)
+default_duration = _checked(default_duration, law_decay=_positive)
 design_filters = _checked(design_filters)
 diagnose_signals = _checked(diagnose_signals, orders=_count)
-discretization_study = _checked(discretization_study, ns=_between(*_CELLS))
+discretization_study = _checked(discretization_study, ns=_between(*_CELLS),
+                                model=_one_of(lambda: list(_SCHEMES), "a discretized model"))
 frequency_response = _checked(frequency_response)
 harmonic_analysis = _checked(harmonic_analysis, fundamental_hz=_positive, periods=_count, orders=_count)
 list_presets = _checked(list_presets)
@@ -90,7 +96,8 @@ spectrum = _checked(spectrum, fundamental_hz=_positive, periods=_count, fmax_hz=
 summarize = _checked(summarize, fundamental_hz=_positive, casting_speed=_positive, periods=_count,
                      reference_amplitude=_at_least(0), resolution=_at_least(0))
 sweep = _checked(sweep, workers=_count)
-tune = _checked(tune, rtol=_positive)
+# Root finding cannot ask for less than a few rounding errors (SciPy's brentq refuses below 4 ε, a ValueError).
+tune = _checked(tune, rtol=_at_least(4 * _EPS))
 
 __all__ = [
     "ParameterSpace",

@@ -13,13 +13,13 @@ methods (``FdBeam.static_sag``) are decorated where they are defined.
 
 What an annotation allows:
 
-* ``float``: a real number, not a bool, finite; ``int``: an integer, not a bool;
-  ``bool``: True or False;
+* ``float``: a real number, not a bool, finite; ``int``: an integer, not a bool,
+  within 64 bits (what NumPy and the core take); ``bool``: True or False;
 * ``str``; ``Path``: any ``os.PathLike`` (``str | Path`` takes both);
 * ``np.ndarray``: a non-empty 1-D NumPy array of real numbers (NaN elements are
   the functions' own business: measured records have gaps);
 * ``Sequence[X]``, ``list[X]``, ``tuple[X, ...]``: a list, tuple or other sequence
-  of X (never a string, which would be a sequence of characters);
+  of X (never a string, which would be a sequence of characters, nor an array);
   ``tuple[X, Y]``: that many items; ``dict[K, V]``: a mapping;
 * ``Literal[...]``: one of its values; ``X | None``: X or None;
 * a class: an instance (a Protocol: an object with its members); a
@@ -113,21 +113,38 @@ class Check:
         return True
 
 
+#: Python's integers have no bound; NumPy and the core take 64 bits (10**30 became an object array, or an
+#: OverflowError in the core's conversion).
+INT64 = 2**63
+
+
 class _Real(Check):
     allowed, many = "a finite number", "finite numbers"
 
     def fits(self, value: object) -> bool:
         # float first: the common case, without the ABC's slower isinstance.
-        if type(value) is float or (isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)):
+        if type(value) is float:
             return math.isfinite(value)
-        return False
+        if isinstance(value, int):
+            return not isinstance(value, bool) and -INT64 <= value < INT64
+        return isinstance(value, numbers.Real) and not isinstance(value, np.bool_) and math.isfinite(value)
+
+    def problem(self, value: object) -> str | None:
+        if self.fits(value):
+            return None
+        if isinstance(value, int) and not isinstance(value, bool):
+            return f"must be {self.allowed}: an integer within 64 bits, or a float ({float(value):g})"
+        return f"must be {self.allowed}"
 
 
 class _Integer(Check):
-    allowed, many = "an integer", "integers"
+    allowed, many = "an integer (64 bits)", "integers"
 
     def fits(self, value: object) -> bool:
-        return type(value) is int or (isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_))
+        if type(value) is int:
+            return -INT64 <= value < INT64
+        return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_) and bool(
+            -INT64 <= value < INT64)
 
 
 class _Bool(Check):
@@ -191,7 +208,7 @@ class _Literal(Check):
 
 
 class _Sequence(Check):
-    """A list, tuple or other sequence (an array too) of items of ``item``, never a string."""
+    """A list, tuple or other sequence of items of ``item``, never a string nor an array."""
 
     def __init__(self, item: Check, length: int | None = None, items: tuple[Check, ...] = ()):
         self.item, self.length, self.items = item, length, items
@@ -202,10 +219,11 @@ class _Sequence(Check):
         self.many = "sequences"
 
     def problem(self, value: object) -> str | None:
-        if isinstance(value, str | bytes) or not isinstance(value, cabc.Sequence | np.ndarray):
+        # An array is no list: its truth value and `in` differ (`if not ns` raised), so it is refused by name.
+        if isinstance(value, np.ndarray):
+            return f"must be {self.allowed}, not an array (.tolist() makes one)"
+        if isinstance(value, str | bytes) or not isinstance(value, cabc.Sequence):
             return f"must be {self.allowed}"
-        if isinstance(value, np.ndarray) and value.ndim != 1:
-            return f"must be {self.allowed}, not a {value.ndim}-D array"
         if self.items and len(value) != len(self.items):
             return f"must be {self.allowed}, not of {len(value)}"
         for i, v in enumerate(value):
@@ -328,7 +346,7 @@ class Rule:
         self.test, self.allowed = test, allowed
 
     def problem(self, value: object) -> str | None:
-        if isinstance(value, cabc.Sequence | np.ndarray) and not isinstance(value, str):
+        if isinstance(value, cabc.Sequence) and not isinstance(value, str):
             # A sequence's items each (orders: each at least 1).
             for i, v in enumerate(value):
                 if not self.test(v):

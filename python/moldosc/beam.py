@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from moldosc import _core
-from moldosc.arguments import between, checked
+from moldosc.arguments import between, checked, one_of, shown
 from moldosc.config import BeamConfig, DiscretizationConfig, PlantConfig
 from moldosc.errors import ConfigError
 
@@ -65,7 +65,17 @@ class BeamModel(Protocol):
 
 
 def _as_s(s: np.ndarray | complex) -> np.ndarray:
-    return np.ascontiguousarray(np.atleast_1d(np.asarray(s, dtype=np.complex128)))
+    """``s`` as the core takes it: a contiguous 1-D complex array, each value finite (a NaN frequency gave a
+    NaN response, a string a TypeError from NumPy)."""
+    try:
+        values = np.ascontiguousarray(np.atleast_1d(np.asarray(s, dtype=np.complex128)))
+    except (TypeError, ValueError):
+        raise ConfigError(f"response(): s = {shown(s)}: must be complex frequencies [rad/s], a number or an array "
+                          "of them", key="s") from None
+    if not np.isfinite(values).all():
+        bad = values[~np.isfinite(values)][0]
+        raise ConfigError(f"response(): s = {shown(s)}: must be finite frequencies (holds {bad})", key="s")
+    return values
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,7 +166,7 @@ class FdBeam:
         self._core = _core.FdBeam(config.to_core(), n, scheme)
 
     # The core's own refusal of n names it in Rust's words, and is no MoldoscError: the range is checked first.
-    __init__ = checked(__init__, n=between(*CELLS))
+    __init__ = checked(__init__, n=between(*CELLS), scheme=one_of(_core.fd_schemes, "a discretized model"))
 
     @property
     def label(self) -> str:

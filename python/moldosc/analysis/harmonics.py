@@ -25,6 +25,7 @@ import numpy as np
 import scipy.fft
 
 from moldosc.errors import ConfigError
+from moldosc.limits import check_memory
 
 __all__ = [
     "Harmonic",
@@ -252,7 +253,12 @@ def spectrum(
     span = periods / fundamental_hz
     if frequency_hz is None:
         fmax = fmax_hz if fmax_hz is not None else 8 * fundamental_hz
-        frequency_hz = np.linspace(0.0, fmax, int(math.ceil(fmax * span * points_per_bin)) + 1)
+        points = fmax * span * points_per_bin
+        # The grid, the transform's work and the amplitudes: about 32 bytes a point (fmax_hz = 1e300 asked for
+        # more points than an array can hold, a ValueError from NumPy).
+        check_memory(32.0 * points, f"a spectrum of {points:.3g} points (fmax_hz = {fmax:g} Hz, points_per_bin = "
+                     f"{points_per_bin})", "a lower fmax_hz or fewer points_per_bin", key="fmax_hz")
+        frequency_hz = np.linspace(0.0, fmax, int(math.ceil(points)) + 1)
     frequency_hz = np.asarray(frequency_hz, dtype=float)
     amplitude = (2.0 / window.sum()) * np.abs(_dtft(tw - tw[0], window * xw, frequency_hz))
     return Spectrum(frequency_hz, amplitude, (float(tw[0]), float(tw[0]) + span))
