@@ -7,6 +7,9 @@ from __future__ import annotations
 import math
 import pickle
 import timeit
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -14,6 +17,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import moldosc
+from moldosc import arguments
 from moldosc.errors import ConfigError, MoldoscError
 
 NAN, INF = float("nan"), float("inf")
@@ -137,6 +141,8 @@ CASES = [
     ("space_of(grids=str)", lambda p, t, x: moldosc.space_of(p, grids="operation.gain=0.5:0.7:3"), "grids",
      ["list of strings"]),
     ("sweep(space=None)", lambda p, t, x: moldosc.sweep(p, None), "space", ["ParameterSpace"]),
+    ("sweep(scheduler=array)", lambda p, t, x: moldosc.sweep(p, moldosc.space_of(p, ["operation.gain=0.5:0.7:2"]),
+                                                             scheduler=np.zeros(2)), "scheduler", ["'serial'"]),
     ("prepare(matched=1)", lambda p, t, x: moldosc.prepare(p, matched=1), "matched", ["True or False"]),
 ]
 
@@ -157,7 +163,8 @@ def test_a_typo_lists_the_valid_names_and_a_missing_argument_the_parameters(plan
 
 def test_a_long_value_is_shortened_in_the_message():
     error = refused(lambda: moldosc.load_preset(["x" * 500] * 100), "name")
-    assert len(str(error)) < 300 and "…" in str(error) or "..." in str(error)
+    message = str(error)
+    assert len(message) < 300 and ("…" in message or "..." in message), message
 
 
 def test_a_correct_call_is_unchanged_and_costs_microseconds(plant, signal):
@@ -175,8 +182,6 @@ def test_a_correct_call_is_unchanged_and_costs_microseconds(plant, signal):
     assert inspect.signature(moldosc.simulate) == inspect.signature(unchecked_simulate)
     assert moldosc.simulate.__doc__ == unchecked_simulate.__doc__ and moldosc.simulate.__name__ == "simulate"
     # What the check adds to a call with valid arguments: microseconds, against a cheap function.
-    from moldosc import arguments
-
     def cheap(plant, duration: float | None = None, *, matched: bool = False, n: int = 3) -> int:
         return 1
 
@@ -187,9 +192,29 @@ def test_a_correct_call_is_unchanged_and_costs_microseconds(plant, signal):
     assert per_call - bare < 20e-6, per_call - bare
 
 
-def test_an_error_raised_inside_the_function_passes_through_unchanged(plant):
-    from moldosc import arguments
+def test_every_kind_of_annotation_is_checked():
+    """What the façade's functions do not use yet: Literal choices, fixed tuples, paths, Optional mappings (the
+    annotations are read in this module's namespace: its imports are at the top)."""
+    def f(kind: Literal["fd", "spectral"], probe: tuple[float, float, float], names: Sequence[str] = (),
+          where: str | Path | None = None, table: dict[str, float] | None = None) -> str:
+        return kind
 
+    g = arguments.checked(f)
+    assert g("fd", (1.0, 2, 3.0), ["a"], Path("x"), {"a": 1.0}) == "fd"
+    for call, argument, told in [
+        (lambda: g("fdd", (1.0, 2.0, 3.0)), "kind", "one of 'fd', 'spectral'"),
+        (lambda: g(True, (1.0, 2.0, 3.0)), "kind", "one of"),
+        (lambda: g("fd", (1.0, 2.0)), "probe", "not of 2"),
+        (lambda: g("fd", (1.0, NAN, 3.0)), "probe", "item 1 = nan"),
+        (lambda: g("fd", (1.0, 2.0, 3.0), names=("a", 3)), "names", "item 1 = 3"),
+        (lambda: g("fd", (1.0, 2.0, 3.0), where=3.5), "where", "a string, a path or None"),
+        (lambda: g("fd", (1.0, 2.0, 3.0), table={"a": "b"}), "table", "'a' = 'b'"),
+        (lambda: g("fd", (1.0, 2.0, 3.0), table={1: 1.0}), "table", "key 1"),
+    ]:
+        refused(call, argument, told, "f()")
+
+
+def test_an_error_raised_inside_the_function_passes_through_unchanged(plant):
     class Inner(RuntimeError):
         pass
 
@@ -203,7 +228,7 @@ def test_an_error_raised_inside_the_function_passes_through_unchanged(plant):
 
 
 def test_wrapped_functions_still_pickle_by_name():
-    """Dask ships functions by reference: the façade's function is found under its name."""
+    """A façade function pickles by reference (multiprocessing, Dask): it is found under its name."""
     assert pickle.loads(pickle.dumps(moldosc.harmonic_analysis)) is not None
 
 
@@ -260,3 +285,12 @@ def test_random_arguments_to_the_plant_functions_end_in_moldosc_errors(plant, wh
     elif not (isinstance(value, float) and math.isfinite(value) and value > 0):
         # A positive duration would run a simulation: everything else is refused before any work.
         _only_moldosc_errors(lambda: moldosc.simulate(plant, value))
+
+
+def test_an_annotation_the_module_cannot_resolve_is_left_unchecked_not_an_error():
+    def f(a: Unknown, b: int = 1) -> int:  # noqa: F821 (a name only a type checker would import)
+        return b
+
+    g = arguments.checked(f)
+    assert g(object(), 2) == 2
+    refused(lambda: g(object(), b="2"), "b", "integer")

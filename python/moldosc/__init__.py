@@ -42,6 +42,7 @@ from moldosc.engine import RunResult, RunSpec, build_spec, read_spec
 from moldosc.errors import ConfigError, MoldoscError, ParameterError, SimulationDiverged, TuningError
 from moldosc.prepare import Prepared, prepare
 from moldosc.simulate import SimulationResult, default_duration, simulate, simulate_spec
+from moldosc.sweeps.cluster import RemoteCluster as _RemoteCluster
 from moldosc.sweeps.robustness import RobustnessResult, robustness
 from moldosc.sweeps.space import ParameterSpace, space_of
 from moldosc.sweeps.sweep import SweepResult, sweep
@@ -58,6 +59,9 @@ _R = _TypeVar("_R")
 _EPS = _float_info.epsilon
 _preset = _one_of(list_presets, "a shipped preset")
 _positive, _count = _above(0), _at_least(1)
+# A scheduler is annotated Any (a distributed.Client is not imported until a sweep runs): what it may be.
+_scheduler = _Rule(lambda v: isinstance(v, str | _RemoteCluster) or callable(getattr(v, "scheduler_info", None)),
+                   "'local', 'serial', a scheduler's address, a RemoteCluster or a distributed.Client")
 
 
 def _checked(func: _Callable[_P, _R], /, **rules: _Rule) -> _Callable[_P, _R]:
@@ -87,7 +91,7 @@ modes = _checked(modes)
 prepare = _checked(prepare)
 read_spec = _checked(read_spec)
 resonance = _checked(resonance)
-robustness = _checked(robustness, samples=_count, workers=_count)
+robustness = _checked(robustness, samples=_count, workers=_count, scheduler=_scheduler)
 run_filter_case = _checked(run_filter_case)
 simulate = _checked(simulate)
 simulate_spec = _checked(simulate_spec)
@@ -95,7 +99,7 @@ space_of = _checked(space_of, samples=_at_least(0), seed=_at_least(0))
 spectrum = _checked(spectrum, fundamental_hz=_positive, periods=_count, fmax_hz=_positive, points_per_bin=_count)
 summarize = _checked(summarize, fundamental_hz=_positive, casting_speed=_positive, periods=_count,
                      reference_amplitude=_at_least(0), resolution=_at_least(0))
-sweep = _checked(sweep, workers=_count)
+sweep = _checked(sweep, workers=_count, scheduler=_scheduler)
 # Root finding cannot ask for less than a few rounding errors (SciPy's brentq refuses below 4 ε, a ValueError).
 tune = _checked(tune, rtol=_at_least(4 * _EPS))
 

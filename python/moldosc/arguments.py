@@ -293,6 +293,8 @@ class _Callable(Check):
 def check_of(annotation: Any) -> Check:
     """The :class:`Check` of a resolved annotation (anything it does not know: no check)."""
     origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if annotation is Any or annotation is object:
+        return Check()  # (Any is a class since Python 3.11, which isinstance refuses)
     if annotation is float:
         return _Real()
     if annotation is int:
@@ -324,7 +326,7 @@ def check_of(annotation: Any) -> Check:
         return _Sequence(check_of(args[0]))
     if origin in (dict, cabc.Mapping, cabc.MutableMapping) and len(args) == 2:
         return _Mapping(check_of(args[0]), check_of(args[1]))
-    if isinstance(annotation, type) and annotation is not object:
+    if isinstance(annotation, type):
         if getattr(annotation, "_is_protocol", False) and not getattr(annotation, "_is_runtime_protocol", False):
             return _Protocol(annotation)
         return _Instance(annotation)
@@ -385,6 +387,31 @@ def one_of(choices: Callable[[], list[str]], what: str) -> Rule:
     return _OneOf(choices, what)
 
 
+def _hints(func: Callable[..., Any], params: list[inspect.Parameter]) -> dict[str, Any]:
+    """The resolved annotations of ``func``'s parameters; one that names what its module does not hold (a name
+    imported only for the type checker, or in a function's scope) is left unchecked, never an error of the call."""
+    try:
+        return typing.get_type_hints(func)
+    except (NameError, TypeError, AttributeError):
+        pass
+    found: dict[str, Any] = {}
+    for p in params:
+        try:
+            found[p.name] = typing.get_type_hints(_Single(p.annotation, func))["x"]
+        except (NameError, TypeError, AttributeError, SyntaxError):
+            continue
+    return found
+
+
+class _Single:
+    """One annotation as ``typing.get_type_hints`` reads a function's: in that function's module."""
+
+    def __init__(self, annotation: Any, func: Callable[..., Any]):
+        self.__annotations__ = {} if annotation is inspect.Parameter.empty else {"x": annotation}
+        self.__globals__ = getattr(func, "__globals__", {})
+        self.__module__ = func.__module__
+
+
 class _Plan:
     """How a function's calls are bound and checked, read from its signature and annotations on first use
     (at decoration, a method's class or a forward reference may not exist yet)."""
@@ -404,7 +431,7 @@ class _Plan:
         self.keywords = {p.name for p in params if p.kind != kinds.POSITIONAL_ONLY}
         self.required = [p.name for p in params if p.default is inspect.Parameter.empty]
         self.names = [p.name for p in params if p.name != "self"]
-        hints = typing.get_type_hints(func)
+        hints = _hints(func, params)
         self.checks = {p.name: check_of(hints[p.name]) for p in params if p.name in hints}
         self.rules = rules
 
