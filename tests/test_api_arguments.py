@@ -294,3 +294,47 @@ def test_an_annotation_the_module_cannot_resolve_is_left_unchecked_not_an_error(
     g = arguments.checked(f)
     assert g(object(), 2) == 2
     refused(lambda: g(object(), b="2"), "b", "integer")
+
+
+def test_every_function_the_facade_exports_is_checked():
+    """A function added to the façade without the check would bring back the bare errors."""
+    import inspect
+
+    functions = [name for name in moldosc.__all__ if inspect.isfunction(getattr(moldosc, name))]
+    assert len(functions) >= 27, functions
+    unchecked = [name for name in functions if not hasattr(getattr(moldosc, name), "__wrapped__")]
+    assert not unchecked, unchecked
+    for beam_method in (moldosc.FdBeam.__init__, moldosc.FdBeam.static_sag, moldosc.FdBeam.static_deflection,
+                        moldosc.AnalyticBeam.__init__):
+        assert hasattr(beam_method, "__wrapped__"), beam_method
+
+
+def _cheap_calls(plant):
+    """``(function, valid keyword arguments)`` of the façade's functions that answer in well under a second."""
+    t = np.arange(0.0, 3.0, 5e-4)
+    x = 1.5e-3 * np.sin(2 * np.pi * 4.6 * t)
+    signals = {"time": t, "piston": x, "piston_velocity": x, "mold": x, "mold_velocity": x}
+    analytic = moldosc.beam_model(plant, "analytic")
+    return [
+        (moldosc.load_plant, {"preset": "nucor-testbed"}),
+        (moldosc.load_preset, {"name": "nucor-testbed"}),
+        (moldosc.harmonic_analysis, {"t": t, "x": x, "fundamental_hz": 4.6}),
+        (moldosc.spectrum, {"t": t, "x": x, "fundamental_hz": 4.6}),
+        (moldosc.casting_metrics, {"t": t, "mold_velocity": x, "frequency_hz": 4.6, "casting_speed": 0.02}),
+        (moldosc.summarize, {"signals": signals, "fundamental_hz": 4.6, "casting_speed": 0.02}),
+        (moldosc.beam_model, {"plant": plant, "model": "fd", "n": 12}),
+        (moldosc.frequency_response, {"model": analytic, "points": 50}),
+        (moldosc.resonance, {"model": analytic, "points": 50}),
+        (moldosc.analytic_modes, {"beam": analytic, "fmax_hz": 50.0}),
+        (moldosc.build_spec, {"plant": plant}),
+        (moldosc.read_spec, {"path": "/nonexistent/run.json"}),
+    ]
+
+
+@given(data=st.data())
+def test_random_values_for_any_parameter_end_in_moldosc_errors(plant, data):
+    import inspect
+
+    function, kwargs = data.draw(st.sampled_from(_cheap_calls(plant)), label="function")
+    name = data.draw(st.sampled_from(list(inspect.signature(function).parameters)), label="parameter")
+    _only_moldosc_errors(lambda: function(**{**kwargs, name: data.draw(ANYTHING, label="value")}))

@@ -54,6 +54,7 @@ __all__ = ["Check", "Rule", "above", "at_least", "between", "checked", "one_of",
 P = ParamSpec("P")
 R = TypeVar("R")
 
+
 def _a(name: str) -> str:
     """``name`` with its article, as said (an FdBeam, a PlantConfig)."""
     return ("an " if name[0] in "AEIOU" or name[:2] == "Fd" else "a ") + name
@@ -351,10 +352,17 @@ class Rule:
         if isinstance(value, cabc.Sequence) and not isinstance(value, str):
             # A sequence's items each (orders: each at least 1).
             for i, v in enumerate(value):
-                if not self.test(v):
+                if not self.allows(v):
                     return f"must hold values {self.allowed} (item {i} = {shown(v)})"
             return None
-        return None if self.test(value) else f"must be {self.allowed}"
+        return None if self.allows(value) else f"must be {self.allowed}"
+
+    def allows(self, value: object) -> bool:
+        try:
+            return bool(self.test(value))
+        except TypeError:
+            # A rule on a parameter without annotation sees any value: one it cannot compare is not allowed.
+            return False
 
 
 def at_least(low: float) -> Rule:
@@ -413,8 +421,9 @@ class _Single:
 
 
 class _Plan:
-    """How a function's calls are bound and checked, read from its signature and annotations on first use
-    (at decoration, a method's class or a forward reference may not exist yet)."""
+    """How a function's calls are bound and checked: the signature read at decoration (a rule for no parameter
+    is a mistake found at import), the annotations on first use (then, a method's class or a forward reference
+    may not exist yet)."""
 
     def __init__(self, func: Callable[..., Any], rules: dict[str, Rule]):
         # A constructor is called as its class: FdBeam(), not FdBeam.__init__().
@@ -431,9 +440,14 @@ class _Plan:
         self.keywords = {p.name for p in params if p.kind != kinds.POSITIONAL_ONLY}
         self.required = [p.name for p in params if p.default is inspect.Parameter.empty]
         self.names = [p.name for p in params if p.name != "self"]
-        hints = _hints(func, params)
-        self.checks = {p.name: check_of(hints[p.name]) for p in params if p.name in hints}
-        self.rules = rules
+        self.func, self.params, self.rules = func, params, rules
+        self.checks: dict[str, Check] | None = None
+
+    def _checks(self) -> dict[str, Check]:
+        if self.checks is None:
+            hints = _hints(self.func, self.params)
+            self.checks = {p.name: check_of(hints[p.name]) for p in self.params if p.name in hints}
+        return self.checks
 
     def fail(self, message: str, key: str) -> ConfigError:
         return ConfigError(f"{self.name}(): {message}", key=key)
@@ -460,8 +474,9 @@ class _Plan:
         for name in self.required:
             if name not in kwargs and name not in self.positional[: len(args)]:
                 raise self.fail(f"missing argument {name}; {self.takes()}", name)
+        checks = self.checks if self.checks is not None else self._checks()
         for name, value in (*zip(self.positional, args), *kwargs.items()):
-            check = self.checks.get(name)
+            check = checks.get(name)
             why = check.problem(value) if check is not None else None
             rule = self.rules.get(name)
             if why is None and rule is not None and value is not None:
@@ -493,13 +508,11 @@ def checked(func: Callable[P, R], /, **rules: Rule) -> Callable[P, R]:
         On a call: an unknown keyword (with the nearest valid names), a missing, extra or repeated argument,
         or an argument its annotation or rule does not allow (named as ``.key``); one line.
     """
-    plan: list[_Plan] = []
+    plan = _Plan(func, rules)
 
     @functools.wraps(func)
     def call(*args: P.args, **kwargs: P.kwargs) -> R:
-        if not plan:
-            plan.append(_Plan(func, rules))
-        plan[0].check(args, kwargs)
+        plan.check(args, kwargs)
         return func(*args, **kwargs)
 
     return call
