@@ -371,7 +371,34 @@ def build_spec(
         "start": start,
         "duration_s": duration_s,
     }
-    return RunSpec.from_text(json.dumps(spec), json.loads(plant.model_dump_json()))
+    try:
+        return RunSpec.from_text(json.dumps(spec), json.loads(plant.model_dump_json()))
+    except _core.ParameterError as exc:
+        arguments = {"probe": probe, "duration_s": duration_s, "max_step": max_step, "integrator": integrator,
+                     "controller": controller}
+        key = _argument_at_fault(str(exc), {k for k, v in arguments.items() if v is not None})
+        if key is None:
+            raise  # the plant's own (validated as a configuration): the core's words name its key
+        raise ConfigError(f"{key} = {arguments[key]!r}: {str(exc).removeprefix('run specification: ')}",
+                          key=key) from None
+
+
+#: The spec's keys each argument of :func:`build_spec` fills.
+_SPEC_KEYS = {"reference.probe": "probe", "duration_s": "duration_s", "solver.max_step": "max_step",
+              "solver.integrator": "integrator", "controller.kind": "controller"}
+
+
+def _argument_at_fault(message: str, given: set[str]) -> str | None:
+    """The argument of :func:`build_spec` the core's refusal of the spec (``run specification: `KEY`: …``) is
+    about: the one that filled KEY; with a probe, any refusal of the reference (the plant's own reference passed
+    its configuration's checks, so the probe's amplitude is what no longer fits the stroke)."""
+    if not message.startswith("run specification: `"):
+        return None
+    path = message.removeprefix("run specification: `").partition("`")[0]
+    for prefix, argument in _SPEC_KEYS.items():
+        if (path == prefix or path.startswith(prefix + ".")) and argument in given:
+            return argument
+    return "probe" if "probe" in given and path.startswith("reference.") else None
 
 
 def _tracking_spec(plant: PlantConfig, schedule: list[list[float]], stepped: bool) -> dict[str, Any]:
