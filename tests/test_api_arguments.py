@@ -82,6 +82,8 @@ CASES = [
      ["integers"]),
     ("harmonic_analysis(periods=0)", lambda p, t, x: moldosc.harmonic_analysis(t, x, 4.6, periods=0), "periods",
      ["at least 1"]),
+    ("HarmonicAnalysis.amplitude(7)", lambda p, t, x: moldosc.harmonic_analysis(t, x, 4.6).amplitude(7), "order",
+     ["1, 2, 3, 4, 5, 6"]),
     ("harmonic_analysis(4.6, 10)", lambda p, t, x: moldosc.harmonic_analysis(t, x, 4.6, 10), "harmonic_analysis",
      ["3 positional", "periods"]),
     ("spectrum(empty)", lambda p, t, x: moldosc.spectrum(np.array([]), np.array([]), 4.6), "t", ["empty"]),

@@ -97,10 +97,18 @@ class HarmonicAnalysis:
         return self.harmonic(order).amplitude
 
     def harmonic(self, order: int) -> Harmonic:
+        """The harmonic of ``order``.
+
+        Raises
+        ------
+        ConfigError
+            An order not analysed (a bare KeyError before; the library's refusals are ConfigErrors).
+        """
         for h in self.harmonics:
             if h.order == order:
                 return h
-        raise KeyError(f"order {order} was not analysed")
+        raise ConfigError(f"harmonic(): order = {order!r}: not analysed; the analysed orders are "
+                          f"{', '.join(str(h.order) for h in self.harmonics) or 'none'}", key="order")
 
     @property
     def thd(self) -> float:
