@@ -131,6 +131,8 @@ CASES = [
     ("spectrum(fundamental_hz=4e4)", lambda p, t, x: moldosc.spectrum(t, x, 4e4), "fundamental_hz", ["usable"]),
     ("frequency_response(fmin=10**30)", lambda p, t, x: moldosc.frequency_response(moldosc.beam_model(p), 10**30),
      "fmin", ["64 bits", "float"]),
+    ("static_sag(10**400)", lambda p, t, x: moldosc.beam_model(p, "fd", 35).static_sag(10**400), "x_p",
+     ["1329"]),
     ("beam_model(n=2**70)", lambda p, t, x: moldosc.beam_model(p, "fd", 2**70), "n", ["64 bits"]),
     ("frequency_response(None)", lambda p, t, x: moldosc.frequency_response(None), "model", ["beam model"]),
     ("resonance(points='a')", lambda p, t, x: moldosc.resonance(moldosc.beam_model(p), points="a"), "points",
@@ -165,6 +167,14 @@ def test_a_typo_lists_the_valid_names_and_a_missing_argument_the_parameters(plan
     assert "missing" in str(error) and "casting_speed" in str(error)
     # A keyword that repeats a positional is named too.
     refused(lambda: moldosc.simulate(plant, 1.0, duration=2.0), "duration", "twice")
+
+
+def test_a_value_whose_repr_fails_is_named_by_its_type():
+    class Odd:
+        def __repr__(self):
+            raise RuntimeError("no repr")
+
+    refused(lambda: moldosc.load_preset(Odd()), "name", "<Odd instance")
 
 
 def test_a_long_value_is_shortened_in_the_message():

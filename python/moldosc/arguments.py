@@ -87,7 +87,7 @@ def shown(value: object) -> str:
     """``value`` as an error message quotes it: a short ``repr`` (an array by its shape and type)."""
     if isinstance(value, np.ndarray):
         return f"array(shape={value.shape}, dtype={value.dtype})"
-    text = _REPR.repr(value)
+    text = _REPR.repr(value)  # (a __repr__ that fails is shown as <Type instance at …> by reprlib)
     # reprlib marks a cut with "..."; a long repr of an object it does not know is cut here.
     return text if len(text) <= 80 else text[:80] + "…"
 
@@ -134,7 +134,7 @@ class _Real(Check):
         if self.fits(value):
             return None
         if isinstance(value, int) and not isinstance(value, bool):
-            return f"must be {self.allowed}: an integer within 64 bits, or a float ({float(value):g})"
+            return f"must be {self.allowed}: an integer within 64 bits (this one has {value.bit_length()}), or a float"
         return f"must be {self.allowed}"
 
 
