@@ -298,7 +298,7 @@ def test_random_arguments_to_the_plant_functions_end_in_moldosc_errors(plant, wh
         _only_moldosc_errors(lambda: moldosc.beam_model(plant, "fd", value))
     elif which == "model":
         _only_moldosc_errors(lambda: moldosc.beam_model(plant, value))
-    elif not (isinstance(value, float) and math.isfinite(value) and value > 0):
+    elif not (isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
         # A positive duration would run a simulation: everything else is refused before any work.
         _only_moldosc_errors(lambda: moldosc.simulate(plant, value))
 
