@@ -23,6 +23,7 @@ from moldosc.serve.controls import ControlRefused, Controls
 from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginBusy, LoginGuard, WriteAudit, key_derivations
 from moldosc.serve.pki import CertificateRefused, PkiFolder
+from moldosc.serve.subscriptions import SUBSCRIPTION_LIMITS
 from moldosc.serve.users import USERS_ENV, Account, unknown_account
 
 __all__ = ["OpcUaOptions", "OpcUaServer"]
@@ -62,11 +63,15 @@ class OpcUaOptions:
 #: for a plant's controller and a few viewers). A connection that has activated no session within
 #: ``max_pending_activation_seconds`` is closed; a subscription whose client stops publishing expires after
 #: ``max_lifetime_count`` publishing intervals, and keeps at most ``max_unacked_messages_per_subscription``
-#: notifications unacknowledged.
+#: notifications unacknowledged. A session whose client went away without closing it (its subscriptions kept
+#: for a reconnect, Part 4 §6.7) ends, with them, after its revised timeout: at most
+#: ``max_session_timeout_ms`` (asyncua's 10 minutes kept a vanished client's load for as long).
 RESOURCE_LIMITS = {"max_connections": 64, "max_pending_activation_seconds": 10.0,
-                   "max_pending_messages_per_connection": 32, "max_subscriptions": 64,
+                   "max_pending_messages_per_connection": 32,
+                   "max_subscriptions": SUBSCRIPTION_LIMITS["MaxSubscriptions"],
                    "max_monitored_item_queue_size": 100, "max_unacked_messages_per_subscription": 100,
-                   "max_lifetime_count": 600, "max_keep_alive_count": 200}
+                   "max_lifetime_count": 600, "max_keep_alive_count": 200,
+                   "min_session_timeout_ms": 5_000.0, "max_session_timeout_ms": 60_000.0}
 #: The largest request accepted [bytes]: a WriteRequest of MAX_INPUT_WRITES inputs is a few kB.
 MAX_MESSAGE_BYTES = 1 << 20
 
@@ -150,6 +155,16 @@ def check_cert_dir(cert_dir: str | Path) -> None:
         raise refuse(f"{cert.name} is not the certificate of {key.name}; remove both files to have a new pair made")
 
 
+async def _end_sessions(iserver) -> None:
+    """Close every client's session and subscription before the server stops: asyncua's stop leaves those of
+    clients gone without CloseSession (kept for a reconnect) with their tasks pending."""
+    # asyncua keeps its clients' sessions in this dict (by authentication token) and lists them nowhere else.
+    for session in list(getattr(iserver, "_external_sessions", {}).values()):
+        await session.close_session(True)
+    service = iserver.subscription_service
+    await service.delete_subscriptions(list(service.subscriptions))
+
+
 def _unit(ua, unit: str):
     code, name = UNITS[unit]
     unit_id = (ord(code[0]) << 16) | (ord(code[1]) << 8) | ord(code[2])
@@ -209,6 +224,13 @@ class OpcUaServer:
             self._error = exc
             self._ready.set()
         finally:
+            # What the server left running (a task of asyncua's own) ends here, not as "Task was destroyed but
+            # it is pending!" when the loop is gone.
+            leftover = asyncio.all_tasks(self._loop)
+            for task in leftover:
+                task.cancel()
+            if leftover:
+                self._loop.run_until_complete(asyncio.gather(*leftover, return_exceptions=True))
             self._loop.close()
 
     def _record(self, event: str, result: str, *, user: str | None = None, peer: str | None = None,
@@ -237,10 +259,12 @@ class OpcUaServer:
             audit_with,
             check_logins_with,
             current_peer,
+            current_user,
             install,
             login_verdict,
             require_encrypted_sessions,
         )
+        from moldosc.serve.subscriptions import bound_subscriptions, publish_subscription_limits
 
         outer = self
 
@@ -342,6 +366,9 @@ class OpcUaServer:
         server.set_certificate_validator(validate)
 
         await publish_limits(server)
+        update_ms = 1e3 * self.options.update_s
+        bound_subscriptions(server.iserver, update_ms, outer._record, lambda: (current_user(), current_peer()))
+        await publish_subscription_limits(server, update_ms)
         ns = await server.register_namespace(NAMESPACE)
         testbed = await server.nodes.objects.add_object(ns, "Testbed")
         measurements = await testbed.add_folder(ns, "Measurements")
@@ -420,6 +447,7 @@ class OpcUaServer:
                 except TimeoutError:
                     pass
         finally:
+            await _end_sessions(server.iserver)
             await server.stop()
             if self.audit is not None:
                 self.audit.close()

@@ -37,7 +37,8 @@ OPERATION_LIMITS = {
     "MaxNodesPerRegisterNodes": 1000,
     "MaxNodesPerTranslateBrowsePathsToNodeIds": 1000,
     "MaxNodesPerNodeManagement": 100,
-    "MaxMonitoredItemsPerCall": 1000,
+    # A subscription holds at most this many (serve/subscriptions.py): a larger call cannot succeed.
+    "MaxMonitoredItemsPerCall": 100,
 }
 #: Operations served between two yields to the event loop (a read of one node costs ~0.17 ms).
 SLICE = 100

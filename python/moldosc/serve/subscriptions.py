@@ -1,0 +1,121 @@
+"""What one OPC UA session may subscribe to (Part 4 §5.13–5.14, Part 5 §6.3.2 ServerCapabilities).
+
+asyncua takes every subscription and monitored item asked for (within its server-wide count of subscriptions)
+and every publishing interval as asked. A monitored item costs the server's one event loop at every write of
+its node, not at its sampling interval: the measurements are written every update period (5 ms), so a viewer's
+2 subscriptions × 5 calls × 1000 items of x_p made other sessions' reads take 110–1300 ms and disconnected an
+operator. Here a session holds at most :data:`SUBSCRIPTION_LIMITS` ``MaxSubscriptionsPerSession``
+subscriptions and :data:`MAX_MONITORED_ITEMS_PER_SESSION` monitored items (``MaxMonitoredItemsPerSubscription``
+in one subscription, ``MaxMonitoredItems`` in all sessions together); beyond, a subscription is answered
+``BadTooManySubscriptions`` and each item ``BadTooManyMonitoredItems``, audited. The publishing interval is
+revised into [:data:`MIN_PUBLISHING_INTERVAL_MS`, :data:`MAX_PUBLISHING_INTERVAL_MS`] (0 would publish at every
+write of a node), and an item's sampling interval to the update period: the server samples each value when it
+writes it. The limits are written into ``Server.ServerCapabilities`` (standard clients read them there).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+__all__ = ["MAX_MONITORED_ITEMS_PER_SESSION", "MAX_PUBLISHING_INTERVAL_MS", "MIN_PUBLISHING_INTERVAL_MS",
+           "SUBSCRIPTION_LIMITS", "bound_subscriptions", "publish_subscription_limits"]
+
+#: Published in ServerCapabilities and enforced. A controller needs one subscription of a few items, a viewer
+#: such as UaExpert one per view of tens; the totals keep the notifications of every write within a few ms.
+SUBSCRIPTION_LIMITS = {
+    "MaxSubscriptionsPerSession": 4,
+    "MaxMonitoredItemsPerSubscription": 100,
+    "MaxSubscriptions": 64,
+    "MaxMonitoredItems": 500,
+}
+#: Monitored items one session may hold in all its subscriptions (OPC UA has no capability for it).
+MAX_MONITORED_ITEMS_PER_SESSION = 200
+#: Publishing intervals a subscription is revised into [ms]: 50 Hz at most (a controller over OPC UA runs at
+#: tens of Hz), and a subscription whose client stops publishing expires after its lifetime count of these.
+MIN_PUBLISHING_INTERVAL_MS, MAX_PUBLISHING_INTERVAL_MS = 20.0, 10_000.0
+
+
+def _items(subscription) -> int:
+    # asyncua keeps a subscription's monitored items in this dict and counts them nowhere else.
+    return len(subscription.monitored_item_srv._monitored_items)
+
+
+def bound_subscriptions(iserver, update_ms: float, record: Callable[..., None],
+                        who: Callable[[], tuple[str | None, str | None]]) -> None:
+    """Enforce the limits above on the asyncua InternalServer ``iserver`` whose nodes are written every
+    ``update_ms``; refusals go to ``record(event, result, *, user, peer, detail, throttle)``, ``who()`` naming
+    the (user, peer) of the request being served."""
+    # asyncua on first use only: opcua.py imports the limits above without it.
+    from asyncua import ua
+    from asyncua.common.utils import ServiceError
+
+    service = iserver.subscription_service
+    create_subscription, create_items = service.create_subscription, service.create_monitored_items
+    modify_items = service.modify_monitored_items
+
+    def refused(event: str, status: str, detail: str) -> None:
+        user, peer = who()
+        # Anyone logged in can ask at will: one line a second per host, with the count of those left out.
+        record(event, "refused", user=user, peer=peer, detail=f"{status}: {detail}", throttle=status)
+
+    async def subscription(params, callback, session_id, request_callback=None):
+        own = sum(1 for s in service.subscriptions.values() if s.session_id == session_id)
+        if own >= SUBSCRIPTION_LIMITS["MaxSubscriptionsPerSession"]:
+            refused("subscription", "BadTooManySubscriptions",
+                    f"the session holds {own} (MaxSubscriptionsPerSession)")
+            raise ServiceError(ua.StatusCodes.BadTooManySubscriptions)
+        if len(service.subscriptions) >= SUBSCRIPTION_LIMITS["MaxSubscriptions"]:
+            refused("subscription", "BadTooManySubscriptions",
+                    f"the server holds {len(service.subscriptions)} (MaxSubscriptions)")
+            raise ServiceError(ua.StatusCodes.BadTooManySubscriptions)
+        interval = params.RequestedPublishingInterval
+        interval = min(max(interval, MIN_PUBLISHING_INTERVAL_MS), MAX_PUBLISHING_INTERVAL_MS) \
+            if interval == interval else MIN_PUBLISHING_INTERVAL_MS  # NaN: the fastest allowed
+        # asyncua revises the interval to what is asked: ask it the revised one.
+        params = dataclasses.replace(params, RequestedPublishingInterval=interval)
+        return await create_subscription(params, callback, session_id, request_callback=request_callback)
+
+    async def monitored_items(params):
+        sub = service.subscriptions.get(params.SubscriptionId)
+        if sub is None:
+            return await create_items(params)  # BadSubscriptionIdInvalid
+        session = sum(_items(s) for s in service.subscriptions.values() if s.session_id == sub.session_id)
+        total = sum(_items(s) for s in service.subscriptions.values())
+        room = max(0, min(SUBSCRIPTION_LIMITS["MaxMonitoredItemsPerSubscription"] - _items(sub),
+                          MAX_MONITORED_ITEMS_PER_SESSION - session, SUBSCRIPTION_LIMITS["MaxMonitoredItems"] - total))
+        asked = params.ItemsToCreate
+        made = list(await create_items(dataclasses.replace(params, ItemsToCreate=asked[:room]))) if room else []
+        for result in made:
+            result.RevisedSamplingInterval = update_ms
+        if len(asked) > room:
+            refused("monitored items", "BadTooManyMonitoredItems",
+                    f"{len(asked) - room} of {len(asked)} (the subscription holds {_items(sub)}, the session "
+                    f"{session + len(made)}, the server {total + len(made)}; at most "
+                    f"{SUBSCRIPTION_LIMITS['MaxMonitoredItemsPerSubscription']}, {MAX_MONITORED_ITEMS_PER_SESSION}, "
+                    f"{SUBSCRIPTION_LIMITS['MaxMonitoredItems']})")
+            beyond = ua.UInt32(ua.StatusCodes.BadTooManyMonitoredItems)
+            made += [ua.MonitoredItemCreateResult(StatusCode=ua.StatusCode(beyond)) for _ in asked[room:]]
+        return made
+
+    def modified_items(params):
+        results = modify_items(params)
+        for result in results:
+            result.RevisedSamplingInterval = update_ms
+        return results
+
+    service.create_subscription = subscription
+    service.create_monitored_items = monitored_items
+    service.modify_monitored_items = modified_items
+
+
+async def publish_subscription_limits(server, update_ms: float) -> None:
+    """Write the limits above, and the fastest sampling (the update period), into ServerCapabilities."""
+    from asyncua import ua
+
+    values: dict[str, tuple[float, ua.VariantType]] = {
+        name: (value, ua.VariantType.UInt32) for name, value in SUBSCRIPTION_LIMITS.items()}
+    values["MinSupportedSampleRate"] = (update_ms, ua.VariantType.Double)
+    for name, (value, vtype) in values.items():
+        node = server.get_node(ua.NodeId(getattr(ua.ObjectIds, f"Server_ServerCapabilities_{name}")))
+        await node.write_value(ua.Variant(value, vtype))
