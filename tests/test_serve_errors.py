@@ -352,6 +352,34 @@ def test_the_login_guard_locks_out_doubles_and_forgives():
     assert guard.locked_for("bob", "p", WINDOW_S + 10) == 0
 
 
+def test_a_spray_of_names_locks_a_remote_host_not_loopback_and_the_names_tracked_are_bounded(monkeypatch):
+    """Before, HOST_ATTEMPTS wrong logins under distinct names locked the host out, loopback included (every
+    local user: the operator locked out), and every name sprayed stayed in memory. Now the host lockout is for
+    remote hosts, each name still locks after ATTEMPTS, and at most MAX_TRACKED names are kept (the oldest
+    whose lockout is over forgotten first)."""
+    from moldosc.serve import logins
+    from moldosc.serve.logins import ATTEMPTS, HOST_ATTEMPTS, LoginGuard
+
+    guard = LoginGuard()
+    for k in range(HOST_ATTEMPTS + 2):
+        guard.refused(f"sprayed{k}", "127.0.0.1:4000", 1.0)
+        guard.refused(f"sprayed{k}", "[::1]:4000", 1.0)
+        guard.refused(f"sprayed{k}", "10.0.0.7:4000", 1.0)
+    assert guard.locked_for("operator", "127.0.0.1:5000", 2.0) == 0 and guard.locked_for("operator", "::1", 2.0) == 0
+    assert guard.locked_for("operator", "10.0.0.7:5000", 2.0) > 0  # a remote host spraying names
+    for _ in range(ATTEMPTS):
+        guard.refused("viewer", "127.0.0.1:4001", 3.0)
+    assert guard.locked_for("viewer", "127.0.0.1:4002", 3.0) > 0  # one account's guesses lock it on loopback
+    monkeypatch.setattr(logins, "MAX_TRACKED", 50)
+    guard = LoginGuard()
+    for _ in range(ATTEMPTS):
+        guard.refused("operator", "127.0.0.1:1", 0.0)
+    for k in range(200):
+        guard.refused(f"name{k}", "127.0.0.1:1", 1.0)
+    assert len(guard._records) <= 50
+    assert guard.locked_for("operator", "127.0.0.1:1", 2.0) > 0  # a live lockout outlasts the spray
+
+
 def test_adduser_keeps_passwords_as_scrypt_keys_in_a_private_file(tmp_path, capsys, monkeypatch):
     """`moldosc opcua adduser FILE NAME --role R` (the password from standard input, never an argument): a
     file readable by its owner only, one name:role:$scrypt$ line per account, the other lines kept; a short

@@ -519,7 +519,8 @@ def _own_view(tmp_path, users=None):
 
 def test_one_accounts_wrong_passwords_do_not_lock_another_account_out_on_loopback(tmp_path):
     """Before, on loopback (one host for every local user) 5 wrong passwords for `vw` locked `op` out for
-    120 s. The account is locked; the host only after HOST_ATTEMPTS refusals (a spray of names)."""
+    120 s, and later 22 wrong logins under distinct names locked the host, so `op`, out. Now the account is
+    locked, and the host only beyond loopback."""
     from moldosc.serve.logins import ATTEMPTS, HOST_ATTEMPTS
 
     testbed = _own_view(tmp_path, {**USERS, "vw": Account("viewer", PASSWORD, hashed=False)})
@@ -531,9 +532,9 @@ def test_one_accounts_wrong_passwords_do_not_lock_another_account_out_on_loopbac
         for _ in range(3):
             assert _login(url, "vw", PASSWORD).status == 429  # tries while locked do not count against the host
         assert _login(url, "op", PASSWORD).status == 303, "op was locked out by vw's wrong passwords"
-        for k in range(HOST_ATTEMPTS):  # op's login cleared the host's count
-            _login(url, f"sprayed{k}", "wrong")
-        assert _login(url, "eve", PASSWORD).status == 429  # a host spraying names is locked out
+        for k in range(HOST_ATTEMPTS + 2):
+            assert _login(url, f"sprayed{k}", "wrong").status == 401
+        assert _login(url, "op", PASSWORD).status == 303, "a spray of names on loopback locked op out"
     finally:
         testbed.stop()
 

@@ -1,13 +1,15 @@
 """Who may try to log in, and the record of who did (OPC UA Part 2 §4.3, §4.4).
 
 :class:`LoginGuard` locks a user name out after :data:`ATTEMPTS` refused logins within :data:`WINDOW_S`,
-and separately a peer address (its host, whatever the port) after :data:`HOST_ATTEMPTS`: for
+and separately a remote peer address (its host, whatever the port) after :data:`HOST_ATTEMPTS`: for
 :data:`LOCKOUT_S`, doubled with each further refusal up to :data:`LOCKOUT_MAX_S`. While locked, even the
 right password is refused (else guessing goes on at full speed and only the hit is slowed). The host's
 threshold is higher than the account's, and a try refused because its account is locked does not count
-against the host: on loopback every local user is one host, and one user's wrong passwords must not lock
-out another account (5 for ``vw`` locked ``op`` out for 120 s); a host that sprays many names is still
-locked out. A login that succeeds clears its user's and peer's count.
+against the host. A loopback peer is never locked out as a host: every local user is that host, so 20
+wrong logins sprayed over names locked the operator out; there the lockout of each name (known or not)
+stops the guessing of any one account. A login that succeeds clears its user's and peer's count. At most
+:data:`MAX_TRACKED` names and hosts are tracked (a spray over many names costs bounded memory): beyond, the
+one tracked longest ago whose lockout is over is forgotten first.
 
 :class:`KeyDerivations` runs the password checks (scrypt, ~0.1 s and 32 MiB each) on a small pool of
 threads, awaited by the server's event loop, which goes on serving meanwhile (23 logins with fresh names
@@ -25,16 +27,19 @@ import asyncio
 import concurrent.futures
 import dataclasses
 import datetime
+import ipaddress
 import json
 import math
 import os
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["ATTEMPTS", "HOST_ATTEMPTS", "KDF_PENDING", "KDF_WORKERS", "LOCKOUT_MAX_S", "LOCKOUT_S", "WINDOW_S",
-           "AuditLog", "KeyDerivations", "LoginBusy", "LoginGuard", "WriteAudit", "key_derivations", "peer_host"]
+__all__ = ["ATTEMPTS", "HOST_ATTEMPTS", "KDF_PENDING", "KDF_WORKERS", "LOCKOUT_MAX_S", "LOCKOUT_S", "MAX_TRACKED",
+           "WINDOW_S", "AuditLog", "KeyDerivations", "LoginBusy", "LoginGuard", "WriteAudit", "is_loopback",
+           "key_derivations", "peer_host"]
 
 #: Seconds between two audit lines of one kind of event from one host that anyone can cause at will.
 THROTTLE_S = 1.0
@@ -45,6 +50,8 @@ HOST_ATTEMPTS = 4 * ATTEMPTS
 WINDOW_S = 60.0
 #: First lockout, doubled with each refusal after it, up to the largest.
 LOCKOUT_S, LOCKOUT_MAX_S = 30.0, 900.0
+#: Names and hosts whose refusals are kept at most (a few hundred bytes each).
+MAX_TRACKED = 4096
 
 
 @dataclasses.dataclass
@@ -60,25 +67,36 @@ def peer_host(peer: str) -> str:
     return host.strip("[]") if colon and port.isdigit() else peer
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address, no port) is this machine's loopback (all of 127.0.0.0/8, ``::1``)."""
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class LoginGuard:
     """Counts refusals per user name and per peer; say whether either is locked now."""
 
     def __init__(self) -> None:
-        self._records: dict[tuple[str, str], _Record] = {}
+        #: By (kind, name), the one refused longest ago first.
+        self._records: OrderedDict[tuple[str, str], _Record] = OrderedDict()
         self._lock = threading.Lock()
 
     def locked_for(self, user: str | None, peer: str | None, now: float) -> float:
         """Seconds the user or the peer is still locked out (0: may try)."""
         with self._lock:
-            return max([0.0] + [r.locked_until - now for r in self._of(user, peer)])
+            return max([0.0] + [r.locked_until - now for r in self._of(user, peer, now)])
 
     def refused(self, user: str | None, peer: str | None, now: float, *, while_locked: bool = False) -> None:
         """A refused login; ``while_locked``: refused for a lockout (no password checked), which counts only
         against what is locked (a locked account's tries must not lock its host out)."""
         with self._lock:
-            for (kind, _), record in zip(self._keys(user, peer), self._of(user, peer)):
+            for key, record in zip(self._keys(user, peer), self._of(user, peer, now)):
                 if while_locked and record.locked_until <= now:
                     continue
+                self._records.move_to_end(key)
+                kind = key[0]
                 record.refusals = [t for t in record.refusals if now - t < WINDOW_S] + [now]
                 limit = ATTEMPTS if kind == "user" else HOST_ATTEMPTS
                 if record.locked_until > now or len(record.refusals) >= limit:
@@ -94,10 +112,27 @@ class LoginGuard:
     def _keys(user: str | None, peer: str | None) -> list[tuple[str, str]]:
         # A peer is its host: a client that opens a new connection for each guess comes from a new port.
         host = peer_host(peer) if peer is not None else None
+        if host is not None and is_loopback(host):
+            host = None  # every local user: counted per account only
         return [(kind, name) for kind, name in (("user", user), ("peer", host)) if name is not None]
 
-    def _of(self, user: str | None, peer: str | None) -> list[_Record]:
-        return [self._records.setdefault(key, _Record()) for key in self._keys(user, peer)]
+    def _of(self, user: str | None, peer: str | None, now: float) -> list[_Record]:
+        keys = self._keys(user, peer)
+        for key in keys:
+            if key not in self._records:
+                self._make_room(keys, now)
+                self._records[key] = _Record()
+        return [self._records[key] for key in keys]
+
+    def _make_room(self, keep: list[tuple[str, str]], now: float) -> None:
+        if len(self._records) < MAX_TRACKED:
+            return
+        # A lockout that is over costs nothing to forget; a live one only when every record is live (then a
+        # spray has cost MAX_TRACKED × ATTEMPTS key derivations).
+        gone = next((k for k, r in self._records.items() if r.locked_until <= now and k not in keep), None)
+        if gone is None:
+            gone = next(k for k in self._records if k not in keep)
+        del self._records[gone]
 
 
 class LoginBusy(Exception):

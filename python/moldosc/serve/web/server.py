@@ -23,7 +23,7 @@ from typing import Any
 
 from moldosc.errors import ConfigError, MoldoscError
 from moldosc.serve.endpoints import bind_error, parse_web
-from moldosc.serve.logins import AuditLog
+from moldosc.serve.logins import AuditLog, is_loopback
 from moldosc.serve.users import USERS_ENV, Account
 from moldosc.serve.web.app import LOOPBACK_HOSTS, build_app
 from moldosc.serve.web.auth import WebSessions
@@ -130,13 +130,6 @@ def _self_signed(cert_dir: Path, host: str) -> None:
 HEADER_TIMEOUT_S, CONNECTIONS_PER_HOST = 10.0, 16
 
 
-def _loopback(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def _guarded_h11():
     from uvicorn.protocols.http.h11_impl import H11Protocol
 
@@ -149,7 +142,7 @@ def _guarded_h11():
             super().connection_made(transport)
             host = self.client[0] if self.client else None
             same = sum(1 for c in self.connections if (getattr(c, "client", None) or (None,))[0] == host)
-            if host is not None and not _loopback(host) and same > CONNECTIONS_PER_HOST:
+            if host is not None and not is_loopback(host) and same > CONNECTIONS_PER_HOST:
                 transport.close()
                 return
             self.loop.call_later(HEADER_TIMEOUT_S, self._headers_due, 0)
