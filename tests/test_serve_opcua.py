@@ -7,6 +7,7 @@ import json
 import os
 import socket
 import stat
+import time
 
 import numpy as np
 import pytest
@@ -659,11 +660,12 @@ def test_an_unknown_client_certificate_gets_no_session_until_trusted(served):
 
 def test_connections_before_login_are_bounded_per_host_and_in_time(tmp_path, monkeypatch):
     """Before, 1000 idle TCP connections locked a real login out for 30 s and a declared 200 MB message was
-    buffered as it came. Now one host holds at most 8 connections, one without a session is closed after
+    buffered as it came. Now the connections without a login are a pool of MAX_UNACTIVATED (a newcomer evicts
+    the oldest silent one; a remote host holds at most 8 connections), one without a session is closed after
     max_pending_activation_seconds, and a chunk declared larger than the receive buffer closes its connection
     at once."""
     from moldosc.serve import opcua
-    from moldosc.serve.secure_channels import MAX_CONNECTIONS_PER_HOST
+    from moldosc.serve.secure_channels import MAX_UNACTIVATED
 
     monkeypatch.setitem(opcua.RESOURCE_LIMITS, "max_pending_activation_seconds", 3.0)
     session = start_session(TESTBED, "external", 1000.0, watchdog_s=0.5)
@@ -683,10 +685,13 @@ def test_connections_before_login_are_bounded_per_host_and_in_time(tmp_path, mon
 
     idle = []
     try:
-        idle = [socket.create_connection(("127.0.0.1", port)) for _ in range(MAX_CONNECTIONS_PER_HOST)]
-        one_more = socket.create_connection(("127.0.0.1", port))
-        assert closed_by_server(one_more, 1.0), "a 9th connection from one host is refused at once"
-        one_more.close()
+        idle = [socket.create_connection(("127.0.0.1", port)) for _ in range(MAX_UNACTIVATED)]
+        time.sleep(0.2)
+        idle.append(socket.create_connection(("127.0.0.1", port)))
+        assert closed_by_server(idle[0], 1.0), "a connection beyond the pool evicts the oldest"
+        assert not closed_by_server(idle[-1], 0.2)
+        idle[0].close()
+        idle = idle[1:]
         # The idle ones hold no session: closed after the activation grace (3 s here, 10 s by default).
         assert all(closed_by_server(s, 6.0) for s in idle)
         huge = socket.create_connection(("127.0.0.1", port))

@@ -37,6 +37,7 @@ from asyncua.server import binary_server_asyncio
 from asyncua.server.uaprocessor import UaProcessor
 from asyncua.ua.ua_binary import struct_from_binary
 
+from moldosc.serve.logins import is_loopback
 from moldosc.serve.operation_limits import OPERATION_LIMITS, check_operations, slice_session
 
 __all__ = ["audit_with", "check_logins_with", "current_peer", "current_user", "install", "login_verdict",
@@ -147,28 +148,78 @@ class _SessionsOnEncryptedChannels(UaProcessor):
         return username, password, await check(username, password)
 
 
-#: Connections one client host may hold at once: a controller needs one or two; a flood of idle ones from
-#: one host must not take the server's every place (a tester's 1000 locked out a real login).
+#: Connections one remote client host may hold at once: a controller needs one or two; a flood of idle ones from
+#: one host must not take the server's every place (a tester's 1000 locked out a real login). Not loopback:
+#: every local process is that host, and 10 threads reconnecting idle sockets kept every local client out.
 MAX_CONNECTIONS_PER_HOST = 8
+#: Connections without a session activated by an account (an anonymous one included) the server keeps at once;
+#: a newcomer beyond evicts one of them rather than being refused, so that nobody's churn of connections keeps
+#: a real client out, and what they hold stays bounded (a 64 kB receive buffer and 32 messages each).
+MAX_UNACTIVATED = 16
+
+
+def _logged_in(connection) -> bool:
+    session = getattr(connection.processor, "session", None)
+    user = getattr(session, "user", None)
+    return session is not None and session.is_activated() and getattr(user, "name", None) is not None
+
+
+def _progress(connection) -> int:
+    """How far a connection without a login got: 0 silent, 1 it sent something (a Hello), 2 a secure channel
+    without security (discovery), 3 an encrypted one, 4 a session (its certificate trusted), 5 an anonymous
+    session. An attacker without a trusted certificate gets no further than 3, where a real client stays a
+    round trip or two; idle sockets, however fast they are renewed, only evict each other."""
+    processor = connection.processor
+    if processor is None or not processor._connection.is_open():
+        return 1 if getattr(connection, "_spoke", False) else 0
+    if processor.session is None:
+        return 2 if processor._connection.security_policy.URI == _NONE_POLICY else 3
+    return 5 if processor.session.is_activated() else 4
 
 
 class _BoundedConnections(binary_server_asyncio.OPCUAProtocol):
-    """A connection that counts against its host's places, and whose chunks are no larger than the
-    transport's receive buffer: a chunk declared larger is refused at its header, not buffered whole."""
+    """A connection that counts against its remote host's places and, until it logs in, against the pool of
+    :data:`MAX_UNACTIVATED`; whose chunks are no larger than the transport's receive buffer: a chunk declared
+    larger is refused at its header, not buffered whole."""
 
     def connection_made(self, transport) -> None:
         peer = transport.get_extra_info("peername")
-        host = peer[0] if isinstance(peer, tuple) else peer
-        same = sum(1 for c in self.clients if isinstance(c.peer_name, tuple) and c.peer_name[0] == host)
-        if same >= MAX_CONNECTIONS_PER_HOST:
-            log.warning("OPC UA: connection from %s refused: its host holds %d already", peer, same)
-            transport.close()
-            return
+        host = peer[0] if isinstance(peer, tuple) else str(peer)
+        name = f"{host}:{peer[1]}" if isinstance(peer, tuple) else host
+        audit = getattr(self.iserver, _AUDIT, None)
+
+        def record(result: str, detail: str, kind: str) -> None:
+            # Anyone who can reach the port causes these at will: one line a second per host, with a count.
+            if audit is not None:
+                audit("connection", result, user=None, peer=name, detail=detail, throttle=kind)
+            else:
+                log.warning("OPC UA: connection %s %s: %s", name, result, detail)
+
+        if not is_loopback(host):
+            same = sum(1 for c in self.clients if isinstance(c.peer_name, tuple) and c.peer_name[0] == host)
+            if same >= MAX_CONNECTIONS_PER_HOST:
+                record("refused", f"its host holds {same} (at most {MAX_CONNECTIONS_PER_HOST})", "per host")
+                transport.close()
+                return
+        pool = [c for c in self.clients if not _logged_in(c)]
+        if len(pool) >= MAX_UNACTIVATED or len(self.clients) >= self.iserver.max_connections:
+            if not pool:
+                record("refused", f"{len(self.clients)} logged-in connections hold every place", "full")
+                transport.close()
+                return
+            # The one that got least far, the oldest of those (the list is in the order they came).
+            victim = min(pool, key=_progress)
+            record("evicted", f"{len(pool)} connections without a login: the oldest of those that got least "
+                   f"far ({victim.peer_name}, stage {_progress(victim)}) closed for this one", "pool")
+            self.clients.remove(victim)  # its place is this one's now (connection_lost will find it gone)
+            if victim.transport is not None:
+                victim.transport.close()
         super().connection_made(transport)
 
     def data_received(self, data: bytes) -> None:
         if self.transport is None:
             return  # refused in connection_made
+        self._spoke = True
         head = self._buffer + data[:8] if len(self._buffer) < 8 else self._buffer[:8]
         if len(head) >= 8:
             size = int.from_bytes(head[4:8], "little")  # MessageSize: the whole chunk, header included
