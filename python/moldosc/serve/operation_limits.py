@@ -5,22 +5,29 @@ server's one event loop, during which every other session waited (an operator's 
 asyncua clients dropping their connection), and 20 000 writes took 1.64 s. Here the limits of
 :data:`OPERATION_LIMITS` are written into ``Server.ServerCapabilities.OperationLimits`` (standard clients
 split their requests by them), a request beyond one is answered ``BadTooManyOperations`` after its
-operation count alone is read (not the whole request), and a Read, Browse or Call within them is served in
-slices of :data:`SLICE` operations with a yield to the event loop between two, so that no request holds another
-session up for more than one slice (~20 ms for reads on the development VM).
+operation count alone is read (not the whole request), and a Read, Browse, TranslateBrowsePathsToNodeIds or
+Call within them is served a few operations at a time (:data:`SLICES`), yielding to the event loop once
+:data:`YIELD_S` has passed since the last yield, so that no request holds another session up for more than a
+few ms. Slices of a fixed count were not enough: an operation's cost varies a hundredfold (a Browse of node 85
+in both directions ~1.3 ms, a Read ~0.02 ms): 100 such Browses held other sessions up ~130 ms. A path of a
+Translate longer than :data:`MAX_PATH_ELEMENTS` is answered ``BadQueryTooComplex`` (one path of thousands of
+elements would be one operation of seconds). BrowseNext, which asyncua does not implement (it logged a
+traceback and answered BadInternalError), is answered ``BadServiceUnsupported``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import dataclasses
+import time
 from collections.abc import Callable
 
 from asyncua import ua
 from asyncua.common.utils import Buffer
 from asyncua.ua.ua_binary import Primitives, struct_from_binary
 
-__all__ = ["OPERATION_LIMITS", "SLICE", "check_operations", "publish_limits", "slice_session"]
+__all__ = ["MAX_PATH_ELEMENTS", "OPERATION_LIMITS", "SLICES", "YIELD_S", "check_operations", "publish_limits",
+           "slice_session"]
 
 #: The published and enforced limits (0: the service is not offered, as the standard reads it).
 OPERATION_LIMITS = {
@@ -40,8 +47,13 @@ OPERATION_LIMITS = {
     # A subscription holds at most this many (serve/subscriptions.py): a larger call cannot succeed.
     "MaxMonitoredItemsPerCall": 100,
 }
-#: Operations served between two yields to the event loop (a read of one node costs ~0.17 ms).
-SLICE = 100
+#: Operations served in one call of asyncua's service, by service: reads are cheap (and one call has a fixed
+#: cost of its own), a Browse, a Translate or a method call may cost a millisecond or more each.
+SLICES = {"read": 20, "browse": 1, "translate_browsepaths_to_nodeids": 1, "call": 1}
+#: Seconds a request is served before it yields to the other sessions' requests.
+YIELD_S = 0.005
+#: Elements of one TranslateBrowsePathsToNodeIds path at most (the address space is a few levels deep).
+MAX_PATH_ELEMENTS = 32
 
 
 def _at(offset: int) -> Callable[[Buffer], int]:
@@ -111,15 +123,18 @@ async def publish_limits(server) -> None:
         await node.write_value(ua.Variant(value, ua.VariantType.UInt32))
 
 
-def _sliced(original, items: Callable, rebuild: Callable):
+def _sliced(original, items: Callable, rebuild: Callable, size: int):
     async def serve(params, *args, **kwargs):
         every = items(params)
-        if len(every) <= SLICE:
+        if len(every) <= size:
             return await original(params, *args, **kwargs)
         results: list = []
-        for start in range(0, len(every), SLICE):
-            results += await original(rebuild(params, every[start:start + SLICE]), *args, **kwargs)
-            await asyncio.sleep(0)  # the other sessions' requests between two slices
+        since = time.perf_counter()
+        for start in range(0, len(every), size):
+            results += await original(rebuild(params, every[start:start + size]), *args, **kwargs)
+            if time.perf_counter() - since >= YIELD_S:
+                await asyncio.sleep(0)  # the other sessions' requests
+                since = time.perf_counter()
         return results
     return serve
 
@@ -128,15 +143,36 @@ def _with(params, field: str, part):
     return dataclasses.replace(params, **{field: part})
 
 
+def _bounded_paths(translate):
+    async def serve(paths):
+        results = await translate([p for p in paths if len(p.RelativePath.Elements) <= MAX_PATH_ELEMENTS])
+        too_long = ua.BrowsePathResult(StatusCode=ua.StatusCode(ua.UInt32(ua.StatusCodes.BadQueryTooComplex)))
+        it = iter(results)
+        return [next(it) if len(p.RelativePath.Elements) <= MAX_PATH_ELEMENTS else too_long for p in paths]
+    return serve
+
+
+async def _browse_next(params):
+    from asyncua.common.utils import ServiceError
+
+    raise ServiceError(ua.StatusCodes.BadServiceUnsupported)
+
+
 _MARK = "_moldosc_sliced"
 
 
 def slice_session(session) -> None:
-    """Serve this asyncua InternalSession's Read, Browse and Call in slices (idempotent)."""
+    """Serve this asyncua InternalSession's Read, Browse, TranslateBrowsePathsToNodeIds and Call in slices
+    (idempotent)."""
     if session is None or getattr(session, _MARK, False):
         return
-    session.read = _sliced(session.read, lambda p: p.NodesToRead, lambda p, part: _with(p, "NodesToRead", part))
+    session.read = _sliced(session.read, lambda p: p.NodesToRead, lambda p, part: _with(p, "NodesToRead", part),
+                           SLICES["read"])
     session.browse = _sliced(session.browse, lambda p: p.NodesToBrowse,
-                             lambda p, part: _with(p, "NodesToBrowse", part))
-    session.call = _sliced(session.call, lambda methods: methods, lambda _, part: part)
+                             lambda p, part: _with(p, "NodesToBrowse", part), SLICES["browse"])
+    session.translate_browsepaths_to_nodeids = _bounded_paths(_sliced(
+        session.translate_browsepaths_to_nodeids, lambda paths: paths, lambda _, part: part,
+        SLICES["translate_browsepaths_to_nodeids"]))
+    session.call = _sliced(session.call, lambda methods: methods, lambda _, part: part, SLICES["call"])
+    session.browse_next = _browse_next
     setattr(session, _MARK, True)
