@@ -630,9 +630,9 @@ def test_a_viewer_reads_and_subscribes_but_cannot_write_or_call(tmp_path):
     audit = [json.loads(line) for line in (tmp_path / "server" / "audit.jsonl").read_text().splitlines()]
     refusals = [(e["user"], e["detail"]) for e in audit if e["event"] == "request" and e["result"] == "refused"]
     assert all(e["peer"].startswith("127.0.0.1:") for e in audit if e["event"] == "request")
-    assert refusals == [("watcher", "WriteRequest needs the operator role"),
-                        ("watcher", "CallRequest needs the operator role"),
-                        (None, "WriteRequest needs the operator role")]
+    assert refusals == [("watcher", "Write needs the operator role"),
+                        ("watcher", "Call needs the operator role"),
+                        (None, "Write needs the operator role")]
 
 
 def test_an_unknown_client_certificate_gets_no_session_until_trusted(served):

@@ -114,6 +114,24 @@ def test_the_history_keeps_the_newest_and_starts_afresh_when_time_goes_back():
     assert h.signals()["time"].tolist() == [0.0, 0.01]
 
 
+def test_a_reset_within_one_drained_block_starts_the_history_afresh_where_time_went_back():
+    """Before, a Reset between two drains of the tap left the samples before it in the history, their times
+    mixed with the new run's (0.0 … 0.2, 0.0 … 0.1): two crossings at one time, and `estimate_frequency`
+    divided by zero (`RuntimeWarning: divide by zero` in the log after each Reset)."""
+    import warnings
+
+    h = History(rate_hz=1000.0, seconds=1.0)
+    before = np.arange(0, 200) / 1000.0
+    h.append(np.vstack([before] + [np.sin(2 * np.pi * 40 * before)] * 4))
+    t = np.concatenate([np.arange(200, 230), np.arange(0, 100)]) / 1000.0  # reset at 0.23 s
+    h.append(np.vstack([t] + [np.sin(2 * np.pi * 40 * t)] * 4))
+    times = h.signals()["time"]
+    assert times[0] == 0.0 and times.size == 100 and (np.diff(times) > 0).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert estimate_frequency(times, h.signals()["piston"]) == pytest.approx(40, rel=1e-2)
+
+
 def test_a_frequency_is_estimated_from_the_crossings():
     s = _signals(f=1.7, seconds=10.0)
     assert estimate_frequency(s["time"], s["reference"]) == pytest.approx(1.7, rel=1e-4)

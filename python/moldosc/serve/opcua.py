@@ -324,8 +324,7 @@ class OpcUaServer:
             policies.append(ua.SecurityPolicyType.NoSecurity)
         server.set_security_policy(policies, permission_ruleset=role_ruleset(
             lambda name: self.options.users[name].role if name in self.options.users else None,
-            lambda user, request, needed: outer._record("request", "refused", user=user, peer=current_peer(),
-                                                        detail=f"{request} needs the {needed} role")))
+            lambda user, why: outer._record("request", "refused", user=user, peer=current_peer(), detail=why)))
         install()
         check_logins_with(server.iserver, check_login)
         audit_with(server.iserver, outer._record)

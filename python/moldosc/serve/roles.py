@@ -28,7 +28,7 @@ VIEWER = ("CreateSessionRequest", "CloseSessionRequest", "ActivateSessionRequest
           "SetMonitoringModeRequest", "SetTriggeringRequest", "HistoryReadRequest", "CloseSecureChannelRequest")
 
 
-def role_ruleset(role_of: Callable[[str], str | None], refused: Callable[[str | None, str, str], None]):
+def role_ruleset(role_of: Callable[[str], str | None], refused: Callable[[str | None, str], None]):
     """An asyncua permission ruleset that allows each session's role its requests.
 
     Parameters
@@ -36,16 +36,22 @@ def role_ruleset(role_of: Callable[[str], str | None], refused: Callable[[str | 
     role_of
         The role of a logged-in user name (None: no longer an account).
     refused
-        Called with (user name, request type, the role it needs) for each request refused.
+        Called with (user name, why in words: ``Write needs the operator role``, ``AddNodes is not allowed``)
+        for each request refused.
     """
     from asyncua import ua
     from asyncua.crypto.permission_rules import PermissionRuleset, UserRole
 
+    suffix = "_Encoding_DefaultBinary"
+
     def ids(names) -> dict[ua.NodeId, str]:
-        return {ua.NodeId(getattr(ua.ObjectIds, f"{name}_Encoding_DefaultBinary")): name for name in names}
+        return {ua.NodeId(getattr(ua.ObjectIds, f"{name}{suffix}")): name for name in names}
 
     viewer, operator = ids(VIEWER), ids(OPERATOR_ONLY)
     allowed = {"viewer": set(viewer), "operator": set(viewer) | set(operator)}
+    # Every service by its name in the standard (AddNodes, RegisterServer2, …), for the audit log.
+    services = {ua.NodeId(getattr(ua.ObjectIds, name)): name[:-len(f"Request{suffix}")]
+                for name in dir(ua.ObjectIds) if name.endswith(f"Request{suffix}")}
 
     class Roles(PermissionRuleset):
         def check_validity(self, user, action_type_id, body) -> bool:
@@ -54,8 +60,9 @@ def role_ruleset(role_of: Callable[[str], str | None], refused: Callable[[str | 
             role = "viewer" if user.role == UserRole.Anonymous else role_of(user.name)
             if role is not None and action_type_id in allowed[role]:
                 return True
-            name = operator.get(action_type_id) or viewer.get(action_type_id) or f"request {action_type_id}"
-            refused(user.name, name, "operator" if action_type_id in operator else "(no role has it)")
+            name = services.get(action_type_id, f"the request of type {action_type_id.to_string()}")
+            refused(user.name, f"{name} needs the operator role" if action_type_id in operator
+                    else f"{name} is not allowed")
             return False
 
     return Roles()

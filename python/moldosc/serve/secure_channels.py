@@ -120,8 +120,11 @@ class _SessionsOnEncryptedChannels(UaProcessor):
         try:
             check = getattr(self.iserver, _LOGIN_CHECK, None)
             verdict = None
-            if typeid == _ACTIVATE_SESSION and check is not None:
-                verdict = await self._checked_login(check, requesthdr, body)
+            if typeid == _ACTIVATE_SESSION:
+                activation = struct_from_binary(ua.ActivateSessionParameters, body.copy())
+                self._audit_token_refused(activation.UserIdentityToken, peer)
+                if check is not None:
+                    verdict = await self._checked_login(check, requesthdr, activation)
             checked = _verdict.set(verdict)
             try:
                 return await super()._process_message(typeid, requesthdr, seqhdr, body)
@@ -131,10 +134,25 @@ class _SessionsOnEncryptedChannels(UaProcessor):
             _user.reset(named)
             _peer.reset(token)
 
-    async def _checked_login(self, check, requesthdr, body) -> tuple[str, str, object] | None:
+    def _audit_token_refused(self, token, peer: str) -> None:
+        """asyncua refuses an identity token the server does not offer (BadIdentityTokenRejected: anonymous,
+        without --allow-anonymous) before any user manager sees it: audited here."""
+        if isinstance(token, ua.ExtensionObject) and token.TypeId == ua.NodeId(ua.Int32(ua.ObjectIds.Null)):
+            token = ua.AnonymousIdentityToken()  # as asyncua reads it (Part 4 §5.6.3)
+        if isinstance(token, self.iserver.supported_tokens):
+            return
+        audit = getattr(self.iserver, _AUDIT, None)
+        kind = "anonymous" if isinstance(token, ua.AnonymousIdentityToken) else type(token).__name__
+        detail = f"{kind}: that identity token is not offered (BadIdentityTokenRejected)"
+        if audit is not None:
+            # Anyone who reaches the port can try at will: one line a second per host, with a count.
+            audit("login", "refused", user=None, peer=peer, detail=detail, throttle="identity token")
+        else:
+            log.warning("OPC UA: login refused (peer %s): %s", peer, detail)
+
+    async def _checked_login(self, check, requesthdr, params) -> tuple[str, str, object] | None:
         """The user name token's credentials and the check's verdict on them (None: no such token, or one
         asyncua will refuse by itself)."""
-        params = struct_from_binary(ua.ActivateSessionParameters, body.copy())
         token = params.UserIdentityToken
         session = self.session or self.iserver.lookup_external_session(requesthdr.AuthenticationToken)
         if not isinstance(token, ua.UserNameIdentityToken) or session is None:

@@ -66,8 +66,9 @@ class History:
     """The newest ``seconds`` of samples of :data:`CHANNELS`, in time order.
 
     Stored in an array twice the length, shifted down when full, so appending is a copy of the new block and
-    reading a window is a view. A block whose first time lies before the newest kept (the loop was reset or
-    restored) starts the history afresh.
+    reading a window is a view. Where time goes back (the loop was reset or restored), before a block or inside
+    one drained across the reset, the history starts afresh from there: times mixed from two runs would put
+    two crossings at one time (and the frequency estimate divided by zero).
     """
 
     def __init__(self, rate_hz: float, seconds: float = MAX_WINDOW_S):
@@ -87,6 +88,11 @@ class History:
         if n == 0:
             return
         if len(self) and block[0, 0] <= self._data[0, self._end - 1]:
+            self.clear()
+        back = np.flatnonzero(np.diff(block[0]) <= 0)
+        if back.size:
+            block = block[:, back[-1] + 1:]
+            n = block.shape[1]
             self.clear()
         if n >= self.capacity:
             block, n = block[:, -self.capacity:], self.capacity
