@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import gc
 import logging
 import os
 import stat
@@ -431,6 +432,11 @@ class OpcUaServer:
         self._install_write_checks(server, ua)
         await self._add_methods(testbed, ns, ua)
 
+        # The standard address space is ~450 000 objects that live as long as the server: a full collection of
+        # the garbage collector walked them in ~180 ms on the event loop, and any client's requests (a Translate of
+        # 250 paths allocates thousands) set one off every few seconds, holding every session up 100–300 ms.
+        # Frozen, a collection walks only what was made since.
+        gc.freeze()
         try:
             await server.start()
         except OSError as exc:  # binding: the port taken since it was checked, or the address gone

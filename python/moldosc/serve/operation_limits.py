@@ -42,7 +42,8 @@ OPERATION_LIMITS = {
     "MaxNodesPerMethodCall": 100,
     "MaxNodesPerBrowse": 1000,
     "MaxNodesPerRegisterNodes": 1000,
-    "MaxNodesPerTranslateBrowsePathsToNodeIds": 1000,
+    # Decoding a request of 1000 four-element paths alone took ~100 ms on the event loop, before any slice.
+    "MaxNodesPerTranslateBrowsePathsToNodeIds": 250,
     "MaxNodesPerNodeManagement": 100,
     # A subscription holds at most this many (serve/subscriptions.py): a larger call cannot succeed.
     "MaxMonitoredItemsPerCall": 100,
