@@ -288,8 +288,13 @@ def test_a_large_translate_or_browse_within_the_limits_holds_no_other_session_up
     """Before, TranslateBrowsePathsToNodeIds of 1000 four-element paths (not sliced) held another session's
     reads up to 612 ms, and a Browse of node 85 in both directions, sliced by 100, ~130 ms a slice. Now they
     are served a few operations at a time, yielding every few ms; a path longer than MAX_PATH_ELEMENTS is
-    BadQueryTooComplex."""
+    BadQueryTooComplex. The address space is frozen out of the garbage collector's walks (a full collection of
+    its ~450 000 objects took ~180 ms on the loop, set off every few seconds by the requests' allocations)."""
+    import gc
+
     from moldosc.serve.operation_limits import MAX_PATH_ELEMENTS, OPERATION_LIMITS
+
+    assert gc.get_freeze_count() > 100_000
 
     reader = _Reader(served)
 
