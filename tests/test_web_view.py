@@ -114,6 +114,24 @@ def test_the_history_keeps_the_newest_and_starts_afresh_when_time_goes_back():
     assert h.signals()["time"].tolist() == [0.0, 0.01]
 
 
+def test_a_reset_within_one_drained_block_starts_the_history_afresh_where_time_went_back():
+    """Before, a Reset between two drains of the tap left the samples before it in the history, their times
+    mixed with the new run's (0.0 … 0.2, 0.0 … 0.1): two crossings at one time, and `estimate_frequency`
+    divided by zero (`RuntimeWarning: divide by zero` in the log after each Reset)."""
+    import warnings
+
+    h = History(rate_hz=1000.0, seconds=1.0)
+    before = np.arange(0, 200) / 1000.0
+    h.append(np.vstack([before] + [np.sin(2 * np.pi * 40 * before)] * 4))
+    t = np.concatenate([np.arange(200, 230), np.arange(0, 100)]) / 1000.0  # reset at 0.23 s
+    h.append(np.vstack([t] + [np.sin(2 * np.pi * 40 * t)] * 4))
+    times = h.signals()["time"]
+    assert times[0] == 0.0 and times.size == 100 and (np.diff(times) > 0).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert estimate_frequency(times, h.signals()["piston"]) == pytest.approx(40, rel=1e-2)
+
+
 def test_a_frequency_is_estimated_from_the_crossings():
     s = _signals(f=1.7, seconds=10.0)
     assert estimate_frequency(s["time"], s["reference"]) == pytest.approx(1.7, rel=1e-4)
@@ -519,7 +537,8 @@ def _own_view(tmp_path, users=None):
 
 def test_one_accounts_wrong_passwords_do_not_lock_another_account_out_on_loopback(tmp_path):
     """Before, on loopback (one host for every local user) 5 wrong passwords for `vw` locked `op` out for
-    120 s. The account is locked; the host only after HOST_ATTEMPTS refusals (a spray of names)."""
+    120 s, and later 22 wrong logins under distinct names locked the host, so `op`, out. Now the account is
+    locked, and the host only beyond loopback."""
     from moldosc.serve.logins import ATTEMPTS, HOST_ATTEMPTS
 
     testbed = _own_view(tmp_path, {**USERS, "vw": Account("viewer", PASSWORD, hashed=False)})
@@ -531,9 +550,9 @@ def test_one_accounts_wrong_passwords_do_not_lock_another_account_out_on_loopbac
         for _ in range(3):
             assert _login(url, "vw", PASSWORD).status == 429  # tries while locked do not count against the host
         assert _login(url, "op", PASSWORD).status == 303, "op was locked out by vw's wrong passwords"
-        for k in range(HOST_ATTEMPTS):  # op's login cleared the host's count
-            _login(url, f"sprayed{k}", "wrong")
-        assert _login(url, "eve", PASSWORD).status == 429  # a host spraying names is locked out
+        for k in range(HOST_ATTEMPTS + 2):
+            assert _login(url, f"sprayed{k}", "wrong").status == 401
+        assert _login(url, "op", PASSWORD).status == 303, "a spray of names on loopback locked op out"
     finally:
         testbed.stop()
 
