@@ -159,3 +159,33 @@ def test_sliding_harmonics_keep_their_digits_with_an_offset_and_short_windows():
         each = sliding._window_by_window(t, x, phase, cycles, starts, 6, periods)
         # The samples carry ε·1e3 = 1.1e-13 of rounding themselves (the running sums had lost 2.5e-9).
         assert np.max(np.abs(found.amplitude - each.amplitude)) < 4 * np.finfo(float).eps * 1e3, periods
+
+
+def test_a_record_the_analyses_cannot_read_is_one_line_naming_it():
+    """Signals of another length than the time, a constant or reversed time, and a casting speed outside the
+    configuration's range ended in bare numpy errors, a ZeroDivisionError, or results with exit 0."""
+    import moldosc
+    from moldosc.analysis.casting import CASTING_SPEED_RANGE
+    from moldosc.config import load_preset
+
+    t = np.arange(0, 4, 5e-4)
+    x = 3e-3 * np.sin(2 * np.pi * 4.6 * t)
+    v = np.gradient(x, t)
+    cases = [(lambda: moldosc.harmonic_analysis(t, x[:-1], 4.6), "x has 7999 samples but t has 8000"),
+             (lambda: moldosc.spectrum(t, x[:100], 4.6), "x has 100 samples"),
+             (lambda: moldosc.casting_metrics(t, np.ones(3), 4.6, 0.02), "mold_velocity has 3 samples"),
+             (lambda: moldosc.harmonic_analysis(np.ones(t.size), x, 4.6), "the times of a record increase"),
+             (lambda: moldosc.harmonic_analysis(t[::-1], x, 4.6), "t[1] = 3.999 s does not come after"),
+             (lambda: moldosc.casting_metrics(t, v, 4.6, 4.0), "casting_speed = 4 m/s: outside 1e-05 … 1 m/s")]
+    for call, words in cases:
+        with pytest.raises(moldosc.MoldoscError) as err:
+            call()
+        assert words in str(err.value) and "\n" not in str(err.value)
+    # The analyses' casting speeds are the configuration's.
+    plant = load_preset("nucor-testbed")
+    low, high = CASTING_SPEED_RANGE
+    for inside in (low, high):
+        plant.with_section("operation", casting_speed=inside)
+    for outside in (0.99 * low, 1.01 * high):
+        with pytest.raises(moldosc.ConfigError):
+            plant.with_section("operation", casting_speed=outside)

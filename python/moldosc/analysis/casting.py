@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from moldosc.analysis.harmonics import check_record
 from moldosc.errors import ConfigError
 
 __all__ = ["CastingMetrics", "casting_metrics", "positive_intervals", "sinusoid_negative_strip_time",
@@ -136,6 +137,11 @@ def positive_intervals(t: np.ndarray, f: np.ndarray) -> list[tuple[float, float]
     return list(zip(starts, ends))
 
 
+#: The casting speeds [m/s] an analysis takes: the configuration's range for operation.casting_speed (a test holds
+#: them equal; the configuration is a layer above the analyses).
+CASTING_SPEED_RANGE = (1e-5, 1.0)
+
+
 def casting_metrics(
     t: np.ndarray,
     mold_velocity: np.ndarray,
@@ -149,8 +155,11 @@ def casting_metrics(
     Cycles are aligned on the upward peak of the velocity's fundamental, so a
     negative strip period (around the downward peak) lies inside one cycle.
     """
-    if not (casting_speed > 0 and math.isfinite(casting_speed)):
-        raise ConfigError(f"casting speed {casting_speed} m/s: must be finite and > 0")
+    check_record(t, mold_velocity=mold_velocity)
+    low, high = CASTING_SPEED_RANGE
+    if not (math.isfinite(casting_speed) and low <= casting_speed <= high):
+        raise ConfigError(f"casting_speed = {casting_speed:g} m/s: outside {low:g} … {high:g} m/s, the casting "
+                          "speeds of the configuration's operation.casting_speed", key="casting_speed")
     period = 1.0 / frequency_hz
     ok = np.isfinite(mold_velocity)
     t, v = t[ok], mold_velocity[ok]

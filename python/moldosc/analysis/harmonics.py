@@ -176,6 +176,22 @@ def _enough(usable: int, needed: int, fundamental_hz: float, periods: int) -> No
                           "window or a record with fewer gaps", key="fundamental_hz")
 
 
+def check_record(t: np.ndarray, **signals: np.ndarray) -> None:
+    """Refuse a record the analyses cannot read: signals of another length than the time ``t``, or a time that
+    does not increase (a reversed or constant axis), each named with what it is."""
+    t = np.asarray(t)
+    for name, values in signals.items():
+        if np.shape(values) != t.shape:
+            raise ConfigError(f"{name} has {np.size(values)} samples but t has {t.size}: a signal has one sample "
+                              "at each time", key=name)
+    steps = np.diff(t[np.isfinite(t)])
+    if t.size < 2 or not (steps > 0).all():
+        where = "fewer than 2 times" if t.size < 2 else (
+            f"t[{int(np.argmax(steps <= 0)) + 1}] = {t[np.isfinite(t)][int(np.argmax(steps <= 0)) + 1]:.9g} s does "
+            "not come after the time before it")
+        raise ConfigError(f"t: {where}; the times of a record increase strictly", key="t")
+
+
 def harmonic_analysis(
     t: np.ndarray,
     x: np.ndarray,
@@ -189,6 +205,7 @@ def harmonic_analysis(
 
     Samples that are NaN are left out of the fit (measured data may have gaps).
     """
+    check_record(t, x=x)
     nyquist = 0.5 / float(np.median(np.diff(t)))
     above = sorted(k for k in orders if k * fundamental_hz >= nyquist)
     if above:
@@ -254,6 +271,7 @@ def spectrum(
     (default: 8 harmonics) with ``points_per_bin`` points per ``1/T_window``;
     pass ``frequency_hz`` for a zoomed view on any grid.
     """
+    check_record(t, x=x)
     tw, xw = _windowed(t, x, fundamental_hz, periods, end)
     _enough(tw.size, 2, fundamental_hz, periods)
     xw = xw - xw.mean()
