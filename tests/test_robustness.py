@@ -163,21 +163,28 @@ def test_a_saturating_orbit_that_repeats_is_saturated_and_removed_not_unstable(t
     result = run(build_spec(v.plant, controller="imc", duration_s=within), v.plant)
     t, x = result.signals["time"], result.signals["piston"]
     assert growth_rate(t, x, 4.6) == pytest.approx(v.departure.rate, rel=1e-9)
+    # The stroke it makes is reported beside the verdict (near the resonance it is not the one asked).
+    from moldosc.analysis.harmonics import harmonic_analysis
+
+    made = harmonic_analysis(t, x, 4.6, periods=10, orders=(1,)).harmonics[0].amplitude
+    assert entry["piston_following"] == pytest.approx(made / 3e-3, rel=1e-12)
     assert np.abs(result.signals["spool"][t > 0.8 * within]).max() >= 0.999 * v.plant.servo.spool_limit
+
+
+RUN = {"measured": True, "duration_s": 40.0}
 
 
 @pytest.mark.parametrize("inside, outside, measured, verdict_", [
     # The two cases the issue found: a "bound" with the runs decaying on both sides, and growing on both.
-    ({"measured_rate": -0.91, "measured": True}, {"measured_rate": -0.019, "measured": True}, ("decays", "decays"),
-     False),
-    ({"measured_rate": 0.015, "measured": True}, {"measured_rate": 0.033, "measured": True}, ("grows", "grows"),
-     False),
-    ({"measured_rate": -0.4, "measured": True}, {"measured_rate": 0.2, "measured": True}, ("decays", "grows"), True),
-    ({"measured_rate": None, "measured": True}, {"diverged": "simulation stopped at t = 3 s"}, ("decays", "stops"),
-     True),
-    ({"measured_rate": None, "measured": False}, {"measured_rate": 0.2, "measured": True}, ("unmeasured", "grows"),
-     False),
-    (None, {"measured_rate": 0.2, "measured": True}, ("unmeasured", "grows"), False),
+    ({"measured_rate": -0.91, **RUN}, {"measured_rate": -0.019, **RUN}, ("decays", "decays"), False),
+    ({"measured_rate": 0.015, **RUN}, {"measured_rate": 0.033, **RUN}, ("grows", "grows"), False),
+    ({"measured_rate": -0.4, **RUN}, {"measured_rate": 0.2, **RUN}, ("decays", "grows"), True),
+    ({"measured_rate": None, **RUN}, {"diverged": "simulation stopped at t = 3 s"}, ("decays", "stops"), True),
+    ({"measured_rate": None, "measured": False}, {"measured_rate": 0.2, **RUN}, ("unmeasured", "grows"), False),
+    (None, {"measured_rate": 0.2, **RUN}, ("unmeasured", "grows"), False),
+    # The independent tester's case: +1.7e-6 1/s over 120 s is no growth (the departure changes by 2e-4).
+    ({"measured_rate": -1.37, **RUN}, {"measured_rate": 1.69e-6, "measured": True, "duration_s": 120.0},
+     ("decays", "flat"), False),
 ])
 def test_a_bound_is_confirmed_only_by_the_signs_the_bound_predicts(inside, outside, measured, verdict_):
     found = confirmation(inside, outside)

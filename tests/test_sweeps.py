@@ -340,3 +340,14 @@ def test_two_sweeps_never_write_one_folder(tmp_path):
     first.open(resume=False)
     with pytest.raises(ConfigError, match="another sweep is writing"):
         SweepStore(tmp_path / "s.parquet", spec, 12).open(resume=True)
+
+
+def test_a_run_too_short_for_its_summary_is_refused_before_any_sample(tmp_path):
+    # Before, every row came back `invalid` with exit 0; `simulate` refuses the same duration up front.
+    with pytest.raises(ConfigError, match="duration = 0.5 s: the summary analyses the last 11 whole periods"):
+        sweep(PLANT, space_of(PLANT, grids=["beam.mold_mass=2000:2500:2"]), metrics=["harmonics"], duration=0.5,
+              out=tmp_path / "s.parquet", scheduler="serial")
+    assert list(tmp_path.iterdir()) == []
+    # Metrics without a run need no duration.
+    sweep(PLANT, space_of(PLANT, grids=["beam.mold_mass=2000:2500:2"]), metrics=["resonance"], duration=0.5,
+          scheduler="serial")

@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from moldosc.analysis.summary import FOLLOWS_WELL
 from moldosc.plotting.beam import save_figure
 from moldosc.plotting.sweep import bands_plot, tradeoff_plot
 from moldosc.reports.markdown import Report, table
@@ -50,6 +51,9 @@ def _limits(bound: dict[str, Any]) -> str:
         cause = bound.get(f"{side}_limited_by")
         saturates = " (the spool saturates at the bound; the motion repeats)" if (
             bound.get(f"{side}_saturated") and cause != "saturated and not periodic") else ""
+        following = bound.get(f"{side}_piston_following")
+        if following is not None and following < FOLLOWS_WELL:
+            saturates += f" (the piston makes {100 * following:.3g} % of the stroke asked at the bound)"
         if cause == "range":
             if saturates:
                 parts.append(f"{side}: range{saturates}")
@@ -93,6 +97,7 @@ def _confirmation_rows(result: RobustnessResult) -> list[list[str]]:
                 value = r.get("changes", {}).get(c["key"])
                 rate = r.get("measured_rate")
                 measured = {"stops": "the run stops", "unmeasured": "not measured",
+                            "flat": f"neither ({rate:+.3g}, too near 0)" if rate is not None else "neither",
                             "decays": f"decays ({rate:+.3g})" if rate is not None else "decays (at rounding)",
                             "grows": f"grows ({rate:+.3g})" if rate is not None else "grows"}[c[f"{where}_measured"]]
                 if r.get("saturated"):

@@ -175,14 +175,20 @@ def confirm(design: PlantConfig, changes: dict[str, float], duration_s: float) -
     return out
 
 
+#: A measured rate [1/s] tells decay or growth only if it changes the departure by at least this factor (in its
+#: logarithm) over the run: +1.7e-6 1/s over 120 s, 2e-4, is no growth any run can show.
+DISCERNIBLE_LOG_CHANGE = 0.1
+
 #: How a stability bound's confirming runs are judged (the JSON and the report carry this text).
 CONFIRMATION_RULE = ("confirmed when the piston's departure from periodic motion, measured in the nonlinear run with "
-                     "the filters, decays inside the bound (rate < 0, or at rounding) and grows outside it (rate > 0, "
-                     "or the run stops), as the bound says; a rate not measured confirms nothing")
+                     "the filters, decays inside the bound (rate·duration ≤ −0.1, or at rounding) and grows outside "
+                     "it (rate·duration ≥ +0.1, or the run stops), as the bound says; a rate nearer zero, or not "
+                     "measured, confirms nothing")
 
 
 def _side_sign(run: dict[str, Any] | None) -> str:
-    """What a confirming run measured: ``decays``, ``grows``, ``stops`` or ``unmeasured``."""
+    """What a confirming run measured: ``decays``, ``grows``, ``stops``, ``flat`` (a rate no run of its length
+    tells from zero) or ``unmeasured``."""
     if not run:
         return "unmeasured"
     if run.get("diverged"):
@@ -190,7 +196,10 @@ def _side_sign(run: dict[str, Any] | None) -> str:
     if not run.get("measured", True):
         return "unmeasured"
     rate = run.get("measured_rate")
-    return "decays" if rate is None or rate < 0 else "grows" if rate > 0 else "unmeasured"
+    if rate is None:
+        return "decays"  # the departure is at rounding
+    change = rate * float(run.get("duration_s") or 0.0)
+    return "decays" if change <= -DISCERNIBLE_LOG_CHANGE else "grows" if change >= DISCERNIBLE_LOG_CHANGE else "flat"
 
 
 def confirmation(inside: dict[str, Any] | None, outside: dict[str, Any] | None) -> dict[str, Any]:

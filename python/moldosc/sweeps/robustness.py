@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from moldosc.analysis.freqresp import resonance
+from moldosc.analysis.harmonics import harmonic_analysis
 from moldosc.beam import beam_model
 from moldosc.config import PlantConfig, validate_plant
 from moldosc.design import ConditionViolated, design_filters
@@ -123,6 +124,9 @@ class Verdict:
     #: The filtered run's departure from periodic motion (measured where the orbit saturates; None elsewhere, or
     #: where that run stopped).
     departure: Departure | None = None
+    #: The filtered run's piston fundamental over the reference amplitude (None: not run): near a resonance, or
+    #: with the valve at its limit, the design may hold while the oscillator no longer makes its stroke.
+    following: float | None = None
 
     @functools.cached_property
     def resonance_hz(self) -> float:
@@ -192,7 +196,8 @@ class Verdict:
                "orbit_error": self.loop.orbit_error, "saturated": self.saturated,
                "stable": self.stable, "t10_s": finite(self.t10_s),
                "removed": self.removed, "cause": self.cause, "harmonic_ratio": self.ratio,
-               "run_error": self.run_error, "resonance_hz": self.resonance_hz, "growth_real": finite(self.growth)}
+               "run_error": self.run_error, "resonance_hz": self.resonance_hz, "growth_real": finite(self.growth),
+               "piston_following": self.following}
         out.update(self.departure.to_dict() if self.departure is not None else
                    {"departure_rate": None, "departure_final_m": None, "departure_measured": False})
         return out
@@ -204,13 +209,17 @@ def verdict(design: PlantConfig, changes: dict[str, float], within_s: float, sim
     orbit saturates is run whatever ``simulate`` says: the run is the only judge of its stability."""
     plant = plant_at(design, changes)
     loop = loop_poles(plant, "imc")
-    ratio = why = found = None
+    ratio = why = found = following = None
     saturated = loop.orbit == "saturated"
     if saturated or (simulate and loop.stable):
         ratio, why, signals = harmonic_ratio(plant, within_s)
-        if saturated and signals is not None:  # None: the filtered run itself stopped
-            found = departure(signals["time"], signals["piston"], plant.operation.reference_frequency)
-    return Verdict(plant, loop, within_s, ratio, why, found)
+        if signals is not None:  # None: the filtered run itself stopped
+            f0 = plant.operation.reference_frequency
+            if saturated:
+                found = departure(signals["time"], signals["piston"], f0)
+            fundamental = harmonic_analysis(signals["time"], signals["piston"], f0, periods=10, orders=(1,))
+            following = fundamental.harmonics[0].amplitude / plant.operation.reference_amplitude
+    return Verdict(plant, loop, within_s, ratio, why, found, following)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -629,6 +638,7 @@ def _zeta_summary(study: Study, zeta: str, results: dict[tuple, Any], ranges) ->
             at = removed.get("at_bound") or {}
             entry[f"resonance_hz_{side}"] = at.get("resonance_hz")
             entry[f"{side}_saturated"] = bool(at.get("saturated"))
+            entry[f"{side}_piston_following"] = at.get("piston_following")
             if stable.get("confirm_at"):
                 inside, outside = (results.get(("confirm", zeta, key, float(x), float(d)))
                                    for x, d in stable["confirm_at"])

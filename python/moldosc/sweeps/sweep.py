@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from moldosc.analysis.summary import check_summarizable
 from moldosc.config import PlantConfig
 from moldosc.errors import ConfigError
 from moldosc.io import check_output_path
@@ -27,7 +28,15 @@ from moldosc.prepare import prepare
 from moldosc.progress import ProgressReport, silent
 from moldosc.stopping import saving
 from moldosc.sweeps.cluster import batch_size, open_engine
-from moldosc.sweeps.evaluate import METRICS, STATUSES, SweepSpec, check_values, empty_row, evaluate_batch
+from moldosc.sweeps.evaluate import (
+    METRICS,
+    SIMULATED,
+    STATUSES,
+    SweepSpec,
+    check_values,
+    empty_row,
+    evaluate_batch,
+)
 from moldosc.sweeps.space import ParameterSpace
 from moldosc.sweeps.store import SweepStore
 
@@ -90,6 +99,9 @@ def nominal_spec(plant: PlantConfig, space: ParameterSpace, *, metrics: Sequence
     base = prepared.plant.with_section("operation", match_resonance=None)
     kind = controller or plant.operation.controller
     assert prepared.spec.duration_s is not None  # a batch spec
+    if any(m in SIMULATED for m in metrics):
+        # The rule `simulate` applies up front: a run too short for its summary gives no row worth computing.
+        check_summarizable(prepared.spec.duration_s, prepared.plant)
     return SweepSpec(plant.name, base.model_dump(mode="json"), space, tuple(dict.fromkeys(metrics)), kind, design,
                      float(prepared.spec.duration_s))
 
