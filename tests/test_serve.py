@@ -495,6 +495,8 @@ def test_a_key_file_is_made_private_and_a_remote_fast_path_needs_one(tmp_path, c
     assert main(["udpkey", str(path)]) == 0
     assert os.stat(path).st_mode & 0o777 == 0o600 and len(load_key(path)) == 32
     assert main(["udpkey", str(path)]) == 2 and "a key is not replaced" in capsys.readouterr().err
+    nested = tmp_path / "keys" / "plant" / "udp.key"  # missing folders made, as every output's are
+    assert main(["udpkey", str(nested)]) == 0 and os.stat(nested).st_mode & 0o777 == 0o600
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]

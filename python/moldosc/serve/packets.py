@@ -187,6 +187,7 @@ def new_key_file(path: str | os.PathLike) -> Path:
                           "hold it): remove it first to make a new one", key="udp_key")
     temporary = None
     try:
+        target.parent.mkdir(parents=True, exist_ok=True)  # as every output's missing folders are made
         fd, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}-")  # mode 0600
         with os.fdopen(fd, "w", encoding="ascii") as f:
             f.write(secrets.token_bytes(KEY_BYTES).hex() + "\n")
