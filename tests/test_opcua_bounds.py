@@ -383,3 +383,50 @@ def test_an_anonymous_attempt_and_a_refused_addnodes_are_audited_in_words(served
     assert any(e["event"] == "login" and e["result"] == "refused" and "anonymous" in e.get("detail", "")
                for e in audit), audit
     assert any(e["event"] == "request" and e["detail"] == "AddNodes is not allowed" for e in audit), audit
+
+
+def test_a_session_names_only_its_own_subscriptions(served):
+    """asyncua looks subscription ids up server-wide: a viewer deleted, paused, modified and took over an
+    operator's subscription by its id (1000 guessed in one request; the independent security re-check)."""
+
+    class Seen:
+        def __init__(self):
+            self.count = 0
+
+        def datachange_notification(self, node, value, data):
+            self.count += 1
+
+    async def scenario():
+        operator = await _connect(served.endpoint, served.tmp)
+        seen = Seen()
+        subscription = await operator.create_subscription(50, seen)
+        x_p = await (await _nodes(operator))[1]("Measurements", "x_p")
+        await subscription.subscribe_data_change(x_p)
+        sid = subscription.subscription_id
+        viewer_dir = served.tmp / "viewer"
+        viewer_dir.mkdir()
+        (viewer_dir / "server").symlink_to(served.tmp / "server")
+        viewer = await _connect(served.endpoint, viewer_dir, "viewer")
+        try:
+            client = viewer.uaclient
+            assert not any(r.is_good() for r in await client.delete_subscriptions(list(range(1, 1001))))
+            assert not any(r.is_good() for r in await client.set_publishing_mode(
+                ua.SetPublishingModeParameters(PublishingEnabled=False, SubscriptionIds=[sid])))
+            for call in (lambda: client.modify_subscription(ua.ModifySubscriptionParameters(SubscriptionId=sid)),
+                         lambda: client.delete_monitored_items(ua.DeleteMonitoredItemsParameters(
+                             SubscriptionId=sid, MonitoredItemIds=[1]))):
+                with pytest.raises(ua.UaStatusCodeError, match="BadSubscriptionIdInvalid"):
+                    await call()
+            transferred = await client.transfer_subscriptions(
+                ua.TransferSubscriptionsParameters(SubscriptionIds=[sid], SendInitialValues=True))
+            assert not transferred[0].StatusCode.is_good()
+            # The operator's subscription lives on and keeps delivering.
+            before = seen.count
+            await asyncio.sleep(0.5)
+            assert seen.count > before
+            assert (await operator.uaclient.delete_subscriptions([sid]))[0].is_good()
+        finally:
+            await viewer.disconnect()
+            await operator.disconnect()
+
+    asyncio.run(scenario())

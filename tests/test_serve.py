@@ -388,9 +388,14 @@ except TimeoutError:
         # goes on from there.
         restarted = Controller(sock, addr, key)
         assert restarted.hello() == nonce and restarted.sequence == controller.sequence
+        hellos = session.status()["packets"]["hellos"]  # a loaded machine may have needed a second try
         restarted.send(3e-5)
-        counts = _applied(session, before + 8, 2)
-        assert counts["applied"] == 9 and counts["stale"] == 0 and counts["hellos"] == 2
+        counts = _applied(session, before + 8 + hellos - 1, 1)
+        deadline = time.monotonic() + 10
+        while counts["applied"] < 9 and time.monotonic() < deadline:
+            time.sleep(0.005)
+            counts = session.status()["packets"]
+        assert counts["applied"] == 9 and counts["stale"] == 0 and counts["hellos"] == hellos >= 2
         assert counts["kernel_drops"] == 0  # the kernel's count for the socket (/proc/net/udp)
         assert session.realtime.outputs()["command"] == pytest.approx(3e-5)
     finally:

@@ -39,6 +39,7 @@ from asyncua.ua.ua_binary import struct_from_binary
 
 from moldosc.serve.logins import is_loopback
 from moldosc.serve.operation_limits import OPERATION_LIMITS, check_operations, slice_session
+from moldosc.serve.subscriptions import own_subscriptions_only
 
 __all__ = ["audit_with", "check_logins_with", "current_peer", "current_user", "install", "login_verdict",
            "require_encrypted_sessions"]
@@ -114,6 +115,7 @@ class _SessionsOnEncryptedChannels(UaProcessor):
                 log.warning("OPC UA: request refused (peer %s): %s", peer, detail)
             raise ServiceError(ua.StatusCodes.BadTooManyOperations)
         slice_session(self.session)
+        own_subscriptions_only(self.session)
         # Every request knows its peer: a login, and a request its role does not allow, are recorded with it.
         token = _peer.set(peer)
         named = _user.set(getattr(getattr(self.session, "user", None), "name", None))

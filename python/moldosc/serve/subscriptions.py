@@ -19,7 +19,7 @@ import dataclasses
 from collections.abc import Callable
 
 __all__ = ["MAX_MONITORED_ITEMS_PER_SESSION", "MAX_PUBLISHING_INTERVAL_MS", "MIN_PUBLISHING_INTERVAL_MS",
-           "SUBSCRIPTION_LIMITS", "bound_subscriptions", "publish_subscription_limits"]
+           "SUBSCRIPTION_LIMITS", "bound_subscriptions", "own_subscriptions_only", "publish_subscription_limits"]
 
 #: Published in ServerCapabilities and enforced. A controller needs one subscription of a few items, a viewer
 #: such as UaExpert one per view of tens; the totals keep the notifications of every write within a few ms.
@@ -119,3 +119,78 @@ async def publish_subscription_limits(server, update_ms: float) -> None:
     for name, (value, vtype) in values.items():
         node = server.get_node(ua.NodeId(getattr(ua.ObjectIds, f"Server_ServerCapabilities_{name}")))
         await node.write_value(ua.Variant(value, vtype))
+
+
+_OWNED_MARK = "_moldosc_own_subscriptions_only"
+
+
+def own_subscriptions_only(session) -> None:
+    """Let this asyncua InternalSession name only its own subscriptions (idempotent).
+
+    asyncua keeps one table of subscriptions for the whole server and looks an id up there whoever asks: a
+    viewer deleted, modified, paused and took over an operator's subscription by its id (small sequential
+    numbers, 1000 guessed in one request). Part 4 §5.13 makes a subscription its session's; another
+    session's id is answered ``BadSubscriptionIdInvalid``, as an id that does not exist. TransferSubscriptions
+    (a reconnecting client's) moves only subscriptions of the same user.
+    """
+    if session is None or getattr(session, _OWNED_MARK, False):
+        return
+    from asyncua import ua
+    from asyncua.common.utils import ServiceError
+
+    service = session.subscription_service
+
+    def owned(sid) -> bool:
+        sub = service.subscriptions.get(int(sid))
+        return sub is not None and sub.session_id == session.session_id
+
+    def invalid() -> ua.StatusCode:
+        return ua.StatusCode(ua.UInt32(ua.StatusCodes.BadSubscriptionIdInvalid))
+
+    def one(method, field: str = "SubscriptionId"):
+        # Services that name one subscription: refused whole where it is not the session's.
+        def guarded(params, *args, **kwargs):
+            if not owned(getattr(params, field)):
+                raise ServiceError(ua.StatusCodes.BadSubscriptionIdInvalid)
+            return method(params, *args, **kwargs)
+        return guarded
+
+    delete, publishing, transfer = (session.delete_subscriptions, session.set_publishing_mode,
+                                    session.transfer_subscriptions)
+
+    async def delete_subscriptions(ids):
+        mine = [i for i in ids if owned(i)]
+        done = iter(await delete(mine) if mine else [])
+        return [next(done) if i in mine else invalid() for i in ids]
+
+    async def set_publishing_mode(params):
+        mine = [i for i in params.SubscriptionIds if owned(i)]
+        done = iter(await publishing(dataclasses.replace(params, SubscriptionIds=mine)) if mine else [])
+        return [next(done) if i in mine else invalid() for i in params.SubscriptionIds]
+
+    async def transfer_subscriptions(params, *args, **kwargs):
+        user = getattr(getattr(session, "user", None), "name", None)
+        same = [i for i in params.SubscriptionIds if _owner_user(session, service, i) == user and user is not None]
+        done = iter(await transfer(dataclasses.replace(params, SubscriptionIds=same), *args, **kwargs)
+                    if same else [])
+        return [next(done) if i in same else ua.TransferResult(StatusCode=invalid()) for i in params.SubscriptionIds]
+
+    session.delete_subscriptions = delete_subscriptions
+    session.set_publishing_mode = set_publishing_mode
+    session.transfer_subscriptions = transfer_subscriptions
+    for name in ("create_monitored_items", "modify_monitored_items", "set_monitoring_mode", "delete_monitored_items",
+                 "republish", "modify_subscription"):
+        setattr(session, name, one(getattr(session, name)))
+    setattr(session, _OWNED_MARK, True)
+
+
+def _owner_user(session, service, sid) -> str | None:
+    """The user name of the session that holds subscription ``sid`` (None: none, or anonymous)."""
+    sub = service.subscriptions.get(int(sid))
+    if sub is None:
+        return None
+    for other in getattr(session.iserver, "_external_sessions", {}).values():
+        candidate = other[0] if isinstance(other, tuple) else other
+        if getattr(candidate, "session_id", None) == sub.session_id:
+            return getattr(getattr(candidate, "user", None), "name", None)
+    return None
