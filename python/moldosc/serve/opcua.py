@@ -287,7 +287,7 @@ class OpcUaServer:
                 verdict = login_verdict(username, password)
                 if verdict == "busy":
                     outer._record("login", "refused", user=username, peer=peer, detail="busy: the password checks "
-                                  "are full")
+                                  "are full", throttle="busy")
                     return None
                 if verdict is None:
                     # Not checked off the loop (no user name token asyncua decrypts): checking it here would stall

@@ -95,7 +95,7 @@ class WebSessions:
         try:
             verified = await key_derivations().run(self._check(user, password))
         except LoginBusy as busy:
-            self.record("login", "refused", user=user, peer=peer, detail=f"busy: {busy}")
+            self.record("login", "refused", user=user, peer=peer, detail=f"busy: {busy}", throttle="busy")
             self.refused_logins += 1
             raise LoginRefused("the server is busy checking other logins: try again in a few seconds", 5.0) from None
         return self._concluded(user, peer, self._clock(), verified)
