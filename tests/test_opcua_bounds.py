@@ -430,3 +430,27 @@ def test_a_session_names_only_its_own_subscriptions(served):
             await operator.disconnect()
 
     asyncio.run(scenario())
+
+
+def test_one_account_holds_a_bounded_number_of_sessions(served):
+    """70 sessions of one viewer account filled the server's 64 places and kept the operator out (the
+    security re-check); an account now holds at most MAX_SESSIONS_PER_ACCOUNT, and the others keep theirs."""
+    from moldosc.serve.opcua import MAX_SESSIONS_PER_ACCOUNT
+
+    async def scenario():
+        folder = served.tmp / "viewer"
+        folder.mkdir()
+        (folder / "server").symlink_to(served.tmp / "server")
+        held = [await _connect(served.endpoint, folder, "viewer") for _ in range(MAX_SESSIONS_PER_ACCOUNT)]
+        try:
+            with pytest.raises(Exception):  # noqa: B017 (asyncua raises its own status error on activation)
+                extra = await _connect(served.endpoint, folder, "viewer")
+                await extra.disconnect()
+            operator = await _connect(served.endpoint, served.tmp)
+            await operator.disconnect()
+        finally:
+            for client in held:
+                await client.disconnect()
+
+    asyncio.run(scenario())
+    assert any(e["event"] == "login" and "sessions (at most" in (e.get("detail") or "") for e in served.audit())

@@ -207,7 +207,7 @@ fn an_unstable_loop_stops_with_the_time_and_the_cause() {
             assert!(*time > 0.0 && *time < 2.0, "{err}");
             assert_eq!(*half_stroke, 0.015, "{err}");
             // The position the failing step reached (beyond the stroke), not the one before it.
-            assert!(!(position.abs() < *half_stroke), "{err}");
+            assert!(position.abs() >= *half_stroke || position.is_nan(), "{err}");
             assert!(err.to_string().contains("stroke"), "{err}");
         }
         other => panic!("expected a divergence, got {other}"),

@@ -67,6 +67,17 @@ class OpcUaOptions:
 #: notifications unacknowledged. A session whose client went away without closing it (its subscriptions kept
 #: for a reconnect, Part 4 §6.7) ends, with them, after its revised timeout: at most
 #: ``max_session_timeout_ms`` (asyncua's 10 minutes kept a vanished client's load for as long).
+#: Sessions one account may hold at once: a plant's operators and viewers log in from a few stations each, and
+#: one account cannot fill the server's :data:`RESOURCE_LIMITS` ``max_connections`` for the others.
+MAX_SESSIONS_PER_ACCOUNT = 8
+
+
+def _sessions_of(iserver, username: str) -> int:
+    """Activated sessions of ``username`` on the asyncua InternalServer ``iserver`` (its table of sessions)."""
+    return sum(1 for session in getattr(iserver, "_external_sessions", {}).values()
+               if session.is_activated() and getattr(getattr(session, "user", None), "name", None) == username)
+
+
 RESOURCE_LIMITS = {"max_connections": 64, "max_pending_activation_seconds": 10.0,
                    "max_pending_messages_per_connection": 32,
                    "max_subscriptions": SUBSCRIPTION_LIMITS["MaxSubscriptions"],
@@ -295,6 +306,14 @@ class OpcUaServer:
                     outer._record("login", "refused", user=username, peer=peer, detail="credentials not checked")
                     return None
                 if verdict is True and account is not None:
+                    held = _sessions_of(iserver, username)
+                    if held >= MAX_SESSIONS_PER_ACCOUNT:
+                        # One account's sessions must leave the others their places (70 viewer sessions filled
+                        # the server's 64 and kept the operator out).
+                        outer._record("login", "refused", user=username, peer=peer,
+                                      detail=f"the account holds {held} sessions (at most "
+                                             f"{MAX_SESSIONS_PER_ACCOUNT})", throttle="sessions per account")
+                        return None
                     outer.logins.succeeded(username, peer)
                     outer._record("login", "accepted", user=username, peer=peer, detail=account.role)
                     return User(role=UserRole.User, name=username)
