@@ -215,14 +215,3 @@ def test_a_schedule_beyond_the_designs_range_is_refused_and_would_diverge(caster
     with pytest.raises(SimulationDiverged, match="end of its stroke"):
         sim.run(round(30.0 / sim.period))
 
-
-def test_a_filter_where_the_loop_does_not_reach_is_refused(capsys):
-    """999 Hz on the testbed: |T| = 2.8e-5, the filter's pole sits at −1.8e-5 1/s (it passed the condition by a
-    hair, exit 0, and removes nothing in any run)."""
-    from moldosc.cli import main
-
-    assert main(["simulate", "nucor-testbed", "--controller", "imc", "--imc-frequencies", "999",
-                 "--duration", "3"]) == 2
-    err = capsys.readouterr().err
-    assert "filter at 999 Hz refused: the loop P (K = 0.6) barely responds there (|T| = 2.84e-05)" in err
-    assert "more than 600 s" in err and len(err.strip().splitlines()) == 1

@@ -77,11 +77,6 @@ def schedule_frequencies(lo: float, hi: float) -> list[float]:
     return [float(f) for f in np.geomspace(lo, hi, count)]
 
 
-#: The slowest a filter's own pole may bring its harmonic 10× down [s] (the longest removal a robustness study
-#: judges, :data:`moldosc.sweeps.robustness.MAX_WITHIN_S`).
-SLOWEST_FILTER_T10_S = 600.0
-
-
 class ConditionViolated(ConfigError):
     """A filter whose loop fails the technical condition."""
 
@@ -211,15 +206,6 @@ def design_filters(plant: PlantConfig, simulate: bool = False) -> FilterDesign:
                        f"{stage.root_shift.real:+.3f} {stage.root_shift.imag:+.3f}j 1/s (T = {t.real:.4f} "
                        f"{t.imag:+.4f}j); leave operation.imc_phases out to design φ = arg T")
             raise ConditionViolated(f"filter at {f:g} Hz refused: for the loop {check.loop}, {msg}")
-        decay = -stage.pole_near.real
-        if decay * SLOWEST_FILTER_T10_S < math.log(10):
-            # Where the loop barely responds, the filter's pole stays on the imaginary axis: it passes the
-            # condition by a hair and removes nothing in any run (a tester's 999 Hz filter, |T| = 2.8e-5).
-            raise ConditionViolated(
-                f"filter at {f:g} Hz refused: the loop {check.loop} barely responds there (|T| = {abs(t):.3g}), so "
-                f"the filter's pole decays at {-decay:+.3g} 1/s and would take {math.log(10) / max(decay, 1e-300):.3g} "
-                f"s to bring its harmonic 10× down, more than {SLOWEST_FILTER_T10_S:g} s; a filter acts only where "
-                "the loop reaches")
         phases.append(phase)
         stages.append(stage)
     if stages and stages[-1].pole_max.real >= 0:
