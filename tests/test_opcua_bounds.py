@@ -454,3 +454,37 @@ def test_one_account_holds_a_bounded_number_of_sessions(served):
 
     asyncio.run(scenario())
     assert any(e["event"] == "login" and "sessions (at most" in (e.get("detail") or "") for e in served.audit())
+
+
+def test_one_account_leaves_the_others_room_to_subscribe(served):
+    """A viewer's four sessions took all 500 of the server's monitored items and the operator got none (the
+    security re-check); an account holds at most MAX_MONITORED_ITEMS_PER_ACCOUNT in all its sessions."""
+    from moldosc.serve.subscriptions import MAX_MONITORED_ITEMS_PER_ACCOUNT, MAX_MONITORED_ITEMS_PER_SESSION
+
+    async def fill(client, x_p) -> int:
+        made = 0
+        for _ in range(MAX_MONITORED_ITEMS_PER_SESSION // 100 + 1):
+            sub = await client.create_subscription(100, _Quiet())
+            results = await sub.subscribe_data_change([x_p] * 100)
+            made += sum(not isinstance(r, ua.StatusCode) for r in results)
+        return made
+
+    async def scenario():
+        folder = served.tmp / "viewer"
+        folder.mkdir()
+        (folder / "server").symlink_to(served.tmp / "server")
+        viewers = [await _connect(served.endpoint, folder, "viewer") for _ in range(2)]
+        operator = await _connect(served.endpoint, served.tmp)
+        try:
+            x_p = await (await _nodes(viewers[0]))[1]("Measurements", "x_p")
+            taken = [await fill(v, x_p) for v in viewers]
+            sub = await operator.create_subscription(100, _Quiet())
+            mine = await sub.subscribe_data_change([x_p] * 3)
+            return taken, mine
+        finally:
+            for client in (*viewers, operator):
+                await client.disconnect()
+
+    taken, mine = asyncio.run(scenario())
+    assert sum(taken) == MAX_MONITORED_ITEMS_PER_ACCOUNT and taken[0] == MAX_MONITORED_ITEMS_PER_SESSION
+    assert all(not isinstance(r, ua.StatusCode) for r in mine)  # the operator's three items are made

@@ -31,6 +31,9 @@ SUBSCRIPTION_LIMITS = {
 }
 #: Monitored items one session may hold in all its subscriptions (OPC UA has no capability for it).
 MAX_MONITORED_ITEMS_PER_SESSION = 200
+#: And one account in all its sessions: half the server's, so that one account (a viewer's four sessions took
+#: all 500) leaves the others room to subscribe.
+MAX_MONITORED_ITEMS_PER_ACCOUNT = 250
 #: Publishing intervals a subscription is revised into [ms]: 50 Hz at most (a controller over OPC UA runs at
 #: tens of Hz), and a subscription whose client stops publishing expires after its lifetime count of these.
 MIN_PUBLISHING_INTERVAL_MS, MAX_PUBLISHING_INTERVAL_MS = 20.0, 10_000.0
@@ -82,8 +85,13 @@ def bound_subscriptions(iserver, update_ms: float, record: Callable[..., None],
             return await create_items(params)  # BadSubscriptionIdInvalid
         session = sum(_items(s) for s in service.subscriptions.values() if s.session_id == sub.session_id)
         total = sum(_items(s) for s in service.subscriptions.values())
+        users = _users_of_sessions(iserver)
+        user = users.get(sub.session_id)
+        account = sum(_items(s) for s in service.subscriptions.values()
+                      if user is not None and users.get(s.session_id) == user)
         room = max(0, min(SUBSCRIPTION_LIMITS["MaxMonitoredItemsPerSubscription"] - _items(sub),
-                          MAX_MONITORED_ITEMS_PER_SESSION - session, SUBSCRIPTION_LIMITS["MaxMonitoredItems"] - total))
+                          MAX_MONITORED_ITEMS_PER_SESSION - session, SUBSCRIPTION_LIMITS["MaxMonitoredItems"] - total,
+                          MAX_MONITORED_ITEMS_PER_ACCOUNT - account))
         asked = params.ItemsToCreate
         made = list(await create_items(dataclasses.replace(params, ItemsToCreate=asked[:room]))) if room else []
         for result in made:
@@ -91,8 +99,9 @@ def bound_subscriptions(iserver, update_ms: float, record: Callable[..., None],
         if len(asked) > room:
             refused("monitored items", "BadTooManyMonitoredItems",
                     f"{len(asked) - room} of {len(asked)} (the subscription holds {_items(sub)}, the session "
-                    f"{session + len(made)}, the server {total + len(made)}; at most "
-                    f"{SUBSCRIPTION_LIMITS['MaxMonitoredItemsPerSubscription']}, {MAX_MONITORED_ITEMS_PER_SESSION}, "
+                    f"{session + len(made)}, the account {account + len(made)}, the server {total + len(made)}; at "
+                    f"most {SUBSCRIPTION_LIMITS['MaxMonitoredItemsPerSubscription']}, "
+                    f"{MAX_MONITORED_ITEMS_PER_SESSION}, {MAX_MONITORED_ITEMS_PER_ACCOUNT}, "
                     f"{SUBSCRIPTION_LIMITS['MaxMonitoredItems']})")
             beyond = ua.UInt32(ua.StatusCodes.BadTooManyMonitoredItems)
             made += [ua.MonitoredItemCreateResult(StatusCode=ua.StatusCode(beyond)) for _ in asked[room:]]
@@ -182,6 +191,12 @@ def own_subscriptions_only(session) -> None:
                  "republish", "modify_subscription"):
         setattr(session, name, one(getattr(session, name)))
     setattr(session, _OWNED_MARK, True)
+
+
+def _users_of_sessions(iserver) -> dict:
+    """Session id → the user name of each activated session of the asyncua InternalServer ``iserver``."""
+    return {session.session_id: getattr(getattr(session, "user", None), "name", None)
+            for session in getattr(iserver, "_external_sessions", {}).values()}
 
 
 def _owner_user(session, service, sid) -> str | None:
