@@ -24,7 +24,7 @@ from moldosc.serve.controls import ControlRefused, Controls
 from moldosc.serve.endpoints import bind_error, parse_opcua
 from moldosc.serve.logins import AuditLog, LoginBusy, LoginGuard, WriteAudit, key_derivations
 from moldosc.serve.pki import CertificateRefused, PkiFolder
-from moldosc.serve.subscriptions import SUBSCRIPTION_LIMITS
+from moldosc.serve.subscriptions import SUBSCRIPTION_LIMITS, users_of_sessions
 from moldosc.serve.users import USERS_ENV, Account, unknown_account
 
 __all__ = ["OpcUaOptions", "OpcUaServer"]
@@ -70,12 +70,6 @@ class OpcUaOptions:
 #: Sessions one account may hold at once: a plant's operators and viewers log in from a few stations each, and
 #: one account cannot fill the server's :data:`RESOURCE_LIMITS` ``max_connections`` for the others.
 MAX_SESSIONS_PER_ACCOUNT = 8
-
-
-def _sessions_of(iserver, username: str) -> int:
-    """Activated sessions of ``username`` on the asyncua InternalServer ``iserver`` (its table of sessions)."""
-    return sum(1 for session in getattr(iserver, "_external_sessions", {}).values()
-               if session.is_activated() and getattr(getattr(session, "user", None), "name", None) == username)
 
 
 RESOURCE_LIMITS = {"max_connections": 64, "max_pending_activation_seconds": 10.0,
@@ -306,7 +300,7 @@ class OpcUaServer:
                     outer._record("login", "refused", user=username, peer=peer, detail="credentials not checked")
                     return None
                 if verdict is True and account is not None:
-                    held = _sessions_of(iserver, username)
+                    held = list(users_of_sessions(iserver).values()).count(username)
                     if held >= MAX_SESSIONS_PER_ACCOUNT:
                         # One account's sessions must leave the others their places (70 viewer sessions filled
                         # the server's 64 and kept the operator out).

@@ -19,7 +19,8 @@ import dataclasses
 from collections.abc import Callable
 
 __all__ = ["MAX_MONITORED_ITEMS_PER_SESSION", "MAX_PUBLISHING_INTERVAL_MS", "MIN_PUBLISHING_INTERVAL_MS",
-           "SUBSCRIPTION_LIMITS", "bound_subscriptions", "own_subscriptions_only", "publish_subscription_limits"]
+           "SUBSCRIPTION_LIMITS", "bound_subscriptions", "own_subscriptions_only", "publish_subscription_limits",
+           "users_of_sessions"]
 
 #: Published in ServerCapabilities and enforced. A controller needs one subscription of a few items, a viewer
 #: such as UaExpert one per view of tens; the totals keep the notifications of every write within a few ms.
@@ -85,7 +86,7 @@ def bound_subscriptions(iserver, update_ms: float, record: Callable[..., None],
             return await create_items(params)  # BadSubscriptionIdInvalid
         session = sum(_items(s) for s in service.subscriptions.values() if s.session_id == sub.session_id)
         total = sum(_items(s) for s in service.subscriptions.values())
-        users = _users_of_sessions(iserver)
+        users = users_of_sessions(iserver)
         user = users.get(sub.session_id)
         account = sum(_items(s) for s in service.subscriptions.values()
                       if user is not None and users.get(s.session_id) == user)
@@ -167,22 +168,32 @@ def own_subscriptions_only(session) -> None:
     delete, publishing, transfer = (session.delete_subscriptions, session.set_publishing_mode,
                                     session.transfer_subscriptions)
 
+    async def for_allowed(ids, allowed, call, refusal):
+        # Services that name many subscriptions: the allowed ones served, each other one answered `refusal`.
+        passed = [i for i in ids if allowed(i)]
+        done = iter(await call(passed) if passed else [])
+        keep = set(passed)
+        return [next(done) if i in keep else refusal() for i in ids]
+
     async def delete_subscriptions(ids):
-        mine = [i for i in ids if owned(i)]
-        done = iter(await delete(mine) if mine else [])
-        return [next(done) if i in mine else invalid() for i in ids]
+        return await for_allowed(ids, owned, delete, invalid)
 
     async def set_publishing_mode(params):
-        mine = [i for i in params.SubscriptionIds if owned(i)]
-        done = iter(await publishing(dataclasses.replace(params, SubscriptionIds=mine)) if mine else [])
-        return [next(done) if i in mine else invalid() for i in params.SubscriptionIds]
+        return await for_allowed(params.SubscriptionIds, owned,
+                                 lambda ids: publishing(dataclasses.replace(params, SubscriptionIds=ids)), invalid)
 
     async def transfer_subscriptions(params, *args, **kwargs):
         user = getattr(getattr(session, "user", None), "name", None)
-        same = [i for i in params.SubscriptionIds if _owner_user(session, service, i) == user and user is not None]
-        done = iter(await transfer(dataclasses.replace(params, SubscriptionIds=same), *args, **kwargs)
-                    if same else [])
-        return [next(done) if i in same else ua.TransferResult(StatusCode=invalid()) for i in params.SubscriptionIds]
+        users = users_of_sessions(session.iserver)
+
+        def same_user(sid) -> bool:
+            sub = service.subscriptions.get(int(sid))
+            return user is not None and sub is not None and users.get(sub.session_id) == user
+
+        return await for_allowed(
+            params.SubscriptionIds, same_user,
+            lambda ids: transfer(dataclasses.replace(params, SubscriptionIds=ids), *args, **kwargs),
+            lambda: ua.TransferResult(StatusCode=invalid()))
 
     session.delete_subscriptions = delete_subscriptions
     session.set_publishing_mode = set_publishing_mode
@@ -193,19 +204,8 @@ def own_subscriptions_only(session) -> None:
     setattr(session, _OWNED_MARK, True)
 
 
-def _users_of_sessions(iserver) -> dict:
-    """Session id → the user name of each activated session of the asyncua InternalServer ``iserver``."""
+def users_of_sessions(iserver) -> dict:
+    """Session id → the user name of each activated session of the asyncua InternalServer ``iserver`` (None:
+    anonymous), from asyncua's table of sessions."""
     return {session.session_id: getattr(getattr(session, "user", None), "name", None)
-            for session in getattr(iserver, "_external_sessions", {}).values()}
-
-
-def _owner_user(session, service, sid) -> str | None:
-    """The user name of the session that holds subscription ``sid`` (None: none, or anonymous)."""
-    sub = service.subscriptions.get(int(sid))
-    if sub is None:
-        return None
-    for other in getattr(session.iserver, "_external_sessions", {}).values():
-        candidate = other[0] if isinstance(other, tuple) else other
-        if getattr(candidate, "session_id", None) == sub.session_id:
-            return getattr(getattr(candidate, "user", None), "name", None)
-    return None
+            for session in getattr(iserver, "_external_sessions", {}).values() if session.is_activated()}
