@@ -184,11 +184,11 @@ def check_record(t: np.ndarray, **signals: np.ndarray) -> None:
         if np.shape(values) != t.shape:
             raise ConfigError(f"{name} has {np.size(values)} samples but t has {t.size}: a signal has one sample "
                               "at each time", key=name)
-    steps = np.diff(t[np.isfinite(t)])
-    if t.size < 2 or not (steps > 0).all():
+    finite = t[np.isfinite(t)]
+    back = np.flatnonzero(np.diff(finite) <= 0)
+    if t.size < 2 or back.size:
         where = "fewer than 2 times" if t.size < 2 else (
-            f"t[{int(np.argmax(steps <= 0)) + 1}] = {t[np.isfinite(t)][int(np.argmax(steps <= 0)) + 1]:.9g} s does "
-            "not come after the time before it")
+            f"t[{back[0] + 1}] = {finite[back[0] + 1]:.9g} s does not come after the time before it")
         raise ConfigError(f"t: {where}; the times of a record increase strictly", key="t")
 
 

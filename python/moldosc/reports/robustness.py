@@ -79,9 +79,10 @@ def _zeta_rows(result: RobustnessResult) -> list[list[str]]:
 
 def _growth(entry: dict[str, Any]) -> str:
     growth = entry.get("growth_real")
-    if entry.get("orbit") == "saturated" and (entry.get("saturated") is None or growth is None):
-        return "saturated"  # a confirming run's entry: no linearisation describes a saturating loop
-    return "off orbit" if growth is None else f"{growth:+.3g}"
+    if growth is None:
+        # No linearisation describes a saturating loop (a confirming run's entry); other loops left their orbit.
+        return "saturated" if entry.get("orbit") == "saturated" else "off orbit"
+    return f"{growth:+.3g}"
 
 
 def _changes(changes: dict[str, float], result: RobustnessResult) -> str:

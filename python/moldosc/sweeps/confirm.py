@@ -74,6 +74,11 @@ class Departure:
     final_m: float
 
     @property
+    def measured(self) -> bool:
+        """Whether the run held enough periods to measure the rate at all."""
+        return not (self.rate is not None and math.isnan(self.rate))
+
+    @property
     def decays(self) -> bool:
         """The run settles to a periodic motion: its departure falls (or is at rounding already); not where nothing
         was measured."""
@@ -84,7 +89,7 @@ class Departure:
             return None if x is None or not math.isfinite(x) else x
 
         return {"departure_rate": number(self.rate), "departure_final_m": number(self.final_m),
-                "departure_measured": not (self.rate is not None and math.isnan(self.rate))}
+                "departure_measured": self.measured}
 
 
 def departure(t: np.ndarray, x: np.ndarray, fundamental_hz: float) -> Departure:
@@ -169,7 +174,7 @@ def confirm(design: PlantConfig, changes: dict[str, float], duration_s: float) -
     found_departure = departure(signals["time"], signals["piston"], plant.operation.reference_frequency)
     rate = found_departure.rate
     out.update(diverged=None, measured_rate=None if rate is None or math.isnan(rate) else rate,
-               measured=found_departure.to_dict()["departure_measured"],
+               measured=found_departure.measured,
                saturated=bool(np.abs(signals["spool"][late]).max() >= SATURATED * plant.servo.spool_limit),
                harmonic_ratio=ratio)
     return out

@@ -183,9 +183,8 @@ class Verdict:
             return "leaves the stroke"
         if not self.stable:
             return "saturated and not periodic" if self.saturated else "unstable pole"
-        if self.ratio is not None and not self.removed:
-            return "harmonic not removed"
-        if self.ratio is None and self.run_error is not None:
+        # Judged (a ratio, or a run that could not give one) and not 10× down.
+        if not self.removed and (self.ratio is not None or self.run_error is not None):
             return "harmonic not removed"
         return None
 
