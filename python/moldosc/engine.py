@@ -100,8 +100,8 @@ class RunSpec:
         refused, naming the key."""
         from moldosc.config import apply_overrides, parse_override
 
-        for text in overrides:
-            key = ".".join(parse_override(text)[0])
+        keys = [".".join(parse_override(text)[0]) for text in overrides]
+        for key in keys:
             if key.split(".")[0] not in PLANT_SECTIONS:
                 sections = ", ".join(PLANT_SECTIONS)
                 raise ConfigError(f"{key}: with --spec only the plant's sections may change ({sections}); the "
@@ -121,9 +121,8 @@ class RunSpec:
         moved = _first_difference({k: v for k, v in rebuilt.items() if k != "plant"},
                                   {k: v for k, v in data.items() if k != "plant"})
         if moved is not None:
-            keys = ", ".join(".".join(parse_override(t)[0]) for t in overrides)
-            raise ConfigError(f"--set {keys} with --spec would change {moved} of the run as written (the design "
-                              "depends on the plant there); prepare a new spec for the changed plant instead",
+            raise ConfigError(f"--set {', '.join(keys)} with --spec would change {moved} of the run as written (the "
+                              "design depends on the plant there); prepare a new spec for the changed plant instead",
                               key="override")
         data["plant"] = rebuilt["plant"]
         return RunSpec.from_text(json.dumps(data), changed.model_dump(mode="json"))

@@ -285,11 +285,18 @@ def stdout_taken(args) -> bool:
     return bool(_stdout_outputs(args))
 
 
-def say_last_run(args, t, first: int) -> None:
-    """Say (on stderr) that a recording's session was reset and only its last run is analysed."""
+def last_run_of(args, t, signals):
+    """``(t, signals)`` of a recording's last run (:func:`moldosc.recordings.last_run`), said on stderr where its
+    session was reset; the whole recording otherwise."""
+    from moldosc.recordings import last_run
+
+    first = last_run(t)
+    if not first:
+        return t, list(signals)
     print(f"{args.file}: the session was reset or restored while recording (at sample {first}, time "
           f"{float(t[first - 1]):.6g} s → {float(t[first]):.6g} s): analysing its last run, samples {first} … "
           f"{len(t) - 1}", file=sys.stderr)
+    return t[first:], [values[first:] for values in signals]
 
 
 def say(args, text: str) -> None:

@@ -7,11 +7,11 @@ from pathlib import Path
 
 from moldosc.cli.common import (
     EXIT_NEGATIVE,
+    last_run_of,
     output_argument,
     override_arguments,
     positive_float,
     print_json,
-    say_last_run,
     seconds,
     whole_number,
 )
@@ -25,7 +25,7 @@ DIAGNOSIS_FILES = ("spectra.png", "diagnosis.png", "diagnosis.json")
 
 def cmd_diagnose(args) -> int:
     from moldosc.analysis.diagnosis import SECOND_TONE_SHARE, SNR_THRESHOLD, VELOCITY_SHARE, diagnose_signals
-    from moldosc.recordings import is_acceleration, last_run, read_recording, sample_times
+    from moldosc.recordings import is_acceleration, read_recording, sample_times
 
     if args.mold and args.mold_acceleration:
         raise ConfigError("--mold and --mold-acceleration: the mold is one signal; give its position or its "
@@ -52,10 +52,7 @@ def cmd_diagnose(args) -> int:
         wanted.append((args.reference or "reference", "reference", "position"))
     piston, mold, *rest = rec.select(wanted)
     t = sample_times(rec, args.rate, piston.size)
-    first = last_run(t)
-    if first:
-        say_last_run(args, t, first)
-        t, piston, mold, rest = t[first:], piston[first:], mold[first:], [r[first:] for r in rest]
+    t, (piston, mold, *rest) = last_run_of(args, t, [piston, mold, *rest])
     d = diagnose_signals(t, piston, mold, mold_is_acceleration=acceleration, reference=rest[0] if rest else None,
                          orders=args.orders, source=str(args.file), start=args.start, end=args.end)
     conditions = []

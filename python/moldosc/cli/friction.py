@@ -9,12 +9,12 @@ import sys
 import numpy as np
 
 from moldosc.cli.common import (
+    last_run_of,
     non_negative_seconds,
     output_argument,
     override_arguments,
     positive_float,
     print_json,
-    say_last_run,
     whole_number,
 )
 from moldosc.config import load_plant
@@ -35,7 +35,7 @@ def cmd_friction(args) -> int:
     from moldosc.engine import read_spec
     from moldosc.friction.observer import INCONSISTENT, Measurements
     from moldosc.friction_case import accuracy, analyse, model_differences, observer_spec
-    from moldosc.recordings import last_run, read_recording, sample_times, uniform_sampling
+    from moldosc.recordings import read_recording, sample_times, uniform_sampling
 
     if args.mold and args.mold_acceleration:
         raise ConfigError("--mold and --mold-acceleration: give the mold's position or its acceleration, not both")
@@ -63,11 +63,7 @@ def cmd_friction(args) -> int:
     selected = rec.select(wanted)
     # On the recording's uniform grid: a gap in its time axis, like an empty cell, is a missing sample, which the
     # filter predicts across.
-    times = sample_times(rec, args.rate, selected[0].size)
-    first = last_run(times)
-    if first:
-        say_last_run(args, times, first)
-        times, selected = times[first:], [values[first:] for values in selected]
+    times, selected = last_run_of(args, sample_times(rec, args.rate, selected[0].size), selected)
     sampling = uniform_sampling(times, f"{args.file}: time")
     placed = [sampling.place(values) for values in selected]
     piston, pa, pb, *rest = placed
