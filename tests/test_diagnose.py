@@ -137,3 +137,17 @@ def test_a_recording_whose_session_was_reset_is_analysed_over_its_last_run(tmp_p
     again = json.loads(captured.out)
     assert again["fundamental_hz"] == alone["fundamental_hz"]
     assert [h["amplitude_m"] for h in again["mold"]] == [h["amplitude_m"] for h in alone["mold"]]
+    # A restore goes back to a saved state's time, not to the start: its last run is analysed as well.
+    restored = tmp_path / "restored.h5"
+    with h5py.File(whole) as f, h5py.File(restored, "w") as g:
+        for k, v in f.attrs.items():
+            g.attrs[k] = v
+        for name in f["signals"]:
+            x = f[f"signals/{name}"][()]
+            g.create_dataset(f"signals/{name}", data=np.concatenate([x[:8000], x[4000:]]))  # 4 s, back to 2 s
+            for k, v in f[f"signals/{name}"].attrs.items():
+                g[f"signals/{name}"].attrs[k] = v
+    assert main(["diagnose", str(restored), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "reset or restored while recording (at sample 8000, time 3.9995 s → 2 s)" in captured.err
+    assert json.loads(captured.out)["fundamental_hz"] == pytest.approx(alone["fundamental_hz"], rel=1e-6)

@@ -462,16 +462,16 @@ def check_oscillation(frequency_hz: float, step_s: float, label: str) -> None:
 
 
 def last_run(t: np.ndarray) -> int:
-    """The first sample of a recording's last run: a session reset while it was recorded (``serve --record``)
-    starts its time again from the record's start, and what follows the last such jump back is one run (0
-    without one). A time that goes back less far is a fault of the recording, which the sampling's own check
-    names (a time repeated, or rows out of order)."""
+    """The first sample of a recording's last run: a session reset (time again from the start) or restored (time
+    again from a saved state) while it was recorded (``serve --record``) jumps back from the latest time so far
+    to one not before the record's start, and what follows the last such jump is one run (0 without one). A
+    record in reverse, or a time repeated, is no reset: the sampling's own check names it."""
     t = np.asarray(t, float)
     if t.size < 2 or not np.isfinite(t).all():
         return 0
-    step = float(np.median(np.abs(np.diff(t))))
-    # Back to the start from a time after it (a record in reverse, or rows shuffled, is no reset).
-    back = np.flatnonzero((np.diff(t) < 0) & (t[1:] <= t[0] + 0.5 * step) & (t[:-1] > t[0] + 0.5 * step)) + 1
+    half = 0.5 * float(np.median(np.abs(np.diff(t))))
+    latest = np.maximum.accumulate(t)[:-1]
+    back = np.flatnonzero((np.diff(t) < 0) & (t[:-1] >= latest) & (t[:-1] > t[0] + half) & (t[1:] >= t[0] - half)) + 1
     return int(back[-1]) if back.size else 0
 
 
